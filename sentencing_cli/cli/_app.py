@@ -1,0 +1,101 @@
+"""The typer application, the global options and the error-to-exit-code translation."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from functools import wraps
+from typing import Annotated, Any, TypeVar
+
+import typer
+
+from sentencing_cli import __version__
+from sentencing_cli.errors import SentencingError
+
+app = typer.Typer(
+    name="sentencing",
+    help=(
+        "Online, case-by-case sentence prediction with the adaptive stochastic-gradient algorithms"
+        " of Liu, Zheng, Liu and Guo."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode="rich",
+)
+
+_DEBUG = {"on": False}
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"sentencing-cli {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    debug: Annotated[
+        bool, typer.Option("--debug", help="Show the full traceback when a command fails.")
+    ] = False,
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_version, is_eager=True, help="Print the version."),
+    ] = False,
+) -> None:
+    _DEBUG["on"] = debug
+
+
+def fail(message: str, code: int = 1) -> typer.Exit:
+    """Print ``error: message`` on standard error and return the ``typer.Exit`` to raise."""
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(code=code)
+
+
+def handle_errors(func: F) -> F:
+    """Decorator for commands: a library error becomes one line and its exit code."""
+
+    @wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return func(*args, **kwargs)
+        except SentencingError as exc:
+            if _DEBUG["on"]:
+                raise
+            raise fail(str(exc), exc.exit_code) from None
+        except KeyboardInterrupt:
+            if _DEBUG["on"]:
+                raise
+            raise fail("interrupted; outputs written so far are intact", 130) from None
+        except OSError as exc:
+            if _DEBUG["on"]:
+                raise
+            where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+            raise fail(f"{where}{exc.strerror or exc}", 1) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _register_commands() -> None:
+    """Import the command modules so that they attach their commands to :data:`app`."""
+    import importlib
+
+    for name in ("engine_cmds", "data_cmds", "replay_cmds", "simulate_cmds"):
+        try:
+            importlib.import_module(f"sentencing_cli.cli.{name}")
+        except ModuleNotFoundError as exc:  # a command group not written yet
+            if exc.name != f"sentencing_cli.cli.{name}":
+                raise
+
+
+def main() -> None:
+    """Entry point of the ``sentencing`` console script."""
+    app(prog_name="sentencing")
+
+
+_register_commands()
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
