@@ -1,0 +1,204 @@
+"""The engine's public entry point: replay a batch of cases through one SG algorithm.
+
+:func:`replay` validates the arrays, calls the compiled kernel (:mod:`sentencing_cli.kernel`) and
+returns the per-case records together with the final :class:`~sentencing_cli.state.EngineState`,
+which can be fed back in to continue (chunked replay equals one pass, bit for bit).
+
+>>> import numpy as np
+>>> rng = np.random.default_rng(0)
+>>> phi = rng.normal(size=(2000, 3))
+>>> theta_star = np.array([1.0, -2.0, 0.5])
+>>> y = phi @ theta_star + 0.1 * rng.normal(size=2000)
+>>> res = replay(phi, y, config=EngineConfig(model="linear"))
+>>> res.predictions.shape, res.state.k
+((2000,), 2000)
+>>> bool(np.abs(res.state.theta - theta_star).max() < 0.05)
+True
+>>> first = replay(phi[:700], y[:700])
+>>> rest = replay(phi[700:], y[700:], first.state)
+>>> bool(np.array_equal(rest.state.theta, res.state.theta))
+True
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sentencing_cli.config import EngineConfig
+from sentencing_cli.errors import ConfigError, DivergenceError
+from sentencing_cli.kernel import STOP_BAD_INPUT, replay_kernel
+from sentencing_cli.models import SATURATED, predict
+
+__all__ = ["ReplayResult", "oracle_predict", "replay"]
+
+
+@dataclass
+class ReplayResult:
+    """Per-case records of a replay and the final state.
+
+    Attributes:
+        predictions: ``f(phi_k, theta_k)``, the prediction made *before* case ``k`` was learned
+            from, shape ``(n,)``.
+        losses: ``L(y_k, prediction)``; NaN for cases not learned from.
+        grad_sq: ``|grad_theta f(phi_k, theta_k)|^2``.
+        gains: the step size ``mu_k`` used (0 for cases not learned from).
+        r: ``r_k`` after the case.
+        state: the state after the last case.
+    """
+
+    predictions: np.ndarray
+    losses: np.ndarray
+    grad_sq: np.ndarray
+    gains: np.ndarray
+    r: np.ndarray
+    state: EngineState
+
+
+from sentencing_cli.state import EngineState  # noqa: E402  (after ReplayResult for the doc order)
+
+
+def _as_vector(name: str, value: object, n: int, fill: float | None) -> np.ndarray:
+    if value is None:
+        if fill is None:
+            raise ConfigError(f"{name} is required")
+        return np.full(n, fill)
+    arr = np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)))
+    return arr
+
+
+def _prepare(
+    phi: np.ndarray,
+    y: np.ndarray,
+    state: EngineState,
+    lower: np.ndarray | float | None,
+    upper: np.ndarray | float | None,
+    learn: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    phi = np.ascontiguousarray(np.asarray(phi, dtype=np.float64))
+    if phi.ndim != 2:
+        raise ConfigError(f"phi must be a 2-d array (n, d), got shape {phi.shape}")
+    n, d = phi.shape
+    if d != state.dim:
+        raise ConfigError(f"phi has {d} columns but the state has {state.dim} coefficients")
+    y = _as_vector("y", y, n, None)
+    if state.config.codes[0] == SATURATED and (lower is None or upper is None):
+        raise ConfigError("the saturated model needs lower and upper bounds")
+    lo = _as_vector("lower", lower, n, -np.inf)
+    hi = _as_vector("upper", upper, n, np.inf)
+    mask = np.isfinite(y) if learn is None else np.asarray(learn, dtype=np.bool_).reshape(-1)
+    if mask.shape != (n,):
+        raise ConfigError(f"learn must have shape ({n},), got {mask.shape}")
+    mask = np.ascontiguousarray(mask)
+    bad = mask & ~np.isfinite(y)
+    if bad.any():
+        raise ConfigError(f"case {int(np.argmax(bad))} is to be learned from but y is not finite")
+    if state.config.codes[0] == SATURATED:
+        wrong = ~(lo < hi)
+        if wrong.any():
+            i = int(np.argmax(wrong))
+            raise ConfigError(
+                f"case {i}: saturation bounds need lower < upper, got {lo[i]} >= {hi[i]}"
+            )
+    return phi, y, lo, hi, mask
+
+
+def replay(
+    phi: np.ndarray,
+    y: np.ndarray,
+    state: EngineState | None = None,
+    *,
+    config: EngineConfig | None = None,
+    lower: np.ndarray | float | None = None,
+    upper: np.ndarray | float | None = None,
+    learn: np.ndarray | None = None,
+) -> ReplayResult:
+    """Replay cases in order through one SG algorithm: predict each case, then learn from it.
+
+    Args:
+        phi: regressors ``phi_k``, shape ``(n, d)``.
+        y: observations ``y_{k+1}``, shape ``(n,)``; NaN marks a case with nothing to learn.
+        state: where to start; ``None`` starts from ``EngineState.initial(config, d)``.
+        config: used only when ``state`` is ``None`` (default :class:`EngineConfig()`).
+        lower, upper: saturation bounds ``L_k``, ``U_k`` (arrays or scalars), needed by the
+            saturated model.
+        learn: which cases update the estimate (default: where ``y`` is finite).
+
+    Returns:
+        A :class:`ReplayResult`. The input ``state`` is not modified.
+
+    Raises:
+        ConfigError: inconsistent inputs (shapes, bounds, non-finite regressors).
+        DivergenceError: a prediction or the estimate became non-finite; the error names the case
+            index and carries the last finite state.
+    """
+    if state is None:
+        phi_arr = np.asarray(phi)
+        if phi_arr.ndim != 2:
+            raise ConfigError(f"phi must be a 2-d array (n, d), got shape {phi_arr.shape}")
+        state = EngineState.initial(config or EngineConfig(), phi_arr.shape[1])
+    elif config is not None and config != state.config:
+        raise ConfigError("give either a state or a config, not a different config for a state")
+    phi, y, lo, hi, mask = _prepare(phi, y, state, lower, upper, learn)
+    n = phi.shape[0]
+    cfg = state.config
+    model, loss, rule = cfg.codes
+    params = np.array([cfg.mu, cfg.beta1, cfg.beta2, cfg.noise_sd, cfg.loss_param])
+    theta = state.theta.copy()
+    out = [np.empty(n) for _ in range(5)]
+    stop, status, r, k = replay_kernel(
+        phi, y, lo, hi, mask, model, loss, rule, params, theta, state.r, state.k, *out
+    )
+    if status == STOP_BAD_INPUT:
+        j = int(np.argmax(~np.isfinite(phi[stop])))
+        raise ConfigError(
+            f"phi has a non-finite value at case {state.n_seen + stop} (0-based), column {j}"
+        )
+    if stop < n:
+        # Replay the cases before the failing one again to recover the last finite state exactly.
+        last = (
+            state
+            if stop == 0
+            else replay(
+                phi[:stop], y[:stop], state, lower=lo[:stop], upper=hi[:stop], learn=mask[:stop]
+            ).state
+        )
+        raise DivergenceError(
+            f"the recursion diverged at case {state.n_seen + stop} (0-based, in replay order):"
+            f" prediction or estimate not finite; last finite state after {last.n_seen} cases"
+            f" (k = {last.k}, r = {last.r:.6g}, max |theta| = {np.abs(last.theta).max():.6g})",
+            case_index=state.n_seen + stop,
+            last_state=last,
+        )
+    new_state = EngineState(
+        cfg, theta, r, k, state.n_seen + n, state.feature_names, dict(state.meta)
+    )
+    return ReplayResult(*out, state=new_state)
+
+
+def oracle_predict(
+    phi: np.ndarray,
+    theta_star: np.ndarray,
+    config: EngineConfig,
+    *,
+    lower: np.ndarray | float | None = None,
+    upper: np.ndarray | float | None = None,
+) -> np.ndarray:
+    """The optimal predictor ``f(phi_k, theta*)`` for a known ``theta*`` (synthetic runs).
+
+    Regret against it is ``L(f(phi_k, theta*), f(phi_k, theta_k))``.
+
+    >>> oracle_predict(np.eye(2), np.array([1.0, 2.0]), EngineConfig())
+    array([1., 2.])
+    """
+    return np.asarray(
+        predict(
+            np.atleast_2d(phi),
+            theta_star,
+            config.model,
+            lower=lower,
+            upper=upper,
+            sigma=config.noise_sd,
+        )
+    )

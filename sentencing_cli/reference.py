@@ -1,0 +1,83 @@
+"""A plain-Python reference implementation of the SG recursion (for tests and benchmarks only).
+
+It follows equation (sgalg) of Liu, Zheng, Liu and Guo line by line, with Python floats and lists
+and no numba, so that the compiled kernel can be checked against it (to ~1e-12) and its speed
+compared with it. The scalar formulas (links, losses, gains) are the same functions the kernel
+compiles, run here as plain Python through numba's ``py_func``; they are checked on their own
+against finite differences in the tests.
+
+>>> import numpy as np
+>>> from sentencing_cli.config import EngineConfig
+>>> out = reference_replay([[1.0, 0.0], [0.0, 1.0]], [1.0, 2.0], EngineConfig(), [0.0, 0.0], 2.0, 0)
+>>> out["predictions"]
+[0.0, 0.0]
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from sentencing_cli.config import EngineConfig
+from sentencing_cli.losses import loss_value, update_scale
+from sentencing_cli.models import link
+from sentencing_cli.stepsize import gain
+
+_link = link.py_func
+_loss_value = loss_value.py_func
+_update_scale = update_scale.py_func
+_gain = gain.py_func
+
+
+def reference_replay(
+    phi: Sequence[Sequence[float]],
+    y: Sequence[float],
+    config: EngineConfig,
+    theta: Sequence[float],
+    r: float,
+    k: int,
+    lower: Sequence[float] | None = None,
+    upper: Sequence[float] | None = None,
+    learn: Sequence[bool] | None = None,
+) -> dict[str, Any]:
+    """Replay cases one by one: predict, then update. Returns plain lists and the final state."""
+    model, loss, rule = config.codes
+    theta = [float(t) for t in theta]
+    n = len(phi)
+    lower = [-math.inf] * n if lower is None else [float(v) for v in lower]
+    upper = [math.inf] * n if upper is None else [float(v) for v in upper]
+    learn = [not math.isnan(float(v)) for v in y] if learn is None else list(learn)
+    preds, losses, grad_sqs, gains, rs = [], [], [], [], []
+    for i in range(n):
+        row = [float(v) for v in phi[i]]
+        z = sum(p * t for p, t in zip(row, theta, strict=True))  # phi_k' theta_k
+        x, slope = _link(model, z, lower[i], upper[i], config.noise_sd)  # f = h(z), h'(z)
+        g = [slope * p for p in row]  # grad_theta f(phi_k, theta_k) = h'(z) phi_k
+        g2 = sum(v * v for v in g)
+        preds.append(x)
+        grad_sqs.append(g2)
+        if learn[i]:
+            yi = float(y[i])
+            losses.append(_loss_value(loss, yi, x, z, config.loss_param))
+            r = r + g2  # r_k = r_{k-1} + |grad f|^2
+            mu_k = _gain(rule, r, g2, config.mu, config.beta1, config.beta2)
+            # dL/dx * h'(z), so that  mu_k * grad f * dL/dx = mu_k * (dL/dx h'(z)) * phi_k
+            s = _update_scale(loss, model, yi, x, slope, config.loss_param)
+            theta = [t - mu_k * s * p for t, p in zip(theta, row, strict=True)]
+            k += 1
+        else:
+            losses.append(math.nan)
+            mu_k = 0.0
+        gains.append(mu_k)
+        rs.append(r)
+    return {
+        "predictions": preds,
+        "losses": losses,
+        "grad_sq": grad_sqs,
+        "gains": gains,
+        "r": rs,
+        "theta": theta,
+        "r_final": r,
+        "k": k,
+    }

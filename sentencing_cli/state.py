@@ -1,0 +1,172 @@
+"""The engine state: ``theta``, ``r``, ``k`` and the configuration, as a small JSON document.
+
+A state is everything needed to continue a replay: replaying a table in chunks, feeding each
+chunk's final state into the next, gives results identical, bit for bit, to one pass. States are
+saved as JSON (never pickle) with a format name and version; unknown versions are refused.
+Floats are written with Python's shortest round-tripping ``repr``, so a saved and reloaded state
+continues exactly.
+
+>>> import numpy as np
+>>> s = EngineState.initial(EngineConfig(), 3)
+>>> s.theta, s.r, s.k
+(array([0., 0., 0.]), 2.0, 0)
+>>> EngineState.from_json(s.to_json()) == s
+True
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sentencing_cli.config import EngineConfig
+from sentencing_cli.errors import ConfigError, StateError
+
+FORMAT = "sentencing-cli/engine-state"
+VERSION = 1
+
+
+@dataclass
+class EngineState:
+    """The state of one SG algorithm after ``k`` updates.
+
+    Attributes:
+        config: the algorithm's configuration.
+        theta: current estimate ``theta_k``, shape ``(d,)``.
+        r: ``r_k`` of the step-size rule (``r_0`` before any update).
+        k: number of updates made (cases learned from).
+        n_seen: number of cases replayed, including those predicted but not learned from.
+        feature_names: optional names of the ``d`` coordinates of ``theta``.
+        meta: free JSON-ready data carried along (e.g. the featuriser's vocabulary, last date).
+    """
+
+    config: EngineConfig
+    theta: np.ndarray
+    r: float
+    k: int = 0
+    n_seen: int = 0
+    feature_names: list[str] | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.theta = np.array(self.theta, dtype=np.float64, copy=True).reshape(-1)
+        self.r = float(self.r)
+        if self.feature_names is not None and len(self.feature_names) != self.theta.size:
+            raise StateError(
+                f"state has {self.theta.size} coefficients"
+                f" but {len(self.feature_names)} feature names"
+            )
+
+    @classmethod
+    def initial(
+        cls,
+        config: EngineConfig,
+        dim: int,
+        *,
+        theta0: np.ndarray | None = None,
+        feature_names: list[str] | None = None,
+    ) -> EngineState:
+        """The state before any case: ``theta_0`` (``config.theta0`` everywhere unless given)
+        and ``r_0``."""
+        if dim < 1:
+            raise ConfigError(f"the parameter dimension must be >= 1, got {dim}")
+        if theta0 is None:
+            theta = np.full(dim, config.theta0)
+        else:
+            theta = np.asarray(theta0, dtype=np.float64).reshape(-1)
+            if theta.size != dim:
+                raise ConfigError(f"theta0 has {theta.size} entries, expected {dim}")
+            if not np.all(np.isfinite(theta)):
+                raise ConfigError("theta0 must be finite")
+        return cls(config, theta, config.r_initial, 0, 0, feature_names)
+
+    @property
+    def dim(self) -> int:
+        """The parameter dimension ``d``."""
+        return int(self.theta.size)
+
+    def copy(self) -> EngineState:
+        """A deep copy (``theta`` and ``meta`` not shared)."""
+        return EngineState.from_dict(self.to_dict())
+
+    def coefficients(self) -> dict[str, float]:
+        """``theta`` by feature name (``x0, x1, ...`` when names are unknown)."""
+        names = self.feature_names or [f"x{i}" for i in range(self.dim)]
+        return {n: float(v) for n, v in zip(names, self.theta, strict=True)}
+
+    # ---------------------------------------------------------------- serialisation
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (format, version, config, theta, r, k, ...)."""
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "config": self.config.to_dict(),
+            "theta": [float(v) for v in self.theta],
+            "r": self.r,
+            "k": int(self.k),
+            "n_seen": int(self.n_seen),
+            "feature_names": None if self.feature_names is None else list(self.feature_names),
+            "meta": json.loads(json.dumps(self.meta)),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "state") -> EngineState:
+        """Rebuild a state from :meth:`to_dict` output, refusing anything malformed."""
+        if not isinstance(data, dict) or data.get("format") != FORMAT:
+            raise StateError(f"{source}: not a sentencing-cli engine state (format != {FORMAT!r})")
+        if data.get("version") != VERSION:
+            raise StateError(
+                f"{source}: unsupported state version {data.get('version')!r}"
+                f" (this sentencing-cli reads version {VERSION})"
+            )
+        try:
+            config = EngineConfig.from_dict(dict(data["config"]))
+            theta = np.asarray(data["theta"], dtype=np.float64)
+            r = float(data["r"])
+            k, n_seen = int(data["k"]), int(data.get("n_seen", data["k"]))
+            names = data.get("feature_names")
+            meta = dict(data.get("meta") or {})
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StateError(f"{source}: malformed state ({exc})") from None
+        if theta.ndim != 1 or theta.size == 0 or not np.all(np.isfinite(theta)):
+            raise StateError(f"{source}: theta must be a non-empty list of finite numbers")
+        if not (math.isfinite(r) and r > 0) or k < 0 or n_seen < k:
+            raise StateError(f"{source}: r must be finite and > 0, and 0 <= k <= n_seen")
+        return cls(config, theta, r, k, n_seen, names, meta)
+
+    def to_json(self) -> str:
+        """The state as a JSON document (indented, stable key order)."""
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str, source: str = "state") -> EngineState:
+        """Parse :meth:`to_json` output."""
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise StateError(
+                f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})"
+            ) from None
+        return cls.from_dict(data, source)
+
+    @classmethod
+    def load(cls, path: str | Path) -> EngineState:
+        """Read a state file written by :meth:`to_json`."""
+        p = Path(path)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise StateError(f"{p}: no such state file") from None
+        except UnicodeDecodeError:
+            raise StateError(f"{p}: not a UTF-8 JSON state file") from None
+        return cls.from_json(text, str(p))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, EngineState):
+            return NotImplemented
+        return self.to_dict() == other.to_dict()

@@ -1,0 +1,63 @@
+"""Step-size (adaptation gain) rules ``mu_k`` of the SG recursion.
+
+For case ``k = 1, 2, ...`` with ``g_k = grad_theta f(phi_k, theta_k)``:
+
+``proposed`` (Liu, Zheng, Liu and Guo, equation (sgalg))
+    ``r_0 = beta3``, ``r_k = r_{k-1} + |g_k|^2``,
+    ``mu_k = mu / (r_k^beta1 * (log r_k)^beta2 + |g_k|^2)``.
+``classical`` (the standard SG of Guo 1985, cited in the paper)
+    ``r_0 = r0`` (default 1), ``r_k = r_{k-1} + |g_k|^2``, ``mu_k = mu / r_k``.
+
+Note that ``r_k`` includes the current case's gradient before ``mu_k`` is formed. A consequence of
+the proposed rule, used by the tests: ``mu_k |g_k|^2 < mu`` always.
+
+>>> r = accumulate(2.0, 3.0)
+>>> r, round(gain(PROPOSED, r, 3.0, 0.3, 0.5, 0.51), 12)
+(5.0, 0.051279520205)
+>>> gain(CLASSICAL, accumulate(1.0, 3.0), 3.0, 0.3, 0.0, 0.0)
+0.075
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+
+PROPOSED = 0
+CLASSICAL = 1
+
+#: Rule name -> integer code used by the compiled kernel.
+RULES: dict[str, int] = {"proposed": PROPOSED, "classical": CLASSICAL}
+
+
+def rule_code(name: str) -> int:
+    """The kernel's integer code for a rule name; ``ValueError`` naming the choices otherwise.
+
+    >>> rule_code("classical")
+    1
+    """
+    try:
+        return RULES[name]
+    except KeyError:
+        choices = ", ".join(sorted(RULES))
+        raise ValueError(f"unknown step-size rule {name!r}; choose one of {choices}") from None
+
+
+@numba.njit(cache=True, inline="always")
+def accumulate(r_prev: float, grad_sq: float) -> float:
+    """``r_k = r_{k-1} + |g_k|^2``."""
+    return r_prev + grad_sq
+
+
+@numba.njit(cache=True, inline="always")
+def gain(rule: int, r: float, grad_sq: float, mu: float, beta1: float, beta2: float) -> float:
+    """``mu_k`` given ``r = r_k`` (already including ``|g_k|^2 = grad_sq``)."""
+    if rule == CLASSICAL:
+        # mu_k = mu / r_k
+        return mu / r
+    # mu_k = mu / (r_k^beta1 * log^beta2 r_k + |g_k|^2)
+    scale = math.sqrt(r) if beta1 == 0.5 else r**beta1
+    if beta2 != 0.0:
+        scale *= math.log(r) ** beta2
+    return mu / (scale + grad_sq)
