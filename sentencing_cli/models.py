@@ -19,7 +19,9 @@ Models (Liu, Zheng, Liu and Guo, Remark 2, Examples 1-4):
 ``tanh``
     ``h(z) = tanh z``, ``h'(z) = 1 / cosh(z)^2``.
 ``relu``
-    ``h(z) = max(z, 0)``, ``h'(z) = 1[z > 0]`` (the subgradient 0 is used at ``z = 0``).
+    ``h(z) = max(z, 0)``, ``h'(z) = 1[z > 0]`` (the subgradient 0 is used at ``z = 0``). A
+    consequence: from ``theta_0 = 0`` every gradient is 0 and nothing is ever learned (a "dead"
+    unit); start the ReLU model from a non-zero ``theta0``.
 
 The lifted quadratic network of Example 4 is not a separate link: :func:`kron_lift` maps ``phi``
 to ``phi (x) phi`` so that the network becomes a ``linear`` model in the lifted features.
