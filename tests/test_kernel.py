@@ -221,3 +221,11 @@ def test_the_input_state_is_not_modified() -> None:
     before = state.to_json()
     replay(np.ones((3, 2)), np.ones(3), state)
     assert state.to_json() == before
+
+
+def test_compilation_is_cached_on_disk() -> None:
+    from numba.core.caching import NullCache
+
+    from sentencing_cli.kernel import replay_kernel
+
+    assert not isinstance(replay_kernel._cache, NullCache)
