@@ -38,6 +38,7 @@ import math
 
 import numba
 
+from sentencing_cli._registry import lookup_code
 from sentencing_cli.models import LOGISTIC
 
 SQUARED = 0
@@ -64,11 +65,7 @@ def loss_code(name: str) -> int:
     >>> loss_code("huber")
     2
     """
-    try:
-        return LOSSES[name]
-    except KeyError:
-        choices = ", ".join(sorted(LOSSES))
-        raise ValueError(f"unknown loss {name!r}; choose one of {choices}") from None
+    return lookup_code(LOSSES, "loss", name)
 
 
 @numba.njit(cache=True, inline="always")

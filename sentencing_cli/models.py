@@ -44,6 +44,8 @@ import math
 import numba
 import numpy as np
 
+from sentencing_cli._registry import lookup_code
+
 LINEAR = 0
 SATURATED = 1
 LOGISTIC = 2
@@ -153,11 +155,7 @@ def model_code(name: str) -> int:
     >>> model_code("sigmoid") == model_code("logistic")
     True
     """
-    try:
-        return MODELS[name]
-    except KeyError:
-        choices = ", ".join(sorted(MODELS))
-        raise ValueError(f"unknown model {name!r}; choose one of {choices}") from None
+    return lookup_code(MODELS, "model", name)
 
 
 @numba.njit(cache=True)

@@ -24,6 +24,8 @@ import math
 
 import numba
 
+from sentencing_cli._registry import lookup_code
+
 PROPOSED = 0
 CLASSICAL = 1
 
@@ -37,11 +39,7 @@ def rule_code(name: str) -> int:
     >>> rule_code("classical")
     1
     """
-    try:
-        return RULES[name]
-    except KeyError:
-        choices = ", ".join(sorted(RULES))
-        raise ValueError(f"unknown step-size rule {name!r}; choose one of {choices}") from None
+    return lookup_code(RULES, "step-size rule", name)
 
 
 @numba.njit(cache=True, inline="always")
