@@ -40,3 +40,14 @@ def test_python_dash_m_runs_the_cli() -> None:
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("sentencing-cli ")
+
+
+def test_the_readme_python_example_runs() -> None:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert blocks, "the README shows no Python example"
+    for code in blocks:
+        namespace: dict = {}
+        exec(compile(code, "README.md", "exec"), namespace)
+    assert namespace["criterion"] < 0.5
+    assert namespace["more"].state.n_seen == 5010
