@@ -1,0 +1,181 @@
+"""``sentencing simulate control`` and ``sentencing simulate examples``.
+
+Each command parses its options, calls :mod:`sentencing_cli.simulate` and prints a short table
+(nothing with ``--quiet``). Outputs are never overwritten without ``--force``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from sentencing_cli.cli._app import app, handle_errors
+from sentencing_cli.control import ControlConfig
+from sentencing_cli.errors import ConfigError
+from sentencing_cli.examples import EXAMPLES, ExampleSettings
+from sentencing_cli.simulate import (
+    control_summary,
+    examples_summary,
+    run_control_experiment,
+    run_examples_experiment,
+    seed_list,
+    write_control,
+    write_examples,
+)
+
+simulate_app = typer.Typer(
+    help="Simulations of the paper's second half: adaptive control and Examples 1-4.",
+    no_args_is_help=True,
+)
+app.add_typer(simulate_app, name="simulate")
+
+# Options shared by both commands, defined once.
+NOpt = Annotated[int, typer.Option("--n", help="Steps (cases) per run.")]
+SeedOpt = Annotated[int, typer.Option("--seed", help="First random seed.")]
+SeedsOpt = Annotated[
+    int, typer.Option("--seeds", help="Monte Carlo: run seeds seed .. seed+N-1 (mean, 5-95% band).")
+]
+MuOpt = Annotated[float, typer.Option("--mu", help="Step-size scalar mu (both algorithms).")]
+B1Opt = Annotated[float, typer.Option("--beta1", help="Proposed rule: exponent beta1.")]
+B2Opt = Annotated[float, typer.Option("--beta2", help="Proposed rule: log exponent beta2.")]
+B3Opt = Annotated[float, typer.Option("--beta3", help="Proposed rule: r_0 = beta3.")]
+R0Opt = Annotated[float, typer.Option("--r0", help="Classical rule: r_0.")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing on success.")]
+
+
+def _check_n(n: int) -> None:
+    if n < 1:
+        raise ConfigError(f"--n must be >= 1, got {n}")
+
+
+def _print_table(title: str, rows: list[tuple[str, ...]], header: tuple[str, ...]) -> None:
+    table = Table(title=title)
+    for h in header:
+        table.add_column(h, justify="left" if h == header[0] else "right")
+    for row in rows:
+        table.add_row(*row)
+    Console().print(table)
+
+
+def _fmt(value: Any) -> str:
+    return "-" if value is None else f"{value:.4g}"
+
+
+@simulate_app.command("control")
+@handle_errors
+def control_cmd(
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports/control"),
+    n: NOpt = 5000,
+    seed: SeedOpt = 0,
+    seeds: SeedsOpt = 1,
+    target: Annotated[float, typer.Option("--target", help="Constant target y*, |y*| < 1.")] = 0.5,
+    noise_sd: Annotated[float, typer.Option("--noise-sd", help="Std of w_{k+1}.")] = 0.05,
+    mu: MuOpt = 0.3,
+    beta1: B1Opt = 0.5,
+    beta2: B2Opt = 2.0 / 3.0,
+    beta3: B3Opt = 2.0,
+    r0: R0Opt = 1.0,
+    theta0: Annotated[float, typer.Option("--theta0", help="Every entry of theta_0.")] = 0.01,
+    gain_floor: Annotated[
+        float,
+        typer.Option("--gain-floor", help="Safeguard: floor on |theta_4| in the control law."),
+    ] = 1e-3,
+    force: ForceOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Closed-loop tracking with certainty-equivalence control (paper, Section 5.2).
+
+    Example: sentencing simulate control --n 5000 --seed 0 --out reports/control
+    """
+    _check_n(n)
+    config = ControlConfig(
+        n=n,
+        target=target,
+        noise_sd=noise_sd,
+        mu=mu,
+        beta1=beta1,
+        beta2=beta2,
+        beta3=beta3,
+        r0=r0,
+        theta0=theta0,
+        gain_floor=gain_floor,
+    )
+    exp = run_control_experiment(config, seed_list(seed, seeds))
+    write_control(exp, out, force)
+    if quiet:
+        return
+    summary = control_summary(exp)
+    rows = []
+    for alg, s in summary["algorithms"].items():
+        rows.append(
+            (
+                alg,
+                _fmt(s["average_regret_final"]),
+                _fmt(s["tracking_mse_last_1000"]),
+                _fmt(s["theorem1_ratio_final"]),
+                _fmt(s["theta_error_final"]),
+                f"{s['safeguard_steps']:.0f}",
+            )
+        )
+    header = ("algorithm", "avg regret", "tracking MSE", "Thm-1 ratio", "|θ-θ*|", "guarded")
+    note = f"{len(exp.seeds)} seed(s), n = {n}" + (", means" if len(exp.seeds) > 1 else "")
+    _print_table(f"simulate control ({note})", rows, header)
+    typer.echo(f"wrote {out}/ (trajectory.parquet, summary.json, figures)")
+
+
+@simulate_app.command("examples")
+@handle_errors
+def examples_cmd(
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports/examples"),
+    n: NOpt = 5000,
+    seed: SeedOpt = 0,
+    seeds: SeedsOpt = 1,
+    only: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--only", help=f"Run only these examples (repeatable): {', '.join(EXAMPLES)}."
+        ),
+    ] = None,
+    labels: Annotated[
+        str,
+        typer.Option("--labels", help="Example 3 labels: bernoulli, or paper (p* + N(0, 1))."),
+    ] = "bernoulli",
+    mu: MuOpt = 0.3,
+    beta1: B1Opt = 0.5,
+    beta2: B2Opt = 2.0 / 3.0,
+    beta3: B3Opt = 2.0,
+    r0: R0Opt = 1.0,
+    force: ForceOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Prediction-only streams of Examples 1-4 and a feedback loop, proposed vs classical.
+
+    Example: sentencing simulate examples --n 5000 --seed 0 --out reports/examples
+    """
+    _check_n(n)
+    settings = ExampleSettings(mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0, labels=labels)
+    exp = run_examples_experiment(n, seed_list(seed, seeds), settings, only)
+    write_examples(exp, out, force)
+    if quiet:
+        return
+    summary = examples_summary(exp)
+    rows = []
+    for name, ex in summary["examples"].items():
+        p, c = ex["algorithms"]["proposed"], ex["algorithms"]["classical"]
+        rows.append(
+            (
+                name,
+                _fmt(p["average_regret_final"]),
+                _fmt(c["average_regret_final"]),
+                _fmt(p["theorem1_ratio_final"]),
+                _fmt(c["theorem1_ratio_final"]),
+            )
+        )
+    header = ("example", "regret prop.", "regret class.", "Thm-1 prop.", "Thm-1 class.")
+    _print_table(f"simulate examples ({len(exp.seeds)} seed(s), n = {n})", rows, header)
+    typer.echo(f"wrote {out}/ (summary.json, summary.md, trajectory.parquet, figures)")

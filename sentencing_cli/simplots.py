@@ -1,0 +1,160 @@
+"""Figures of the simulations: rendering only, the numbers come from :mod:`~.simulate`.
+
+Each function takes per-algorithm curves, shape ``(seeds, n)``, and returns a matplotlib figure;
+:func:`render` turns a figure into deterministic PNG and SVG bytes (Agg backend, fixed SVG hash
+salt, no date or software stamp), so the same run gives byte-identical files. With more than one
+seed a curve is drawn as its mean with a shaded 5-95 % band. Long curves are thinned to at most
+:data:`MAX_POINTS` points per line for drawing only.
+
+>>> import numpy as np
+>>> curves = {"proposed": np.ones((1, 10)), "classical": np.full((1, 10), 2.0)}
+>>> files = render(regret_figure(curves))
+>>> sorted(files), files["png"][:4]
+(['png', 'svg'], b'\\x89PNG')
+"""
+
+from __future__ import annotations
+
+import io
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from sentencing_cli.diagnostics import band
+
+__all__ = [
+    "MAX_POINTS",
+    "panel_figure",
+    "regret_figure",
+    "render",
+    "series_figure",
+    "tracking_figure",
+]
+
+MAX_POINTS = 4000
+COLORS = {"proposed": "#c0392b", "classical": "#2c6fbb"}
+LABELS = {"proposed": "proposed SG", "classical": "classical SG"}
+_RC = {"svg.hashsalt": "sentencing-cli", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3}
+
+Curves = dict[str, np.ndarray]
+
+
+def _thin(n: int) -> np.ndarray:
+    step = max(1, -(-n // MAX_POINTS))
+    idx = np.arange(0, n, step)
+    if idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    return idx
+
+
+def _draw(ax: Axes, x: np.ndarray, curves: Curves) -> None:
+    for alg, values in curves.items():
+        values = np.atleast_2d(values)
+        idx = _thin(values.shape[1])
+        color = COLORS.get(alg)
+        if values.shape[0] == 1:
+            ax.plot(x[idx], values[0, idx], color=color, lw=1.2, label=LABELS.get(alg, alg))
+            continue
+        b = band(values[:, idx])
+        ax.plot(x[idx], b["mean"], color=color, lw=1.2, label=f"{LABELS.get(alg, alg)} (mean)")
+        ax.fill_between(x[idx], b["q05"], b["q95"], color=color, alpha=0.2, lw=0)
+
+
+def _figure(size: tuple[float, float] = (5.0, 3.4)) -> tuple[Figure, Axes]:
+    with plt.rc_context(_RC):
+        fig = Figure(figsize=size, layout="constrained")
+        ax = fig.add_subplot()
+    return fig, ax
+
+
+def _seed_note(curves: Curves) -> str:
+    seeds = max(np.atleast_2d(v).shape[0] for v in curves.values())
+    return "" if seeds == 1 else f" ({seeds} seeds, 5-95 % band)"
+
+
+def regret_figure(curves: Curves, title: str = "Average regret") -> Figure:
+    """The paper's Figure 2: ``(1/k) sum_{i<=k} (f(phi_i, theta*) - f(phi_i, theta_i))^2``."""
+    return series_figure(curves, title=title, ylabel="average regret", logy=False)
+
+
+def tracking_figure(curves: Curves, target: float) -> Figure:
+    """The paper's Figure 3: ``y_{k+1}`` against the target ``y*``, both algorithms."""
+    fig, ax = _figure()
+    n = np.atleast_2d(next(iter(curves.values()))).shape[1]
+    x = np.arange(1, n + 1)
+    with plt.rc_context(_RC):
+        _draw(ax, x, curves)
+        ax.axhline(target, color="black", ls="--", lw=1.0, label=f"target y* = {target:g}")
+        ax.set_xlabel("k")
+        ax.set_ylabel("$y_{k}$")
+        ax.set_title("Control performance" + _seed_note(curves))
+        ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def series_figure(
+    curves: Curves, *, title: str, ylabel: str, logy: bool = False, logx: bool = False
+) -> Figure:
+    """One quantity against ``k`` (or ``n``), both algorithms on one axis."""
+    fig, ax = _figure()
+    n = np.atleast_2d(next(iter(curves.values()))).shape[1]
+    x = np.arange(1, n + 1)
+    with plt.rc_context(_RC):
+        _draw(ax, x, curves)
+        _axes(ax, ylabel, logx, logy)
+        ax.set_title(title + _seed_note(curves))
+        ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def _axes(ax: Axes, ylabel: str, logx: bool, logy: bool) -> None:
+    ax.set_xlabel("k")
+    ax.set_ylabel(ylabel)
+    if logx:
+        ax.set_xscale("log")
+    if logy:
+        ax.set_yscale("log")
+
+
+def panel_figure(
+    panels: dict[str, tuple[np.ndarray, Curves]],
+    *,
+    title: str,
+    ylabel: str,
+    logy: bool = False,
+    logx: bool = False,
+) -> Figure:
+    """One panel per example: ``{panel title: (x, curves)}`` in a grid of three columns."""
+    count = len(panels)
+    cols = min(3, count)
+    rows = -(-count // cols)
+    with plt.rc_context(_RC):
+        fig = Figure(figsize=(4.0 * cols, 3.0 * rows), layout="constrained")
+        axes = fig.subplots(rows, cols, squeeze=False)
+        for ax, (name, (x, curves)) in zip(axes.flat, panels.items(), strict=False):
+            _draw(ax, np.asarray(x), curves)
+            _axes(ax, ylabel, logx, logy)
+            ax.set_title(name, fontsize=9)
+        for ax in list(axes.flat)[count:]:
+            ax.set_axis_off()
+        first = next(iter(panels.values()))[1]
+        axes.flat[0].legend(loc="best", fontsize=7)
+        fig.suptitle(title + _seed_note(first))
+    return fig
+
+
+def render(fig: Figure) -> dict[str, bytes]:
+    """``{"png": bytes, "svg": bytes}``, deterministic: no dates, no software stamp."""
+    out: dict[str, bytes] = {}
+    with plt.rc_context(_RC):
+        for fmt, meta in (("png", {"Software": None}), ("svg", {"Date": None, "Creator": None})):
+            buf = io.BytesIO()
+            fig.savefig(buf, format=fmt, dpi=120, metadata=meta)
+            out[fmt] = buf.getvalue()
+    return out
