@@ -23,6 +23,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib import ticker
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
@@ -40,7 +41,15 @@ __all__ = [
 MAX_POINTS = 4000
 COLORS = {"proposed": "#c0392b", "classical": "#2c6fbb"}
 LABELS = {"proposed": "proposed SG", "classical": "classical SG"}
-_RC = {"svg.hashsalt": "sentencing-cli", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3}
+# svg.fonttype "none": text stays text (fast, small); no mathtext tick labels (slow to lay out)
+_RC = {
+    "svg.hashsalt": "sentencing-cli",
+    "svg.fonttype": "none",
+    "font.size": 9,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "axes.formatter.use_mathtext": False,
+}
 
 Curves = dict[str, np.ndarray]
 
@@ -68,7 +77,8 @@ def _draw(ax: Axes, x: np.ndarray, curves: Curves) -> None:
 
 def _figure(size: tuple[float, float] = (5.0, 3.4)) -> tuple[Figure, Axes]:
     with plt.rc_context(_RC):
-        fig = Figure(figsize=size, layout="constrained")
+        fig = Figure(figsize=size)
+        fig.subplots_adjust(left=0.14, right=0.97, bottom=0.14, top=0.9)
         ax = fig.add_subplot()
     return fig, ax
 
@@ -116,10 +126,12 @@ def series_figure(
 def _axes(ax: Axes, ylabel: str, logx: bool, logy: bool) -> None:
     ax.set_xlabel("k")
     ax.set_ylabel(ylabel)
-    if logx:
-        ax.set_xscale("log")
-    if logy:
-        ax.set_yscale("log")
+    plain = ticker.FuncFormatter(lambda v, _: f"{v:g}")
+    for on, axis, setter in ((logx, ax.xaxis, ax.set_xscale), (logy, ax.yaxis, ax.set_yscale)):
+        if on:
+            setter("log")
+            axis.set_major_formatter(plain)
+            axis.set_minor_formatter(ticker.NullFormatter())
 
 
 def panel_figure(
@@ -135,7 +147,8 @@ def panel_figure(
     cols = min(3, count)
     rows = -(-count // cols)
     with plt.rc_context(_RC):
-        fig = Figure(figsize=(4.0 * cols, 3.0 * rows), layout="constrained")
+        fig = Figure(figsize=(4.0 * cols, 3.0 * rows))
+        fig.subplots_adjust(left=0.07, right=0.98, bottom=0.08, top=0.9, wspace=0.3, hspace=0.4)
         axes = fig.subplots(rows, cols, squeeze=False)
         for ax, (name, (x, curves)) in zip(axes.flat, panels.items(), strict=False):
             _draw(ax, np.asarray(x), curves)
