@@ -26,12 +26,22 @@ def test_help(cmd: list[str]) -> None:
     assert "Usage" in result.output
 
 
-def test_control_writes_every_output(tmp_path: Path) -> None:
-    out = tmp_path / "c"
-    result = _run("simulate", "control", "--n", "300", "--out", str(out))
-    assert result.exit_code == 0, result.output
-    assert "proposed" in result.output
-    assert "classical" in result.output
+@pytest.fixture(scope="module")
+def control_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two identical control runs (a, b) and one with another seed (c), shared by the tests."""
+    root = tmp_path_factory.mktemp("control")
+    for d, seed in (("a", "3"), ("b", "3"), ("c", "4")):
+        r = _run("simulate", "control", "--n", "300", "--seed", seed, "--out", str(root / d))
+        assert r.exit_code == 0, r.output
+        (root / f"{d}.stdout").write_text(r.output)
+    return root
+
+
+def test_control_writes_every_output(control_runs: Path) -> None:
+    out = control_runs / "a"
+    output = (control_runs / "a.stdout").read_text()
+    assert "proposed" in output
+    assert "classical" in output
     assert sorted(p.name for p in out.iterdir()) == sorted(CONTROL_FILES)
     summary = json.loads((out / "summary.json").read_text())
     for alg in ("proposed", "classical"):
@@ -44,28 +54,12 @@ def test_control_writes_every_output(tmp_path: Path) -> None:
     assert b"<svg" in (out / "tracking.svg").read_bytes()[:500]
 
 
-def test_control_is_byte_identical_per_seed(tmp_path: Path) -> None:
-    for d in ("a", "b"):
-        r = _run(
-            "simulate",
-            "control",
-            "--n",
-            "400",
-            "--seed",
-            "3",
-            "--quiet",
-            "--out",
-            str(tmp_path / d),
-        )
-        assert r.exit_code == 0, r.output
+def test_control_is_byte_identical_per_seed(control_runs: Path) -> None:
     for name in CONTROL_FILES:
-        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
-    r = _run(
-        "simulate", "control", "--n", "400", "--seed", "4", "--quiet", "--out", str(tmp_path / "c")
-    )
-    assert r.exit_code == 0
-    a = (tmp_path / "a" / "summary.json").read_bytes()
-    assert a != (tmp_path / "c" / "summary.json").read_bytes()
+        a = (control_runs / "a" / name).read_bytes()
+        assert a == (control_runs / "b" / name).read_bytes(), name
+    a = (control_runs / "a" / "summary.json").read_bytes()
+    assert a != (control_runs / "c" / "summary.json").read_bytes()
 
 
 def test_control_monte_carlo_band(tmp_path: Path) -> None:
@@ -128,18 +122,21 @@ def test_control_options_reach_the_config(tmp_path: Path) -> None:
 
 def test_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
     out = tmp_path / "c"
-    assert _run("simulate", "control", "--n", "50", "-q", "--out", str(out)).exit_code == 0
-    before = (out / "summary.json").read_bytes()
+    out.mkdir()
+    (out / "tracking.svg").write_text("the user's own file")
     r = _run("simulate", "control", "--n", "60", "-q", "--out", str(out))
     assert r.exit_code == 1
     assert "error:" in r.output
-    assert "--force" in r.output
+    assert "tracking.svg already exists; use --force" in r.output
     assert "Traceback" not in r.output
-    assert (out / "summary.json").read_bytes() == before
+    assert [p.name for p in out.iterdir()] == ["tracking.svg"]  # nothing written
+    assert (out / "tracking.svg").read_text() == "the user's own file"
     r = _run("simulate", "control", "--n", "60", "-q", "--force", "--out", str(out))
     assert r.exit_code == 0
     assert json.loads((out / "summary.json").read_text())["config"]["n"] == 60
+    assert (out / "tracking.svg").read_bytes().startswith(b"<?xml")
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+    assert (out / "summary.json").stat().st_mode & 0o044  # not mkstemp's private 0600
 
 
 @pytest.mark.parametrize(
@@ -177,10 +174,17 @@ def test_non_integer_n_is_a_usage_error(tmp_path: Path) -> None:
     assert r.exit_code == 2
 
 
-def test_examples_writes_every_output(tmp_path: Path) -> None:
-    out = tmp_path / "e"
-    r = _run("simulate", "examples", "--n", "200", "--out", str(out))
-    assert r.exit_code == 0, r.output
+@pytest.fixture(scope="module")
+def examples_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("examples")
+    for d in ("a", "b"):
+        r = _run("simulate", "examples", "--n", "120", "--out", str(root / d))
+        assert r.exit_code == 0, r.output
+    return root
+
+
+def test_examples_writes_every_output(examples_runs: Path) -> None:
+    out = examples_runs / "a"
     assert sorted(p.name for p in out.iterdir()) == sorted(EXAMPLE_FILES)
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["examples"]) == [
@@ -194,7 +198,13 @@ def test_examples_writes_every_output(tmp_path: Path) -> None:
     assert md.count("\n| Example") == 4
     assert "Feedback loop" in md
     table = pd.read_parquet(out / "trajectory.parquet")
-    assert len(table) == 5 * 2 * 200
+    assert len(table) == 5 * 2 * 120
+
+
+def test_examples_byte_identical(examples_runs: Path) -> None:
+    for name in EXAMPLE_FILES:
+        a = (examples_runs / "a" / name).read_bytes()
+        assert a == (examples_runs / "b" / name).read_bytes(), name
 
 
 def test_examples_options(tmp_path: Path) -> None:
@@ -242,24 +252,6 @@ def test_examples_options(tmp_path: Path) -> None:
     assert r.exit_code == 1
     assert "already exists" in r.output
     assert _run("simulate", "examples", *args, "-q", "--force", "--out", str(out)).exit_code == 0
-
-
-def test_examples_byte_identical(tmp_path: Path) -> None:
-    for d in ("a", "b"):
-        r = _run(
-            "simulate",
-            "examples",
-            "--n",
-            "120",
-            "--only",
-            "hinge",
-            "-q",
-            "--out",
-            str(tmp_path / d),
-        )
-        assert r.exit_code == 0
-    for name in EXAMPLE_FILES:
-        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
 
 
 @pytest.mark.parametrize(

@@ -17,7 +17,10 @@ from sentencing_cli.cli._app import app, handle_errors
 from sentencing_cli.control import ControlConfig
 from sentencing_cli.errors import ConfigError
 from sentencing_cli.examples import EXAMPLES, ExampleSettings
+from sentencing_cli.simoutput import check_outputs
 from sentencing_cli.simulate import (
+    CONTROL_FILES,
+    EXAMPLE_FILES,
     control_summary,
     examples_summary,
     run_control_experiment,
@@ -93,6 +96,7 @@ def control_cmd(
     Example: sentencing simulate control --n 5000 --seed 0 --out reports/control
     """
     _check_n(n)
+    check_outputs([out / name for name in CONTROL_FILES], force)  # fail before computing
     config = ControlConfig(
         n=n,
         target=target,
@@ -158,6 +162,7 @@ def examples_cmd(
     Example: sentencing simulate examples --n 5000 --seed 0 --out reports/examples
     """
     _check_n(n)
+    check_outputs([out / name for name in EXAMPLE_FILES], force)  # fail before computing
     settings = ExampleSettings(mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0, labels=labels)
     exp = run_examples_experiment(n, seed_list(seed, seeds), settings, only)
     write_examples(exp, out, force)
