@@ -1,0 +1,172 @@
+"""Report figures (matplotlib, Agg backend), each saved as PNG and SVG, byte-deterministic.
+
+Each function takes already-computed numbers (rendering is kept apart from computing, see
+:mod:`sentencing_cli.report`) and returns a matplotlib ``Figure``; :func:`save` writes it.
+
+* :func:`running_criterion_figure`: ``(1/k) sum_{i<=k} |y_i - y_hat_i| / y_i`` against ``k``
+  for each algorithm, like Figure 1 ("Comparison of prediction accuracy") of Liu, Zheng, Liu
+  and Guo, Section 5.1;
+* :func:`grouped_bar_figure`: the criterion by year or by tier;
+* :func:`coefficients_figure`: the final coefficients by feature name.
+
+Determinism: SVG ids come from a fixed hash salt, and neither file carries a date or the
+software version, so the same numbers give the same bytes.
+
+>>> import numpy as np
+>>> fig = running_criterion_figure({"proposed": (np.array([1, 2]), np.array([0.5, 0.4]))})
+>>> fig.axes[0].get_xlabel()
+'k (cases scored, in replay order)'
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+__all__ = [
+    "COLOURS",
+    "coefficients_figure",
+    "grouped_bar_figure",
+    "running_criterion_figure",
+    "save",
+]
+
+#: One colour per series, stable across figures (colour-blind-safe Okabe-Ito palette).
+COLOURS: dict[str, str] = {
+    "proposed": "#0072B2",
+    "classical": "#D55E00",
+    "oracle": "#009E73",
+}
+_STYLE = {
+    "svg.hashsalt": "sentencing-cli",
+    "svg.fonttype": "path",
+    "font.size": 10,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+}
+plt.rcParams["svg.hashsalt"] = "sentencing-cli"
+
+
+def _colour(name: str, i: int) -> str:
+    return COLOURS.get(name, f"C{i}")
+
+
+def _label(name: str) -> str:
+    return {
+        "proposed": "proposed SG  mu/(r^b1 log^b2 r + |grad f|^2)",
+        "classical": "classical SG  mu/r",
+        "oracle": "oracle (ground-truth mean)",
+    }.get(name, name)
+
+
+def running_criterion_figure(
+    curves: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str | None = None
+) -> Figure:
+    """The running criterion against ``k``, one line per algorithm (the paper's Figure 1).
+
+    Args:
+        curves: algorithm -> ``(k, value)`` arrays from
+            :class:`~sentencing_cli.metrics.RunningCurve`.
+    """
+    with plt.rc_context(_STYLE):
+        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=100)
+        top = 0.0
+        for i, (name, (k, v)) in enumerate(curves.items()):
+            ax.plot(k, v, color=_colour(name, i), lw=1.6, label=_label(name))
+            if len(v):
+                # Scale to the settled part of the curves: the first cases, predicted from
+                # theta_0 = 0, have errors near 100% and would flatten everything else.
+                top = max(top, float(np.max(v[len(v) // 20 :])))
+        if top > 0:
+            ax.set_ylim(0, top * 1.15)
+        ax.set_xlabel("k (cases scored, in replay order)")
+        ax.set_ylabel("(1/k) sum |y - y_hat| / y")
+        ax.set_title(title or "Running prediction criterion, case by case")
+        ax.legend(loc="upper right", frameon=False)
+        fig.tight_layout()
+    return fig
+
+
+def grouped_bar_figure(
+    groups: Sequence[str],
+    values: Mapping[str, Sequence[float | None]],
+    *,
+    xlabel: str,
+    ylabel: str = "criterion (1/T) sum |y - y_hat| / y",
+    title: str,
+) -> Figure:
+    """Side-by-side bars: one group per x position, one bar per algorithm (None = no bar)."""
+    with plt.rc_context(_STYLE):
+        fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=100)
+        x = np.arange(len(groups))
+        width = 0.8 / max(1, len(values))
+        for i, (name, vals) in enumerate(values.items()):
+            heights = np.array([np.nan if v is None else v for v in vals], dtype=float)
+            ax.bar(
+                x + (i - (len(values) - 1) / 2) * width,
+                heights,
+                width,
+                color=_colour(name, i),
+                label=name,
+            )
+        ax.set_xticks(x, [str(g) for g in groups])
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.legend(frameon=False)
+        fig.tight_layout()
+    return fig
+
+
+def coefficients_figure(coefficients: Mapping[str, Mapping[str, float]]) -> Figure:
+    """Final coefficients by feature name, one bar per algorithm (horizontal bars).
+
+    Args:
+        coefficients: algorithm -> {feature name: coefficient}; every algorithm has the same
+            names in the same order.
+    """
+    names = list(next(iter(coefficients.values()))) if coefficients else []
+    with plt.rc_context(_STYLE):
+        height = max(3.0, 0.22 * len(names) * max(1, len(coefficients)) ** 0.5 + 1.2)
+        fig, ax = plt.subplots(figsize=(7.0, height), dpi=100)
+        y = np.arange(len(names))
+        h = 0.8 / max(1, len(coefficients))
+        for i, (alg, coefs) in enumerate(coefficients.items()):
+            ax.barh(
+                y + (i - (len(coefficients) - 1) / 2) * h,
+                [coefs[n] for n in names],
+                h,
+                color=_colour(alg, i),
+                label=alg,
+            )
+        ax.set_yticks(y, names, fontsize=7)
+        ax.invert_yaxis()
+        ax.axvline(0, color="0.3", lw=0.8)
+        ax.set_xlabel("coefficient (months per unit of the feature)")
+        ax.set_title("Final coefficients by feature")
+        ax.legend(frameon=False, loc="lower right")
+        fig.tight_layout()
+    return fig
+
+
+def save(fig: Figure, folder: str | Path, stem: str) -> list[Path]:
+    """Write ``<stem>.png`` and ``<stem>.svg`` into ``folder`` (without dates or versions) and
+    close the figure; return the two paths."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    png, svg = folder / f"{stem}.png", folder / f"{stem}.svg"
+    with plt.rc_context({"svg.hashsalt": "sentencing-cli"}):
+        fig.savefig(png, format="png", metadata={"Software": None})
+        fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
+    plt.close(fig)
+    return [png, svg]

@@ -1,0 +1,115 @@
+"""The model file written by ``sentencing fit``: every algorithm's state plus the featuriser.
+
+A JSON document (never pickle) with a format name and a version; unknown versions are refused.
+It holds what a later ``sentencing fit --resume`` needs to continue exactly where the fit
+stopped: one :class:`~sentencing_cli.state.EngineState` per algorithm, the causal featuriser's
+vocabulary, and the last case replayed (so that older cases can be refused).
+
+>>> from sentencing_cli.config import EngineConfig
+>>> from sentencing_cli.state import EngineState
+>>> m = Model({"proposed": EngineState.initial(EngineConfig(), 2)}, {}, "2020-01-01", "a", 1, [])
+>>> Model.from_json(m.to_json()).last_case_id
+'a'
+>>> Model.from_json('{"format": "sentencing-cli/model", "version": 99}', "m.json")
+Traceback (most recent call last):
+...
+sentencing_cli.errors.StateError: m.json: unsupported model version 99 (this sentencing-cli reads version 1)
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sentencing_cli.config import EngineConfig
+from sentencing_cli.errors import StateError
+from sentencing_cli.state import EngineState
+
+__all__ = ["FORMAT", "VERSION", "Model", "load_model"]
+
+FORMAT = "sentencing-cli/model"
+VERSION = 1
+
+
+@dataclass
+class Model:
+    """A fitted model: states by algorithm, featuriser state, and where the fit stopped."""
+
+    states: dict[str, EngineState]
+    featuriser: dict[str, Any]
+    last_judgment_date: str | None
+    last_case_id: str | None
+    n_cases: int
+    sources: list[str]
+
+    @property
+    def configs(self) -> dict[str, EngineConfig]:
+        """The engine configuration of each algorithm."""
+        return {a: s.config for a, s in self.states.items()}
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "algorithms": {a: s.to_dict() for a, s in self.states.items()},
+            "featuriser": self.featuriser,
+            "last_judgment_date": self.last_judgment_date,
+            "last_case_id": self.last_case_id,
+            "n_cases": self.n_cases,
+            "sources_sha256": list(self.sources),
+        }
+
+    def to_json(self) -> str:
+        """Indented JSON; floats in shortest round-trip form (exact resume)."""
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False, ensure_ascii=False) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str, source: str = "model") -> Model:
+        """Parse :meth:`to_json` output, refusing anything malformed or of another version."""
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise StateError(f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})") from None
+        if not isinstance(data, dict) or data.get("format") != FORMAT:
+            raise StateError(f"{source}: not a sentencing-cli model file (format != {FORMAT!r})")
+        if data.get("version") != VERSION:
+            raise StateError(
+                f"{source}: unsupported model version {data.get('version')!r}"
+                f" (this sentencing-cli reads version {VERSION})"
+            )
+        try:
+            algs = data["algorithms"]
+            if not isinstance(algs, dict) or not algs:
+                raise ValueError("no algorithm states")
+            states = {
+                str(a): EngineState.from_dict(s, f"{source}: {a}") for a, s in algs.items()
+            }
+            return cls(
+                states=states,
+                featuriser=dict(data["featuriser"]),
+                last_judgment_date=data.get("last_judgment_date"),
+                last_case_id=data.get("last_case_id"),
+                n_cases=int(data.get("n_cases", 0)),
+                sources=[str(s) for s in data.get("sources_sha256", [])],
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            if isinstance(exc, StateError):
+                raise
+            raise StateError(f"{source}: malformed model file ({exc})") from None
+
+
+def load_model(path: str | Path) -> Model:
+    """Read a model file written by ``sentencing fit``."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise StateError(f"{p}: no such model file") from None
+    except IsADirectoryError:
+        raise StateError(f"{p}: is a folder, expected a model file") from None
+    except UnicodeDecodeError:
+        raise StateError(f"{p}: not a UTF-8 JSON model file") from None
+    return Model.from_json(text, str(p))

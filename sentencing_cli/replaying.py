@@ -1,0 +1,597 @@
+"""Replaying a case table through the SG algorithms, case by case, and saving what happened.
+
+The pipeline, one record batch at a time (memory does not grow with the number of cases):
+
+1. :func:`~sentencing_cli.ingest.read_cases` yields canonical batches in replay order
+   (``judgment_date`` ascending, ties by ``case_id``);
+2. one causal :class:`~sentencing_cli.features.Featuriser` turns each batch into ``phi``, ``y``
+   and the saturation bounds ``L_k, U_k``;
+3. every algorithm (by default the proposed and the classical step size, Liu, Zheng, Liu and Guo,
+   equation (sgalg)) replays the *same* batch from its own state, predicting each case before
+   learning from it; the states are carried over to the next batch (chunked replay equals one
+   pass bit for bit, see :func:`sentencing_cli.engine.replay`);
+4. a :class:`PredictionWriter` appends the batch's rows to ``predictions.parquet``.
+
+:func:`replay_to_dir` writes ``predictions.parquet``, ``state_<algorithm>.json`` and
+``manifest.json`` into a folder; :func:`fit` keeps only the final states, as one model file
+(:mod:`sentencing_cli.modelfile`) that a later :func:`fit` can resume on newer cases.
+
+The loop itself, :func:`replay_batches`, accepts any iterable of featurised batches (objects with
+the fields of :class:`~sentencing_cli.features.CaseBatch`):
+
+>>> import numpy as np
+>>> from types import SimpleNamespace
+>>> b = SimpleNamespace(
+...     phi=np.ones((3, 1)), y=np.array([10.0, np.nan, 12.0]), lower=np.ones(3),
+...     upper=np.full(3, 36.0), learn=np.array([True, False, True]))
+>>> states = initial_states(engine_configs(("proposed", "classical"), model="linear"), 1)
+>>> preds = []
+>>> states = replay_batches([b], states, sink=lambda batch, p: preds.append(p))
+>>> preds[0]["proposed"].round(3).tolist(), states["proposed"].k, states["classical"].n_seen
+([0.0, 1.82, 1.82], 2, 3)
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import platform
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from sentencing_cli import __version__
+from sentencing_cli.atomic import StagedDir, check_absent, write_text
+from sentencing_cli.config import EngineConfig
+from sentencing_cli.engine import replay
+from sentencing_cli.errors import ConfigError, DataError, StateError
+from sentencing_cli.metrics import NO_TERM_TYPES
+from sentencing_cli.progress import progress
+from sentencing_cli.state import EngineState
+
+__all__ = [
+    "ALGORITHMS",
+    "DEFAULTS",
+    "MANIFEST",
+    "PREDICTIONS",
+    "BatchLike",
+    "PredictionWriter",
+    "ReplayCounts",
+    "engine_configs",
+    "fit",
+    "initial_states",
+    "parse_algorithms",
+    "replay_batches",
+    "replay_to_dir",
+    "replay_outputs",
+    "state_file",
+]
+
+#: The algorithms, by the name of their step-size rule.
+ALGORITHMS: tuple[str, ...] = ("proposed", "classical")
+#: The paper's sentencing configuration (Section 5.1): saturated model, noise N(0, 25),
+#: mu = 0.3, b1 = 0.5, b2 = 0.51, b3 = 2, theta_0 = 0; the classical rule starts at r0 = 1.
+DEFAULTS: dict[str, Any] = {
+    "model": "saturated",
+    "mu": 0.3,
+    "beta1": 0.5,
+    "beta2": 0.51,
+    "beta3": 2.0,
+    "r0": 1.0,
+    "noise_sd": 5.0,
+    "theta0": 0.0,
+}
+PREDICTIONS = "predictions.parquet"
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = "sentencing-cli/replay-manifest"
+MANIFEST_VERSION = 1
+DEFAULT_BATCH_SIZE = 65_536
+
+
+class BatchLike(Protocol):
+    """The fields of a featurised batch the replay uses (see ``features.CaseBatch``)."""
+
+    phi: np.ndarray
+    y: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    learn: np.ndarray
+
+
+def state_file(algorithm: str) -> str:
+    """``state_<algorithm>.json``."""
+    return f"state_{algorithm}.json"
+
+
+def replay_outputs(algorithms: Iterable[str]) -> list[str]:
+    """The files :func:`replay_to_dir` writes, relative to its folder."""
+    return [PREDICTIONS, MANIFEST, *(state_file(a) for a in algorithms)]
+
+
+def parse_algorithms(text: str | Iterable[str]) -> tuple[str, ...]:
+    """``"proposed,classical"`` -> ``("proposed", "classical")``, validated, duplicates refused.
+
+    >>> parse_algorithms("classical, proposed")
+    ('classical', 'proposed')
+    >>> parse_algorithms("adam")
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.ConfigError: unknown algorithm 'adam' (choose from proposed, classical)
+    """
+    names = [t.strip() for t in (text.split(",") if isinstance(text, str) else text)]
+    names = [n for n in names if n]
+    if not names:
+        raise ConfigError("no algorithm given (choose from proposed, classical)")
+    for n in names:
+        if n not in ALGORITHMS:
+            raise ConfigError(f"unknown algorithm {n!r} (choose from {', '.join(ALGORITHMS)})")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"an algorithm is listed twice: {','.join(names)}")
+    return tuple(names)
+
+
+def engine_configs(algorithms: Iterable[str] = ALGORITHMS, **params: Any) -> dict[str, EngineConfig]:
+    """One :class:`EngineConfig` per algorithm: :data:`DEFAULTS` overridden by ``params``
+    (``None`` values are ignored), with the algorithm's step-size rule.
+
+    >>> cfgs = engine_configs(mu=0.1)
+    >>> cfgs["classical"].rule, cfgs["proposed"].mu, cfgs["proposed"].model
+    ('classical', 0.1, 'saturated')
+    """
+    values = dict(DEFAULTS)
+    values.update({k: v for k, v in params.items() if v is not None})
+    return {a: EngineConfig(rule=a, **values) for a in parse_algorithms(list(algorithms))}
+
+
+def initial_states(
+    configs: dict[str, EngineConfig], dim: int, feature_names: list[str] | None = None
+) -> dict[str, EngineState]:
+    """The states before any case (``theta_0 = config.theta0``, ``r_0``) for each algorithm."""
+    return {
+        a: EngineState.initial(c, dim, feature_names=feature_names) for a, c in configs.items()
+    }
+
+
+def replay_batches(
+    batches: Iterable[BatchLike],
+    states: dict[str, EngineState],
+    *,
+    sink: Callable[[Any, dict[str, np.ndarray]], None] | None = None,
+) -> dict[str, EngineState]:
+    """Replay featurised batches through every algorithm side by side; return the final states.
+
+    Each algorithm sees the same batches in the same order and carries its own state from one
+    batch to the next. ``sink(batch, predictions)`` is called after each batch with the
+    predictions made *before* each case was learned from, by algorithm. The input states are
+    not modified.
+
+    Raises:
+        DivergenceError: an algorithm's prediction or estimate became non-finite (the message
+            names the case, counted from the start of the stream).
+    """
+    states = dict(states)
+    for batch in batches:
+        preds: dict[str, np.ndarray] = {}
+        for name, state in states.items():
+            res = replay(
+                batch.phi, batch.y, state, lower=batch.lower, upper=batch.upper, learn=batch.learn
+            )
+            preds[name] = res.predictions
+            states[name] = res.state
+        if sink is not None:
+            sink(batch, preds)
+    return states
+
+
+# ------------------------------------------------------------------------------ predictions
+class PredictionWriter:
+    """Appends one row group per batch to ``predictions.parquet`` (created on the first batch).
+
+    Columns, in replay order: ``case_id``, ``judgment_date``, ``year``, ``row`` (1-based source
+    row), ``y`` (months; null without a month term), ``sentence_type``, ``tier``, ``province``,
+    ``learned``, then ``pred_<algorithm>`` per algorithm and ``pred_oracle`` when the input
+    carries the generator's ground truth. Fixed writer options and no timestamp anywhere, so the
+    same input and configuration give a byte-identical file.
+    """
+
+    def __init__(self, path: str | Path, algorithms: Iterable[str]) -> None:
+        self.path = Path(path)
+        self.algorithms = tuple(algorithms)
+        self._writer: pq.ParquetWriter | None = None
+        self._schema: pa.Schema | None = None
+        self.n_rows = 0
+
+    def _make_schema(self, with_oracle: bool) -> pa.Schema:
+        fields = [
+            pa.field("case_id", pa.string(), nullable=False),
+            pa.field("judgment_date", pa.date32(), nullable=False),
+            pa.field("year", pa.int32(), nullable=False),
+            pa.field("row", pa.int64()),
+            pa.field("y", pa.float64()),
+            pa.field("sentence_type", pa.string()),
+            pa.field("tier", pa.string()),
+            pa.field("province", pa.string()),
+            pa.field("learned", pa.bool_(), nullable=False),
+            *(pa.field(f"pred_{a}", pa.float64(), nullable=False) for a in self.algorithms),
+        ]
+        if with_oracle:
+            fields.append(pa.field("pred_oracle", pa.float64()))
+        return pa.schema(fields, metadata={"sentencing_cli": "predictions v1"})
+
+    def write(self, batch: Any, preds: dict[str, np.ndarray]) -> None:
+        """Append one batch (a ``CaseBatch``) and its predictions by algorithm."""
+        n = len(batch.y)
+        oracle = getattr(batch, "oracle", None)
+        if self._writer is None:
+            self._schema = self._make_schema(oracle is not None)
+            self._writer = pq.ParquetWriter(
+                self.path,
+                self._schema,
+                compression="zstd",
+                compression_level=3,
+                use_dictionary=["sentence_type", "tier", "province"],
+                write_statistics=True,
+                version="2.6",
+            )
+        assert self._schema is not None
+        dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
+        years = dates.astype("datetime64[Y]").astype(np.int64) + 1970
+
+        def text(values: Any) -> pa.Array:
+            if values is None:
+                return pa.nulls(n, pa.string())
+            return pa.array([None if v is None else str(v) for v in values], pa.string())
+
+        cols: dict[str, pa.Array] = {
+            "case_id": pa.array([str(v) for v in batch.case_id], pa.string()),
+            "judgment_date": pa.array(dates, pa.date32()),
+            "year": pa.array(years.astype(np.int32), pa.int32()),
+            "row": pa.array(np.asarray(getattr(batch, "row", np.zeros(n)), np.int64)),
+            "y": pa.array(np.asarray(batch.y, np.float64), pa.float64(), from_pandas=True),
+            "sentence_type": text(getattr(batch, "sentence_type", None)),
+            "tier": text(getattr(batch, "tier", None)),
+            "province": text(getattr(batch, "province", None)),
+            "learned": pa.array(np.asarray(batch.learn, np.bool_)),
+        }
+        for a in self.algorithms:
+            cols[f"pred_{a}"] = pa.array(np.asarray(preds[a], np.float64))
+        if "pred_oracle" in self._schema.names:
+            values = np.full(n, np.nan) if oracle is None else np.asarray(oracle, np.float64)
+            cols["pred_oracle"] = pa.array(values, pa.float64(), from_pandas=True)
+        table = pa.Table.from_pydict(cols, schema=self._schema)
+        self._writer.write_table(table, row_group_size=max(n, 1))
+        self.n_rows += n
+
+    def close(self) -> None:
+        """Finish the file (write the footer)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+
+# ------------------------------------------------------------------------------ counting
+@dataclass
+class ReplayCounts:
+    """Row counts of one replay (all cases in the input are replayed: none is dropped)."""
+
+    read: int = 0
+    learned: int = 0
+    scored: int = 0
+    not_learned: dict[str, int] = field(default_factory=dict)
+    first_date: str | None = None
+    last_date: str | None = None
+    last_case_id: str | None = None
+    with_oracle: bool = False
+
+    def add(self, batch: Any) -> None:
+        """Count one featurised batch."""
+        n = len(batch.y)
+        if n == 0:
+            return
+        learn = np.asarray(batch.learn, np.bool_)
+        self.read += n
+        self.learned += int(learn.sum())
+        self.scored += int((np.asarray(batch.y) > 0).sum())
+        st = getattr(batch, "sentence_type", None)
+        types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
+        for t in types[~learn]:
+            reason = t if t in NO_TERM_TYPES else "no_month_term"
+            self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
+        dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
+        if self.first_date is None:
+            self.first_date = str(dates[0])
+        self.last_date = str(dates[-1])
+        self.last_case_id = str(batch.case_id[-1])
+        self.with_oracle = self.with_oracle or getattr(batch, "oracle", None) is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: read, replayed, learned from, not learned from (by reason), scored."""
+        return {
+            "read": self.read,
+            "replayed": self.read,
+            "learned_from": self.learned,
+            "not_learned_from": dict(sorted(self.not_learned.items())),
+            "scored_by_criterion": self.scored,
+            "excluded_from_criterion": self.read - self.scored,
+            "first_judgment_date": self.first_date,
+            "last_judgment_date": self.last_date,
+        }
+
+
+def dependency_versions() -> dict[str, str]:
+    """Versions of Python, sentencing-cli and its runtime dependencies."""
+    out = {"python": platform.python_version(), "sentencing-cli": __version__}
+    for dist in ("numpy", "pandas", "pyarrow", "numba", "matplotlib", "typer", "rich"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:  # pragma: no cover
+            out[dist] = "not installed"
+    return out
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+# ------------------------------------------------------------------------------ drivers
+def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tuple[Any, Any]:
+    from sentencing_cli.features import load_feature_spec
+    from sentencing_cli.ingest import read_cases
+
+    path = Path(cases)
+    if not path.exists():
+        raise DataError(f"{path}: no such file")
+    if path.is_dir():
+        raise DataError(f"{path}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
+    spec = load_feature_spec(features)
+    return spec, read_cases(path, spec, batch_size=batch_size)
+
+
+def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:
+    for table in stream:
+        batch = feat.transform(table)
+        counts.add(batch)
+        yield batch
+        bar.advance(len(batch.y))
+
+
+def _with_meta(
+    states: dict[str, EngineState], feat: Any, counts: ReplayCounts, sha: str
+) -> dict[str, EngineState]:
+    out = {}
+    for name, st in states.items():
+        st = st.copy()
+        st.feature_names = list(feat.names)
+        st.meta.update(
+            {
+                "featuriser": feat.to_dict(),
+                "last_judgment_date": counts.last_date,
+                "last_case_id": counts.last_case_id,
+                "source_sha256": sha,
+            }
+        )
+        out[name] = st
+    return out
+
+
+def replay_to_dir(
+    cases: str | Path,
+    out_dir: str | Path,
+    configs: dict[str, EngineConfig],
+    *,
+    features: str | Path | None = None,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    force: bool = False,
+    show_progress: bool = False,
+    staged: bool = True,
+) -> dict[str, Any]:
+    """Replay a case table through each algorithm and write the replay folder.
+
+    Writes ``predictions.parquet``, ``state_<algorithm>.json`` and ``manifest.json`` into
+    ``out_dir``. With ``staged`` (the default) everything is written into a staging folder first
+    and moved into ``out_dir`` at the end (:class:`~sentencing_cli.atomic.StagedDir`), so an
+    interrupted replay leaves ``out_dir`` as it was; ``staged=False`` writes straight into
+    ``out_dir`` (for a caller that stages itself, as ``sentencing run`` does).
+
+    Returns:
+        The manifest (a dict).
+
+    Raises:
+        DataError: the table or the feature spec is unusable.
+        OutputExistsError: an output exists and ``force`` is false.
+        DivergenceError: an algorithm diverged (nothing is written then).
+    """
+    started = _now()
+    outputs = replay_outputs(configs)
+    if staged:
+        with StagedDir(out_dir, outputs, force=force) as stage:
+            manifest = _replay_into(
+                cases, stage.path, configs, features, batch_size, show_progress, started
+            )
+        return manifest
+    target = Path(out_dir)
+    for rel in outputs:
+        check_absent(target / rel, force)
+    return _replay_into(cases, target, configs, features, batch_size, show_progress, started)
+
+
+def _replay_into(
+    cases: str | Path,
+    folder: Path,
+    configs: dict[str, EngineConfig],
+    features: str | Path | None,
+    batch_size: int,
+    show_progress: bool,
+    started: str,
+) -> dict[str, Any]:
+    from sentencing_cli.features import Featuriser
+
+    spec, stream = _open(cases, features, batch_size)
+    feat = Featuriser(spec)
+    states = initial_states(configs, feat.dim, list(feat.names))
+    counts = ReplayCounts()
+    writer = PredictionWriter(folder / PREDICTIONS, configs)
+    try:
+        with progress(stream.n_rows, show_progress) as bar:
+            states = replay_batches(
+                _featurised(stream, feat, counts, bar), states, sink=writer.write
+            )
+    finally:
+        writer.close()
+    if counts.read == 0:
+        raise DataError(f"{cases}: the table has no cases")
+    states = _with_meta(states, feat, counts, stream.source_sha256)
+    for name, st in states.items():
+        write_text(folder / state_file(name), st.to_json(), force=True)
+    manifest = {
+        "format": MANIFEST_FORMAT,
+        "version": MANIFEST_VERSION,
+        "input": {
+            "path": str(cases),
+            "sha256": stream.source_sha256,
+            "with_oracle": counts.with_oracle,
+        },
+        "config": {
+            "algorithms": list(configs),
+            "engine": {a: c.to_dict() for a, c in configs.items()},
+            "feature_spec": str(spec.path) if getattr(spec, "path", None) else "default",
+            "feature_names": list(feat.names),
+            "dim": int(feat.dim),
+            "batch_size": batch_size,
+        },
+        "rows": counts.to_dict(),
+        "final_state": {
+            a: {"k": st.k, "n_seen": st.n_seen, "r": st.r} for a, st in states.items()
+        },
+        "versions": dependency_versions(),
+        "outputs": replay_outputs(configs),
+        "started_at": started,
+        "finished_at": _now(),
+    }
+    write_text(folder / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n", force=True)
+    return manifest
+
+
+def read_manifest(folder: str | Path) -> dict[str, Any]:
+    """Read and check ``manifest.json`` of a replay folder."""
+    p = Path(folder) / MANIFEST
+    if not Path(folder).is_dir():
+        raise DataError(f"{folder}: no such replay folder")
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError(f"{p}: missing; is {folder} a folder written by `sentencing replay`?") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DataError(f"{p}: not a valid manifest ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
+        raise DataError(f"{p}: not a sentencing-cli replay manifest")
+    if data.get("version") != MANIFEST_VERSION:
+        raise DataError(
+            f"{p}: unsupported manifest version {data.get('version')!r}"
+            f" (this sentencing-cli reads version {MANIFEST_VERSION})"
+        )
+    return data
+
+
+# ------------------------------------------------------------------------------ fit
+def fit(
+    cases: str | Path,
+    out: str | Path,
+    configs: dict[str, EngineConfig] | None = None,
+    *,
+    resume: str | Path | None = None,
+    features: str | Path | None = None,
+    allow_older: bool = False,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    force: bool = False,
+    show_progress: bool = False,
+) -> dict[str, Any]:
+    """Replay a table without keeping per-case output and save the final states as a model file.
+
+    With ``resume``, start from an earlier model file instead of ``theta_0`` (its configuration,
+    featuriser vocabulary and states); cases dated before the model's last case (or on the same
+    date with a ``case_id`` not after it) are refused unless ``allow_older``. Fitting a table in
+    two parts, the second resumed from the first, equals fitting it in one pass, bit for bit.
+
+    Returns:
+        A summary dict (algorithms, rows, final k, r and coefficients by name).
+    """
+    from sentencing_cli.features import Featuriser
+    from sentencing_cli.modelfile import Model, load_model
+
+    check_absent(out, force)
+    spec, stream = _open(cases, features, batch_size)
+    counts = ReplayCounts()
+    previous: Model | None = None
+    if resume is not None:
+        previous = load_model(resume)
+        if configs is not None and configs != previous.configs:
+            raise ConfigError(
+                f"{resume}: the resumed model's configuration differs from the one given;"
+                " drop the engine options when resuming"
+            )
+        try:
+            feat = Featuriser.from_dict(previous.featuriser, spec)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StateError(f"{resume}: featuriser state does not fit this spec ({exc})") from None
+        states = previous.states
+        if any(s.dim != feat.dim for s in states.values()):
+            raise StateError(
+                f"{resume}: the model has {next(iter(states.values())).dim} coefficients"
+                f" but this feature spec gives {feat.dim}"
+            )
+    else:
+        feat = Featuriser(spec)
+        states = initial_states(configs or engine_configs(), feat.dim, list(feat.names))
+
+    def ordered(batches: Iterable[Any]) -> Iterable[Any]:
+        first = True
+        for batch in batches:
+            if first and previous is not None and not allow_older and len(batch.y):
+                _check_newer(batch, previous, cases)
+            first = False
+            yield batch
+
+    with progress(stream.n_rows, show_progress, "fitting") as bar:
+        states = replay_batches(ordered(_featurised(stream, feat, counts, bar)), states)
+    if counts.read == 0:
+        raise DataError(f"{cases}: the table has no cases")
+    states = _with_meta(states, feat, counts, stream.source_sha256)
+    prev_rows = previous.n_cases if previous is not None else 0
+    model = Model(
+        states=states,
+        featuriser=feat.to_dict(),
+        last_judgment_date=counts.last_date,
+        last_case_id=counts.last_case_id,
+        n_cases=prev_rows + counts.read,
+        sources=[*(previous.sources if previous else []), stream.source_sha256],
+    )
+    write_text(out, model.to_json(), force=force)
+    return {
+        "model": str(out),
+        "resumed_from": None if resume is None else str(resume),
+        "rows": counts.to_dict(),
+        "algorithms": {
+            a: {"k": s.k, "n_seen": s.n_seen, "r": s.r, "coefficients": s.coefficients()}
+            for a, s in states.items()
+        },
+    }
+
+
+def _check_newer(batch: Any, previous: Any, cases: str | Path) -> None:
+    date = str(np.asarray(batch.judgment_date).astype("datetime64[D]")[0])
+    case_id = str(batch.case_id[0])
+    last_date, last_id = previous.last_judgment_date, previous.last_case_id
+    if last_date is None:
+        return
+    if (date, case_id) <= (last_date, last_id or ""):
+        raise DataError(
+            f"{cases}: case {case_id} ({date}) is not after the model's last case"
+            f" {last_id} ({last_date}); resume only on newer cases, or pass --allow-older"
+        )

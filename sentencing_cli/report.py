@@ -1,0 +1,549 @@
+"""The report of a replay: metrics, tables, figures, ``report.md`` and ``report.html``.
+
+:func:`compute` reads a replay folder (``predictions.parquet``, ``manifest.json``,
+``state_<algorithm>.json``) batch by batch and returns a :class:`ReportData`; :func:`write_report`
+renders it into a folder:
+
+* ``metrics.json``: per algorithm the paper's criterion ``(1/T) sum |y - y_hat| / y`` over the
+  cases with ``y > 0``, MAE and RMSE in months, the CAIL2018 term score, the share within
+  10/20/30%, the average regret against the oracle where the input carries one; the case counts
+  and the exclusions; the same by year, by tier and by province; the final coefficients by name.
+  Sorted keys and floats rounded to 12 significant digits, so it is byte-identical for the same
+  input and configuration;
+* ``figures/``: the running criterion against ``k`` (the paper's Figure 1), the criterion by
+  year and by tier, the final coefficients (PNG and SVG);
+* ``tables/``: the same tables as CSV, guarded against formula injection;
+* ``report.md`` and a self-contained ``report.html`` (figures embedded as base64 PNG, every string
+  that comes from the data HTML-escaped, a Content-Security-Policy that forbids scripts).
+
+Only aggregates, feature names and case counts appear in a report; no free-text column of the
+input is ever shown.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import io
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from sentencing_cli import figures
+from sentencing_cli.atomic import StagedDir, check_absent, write_text
+from sentencing_cli.errors import DataError
+from sentencing_cli.metrics import NO_TERM_TYPES, Accumulator, RunningCurve, clean_float
+from sentencing_cli.replaying import PREDICTIONS, read_manifest, state_file
+from sentencing_cli.state import EngineState
+
+__all__ = [
+    "METRICS",
+    "ReportData",
+    "compute",
+    "csv_cell",
+    "md_escape",
+    "report_outputs",
+    "write_report",
+]
+
+METRICS = "metrics.json"
+METRICS_FORMAT = "sentencing-cli/metrics"
+METRICS_VERSION = 1
+FIGURES = ("running_criterion", "criterion_by_year", "criterion_by_tier", "coefficients")
+TABLES = ("overall", "by_year", "by_tier", "by_province", "coefficients")
+TIER_ORDER = ("minor", "serious", "grave")
+NONE_KEY = "(none)"
+#: Points of the running-criterion curve kept (evenly spaced in k).
+CURVE_POINTS = 2000
+_READ_BATCH = 65_536
+#: Metrics shown in the overall table, with their labels.
+_LABELS: dict[str, str] = {
+    "criterion": "criterion (1/T) sum |y - y_hat| / y",
+    "mae_months": "MAE (months)",
+    "rmse_months": "RMSE (months)",
+    "cail_term_score": "CAIL2018 term score",
+    "within_10pct": "share within 10%",
+    "within_20pct": "share within 20%",
+    "within_30pct": "share within 30%",
+    "average_regret": "average regret vs oracle (months^2)",
+    "criterion_minus_oracle": "criterion minus oracle's",
+    "n_scored": "cases scored (y > 0)",
+    "n_month_term": "cases with a month term",
+    "n_cail": "cases in the CAIL2018 score",
+}
+
+
+def report_outputs() -> list[str]:
+    """The files :func:`write_report` writes, relative to its folder."""
+    out = [METRICS, "report.md", "report.html"]
+    out += [f"figures/{f}.{ext}" for f in FIGURES for ext in ("png", "svg")]
+    out += [f"tables/{t}.csv" for t in TABLES]
+    return out
+
+
+@dataclass
+class ReportData:
+    """Everything a report shows, computed from a replay folder."""
+
+    manifest: dict[str, Any]
+    algorithms: list[str]
+    series: list[str]  # algorithms, plus "oracle" when present
+    overall: dict[str, dict[str, Any]]
+    by: dict[str, dict[str, dict[str, dict[str, Any]]]]  # grouping -> key -> series -> metrics
+    curves: dict[str, tuple[np.ndarray, np.ndarray]]
+    coefficients: dict[str, dict[str, float]]
+    counts: dict[str, Any] = field(default_factory=dict)
+
+    def metrics_dict(self) -> dict[str, Any]:
+        """The content of ``metrics.json`` (floats rounded, NaN as null)."""
+        return _clean(
+            {
+                "format": METRICS_FORMAT,
+                "version": METRICS_VERSION,
+                "input_sha256": self.manifest.get("input", {}).get("sha256"),
+                "config": self.manifest.get("config", {}).get("engine", {}),
+                "counts": self.counts,
+                "algorithms": {s: self.overall[s] for s in self.series},
+                "by_year": self.by["year"],
+                "by_tier": self.by["tier"],
+                "by_province": self.by["province"],
+                "coefficients": self.coefficients,
+            }
+        )
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return clean_float(float(obj))
+    return obj
+
+
+def _order(grouping: str, keys: Iterable[Any], sizes: dict[Any, int]) -> list[Any]:
+    keys = list(keys)
+    if grouping == "year":
+        return sorted(keys)
+    if grouping == "tier":
+        rank = {t: i for i, t in enumerate(TIER_ORDER)}
+        return sorted(keys, key=lambda t: (rank.get(t, len(rank)), str(t)))
+    return sorted(keys, key=lambda k: (-sizes.get(k, 0), str(k)))
+
+
+def compute(folder: str | Path) -> ReportData:
+    """Read a replay folder and compute every metric, table and curve, batch by batch.
+
+    Raises:
+        DataError: the folder is not a replay folder, or a file in it is unreadable.
+    """
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    algorithms = list(manifest["config"]["algorithms"])
+    path = folder / PREDICTIONS
+    try:
+        pf = pq.ParquetFile(path)
+    except FileNotFoundError:
+        raise DataError(f"{path}: missing; run `sentencing replay` first") from None
+    except Exception as exc:  # pyarrow raises ArrowInvalid and friends
+        raise DataError(f"{path}: not a readable Parquet file ({exc})") from None
+    names = pf.schema_arrow.names
+    missing = [f"pred_{a}" for a in algorithms if f"pred_{a}" not in names]
+    if missing:
+        raise DataError(f"{path}: missing column {missing[0]}")
+    with_oracle = "pred_oracle" in names
+    series = [*algorithms, "oracle"] if with_oracle else list(algorithms)
+    n_rows = pf.metadata.num_rows
+    stride = max(1, n_rows // CURVE_POINTS)
+
+    overall = {s: Accumulator() for s in series}
+    groups = {g: {s: Accumulator() for s in series} for g in ("year", "tier", "province")}
+    curves = {s: RunningCurve(stride) for s in series}
+    sizes: dict[str, dict[Any, int]] = {g: {} for g in groups}
+    not_scored: dict[str, int] = {}
+    n_cases = n_scored = n_learned = 0
+    for rb in pf.iter_batches(batch_size=_READ_BATCH):
+        y = rb.column("y").to_numpy(zero_copy_only=False).astype(np.float64)  # null -> NaN
+        st = np.asarray(rb.column("sentence_type").to_pylist(), dtype=object)
+        keys = {
+            "year": rb.column("year").to_numpy(zero_copy_only=False).astype(np.int64),
+            "tier": np.asarray(
+                [NONE_KEY if v is None else v for v in rb.column("tier").to_pylist()], object
+            ),
+            "province": np.asarray(
+                [NONE_KEY if v is None else v for v in rb.column("province").to_pylist()],
+                object,
+            ),
+        }
+        oracle = (
+            rb.column("pred_oracle").to_numpy(zero_copy_only=False).astype(np.float64)
+            if with_oracle
+            else None
+        )
+        n = rb.num_rows
+        n_cases += n
+        scored = y > 0
+        n_scored += int(scored.sum())
+        n_learned += int(np.asarray(rb.column("learned").to_pylist(), dtype=bool).sum())
+        for t, yy in zip(st[~scored], y[~scored], strict=True):
+            reason = (
+                t if t in NO_TERM_TYPES else ("zero_months" if yy == 0 else "no_month_term")
+            )
+            not_scored[reason] = not_scored.get(reason, 0) + 1
+        for g, k in keys.items():
+            u, c = np.unique(k, return_counts=True)
+            for key, cnt in zip(u.tolist(), c.tolist(), strict=True):
+                sizes[g][key] = sizes[g].get(key, 0) + cnt
+        for s in series:
+            pred = (
+                oracle
+                if s == "oracle"
+                else rb.column(f"pred_{s}").to_numpy(zero_copy_only=False).astype(np.float64)
+            )
+            assert pred is not None
+            if s == "oracle":
+                pred = np.where(np.isfinite(pred), pred, np.nan)
+            orc = oracle if s != "oracle" else None
+            overall[s].add(np.zeros(n, np.int64), y, pred, sentence_type=st, oracle=orc)
+            for g, k in keys.items():
+                groups[g][s].add(k.tolist(), y, pred, sentence_type=st, oracle=orc)
+            curves[s].add(y, pred)
+    if n_cases == 0:
+        raise DataError(f"{path}: no predictions")
+
+    overall_m = {s: overall[s].result()[0] for s in series}
+    if with_oracle:
+        base = overall_m["oracle"]["criterion"]
+        for a in algorithms:
+            overall_m[a]["criterion_minus_oracle"] = overall_m[a]["criterion"] - base
+    by: dict[str, dict[str, dict[str, dict[str, Any]]]] = {}
+    for g, accs in groups.items():
+        results = {s: accs[s].result() for s in series}
+        by[g] = {
+            str(key): {s: results[s][key] for s in series}
+            for key in _order(g, sizes[g], sizes[g])
+        }
+    coefficients = {}
+    for a in algorithms:
+        st_path = folder / state_file(a)
+        state = EngineState.load(st_path)
+        coefficients[a] = {
+            name: value for name, value in state.coefficients().items() if "=<slot " not in name
+        }
+    counts = {
+        "n_cases": n_cases,
+        "n_scored": n_scored,
+        "n_learned_from": n_learned,
+        "not_scored": dict(sorted(not_scored.items())),
+    }
+    return ReportData(
+        manifest=manifest,
+        algorithms=algorithms,
+        series=series,
+        overall=overall_m,
+        by=by,
+        curves={s: c.points() for s, c in curves.items()},
+        coefficients=coefficients,
+        counts=counts,
+    )
+
+
+# ------------------------------------------------------------------------------ escaping
+def md_escape(text: Any) -> str:
+    """Escape a data-derived string for a Markdown table cell (no HTML, no table breaks).
+
+    >>> md_escape("<script>alert(1)</script> | x")
+    '&lt;script&gt;alert(1)&lt;/script&gt; \\\\| x'
+    """
+    s = html.escape(str(text), quote=False)
+    for ch in "\\|`*_[]":
+        s = s.replace(ch, "\\" + ch)
+    return s.replace("\n", " ").replace("\r", " ")
+
+
+def csv_cell(value: Any) -> Any:
+    """A CSV cell guarded against formula injection: text starting with ``= + - @`` (or a tab
+    or carriage return) gets a leading ``'``; numbers are left as they are.
+
+    >>> csv_cell("=HYPERLINK(1)"), csv_cell(-1.5), csv_cell("Henan")
+    ("'=HYPERLINK(1)", -1.5, 'Henan')
+    """
+    if isinstance(value, str) and value[:1] in ("=", "+", "-", "@", "\t", "\r"):
+        return "'" + value
+    return value
+
+
+def _fmt(value: Any, key: str = "") -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return f"{int(value):,}"
+    if key.startswith(("criterion", "within", "cail")):
+        return f"{value:.4f}"
+    return f"{value:.3f}"
+
+
+# ------------------------------------------------------------------------------ tables
+def _overall_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
+    header = ["metric", *data.series]
+    keys = [k for k in _LABELS if any(k in data.overall[s] for s in data.series)]
+    return header, [[_LABELS[k], *(data.overall[s].get(k) for s in data.series)] for k in keys]
+
+
+def _group_rows(data: ReportData, grouping: str) -> tuple[list[str], list[list[Any]]]:
+    header = [grouping, "cases", "scored"]
+    header += [f"criterion {s}" for s in data.series]
+    header += [f"MAE {s}" for s in data.algorithms]
+    rows = []
+    for key, per in data.by[grouping].items():
+        first = per[data.series[0]]
+        row: list[Any] = [key, first["n_cases"], first["n_scored"]]
+        row += [per[s]["criterion"] for s in data.series]
+        row += [per[s]["mae_months"] for s in data.algorithms]
+        rows.append(row)
+    return header, rows
+
+
+def _coef_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
+    header = ["feature", *data.algorithms]
+    names = list(next(iter(data.coefficients.values()))) if data.coefficients else []
+    return header, [[n, *(data.coefficients[a][n] for a in data.algorithms)] for n in names]
+
+
+def _tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[Any]]]]:
+    return {
+        "overall": ("Overall", *_overall_rows(data)),
+        "by_year": ("By year", *_group_rows(data, "year")),
+        "by_tier": ("By tier (Article 234)", *_group_rows(data, "tier")),
+        "by_province": ("By province", *_group_rows(data, "province")),
+        "coefficients": ("Final coefficients by feature", *_coef_rows(data)),
+    }
+
+
+def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow([csv_cell(h) for h in header])
+    for row in rows:
+        w.writerow(
+            [
+                "" if v is None else (repr(clean_float(v)) if isinstance(v, float) else csv_cell(v))
+                for v in row
+            ]
+        )
+    return buf.getvalue()
+
+
+def _row_keys(header: Sequence[str]) -> list[str]:
+    return [("criterion" if h.startswith("criterion") else h) for h in header]
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]], label_keys: bool) -> str:
+    lines = ["| " + " | ".join(md_escape(h) for h in header) + " |"]
+    lines.append("|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|")
+    keys = _row_keys(header)
+    for row in rows:
+        if label_keys:  # overall table: the metric name decides the format
+            key = next((k for k, v in _LABELS.items() if v == row[0]), "")
+            cells = [md_escape(row[0]), *(_fmt(v, key) for v in row[1:])]
+        else:
+            cells = [md_escape(row[0]), *(_fmt(v, k) for v, k in zip(row[1:], keys[1:], strict=True))]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _html_table(header: Sequence[str], rows: Sequence[Sequence[Any]], label_keys: bool) -> str:
+    esc = html.escape
+    out = ["<table>", "<thead><tr>" + "".join(f"<th>{esc(str(h))}</th>" for h in header)]
+    out.append("</tr></thead><tbody>")
+    keys = _row_keys(header)
+    for row in rows:
+        if label_keys:
+            key = next((k for k, v in _LABELS.items() if v == row[0]), "")
+            vals = [_fmt(v, key) for v in row[1:]]
+        else:
+            vals = [_fmt(v, k) for v, k in zip(row[1:], keys[1:], strict=True)]
+        cells = f"<td>{esc(str(row[0]))}</td>" + "".join(f"<td class=n>{esc(v)}</td>" for v in vals)
+        out.append(f"<tr>{cells}</tr>")
+    out.append("</tbody></table>")
+    return "\n".join(out)
+
+
+# ------------------------------------------------------------------------------ rendering
+def _figures(data: ReportData, folder: Path) -> dict[str, Path]:
+    figdir = folder / "figures"
+    made: dict[str, Path] = {}
+    fig = figures.running_criterion_figure(data.curves)
+    made["running_criterion"] = figures.save(fig, figdir, "running_criterion")[0]
+    for grouping, label in (("year", "judgment year"), ("tier", "tier (Article 234)")):
+        keys = list(data.by[grouping])
+        values = {s: [data.by[grouping][k][s]["criterion"] for k in keys] for s in data.series}
+        fig = figures.grouped_bar_figure(
+            keys, values, xlabel=label, title=f"Prediction criterion by {grouping}"
+        )
+        made[f"criterion_by_{grouping}"] = figures.save(fig, figdir, f"criterion_by_{grouping}")[0]
+    fig = figures.coefficients_figure(data.coefficients)
+    made["coefficients"] = figures.save(fig, figdir, "coefficients")[0]
+    return made
+
+
+def _summary_lines(data: ReportData) -> list[str]:
+    m = data.manifest
+    rows = m.get("rows", {})
+    lines = [
+        f"Input: `{md_escape(Path(str(m['input']['path'])).name)}`"
+        f" (SHA-256 `{md_escape(m['input']['sha256'])}`).",
+        f"Cases replayed: {data.counts['n_cases']:,}; learned from: {data.counts['n_learned_from']:,};"
+        f" scored by the criterion (y > 0): {data.counts['n_scored']:,}.",
+    ]
+    ns = data.counts["not_scored"]
+    if ns:
+        parts = ", ".join(f"{md_escape(k)} {v:,}" for k, v in ns.items())
+        lines.append(f"Not scored (kept, predicted, counted): {parts}.")
+    if rows.get("first_judgment_date"):
+        lines.append(
+            f"Judgment dates: {md_escape(rows['first_judgment_date'])} to"
+            f" {md_escape(rows['last_judgment_date'])}, replayed in date order."
+        )
+    crit = ", ".join(
+        f"{s} {_fmt(data.overall[s]['criterion'], 'criterion')}" for s in data.series
+    )
+    lines.append(f"Criterion (1/T) sum |y - y_hat| / y: {crit}.")
+    return lines
+
+
+def _config_line(data: ReportData) -> str:
+    engine = data.manifest.get("config", {}).get("engine", {})
+    if not engine:
+        return ""
+    c = next(iter(engine.values()))
+    return (
+        f"Model `{md_escape(c['model'])}`, loss `{md_escape(c['loss'])}`, mu = {c['mu']:g},"
+        f" beta1 = {c['beta1']:g}, beta2 = {c['beta2']:g}, beta3 = {c['beta3']:g},"
+        f" r0 (classical) = {c['r0']:g}, noise sd = {c['noise_sd']:g}, theta0 = {c['theta0']:g};"
+        f" algorithms: {', '.join(md_escape(a) for a in engine)}."
+    )
+
+
+_FIG_TITLES = {
+    "running_criterion": "Running criterion against k (the paper's Figure 1)",
+    "criterion_by_year": "Criterion by judgment year",
+    "criterion_by_tier": "Criterion by tier",
+    "coefficients": "Final coefficients by feature",
+}
+_CSS = (
+    "body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;"
+    "color:#222}table{border-collapse:collapse;margin:0.5rem 0 1.5rem}td,th{border:1px solid"
+    " #ccc;padding:0.2rem 0.5rem}td.n{text-align:right;font-variant-numeric:tabular-nums}"
+    "th{background:#f4f4f4}img{max-width:100%}code{background:#f4f4f4}"
+)
+
+
+def _markdown(data: ReportData, tables: dict[str, tuple[str, list[str], list[list[Any]]]]) -> str:
+    out = ["# Sentencing prediction report", ""]
+    out += [f"- {line}" for line in _summary_lines(data)]
+    out += [f"- {_config_line(data)}", ""]
+    out += ["## Figures", ""]
+    for stem, title in _FIG_TITLES.items():
+        out += [f"![{title}](figures/{stem}.png)", ""]
+    for key, (title, header, rows) in tables.items():
+        out += [f"## {title}", "", _md_table(header, rows, key == "overall"), ""]
+    out += [
+        "## Notes",
+        "",
+        "- Each prediction is made *before* its case is learned from (predict, then update).",
+        "- The criterion is the paper's (1/T) sum |y - y_hat| / y over cases with a month term"
+        " y > 0; MAE and RMSE are over every case with a month term; the CAIL2018 score counts"
+        " life and death sentences (exact match only) and exemptions (0 months) too.",
+        "- The report shows aggregates, feature names and counts only.",
+        "",
+    ]
+    return "\n".join(out)
+
+
+def _html(
+    data: ReportData,
+    tables: dict[str, tuple[str, list[str], list[list[Any]]]],
+    figs: dict[str, Path],
+) -> str:
+    esc = html.escape
+
+    def md_to_text(line: str) -> str:  # the summary lines, without Markdown escapes
+        return line.replace("`", "").replace("\\", "")
+
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta http-equiv="Content-Security-Policy" content="default-src \'none\';'
+        " img-src data:; style-src 'unsafe-inline'\">",
+        "<title>Sentencing prediction report</title>",
+        f"<style>{_CSS}</style></head><body>",
+        "<h1>Sentencing prediction report</h1><ul>",
+    ]
+    for line in [*_summary_lines(data), _config_line(data)]:
+        # md_escape already HTML-escaped every data string; undo nothing, drop Markdown marks.
+        parts.append(f"<li>{md_to_text(line)}</li>")
+    parts.append("</ul><h2>Figures</h2>")
+    for stem, title in _FIG_TITLES.items():
+        b64 = base64.b64encode(figs[stem].read_bytes()).decode("ascii")
+        parts.append(
+            f'<figure><img alt="{esc(title)}" src="data:image/png;base64,{b64}">'
+            f"<figcaption>{esc(title)}</figcaption></figure>"
+        )
+    for key, (title, header, rows) in tables.items():
+        parts += [f"<h2>{esc(title)}</h2>", _html_table(header, rows, key == "overall")]
+    parts.append(
+        "<p>Each prediction is made before its case is learned from. The report shows"
+        " aggregates, feature names and counts only.</p></body></html>"
+    )
+    return "\n".join(parts) + "\n"
+
+
+def write_report(
+    replay_dir: str | Path,
+    out_dir: str | Path | None = None,
+    *,
+    force: bool = False,
+    staged: bool = True,
+) -> dict[str, Any]:
+    """Compute the report of a replay folder and write it into ``out_dir`` (default: the same
+    folder). Returns the content of ``metrics.json``.
+
+    With ``staged`` (default) the files are written into a staging folder and moved into place
+    at the end; existing outputs are refused unless ``force``.
+    """
+    out = Path(out_dir) if out_dir is not None else Path(replay_dir)
+    data = compute(replay_dir)
+    if staged:
+        with StagedDir(out, report_outputs(), force=force) as stage:
+            return _render(data, stage.path)
+    for rel in report_outputs():
+        check_absent(out / rel, force)
+    return _render(data, out)
+
+
+def _render(data: ReportData, folder: Path) -> dict[str, Any]:
+    metrics = data.metrics_dict()
+    write_text(
+        folder / METRICS, json.dumps(metrics, indent=2, sort_keys=True) + "\n", force=True
+    )
+    tables = _tables(data)
+    (folder / "tables").mkdir(parents=True, exist_ok=True)
+    for key, (_, header, rows) in tables.items():
+        write_text(folder / "tables" / f"{key}.csv", _csv(header, rows), force=True)
+    figs = _figures(data, folder)
+    write_text(folder / "report.md", _markdown(data, tables), force=True)
+    write_text(folder / "report.html", _html(data, tables, figs), force=True)
+    return metrics
