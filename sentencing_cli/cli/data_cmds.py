@@ -1,0 +1,69 @@
+"""Data commands: ``sentencing validate`` and ``sentencing sample``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from sentencing_cli.cli._app import app, handle_errors
+from sentencing_cli.features import load_feature_spec
+from sentencing_cli.generator import write_sample
+from sentencing_cli.validate import validate_cases
+
+
+@app.command("validate")
+@handle_errors
+def validate_cmd(
+    cases: Annotated[Path, typer.Argument(help="Case table: .csv, .parquet or .jsonl.")],
+    *,
+    features: Annotated[
+        Path | None,
+        typer.Option(
+            "--features", help="TOML feature spec (column mapping, bounds); default bundled."
+        ),
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print a machine-readable JSON report.")
+    ] = False,
+    max_problems: Annotated[
+        int, typer.Option("--max-problems", min=0, help="Show at most this many problems.")
+    ] = 20,
+) -> None:
+    """Check a case table against the schema; exit code 1 if it has errors.
+
+    Every problem is one line `file:row:column: message` (row `header` for the header or the
+    file as a whole); warnings (such as a sentence below its tier's floor) do not fail.
+    """
+    spec = load_feature_spec(features)
+    report = validate_cases(cases, spec, limit=max(max_problems, 1))
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(max_problems), ensure_ascii=False, indent=2))
+    else:
+        typer.echo(report.format(max_problems))
+    if not report.ok:
+        raise typer.Exit(code=1)
+
+
+@app.command("sample")
+@handle_errors
+def sample_cmd(
+    *,
+    n: Annotated[int, typer.Option("--n", min=1, help="Number of cases.")] = 5000,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed.")] = 0,
+    out: Annotated[Path, typer.Option("--out", help="Output file: .csv or .parquet.")] = Path(
+        "cases.csv"
+    ),
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
+) -> None:
+    """Write a synthetic case table (three-stage sentencing mechanism) with its oracle mean.
+
+    The same seed gives byte-identical output. See `data/schema/README.md` for every default.
+    """
+    result = write_sample(out, n, seed, force=force)
+    typer.echo(
+        f"wrote {result.n_rows} cases to {result.path} in {result.seconds:.2f} s"
+        f" (sha256 {result.sha256})"
+    )

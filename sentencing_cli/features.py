@@ -1,0 +1,453 @@
+"""Feature specs (TOML) and causal featurisation of canonical case tables into ``phi``.
+
+A :class:`FeatureSpec` says which columns become features; :class:`Featuriser` turns each batch
+of :func:`~sentencing_cli.ingest.read_cases` into a :class:`CaseBatch` of numpy arrays: the
+regressors ``phi`` (shape ``(n, dim)``), the targets ``y`` and the saturation bounds ``L, U`` of
+the saturated linear model ``y = clip(phi' theta + e, L, U)`` (Example 2 of the paper).
+
+Causality: row ``k`` of ``phi`` depends only on case ``k`` and on the categorical levels seen in
+cases ``<= k``: a level first seen at case ``k`` takes the next free one-hot slot from case ``k``
+on. ``dim`` is fixed up front by the declared maximum number of levels of each categorical
+column (``[features.max_levels]``, default 32); later levels share an ``<other>`` column. No
+statistic of the whole table is used (no standardisation, no global vocabulary).
+
+>>> import pyarrow as pa
+>>> from sentencing_cli.ingest import coerce_batch
+>>> raw = pa.table(
+...     {
+...         "case_id": ["a", "b"],
+...         "judgment_date": ["2020-01-01", "2020-01-02"],
+...         "sentence_months": ["10", ""],
+...         "province": ["Henan", "Hebei"],
+...         "victims_minor": ["1", "2"],
+...     }
+... )
+>>> table, _ = coerce_batch(raw, np.array([1, 2]), {c: c for c in raw.column_names}, "x.csv")
+>>> spec = FeatureSpec(
+...     numeric=("victims_minor",), categorical=("province",), max_levels={"province": 2}
+... )
+>>> feat = Featuriser(spec)
+>>> feat.names
+['intercept', 'victims_minor', 'province=<slot 0>', 'province=<slot 1>', 'province=<other>']
+>>> batch = feat.transform(table)
+>>> batch.phi
+array([[1., 1., 1., 0., 0.],
+       [1., 2., 0., 1., 0.]])
+>>> batch.y, batch.learn, batch.lower, batch.upper
+(array([10., nan]), array([ True, False]), array([1., 1.]), array([36., 36.]))
+>>> feat.names[2:4]
+['province=Henan', 'province=Hebei']
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from sentencing_cli.errors import DataError
+from sentencing_cli.paths import schema_dir
+from sentencing_cli.schema import load_schema
+from sentencing_cli.tiers import TIER_BOUNDS, tier_of
+
+SPEC_VERSION = 1
+DEFAULT_MAX_LEVELS = 32
+FEATURISER_VERSION = 1
+NO_TERM_TYPES = frozenset({"life", "death", "exempt"})
+ORACLE_COLUMN = "true_mean_months"
+
+# Derived features, computed from canonical columns of the same case only.
+DERIVED_NUMERIC = {"disability_severity": "11 - disability_grade, 0 when there is none"}
+DERIVED_FLAGS = {
+    "tier_serious": "the Article 234 tier is serious",
+    "tier_grave": "the Article 234 tier is grave",
+    "minor_offender": "defendant_age < 18",
+    "elderly_offender": "defendant_age >= 75",
+}
+# Outcome columns: never features (they would leak the target).
+OUTCOMES = frozenset({"sentence_months", "sentence_type", "suspended", ORACLE_COLUMN})
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """What becomes a feature. See ``data/schema/features.toml`` and ``data/schema/README.md``.
+
+    Attributes:
+        columns: source header -> canonical column name (applied before validation).
+        intercept: a constant-1 feature first.
+        numeric: numeric columns (or derived numerics) used as they are; empty cells are 0.
+        flags: boolean columns (or derived flags) as 0/1.
+        interactions: pairs of numeric/flag features whose product is a feature.
+        categorical: string columns one-hot encoded with an online vocabulary.
+        max_levels: declared maximum number of levels per categorical column.
+        bounds: ``(lower, upper)`` columns giving ``L_k, U_k`` (None: statutory columns, then tier).
+        path: where the spec was read from (None if built in code).
+    """
+
+    columns: dict[str, str] = field(default_factory=dict)
+    intercept: bool = True
+    numeric: tuple[str, ...] = ()
+    flags: tuple[str, ...] = ()
+    interactions: tuple[tuple[str, str], ...] = ()
+    categorical: tuple[str, ...] = ()
+    max_levels: dict[str, int] = field(default_factory=dict)
+    bounds: tuple[str | None, str | None] = (None, None)
+    path: Path | None = None
+
+    def __post_init__(self) -> None:
+        _check_spec(self)
+
+    def levels(self, column: str) -> int:
+        """Declared maximum number of levels of a categorical column."""
+        return int(self.max_levels.get(column, DEFAULT_MAX_LEVELS))
+
+
+def _check_spec(spec: FeatureSpec) -> None:
+    where = spec.path.name if spec.path is not None else "feature spec"
+    schema = load_schema()
+    types = {f.name: f.type for f in schema.fields}
+
+    def bad(msg: str) -> DataError:
+        return DataError(f"{where}: {msg}")
+
+    for src, canon in spec.columns.items():
+        if canon not in types:
+            raise bad(f"[columns] maps {src!r} to {canon!r}, which is not a schema column")
+    numeric_ok = {n for n, t in types.items() if t in ("number", "integer")} - OUTCOMES
+    numeric_ok |= set(DERIVED_NUMERIC)
+    flag_ok = ({n for n, t in types.items() if t == "boolean"} - OUTCOMES) | set(DERIVED_FLAGS)
+    cat_ok = {n for n, t in types.items() if t == "string"} - OUTCOMES - {"case_id"}
+    for name in spec.numeric:
+        if name not in numeric_ok:
+            raise bad(f"numeric feature {name!r} is not one of {', '.join(sorted(numeric_ok))}")
+    for name in spec.flags:
+        if name not in flag_ok:
+            raise bad(f"flag {name!r} is not one of {', '.join(sorted(flag_ok))}")
+    for name in spec.categorical:
+        if name not in cat_ok:
+            raise bad(f"categorical feature {name!r} is not one of {', '.join(sorted(cat_ok))}")
+    for col, k in spec.max_levels.items():
+        if col not in spec.categorical:
+            raise bad(f"max_levels names {col!r}, which is not a categorical feature")
+        if not isinstance(k, int) or isinstance(k, bool) or not 1 <= k <= 10_000:
+            raise bad(f"max_levels.{col} must be an integer in [1, 10000], got {k!r}")
+    for pair in spec.interactions:
+        if len(pair) != 2 or any(p not in numeric_ok | flag_ok for p in pair):
+            raise bad(f"interaction {list(pair)!r} must name two numeric or flag features")
+    names = [*spec.numeric, *spec.flags, *spec.categorical]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise bad(f"feature {sorted(dup)[0]!r} is listed twice")
+    for col in spec.bounds:
+        if col is not None and col not in numeric_ok - set(DERIVED_NUMERIC):
+            raise bad(f"bounds column {col!r} is not a numeric schema column")
+    if (spec.bounds[0] is None) != (spec.bounds[1] is None):
+        raise bad("[bounds] needs both lower and upper")
+
+
+_TOP_KEYS = {"spec_version", "columns", "features", "bounds"}
+_FEATURE_KEYS = {"intercept", "numeric", "flags", "interactions", "categorical", "max_levels"}
+
+
+def _str_list(value: Any, key: str, where: str) -> tuple[str, ...]:
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise DataError(f"{where}: features.{key} must be a list of strings")
+    return tuple(value)
+
+
+def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> FeatureSpec:
+    """A :class:`FeatureSpec` from the parsed TOML (a dict). Raises :class:`DataError`.
+
+    >>> parse_feature_spec({"features": {"flags": ["surrender"]}}).flags
+    ('surrender',)
+    >>> parse_feature_spec({"features": {"flags": ["sentence_months"]}})
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.DataError: feature spec: flag 'sentence_months' is not one of ...
+    """
+    where = path.name if path is not None else "feature spec"
+    unknown = set(raw) - _TOP_KEYS
+    if unknown:
+        raise DataError(f"{where}: unknown key {sorted(unknown)[0]!r}")
+    version = raw.get("spec_version", SPEC_VERSION)
+    if version != SPEC_VERSION:
+        raise DataError(f"{where}: spec_version {version!r} is not supported (expected 1)")
+    columns = raw.get("columns", {})
+    if not isinstance(columns, dict) or not all(isinstance(v, str) for v in columns.values()):
+        raise DataError(f"{where}: [columns] must map source headers to canonical names")
+    feats = raw.get("features", {})
+    if not isinstance(feats, dict):
+        raise DataError(f"{where}: [features] must be a table")
+    unknown = set(feats) - _FEATURE_KEYS
+    if unknown:
+        raise DataError(f"{where}: unknown key features.{sorted(unknown)[0]}")
+    intercept = feats.get("intercept", True)
+    if not isinstance(intercept, bool):
+        raise DataError(f"{where}: features.intercept must be true or false")
+    inter = feats.get("interactions", [])
+    if not isinstance(inter, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p) for p in inter
+    ):
+        raise DataError(f"{where}: features.interactions must be a list of [name, name] pairs")
+    max_levels = feats.get("max_levels", {})
+    if not isinstance(max_levels, dict):
+        raise DataError(f"{where}: features.max_levels must be a table")
+    bounds = raw.get("bounds", {})
+    if not isinstance(bounds, dict) or set(bounds) - {"lower", "upper"}:
+        raise DataError(f"{where}: [bounds] takes only lower and upper")
+    return FeatureSpec(
+        columns=dict(columns),
+        intercept=intercept,
+        numeric=_str_list(feats.get("numeric", []), "numeric", where),
+        flags=_str_list(feats.get("flags", []), "flags", where),
+        interactions=tuple((a, b) for a, b in inter),
+        categorical=_str_list(feats.get("categorical", []), "categorical", where),
+        max_levels=dict(max_levels),
+        bounds=(bounds.get("lower"), bounds.get("upper")),
+        path=path,
+    )
+
+
+def default_spec_path() -> Path:
+    """``data/schema/features.toml``."""
+    return schema_dir() / "features.toml"
+
+
+def load_feature_spec(path: str | Path | None = None) -> FeatureSpec:
+    """Read a TOML feature spec; ``None`` is the default ``data/schema/features.toml``.
+
+    >>> spec = load_feature_spec(None)
+    >>> spec.columns["判决日期"], Featuriser(spec).dim
+    ('judgment_date', 71)
+    """
+    p = Path(path) if path is not None else default_spec_path()
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError(f"{p}: no such feature spec") from None
+    except UnicodeDecodeError:
+        raise DataError(f"{p.name}: undecodable bytes, not UTF-8") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise DataError(f"{p.name}: invalid TOML: {exc}") from None
+    return parse_feature_spec(raw, p)
+
+
+@dataclass
+class CaseBatch:
+    """One featurised batch; every array has length ``n`` (``phi`` has shape ``(n, dim)``).
+
+    ``y`` is NaN where there is no month term (life, death, exempt, empty); ``learn`` is
+    ``isfinite(y)``; ``lower < upper`` are the saturation bounds ``L_k, U_k``; ``oracle`` the
+    generator's noise-free mean (``true_mean_months``) or None; ``row`` the 1-based source row.
+    """
+
+    case_id: np.ndarray
+    judgment_date: np.ndarray
+    phi: np.ndarray
+    y: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    learn: np.ndarray
+    sentence_type: np.ndarray
+    tier: np.ndarray
+    province: np.ndarray
+    oracle: np.ndarray | None
+    row: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.y.shape[0])
+
+
+def _floats(table: pa.Table, name: str) -> np.ndarray:
+    """A numeric or boolean column as float64, nulls as NaN."""
+    col = pc.cast(table.column(name), pa.float64())
+    return col.to_numpy().astype(np.float64, copy=True)
+
+
+def case_tiers(table: pa.Table) -> np.ndarray:
+    """The Article 234 tier of every row of a canonical table."""
+    return tier_of(
+        _floats(table, "victims_minor"),
+        np.nan_to_num(_floats(table, "victims_serious")),
+        np.nan_to_num(_floats(table, "victims_dead")),
+        _floats(table, "disability_grade"),
+        np.nan_to_num(_floats(table, "cruel_means")) > 0,
+    )
+
+
+def case_bounds(
+    table: pa.Table, spec: FeatureSpec, tiers: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Saturation bounds ``(L, U)``: the spec's ``[bounds]`` columns, else ``statutory_min_months``
+    / ``statutory_max_months``, each empty cell falling back to the tier's bound."""
+    tiers = case_tiers(table) if tiers is None else tiers
+    lo_t = np.array([TIER_BOUNDS[t][0] for t in tiers], dtype=np.float64)
+    hi_t = np.array([TIER_BOUNDS[t][1] for t in tiers], dtype=np.float64)
+    lo_col, hi_col = spec.bounds
+    lo_col = lo_col or "statutory_min_months"
+    hi_col = hi_col or "statutory_max_months"
+    lo = _floats(table, lo_col)
+    hi = _floats(table, hi_col)
+    return np.where(np.isnan(lo), lo_t, lo), np.where(np.isnan(hi), hi_t, hi)
+
+
+def case_targets(table: pa.Table) -> np.ndarray:
+    """``sentence_months`` as float64, NaN for life, death, exempt and empty cells."""
+    y = _floats(table, "sentence_months")
+    kinds = table.column("sentence_type").to_numpy(zero_copy_only=False)
+    y[np.isin(kinds, list(NO_TERM_TYPES))] = np.nan
+    return y
+
+
+class Featuriser:
+    """Causal featuriser of a :class:`FeatureSpec`; keeps the online categorical vocabulary.
+
+    Attributes:
+        spec: the feature spec.
+        dim: number of features, fixed at construction.
+        vocabulary: per categorical column, the levels in order of first appearance.
+    """
+
+    def __init__(self, spec: FeatureSpec) -> None:
+        self.spec = spec
+        self.vocabulary: dict[str, dict[str, int]] = {c: {} for c in spec.categorical}
+        fixed: list[str] = ["intercept"] if spec.intercept else []
+        fixed += list(spec.numeric) + list(spec.flags)
+        fixed += [f"{a}:{b}" for a, b in spec.interactions]
+        self._fixed = fixed
+        self._offsets: dict[str, int] = {}
+        pos = len(fixed)
+        for c in spec.categorical:
+            self._offsets[c] = pos
+            pos += spec.levels(c) + 1
+        self.dim: int = pos
+
+    @property
+    def names(self) -> list[str]:
+        """Feature names, one per column of ``phi`` (categorical slots named once filled)."""
+        out = list(self._fixed)
+        for c in self.spec.categorical:
+            by_slot = {slot: level for level, slot in self.vocabulary[c].items()}
+            out += [
+                f"{c}={by_slot[i]}" if i in by_slot else f"{c}=<slot {i}>"
+                for i in range(self.spec.levels(c))
+            ]
+            out.append(f"{c}=<other>")
+        return out
+
+    def _value(self, table: pa.Table, name: str, tiers: np.ndarray) -> np.ndarray:
+        if name == "tier_serious":
+            return (tiers == "serious").astype(np.float64)
+        if name == "tier_grave":
+            return (tiers == "grave").astype(np.float64)
+        if name == "disability_severity":
+            g = _floats(table, "disability_grade")
+            return np.where(np.isnan(g), 0.0, 11.0 - g)
+        if name == "minor_offender":
+            return (np.nan_to_num(_floats(table, "defendant_age"), nan=99.0) < 18).astype(float)
+        if name == "elderly_offender":
+            return (np.nan_to_num(_floats(table, "defendant_age"), nan=0.0) >= 75).astype(float)
+        return np.nan_to_num(_floats(table, name), nan=0.0)
+
+    def _slots(self, column: str, values: np.ndarray) -> np.ndarray:
+        """One-hot slot of each value (-1 for empty), growing the vocabulary in row order."""
+        vocab = self.vocabulary[column]
+        cap = self.spec.levels(column)
+        out = np.full(values.shape[0], -1, dtype=np.int64)
+        enc = pa.array(values, pa.string()).dictionary_encode()
+        levels = enc.dictionary.to_pylist()  # in order of first appearance
+        slot_of_code = np.empty(len(levels), dtype=np.int64)
+        for code, level in enumerate(levels):
+            if level not in vocab and len(vocab) < cap:
+                vocab[level] = len(vocab)
+            slot_of_code[code] = vocab.get(level, cap)
+        idx = enc.indices
+        valid = pc.is_valid(idx).to_numpy(zero_copy_only=False)
+        codes = pc.fill_null(idx, 0).to_numpy(zero_copy_only=False).astype(np.int64)
+        if len(levels):
+            out[valid] = slot_of_code[codes[valid]]
+        return out
+
+    def transform(self, table: pa.Table) -> CaseBatch:
+        """Featurise one canonical batch (in replay order), updating the vocabulary."""
+        n = table.num_rows
+        tiers = case_tiers(table)
+        phi = np.zeros((n, self.dim), dtype=np.float64)
+        j = 0
+        if self.spec.intercept:
+            phi[:, 0] = 1.0
+            j = 1
+        cache: dict[str, np.ndarray] = {}
+
+        def value(name: str) -> np.ndarray:
+            if name not in cache:
+                cache[name] = self._value(table, name, tiers)
+            return cache[name]
+
+        for name in (*self.spec.numeric, *self.spec.flags):
+            phi[:, j] = value(name)
+            j += 1
+        for a, b in self.spec.interactions:
+            phi[:, j] = value(a) * value(b)  # interaction: product of the two features
+            j += 1
+        rows = np.arange(n)
+        for c in self.spec.categorical:
+            slots = self._slots(c, table.column(c).to_numpy(zero_copy_only=False))
+            hit = slots >= 0
+            phi[rows[hit], self._offsets[c] + slots[hit]] = 1.0
+        y = case_targets(table)
+        lower, upper = case_bounds(table, self.spec, tiers)
+        oracle: np.ndarray | None = None
+        if ORACLE_COLUMN in table.column_names and table.column(ORACLE_COLUMN).null_count < n:
+            oracle = _floats(table, ORACLE_COLUMN)
+        return CaseBatch(
+            case_id=table.column("case_id").to_numpy(zero_copy_only=False).astype(object),
+            judgment_date=table.column("judgment_date").to_numpy().astype("datetime64[D]"),
+            phi=np.ascontiguousarray(phi),
+            y=y,
+            lower=lower,
+            upper=upper,
+            learn=np.isfinite(y),
+            sentence_type=table.column("sentence_type").to_numpy(zero_copy_only=False),
+            tier=tiers,
+            province=table.column("province").to_numpy(zero_copy_only=False).astype(object),
+            oracle=oracle,
+            row=table.column("row").to_numpy().astype(np.int64),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable state: the layout and the vocabulary (levels in slot order)."""
+        return {
+            "featuriser_version": FEATURISER_VERSION,
+            "dim": self.dim,
+            "fixed": list(self._fixed),
+            "vocabulary": {c: sorted(v, key=v.__getitem__) for c, v in self.vocabulary.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], spec: FeatureSpec) -> Featuriser:
+        """Restore a featuriser saved by :meth:`to_dict`; :class:`DataError` if it does not fit.
+
+        >>> spec = load_feature_spec(None)
+        >>> f = Featuriser(spec)
+        >>> Featuriser.from_dict(f.to_dict(), spec).names == f.names
+        True
+        """
+        feat = cls(spec)
+        if not isinstance(d, dict) or d.get("featuriser_version") != FEATURISER_VERSION:
+            raise DataError("featuriser state: unknown or missing featuriser_version")
+        if d.get("fixed") != feat._fixed or d.get("dim") != feat.dim:
+            raise DataError("featuriser state: saved with a different feature spec")
+        vocab = d.get("vocabulary")
+        if not isinstance(vocab, dict) or set(vocab) != set(spec.categorical):
+            raise DataError("featuriser state: vocabulary does not match the categorical features")
+        for c, levels in vocab.items():
+            if not isinstance(levels, list) or len(levels) > spec.levels(c):
+                raise DataError(f"featuriser state: bad vocabulary for {c!r}")
+            feat.vocabulary[c] = {str(level): i for i, level in enumerate(levels)}
+        return feat

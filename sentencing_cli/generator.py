@@ -1,0 +1,426 @@
+"""``sentencing sample``: a realistic synthetic table of intentional-injury cases, with its oracle.
+
+The generator follows the three stages of the sentencing guidelines (``DOMAIN.md`` section 2) on
+top of the Article 234 tiers (section 1). Every default below is a module constant; the source
+of each is given beside it (``D1`` = DOMAIN.md section 1, ``D2`` = section 2, ``D3`` = section 3;
+"assumed" = a plausible value chosen here, not taken from a source).
+
+**Cases.** Judgment dates from 2019-01-01 to 2024-12-31, drawn per day with weekends, the two
+weeks after each Spring Festival and the COVID-19 stop of early 2020 at reduced weight (assumed);
+the table is written in replay order (date, then ``case_id``; ids ``SYN-000000001`` ... are
+increasing). Provinces by their 2020 census population (31 mainland divisions). Tier (assumed
+shares): minor 80%, serious 16%, grave by death 3%, grave by cruel means with severe disability
+(grades 1-6) 1% (D1). Victim counts, disability grades, age, sex and the 14 circumstances are drawn
+with the frequencies in ``_P_*`` below (assumed). The share of plea leniency (认罪认罚) rises
+logistically from about 20% in early 2019 to about 90% in 2024, each province with its own lag of
+0 to 1 year (D2: "spread nationwide from 2019 on"). Each province also has a severity factor in
+[0.92, 1.08] (regional differences; assumed, fixed for all seeds).
+
+**Mean sentence** ``m`` in months, before noise (the "mechanism"):
+
+1. starting point ``S`` by tier (D2 stage 1, midpoints): minor 12 (older text 6-18), serious 48
+   (3-5 years), grave by death 138 (10-13 years), grave by cruel means 132 (older text 10-12);
+2. baseline ``B`` (D2 stage 2): ``S`` + 1.5 per slight injury, + 4.5 per further minor injury,
+   + 18 per further serious injury, + 36 per further death (assumed), + 2 per disability grade
+   from 10 up to 7 and + 9 per grade from 6 up to 1; then x 1.10 with a weapon (local rules);
+3. adjustments (D2 stage 3, midpoints of the ranges): first multiplied, minority (age 14-15
+   x 0.55, 16-17 x 0.70), age 75+ x 0.75, attempt x 0.60, accessory x 0.65; then the mitigating
+   percentages add up: surrender 25%, confession 12% (without surrender), court plea 5% (without
+   plea leniency), compensation and forgiveness 25% / compensation only 15% / forgiveness only
+   10%, reconciliation 35% (instead of the compensation terms if larger), victim at fault 10%,
+   plea leniency 12%; capped at 60% (D2: "up to -60% combined"); prior record +5%. Recidivism
+   adds ``max(3, 0.25 B')`` months (D2: +10 to 40%, at least 3 months). Finally times the
+   province's severity factor.
+
+**Noise, rounding, clipping.** ``Y = clip(floor(m + e + 0.5), L', U)`` with ``e ~ N(0, s^2)``,
+``s = 1.5 + 0.10 m`` (judicial discretion growing with the sentence; D2), ``U`` the tier's
+ceiling and ``L'`` the tier's floor ``L`` (D1: 1, 36, 120), except that a serious or grave case
+with at least 30% mitigation is sentenced below the floor (减轻处罚, Criminal Law Articles 63 and
+67) with probability 15% when it has a statutory ground (surrender, accessory, attempt,
+minority) and 3% otherwise; then ``L'`` is the floor of the next lower range (6 for serious, 36
+for grave): the few cases below ``L_k`` (D1).
+
+**Oracle** (``true_mean_months``): the exact mean of that distribution of ``Y`` given the case,
+``E[Y] = (1 - q) E[clip(R, L, U)] + q E[clip(R, L63, U)]``, ``R = floor(m + e + 0.5)``, ``q`` the
+special-mitigation probability, each term summed over the integer outcomes:
+``E[clip(R, a, b)] = a + sum_{j=a}^{b-1} Phi((m - j - 0.5) / s)``. Rounded to 4 decimals. It is
+the optimal predictor of ``sentence_months`` in mean squared error given everything the row says.
+
+**Outcomes without a month term** (drawn independently of ``e``, so the oracle above is also the
+mean given that a term is imposed): grave cases get life imprisonment with probability 5% (+10%
+with two deaths or cruel means, +5% for recidivists) and death with probability 1% (+3% with two
+deaths; three in four with a two-year reprieve, written ``suspended = true``); minor cases are
+exempted from punishment with probability 3% with at least 35% mitigation, else 0.3% (D3). Their
+``sentence_months`` and ``true_mean_months`` are empty. Terms under 6 months are detention
+(fixed-term imprisonment starts at 6 months), 15% of 6-month terms too; 2% of minor-tier terms of
+3 to 24 months are public surveillance; suspended sentences (缓刑) go to fixed terms up to 36 months
+and detention without recidivism, with probability 10% + 30% forgiveness + 20% reconciliation
++ 10% surrender + 10% plea leniency - 15% for terms over 24 months (D1, D3; assumed).
+``statutory_min_months`` and ``statutory_max_months`` are the tier bounds.
+
+**Determinism.** ``numpy.random.default_rng`` seeded with ``[seed, 0]`` for the day counts and
+``[seed, 1 + c]`` for chunk ``c`` of 100,000 cases, so output is byte-identical for the same
+seed and any amount of memory; CSV has fixed formatting, Parquet fixed writer options.
+
+>>> t = next(generate(5, seed=1))
+>>> t.num_rows, t.column_names[:3]
+(5, ['case_id', 'judgment_date', 'sentence_months'])
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from datetime import date
+from pathlib import Path
+
+import numba
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from sentencing_cli.errors import DataError, OutputExistsError
+from sentencing_cli.ingest import ROW_COLUMN, canonical_arrow_schema, detect_format
+
+GENERATOR_VERSION = "1"
+CHUNK = 100_000
+FIRST_DAY = date(2019, 1, 1)
+LAST_DAY = date(2024, 12, 31)
+
+# 31 mainland provincial divisions, 2020 census population in millions (National Bureau of
+# Statistics, Seventh National Population Census communique).
+PROVINCES: tuple[tuple[str, float], ...] = (
+    ("Guangdong", 126.0), ("Shandong", 101.5), ("Henan", 99.4), ("Jiangsu", 84.7),
+    ("Sichuan", 83.7), ("Hebei", 74.6), ("Hunan", 66.4), ("Zhejiang", 64.6), ("Anhui", 61.0),
+    ("Hubei", 57.8), ("Guangxi", 50.1), ("Yunnan", 47.2), ("Jiangxi", 45.2), ("Liaoning", 42.6),
+    ("Fujian", 41.5), ("Shaanxi", 39.5), ("Guizhou", 38.6), ("Shanxi", 34.9),
+    ("Chongqing", 32.1), ("Heilongjiang", 31.9), ("Xinjiang", 25.9), ("Shanghai", 24.9),
+    ("Gansu", 25.0), ("Inner Mongolia", 24.0), ("Jilin", 24.1), ("Beijing", 21.9),
+    ("Tianjin", 13.9), ("Hainan", 10.1), ("Ningxia", 7.2), ("Qinghai", 5.9), ("Tibet", 3.6),
+)  # fmt: skip
+# Regional factors, fixed for every seed: severity in [0.92, 1.08], plea-leniency lag in [0, 1].
+_REGION = np.random.default_rng(234).random((len(PROVINCES), 2))
+REGION_SEVERITY = 0.92 + 0.16 * _REGION[:, 0]
+REGION_PLEA_LAG = _REGION[:, 1]
+
+# Spring Festival (first day) of each year; the two weeks from it have weight 0.3 (assumed).
+SPRING_FESTIVAL = (
+    "2019-02-05",
+    "2020-01-25",
+    "2021-02-12",
+    "2022-02-01",
+    "2023-01-22",
+    "2024-02-10",
+)
+WEEKEND_WEIGHT = 0.08
+COVID_STOP = ("2020-01-24", "2020-03-31")
+COVID_WEIGHT = 0.35
+
+P_TIER = (0.80, 0.16, 0.03, 0.01)  # minor, serious, grave by death, grave by cruel means
+START_POINT = (12.0, 48.0, 138.0, 132.0)  # D2 stage 1 midpoints, months
+TIER_FLOOR = np.array([1.0, 36.0, 120.0, 120.0])  # D1
+TIER_CEIL = np.array([36.0, 120.0, 180.0, 180.0])  # D1
+ART63_FLOOR = np.array([1.0, 6.0, 36.0, 36.0])  # next lower range's floor
+P_ART63 = (0.15, 0.03)  # with / without a statutory ground for mitigation
+NOISE_SD = (1.5, 0.10)  # s = 1.5 + 0.10 m
+
+
+@numba.njit(cache=False)
+def _clip_round_mean(m: np.ndarray, s: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """E[clip(floor(m + e + 0.5), a, b)], e ~ N(0, s^2), for integer a < b (elementwise)."""
+    out = np.empty(m.shape[0])
+    for k in range(m.shape[0]):
+        # E[clip(R, a, b)] = a + sum_{j=a}^{b-1} P(R > j) = a + sum_j Phi((m - j - 0.5) / s)
+        lo = int(a[k])
+        hi = int(b[k])
+        total = float(lo)
+        # outside m +- 9 s the terms are 1 or 0 to double precision
+        j_one = min(hi, max(lo, math.floor(m[k] - 0.5 - 9.0 * s[k])))
+        j_zero = min(hi, max(lo, math.ceil(m[k] - 0.5 + 9.0 * s[k]) + 1))
+        total += j_one - lo
+        for j in range(j_one, j_zero):
+            z = (m[k] - j - 0.5) / s[k]
+            total += 0.5 * math.erfc(-z / math.sqrt(2.0))
+        out[k] = total
+    return out
+
+
+def _day_weights() -> tuple[np.ndarray, np.ndarray]:
+    days = np.arange(np.datetime64(FIRST_DAY), np.datetime64(LAST_DAY) + 1)
+    w = np.ones(days.shape[0])
+    weekday = (days.astype(np.int64) + 3) % 7  # 0 = Monday (1970-01-01 was a Thursday)
+    w[weekday >= 5] = WEEKEND_WEIGHT
+    for sf in SPRING_FESTIVAL:
+        start = np.datetime64(sf)
+        w[(days >= start) & (days < start + 14)] *= 0.3
+    w[(days >= np.datetime64(COVID_STOP[0])) & (days <= np.datetime64(COVID_STOP[1]))] *= (
+        COVID_WEIGHT
+    )
+    return days, w / w.sum()
+
+
+def _bern(rng: np.random.Generator, p: np.ndarray | float, size: int) -> np.ndarray:
+    return rng.random(size) < p
+
+
+def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Table:
+    """Generate the cases of one chunk (dates given, sorted)."""
+    n = dates.shape[0]
+    t = (dates - np.datetime64(FIRST_DAY)).astype(np.float64) / 365.25  # years since 2019
+    pop = np.array([p for _, p in PROVINCES])
+    prov = rng.choice(len(PROVINCES), size=n, p=pop / pop.sum())
+    kind = rng.choice(4, size=n, p=P_TIER)  # 0 minor, 1 serious, 2 grave death, 3 grave cruel
+    minor_t, serious_t, death_t, cruel_t = (kind == i for i in range(4))
+
+    # victims and disability (assumed frequencies)
+    u = rng.random(n)
+    v_slight = rng.poisson(np.where(minor_t, 0.35, 0.3))
+    v_minor = np.where(
+        minor_t, 1 + (u < 0.18) + (u < 0.04), rng.poisson(np.where(serious_t, 0.25, 0.15))
+    )
+    v_serious = np.where(serious_t, 1 + (u < 0.08), 0) + np.where(cruel_t, 1, 0)
+    v_serious += np.where(death_t, rng.poisson(0.1, n), 0)
+    v_dead = np.where(death_t, 1 + (u < 0.05), 0)
+    grade = np.zeros(n, dtype=np.int64)  # 0 = none
+    g_mild = rng.choice([7, 8, 9, 10], size=n, p=[0.1, 0.2, 0.3, 0.4])
+    g_severe = rng.choice([1, 2, 3, 4, 5, 6], size=n, p=[0.05, 0.08, 0.12, 0.15, 0.25, 0.35])
+    has_dis = _bern(rng, np.where(serious_t, 0.55, np.where(minor_t, 0.02, 0.0)), n)
+    grade = np.where(has_dis, np.where(minor_t, 10, g_mild), grade)
+    grade = np.where(cruel_t, g_severe, grade)
+    cruel = (
+        cruel_t | (serious_t & _bern(rng, 0.005, n) & (grade > 6)) | (death_t & _bern(rng, 0.03, n))
+    )
+
+    # defendant
+    ua = rng.random(n)
+    adult = np.clip(np.rint(rng.normal(38.0, 11.0, n)), 18, 74)
+    young = np.where(minor_t, rng.integers(16, 18, n), rng.integers(14, 18, n))
+    old = rng.integers(75, 86, n)
+    age = np.where(ua < 0.03, young, np.where(ua < 0.036, old, adult)).astype(np.int64)
+    sex = np.where(_bern(rng, 0.91, n), "M", "F")
+
+    # circumstances (assumed frequencies); plea leniency rises over 2019-2024 (D2)
+    grave = death_t | cruel_t
+    weapon = _bern(rng, np.where(minor_t, 0.45, np.where(serious_t, 0.60, 0.70)), n)
+    accessory = _bern(rng, 0.08, n)
+    attempted = ~minor_t & _bern(rng, 0.01, n)
+    surrender = _bern(rng, np.where(minor_t, 0.38, np.where(serious_t, 0.30, 0.25)), n)
+    p_plea = 0.92 / (1.0 + np.exp(-2.2 * (t - 0.6 - REGION_PLEA_LAG[prov])))
+    plea = _bern(rng, p_plea, n)
+    confession = ~surrender & (_bern(rng, 0.6, n) | plea)
+    court_plea = plea | _bern(rng, 0.9, n)
+    compensation = _bern(rng, np.where(minor_t, 0.55, np.where(serious_t, 0.45, 0.30)), n)
+    forgiveness = _bern(rng, np.where(compensation, 0.7, 0.06), n)
+    reconciliation = minor_t & compensation & forgiveness & _bern(rng, 0.12, n)
+    victim_fault = _bern(rng, np.where(grave, 0.18, 0.12), n)
+    recidivist = _bern(rng, 0.07, n)
+    prior = ~recidivist & _bern(rng, 0.12, n)
+
+    # stage 1 and 2: starting point and baseline (months)
+    S = np.array(START_POINT)[kind]
+    B = S + 1.5 * v_slight
+    B += 4.5 * np.where(minor_t, v_minor - 1, v_minor)
+    B += 18.0 * np.where(serious_t | cruel_t, v_serious - 1, v_serious)
+    B += 36.0 * np.maximum(v_dead - 1, 0)
+    g = np.where(grade == 0, 11, grade)
+    B += 2.0 * np.clip(11 - g, 0, 4) + 9.0 * np.clip(7 - g, 0, 6)
+    B *= np.where(weapon, 1.10, 1.0)
+    # stage 3: multiplicative first, then percentages that add up
+    M = np.where(age < 16, 0.55, np.where(age < 18, 0.70, np.where(age >= 75, 0.75, 1.0)))
+    M *= np.where(attempted, 0.60, 1.0) * np.where(accessory, 0.65, 1.0)
+    comp = np.where(
+        compensation & forgiveness,
+        0.25,
+        np.where(compensation, 0.15, np.where(forgiveness, 0.10, 0.0)),
+    )
+    comp = np.maximum(comp, np.where(reconciliation, 0.35, 0.0))
+    r = 0.25 * surrender + 0.12 * confession + 0.05 * (court_plea & ~plea) + comp
+    r += 0.10 * victim_fault + 0.12 * plea
+    r = np.minimum(r, 0.60)
+    Bm = B * M
+    m = Bm * (1.0 - r + 0.05 * prior) + np.where(recidivist, np.maximum(3.0, 0.25 * Bm), 0.0)
+    m *= REGION_SEVERITY[prov]
+
+    # noise, rounding, clipping (special mitigation lowers the floor)
+    s = NOISE_SD[0] + NOISE_SD[1] * m
+    e = rng.normal(0.0, 1.0, n) * s
+    ground = surrender | accessory | attempted | (age < 18)
+    q = np.where(~minor_t & (r >= 0.30), np.where(ground, P_ART63[0], P_ART63[1]), 0.0)
+    art63 = rng.random(n) < q
+    L, U = TIER_FLOOR[kind], TIER_CEIL[kind]
+    L63 = ART63_FLOOR[kind]
+    R = np.floor(m + e + 0.5)
+    Y = np.clip(R, np.where(art63, L63, L), U)
+    mean = (1.0 - q) * _clip_round_mean(m, s, L, U)
+    mean += q * _clip_round_mean(m, s, L63, U)
+
+    # outcomes without a month term, independent of e
+    p_life = np.where(grave, 0.05 + 0.10 * ((v_dead >= 2) | cruel_t) + 0.05 * recidivist, 0.0)
+    p_death = np.where(grave, 0.01 + 0.03 * (v_dead >= 2), 0.0)
+    p_exempt = np.where(minor_t, np.where(r >= 0.35, 0.03, 0.003), 0.0)
+    uo = rng.random(n)
+    life = uo < p_life
+    death = ~life & (uo < p_life + p_death)
+    exempt = uo < p_exempt
+    no_term = life | death | exempt
+    kind_s = np.where(Y < 6, "detention", "fixed_term").astype(object)
+    kind_s[(Y == 6) & _bern(rng, 0.15, n)] = "detention"
+    kind_s[minor_t & (Y >= 3) & (Y <= 24) & _bern(rng, 0.02, n)] = "surveillance"
+    kind_s[life] = "life"
+    kind_s[death] = "death"
+    kind_s[exempt] = "exempt"
+    p_susp = 0.10 + 0.30 * forgiveness + 0.20 * reconciliation + 0.10 * surrender + 0.10 * plea
+    p_susp = np.clip(p_susp - 0.15 * (Y > 24), 0.0, 0.85)
+    can = ~no_term & ~recidivist & (Y <= 36) & np.isin(kind_s, ["fixed_term", "detention"])
+    suspended = (can & _bern(rng, p_susp, n)) | (death & _bern(rng, 0.75, n))
+
+    ids = np.array([f"SYN-{i:09d}" for i in range(first_id, first_id + n)], dtype=object)
+    names = np.array([p for p, _ in PROVINCES], dtype=object)
+    months = np.where(no_term, np.nan, Y)
+    oracle = np.where(no_term, np.nan, np.round(mean, 4))
+    lo = np.where(kind == 0, 1.0, np.where(kind == 1, 36.0, 120.0))
+    hi = np.where(kind == 0, 36.0, np.where(kind == 1, 120.0, 180.0))
+
+    def f64(x: np.ndarray) -> pa.Array:
+        return pa.array(x, pa.float64(), mask=np.isnan(x))
+
+    cols: dict[str, pa.Array] = {
+        "case_id": pa.array(ids, pa.string()),
+        "judgment_date": pa.array(dates.astype("datetime64[D]"), pa.date32()),
+        "sentence_months": f64(months),
+        "sentence_type": pa.array(kind_s, pa.string()),
+        "suspended": pa.array(suspended),
+        "province": pa.array(names[prov], pa.string()),
+        "victims_slight": pa.array(v_slight, pa.int64()),
+        "victims_minor": pa.array(v_minor, pa.int64()),
+        "victims_serious": pa.array(v_serious, pa.int64()),
+        "victims_dead": pa.array(v_dead, pa.int64()),
+        "disability_grade": pa.array(grade, pa.int64(), mask=grade == 0),
+        "defendant_age": pa.array(age, pa.int64()),
+        "defendant_sex": pa.array(sex, pa.string()),
+        "surrender": pa.array(surrender),
+        "confession": pa.array(confession),
+        "court_plea": pa.array(court_plea),
+        "plea_leniency": pa.array(plea),
+        "compensation": pa.array(compensation),
+        "forgiveness": pa.array(forgiveness),
+        "reconciliation": pa.array(reconciliation),
+        "victim_fault": pa.array(victim_fault),
+        "accessory": pa.array(accessory),
+        "attempted": pa.array(attempted),
+        "recidivist": pa.array(recidivist),
+        "prior_record": pa.array(prior),
+        "weapon": pa.array(weapon),
+        "cruel_means": pa.array(cruel),
+        "statutory_min_months": pa.array(lo, pa.float64()),
+        "statutory_max_months": pa.array(hi, pa.float64()),
+        "true_mean_months": f64(oracle),
+    }
+    schema = canonical_arrow_schema().remove(canonical_arrow_schema().get_field_index(ROW_COLUMN))
+    return pa.Table.from_arrays([cols[f.name] for f in schema], schema=schema)
+
+
+def generate(n: int, seed: int = 0, chunk_size: int = CHUNK) -> Iterator[pa.Table]:
+    """Yield the ``n`` synthetic cases of ``seed`` in replay order, ``chunk_size`` at a time.
+
+    Tables have the canonical columns (without ``row``). Memory is bounded by ``chunk_size``.
+    The output depends on ``chunk_size``; :func:`write_sample` always uses :data:`CHUNK`.
+    """
+    if n < 1:
+        raise DataError(f"--n must be at least 1, got {n}")
+    if seed < 0:
+        raise DataError(f"--seed must be >= 0, got {seed}")
+    days, w = _day_weights()
+    counts = np.random.default_rng([seed, 0]).multinomial(n, w)
+    ends = np.cumsum(counts)
+    for c, start in enumerate(range(0, n, chunk_size)):
+        stop = min(start + chunk_size, n)
+        dates = days[np.searchsorted(ends, np.arange(start, stop), side="right")]
+        yield _chunk(np.random.default_rng([seed, 1 + c]), dates, start + 1)
+
+
+def _csv_frame(table: pa.Table) -> pd.DataFrame:
+    """Every column as fixed-format strings (platform independent)."""
+    out: dict[str, np.ndarray] = {}
+    for name in table.column_names:
+        col = table.column(name)
+        typ = col.type
+        valid = col.is_valid().to_numpy(zero_copy_only=False)
+        if pa.types.is_boolean(typ):
+            v = np.where(col.fill_null(False).to_numpy(zero_copy_only=False), "true", "false")
+        elif pa.types.is_date(typ):
+            v = np.datetime_as_string(col.to_numpy().astype("datetime64[D]"), unit="D")
+        elif pa.types.is_integer(typ):
+            v = col.fill_null(0).to_numpy().astype(str)
+        elif pa.types.is_floating(typ):
+            x = col.fill_null(0.0).to_numpy()
+            if name == "true_mean_months":
+                v = np.char.mod("%.4f", x)
+            else:  # whole months and bounds
+                v = np.char.mod("%d", x.astype(np.int64))
+        else:
+            v = col.fill_null("").to_numpy(zero_copy_only=False).astype(str)
+        out[name] = np.where(valid, v, "")
+    return pd.DataFrame(out)
+
+
+@dataclass(frozen=True)
+class SampleResult:
+    """What :func:`write_sample` wrote."""
+
+    path: Path
+    n_rows: int
+    sha256: str
+    seconds: float
+
+
+def write_sample(
+    out: str | Path, n: int, seed: int = 0, *, force: bool = False, chunk_size: int = CHUNK
+) -> SampleResult:
+    """Generate ``n`` cases and write them to ``out`` (``.csv`` or ``.parquet``) atomically.
+
+    Raises :class:`OutputExistsError` if ``out`` exists and ``force`` is false.
+    """
+    from sentencing_cli.ingest import scan_bytes
+
+    t0 = time.perf_counter()
+    path = Path(out)
+    fmt = detect_format(path)
+    if fmt == "jsonl":
+        raise DataError(f"{path.name}: sample writes .csv or .parquet, not JSON Lines")
+    if path.exists() and not force:
+        raise OutputExistsError(f"{path}: already exists; pass --force to overwrite it")
+    if n < 1:
+        raise DataError(f"--n must be at least 1, got {n}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        if fmt == "csv":
+            with tmp.open("w", encoding="utf-8", newline="") as fh:
+                for i, table in enumerate(generate(n, seed, chunk_size)):
+                    _csv_frame(table).to_csv(fh, index=False, header=i == 0, lineterminator="\n")
+        else:
+            schema = canonical_arrow_schema().remove(
+                canonical_arrow_schema().get_field_index(ROW_COLUMN)
+            )
+            with pq.ParquetWriter(
+                tmp,
+                schema,
+                compression="zstd",
+                compression_level=3,
+                use_dictionary=True,
+                write_statistics=True,
+                version="2.6",
+                store_schema=True,
+            ) as writer:
+                for table in generate(n, seed, chunk_size):
+                    writer.write_table(table, row_group_size=chunk_size)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return SampleResult(path, n, scan_bytes(path), time.perf_counter() - t0)

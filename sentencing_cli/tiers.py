@@ -1,0 +1,76 @@
+"""The statutory tiers of intentional injury (Criminal Law, Article 234) and their month bounds.
+
+Source: ``DOMAIN.md`` section 1. Article 234 has three tiers by consequence:
+
+* ``minor``: minor injuries (轻伤) only: up to 3 years, detention (1-6 months) or surveillance;
+  month bounds ``[1, 36]``;
+* ``serious``: a serious injury (重伤): 3 to 10 years, bounds ``[36, 120]``;
+* ``grave``: a death, or a serious injury by especially cruel means causing severe disability
+  (grades 1-6): 10 years or more, life or death; fixed-term imprisonment tops out at 15 years
+  (Article 45), bounds ``[120, 180]``.
+
+These bounds are the saturation limits ``L_k, U_k`` of Example 2 of the paper when the case table
+gives none. A case with no recorded injury at all is put in the minor tier.
+
+>>> tier_of([1, 0, 0], [0, 1, 1], [0, 0, 0], [None, 8, 5], [False, False, True]).tolist()
+['minor', 'serious', 'grave']
+>>> tier_bounds(["minor", "grave"])
+(array([  1., 120.]), array([ 36., 180.]))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+TIERS: tuple[str, ...] = ("minor", "serious", "grave")
+# Article 234 with Article 45 (15-year ceiling of fixed-term imprisonment); DOMAIN.md section 1.
+TIER_BOUNDS: dict[str, tuple[float, float]] = {
+    "minor": (1.0, 36.0),
+    "serious": (36.0, 120.0),
+    "grave": (120.0, 180.0),
+}
+# Disability grades 1 (most severe) to 6 count as severe disability (严重残疾).
+SEVERE_DISABILITY_GRADE = 6
+
+
+def tier_of(
+    victims_minor: Sequence[Any] | np.ndarray,
+    victims_serious: Sequence[Any] | np.ndarray,
+    victims_dead: Sequence[Any] | np.ndarray,
+    disability_grade: Sequence[Any] | np.ndarray | None = None,
+    cruel_means: Sequence[Any] | np.ndarray | None = None,
+) -> np.ndarray:
+    """The Article 234 tier of each case, as an object array of ``'minor'|'serious'|'grave'``.
+
+    Grave: any death, or a serious injury by cruel means with disability grade 1-6. Serious: any
+    other serious injury. Minor: everything else (``victims_minor`` is accepted for symmetry).
+    Missing disability grades (None/NaN) count as no disability.
+    """
+    del victims_minor  # the minor tier is the default; the count does not change the tier
+    serious = np.asarray(victims_serious, dtype=float) > 0
+    dead = np.asarray(victims_dead, dtype=float) > 0
+    n = serious.shape[0]
+    if disability_grade is None:
+        grade = np.full(n, np.nan)
+    else:
+        grade = np.array([np.nan if g is None else g for g in disability_grade], dtype=float)
+    cruel = (
+        np.zeros(n, dtype=bool)
+        if cruel_means is None
+        else np.array([bool(c) if c is not None else False for c in cruel_means])
+    )
+    severe = np.nan_to_num(grade, nan=99.0) <= SEVERE_DISABILITY_GRADE
+    out = np.full(n, "minor", dtype=object)
+    out[serious] = "serious"
+    out[dead | (serious & cruel & severe)] = "grave"
+    return out
+
+
+def tier_bounds(tiers: Sequence[str] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper month bounds ``(L, U)`` of each tier, as float64 arrays."""
+    lo = np.array([TIER_BOUNDS[t][0] for t in tiers], dtype=np.float64)
+    hi = np.array([TIER_BOUNDS[t][1] for t in tiers], dtype=np.float64)
+    return lo, hi
