@@ -60,7 +60,7 @@ def tier_of(
     cruel = (
         np.zeros(n, dtype=bool)
         if cruel_means is None
-        else np.array([bool(c) if c is not None else False for c in cruel_means])
+        else np.array([bool(c) if c is not None else False for c in cruel_means], dtype=bool)
     )
     severe = np.nan_to_num(grade, nan=99.0) <= SEVERE_DISABILITY_GRADE
     out = np.full(n, "minor", dtype=object)

@@ -152,6 +152,7 @@ def validate_cases(
         _validate(p, spec, report, batch_size)
     except ProblemError as exc:
         report.add(exc.problem)
+    report.problems.sort(key=lambda prob: prob.row)  # stable: file order within a row
     return report
 
 

@@ -38,7 +38,7 @@ def validate_cmd(
     file as a whole); warnings (such as a sentence below its tier's floor) do not fail.
     """
     spec = load_feature_spec(features)
-    report = validate_cases(cases, spec, limit=max(max_problems, 1))
+    report = validate_cases(cases, spec, limit=max(max_problems, 1000))
     if as_json:
         typer.echo(json.dumps(report.to_dict(max_problems), ensure_ascii=False, indent=2))
     else:

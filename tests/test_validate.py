@@ -1,0 +1,284 @@
+"""``sentencing validate``: every problem type, its exact message and the exit code."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from sentencing_cli.cli import app
+from tests.conftest import write_csv
+
+runner = CliRunner()
+
+
+def run(*args: str) -> tuple[int, str]:
+    result = runner.invoke(app, ["validate", *args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
+    return result.exit_code, result.output
+
+
+def first_line(output: str) -> str:
+    return output.splitlines()[0]
+
+
+def test_valid_table_exits_0(tmp_path: Path, good_rows: list[str]) -> None:
+    code, out = run(str(write_csv(tmp_path / "c.csv", good_rows)))
+    assert code == 0
+    assert out.splitlines()[-1] == "c.csv: 3 rows, 1 without a month term; 0 errors, 1 warning"
+    assert first_line(out) == (
+        "c.csv:3:sentence_months: warning: no month term for a fixed_term sentence:"
+        " predicted, not learned from"
+    )
+
+
+GOOD = "A9,2020-01-01,12,1,0,Henan,true"
+CELL_ERRORS = [
+    ("A9,2020-01-01,12,abc,0,Henan,true", "victims_minor", "expected an integer, got 'abc'"),
+    ("A9,2020-01-01,12,1.5,0,Henan,true", "victims_minor", "expected an integer, got '1.5'"),
+    ("A9,2020-01-01,x,1,0,Henan,true", "sentence_months", "expected a number, got 'x'"),
+    ("A9,2020-01-01,inf,1,0,Henan,true", "sentence_months", "expected a finite number, got inf"),
+    (
+        "A9,2020/01/01,12,1,0,Henan,true",
+        "judgment_date",
+        "unparseable date '2020/01/01'; expected YYYY-MM-DD",
+    ),
+    ("A9,2023-02-29,12,1,0,Henan,true", "judgment_date", "impossible date '2023-02-29'"),
+    ("A9,2023-13-01,12,1,0,Henan,true", "judgment_date", "impossible date '2023-13-01'"),
+    ("A9,,12,1,0,Henan,true", "judgment_date", "empty value; judgment_date is required"),
+    (",2020-01-01,12,1,0,Henan,true", "case_id", "empty value; case_id is required"),
+    ("A9,2020-01-01,12,-1,0,Henan,true", "victims_minor", "must be >= 0, got -1"),
+    ("A9,2020-01-01,-3,1,0,Henan,true", "sentence_months", "must be >= 0, got -3"),
+    (
+        "A9,2020-01-01,12,1,0,Henan,maybe",
+        "surrender",
+        "expected a boolean (true|false/1|0/yes|no), got 'maybe'",
+    ),
+    ("A1,2020-01-05,12,1,0,Henan,true", "case_id", "duplicate case_id 'A1' (first at row 1)"),
+    ("A9,2020-01-01,12,1,0,Henan", "-", "expected 7 fields, got 6; row skipped"),
+]
+
+
+@pytest.mark.parametrize(("row", "column", "message"), CELL_ERRORS)
+def test_cell_errors(
+    tmp_path: Path, good_rows: list[str], row: str, column: str, message: str
+) -> None:
+    code, out = run(str(write_csv(tmp_path / "c.csv", [*good_rows, row])))
+    assert code == 1
+    errors = [line for line in out.splitlines() if "warning" not in line]
+    assert errors[0] == f"c.csv:4:{column}: {message}"
+
+
+def test_missing_required_column(tmp_path: Path) -> None:
+    path = write_csv(tmp_path / "c.csv", ["A1,12"], header="case_id,sentence_months")
+    code, out = run(str(path))
+    assert code == 1
+    assert first_line(out) == "c.csv:header:judgment_date: missing required column"
+
+
+def test_unknown_column_is_a_warning(tmp_path: Path) -> None:
+    header = "case_id,judgment_date,sentence_months,victim_minor"
+    path = write_csv(tmp_path / "c.csv", ["A1,2020-01-01,12,x"], header)
+    code, out = run(str(path))
+    assert code == 0
+    assert (
+        first_line(out)
+        == "c.csv:header:victim_minor: warning: column is not in the schema; ignored"
+    )
+
+
+def test_bounds_min_above_max(tmp_path: Path) -> None:
+    header = "case_id,judgment_date,sentence_months,statutory_min_months,statutory_max_months"
+    path = write_csv(
+        tmp_path / "c.csv", ["A1,2020-01-01,12,1,36", "A2,2020-01-01,38,40,36"], header
+    )
+    code, out = run(str(path))
+    assert code == 1
+    assert first_line(out) == (
+        "c.csv:2:statutory_min_months: lower bound 40 is not below the upper bound 36"
+    )
+
+
+def test_sentence_outside_bounds_is_a_warning(tmp_path: Path) -> None:
+    rows = ["A1,2020-01-01,24,0,1,Henan,true", "A2,2020-01-02,40,1,0,Henan,false"]
+    code, out = run(str(write_csv(tmp_path / "c.csv", rows)))
+    assert code == 0
+    assert out.splitlines()[:2] == [
+        "c.csv:1:sentence_months: warning: 24 months is below the lower bound 36 (serious tier)",
+        "c.csv:2:sentence_months: warning: 40 months is above the upper bound 36 (minor tier)",
+    ]
+
+
+def test_life_and_exempt_are_counted_not_dropped(tmp_path: Path) -> None:
+    header = "case_id,judgment_date,sentence_months,sentence_type,victims_dead"
+    rows = ["A1,2020-01-01,,life,1", "A2,2020-01-02,,免予刑事处罚,0", "A3,2020-01-03,200,death,1"]
+    code, out = run(str(write_csv(tmp_path / "c.csv", rows, header)))
+    assert code == 0
+    assert out.splitlines() == [
+        "c.csv:3:sentence_months: warning: sentence_months 200 ignored for a death sentence",
+        "c.csv: 3 rows, 3 without a month term; 0 errors, 1 warning",
+    ]
+
+
+def test_bad_enum(tmp_path: Path) -> None:
+    header = "case_id,judgment_date,sentence_months,sentence_type"
+    code, out = run(str(write_csv(tmp_path / "c.csv", ["A1,2020-01-01,3,prison"], header)))
+    assert code == 1
+    assert first_line(out) == (
+        "c.csv:1:sentence_type: 'prison' is not one of fixed_term, detention, surveillance,"
+        " life, death, exempt"
+    )
+
+
+def test_empty_table(tmp_path: Path) -> None:
+    code, out = run(str(write_csv(tmp_path / "c.csv", [])))
+    assert code == 1
+    assert first_line(out) == "c.csv:header:-: the table has no data rows"
+
+
+def test_zero_byte_file(tmp_path: Path) -> None:
+    (tmp_path / "c.csv").write_bytes(b"")
+    code, out = run(str(tmp_path / "c.csv"))
+    assert code == 1
+    assert first_line(out) == "c.csv:header:-: empty file: no header and no data rows"
+
+
+def test_text_file_named_parquet(tmp_path: Path, good_rows: list[str]) -> None:
+    path = write_csv(tmp_path / "c.parquet", good_rows)
+    code, out = run(str(path))
+    assert code == 1
+    assert (
+        first_line(out)
+        == "c.parquet:header:-: not a Parquet file (the PAR1 magic bytes are missing)"
+    )
+
+
+def test_parquet_file_named_csv(tmp_path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    pq.write_table(pa.table({"a": [1]}), tmp_path / "c.csv")
+    code, out = run(str(tmp_path / "c.csv"))
+    assert code == 1
+    assert (
+        first_line(out) == "c.csv:header:-: this is a Parquet file, not CSV; rename it to .parquet"
+    )
+
+
+def test_binary_file_named_csv(tmp_path: Path) -> None:
+    (tmp_path / "c.csv").write_bytes(b"case_id\n\x00\x01\x02")
+    code, out = run(str(tmp_path / "c.csv"))
+    assert code == 1
+    assert first_line(out) == "c.csv:1:-: binary data (NUL byte at offset 8), not csv"
+
+
+def test_undecodable_bytes(tmp_path: Path, good_rows: list[str]) -> None:
+    path = write_csv(tmp_path / "c.csv", good_rows)
+    path.write_bytes(path.read_bytes() + "A4,2020-01-03,5,1,0,Hen\xe4n,true\n".encode("latin-1"))
+    code, out = run(str(path))
+    assert code == 1
+    offset = len(path.read_bytes().split(b"\xe4")[0])
+    assert first_line(out) == f"c.csv:4:-: undecodable bytes: not UTF-8 at byte offset {offset}"
+
+
+def test_unknown_extension(tmp_path: Path) -> None:
+    (tmp_path / "c.xlsx").write_bytes(b"PK")
+    code, out = run(str(tmp_path / "c.xlsx"))
+    assert code == 1
+    assert first_line(out) == (
+        "c.xlsx:header:-: unknown file type '.xlsx'; expected one of .csv, .jsonl, .ndjson,"
+        " .parquet, .pq"
+    )
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    code, out = run(str(tmp_path / "nope.csv"))
+    assert code == 1
+    assert first_line(out) == "nope.csv:header:-: no such file"
+
+
+def test_bad_jsonl(tmp_path: Path) -> None:
+    (tmp_path / "c.jsonl").write_text(
+        '{"case_id": "A", "judgment_date": "2020-01-01", "sentence_months": 3}\n[1, 2]\n',
+        encoding="utf-8",
+    )
+    code, out = run(str(tmp_path / "c.jsonl"))
+    assert code == 1
+    assert first_line(out) == "c.jsonl:2:-: a JSON Lines record must be an object {...}"
+
+
+def test_max_problems_and_count_of_the_rest(tmp_path: Path) -> None:
+    rows = [f"A{i},2020-01-01,12,-1,0,Henan,true" for i in range(10)]
+    code, out = run(str(write_csv(tmp_path / "c.csv", rows)), "--max-problems", "3")
+    assert code == 1
+    lines = out.splitlines()
+    assert lines[3] == "... and 7 more problems"
+    assert lines[4] == "c.csv: 10 rows, 0 without a month term; 10 errors, 0 warnings"
+
+
+def test_json_report(tmp_path: Path, good_rows: list[str]) -> None:
+    rows = [*good_rows, "A9,2023-02-29,12,1,0,Henan,true"]
+    code, out = run(str(write_csv(tmp_path / "c.csv", rows)), "--json", "--max-problems", "1")
+    assert code == 1
+    report = json.loads(out)
+    assert report["valid"] is False
+    assert (report["n_rows"], report["n_no_term"], report["n_errors"]) == (4, 1, 1)
+    assert report["problems"] == [
+        {
+            "row": 3,
+            "column": "sentence_months",
+            "severity": "warning",
+            "message": "no month term for a fixed_term sentence: predicted, not learned from",
+        }
+    ]
+    assert report["n_problems_not_shown"] == 1
+
+
+def test_bom_csv_validates(tmp_path: Path, good_rows: list[str]) -> None:
+    code, _ = run(str(write_csv(tmp_path / "c.csv", good_rows, bom=True)))
+    assert code == 0
+
+
+def test_chinese_headers_with_default_mapping(tmp_path: Path) -> None:
+    header = "案号,判决日期,刑期,轻伤人数,省份,自首,刑罚种类"
+    rows = [
+        "(2020)豫0102刑初1号,2020-01-02,10,1,河南,是,有期徒刑",
+        "(2020)豫0102刑初2号,2020-01-03,4,1,河南,否,拘役",
+    ]
+    code, out = run(str(write_csv(tmp_path / "c.csv", rows, header)))
+    assert code == 0, out
+
+
+def test_custom_mapping_spec(tmp_path: Path) -> None:
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        '[columns]\n"编号" = "case_id"\n"日期" = "judgment_date"\n"月" = "sentence_months"\n'
+    )
+    path = write_csv(tmp_path / "c.csv", ["X1,2021-05-06,7"], "编号,日期,月")
+    code, out = run(str(path), "--features", str(spec))
+    assert code == 0, out
+    code, out = run(str(path))
+    assert code == 1
+    assert "c.csv:header:case_id: missing required column" in out
+
+
+def test_bad_feature_spec(tmp_path: Path, good_rows: list[str]) -> None:
+    spec = tmp_path / "spec.toml"
+    spec.write_text('[features]\nflags = ["sentence_months"]\n')
+    path = write_csv(tmp_path / "c.csv", good_rows)
+    result = runner.invoke(app, ["validate", str(path), "--features", str(spec)])
+    assert result.exit_code == 1
+    assert result.output.startswith("error: spec.toml: flag 'sentence_months' is not one of")
+    spec.write_text("[features\n")
+    result = runner.invoke(app, ["validate", str(path), "--features", str(spec)])
+    assert result.exit_code == 1
+    assert result.output.startswith("error: spec.toml: invalid TOML:")
+
+
+def test_corrupt_parquet(tmp_path: Path) -> None:
+    (tmp_path / "c.parquet").write_bytes(b"PAR1" + b"\x00garbage" * 10 + b"PAR1")
+    code, out = run(str(tmp_path / "c.parquet"))
+    assert code == 1
+    assert first_line(out).startswith("c.parquet:header:-: cannot read the Parquet file:")
