@@ -29,6 +29,7 @@ sentencing_cli.errors.OutputExistsError: ... already exists (use --force to over
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import tempfile
@@ -97,6 +98,11 @@ class StagedDir:
             raise OutputExistsError(f"{self.final} exists and is not a folder")
         for rel in self.outputs:
             check_absent(self.final / rel, self.force)
+        ancestor = self.final.parent
+        while not ancestor.exists() and ancestor != ancestor.parent:
+            ancestor = ancestor.parent
+        if not ancestor.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, "not a folder, cannot write under it", str(ancestor))
         self.final.parent.mkdir(parents=True, exist_ok=True)
         self.path = Path(
             tempfile.mkdtemp(prefix=f".{self.final.name}.staging-", dir=self.final.parent)

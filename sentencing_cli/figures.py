@@ -92,7 +92,7 @@ def running_criterion_figure(
         ax.set_xlabel("k (cases scored, in replay order)")
         ax.set_ylabel("(1/k) sum |y - y_hat| / y")
         ax.set_title(title or "Running prediction criterion, case by case")
-        ax.legend(loc="upper right", frameon=False)
+        ax.legend(loc="lower right", frameon=False)
         fig.tight_layout()
     return fig
 

@@ -428,12 +428,13 @@ def _config_line(data: ReportData) -> str:
     engine = data.manifest.get("config", {}).get("engine", {})
     if not engine:
         return ""
-    c = next(iter(engine.values()))
+    order = data.manifest.get("config", {}).get("algorithms") or list(engine)
+    c = engine[order[0]]
     return (
         f"Model `{md_escape(c['model'])}`, loss `{md_escape(c['loss'])}`, mu = {c['mu']:g},"
         f" beta1 = {c['beta1']:g}, beta2 = {c['beta2']:g}, beta3 = {c['beta3']:g},"
         f" r0 (classical) = {c['r0']:g}, noise sd = {c['noise_sd']:g}, theta0 = {c['theta0']:g};"
-        f" algorithms: {', '.join(md_escape(a) for a in engine)}."
+        f" algorithms: {', '.join(md_escape(a) for a in order)}."
     )
 
 
