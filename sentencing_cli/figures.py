@@ -47,7 +47,7 @@ COLOURS: dict[str, str] = {
 }
 _STYLE = {
     "svg.hashsalt": "sentencing-cli",
-    "svg.fonttype": "path",
+    "svg.fonttype": "none",  # text stays text (XML-escaped): smaller, faster, searchable
     "font.size": 10,
     "axes.grid": True,
     "grid.alpha": 0.3,
@@ -93,7 +93,7 @@ def running_criterion_figure(
         ax.set_ylabel("(1/k) sum |y - y_hat| / y")
         ax.set_title(title or "Running prediction criterion, case by case")
         ax.legend(loc="lower right", frameon=False)
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.11, right=0.98, bottom=0.12, top=0.92)
     return fig
 
 
@@ -124,7 +124,7 @@ def grouped_bar_figure(
         ax.set_ylabel(ylabel)
         ax.set_title(title)
         ax.legend(frameon=False)
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.11, right=0.98, bottom=0.13, top=0.91)
     return fig
 
 
@@ -150,12 +150,15 @@ def coefficients_figure(coefficients: Mapping[str, Mapping[str, float]]) -> Figu
                 label=alg,
             )
         ax.set_yticks(y, names, fontsize=7)
-        ax.invert_yaxis()
+        ax.set_ylim(len(names) - 0.5, -0.5)  # first feature on top, no empty margins
         ax.axvline(0, color="0.3", lw=0.8)
         ax.set_xlabel("coefficient (months per unit of the feature)")
         ax.set_title("Final coefficients by feature")
         ax.legend(frameon=False, loc="lower right")
-        fig.tight_layout()
+        # fixed margins (tight_layout would draw the whole figure once more): room for the
+        # longest feature name at 7 pt, about 4.2 pt per character
+        left = min(0.6, (max((len(n) for n in names), default=4) * 4.2 + 12) / (72 * 7.0))
+        fig.subplots_adjust(left=left, right=0.98, bottom=0.6 / height, top=1 - 0.4 / height)
     return fig
 
 

@@ -38,6 +38,7 @@ from collections.abc import Hashable, Sequence
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 __all__ = [
     "CAIL_THRESHOLDS",
@@ -230,12 +231,14 @@ class Accumulator:
         self._sums = {name: np.zeros(0) for name in _SUMS}
 
     def _ids(self, keys: Sequence[Hashable] | np.ndarray) -> tuple[np.ndarray, int]:
-        ids = np.empty(len(keys), dtype=np.int64)
-        for i, key in enumerate(keys):
+        codes, uniques = pd.factorize(np.asarray(keys, dtype=object), use_na_sentinel=False)
+        lookup = np.empty(len(uniques), dtype=np.int64)
+        for i, key in enumerate(uniques.tolist()):
             j = self._index.get(key)
             if j is None:
                 j = self._index[key] = len(self._index)
-            ids[i] = j
+            lookup[i] = j
+        ids = lookup[codes]
         n = len(self._index)
         for name, arr in self._sums.items():
             if arr.size < n:

@@ -34,6 +34,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from sentencing_cli import figures
@@ -143,6 +145,14 @@ def _order(grouping: str, keys: Iterable[Any], sizes: dict[Any, int]) -> list[An
     return sorted(keys, key=lambda k: (-sizes.get(k, 0), str(k)))
 
 
+def _text(rb: Any, name: str, fill: str | None) -> np.ndarray:
+    """A string column of a record batch as an object array, nulls replaced by ``fill``."""
+    col = rb.column(name)
+    if fill is not None:
+        col = pc.fill_null(col, fill)
+    return col.to_numpy(zero_copy_only=False).astype(object)
+
+
 def compute(folder: str | Path) -> ReportData:
     """Read a replay folder and compute every metric, table and curve, batch by batch.
 
@@ -176,16 +186,11 @@ def compute(folder: str | Path) -> ReportData:
     n_cases = n_scored = n_learned = 0
     for rb in pf.iter_batches(batch_size=_READ_BATCH):
         y = rb.column("y").to_numpy(zero_copy_only=False).astype(np.float64)  # null -> NaN
-        st = np.asarray(rb.column("sentence_type").to_pylist(), dtype=object)
+        st = _text(rb, "sentence_type", None)
         keys = {
             "year": rb.column("year").to_numpy(zero_copy_only=False).astype(np.int64),
-            "tier": np.asarray(
-                [NONE_KEY if v is None else v for v in rb.column("tier").to_pylist()], object
-            ),
-            "province": np.asarray(
-                [NONE_KEY if v is None else v for v in rb.column("province").to_pylist()],
-                object,
-            ),
+            "tier": _text(rb, "tier", NONE_KEY),
+            "province": _text(rb, "province", NONE_KEY),
         }
         oracle = (
             rb.column("pred_oracle").to_numpy(zero_copy_only=False).astype(np.float64)
@@ -196,15 +201,15 @@ def compute(folder: str | Path) -> ReportData:
         n_cases += n
         scored = y > 0
         n_scored += int(scored.sum())
-        n_learned += int(np.asarray(rb.column("learned").to_pylist(), dtype=bool).sum())
-        for t, yy in zip(st[~scored], y[~scored], strict=True):
+        n_learned += int(rb.column("learned").to_numpy(zero_copy_only=False).sum())
+        for t, yy in zip(st[~scored].tolist(), y[~scored].tolist(), strict=True):
             reason = (
                 t if t in NO_TERM_TYPES else ("zero_months" if yy == 0 else "no_month_term")
             )
             not_scored[reason] = not_scored.get(reason, 0) + 1
         for g, k in keys.items():
-            u, c = np.unique(k, return_counts=True)
-            for key, cnt in zip(u.tolist(), c.tolist(), strict=True):
+            counts_g = pd.Series(k).value_counts(sort=False)
+            for key, cnt in zip(counts_g.index.tolist(), counts_g.tolist(), strict=True):
                 sizes[g][key] = sizes[g].get(key, 0) + cnt
         for s in series:
             pred = (
@@ -218,7 +223,7 @@ def compute(folder: str | Path) -> ReportData:
             orc = oracle if s != "oracle" else None
             overall[s].add(np.zeros(n, np.int64), y, pred, sentence_type=st, oracle=orc)
             for g, k in keys.items():
-                groups[g][s].add(k.tolist(), y, pred, sentence_type=st, oracle=orc)
+                groups[g][s].add(k, y, pred, sentence_type=st, oracle=orc)
             curves[s].add(y, pred)
     if n_cases == 0:
         raise DataError(f"{path}: no predictions")
