@@ -102,7 +102,9 @@ class StagedDir:
         while not ancestor.exists() and ancestor != ancestor.parent:
             ancestor = ancestor.parent
         if not ancestor.is_dir():
-            raise NotADirectoryError(errno.ENOTDIR, "not a folder, cannot write under it", str(ancestor))
+            raise NotADirectoryError(
+                errno.ENOTDIR, "not a folder, cannot write under it", str(ancestor)
+            )
         self.final.parent.mkdir(parents=True, exist_ok=True)
         self.path = Path(
             tempfile.mkdtemp(prefix=f".{self.final.name}.staging-", dir=self.final.parent)

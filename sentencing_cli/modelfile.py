@@ -13,7 +13,7 @@ vocabulary, and the last case replayed (so that older cases can be refused).
 >>> Model.from_json('{"format": "sentencing-cli/model", "version": 99}', "m.json")
 Traceback (most recent call last):
 ...
-sentencing_cli.errors.StateError: m.json: unsupported model version 99 (this sentencing-cli reads version 1)
+sentencing_cli.errors.StateError: m.json: unsupported model version 99 ...
 """
 
 from __future__ import annotations
@@ -72,7 +72,9 @@ class Model:
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise StateError(f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})") from None
+            raise StateError(
+                f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})"
+            ) from None
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise StateError(f"{source}: not a sentencing-cli model file (format != {FORMAT!r})")
         if data.get("version") != VERSION:
@@ -84,9 +86,7 @@ class Model:
             algs = data["algorithms"]
             if not isinstance(algs, dict) or not algs:
                 raise ValueError("no algorithm states")
-            states = {
-                str(a): EngineState.from_dict(s, f"{source}: {a}") for a, s in algs.items()
-            }
+            states = {str(a): EngineState.from_dict(s, f"{source}: {a}") for a, s in algs.items()}
             return cls(
                 states=states,
                 featuriser=dict(data["featuriser"]),

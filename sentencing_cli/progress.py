@@ -92,6 +92,8 @@ class CaseProgress:
             self._bar.update(self._task, advance=n)
 
 
-def progress(total: int | None, enabled: bool = True, description: str = "replaying") -> CaseProgress:
+def progress(
+    total: int | None, enabled: bool = True, description: str = "replaying"
+) -> CaseProgress:
     """A :class:`CaseProgress` for ``total`` cases (``None`` if unknown)."""
     return CaseProgress(total, enabled, description)

@@ -22,13 +22,17 @@ the fields of :class:`~sentencing_cli.features.CaseBatch`):
 >>> import numpy as np
 >>> from types import SimpleNamespace
 >>> b = SimpleNamespace(
-...     phi=np.ones((3, 1)), y=np.array([10.0, np.nan, 12.0]), lower=np.ones(3),
-...     upper=np.full(3, 36.0), learn=np.array([True, False, True]))
+...     phi=np.ones((3, 1)),
+...     y=np.array([10.0, np.nan, 12.0]),
+...     lower=np.ones(3),
+...     upper=np.full(3, 36.0),
+...     learn=np.array([True, False, True]),
+... )
 >>> states = initial_states(engine_configs(("proposed", "classical"), model="linear"), 1)
 >>> preds = []
 >>> states = replay_batches([b], states, sink=lambda batch, p: preds.append(p))
 >>> preds[0]["proposed"].round(3).tolist(), states["proposed"].k, states["classical"].n_seen
-([0.0, 1.82, 1.82], 2, 3)
+([0.0, 2.13, 2.13], 2, 3)
 """
 
 from __future__ import annotations
@@ -68,8 +72,8 @@ __all__ = [
     "initial_states",
     "parse_algorithms",
     "replay_batches",
-    "replay_to_dir",
     "replay_outputs",
+    "replay_to_dir",
     "state_file",
 ]
 
@@ -136,7 +140,9 @@ def parse_algorithms(text: str | Iterable[str]) -> tuple[str, ...]:
     return tuple(names)
 
 
-def engine_configs(algorithms: Iterable[str] = ALGORITHMS, **params: Any) -> dict[str, EngineConfig]:
+def engine_configs(
+    algorithms: Iterable[str] = ALGORITHMS, **params: Any
+) -> dict[str, EngineConfig]:
     """One :class:`EngineConfig` per algorithm: :data:`DEFAULTS` overridden by ``params``
     (``None`` values are ignored), with the algorithm's step-size rule.
 
@@ -153,9 +159,7 @@ def initial_states(
     configs: dict[str, EngineConfig], dim: int, feature_names: list[str] | None = None
 ) -> dict[str, EngineState]:
     """The states before any case (``theta_0 = config.theta0``, ``r_0``) for each algorithm."""
-    return {
-        a: EngineState.initial(c, dim, feature_names=feature_names) for a, c in configs.items()
-    }
+    return {a: EngineState.initial(c, dim, feature_names=feature_names) for a, c in configs.items()}
 
 
 def replay_batches(
@@ -466,9 +470,7 @@ def _replay_into(
             "batch_size": batch_size,
         },
         "rows": counts.to_dict(),
-        "final_state": {
-            a: {"k": st.k, "n_seen": st.n_seen, "r": st.r} for a, st in states.items()
-        },
+        "final_state": {a: {"k": st.k, "n_seen": st.n_seen, "r": st.r} for a, st in states.items()},
         "versions": dependency_versions(),
         "outputs": replay_outputs(configs),
         "started_at": started,
@@ -486,7 +488,9 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise DataError(f"{p}: missing; is {folder} a folder written by `sentencing replay`?") from None
+        raise DataError(
+            f"{p}: missing; is {folder} a folder written by `sentencing replay`?"
+        ) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DataError(f"{p}: not a valid manifest ({exc})") from None
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:

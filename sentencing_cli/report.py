@@ -203,9 +203,7 @@ def compute(folder: str | Path) -> ReportData:
         n_scored += int(scored.sum())
         n_learned += int(rb.column("learned").to_numpy(zero_copy_only=False).sum())
         for t, yy in zip(st[~scored].tolist(), y[~scored].tolist(), strict=True):
-            reason = (
-                t if t in NO_TERM_TYPES else ("zero_months" if yy == 0 else "no_month_term")
-            )
+            reason = t if t in NO_TERM_TYPES else ("zero_months" if yy == 0 else "no_month_term")
             not_scored[reason] = not_scored.get(reason, 0) + 1
         for g, k in keys.items():
             counts_g = pd.Series(k).value_counts(sort=False)
@@ -237,8 +235,7 @@ def compute(folder: str | Path) -> ReportData:
     for g, accs in groups.items():
         results = {s: accs[s].result() for s in series}
         by[g] = {
-            str(key): {s: results[s][key] for s in series}
-            for key in _order(g, sizes[g], sizes[g])
+            str(key): {s: results[s][key] for s in series} for key in _order(g, sizes[g], sizes[g])
         }
     coefficients = {}
     for a in algorithms:
@@ -364,7 +361,10 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]], label_keys: 
             key = next((k for k, v in _LABELS.items() if v == row[0]), "")
             cells = [md_escape(row[0]), *(_fmt(v, key) for v in row[1:])]
         else:
-            cells = [md_escape(row[0]), *(_fmt(v, k) for v, k in zip(row[1:], keys[1:], strict=True))]
+            cells = [
+                md_escape(row[0]),
+                *(_fmt(v, k) for v, k in zip(row[1:], keys[1:], strict=True)),
+            ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -410,7 +410,8 @@ def _summary_lines(data: ReportData) -> list[str]:
     lines = [
         f"Input: `{md_escape(Path(str(m['input']['path'])).name)}`"
         f" (SHA-256 `{md_escape(m['input']['sha256'])}`).",
-        f"Cases replayed: {data.counts['n_cases']:,}; learned from: {data.counts['n_learned_from']:,};"
+        f"Cases replayed: {data.counts['n_cases']:,};"
+        f" learned from: {data.counts['n_learned_from']:,};"
         f" scored by the criterion (y > 0): {data.counts['n_scored']:,}.",
     ]
     ns = data.counts["not_scored"]
@@ -422,9 +423,7 @@ def _summary_lines(data: ReportData) -> list[str]:
             f"Judgment dates: {md_escape(rows['first_judgment_date'])} to"
             f" {md_escape(rows['last_judgment_date'])}, replayed in date order."
         )
-    crit = ", ".join(
-        f"{s} {_fmt(data.overall[s]['criterion'], 'criterion')}" for s in data.series
-    )
+    crit = ", ".join(f"{s} {_fmt(data.overall[s]['criterion'], 'criterion')}" for s in data.series)
     lines.append(f"Criterion (1/T) sum |y - y_hat| / y: {crit}.")
     return lines
 
@@ -542,9 +541,7 @@ def write_report(
 
 def _render(data: ReportData, folder: Path) -> dict[str, Any]:
     metrics = data.metrics_dict()
-    write_text(
-        folder / METRICS, json.dumps(metrics, indent=2, sort_keys=True) + "\n", force=True
-    )
+    write_text(folder / METRICS, json.dumps(metrics, indent=2, sort_keys=True) + "\n", force=True)
     tables = _tables(data)
     (folder / "tables").mkdir(parents=True, exist_ok=True)
     for key, (_, header, rows) in tables.items():

@@ -1,7 +1,8 @@
-"""Metrics: hand-computed values, the CAIL2018 rule, and streaming sums equal the array functions."""
+"""Metrics: hand-computed values, the CAIL2018 rule, streaming sums equal to array functions."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -9,64 +10,65 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sentencing_cli import metrics as M
+from sentencing_cli import metrics as mt
 
 
 def test_criterion_is_mean_relative_error_over_positive_terms() -> None:
     y = np.array([10.0, 0.0, np.nan, 40.0, 5.0])
     pred = np.array([15.0, 3.0, 7.0, 30.0, 5.0])
     # (0.5 + 0.25 + 0) / 3; y = 0 and NaN are not scored
-    assert M.criterion(y, pred) == pytest.approx(0.25, abs=1e-15)
-    assert M.relative_errors(y, pred).tolist() == [0.5, 0.25, 0.0]
-    assert math.isnan(M.criterion(np.array([np.nan, 0.0]), np.array([1.0, 1.0])))
+    assert mt.criterion(y, pred) == pytest.approx(0.25, abs=1e-15)
+    assert mt.relative_errors(y, pred).tolist() == [0.5, 0.25, 0.0]
+    assert math.isnan(mt.criterion(np.array([np.nan, 0.0]), np.array([1.0, 1.0])))
 
 
 def test_running_criterion_last_value_is_criterion() -> None:
     rng = np.random.default_rng(1)
     y = rng.uniform(1, 50, 300)
     pred = y + rng.normal(0, 5, 300)
-    run = M.running_criterion(y, pred)
+    run = mt.running_criterion(y, pred)
     assert run[0] == pytest.approx(abs(y[0] - pred[0]) / y[0])
-    assert run[-1] == pytest.approx(M.criterion(y, pred), rel=1e-12)
+    assert run[-1] == pytest.approx(mt.criterion(y, pred), rel=1e-12)
 
 
 def test_mae_rmse_over_month_terms_including_zero() -> None:
     y = np.array([0.0, 4.0, np.nan])
     pred = np.array([1.0, 1.0, 100.0])
-    assert M.mae(y, pred) == 2.0
-    assert M.rmse(y, pred) == pytest.approx(math.sqrt(5.0))
+    assert mt.mae(y, pred) == 2.0
+    assert mt.rmse(y, pred) == pytest.approx(math.sqrt(5.0))
 
 
 def test_within_share_is_inclusive() -> None:
     y = np.array([10.0, 10.0, 10.0, 10.0])
     pred = np.array([11.0, 12.0, 13.0, 6.0])  # relative errors 0.1, 0.2, 0.3, 0.4 (floats)
-    rel = M.relative_errors(y, pred)
+    rel = mt.relative_errors(y, pred)
     for tol in (0.1, 0.2, 0.3):
-        assert M.within_share(y, pred, tol) == float((rel <= tol).mean())
-    assert M.within_share(y, pred, 0.5) == 1.0
+        assert mt.within_share(y, pred, tol) == float((rel <= tol).mean())
+    assert mt.within_share(y, pred, 0.5) == 1.0
 
 
 @pytest.mark.parametrize(
     ("v", "score"),
-    [(0.0, 1.0), (0.1999, 1.0), (0.2001, 0.8), (0.3999, 0.8), (0.59, 0.6), (0.7999, 0.4), (0.9999, 0.2),
-     (1.0001, 0.0), (3.0, 0.0)],
+    [(0.0, 1.0), (0.1999, 1.0), (0.2001, 0.8), (0.3999, 0.8), (0.59, 0.6), (0.7999, 0.4),
+     (0.9999, 0.2), (1.0001, 0.0), (3.0, 0.0)],
 )  # fmt: skip
 def test_cail_thresholds(v: float, score: float) -> None:
     y = 10.0
     pred = math.exp(math.log(y + 1) + v) - 1  # |log(y+1) - log(pred+1)| = v
-    got = M.cail_term_scores(np.array([y]), np.array([pred]))[0]
+    got = mt.cail_term_scores(np.array([y]), np.array([pred]))[0]
     assert got == score
     pred_below = math.exp(math.log(y + 1) - v) - 1
     if pred_below >= 0:
-        assert M.cail_term_scores(np.array([y]), np.array([pred_below]))[0] == score
+        assert mt.cail_term_scores(np.array([y]), np.array([pred_below]))[0] == score
 
 
 def test_cail_life_death_exact_match_only_and_exempt_is_zero_months() -> None:
     y = np.array([np.nan, np.nan, np.nan, np.nan, 12.0])
     pred = np.array([180.0, 0.0, 0.0, 5.0, -3.0])
     types = ["life", "death", "exempt", "fixed_term", "fixed_term"]
-    s = M.cail_term_scores(y, pred, types)
-    assert s[0] == 0.0 and s[1] == 0.0  # a month prediction never matches life or death
+    s = mt.cail_term_scores(y, pred, types)
+    assert s[0] == 0.0
+    assert s[1] == 0.0
     assert s[2] == 1.0  # exempt = 0 months, predicted 0
     assert math.isnan(s[3])  # unknown outcome: not scored
     assert s[4] == 0.0  # negative prediction counts as 0 months: v = log(13) > 1
@@ -75,13 +77,13 @@ def test_cail_life_death_exact_match_only_and_exempt_is_zero_months() -> None:
 def test_average_regret_is_papers_definition() -> None:
     pred = np.array([1.0, 2.0, 3.0])
     oracle = np.array([1.0, 4.0, np.nan])
-    assert M.average_regret(pred, oracle) == 2.0
+    assert mt.average_regret(pred, oracle) == 2.0
 
 
 def test_clean_float() -> None:
-    assert M.clean_float(1 / 3) == 0.333333333333
-    assert M.clean_float(float("inf")) is None
-    assert M.clean_float(None) is None
+    assert mt.clean_float(1 / 3) == 0.333333333333
+    assert mt.clean_float(float("inf")) is None
+    assert mt.clean_float(None) is None
 
 
 @settings(max_examples=40, deadline=None)
@@ -100,10 +102,10 @@ def test_accumulator_in_batches_equals_array_functions(n: int, cuts: list[int], 
     pred = rng.normal(10, 8, n)
     oracle = np.where(rng.random(n) < 0.9, rng.normal(10, 3, n), np.nan)
     groups = rng.choice(["a", "b"], size=n).astype(object)
-    acc = M.Accumulator()
-    curve = M.RunningCurve(stride=1)
+    acc = mt.Accumulator()
+    curve = mt.RunningCurve(stride=1)
     bounds = sorted({0, n, *[c for c in cuts if c <= n]})
-    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+    for lo, hi in itertools.pairwise(bounds):
         sl = slice(lo, hi)
         acc.add(groups[sl], y[sl], pred[sl], sentence_type=types[sl], oracle=oracle[sl])
         curve.add(y[sl], pred[sl])
@@ -115,22 +117,24 @@ def test_accumulator_in_batches_equals_array_functions(n: int, cuts: list[int], 
         assert r["n_scored"] == int((y[m] > 0).sum())
 
         def close(a: float | None, b: float) -> bool:
-            return (a is None or math.isnan(a)) and math.isnan(b) or a == pytest.approx(b, rel=1e-9)
+            if a is None or math.isnan(a):
+                return math.isnan(b)
+            return a == pytest.approx(b, rel=1e-9)
 
-        assert close(r["criterion"], M.criterion(y[m], pred[m]))
-        assert close(r["mae_months"], M.mae(y[m], pred[m]))
-        assert close(r["rmse_months"], M.rmse(y[m], pred[m]))
-        assert close(r["within_20pct"], M.within_share(y[m], pred[m], 0.2))
+        assert close(r["criterion"], mt.criterion(y[m], pred[m]))
+        assert close(r["mae_months"], mt.mae(y[m], pred[m]))
+        assert close(r["rmse_months"], mt.rmse(y[m], pred[m]))
+        assert close(r["within_20pct"], mt.within_share(y[m], pred[m], 0.2))
         assert close(
             r["cail_term_score"],
-            float(np.nanmean(M.cail_term_scores(y[m], pred[m], types[m])))
-            if np.isfinite(M.cail_term_scores(y[m], pred[m], types[m])).any()
+            float(np.nanmean(mt.cail_term_scores(y[m], pred[m], types[m])))
+            if np.isfinite(mt.cail_term_scores(y[m], pred[m], types[m])).any()
             else math.nan,
         )
         if np.isfinite(oracle[m]).any():
-            assert close(r["average_regret"], M.average_regret(pred[m], oracle[m]))
+            assert close(r["average_regret"], mt.average_regret(pred[m], oracle[m]))
     k, v = curve.points()
-    want = M.running_criterion(y, pred)
+    want = mt.running_criterion(y, pred)
     assert k.tolist() == list(range(1, want.size + 1))
     np.testing.assert_allclose(v, want, rtol=1e-9)
 
@@ -138,9 +142,9 @@ def test_accumulator_in_batches_equals_array_functions(n: int, cuts: list[int], 
 def test_running_curve_stride_keeps_last_point() -> None:
     y = np.full(10, 10.0)
     pred = np.arange(10.0)
-    curve = M.RunningCurve(stride=4)
+    curve = mt.RunningCurve(stride=4)
     curve.add(y[:3], pred[:3])
     curve.add(y[3:], pred[3:])
     k, v = curve.points()
     assert k.tolist() == [4, 8, 10]
-    np.testing.assert_allclose(v, M.running_criterion(y, pred)[[3, 7, 9]])
+    np.testing.assert_allclose(v, mt.running_criterion(y, pred)[[3, 7, 9]])

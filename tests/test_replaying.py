@@ -11,7 +11,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 
-from sentencing_cli import replaying as R
+from sentencing_cli import replaying as rp
 from sentencing_cli.engine import replay
 from sentencing_cli.errors import DataError, DivergenceError, OutputExistsError
 from sentencing_cli.features import Featuriser, load_feature_spec
@@ -33,12 +33,12 @@ def cases(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def replayed(cases: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("replay") / "run"
-    R.replay_to_dir(cases, out, R.engine_configs(), batch_size=97)
+    rp.replay_to_dir(cases, out, rp.engine_configs(), batch_size=97)
     return out
 
 
 def _preds(folder: Path) -> dict[str, np.ndarray]:
-    t = pq.read_table(folder / R.PREDICTIONS)
+    t = pq.read_table(folder / rp.PREDICTIONS)
     return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
 
 
@@ -46,7 +46,7 @@ def test_outputs_and_columns(replayed: Path) -> None:
     names = sorted(p.name for p in replayed.iterdir())
     assert names == ["manifest.json", "predictions.parquet", "state_classical.json",
                      "state_proposed.json"]  # fmt: skip
-    t = pq.read_table(replayed / R.PREDICTIONS)
+    t = pq.read_table(replayed / rp.PREDICTIONS)
     assert t.num_rows == N
     for col in ("case_id", "judgment_date", "y", "pred_proposed", "pred_classical",
                 "pred_oracle", "tier", "province", "year", "learned"):  # fmt: skip
@@ -62,7 +62,7 @@ def test_outputs_and_columns(replayed: Path) -> None:
 def test_manifest(replayed: Path, cases: Path) -> None:
     import hashlib
 
-    m = json.loads((replayed / R.MANIFEST).read_text())
+    m = json.loads((replayed / rp.MANIFEST).read_text())
     assert m["input"]["sha256"] == hashlib.sha256(cases.read_bytes()).hexdigest()
     assert m["rows"]["read"] == m["rows"]["replayed"] == N
     assert m["rows"]["learned_from"] + sum(m["rows"]["not_learned_from"].values()) == N
@@ -77,7 +77,7 @@ def _one_pass(cases: Path, rule: str) -> tuple[np.ndarray, EngineState]:
     spec = load_feature_spec(None)
     feat = Featuriser(spec)
     batch = feat.transform(read_cases(cases, spec, batch_size=10 * N).read_all())
-    cfg = R.engine_configs((rule,))[rule]
+    cfg = rp.engine_configs((rule,))[rule]
     res = replay(batch.phi, batch.y, config=cfg, lower=batch.lower, upper=batch.upper,
                  learn=batch.learn)  # fmt: skip
     return res.predictions, res.state
@@ -87,9 +87,10 @@ def _one_pass(cases: Path, rule: str) -> tuple[np.ndarray, EngineState]:
 def test_batched_replay_equals_one_engine_pass(replayed: Path, cases: Path, rule: str) -> None:
     preds, state = _one_pass(cases, rule)
     np.testing.assert_array_equal(_preds(replayed)[f"pred_{rule}"], preds)
-    saved = EngineState.load(replayed / R.state_file(rule))
+    saved = EngineState.load(replayed / rp.state_file(rule))
     np.testing.assert_array_equal(saved.theta, state.theta)
-    assert saved.r == state.r and saved.k == state.k
+    assert saved.r == state.r
+    assert saved.k == state.k
 
 
 def test_first_prediction_is_made_before_learning(replayed: Path, cases: Path) -> None:
@@ -115,48 +116,48 @@ def test_causality_truncated_table_gives_same_first_predictions(
         part = tmp_path / f"first{k}.csv"
         pacsv.write_csv(table.slice(0, k), part)
         out = tmp_path / f"r{k}"
-        R.replay_to_dir(part, out, R.engine_configs(), batch_size=64)
+        rp.replay_to_dir(part, out, rp.engine_configs(), batch_size=64)
         got = _preds(out)
         assert got["case_id"].tolist() == full["case_id"][:k].tolist()
-        for a in R.ALGORITHMS:
+        for a in rp.ALGORITHMS:
             np.testing.assert_array_equal(got[f"pred_{a}"], full[f"pred_{a}"][:k])
 
 
 def test_same_input_gives_byte_identical_predictions(cases: Path, tmp_path: Path) -> None:
     for name in ("a", "b"):
-        R.replay_to_dir(cases, tmp_path / name, R.engine_configs(), batch_size=97)
-    a = (tmp_path / "a" / R.PREDICTIONS).read_bytes()
-    assert a == (tmp_path / "b" / R.PREDICTIONS).read_bytes()
-    for alg in R.ALGORITHMS:
-        f = R.state_file(alg)
+        rp.replay_to_dir(cases, tmp_path / name, rp.engine_configs(), batch_size=97)
+    a = (tmp_path / "a" / rp.PREDICTIONS).read_bytes()
+    assert a == (tmp_path / "b" / rp.PREDICTIONS).read_bytes()
+    for alg in rp.ALGORITHMS:
+        f = rp.state_file(alg)
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes()
 
 
 def test_existing_outputs_refused_without_force(replayed: Path, cases: Path) -> None:
-    before = (replayed / R.PREDICTIONS).read_bytes()
+    before = (replayed / rp.PREDICTIONS).read_bytes()
     with pytest.raises(OutputExistsError, match="already exists"):
-        R.replay_to_dir(cases, replayed, R.engine_configs())
-    assert (replayed / R.PREDICTIONS).read_bytes() == before
+        rp.replay_to_dir(cases, replayed, rp.engine_configs())
+    assert (replayed / rp.PREDICTIONS).read_bytes() == before
 
 
 def test_interrupted_replay_leaves_earlier_outputs_intact(
     cases: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     out = tmp_path / "run"
-    R.replay_to_dir(cases, out, R.engine_configs(("proposed",)), batch_size=97)
+    rp.replay_to_dir(cases, out, rp.engine_configs(("proposed",)), batch_size=97)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     calls = {"n": 0}
-    original = R.PredictionWriter.write
+    original = rp.PredictionWriter.write
 
-    def interrupting(self: R.PredictionWriter, batch: object, preds: dict) -> None:
+    def interrupting(self: rp.PredictionWriter, batch: object, preds: dict) -> None:
         calls["n"] += 1
         if calls["n"] == 3:
             raise KeyboardInterrupt
         original(self, batch, preds)
 
-    monkeypatch.setattr(R.PredictionWriter, "write", interrupting)
+    monkeypatch.setattr(rp.PredictionWriter, "write", interrupting)
     with pytest.raises(KeyboardInterrupt):
-        R.replay_to_dir(cases, out, R.engine_configs(), batch_size=97, force=True)
+        rp.replay_to_dir(cases, out, rp.engine_configs(), batch_size=97, force=True)
     assert calls["n"] == 3
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing new, nothing half
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # staging folder removed
@@ -164,9 +165,9 @@ def test_interrupted_replay_leaves_earlier_outputs_intact(
 
 def test_divergence_writes_nothing(cases: Path, tmp_path: Path) -> None:
     out = tmp_path / "div"
-    configs = R.engine_configs(("proposed",), model="linear", mu=1e9)
+    configs = rp.engine_configs(("proposed",), model="linear", mu=1e9)
     with pytest.raises(DivergenceError, match="diverged at case"):
-        R.replay_to_dir(cases, out, configs)
+        rp.replay_to_dir(cases, out, configs)
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []
 
@@ -183,30 +184,31 @@ def _split(cases: Path, tmp_path: Path) -> tuple[Path, Path]:
 
 def test_fit_in_two_parts_equals_one_pass(cases: Path, tmp_path: Path) -> None:
     a, b = _split(cases, tmp_path)
-    R.fit(cases, tmp_path / "whole.json", R.engine_configs(), batch_size=50)
-    R.fit(a, tmp_path / "m1.json", R.engine_configs(), batch_size=50)
-    R.fit(b, tmp_path / "m2.json", resume=tmp_path / "m1.json", batch_size=50)
+    rp.fit(cases, tmp_path / "whole.json", rp.engine_configs(), batch_size=50)
+    rp.fit(a, tmp_path / "m1.json", rp.engine_configs(), batch_size=50)
+    rp.fit(b, tmp_path / "m2.json", resume=tmp_path / "m1.json", batch_size=50)
     whole, parts = load_model(tmp_path / "whole.json"), load_model(tmp_path / "m2.json")
-    for alg in R.ALGORITHMS:
+    for alg in rp.ALGORITHMS:
         w, p = whole.states[alg], parts.states[alg]
         np.testing.assert_array_equal(w.theta, p.theta)
         assert (w.r, w.k, w.n_seen) == (p.r, p.k, p.n_seen)
     assert whole.featuriser == parts.featuriser
-    assert parts.n_cases == N and whole.last_case_id == parts.last_case_id
+    assert parts.n_cases == N
+    assert whole.last_case_id == parts.last_case_id
 
 
 def test_fit_resume_refuses_older_cases_unless_allowed(cases: Path, tmp_path: Path) -> None:
     a, _ = _split(cases, tmp_path)
-    R.fit(cases, tmp_path / "m.json", R.engine_configs())
+    rp.fit(cases, tmp_path / "m.json", rp.engine_configs())
     with pytest.raises(DataError, match="not after the model's last case"):
-        R.fit(a, tmp_path / "m2.json", resume=tmp_path / "m.json")
+        rp.fit(a, tmp_path / "m2.json", resume=tmp_path / "m.json")
     assert not (tmp_path / "m2.json").exists()
-    R.fit(a, tmp_path / "m2.json", resume=tmp_path / "m.json", allow_older=True)
+    rp.fit(a, tmp_path / "m2.json", resume=tmp_path / "m.json", allow_older=True)
     assert load_model(tmp_path / "m2.json").n_cases == N + pq.read_metadata(a).num_rows
 
 
 def test_missing_table_and_folder(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="no such file"):
-        R.replay_to_dir(tmp_path / "nope.csv", tmp_path / "o", R.engine_configs())
+        rp.replay_to_dir(tmp_path / "nope.csv", tmp_path / "o", rp.engine_configs())
     with pytest.raises(DataError, match="is a folder"):
-        R.replay_to_dir(tmp_path, tmp_path / "o", R.engine_configs())
+        rp.replay_to_dir(tmp_path, tmp_path / "o", rp.engine_configs())

@@ -13,8 +13,8 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 
-from sentencing_cli import replaying as R
-from sentencing_cli import report as REP
+from sentencing_cli import replaying as rp
+from sentencing_cli import report as rep
 from sentencing_cli.atomic import write_text
 from sentencing_cli.errors import DataError, OutputExistsError
 from sentencing_cli.generator import write_sample
@@ -35,19 +35,19 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     table = table.set_column(table.schema.get_field_index("province"), "province", pa.array(prov))
     pacsv.write_csv(table, root / "cases.csv")
     out = root / "run"
-    R.replay_to_dir(root / "cases.csv", out, R.engine_configs(), batch_size=64)
-    REP.write_report(out)
+    rp.replay_to_dir(root / "cases.csv", out, rp.engine_configs(), batch_size=64)
+    rep.write_report(out)
     return out
 
 
 def test_report_files(run_dir: Path) -> None:
-    for rel in REP.report_outputs():
+    for rel in rep.report_outputs():
         assert (run_dir / rel).is_file(), rel
 
 
 def test_criterion_equals_direct_computation_from_predictions(run_dir: Path) -> None:
-    df = pd.read_parquet(run_dir / R.PREDICTIONS)
-    metrics = json.loads((run_dir / REP.METRICS).read_text())
+    df = pd.read_parquet(run_dir / rp.PREDICTIONS)
+    metrics = json.loads((run_dir / rep.METRICS).read_text())
     scored = df[df["y"] > 0]
     for alg in ("proposed", "classical", "oracle"):
         direct = (np.abs(scored["y"] - scored[f"pred_{alg}"]) / scored["y"]).mean()
@@ -66,8 +66,8 @@ def test_criterion_equals_direct_computation_from_predictions(run_dir: Path) -> 
 
 
 def test_metrics_json_is_byte_identical(run_dir: Path, tmp_path: Path) -> None:
-    REP.write_report(run_dir, tmp_path / "again")
-    assert (tmp_path / "again" / REP.METRICS).read_bytes() == (run_dir / REP.METRICS).read_bytes()
+    rep.write_report(run_dir, tmp_path / "again")
+    assert (tmp_path / "again" / rep.METRICS).read_bytes() == (run_dir / rep.METRICS).read_bytes()
     for fig in ("running_criterion.png", "running_criterion.svg", "coefficients.svg"):
         a = (tmp_path / "again" / "figures" / fig).read_bytes()
         assert a == (run_dir / "figures" / fig).read_bytes(), fig
@@ -80,7 +80,8 @@ def test_html_escapes_every_data_string(run_dir: Path) -> None:
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in page  # shown as text, in the tables
     assert "Content-Security-Policy" in page
     md = (run_dir / "report.md").read_text()
-    assert SCRIPT not in md and "&lt;script&gt;" in md
+    assert SCRIPT not in md
+    assert "&lt;script&gt;" in md
 
 
 def test_csv_tables_guard_against_formula_injection(run_dir: Path) -> None:
@@ -91,39 +92,40 @@ def test_csv_tables_guard_against_formula_injection(run_dir: Path) -> None:
 
 
 def test_reports_show_no_case_level_text(run_dir: Path) -> None:
-    df = pd.read_parquet(run_dir / R.PREDICTIONS)
+    df = pd.read_parquet(run_dir / rp.PREDICTIONS)
     page = (run_dir / "report.html").read_text() + (run_dir / "report.md").read_text()
     assert not any(cid in page for cid in df["case_id"].head(50))
 
 
 def test_figure_metadata_has_no_date_or_software(run_dir: Path) -> None:
     png = (run_dir / "figures" / "running_criterion.png").read_bytes()
-    assert b"Software" not in png and b"matplotlib" not in png.lower()
+    assert b"Software" not in png
+    assert b"matplotlib" not in png.lower()
     svg = (run_dir / "figures" / "running_criterion.svg").read_text()
     assert "<dc:date>" not in svg
 
 
 def test_report_refuses_existing_outputs(run_dir: Path) -> None:
     with pytest.raises(OutputExistsError, match="already exists"):
-        REP.write_report(run_dir)
+        rep.write_report(run_dir)
 
 
 def test_report_on_a_folder_that_is_not_a_replay(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="no such replay folder"):
-        REP.compute(tmp_path / "missing")
-    with pytest.raises(DataError, match="manifest.json: missing"):
-        REP.compute(tmp_path)
+        rep.compute(tmp_path / "missing")
+    with pytest.raises(DataError, match=r"manifest\.json: missing"):
+        rep.compute(tmp_path)
 
 
 def _hand_made(folder: Path) -> None:
     """A replay folder written by hand: four cases, known predictions."""
     folder.mkdir()
-    w = R.PredictionWriter(folder / R.PREDICTIONS, ["proposed"])
+    w = rp.PredictionWriter(folder / rp.PREDICTIONS, ["proposed"])
     batch = SimpleNamespace(
         case_id=np.array(["c1", "c2", "c3", "c4"]),
         judgment_date=np.array(
             ["2020-01-01", "2020-06-01", "2021-01-01", "2021-02-01"], dtype="datetime64[D]"
-        ),  # fmt: skip
+        ),
         y=np.array([10.0, 20.0, np.nan, 40.0]),
         learn=np.array([True, True, False, True]),
         sentence_type=np.array(["fixed_term", "fixed_term", "life", "fixed_term"], object),
@@ -135,20 +137,20 @@ def _hand_made(folder: Path) -> None:
     w.write(batch, {"proposed": np.array([12.0, 15.0, 100.0, 40.0])})
     w.close()
     manifest = {
-        "format": R.MANIFEST_FORMAT, "version": R.MANIFEST_VERSION,
+        "format": rp.MANIFEST_FORMAT, "version": rp.MANIFEST_VERSION,
         "input": {"path": "hand.csv", "sha256": "0" * 64},
         "config": {"algorithms": ["proposed"], "engine": {}}, "rows": {},
     }  # fmt: skip
-    write_text(folder / R.MANIFEST, json.dumps(manifest))
+    write_text(folder / rp.MANIFEST, json.dumps(manifest))
     from sentencing_cli.config import EngineConfig
 
     st = EngineState.initial(EngineConfig(), 2, feature_names=["intercept", "x"])
-    write_text(folder / R.state_file("proposed"), st.to_json())
+    write_text(folder / rp.state_file("proposed"), st.to_json())
 
 
 def test_report_on_a_hand_made_predictions_table(tmp_path: Path) -> None:
     _hand_made(tmp_path / "h")
-    m = REP.write_report(tmp_path / "h")
+    m = rep.write_report(tmp_path / "h")
     p = m["algorithms"]["proposed"]
     assert p["criterion"] == pytest.approx((0.2 + 0.25 + 0.0) / 3)
     assert p["mae_months"] == pytest.approx((2 + 5 + 0) / 3)
@@ -157,11 +159,13 @@ def test_report_on_a_hand_made_predictions_table(tmp_path: Path) -> None:
             np.array([10.0, 20.0, np.nan, 40.0]),
             np.array([12.0, 15.0, 100.0, 40.0]),
             ["fixed_term", "fixed_term", "life", "fixed_term"],
-        )  # fmt: skip
+        )
     )
     assert p["cail_term_score"] == pytest.approx(want_cail)
-    assert p["n_cail"] == 4 and p["n_scored"] == 3
-    assert "oracle" not in m["algorithms"] and "average_regret" not in p
+    assert p["n_cail"] == 4
+    assert p["n_scored"] == 3
+    assert "oracle" not in m["algorithms"]
+    assert "average_regret" not in p
     assert m["counts"]["not_scored"] == {"life": 1}
     assert list(m["by_year"]) == ["2020", "2021"]
     assert list(m["by_tier"]) == ["minor", "serious", "grave"]
