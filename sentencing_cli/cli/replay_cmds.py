@@ -29,7 +29,6 @@ from sentencing_cli.replaying import (
     replay_outputs,
     replay_to_dir,
 )
-from sentencing_cli.report import report_outputs, write_report
 
 # ------------------------------------------------------------------------------ shared options
 Cases = Annotated[Path, typer.Argument(help="Case table: .csv, .parquet or .jsonl.")]
@@ -255,6 +254,8 @@ def report_cmd(
 
     Example: sentencing report runs/cases --out reports/cases
     """
+    from sentencing_cli.report import write_report  # matplotlib only when a report is made
+
     metrics = write_report(replay_dir, out, force=force)
     target = out or replay_dir
     summary = {"out": str(target), "algorithms": metrics["algorithms"], "counts": metrics["counts"]}
@@ -294,6 +295,8 @@ def run_cmd(
 
     Example: sentencing run            (then open reports/sample/report.html)
     """
+    from sentencing_cli.report import report_outputs, write_report
+
     if cases is None:
         cases, name = sample_dir() / "cases.csv", "sample"
     else:
