@@ -27,7 +27,7 @@ from sentencing_cli.generator import write_sample
 from sentencing_cli.ingest import read_cases
 
 
-def _median(fn, repeat: int) -> float:  # noqa: ANN001
+def _median(fn, repeat: int) -> float:
     times = []
     for _ in range(repeat):
         t = time.perf_counter()
