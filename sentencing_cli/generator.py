@@ -79,8 +79,9 @@ from pathlib import Path
 
 import numba
 import numpy as np
-import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from sentencing_cli.errors import DataError, OutputExistsError
@@ -129,11 +130,15 @@ P_ART63 = (0.15, 0.03)  # with / without a statutory ground for mitigation
 NOISE_SD = (1.5, 0.10)  # s = 1.5 + 0.10 m
 
 
-@numba.njit(cache=False)
+@numba.njit(cache=False, parallel=True)
 def _clip_round_mean(m: np.ndarray, s: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """E[clip(floor(m + e + 0.5), a, b)], e ~ N(0, s^2), for integer a < b (elementwise)."""
+    """E[clip(floor(m + e + 0.5), a, b)], e ~ N(0, s^2), for integer a < b (elementwise).
+
+    Each element is computed on its own (in parallel threads), so the result does not depend on
+    the number of threads.
+    """
     out = np.empty(m.shape[0])
-    for k in range(m.shape[0]):
+    for k in numba.prange(m.shape[0]):
         # E[clip(R, a, b)] = a + sum_{j=a}^{b-1} P(R > j) = a + sum_j Phi((m - j - 0.5) / s)
         lo = int(a[k])
         hi = int(b[k])
@@ -278,7 +283,11 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
     can = ~no_term & ~recidivist & (Y <= 36) & np.isin(kind_s, ["fixed_term", "detention"])
     suspended = (can & _bern(rng, p_susp, n)) | (death & _bern(rng, 0.75, n))
 
-    ids = np.array([f"SYN-{i:09d}" for i in range(first_id, first_id + n)], dtype=object)
+    ids = pc.binary_join_element_wise(
+        "SYN-",
+        pc.utf8_lpad(pc.cast(pa.array(np.arange(first_id, first_id + n)), pa.string()), 9, "0"),
+        "",
+    )
     names = np.array([p for p, _ in PROVINCES], dtype=object)
     months = np.where(no_term, np.nan, Y)
     oracle = np.where(no_term, np.nan, np.round(mean, 4))
@@ -289,7 +298,7 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
         return pa.array(x, pa.float64(), mask=np.isnan(x))
 
     cols: dict[str, pa.Array] = {
-        "case_id": pa.array(ids, pa.string()),
+        "case_id": ids,
         "judgment_date": pa.array(dates.astype("datetime64[D]"), pa.date32()),
         "sentence_months": f64(months),
         "sentence_type": pa.array(kind_s, pa.string()),
@@ -320,8 +329,14 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
         "statutory_max_months": pa.array(hi, pa.float64()),
         "true_mean_months": f64(oracle),
     }
-    schema = canonical_arrow_schema().remove(canonical_arrow_schema().get_field_index(ROW_COLUMN))
+    schema = _file_schema()
     return pa.Table.from_arrays([cols[f.name] for f in schema], schema=schema)
+
+
+def _file_schema() -> pa.Schema:
+    """The canonical Arrow schema without ``row``: what the generator writes."""
+    full = canonical_arrow_schema()
+    return full.remove(full.get_field_index(ROW_COLUMN))
 
 
 def generate(n: int, seed: int = 0, chunk_size: int = CHUNK) -> Iterator[pa.Table]:
@@ -343,29 +358,30 @@ def generate(n: int, seed: int = 0, chunk_size: int = CHUNK) -> Iterator[pa.Tabl
         yield _chunk(np.random.default_rng([seed, 1 + c]), dates, start + 1)
 
 
-def _csv_frame(table: pa.Table) -> pd.DataFrame:
-    """Every column as fixed-format strings (platform independent)."""
-    out: dict[str, np.ndarray] = {}
+def _csv_strings(table: pa.Table) -> pa.Table:
+    """Every column as fixed-format strings (platform independent), nulls as empty cells.
+
+    Integers and whole months in decimal, ``true_mean_months`` with exactly 4 decimals, booleans
+    ``true|false``, dates ISO ``YYYY-MM-DD``.
+    """
+    cols: list[pa.Array] = []
     for name in table.column_names:
-        col = table.column(name)
+        col = table.column(name).combine_chunks()
         typ = col.type
-        valid = col.is_valid().to_numpy(zero_copy_only=False)
         if pa.types.is_boolean(typ):
-            v = np.where(col.fill_null(False).to_numpy(zero_copy_only=False), "true", "false")
-        elif pa.types.is_date(typ):
-            v = np.datetime_as_string(col.to_numpy().astype("datetime64[D]"), unit="D")
-        elif pa.types.is_integer(typ):
-            v = col.fill_null(0).to_numpy().astype(str)
-        elif pa.types.is_floating(typ):
-            x = col.fill_null(0.0).to_numpy()
-            if name == "true_mean_months":
-                v = np.char.mod("%.4f", x)
-            else:  # whole months and bounds
-                v = np.char.mod("%d", x.astype(np.int64))
+            v = pc.if_else(col, "true", "false")
+        elif pa.types.is_floating(typ) and name == "true_mean_months":
+            # x is already rounded to 4 decimals: print k / 10^4 with k = rint(x 10^4)
+            k = np.rint(col.fill_null(0.0).to_numpy() * 10_000).astype(np.int64)
+            whole = pc.cast(pa.array(k // 10_000), pa.string())
+            frac = pc.utf8_lpad(pc.cast(pa.array(k % 10_000), pa.string()), 4, "0")
+            v = pc.binary_join_element_wise(whole, frac, ".")
+        elif pa.types.is_floating(typ):  # whole months and bounds
+            v = pc.cast(pc.cast(col.fill_null(0.0), pa.int64()), pa.string())
         else:
-            v = col.fill_null("").to_numpy(zero_copy_only=False).astype(str)
-        out[name] = np.where(valid, v, "")
-    return pd.DataFrame(out)
+            v = pc.cast(col, pa.string())
+        cols.append(pc.if_else(col.is_valid(), v, ""))
+    return pa.Table.from_arrays(cols, names=table.column_names)
 
 
 @dataclass(frozen=True)
@@ -400,16 +416,20 @@ def write_sample(
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         if fmt == "csv":
-            with tmp.open("w", encoding="utf-8", newline="") as fh:
-                for i, table in enumerate(generate(n, seed, chunk_size)):
-                    _csv_frame(table).to_csv(fh, index=False, header=i == 0, lineterminator="\n")
+            names = [f.name for f in _file_schema()]
+            string_schema = pa.schema([pa.field(c, pa.string()) for c in names])
+            # no quoting: generated cells never hold commas, quotes or line breaks (pyarrow
+            # refuses to write such a cell unquoted rather than corrupt the file)
+            options = pacsv.WriteOptions(include_header=False, quoting_style="none")
+            with tmp.open("wb") as fh:
+                fh.write((",".join(names) + "\n").encode("utf-8"))
+                with pacsv.CSVWriter(fh, string_schema, write_options=options) as writer:
+                    for table in generate(n, seed, chunk_size):
+                        writer.write_table(_csv_strings(table))
         else:
-            schema = canonical_arrow_schema().remove(
-                canonical_arrow_schema().get_field_index(ROW_COLUMN)
-            )
             with pq.ParquetWriter(
                 tmp,
-                schema,
+                _file_schema(),
                 compression="zstd",
                 compression_level=3,
                 use_dictionary=True,
