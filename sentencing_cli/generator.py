@@ -130,15 +130,14 @@ P_ART63 = (0.15, 0.03)  # with / without a statutory ground for mitigation
 NOISE_SD = (1.5, 0.10)  # s = 1.5 + 0.10 m
 
 
-@numba.njit(cache=False, parallel=True)
+@numba.njit(cache=True)
 def _clip_round_mean(m: np.ndarray, s: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """E[clip(floor(m + e + 0.5), a, b)], e ~ N(0, s^2), for integer a < b (elementwise).
 
-    Each element is computed on its own (in parallel threads), so the result does not depend on
-    the number of threads.
+    Compiled once and cached by numba (``__pycache__``), so ``sentencing sample`` starts fast.
     """
     out = np.empty(m.shape[0])
-    for k in numba.prange(m.shape[0]):
+    for k in range(m.shape[0]):
         # E[clip(R, a, b)] = a + sum_{j=a}^{b-1} P(R > j) = a + sum_j Phi((m - j - 0.5) / s)
         lo = int(a[k])
         hi = int(b[k])

@@ -53,20 +53,24 @@ def tier_of(
     serious = np.asarray(victims_serious, dtype=float) > 0
     dead = np.asarray(victims_dead, dtype=float) > 0
     n = serious.shape[0]
-    if disability_grade is None:
-        grade = np.full(n, np.nan)
-    else:
-        grade = np.array([np.nan if g is None else g for g in disability_grade], dtype=float)
+    grade = np.full(n, np.nan) if disability_grade is None else _as_float(disability_grade)
     cruel = (
         np.zeros(n, dtype=bool)
         if cruel_means is None
-        else np.array([bool(c) if c is not None else False for c in cruel_means], dtype=bool)
+        else np.nan_to_num(_as_float(cruel_means), nan=0.0) > 0
     )
     severe = np.nan_to_num(grade, nan=99.0) <= SEVERE_DISABILITY_GRADE
     out = np.full(n, "minor", dtype=object)
     out[serious] = "serious"
     out[dead | (serious & cruel & severe)] = "grave"
     return out
+
+
+def _as_float(values: Sequence[Any] | np.ndarray) -> np.ndarray:
+    """Float array with None as NaN (numpy arrays of numbers pass through without a loop)."""
+    if isinstance(values, np.ndarray) and values.dtype != object:
+        return values.astype(np.float64)
+    return np.array([np.nan if v is None else float(v) for v in values], dtype=np.float64)
 
 
 def tier_bounds(tiers: Sequence[str] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:

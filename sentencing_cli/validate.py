@@ -179,7 +179,7 @@ def _validate(p: Path, spec: FeatureSpec, report: ValidationReport, batch_size: 
             continue
         ids = table.column("case_id").to_numpy(zero_copy_only=False)
         if has_keys:
-            present = np.array([v is not None for v in ids])
+            present = table.column("case_id").is_valid().to_numpy(zero_copy_only=False)
             hashes.append(pd.util.hash_array(ids[present].astype(object)))
             if report.sorted:
                 report.sorted, last_key = _still_sorted(table, ids, last_key)
@@ -204,10 +204,15 @@ def _validate(p: Path, spec: FeatureSpec, report: ValidationReport, batch_size: 
         with np.errstate(invalid="ignore"):
             below = y < lower
             above = y > upper
+        hi_col = spec.bounds[1] or "statutory_max_months"
+        lo_given = table.column(lo_col).is_valid().to_numpy(zero_copy_only=False)
+        hi_given = table.column(hi_col).is_valid().to_numpy(zero_copy_only=False)
         for i in np.flatnonzero(below | above):
             where = "below the lower" if below[i] else "above the upper"
             bound = lower[i] if below[i] else upper[i]
-            msg = f"{y[i]:g} months is {where} bound {bound:g} ({tiers[i]} tier)"
+            given = lo_given[i] if below[i] else hi_given[i]
+            source = (lo_col if below[i] else hi_col) if given else f"{tiers[i]} tier"
+            msg = f"{y[i]:g} months is {where} bound {bound:g} ({source})"
             report.add(Problem(name, int(rows[i]), "sentence_months", msg, "warning"))
     if report.n_rows == 0:
         report.add(Problem(name, 0, None, "the table has no data rows"))
@@ -220,7 +225,7 @@ def _still_sorted(
 ) -> tuple[bool, tuple[int, str] | None]:
     """Whether the rows continue the replay order (date ascending, then case_id)."""
     dates = _dates_as_int(table)
-    if np.isnan(dates.astype(float)).any() or any(v is None for v in ids):
+    if table.column("judgment_date").null_count or table.column("case_id").null_count:
         return False, None
     keys_d = dates if last is None else np.concatenate([[last[0]], dates])
     keys_i = ids if last is None else np.concatenate([np.array([last[1]], dtype=object), ids])

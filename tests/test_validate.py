@@ -111,6 +111,17 @@ def test_sentence_outside_bounds_is_a_warning(tmp_path: Path) -> None:
     ]
 
 
+def test_outside_statutory_bounds_names_the_column(tmp_path: Path) -> None:
+    header = "case_id,judgment_date,sentence_months,statutory_min_months,statutory_max_months"
+    path = write_csv(tmp_path / "c.csv", ["A1,2020-01-01,12,24,"], header)
+    code, out = run(str(path))
+    assert code == 0
+    assert first_line(out) == (
+        "c.csv:1:sentence_months: warning: 12 months is below the lower bound 24"
+        " (statutory_min_months)"
+    )
+
+
 def test_life_and_exempt_are_counted_not_dropped(tmp_path: Path) -> None:
     header = "case_id,judgment_date,sentence_months,sentence_type,victims_dead"
     rows = ["A1,2020-01-01,,life,1", "A2,2020-01-02,,免予刑事处罚,0", "A3,2020-01-03,200,death,1"]
