@@ -259,8 +259,11 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
     L63 = ART63_FLOOR[kind]
     R = np.floor(m + e + 0.5)
     Y = np.clip(R, np.where(art63, L63, L), U)
-    mean = (1.0 - q) * _clip_round_mean(m, s, L, U)
-    mean += q * _clip_round_mean(m, s, L63, U)
+    mean = _clip_round_mean(m, s, L, U)
+    hit = q > 0  # the lowered floor matters only where special mitigation can happen
+    mean[hit] = (1.0 - q[hit]) * mean[hit] + q[hit] * _clip_round_mean(
+        m[hit], s[hit], L63[hit], U[hit]
+    )
 
     # outcomes without a month term, independent of e
     p_life = np.where(grave, 0.05 + 0.10 * ((v_dead >= 2) | cruel_t) + 0.05 * recidivist, 0.0)

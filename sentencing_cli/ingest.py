@@ -515,21 +515,21 @@ def _dates(arr: pa.Array) -> tuple[pa.Array, list[tuple[int, str]]]:
     return out, errs
 
 
-def _map_strings(s: pa.Array, table: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """Look each (lower-cased) string up in ``table`` via its dictionary; returns (values, bad)."""
+def _map_strings(
+    s: pa.Array, table: dict[str, Any], out_type: pa.DataType
+) -> tuple[pa.Array, np.ndarray]:
+    """Look each lower-cased string up in ``table``, once per distinct value.
+
+    Returns the mapped Arrow array (null where empty or unknown) and the mask of unknown values.
+    """
     enc = pc.utf8_lower(s).dictionary_encode()
     if isinstance(enc, pa.ChunkedArray):
         enc = enc.combine_chunks()
     keys = enc.dictionary.to_pylist()
-    looked = np.array([table.get(k, _MISSING) for k in keys] + [None], dtype=object)
-    idx = enc.indices.to_numpy(zero_copy_only=False)
-    idx = np.where(np.isnan(idx.astype(float)), len(keys), idx).astype(np.int64)
-    vals = looked[idx]
-    bad = np.array([v is _MISSING for v in vals], dtype=bool)
-    return vals, bad
-
-
-_MISSING = object()
+    bad_key = np.array([k not in table for k in keys] + [False], dtype=bool)
+    mapped = pa.array([table.get(k) for k in keys] + [None], out_type)
+    idx = pc.fill_null(enc.indices, len(keys)).to_numpy(zero_copy_only=False).astype(np.int64)
+    return mapped.take(pa.array(idx)), bad_key[idx]
 
 
 def _booleans(arr: pa.Array, f: Field) -> tuple[pa.Array, list[tuple[int, str]]]:
@@ -545,14 +545,14 @@ def _booleans(arr: pa.Array, f: Field) -> tuple[pa.Array, list[tuple[int, str]]]
     table: dict[str, Any] = dict.fromkeys(f.true_values, True) | dict.fromkeys(
         f.false_values, False
     )
-    vals, bad = _map_strings(s, table)
-    raw = s.to_numpy(zero_copy_only=False)
-    spell = "/".join(
-        f"{t}|{fv}" for t, fv in zip(f.true_values[:3], f.false_values[:3], strict=False)
-    )
-    errs = [(i, f"expected a boolean ({spell}), got {raw[i]!r}") for i in _idx(bad)]
-    vals[bad] = None
-    return pa.array(vals.tolist(), pa.bool_()), errs
+    vals, bad = _map_strings(s, table, pa.bool_())
+    errs: list[tuple[int, str]] = []
+    if bad.any():
+        raw = s.to_numpy(zero_copy_only=False)
+        pairs = zip(f.true_values[:3], f.false_values[:3], strict=False)
+        spell = "/".join(f"{t}|{fv}" for t, fv in pairs)
+        errs = [(i, f"expected a boolean ({spell}), got {raw[i]!r}") for i in _idx(bad)]
+    return vals, errs
 
 
 def _strings_field(arr: pa.Array, f: Field) -> tuple[pa.Array, list[tuple[int, str]]]:
@@ -561,12 +561,13 @@ def _strings_field(arr: pa.Array, f: Field) -> tuple[pa.Array, list[tuple[int, s
         return s, []
     table: dict[str, Any] = {v.lower(): v for v in f.enum}
     table |= {k.lower(): v for k, v in f.aliases.items()}
-    vals, bad = _map_strings(s, table)
-    raw = s.to_numpy(zero_copy_only=False)
-    allowed = ", ".join(f.enum)
-    errs = [(i, f"{raw[i]!r} is not one of {allowed}") for i in _idx(bad)]
-    vals[bad] = None
-    return pa.array(vals.tolist(), pa.string()), errs
+    vals, bad = _map_strings(s, table, pa.string())
+    errs: list[tuple[int, str]] = []
+    if bad.any():
+        raw = s.to_numpy(zero_copy_only=False)
+        allowed = ", ".join(f.enum)
+        errs = [(i, f"{raw[i]!r} is not one of {allowed}") for i in _idx(bad)]
+    return vals, errs
 
 
 def _coerce_field(arr: pa.Array, f: Field) -> tuple[pa.Array, list[tuple[int, str]]]:
