@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -293,3 +294,64 @@ def test_corrupt_parquet(tmp_path: Path) -> None:
     code, out = run(str(tmp_path / "c.parquet"))
     assert code == 1
     assert first_line(out).startswith("c.parquet:header:-: cannot read the Parquet file:")
+
+
+# ------------------------------------------------------------------ never a traceback
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from sentencing_cli.ingest import read_cases  # noqa: E402
+from sentencing_cli.schema import load_schema  # noqa: E402
+from sentencing_cli.validate import validate_cases  # noqa: E402
+
+PREFIXES = [b"", b"case_id,judgment_date,sentence_months\n", b'{"case_id": "A"}\n', b"PAR1"]
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    prefix=st.sampled_from(PREFIXES),
+    body=st.binary(max_size=200) | st.text(max_size=200).map(lambda t: t.encode("utf-8")),
+    ext=st.sampled_from(["csv", "jsonl", "parquet"]),
+)
+def test_arbitrary_bytes_never_raise(tmp_path: Path, prefix: bytes, body: bytes, ext: str) -> None:
+    path = tmp_path / f"f.{ext}"
+    path.write_bytes(prefix + body)
+    report = validate_cases(path)
+    assert report.n_errors + report.n_warnings >= 0
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code in (0, 1)
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+
+
+def test_csv_named_jsonl(tmp_path: Path, good_rows: list[str]) -> None:
+    path = write_csv(tmp_path / "c.jsonl", good_rows)
+    code, out = run(str(path))
+    assert code == 1
+    assert first_line(out) == "c.jsonl:1:-: not valid JSON: Expecting value (column 1)"
+
+
+ALL_COLUMNS = list(load_schema().names)
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    cells=st.lists(
+        st.lists(st.text(max_size=6), min_size=len(ALL_COLUMNS), max_size=len(ALL_COLUMNS)),
+        min_size=1,
+        max_size=8,
+    )
+)
+def test_arbitrary_cells_never_raise(tmp_path: Path, cells: list[list[str]]) -> None:
+    path = tmp_path / "f.csv"
+    with path.open("w", encoding="utf-8", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(ALL_COLUMNS)
+        w.writerows(cells)
+    report = validate_cases(path)
+    if report.ok:
+        assert sum(t.num_rows for t in read_cases(path)) == len(cells)
