@@ -250,10 +250,14 @@ class PredictionWriter:
         def text(values: Any) -> pa.Array:
             if values is None:
                 return pa.nulls(n, pa.string())
-            return pa.array([None if v is None else str(v) for v in values], pa.string())
+            arr = np.asarray(values, dtype=object)
+            try:  # strings and None (the featuriser's output): converted without a Python loop
+                return pa.array(arr, pa.string(), from_pandas=True)
+            except (pa.ArrowInvalid, pa.ArrowTypeError):
+                return pa.array([None if v is None else str(v) for v in arr], pa.string())
 
         cols: dict[str, pa.Array] = {
-            "case_id": pa.array([str(v) for v in batch.case_id], pa.string()),
+            "case_id": text(batch.case_id),
             "judgment_date": pa.array(dates, pa.date32()),
             "year": pa.array(years.astype(np.int32), pa.int32()),
             "row": pa.array(np.asarray(getattr(batch, "row", np.zeros(n)), np.int64)),
