@@ -291,7 +291,7 @@ def _csv_batches(
         ),
     )
     tables = (pa.Table.from_batches([b]) for b in reader)
-    yield from _rebatch(tables, batch_size, bad)
+    yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
 
 
 def _parquet_batches(
@@ -340,19 +340,28 @@ def _jsonl_batches(
 
 
 def _rebatch(
-    tables: Iterator[pa.Table], size: int, problems: list[Problem]
+    tables: Iterator[pa.Table], size: int, problems: list[Problem], names: list[str]
 ) -> Iterator[tuple[pa.Table, np.ndarray, list[Problem]]]:
-    """Re-cut a stream of tables into tables of exactly ``size`` rows (the last may be shorter)."""
+    """Re-cut a stream of tables into tables of exactly ``size`` rows (the last may be shorter).
+
+    ``problems`` fills up with the records the parser skipped; their data-row numbers are left
+    out of the numbering, so the rows after a malformed record keep their true numbers.
+    """
     pending: list[pa.Table] = []
     n_pending = 0
     start = 1
+    skipped: list[int] = []
 
     def emit(table: pa.Table) -> tuple[pa.Table, np.ndarray, list[Problem]]:
         nonlocal start
-        rows = np.arange(start, start + table.num_rows, dtype=np.int64)
-        start += table.num_rows
         found = list(problems)
         problems.clear()
+        skipped.extend(p.row for p in found)
+        n = table.num_rows
+        rows = np.arange(start, start + n + len(skipped), dtype=np.int64)
+        rows = rows[~np.isin(rows, skipped)][:n]
+        if n:
+            start = int(rows[-1]) + 1
         return table, rows, found
 
     for t in tables:
@@ -363,10 +372,10 @@ def _rebatch(
             yield emit(whole.slice(0, size))
             rest = whole.slice(size)
             pending, n_pending = [rest], rest.num_rows
-    if n_pending or problems:
-        whole = pa.concat_tables(pending) if pending else None
-        if whole is not None:
-            yield emit(whole)
+    if n_pending:
+        yield emit(pa.concat_tables(pending))
+    if problems:
+        yield emit(pa.table({c: pa.array([], pa.string()) for c in names}))
 
 
 def resolve_columns(

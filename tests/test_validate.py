@@ -72,6 +72,25 @@ def test_cell_errors(
     assert errors[0] == f"c.csv:4:{column}: {message}"
 
 
+def test_rows_after_a_malformed_row_keep_their_numbers(tmp_path: Path) -> None:
+    rows = ["A1,2020-01-01,12,1,0,Henan,true", "A2,2020-01-01", "A3,2020-02-30,12,1,0,Henan,true"]
+    code, out = run(str(write_csv(tmp_path / "c.csv", rows)))
+    assert code == 1
+    assert out.splitlines()[:2] == [
+        "c.csv:2:-: expected 7 fields, got 2; row skipped",
+        "c.csv:3:judgment_date: impossible date '2020-02-30'",
+    ]
+
+
+def test_only_malformed_rows(tmp_path: Path) -> None:
+    code, out = run(str(write_csv(tmp_path / "c.csv", ["A1,2020-01-01"])))
+    assert code == 1
+    assert out.splitlines()[:2] == [
+        "c.csv:header:-: the table has no data rows",
+        "c.csv:1:-: expected 7 fields, got 2; row skipped",
+    ]
+
+
 def test_missing_required_column(tmp_path: Path) -> None:
     path = write_csv(tmp_path / "c.csv", ["A1,12"], header="case_id,sentence_months")
     code, out = run(str(path))
