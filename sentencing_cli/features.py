@@ -53,7 +53,7 @@ import pyarrow.compute as pc
 from sentencing_cli.errors import DataError
 from sentencing_cli.paths import schema_dir
 from sentencing_cli.schema import load_schema
-from sentencing_cli.tiers import TIER_BOUNDS, tier_of
+from sentencing_cli.tiers import tier_bounds, tier_of
 
 SPEC_VERSION = 1
 DEFAULT_MAX_LEVELS = 32
@@ -286,8 +286,7 @@ def case_bounds(
     """Saturation bounds ``(L, U)``: the spec's ``[bounds]`` columns, else ``statutory_min_months``
     / ``statutory_max_months``, each empty cell falling back to the tier's bound."""
     tiers = case_tiers(table) if tiers is None else tiers
-    lo_t = np.array([TIER_BOUNDS[t][0] for t in tiers], dtype=np.float64)
-    hi_t = np.array([TIER_BOUNDS[t][1] for t in tiers], dtype=np.float64)
+    lo_t, hi_t = tier_bounds(tiers)
     lo_col, hi_col = spec.bounds
     lo_col = lo_col or "statutory_min_months"
     hi_col = hi_col or "statutory_max_months"
@@ -377,7 +376,7 @@ class Featuriser:
         """Featurise one canonical batch (in replay order), updating the vocabulary."""
         n = table.num_rows
         tiers = case_tiers(table)
-        phi = np.zeros((n, self.dim), dtype=np.float64)
+        phi = np.zeros((n, self.dim), dtype=np.float64, order="F")  # filled column by column
         j = 0
         if self.spec.intercept:
             phi[:, 0] = 1.0

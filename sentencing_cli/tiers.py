@@ -75,6 +75,11 @@ def _as_float(values: Sequence[Any] | np.ndarray) -> np.ndarray:
 
 def tier_bounds(tiers: Sequence[str] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper month bounds ``(L, U)`` of each tier, as float64 arrays."""
-    lo = np.array([TIER_BOUNDS[t][0] for t in tiers], dtype=np.float64)
-    hi = np.array([TIER_BOUNDS[t][1] for t in tiers], dtype=np.float64)
+    t = np.asarray(tiers, dtype=object)
+    lo = np.zeros(t.shape[0], dtype=np.float64)
+    hi = np.zeros(t.shape[0], dtype=np.float64)
+    for name, (a, b) in TIER_BOUNDS.items():
+        hit = t == name
+        lo[hit] = a
+        hi[hit] = b
     return lo, hi
