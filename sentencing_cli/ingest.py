@@ -456,8 +456,8 @@ def _numbers(arr: pa.Array, integer: bool) -> tuple[pa.Array, list[tuple[int, st
     what = "an integer" if integer else "a number"
     errs: list[tuple[int, str]] = []
     if pa.types.is_integer(arr.type) or pa.types.is_floating(arr.type):
+        # null -> NaN; a NaN stored in a float column is empty too
         vals = pc.cast(arr, pa.float64()).to_numpy(zero_copy_only=False).copy()
-        vals = np.where(np.isnan(vals), np.nan, vals)  # NaN and null are both empty
         raw: np.ndarray | None = None
     elif pa.types.is_boolean(arr.type):
         vals = pc.cast(arr, pa.float64()).to_numpy(zero_copy_only=False).copy()
@@ -492,6 +492,11 @@ def _numbers(arr: pa.Array, integer: bool) -> tuple[pa.Array, list[tuple[int, st
             got = repr(raw[i]) if raw is not None else _fmt(float(vals[i]))
             errs.append((i, f"expected an integer, got {got}"))
         vals[frac] = np.nan
+        huge = np.abs(np.nan_to_num(vals)) > 2.0**53
+        for i in _idx(huge):
+            got = repr(raw[i]) if raw is not None else _fmt(float(vals[i]))
+            errs.append((i, f"integer out of range, got {got}"))
+        vals[huge] = np.nan
         mask = np.isnan(vals)
         out = pa.array(np.where(mask, 0, vals).astype(np.int64), pa.int64(), mask=mask)
     else:

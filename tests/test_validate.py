@@ -51,6 +51,7 @@ CELL_ERRORS = [
     ("A9,,12,1,0,Henan,true", "judgment_date", "empty value; judgment_date is required"),
     (",2020-01-01,12,1,0,Henan,true", "case_id", "empty value; case_id is required"),
     ("A9,2020-01-01,12,-1,0,Henan,true", "victims_minor", "must be >= 0, got -1"),
+    ("A9,2020-01-01,12,1e30,0,Henan,true", "victims_minor", "integer out of range, got '1e30'"),
     ("A9,2020-01-01,-3,1,0,Henan,true", "sentence_months", "must be >= 0, got -3"),
     (
         "A9,2020-01-01,12,1,0,Henan,maybe",
