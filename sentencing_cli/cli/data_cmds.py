@@ -10,11 +10,20 @@ import typer
 
 from sentencing_cli.cli._app import app, handle_errors
 from sentencing_cli.features import load_feature_spec
-from sentencing_cli.generator import write_sample
 from sentencing_cli.validate import validate_cases
 
+VALIDATE_HELP = (
+    "Check a case table against the schema; exit code 1 if it has errors.\n\n"
+    "Every problem is one line `file:row:column: message` (row `header` for the header or the"
+    " file as a whole). Warnings, such as a sentence below its tier's floor, do not fail."
+)
+SAMPLE_HELP = (
+    "Write a synthetic case table (three-stage sentencing mechanism) with its oracle mean.\n\n"
+    "The same seed gives byte-identical output; see data/schema/README.md for every default."
+)
 
-@app.command("validate")
+
+@app.command("validate", help=VALIDATE_HELP)
 @handle_errors
 def validate_cmd(
     cases: Annotated[Path, typer.Argument(help="Case table: .csv, .parquet or .jsonl.")],
@@ -32,11 +41,7 @@ def validate_cmd(
         int, typer.Option("--max-problems", min=0, help="Show at most this many problems.")
     ] = 20,
 ) -> None:
-    """Check a case table against the schema; exit code 1 if it has errors.
-
-    Every problem is one line `file:row:column: message` (row `header` for the header or the
-    file as a whole); warnings (such as a sentence below its tier's floor) do not fail.
-    """
+    """``sentencing validate``: see :data:`VALIDATE_HELP`."""
     spec = load_feature_spec(features)
     report = validate_cases(cases, spec, limit=max(max_problems, 1000))
     if as_json:
@@ -47,7 +52,7 @@ def validate_cmd(
         raise typer.Exit(code=1)
 
 
-@app.command("sample")
+@app.command("sample", help=SAMPLE_HELP)
 @handle_errors
 def sample_cmd(
     *,
@@ -58,10 +63,9 @@ def sample_cmd(
     ),
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
 ) -> None:
-    """Write a synthetic case table (three-stage sentencing mechanism) with its oracle mean.
+    """``sentencing sample``: see :data:`SAMPLE_HELP`."""
+    from sentencing_cli.generator import write_sample  # numba: imported only when needed
 
-    The same seed gives byte-identical output. See `data/schema/README.md` for every default.
-    """
     result = write_sample(out, n, seed, force=force)
     typer.echo(
         f"wrote {result.n_rows} cases to {result.path} in {result.seconds:.2f} s"
