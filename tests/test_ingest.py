@@ -229,3 +229,15 @@ def test_broken_tables_report_the_exact_cell(
     assert errors == [f"h.csv:{i + 1}:{column}: {message}"]
     with pytest.raises(DataError, match=r"^h\.csv:"):
         read_cases(tmp_path / "h.csv")
+
+
+@SETTINGS
+@given(rows=tables())
+def test_round_trip_of_generated_tables(tmp_path: Path, rows: list[dict[str, str]]) -> None:
+    # rows are renumbered: the files written are in replay order, the source may not be
+    original = read_cases(_write(tmp_path / "h.csv", rows)).read_all().drop(["row"])
+    write_table(original, tmp_path / "h.parquet")
+    back = read_cases(tmp_path / "h.parquet").read_all().drop(["row"])
+    assert back.equals(original)
+    write_table(back, tmp_path / "h2.csv")
+    assert read_cases(tmp_path / "h2.csv").read_all().drop(["row"]).equals(original)

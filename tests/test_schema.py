@@ -44,3 +44,9 @@ def test_bad_schema() -> None:
         parse_schema({"schema_version": "1", "fields": [{"name": "a", "type": "blob"}]})
     with pytest.raises(DataError, match="required column 'b' is not a field"):
         parse_schema({"schema_version": "1", "fields": [], "x-requiredColumns": ["b"]})
+
+
+def test_data_commands_are_documented() -> None:
+    readme = (schema_dir() / "README.md").read_text(encoding="utf-8")
+    for command in ("sentencing validate", "sentencing sample"):
+        assert command in readme
