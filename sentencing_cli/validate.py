@@ -210,8 +210,8 @@ def _validate(p: Path, spec: FeatureSpec, report: ValidationReport, batch_size: 
         for i in np.flatnonzero(below | above):
             where = "below the lower" if below[i] else "above the upper"
             bound = lower[i] if below[i] else upper[i]
-            given = lo_given[i] if below[i] else hi_given[i]
-            source = (lo_col if below[i] else hi_col) if given else f"{tiers[i]} tier"
+            from_column = lo_given[i] if below[i] else hi_given[i]
+            source = (lo_col if below[i] else hi_col) if from_column else f"{tiers[i]} tier"
             msg = f"{y[i]:g} months is {where} bound {bound:g} ({source})"
             report.add(Problem(name, int(rows[i]), "sentence_months", msg, "warning"))
     if report.n_rows == 0:
