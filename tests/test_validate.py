@@ -51,6 +51,7 @@ CELL_ERRORS = [
     ("A9,,12,1,0,Henan,true", "judgment_date", "empty value; judgment_date is required"),
     (",2020-01-01,12,1,0,Henan,true", "case_id", "empty value; case_id is required"),
     ("A9,2020-01-01,12,-1,0,Henan,true", "victims_minor", "must be >= 0, got -1"),
+    ("A9,2020-01-01,12,1e30,0,Henan,true", "victims_minor", "integer out of range, got '1e30'"),
     ("A9,2020-01-01,-3,1,0,Henan,true", "sentence_months", "must be >= 0, got -3"),
     (
         "A9,2020-01-01,12,1,0,Henan,maybe",
@@ -70,6 +71,25 @@ def test_cell_errors(
     assert code == 1
     errors = [line for line in out.splitlines() if "warning" not in line]
     assert errors[0] == f"c.csv:4:{column}: {message}"
+
+
+def test_rows_after_a_malformed_row_keep_their_numbers(tmp_path: Path) -> None:
+    rows = ["A1,2020-01-01,12,1,0,Henan,true", "A2,2020-01-01", "A3,2020-02-30,12,1,0,Henan,true"]
+    code, out = run(str(write_csv(tmp_path / "c.csv", rows)))
+    assert code == 1
+    assert out.splitlines()[:2] == [
+        "c.csv:2:-: expected 7 fields, got 2; row skipped",
+        "c.csv:3:judgment_date: impossible date '2020-02-30'",
+    ]
+
+
+def test_only_malformed_rows(tmp_path: Path) -> None:
+    code, out = run(str(write_csv(tmp_path / "c.csv", ["A1,2020-01-01"])))
+    assert code == 1
+    assert out.splitlines()[:2] == [
+        "c.csv:header:-: the table has no data rows",
+        "c.csv:1:-: expected 7 fields, got 2; row skipped",
+    ]
 
 
 def test_missing_required_column(tmp_path: Path) -> None:
