@@ -59,13 +59,25 @@ class ReplayResult:
 from sentencing_cli.state import EngineState  # noqa: E402  (after ReplayResult for the doc order)
 
 
-def _as_vector(name: str, value: object, n: int, fill: float | None) -> np.ndarray:
-    if value is None:
-        if fill is None:
-            raise ConfigError(f"{name} is required")
-        return np.full(n, fill)
-    arr = np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)))
-    return arr
+def _as_vector(name: str, value: object, n: int) -> np.ndarray:
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,))
+    except ValueError:
+        shape = np.shape(value)
+        raise ConfigError(f"{name} must have shape ({n},), got {shape}") from None
+    return np.ascontiguousarray(arr)
+
+
+def _bounds(
+    lower: np.ndarray | float | None, upper: np.ndarray | float | None, n: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds as the kernel wants them: two ``(1,)`` arrays when one pair serves every case
+    (scalars, or absent: no ``n``-long arrays are allocated), else two ``(n,)`` arrays."""
+    lo = np.asarray(-np.inf if lower is None else lower, dtype=np.float64)
+    hi = np.asarray(np.inf if upper is None else upper, dtype=np.float64)
+    if lo.size == 1 and hi.size == 1:
+        return lo.reshape(1).copy(), hi.reshape(1).copy()
+    return _as_vector("lower", lo, n), _as_vector("upper", hi, n)
 
 
 def _prepare(
@@ -82,24 +94,29 @@ def _prepare(
     n, d = phi.shape
     if d != state.dim:
         raise ConfigError(f"phi has {d} columns but the state has {state.dim} coefficients")
-    y = _as_vector("y", y, n, None)
-    if state.config.codes[0] == SATURATED and (lower is None or upper is None):
+    y = _as_vector("y", y, n)
+    saturated = state.config.codes[0] == SATURATED
+    if saturated and (lower is None or upper is None):
         raise ConfigError("the saturated model needs lower and upper bounds")
-    lo = _as_vector("lower", lower, n, -np.inf)
-    hi = _as_vector("upper", upper, n, np.inf)
-    mask = np.isfinite(y) if learn is None else np.asarray(learn, dtype=np.bool_).reshape(-1)
-    if mask.shape != (n,):
-        raise ConfigError(f"learn must have shape ({n},), got {mask.shape}")
-    mask = np.ascontiguousarray(mask)
-    bad = mask & ~np.isfinite(y)
-    if bad.any():
-        raise ConfigError(f"case {int(np.argmax(bad))} is to be learned from but y is not finite")
-    if state.config.codes[0] == SATURATED:
+    lo, hi = _bounds(lower, upper, n)
+    if learn is None:
+        mask = np.isfinite(y)
+    else:
+        mask = np.ascontiguousarray(np.asarray(learn, dtype=np.bool_).reshape(-1))
+        if mask.shape != (n,):
+            raise ConfigError(f"learn must have shape ({n},), got {mask.shape}")
+        bad = mask & ~np.isfinite(y)
+        if bad.any():
+            raise ConfigError(
+                f"case {int(np.argmax(bad))} is to be learned from but y is not finite"
+            )
+    if saturated:
         wrong = ~(lo < hi)
         if wrong.any():
             i = int(np.argmax(wrong))
+            where = f"case {i}: " if lo.size == n and n > 1 else ""
             raise ConfigError(
-                f"case {i}: saturation bounds need lower < upper, got {lo[i]} >= {hi[i]}"
+                f"{where}saturation bounds need lower < upper, got {lo[i]} >= {hi[i]}"
             )
     return phi, y, lo, hi, mask
 
@@ -161,7 +178,12 @@ def replay(
             state
             if stop == 0
             else replay(
-                phi[:stop], y[:stop], state, lower=lo[:stop], upper=hi[:stop], learn=mask[:stop]
+                phi[:stop],
+                y[:stop],
+                state,
+                lower=lo[:stop] if lo.size == n else lo,
+                upper=hi[:stop] if hi.size == n else hi,
+                learn=mask[:stop],
             ).state
         )
         raise DivergenceError(

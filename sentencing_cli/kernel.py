@@ -65,7 +65,9 @@ def replay_kernel(
     Args:
         phi: regressors, float64 ``(n, d)``, C-contiguous.
         y: observations ``y_{k+1}``, float64 ``(n,)`` (ignored where ``learn`` is false).
-        lower, upper: saturation bounds ``L_k < U_k``, float64 ``(n,)``.
+        lower, upper: saturation bounds ``L_k < U_k``, float64 ``(n,)``, or ``(1,)`` for one
+            pair shared by every case (no ``n``-long array is then needed; other models ignore
+            the bounds).
         learn: bool ``(n,)``: whether the case updates the estimate.
         model, loss, rule: integer codes (:mod:`models`, :mod:`losses`, :mod:`stepsize`).
         params: float64 ``[mu, beta1, beta2, sigma, loss_param]``.
@@ -86,6 +88,7 @@ def replay_kernel(
     beta2 = params[P_BETA2]
     sigma = params[P_SIGMA]
     loss_param = params[P_LOSS]
+    per_case_bounds = lower.shape[0] == n  # else one pair (L, U) for every case
     for i in range(n):
         # z = phi_k' theta_k and |phi_k|^2
         z = 0.0
@@ -97,7 +100,8 @@ def replay_kernel(
         if not math.isfinite(norm_sq):
             return i, STOP_BAD_INPUT, r, k
         # x = f(phi_k, theta_k) = h(z);  grad f = h'(z) phi_k
-        x, slope = link(model, z, lower[i], upper[i], sigma)
+        b = i if per_case_bounds else 0
+        x, slope = link(model, z, lower[b], upper[b], sigma)
         if not math.isfinite(x):
             return i, STOP_DIVERGED, r, k
         out_pred[i] = x
