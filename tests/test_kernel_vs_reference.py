@@ -1,0 +1,166 @@
+"""The compiled replay (through the public ``replay()``) against the plain-Python reference.
+
+Every model, every loss it admits and both step-size rules, over 2,000 steps, to 1e-12; plus the
+bound layouts the kernel accepts (one shared pair or one pair per case), which must give identical
+results, bit for bit, and chunked replay with each layout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sentencing_cli import DivergenceError, EngineConfig, EngineState, replay
+from sentencing_cli.losses import LOSSES
+from sentencing_cli.models import MODELS
+from sentencing_cli.reference import reference_replay
+
+N_STEPS = 2000
+D = 5
+
+COMBOS = [
+    (model, loss)
+    for model in sorted(set(MODELS) - {"sigmoid"})
+    for loss in sorted(LOSSES)
+    if loss != "cross_entropy" or model == "logistic"
+]
+
+
+def _stream(model: str, loss: str, seed: int = 0) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    phi = 0.7 * rng.standard_normal((N_STEPS, D))
+    index = phi @ rng.standard_normal(D)
+    lower = rng.uniform(-1.5, -0.5, N_STEPS)
+    upper = lower + rng.uniform(0.5, 2.5, N_STEPS)
+    if loss == "cross_entropy":
+        y = (rng.uniform(size=N_STEPS) < 1 / (1 + np.exp(-index))).astype(float)
+    elif loss == "squared_hinge":
+        y = np.where(index + 0.3 * rng.standard_normal(N_STEPS) > 0, 1.0, -1.0)
+    elif model == "saturated":
+        y = np.clip(index + rng.standard_normal(N_STEPS), lower, upper)
+    else:
+        y = index + 0.3 * rng.standard_normal(N_STEPS)
+    learn = rng.uniform(size=N_STEPS) > 0.1  # some cases predicted only
+    return {"phi": phi, "y": y, "lower": lower, "upper": upper, "learn": learn}
+
+
+@pytest.mark.parametrize("rule", ["proposed", "classical"])
+@pytest.mark.parametrize(("model", "loss"), COMBOS)
+def test_kernel_matches_reference(model: str, loss: str, rule: str) -> None:
+    cfg = EngineConfig(model=model, loss=loss, rule=rule, huber_delta=0.5, quantile_tau=0.3)
+    s = _stream(model, loss)
+    bounds = {"lower": s["lower"], "upper": s["upper"]} if model == "saturated" else {}
+    theta0 = np.full(D, 0.1)
+    state = EngineState.initial(cfg, D, theta0=theta0)
+    res = replay(s["phi"], s["y"], state, learn=s["learn"], **bounds)
+    ref = reference_replay(
+        s["phi"].tolist(),
+        s["y"].tolist(),
+        cfg,
+        theta0.tolist(),
+        cfg.r_initial,
+        0,
+        s["lower"].tolist() if bounds else None,
+        s["upper"].tolist() if bounds else None,
+        s["learn"].tolist(),
+    )
+    tol = {"rtol": 1e-12, "atol": 1e-12}
+    np.testing.assert_allclose(res.predictions, ref["predictions"], **tol)
+    np.testing.assert_allclose(res.losses, ref["losses"], equal_nan=True, **tol)
+    np.testing.assert_allclose(res.grad_sq, ref["grad_sq"], **tol)
+    np.testing.assert_allclose(res.gains, ref["gains"], **tol)
+    np.testing.assert_allclose(res.r, ref["r"], **tol)
+    np.testing.assert_allclose(res.state.theta, ref["theta"], **tol)
+    assert res.state.r == pytest.approx(ref["r_final"], rel=1e-12)
+    assert res.state.k == ref["k"] == int(s["learn"].sum())
+    # The run must have moved theta: a kernel that never updates would match a broken reference.
+    assert np.abs(res.state.theta - theta0).max() > 1e-3
+
+
+def _assert_same(a: object, b: object) -> None:
+    for name in ("predictions", "losses", "grad_sq", "gains", "r"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    np.testing.assert_array_equal(a.state.theta, b.state.theta)
+    assert a.state.r == b.state.r
+    assert a.state.k == b.state.k
+
+
+@pytest.mark.parametrize("rule", ["proposed", "classical"])
+def test_shared_bounds_equal_per_case_bounds(rule: str) -> None:
+    cfg = EngineConfig(model="saturated", rule=rule, noise_sd=0.7)
+    s = _stream("saturated", "squared", seed=1)
+    n = N_STEPS
+    shared = replay(s["phi"], s["y"], config=cfg, lower=-0.8, upper=1.3)
+    per_case = replay(s["phi"], s["y"], config=cfg, lower=np.full(n, -0.8), upper=np.full(n, 1.3))
+    _assert_same(shared, per_case)
+    mixed = replay(s["phi"], s["y"], config=cfg, lower=-0.8, upper=np.full(n, 1.3))
+    _assert_same(shared, mixed)
+
+
+@pytest.mark.parametrize("per_case", [True, False])
+@pytest.mark.parametrize("model", ["linear", "saturated"])
+def test_chunked_equals_one_pass(model: str, per_case: bool) -> None:
+    cfg = EngineConfig(model=model)
+    s = _stream(model, "squared", seed=2)
+    if model == "saturated":
+        lo, hi = (s["lower"], s["upper"]) if per_case else (-1.0, 1.5)
+    else:
+        lo = hi = None
+    one = replay(s["phi"], s["y"], config=cfg, lower=lo, upper=hi, learn=s["learn"])
+    state = EngineState.initial(cfg, D)
+    parts = []
+    for a, b in [(0, 1), (1, 333), (333, 334), (334, 1500), (1500, N_STEPS)]:
+        sl = slice(a, b)
+        kw = {}
+        if lo is not None:
+            kw = {"lower": lo[sl], "upper": hi[sl]} if per_case else {"lower": lo, "upper": hi}
+        part = replay(s["phi"][sl], s["y"][sl], state, learn=s["learn"][sl], **kw)
+        parts.append(part)
+        state = part.state
+    for name in ("predictions", "losses", "grad_sq", "gains", "r"):
+        joined = np.concatenate([getattr(p, name) for p in parts])
+        np.testing.assert_array_equal(joined, getattr(one, name), err_msg=name)
+    np.testing.assert_array_equal(state.theta, one.state.theta)
+    assert (state.r, state.k, state.n_seen) == (one.state.r, one.state.k, one.state.n_seen)
+
+
+def test_update_divergence_still_detected() -> None:
+    # The classical rule with a huge mu on huge regressors blows theta up within a few cases.
+    cfg = EngineConfig(rule="classical", mu=1e6, r0=1e-300)
+    rng = np.random.default_rng(3)
+    phi = 1e50 * rng.standard_normal((400, D))
+    y = 1e50 * rng.standard_normal(400)
+    with pytest.raises(DivergenceError) as info:
+        replay(phi, y, config=cfg)
+    stop = info.value.case_index
+    last = info.value.last_state
+    assert 0 < stop < 400
+    assert last.n_seen == stop
+    assert np.all(np.isfinite(last.theta))
+    # The cases before the failing one replay without error and give that state.
+    again = replay(phi[:stop], y[:stop], config=cfg)
+    np.testing.assert_array_equal(again.state.theta, last.theta)
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_prediction_divergence_still_detected(shared: bool) -> None:
+    # phi' theta overflows at case 2, so the saturated prediction is not finite there.
+    cfg = EngineConfig(model="saturated")
+    phi = np.ones((5, D))
+    phi[2] = 1e150  # |phi|^2 stays finite, phi' theta does not
+    lo, hi = (-1.0, 1.0) if shared else (np.full(5, -1.0), np.full(5, 1.0))
+    state = EngineState.initial(cfg, D, theta0=np.full(D, 1e160))
+    with pytest.raises(DivergenceError) as info:
+        replay(phi, np.zeros(5), state, lower=lo, upper=hi)
+    assert info.value.case_index == 2
+    assert info.value.last_state.n_seen == 2
+
+
+def test_bad_bound_shape_is_a_config_error() -> None:
+    from sentencing_cli.errors import ConfigError
+
+    cfg = EngineConfig(model="saturated")
+    with pytest.raises(ConfigError, match="lower must have shape"):
+        replay(np.ones((4, 2)), np.ones(4), config=cfg, lower=np.zeros(3), upper=1.0)
+    with pytest.raises(ConfigError, match="lower < upper"):
+        replay(np.ones((4, 2)), np.ones(4), config=cfg, lower=1.0, upper=1.0)
