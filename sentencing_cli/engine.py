@@ -28,8 +28,14 @@ import numpy as np
 
 from sentencing_cli.config import EngineConfig
 from sentencing_cli.errors import ConfigError, DivergenceError
-from sentencing_cli.kernel import STOP_BAD_INPUT, replay_kernel
-from sentencing_cli.models import SATURATED, predict
+from sentencing_cli.kernel import (
+    LINEAR_BLOCK_MAX_DIM,
+    STOP_BAD_INPUT,
+    replay_kernel,
+    replay_linear,
+)
+from sentencing_cli.models import LINEAR, SATURATED, predict
+from sentencing_cli.stepsize import PROPOSED
 
 __all__ = ["ReplayResult", "oracle_predict", "replay"]
 
@@ -164,7 +170,10 @@ def replay(
     params = np.array([cfg.mu, cfg.beta1, cfg.beta2, cfg.noise_sd, cfg.loss_param])
     theta = state.theta.copy()
     out = [np.empty(n) for _ in range(5)]
-    stop, status, r, k = replay_kernel(
+    # The linear model's proposed gain is theta-free: compute it block-wise with SIMD (kernel.py).
+    fast = model == LINEAR and rule == PROPOSED and phi.shape[1] <= LINEAR_BLOCK_MAX_DIM
+    run = replay_linear if fast else replay_kernel
+    stop, status, r, k = run(
         phi, y, lo, hi, mask, model, loss, rule, params, theta, state.r, state.k, *out
     )
     if status == STOP_BAD_INPUT:

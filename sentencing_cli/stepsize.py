@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
 
 PROPOSED = 0
 CLASSICAL = 1
@@ -61,3 +62,43 @@ def gain(rule: int, r: float, grad_sq: float, mu: float, beta1: float, beta2: fl
     if beta2 != 0.0:
         scale *= math.log(r) ** beta2
     return mu / (scale + grad_sq)
+
+
+def gains(
+    rule: int,
+    r: np.ndarray,
+    grad_sq: np.ndarray,
+    mu: float,
+    beta1: float,
+    beta2: float,
+    out: np.ndarray,
+) -> np.ndarray:
+    """:func:`gain` for arrays of ``r_k`` and ``|g_k|^2``, written into ``out`` and returned.
+
+    The same formulas, evaluated with numpy's vectorised (SIMD) ``log``/``power``, which are
+    several times faster than the scalar calls the compiled loop can make. Results agree with
+    :func:`gain` to rounding (a few ulp) and, element by element, do not depend on where an
+    element sits in the array, so a replay cut into chunks still equals one pass bit for bit.
+    Used by the linear model's replay (:func:`sentencing_cli.kernel.replay_linear`), whose
+    ``r_k`` does not depend on ``theta``.
+
+    >>> r = np.array([5.0, 9.0])
+    >>> g = gains(PROPOSED, r, np.array([3.0, 4.0]), 0.3, 0.5, 0.51, np.empty(2))
+    >>> bool(abs(g[0] - gain(PROPOSED, 5.0, 3.0, 0.3, 0.5, 0.51)) < 1e-15)
+    True
+    >>> gains(CLASSICAL, r, r, 0.3, 0.0, 0.0, np.empty(2)).tolist()
+    [0.06, 0.03333333333333333]
+    """
+    if rule == CLASSICAL:
+        # mu_k = mu / r_k
+        return np.divide(mu, r, out=out)
+    # mu_k = mu / (r_k^beta1 * log^beta2 r_k + |g_k|^2)
+    scale = np.sqrt(r) if beta1 == 0.5 else np.power(r, beta1)
+    if beta2 != 0.0:
+        np.log(r, out=out)
+        np.power(out, beta2, out=out)
+        np.multiply(out, scale, out=out)
+    else:
+        out[...] = scale
+    np.add(out, grad_sq, out=out)
+    return np.divide(mu, out, out=out)

@@ -164,3 +164,70 @@ def test_bad_bound_shape_is_a_config_error() -> None:
         replay(np.ones((4, 2)), np.ones(4), config=cfg, lower=np.zeros(3), upper=1.0)
     with pytest.raises(ConfigError, match="lower < upper"):
         replay(np.ones((4, 2)), np.ones(4), config=cfg, lower=1.0, upper=1.0)
+
+
+@pytest.fixture(params=["blocks", "tiny blocks", "general kernel"])
+def linear_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Which implementation replay() uses for the linear model with the proposed rule."""
+    import sentencing_cli.engine
+    import sentencing_cli.kernel
+
+    if request.param == "tiny blocks":  # 7 cases per block: many block boundaries
+        monkeypatch.setattr(sentencing_cli.kernel, "LINEAR_BLOCK_BYTES", 8 * D * 7)
+    elif request.param == "general kernel":
+        monkeypatch.setattr(sentencing_cli.engine, "LINEAR_BLOCK_MAX_DIM", 0)
+    return request.param
+
+
+@pytest.mark.parametrize("loss", sorted(set(LOSSES) - {"cross_entropy"}))
+def test_linear_paths_match_reference(linear_path: str, loss: str) -> None:
+    cfg = EngineConfig(loss=loss, huber_delta=0.5, quantile_tau=0.3)
+    s = _stream("linear", loss, seed=4)
+    res = replay(s["phi"], s["y"], config=cfg, learn=s["learn"])
+    ref = reference_replay(
+        s["phi"].tolist(), s["y"].tolist(), cfg, [0.0] * D, cfg.r_initial, 0, None, None,
+        s["learn"].tolist(),
+    )  # fmt: skip
+    tol = {"rtol": 1e-12, "atol": 1e-12}
+    for name in ("predictions", "grad_sq", "gains", "r"):
+        np.testing.assert_allclose(getattr(res, name), ref[name], err_msg=name, **tol)
+    np.testing.assert_allclose(res.losses, ref["losses"], equal_nan=True, **tol)
+    np.testing.assert_allclose(res.state.theta, ref["theta"], **tol)
+    assert (res.state.r, res.state.k) == (ref["r"][-1], ref["k"])
+
+
+def test_linear_chunked_equals_one_pass(linear_path: str) -> None:
+    cfg = EngineConfig()
+    s = _stream("linear", "squared", seed=5)
+    one = replay(s["phi"], s["y"], config=cfg, learn=s["learn"])
+    state = EngineState.initial(cfg, D)
+    parts = []
+    for a, b in [(0, 3), (3, 10), (10, 11), (11, 1234), (1234, N_STEPS)]:
+        parts.append(replay(s["phi"][a:b], s["y"][a:b], state, learn=s["learn"][a:b]))
+        state = parts[-1].state
+    for name in ("predictions", "losses", "grad_sq", "gains", "r"):
+        joined = np.concatenate([getattr(p, name) for p in parts])
+        np.testing.assert_array_equal(joined, getattr(one, name), err_msg=name)
+    np.testing.assert_array_equal(state.theta, one.state.theta)
+    assert (state.r, state.k) == (one.state.r, one.state.k)
+
+
+@pytest.mark.parametrize("bad", [0, 6, 7, 8, 20, 49])
+def test_linear_bad_regressor_named(linear_path: str, bad: int) -> None:
+    from sentencing_cli.errors import ConfigError
+
+    s = _stream("linear", "squared", seed=6)
+    phi = s["phi"][:50].copy()
+    phi[bad, 3] = np.inf
+    with pytest.raises(ConfigError, match=f"case {bad} \\(0-based\\), column 3"):
+        replay(phi, s["y"][:50], config=EngineConfig())
+
+
+def test_linear_divergence_before_bad_regressor(linear_path: str) -> None:
+    # Divergence at an early case is reported even though a later case has a NaN regressor.
+    cfg = EngineConfig(mu=1e6, beta2=0.0, beta3=1e-300)
+    phi = 1e100 * np.ones((30, D))
+    phi[25, 0] = np.nan
+    with pytest.raises(DivergenceError) as info:
+        replay(phi, 1e200 * np.ones(30), config=cfg)
+    assert info.value.case_index < 25
