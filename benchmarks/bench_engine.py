@@ -48,8 +48,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import llvmlite
 import numba
 
-from sentencing_cli import EngineConfig, replay
+from sentencing_cli import EngineConfig, kernel, replay
 from sentencing_cli.reference import reference_replay
+from sentencing_cli.stepsize import gains as stepsize_gains
 
 SECTION = "## Engine kernel"
 
@@ -161,6 +162,67 @@ def bench_river(s: Stream, n: int, repeats: int) -> float | None:
     return median_rate(run, n, repeats)
 
 
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract", "nsz"})
+def _read_rows(phi: np.ndarray) -> float:
+    # One read of every regressor: the memory-bandwidth floor of any replay.
+    n, d = phi.shape
+    t = 0.0
+    for i in range(n):
+        for j in range(d):
+            t += phi[i, j]
+    return t
+
+
+def profile(s: Stream, n: int, repeats: int) -> list[tuple[str, float]]:
+    """Nanoseconds per case of the pieces of a replay (kernel calls with outputs allocated once),
+    all timed interleaved so that machine noise hits them alike."""
+    phi, y, lo, hi = s.phi[:n], s.y_linear[:n], s.lower[:n], s.upper[:n]
+    ys = s.y_saturated[:n]
+    learn = np.ones(n, dtype=np.bool_)
+    outs = [np.empty(n) for _ in range(5)]
+    shared = np.full(1, -np.inf), np.full(1, np.inf)
+    cfg = EngineConfig()
+    params = np.array([cfg.mu, cfg.beta1, cfg.beta2, cfg.noise_sd, cfg.loss_param])
+    r_k = 2.0 + np.cumsum(np.einsum("ij,ij->i", phi, phi))
+    grad_sq = np.einsum("ij,ij->i", phi, phi)
+    block = max(1, kernel.LINEAR_BLOCK_BYTES // (8 * s.d))
+    gain_out = np.empty(n)
+
+    def kern(model: int, rule: int, yy: np.ndarray, b: tuple[np.ndarray, np.ndarray]) -> object:
+        theta = np.zeros(s.d)
+        args = (learn, model, 0, rule, params, theta, 2.0, 0)
+        return kernel.replay_kernel(phi, yy, *b, *args, *outs)
+
+    def gains_only() -> None:
+        for a in range(0, n, block):
+            sl = slice(a, a + block)
+            stepsize_gains(0, r_k[sl], grad_sq[sl], 0.3, 0.5, 0.51, gain_out[sl])
+
+    pieces: dict[str, Callable[[], object]] = {
+        "read phi once (memory floor)": lambda: _read_rows(phi),
+        "linear, classical: dot + update, gain mu/r": lambda: kern(0, 1, y, shared),
+        "linear, proposed, one loop (scalar sqrt, log, pow)": lambda: kern(0, 0, y, shared),
+        "linear, proposed, blocks (`replay_linear`)": lambda: kernel.replay_linear(
+            phi, y, *shared, learn, 0, 0, 0, params, np.zeros(s.d), 2.0, 0, *outs
+        ),
+        "  of which: proposed gains, numpy SIMD, per block": gains_only,
+        "saturated, classical (adds the link: 2 erfc, 2 exp)": lambda: kern(1, 1, ys, (lo, hi)),
+        "saturated, proposed": lambda: kern(1, 0, ys, (lo, hi)),
+        "`replay()` linear proposed (adds validation, output allocation)": lambda: replay(
+            phi, y, config=cfg
+        ),
+    }
+    for f in pieces.values():  # warm-up
+        f()
+    times: dict[str, list[float]] = {k: [] for k in pieces}
+    for _ in range(repeats):
+        for k, f in pieces.items():
+            t0 = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t0)
+    return [(k, statistics.median(v) / n * 1e9) for k, v in times.items()]
+
+
 def machine_info() -> dict[str, str]:
     """CPU model, cores, versions and the thread-related environment."""
     cpu = platform.processor() or "unknown"
@@ -208,7 +270,13 @@ def fmt_rate(rate: float) -> str:
     return f"{rate:.0f} /s"
 
 
-def render(rows: list[Row], info: dict[str, str], command: str, date: str) -> str:
+def render(
+    rows: list[Row],
+    info: dict[str, str],
+    command: str,
+    date: str,
+    prof: dict[int, list[tuple[str, float]]],
+) -> str:
     """The "Engine kernel" section of RESULTS.md."""
     out = [
         SECTION,
@@ -232,6 +300,18 @@ def render(rows: list[Row], info: dict[str, str], command: str, date: str) -> st
             f"| {r.d} | {r.model} | {r.rule} | {r.impl} | {r.n:,} | {fmt_rate(r.rate)} |"
             f" {ratio} | {r.note} |"
         )
+    if prof:
+        dims = sorted(prof)
+        out += [
+            "",
+            "Where the time goes (ns per case, median, all pieces timed interleaved in one loop;",
+            "kernel calls with outputs allocated once; `--profile`):",
+            "",
+            "| piece | " + " | ".join(f"d = {d}" for d in dims) + " |",
+            "|---|" + "---:|" * len(dims),
+        ]
+        for i, (name, _) in enumerate(prof[dims[0]]):
+            out.append(f"| {name} | " + " | ".join(f"{prof[d][i][1]:.1f}" for d in dims) + " |")
     out += ["", "Machine:", ""]
     out += [f"- {k}: {v}" for k, v in info.items()]
     return "\n".join(out) + "\n"
@@ -261,6 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "RESULTS.md")
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--profile", action="store_true", help="also time the pieces of a replay")
     args = ap.parse_args(argv)
     command = " ".join(["python", "benchmarks/bench_engine.py", *sys.argv[1:]])
     date = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
@@ -268,8 +349,11 @@ def main(argv: list[str] | None = None) -> int:
     slow_n = min(args.slow_n, args.n)
 
     rows: list[Row] = []
+    prof: dict[int, list[tuple[str, float]]] = {}
     for d in args.dims:
         s = make_stream(args.n, d, args.seed)
+        if args.profile:
+            prof[d] = profile(s, args.n, args.repeats)
         kernel_rate: dict[tuple[str, str], float] = {}
         for model in ("linear", "saturated"):
             for rule in ("proposed", "classical"):
@@ -297,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"d={d} River {fmt_rate(river)}", flush=True)
         del s
 
-    section = render(rows, info, command, date)
+    section = render(rows, info, command, date, prof)
     print()
     print(section)
     if not args.no_write:
