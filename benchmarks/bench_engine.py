@@ -248,8 +248,14 @@ def machine_info() -> dict[str, str]:
         for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
         if k in os.environ
     }
+    try:
+        from llvmlite import binding
+
+        host = f"; numba targets {binding.get_host_cpu_name()}"
+    except (ImportError, AttributeError):
+        host = ""
     return {
-        "CPU": f"{cpu} ({simd})" if simd else cpu,
+        "CPU": (f"{cpu} ({simd})" if simd else cpu) + host,
         "cores": f"{os.cpu_count()} logical, {len(os.sched_getaffinity(0))} usable"
         " (the kernel is single-threaded)",
         "load average at start": " ".join(f"{v:.2f}" for v in os.getloadavg()),
