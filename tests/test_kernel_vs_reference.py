@@ -231,3 +231,24 @@ def test_linear_divergence_before_bad_regressor(linear_path: str) -> None:
     with pytest.raises(DivergenceError) as info:
         replay(phi, 1e200 * np.ones(30), config=cfg)
     assert info.value.case_index < 25
+
+
+@pytest.mark.parametrize(("beta1", "beta2"), [(0.5, 0.51), (0.75, 0.0), (0.6, 0.3)])
+def test_vectorised_gains_do_not_depend_on_position(beta1: float, beta2: float) -> None:
+    # Chunked replay equals one pass only if mu_k is the same whatever block it is computed in.
+    # (numpy's SIMD log/power differ from the scalar libm in a few % of values, so a fallback
+    # to a scalar path for short slices would show here.)
+    from sentencing_cli.stepsize import PROPOSED, gain, gains
+
+    rng = np.random.default_rng(7)
+    g2 = rng.chisquare(20, 5000)
+    r = 2.0 + np.cumsum(g2)
+    whole = gains(PROPOSED, r, g2, 0.3, beta1, beta2, np.empty_like(r))
+    for a in range(0, 600, 7):
+        for length in (1, 2, 3, 5, 9, 17):
+            sl = slice(a, a + length)
+            part = gains(PROPOSED, r[sl], g2[sl], 0.3, beta1, beta2, np.empty(length))
+            np.testing.assert_array_equal(part, whole[sl])
+    pairs = zip(r, g2, strict=True)
+    scalar = np.array([gain(PROPOSED, ri, gi, 0.3, beta1, beta2) for ri, gi in pairs])
+    np.testing.assert_allclose(whole, scalar, rtol=1e-14)
