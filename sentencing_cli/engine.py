@@ -28,8 +28,14 @@ import numpy as np
 
 from sentencing_cli.config import EngineConfig
 from sentencing_cli.errors import ConfigError, DivergenceError
-from sentencing_cli.kernel import STOP_BAD_INPUT, replay_kernel
-from sentencing_cli.models import SATURATED, predict
+from sentencing_cli.kernel import (
+    LINEAR_BLOCK_MAX_DIM,
+    STOP_BAD_INPUT,
+    replay_kernel,
+    replay_linear,
+)
+from sentencing_cli.models import LINEAR, SATURATED, predict
+from sentencing_cli.stepsize import PROPOSED
 
 __all__ = ["ReplayResult", "oracle_predict", "replay"]
 
@@ -59,13 +65,25 @@ class ReplayResult:
 from sentencing_cli.state import EngineState  # noqa: E402  (after ReplayResult for the doc order)
 
 
-def _as_vector(name: str, value: object, n: int, fill: float | None) -> np.ndarray:
-    if value is None:
-        if fill is None:
-            raise ConfigError(f"{name} is required")
-        return np.full(n, fill)
-    arr = np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)))
-    return arr
+def _as_vector(name: str, value: object, n: int) -> np.ndarray:
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,))
+    except ValueError:
+        shape = np.shape(value)
+        raise ConfigError(f"{name} must have shape ({n},), got {shape}") from None
+    return np.ascontiguousarray(arr)
+
+
+def _bounds(
+    lower: np.ndarray | float | None, upper: np.ndarray | float | None, n: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds as the kernel wants them: two ``(1,)`` arrays when one pair serves every case
+    (scalars, or absent: no ``n``-long arrays are allocated), else two ``(n,)`` arrays."""
+    lo = np.asarray(-np.inf if lower is None else lower, dtype=np.float64)
+    hi = np.asarray(np.inf if upper is None else upper, dtype=np.float64)
+    if lo.size == 1 and hi.size == 1:
+        return lo.reshape(1).copy(), hi.reshape(1).copy()
+    return _as_vector("lower", lo, n), _as_vector("upper", hi, n)
 
 
 def _prepare(
@@ -82,24 +100,29 @@ def _prepare(
     n, d = phi.shape
     if d != state.dim:
         raise ConfigError(f"phi has {d} columns but the state has {state.dim} coefficients")
-    y = _as_vector("y", y, n, None)
-    if state.config.codes[0] == SATURATED and (lower is None or upper is None):
+    y = _as_vector("y", y, n)
+    saturated = state.config.codes[0] == SATURATED
+    if saturated and (lower is None or upper is None):
         raise ConfigError("the saturated model needs lower and upper bounds")
-    lo = _as_vector("lower", lower, n, -np.inf)
-    hi = _as_vector("upper", upper, n, np.inf)
-    mask = np.isfinite(y) if learn is None else np.asarray(learn, dtype=np.bool_).reshape(-1)
-    if mask.shape != (n,):
-        raise ConfigError(f"learn must have shape ({n},), got {mask.shape}")
-    mask = np.ascontiguousarray(mask)
-    bad = mask & ~np.isfinite(y)
-    if bad.any():
-        raise ConfigError(f"case {int(np.argmax(bad))} is to be learned from but y is not finite")
-    if state.config.codes[0] == SATURATED:
+    lo, hi = _bounds(lower, upper, n)
+    if learn is None:
+        mask = np.isfinite(y)
+    else:
+        mask = np.ascontiguousarray(np.asarray(learn, dtype=np.bool_).reshape(-1))
+        if mask.shape != (n,):
+            raise ConfigError(f"learn must have shape ({n},), got {mask.shape}")
+        bad = mask & ~np.isfinite(y)
+        if bad.any():
+            raise ConfigError(
+                f"case {int(np.argmax(bad))} is to be learned from but y is not finite"
+            )
+    if saturated:
         wrong = ~(lo < hi)
         if wrong.any():
             i = int(np.argmax(wrong))
+            where = f"case {i}: " if lo.size == n and n > 1 else ""
             raise ConfigError(
-                f"case {i}: saturation bounds need lower < upper, got {lo[i]} >= {hi[i]}"
+                f"{where}saturation bounds need lower < upper, got {lo[i]} >= {hi[i]}"
             )
     return phi, y, lo, hi, mask
 
@@ -147,7 +170,10 @@ def replay(
     params = np.array([cfg.mu, cfg.beta1, cfg.beta2, cfg.noise_sd, cfg.loss_param])
     theta = state.theta.copy()
     out = [np.empty(n) for _ in range(5)]
-    stop, status, r, k = replay_kernel(
+    # The linear model's proposed gain is theta-free: compute it block-wise with SIMD (kernel.py).
+    fast = model == LINEAR and rule == PROPOSED and phi.shape[1] <= LINEAR_BLOCK_MAX_DIM
+    run = replay_linear if fast else replay_kernel
+    stop, status, r, k = run(
         phi, y, lo, hi, mask, model, loss, rule, params, theta, state.r, state.k, *out
     )
     if status == STOP_BAD_INPUT:
@@ -161,7 +187,12 @@ def replay(
             state
             if stop == 0
             else replay(
-                phi[:stop], y[:stop], state, lower=lo[:stop], upper=hi[:stop], learn=mask[:stop]
+                phi[:stop],
+                y[:stop],
+                state,
+                lower=lo[:stop] if lo.size == n else lo,
+                upper=hi[:stop] if hi.size == n else hi,
+                learn=mask[:stop],
             ).state
         )
         raise DivergenceError(
