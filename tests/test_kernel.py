@@ -201,7 +201,7 @@ def test_non_finite_regressors_are_refused_with_their_position() -> None:
     ("kwargs", "message"),
     [
         ({"phi": np.ones(3)}, "phi must be a 2-d array"),
-        ({"y": np.ones(2)}, "could not be broadcast|cannot be broadcast|broadcast"),
+        ({"y": np.ones(2)}, r"y must have shape \(4,\), got \(2,\)"),
         ({"config": EngineConfig(model="saturated")}, "needs lower and upper bounds"),
         (
             {"config": EngineConfig(model="saturated"), "lower": 2.0, "upper": 1.0},
@@ -212,7 +212,7 @@ def test_non_finite_regressors_are_refused_with_their_position() -> None:
 )
 def test_inconsistent_inputs_are_refused(kwargs: dict, message: str) -> None:
     args = {"phi": np.ones((4, 2)), "y": np.ones(4), **kwargs}
-    with pytest.raises((ConfigError, ValueError), match=message):
+    with pytest.raises(ConfigError, match=message):
         replay(args.pop("phi"), args.pop("y"), **args)
 
 
