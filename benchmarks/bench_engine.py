@@ -181,6 +181,7 @@ def profile(s: Stream, n: int, repeats: int) -> list[tuple[str, float]]:
     learn = np.ones(n, dtype=np.bool_)
     outs = [np.empty(n) for _ in range(5)]
     shared = np.full(1, -np.inf), np.full(1, np.inf)
+    zero_offset = np.zeros(1)
     cfg = EngineConfig()
     params = np.array([cfg.mu, cfg.beta1, cfg.beta2, cfg.noise_sd, cfg.loss_param])
     r_k = 2.0 + np.cumsum(np.einsum("ij,ij->i", phi, phi))
@@ -191,7 +192,7 @@ def profile(s: Stream, n: int, repeats: int) -> list[tuple[str, float]]:
     def kern(model: int, rule: int, yy: np.ndarray, b: tuple[np.ndarray, np.ndarray]) -> object:
         theta = np.zeros(s.d)
         args = (learn, model, 0, rule, params, theta, 2.0, 0)
-        return kernel.replay_kernel(phi, yy, *b, *args, *outs)
+        return kernel.replay_kernel(phi, yy, *b, zero_offset, *args, *outs)
 
     def gains_only() -> None:
         for a in range(0, n, block):
@@ -203,7 +204,7 @@ def profile(s: Stream, n: int, repeats: int) -> list[tuple[str, float]]:
         "linear, classical: dot + update, gain mu/r": lambda: kern(0, 1, y, shared),
         "linear, proposed, one loop (scalar sqrt, log, pow)": lambda: kern(0, 0, y, shared),
         "linear, proposed, blocks (`replay_linear`)": lambda: kernel.replay_linear(
-            phi, y, *shared, learn, 0, 0, 0, params, np.zeros(s.d), 2.0, 0, *outs
+            phi, y, *shared, zero_offset, learn, 0, 0, 0, params, np.zeros(s.d), 2.0, 0, *outs
         ),
         "  of which: proposed gains, numpy SIMD, per block": gains_only,
         "saturated, classical (adds the link: 2 erfc, 2 exp)": lambda: kern(1, 1, ys, (lo, hi)),

@@ -93,7 +93,8 @@ def _prepare(
     lower: np.ndarray | float | None,
     upper: np.ndarray | float | None,
     learn: np.ndarray | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    offset: np.ndarray | float | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     phi = np.ascontiguousarray(np.asarray(phi, dtype=np.float64))
     if phi.ndim != 2:
         raise ConfigError(f"phi must be a 2-d array (n, d), got shape {phi.shape}")
@@ -124,7 +125,18 @@ def _prepare(
             raise ConfigError(
                 f"{where}saturation bounds need lower < upper, got {lo[i]} >= {hi[i]}"
             )
-    return phi, y, lo, hi, mask
+    off = _offset(offset, n)
+    return phi, y, lo, hi, mask, off
+
+
+def _offset(offset: np.ndarray | float | None, n: int) -> np.ndarray:
+    """The offset as the kernel wants it: ``(1,)`` when shared (or absent), else ``(n,)``."""
+    off = np.asarray(0.0 if offset is None else offset, dtype=np.float64)
+    off = off.reshape(1).copy() if off.size == 1 else _as_vector("offset", off, n)
+    if not np.all(np.isfinite(off)):
+        i = int(np.argmax(~np.isfinite(off)))
+        raise ConfigError(f"the offset is not finite at case {i}")
+    return off
 
 
 def replay(
@@ -136,6 +148,7 @@ def replay(
     lower: np.ndarray | float | None = None,
     upper: np.ndarray | float | None = None,
     learn: np.ndarray | None = None,
+    offset: np.ndarray | float | None = None,
 ) -> ReplayResult:
     """Replay cases in order through one SG algorithm: predict each case, then learn from it.
 
@@ -147,6 +160,9 @@ def replay(
         lower, upper: saturation bounds ``L_k``, ``U_k`` (arrays or scalars), needed by the
             saturated model.
         learn: which cases update the estimate (default: where ``y`` is finite).
+        offset: a known term ``o_k`` of the index, ``f = h(o_k + phi_k' theta)`` (array or
+            scalar; default 0). Its coefficient is fixed at 1 and not learned; the gradient
+            ``h'(z) phi_k`` is unchanged. Used to start each case at its statutory floor.
 
     Returns:
         A :class:`ReplayResult`. The input ``state`` is not modified.
@@ -163,7 +179,7 @@ def replay(
         state = EngineState.initial(config or EngineConfig(), phi_arr.shape[1])
     elif config is not None and config != state.config:
         raise ConfigError("give either a state or a config, not a different config for a state")
-    phi, y, lo, hi, mask = _prepare(phi, y, state, lower, upper, learn)
+    phi, y, lo, hi, mask, off = _prepare(phi, y, state, lower, upper, learn, offset)
     n = phi.shape[0]
     cfg = state.config
     model, loss, rule = cfg.codes
@@ -174,7 +190,7 @@ def replay(
     fast = model == LINEAR and rule == PROPOSED and phi.shape[1] <= LINEAR_BLOCK_MAX_DIM
     run = replay_linear if fast else replay_kernel
     stop, status, r, k = run(
-        phi, y, lo, hi, mask, model, loss, rule, params, theta, state.r, state.k, *out
+        phi, y, lo, hi, off, mask, model, loss, rule, params, theta, state.r, state.k, *out
     )
     if status == STOP_BAD_INPUT:
         j = int(np.argmax(~np.isfinite(phi[stop])))
@@ -193,6 +209,7 @@ def replay(
                 lower=lo[:stop] if lo.size == n else lo,
                 upper=hi[:stop] if hi.size == n else hi,
                 learn=mask[:stop],
+                offset=off[:stop] if off.size == n else off,
             ).state
         )
         raise DivergenceError(
@@ -215,6 +232,7 @@ def oracle_predict(
     *,
     lower: np.ndarray | float | None = None,
     upper: np.ndarray | float | None = None,
+    offset: np.ndarray | float | None = None,
 ) -> np.ndarray:
     """The optimal predictor ``f(phi_k, theta*)`` for a known ``theta*`` (synthetic runs).
 
@@ -231,5 +249,6 @@ def oracle_predict(
             lower=lower,
             upper=upper,
             sigma=config.noise_sd,
+            offset=offset,
         )
     )

@@ -86,6 +86,10 @@ class FeatureSpec:
         categorical: string columns one-hot encoded with an online vocabulary.
         max_levels: declared maximum number of levels per categorical column.
         bounds: ``(lower, upper)`` columns giving ``L_k, U_k`` (None: statutory columns, then tier).
+        offset: a known term ``o_k`` of the index, ``f = G(o_k + phi_k' theta)``, whose
+            coefficient is fixed at 1: ``"lower"`` (the case's floor ``L_k``, so that every case
+            starts at its own tier instead of at 0, where the saturated model's slope vanishes for
+            the upper tiers), a numeric column, or None (no offset).
         path: where the spec was read from (None if built in code).
     """
 
@@ -97,6 +101,7 @@ class FeatureSpec:
     categorical: tuple[str, ...] = ()
     max_levels: dict[str, int] = field(default_factory=dict)
     bounds: tuple[str | None, str | None] = (None, None)
+    offset: str | None = None
     path: Path | None = None
 
     def __post_init__(self) -> None:
@@ -148,6 +153,14 @@ def _check_spec(spec: FeatureSpec) -> None:
             raise bad(f"bounds column {col!r} is not a numeric schema column")
     if (spec.bounds[0] is None) != (spec.bounds[1] is None):
         raise bad("[bounds] needs both lower and upper")
+    if (
+        spec.offset is not None
+        and spec.offset != "lower"
+        and (spec.offset not in numeric_ok - set(DERIVED_NUMERIC))
+    ):
+        raise bad(
+            f'[bounds] offset must be "lower" or a numeric schema column, got {spec.offset!r}'
+        )
 
 
 _TOP_KEYS = {"spec_version", "columns", "features", "bounds"}
@@ -198,8 +211,11 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
     if not isinstance(max_levels, dict):
         raise DataError(f"{where}: features.max_levels must be a table")
     bounds = raw.get("bounds", {})
-    if not isinstance(bounds, dict) or set(bounds) - {"lower", "upper"}:
-        raise DataError(f"{where}: [bounds] takes only lower and upper")
+    if not isinstance(bounds, dict) or set(bounds) - {"lower", "upper", "offset"}:
+        raise DataError(f"{where}: [bounds] takes only lower, upper and offset")
+    offset = bounds.get("offset")
+    if offset is not None and not isinstance(offset, str):
+        raise DataError(f"{where}: [bounds] offset must be a string")
     return FeatureSpec(
         columns=dict(columns),
         intercept=intercept,
@@ -209,6 +225,7 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         categorical=_str_list(feats.get("categorical", []), "categorical", where),
         max_levels=dict(max_levels),
         bounds=(bounds.get("lower"), bounds.get("upper")),
+        offset=None if offset in (None, "none") else offset,
         path=path,
     )
 
@@ -243,7 +260,8 @@ class CaseBatch:
 
     ``y`` is NaN where there is no month term (life, death, exempt, empty); ``learn`` is
     ``isfinite(y)``; ``lower < upper`` are the saturation bounds ``L_k, U_k``; ``oracle`` the
-    generator's noise-free mean (``true_mean_months``) or None; ``row`` the 1-based source row.
+    generator's noise-free mean (``true_mean_months``) or None; ``row`` the 1-based source row;
+    ``offset`` the known term ``o_k`` of the index (see :class:`FeatureSpec`) or None.
     """
 
     case_id: np.ndarray
@@ -258,6 +276,7 @@ class CaseBatch:
     province: np.ndarray
     oracle: np.ndarray | None
     row: np.ndarray
+    offset: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.y.shape[0])
@@ -293,6 +312,15 @@ def case_bounds(
     lo = _floats(table, lo_col)
     hi = _floats(table, hi_col)
     return np.where(np.isnan(lo), lo_t, lo), np.where(np.isnan(hi), hi_t, hi)
+
+
+def case_offset(table: pa.Table, spec: FeatureSpec, lower: np.ndarray) -> np.ndarray | None:
+    """The offset ``o_k`` the spec asks for: the floor ``L_k``, a column (empty cells 0), None."""
+    if spec.offset is None:
+        return None
+    if spec.offset == "lower":
+        return lower.copy()
+    return np.nan_to_num(_floats(table, spec.offset), nan=0.0)
 
 
 def case_targets(table: pa.Table) -> np.ndarray:
@@ -417,6 +445,7 @@ class Featuriser:
             province=table.column("province").to_numpy(zero_copy_only=False).astype(object),
             oracle=oracle,
             row=table.column("row").to_numpy().astype(np.int64),
+            offset=case_offset(table, self.spec, lower),
         )
 
     def to_dict(self) -> dict[str, Any]:

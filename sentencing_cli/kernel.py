@@ -2,8 +2,9 @@
 
 For each case ``i`` (in replay order), with ``theta`` the estimate before the case:
 
-1. ``z = phi_i' theta``, ``x = f(phi_i, theta) = h(z)``: the prediction, recorded *before* any
-   use of ``y_i``;
+1. ``z = o_i + phi_i' theta``, ``x = f(phi_i, theta) = h(z)``: the prediction, recorded *before*
+   any use of ``y_i`` (``o_i`` is a known per-case offset, 0 unless given: a term of the index
+   whose coefficient is fixed at 1, e.g. the floor of the case's statutory tier);
 2. ``g = grad_theta f = h'(z) phi_i``, so ``|g|^2 = h'(z)^2 |phi_i|^2``;
 3. if the case is learned from: ``r <- r + |g|^2``, ``mu_k`` from the step-size rule and
    ``theta <- theta - mu_k * h'(z) * dL/dx(y_i, x) * phi_i`` (equation (sgalg) of Liu, Zheng, Liu
@@ -47,6 +48,7 @@ def replay_kernel(
     y: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
+    offset: np.ndarray,
     learn: np.ndarray,
     model: int,
     loss: int,
@@ -69,6 +71,7 @@ def replay_kernel(
         lower, upper: saturation bounds ``L_k < U_k``, float64 ``(n,)``, or ``(1,)`` for one
             pair shared by every case (no ``n``-long array is then needed; other models ignore
             the bounds).
+        offset: float64 ``(n,)`` or ``(1,)`` (shared): the known term ``o_k`` of the index.
         learn: bool ``(n,)``: whether the case updates the estimate.
         model, loss, rule: integer codes (:mod:`models`, :mod:`losses`, :mod:`stepsize`).
         params: float64 ``[mu, beta1, beta2, sigma, loss_param]``.
@@ -90,9 +93,10 @@ def replay_kernel(
     sigma = params[P_SIGMA]
     loss_param = params[P_LOSS]
     per_case_bounds = lower.shape[0] == n  # else one pair (L, U) for every case
+    per_case_offset = offset.shape[0] == n
     for i in range(n):
-        # z = phi_k' theta_k and |phi_k|^2
-        z = 0.0
+        # z = o_k + phi_k' theta_k and |phi_k|^2
+        z = offset[i if per_case_offset else 0]
         norm_sq = 0.0
         for j in range(d):
             p = phi[i, j]
@@ -156,6 +160,7 @@ LINEAR_BLOCK_MAX_DIM = 32
 def linear_pass(
     phi: np.ndarray,
     y: np.ndarray,
+    offset: np.ndarray,
     learn: np.ndarray,
     loss: int,
     loss_param: float,
@@ -178,6 +183,7 @@ def linear_pass(
     none) and ``r`` the value after the next block's cases before ``next_stop``.
     """
     n, d = phi.shape
+    per_case_offset = offset.shape[0] == n
     n_next = next_phi.shape[0]
     next_stop = n_next
     for i in range(max(n, n_next)):
@@ -194,8 +200,8 @@ def linear_pass(
             else:
                 next_stop = i
         if i < n:
-            # x = f(phi_k, theta_k) = phi_k' theta_k
-            z = 0.0
+            # x = f(phi_k, theta_k) = o_k + phi_k' theta_k
+            z = offset[i if per_case_offset else 0]
             for j in range(d):
                 z += phi[i, j] * theta[j]
             if not math.isfinite(z):
@@ -225,6 +231,7 @@ def replay_linear(
     y: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
+    offset: np.ndarray,
     learn: np.ndarray,
     model: int,
     loss: int,
@@ -251,7 +258,8 @@ def replay_linear(
     >>> params = np.array([0.3, 0.5, 0.51, 1.0, 0.0])
     >>> empty = np.empty(1)
     >>> learn = np.ones(3, dtype=bool)
-    >>> replay_linear(phi, y, empty, empty, learn, LINEAR, 0, 0, params, theta, 2.0, 0, *outs)
+    >>> zero = np.zeros(1)
+    >>> replay_linear(phi, y, empty, empty, zero, learn, LINEAR, 0, 0, params, theta, 2.0, 0, *outs)
     (3, 0, 10.0, 3)
     >>> outs[0].round(3).tolist()  # the predictions
     [0.0, 0.213, 0.876]
@@ -266,9 +274,11 @@ def replay_linear(
     r_initial = r
     # Step (1) for the first block, fused with an empty step (3).
     b = starts[1]
+    shared_offset = offset.shape[0] != n
     _, _, _, bad, r = linear_pass(
-        phi[:0], y[:0], learn[:0], loss, loss_param, out_gain[:0], theta, k, out_pred[:0],
-        out_loss[:0], phi[:b], learn[:b], r, out_grad_sq[:b], out_r[:b],
+        phi[:0], y[:0], offset if shared_offset else offset[:0], learn[:0], loss, loss_param,
+        out_gain[:0], theta, k, out_pred[:0], out_loss[:0], phi[:b], learn[:b], r,
+        out_grad_sq[:b], out_r[:b],
     )  # fmt: skip
     for a, b, c in zip(starts[:-1], starts[1:], [*starts[2:], n], strict=True):
         end = a + bad  # cases a .. end-1 of this block have a finite |phi_k|^2
@@ -280,9 +290,9 @@ def replay_linear(
         if end < b:
             c = b  # bad input in this block: do not start the next one
         stop, status, k, bad, r = linear_pass(
-            phi[a:end], y[a:end], learn[a:end], loss, loss_param, mu_k, theta, k,
-            out_pred[a:end], out_loss[a:end], phi[b:c], learn[b:c], r, out_grad_sq[b:c],
-            out_r[b:c],
+            phi[a:end], y[a:end], offset if shared_offset else offset[a:end], learn[a:end], loss,
+            loss_param, mu_k, theta, k, out_pred[a:end], out_loss[a:end], phi[b:c], learn[b:c],
+            r, out_grad_sq[b:c], out_r[b:c],
         )  # fmt: skip
         if status != STOP_OK or end < b:
             i = a + stop if status != STOP_OK else end

@@ -164,6 +164,7 @@ def _predict_rows(
     theta: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
+    offset: np.ndarray,
     model: int,
     sigma: float,
     out_value: np.ndarray,
@@ -171,7 +172,7 @@ def _predict_rows(
 ) -> None:
     n, d = phi.shape
     for i in range(n):
-        z = 0.0
+        z = offset[i]  # z = o_k + phi_k' theta
         for j in range(d):
             z += phi[i, j] * theta[j]
         out_value[i], out_slope[i] = link(model, z, lower[i], upper[i], sigma)
@@ -192,6 +193,7 @@ def _evaluate(
     lower: float | np.ndarray | None,
     upper: float | np.ndarray | None,
     sigma: float,
+    offset: float | np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     phi2 = np.ascontiguousarray(np.atleast_2d(np.asarray(phi, dtype=np.float64)))
     theta = np.ascontiguousarray(np.asarray(theta, dtype=np.float64))
@@ -199,7 +201,10 @@ def _evaluate(
     lo, hi = _broadcast_bounds(n, lower, upper)
     value = np.empty(n)
     slope = np.empty(n)
-    _predict_rows(phi2, theta, lo, hi, model_code(model), float(sigma), value, slope)
+    off = np.ascontiguousarray(
+        np.broadcast_to(np.asarray(0.0 if offset is None else offset, dtype=np.float64), (n,))
+    )
+    _predict_rows(phi2, theta, lo, hi, off, model_code(model), float(sigma), value, slope)
     return phi2, value, slope
 
 
@@ -211,8 +216,10 @@ def predict(
     lower: float | np.ndarray | None = None,
     upper: float | np.ndarray | None = None,
     sigma: float = 1.0,
+    offset: float | np.ndarray | None = None,
 ) -> np.ndarray | float:
-    """``f(phi, theta) = h(phi' theta)`` for one regressor (shape ``(d,)``) or many (``(n, d)``).
+    """``f(phi, theta) = h(o + phi' theta)`` for one regressor (shape ``(d,)``) or many
+    (``(n, d)``); the offset ``o`` is 0 unless given.
 
     With ``theta = theta*`` this is the oracle (optimal) predictor used for regret.
 
@@ -220,7 +227,7 @@ def predict(
     array([2., 0.])
     """
     phi_arr = np.asarray(phi, dtype=np.float64)
-    _, value, _ = _evaluate(phi_arr, theta, model, lower, upper, sigma)
+    _, value, _ = _evaluate(phi_arr, theta, model, lower, upper, sigma, offset)
     return float(value[0]) if phi_arr.ndim == 1 else value
 
 
@@ -232,6 +239,7 @@ def gradient(
     lower: float | np.ndarray | None = None,
     upper: float | np.ndarray | None = None,
     sigma: float = 1.0,
+    offset: float | np.ndarray | None = None,
 ) -> np.ndarray:
     """``grad_theta f(phi, theta) = h'(phi' theta) phi``; shape ``(d,)`` or ``(n, d)`` like ``phi``.
 
@@ -239,7 +247,7 @@ def gradient(
     array([ 1., -2.])
     """
     phi_arr = np.asarray(phi, dtype=np.float64)
-    phi2, _, slope = _evaluate(phi_arr, theta, model, lower, upper, sigma)
+    phi2, _, slope = _evaluate(phi_arr, theta, model, lower, upper, sigma, offset)
     g = slope[:, None] * phi2
     return g[0] if phi_arr.ndim == 1 else g
 

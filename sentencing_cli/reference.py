@@ -40,6 +40,7 @@ def reference_replay(
     lower: Sequence[float] | None = None,
     upper: Sequence[float] | None = None,
     learn: Sequence[bool] | None = None,
+    offset: Sequence[float] | None = None,
 ) -> dict[str, Any]:
     """Replay cases one by one: predict, then update. Returns plain lists and the final state."""
     model, loss, rule = config.codes
@@ -48,10 +49,11 @@ def reference_replay(
     lower = [-math.inf] * n if lower is None else [float(v) for v in lower]
     upper = [math.inf] * n if upper is None else [float(v) for v in upper]
     learn = [not math.isnan(float(v)) for v in y] if learn is None else list(learn)
+    offset = [0.0] * n if offset is None else [float(v) for v in offset]
     preds, losses, grad_sqs, gains, rs = [], [], [], [], []
     for i in range(n):
         row = [float(v) for v in phi[i]]
-        z = sum(p * t for p, t in zip(row, theta, strict=True))  # phi_k' theta_k
+        z = offset[i] + sum(p * t for p, t in zip(row, theta, strict=True))  # o_k + phi_k' theta_k
         x, slope = _link(model, z, lower[i], upper[i], config.noise_sd)  # f = h(z), h'(z)
         g = [slope * p for p in row]  # grad_theta f(phi_k, theta_k) = h'(z) phi_k
         g2 = sum(v * v for v in g)

@@ -184,7 +184,13 @@ def replay_batches(
         preds: dict[str, np.ndarray] = {}
         for name, state in states.items():
             res = replay(
-                batch.phi, batch.y, state, lower=batch.lower, upper=batch.upper, learn=batch.learn
+                batch.phi,
+                batch.y,
+                state,
+                lower=batch.lower,
+                upper=batch.upper,
+                learn=batch.learn,
+                offset=getattr(batch, "offset", None),
             )
             preds[name] = res.predictions
             states[name] = res.state

@@ -153,3 +153,55 @@ def test_empty_table_transform() -> None:
     batch = Featuriser(SPEC).transform(TABLE.slice(0, 0))
     assert batch.phi.shape == (0, 71)
     assert isinstance(TABLE, pa.Table)
+
+
+def _spec_file(tmp_path: Path, bounds: str) -> Path:
+    p = tmp_path / "spec.toml"
+    p.write_text(
+        "[features]\nintercept = true\nnumeric = ['victims_minor']\n" + bounds, encoding="utf-8"
+    )
+    return p
+
+
+def test_the_default_spec_offsets_every_case_by_its_floor() -> None:
+    spec = load_feature_spec(None)
+    assert spec.offset == "lower"
+    batch = Featuriser(spec).transform(read_cases(sample_dir() / "cases.csv", spec).read_all())
+    assert batch.offset is not None
+    np.testing.assert_array_equal(batch.offset, batch.lower)
+    assert set(np.unique(batch.offset)) >= {1.0, 36.0, 120.0}
+
+
+@pytest.mark.parametrize(
+    ("bounds", "expected"),
+    [
+        ("", None),
+        ("[bounds]\noffset = 'none'\n", None),
+        ("[bounds]\noffset = 'lower'\n", "lower"),
+        ("[bounds]\noffset = 'victims_serious'\n", "victims_serious"),
+    ],
+)
+def test_offset_choices(tmp_path: Path, bounds: str, expected: str | None) -> None:
+    spec = load_feature_spec(_spec_file(tmp_path, bounds))
+    assert spec.offset == expected
+    table = read_cases(sample_dir() / "cases.csv", spec).read_all().slice(0, 50)
+    batch = Featuriser(spec).transform(table)
+    if expected is None:
+        assert batch.offset is None
+    elif expected == "victims_serious":
+        np.testing.assert_array_equal(batch.offset, table.column("victims_serious").to_numpy())
+
+
+@pytest.mark.parametrize(
+    ("bounds", "message"),
+    [
+        ("[bounds]\noffset = 'upper_bound'\n", 'offset must be "lower" or a numeric schema column'),
+        ("[bounds]\noffset = 3\n", "[bounds] offset must be a string"),
+        ("[bounds]\nshift = 'lower'\n", "[bounds] takes only lower, upper and offset"),
+    ],
+)
+def test_bad_offsets_are_refused(tmp_path: Path, bounds: str, message: str) -> None:
+    with pytest.raises(DataError) as info:
+        load_feature_spec(_spec_file(tmp_path, bounds))
+    assert message in str(info.value)
+    assert str(info.value).startswith("spec.toml: ")

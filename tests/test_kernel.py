@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from sentencing_cli import ConfigError, DivergenceError, EngineConfig, EngineState, replay
 from sentencing_cli.losses import LOSSES
 from sentencing_cli.models import MODELS
+from sentencing_cli.models import predict as sc_predict
 from sentencing_cli.reference import reference_replay
 
 N_STEPS = 3000
@@ -38,7 +39,9 @@ def _stream(model: str, loss: str, n: int, seed: int) -> dict:
     y[rng.uniform(size=n) < 0.05] = np.nan  # cases with no month term: predicted, not learned
     lower = np.full(n, -1.0) + 0.1 * rng.uniform(size=n)
     upper = np.full(n, 3.0) + 0.1 * rng.uniform(size=n)
-    return {"phi": phi, "y": y, "lower": lower, "upper": upper}
+    # a known per-case term of the index (e.g. a tier floor); its coefficient is fixed at 1
+    offset = 0.5 * rng.choice([0.0, 1.0, -1.0], size=n)
+    return {"phi": phi, "y": y, "lower": lower, "upper": upper, "offset": offset}
 
 
 def _configs() -> list[EngineConfig]:
@@ -67,7 +70,10 @@ def _configs() -> list[EngineConfig]:
 @pytest.mark.parametrize("cfg", _configs(), ids=lambda c: f"{c.model}-{c.loss}-{c.rule}")
 def test_compiled_kernel_matches_the_python_reference(cfg: EngineConfig) -> None:
     data = _stream(cfg.model, cfg.loss, N_STEPS, seed=11)
-    res = replay(data["phi"], data["y"], config=cfg, lower=data["lower"], upper=data["upper"])
+    res = replay(
+        data["phi"], data["y"], config=cfg, lower=data["lower"], upper=data["upper"],
+        offset=data["offset"],
+    )  # fmt: skip
     ref = reference_replay(
         data["phi"].tolist(),
         data["y"].tolist(),
@@ -77,6 +83,7 @@ def test_compiled_kernel_matches_the_python_reference(cfg: EngineConfig) -> None
         0,
         data["lower"].tolist(),
         data["upper"].tolist(),
+        offset=data["offset"].tolist(),
     )
     for key, got in (
         ("predictions", res.predictions),
@@ -117,7 +124,10 @@ def test_cases_without_an_observation_are_predicted_but_not_learned() -> None:
 def test_chunked_replay_equals_one_pass_bit_for_bit(cuts: list[int], cfg_index: int) -> None:
     cfg = _configs()[cfg_index]
     data = _stream(cfg.model, cfg.loss, 400, seed=5)
-    one = replay(data["phi"], data["y"], config=cfg, lower=data["lower"], upper=data["upper"])
+    one = replay(
+        data["phi"], data["y"], config=cfg, lower=data["lower"], upper=data["upper"],
+        offset=data["offset"],
+    )  # fmt: skip
     state = EngineState.initial(cfg, D)
     preds = []
     bounds = [0, *sorted(cuts), 400]
@@ -129,6 +139,7 @@ def test_chunked_replay_equals_one_pass_bit_for_bit(cuts: list[int], cfg_index: 
             state,
             lower=data["lower"][a:b].copy(),
             upper=data["upper"][a:b].copy(),
+            offset=data["offset"][a:b].copy(),
         )
         state = EngineState.from_json(part.state.to_json())  # through JSON, as `fit --resume` does
         preds.append(part.predictions)
@@ -229,3 +240,30 @@ def test_compilation_is_cached_on_disk() -> None:
     from sentencing_cli.kernel import replay_kernel
 
     assert not isinstance(replay_kernel._cache, NullCache)
+
+
+def test_an_offset_is_a_fixed_coefficient_on_a_known_regressor() -> None:
+    """h(o_k + phi_k' theta) with o_k = c * w_k equals the model with w_k as a regressor whose
+    coefficient is held at c: predictions agree with a direct evaluation at every step."""
+    rng = np.random.default_rng(8)
+    phi = rng.normal(size=(400, 3))
+    floor = rng.choice([1.0, 36.0, 120.0], size=400)
+    y = np.clip(
+        floor + phi @ np.array([3.0, -2.0, 1.0]) + 5 * rng.normal(size=400), floor, floor + 60
+    )
+    cfg = EngineConfig(model="saturated", noise_sd=5.0)
+    res = replay(phi, y, config=cfg, lower=floor, upper=floor + 60, offset=floor)
+    again = replay(phi[:399], y[:399], config=cfg, lower=floor[:399], upper=floor[:399] + 60,
+                   offset=floor[:399])  # fmt: skip
+    direct = sc_predict(phi[399], again.state.theta, "saturated", lower=floor[399],
+                        upper=floor[399] + 60, sigma=5.0, offset=floor[399])  # fmt: skip
+    assert res.predictions[399] == pytest.approx(direct, rel=1e-13)
+    # with the floor as offset every tier learns from the first case: the gradient is not ~0
+    assert np.all(res.grad_sq[:10] > 1e-3)
+    without = replay(phi, y, config=cfg, lower=floor, upper=floor + 60)
+    assert np.all(without.grad_sq[floor > 1.0][:10] < 1e-12)  # without it, upper tiers stall
+
+
+def test_a_non_finite_offset_is_refused() -> None:
+    with pytest.raises(ConfigError, match="the offset is not finite at case 1"):
+        replay(np.ones((3, 2)), np.ones(3), offset=np.array([0.0, np.nan, 0.0]))

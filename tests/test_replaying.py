@@ -79,7 +79,7 @@ def _one_pass(cases: Path, rule: str) -> tuple[np.ndarray, EngineState]:
     batch = feat.transform(read_cases(cases, spec, batch_size=10 * N).read_all())
     cfg = rp.engine_configs((rule,))[rule]
     res = replay(batch.phi, batch.y, config=cfg, lower=batch.lower, upper=batch.upper,
-                 learn=batch.learn)  # fmt: skip
+                 learn=batch.learn, offset=batch.offset)  # fmt: skip
     return res.predictions, res.state
 
 
@@ -99,9 +99,13 @@ def test_first_prediction_is_made_before_learning(replayed: Path, cases: Path) -
     p = _preds(replayed)
     spec = load_feature_spec(None)
     batch = Featuriser(spec).transform(read_cases(cases, spec).read_all())
-    # theta_0 = 0: case 0 is predicted by G(0) = E[clip(5 Z, L_0, U_0)], whatever the rule
+    # theta_0 = 0: case 0 is predicted by G(o_0) = E[clip(o_0 + 5 Z, L_0, U_0)], whatever the
+    # rule, with the default spec's offset o_0 = L_0 (the floor of the case's tier)
+    assert batch.offset is not None
+    assert batch.offset[0] == batch.lower[0]
     g0 = predict(batch.phi[0], np.zeros(batch.phi.shape[1]), "saturated",
-                 lower=batch.lower[0], upper=batch.upper[0], sigma=5.0)  # fmt: skip
+                 lower=batch.lower[0], upper=batch.upper[0], sigma=5.0,
+                 offset=batch.offset[0])  # fmt: skip
     assert p["pred_proposed"][0] == p["pred_classical"][0] == pytest.approx(float(g0))
     assert (p["pred_proposed"] != p["pred_classical"]).any()
 
