@@ -11,7 +11,12 @@ Two tools:
   ``kill -9`` a hidden ``.<name>.staging-*`` folder may remain beside it and can be deleted).
 
 Existing outputs are refused with :class:`~sentencing_cli.errors.OutputExistsError` unless
-``force`` is given.
+``force`` is given. One exception, since it loses nothing: a :class:`StagedDir` output that already
+exists *with exactly the bytes the command produced* is left as it is. Deterministic outputs can
+therefore be regenerated in place (``sentencing run`` on the bundled sample rewrites the
+committed ``reports/sample/`` only if something in it would change, and then only with
+``--force``); outputs that differ on every run (``manifest.json``, with its timestamps) are
+refused before any work starts.
 
 >>> import tempfile
 >>> from pathlib import Path
@@ -82,22 +87,34 @@ class StagedDir:
         outputs: relative paths (files, or ``figures/`` style folders) this command will write;
             any that already exists in ``final`` is refused before work starts, unless ``force``.
         force: overwrite existing outputs.
+        volatile: outputs that differ on every run (timestamps); an existing one is refused at
+            once. Any other existing output is compared when the command has finished: identical
+            bytes are kept, different ones refused (nothing is moved then), unless ``force``.
 
     The staging folder is created next to ``final`` (same file system, so the moves are renames);
     an unwritable destination therefore fails at once, before any work is done.
     """
 
-    def __init__(self, final: str | Path, outputs: Iterable[str], *, force: bool = False) -> None:
+    def __init__(
+        self,
+        final: str | Path,
+        outputs: Iterable[str],
+        *,
+        force: bool = False,
+        volatile: Iterable[str] = ("manifest.json",),
+    ) -> None:
         self.final = Path(final)
         self.outputs = list(outputs)
         self.force = force
+        self.volatile = set(volatile)
         self.path = Path()  # set by __enter__
 
     def __enter__(self) -> StagedDir:
         if self.final.exists() and not self.final.is_dir():
             raise OutputExistsError(f"{self.final} exists and is not a folder")
         for rel in self.outputs:
-            check_absent(self.final / rel, self.force)
+            if rel in self.volatile:
+                check_absent(self.final / rel, self.force)
         ancestor = self.final.parent
         while not ancestor.exists() and ancestor != ancestor.parent:
             ancestor = ancestor.parent
@@ -127,15 +144,32 @@ class StagedDir:
         """Move every staged file into ``final`` (each an atomic rename); return the final paths.
 
         Staged files are moved in sorted order, so the set of files present at any moment is
-        predictable; each file is either absent, its old version, or its complete new version.
+        predictable; each file is either absent, its old version, or its complete new version. An
+        existing file with the same bytes is kept; one with other bytes is refused, before any
+        file is moved, unless ``force``.
         """
-        moved: list[Path] = []
-        self.final.mkdir(parents=True, exist_ok=True)
+        moves: list[tuple[Path, Path]] = []
         for src in sorted(p for p in self.path.rglob("*") if p.is_file()):
-            rel = src.relative_to(self.path)
-            dst = self.final / rel
-            check_absent(dst, self.force)
+            dst = self.final / src.relative_to(self.path)
+            if not self.force and (dst.exists() or dst.is_symlink()):
+                if dst.is_file() and _same_bytes(src, dst):
+                    continue  # regenerated identically: nothing to overwrite
+                check_absent(dst, self.force)  # raises OutputExistsError
+            moves.append((src, dst))
+        self.final.mkdir(parents=True, exist_ok=True)
+        for src, dst in moves:
             dst.parent.mkdir(parents=True, exist_ok=True)
             os.replace(src, dst)
-            moved.append(dst)
-        return moved
+        return [dst for _, dst in moves]
+
+
+def _same_bytes(a: Path, b: Path) -> bool:
+    if a.stat().st_size != b.stat().st_size:
+        return False
+    with a.open("rb") as fa, b.open("rb") as fb:
+        while True:
+            ca, cb = fa.read(1 << 20), fb.read(1 << 20)
+            if ca != cb:
+                return False
+            if not ca:
+                return True

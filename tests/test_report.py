@@ -105,9 +105,22 @@ def test_figure_metadata_has_no_date_or_software(run_dir: Path) -> None:
     assert "<dc:date>" not in svg
 
 
-def test_report_refuses_existing_outputs(run_dir: Path) -> None:
-    with pytest.raises(OutputExistsError, match="already exists"):
+def test_report_regenerated_identically_is_kept_and_a_different_one_refused(
+    run_dir: Path,
+) -> None:
+    metrics = run_dir / "metrics.json"
+    before = {p: p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file()}
+    rep.write_report(run_dir)  # same bytes: nothing is overwritten, nothing refused
+    assert {p: p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file()} == before
+    original = metrics.read_bytes()
+    report_md = (run_dir / "report.md").read_bytes()
+    metrics.write_bytes(original.replace(b"{", b"{ ", 1))  # a user's edit
+    with pytest.raises(OutputExistsError, match=r"metrics\.json already exists"):
         rep.write_report(run_dir)
+    assert metrics.read_bytes() == original.replace(b"{", b"{ ", 1)  # the edit is kept
+    assert (run_dir / "report.md").read_bytes() == report_md
+    assert not list(run_dir.parent.glob(f".{run_dir.name}.staging-*"))
+    metrics.write_bytes(original)
 
 
 def test_report_on_a_folder_that_is_not_a_replay(tmp_path: Path) -> None:
