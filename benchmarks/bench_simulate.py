@@ -1,7 +1,7 @@
 """Timing of `sentencing simulate`: the compiled closed loop, Monte Carlo and the full commands.
 
 Run from the repository root:  python benchmarks/bench_simulate.py [--repeat 5]
-Prints a Markdown table (medians of --repeat runs, wall-clock seconds) for RESULTS_simulate.md.
+Prints a Markdown table (medians of --repeat runs, wall-clock seconds) for benchmarks/RESULTS.md.
 Compilation is excluded (the numba on-disk cache is warmed first); CLI rows include start-up
 and imports, since that is what a user waits for.
 """

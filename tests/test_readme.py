@@ -26,8 +26,9 @@ def test_quickstart_is_two_commands_and_ci_runs_the_test_one_verbatim() -> None:
     run, test = commands
     assert "sentencing run" in run
     assert "pytest" in test
-    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
-    assert test in ci.splitlines(), "CI must run exactly the README's test command"
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    assert test in ci, "CI must run exactly the README's test command"
+    assert run in ci, "CI must run exactly the README's first command"
 
 
 def test_python_dash_m_runs_the_cli() -> None:
