@@ -20,6 +20,9 @@ import tempfile
 import time
 from pathlib import Path
 
+# Import the package from the working tree (the script is run from the repository root).
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
 from sentencing_cli import replaying as rp
 from sentencing_cli import report as rep
 from sentencing_cli.features import Featuriser, load_feature_spec

@@ -19,6 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+# Import the package from the working tree (the script is run from the repository root).
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
 from sentencing_cli.control import THETA_STAR, ControlConfig, control_loop, control_noise
 from sentencing_cli.examples import ExampleSettings
 from sentencing_cli.simulate import (

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from sentencing_cli import __version__
+from sentencing_cli.atomic import StagedDir, write_bytes, write_text
 from sentencing_cli.control import ALGORITHMS, ControlConfig, ControlRun, simulate_control
 from sentencing_cli.diagnostics import (
     average_regret,
@@ -40,14 +41,7 @@ from sentencing_cli.examples import (
     make_stream,
     run_example,
 )
-from sentencing_cli.simoutput import (
-    atomic_write_bytes,
-    check_outputs,
-    prepare_dir,
-    write_json,
-    write_parquet,
-    write_text,
-)
+from sentencing_cli.simoutput import write_json, write_parquet
 
 __all__ = [
     "CONTROL_FILES",
@@ -250,20 +244,18 @@ def _write_figures(out: Path, figures: dict[str, Any]) -> list[Path]:
     for name, fig in figures.items():
         for ext, data in render(fig).items():
             path = out / f"{name}.{ext}"
-            atomic_write_bytes(path, data)
+            write_bytes(path, data, force=True)
             written.append(path)
     return written
 
 
 def write_control(exp: ControlExperiment, out: Path, force: bool = False) -> list[Path]:
     """Write every control output into ``out``; refuses to overwrite unless ``force``."""
-    out = Path(out)
-    check_outputs([out / name for name in CONTROL_FILES], force)
-    prepare_dir(out)
-    write_parquet(out / "trajectory.parquet", control_table(exp))
-    write_json(out / "summary.json", control_summary(exp))
-    figures = _write_figures(out, control_figures(exp))
-    return [out / "trajectory.parquet", out / "summary.json", *figures]
+    with StagedDir(out, CONTROL_FILES, force=force, volatile=CONTROL_FILES) as stage:
+        write_parquet(stage.path / "trajectory.parquet", control_table(exp))
+        write_json(stage.path / "summary.json", control_summary(exp))
+        _write_figures(stage.path, control_figures(exp))
+    return [Path(out) / name for name in CONTROL_FILES]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -460,15 +452,12 @@ def examples_figures(exp: ExamplesExperiment) -> dict[str, Any]:
 
 def write_examples(exp: ExamplesExperiment, out: Path, force: bool = False) -> list[Path]:
     """Write every examples output into ``out``; refuses to overwrite unless ``force``."""
-    out = Path(out)
-    check_outputs([out / name for name in EXAMPLE_FILES], force)
-    prepare_dir(out)
-    trajectory, errors = examples_table(exp)
-    write_parquet(out / "trajectory.parquet", trajectory)
-    write_parquet(out / "theta_error.parquet", errors)
-    summary = examples_summary(exp)
-    write_json(out / "summary.json", summary)
-    write_text(out / "summary.md", examples_summary_markdown(summary))
-    figures = _write_figures(out, examples_figures(exp))
-    names = ("trajectory.parquet", "theta_error.parquet", "summary.json", "summary.md")
-    return [out / n for n in names] + figures
+    with StagedDir(out, EXAMPLE_FILES, force=force, volatile=EXAMPLE_FILES) as stage:
+        trajectory, errors = examples_table(exp)
+        write_parquet(stage.path / "trajectory.parquet", trajectory)
+        write_parquet(stage.path / "theta_error.parquet", errors)
+        summary = examples_summary(exp)
+        write_json(stage.path / "summary.json", summary)
+        write_text(stage.path / "summary.md", examples_summary_markdown(summary), force=True)
+        _write_figures(stage.path, examples_figures(exp))
+    return [Path(out) / name for name in EXAMPLE_FILES]

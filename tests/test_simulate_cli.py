@@ -127,7 +127,7 @@ def test_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
     r = _run("simulate", "control", "--n", "60", "-q", "--out", str(out))
     assert r.exit_code == 1
     assert "error:" in r.output
-    assert "tracking.svg already exists; use --force" in r.output
+    assert "tracking.svg already exists (use --force" in r.output
     assert "Traceback" not in r.output
     assert [p.name for p in out.iterdir()] == ["tracking.svg"]  # nothing written
     assert (out / "tracking.svg").read_text() == "the user's own file"
