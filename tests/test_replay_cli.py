@@ -208,3 +208,37 @@ def test_interrupt_exits_130_and_keeps_outputs(
     result = invoke("replay", cases, "--out", out, "--force", "--quiet")
     assert_error(result, 130, "interrupted")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_replay_with_another_loss_records_it_and_changes_the_predictions(
+    cases: Path, tmp_path: Path
+) -> None:
+    base, pinball = tmp_path / "squared", tmp_path / "quantile"
+    assert invoke("replay", cases, "--out", base, "--quiet").exit_code == 0
+    result = invoke(
+        "replay", cases, "--out", pinball, "--loss", "quantile", "--quantile-tau", "0.8", "--quiet"
+    )
+    assert result.exit_code == 0, result.stderr
+    manifest = json.loads((pinball / "manifest.json").read_text())
+    text = json.dumps(manifest)
+    assert '"loss": "quantile"' in text
+    assert '"quantile_tau": 0.8' in text
+    a = pq.read_table(base / "predictions.parquet").column("pred_proposed").to_numpy()
+    b = pq.read_table(pinball / "predictions.parquet").column("pred_proposed").to_numpy()
+    assert a[0] == b[0]  # the first prediction is made before anything is learned
+    assert (a != b).any()
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--loss", "l3"], "unknown loss 'l3'; choose one of"),
+        (["--loss", "cross_entropy"], "the cross_entropy loss needs the logistic (sigmoid) model"),
+        (["--loss", "quantile", "--quantile-tau", "1.5"], "quantile_tau must be in (0, 1)"),
+    ],
+)
+def test_bad_loss_options_are_one_line_errors(
+    cases: Path, tmp_path: Path, args: list[str], fragment: str
+) -> None:
+    assert_error(invoke("replay", cases, "--out", tmp_path / "x", *args), 2, fragment)
+    assert not (tmp_path / "x").exists()

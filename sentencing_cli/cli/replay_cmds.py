@@ -44,6 +44,24 @@ Model = Annotated[
         show_default=False,
     ),
 ]
+Loss = Annotated[
+    str | None,
+    typer.Option(
+        "--loss",
+        help=(
+            "Loss: squared (dL/dx = 2(x - y)), absolute, huber, quantile, cross_entropy (logistic"
+            " model), squared_hinge. (default: squared)"
+        ),
+        show_default=False,
+    ),
+]
+HuberDelta = Annotated[
+    float | None, typer.Option("--huber-delta", help="Huber loss threshold. (default: 1)")
+]
+QuantileTau = Annotated[
+    float | None,
+    typer.Option("--quantile-tau", help="Quantile (pinball) loss level. (default: 0.5)"),
+]
 Algorithms = Annotated[
     str | None,
     typer.Option(
@@ -137,6 +155,9 @@ def replay_cmd(
     out: Annotated[Path, typer.Option("--out", help="Output folder (created if missing).")],
     features: Features = None,
     model: Model = None,
+    loss: Loss = None,
+    huber_delta: HuberDelta = None,
+    quantile_tau: QuantileTau = None,
     algorithms: Algorithms = None,
     mu: Mu = None,
     beta1: Beta1 = None,
@@ -159,7 +180,8 @@ def replay_cmd(
     """
     configs = _configs(
         algorithms, model, mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0,
-        noise_sd=noise_sd, theta0=theta0,
+        noise_sd=noise_sd, theta0=theta0, loss=loss, huber_delta=huber_delta,
+        quantile_tau=quantile_tau,
     )  # fmt: skip
     manifest = replay_to_dir(
         cases,
@@ -192,6 +214,9 @@ def fit_cmd(
     ] = False,
     features: Features = None,
     model: Model = None,
+    loss: Loss = None,
+    huber_delta: HuberDelta = None,
+    quantile_tau: QuantileTau = None,
     algorithms: Algorithms = None,
     mu: Mu = None,
     beta1: Beta1 = None,
@@ -213,8 +238,9 @@ def fit_cmd(
     Example: sentencing fit cases-2023.csv --resume model.json --out model-2023.json
     """
     params = dict(
-        mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0, noise_sd=noise_sd, theta0=theta0
-    )
+        mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0, noise_sd=noise_sd, theta0=theta0,
+        loss=loss, huber_delta=huber_delta, quantile_tau=quantile_tau,
+    )  # fmt: skip
     if resume is not None and (_engine_given(model=model, algorithms=algorithms, **params)):
         from sentencing_cli.errors import ConfigError
 
@@ -276,6 +302,9 @@ def run_cmd(
     ] = None,
     features: Features = None,
     model: Model = None,
+    loss: Loss = None,
+    huber_delta: HuberDelta = None,
+    quantile_tau: QuantileTau = None,
     algorithms: Algorithms = None,
     mu: Mu = None,
     beta1: Beta1 = None,
@@ -304,7 +333,8 @@ def run_cmd(
     target = out if out is not None else Path("reports") / name
     configs = _configs(
         algorithms, model, mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0,
-        noise_sd=noise_sd, theta0=theta0,
+        noise_sd=noise_sd, theta0=theta0, loss=loss, huber_delta=huber_delta,
+        quantile_tau=quantile_tau,
     )  # fmt: skip
     outputs = replay_outputs(configs) + report_outputs()
     with StagedDir(target, outputs, force=force) as stage:
