@@ -8,12 +8,49 @@ from functools import wraps
 from typing import Annotated, Any, TypeVar
 
 import typer
+from typer.core import TyperGroup
 
 from sentencing_cli import __version__
 from sentencing_cli.errors import SentencingError
 
+
+def _click_exception() -> type[Exception]:
+    """Click's ``ClickException`` (typer vendors click in recent releases: reach it through the
+    public ``typer.BadParameter``, one of its subclasses, instead of a private module)."""
+    for klass in typer.BadParameter.__mro__:
+        if klass.__name__ == "ClickException":
+            return klass
+    raise RuntimeError("typer.BadParameter is not a ClickException")  # pragma: no cover
+
+
+_ClickException = _click_exception()
+
+
+class _OneLineErrors(TyperGroup):
+    """The root group: a usage error (unknown option or command, bad value) is one line,
+    ``error: <message> (see '<command> --help')``, exit code 2, instead of a framed panel."""
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+        if not standalone_mode:
+            return super().main(*args, standalone_mode=False, **kwargs)
+        try:
+            code = super().main(*args, standalone_mode=False, **kwargs)
+        except _ClickException as exc:
+            ctx = getattr(exc, "ctx", None)
+            hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+            message = " ".join(exc.format_message().split())  # type: ignore[attr-defined]
+            if message:  # (no message: the help was asked for by giving no arguments)
+                typer.echo(f"error: {message}{hint}", err=True)
+            sys.exit(exc.exit_code)  # type: ignore[attr-defined]
+        except typer.Abort:
+            typer.echo("error: aborted", err=True)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
 app = typer.Typer(
     name="sentencing",
+    cls=_OneLineErrors,
     help=(
         "Online, case-by-case sentence prediction with the adaptive stochastic-gradient algorithms"
         " of Liu, Zheng, Liu and Guo."

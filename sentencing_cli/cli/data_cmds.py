@@ -15,11 +15,13 @@ from sentencing_cli.validate import validate_cases
 VALIDATE_HELP = (
     "Check a case table against the schema; exit code 1 if it has errors.\n\n"
     "Every problem is one line `file:row:column: message` (row `header` for the header or the"
-    " file as a whole). Warnings, such as a sentence below its tier's floor, do not fail."
+    " file as a whole). Warnings, such as a sentence below its tier's floor, do not fail.\n\n"
+    "Example: sentencing validate cases.csv --features my-headers.toml --max-problems 20"
 )
 SAMPLE_HELP = (
     "Write a synthetic case table (three-stage sentencing mechanism) with its oracle mean.\n\n"
-    "The same seed gives byte-identical output; see data/schema/README.md for every default."
+    "The same seed gives byte-identical output; see data/schema/README.md for every default.\n\n"
+    "Example: sentencing sample --n 87588 --seed 0 --out cases.parquet"
 )
 
 
