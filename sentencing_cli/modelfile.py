@@ -25,7 +25,7 @@ from typing import Any
 
 from sentencing_cli.config import EngineConfig
 from sentencing_cli.errors import StateError
-from sentencing_cli.state import EngineState
+from sentencing_cli.state import EngineState, parse_json
 
 __all__ = ["FORMAT", "VERSION", "Model", "load_model"]
 
@@ -69,12 +69,7 @@ class Model:
     @classmethod
     def from_json(cls, text: str, source: str = "model") -> Model:
         """Parse :meth:`to_json` output, refusing anything malformed or of another version."""
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise StateError(
-                f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})"
-            ) from None
+        data = parse_json(text, source)
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise StateError(f"{source}: not a sentencing-cli model file (format != {FORMAT!r})")
         if data.get("version") != VERSION:

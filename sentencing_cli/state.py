@@ -31,6 +31,14 @@ FORMAT = "sentencing-cli/engine-state"
 VERSION = 1
 
 
+def parse_json(text: str, source: str) -> Any:
+    """``json.loads``, with a :class:`StateError` naming ``source:line:column`` on bad JSON."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise StateError(f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})") from None
+
+
 @dataclass
 class EngineState:
     """The state of one SG algorithm after ``k`` updates.
@@ -146,13 +154,7 @@ class EngineState:
     @classmethod
     def from_json(cls, text: str, source: str = "state") -> EngineState:
         """Parse :meth:`to_json` output."""
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise StateError(
-                f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})"
-            ) from None
-        return cls.from_dict(data, source)
+        return cls.from_dict(parse_json(text, source), source)
 
     @classmethod
     def load(cls, path: str | Path) -> EngineState:
