@@ -123,7 +123,11 @@ def grouped_bar_figure(
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.set_title(title)
-        ax.legend(frameon=False)
+        # headroom above the tallest bar, so that the legend never covers a bar
+        top = np.nanmax([np.nan if v is None else v for vals in values.values() for v in vals])
+        if np.isfinite(top):
+            ax.set_ylim(0.0, 1.3 * top)
+        ax.legend(frameon=False, ncol=max(1, len(values)), loc="upper center")
         fig.subplots_adjust(left=0.11, right=0.98, bottom=0.13, top=0.91)
     return fig
 

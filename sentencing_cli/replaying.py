@@ -476,6 +476,7 @@ def _replay_into(
             "engine": {a: c.to_dict() for a, c in configs.items()},
             "feature_spec": str(spec.path) if getattr(spec, "path", None) else "default",
             "feature_names": list(feat.names),
+            "offset": spec.offset,
             "dim": int(feat.dim),
             "batch_size": batch_size,
         },

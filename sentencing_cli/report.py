@@ -438,8 +438,20 @@ def _config_line(data: ReportData) -> str:
         f"Model `{md_escape(c['model'])}`, loss `{md_escape(c['loss'])}`, mu = {c['mu']:g},"
         f" beta1 = {c['beta1']:g}, beta2 = {c['beta2']:g}, beta3 = {c['beta3']:g},"
         f" r0 (classical) = {c['r0']:g}, noise sd = {c['noise_sd']:g}, theta0 = {c['theta0']:g};"
-        f" algorithms: {', '.join(md_escape(a) for a in order)}."
+        f" algorithms: {', '.join(md_escape(a) for a in order)}.{_offset_note(data)}"
     )
+
+
+def _offset_note(data: ReportData) -> str:
+    offset = data.manifest.get("config", {}).get("offset")
+    if not offset:
+        return " No offset: the index is phi' theta."
+    if offset == "lower":
+        return (
+            " Offset `lower`: each case's index starts at its tier's floor L_k,"
+            " so the coefficients are months above the floor."
+        )
+    return f" Offset column `{md_escape(str(offset))}` (coefficient fixed at 1)."
 
 
 _FIG_TITLES = {
