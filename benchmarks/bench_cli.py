@@ -23,11 +23,11 @@ from pathlib import Path
 # Import the package from the working tree (the script is run from the repository root).
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from sentencing_cli import replaying as rp
-from sentencing_cli import report as rep
-from sentencing_cli.features import Featuriser, load_feature_spec
-from sentencing_cli.generator import write_sample
-from sentencing_cli.ingest import read_cases
+from sentencing_cli.data.features import Featuriser, load_feature_spec
+from sentencing_cli.data.generator import write_sample
+from sentencing_cli.data.ingest import read_cases
+from sentencing_cli.pipeline import replaying as rp
+from sentencing_cli.report import render as rep
 
 
 def _median(fn, repeat: int) -> float:

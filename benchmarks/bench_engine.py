@@ -15,7 +15,8 @@ compilation or cache load is excluded) and as a ratio to the compiled kernel mea
 run:
 
 (a) ``sentencing_cli.replay`` (the public API: validation, allocation and the compiled kernel);
-(b) ``sentencing_cli.reference.reference_replay``, the plain-Python recursion, on ``--slow-n``
+(b) ``sentencing_cli.engine.reference.reference_replay``, the plain-Python recursion, on
+``--slow-n``
     cases (a rate is a rate);
 (c) River's ``linear_model.LinearRegression`` (``predict_one`` then ``learn_one``) on the linear
     stream, if River is installed (the optional ``bench`` extra); again on ``--slow-n`` cases.
@@ -49,8 +50,8 @@ import llvmlite
 import numba
 
 from sentencing_cli import EngineConfig, kernel, replay
-from sentencing_cli.reference import reference_replay
-from sentencing_cli.stepsize import gains as stepsize_gains
+from sentencing_cli.engine.reference import reference_replay
+from sentencing_cli.engine.stepsize import gains as stepsize_gains
 
 SECTION = "## Engine kernel"
 

@@ -22,15 +22,15 @@ import numpy as np
 # Import the package from the working tree (the script is run from the repository root).
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from sentencing_cli.control import THETA_STAR, ControlConfig, control_loop, control_noise
-from sentencing_cli.examples import ExampleSettings
-from sentencing_cli.simulate import (
+from sentencing_cli.engine.stepsize import PROPOSED
+from sentencing_cli.simulate.control import THETA_STAR, ControlConfig, control_loop, control_noise
+from sentencing_cli.simulate.examples import ExampleSettings
+from sentencing_cli.simulate.runner import (
     run_control_experiment,
     run_examples_experiment,
     write_control,
     write_examples,
 )
-from sentencing_cli.stepsize import PROPOSED
 
 
 def median_time(fn: Callable[[], object], repeat: int) -> float:

@@ -18,8 +18,10 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from sentencing_cli.config import EngineConfig
-from sentencing_cli.engine import ReplayResult, oracle_predict, replay
+from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.models import gradient, kron_lift, predict
+from sentencing_cli.engine.online import ReplayResult, oracle_predict, replay
+from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import (
     ConfigError,
     DataError,
@@ -28,8 +30,6 @@ from sentencing_cli.errors import (
     StateError,
     TheoremWarning,
 )
-from sentencing_cli.models import gradient, kron_lift, predict
-from sentencing_cli.state import EngineState
 
 __all__ = [
     "ConfigError",

@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from sentencing_cli import EngineConfig, EngineState, replay
-from sentencing_cli.control import (
+from sentencing_cli.engine.stepsize import PROPOSED
+from sentencing_cli.errors import ConfigError, DivergenceError
+from sentencing_cli.simulate.control import (
     THETA_STAR,
     ControlConfig,
     certainty_equivalence_input,
@@ -17,9 +19,7 @@ from sentencing_cli.control import (
     run_algorithm,
     simulate_control,
 )
-from sentencing_cli.diagnostics import average_regret
-from sentencing_cli.errors import ConfigError, DivergenceError
-from sentencing_cli.stepsize import PROPOSED
+from sentencing_cli.simulate.diagnostics import average_regret
 
 
 def _phi(run) -> np.ndarray:

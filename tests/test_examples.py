@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from sentencing_cli import EngineConfig, kron_lift, replay
-from sentencing_cli.diagnostics import average_regret, band, theorem1_ratio
 from sentencing_cli.errors import ConfigError
-from sentencing_cli.examples import (
+from sentencing_cli.simulate.diagnostics import average_regret, band, theorem1_ratio
+from sentencing_cli.simulate.examples import (
     EXAMPLES,
     ExampleSettings,
     feedback_stream,
@@ -103,7 +103,7 @@ def test_quadratic_network_is_linear_in_the_kronecker_lift() -> None:
 
 def test_network_output_by_hand() -> None:
     phi = np.array([[0.3, -0.2, 0.9]])
-    from sentencing_cli.examples import NETWORK_A, NETWORK_B, NETWORK_C
+    from sentencing_cli.simulate.examples import NETWORK_A, NETWORK_B, NETWORK_C
 
     total = 0.0
     for i in range(2):

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sentencing_cli.data.features import CaseBatch, FeatureSpec, Featuriser, load_feature_spec
+from sentencing_cli.data.ingest import read_cases
+from sentencing_cli.data.paths import sample_dir
 from sentencing_cli.errors import DataError
-from sentencing_cli.features import CaseBatch, FeatureSpec, Featuriser, load_feature_spec
-from sentencing_cli.ingest import read_cases
-from sentencing_cli.paths import sample_dir
 from tests.conftest import write_csv
 
 SPEC = load_feature_spec(None)

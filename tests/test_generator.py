@@ -9,10 +9,10 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
+from sentencing_cli.data.generator import _clip_round_mean, generate, write_sample
+from sentencing_cli.data.ingest import read_cases
+from sentencing_cli.data.validate import validate_cases
 from sentencing_cli.errors import DataError, OutputExistsError
-from sentencing_cli.generator import _clip_round_mean, generate, write_sample
-from sentencing_cli.ingest import read_cases
-from sentencing_cli.validate import validate_cases
 
 # sha256 of `sentencing sample --n 300 --seed 7 --out x.csv`. Changing it is a change of the
 # generator's output: bump GENERATOR_VERSION, regenerate data/sample and say so in the changelog.

@@ -15,11 +15,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from sentencing_cli.data.features import Featuriser, load_feature_spec
+from sentencing_cli.data.ingest import canonical_arrow_schema, read_cases, write_table
+from sentencing_cli.data.paths import sample_dir
+from sentencing_cli.data.validate import validate_cases
 from sentencing_cli.errors import DataError
-from sentencing_cli.features import Featuriser, load_feature_spec
-from sentencing_cli.ingest import canonical_arrow_schema, read_cases, write_table
-from sentencing_cli.paths import sample_dir
-from sentencing_cli.validate import validate_cases
 from tests.conftest import write_csv
 
 SAMPLE = sample_dir() / "cases.csv"

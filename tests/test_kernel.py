@@ -11,10 +11,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from sentencing_cli import ConfigError, DivergenceError, EngineConfig, EngineState, replay
-from sentencing_cli.losses import LOSSES
-from sentencing_cli.models import MODELS
-from sentencing_cli.models import predict as sc_predict
-from sentencing_cli.reference import reference_replay
+from sentencing_cli.engine.losses import LOSSES
+from sentencing_cli.engine.models import MODELS
+from sentencing_cli.engine.models import predict as sc_predict
+from sentencing_cli.engine.reference import reference_replay
 
 N_STEPS = 3000
 D = 4
@@ -237,7 +237,7 @@ def test_the_input_state_is_not_modified() -> None:
 def test_compilation_is_cached_on_disk() -> None:
     from numba.core.caching import NullCache
 
-    from sentencing_cli.kernel import replay_kernel
+    from sentencing_cli.engine.kernel import replay_kernel
 
     assert not isinstance(replay_kernel._cache, NullCache)
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from sentencing_cli import DivergenceError, EngineConfig, EngineState, replay
-from sentencing_cli.losses import LOSSES
-from sentencing_cli.models import MODELS
-from sentencing_cli.reference import reference_replay
+from sentencing_cli.engine.losses import LOSSES
+from sentencing_cli.engine.models import MODELS
+from sentencing_cli.engine.reference import reference_replay
 
 N_STEPS = 2000
 D = 5
@@ -169,13 +169,13 @@ def test_bad_bound_shape_is_a_config_error() -> None:
 @pytest.fixture(params=["blocks", "tiny blocks", "general kernel"])
 def linear_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
     """Which implementation replay() uses for the linear model with the proposed rule."""
-    import sentencing_cli.engine
-    import sentencing_cli.kernel
+    import sentencing_cli.engine.kernel
+    import sentencing_cli.engine.online
 
     if request.param == "tiny blocks":  # 7 cases per block: many block boundaries
-        monkeypatch.setattr(sentencing_cli.kernel, "LINEAR_BLOCK_BYTES", 8 * D * 7)
+        monkeypatch.setattr(sentencing_cli.engine.kernel, "LINEAR_BLOCK_BYTES", 8 * D * 7)
     elif request.param == "general kernel":
-        monkeypatch.setattr(sentencing_cli.engine, "LINEAR_BLOCK_MAX_DIM", 0)
+        monkeypatch.setattr(sentencing_cli.engine.online, "LINEAR_BLOCK_MAX_DIM", 0)
     return request.param
 
 
@@ -238,7 +238,7 @@ def test_vectorised_gains_do_not_depend_on_position(beta1: float, beta2: float) 
     # Chunked replay equals one pass only if mu_k is the same whatever block it is computed in.
     # (numpy's SIMD log/power differ from the scalar libm in a few % of values, so a fallback
     # to a scalar path for short slices would show here.)
-    from sentencing_cli.stepsize import PROPOSED, gain, gains
+    from sentencing_cli.engine.stepsize import PROPOSED, gain, gains
 
     rng = np.random.default_rng(7)
     g2 = rng.chisquare(20, 5000)

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from sentencing_cli.config import EngineConfig
-from sentencing_cli.losses import (
+from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.losses import (
     CROSS_ENTROPY,
     LOSSES,
     loss_code,
@@ -17,7 +17,7 @@ from sentencing_cli.losses import (
     loss_value,
     update_scale,
 )
-from sentencing_cli.models import LOGISTIC, MODELS, link
+from sentencing_cli.engine.models import LOGISTIC, MODELS, link
 
 RNG = np.random.default_rng(7)
 PARAM = {"huber": 1.3, "quantile": 0.8}

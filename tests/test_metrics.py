@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sentencing_cli import metrics as mt
+from sentencing_cli.report import metrics as mt
 
 
 def test_criterion_is_mean_relative_error_over_positive_terms() -> None:

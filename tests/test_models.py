@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sentencing_cli.models import (
+from sentencing_cli.engine.models import (
     MODELS,
     gradient,
     kron_lift,

@@ -15,9 +15,9 @@ from typing import Any
 
 import pytest
 
-from sentencing_cli import replaying as rp
-from sentencing_cli import report as rep
-from sentencing_cli.paths import sample_dir
+from sentencing_cli.data.paths import sample_dir
+from sentencing_cli.pipeline import replaying as rp
+from sentencing_cli.report import render as rep
 
 BASELINE = Path(__file__).resolve().parent.parent / "reports" / "sample" / "metrics.json"
 RTOL, ATOL = 1e-6, 1e-9

@@ -11,14 +11,14 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 
-from sentencing_cli import replaying as rp
-from sentencing_cli.engine import replay
+from sentencing_cli.data.features import Featuriser, load_feature_spec
+from sentencing_cli.data.generator import write_sample
+from sentencing_cli.data.ingest import read_cases
+from sentencing_cli.engine.online import replay
+from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, DivergenceError, OutputExistsError
-from sentencing_cli.features import Featuriser, load_feature_spec
-from sentencing_cli.generator import write_sample
-from sentencing_cli.ingest import read_cases
-from sentencing_cli.modelfile import load_model
-from sentencing_cli.state import EngineState
+from sentencing_cli.pipeline import replaying as rp
+from sentencing_cli.pipeline.modelfile import load_model
 
 N = 400
 
@@ -94,7 +94,7 @@ def test_batched_replay_equals_one_engine_pass(replayed: Path, cases: Path, rule
 
 
 def test_first_prediction_is_made_before_learning(replayed: Path, cases: Path) -> None:
-    from sentencing_cli.models import predict
+    from sentencing_cli.engine.models import predict
 
     p = _preds(replayed)
     spec = load_feature_spec(None)

@@ -13,13 +13,13 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 
-from sentencing_cli import replaying as rp
-from sentencing_cli import report as rep
-from sentencing_cli.atomic import write_text
+from sentencing_cli.data.generator import write_sample
+from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, OutputExistsError
-from sentencing_cli.generator import write_sample
-from sentencing_cli.metrics import cail_term_scores
-from sentencing_cli.state import EngineState
+from sentencing_cli.io.atomic import write_text
+from sentencing_cli.pipeline import replaying as rp
+from sentencing_cli.report import render as rep
+from sentencing_cli.report.metrics import cail_term_scores
 
 SCRIPT = "<script>alert(1)</script>"
 FORMULA = '=HYPERLINK("http://x","y")'
@@ -155,7 +155,7 @@ def _hand_made(folder: Path) -> None:
         "config": {"algorithms": ["proposed"], "engine": {}}, "rows": {},
     }  # fmt: skip
     write_text(folder / rp.MANIFEST, json.dumps(manifest))
-    from sentencing_cli.config import EngineConfig
+    from sentencing_cli.engine.config import EngineConfig
 
     st = EngineState.initial(EngineConfig(), 2, feature_names=["intercept", "x"])
     write_text(folder / rp.state_file("proposed"), st.to_json())

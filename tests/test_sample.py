@@ -8,7 +8,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from sentencing_cli.cli import app
-from sentencing_cli.paths import sample_dir
+from sentencing_cli.data.paths import sample_dir
 
 
 def test_sample_checksum_matches_file() -> None:

@@ -6,11 +6,11 @@ import json
 
 import pytest
 
+from sentencing_cli.data.ingest import ROW_COLUMN, canonical_arrow_schema
+from sentencing_cli.data.paths import schema_dir
+from sentencing_cli.data.schema import load_schema, parse_schema
+from sentencing_cli.data.tiers import TIER_BOUNDS
 from sentencing_cli.errors import DataError
-from sentencing_cli.ingest import ROW_COLUMN, canonical_arrow_schema
-from sentencing_cli.paths import schema_dir
-from sentencing_cli.schema import load_schema, parse_schema
-from sentencing_cli.tiers import TIER_BOUNDS
 
 
 def test_schema_is_a_table_schema_with_a_version() -> None:

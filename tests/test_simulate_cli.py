@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from sentencing_cli.cli import app
-from sentencing_cli.simulate import CONTROL_FILES, EXAMPLE_FILES
+from sentencing_cli.simulate.runner import CONTROL_FILES, EXAMPLE_FILES
 
 runner = CliRunner()
 

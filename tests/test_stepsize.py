@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sentencing_cli import EngineConfig, replay
-from sentencing_cli.stepsize import CLASSICAL, PROPOSED, gain, rule_code
+from sentencing_cli.engine.stepsize import CLASSICAL, PROPOSED, gain, rule_code
 
 # A tiny stream: linear model, squared loss (dL/dx = 2 (x - y)), theta_0 = 0.
 PHI = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 2.0]])
@@ -61,7 +61,7 @@ def test_proposed_rule_first_three_steps_by_hand() -> None:
 def test_proposed_rule_first_step_on_the_saturated_model() -> None:
     # One case with bounds [1, 36], sigma = 5, theta_0 = 0, phi = [1]:
     # x = G(0) = E[clip(5 Z, 1, 36)], G'(0) = Phi(36/5) - Phi(1/5); r_1 = 2 + G'^2
-    from sentencing_cli.models import normal_cdf, normal_pdf
+    from sentencing_cli.engine.models import normal_cdf, normal_pdf
 
     p, q = (0.0 - 1.0) / 5.0, (0.0 - 36.0) / 5.0
     g = 1.0 + 5.0 * ((p * normal_cdf(p) + normal_pdf(p)) - (q * normal_cdf(q) + normal_pdf(q)))

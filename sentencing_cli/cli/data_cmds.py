@@ -9,8 +9,8 @@ from typing import Annotated
 import typer
 
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.features import load_feature_spec
-from sentencing_cli.validate import validate_cases
+from sentencing_cli.data.features import load_feature_spec
+from sentencing_cli.data.validate import validate_cases
 
 VALIDATE_HELP = (
     "Check a case table against the schema; exit code 1 if it has errors.\n\n"
@@ -66,7 +66,7 @@ def sample_cmd(
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
 ) -> None:
     """``sentencing sample``: see :data:`SAMPLE_HELP`."""
-    from sentencing_cli.generator import write_sample  # numba: imported only when needed
+    from sentencing_cli.data.generator import write_sample  # numba: imported only when needed
 
     result = write_sample(out, n, seed, force=force)
     typer.echo(

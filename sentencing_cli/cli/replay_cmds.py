@@ -1,7 +1,9 @@
 """Replay commands: ``sentencing replay``, ``fit``, ``report`` and ``run``.
 
-Each command parses its options, calls one library function (:mod:`sentencing_cli.replaying`,
-:mod:`sentencing_cli.report`) and prints a short summary (``--json`` for a machine-readable one).
+Each command parses its options, calls one library function
+(:mod:`sentencing_cli.pipeline.replaying`,
+:mod:`sentencing_cli.report.render`) and prints a short summary (``--json`` for a machine-readable
+one).
 Defaults are the paper's sentencing configuration (Liu, Zheng, Liu and Guo, Section 5.1).
 """
 
@@ -15,12 +17,12 @@ from typing import Annotated, Any
 
 import typer
 
-from sentencing_cli.atomic import StagedDir
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.config import EngineConfig
+from sentencing_cli.data.paths import sample_dir
+from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.errors import TheoremWarning
-from sentencing_cli.paths import sample_dir
-from sentencing_cli.replaying import (
+from sentencing_cli.io.atomic import StagedDir
+from sentencing_cli.pipeline.replaying import (
     DEFAULT_BATCH_SIZE,
     DEFAULTS,
     engine_configs,
@@ -280,7 +282,7 @@ def report_cmd(
 
     Example: sentencing report runs/cases --out reports/cases
     """
-    from sentencing_cli.report import write_report  # matplotlib only when a report is made
+    from sentencing_cli.report.render import write_report  # matplotlib only when a report is made
 
     metrics = write_report(replay_dir, out, force=force)
     target = out or replay_dir
@@ -324,7 +326,7 @@ def run_cmd(
 
     Example: sentencing run            (then open reports/sample/report.html)
     """
-    from sentencing_cli.report import report_outputs, write_report
+    from sentencing_cli.report.render import report_outputs, write_report
 
     if cases is None:
         cases, name = sample_dir() / "cases.csv", "sample"

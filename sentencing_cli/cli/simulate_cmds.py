@@ -1,6 +1,7 @@
 """``sentencing simulate control`` and ``sentencing simulate examples``.
 
-Each command parses its options, calls :mod:`sentencing_cli.simulate` and prints a short table
+Each command parses its options, calls :mod:`sentencing_cli.simulate.runner` and prints a short
+table
 (nothing with ``--quiet``). Outputs are never overwritten without ``--force``.
 """
 
@@ -14,11 +15,11 @@ from rich.console import Console
 from rich.table import Table
 
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.control import ControlConfig
 from sentencing_cli.errors import ConfigError
-from sentencing_cli.examples import EXAMPLES, ExampleSettings
-from sentencing_cli.simoutput import check_outputs
-from sentencing_cli.simulate import (
+from sentencing_cli.io.simoutput import check_outputs
+from sentencing_cli.simulate.control import ControlConfig
+from sentencing_cli.simulate.examples import EXAMPLES, ExampleSettings
+from sentencing_cli.simulate.runner import (
     CONTROL_FILES,
     EXAMPLE_FILES,
     control_summary,

@@ -2,7 +2,8 @@
 
 Every model here is a *single-index* model: ``f(phi, theta) = h(phi' theta)`` for a scalar link
 ``h``, so ``grad_theta f = h'(phi' theta) * phi`` and ``|grad_theta f|^2 = h'(z)^2 |phi|^2``. The
-link functions are compiled with numba so that the replay kernel (:mod:`sentencing_cli.kernel`)
+link functions are compiled with numba so that the replay kernel
+(:mod:`sentencing_cli.engine.kernel`)
 calls them without overhead; each is also usable from plain Python.
 
 Models (Liu, Zheng, Liu and Guo, Remark 2, Examples 1-4):
@@ -44,7 +45,7 @@ import math
 import numba
 import numpy as np
 
-from sentencing_cli._registry import lookup_code
+from sentencing_cli.engine.registry import lookup_code
 
 LINEAR = 0
 SATURATED = 1

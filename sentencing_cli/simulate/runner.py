@@ -1,8 +1,10 @@
 """The two simulation experiments over seeds: tables, summaries, figures and their files.
 
-``control``: the closed-loop tracking example (:mod:`sentencing_cli.control`), both algorithms
+``control``: the closed-loop tracking example (:mod:`sentencing_cli.simulate.control`), both
+algorithms
 driven by the *same* disturbance for each seed; ``examples``: the prediction-only streams
-(:mod:`sentencing_cli.examples`), both algorithms on the *same* stream for each seed. Seeds are
+(:mod:`sentencing_cli.simulate.examples`), both algorithms on the *same* stream for each seed.
+Seeds are
 ``seed, seed + 1, ..., seed + seeds - 1``; summaries give the mean over seeds, the 5-95 % band and
 the per-seed values. Nothing here prints; the CLI (:mod:`sentencing_cli.cli.simulate_cmds`) does.
 
@@ -24,16 +26,17 @@ import numpy as np
 import pandas as pd
 
 from sentencing_cli import __version__
-from sentencing_cli.atomic import StagedDir, write_bytes, write_text
-from sentencing_cli.control import ALGORITHMS, ControlConfig, ControlRun, simulate_control
-from sentencing_cli.diagnostics import (
+from sentencing_cli.errors import ConfigError
+from sentencing_cli.io.atomic import StagedDir, write_bytes, write_text
+from sentencing_cli.io.simoutput import write_json, write_parquet
+from sentencing_cli.simulate.control import ALGORITHMS, ControlConfig, ControlRun, simulate_control
+from sentencing_cli.simulate.diagnostics import (
     average_regret,
     classical_ratio,
     theorem1_ratio,
     theorem2_ratio,
 )
-from sentencing_cli.errors import ConfigError
-from sentencing_cli.examples import (
+from sentencing_cli.simulate.examples import (
     EXAMPLES,
     ExampleRun,
     ExampleSettings,
@@ -41,7 +44,6 @@ from sentencing_cli.examples import (
     make_stream,
     run_example,
 )
-from sentencing_cli.simoutput import write_json, write_parquet
 
 __all__ = [
     "CONTROL_FILES",
@@ -214,7 +216,7 @@ def control_table(exp: ControlExperiment) -> pd.DataFrame:
 
 def control_figures(exp: ControlExperiment) -> dict[str, Any]:
     """The four control figures: Figures 2 and 3 of the paper and two theory diagnostics."""
-    from sentencing_cli import simplots
+    from sentencing_cli.simulate import plots as simplots
 
     def curves(attr: str) -> dict[str, np.ndarray]:
         return {alg: exp.matrix(alg, attr) for alg in ALGORITHMS}
@@ -238,7 +240,7 @@ def control_figures(exp: ControlExperiment) -> dict[str, Any]:
 
 
 def _write_figures(out: Path, figures: dict[str, Any]) -> list[Path]:
-    from sentencing_cli.simplots import render
+    from sentencing_cli.simulate.plots import render
 
     written = []
     for name, fig in figures.items():
@@ -417,7 +419,7 @@ def examples_table(exp: ExamplesExperiment) -> tuple[pd.DataFrame, pd.DataFrame]
 
 def examples_figures(exp: ExamplesExperiment) -> dict[str, Any]:
     """Per-example panels of average regret, the Theorem-1 ratio and ``|theta_n - theta*|``."""
-    from sentencing_cli import simplots
+    from sentencing_cli.simulate import plots as simplots
 
     x = np.arange(1, exp.n + 1)
     regret, ratio, error = {}, {}, {}

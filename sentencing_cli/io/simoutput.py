@@ -1,6 +1,6 @@
-"""Writing simulation outputs: JSON and Parquet on top of :mod:`sentencing_cli.atomic`.
+"""Writing simulation outputs: JSON and Parquet on top of :mod:`sentencing_cli.io.atomic`.
 
-The simulation commands stage every output in a :class:`~sentencing_cli.atomic.StagedDir` and
+The simulation commands stage every output in a :class:`~sentencing_cli.io.atomic.StagedDir` and
 refuse existing outputs unless ``force``, so an interrupted run leaves earlier outputs intact.
 JSON keeps the dict's own (deterministic) order, with a two-space indent and non-finite floats as
 ``null``; no timestamps anywhere, so the same run gives the same bytes.
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sentencing_cli.atomic import check_absent, write_bytes, write_text
+from sentencing_cli.io.atomic import check_absent, write_bytes, write_text
 
 __all__ = ["check_outputs", "jsonable", "write_json", "write_parquet"]
 

@@ -1,7 +1,7 @@
 """Report figures (matplotlib, Agg backend), each saved as PNG and SVG, byte-deterministic.
 
 Each function takes already-computed numbers (rendering is kept apart from computing, see
-:mod:`sentencing_cli.report`) and returns a matplotlib ``Figure``; :func:`save` writes it.
+:mod:`sentencing_cli.report.render`) and returns a matplotlib ``Figure``; :func:`save` writes it.
 
 * :func:`running_criterion_figure`: ``(1/k) sum_{i<=k} |y_i - y_hat_i| / y_i`` against ``k``
   for each algorithm, like Figure 1 ("Comparison of prediction accuracy") of Liu, Zheng, Liu
@@ -76,7 +76,7 @@ def running_criterion_figure(
 
     Args:
         curves: algorithm -> ``(k, value)`` arrays from
-            :class:`~sentencing_cli.metrics.RunningCurve`.
+            :class:`~sentencing_cli.report.metrics.RunningCurve`.
     """
     with plt.rc_context(_STYLE):
         fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=100)

@@ -38,8 +38,8 @@ import math
 
 import numba
 
-from sentencing_cli._registry import lookup_code
-from sentencing_cli.models import LOGISTIC
+from sentencing_cli.engine.models import LOGISTIC
+from sentencing_cli.engine.registry import lookup_code
 
 SQUARED = 0
 ABSOLUTE = 1

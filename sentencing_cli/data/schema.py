@@ -22,8 +22,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from sentencing_cli.data.paths import schema_dir
 from sentencing_cli.errors import DataError
-from sentencing_cli.paths import schema_dir
 
 SCHEMA_FILE = "cases.schema.json"
 FIELD_TYPES = ("string", "date", "number", "integer", "boolean")

@@ -11,7 +11,7 @@ Pipeline (each stage is a function here, :func:`read_cases` wires them together)
 4. :func:`coerce_batch` turns every canonical column into its canonical type, fills defaults and
    reports each bad cell as a :class:`Problem`.
 
-:func:`read_cases` first validates the whole file (see :mod:`sentencing_cli.validate`), raising
+:func:`read_cases` first validates the whole file (see :mod:`sentencing_cli.data.validate`), raising
 :class:`~sentencing_cli.errors.DataError` on the first error before yielding anything, then yields
 ``pyarrow.Table`` batches in **replay order**: ``judgment_date`` ascending, ties by ``case_id``
 (Unicode code-point order). Row numbers: row 1 is the first data record (the line after the header
@@ -42,11 +42,11 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from sentencing_cli.data.schema import Field, Schema, load_schema
 from sentencing_cli.errors import DataError
-from sentencing_cli.schema import Field, Schema, load_schema
 
 if TYPE_CHECKING:
-    from sentencing_cli.features import FeatureSpec
+    from sentencing_cli.data.features import FeatureSpec
 
 FORMATS: dict[str, str] = {
     ".csv": "csv",
@@ -390,7 +390,7 @@ def resolve_columns(
     >>> m, probs = resolve_columns(["案号", "判决日期", "刑期", "x"], None, "c.csv")
     >>> [str(p) for p in probs if p.severity == "error"][:1]
     ['c.csv:header:case_id: missing required column']
-    >>> from sentencing_cli.features import load_feature_spec
+    >>> from sentencing_cli.data.features import load_feature_spec
     >>> resolve_columns(["案号", "判决日期", "刑期"], load_feature_spec(None), "c.csv")
     ({'case_id': '案号', 'judgment_date': '判决日期', 'sentence_months': '刑期'}, [])
     """
@@ -697,7 +697,7 @@ class CaseStream:
     """
 
     def __init__(self, path: Path, spec: FeatureSpec, batch_size: int, limit: int = 1000) -> None:
-        from sentencing_cli.validate import validate_cases
+        from sentencing_cli.data.validate import validate_cases
 
         self.path = path
         self.spec = spec
@@ -747,12 +747,12 @@ def read_cases(
     ``spec`` None means the default feature spec (its ``[columns]`` mapping applies). Raises
     :class:`DataError` with ``file:row:column: message`` on the first error, before any batch.
 
-    >>> from sentencing_cli.paths import sample_dir
+    >>> from sentencing_cli.data.paths import sample_dir
     >>> stream = read_cases(sample_dir() / "cases.csv", batch_size=2000)
     >>> [t.num_rows for t in stream], stream.n_rows, len(stream.source_sha256)
     ([2000, 2000, 1000], 5000, 64)
     """
-    from sentencing_cli.features import load_feature_spec
+    from sentencing_cli.data.features import load_feature_spec
 
     if batch_size < 1:
         raise DataError(f"batch_size must be >= 1, got {batch_size}")

@@ -23,10 +23,10 @@ import warnings
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+from sentencing_cli.engine.losses import loss_code
+from sentencing_cli.engine.models import LOGISTIC, model_code
+from sentencing_cli.engine.stepsize import PROPOSED, rule_code
 from sentencing_cli.errors import ConfigError, TheoremWarning
-from sentencing_cli.losses import loss_code
-from sentencing_cli.models import LOGISTIC, model_code
-from sentencing_cli.stepsize import PROPOSED, rule_code
 
 
 @dataclass(frozen=True)
@@ -34,9 +34,9 @@ class EngineConfig:
     """Everything that defines one SG algorithm, apart from the data and the initial ``theta``.
 
     Attributes:
-        model: predictor family, a key of :data:`sentencing_cli.models.MODELS`.
-        loss: a key of :data:`sentencing_cli.losses.LOSSES`.
-        rule: ``"proposed"`` or ``"classical"`` (:mod:`sentencing_cli.stepsize`).
+        model: predictor family, a key of :data:`sentencing_cli.engine.models.MODELS`.
+        loss: a key of :data:`sentencing_cli.engine.losses.LOSSES`.
+        rule: ``"proposed"`` or ``"classical"`` (:mod:`sentencing_cli.engine.stepsize`).
         mu: the step-size scalar ``mu``.
         beta1, beta2, beta3: the proposed rule's exponents and ``r_0 = beta3``.
         r0: the classical rule's ``r_0``.

@@ -11,7 +11,7 @@ For each case ``i`` (in replay order), with ``theta`` the estimate before the ca
    and Guo); otherwise ``theta`` and ``r`` are left alone and ``mu_k = 0``, loss NaN.
 
 The kernel stops at the first case whose prediction or updated ``theta`` is not finite and returns
-its index; :func:`sentencing_cli.engine.replay` turns that into a
+its index; :func:`sentencing_cli.engine.online.replay` turns that into a
 :class:`~sentencing_cli.errors.DivergenceError`. It is compiled once and cached on disk
 (``cache=True``), so a CLI call does not pay the compilation again.
 
@@ -28,10 +28,10 @@ import math
 import numba
 import numpy as np
 
-from sentencing_cli.losses import loss_value, update_scale
-from sentencing_cli.models import LINEAR, link
-from sentencing_cli.stepsize import accumulate, gain
-from sentencing_cli.stepsize import gains as stepsize_gains
+from sentencing_cli.engine.losses import loss_value, update_scale
+from sentencing_cli.engine.models import LINEAR, link
+from sentencing_cli.engine.stepsize import accumulate, gain
+from sentencing_cli.engine.stepsize import gains as stepsize_gains
 
 _FASTMATH = {"reassoc", "contract", "nsz"}
 
@@ -151,7 +151,8 @@ def replay_kernel(
 
 #: Bytes of ``phi`` per block (about half an L2 cache: step (3) re-reads the rows step (1) read).
 LINEAR_BLOCK_BYTES = 1 << 20
-#: Largest ``d`` sent through :func:`replay_linear` by :func:`sentencing_cli.engine.replay`: above
+#: Largest ``d`` sent through :func:`replay_linear` by
+#:func:`sentencing_cli.engine.online.replay`: above
 #: it the recursion is bound by reading ``phi`` and the gain is no longer the bottleneck.
 LINEAR_BLOCK_MAX_DIM = 32
 
@@ -249,7 +250,7 @@ def replay_linear(
     """:func:`replay_kernel` for the linear model (``model`` must be ``LINEAR``), block by block.
 
     Same arguments (``lower``, ``upper`` and ``model`` are ignored), outputs and return value;
-    ``mu_k`` is computed with :func:`sentencing_cli.stepsize.gains` (see the comment above).
+    ``mu_k`` is computed with :func:`sentencing_cli.engine.stepsize.gains` (see the comment above).
 
     >>> phi = np.array([[1.0, 0.0], [1.0, 1.0], [1.0, 2.0]])
     >>> y = np.array([1.0, 2.0, 3.0])

@@ -2,11 +2,12 @@
 
 A JSON document (never pickle) with a format name and a version; unknown versions are refused.
 It holds what a later ``sentencing fit --resume`` needs to continue exactly where the fit
-stopped: one :class:`~sentencing_cli.state.EngineState` per algorithm, the causal featuriser's
+stopped: one :class:`~sentencing_cli.engine.state.EngineState` per algorithm, the causal
+featuriser's
 vocabulary, and the last case replayed (so that older cases can be refused).
 
->>> from sentencing_cli.config import EngineConfig
->>> from sentencing_cli.state import EngineState
+>>> from sentencing_cli.engine.config import EngineConfig
+>>> from sentencing_cli.engine.state import EngineState
 >>> m = Model({"proposed": EngineState.initial(EngineConfig(), 2)}, {}, "2020-01-01", "a", 1, [])
 >>> Model.from_json(m.to_json()).last_case_id
 'a'
@@ -23,9 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sentencing_cli.config import EngineConfig
+from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.state import EngineState, parse_json
 from sentencing_cli.errors import StateError
-from sentencing_cli.state import EngineState, parse_json
 
 __all__ = ["FORMAT", "VERSION", "Model", "load_model"]
 

@@ -16,7 +16,7 @@ Problems found (errors unless marked):
 
 Rows without a month term are counted (``n_no_term``), never dropped.
 
->>> from sentencing_cli.paths import sample_dir
+>>> from sentencing_cli.data.paths import sample_dir
 >>> report = validate_cases(sample_dir() / "cases.csv")
 >>> report.ok, report.n_rows, report.n_errors
 (True, 5000, 0)
@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from sentencing_cli.features import (
+from sentencing_cli.data.features import (
     NO_TERM_TYPES,
     FeatureSpec,
     case_bounds,
@@ -40,7 +40,7 @@ from sentencing_cli.features import (
     case_tiers,
     load_feature_spec,
 )
-from sentencing_cli.ingest import (
+from sentencing_cli.data.ingest import (
     DEFAULT_BATCH_SIZE,
     Problem,
     ProblemError,
@@ -51,7 +51,7 @@ from sentencing_cli.ingest import (
     scan_bytes,
     source_columns,
 )
-from sentencing_cli.schema import load_schema
+from sentencing_cli.data.schema import load_schema
 
 TERM_TYPES = ("fixed_term", "detention", "surveillance")
 

@@ -15,9 +15,11 @@ control (equation (con)) picks ``u_k`` so that the *estimated* one-step predicti
 
 Then ``y_{k+1}`` is drawn from the true system and ``theta`` is updated by the engine's SG recursion
 (equation (sgalg)) with the tanh model and the squared loss, ``dL/dx = 2 (x - y)``, through the
-same compiled scalar functions the replay kernel uses (:func:`sentencing_cli.models.link`,
-:func:`sentencing_cli.losses.update_scale`, :func:`sentencing_cli.stepsize.accumulate` and
-:func:`~sentencing_cli.stepsize.gain`). Because ``u_k`` depends on ``theta_k`` the loop cannot be
+same compiled scalar functions the replay kernel uses (:func:`sentencing_cli.engine.models.link`,
+:func:`sentencing_cli.engine.losses.update_scale`,
+:func:`sentencing_cli.engine.stepsize.accumulate` and
+:func:`~sentencing_cli.engine.stepsize.gain`). Because ``u_k`` depends on ``theta_k`` the loop
+cannot be
 the batch replay kernel; it is its own numba loop (:func:`control_loop`).
 
 Safeguard (the paper gives none). When the estimated input gain ``theta_{k,4}`` is near zero the
@@ -50,11 +52,11 @@ from dataclasses import asdict, dataclass, field
 import numba
 import numpy as np
 
-from sentencing_cli.config import EngineConfig
+from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.losses import SQUARED, update_scale
+from sentencing_cli.engine.models import TANH, link
+from sentencing_cli.engine.stepsize import CLASSICAL, PROPOSED, accumulate, gain
 from sentencing_cli.errors import ConfigError, DivergenceError
-from sentencing_cli.losses import SQUARED, update_scale
-from sentencing_cli.models import TANH, link
-from sentencing_cli.stepsize import CLASSICAL, PROPOSED, accumulate, gain
 
 __all__ = [
     "THETA_STAR",
@@ -234,7 +236,7 @@ def control_loop(
         theta: ``theta_0``, float64 ``(5,)``; holds ``theta_n`` on return.
         noise: ``w_1 .. w_n``, float64 ``(n,)``.
         target: ``y*`` with ``|y*| < 1``.
-        rule: :data:`sentencing_cli.stepsize.PROPOSED` or ``CLASSICAL``.
+        rule: :data:`sentencing_cli.engine.stepsize.PROPOSED` or ``CLASSICAL``.
         params: float64 ``[mu, beta1, beta2, gain_floor]``.
         r: ``r_0``.
         out_*: per-step outputs (see :class:`ControlRun`); ``out_theta`` is ``(n, 5)``.

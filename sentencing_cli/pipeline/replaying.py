@@ -2,22 +2,22 @@
 
 The pipeline, one record batch at a time (memory does not grow with the number of cases):
 
-1. :func:`~sentencing_cli.ingest.read_cases` yields canonical batches in replay order
+1. :func:`~sentencing_cli.data.ingest.read_cases` yields canonical batches in replay order
    (``judgment_date`` ascending, ties by ``case_id``);
-2. one causal :class:`~sentencing_cli.features.Featuriser` turns each batch into ``phi``, ``y``
+2. one causal :class:`~sentencing_cli.data.features.Featuriser` turns each batch into ``phi``, ``y``
    and the saturation bounds ``L_k, U_k``;
 3. every algorithm (by default the proposed and the classical step size, Liu, Zheng, Liu and Guo,
    equation (sgalg)) replays the *same* batch from its own state, predicting each case before
    learning from it; the states are carried over to the next batch (chunked replay equals one
-   pass bit for bit, see :func:`sentencing_cli.engine.replay`);
+   pass bit for bit, see :func:`sentencing_cli.engine.online.replay`);
 4. a :class:`PredictionWriter` appends the batch's rows to ``predictions.parquet``.
 
 :func:`replay_to_dir` writes ``predictions.parquet``, ``state_<algorithm>.json`` and
 ``manifest.json`` into a folder; :func:`fit` keeps only the final states, as one model file
-(:mod:`sentencing_cli.modelfile`) that a later :func:`fit` can resume on newer cases.
+(:mod:`sentencing_cli.pipeline.modelfile`) that a later :func:`fit` can resume on newer cases.
 
 The loop itself, :func:`replay_batches`, accepts any iterable of featurised batches (objects with
-the fields of :class:`~sentencing_cli.features.CaseBatch`):
+the fields of :class:`~sentencing_cli.data.features.CaseBatch`):
 
 >>> import numpy as np
 >>> from types import SimpleNamespace
@@ -51,13 +51,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from sentencing_cli import __version__
-from sentencing_cli.atomic import StagedDir, check_absent, write_text
-from sentencing_cli.config import EngineConfig
-from sentencing_cli.engine import replay
+from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.online import replay
+from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import ConfigError, DataError, StateError
-from sentencing_cli.metrics import NO_TERM_TYPES
-from sentencing_cli.progress import progress
-from sentencing_cli.state import EngineState
+from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
+from sentencing_cli.io.progress import progress
+from sentencing_cli.report.metrics import NO_TERM_TYPES
 
 __all__ = [
     "ALGORITHMS",
@@ -355,8 +355,8 @@ def _now() -> str:
 
 # ------------------------------------------------------------------------------ drivers
 def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tuple[Any, Any]:
-    from sentencing_cli.features import load_feature_spec
-    from sentencing_cli.ingest import read_cases
+    from sentencing_cli.data.features import load_feature_spec
+    from sentencing_cli.data.ingest import read_cases
 
     path = Path(cases)
     if not path.exists():
@@ -409,7 +409,7 @@ def replay_to_dir(
 
     Writes ``predictions.parquet``, ``state_<algorithm>.json`` and ``manifest.json`` into
     ``out_dir``. With ``staged`` (the default) everything is written into a staging folder first
-    and moved into ``out_dir`` at the end (:class:`~sentencing_cli.atomic.StagedDir`), so an
+    and moved into ``out_dir`` at the end (:class:`~sentencing_cli.io.atomic.StagedDir`), so an
     interrupted replay leaves ``out_dir`` as it was; ``staged=False`` writes straight into
     ``out_dir`` (for a caller that stages itself, as ``sentencing run`` does).
 
@@ -444,7 +444,7 @@ def _replay_into(
     show_progress: bool,
     started: str,
 ) -> dict[str, Any]:
-    from sentencing_cli.features import Featuriser
+    from sentencing_cli.data.features import Featuriser
 
     spec, stream = _open(cases, features, batch_size)
     feat = Featuriser(spec)
@@ -537,8 +537,8 @@ def fit(
     Returns:
         A summary dict (algorithms, rows, final k, r and coefficients by name).
     """
-    from sentencing_cli.features import Featuriser
-    from sentencing_cli.modelfile import Model, load_model
+    from sentencing_cli.data.features import Featuriser
+    from sentencing_cli.pipeline.modelfile import Model, load_model
 
     check_absent(out, force)
     spec, stream = _open(cases, features, batch_size)

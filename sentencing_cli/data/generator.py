@@ -84,8 +84,8 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from sentencing_cli.data.ingest import ROW_COLUMN, canonical_arrow_schema, detect_format
 from sentencing_cli.errors import DataError, OutputExistsError
-from sentencing_cli.ingest import ROW_COLUMN, canonical_arrow_schema, detect_format
 
 GENERATOR_VERSION = "1"
 CHUNK = 100_000
@@ -403,7 +403,7 @@ def write_sample(
 
     Raises :class:`OutputExistsError` if ``out`` exists and ``force`` is false.
     """
-    from sentencing_cli.ingest import scan_bytes
+    from sentencing_cli.data.ingest import scan_bytes
 
     t0 = time.perf_counter()
     path = Path(out)

@@ -3,7 +3,7 @@
 Each generator draws one stream ``(phi_k, y_{k+1})`` with a known ``theta*``, the engine
 configuration that fits it, and the optimal predictor ``f(phi_k, theta*)``. :func:`run_example`
 replays the *same* stream through the proposed and the classical rule with the engine's
-:func:`~sentencing_cli.engine.replay` and measures the regret against the true predictor,
+:func:`~sentencing_cli.engine.online.replay` and measures the regret against the true predictor,
 ``L(f(phi_k, theta*), f(phi_k, theta_k))``, with ``theta_k`` the estimate *before* case ``k``.
 
 Streams (Liu, Zheng, Liu and Guo, Remark 3, Examples 1-4):
@@ -29,7 +29,8 @@ Streams (Liu, Zheng, Liu and Guo, Remark 3, Examples 1-4):
     divergence ``KL(p* || p_k) = CE(p*, p_k) - CE(p*, p*)``.
 ``quadratic_network`` (Example 4)
     ``phi ~ U[-1, 1]^3``, ``y = sum_i a_i (sum_j b_ij (c_ij' phi)^2)^2 + w``, ``w ~ N(0, 0.1^2)``,
-    with ``m1 = m2 = 2`` fixed weights; lifted by :func:`~sentencing_cli.models.kron_lift` (twice)
+    with ``m1 = m2 = 2`` fixed weights; lifted by :func:`~sentencing_cli.engine.models.kron_lift`
+    (twice)
     to ``81`` features ``Phi = (phi (x) phi) (x) (phi (x) phi)`` and
     ``theta* = sum_i a_i theta_i (x) theta_i``, ``theta_i = sum_j b_ij c_ij (x) c_ij``, so that
     ``y = theta*' Phi + w`` is a linear model (squared loss). ``theta*`` is not identifiable here
@@ -56,12 +57,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sentencing_cli.config import EngineConfig
-from sentencing_cli.diagnostics import theorem1_ratio
-from sentencing_cli.engine import oracle_predict, replay
+from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.models import kron_lift
+from sentencing_cli.engine.online import oracle_predict, replay
+from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import ConfigError
-from sentencing_cli.models import kron_lift
-from sentencing_cli.state import EngineState
+from sentencing_cli.simulate.diagnostics import theorem1_ratio
 
 __all__ = [
     "EXAMPLES",
@@ -172,7 +173,7 @@ class ExampleRun:
         grad_sq: ``|grad f(phi_k, theta_k)|^2``.
         r: ``r_k``.
         theorem1: the Theorem-1 ratio per ``n``
-            (:func:`~sentencing_cli.diagnostics.theorem1_ratio`).
+            (:func:`~sentencing_cli.simulate.diagnostics.theorem1_ratio`).
         checkpoint_k: the ``n`` at which ``theta_n`` was recorded, shape ``(c,)``.
         theta_error: ``|theta_n - theta*|`` at those ``n``.
     """

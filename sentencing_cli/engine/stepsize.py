@@ -25,7 +25,7 @@ import math
 import numba
 import numpy as np
 
-from sentencing_cli._registry import lookup_code
+from sentencing_cli.engine.registry import lookup_code
 
 PROPOSED = 0
 CLASSICAL = 1
@@ -77,7 +77,7 @@ def gains(
     several times faster than the scalar calls the compiled loop can make. Results agree with
     :func:`gain` to rounding (a few ulp) and, element by element, do not depend on where an
     element sits in the array, so a replay cut into chunks still equals one pass bit for bit.
-    Used by the linear model's replay (:func:`sentencing_cli.kernel.replay_linear`), whose
+    Used by the linear model's replay (:func:`sentencing_cli.engine.kernel.replay_linear`), whose
     ``r_k`` does not depend on ``theta``.
 
     >>> r = np.array([5.0, 9.0])

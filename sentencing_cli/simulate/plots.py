@@ -27,7 +27,7 @@ from matplotlib import ticker
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from sentencing_cli.diagnostics import band
+from sentencing_cli.simulate.diagnostics import band
 
 __all__ = [
     "MAX_POINTS",

@@ -1,7 +1,9 @@
 """The engine's public entry point: replay a batch of cases through one SG algorithm.
 
-:func:`replay` validates the arrays, calls the compiled kernel (:mod:`sentencing_cli.kernel`) and
-returns the per-case records together with the final :class:`~sentencing_cli.state.EngineState`,
+:func:`replay` validates the arrays, calls the compiled kernel
+(:mod:`sentencing_cli.engine.kernel`) and
+returns the per-case records together with the final
+:class:`~sentencing_cli.engine.state.EngineState`,
 which can be fed back in to continue (chunked replay equals one pass, bit for bit).
 
 >>> import numpy as np
@@ -26,16 +28,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sentencing_cli.config import EngineConfig
-from sentencing_cli.errors import ConfigError, DivergenceError
-from sentencing_cli.kernel import (
+from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.kernel import (
     LINEAR_BLOCK_MAX_DIM,
     STOP_BAD_INPUT,
     replay_kernel,
     replay_linear,
 )
-from sentencing_cli.models import LINEAR, SATURATED, predict
-from sentencing_cli.stepsize import PROPOSED
+from sentencing_cli.engine.models import LINEAR, SATURATED, predict
+from sentencing_cli.engine.stepsize import PROPOSED
+from sentencing_cli.errors import ConfigError, DivergenceError
 
 __all__ = ["ReplayResult", "oracle_predict", "replay"]
 
@@ -62,7 +64,7 @@ class ReplayResult:
     state: EngineState
 
 
-from sentencing_cli.state import EngineState  # noqa: E402  (after ReplayResult for the doc order)
+from sentencing_cli.engine.state import EngineState  # noqa: E402  (after ReplayResult for the doc order)
 
 
 def _as_vector(name: str, value: object, n: int) -> np.ndarray:

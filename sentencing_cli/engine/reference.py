@@ -7,7 +7,7 @@ compiles, run here as plain Python through numba's ``py_func``; they are checked
 against finite differences in the tests.
 
 >>> import numpy as np
->>> from sentencing_cli.config import EngineConfig
+>>> from sentencing_cli.engine.config import EngineConfig
 >>> out = reference_replay([[1.0, 0.0], [0.0, 1.0]], [1.0, 2.0], EngineConfig(), [0.0, 0.0], 2.0, 0)
 >>> out["predictions"]
 [0.0, 0.0]
@@ -19,10 +19,10 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from sentencing_cli.config import EngineConfig
-from sentencing_cli.losses import loss_value, update_scale
-from sentencing_cli.models import link
-from sentencing_cli.stepsize import gain
+from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.losses import loss_value, update_scale
+from sentencing_cli.engine.models import link
+from sentencing_cli.engine.stepsize import gain
 
 _link = link.py_func
 _loss_value = loss_value.py_func

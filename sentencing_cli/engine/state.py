@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from sentencing_cli.config import EngineConfig
+from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.errors import ConfigError, StateError
 
 FORMAT = "sentencing-cli/engine-state"

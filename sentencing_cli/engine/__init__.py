@@ -1,0 +1,15 @@
+"""The numerical core: the paper's models, losses and step-size rules, compiled and plain.
+
+Nothing here imports from the other subpackages; everything else builds on it.
+
+* :mod:`~sentencing_cli.engine.models`: predictors ``f(phi, theta) = h(o + phi' theta)`` and their
+  slopes (linear, saturated, logistic, tanh, ReLU; the lifted quadratic network).
+* :mod:`~sentencing_cli.engine.losses`: losses ``L(y, x)`` and ``dL/dx``.
+* :mod:`~sentencing_cli.engine.stepsize`: the proposed gain ``mu / (r^b1 log^b2 r + |g|^2)`` and
+  the classical ``mu / r``.
+* :mod:`~sentencing_cli.engine.config`: :class:`EngineConfig`, its checks, the paper's presets.
+* :mod:`~sentencing_cli.engine.state`: :class:`EngineState`, JSON round trips.
+* :mod:`~sentencing_cli.engine.kernel`: the compiled predict-then-learn loop.
+* :mod:`~sentencing_cli.engine.online`: :func:`replay` and :func:`oracle_predict` on arrays.
+* :mod:`~sentencing_cli.engine.reference`: the same recursion in plain Python, for tests.
+"""
