@@ -22,7 +22,7 @@ import numpy as np
 # Import the package from the working tree (the script is run from the repository root).
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from sentencing_cli.engine.stepsize import PROPOSED
+from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.simulate.control import THETA_STAR, ControlConfig, control_loop, control_noise
 from sentencing_cli.simulate.examples import ExampleSettings
 from sentencing_cli.simulate.runner import (
@@ -51,8 +51,8 @@ def reference_loop(n: int) -> None:
         np.full(5, 0.01),
         control_noise(ControlConfig(n=n), 0),
         0.5,
-        PROPOSED,
-        np.array([0.3, 0.5, 2 / 3, 1e-3]),
+        EngineConfig(model="tanh", mu=0.3, beta1=0.5, beta2=2 / 3).hyper,
+        1e-3,
         2.0,
         *out,
         np.empty((n, 5)),

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from sentencing_cli import EngineConfig, EngineState, replay
-from sentencing_cli.engine.stepsize import PROPOSED
 from sentencing_cli.errors import ConfigError, DivergenceError
 from sentencing_cli.simulate.control import (
     THETA_STAR,
@@ -96,9 +95,9 @@ def test_compiled_loop_matches_python_reference() -> None:
         th = np.empty((400, 5))
         rest = [np.empty(400) for _ in range(4)]
         guarded = np.zeros(400, dtype=np.bool_)
-        params = np.array([0.3, 0.5, 2.0 / 3.0, 1e-3])
+        hyper = EngineConfig(model="tanh", mu=0.3, beta1=0.5, beta2=2.0 / 3.0).hyper
         stop, status = fn(
-            np.array(THETA_STAR), theta, noise, 0.5, PROPOSED, params, 2.0, *o, th, *rest, guarded
+            np.array(THETA_STAR), theta, noise, 0.5, hyper, 1e-3, 2.0, *o, th, *rest, guarded
         )
         assert (stop, status) == (400, 0)
         outs.append((o, th, theta))

@@ -48,7 +48,7 @@ def test_resumed_state_continues_exactly() -> None:
 @pytest.mark.parametrize(
     ("mutate", "message"),
     [
-        (lambda d: d.update(version=2), "unsupported state version 2"),
+        (lambda d: d.update(version=3), "unsupported state version 3"),
         (lambda d: d.update(format="pickle"), "not a sentencing-cli engine state"),
         (lambda d: d.update(theta=[]), "theta must be a non-empty list"),
         (lambda d: d.pop("r"), "malformed state"),

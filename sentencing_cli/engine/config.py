@@ -23,10 +23,21 @@ import warnings
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+from sentencing_cli.engine.algorithms import PROPOSED
+from sentencing_cli.engine.kernel import Hyper
 from sentencing_cli.engine.losses import loss_code
 from sentencing_cli.engine.models import LOGISTIC, model_code
-from sentencing_cli.engine.stepsize import PROPOSED, rule_code
+from sentencing_cli.engine.stepsize import rule_code
 from sentencing_cli.errors import ConfigError, TheoremWarning
+
+#: Fields only some algorithms use, with those algorithms: :meth:`EngineConfig.to_dict` writes
+#: them only for these, so that the configuration (and state) files of the paper's two rules are
+#: the same bytes as before the fields existed.
+ALGORITHM_FIELDS: dict[str, tuple[str, ...]] = {
+    "eps": ("nlms", "adagrad"),
+    "forgetting": ("rls",),
+    "rls_delta": ("rls",),
+}
 
 
 @dataclass(frozen=True)
@@ -36,7 +47,8 @@ class EngineConfig:
     Attributes:
         model: predictor family, a key of :data:`sentencing_cli.engine.models.MODELS`.
         loss: a key of :data:`sentencing_cli.engine.losses.LOSSES`.
-        rule: ``"proposed"`` or ``"classical"`` (:mod:`sentencing_cli.engine.stepsize`).
+        rule: the algorithm, a key of :data:`sentencing_cli.engine.algorithms.ALGORITHMS`
+            (``"proposed"``, ``"classical"``, ``"nlms"``, ``"adagrad"``, ``"rls"`` or a reference).
         mu: the step-size scalar ``mu``.
         beta1, beta2, beta3: the proposed rule's exponents and ``r_0 = beta3``.
         r0: the classical rule's ``r_0``.
@@ -45,6 +57,10 @@ class EngineConfig:
         huber_delta: Huber threshold ``delta``.
         quantile_tau: pinball level ``tau`` in ``(0, 1)``.
         theta0: the scalar every coordinate of the initial ``theta`` is set to.
+        eps: the regulariser of ``nlms`` (``mu / (eps + |g|^2)``) and ``adagrad``
+            (``mu / sqrt(eps + G_j)``).
+        forgetting: ``rls``'s forgetting factor ``lambda`` in ``(0, 1]`` (1: no forgetting).
+        rls_delta: ``rls``'s ``P_0 = delta I`` (large: a vague start).
     """
 
     model: str = "linear"
@@ -59,6 +75,9 @@ class EngineConfig:
     huber_delta: float = 1.0
     quantile_tau: float = 0.5
     theta0: float = 0.0
+    eps: float = 1.0
+    forgetting: float = 1.0
+    rls_delta: float = 100.0
 
     def __post_init__(self) -> None:
         for name, to_code in (("model", model_code), ("loss", loss_code), ("rule", rule_code)):
@@ -95,6 +114,12 @@ class EngineConfig:
             raise ConfigError(f"huber_delta must be > 0, got {self.huber_delta:g}")
         if not 0 < self.quantile_tau < 1:
             raise ConfigError(f"quantile_tau must be in (0, 1), got {self.quantile_tau:g}")
+        if self.eps <= 0:
+            raise ConfigError(f"eps must be > 0, got {self.eps:g}")
+        if not 0 < self.forgetting <= 1:
+            raise ConfigError(f"the forgetting factor must be in (0, 1], got {self.forgetting:g}")
+        if self.rls_delta <= 0:
+            raise ConfigError(f"rls_delta must be > 0, got {self.rls_delta:g}")
         if self.loss == "cross_entropy" and model_code(self.model) != LOGISTIC:
             raise ConfigError("the cross_entropy loss needs the logistic (sigmoid) model")
 
@@ -103,6 +128,24 @@ class EngineConfig:
     def codes(self) -> tuple[int, int, int]:
         """``(model, loss, rule)`` integer codes for the kernel."""
         return model_code(self.model), loss_code(self.loss), rule_code(self.rule)
+
+    @property
+    def algorithm(self) -> str:
+        """The algorithm's name (the same as :attr:`rule`)."""
+        return self.rule
+
+    @property
+    def hyper(self) -> Hyper:
+        """The kernel's typed parameter record (:class:`sentencing_cli.engine.kernel.Hyper`).
+
+        >>> EngineConfig().hyper.mu
+        0.3
+        """
+        model, loss, rule = self.codes
+        return Hyper(
+            model, loss, rule, self.mu, self.beta1, self.beta2, self.noise_sd, self.loss_param,
+            self.eps, self.forgetting,
+        )  # fmt: skip
 
     @property
     def loss_param(self) -> float:
@@ -123,6 +166,8 @@ class EngineConfig:
         out: list[str] = []
         if not 0 < self.mu < 1:
             out.append(f"mu must be in (0, 1) (got {self.mu:g})")
+        if self.rule not in ("proposed", "classical"):
+            return []  # Theorem 1 is about the paper's two rules only
         if self.rule != "proposed":
             return out
         if not 0.5 <= self.beta1 <= 1:
@@ -154,8 +199,16 @@ class EngineConfig:
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dict of every field."""
-        return asdict(self)
+        """A JSON-ready dict of every field the algorithm uses (see :data:`ALGORITHM_FIELDS`).
+
+        >>> "eps" in EngineConfig().to_dict(), EngineConfig(rule="nlms").to_dict()["eps"]
+        (False, 1.0)
+        """
+        out = asdict(self)
+        for name, users in ALGORITHM_FIELDS.items():
+            if self.rule not in users:
+                del out[name]
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EngineConfig:

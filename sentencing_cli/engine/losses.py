@@ -25,6 +25,11 @@ value is reported per case.
 ``squared_hinge``
     Example 1, labels ``y`` in ``{-1, +1}``: ``L = max(0, 1 - y x)^2``,
     ``dL/dx = -2 y max(0, 1 - y x)``.
+``relative``
+    The paper's sentencing criterion, per case: ``L = |y - x| / y`` for ``y > 0``, subgradient
+    ``dL/dx = sign(x - y) / y`` (0 at ``x = y``). A case with ``y <= 0`` carries no weight in the
+    criterion and none here: ``L = 0``, ``dL/dx = 0``. The best constant under this loss is a
+    weighted median of ``y`` with weights ``1 / y``, below the median (docs/engine.md).
 
 >>> loss_value(SQUARED, 3.0, 1.0, 1.0, 0.0), loss_derivative(SQUARED, 3.0, 1.0, 0.0)
 (4.0, -4.0)
@@ -47,6 +52,7 @@ HUBER = 2
 QUANTILE = 3
 CROSS_ENTROPY = 4
 SQUARED_HINGE = 5
+RELATIVE = 6
 
 #: Loss name -> integer code used by the compiled kernel.
 LOSSES: dict[str, int] = {
@@ -56,6 +62,7 @@ LOSSES: dict[str, int] = {
     "quantile": QUANTILE,
     "cross_entropy": CROSS_ENTROPY,
     "squared_hinge": SQUARED_HINGE,
+    "relative": RELATIVE,
 }
 
 
@@ -96,6 +103,9 @@ def loss_value(loss: int, y: float, x: float, z: float, param: float) -> float:
     if loss == CROSS_ENTROPY:
         # -y log s(z) - (1 - y) log(1 - s(z)) = softplus(z) - y z
         return _softplus(z) - y * z
+    if loss == RELATIVE:
+        # |y - x| / y for y > 0, else 0
+        return abs(r) / y if y > 0.0 else 0.0
     # SQUARED_HINGE: max(0, 1 - y x)^2
     m = 1.0 - y * x
     return m * m if m > 0.0 else 0.0
@@ -119,6 +129,11 @@ def loss_derivative(loss: int, y: float, x: float, param: float) -> float:
         return (1.0 if x > y else 0.0) - param
     if loss == CROSS_ENTROPY:
         return r / (x * (1.0 - x))
+    if loss == RELATIVE:
+        # sign(x - y) / y for y > 0, else 0
+        if y <= 0.0:
+            return 0.0
+        return (1.0 if r > 0.0 else (-1.0 if r < 0.0 else 0.0)) / y
     # SQUARED_HINGE
     m = 1.0 - y * x
     return -2.0 * y * m if m > 0.0 else 0.0

@@ -28,15 +28,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sentencing_cli.engine.algorithms import PROPOSED, is_learner
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.kernel import (
     LINEAR_BLOCK_MAX_DIM,
     STOP_BAD_INPUT,
+    Cases,
+    new_outputs,
     replay_kernel,
     replay_linear,
 )
 from sentencing_cli.engine.models import LINEAR, SATURATED, predict
-from sentencing_cli.engine.stepsize import PROPOSED
 from sentencing_cli.errors import ConfigError, DivergenceError
 
 __all__ = ["ReplayResult", "oracle_predict", "replay"]
@@ -151,8 +153,15 @@ def replay(
     upper: np.ndarray | float | None = None,
     learn: np.ndarray | None = None,
     offset: np.ndarray | float | None = None,
+    groups: np.ndarray | None = None,
 ) -> ReplayResult:
-    """Replay cases in order through one SG algorithm: predict each case, then learn from it.
+    """Replay cases in order through one algorithm: predict each case, then learn from it.
+
+    Every name of :data:`sentencing_cli.engine.algorithms.ALGORITHMS` is accepted as
+    ``config.rule``: the learners run the compiled kernel; the references
+    (:mod:`sentencing_cli.engine.references`) predict from past targets. ``hindsight_ols`` fits
+    the arrays it is given once, unless its state was already fitted
+    (:func:`sentencing_cli.engine.references.NormalEquations`): pass the whole table.
 
     Args:
         phi: regressors ``phi_k``, shape ``(n, d)``.
@@ -165,6 +174,7 @@ def replay(
         offset: a known term ``o_k`` of the index, ``f = h(o_k + phi_k' theta)`` (array or
             scalar; default 0). Its coefficient is fixed at 1 and not learned; the gradient
             ``h'(z) phi_k`` is unchanged. Used to start each case at its statutory floor.
+        groups: per-case group labels, needed by ``group_median`` only.
 
     Returns:
         A :class:`ReplayResult`. The input ``state`` is not modified.
@@ -184,15 +194,21 @@ def replay(
     phi, y, lo, hi, mask, off = _prepare(phi, y, state, lower, upper, learn, offset)
     n = phi.shape[0]
     cfg = state.config
-    model, loss, rule = cfg.codes
-    params = np.array([cfg.mu, cfg.beta1, cfg.beta2, cfg.noise_sd, cfg.loss_param])
+    if not is_learner(cfg.rule):
+        from sentencing_cli.engine.references import replay_reference
+
+        pred, losses, new = replay_reference(phi, y, state, mask, off, groups)
+        zeros = np.zeros(n)
+        return ReplayResult(pred, losses, zeros, zeros.copy(), np.full(n, state.r), new)
+    hyper = cfg.hyper
     theta = state.theta.copy()
-    out = [np.empty(n) for _ in range(5)]
+    aux = state.aux_array()
+    out = new_outputs(n)
     # The linear model's proposed gain is theta-free: compute it block-wise with SIMD (kernel.py).
-    fast = model == LINEAR and rule == PROPOSED and phi.shape[1] <= LINEAR_BLOCK_MAX_DIM
+    fast = hyper.model == LINEAR and hyper.rule == PROPOSED and phi.shape[1] <= LINEAR_BLOCK_MAX_DIM
     run = replay_linear if fast else replay_kernel
     stop, status, r, k = run(
-        phi, y, lo, hi, off, mask, model, loss, rule, params, theta, state.r, state.k, *out
+        Cases(phi, y, lo, hi, off, mask), hyper, theta, aux, state.r, state.k, out
     )
     if status == STOP_BAD_INPUT:
         j = int(np.argmax(~np.isfinite(phi[stop])))
@@ -222,9 +238,19 @@ def replay(
             last_state=last,
         )
     new_state = EngineState(
-        cfg, theta, r, k, state.n_seen + n, state.feature_names, dict(state.meta)
-    )
+        cfg, theta, r, k, state.n_seen + n, state.feature_names, dict(state.meta),
+        _aux_back(cfg.rule, aux, theta.size),
+    )  # fmt: skip
     return ReplayResult(*out, state=new_state)
+
+
+def _aux_back(rule: str, aux: np.ndarray, dim: int) -> dict[str, object]:
+    """The kernel's flat ``aux`` array as the state's JSON-ready dict."""
+    if rule == "adagrad":
+        return {"G": aux.tolist()}
+    if rule == "rls":
+        return {"P": aux.reshape(dim, dim).tolist()}
+    return {}
 
 
 def oracle_predict(

@@ -28,7 +28,11 @@ from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.errors import ConfigError, StateError
 
 FORMAT = "sentencing-cli/engine-state"
-VERSION = 1
+#: Version 2 adds ``aux``, the algorithm's own state (adagrad's sums, rls's ``P``, a reference's
+#: multiset). A state without ``aux`` (the paper's two rules) is still written as version 1, the
+#: same bytes as before, so that older readers load it; both versions are read.
+VERSION = 2
+VERSIONS = (1, 2)
 
 
 def parse_json(text: str, source: str) -> Any:
@@ -51,6 +55,11 @@ class EngineState:
         n_seen: number of cases replayed, including those predicted but not learned from.
         feature_names: optional names of the ``d`` coordinates of ``theta``.
         meta: free JSON-ready data carried along (e.g. the featuriser's vocabulary, last date).
+        aux: the algorithm's own state, JSON-ready (empty for the paper's two rules):
+            ``adagrad`` ``{"G": [d sums of g_j^2]}``; ``rls`` ``{"P": d x d}``; ``mean``
+            ``{"sum", "compensation", "count"}``; ``median`` ``{"values", "counts"}``;
+            ``group_median`` ``{"overall": ..., "groups": {name: ...}}``; ``hindsight_ols``
+            ``{"fitted": bool}`` (``theta`` holds the fit).
     """
 
     config: EngineConfig
@@ -60,6 +69,7 @@ class EngineState:
     n_seen: int = 0
     feature_names: list[str] | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    aux: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.theta = np.array(self.theta, dtype=np.float64, copy=True).reshape(-1)
@@ -91,7 +101,9 @@ class EngineState:
                 raise ConfigError(f"theta0 has {theta.size} entries, expected {dim}")
             if not np.all(np.isfinite(theta)):
                 raise ConfigError("theta0 must be finite")
-        return cls(config, theta, config.r_initial, 0, 0, feature_names)
+        return cls(
+            config, theta, config.r_initial, 0, 0, feature_names, aux=initial_aux(config, dim)
+        )
 
     @property
     def dim(self) -> int:
@@ -110,9 +122,9 @@ class EngineState:
     # ---------------------------------------------------------------- serialisation
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (format, version, config, theta, r, k, ...)."""
-        return {
+        out = {
             "format": FORMAT,
-            "version": VERSION,
+            "version": VERSION if self.aux else 1,
             "config": self.config.to_dict(),
             "theta": [float(v) for v in self.theta],
             "r": self.r,
@@ -121,16 +133,19 @@ class EngineState:
             "feature_names": None if self.feature_names is None else list(self.feature_names),
             "meta": json.loads(json.dumps(self.meta)),
         }
+        if self.aux:
+            out["aux"] = _json_ready(self.aux)
+        return out
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "state") -> EngineState:
         """Rebuild a state from :meth:`to_dict` output, refusing anything malformed."""
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise StateError(f"{source}: not a sentencing-cli engine state (format != {FORMAT!r})")
-        if data.get("version") != VERSION:
+        if data.get("version") not in VERSIONS:
             raise StateError(
                 f"{source}: unsupported state version {data.get('version')!r}"
-                f" (this sentencing-cli reads version {VERSION})"
+                f" (this sentencing-cli reads versions {', '.join(map(str, VERSIONS))})"
             )
         try:
             config = EngineConfig.from_dict(dict(data["config"]))
@@ -139,13 +154,19 @@ class EngineState:
             k, n_seen = int(data["k"]), int(data.get("n_seen", data["k"]))
             names = data.get("feature_names")
             meta = dict(data.get("meta") or {})
+            aux = dict(data.get("aux") or {})
         except (KeyError, TypeError, ValueError) as exc:
             raise StateError(f"{source}: malformed state ({exc})") from None
         if theta.ndim != 1 or theta.size == 0 or not np.all(np.isfinite(theta)):
             raise StateError(f"{source}: theta must be a non-empty list of finite numbers")
         if not (math.isfinite(r) and r > 0) or k < 0 or n_seen < k:
             raise StateError(f"{source}: r must be finite and > 0, and 0 <= k <= n_seen")
-        return cls(config, theta, r, k, n_seen, names, meta)
+        problem = _check_aux(config, theta.size, aux)
+        if problem:
+            raise StateError(f"{source}: malformed {config.rule} state ({problem})")
+        if not aux:
+            aux = initial_aux(config, theta.size)  # a version-1 state of a rule that needs none
+        return cls(config, theta, r, k, n_seen, names, meta, aux)
 
     def to_json(self) -> str:
         """The state as a JSON document (indented, stable key order)."""
@@ -168,7 +189,84 @@ class EngineState:
             raise StateError(f"{p}: not a UTF-8 JSON state file") from None
         return cls.from_json(text, str(p))
 
+    def aux_array(self) -> np.ndarray:
+        """The learner's own state as the kernel wants it (a flat float64 array, a copy)."""
+        if "G" in self.aux:
+            return np.array(self.aux["G"], dtype=np.float64).reshape(-1)
+        if "P" in self.aux:
+            return np.array(self.aux["P"], dtype=np.float64).reshape(-1)
+        return np.empty(0)
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, EngineState):
             return NotImplemented
         return self.to_dict() == other.to_dict()
+
+
+def initial_aux(config: EngineConfig, dim: int) -> dict[str, Any]:
+    """The algorithm's own state before any case (see :class:`EngineState`).
+
+    >>> initial_aux(EngineConfig(rule="rls", rls_delta=2.0), 2)
+    {'P': [[2.0, 0.0], [0.0, 2.0]]}
+    """
+    rule = config.rule
+    if rule == "adagrad":
+        return {"G": [0.0] * dim}
+    if rule == "rls":
+        return {"P": (config.rls_delta * np.eye(dim)).tolist()}
+    if rule == "mean":
+        return {"sum": 0.0, "compensation": 0.0, "count": 0}
+    if rule == "median":
+        return {"values": [], "counts": []}
+    if rule == "group_median":
+        return {"overall": {"values": [], "counts": []}, "groups": {}}
+    if rule == "hindsight_ols":
+        return {"fitted": False}
+    return {}
+
+
+def _check_aux(config: EngineConfig, dim: int, aux: dict[str, Any]) -> str | None:
+    """Why ``aux`` does not fit the algorithm (``None`` if it does)."""
+    from sentencing_cli.engine.references import MedianState
+
+    rule = config.rule
+    try:
+        if rule == "adagrad" and aux:
+            g = np.asarray(aux["G"], np.float64)
+            if g.shape != (dim,) or not np.isfinite(g).all() or (g < 0).any():
+                return f"G must be {dim} finite sums >= 0"
+        elif rule == "rls" and aux:
+            p = np.asarray(aux["P"], np.float64)
+            if p.shape != (dim, dim) or not np.isfinite(p).all():
+                return f"P must be a finite {dim} x {dim} matrix"
+        elif rule == "mean" and aux:
+            if int(aux["count"]) < 0 or not math.isfinite(float(aux["sum"])):
+                return "sum must be finite and count >= 0"
+            float(aux["compensation"])
+        elif rule == "median" and aux:
+            MedianState.from_dict(aux)
+        elif rule == "group_median" and aux:
+            MedianState.from_dict(aux["overall"])
+            for v in dict(aux["groups"]).values():
+                MedianState.from_dict(v)
+        elif rule == "hindsight_ols" and aux:
+            bool(aux["fitted"])
+        elif aux and rule not in ("adagrad", "rls", "mean", "median", "group_median",
+                                  "hindsight_ols"):  # fmt: skip
+            return "this algorithm keeps no aux state"
+    except (KeyError, TypeError, ValueError) as exc:
+        return str(exc)
+    return None
+
+
+def _json_ready(value: Any) -> Any:
+    """Arrays and numpy scalars to lists and Python numbers, recursively."""
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _json_ready(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

@@ -7,6 +7,12 @@ For case ``k = 1, 2, ...`` with ``g_k = grad_theta f(phi_k, theta_k)``:
     ``mu_k = mu / (r_k^beta1 * (log r_k)^beta2 + |g_k|^2)``.
 ``classical`` (the standard SG of Guo 1985, cited in the paper)
     ``r_0 = r0`` (default 1), ``r_k = r_{k-1} + |g_k|^2``, ``mu_k = mu / r_k``.
+``nlms`` (normalised least mean squares, the adaptive-filtering standard)
+    ``mu_k = mu / (eps + |g_k|^2)``; ``r_k`` is accumulated as above but not used.
+
+The per-coordinate (``adagrad``) and matrix (``rls``) learners have no scalar gain; their steps
+are in :func:`sentencing_cli.engine.kernel.sg_update`. The names and codes of every algorithm are
+in :mod:`sentencing_cli.engine.algorithms`.
 
 Note that ``r_k`` includes the current case's gradient before ``mu_k`` is formed. A consequence of
 the proposed rule, used by the tests: ``mu_k |g_k|^2 < mu`` always.
@@ -25,13 +31,13 @@ import math
 import numba
 import numpy as np
 
+from sentencing_cli.engine.algorithms import ALGORITHMS, CLASSICAL, NLMS, PROPOSED
 from sentencing_cli.engine.registry import lookup_code
 
-PROPOSED = 0
-CLASSICAL = 1
+__all__ = ["CLASSICAL", "NLMS", "PROPOSED", "RULES", "accumulate", "gain", "gains", "rule_code"]
 
-#: Rule name -> integer code used by the compiled kernel.
-RULES: dict[str, int] = {"proposed": PROPOSED, "classical": CLASSICAL}
+#: Rule (algorithm) name -> integer code used by the compiled kernel: the one registry.
+RULES: dict[str, int] = ALGORITHMS
 
 
 def rule_code(name: str) -> int:
@@ -50,11 +56,20 @@ def accumulate(r_prev: float, grad_sq: float) -> float:
 
 
 @numba.njit(cache=True, inline="always")
-def gain(rule: int, r: float, grad_sq: float, mu: float, beta1: float, beta2: float) -> float:
-    """``mu_k`` given ``r = r_k`` (already including ``|g_k|^2 = grad_sq``)."""
+def gain(
+    rule: int, r: float, grad_sq: float, mu: float, beta1: float, beta2: float, eps: float = 1.0
+) -> float:
+    """``mu_k`` given ``r = r_k`` (already including ``|g_k|^2 = grad_sq``).
+
+    >>> gain(NLMS, 10.0, 3.0, 0.3, 0.0, 0.0, 1.0)  # mu / (eps + |g|^2)
+    0.075
+    """
     if rule == CLASSICAL:
         # mu_k = mu / r_k
         return mu / r
+    if rule == NLMS:
+        # mu_k = mu / (eps + |g_k|^2)
+        return mu / (eps + grad_sq)
     # mu_k = mu / (r_k^beta1 * log^beta2 r_k + |g_k|^2)
     scale = math.sqrt(r) if beta1 == 0.5 else r**beta1
     if beta2 != 0.0:

@@ -15,12 +15,11 @@ control (equation (con)) picks ``u_k`` so that the *estimated* one-step predicti
 
 Then ``y_{k+1}`` is drawn from the true system and ``theta`` is updated by the engine's SG recursion
 (equation (sgalg)) with the tanh model and the squared loss, ``dL/dx = 2 (x - y)``, through the
-same compiled scalar functions the replay kernel uses (:func:`sentencing_cli.engine.models.link`,
-:func:`sentencing_cli.engine.losses.update_scale`,
-:func:`sentencing_cli.engine.stepsize.accumulate` and
-:func:`~sentencing_cli.engine.stepsize.gain`). Because ``u_k`` depends on ``theta_k`` the loop
-cannot be
-the batch replay kernel; it is its own numba loop (:func:`control_loop`).
+replay kernel's own compiled functions: the link :func:`sentencing_cli.engine.models.link` and
+the learning step :func:`sentencing_cli.engine.kernel.sg_update` (``r_k``, ``mu_k`` and the
+``theta`` update, shared with the batch replay). Because ``u_k`` depends on ``theta_k`` the loop
+cannot be the batch replay kernel; it is its own numba loop (:func:`control_loop`) around that
+step.
 
 Safeguard (the paper gives none). When the estimated input gain ``theta_{k,4}`` is near zero the
 equation has no usable solution (``u_k`` explodes, or is undefined at 0). If
@@ -53,9 +52,8 @@ import numba
 import numpy as np
 
 from sentencing_cli.engine.config import EngineConfig
-from sentencing_cli.engine.losses import SQUARED, update_scale
-from sentencing_cli.engine.models import TANH, link
-from sentencing_cli.engine.stepsize import CLASSICAL, PROPOSED, accumulate, gain
+from sentencing_cli.engine.kernel import Hyper, sg_update
+from sentencing_cli.engine.models import link
 from sentencing_cli.errors import ConfigError, DivergenceError
 
 __all__ = [
@@ -216,8 +214,8 @@ def control_loop(
     theta: np.ndarray,
     noise: np.ndarray,
     target: float,
-    rule: int,
-    params: np.ndarray,
+    hyper: Hyper,
+    floor: float,
     r: float,
     out_y: np.ndarray,
     out_u: np.ndarray,
@@ -236,8 +234,9 @@ def control_loop(
         theta: ``theta_0``, float64 ``(5,)``; holds ``theta_n`` on return.
         noise: ``w_1 .. w_n``, float64 ``(n,)``.
         target: ``y*`` with ``|y*| < 1``.
-        rule: :data:`sentencing_cli.engine.stepsize.PROPOSED` or ``CLASSICAL``.
-        params: float64 ``[mu, beta1, beta2, gain_floor]``.
+        hyper: the learner's codes and hyper-parameters (tanh model, squared loss), as the
+            replay kernel takes them (:class:`sentencing_cli.engine.kernel.Hyper`).
+        floor: the safeguard's floor on ``|theta_4|``.
         r: ``r_0``.
         out_*: per-step outputs (see :class:`ControlRun`); ``out_theta`` is ``(n, 5)``.
 
@@ -246,11 +245,9 @@ def control_loop(
         ``DIVERGED``.
     """
     n = noise.shape[0]
-    mu = params[0]
-    beta1 = params[1]
-    beta2 = params[2]
-    floor = params[3]
     phi = np.zeros(5)
+    work = np.empty(5)
+    aux = np.empty(0)  # the paper's two rules keep no state beyond theta and r
     # zero initial conditions: y_k = u_k = w_{k+1} = 0 for k < 0, hence y_0 = 0
     y0 = 0.0  # y_k
     y1 = 0.0  # y_{k-1}
@@ -273,7 +270,7 @@ def control_loop(
             z += phi[j] * theta[j]
             z_star += phi[j] * theta_star[j]
             norm_sq += phi[j] * phi[j]
-        x, slope = link(TANH, z, 0.0, 0.0, 1.0)  # f(phi_k, theta_k), h'(z)
+        x, slope = link(hyper.model, z, 0.0, 0.0, 1.0)  # f(phi_k, theta_k), h'(z)
         x_star = math.tanh(z_star)  # f(phi_k, theta*) = E[y_{k+1} | F_k]
         # y_{k+1} = tanh(phi_k' theta*) + w_{k+1}
         y_next = x_star + noise[k]
@@ -284,18 +281,12 @@ def control_loop(
         out_guarded[k] = guarded
         grad_sq = slope * slope * norm_sq  # |grad f|^2 = h'(z)^2 |phi_k|^2
         out_grad_sq[k] = grad_sq
-        r = accumulate(r, grad_sq)  # r_k = r_{k-1} + |grad f|^2
-        mu_k = gain(rule, r, grad_sq, mu, beta1, beta2)
+        # r_k = r_{k-1} + |grad f|^2 and theta_{k+1} = theta_k - mu_k grad f dL/dx(y_{k+1}, f),
+        # dL/dx = 2 (x - y): the replay kernel's step
+        r, mu_k, finite = sg_update(hyper, theta, aux, work, phi, y_next, x, slope, grad_sq, r)
         out_r[k] = r
         out_gain[k] = mu_k
-        # theta_{k+1} = theta_k - mu_k grad f dL/dx(y_{k+1}, f),  dL/dx = 2 (x - y)
-        c = -mu_k * update_scale(SQUARED, TANH, y_next, x, slope, 0.0)
-        check = 0.0
-        for j in range(5):
-            t = theta[j] + c * phi[j]
-            theta[j] = t
-            check += t
-        if not (math.isfinite(check) and math.isfinite(u)):
+        if not (finite and math.isfinite(u)):
             return k, DIVERGED
         y2 = y1
         y1 = y0
@@ -323,8 +314,6 @@ def run_algorithm(config: ControlConfig, algorithm: str, noise: np.ndarray) -> C
     n = noise.shape[0]
     theta_star = np.asarray(config.theta_star, dtype=np.float64)
     theta = np.full(5, config.theta0)
-    params = np.array([cfg.mu, cfg.beta1, cfg.beta2, config.gain_floor])
-    rule = PROPOSED if algorithm == "proposed" else CLASSICAL
     out = {name: np.empty(n) for name in ("y", "u", "regret", "grad_sq", "r", "gains", "res")}
     out_theta = np.empty((n, 5))
     guarded = np.zeros(n, dtype=np.bool_)
@@ -333,8 +322,8 @@ def run_algorithm(config: ControlConfig, algorithm: str, noise: np.ndarray) -> C
         theta,
         np.ascontiguousarray(noise, dtype=np.float64),
         float(config.target),
-        rule,
-        params,
+        cfg.hyper,
+        float(config.gain_floor),
         cfg.r_initial,
         out["y"],
         out["u"],

@@ -1,0 +1,347 @@
+"""The references a learner is judged by: running mean, exact running median, group median and
+the hindsight least-squares fit.
+
+They predict each case *before* its target is used, like the learners, from the targets of the
+past cases learned from (``learn``); a case not learned from is predicted but not added. With no
+past target the prediction is 0 (as the learners' first prediction from ``theta_0 = 0``).
+
+``mean``
+    ``(1/m) sum y_i`` over the ``m`` past targets, with a compensated (Neumaier) sum, so that it
+    is exact to rounding whatever the order of magnitude of the targets.
+``median``
+    the exact median of the past targets (the mean of the two middle ones for an even count), from
+    a Fenwick tree of counts over the distinct target values: ``O(log U)`` per case for ``U``
+    distinct values (months are few distinct values, so the tree is small and its state is a list
+    of ``(value, count)`` pairs).
+``group_median``
+    the same, over the past cases of the case's group; a group's first case gets ``median``.
+``hindsight_ols``
+    ``o_k + phi_k' theta_hat`` with ``theta_hat`` the least-squares fit of ``y - o`` on ``phi``
+    over *every* learned case of the table, the minimum-norm solution when ``phi'phi`` is
+    singular (:class:`NormalEquations`). It sees the future: not an online predictor, the ceiling
+    a linear model could reach.
+
+>>> y = np.array([4.0, 1.0, 3.0, 2.0])
+>>> learn = np.ones(4, dtype=bool)
+>>> running_median(y, learn, MedianState())[0].tolist()
+[0.0, 4.0, 2.5, 3.0]
+>>> running_mean(y, learn, 0.0, 0.0, 0)[0].tolist()
+[0.0, 4.0, 2.5, 2.6666666666666665]
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numba
+import numpy as np
+
+from sentencing_cli.engine.losses import loss_value
+
+__all__ = [
+    "MedianState",
+    "NormalEquations",
+    "fitted_ols_state",
+    "group_median",
+    "replay_reference",
+    "running_mean",
+    "running_median",
+]
+
+
+# ------------------------------------------------------------------------------------- mean
+@numba.njit(cache=True, nogil=True)
+def _mean_loop(
+    y: np.ndarray, learn: np.ndarray, s: float, c: float, m: int, out: np.ndarray
+) -> tuple[float, float, int]:
+    for i in range(y.shape[0]):
+        # mean of the past targets: (s + c) / m, s + c the Neumaier-compensated sum
+        out[i] = (s + c) / m if m > 0 else 0.0
+        if learn[i]:
+            v = y[i]
+            t = s + v
+            if abs(s) >= abs(v):
+                c += (s - t) + v
+            else:
+                c += (v - t) + s
+            s = t
+            m += 1
+    return s, c, m
+
+
+def running_mean(
+    y: np.ndarray, learn: np.ndarray, total: float, compensation: float, count: int
+) -> tuple[np.ndarray, float, float, int]:
+    """Predictions (the mean of the past learned targets) and the new ``(sum, compensation,
+    count)``."""
+    out = np.empty(len(y))
+    s, c, m = _mean_loop(np.asarray(y, np.float64), np.asarray(learn, np.bool_), total,
+                         compensation, count, out)  # fmt: skip
+    return out, s, c, m
+
+
+# ----------------------------------------------------------------------------------- median
+@dataclass
+class MedianState:
+    """A multiset of past targets: sorted distinct ``values`` and their ``counts``."""
+
+    values: np.ndarray = field(default_factory=lambda: np.empty(0))
+    counts: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: ``{"values": [...], "counts": [...]}``."""
+        return {"values": [float(v) for v in self.values], "counts": [int(c) for c in self.counts]}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> MedianState:
+        """Inverse of :meth:`to_dict`; ``ValueError`` if malformed."""
+        values = np.asarray(data["values"], np.float64).reshape(-1)
+        counts = np.asarray(data["counts"], np.int64).reshape(-1)
+        if values.shape != counts.shape or (counts < 1).any() or not np.isfinite(values).all():
+            raise ValueError("median values and counts must be finite, positive and of one length")
+        if (np.diff(values) <= 0).any():
+            raise ValueError("median values must be sorted and distinct")
+        return cls(values, counts)
+
+    @property
+    def size(self) -> int:
+        """How many targets the multiset holds."""
+        return int(self.counts.sum())
+
+
+@numba.njit(cache=True, nogil=True)
+def _median_loop(
+    tree: np.ndarray,
+    values: np.ndarray,
+    total: int,
+    rank: np.ndarray,
+    learn: np.ndarray,
+    out: np.ndarray,
+) -> int:
+    # tree: a Fenwick (binary indexed) tree of counts over the ranks 1..U of the distinct values
+    u = values.shape[0]
+    top = 1
+    while top * 2 <= u:
+        top *= 2
+    for i in range(rank.shape[0]):
+        if total == 0:
+            out[i] = math.nan  # no past target: the caller decides
+        else:
+            # the median: mean of the order statistics (m - 1) // 2 and m // 2 (0-based)
+            med = 0.0
+            for q in ((total - 1) // 2, total // 2):
+                # smallest rank whose prefix count exceeds q (Fenwick descent)
+                pos = 0
+                rem = q
+                step = top
+                while step > 0:
+                    nxt = pos + step
+                    if nxt <= u and tree[nxt] <= rem:
+                        pos = nxt
+                        rem -= tree[nxt]
+                    step //= 2
+                med += values[pos]  # rank pos + 1, 0-based index pos
+            out[i] = 0.5 * med
+        if learn[i]:
+            j = rank[i] + 1
+            while j <= u:
+                tree[j] += 1
+                j += j & -j
+            total += 1
+    return total
+
+
+@numba.njit(cache=True, nogil=True)
+def _build_tree(counts: np.ndarray) -> np.ndarray:
+    u = counts.shape[0]
+    tree = np.zeros(u + 1, np.int64)
+    for i in range(1, u + 1):
+        tree[i] += counts[i - 1]
+        j = i + (i & -i)
+        if j <= u:
+            tree[j] += tree[i]
+    return tree
+
+
+@numba.njit(cache=True, nogil=True)
+def _tree_counts(tree: np.ndarray) -> np.ndarray:
+    # counts from prefix sums: count_i = prefix(i) - prefix(i - 1)
+    u = tree.shape[0] - 1
+    out = np.empty(u, np.int64)
+    prev = 0
+    for i in range(1, u + 1):
+        s = 0
+        j = i
+        while j > 0:
+            s += tree[j]
+            j -= j & -j
+        out[i - 1] = s - prev
+        prev = s
+    return out
+
+
+def running_median(
+    y: np.ndarray, learn: np.ndarray, state: MedianState, *, empty: float = 0.0
+) -> tuple[np.ndarray, MedianState]:
+    """Predictions (the exact median of the past learned targets; ``empty`` before any) and the
+    new state. ``y`` need only be finite where ``learn`` is true."""
+    y = np.asarray(y, np.float64)
+    learn = np.asarray(learn, np.bool_)
+    new = y[learn]
+    values = np.union1d(state.values, new) if new.size else state.values
+    counts = np.zeros(values.shape[0], np.int64)
+    counts[np.searchsorted(values, state.values)] = state.counts
+    rank = np.zeros(y.shape[0], np.int64)
+    if new.size:
+        rank[learn] = np.searchsorted(values, new)
+    tree = _build_tree(counts)
+    out = np.empty(y.shape[0])
+    _median_loop(tree, values, state.size, rank, learn, out)
+    counts = _tree_counts(tree)
+    if not state.size and not new.size:
+        out[:] = empty
+    else:
+        np.copyto(out, empty, where=np.isnan(out))
+    return out, MedianState(values, counts)
+
+
+def group_median(
+    y: np.ndarray,
+    learn: np.ndarray,
+    groups: np.ndarray,
+    states: dict[str, MedianState],
+    overall: MedianState,
+) -> tuple[np.ndarray, dict[str, MedianState], MedianState]:
+    """Predictions (the median of the past learned targets of the case's group, or the overall
+    median for a group's first case) and the new group and overall states.
+
+    >>> y = np.array([10.0, 2.0, 20.0, 4.0])
+    >>> g = np.array(["a", "b", "a", "b"], dtype=object)
+    >>> pred, states, _ = group_median(y, np.ones(4, bool), g, {}, MedianState())
+    >>> pred.tolist()  # b's first case: the median of {10}; a's second: 10; b's second: 2
+    [0.0, 10.0, 10.0, 2.0]
+    """
+    y = np.asarray(y, np.float64)
+    learn = np.asarray(learn, np.bool_)
+    keys = np.asarray(["" if g is None else str(g) for g in groups], dtype=object)
+    fallback, overall = running_median(y, learn, overall)
+    out = fallback.copy()
+    states = dict(states)
+    for key in sorted(set(keys.tolist())):
+        idx = np.flatnonzero(keys == key)
+        pred, states[key] = running_median(
+            y[idx], learn[idx], states.get(key, MedianState()), empty=math.nan
+        )
+        has = ~np.isnan(pred)
+        out[idx[has]] = pred[has]
+    return out, states, overall
+
+
+# ------------------------------------------------------------------------------ hindsight OLS
+class NormalEquations:
+    """Accumulates ``phi'phi`` and ``phi'(y - o)`` over learned cases, batch by batch.
+
+    >>> ne = NormalEquations(2)
+    >>> phi = np.array([[1.0, 0.0], [1.0, 1.0], [1.0, 2.0]])
+    >>> ne.add(phi, np.array([1.0, 3.0, 5.0]), np.ones(3, bool), 0.0)
+    >>> ne.solve().round(12).tolist()  # y = 1 + 2 x exactly
+    [1.0, 2.0]
+    """
+
+    def __init__(self, dim: int) -> None:
+        self.xtx = np.zeros((dim, dim))
+        self.xty = np.zeros(dim)
+        self.n = 0
+
+    def add(
+        self, phi: np.ndarray, y: np.ndarray, learn: np.ndarray, offset: np.ndarray | float
+    ) -> None:
+        """Add the learned cases of one batch."""
+        learn = np.asarray(learn, np.bool_)
+        x = np.asarray(phi, np.float64)[learn]
+        off = np.broadcast_to(np.asarray(offset, np.float64), learn.shape)[learn]
+        t = np.asarray(y, np.float64)[learn] - off
+        self.xtx += x.T @ x
+        self.xty += x.T @ t
+        self.n += int(learn.sum())
+
+    def solve(self) -> np.ndarray:
+        """``theta_hat``: the minimum-norm least-squares solution (0 with no case)."""
+        if self.n == 0:
+            return np.zeros_like(self.xty)
+        # the normal equations may be singular (collinear one-hot columns): minimum-norm solution
+        # of phi'phi theta = phi'y, which is the minimum-norm least-squares fit
+        return np.linalg.lstsq(self.xtx, self.xty, rcond=None)[0]
+
+
+# ------------------------------------------------------------------------------ the replay
+@numba.njit(cache=True, nogil=True)
+def _losses(loss: int, y: np.ndarray, pred: np.ndarray, learn: np.ndarray, param: float,
+            out: np.ndarray) -> None:  # fmt: skip
+    for i in range(y.shape[0]):
+        out[i] = loss_value(loss, y[i], pred[i], pred[i], param) if learn[i] else math.nan
+
+
+def replay_reference(
+    phi: np.ndarray,
+    y: np.ndarray,
+    state: Any,
+    learn: np.ndarray,
+    offset: np.ndarray,
+    groups: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, Any]:
+    """Replay a batch through a reference: ``(predictions, losses, new state)``.
+
+    The losses are the configuration's loss at each prediction (NaN where not learned from); the
+    state's ``theta``, ``r`` and ``k`` are those of a learner that never moves, except that ``k``
+    counts the targets learned from and ``hindsight_ols``'s ``theta`` is its fit.
+    """
+    from sentencing_cli.engine.state import EngineState
+    from sentencing_cli.errors import ConfigError
+
+    cfg = state.config
+    rule = cfg.rule
+    aux = dict(state.aux)
+    theta = state.theta
+    n = phi.shape[0]
+    if rule == "mean":
+        pred, s, c, m = running_mean(y, learn, float(aux["sum"]), float(aux["compensation"]),
+                                     int(aux["count"]))  # fmt: skip
+        aux = {"sum": s, "compensation": c, "count": m}
+    elif rule == "median":
+        pred, med = running_median(y, learn, MedianState.from_dict(aux))
+        aux = med.to_dict()
+    elif rule == "group_median":
+        if groups is None or len(groups) != n:
+            raise ConfigError("group_median needs a group label for every case")
+        states = {k: MedianState.from_dict(v) for k, v in dict(aux["groups"]).items()}
+        pred, states, overall = group_median(
+            y, learn, groups, states, MedianState.from_dict(aux["overall"])
+        )
+        aux = {"overall": overall.to_dict(), "groups": {k: v.to_dict() for k, v in states.items()}}
+    elif rule == "hindsight_ols":
+        if not aux.get("fitted"):
+            ne = NormalEquations(phi.shape[1])
+            ne.add(phi, y, learn, offset)
+            theta = ne.solve()
+            aux = {"fitted": True}
+        # o_k + phi_k' theta_hat
+        pred = phi @ theta + (offset if offset.shape[0] == n else offset[0])
+    else:  # pragma: no cover - the registry and this function list the same references
+        raise ConfigError(f"{rule} is not a reference")
+    losses = np.empty(n)
+    _losses(cfg.codes[1], y, pred, learn, cfg.loss_param, losses)
+    k = int(learn.sum())
+    new = EngineState(cfg, theta, state.r, state.k + k, state.n_seen + n, state.feature_names,
+                      dict(state.meta), aux)  # fmt: skip
+    return pred, losses, new
+
+
+def fitted_ols_state(state: Any, theta: np.ndarray) -> Any:
+    """``state`` (a ``hindsight_ols`` state) with its fit set to ``theta``."""
+    new = state.copy()
+    new.theta = np.asarray(theta, np.float64).copy()
+    new.aux = {"fitted": True}
+    return new
