@@ -29,7 +29,7 @@ def central(fun, x: float, h: float) -> float:
 
 
 def kinks(loss: str, y: float) -> list[float]:
-    if loss in ("absolute", "quantile"):
+    if loss in ("absolute", "quantile", "relative"):
         return [y]
     if loss == "huber":
         return [y - PARAM["huber"], y + PARAM["huber"]]

@@ -1,6 +1,7 @@
 """A plain-Python reference implementation of the SG recursion (for tests and benchmarks only).
 
-It follows equation (sgalg) of Liu, Zheng, Liu and Guo line by line, with Python floats and lists
+It follows the SG algorithm of Liu, Zheng, Liu and Guo (Section 3.1) line by line, and the
+other learners' textbook formulas, with Python floats and lists
 and no numba, so that the compiled kernel can be checked against it (to ~1e-12) and its speed
 compared with it. The scalar formulas (links, losses, gains) are the same functions the kernel
 compiles, run here as plain Python through numba's ``py_func``; they are checked on their own
@@ -41,10 +42,26 @@ def reference_replay(
     upper: Sequence[float] | None = None,
     learn: Sequence[bool] | None = None,
     offset: Sequence[float] | None = None,
+    aux: Sequence[Any] | None = None,
 ) -> dict[str, Any]:
-    """Replay cases one by one: predict, then update. Returns plain lists and the final state."""
+    """Replay cases one by one: predict, then update. Returns plain lists and the final state.
+
+    Every learner of :mod:`sentencing_cli.engine.algorithms`: ``aux`` is ``adagrad``'s ``G``
+    (default zeros) or ``rls``'s ``P`` as a list of rows (default ``rls_delta * I``); the final
+    one is returned as ``"aux"``.
+    """
     model, loss, rule = config.codes
+    name = config.rule
     theta = [float(t) for t in theta]
+    d = len(theta)
+    if name == "adagrad":
+        G = [0.0] * d if aux is None else [float(v) for v in aux]
+    if name == "rls":
+        P = (
+            [[config.rls_delta * (a == b) for b in range(d)] for a in range(d)]
+            if aux is None
+            else [[float(v) for v in row] for row in aux]
+        )
     n = len(phi)
     lower = [-math.inf] * n if lower is None else [float(v) for v in lower]
     upper = [math.inf] * n if upper is None else [float(v) for v in upper]
@@ -63,10 +80,29 @@ def reference_replay(
             yi = float(y[i])
             losses.append(_loss_value(loss, yi, x, z, config.loss_param))
             r = r + g2  # r_k = r_{k-1} + |grad f|^2
-            mu_k = _gain(rule, r, g2, config.mu, config.beta1, config.beta2)
             # dL/dx * h'(z), so that  mu_k * grad f * dL/dx = mu_k * (dL/dx h'(z)) * phi_k
             s = _update_scale(loss, model, yi, x, slope, config.loss_param)
-            theta = [t - mu_k * s * p for t, p in zip(theta, row, strict=True)]
+            if name == "adagrad":
+                # G_j += g_j^2;  theta_j -= mu / sqrt(eps + G_j) * s * phi_j
+                G = [Gj + gj * gj for Gj, gj in zip(G, g, strict=True)]
+                step = [config.mu / math.sqrt(config.eps + Gj) for Gj in G]
+                theta = [t - m * s * p for t, m, p in zip(theta, step, row, strict=True)]
+                mu_k = sum(step) / d
+            elif name == "rls":
+                # K = P g / (lambda + g'Pg);  theta -= (1/2) dL/dx K;  P = (P - K g'P) / lambda
+                Pg = [sum(P[a][b] * g[b] for b in range(d)) for a in range(d)]
+                denom = config.forgetting + sum(g[a] * Pg[a] for a in range(d))
+                K = [v / denom for v in Pg]
+                dldx = s / slope if slope != 0.0 else 0.0
+                theta = [t - 0.5 * dldx * Kj for t, Kj in zip(theta, K, strict=True)]
+                P = [
+                    [(P[a][b] - K[a] * Pg[b]) / config.forgetting for b in range(d)]
+                    for a in range(d)
+                ]
+                mu_k = 1.0 / denom
+            else:
+                mu_k = _gain(rule, r, g2, config.mu, config.beta1, config.beta2, config.eps)
+                theta = [t - mu_k * s * p for t, p in zip(theta, row, strict=True)]
             k += 1
         else:
             losses.append(math.nan)
@@ -82,4 +118,5 @@ def reference_replay(
         "theta": theta,
         "r_final": r,
         "k": k,
+        "aux": G if name == "adagrad" else (P if name == "rls" else None),
     }
