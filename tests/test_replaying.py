@@ -123,7 +123,7 @@ def test_causality_truncated_table_gives_same_first_predictions(
         rp.replay_to_dir(part, out, rp.engine_configs(), batch_size=64)
         got = _preds(out)
         assert got["case_id"].tolist() == full["case_id"][:k].tolist()
-        for a in rp.ALGORITHMS:
+        for a in rp.DEFAULT_ALGORITHMS:
             np.testing.assert_array_equal(got[f"pred_{a}"], full[f"pred_{a}"][:k])
 
 
@@ -132,7 +132,7 @@ def test_same_input_gives_byte_identical_predictions(cases: Path, tmp_path: Path
         rp.replay_to_dir(cases, tmp_path / name, rp.engine_configs(), batch_size=97)
     a = (tmp_path / "a" / rp.PREDICTIONS).read_bytes()
     assert a == (tmp_path / "b" / rp.PREDICTIONS).read_bytes()
-    for alg in rp.ALGORITHMS:
+    for alg in rp.DEFAULT_ALGORITHMS:
         f = rp.state_file(alg)
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes()
 
@@ -192,7 +192,7 @@ def test_fit_in_two_parts_equals_one_pass(cases: Path, tmp_path: Path) -> None:
     rp.fit(a, tmp_path / "m1.json", rp.engine_configs(), batch_size=50)
     rp.fit(b, tmp_path / "m2.json", resume=tmp_path / "m1.json", batch_size=50)
     whole, parts = load_model(tmp_path / "whole.json"), load_model(tmp_path / "m2.json")
-    for alg in rp.ALGORITHMS:
+    for alg in rp.DEFAULT_ALGORITHMS:
         w, p = whole.states[alg], parts.states[alg]
         np.testing.assert_array_equal(w.theta, p.theta)
         assert (w.r, w.k, w.n_seen) == (p.r, p.k, p.n_seen)

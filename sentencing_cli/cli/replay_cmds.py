@@ -68,7 +68,11 @@ Algorithms = Annotated[
     str | None,
     typer.Option(
         "--algorithms",
-        help="Comma-separated step-size rules to run side by side. (default: proposed,classical)",
+        help=(
+            "Comma-separated algorithms to run side by side: learners proposed, classical, nlms,"
+            " adagrad, rls; references mean, median, group_median, hindsight_ols (not online)."
+            " (default: proposed,classical)"
+        ),
         show_default=False,
     ),
 ]
@@ -88,6 +92,37 @@ Beta3 = _num("--beta3", "Proposed rule: r_0 = b3.")
 R0 = _num("--r0", "Classical rule: r_0.")
 NoiseSd = _num("--noise-sd", "Saturated model: noise standard deviation sigma (months).")
 Theta0 = _num("--theta0", "Initial value of every coefficient.")
+_ENGINE_DEFAULTS = EngineConfig()
+Eps = Annotated[
+    float | None,
+    typer.Option(
+        "--eps",
+        help="nlms and adagrad: regulariser eps of mu / (eps + |g|^2), mu / sqrt(eps + G_j)."
+        f" (default: {_ENGINE_DEFAULTS.eps:g})",
+    ),
+]
+Forgetting = Annotated[
+    float | None,
+    typer.Option(
+        "--forgetting",
+        help=f"rls: forgetting factor lambda in (0, 1]. (default: {_ENGINE_DEFAULTS.forgetting:g})",
+    ),
+]
+RlsDelta = Annotated[
+    float | None,
+    typer.Option(
+        "--rls-delta",
+        help=f"rls: P_0 = delta I. (default: {_ENGINE_DEFAULTS.rls_delta:g})",
+    ),
+]
+References = Annotated[
+    bool,
+    typer.Option(
+        "--references/--no-references",
+        help="Also replay the references (mean, median, group_median, hindsight_ols) for the"
+        " report's league table; hindsight_ols costs one more pass over the table.",
+    ),
+]
 Force = Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")]
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar, no summary.")]
 AsJson = Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")]
@@ -161,6 +196,7 @@ def replay_cmd(
     huber_delta: HuberDelta = None,
     quantile_tau: QuantileTau = None,
     algorithms: Algorithms = None,
+    references: References = True,
     mu: Mu = None,
     beta1: Beta1 = None,
     beta2: Beta2 = None,
@@ -168,6 +204,9 @@ def replay_cmd(
     r0: R0 = None,
     noise_sd: NoiseSd = None,
     theta0: Theta0 = None,
+    eps: Eps = None,
+    forgetting: Forgetting = None,
+    rls_delta: RlsDelta = None,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -183,7 +222,7 @@ def replay_cmd(
     configs = _configs(
         algorithms, model, mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0,
         noise_sd=noise_sd, theta0=theta0, loss=loss, huber_delta=huber_delta,
-        quantile_tau=quantile_tau,
+        quantile_tau=quantile_tau, eps=eps, forgetting=forgetting, rls_delta=rls_delta,
     )  # fmt: skip
     manifest = replay_to_dir(
         cases,
@@ -193,6 +232,7 @@ def replay_cmd(
         batch_size=batch_size,
         force=force,
         show_progress=_progress_on(quiet, as_json),
+        references=references,
     )
     summary = {"out": str(out), "rows": manifest["rows"], "final_state": manifest["final_state"]}
     _emit(as_json, quiet, summary, [f"{_rows_line(manifest['rows'])} -> {out}"])
@@ -227,6 +267,9 @@ def fit_cmd(
     r0: R0 = None,
     noise_sd: NoiseSd = None,
     theta0: Theta0 = None,
+    eps: Eps = None,
+    forgetting: Forgetting = None,
+    rls_delta: RlsDelta = None,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -241,7 +284,8 @@ def fit_cmd(
     """
     params = dict(
         mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0, noise_sd=noise_sd, theta0=theta0,
-        loss=loss, huber_delta=huber_delta, quantile_tau=quantile_tau,
+        loss=loss, huber_delta=huber_delta, quantile_tau=quantile_tau, eps=eps,
+        forgetting=forgetting, rls_delta=rls_delta,
     )  # fmt: skip
     if resume is not None and (_engine_given(model=model, algorithms=algorithms, **params)):
         from sentencing_cli.errors import ConfigError
@@ -308,6 +352,7 @@ def run_cmd(
     huber_delta: HuberDelta = None,
     quantile_tau: QuantileTau = None,
     algorithms: Algorithms = None,
+    references: References = True,
     mu: Mu = None,
     beta1: Beta1 = None,
     beta2: Beta2 = None,
@@ -315,6 +360,9 @@ def run_cmd(
     r0: R0 = None,
     noise_sd: NoiseSd = None,
     theta0: Theta0 = None,
+    eps: Eps = None,
+    forgetting: Forgetting = None,
+    rls_delta: RlsDelta = None,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -336,7 +384,7 @@ def run_cmd(
     configs = _configs(
         algorithms, model, mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0,
         noise_sd=noise_sd, theta0=theta0, loss=loss, huber_delta=huber_delta,
-        quantile_tau=quantile_tau,
+        quantile_tau=quantile_tau, eps=eps, forgetting=forgetting, rls_delta=rls_delta,
     )  # fmt: skip
     outputs = replay_outputs(configs) + report_outputs()
     with StagedDir(target, outputs, force=force) as stage:
@@ -348,6 +396,7 @@ def run_cmd(
             batch_size=batch_size,
             show_progress=_progress_on(quiet, as_json),
             staged=False,
+            references=references,
         )
         metrics = write_report(stage.path, stage.path, staged=False)
     summary = {

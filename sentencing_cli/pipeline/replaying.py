@@ -51,6 +51,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from sentencing_cli import __version__
+from sentencing_cli.engine.algorithms import ALGORITHMS as _REGISTRY
+from sentencing_cli.engine.algorithms import DEFAULT_ALGORITHMS
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
@@ -62,6 +64,7 @@ from sentencing_cli.report.metrics import NO_TERM_TYPES
 __all__ = [
     "ALGORITHMS",
     "DEFAULTS",
+    "DEFAULT_ALGORITHMS",
     "MANIFEST",
     "PREDICTIONS",
     "BatchLike",
@@ -77,8 +80,8 @@ __all__ = [
     "state_file",
 ]
 
-#: The algorithms, by the name of their step-size rule.
-ALGORITHMS: tuple[str, ...] = ("proposed", "classical")
+#: Every algorithm name (learners, then references), from the engine's one registry.
+ALGORITHMS: tuple[str, ...] = tuple(_REGISTRY)
 #: The paper's sentencing configuration (Section 5.1): saturated model, noise N(0, 25),
 #: mu = 0.3, b1 = 0.5, b2 = 0.51, b3 = 2, theta_0 = 0; the classical rule starts at r0 = 1.
 DEFAULTS: dict[str, Any] = {
@@ -126,12 +129,12 @@ def parse_algorithms(text: str | Iterable[str]) -> tuple[str, ...]:
     >>> parse_algorithms("adam")
     Traceback (most recent call last):
     ...
-    sentencing_cli.errors.ConfigError: unknown algorithm 'adam' (choose from proposed, classical)
+    sentencing_cli.errors.ConfigError: unknown algorithm 'adam' (choose from proposed, ...)
     """
     names = [t.strip() for t in (text.split(",") if isinstance(text, str) else text)]
     names = [n for n in names if n]
     if not names:
-        raise ConfigError("no algorithm given (choose from proposed, classical)")
+        raise ConfigError(f"no algorithm given (choose from {', '.join(ALGORITHMS)})")
     for n in names:
         if n not in ALGORITHMS:
             raise ConfigError(f"unknown algorithm {n!r} (choose from {', '.join(ALGORITHMS)})")
@@ -141,7 +144,7 @@ def parse_algorithms(text: str | Iterable[str]) -> tuple[str, ...]:
 
 
 def engine_configs(
-    algorithms: Iterable[str] = ALGORITHMS, **params: Any
+    algorithms: Iterable[str] = DEFAULT_ALGORITHMS, **params: Any
 ) -> dict[str, EngineConfig]:
     """One :class:`EngineConfig` per algorithm: :data:`DEFAULTS` overridden by ``params``
     (``None`` values are ignored), with the algorithm's step-size rule.
@@ -153,6 +156,18 @@ def engine_configs(
     values = dict(DEFAULTS)
     values.update({k: v for k, v in params.items() if v is not None})
     return {a: EngineConfig(rule=a, **values) for a in parse_algorithms(list(algorithms))}
+
+
+def reference_configs(configs: dict[str, EngineConfig]) -> dict[str, EngineConfig]:
+    """A configuration for each reference not already among ``configs`` (same model and loss).
+
+    >>> list(reference_configs(engine_configs()))
+    ['mean', 'median', 'group_median', 'hindsight_ols']
+    """
+    from sentencing_cli.engine.algorithms import REFERENCES
+
+    base = next(iter(configs.values()))
+    return {r: base.with_(rule=r) for r in REFERENCES if r not in configs}
 
 
 def initial_states(
@@ -191,12 +206,43 @@ def replay_batches(
                 upper=batch.upper,
                 learn=batch.learn,
                 offset=getattr(batch, "offset", None),
+                groups=batch_groups(batch) if state.config.rule == "group_median" else None,
             )
             preds[name] = res.predictions
             states[name] = res.state
+
         if sink is not None:
             sink(batch, preds)
     return states
+
+
+def batch_groups(batch: Any) -> np.ndarray | None:
+    """The groups of ``group_median``: a batch's declared ``group`` column, else its tier."""
+    groups = getattr(batch, "group", None)
+    return getattr(batch, "tier", None) if groups is None else groups
+
+
+def fit_hindsight(
+    batches: Iterable[BatchLike], states: dict[str, EngineState]
+) -> dict[str, EngineState]:
+    """``states`` with every unfitted ``hindsight_ols`` state fitted on all the ``batches``.
+
+    The least-squares fit needs the whole table before its first prediction: this is the pass
+    over the table that makes it a hindsight reference (not an online predictor).
+    """
+    from sentencing_cli.engine.references import NormalEquations, fitted_ols_state
+
+    todo = [
+        a for a, s in states.items() if s.config.rule == "hindsight_ols" and not s.aux.get("fitted")
+    ]
+    if not todo:
+        return states
+    ne = NormalEquations(next(iter(states.values())).dim)
+    for batch in batches:
+        off = getattr(batch, "offset", None)
+        ne.add(batch.phi, batch.y, batch.learn, 0.0 if off is None else off)
+    theta = ne.solve()
+    return {a: fitted_ols_state(s, theta) if a in todo else s for a, s in states.items()}
 
 
 # ------------------------------------------------------------------------------ predictions
@@ -404,8 +450,15 @@ def replay_to_dir(
     force: bool = False,
     show_progress: bool = False,
     staged: bool = True,
+    references: bool = True,
 ) -> dict[str, Any]:
     """Replay a case table through each algorithm and write the replay folder.
+
+    With ``references`` (the default) the references of
+    :data:`sentencing_cli.engine.algorithms.REFERENCES` not among ``configs`` are replayed too,
+    side by side, so that the report can rank the algorithms against them: their predictions are
+    ``pred_<reference>`` columns, no state file is written for them, and the manifest lists them
+    under ``config.references``. ``hindsight_ols`` costs one more pass over the table (its fit).
 
     Writes ``predictions.parquet``, ``state_<algorithm>.json`` and ``manifest.json`` into
     ``out_dir``. With ``staged`` (the default) everything is written into a staging folder first
@@ -426,13 +479,16 @@ def replay_to_dir(
     if staged:
         with StagedDir(out_dir, outputs, force=force) as stage:
             manifest = _replay_into(
-                cases, stage.path, configs, features, batch_size, show_progress, started
-            )
+                cases, stage.path, configs, features, batch_size, show_progress, started,
+                references,
+            )  # fmt: skip
         return manifest
     target = Path(out_dir)
     for rel in outputs:
         check_absent(target / rel, force)
-    return _replay_into(cases, target, configs, features, batch_size, show_progress, started)
+    return _replay_into(
+        cases, target, configs, features, batch_size, show_progress, started, references
+    )
 
 
 def _replay_into(
@@ -443,14 +499,17 @@ def _replay_into(
     batch_size: int,
     show_progress: bool,
     started: str,
+    references: bool = True,
 ) -> dict[str, Any]:
     from sentencing_cli.data.features import Featuriser
 
     spec, stream = _open(cases, features, batch_size)
     feat = Featuriser(spec)
-    states = initial_states(configs, feat.dim, list(feat.names))
+    ref_configs = reference_configs(configs) if references else {}
+    states = initial_states({**configs, **ref_configs}, feat.dim, list(feat.names))
+    states = _hindsight_pass(cases, features, batch_size, states)
     counts = ReplayCounts()
-    writer = PredictionWriter(folder / PREDICTIONS, configs)
+    writer = PredictionWriter(folder / PREDICTIONS, [*configs, *ref_configs])
     try:
         with progress(stream.n_rows, show_progress) as bar:
             states = replay_batches(
@@ -461,6 +520,8 @@ def _replay_into(
     if counts.read == 0:
         raise DataError(f"{cases}: the table has no cases")
     states = _with_meta(states, feat, counts, stream.source_sha256)
+    for a in ref_configs:  # references keep no state file
+        del states[a]
     for name, st in states.items():
         write_text(folder / state_file(name), st.to_json(), force=True)
     manifest = {
@@ -473,6 +534,7 @@ def _replay_into(
         },
         "config": {
             "algorithms": list(configs),
+            **({"references": list(ref_configs)} if ref_configs else {}),
             "engine": {a: c.to_dict() for a, c in configs.items()},
             "feature_spec": str(spec.path) if getattr(spec, "path", None) else "default",
             "feature_names": list(feat.names),
@@ -489,6 +551,21 @@ def _replay_into(
     }
     write_text(folder / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n", force=True)
     return manifest
+
+
+def _hindsight_pass(
+    cases: str | Path, features: str | Path | None, batch_size: int, states: dict[str, EngineState]
+) -> dict[str, EngineState]:
+    """Fit ``hindsight_ols`` (if asked for) in a first pass over the table, its own featuriser."""
+    if not any(
+        s.config.rule == "hindsight_ols" and not s.aux.get("fitted") for s in states.values()
+    ):
+        return states
+    from sentencing_cli.data.features import Featuriser
+
+    spec, stream = _open(cases, features, batch_size)
+    feat = Featuriser(spec)
+    return fit_hindsight((feat.transform(t) for t in stream), states)
 
 
 def read_manifest(folder: str | Path) -> dict[str, Any]:
@@ -573,6 +650,7 @@ def fit(
             first = False
             yield batch
 
+    states = _hindsight_pass(cases, features, batch_size, states)
     with progress(stream.n_rows, show_progress, "fitting") as bar:
         states = replay_batches(ordered(_featurised(stream, feat, counts, bar)), states)
     if counts.read == 0:
