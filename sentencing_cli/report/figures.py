@@ -7,7 +7,9 @@ Each function takes already-computed numbers (rendering is kept apart from compu
   for each algorithm, like Figure 1 ("Comparison of prediction accuracy") of Liu, Zheng, Liu
   and Guo, Section 5.1;
 * :func:`grouped_bar_figure`: the criterion by year or by tier;
-* :func:`coefficients_figure`: the final coefficients by feature name.
+* :func:`coefficients_figure`: the final coefficients by feature name;
+* :func:`predicted_actual_figure`: predicted against actual, hexbin, for two series;
+* :func:`error_distribution_figure`: the distribution of ``y_hat - y`` of each series.
 
 Determinism: SVG ids come from a fixed hash salt, and neither file carries a date or the
 software version, so the same numbers give the same bytes.
@@ -34,7 +36,9 @@ from matplotlib.figure import Figure
 __all__ = [
     "COLOURS",
     "coefficients_figure",
+    "error_distribution_figure",
     "grouped_bar_figure",
+    "predicted_actual_figure",
     "running_criterion_figure",
     "save",
 ]
@@ -44,6 +48,13 @@ COLOURS: dict[str, str] = {
     "proposed": "#0072B2",
     "classical": "#D55E00",
     "oracle": "#009E73",
+    "nlms": "#CC79A7",
+    "adagrad": "#E69F00",
+    "rls": "#56B4E9",
+    "mean": "#999999",
+    "median": "#000000",
+    "group_median": "#8C564B",
+    "hindsight_ols": "#F0E442",
 }
 _STYLE = {
     "svg.hashsalt": "sentencing-cli",
@@ -177,3 +188,58 @@ def save(fig: Figure, folder: str | Path, stem: str) -> list[Path]:
         fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
     plt.close(fig)
     return [png, svg]
+
+
+def predicted_actual_figure(y: np.ndarray, preds: Mapping[str, np.ndarray]) -> Figure:
+    """Predicted against actual months (hexbin, log counts), one panel per series.
+
+    >>> fig = predicted_actual_figure(np.array([1.0, 2.0, 3.0]), {"a": np.array([1.0, 2.5, 2.0])})
+    >>> fig.axes[0].get_xlabel()
+    'actual y (months)'
+    """
+    m = np.isfinite(y)
+    with plt.rc_context(_STYLE):
+        fig, axes = plt.subplots(1, max(1, len(preds)), figsize=(7.0, 3.6), dpi=100, squeeze=False)
+        finite = [y[m], *(p[m] for p in preds.values())]
+        hi = max((float(np.nanpercentile(v, 99.5)) for v in finite if v.size), default=1.0)
+        lo = min(0.0, *(float(np.nanpercentile(v, 0.5)) for v in finite if v.size))
+        for ax, (name, p) in zip(axes[0], preds.items(), strict=False):
+            ax.hexbin(y[m], p[m], gridsize=40, extent=(lo, hi, lo, hi), bins="log", mincnt=1,
+                      cmap="viridis")  # fmt: skip
+            ax.plot([lo, hi], [lo, hi], color="0.3", lw=0.8)
+            ax.set_xlim(lo, hi)
+            ax.set_ylim(lo, hi)
+            ax.set_title(name)
+            ax.set_xlabel("actual y (months)")
+        axes[0][0].set_ylabel("predicted y_hat (months)")
+        fig.subplots_adjust(left=0.1, right=0.98, bottom=0.14, top=0.9, wspace=0.25)
+    return fig
+
+
+def error_distribution_figure(y: np.ndarray, preds: Mapping[str, np.ndarray]) -> Figure:
+    """Step histograms of the signed error ``y_hat - y`` (months), one line per series, over
+    the middle 98% of all errors.
+
+    >>> fig = error_distribution_figure(np.array([1.0, 2.0]), {"a": np.array([1.5, 2.0])})
+    >>> fig.axes[0].get_xlabel()
+    'y_hat - y (months)'
+    """
+    m = np.isfinite(y)
+    errs = {name: p[m] - y[m] for name, p in preds.items()}
+    allv = np.concatenate([e[np.isfinite(e)] for e in errs.values()]) if errs else np.zeros(1)
+    lo, hi = np.percentile(allv, [1, 99]) if allv.size else (-1.0, 1.0)
+    if hi <= lo:
+        lo, hi = lo - 1.0, hi + 1.0
+    bins = np.linspace(lo, hi, 61)
+    with plt.rc_context(_STYLE):
+        fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=100)
+        for i, (name, e) in enumerate(errs.items()):
+            ax.hist(np.clip(e, lo, hi), bins=bins, histtype="step", lw=1.3,
+                    color=_colour(name, i), label=name)  # fmt: skip
+        ax.axvline(0, color="0.3", lw=0.8)
+        ax.set_xlabel("y_hat - y (months)")
+        ax.set_ylabel("cases")
+        ax.set_title("Distribution of errors (clipped to the middle 98%)")
+        ax.legend(frameon=False, fontsize=8, ncol=2)
+        fig.subplots_adjust(left=0.11, right=0.98, bottom=0.13, top=0.91)
+    return fig

@@ -87,7 +87,9 @@ def report_outputs() -> list[str]:
     out = [METRICS, "report.md", "report.html"]
     out += [f"figures/{f}.{ext}" for f in FIGURES for ext in ("png", "svg")]
     out += [f"tables/{t}.csv" for t in TABLES]
-    return out
+    from sentencing_cli.report.league import league_outputs
+
+    return out + league_outputs()
 
 
 @dataclass
@@ -468,13 +470,25 @@ _CSS = (
 )
 
 
-def _markdown(data: ReportData, tables: dict[str, tuple[str, list[str], list[list[Any]]]]) -> str:
+def _markdown(
+    data: ReportData,
+    tables: dict[str, tuple[str, list[str], list[list[Any]]]],
+    league: Any = None,
+) -> str:
     out = ["# Sentencing prediction report", ""]
     out += [f"- {line}" for line in _summary_lines(data)]
     out += [f"- {_config_line(data)}", ""]
+    if league is not None:  # the league table (report/league.py) comes first
+        from sentencing_cli.report.league import league_markdown
+
+        out += league_markdown(league)
     out += ["## Figures", ""]
     for stem, title in _FIG_TITLES.items():
         out += [f"![{title}](figures/{stem}.png)", ""]
+    if league is not None:
+        from sentencing_cli.report.league import league_figures_markdown
+
+        out += league_figures_markdown()
     for key, (title, header, rows) in tables.items():
         out += [f"## {title}", "", _md_table(header, rows, key == "overall"), ""]
     out += [
@@ -494,6 +508,7 @@ def _html(
     data: ReportData,
     tables: dict[str, tuple[str, list[str], list[list[Any]]]],
     figs: dict[str, Path],
+    league_parts: Sequence[str] = (),
 ) -> str:
     esc = html.escape
 
@@ -512,7 +527,9 @@ def _html(
     for line in [*_summary_lines(data), _config_line(data)]:
         # md_escape already HTML-escaped every data string; undo nothing, drop Markdown marks.
         parts.append(f"<li>{md_to_text(line)}</li>")
-    parts.append("</ul><h2>Figures</h2>")
+    parts.append("</ul>")
+    parts += league_parts
+    parts.append("<h2>Figures</h2>")
     for stem, title in _FIG_TITLES.items():
         b64 = base64.b64encode(figs[stem].read_bytes()).decode("ascii")
         parts.append(
@@ -541,24 +558,33 @@ def write_report(
     With ``staged`` (default) the files are written into a staging folder and moved into place
     at the end; existing outputs are refused unless ``force``.
     """
+    from sentencing_cli.report.league import league_table
+
     out = Path(out_dir) if out_dir is not None else Path(replay_dir)
     data = compute(replay_dir)
+    league = league_table(replay_dir, data.manifest)
     if staged:
         with StagedDir(out, report_outputs(), force=force) as stage:
-            return _render(data, stage.path)
+            return _render(data, stage.path, league)
     for rel in report_outputs():
         check_absent(out / rel, force)
-    return _render(data, out)
+    return _render(data, out, league)
 
 
-def _render(data: ReportData, folder: Path) -> dict[str, Any]:
+def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any]:
+    from sentencing_cli.report.league import league_html, write_league
+
     metrics = data.metrics_dict()
+    if league is not None:
+        metrics["league"] = _clean(league.to_dict())
     write_text(folder / METRICS, json.dumps(metrics, indent=2, sort_keys=True) + "\n", force=True)
     tables = _tables(data)
     (folder / "tables").mkdir(parents=True, exist_ok=True)
     for key, (_, header, rows) in tables.items():
         write_text(folder / "tables" / f"{key}.csv", _csv(header, rows), force=True)
     figs = _figures(data, folder)
-    write_text(folder / "report.md", _markdown(data, tables), force=True)
-    write_text(folder / "report.html", _html(data, tables, figs), force=True)
+    league_figs = write_league(league, folder) if league is not None else {}
+    write_text(folder / "report.md", _markdown(data, tables, league), force=True)
+    parts = league_html(league, league_figs) if league is not None else []
+    write_text(folder / "report.html", _html(data, tables, figs, parts), force=True)
     return metrics

@@ -1,0 +1,82 @@
+"""The league table's statistics against independent computations, and its place in a report."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sentencing_cli.report.league import bias, log_ratio_error
+from sentencing_cli.report.significance import block_length, newey_west_lags, paired_comparison
+
+
+def _newey_west_variance(d: np.ndarray, lags: int) -> float:
+    """The Bartlett-kernel long-run variance, written out from Newey and West (1987):
+    gamma_0 + 2 sum_{j=1..L} (1 - j / (L + 1)) gamma_j, gamma_j = (1/T) sum (d_t - m)(d_{t-j} - m).
+    """
+    T = d.size
+    u = d - d.mean()
+    s = float(u @ u) / T
+    for j in range(1, lags + 1):
+        s += 2.0 * (1.0 - j / (lags + 1.0)) * float(u[j:] @ u[:-j]) / T
+    return s
+
+
+def test_dm_statistic_equals_the_newey_west_formula_written_out() -> None:
+    rng = np.random.default_rng(11)
+    # an AR(1) loss differential with a small positive mean: serial dependence matters
+    e = rng.normal(size=2000)
+    d = np.empty(2000)
+    d[0] = e[0]
+    for t in range(1, 2000):
+        d[t] = 0.6 * d[t - 1] + e[t]
+    d += 0.1
+    base = rng.uniform(size=2000)
+    out = paired_comparison(base + d, base, reps=99)
+    lags = newey_west_lags(2000)
+    dm = d.mean() / math.sqrt(_newey_west_variance(d, lags) / 2000)
+    assert out["hac_lags"] == lags == 7  # floor(4 * 20^(2/9)) = floor(7.78)
+    assert out["dm_statistic"] == pytest.approx(dm, rel=1e-10)
+    assert out["p_value"] == pytest.approx(math.erfc(abs(dm) / math.sqrt(2.0)), rel=1e-9)
+    assert out["mean_difference"] == pytest.approx(d.mean(), rel=1e-12)
+
+
+def test_block_bootstrap_interval_on_iid_data_is_close_to_the_normal_one() -> None:
+    rng = np.random.default_rng(12)
+    d = rng.normal(0.05, 1.0, 3000)
+    out = paired_comparison(d, np.zeros(3000), reps=999)
+    half = 1.959963984540054 * d.std(ddof=0) / math.sqrt(3000)
+    assert out["ci_low"] == pytest.approx(d.mean() - half, abs=0.25 * half)
+    assert out["ci_high"] == pytest.approx(d.mean() + half, abs=0.25 * half)
+    assert out["block_length"] == block_length(3000) == 15  # ceil(3000^(1/3)) = ceil(14.42)
+
+
+def test_identical_predictors_are_not_significantly_different() -> None:
+    e = np.random.default_rng(0).uniform(size=100)
+    out = paired_comparison(e, e.copy(), reps=99)
+    assert out["p_value"] == 1.0
+    assert out["significant"] is False
+    nan = paired_comparison(np.array([np.nan, 1.0]), np.array([1.0, np.nan]))
+    assert nan["n"] == 0
+    assert math.isnan(nan["p_value"])
+
+
+def test_log_ratio_and_bias_by_hand() -> None:
+    y = np.array([9.0, 19.0, np.nan])
+    pred = np.array([19.0, -5.0, 3.0])
+    # |log(20/10)| and |log(1/20)| (the negative prediction counts as 0 months)
+    assert log_ratio_error(y, pred) == pytest.approx((math.log(2.0) + math.log(20.0)) / 2)
+    assert bias(y, pred) == pytest.approx((10.0 - 24.0) / 2)
+
+
+def test_criterion_best_constant_is_below_the_median() -> None:
+    # the criterion's best constant is the weighted median of y with weights 1/y (docs/engine.md)
+    y = np.array([2.0, 4.0, 8.0, 16.0, 32.0])
+    grid = np.linspace(0.0, 40.0, 40001)
+    crit = (np.abs(y[None, :] - grid[:, None]) / y).mean(axis=1)
+    best = grid[np.argmin(crit)]
+    # weights 1/y: 0.5, 0.25, 0.125, 0.0625, 0.03125 (total 0.96875): the first alone exceeds
+    # half the total, so the weighted median (the slope sum sign(c - y) / y changes sign) is 2
+    assert best == pytest.approx(2.0, abs=1e-3)
+    assert best < np.median(y)
