@@ -19,6 +19,7 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.estimator import OnlineRegressor
 from sentencing_cli.engine.models import gradient, kron_lift, predict
 from sentencing_cli.engine.online import ReplayResult, oracle_predict, replay
 from sentencing_cli.engine.state import EngineState
@@ -37,6 +38,7 @@ __all__ = [
     "DivergenceError",
     "EngineConfig",
     "EngineState",
+    "OnlineRegressor",
     "ReplayResult",
     "SentencingError",
     "StateError",
