@@ -49,7 +49,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import llvmlite
 import numba
 
-from sentencing_cli import EngineConfig, kernel, replay
+from sentencing_cli import EngineConfig, replay
+from sentencing_cli.engine import kernel
 from sentencing_cli.engine.reference import reference_replay
 from sentencing_cli.engine.stepsize import gains as stepsize_gains
 
@@ -180,20 +181,20 @@ def profile(s: Stream, n: int, repeats: int) -> list[tuple[str, float]]:
     phi, y, lo, hi = s.phi[:n], s.y_linear[:n], s.lower[:n], s.upper[:n]
     ys = s.y_saturated[:n]
     learn = np.ones(n, dtype=np.bool_)
-    outs = [np.empty(n) for _ in range(5)]
+    outs = kernel.new_outputs(n)
     shared = np.full(1, -np.inf), np.full(1, np.inf)
     zero_offset = np.zeros(1)
     cfg = EngineConfig()
-    params = np.array([cfg.mu, cfg.beta1, cfg.beta2, cfg.noise_sd, cfg.loss_param])
+    no_aux = np.empty(0)
     r_k = 2.0 + np.cumsum(np.einsum("ij,ij->i", phi, phi))
     grad_sq = np.einsum("ij,ij->i", phi, phi)
     block = max(1, kernel.LINEAR_BLOCK_BYTES // (8 * s.d))
     gain_out = np.empty(n)
 
     def kern(model: int, rule: int, yy: np.ndarray, b: tuple[np.ndarray, np.ndarray]) -> object:
-        theta = np.zeros(s.d)
-        args = (learn, model, 0, rule, params, theta, 2.0, 0)
-        return kernel.replay_kernel(phi, yy, *b, zero_offset, *args, *outs)
+        hyper = cfg.hyper._replace(model=model, rule=rule)
+        cases = kernel.Cases(phi, yy, *b, zero_offset, learn)
+        return kernel.replay_kernel(cases, hyper, np.zeros(s.d), no_aux, 2.0, 0, outs)
 
     def gains_only() -> None:
         for a in range(0, n, block):
@@ -205,7 +206,13 @@ def profile(s: Stream, n: int, repeats: int) -> list[tuple[str, float]]:
         "linear, classical: dot + update, gain mu/r": lambda: kern(0, 1, y, shared),
         "linear, proposed, one loop (scalar sqrt, log, pow)": lambda: kern(0, 0, y, shared),
         "linear, proposed, blocks (`replay_linear`)": lambda: kernel.replay_linear(
-            phi, y, *shared, zero_offset, learn, 0, 0, 0, params, np.zeros(s.d), 2.0, 0, *outs
+            kernel.Cases(phi, y, *shared, zero_offset, learn),
+            cfg.hyper._replace(model=0),
+            np.zeros(s.d),
+            no_aux,
+            2.0,
+            0,
+            outs,
         ),
         "  of which: proposed gains, numpy SIMD, per block": gains_only,
         "saturated, classical (adds the link: 2 erfc, 2 exp)": lambda: kern(1, 1, ys, (lo, hi)),

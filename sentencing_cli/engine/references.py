@@ -153,6 +153,69 @@ def _median_loop(
     return total
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _tree_median(tree: np.ndarray, values: np.ndarray, total: int, top: int) -> float:
+    # the median of a Fenwick tree of counts (total > 0): the mean of the order statistics
+    # (total - 1) // 2 and total // 2 (0-based), each the smallest rank whose prefix count
+    # exceeds it (Fenwick descent)
+    u = values.shape[0]
+    med = 0.0
+    for q in ((total - 1) // 2, total // 2):
+        pos = 0
+        rem = q
+        step = top
+        while step > 0:
+            nxt = pos + step
+            if nxt <= u and tree[nxt] <= rem:
+                pos = nxt
+                rem -= tree[nxt]
+            step //= 2
+        med += values[pos]
+    return 0.5 * med
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _tree_add(tree: np.ndarray, rank: int) -> None:
+    u = tree.shape[0] - 1
+    j = rank + 1
+    while j <= u:
+        tree[j] += 1
+        j += j & -j
+
+
+@numba.njit(cache=True, nogil=True)
+def _group_loop(
+    trees: np.ndarray,
+    totals: np.ndarray,
+    tree: np.ndarray,
+    total: int,
+    values: np.ndarray,
+    group: np.ndarray,
+    rank: np.ndarray,
+    learn: np.ndarray,
+    out: np.ndarray,
+) -> int:
+    # trees[g]: the Fenwick tree of group g; tree: of every case (the fallback)
+    u = values.shape[0]
+    top = 1
+    while top * 2 <= u:
+        top *= 2
+    for i in range(rank.shape[0]):
+        g = group[i]
+        if totals[g] > 0:
+            out[i] = _tree_median(trees[g], values, totals[g], top)
+        elif total > 0:
+            out[i] = _tree_median(tree, values, total, top)  # a group's first case: the median
+        else:
+            out[i] = 0.0
+        if learn[i]:
+            _tree_add(trees[g], rank[i])
+            totals[g] += 1
+            _tree_add(tree, rank[i])
+            total += 1
+    return total
+
+
 @numba.njit(cache=True, nogil=True)
 def _build_tree(counts: np.ndarray) -> np.ndarray:
     u = counts.shape[0]
@@ -225,18 +288,42 @@ def group_median(
     """
     y = np.asarray(y, np.float64)
     learn = np.asarray(learn, np.bool_)
-    keys = np.asarray(["" if g is None else str(g) for g in groups], dtype=object)
-    fallback, overall = running_median(y, learn, overall)
-    out = fallback.copy()
-    states = dict(states)
-    for key in sorted(set(keys.tolist())):
-        idx = np.flatnonzero(keys == key)
-        pred, states[key] = running_median(
-            y[idx], learn[idx], states.get(key, MedianState()), empty=math.nan
-        )
-        has = ~np.isnan(pred)
-        out[idx[has]] = pred[has]
-    return out, states, overall
+    import pandas as pd  # its hash-based factorize: sorting strings would cost more than the rest
+
+    codes, uniques = pd.factorize(np.asarray(groups, dtype=object), use_na_sentinel=False)
+    labels = ["" if g is None or g != g else str(g) for g in uniques.tolist()]  # None, NaN -> ""
+    names = sorted(set(states) | set(labels))
+    index = {k: i for i, k in enumerate(names)}
+    group = np.array([index[k] for k in labels], np.int64)[codes]
+    new = y[learn]
+    values = np.unique(
+        np.concatenate([overall.values, *(st.values for st in states.values()), new])
+    )
+    rank = np.zeros(y.shape[0], np.int64)
+    if new.size:
+        rank[learn] = np.searchsorted(values, new)
+
+    def counts_of(st: MedianState) -> np.ndarray:
+        c = np.zeros(values.shape[0], np.int64)
+        c[np.searchsorted(values, st.values)] = st.counts
+        return c
+
+    empty = MedianState()
+    trees = np.stack([_build_tree(counts_of(states.get(k, empty))) for k in names])
+    # (one tree per group: G x (U + 1) counts for G groups and U distinct targets)
+    totals = np.array([states.get(k, empty).size for k in names], np.int64)
+    tree = _build_tree(counts_of(overall))
+    out = np.empty(y.shape[0])
+    _group_loop(trees, totals, tree, overall.size, values, group, rank, learn, out)
+
+    def state_of(t: np.ndarray) -> MedianState:
+        c = _tree_counts(t)
+        keep = c > 0
+        return MedianState(values[keep], c[keep])
+
+    new_states = {k: state_of(trees[i]) for i, k in enumerate(names)}
+    new_states = {k: v for k, v in new_states.items() if v.size or k in states}
+    return out, new_states, state_of(tree)
 
 
 # ------------------------------------------------------------------------------ hindsight OLS
@@ -260,9 +347,11 @@ class NormalEquations:
     ) -> None:
         """Add the learned cases of one batch."""
         learn = np.asarray(learn, np.bool_)
-        x = np.asarray(phi, np.float64)[learn]
-        off = np.broadcast_to(np.asarray(offset, np.float64), learn.shape)[learn]
-        t = np.asarray(y, np.float64)[learn] - off
+        x = np.asarray(phi, np.float64)
+        off = np.broadcast_to(np.asarray(offset, np.float64), learn.shape)
+        t = np.asarray(y, np.float64) - off
+        if not learn.all():  # copy only when some cases are not learned from
+            x, t = x[learn], t[learn]
         self.xtx += x.T @ x
         self.xty += x.T @ t
         self.n += int(learn.sum())
