@@ -52,7 +52,7 @@ Loss = Annotated[
         "--loss",
         help=(
             "Loss: squared (dL/dx = 2(x - y)), absolute, huber, quantile, cross_entropy (logistic"
-            " model), squared_hinge. (default: squared)"
+            " model), squared_hinge, relative (|y - x| / y, the criterion's). (default: squared)"
         ),
         show_default=False,
     ),
