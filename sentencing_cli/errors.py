@@ -49,6 +49,10 @@ class OutputExistsError(SentencingError, FileExistsError):
     """An output would overwrite an existing file and ``--force`` was not given."""
 
 
+class OutputLockedError(SentencingError):
+    """Another command is writing the same output (its lock file names its pid and host)."""
+
+
 class TheoremWarning(UserWarning):
     """Hyper-parameters outside the conditions of Theorem 1 of Liu, Zheng, Liu and Guo.
 

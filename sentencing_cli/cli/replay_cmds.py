@@ -25,6 +25,7 @@ from sentencing_cli.io.atomic import StagedDir
 from sentencing_cli.pipeline.replaying import (
     DEFAULT_BATCH_SIZE,
     DEFAULTS,
+    REPLAY_OWNS,
     engine_configs,
     fit,
     parse_algorithms,
@@ -339,7 +340,7 @@ def run_cmd(
         quantile_tau=quantile_tau,
     )  # fmt: skip
     outputs = replay_outputs(configs) + report_outputs()
-    with StagedDir(target, outputs, force=force) as stage:
+    with StagedDir(target, outputs, force=force, owns=REPLAY_OWNS) as stage:
         manifest = replay_to_dir(
             cases,
             stage.path,

@@ -16,7 +16,7 @@ from rich.table import Table
 
 from sentencing_cli.cli._app import app, handle_errors
 from sentencing_cli.errors import ConfigError
-from sentencing_cli.io.simoutput import check_outputs
+from sentencing_cli.io.atomic import check_outputs
 from sentencing_cli.simulate.control import ControlConfig
 from sentencing_cli.simulate.examples import EXAMPLES, ExampleSettings
 from sentencing_cli.simulate.runner import (

@@ -1,7 +1,9 @@
 """Writing simulation outputs: JSON and Parquet on top of :mod:`sentencing_cli.io.atomic`.
 
-The simulation commands stage every output in a :class:`~sentencing_cli.io.atomic.StagedDir` and
-refuse existing outputs unless ``force``, so an interrupted run leaves earlier outputs intact.
+The simulation commands stage every output in a :class:`~sentencing_cli.io.atomic.StagedDir` (the
+one atomic mechanism of the project: the folder is committed whole, by one writer at a time) and
+refuse existing outputs unless ``force``, so an interrupted run leaves earlier outputs intact. This
+module only encodes; every byte goes through :func:`~sentencing_cli.io.atomic.write_bytes`.
 JSON keeps the dict's own (deterministic) order, with a two-space indent and non-finite floats as
 ``null``; no timestamps anywhere, so the same run gives the same bytes.
 
@@ -10,10 +12,6 @@ JSON keeps the dict's own (deterministic) order, with a two-space indent and non
 >>> write_json(d / "a.json", {"x": float("nan"), "y": 1.5})
 >>> (d / "a.json").read_text()
 '{\\n  "x": null,\\n  "y": 1.5\\n}\\n'
->>> check_outputs([d / "a.json"], force=False)
-Traceback (most recent call last):
-...
-sentencing_cli.errors.OutputExistsError: ... already exists (use --force to overwrite)
 """
 
 from __future__ import annotations
@@ -21,22 +19,15 @@ from __future__ import annotations
 import io
 import json
 import math
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from sentencing_cli.io.atomic import check_absent, write_bytes, write_text
+from sentencing_cli.io.atomic import write_bytes, write_text
 
-__all__ = ["check_outputs", "jsonable", "write_json", "write_parquet"]
-
-
-def check_outputs(paths: Iterable[Path], force: bool) -> None:
-    """Refuse the first existing path unless ``force`` (before any computation starts)."""
-    for path in paths:
-        check_absent(path, force)
+__all__ = ["jsonable", "write_json", "write_parquet"]
 
 
 def jsonable(value: Any) -> Any:

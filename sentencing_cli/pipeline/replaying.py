@@ -55,7 +55,7 @@ from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import ConfigError, DataError, StateError
-from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
+from sentencing_cli.io.atomic import StagedDir, check_absent, output_lock, write_text
 from sentencing_cli.io.progress import progress
 from sentencing_cli.report.metrics import NO_TERM_TYPES
 
@@ -96,6 +96,12 @@ MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "sentencing-cli/replay-manifest"
 MANIFEST_VERSION = 1
 DEFAULT_BATCH_SIZE = 65_536
+#: The top-level names a replay owns in its folder (for any set of algorithms).
+REPLAY_OWNS: tuple[str, ...] = (PREDICTIONS, MANIFEST, "state_*.json")
+#: The top-level names of a report (those of ``report.render.report_outputs()``, without
+#: importing matplotlib here; a test keeps the two in step). A replay owns them too: a report
+#: left beside new predictions would describe other data.
+REPORT_OWNS: tuple[str, ...] = ("metrics.json", "report.md", "report.html", "figures", "tables")
 
 
 class BatchLike(Protocol):
@@ -424,7 +430,8 @@ def replay_to_dir(
     started = _now()
     outputs = replay_outputs(configs)
     if staged:
-        with StagedDir(out_dir, outputs, force=force) as stage:
+        owns = (*REPLAY_OWNS, *REPORT_OWNS)
+        with StagedDir(out_dir, outputs, force=force, owns=owns) as stage:
             manifest = _replay_into(
                 cases, stage.path, configs, features, batch_size, show_progress, started
             )
@@ -516,6 +523,14 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------------ fit
 def fit(
+    cases: str | Path, out: str | Path, configs: dict[str, EngineConfig] | None = None, **kw: Any
+) -> dict[str, Any]:
+    """:func:`fit_unlocked` while holding the lock of ``out`` (one writer per model file)."""
+    with output_lock(out):
+        return fit_unlocked(cases, out, configs, **kw)
+
+
+def fit_unlocked(
     cases: str | Path,
     out: str | Path,
     configs: dict[str, EngineConfig] | None = None,
