@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable
 from functools import wraps
@@ -85,6 +86,17 @@ def _root(
     _DEBUG["on"] = debug
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (sent by ``timeout``, container stops, batch schedulers), raised like Ctrl-C so
+    that every staging folder and lock is cleaned up on the way out; exit code 143."""
+
+    exit_code = 128 + signal.SIGTERM
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def fail(message: str, code: int = 1) -> typer.Exit:
     """Print ``error: message`` on standard error and return the ``typer.Exit`` to raise."""
     typer.echo(f"error: {message}", err=True)
@@ -102,9 +114,11 @@ def handle_errors(func: F) -> F:
             if _DEBUG["on"]:
                 raise
             raise fail(str(exc), exc.exit_code) from None
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
             if _DEBUG["on"]:
                 raise
+            if isinstance(exc, Terminated):
+                raise fail("terminated; outputs written so far are intact", exc.exit_code) from None
             raise fail("interrupted; outputs written so far are intact", 130) from None
         except OSError as exc:
             if _DEBUG["on"]:
@@ -128,7 +142,8 @@ def _register_commands() -> None:
 
 
 def main() -> None:
-    """Entry point of the ``sentencing`` console script."""
+    """Entry point of the ``sentencing`` console script (SIGTERM is handled like Ctrl-C)."""
+    signal.signal(signal.SIGTERM, _on_sigterm)
     app(prog_name="sentencing")
 
 

@@ -31,6 +31,7 @@ import csv
 import hashlib
 import io
 import json
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,6 +60,11 @@ ROW_COLUMN = "row"
 DEFAULT_BATCH_SIZE = 65_536
 _CHUNK = 1 << 20
 _ISO_DATE = r"^\d{4}-\d{2}-\d{2}$"
+#: An ISO 8601 date-time (``2019-01-09T00:00+08:00``, ``2019-01-09 08:30:00Z``, ...): its date is
+#: the calendar date as written, in the zone it is written in, never converted to UTC.
+_ISO_DATETIME = r"^\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}(:\d{2}(\.\d{1,9})?)?(Z|[+-]\d{2}(:?\d{2})?)?$"
+#: Bytes of CSV read at a time: also the largest row the CSV reader accepts.
+_CSV_BLOCK = 1 << 22
 
 
 @dataclass(frozen=True)
@@ -218,9 +224,38 @@ def _json_record(path: Path, line: str, line_no: int) -> dict[str, Any]:
         record = json.loads(line)
     except json.JSONDecodeError as exc:
         raise _fatal(path, f"not valid JSON: {exc.msg} (column {exc.colno})", line_no) from None
+    except RecursionError:
+        raise _fatal(path, "not valid JSON: values nested too deeply", line_no) from None
+    except ValueError:  # an integer of more digits than Python converts (sys.int_info)
+        raise _fatal(
+            path,
+            f"not valid JSON: a number with more than {sys.get_int_max_str_digits()} digits",
+            line_no,
+        ) from None
     if not isinstance(record, dict):
         raise _fatal(path, "a JSON Lines record must be an object {...}", line_no)
+    if "\\u" in line:  # only an escape can produce a lone surrogate (the bytes are UTF-8)
+        _check_unicode(path, record, line_no)
     return record
+
+
+def _check_unicode(path: Path, record: dict[str, Any], line_no: int) -> None:
+    """Refuse a lone surrogate escape (``"\\ud800"``): not a character, cannot be stored."""
+    for key, value in record.items():
+        try:
+            key.encode("utf-8")
+            if not isinstance(value, int | float | bool) and value is not None:
+                json.dumps(value, ensure_ascii=False).encode("utf-8")
+        except UnicodeEncodeError as exc:
+            bad = exc.object[exc.start : exc.end].encode("unicode_escape").decode("ascii")
+            raise _fatal(
+                path,
+                f"invalid text: a lone surrogate escape ({bad}) is not a character",
+                line_no,
+                key,
+            ) from None
+        except RecursionError:
+            raise _fatal(path, "values nested too deeply", line_no, key) from None
 
 
 def _json_cell(value: Any) -> str | None:
@@ -273,11 +308,22 @@ def _csv_batches(
         bad.append(Problem(path.name, max(line - 1, 0), None, msg))
         return "skip"
 
-    reader = pacsv.open_csv(
+    try:
+        reader = _open_csv(path, header, on_invalid, columns)
+    except pa.ArrowInvalid as exc:
+        raise _too_long(path, exc) from None
+    tables = _guard_block(path, (pa.Table.from_batches([b]) for b in reader))
+    yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
+
+
+def _open_csv(
+    path: Path, header: list[str], on_invalid: Any, columns: list[str] | None
+) -> pacsv.CSVStreamingReader:
+    return pacsv.open_csv(
         path,
         read_options=pacsv.ReadOptions(
             use_threads=False,
-            block_size=1 << 22,
+            block_size=_CSV_BLOCK,
             skip_rows=1,
             column_names=header,
             encoding="utf8",
@@ -290,8 +336,33 @@ def _csv_batches(
             include_columns=columns,
         ),
     )
-    tables = (pa.Table.from_batches([b]) for b in reader)
-    yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
+
+
+def _guard_block(path: Path, tables: Iterator[pa.Table]) -> Iterator[pa.Table]:
+    """Arrow's "straddling object" error, in our words: which row is too large."""
+    try:
+        yield from tables
+    except pa.ArrowInvalid as exc:
+        raise _too_long(path, exc) from None
+
+
+def _too_long(path: Path, exc: pa.ArrowInvalid) -> Exception:
+    if "straddl" not in str(exc):
+        return exc
+    row = _first_long_row(path, _CSV_BLOCK)
+    return _fatal(
+        path, f"a row larger than {_CSV_BLOCK >> 20} MiB, the largest CSV row accepted", row
+    )
+
+
+def _first_long_row(path: Path, limit: int) -> int:
+    """1-based data row of the first CSV record longer than ``limit`` characters (0: unknown)."""
+    csv.field_size_limit(sys.maxsize)
+    with path.open(encoding="utf-8-sig", newline="") as fh:
+        for i, rec in enumerate(csv.reader(fh)):
+            if sum(len(c) + 1 for c in rec) > limit:
+                return i  # (the header is record 0)
+    return 0
 
 
 def _parquet_batches(
@@ -508,8 +579,12 @@ def _dates(arr: pa.Array) -> tuple[pa.Array, list[tuple[int, str]]]:
     if pa.types.is_date(arr.type):
         return pc.cast(arr, pa.date32()), []
     if pa.types.is_timestamp(arr.type):
+        if arr.type.tz is not None:  # the calendar date where it was written, not in UTC
+            arr = pc.local_timestamp(arr)
         return pc.cast(pc.cast(arr, pa.timestamp("s"), safe=False), pa.date32()), []
     s = _strings(arr)
+    with_time = pc.fill_null(pc.match_substring_regex(s, _ISO_DATETIME), False)
+    s = pc.if_else(with_time, pc.utf8_slice_codeunits(s, 0, 10), s)
     parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
     back = pc.strftime(parsed, format="%Y-%m-%d")
     iso = pc.match_substring_regex(s, _ISO_DATE)
@@ -585,6 +660,27 @@ def _strings_field(arr: pa.Array, f: Field) -> tuple[pa.Array, list[tuple[int, s
 
 
 def _coerce_field(arr: pa.Array, f: Field) -> tuple[pa.Array, list[tuple[int, str]]]:
+    if pa.types.is_nested(arr.type) or pa.types.is_dictionary(arr.type):
+        if pa.types.is_dictionary(arr.type) and not pa.types.is_nested(arr.type.value_type):
+            return _coerce_field(pc.cast(arr, arr.type.value_type), f)
+        return _unreadable(arr, f)
+    try:
+        return _coerce_typed(arr, f)
+    except (pa.ArrowNotImplementedError, pa.ArrowInvalid, pa.ArrowTypeError):
+        return _unreadable(arr, f)
+
+
+def _unreadable(arr: pa.Array, f: Field) -> tuple[pa.Array, list[tuple[int, str]]]:
+    """Every non-null cell of a column whose Arrow type cannot hold a ``f.type`` (a list, a
+    struct, ...) is an error; the column is all null."""
+    valid = pc.is_valid(arr).to_numpy(zero_copy_only=False)
+    msg = (
+        f"expected {'an' if f.type == 'integer' else 'a'} {f.type}, got a value of type {arr.type}"
+    )
+    return pa.nulls(len(arr), _ARROW_TYPES[f.type]), [(i, msg) for i in _idx(valid)]
+
+
+def _coerce_typed(arr: pa.Array, f: Field) -> tuple[pa.Array, list[tuple[int, str]]]:
     if f.type == "number":
         return _numbers(arr, integer=False)
     if f.type == "integer":

@@ -167,6 +167,7 @@ def _validate(p: Path, spec: FeatureSpec, report: ValidationReport, batch_size: 
     hashes: list[np.ndarray] = []
     last_key: tuple[int, str] | None = None
     lo_col = spec.bounds[0] or "statutory_min_months"
+    date_range = load_schema().field("judgment_date").plausible
     for raw, rows, parse_problems in raw_batches(p, batch_size):
         for prob in parse_problems:
             report.add(prob)
@@ -183,6 +184,8 @@ def _validate(p: Path, spec: FeatureSpec, report: ValidationReport, batch_size: 
             hashes.append(pd.util.hash_array(ids[present].astype(object)))
             if report.sorted:
                 report.sorted, last_key = _still_sorted(table, ids, last_key)
+        if date_range is not None:
+            _implausible_dates(table, rows, name, date_range, report)
         tiers = case_tiers(table)
         lower, upper = case_bounds(table, spec, tiers)
         for i in np.flatnonzero(~(lower < upper)):
@@ -218,6 +221,20 @@ def _validate(p: Path, spec: FeatureSpec, report: ValidationReport, batch_size: 
         report.add(Problem(name, 0, None, "the table has no data rows"))
     if hashes:
         _duplicates(p, np.concatenate(hashes), mapping["case_id"], report, batch_size)
+
+
+def _implausible_dates(
+    table: pa.Table, rows: np.ndarray, name: str, bounds: tuple[Any, Any], report: ValidationReport
+) -> None:
+    """A warning for each judgment date outside the schema's plausible range (a typo such as
+    year 0001 or 9999 would otherwise move the case to one end of the replay silently)."""
+    lo, hi = (np.datetime64(b, "D") if b else None for b in bounds)
+    dates = table.column("judgment_date").to_numpy(zero_copy_only=False).astype("datetime64[D]")
+    valid = ~np.isnat(dates)
+    out = valid & (((dates < lo) if lo is not None else False) | ((dates > hi) if hi else False))
+    for i in np.flatnonzero(out):
+        msg = f"date {dates[i]} is outside the plausible range {bounds[0]} to {bounds[1]}"
+        report.add(Problem(name, int(rows[i]), "judgment_date", msg, "warning"))
 
 
 def _still_sorted(
