@@ -737,7 +737,7 @@ def coerce_batch(
     ([0, 0], [12.0, None])
     """
     schema = schema or load_schema()
-    n = raw.num_rows
+    n = len(rows)  # (a table without columns has no rows of its own)
     columns: list[pa.Array] = []
     problems: list[Problem] = []
     for f in schema.fields:

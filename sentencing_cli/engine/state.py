@@ -32,11 +32,55 @@ VERSION = 1
 
 
 def parse_json(text: str, source: str) -> Any:
-    """``json.loads``, with a :class:`StateError` naming ``source:line:column`` on bad JSON."""
+    """``json.loads``, with a :class:`StateError` naming ``source:line:column`` on bad JSON.
+
+    Values nested more than :data:`MAX_DEPTH` deep and integers of more digits than Python
+    converts are refused too (a state or model file never holds either).
+
+    >>> parse_json("[" * 100 + "]" * 100, "m.json")
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.StateError: m.json: values nested deeper than 64 levels
+    """
     try:
-        return json.loads(text)
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise StateError(f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})") from None
+    except RecursionError:
+        raise StateError(f"{source}: values nested deeper than {MAX_DEPTH} levels") from None
+    except ValueError:  # more digits than sys.get_int_max_str_digits()
+        raise StateError(f"{source}: not valid JSON (a number with too many digits)") from None
+    if _depth(data) > MAX_DEPTH:
+        raise StateError(f"{source}: values nested deeper than {MAX_DEPTH} levels")
+    return data
+
+
+#: The deepest nesting a state, model or manifest file may hold (they need about 5).
+MAX_DEPTH = 64
+
+
+def _depth(value: Any) -> int:
+    """Nesting depth of a parsed JSON value, iteratively (no recursion limit to hit)."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, dict):
+            v = list(v.values())
+        if isinstance(v, list):
+            deepest = max(deepest, d)
+            if d > MAX_DEPTH:
+                return d
+            stack.extend((x, d + 1) for x in v)
+    return deepest
+
+
+def _count(value: Any, name: str) -> int:
+    """A JSON count: an integer (a float with an integral value is accepted), not a bool."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
+    if isinstance(value, float) and not value.is_integer():
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    return int(value)
 
 
 @dataclass
@@ -133,13 +177,23 @@ class EngineState:
                 f" (this sentencing-cli reads version {VERSION})"
             )
         try:
+            if not isinstance(data["config"], dict):
+                raise TypeError(f"config must be an object, got {type(data['config']).__name__}")
             config = EngineConfig.from_dict(dict(data["config"]))
+            if not isinstance(data["theta"], list):
+                raise TypeError("theta must be a list of numbers")
             theta = np.asarray(data["theta"], dtype=np.float64)
             r = float(data["r"])
-            k, n_seen = int(data["k"]), int(data.get("n_seen", data["k"]))
+            k, n_seen = _count(data["k"], "k"), _count(data.get("n_seen", data["k"]), "n_seen")
             names = data.get("feature_names")
+            if names is not None and (
+                not isinstance(names, list) or not all(isinstance(n, str) for n in names)
+            ):
+                raise TypeError("feature_names must be a list of strings")
+            if not isinstance(data.get("meta") or {}, dict):
+                raise TypeError("meta must be an object")
             meta = dict(data.get("meta") or {})
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise StateError(f"{source}: malformed state ({exc})") from None
         if theta.ndim != 1 or theta.size == 0 or not np.all(np.isfinite(theta)):
             raise StateError(f"{source}: theta must be a non-empty list of finite numbers")

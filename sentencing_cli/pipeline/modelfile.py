@@ -83,13 +83,24 @@ class Model:
             if not isinstance(algs, dict) or not algs:
                 raise ValueError("no algorithm states")
             states = {str(a): EngineState.from_dict(s, f"{source}: {a}") for a, s in algs.items()}
+            for key in ("last_judgment_date", "last_case_id"):
+                if not isinstance(data.get(key), str | None):
+                    raise StateError(f"{source}:{key}: expected a string or null")
+            n_cases = data.get("n_cases", 0)
+            if isinstance(n_cases, bool) or not isinstance(n_cases, int) or n_cases < 0:
+                raise StateError(f"{source}:n_cases: expected a count (an integer >= 0)")
+            if not isinstance(data["featuriser"], dict):
+                raise StateError(f"{source}:featuriser: expected an object")
+            sources = data.get("sources_sha256", [])
+            if not isinstance(sources, list) or not all(isinstance(s, str) for s in sources):
+                raise StateError(f"{source}:sources_sha256: expected a list of strings")
             return cls(
                 states=states,
                 featuriser=dict(data["featuriser"]),
                 last_judgment_date=data.get("last_judgment_date"),
                 last_case_id=data.get("last_case_id"),
-                n_cases=int(data.get("n_cases", 0)),
-                sources=[str(s) for s in data.get("sources_sha256", [])],
+                n_cases=n_cases,
+                sources=list(sources),
             )
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, StateError):

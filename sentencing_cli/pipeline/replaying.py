@@ -53,7 +53,7 @@ import pyarrow.parquet as pq
 from sentencing_cli import __version__
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.online import replay
-from sentencing_cli.engine.state import EngineState
+from sentencing_cli.engine.state import EngineState, parse_json
 from sentencing_cli.errors import ConfigError, DataError, StateError
 from sentencing_cli.io.atomic import StagedDir, check_absent, output_lock, write_text
 from sentencing_cli.io.progress import progress
@@ -504,12 +504,12 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     if not Path(folder).is_dir():
         raise DataError(f"{folder}: no such replay folder")
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
+        data = parse_json(p.read_text(encoding="utf-8"), str(p))
     except FileNotFoundError:
         raise DataError(
             f"{p}: missing; is {folder} a folder written by `sentencing replay`?"
         ) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
         raise DataError(f"{p}: not a valid manifest ({exc})") from None
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
         raise DataError(f"{p}: not a sentencing-cli replay manifest")
@@ -518,7 +518,39 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
             f"{p}: unsupported manifest version {data.get('version')!r}"
             f" (this sentencing-cli reads version {MANIFEST_VERSION})"
         )
+    _check_manifest(data, p)
     return data
+
+
+def _check_manifest(data: dict[str, Any], p: Path) -> None:
+    """The fields a report reads, with the right types (``file:field: ...`` otherwise)."""
+
+    def need(value: Any, types: tuple[type, ...], where: str, what: str) -> Any:
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            raise DataError(f"{p}:{where}: expected {what}, got {json.dumps(value)[:40]}")
+        return value
+
+    number = (int, float)
+    need(data.get("input"), (dict,), "input", "an object")
+    need(data["input"].get("path"), (str,), "input.path", "a string")
+    need(data["input"].get("sha256"), (str,), "input.sha256", "a string")
+    config = need(data.get("config"), (dict,), "config", "an object")
+    algorithms = need(config.get("algorithms"), (list,), "config.algorithms", "a list of names")
+    if not algorithms or any(a not in ALGORITHMS for a in algorithms):
+        raise DataError(f"{p}:config.algorithms: expected names among {', '.join(ALGORITHMS)}")
+    engine = need(config.get("engine", {}), (dict,), "config.engine", "an object")
+    for a, c in engine.items():
+        need(c, (dict,), f"config.engine.{a}", "an object")
+        for key in ("model", "loss"):
+            need(c.get(key), (str,), f"config.engine.{a}.{key}", "a string")
+        for key in ("mu", "beta1", "beta2", "beta3", "r0", "noise_sd", "theta0"):
+            need(c.get(key), number, f"config.engine.{a}.{key}", "a number")
+    if algorithms[0] not in engine and engine:
+        raise DataError(f"{p}:config.engine: no configuration for {algorithms[0]}")
+    need(config.get("offset"), (str, type(None)), "config.offset", "a string or null")
+    rows = need(data.get("rows", {}), (dict,), "rows", "an object")
+    for key in ("first_judgment_date", "last_judgment_date"):
+        need(rows.get(key), (str, type(None)), f"rows.{key}", "a string or null")
 
 
 # ------------------------------------------------------------------------------ fit
