@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -89,12 +90,19 @@ def running_criterion_figure(
                 top = max(top, float(np.max(v[len(v) // 20 :])))
         if top > 0:
             ax.set_ylim(0, top * 1.15)
+        if not any(len(v) for _, v in curves.values()):
+            _no_data(ax)
         ax.set_xlabel("k (cases scored, in replay order)")
         ax.set_ylabel("(1/k) sum |y - y_hat| / y")
         ax.set_title(title or "Running prediction criterion, case by case")
         ax.legend(loc="lower right", frameon=False)
         fig.subplots_adjust(left=0.11, right=0.98, bottom=0.12, top=0.92)
     return fig
+
+
+def _no_data(ax: Any) -> None:
+    """Say so on an empty plot, instead of leaving empty axes."""
+    ax.text(0.5, 0.5, "no scored cases", transform=ax.transAxes, ha="center", va="center")
 
 
 def grouped_bar_figure(
@@ -124,9 +132,14 @@ def grouped_bar_figure(
         ax.set_ylabel(ylabel)
         ax.set_title(title)
         # headroom above the tallest bar, so that the legend never covers a bar
-        top = np.nanmax([np.nan if v is None else v for vals in values.values() for v in vals])
-        if np.isfinite(top):
-            ax.set_ylim(0.0, 1.3 * top)
+        heights = np.array(
+            [np.nan if v is None else v for vs in values.values() for v in vs], float
+        )
+        finite = heights[np.isfinite(heights)]
+        if finite.size:
+            ax.set_ylim(0.0, 1.3 * float(finite.max()))
+        else:
+            _no_data(ax)
         ax.legend(frameon=False, ncol=max(1, len(values)), loc="upper center")
         fig.subplots_adjust(left=0.11, right=0.98, bottom=0.13, top=0.91)
     return fig

@@ -62,6 +62,8 @@ FIGURES = ("running_criterion", "criterion_by_year", "criterion_by_tier", "coeff
 TABLES = ("overall", "by_year", "by_tier", "by_province", "coefficients")
 TIER_ORDER = ("minor", "serious", "grave")
 NONE_KEY = "(none)"
+#: Breakdown key of the levels the model folds together (the featuriser's ``<other>`` column).
+OTHER_KEY = "<other>"
 #: Points of the running-criterion curve kept (evenly spaced in k).
 CURVE_POINTS = 2000
 _READ_BATCH = 65_536
@@ -153,6 +155,57 @@ def _text(rb: Any, name: str, fill: str | None) -> np.ndarray:
     return col.to_numpy(zero_copy_only=False).astype(object)
 
 
+def _refuse_non_finite(path: Path, rb: Any, series: str, pred: np.ndarray, start: int) -> None:
+    """A NaN or infinite prediction cannot be scored: refuse the file, naming the first one."""
+    bad = ~np.isfinite(pred)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        src = rb.column("row")[i].as_py() if "row" in rb.schema.names else None
+        where = f" (input row {src})" if src else ""
+        raise DataError(
+            f"{path}:{start + i + 1}:pred_{series}: prediction {float(pred[i])} is not finite"
+            f"{where}; a replay never writes one, so the file was damaged or changed"
+        )
+
+
+class _LevelFold:
+    """Caps the province breakdown at the model's levels plus ``<other>``.
+
+    The levels are the featuriser vocabulary saved in the first algorithm's state (at most the
+    spec's ``max_levels``); without one, the first ``DEFAULT_MAX_LEVELS`` levels in replay order
+    (the featuriser's own rule). Every other level is counted under ``<other>``; ``folded`` holds
+    the distinct levels folded.
+    """
+
+    def __init__(self, folder: Path, algorithms: list[str]) -> None:
+        from sentencing_cli.data.features import DEFAULT_MAX_LEVELS
+
+        self.levels: set[str] = set()
+        self.fixed = False
+        self.cap = DEFAULT_MAX_LEVELS
+        self.folded: set[str] = set()
+        try:
+            meta = EngineState.load(folder / state_file(algorithms[0])).meta
+            vocab = meta["featuriser"]["vocabulary"]["province"]
+            self.levels, self.fixed = {str(v) for v in vocab}, True
+        except (KeyError, TypeError, DataError):
+            pass  # (an unreadable state is reported when the coefficients are read)
+
+    def __call__(self, keys: np.ndarray) -> np.ndarray:
+        if not self.fixed:
+            for k in pd.unique(keys):
+                if len(self.levels) >= self.cap:
+                    break
+                if k != NONE_KEY:
+                    self.levels.add(k)
+        uniq, inverse = np.unique(keys.astype(str), return_inverse=True)
+        keep = np.array([u in self.levels or u == NONE_KEY for u in uniq.tolist()], dtype=bool)
+        self.folded.update(uniq[~keep].tolist())
+        if keep.all():
+            return keys
+        return np.where(keep[inverse], keys, OTHER_KEY).astype(object)
+
+
 def compute(folder: str | Path) -> ReportData:
     """Read a replay folder and compute every metric, table and curve, batch by batch.
 
@@ -178,6 +231,7 @@ def compute(folder: str | Path) -> ReportData:
     n_rows = pf.metadata.num_rows
     stride = max(1, n_rows // CURVE_POINTS)
 
+    fold = _LevelFold(folder, algorithms)
     overall = {s: Accumulator() for s in series}
     groups = {g: {s: Accumulator() for s in series} for g in ("year", "tier", "province")}
     curves = {s: RunningCurve(stride) for s in series}
@@ -190,7 +244,7 @@ def compute(folder: str | Path) -> ReportData:
         keys = {
             "year": rb.column("year").to_numpy(zero_copy_only=False).astype(np.int64),
             "tier": _text(rb, "tier", NONE_KEY),
-            "province": _text(rb, "province", NONE_KEY),
+            "province": fold(_text(rb, "province", NONE_KEY)),
         }
         oracle = (
             rb.column("pred_oracle").to_numpy(zero_copy_only=False).astype(np.float64)
@@ -218,6 +272,8 @@ def compute(folder: str | Path) -> ReportData:
             assert pred is not None
             if s == "oracle":
                 pred = np.where(np.isfinite(pred), pred, np.nan)
+            else:
+                _refuse_non_finite(path, rb, s, pred, n_cases - n)
             orc = oracle if s != "oracle" else None
             overall[s].add(np.zeros(n, np.int64), y, pred, sentence_type=st, oracle=orc)
             for g, k in keys.items():
@@ -250,6 +306,8 @@ def compute(folder: str | Path) -> ReportData:
         "n_learned_from": n_learned,
         "not_scored": dict(sorted(not_scored.items())),
     }
+    if fold.folded:
+        counts["levels_folded_into_other"] = {"province": len(fold.folded)}
     return ReportData(
         manifest=manifest,
         algorithms=algorithms,
@@ -311,7 +369,9 @@ def _group_rows(data: ReportData, grouping: str) -> tuple[list[str], list[list[A
     rows = []
     for key, per in data.by[grouping].items():
         first = per[data.series[0]]
-        row: list[Any] = [key, first["n_cases"], first["n_scored"]]
+        folded = data.counts.get("levels_folded_into_other", {}).get(grouping)
+        label = f"{key} ({folded:,} levels)" if key == OTHER_KEY and folded else key
+        row: list[Any] = [label, first["n_cases"], first["n_scored"]]
         row += [per[s]["criterion"] for s in data.series]
         row += [per[s]["mae_months"] for s in data.algorithms]
         rows.append(row)
