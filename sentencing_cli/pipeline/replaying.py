@@ -54,7 +54,7 @@ from sentencing_cli import __version__
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState, parse_json
-from sentencing_cli.errors import ConfigError, DataError, StateError
+from sentencing_cli.errors import ConfigError, DataError, DivergenceError, StateError
 from sentencing_cli.io.atomic import StagedDir, check_absent, output_lock, write_text
 from sentencing_cli.io.progress import progress
 from sentencing_cli.report.metrics import NO_TERM_TYPES
@@ -102,6 +102,14 @@ REPLAY_OWNS: tuple[str, ...] = (PREDICTIONS, MANIFEST, "state_*.json")
 #: importing matplotlib here; a test keeps the two in step). A replay owns them too: a report
 #: left beside new predictions would describe other data.
 REPORT_OWNS: tuple[str, ...] = ("metrics.json", "report.md", "report.html", "figures", "tables")
+
+
+#: A finite prediction larger in magnitude than this multiple of the largest ``|y|`` seen so far
+#: (at least 1) stops the replay as a divergence does: no sentence model predicts a million times
+#: the longest term it has seen, and such values (1e246 months with ``--model linear --mu 1e9``)
+#: would only turn every metric into noise. It never triggers on the bundled sample with any of
+#: the five models in the paper's configuration.
+ABSURD_PREDICTION_FACTOR = 1e6
 
 
 class BatchLike(Protocol):
@@ -182,27 +190,72 @@ def replay_batches(
     not modified.
 
     Raises:
-        DivergenceError: an algorithm's prediction or estimate became non-finite (the message
-            names the case, counted from the start of the stream).
+        DivergenceError: an algorithm's prediction or estimate became non-finite, or a
+            prediction exceeded :data:`ABSURD_PREDICTION_FACTOR` times the largest ``|y|`` seen
+            (the message names the case counted from the start of the stream, and the input row
+            and case id when the batch carries them).
     """
     states = dict(states)
+    y_max = 1.0
     for batch in batches:
         preds: dict[str, np.ndarray] = {}
+        with np.errstate(invalid="ignore"):
+            scale = np.fmax.accumulate(np.fmax(np.abs(np.asarray(batch.y, np.float64)), y_max))
         for name, state in states.items():
-            res = replay(
-                batch.phi,
-                batch.y,
-                state,
-                lower=batch.lower,
-                upper=batch.upper,
-                learn=batch.learn,
-                offset=getattr(batch, "offset", None),
-            )
+            try:
+                res = _replay_one(batch, state)
+            except DivergenceError as exc:
+                raise _at_row(exc, batch, exc.case_index - state.n_seen, name) from None
+            absurd = ~(np.abs(res.predictions) <= ABSURD_PREDICTION_FACTOR * scale)
+            if absurd.any():
+                i = int(np.flatnonzero(absurd)[0])
+                last = state if i == 0 else _replay_one(batch, state, i).state
+                exc = DivergenceError(
+                    f"the recursion diverged at case {state.n_seen + i} (0-based, in replay"
+                    f" order): prediction {res.predictions[i]:.3g} is more than"
+                    f" {ABSURD_PREDICTION_FACTOR:g} times the largest |y| seen ({scale[i]:g});"
+                    f" last state after {last.n_seen} cases (k = {last.k}, r = {last.r:.6g},"
+                    f" max |theta| = {np.abs(last.theta).max():.6g})",
+                    case_index=state.n_seen + i,
+                    last_state=last,
+                )
+                raise _at_row(exc, batch, i, name)
             preds[name] = res.predictions
             states[name] = res.state
+        if len(scale):
+            y_max = float(scale[-1])
         if sink is not None:
             sink(batch, preds)
     return states
+
+
+def _replay_one(batch: BatchLike, state: EngineState, stop: int | None = None) -> Any:
+    """One algorithm over one batch (its first ``stop`` cases, when given)."""
+    cut = slice(None, stop)
+
+    def part(values: Any) -> Any:
+        return values[cut] if isinstance(values, np.ndarray) and values.ndim else values
+
+    return replay(
+        batch.phi[cut],
+        batch.y[cut],
+        state,
+        lower=part(batch.lower),
+        upper=part(batch.upper),
+        learn=part(batch.learn),
+        offset=part(getattr(batch, "offset", None)),
+    )
+
+
+def _at_row(exc: DivergenceError, batch: Any, i: int, algorithm: str) -> DivergenceError:
+    """``exc`` with the input row and case id of the ``i``-th case of ``batch`` (when known)."""
+    where = [f"algorithm {algorithm}"]
+    rows, ids = getattr(batch, "row", None), getattr(batch, "case_id", None)
+    if rows is not None and 0 <= i < len(rows):
+        where.insert(0, f"input row {int(rows[i])}")
+    if ids is not None and 0 <= i < len(ids):
+        where.insert(1 if len(where) > 1 else 0, f"case_id {ids[i]}")
+    return DivergenceError(f"{exc} [{', '.join(where)}]", exc.case_index, exc.last_state)
 
 
 # ------------------------------------------------------------------------------ predictions
