@@ -83,6 +83,7 @@ __all__ = [
     "check_outputs",
     "notify",
     "output_lock",
+    "with_filename",
     "write_bytes",
     "write_text",
 ]
@@ -118,7 +119,7 @@ def check_outputs(paths: Iterable[str | Path], force: bool) -> None:
         check_absent(path, force)
 
 
-def _with_filename(exc: OSError, path: Path) -> OSError:
+def with_filename(exc: OSError, path: Path) -> OSError:
     """``exc`` naming ``path`` when it names no file (``No space left on device``, ...)."""
     if getattr(exc, "filename", None) or not exc.errno:
         return exc
@@ -143,7 +144,7 @@ def write_bytes(path: str | Path, data: bytes, *, force: bool = False) -> None:
         os.replace(tmp, p)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
-        raise _with_filename(exc, p) from None
+        raise with_filename(exc, p) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -55,7 +55,13 @@ from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState, parse_json
 from sentencing_cli.errors import ConfigError, DataError, DivergenceError, StateError
-from sentencing_cli.io.atomic import StagedDir, check_absent, output_lock, write_text
+from sentencing_cli.io.atomic import (
+    StagedDir,
+    check_absent,
+    output_lock,
+    with_filename,
+    write_text,
+)
 from sentencing_cli.io.progress import progress
 from sentencing_cli.report.metrics import NO_TERM_TYPES
 
@@ -96,6 +102,10 @@ MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "sentencing-cli/replay-manifest"
 MANIFEST_VERSION = 1
 DEFAULT_BATCH_SIZE = 65_536
+#: Rows per row group of ``predictions.parquet``, whatever ``--batch-size``: the file's bytes do
+#: not depend on how the input was batched (equal to the default batch size, so a default replay
+#: lays the file out as before).
+PREDICTION_ROW_GROUP = DEFAULT_BATCH_SIZE
 #: The top-level names a replay owns in its folder (for any set of algorithms).
 REPLAY_OWNS: tuple[str, ...] = (PREDICTIONS, MANIFEST, "state_*.json")
 #: The top-level names of a report (those of ``report.render.report_outputs()``, without
@@ -260,7 +270,8 @@ def _at_row(exc: DivergenceError, batch: Any, i: int, algorithm: str) -> Diverge
 
 # ------------------------------------------------------------------------------ predictions
 class PredictionWriter:
-    """Appends one row group per batch to ``predictions.parquet`` (created on the first batch).
+    """Appends batches to ``predictions.parquet`` (created on the first batch), in row groups of
+    :data:`PREDICTION_ROW_GROUP` rows (the last one shorter) whatever the batch size.
 
     Columns, in replay order: ``case_id``, ``judgment_date``, ``year``, ``row`` (1-based source
     row), ``y`` (months; null without a month term), ``sentence_type``, ``tier``, ``province``,
@@ -274,6 +285,8 @@ class PredictionWriter:
         self.algorithms = tuple(algorithms)
         self._writer: pq.ParquetWriter | None = None
         self._schema: pa.Schema | None = None
+        self._pending: list[pa.Table] = []
+        self._n_pending = 0
         self.n_rows = 0
 
     def _make_schema(self, with_oracle: bool) -> pa.Schema:
@@ -338,14 +351,40 @@ class PredictionWriter:
             values = np.full(n, np.nan) if oracle is None else np.asarray(oracle, np.float64)
             cols["pred_oracle"] = pa.array(values, pa.float64(), from_pandas=True)
         table = pa.Table.from_pydict(cols, schema=self._schema)
-        self._writer.write_table(table, row_group_size=max(n, 1))
+        if n:
+            self._pending.append(table)
+            self._n_pending += n
         self.n_rows += n
+        if self._n_pending >= PREDICTION_ROW_GROUP:
+            self._flush(final=False)
+
+    def _flush(self, final: bool) -> None:
+        """Write every complete row group buffered (and the remainder when ``final``)."""
+        if not self._pending or self._writer is None:
+            return
+        whole = pa.concat_tables(self._pending).combine_chunks()
+        start, size = 0, PREDICTION_ROW_GROUP
+        try:
+            while whole.num_rows - start >= size or (final and start < whole.num_rows):
+                part = whole.slice(start, size)
+                self._writer.write_table(part, row_group_size=part.num_rows)
+                start += part.num_rows
+        except OSError as exc:
+            raise with_filename(exc, self.path) from None
+        rest = whole.slice(start)
+        self._pending = [rest] if rest.num_rows else []
+        self._n_pending = rest.num_rows
 
     def close(self) -> None:
-        """Finish the file (write the footer)."""
+        """Write the last row group and finish the file (the footer)."""
         if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+            try:
+                self._flush(final=True)
+                self._writer.close()
+            except OSError as exc:
+                raise with_filename(exc, self.path) from None
+            finally:
+                self._writer = None
 
 
 # ------------------------------------------------------------------------------ counting
