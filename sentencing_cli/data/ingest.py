@@ -62,7 +62,10 @@ _CHUNK = 1 << 20
 _ISO_DATE = r"^\d{4}-\d{2}-\d{2}$"
 #: An ISO 8601 date-time (``2019-01-09T00:00+08:00``, ``2019-01-09 08:30:00Z``, ...): its date is
 #: the calendar date as written, in the zone it is written in, never converted to UTC.
-_ISO_DATETIME = r"^\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}(:\d{2}(\.\d{1,9})?)?(Z|[+-]\d{2}(:?\d{2})?)?$"
+_ISO_DATETIME = (
+    r"^\d{4}-\d{2}-\d{2}[T ](?:[01]\d|2[0-3]):[0-5]\d(?::(?:[0-5]\d|60)(?:\.\d{1,9})?)?"
+    r"(?:Z|[+-](?:[01]\d|2[0-3])(?::?[0-5]\d)?)?$"
+)
 #: Bytes of CSV read at a time: also the largest row the CSV reader accepts.
 _CSV_BLOCK = 1 << 22
 
