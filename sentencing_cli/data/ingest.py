@@ -66,8 +66,9 @@ _ISO_DATETIME = (
     r"^\d{4}-\d{2}-\d{2}[T ](?:[01]\d|2[0-3]):[0-5]\d(?::(?:[0-5]\d|60)(?:\.\d{1,9})?)?"
     r"(?:Z|[+-](?:[01]\d|2[0-3])(?::?[0-5]\d)?)?$"
 )
-#: Bytes of CSV read at a time: also the largest row the CSV reader accepts.
+#: Bytes of CSV read at a time; grown (x4) up to ``_CSV_BLOCK_MAX`` for a file with huge rows.
 _CSV_BLOCK = 1 << 22
+_CSV_BLOCK_MAX = 1 << 28
 
 
 @dataclass(frozen=True)
@@ -304,29 +305,60 @@ def _csv_batches(
             raise _fatal(path, f"duplicate column {h!r} in the header", 0, h)
         seen.add(h)
     bad: list[Problem] = []
+    reported: set[int] = set()
 
     def on_invalid(row: Any) -> str:
         line = row.number if row.number is not None else 0
-        msg = f"expected {row.expected_columns} fields, got {row.actual_columns}; row skipped"
-        bad.append(Problem(path.name, max(line - 1, 0), None, msg))
+        if line not in reported:  # (a re-read after growing the block sees it again)
+            reported.add(line)
+            msg = f"expected {row.expected_columns} fields, got {row.actual_columns}; row skipped"
+            bad.append(Problem(path.name, max(line - 1, 0), None, msg))
         return "skip"
 
-    try:
-        reader = _open_csv(path, header, on_invalid, columns)
-    except pa.ArrowInvalid as exc:
-        raise _too_long(path, exc) from None
-    tables = _guard_block(path, (pa.Table.from_batches([b]) for b in reader))
+    tables = _csv_tables(path, header, on_invalid, columns)
     yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
 
 
-def _open_csv(
+def _csv_tables(
     path: Path, header: list[str], on_invalid: Any, columns: list[str] | None
+) -> Iterator[pa.Table]:
+    """The CSV records as tables. Arrow reads blocks of ``_CSV_BLOCK`` bytes and cannot parse a
+    row much larger than one block ("straddling object"): the file is then read again with a
+    block four times larger, skipping the records already yielded, up to ``_CSV_BLOCK_MAX``."""
+    block, done = _CSV_BLOCK, 0
+    while True:
+        skip = done
+        try:
+            for b in _open_csv(path, header, on_invalid, columns, block):
+                t = pa.Table.from_batches([b])
+                if skip:
+                    cut = min(skip, t.num_rows)
+                    t, skip = t.slice(cut), skip - cut
+                    if not t.num_rows:
+                        continue
+                done += t.num_rows
+                yield t
+            return
+        except pa.ArrowInvalid as exc:
+            if "straddl" not in str(exc):
+                raise
+            if block >= _CSV_BLOCK_MAX:
+                row = _first_long_row(path, _CSV_BLOCK_MAX)
+                mib = _CSV_BLOCK_MAX >> 20
+                raise _fatal(
+                    path, f"a row larger than {mib} MiB, the largest CSV row accepted", row
+                ) from None
+            block *= 4
+
+
+def _open_csv(
+    path: Path, header: list[str], on_invalid: Any, columns: list[str] | None, block: int
 ) -> pacsv.CSVStreamingReader:
     return pacsv.open_csv(
         path,
         read_options=pacsv.ReadOptions(
             use_threads=False,
-            block_size=_CSV_BLOCK,
+            block_size=block,
             skip_rows=1,
             column_names=header,
             encoding="utf8",
@@ -341,30 +373,16 @@ def _open_csv(
     )
 
 
-def _guard_block(path: Path, tables: Iterator[pa.Table]) -> Iterator[pa.Table]:
-    """Arrow's "straddling object" error, in our words: which row is too large."""
-    try:
-        yield from tables
-    except pa.ArrowInvalid as exc:
-        raise _too_long(path, exc) from None
-
-
-def _too_long(path: Path, exc: pa.ArrowInvalid) -> Exception:
-    if "straddl" not in str(exc):
-        return exc
-    row = _first_long_row(path, _CSV_BLOCK)
-    return _fatal(
-        path, f"a row larger than {_CSV_BLOCK >> 20} MiB, the largest CSV row accepted", row
-    )
-
-
 def _first_long_row(path: Path, limit: int) -> int:
     """1-based data row of the first CSV record longer than ``limit`` characters (0: unknown)."""
-    csv.field_size_limit(sys.maxsize)
-    with path.open(encoding="utf-8-sig", newline="") as fh:
-        for i, rec in enumerate(csv.reader(fh)):
-            if sum(len(c) + 1 for c in rec) > limit:
-                return i  # (the header is record 0)
+    old = csv.field_size_limit(sys.maxsize)
+    try:
+        with path.open(encoding="utf-8-sig", newline="") as fh:
+            for i, rec in enumerate(csv.reader(fh)):
+                if sum(len(c) + 1 for c in rec) > limit:
+                    return i  # (the header is record 0)
+    finally:
+        csv.field_size_limit(old)
     return 0
 
 
