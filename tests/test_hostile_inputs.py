@@ -309,6 +309,22 @@ CASES = [
     ),
 ]
 
+
+def _mixed(run: Path) -> None:
+    """Predictions of another run (fewer cases) beside this run's manifest."""
+    t = pq.read_table(run / "predictions.parquet")
+    pq.write_table(t.slice(0, 20), run / "predictions.parquet")
+
+
+CASES.append(
+    Case(
+        "report-mixed-runs",
+        _report(_mixed),
+        1,
+        "predictions.parquet: 20 rows, but manifest.json says 30 cases were replayed",
+    )
+)
+
 REPORT_FILES = ("metrics.json", "report.md", "report.html", "figures", "tables")
 
 
@@ -367,3 +383,31 @@ def test_a_csv_row_beyond_the_largest_block_is_one_line(
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 1
     assert "cases.csv:4:-: a row larger than 4 MiB, the largest CSV row accepted" in result.output
+
+
+def test_a_table_without_any_month_term_reports_without_warnings(tmp_path: Path) -> None:
+    recs = [{**r, "sentence_months": ""} for r in _records()]
+    path = _csv(tmp_path / "cases.csv", recs)
+    out = tmp_path / "run"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = runner.invoke(app, ["run", str(path), "--out", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert result.stderr == ""
+    assert [str(w.message) for w in caught] == []
+    for name in ("running_criterion", "criterion_by_year", "criterion_by_tier"):
+        assert "no scored cases" in (out / "figures" / f"{name}.svg").read_text(), name
+
+
+def test_dates_far_outside_a_courts_range_are_warned_about(tmp_path: Path) -> None:
+    recs = _records()
+    recs[0] = {**recs[0], "judgment_date": "0001-01-01"}
+    recs[1] = {**recs[1], "judgment_date": "9999-12-31"}
+    path = _csv(tmp_path / "cases.csv", recs)
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 0  # warnings do not fail
+    assert (
+        "cases.csv:1:judgment_date: warning: date 0001-01-01 is outside the plausible range"
+        " 1900-01-01 to 2100-12-31"
+    ) in result.output
+    assert "cases.csv:2:judgment_date: warning: date 9999-12-31 is outside" in result.output

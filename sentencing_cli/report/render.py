@@ -41,7 +41,7 @@ import pyarrow.parquet as pq
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
-from sentencing_cli.pipeline.replaying import PREDICTIONS, read_manifest, state_file
+from sentencing_cli.pipeline.replaying import MANIFEST, PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report import figures
 from sentencing_cli.report.metrics import NO_TERM_TYPES, Accumulator, RunningCurve, clean_float
 
@@ -229,6 +229,12 @@ def compute(folder: str | Path) -> ReportData:
     with_oracle = "pred_oracle" in names
     series = [*algorithms, "oracle"] if with_oracle else list(algorithms)
     n_rows = pf.metadata.num_rows
+    expected = manifest.get("rows", {}).get("read")
+    if isinstance(expected, int) and not isinstance(expected, bool) and expected != n_rows:
+        raise DataError(
+            f"{path}: {n_rows:,} rows, but {MANIFEST} says {expected:,} cases were replayed;"
+            " the folder mixes files of two runs"
+        )
     stride = max(1, n_rows // CURVE_POINTS)
 
     fold = _LevelFold(folder, algorithms)
