@@ -240,7 +240,10 @@ class _Lock:
     def acquire(self) -> None:
         payload = (json.dumps(_lock_info(), sort_keys=True) + "\n").encode("utf-8")
         for _ in range(5):
-            fd, tmp = tempfile.mkstemp(prefix=f"{self.path.name}-", dir=self.path.parent)
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=f"{self.path.name}-", dir=self.path.parent)
+            except OSError as exc:  # name the folder, not the random temporary name
+                raise OSError(exc.errno, exc.strerror, str(self.path.parent)) from None
             try:
                 if fcntl is not None:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -533,7 +536,10 @@ class StagedDir:
         if self.final.exists() and not self.final.is_dir():
             raise OutputExistsError(f"{self.final} exists and is not a folder")
         real = Path(os.path.realpath(self.final))
-        cwd = Path.cwd().resolve()
+        try:
+            cwd = Path.cwd().resolve()
+        except OSError:  # the current folder was deleted: it cannot be the output
+            cwd = Path("/nonexistent-current-folder")
         if real == cwd or real in cwd.parents:
             raise OutputExistsError(
                 f"{self.final} is the current folder (or holds it) and is replaced as a whole"
