@@ -26,7 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from sentencing_cli.data.features import Featuriser, load_feature_spec
 from sentencing_cli.data.generator import write_sample
 from sentencing_cli.data.ingest import read_cases
-from sentencing_cli.pipeline import replaying as rp
+from sentencing_cli.engine import config as engine_config
+from sentencing_cli.pipeline import replay as rp
 from sentencing_cli.report import render as rep
 
 
@@ -63,7 +64,7 @@ def main() -> None:
         return [feat.transform(t) for t in tables]
 
     batches = featurising()
-    configs = rp.engine_configs()
+    configs = engine_config.engine_configs()
 
     def replaying() -> None:
         rp.replay_batches(batches, rp.initial_states(configs, batches[0].phi.shape[1]))

@@ -18,11 +18,22 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from sentencing_cli.engine.config import EngineConfig
-from sentencing_cli.engine.models import gradient, kron_lift, predict
-from sentencing_cli.engine.online import ReplayResult, oracle_predict, replay
-from sentencing_cli.engine.state import EngineState
-from sentencing_cli.errors import (
+from typing import TYPE_CHECKING, Any
+
+# The public API, by the module that defines each name. Imported on first use (PEP 562), so that
+# ``import sentencing_cli`` and the CLI's ``--help`` do not load numba, pyarrow or matplotlib.
+_API: dict[str, str] = {
+    "EngineConfig": "sentencing_cli.engine.config",
+    "EngineState": "sentencing_cli.engine.state",
+    "ReplayResult": "sentencing_cli.engine.online",
+    "oracle_predict": "sentencing_cli.engine.online",
+    "replay": "sentencing_cli.engine.online",
+    "gradient": "sentencing_cli.engine.models",
+    "kron_lift": "sentencing_cli.engine.models",
+    "predict": "sentencing_cli.engine.models",
+}
+
+from sentencing_cli.errors import (  # noqa: E402  (light: no third-party imports)
     ConfigError,
     DataError,
     DivergenceError,
@@ -30,6 +41,27 @@ from sentencing_cli.errors import (
     StateError,
     TheoremWarning,
 )
+
+if TYPE_CHECKING:
+    from sentencing_cli.engine.config import EngineConfig
+    from sentencing_cli.engine.models import gradient, kron_lift, predict
+    from sentencing_cli.engine.online import ReplayResult, oracle_predict, replay
+    from sentencing_cli.engine.state import EngineState
+
+
+def __getattr__(name: str) -> Any:
+    if name in _API:
+        import importlib
+
+        value = getattr(importlib.import_module(_API[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'sentencing_cli' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_API))
+
 
 __all__ = [
     "ConfigError",

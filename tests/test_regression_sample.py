@@ -16,7 +16,8 @@ from typing import Any
 import pytest
 
 from sentencing_cli.data.paths import sample_dir
-from sentencing_cli.pipeline import replaying as rp
+from sentencing_cli.engine import config as engine_config
+from sentencing_cli.pipeline import replay as rp
 from sentencing_cli.report import render as rep
 
 BASELINE = Path(__file__).resolve().parent.parent / "reports" / "sample" / "metrics.json"
@@ -40,7 +41,7 @@ def _leaves(obj: Any, prefix: str = "") -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def fresh(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("regression") / "sample"
-    rp.replay_to_dir(sample_dir() / "cases.csv", out, rp.engine_configs())
+    rp.replay_to_dir(sample_dir() / "cases.csv", out, engine_config.engine_configs())
     return rep.write_report(out)
 
 

@@ -195,7 +195,7 @@ def test_error_report_on_non_replay_folder(tmp_path: Path) -> None:
 def test_interrupt_exits_130_and_keeps_outputs(
     cases: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from sentencing_cli.pipeline import replaying
+    from sentencing_cli.pipeline import replay as replaying
 
     out = tmp_path / "r"
     assert invoke("replay", cases, "--out", out, "--quiet").exit_code == 0

@@ -14,10 +14,13 @@ import pytest
 from sentencing_cli.data.features import Featuriser, load_feature_spec
 from sentencing_cli.data.generator import write_sample
 from sentencing_cli.data.ingest import read_cases
+from sentencing_cli.engine import config as engine_config
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, DivergenceError, OutputExistsError
-from sentencing_cli.pipeline import replaying as rp
+from sentencing_cli.io import runfolder as rf
+from sentencing_cli.pipeline import fit as fitting
+from sentencing_cli.pipeline import replay as rp
 from sentencing_cli.pipeline.modelfile import load_model
 
 N = 400
@@ -33,12 +36,12 @@ def cases(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def replayed(cases: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("replay") / "run"
-    rp.replay_to_dir(cases, out, rp.engine_configs(), batch_size=97)
+    rp.replay_to_dir(cases, out, engine_config.engine_configs(), batch_size=97)
     return out
 
 
 def _preds(folder: Path) -> dict[str, np.ndarray]:
-    t = pq.read_table(folder / rp.PREDICTIONS)
+    t = pq.read_table(folder / rf.PREDICTIONS)
     return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
 
 
@@ -46,7 +49,7 @@ def test_outputs_and_columns(replayed: Path) -> None:
     names = sorted(p.name for p in replayed.iterdir())
     assert names == ["manifest.json", "predictions.parquet", "state_classical.json",
                      "state_proposed.json"]  # fmt: skip
-    t = pq.read_table(replayed / rp.PREDICTIONS)
+    t = pq.read_table(replayed / rf.PREDICTIONS)
     assert t.num_rows == N
     for col in ("case_id", "judgment_date", "y", "pred_proposed", "pred_classical",
                 "pred_oracle", "tier", "province", "year", "learned"):  # fmt: skip
@@ -62,7 +65,7 @@ def test_outputs_and_columns(replayed: Path) -> None:
 def test_manifest(replayed: Path, cases: Path) -> None:
     import hashlib
 
-    m = json.loads((replayed / rp.MANIFEST).read_text())
+    m = json.loads((replayed / rf.MANIFEST).read_text())
     assert m["input"]["sha256"] == hashlib.sha256(cases.read_bytes()).hexdigest()
     assert m["rows"]["read"] == m["rows"]["replayed"] == N
     assert m["rows"]["learned_from"] + sum(m["rows"]["not_learned_from"].values()) == N
@@ -77,7 +80,7 @@ def _one_pass(cases: Path, rule: str) -> tuple[np.ndarray, EngineState]:
     spec = load_feature_spec(None)
     feat = Featuriser(spec)
     batch = feat.transform(read_cases(cases, spec, batch_size=10 * N).read_all())
-    cfg = rp.engine_configs((rule,))[rule]
+    cfg = engine_config.engine_configs((rule,))[rule]
     res = replay(batch.phi, batch.y, config=cfg, lower=batch.lower, upper=batch.upper,
                  learn=batch.learn, offset=batch.offset)  # fmt: skip
     return res.predictions, res.state
@@ -87,7 +90,7 @@ def _one_pass(cases: Path, rule: str) -> tuple[np.ndarray, EngineState]:
 def test_batched_replay_equals_one_engine_pass(replayed: Path, cases: Path, rule: str) -> None:
     preds, state = _one_pass(cases, rule)
     np.testing.assert_array_equal(_preds(replayed)[f"pred_{rule}"], preds)
-    saved = EngineState.load(replayed / rp.state_file(rule))
+    saved = EngineState.load(replayed / rf.state_file(rule))
     np.testing.assert_array_equal(saved.theta, state.theta)
     assert saved.r == state.r
     assert saved.k == state.k
@@ -120,35 +123,35 @@ def test_causality_truncated_table_gives_same_first_predictions(
         part = tmp_path / f"first{k}.csv"
         pacsv.write_csv(table.slice(0, k), part)
         out = tmp_path / f"r{k}"
-        rp.replay_to_dir(part, out, rp.engine_configs(), batch_size=64)
+        rp.replay_to_dir(part, out, engine_config.engine_configs(), batch_size=64)
         got = _preds(out)
         assert got["case_id"].tolist() == full["case_id"][:k].tolist()
-        for a in rp.ALGORITHMS:
+        for a in engine_config.PAPER_ALGORITHMS:
             np.testing.assert_array_equal(got[f"pred_{a}"], full[f"pred_{a}"][:k])
 
 
 def test_same_input_gives_byte_identical_predictions(cases: Path, tmp_path: Path) -> None:
     for name in ("a", "b"):
-        rp.replay_to_dir(cases, tmp_path / name, rp.engine_configs(), batch_size=97)
-    a = (tmp_path / "a" / rp.PREDICTIONS).read_bytes()
-    assert a == (tmp_path / "b" / rp.PREDICTIONS).read_bytes()
-    for alg in rp.ALGORITHMS:
-        f = rp.state_file(alg)
+        rp.replay_to_dir(cases, tmp_path / name, engine_config.engine_configs(), batch_size=97)
+    a = (tmp_path / "a" / rf.PREDICTIONS).read_bytes()
+    assert a == (tmp_path / "b" / rf.PREDICTIONS).read_bytes()
+    for alg in engine_config.PAPER_ALGORITHMS:
+        f = rf.state_file(alg)
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes()
 
 
 def test_existing_outputs_refused_without_force(replayed: Path, cases: Path) -> None:
-    before = (replayed / rp.PREDICTIONS).read_bytes()
+    before = (replayed / rf.PREDICTIONS).read_bytes()
     with pytest.raises(OutputExistsError, match="already exists"):
-        rp.replay_to_dir(cases, replayed, rp.engine_configs())
-    assert (replayed / rp.PREDICTIONS).read_bytes() == before
+        rp.replay_to_dir(cases, replayed, engine_config.engine_configs())
+    assert (replayed / rf.PREDICTIONS).read_bytes() == before
 
 
 def test_interrupted_replay_leaves_earlier_outputs_intact(
     cases: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     out = tmp_path / "run"
-    rp.replay_to_dir(cases, out, rp.engine_configs(("proposed",)), batch_size=97)
+    rp.replay_to_dir(cases, out, engine_config.engine_configs(("proposed",)), batch_size=97)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     calls = {"n": 0}
     original = rp.PredictionWriter.write
@@ -161,7 +164,7 @@ def test_interrupted_replay_leaves_earlier_outputs_intact(
 
     monkeypatch.setattr(rp.PredictionWriter, "write", interrupting)
     with pytest.raises(KeyboardInterrupt):
-        rp.replay_to_dir(cases, out, rp.engine_configs(), batch_size=97, force=True)
+        rp.replay_to_dir(cases, out, engine_config.engine_configs(), batch_size=97, force=True)
     assert calls["n"] == 3
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing new, nothing half
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # staging folder removed
@@ -169,7 +172,7 @@ def test_interrupted_replay_leaves_earlier_outputs_intact(
 
 def test_divergence_writes_nothing(cases: Path, tmp_path: Path) -> None:
     out = tmp_path / "div"
-    configs = rp.engine_configs(("proposed",), model="linear", mu=1e9)
+    configs = engine_config.engine_configs(("proposed",), model="linear", mu=1e9)
     with pytest.raises(DivergenceError, match="diverged at case"):
         rp.replay_to_dir(cases, out, configs)
     assert not out.exists()
@@ -188,11 +191,11 @@ def _split(cases: Path, tmp_path: Path) -> tuple[Path, Path]:
 
 def test_fit_in_two_parts_equals_one_pass(cases: Path, tmp_path: Path) -> None:
     a, b = _split(cases, tmp_path)
-    rp.fit(cases, tmp_path / "whole.json", rp.engine_configs(), batch_size=50)
-    rp.fit(a, tmp_path / "m1.json", rp.engine_configs(), batch_size=50)
-    rp.fit(b, tmp_path / "m2.json", resume=tmp_path / "m1.json", batch_size=50)
+    fitting.fit(cases, tmp_path / "whole.json", engine_config.engine_configs(), batch_size=50)
+    fitting.fit(a, tmp_path / "m1.json", engine_config.engine_configs(), batch_size=50)
+    fitting.fit(b, tmp_path / "m2.json", resume=tmp_path / "m1.json", batch_size=50)
     whole, parts = load_model(tmp_path / "whole.json"), load_model(tmp_path / "m2.json")
-    for alg in rp.ALGORITHMS:
+    for alg in engine_config.PAPER_ALGORITHMS:
         w, p = whole.states[alg], parts.states[alg]
         np.testing.assert_array_equal(w.theta, p.theta)
         assert (w.r, w.k, w.n_seen) == (p.r, p.k, p.n_seen)
@@ -203,16 +206,16 @@ def test_fit_in_two_parts_equals_one_pass(cases: Path, tmp_path: Path) -> None:
 
 def test_fit_resume_refuses_older_cases_unless_allowed(cases: Path, tmp_path: Path) -> None:
     a, _ = _split(cases, tmp_path)
-    rp.fit(cases, tmp_path / "m.json", rp.engine_configs())
+    fitting.fit(cases, tmp_path / "m.json", engine_config.engine_configs())
     with pytest.raises(DataError, match="not after the model's last case"):
-        rp.fit(a, tmp_path / "m2.json", resume=tmp_path / "m.json")
+        fitting.fit(a, tmp_path / "m2.json", resume=tmp_path / "m.json")
     assert not (tmp_path / "m2.json").exists()
-    rp.fit(a, tmp_path / "m2.json", resume=tmp_path / "m.json", allow_older=True)
+    fitting.fit(a, tmp_path / "m2.json", resume=tmp_path / "m.json", allow_older=True)
     assert load_model(tmp_path / "m2.json").n_cases == N + pq.read_metadata(a).num_rows
 
 
 def test_missing_table_and_folder(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="no such file"):
-        rp.replay_to_dir(tmp_path / "nope.csv", tmp_path / "o", rp.engine_configs())
+        rp.replay_to_dir(tmp_path / "nope.csv", tmp_path / "o", engine_config.engine_configs())
     with pytest.raises(DataError, match="is a folder"):
-        rp.replay_to_dir(tmp_path, tmp_path / "o", rp.engine_configs())
+        rp.replay_to_dir(tmp_path, tmp_path / "o", engine_config.engine_configs())

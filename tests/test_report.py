@@ -14,10 +14,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from sentencing_cli.data.generator import write_sample
+from sentencing_cli.engine import config as engine_config
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, OutputExistsError
+from sentencing_cli.io import runfolder as rf
 from sentencing_cli.io.atomic import write_text
-from sentencing_cli.pipeline import replaying as rp
+from sentencing_cli.pipeline import replay as rp
 from sentencing_cli.report import render as rep
 from sentencing_cli.report.metrics import cail_term_scores
 
@@ -35,7 +37,7 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     table = table.set_column(table.schema.get_field_index("province"), "province", pa.array(prov))
     pacsv.write_csv(table, root / "cases.csv")
     out = root / "run"
-    rp.replay_to_dir(root / "cases.csv", out, rp.engine_configs(), batch_size=64)
+    rp.replay_to_dir(root / "cases.csv", out, engine_config.engine_configs(), batch_size=64)
     rep.write_report(out)
     return out
 
@@ -46,7 +48,7 @@ def test_report_files(run_dir: Path) -> None:
 
 
 def test_criterion_equals_direct_computation_from_predictions(run_dir: Path) -> None:
-    df = pd.read_parquet(run_dir / rp.PREDICTIONS)
+    df = pd.read_parquet(run_dir / rf.PREDICTIONS)
     metrics = json.loads((run_dir / rep.METRICS).read_text())
     scored = df[df["y"] > 0]
     for alg in ("proposed", "classical", "oracle"):
@@ -92,7 +94,7 @@ def test_csv_tables_guard_against_formula_injection(run_dir: Path) -> None:
 
 
 def test_reports_show_no_case_level_text(run_dir: Path) -> None:
-    df = pd.read_parquet(run_dir / rp.PREDICTIONS)
+    df = pd.read_parquet(run_dir / rf.PREDICTIONS)
     page = (run_dir / "report.html").read_text() + (run_dir / "report.md").read_text()
     assert not any(cid in page for cid in df["case_id"].head(50))
 
@@ -133,7 +135,7 @@ def test_report_on_a_folder_that_is_not_a_replay(tmp_path: Path) -> None:
 def _hand_made(folder: Path) -> None:
     """A replay folder written by hand: four cases, known predictions."""
     folder.mkdir()
-    w = rp.PredictionWriter(folder / rp.PREDICTIONS, ["proposed"])
+    w = rp.PredictionWriter(folder / rf.PREDICTIONS, ["proposed"])
     batch = SimpleNamespace(
         case_id=np.array(["c1", "c2", "c3", "c4"]),
         judgment_date=np.array(
@@ -150,15 +152,15 @@ def _hand_made(folder: Path) -> None:
     w.write(batch, {"proposed": np.array([12.0, 15.0, 100.0, 40.0])})
     w.close()
     manifest = {
-        "format": rp.MANIFEST_FORMAT, "version": rp.MANIFEST_VERSION,
+        "format": rf.MANIFEST_FORMAT, "version": rf.MANIFEST_VERSION,
         "input": {"path": "hand.csv", "sha256": "0" * 64},
         "config": {"algorithms": ["proposed"], "engine": {}}, "rows": {},
     }  # fmt: skip
-    write_text(folder / rp.MANIFEST, json.dumps(manifest))
+    write_text(folder / rf.MANIFEST, json.dumps(manifest))
     from sentencing_cli.engine.config import EngineConfig
 
     st = EngineState.initial(EngineConfig(), 2, feature_names=["intercept", "x"])
-    write_text(folder / rp.state_file("proposed"), st.to_json())
+    write_text(folder / rf.state_file("proposed"), st.to_json())
 
 
 def test_report_on_a_hand_made_predictions_table(tmp_path: Path) -> None:

@@ -142,8 +142,8 @@ def test_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--n", "0"], "--n must be >= 1"),
-        (["--n", "-5"], "--n must be >= 1"),
+        (["--n", "0"], "n must be a positive integer"),
+        (["--n", "-5"], "n must be a positive integer"),
         (["--seeds", "0"], "--seeds must be >= 1"),
         (["--seed", "-1"], "--seed must be >= 0"),
         (["--target", "1.5"], "target must be in (-1, 1)"),
@@ -259,7 +259,7 @@ def test_examples_options(tmp_path: Path) -> None:
     [
         (["--only", "nope"], "unknown example 'nope'"),
         (["--labels", "probit"], "unknown label generator"),
-        (["--n", "0"], "--n must be >= 1"),
+        (["--n", "0"], "n must be a positive integer"),
         (["--seeds", "0"], "--seeds must be >= 1"),
         (["--beta3", "0.5"], "beta3"),
     ],

@@ -1,4 +1,7 @@
-"""Data commands: ``sentencing validate`` and ``sentencing sample``."""
+"""Data commands: ``sentencing validate`` and ``sentencing sample``.
+
+The library is imported inside each command, so that ``--help`` loads none of it.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +12,7 @@ from typing import Annotated
 import typer
 
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.data.features import load_feature_spec
-from sentencing_cli.data.validate import validate_cases
+from sentencing_cli.cli.options import Cases, Force
 
 VALIDATE_HELP = (
     "Check a case table against the schema; exit code 1 if it has errors.\n\n"
@@ -28,7 +30,7 @@ SAMPLE_HELP = (
 @app.command("validate", help=VALIDATE_HELP)
 @handle_errors
 def validate_cmd(
-    cases: Annotated[Path, typer.Argument(help="Case table: .csv, .parquet or .jsonl.")],
+    cases: Cases,
     *,
     features: Annotated[
         Path | None,
@@ -44,6 +46,9 @@ def validate_cmd(
     ] = 20,
 ) -> None:
     """``sentencing validate``: see :data:`VALIDATE_HELP`."""
+    from sentencing_cli.data.features import load_feature_spec
+    from sentencing_cli.data.validate import validate_cases
+
     spec = load_feature_spec(features)
     report = validate_cases(cases, spec, limit=max(max_problems, 1000))
     if as_json:
@@ -63,7 +68,7 @@ def sample_cmd(
     out: Annotated[Path, typer.Option("--out", help="Output file: .csv or .parquet.")] = Path(
         "cases.csv"
     ),
-    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
+    force: Force = False,
 ) -> None:
     """``sentencing sample``: see :data:`SAMPLE_HELP`."""
     from sentencing_cli.data.generator import write_sample  # numba: imported only when needed

@@ -1,8 +1,9 @@
 """``sentencing simulate control`` and ``sentencing simulate examples``.
 
-Each command parses its options, calls :mod:`sentencing_cli.simulate.runner` and prints a short
-table
-(nothing with ``--quiet``). Outputs are never overwritten without ``--force``.
+Each command parses its options, calls one job of :mod:`sentencing_cli.simulate.runner` and
+prints a short table (nothing with ``--quiet``). Defaults come from
+:mod:`sentencing_cli.simulate.presets`; the checks are the library's. Outputs are never
+overwritten without ``--force``.
 """
 
 from __future__ import annotations
@@ -15,21 +16,10 @@ from rich.console import Console
 from rich.table import Table
 
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.errors import ConfigError
-from sentencing_cli.io.simoutput import check_outputs
-from sentencing_cli.simulate.control import ControlConfig
-from sentencing_cli.simulate.examples import EXAMPLES, ExampleSettings
-from sentencing_cli.simulate.runner import (
-    CONTROL_FILES,
-    EXAMPLE_FILES,
-    control_summary,
-    examples_summary,
-    run_control_experiment,
-    run_examples_experiment,
-    seed_list,
-    write_control,
-    write_examples,
-)
+from sentencing_cli.cli.options import Force
+from sentencing_cli.simulate.presets import CONTROL_PRESET as C
+from sentencing_cli.simulate.presets import EXAMPLE_NAMES
+from sentencing_cli.simulate.presets import EXAMPLES_PRESET as E
 
 simulate_app = typer.Typer(
     help="Simulations of the paper's second half: adaptive control and Examples 1-4.",
@@ -48,13 +38,7 @@ B1Opt = Annotated[float, typer.Option("--beta1", help="Proposed rule: exponent b
 B2Opt = Annotated[float, typer.Option("--beta2", help="Proposed rule: log exponent beta2.")]
 B3Opt = Annotated[float, typer.Option("--beta3", help="Proposed rule: r_0 = beta3.")]
 R0Opt = Annotated[float, typer.Option("--r0", help="Classical rule: r_0.")]
-ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing on success.")]
-
-
-def _check_n(n: int) -> None:
-    if n < 1:
-        raise ConfigError(f"--n must be >= 1, got {n}")
 
 
 def _print_table(title: str, rows: list[tuple[str, ...]], header: tuple[str, ...]) -> None:
@@ -74,30 +58,35 @@ def _fmt(value: Any) -> str:
 @handle_errors
 def control_cmd(
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports/control"),
-    n: NOpt = 5000,
+    n: NOpt = C["n"],
     seed: SeedOpt = 0,
     seeds: SeedsOpt = 1,
-    target: Annotated[float, typer.Option("--target", help="Constant target y*, |y*| < 1.")] = 0.5,
-    noise_sd: Annotated[float, typer.Option("--noise-sd", help="Std of w_{k+1}.")] = 0.05,
-    mu: MuOpt = 0.3,
-    beta1: B1Opt = 0.5,
-    beta2: B2Opt = 2.0 / 3.0,
-    beta3: B3Opt = 2.0,
-    r0: R0Opt = 1.0,
-    theta0: Annotated[float, typer.Option("--theta0", help="Every entry of theta_0.")] = 0.01,
+    target: Annotated[float, typer.Option("--target", help="Constant target y*, |y*| < 1.")] = C[
+        "target"
+    ],
+    noise_sd: Annotated[float, typer.Option("--noise-sd", help="Std of w_{k+1}.")] = C["noise_sd"],
+    mu: MuOpt = C["mu"],
+    beta1: B1Opt = C["beta1"],
+    beta2: B2Opt = C["beta2"],
+    beta3: B3Opt = C["beta3"],
+    r0: R0Opt = C["r0"],
+    theta0: Annotated[float, typer.Option("--theta0", help="Every entry of theta_0.")] = C[
+        "theta0"
+    ],
     gain_floor: Annotated[
         float,
         typer.Option("--gain-floor", help="Safeguard: floor on |theta_4| in the control law."),
-    ] = 1e-3,
-    force: ForceOpt = False,
+    ] = C["gain_floor"],
+    force: Force = False,
     quiet: QuietOpt = False,
 ) -> None:
     """Closed-loop tracking with certainty-equivalence control (paper, Section 5.2).
 
     Example: sentencing simulate control --n 5000 --seed 0 --out reports/control
     """
-    _check_n(n)
-    check_outputs([out / name for name in CONTROL_FILES], force)  # fail before computing
+    from sentencing_cli.simulate.control import ControlConfig
+    from sentencing_cli.simulate.runner import control_job, seed_list
+
     config = ControlConfig(
         n=n,
         target=target,
@@ -110,11 +99,9 @@ def control_cmd(
         theta0=theta0,
         gain_floor=gain_floor,
     )
-    exp = run_control_experiment(config, seed_list(seed, seeds))
-    write_control(exp, out, force)
+    summary = control_job(config, seed_list(seed, seeds), out, force)
     if quiet:
         return
-    summary = control_summary(exp)
     rows = []
     for alg, s in summary["algorithms"].items():
         rows.append(
@@ -128,7 +115,8 @@ def control_cmd(
             )
         )
     header = ("algorithm", "avg regret", "tracking MSE", "Thm-1 ratio", "|θ-θ*|", "guarded")
-    note = f"{len(exp.seeds)} seed(s), n = {n}" + (", means" if len(exp.seeds) > 1 else "")
+    n_seeds = len(summary["seeds"])
+    note = f"{n_seeds} seed(s), n = {n}" + (", means" if n_seeds > 1 else "")
     _print_table(f"simulate control ({note})", rows, header)
     typer.echo(f"wrote {out}/ (trajectory.parquet, summary.json, figures)")
 
@@ -137,39 +125,39 @@ def control_cmd(
 @handle_errors
 def examples_cmd(
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports/examples"),
-    n: NOpt = 5000,
+    n: NOpt = C["n"],
     seed: SeedOpt = 0,
     seeds: SeedsOpt = 1,
     only: Annotated[
         list[str] | None,
         typer.Option(
-            "--only", help=f"Run only these examples (repeatable): {', '.join(EXAMPLES)}."
+            "--only",
+            help=f"Run only these examples (repeatable): {', '.join(EXAMPLE_NAMES)}.",
         ),
     ] = None,
     labels: Annotated[
         str,
         typer.Option("--labels", help="Example 3 labels: bernoulli, or paper (p* + N(0, 1))."),
-    ] = "bernoulli",
-    mu: MuOpt = 0.3,
-    beta1: B1Opt = 0.5,
-    beta2: B2Opt = 2.0 / 3.0,
-    beta3: B3Opt = 2.0,
-    r0: R0Opt = 1.0,
-    force: ForceOpt = False,
+    ] = E["labels"],
+    mu: MuOpt = E["mu"],
+    beta1: B1Opt = E["beta1"],
+    beta2: B2Opt = E["beta2"],
+    beta3: B3Opt = E["beta3"],
+    r0: R0Opt = E["r0"],
+    force: Force = False,
     quiet: QuietOpt = False,
 ) -> None:
     """Prediction-only streams of Examples 1-4 and a feedback loop, proposed vs classical.
 
     Example: sentencing simulate examples --n 5000 --seed 0 --out reports/examples
     """
-    _check_n(n)
-    check_outputs([out / name for name in EXAMPLE_FILES], force)  # fail before computing
+    from sentencing_cli.simulate.examples import ExampleSettings
+    from sentencing_cli.simulate.runner import examples_job, seed_list
+
     settings = ExampleSettings(mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0, labels=labels)
-    exp = run_examples_experiment(n, seed_list(seed, seeds), settings, only)
-    write_examples(exp, out, force)
+    summary = examples_job(n, seed_list(seed, seeds), settings, out, only, force)
     if quiet:
         return
-    summary = examples_summary(exp)
     rows = []
     for name, ex in summary["examples"].items():
         p, c = ex["algorithms"]["proposed"], ex["algorithms"]["classical"]
@@ -183,5 +171,5 @@ def examples_cmd(
             )
         )
     header = ("example", "regret prop.", "regret class.", "Thm-1 prop.", "Thm-1 class.")
-    _print_table(f"simulate examples ({len(exp.seeds)} seed(s), n = {n})", rows, header)
+    _print_table(f"simulate examples ({len(summary['seeds'])} seed(s), n = {n})", rows, header)
     typer.echo(f"wrote {out}/ (summary.json, summary.md, trajectory.parquet, figures)")

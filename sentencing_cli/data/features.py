@@ -51,14 +51,13 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from sentencing_cli.data.paths import schema_dir
-from sentencing_cli.data.schema import load_schema
+from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 from sentencing_cli.data.tiers import tier_bounds, tier_of
 from sentencing_cli.errors import DataError
 
 SPEC_VERSION = 1
 DEFAULT_MAX_LEVELS = 32
 FEATURISER_VERSION = 1
-NO_TERM_TYPES = frozenset({"life", "death", "exempt"})
 ORACLE_COLUMN = "true_mean_months"
 
 # Derived features, computed from canonical columns of the same case only.

@@ -42,6 +42,7 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.schema import Field, Schema, load_schema
 from sentencing_cli.errors import DataError
 
@@ -56,7 +57,6 @@ FORMATS: dict[str, str] = {
     ".ndjson": "jsonl",
 }
 ROW_COLUMN = "row"
-DEFAULT_BATCH_SIZE = 65_536
 _CHUNK = 1 << 20
 _ISO_DATE = r"^\d{4}-\d{2}-\d{2}$"
 

@@ -27,6 +27,8 @@ from sentencing_cli.errors import DataError
 
 SCHEMA_FILE = "cases.schema.json"
 FIELD_TYPES = ("string", "date", "number", "integer", "boolean")
+#: Sentence types without a month term (``sentence_type``): predicted, never learned from.
+NO_TERM_TYPES: frozenset[str] = frozenset({"life", "death", "exempt"})
 
 
 @dataclass(frozen=True)

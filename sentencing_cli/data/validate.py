@@ -33,7 +33,6 @@ import pandas as pd
 import pyarrow as pa
 
 from sentencing_cli.data.features import (
-    NO_TERM_TYPES,
     FeatureSpec,
     case_bounds,
     case_targets,
@@ -51,7 +50,7 @@ from sentencing_cli.data.ingest import (
     scan_bytes,
     source_columns,
 )
-from sentencing_cli.data.schema import load_schema
+from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 
 TERM_TYPES = ("fixed_term", "detention", "surveillance")
 

@@ -1,7 +1,22 @@
-"""The engine configuration: model, loss, step-size rule and hyper-parameters, validated.
+"""The engine configuration: model, loss, step-size rule and hyper-parameters, validated; and
+the paper's presets, in one place.
 
-Defaults are the paper's (Liu, Zheng, Liu and Guo, Section 5.1): ``mu = 0.3``, ``beta1 = 0.5``,
-``beta2 = 0.51``, ``beta3 = 2``, ``theta_0 = 0``; the classical rule starts at ``r0 = 1``.
+The presets live in :mod:`sentencing_cli.engine.presets` (free of compiled code, so that the
+CLI's help can show them without loading numba):
+
+* :data:`PAPER_HYPERPARAMETERS`: the step-size hyper-parameters of the paper's sentencing
+  experiment (Liu, Zheng, Liu and Guo, Section 5.1): ``mu = 0.3``, ``beta1 = 0.5``,
+  ``beta2 = 0.51``, ``beta3 = 2``, ``theta_0 = 0``; the classical rule starts at ``r0 = 1``.
+  They are :class:`EngineConfig`'s field defaults.
+* :data:`SENTENCING_PRESET`: those plus the sentencing model, the saturated predictor with
+  noise ``N(0, 5^2)``: what ``sentencing replay``, ``fit`` and ``run`` use unless told otherwise
+  (:func:`engine_configs`). :class:`EngineConfig` itself defaults to the plain linear model
+  with ``noise_sd = 1`` (the paper's Example 2), the neutral choice for arrays from a notebook.
+* :data:`PAPER_ALGORITHMS`: the paper's two step-size rules, compared by default everywhere.
+
+The simulations' presets (the tanh tracking example, Examples 1-4) are the defaults of
+:class:`~sentencing_cli.simulate.control.ControlConfig` and
+:class:`~sentencing_cli.simulate.examples.ExampleSettings`.
 
 Values that make no sense (``mu <= 0``, ``beta3 <= 0``, NaN, ...) raise
 :class:`~sentencing_cli.errors.ConfigError`. Values outside the conditions of Theorem 1
@@ -20,12 +35,18 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 from sentencing_cli.engine.losses import loss_code
 from sentencing_cli.engine.models import LOGISTIC, model_code
-from sentencing_cli.engine.stepsize import PROPOSED, rule_code
+from sentencing_cli.engine.presets import (
+    PAPER_ALGORITHMS,
+    PAPER_HYPERPARAMETERS,
+    SENTENCING_PRESET,
+)
+from sentencing_cli.engine.stepsize import ALGORITHMS, PROPOSED, rule_code
 from sentencing_cli.errors import ConfigError, TheoremWarning
 
 
@@ -50,15 +71,15 @@ class EngineConfig:
     model: str = "linear"
     loss: str = "squared"
     rule: str = "proposed"
-    mu: float = 0.3
-    beta1: float = 0.5
-    beta2: float = 0.51
-    beta3: float = 2.0
-    r0: float = 1.0
+    mu: float = PAPER_HYPERPARAMETERS["mu"]
+    beta1: float = PAPER_HYPERPARAMETERS["beta1"]
+    beta2: float = PAPER_HYPERPARAMETERS["beta2"]
+    beta3: float = PAPER_HYPERPARAMETERS["beta3"]
+    r0: float = PAPER_HYPERPARAMETERS["r0"]
     noise_sd: float = 1.0
     huber_delta: float = 1.0
     quantile_tau: float = 0.5
-    theta0: float = 0.0
+    theta0: float = PAPER_HYPERPARAMETERS["theta0"]
 
     def __post_init__(self) -> None:
         for name, to_code in (("model", model_code), ("loss", loss_code), ("rule", rule_code)):
@@ -165,3 +186,41 @@ class EngineConfig:
         if unknown:
             raise ConfigError(f"unknown engine configuration keys: {', '.join(unknown)}")
         return cls(**data)
+
+
+def parse_algorithms(text: str | Iterable[str]) -> tuple[str, ...]:
+    """``"proposed,classical"`` -> ``("proposed", "classical")``, validated, duplicates refused.
+
+    >>> parse_algorithms("classical, proposed")
+    ('classical', 'proposed')
+    >>> parse_algorithms("adam")
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.ConfigError: unknown algorithm 'adam' (choose from proposed, classical)
+    """
+    names = [t.strip() for t in (text.split(",") if isinstance(text, str) else text)]
+    names = [n for n in names if n]
+    choices = ", ".join(ALGORITHMS)
+    if not names:
+        raise ConfigError(f"no algorithm given (choose from {choices})")
+    for n in names:
+        if n not in ALGORITHMS:
+            raise ConfigError(f"unknown algorithm {n!r} (choose from {choices})")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"an algorithm is listed twice: {','.join(names)}")
+    return tuple(names)
+
+
+def engine_configs(
+    algorithms: str | Iterable[str] = PAPER_ALGORITHMS, **params: Any
+) -> dict[str, EngineConfig]:
+    """One :class:`EngineConfig` per algorithm: :data:`SENTENCING_PRESET` overridden by
+    ``params`` (``None`` values are ignored), with the algorithm's step-size rule.
+
+    >>> cfgs = engine_configs(mu=0.1)
+    >>> cfgs["classical"].rule, cfgs["proposed"].mu, cfgs["proposed"].model
+    ('classical', 0.1, 'saturated')
+    """
+    values = dict(SENTENCING_PRESET)
+    values.update({k: v for k, v in params.items() if v is not None})
+    return {a: EngineConfig(rule=a, **values) for a in parse_algorithms(algorithms)}

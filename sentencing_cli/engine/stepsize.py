@@ -32,6 +32,8 @@ CLASSICAL = 1
 
 #: Rule name -> integer code used by the compiled kernel.
 RULES: dict[str, int] = {"proposed": PROPOSED, "classical": CLASSICAL}
+#: Every algorithm the engine runs, by name (the names ``--algorithms`` accepts).
+ALGORITHMS: tuple[str, ...] = tuple(RULES)
 
 
 def rule_code(name: str) -> int:

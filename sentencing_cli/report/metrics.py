@@ -42,7 +42,6 @@ import pandas as pd
 
 __all__ = [
     "CAIL_THRESHOLDS",
-    "NO_TERM_TYPES",
     "SPECIAL_TYPES",
     "WITHIN",
     "Accumulator",
@@ -68,8 +67,6 @@ CAIL_THRESHOLDS: tuple[tuple[float, float], ...] = (
 )
 #: Sentence types scored by exact match only in CAIL2018.
 SPECIAL_TYPES: frozenset[str] = frozenset({"life", "death"})
-#: Sentence types without a month term.
-NO_TERM_TYPES: frozenset[str] = frozenset({"life", "death", "exempt"})
 #: Tolerances of the "share within" metrics.
 WITHIN: tuple[float, ...] = (0.1, 0.2, 0.3)
 

@@ -38,12 +38,13 @@ import pandas as pd
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from sentencing_cli.data.schema import NO_TERM_TYPES
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
-from sentencing_cli.pipeline.replaying import PREDICTIONS, read_manifest, state_file
+from sentencing_cli.io.runfolder import PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report import figures
-from sentencing_cli.report.metrics import NO_TERM_TYPES, Accumulator, RunningCurve, clean_float
+from sentencing_cli.report.metrics import Accumulator, RunningCurve, clean_float
 
 __all__ = [
     "METRICS",

@@ -55,8 +55,10 @@ import numpy as np
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.losses import SQUARED, update_scale
 from sentencing_cli.engine.models import TANH, link
+from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.engine.stepsize import CLASSICAL, PROPOSED, accumulate, gain
 from sentencing_cli.errors import ConfigError, DivergenceError
+from sentencing_cli.simulate.presets import CONTROL_PRESET
 
 __all__ = [
     "THETA_STAR",
@@ -73,7 +75,6 @@ THETA_STAR = (0.01, 3.0, -0.1, 0.6, -0.3)
 #: 0-based index of the input gain ``theta_4``: ``phi_k = [y_k, y_{k-1}, y_{k-2}, u_k, u_{k-1}]``.
 INPUT = 3
 
-ALGORITHMS = ("proposed", "classical")
 
 #: Loop exit statuses.
 OK, DIVERGED = 0, 1
@@ -95,16 +96,16 @@ class ControlConfig:
         theta_star: the true parameter.
     """
 
-    n: int = 5000
-    target: float = 0.5
-    noise_sd: float = 0.05
-    mu: float = 0.3
-    beta1: float = 0.5
-    beta2: float = 2.0 / 3.0
-    beta3: float = 2.0
-    r0: float = 1.0
-    theta0: float = 0.01
-    gain_floor: float = 1e-3
+    n: int = CONTROL_PRESET["n"]
+    target: float = CONTROL_PRESET["target"]
+    noise_sd: float = CONTROL_PRESET["noise_sd"]
+    mu: float = CONTROL_PRESET["mu"]
+    beta1: float = CONTROL_PRESET["beta1"]
+    beta2: float = CONTROL_PRESET["beta2"]
+    beta3: float = CONTROL_PRESET["beta3"]
+    r0: float = CONTROL_PRESET["r0"]
+    theta0: float = CONTROL_PRESET["theta0"]
+    gain_floor: float = CONTROL_PRESET["gain_floor"]
     theta_star: tuple[float, ...] = field(default=THETA_STAR)
 
     def __post_init__(self) -> None:
@@ -130,7 +131,7 @@ class ControlConfig:
         >>> ControlConfig().engine_config("classical").r_initial
         1.0
         """
-        if algorithm not in ALGORITHMS:
+        if algorithm not in PAPER_ALGORITHMS:
             raise ConfigError(f"unknown algorithm {algorithm!r}; choose proposed or classical")
         return EngineConfig(
             model="tanh",
@@ -376,4 +377,4 @@ def simulate_control(config: ControlConfig, seed: int) -> dict[str, ControlRun]:
     True
     """
     noise = control_noise(config, seed)
-    return {alg: run_algorithm(config, alg, noise) for alg in ALGORITHMS}
+    return {alg: run_algorithm(config, alg, noise) for alg in PAPER_ALGORITHMS}

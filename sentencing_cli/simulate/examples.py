@@ -60,9 +60,11 @@ import numpy as np
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.models import kron_lift
 from sentencing_cli.engine.online import oracle_predict, replay
+from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import ConfigError
 from sentencing_cli.simulate.diagnostics import theorem1_ratio
+from sentencing_cli.simulate.presets import EXAMPLES_PRESET
 
 __all__ = [
     "EXAMPLES",
@@ -79,7 +81,6 @@ __all__ = [
     "saturated_stream",
 ]
 
-ALGORITHMS = ("proposed", "classical")
 LABELS = ("bernoulli", "paper")
 
 
@@ -95,14 +96,14 @@ class ExampleSettings:
         checkpoints: how many points of ``|theta_k - theta*|`` to record per run.
     """
 
-    mu: float = 0.3
-    beta1: float = 0.5
-    beta2: float = 2.0 / 3.0
-    beta3: float = 2.0
-    r0: float = 1.0
-    theta0: float = 0.0
-    labels: str = "bernoulli"
-    checkpoints: int = 200
+    mu: float = EXAMPLES_PRESET["mu"]
+    beta1: float = EXAMPLES_PRESET["beta1"]
+    beta2: float = EXAMPLES_PRESET["beta2"]
+    beta3: float = EXAMPLES_PRESET["beta3"]
+    r0: float = EXAMPLES_PRESET["r0"]
+    theta0: float = EXAMPLES_PRESET["theta0"]
+    labels: str = EXAMPLES_PRESET["labels"]
+    checkpoints: int = EXAMPLES_PRESET["checkpoints"]
 
     def __post_init__(self) -> None:
         if self.labels not in LABELS:
@@ -461,4 +462,4 @@ def run_algorithm(stream: ExampleStream, settings: ExampleSettings, algorithm: s
 
 def run_example(stream: ExampleStream, settings: ExampleSettings) -> dict[str, ExampleRun]:
     """The proposed and the classical rule on the same stream."""
-    return {alg: run_algorithm(stream, settings, alg) for alg in ALGORITHMS}
+    return {alg: run_algorithm(stream, settings, alg) for alg in PAPER_ALGORITHMS}

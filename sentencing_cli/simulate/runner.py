@@ -26,10 +26,11 @@ import numpy as np
 import pandas as pd
 
 from sentencing_cli import __version__
+from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.errors import ConfigError
 from sentencing_cli.io.atomic import StagedDir, write_bytes, write_text
-from sentencing_cli.io.simoutput import write_json, write_parquet
-from sentencing_cli.simulate.control import ALGORITHMS, ControlConfig, ControlRun, simulate_control
+from sentencing_cli.io.simoutput import check_outputs, write_json, write_parquet
+from sentencing_cli.simulate.control import ControlConfig, ControlRun, simulate_control
 from sentencing_cli.simulate.diagnostics import (
     average_regret,
     classical_ratio,
@@ -50,8 +51,10 @@ __all__ = [
     "EXAMPLE_FILES",
     "ControlExperiment",
     "ExamplesExperiment",
+    "control_job",
     "control_summary",
     "control_table",
+    "examples_job",
     "examples_summary",
     "examples_summary_markdown",
     "examples_table",
@@ -159,7 +162,7 @@ def control_summary(exp: ControlExperiment) -> dict[str, Any]:
     """``summary.json`` of the control experiment (no timestamps: deterministic)."""
     algorithms: dict[str, Any] = {}
     per_alg: dict[str, list[dict[str, float]]] = {}
-    for alg in ALGORITHMS:
+    for alg in PAPER_ALGORITHMS:
         per_alg[alg] = [_control_stats(exp, r[alg]) for r in exp.runs]
         algorithms[alg] = _aggregate(per_alg[alg])
     prop = np.array([s["average_regret_final"] for s in per_alg["proposed"]])
@@ -187,7 +190,7 @@ def control_table(exp: ControlExperiment) -> pd.DataFrame:
     """``trajectory.parquet``: one row per seed, algorithm and step ``k``."""
     frames = []
     for seed, runs in zip(exp.seeds, exp.runs, strict=True):
-        for alg in ALGORITHMS:
+        for alg in PAPER_ALGORITHMS:
             run = runs[alg]
             n = run.y.shape[0]
             data: dict[str, Any] = {
@@ -219,10 +222,10 @@ def control_figures(exp: ControlExperiment) -> dict[str, Any]:
     from sentencing_cli.simulate import plots as simplots
 
     def curves(attr: str) -> dict[str, np.ndarray]:
-        return {alg: exp.matrix(alg, attr) for alg in ALGORITHMS}
+        return {alg: exp.matrix(alg, attr) for alg in PAPER_ALGORITHMS}
 
-    regret = {alg: average_regret(exp.matrix(alg, "regret")) for alg in ALGORITHMS}
-    ratio = {alg: np.stack([exp.theorem1(r[alg]) for r in exp.runs]) for alg in ALGORITHMS}
+    regret = {alg: average_regret(exp.matrix(alg, "regret")) for alg in PAPER_ALGORITHMS}
+    ratio = {alg: np.stack([exp.theorem1(r[alg]) for r in exp.runs]) for alg in PAPER_ALGORITHMS}
     return {
         "average_regret": simplots.regret_figure(regret, "Comparison of average regret"),
         "tracking": simplots.tracking_figure(curves("y"), exp.config.target),
@@ -251,13 +254,33 @@ def _write_figures(out: Path, figures: dict[str, Any]) -> list[Path]:
     return written
 
 
-def write_control(exp: ControlExperiment, out: Path, force: bool = False) -> list[Path]:
-    """Write every control output into ``out``; refuses to overwrite unless ``force``."""
+def write_control(
+    exp: ControlExperiment,
+    out: Path,
+    force: bool = False,
+    summary: dict[str, Any] | None = None,
+) -> list[Path]:
+    """Write every control output into ``out``; refuses to overwrite unless ``force``.
+
+    ``summary`` is :func:`control_summary` of ``exp`` when the caller already has it.
+    """
     with StagedDir(out, CONTROL_FILES, force=force, volatile=CONTROL_FILES) as stage:
         write_parquet(stage.path / "trajectory.parquet", control_table(exp))
-        write_json(stage.path / "summary.json", control_summary(exp))
+        write_json(stage.path / "summary.json", summary or control_summary(exp))
         _write_figures(stage.path, control_figures(exp))
     return [Path(out) / name for name in CONTROL_FILES]
+
+
+def control_job(
+    config: ControlConfig, seeds: list[int], out: Path, force: bool = False
+) -> dict[str, Any]:
+    """``sentencing simulate control``: refuse existing outputs before computing anything, run
+    every seed, write the folder, return ``summary.json``'s content."""
+    check_outputs([Path(out) / name for name in CONTROL_FILES], force)
+    exp = run_control_experiment(config, seeds)
+    summary = control_summary(exp)
+    write_control(exp, out, force, summary)
+    return summary
 
 
 # ---------------------------------------------------------------------------------------------
@@ -285,6 +308,8 @@ def run_examples_experiment(
     >>> examples_summary(exp)["examples"]["feedback"]["d"]
     2
     """
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ConfigError(f"n must be a positive integer, got {n!r}")
     names = list(EXAMPLES) if not names else list(dict.fromkeys(names))
     for name in names:
         if name not in EXAMPLES:
@@ -319,7 +344,7 @@ def examples_summary(exp: ExamplesExperiment) -> dict[str, Any]:
         stream0 = exp.streams[name][0]
         algs: dict[str, Any] = {}
         finals: dict[str, np.ndarray] = {}
-        for alg in ALGORITHMS:
+        for alg in PAPER_ALGORITHMS:
             per_seed = [_example_stats(runs[alg]) for runs in exp.runs[name]]
             algs[alg] = _aggregate(per_seed)
             finals[alg] = np.array([s["average_regret_final"] for s in per_seed])
@@ -377,7 +402,7 @@ def examples_table(exp: ExamplesExperiment) -> tuple[pd.DataFrame, pd.DataFrame]
     rows, checkpoints = [], []
     for name in exp.names:
         for seed, stream, runs in zip(exp.seeds, exp.streams[name], exp.runs[name], strict=True):
-            for alg in ALGORITHMS:
+            for alg in PAPER_ALGORITHMS:
                 run = runs[alg]
                 n = run.regret.shape[0]
                 rows.append(
@@ -428,12 +453,12 @@ def examples_figures(exp: ExamplesExperiment) -> dict[str, Any]:
         runs = exp.runs[name]
         regret[title] = (
             x,
-            {a: average_regret(np.stack([r[a].regret for r in runs])) for a in ALGORITHMS},
+            {a: average_regret(np.stack([r[a].regret for r in runs])) for a in PAPER_ALGORITHMS},
         )
-        ratio[title] = (x, {a: np.stack([r[a].theorem1 for r in runs]) for a in ALGORITHMS})
+        ratio[title] = (x, {a: np.stack([r[a].theorem1 for r in runs]) for a in PAPER_ALGORITHMS})
         error[title] = (
             runs[0]["proposed"].checkpoint_k,
-            {a: np.stack([r[a].theta_error for r in runs]) for a in ALGORITHMS},
+            {a: np.stack([r[a].theta_error for r in runs]) for a in PAPER_ALGORITHMS},
         )
     return {
         "average_regret": simplots.panel_figure(
@@ -452,14 +477,39 @@ def examples_figures(exp: ExamplesExperiment) -> dict[str, Any]:
     }
 
 
-def write_examples(exp: ExamplesExperiment, out: Path, force: bool = False) -> list[Path]:
-    """Write every examples output into ``out``; refuses to overwrite unless ``force``."""
+def write_examples(
+    exp: ExamplesExperiment,
+    out: Path,
+    force: bool = False,
+    summary: dict[str, Any] | None = None,
+) -> list[Path]:
+    """Write every examples output into ``out``; refuses to overwrite unless ``force``.
+
+    ``summary`` is :func:`examples_summary` of ``exp`` when the caller already has it.
+    """
     with StagedDir(out, EXAMPLE_FILES, force=force, volatile=EXAMPLE_FILES) as stage:
         trajectory, errors = examples_table(exp)
         write_parquet(stage.path / "trajectory.parquet", trajectory)
         write_parquet(stage.path / "theta_error.parquet", errors)
-        summary = examples_summary(exp)
+        summary = summary or examples_summary(exp)
         write_json(stage.path / "summary.json", summary)
         write_text(stage.path / "summary.md", examples_summary_markdown(summary), force=True)
         _write_figures(stage.path, examples_figures(exp))
     return [Path(out) / name for name in EXAMPLE_FILES]
+
+
+def examples_job(
+    n: int,
+    seeds: list[int],
+    settings: ExampleSettings,
+    out: Path,
+    names: list[str] | None = None,
+    force: bool = False,
+) -> dict[str, Any]:
+    """``sentencing simulate examples``: refuse existing outputs before computing anything, run
+    every selected example for every seed, write the folder, return ``summary.json``'s content."""
+    check_outputs([Path(out) / name for name in EXAMPLE_FILES], force)
+    exp = run_examples_experiment(n, seeds, settings, names)
+    summary = examples_summary(exp)
+    write_examples(exp, out, force, summary)
+    return summary

@@ -13,8 +13,8 @@ The pipeline, one record batch at a time (memory does not grow with the number o
 4. a :class:`PredictionWriter` appends the batch's rows to ``predictions.parquet``.
 
 :func:`replay_to_dir` writes ``predictions.parquet``, ``state_<algorithm>.json`` and
-``manifest.json`` into a folder; :func:`fit` keeps only the final states, as one model file
-(:mod:`sentencing_cli.pipeline.modelfile`) that a later :func:`fit` can resume on newer cases.
+``manifest.json`` into a folder (their names: :mod:`sentencing_cli.io.runfolder`);
+:func:`sentencing_cli.pipeline.fit.fit` keeps only the final states, as one model file.
 
 The loop itself, :func:`replay_batches`, accepts any iterable of featurised batches (objects with
 the fields of :class:`~sentencing_cli.data.features.CaseBatch`):
@@ -28,6 +28,7 @@ the fields of :class:`~sentencing_cli.data.features.CaseBatch`):
 ...     upper=np.full(3, 36.0),
 ...     learn=np.array([True, False, True]),
 ... )
+>>> from sentencing_cli.engine.config import engine_configs
 >>> states = initial_states(engine_configs(("proposed", "classical"), model="linear"), 1)
 >>> preds = []
 >>> states = replay_batches([b], states, sink=lambda batch, p: preds.append(p))
@@ -51,51 +52,32 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from sentencing_cli import __version__
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
+from sentencing_cli.data.schema import NO_TERM_TYPES
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
-from sentencing_cli.errors import ConfigError, DataError, StateError
+from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.io.progress import progress
-from sentencing_cli.report.metrics import NO_TERM_TYPES
+from sentencing_cli.io.runfolder import (
+    MANIFEST,
+    MANIFEST_FORMAT,
+    MANIFEST_VERSION,
+    PREDICTIONS,
+    replay_outputs,
+    state_file,
+)
 
 __all__ = [
-    "ALGORITHMS",
-    "DEFAULTS",
-    "MANIFEST",
-    "PREDICTIONS",
     "BatchLike",
     "PredictionWriter",
     "ReplayCounts",
-    "engine_configs",
-    "fit",
+    "dependency_versions",
     "initial_states",
-    "parse_algorithms",
     "replay_batches",
-    "replay_outputs",
     "replay_to_dir",
-    "state_file",
 ]
-
-#: The algorithms, by the name of their step-size rule.
-ALGORITHMS: tuple[str, ...] = ("proposed", "classical")
-#: The paper's sentencing configuration (Section 5.1): saturated model, noise N(0, 25),
-#: mu = 0.3, b1 = 0.5, b2 = 0.51, b3 = 2, theta_0 = 0; the classical rule starts at r0 = 1.
-DEFAULTS: dict[str, Any] = {
-    "model": "saturated",
-    "mu": 0.3,
-    "beta1": 0.5,
-    "beta2": 0.51,
-    "beta3": 2.0,
-    "r0": 1.0,
-    "noise_sd": 5.0,
-    "theta0": 0.0,
-}
-PREDICTIONS = "predictions.parquet"
-MANIFEST = "manifest.json"
-MANIFEST_FORMAT = "sentencing-cli/replay-manifest"
-MANIFEST_VERSION = 1
-DEFAULT_BATCH_SIZE = 65_536
 
 
 class BatchLike(Protocol):
@@ -106,53 +88,6 @@ class BatchLike(Protocol):
     lower: np.ndarray
     upper: np.ndarray
     learn: np.ndarray
-
-
-def state_file(algorithm: str) -> str:
-    """``state_<algorithm>.json``."""
-    return f"state_{algorithm}.json"
-
-
-def replay_outputs(algorithms: Iterable[str]) -> list[str]:
-    """The files :func:`replay_to_dir` writes, relative to its folder."""
-    return [PREDICTIONS, MANIFEST, *(state_file(a) for a in algorithms)]
-
-
-def parse_algorithms(text: str | Iterable[str]) -> tuple[str, ...]:
-    """``"proposed,classical"`` -> ``("proposed", "classical")``, validated, duplicates refused.
-
-    >>> parse_algorithms("classical, proposed")
-    ('classical', 'proposed')
-    >>> parse_algorithms("adam")
-    Traceback (most recent call last):
-    ...
-    sentencing_cli.errors.ConfigError: unknown algorithm 'adam' (choose from proposed, classical)
-    """
-    names = [t.strip() for t in (text.split(",") if isinstance(text, str) else text)]
-    names = [n for n in names if n]
-    if not names:
-        raise ConfigError("no algorithm given (choose from proposed, classical)")
-    for n in names:
-        if n not in ALGORITHMS:
-            raise ConfigError(f"unknown algorithm {n!r} (choose from {', '.join(ALGORITHMS)})")
-    if len(set(names)) != len(names):
-        raise ConfigError(f"an algorithm is listed twice: {','.join(names)}")
-    return tuple(names)
-
-
-def engine_configs(
-    algorithms: Iterable[str] = ALGORITHMS, **params: Any
-) -> dict[str, EngineConfig]:
-    """One :class:`EngineConfig` per algorithm: :data:`DEFAULTS` overridden by ``params``
-    (``None`` values are ignored), with the algorithm's step-size rule.
-
-    >>> cfgs = engine_configs(mu=0.1)
-    >>> cfgs["classical"].rule, cfgs["proposed"].mu, cfgs["proposed"].model
-    ('classical', 0.1, 'saturated')
-    """
-    values = dict(DEFAULTS)
-    values.update({k: v for k, v in params.items() if v is not None})
-    return {a: EngineConfig(rule=a, **values) for a in parse_algorithms(list(algorithms))}
 
 
 def initial_states(
@@ -489,124 +424,3 @@ def _replay_into(
     }
     write_text(folder / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n", force=True)
     return manifest
-
-
-def read_manifest(folder: str | Path) -> dict[str, Any]:
-    """Read and check ``manifest.json`` of a replay folder."""
-    p = Path(folder) / MANIFEST
-    if not Path(folder).is_dir():
-        raise DataError(f"{folder}: no such replay folder")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DataError(
-            f"{p}: missing; is {folder} a folder written by `sentencing replay`?"
-        ) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DataError(f"{p}: not a valid manifest ({exc})") from None
-    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
-        raise DataError(f"{p}: not a sentencing-cli replay manifest")
-    if data.get("version") != MANIFEST_VERSION:
-        raise DataError(
-            f"{p}: unsupported manifest version {data.get('version')!r}"
-            f" (this sentencing-cli reads version {MANIFEST_VERSION})"
-        )
-    return data
-
-
-# ------------------------------------------------------------------------------ fit
-def fit(
-    cases: str | Path,
-    out: str | Path,
-    configs: dict[str, EngineConfig] | None = None,
-    *,
-    resume: str | Path | None = None,
-    features: str | Path | None = None,
-    allow_older: bool = False,
-    batch_size: int = DEFAULT_BATCH_SIZE,
-    force: bool = False,
-    show_progress: bool = False,
-) -> dict[str, Any]:
-    """Replay a table without keeping per-case output and save the final states as a model file.
-
-    With ``resume``, start from an earlier model file instead of ``theta_0`` (its configuration,
-    featuriser vocabulary and states); cases dated before the model's last case (or on the same
-    date with a ``case_id`` not after it) are refused unless ``allow_older``. Fitting a table in
-    two parts, the second resumed from the first, equals fitting it in one pass, bit for bit.
-
-    Returns:
-        A summary dict (algorithms, rows, final k, r and coefficients by name).
-    """
-    from sentencing_cli.data.features import Featuriser
-    from sentencing_cli.pipeline.modelfile import Model, load_model
-
-    check_absent(out, force)
-    spec, stream = _open(cases, features, batch_size)
-    counts = ReplayCounts()
-    previous: Model | None = None
-    if resume is not None:
-        previous = load_model(resume)
-        if configs is not None and configs != previous.configs:
-            raise ConfigError(
-                f"{resume}: the resumed model's configuration differs from the one given;"
-                " drop the engine options when resuming"
-            )
-        try:
-            feat = Featuriser.from_dict(previous.featuriser, spec)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise StateError(f"{resume}: featuriser state does not fit this spec ({exc})") from None
-        states = previous.states
-        if any(s.dim != feat.dim for s in states.values()):
-            raise StateError(
-                f"{resume}: the model has {next(iter(states.values())).dim} coefficients"
-                f" but this feature spec gives {feat.dim}"
-            )
-    else:
-        feat = Featuriser(spec)
-        states = initial_states(configs or engine_configs(), feat.dim, list(feat.names))
-
-    def ordered(batches: Iterable[Any]) -> Iterable[Any]:
-        first = True
-        for batch in batches:
-            if first and previous is not None and not allow_older and len(batch.y):
-                _check_newer(batch, previous, cases)
-            first = False
-            yield batch
-
-    with progress(stream.n_rows, show_progress, "fitting") as bar:
-        states = replay_batches(ordered(_featurised(stream, feat, counts, bar)), states)
-    if counts.read == 0:
-        raise DataError(f"{cases}: the table has no cases")
-    states = _with_meta(states, feat, counts, stream.source_sha256)
-    prev_rows = previous.n_cases if previous is not None else 0
-    model = Model(
-        states=states,
-        featuriser=feat.to_dict(),
-        last_judgment_date=counts.last_date,
-        last_case_id=counts.last_case_id,
-        n_cases=prev_rows + counts.read,
-        sources=[*(previous.sources if previous else []), stream.source_sha256],
-    )
-    write_text(out, model.to_json(), force=force)
-    return {
-        "model": str(out),
-        "resumed_from": None if resume is None else str(resume),
-        "rows": counts.to_dict(),
-        "algorithms": {
-            a: {"k": s.k, "n_seen": s.n_seen, "r": s.r, "coefficients": s.coefficients()}
-            for a, s in states.items()
-        },
-    }
-
-
-def _check_newer(batch: Any, previous: Any, cases: str | Path) -> None:
-    date = str(np.asarray(batch.judgment_date).astype("datetime64[D]")[0])
-    case_id = str(batch.case_id[0])
-    last_date, last_id = previous.last_judgment_date, previous.last_case_id
-    if last_date is None:
-        return
-    if (date, case_id) <= (last_date, last_id or ""):
-        raise DataError(
-            f"{cases}: case {case_id} ({date}) is not after the model's last case"
-            f" {last_id} ({last_date}); resume only on newer cases, or pass --allow-older"
-        )

@@ -1,0 +1,126 @@
+"""``fit``: learn from a table without per-case output and save the final states as a model file
+(:mod:`sentencing_cli.pipeline.modelfile`), which a later ``fit`` can resume on newer cases.
+
+Fitting a table in two parts, the second resumed from the first, equals one pass bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
+from sentencing_cli.engine.config import EngineConfig, engine_configs
+from sentencing_cli.errors import ConfigError, DataError, StateError
+from sentencing_cli.io.atomic import check_absent, write_text
+from sentencing_cli.io.progress import progress
+from sentencing_cli.pipeline.replay import (
+    ReplayCounts,
+    _featurised,
+    _open,
+    _with_meta,
+    initial_states,
+    replay_batches,
+)
+
+__all__ = ["fit"]
+
+
+def fit(
+    cases: str | Path,
+    out: str | Path,
+    configs: dict[str, EngineConfig] | None = None,
+    *,
+    resume: str | Path | None = None,
+    features: str | Path | None = None,
+    allow_older: bool = False,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    force: bool = False,
+    show_progress: bool = False,
+) -> dict[str, Any]:
+    """Replay a table without keeping per-case output and save the final states as a model file.
+
+    With ``resume``, start from an earlier model file instead of ``theta_0`` (its configuration,
+    featuriser vocabulary and states); cases dated before the model's last case (or on the same
+    date with a ``case_id`` not after it) are refused unless ``allow_older``. Fitting a table in
+    two parts, the second resumed from the first, equals fitting it in one pass, bit for bit.
+
+    Returns:
+        A summary dict (algorithms, rows, final k, r and coefficients by name).
+    """
+    from sentencing_cli.data.features import Featuriser
+    from sentencing_cli.pipeline.modelfile import Model, load_model
+
+    check_absent(out, force)
+    spec, stream = _open(cases, features, batch_size)
+    counts = ReplayCounts()
+    previous: Model | None = None
+    if resume is not None:
+        previous = load_model(resume)
+        if configs is not None and configs != previous.configs:
+            raise ConfigError(
+                f"{resume}: the resumed model's configuration differs from the one given;"
+                " drop the engine options when resuming"
+            )
+        try:
+            feat = Featuriser.from_dict(previous.featuriser, spec)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StateError(f"{resume}: featuriser state does not fit this spec ({exc})") from None
+        states = previous.states
+        if any(s.dim != feat.dim for s in states.values()):
+            raise StateError(
+                f"{resume}: the model has {next(iter(states.values())).dim} coefficients"
+                f" but this feature spec gives {feat.dim}"
+            )
+    else:
+        feat = Featuriser(spec)
+        states = initial_states(configs or engine_configs(), feat.dim, list(feat.names))
+
+    def ordered(batches: Iterable[Any]) -> Iterable[Any]:
+        first = True
+        for batch in batches:
+            if first and previous is not None and not allow_older and len(batch.y):
+                _check_newer(batch, previous, cases)
+            first = False
+            yield batch
+
+    with progress(stream.n_rows, show_progress, "fitting") as bar:
+        states = replay_batches(ordered(_featurised(stream, feat, counts, bar)), states)
+    if counts.read == 0:
+        raise DataError(f"{cases}: the table has no cases")
+    states = _with_meta(states, feat, counts, stream.source_sha256)
+    prev_rows = previous.n_cases if previous is not None else 0
+    model = Model(
+        states=states,
+        featuriser=feat.to_dict(),
+        last_judgment_date=counts.last_date,
+        last_case_id=counts.last_case_id,
+        n_cases=prev_rows + counts.read,
+        sources=[*(previous.sources if previous else []), stream.source_sha256],
+    )
+    write_text(out, model.to_json(), force=force)
+    return {
+        "model": str(out),
+        "resumed_from": None if resume is None else str(resume),
+        "rows": counts.to_dict(),
+        "algorithms": {
+            a: {"k": s.k, "n_seen": s.n_seen, "r": s.r, "coefficients": s.coefficients()}
+            for a, s in states.items()
+        },
+    }
+
+
+def _check_newer(batch: Any, previous: Any, cases: str | Path) -> None:
+    date = str(np.asarray(batch.judgment_date).astype("datetime64[D]")[0])
+    case_id = str(batch.case_id[0])
+    last_date, last_id = previous.last_judgment_date, previous.last_case_id
+    if last_date is None:
+        return
+    if (date, case_id) <= (last_date, last_id or ""):
+        raise DataError(
+            f"{cases}: case {case_id} ({date}) is not after the model's last case"
+            f" {last_id} ({last_date}); resume only on newer cases, or pass --allow-older"
+        )

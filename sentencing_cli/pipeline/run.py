@@ -1,0 +1,94 @@
+"""``run``: the main job, replay plus report into one folder, with the paper's defaults.
+
+Without a table it runs on the bundled 5,000-case synthetic sample into ``reports/sample/``;
+with one, into ``reports/<table name>/``. The replay folder and the report are staged together
+and committed at the end, so an interrupted run leaves the target as it was.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
+from sentencing_cli.data.paths import sample_dir
+from sentencing_cli.engine.config import EngineConfig, engine_configs
+from sentencing_cli.errors import DataError
+from sentencing_cli.io.atomic import StagedDir
+from sentencing_cli.io.runfolder import replay_outputs
+from sentencing_cli.pipeline.replay import replay_to_dir
+
+__all__ = ["RunResult", "default_target", "run"]
+
+#: Where ``run`` writes when no ``out`` is given: ``reports/<name>/``.
+REPORTS_DIR = Path("reports")
+
+
+def default_target(cases: str | Path | None) -> tuple[Path, Path]:
+    """The table and the output folder ``run`` uses: the bundled sample into
+    ``reports/sample/`` when no table is given, else ``reports/<table stem>/``.
+
+    >>> default_target("court/2023.csv")
+    (PosixPath('court/2023.csv'), PosixPath('reports/2023'))
+    >>> default_target(None)[1]
+    PosixPath('reports/sample')
+    """
+    if cases is None:
+        return sample_dir() / "cases.csv", REPORTS_DIR / "sample"
+    path = Path(cases)
+    return path, REPORTS_DIR / path.stem
+
+
+RunResult = dict[str, Any]
+
+
+def run(
+    cases: str | Path | None = None,
+    out: str | Path | None = None,
+    configs: dict[str, EngineConfig] | None = None,
+    *,
+    features: str | Path | None = None,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    force: bool = False,
+    show_progress: bool = False,
+) -> RunResult:
+    """Replay a table through each algorithm and write the report, into one folder.
+
+    Args:
+        cases: the case table (default: the bundled sample).
+        out: the output folder (default: :func:`default_target`).
+        configs: one engine configuration per algorithm (default: the paper's sentencing
+            configuration, proposed and classical, from
+            :func:`~sentencing_cli.engine.config.engine_configs`).
+        features: a TOML feature spec (default: the bundled one).
+        batch_size: cases per record batch.
+        force: replace existing outputs that differ.
+        show_progress: draw a progress bar on standard error.
+
+    Returns:
+        ``{"out": folder, "manifest": ..., "metrics": ...}``.
+
+    Raises:
+        DataError: the table is missing or unusable (checked before any output is touched).
+        OutputExistsError: an output differs from what exists and ``force`` is false.
+    """
+    from sentencing_cli.report.render import report_outputs, write_report  # matplotlib: here only
+
+    path, default = default_target(cases)
+    target = Path(out) if out is not None else default
+    if not path.exists():
+        raise DataError(f"{path}: no such file")
+    configs = configs if configs is not None else engine_configs()
+    outputs = replay_outputs(configs) + report_outputs()
+    with StagedDir(target, outputs, force=force) as stage:
+        manifest = replay_to_dir(
+            path,
+            stage.path,
+            configs,
+            features=features,
+            batch_size=batch_size,
+            show_progress=show_progress,
+            staged=False,
+        )
+        metrics = write_report(stage.path, stage.path, staged=False)
+    return {"out": target, "manifest": manifest, "metrics": metrics}
