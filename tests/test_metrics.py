@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sentencing_cli.io.jsonio import clean_float
 from sentencing_cli.report import metrics as mt
 
 
@@ -81,9 +82,9 @@ def test_average_regret_is_papers_definition() -> None:
 
 
 def test_clean_float() -> None:
-    assert mt.clean_float(1 / 3) == 0.333333333333
-    assert mt.clean_float(float("inf")) is None
-    assert mt.clean_float(None) is None
+    assert clean_float(1 / 3) == 0.333333333333
+    assert clean_float(float("inf")) is None
+    assert clean_float(None) is None
 
 
 @settings(max_examples=40, deadline=None)

@@ -14,12 +14,12 @@ drift apart:
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 from sentencing_cli.errors import DataError
+from sentencing_cli.io.jsonio import loads
 
 __all__ = [
     "MANIFEST",
@@ -53,12 +53,12 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     if not Path(folder).is_dir():
         raise DataError(f"{folder}: no such replay folder")
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
+        data = loads(p.read_text(encoding="utf-8"), str(p))
     except FileNotFoundError:
         raise DataError(
             f"{p}: missing; is {folder} a folder written by `sentencing replay`?"
         ) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
         raise DataError(f"{p}: not a valid manifest ({exc})") from None
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
         raise DataError(f"{p}: not a sentencing-cli replay manifest")

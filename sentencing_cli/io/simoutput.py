@@ -1,15 +1,14 @@
-"""Writing simulation outputs: JSON and Parquet on top of :mod:`sentencing_cli.io.atomic`.
+"""Writing simulation outputs: Parquet on top of :mod:`sentencing_cli.io.atomic` (JSON goes
+through :mod:`sentencing_cli.io.jsonio`).
 
 The simulation commands stage every output in a :class:`~sentencing_cli.io.atomic.StagedDir` and
-refuse existing outputs unless ``force``, so an interrupted run leaves earlier outputs intact.
-JSON keeps the dict's own (deterministic) order, with a two-space indent and non-finite floats as
-``null``; no timestamps anywhere, so the same run gives the same bytes.
+refuse existing outputs unless ``force``, so an interrupted run leaves earlier outputs intact. No
+timestamps anywhere, so the same run gives the same bytes.
 
 >>> import tempfile, pathlib
 >>> d = pathlib.Path(tempfile.mkdtemp())
->>> write_json(d / "a.json", {"x": float("nan"), "y": 1.5})
->>> (d / "a.json").read_text()
-'{\\n  "x": null,\\n  "y": 1.5\\n}\\n'
+>>> (d / "a.json").write_text("{}")
+2
 >>> check_outputs([d / "a.json"], force=False)
 Traceback (most recent call last):
 ...
@@ -19,52 +18,20 @@ sentencing_cli.errors.OutputExistsError: ... already exists (use --force to over
 from __future__ import annotations
 
 import io
-import json
-import math
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
 
-import numpy as np
 import pandas as pd
 
-from sentencing_cli.io.atomic import check_absent, write_bytes, write_text
+from sentencing_cli.io.atomic import check_absent, write_bytes
 
-__all__ = ["check_outputs", "jsonable", "write_json", "write_parquet"]
+__all__ = ["check_outputs", "write_parquet"]
 
 
 def check_outputs(paths: Iterable[Path], force: bool) -> None:
     """Refuse the first existing path unless ``force`` (before any computation starts)."""
     for path in paths:
         check_absent(path, force)
-
-
-def jsonable(value: Any) -> Any:
-    """Numpy scalars and arrays to Python, non-finite floats to ``None``, recursively.
-
-    >>> jsonable({"a": np.float64(2.0), "b": [np.inf, np.int64(3)]})
-    {'a': 2.0, 'b': [None, 3]}
-    """
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return [jsonable(v) for v in value.tolist()]
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer, int)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        f = float(value)
-        return f if math.isfinite(f) else None
-    return value
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as indented JSON (see the module docstring), atomically."""
-    text = json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n"
-    write_text(path, text, force=True)
 
 
 def write_parquet(path: Path, frame: pd.DataFrame) -> None:

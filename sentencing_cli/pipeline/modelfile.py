@@ -19,14 +19,14 @@ sentencing_cli.errors.StateError: m.json: unsupported model version 99 ...
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from sentencing_cli.engine.config import EngineConfig
-from sentencing_cli.engine.state import EngineState, parse_json
+from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import StateError
+from sentencing_cli.io.jsonio import dumps, loads
 
 __all__ = ["FORMAT", "VERSION", "Model", "load_model"]
 
@@ -65,12 +65,12 @@ class Model:
 
     def to_json(self) -> str:
         """Indented JSON; floats in shortest round-trip form (exact resume)."""
-        return json.dumps(self.to_dict(), indent=2, allow_nan=False, ensure_ascii=False) + "\n"
+        return dumps(self.to_dict(), ensure_ascii=False)
 
     @classmethod
     def from_json(cls, text: str, source: str = "model") -> Model:
         """Parse :meth:`to_json` output, refusing anything malformed or of another version."""
-        data = parse_json(text, source)
+        data = loads(text, source, StateError)
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise StateError(f"{source}: not a sentencing-cli model file (format != {FORMAT!r})")
         if data.get("version") != VERSION:

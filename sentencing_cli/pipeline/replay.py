@@ -39,7 +39,6 @@ the fields of :class:`~sentencing_cli.data.features.CaseBatch`):
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import platform
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -59,6 +58,7 @@ from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
+from sentencing_cli.io.jsonio import write_json
 from sentencing_cli.io.progress import progress
 from sentencing_cli.io.runfolder import (
     MANIFEST,
@@ -422,5 +422,5 @@ def _replay_into(
         "started_at": started,
         "finished_at": _now(),
     }
-    write_text(folder / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n", force=True)
+    write_json(folder / MANIFEST, manifest, sort_keys=True)
     return manifest

@@ -48,7 +48,6 @@ __all__ = [
     "RunningCurve",
     "average_regret",
     "cail_term_scores",
-    "clean_float",
     "criterion",
     "mae",
     "relative_errors",
@@ -177,17 +176,6 @@ def average_regret(pred: np.ndarray, oracle: np.ndarray) -> float:
     pred, oracle = _f(pred), _f(oracle)
     m = np.isfinite(oracle)
     return float(((oracle[m] - pred[m]) ** 2).mean()) if m.any() else math.nan
-
-
-def clean_float(x: float | None, digits: int = 12) -> float | None:
-    """A float fit for byte-stable JSON: ``digits`` significant digits, ``None`` for NaN/inf.
-
-    >>> clean_float(0.1 + 0.2), clean_float(float("nan")), clean_float(1234.5678901234567)
-    (0.3, None, 1234.56789012)
-    """
-    if x is None or not math.isfinite(x):
-        return None
-    return float(f"{x:.{digits}g}")
 
 
 # ------------------------------------------------------------------------------ streaming

@@ -26,7 +26,6 @@ import base64
 import csv
 import html
 import io
-import json
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -42,9 +41,10 @@ from sentencing_cli.data.schema import NO_TERM_TYPES
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
+from sentencing_cli.io.jsonio import clean_float, jsonable, write_json
 from sentencing_cli.io.runfolder import PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report import figures
-from sentencing_cli.report.metrics import Accumulator, RunningCurve, clean_float
+from sentencing_cli.report.metrics import Accumulator, RunningCurve
 
 __all__ = [
     "METRICS",
@@ -106,7 +106,7 @@ class ReportData:
 
     def metrics_dict(self) -> dict[str, Any]:
         """The content of ``metrics.json`` (floats rounded, NaN as null)."""
-        return _clean(
+        return jsonable(
             {
                 "format": METRICS_FORMAT,
                 "version": METRICS_VERSION,
@@ -118,22 +118,9 @@ class ReportData:
                 "by_tier": self.by["tier"],
                 "by_province": self.by["province"],
                 "coefficients": self.coefficients,
-            }
+            },
+            digits=12,
         )
-
-
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return clean_float(float(obj))
-    return obj
 
 
 def _order(grouping: str, keys: Iterable[Any], sizes: dict[Any, int]) -> list[Any]:
@@ -554,7 +541,7 @@ def write_report(
 
 def _render(data: ReportData, folder: Path) -> dict[str, Any]:
     metrics = data.metrics_dict()
-    write_text(folder / METRICS, json.dumps(metrics, indent=2, sort_keys=True) + "\n", force=True)
+    write_json(folder / METRICS, metrics, sort_keys=True)
     tables = _tables(data)
     (folder / "tables").mkdir(parents=True, exist_ok=True)
     for key, (_, header, rows) in tables.items():

@@ -29,7 +29,8 @@ from sentencing_cli import __version__
 from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.errors import ConfigError
 from sentencing_cli.io.atomic import StagedDir, write_bytes, write_text
-from sentencing_cli.io.simoutput import check_outputs, write_json, write_parquet
+from sentencing_cli.io.jsonio import jsonable, write_json
+from sentencing_cli.io.simoutput import check_outputs, write_parquet
 from sentencing_cli.simulate.control import ControlConfig, ControlRun, simulate_control
 from sentencing_cli.simulate.diagnostics import (
     average_regret,
@@ -266,7 +267,7 @@ def write_control(
     """
     with StagedDir(out, CONTROL_FILES, force=force, volatile=CONTROL_FILES) as stage:
         write_parquet(stage.path / "trajectory.parquet", control_table(exp))
-        write_json(stage.path / "summary.json", summary or control_summary(exp))
+        write_json(stage.path / "summary.json", jsonable(summary or control_summary(exp)))
         _write_figures(stage.path, control_figures(exp))
     return [Path(out) / name for name in CONTROL_FILES]
 
@@ -492,7 +493,7 @@ def write_examples(
         write_parquet(stage.path / "trajectory.parquet", trajectory)
         write_parquet(stage.path / "theta_error.parquet", errors)
         summary = summary or examples_summary(exp)
-        write_json(stage.path / "summary.json", summary)
+        write_json(stage.path / "summary.json", jsonable(summary))
         write_text(stage.path / "summary.md", examples_summary_markdown(summary), force=True)
         _write_figures(stage.path, examples_figures(exp))
     return [Path(out) / name for name in EXAMPLE_FILES]
