@@ -31,34 +31,23 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from sentencing_cli.io.plotstyle import BASE_RC
+from sentencing_cli.io.plotstyle import colour as _colour
+
 __all__ = [
-    "COLOURS",
     "coefficients_figure",
     "grouped_bar_figure",
     "running_criterion_figure",
     "save",
 ]
 
-#: One colour per series, stable across figures (colour-blind-safe Okabe-Ito palette).
-COLOURS: dict[str, str] = {
-    "proposed": "#0072B2",
-    "classical": "#D55E00",
-    "oracle": "#009E73",
-}
 _STYLE = {
-    "svg.hashsalt": "sentencing-cli",
-    "svg.fonttype": "none",  # text stays text (XML-escaped): smaller, faster, searchable
+    **BASE_RC,
     "font.size": 10,
-    "axes.grid": True,
-    "grid.alpha": 0.3,
     "axes.spines.top": False,
     "axes.spines.right": False,
 }
-plt.rcParams["svg.hashsalt"] = "sentencing-cli"
-
-
-def _colour(name: str, i: int) -> str:
-    return COLOURS.get(name, f"C{i}")
+plt.rcParams["svg.hashsalt"] = BASE_RC["svg.hashsalt"]
 
 
 def _label(name: str) -> str:

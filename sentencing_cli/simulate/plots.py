@@ -27,6 +27,7 @@ from matplotlib import ticker
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from sentencing_cli.io.plotstyle import BASE_RC, COLOURS, SHORT_LABELS
 from sentencing_cli.simulate.diagnostics import band
 
 __all__ = [
@@ -39,17 +40,8 @@ __all__ = [
 ]
 
 MAX_POINTS = 4000
-COLORS = {"proposed": "#c0392b", "classical": "#2c6fbb"}
-LABELS = {"proposed": "proposed SG", "classical": "classical SG"}
-# svg.fonttype "none": text stays text (fast, small); no mathtext tick labels (slow to lay out)
-_RC = {
-    "svg.hashsalt": "sentencing-cli",
-    "svg.fonttype": "none",
-    "font.size": 9,
-    "axes.grid": True,
-    "grid.alpha": 0.3,
-    "axes.formatter.use_mathtext": False,
-}
+# no mathtext tick labels (slow to lay out)
+_RC = {**BASE_RC, "font.size": 9, "axes.formatter.use_mathtext": False}
 
 Curves = dict[str, np.ndarray]
 
@@ -66,12 +58,14 @@ def _draw(ax: Axes, x: np.ndarray, curves: Curves) -> None:
     for alg, values in curves.items():
         values = np.atleast_2d(values)
         idx = _thin(values.shape[1])
-        color = COLORS.get(alg)
+        color = COLOURS.get(alg)
         if values.shape[0] == 1:
-            ax.plot(x[idx], values[0, idx], color=color, lw=1.2, label=LABELS.get(alg, alg))
+            ax.plot(x[idx], values[0, idx], color=color, lw=1.2, label=SHORT_LABELS.get(alg, alg))
             continue
         b = band(values[:, idx])
-        ax.plot(x[idx], b["mean"], color=color, lw=1.2, label=f"{LABELS.get(alg, alg)} (mean)")
+        ax.plot(
+            x[idx], b["mean"], color=color, lw=1.2, label=f"{SHORT_LABELS.get(alg, alg)} (mean)"
+        )
         ax.fill_between(x[idx], b["q05"], b["q95"], color=color, alpha=0.2, lw=0)
 
 
