@@ -19,7 +19,7 @@ from sentencing_cli.simulate.control import (
     run_algorithm,
     simulate_control,
 )
-from sentencing_cli.simulate.diagnostics import average_regret
+from sentencing_cli.simulate.diagnostics import running_average_regret
 
 
 def _phi(run) -> np.ndarray:
@@ -130,8 +130,8 @@ def test_both_algorithms_share_the_disturbance() -> None:
 @pytest.mark.parametrize("seed", range(10))
 def test_proposed_regret_below_classical_after_2000_steps(seed: int) -> None:
     runs = simulate_control(ControlConfig(n=2000), seed=seed)
-    prop = average_regret(runs["proposed"].regret)[-1]
-    clas = average_regret(runs["classical"].regret)[-1]
+    prop = running_average_regret(runs["proposed"].regret)[-1]
+    clas = running_average_regret(runs["classical"].regret)[-1]
     assert prop < clas
 
 
@@ -140,14 +140,15 @@ def test_proposed_transient_overshoot_is_real_at_1000_steps() -> None:
     average regret is *above* the classical one (it leaves saturation and overshoots)."""
     runs = simulate_control(ControlConfig(n=1000), seed=0)
     assert (
-        average_regret(runs["proposed"].regret)[-1] > average_regret(runs["classical"].regret)[-1]
+        running_average_regret(runs["proposed"].regret)[-1]
+        > running_average_regret(runs["classical"].regret)[-1]
     )
 
 
 def test_paper_configuration_numbers_pinned_for_the_docs() -> None:
     runs = simulate_control(ControlConfig(), seed=0)
-    assert average_regret(runs["proposed"].regret)[-1] == pytest.approx(0.1496, abs=5e-4)
-    assert average_regret(runs["classical"].regret)[-1] == pytest.approx(0.2495, abs=5e-4)
+    assert running_average_regret(runs["proposed"].regret)[-1] == pytest.approx(0.1496, abs=5e-4)
+    assert running_average_regret(runs["classical"].regret)[-1] == pytest.approx(0.2495, abs=5e-4)
 
 
 def test_divergence_is_reported() -> None:

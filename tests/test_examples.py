@@ -9,7 +9,7 @@ import pytest
 
 from sentencing_cli import EngineConfig, kron_lift, replay
 from sentencing_cli.errors import ConfigError
-from sentencing_cli.simulate.diagnostics import average_regret, band, theorem1_ratio
+from sentencing_cli.simulate.diagnostics import band, running_average_regret, theorem1_ratio
 from sentencing_cli.simulate.examples import (
     EXAMPLES,
     ExampleSettings,
@@ -120,7 +120,7 @@ def test_feedback_stream_has_no_persistent_excitation() -> None:
     runs = run_example(s, ExampleSettings())
     for run in runs.values():
         # regret vanishes, but theta only moves along the regressors' line: |theta - theta*| > 0
-        assert average_regret(run.regret)[-1] < 0.01
+        assert running_average_regret(run.regret)[-1] < 0.01
         direction = np.array([1.0, -0.6]) / math.hypot(1.0, 0.6)
         orth = np.array([0.6, 1.0]) / math.hypot(1.0, 0.6)
         assert run.theta_error[-1] >= abs(orth @ s.theta_star) - 1e-12
@@ -147,7 +147,7 @@ def test_proposed_regret_below_classical_on_examples_1_to_4(name: str) -> None:
     """Measured on 20 seeds at n = 1000 and 5000: true on every seed (docs/simulate.md)."""
     for seed in range(3):
         runs = run_example(make_stream(name, 1000, seed), ExampleSettings(checkpoints=2))
-        prop, clas = (average_regret(runs[a].regret)[-1] for a in ("proposed", "classical"))
+        prop, clas = (running_average_regret(runs[a].regret)[-1] for a in ("proposed", "classical"))
         assert prop < clas
 
 

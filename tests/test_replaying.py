@@ -21,7 +21,7 @@ from sentencing_cli.errors import DataError, DivergenceError, OutputExistsError
 from sentencing_cli.io import runfolder as rf
 from sentencing_cli.pipeline import fit as fitting
 from sentencing_cli.pipeline import replay as rp
-from sentencing_cli.pipeline.modelfile import load_model
+from sentencing_cli.pipeline.fitted import load_fitted
 
 N = 400
 
@@ -194,7 +194,7 @@ def test_fit_in_two_parts_equals_one_pass(cases: Path, tmp_path: Path) -> None:
     fitting.fit(cases, tmp_path / "whole.json", engine_config.engine_configs(), batch_size=50)
     fitting.fit(a, tmp_path / "m1.json", engine_config.engine_configs(), batch_size=50)
     fitting.fit(b, tmp_path / "m2.json", resume=tmp_path / "m1.json", batch_size=50)
-    whole, parts = load_model(tmp_path / "whole.json"), load_model(tmp_path / "m2.json")
+    whole, parts = load_fitted(tmp_path / "whole.json"), load_fitted(tmp_path / "m2.json")
     for alg in engine_config.PAPER_ALGORITHMS:
         w, p = whole.states[alg], parts.states[alg]
         np.testing.assert_array_equal(w.theta, p.theta)
@@ -211,7 +211,7 @@ def test_fit_resume_refuses_older_cases_unless_allowed(cases: Path, tmp_path: Pa
         fitting.fit(a, tmp_path / "m2.json", resume=tmp_path / "m.json")
     assert not (tmp_path / "m2.json").exists()
     fitting.fit(a, tmp_path / "m2.json", resume=tmp_path / "m.json", allow_older=True)
-    assert load_model(tmp_path / "m2.json").n_cases == N + pq.read_metadata(a).num_rows
+    assert load_fitted(tmp_path / "m2.json").n_cases == N + pq.read_metadata(a).num_rows
 
 
 def test_missing_table_and_folder(tmp_path: Path) -> None:

@@ -1,5 +1,5 @@
 """``fit``: learn from a table without per-case output and save the final states as a model file
-(:mod:`sentencing_cli.pipeline.modelfile`), which a later ``fit`` can resume on newer cases.
+(:mod:`sentencing_cli.pipeline.fitted`), which a later ``fit`` can resume on newer cases.
 
 Fitting a table in two parts, the second resumed from the first, equals one pass bit for bit.
 """
@@ -52,14 +52,14 @@ def fit(
         A summary dict (algorithms, rows, final k, r and coefficients by name).
     """
     from sentencing_cli.data.features import Featuriser
-    from sentencing_cli.pipeline.modelfile import Model, load_model
+    from sentencing_cli.pipeline.fitted import FittedModel, load_fitted
 
     check_absent(out, force)
     spec, stream = _open(cases, features, batch_size)
     counts = ReplayCounts()
-    previous: Model | None = None
+    previous: FittedModel | None = None
     if resume is not None:
-        previous = load_model(resume)
+        previous = load_fitted(resume)
         if configs is not None and configs != previous.configs:
             raise ConfigError(
                 f"{resume}: the resumed model's configuration differs from the one given;"
@@ -93,7 +93,7 @@ def fit(
         raise DataError(f"{cases}: the table has no cases")
     states = _with_meta(states, feat, counts, stream.source_sha256)
     prev_rows = previous.n_cases if previous is not None else 0
-    model = Model(
+    model = FittedModel(
         states=states,
         featuriser=feat.to_dict(),
         last_judgment_date=counts.last_date,

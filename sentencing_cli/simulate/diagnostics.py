@@ -16,7 +16,7 @@ Theorem 2: in the closed loop with certainty-equivalence control,
 :func:`theorem2_ratio` divides the average control error by ``log^beta2 n / n^(1 - beta1)``.
 
 >>> import numpy as np
->>> average_regret(np.array([1.0, 0.0, 2.0])).tolist()
+>>> running_average_regret(np.array([1.0, 0.0, 2.0])).tolist()
 [1.0, 0.5, 1.0]
 >>> theorem1_ratio(np.ones(3), np.array([3.0, 4.0, 5.0]), np.ones(3), 0.5, 0.0).round(3).tolist()
 [0.366, 0.667, 0.927]
@@ -27,16 +27,16 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "average_regret",
     "band",
     "classical_ratio",
+    "running_average_regret",
     "theorem1_denominator",
     "theorem1_ratio",
     "theorem2_ratio",
 ]
 
 
-def average_regret(regret: np.ndarray) -> np.ndarray:
+def running_average_regret(regret: np.ndarray) -> np.ndarray:
     """``(1/(k+1)) sum_{i=0}^{k} regret_i`` for every ``k`` (the paper's average regret).
 
     Works along the last axis, so a ``(seeds, n)`` matrix gives one curve per seed.

@@ -33,8 +33,8 @@ from sentencing_cli.io.jsonio import jsonable, write_json
 from sentencing_cli.io.simoutput import check_outputs, write_parquet
 from sentencing_cli.simulate.control import ControlConfig, ControlRun, simulate_control
 from sentencing_cli.simulate.diagnostics import (
-    average_regret,
     classical_ratio,
+    running_average_regret,
     theorem1_ratio,
     theorem2_ratio,
 )
@@ -143,7 +143,7 @@ def run_control_experiment(config: ControlConfig, seeds: list[int]) -> ControlEx
 def _control_stats(exp: ControlExperiment, run: ControlRun) -> dict[str, float]:
     cfg = exp.config
     window = min(TRACKING_WINDOW, cfg.n)
-    avg = average_regret(run.regret)
+    avg = running_average_regret(run.regret)
     return {
         # (1/k) sum_{i<=k} (f(phi_i, theta*) - f(phi_i, theta_i))^2 at the last k
         "average_regret_final": float(avg[-1]),
@@ -201,7 +201,7 @@ def control_table(exp: ControlExperiment) -> pd.DataFrame:
                 "y": run.y,  # y_{k+1}
                 "u": run.u,  # u_k
                 "regret": run.regret,
-                "average_regret": average_regret(run.regret),
+                "average_regret": running_average_regret(run.regret),
                 "theta_error": run.theta_error,
                 "theorem1_ratio": exp.theorem1(run),
                 "grad_sq": run.grad_sq,
@@ -225,7 +225,7 @@ def control_figures(exp: ControlExperiment) -> dict[str, Any]:
     def curves(attr: str) -> dict[str, np.ndarray]:
         return {alg: exp.matrix(alg, attr) for alg in PAPER_ALGORITHMS}
 
-    regret = {alg: average_regret(exp.matrix(alg, "regret")) for alg in PAPER_ALGORITHMS}
+    regret = {alg: running_average_regret(exp.matrix(alg, "regret")) for alg in PAPER_ALGORITHMS}
     ratio = {alg: np.stack([exp.theorem1(r[alg]) for r in exp.runs]) for alg in PAPER_ALGORITHMS}
     return {
         "average_regret": simplots.regret_figure(regret, "Comparison of average regret"),
@@ -330,7 +330,7 @@ _REGRET_TEXT = {
 def _example_stats(run: ExampleRun) -> dict[str, float]:
     window = min(TRACKING_WINDOW, run.regret.shape[0])
     return {
-        "average_regret_final": float(average_regret(run.regret)[-1]),
+        "average_regret_final": float(running_average_regret(run.regret)[-1]),
         "regret_last_1000": float(run.regret[-window:].mean()),
         "theorem1_ratio_final": float(run.theorem1[-1]),
         "theta_error_final": float(run.theta_error[-1]),
@@ -417,7 +417,7 @@ def examples_table(exp: ExamplesExperiment) -> tuple[pd.DataFrame, pd.DataFrame]
                             "oracle": stream.oracle,
                             "prediction": run.predictions,
                             "regret": run.regret,
-                            "average_regret": average_regret(run.regret),
+                            "average_regret": running_average_regret(run.regret),
                             "theorem1_ratio": run.theorem1,
                             "grad_sq": run.grad_sq,
                             "r": run.r,
@@ -454,7 +454,10 @@ def examples_figures(exp: ExamplesExperiment) -> dict[str, Any]:
         runs = exp.runs[name]
         regret[title] = (
             x,
-            {a: average_regret(np.stack([r[a].regret for r in runs])) for a in PAPER_ALGORITHMS},
+            {
+                a: running_average_regret(np.stack([r[a].regret for r in runs]))
+                for a in PAPER_ALGORITHMS
+            },
         )
         ratio[title] = (x, {a: np.stack([r[a].theorem1 for r in runs]) for a in PAPER_ALGORITHMS})
         error[title] = (

@@ -1,17 +1,20 @@
-"""The model file written by ``sentencing fit``: every algorithm's state plus the featuriser.
+"""The fitted-model file written by ``sentencing fit``: every algorithm's state plus the
+featuriser. ("Model" alone, in this project, names the predictor family ``f``; see
+:mod:`sentencing_cli.engine.models`.)
 
 A JSON document (never pickle) with a format name and a version; unknown versions are refused.
 It holds what a later ``sentencing fit --resume`` needs to continue exactly where the fit
 stopped: one :class:`~sentencing_cli.engine.state.EngineState` per algorithm, the causal
-featuriser's
-vocabulary, and the last case replayed (so that older cases can be refused).
+featuriser's vocabulary, and the last case replayed (so that older cases can be refused).
 
 >>> from sentencing_cli.engine.config import EngineConfig
 >>> from sentencing_cli.engine.state import EngineState
->>> m = Model({"proposed": EngineState.initial(EngineConfig(), 2)}, {}, "2020-01-01", "a", 1, [])
->>> Model.from_json(m.to_json()).last_case_id
+>>> m = FittedModel(
+...     {"proposed": EngineState.initial(EngineConfig(), 2)}, {}, "2020-01-01", "a", 1, []
+... )
+>>> FittedModel.from_json(m.to_json()).last_case_id
 'a'
->>> Model.from_json('{"format": "sentencing-cli/model", "version": 99}', "m.json")
+>>> FittedModel.from_json('{"format": "sentencing-cli/model", "version": 99}', "m.json")
 Traceback (most recent call last):
 ...
 sentencing_cli.errors.StateError: m.json: unsupported model version 99 ...
@@ -28,14 +31,14 @@ from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import StateError
 from sentencing_cli.io.jsonio import dumps, loads
 
-__all__ = ["FORMAT", "VERSION", "Model", "load_model"]
+__all__ = ["FORMAT", "VERSION", "FittedModel", "load_fitted"]
 
 FORMAT = "sentencing-cli/model"
 VERSION = 1
 
 
 @dataclass
-class Model:
+class FittedModel:
     """A fitted model: states by algorithm, featuriser state, and where the fit stopped."""
 
     states: dict[str, EngineState]
@@ -68,7 +71,7 @@ class Model:
         return dumps(self.to_dict(), ensure_ascii=False)
 
     @classmethod
-    def from_json(cls, text: str, source: str = "model") -> Model:
+    def from_json(cls, text: str, source: str = "model") -> FittedModel:
         """Parse :meth:`to_json` output, refusing anything malformed or of another version."""
         data = loads(text, source, StateError)
         if not isinstance(data, dict) or data.get("format") != FORMAT:
@@ -97,7 +100,7 @@ class Model:
             raise StateError(f"{source}: malformed model file ({exc})") from None
 
 
-def load_model(path: str | Path) -> Model:
+def load_fitted(path: str | Path) -> FittedModel:
     """Read a model file written by ``sentencing fit``."""
     p = Path(path)
     try:
@@ -108,4 +111,4 @@ def load_model(path: str | Path) -> Model:
         raise StateError(f"{p}: is a folder, expected a model file") from None
     except UnicodeDecodeError:
         raise StateError(f"{p}: not a UTF-8 JSON model file") from None
-    return Model.from_json(text, str(p))
+    return FittedModel.from_json(text, str(p))
