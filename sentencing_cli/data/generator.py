@@ -85,6 +85,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from sentencing_cli.data.ingest import ROW_COLUMN, canonical_arrow_schema, detect_format
+from sentencing_cli.data.tiers import TIER_BOUNDS
 from sentencing_cli.errors import DataError, OutputExistsError
 
 GENERATOR_VERSION = "1"
@@ -123,8 +124,11 @@ COVID_WEIGHT = 0.35
 
 P_TIER = (0.80, 0.16, 0.03, 0.01)  # minor, serious, grave by death, grave by cruel means
 START_POINT = (12.0, 48.0, 138.0, 132.0)  # D2 stage 1 midpoints, months
-TIER_FLOOR = np.array([1.0, 36.0, 120.0, 120.0])  # D1
-TIER_CEIL = np.array([36.0, 120.0, 180.0, 180.0])  # D1
+# The statutory bounds of each generated kind (minor, serious, grave by death, grave by cruel
+# means): the Article 234 tier bounds of data/tiers.py, not retyped here.
+_KIND_TIER = ("minor", "serious", "grave", "grave")
+TIER_FLOOR = np.array([TIER_BOUNDS[t][0] for t in _KIND_TIER])
+TIER_CEIL = np.array([TIER_BOUNDS[t][1] for t in _KIND_TIER])
 ART63_FLOOR = np.array([1.0, 6.0, 36.0, 36.0])  # next lower range's floor
 P_ART63 = (0.15, 0.03)  # with / without a statutory ground for mitigation
 NOISE_SD = (1.5, 0.10)  # s = 1.5 + 0.10 m
