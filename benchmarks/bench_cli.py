@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from sentencing_cli.data.features import Featuriser, load_feature_spec
 from sentencing_cli.data.generator import write_sample
-from sentencing_cli.data.ingest import read_cases
+from sentencing_cli.data.stream import read_cases
 from sentencing_cli.pipeline import replaying as rp
 from sentencing_cli.report import render as rep
 

@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sentencing_cli.data.features import CaseBatch, FeatureSpec, Featuriser, load_feature_spec
-from sentencing_cli.data.ingest import read_cases
 from sentencing_cli.data.paths import sample_dir
+from sentencing_cli.data.stream import read_cases
 from sentencing_cli.errors import DataError
 from tests.conftest import write_csv
 

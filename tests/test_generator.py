@@ -10,7 +10,7 @@ import pyarrow as pa
 import pytest
 
 from sentencing_cli.data.generator import _clip_round_mean, generate, write_sample
-from sentencing_cli.data.ingest import read_cases
+from sentencing_cli.data.stream import read_cases
 from sentencing_cli.data.validate import validate_cases
 from sentencing_cli.errors import DataError, OutputExistsError
 

@@ -15,10 +15,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from sentencing_cli.data.coerce import canonical_arrow_schema
 from sentencing_cli.data.features import Featuriser, load_feature_spec
-from sentencing_cli.data.ingest import canonical_arrow_schema, read_cases, write_table
 from sentencing_cli.data.paths import sample_dir
+from sentencing_cli.data.stream import read_cases
 from sentencing_cli.data.validate import validate_cases
+from sentencing_cli.data.writer import write_table
 from sentencing_cli.errors import DataError
 from tests.conftest import write_csv
 
@@ -54,11 +56,13 @@ def test_unsorted_input_is_sorted_by_date_then_case_id(tmp_path: Path) -> None:
     assert whole.column("row").to_pylist() == [3, 2, 1, 4]
 
 
-def test_error_is_raised_before_any_batch(tmp_path: Path, good_rows: list[str]) -> None:
+def test_error_is_raised_at_the_first_bad_cell(tmp_path: Path, good_rows: list[str]) -> None:
+    # One pass: the stream checks each batch as it reads it and raises at the first error,
+    # naming it and counting the others (the replay writes into a staging folder).
     bad = [*good_rows, "A9,2023-02-29,12,1,0,Henan,true", "A10,2023-02-30,12,1,0,Henan,true"]
     path = write_csv(tmp_path / "cases.csv", bad)
     with pytest.raises(DataError) as info:
-        read_cases(path)
+        list(read_cases(path))
     assert str(info.value) == (
         "cases.csv:4:judgment_date: impossible date '2023-02-29'"
         " (and 1 more errors; run `sentencing validate`)"
@@ -228,7 +232,7 @@ def test_broken_tables_report_the_exact_cell(
     errors = [str(p) for p in report.problems if p.severity == "error"]
     assert errors == [f"h.csv:{i + 1}:{column}: {message}"]
     with pytest.raises(DataError, match=r"^h\.csv:"):
-        read_cases(tmp_path / "h.csv")
+        list(read_cases(tmp_path / "h.csv"))
 
 
 @SETTINGS

@@ -13,7 +13,7 @@ import pytest
 
 from sentencing_cli.data.features import Featuriser, load_feature_spec
 from sentencing_cli.data.generator import write_sample
-from sentencing_cli.data.ingest import read_cases
+from sentencing_cli.data.stream import read_cases
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, DivergenceError, OutputExistsError

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from sentencing_cli.data.ingest import ROW_COLUMN, canonical_arrow_schema
+from sentencing_cli.data.coerce import ROW_COLUMN, canonical_arrow_schema
 from sentencing_cli.data.paths import schema_dir
 from sentencing_cli.data.schema import load_schema, parse_schema
 from sentencing_cli.data.tiers import TIER_BOUNDS

@@ -321,8 +321,8 @@ def test_corrupt_parquet(tmp_path: Path) -> None:
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from sentencing_cli.data.ingest import read_cases  # noqa: E402
 from sentencing_cli.data.schema import load_schema  # noqa: E402
+from sentencing_cli.data.stream import read_cases  # noqa: E402
 from sentencing_cli.data.validate import validate_cases  # noqa: E402
 
 PREFIXES = [b"", b"case_id,judgment_date,sentence_months\n", b'{"case_id": "A"}\n', b"PAR1"]

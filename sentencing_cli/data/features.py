@@ -1,7 +1,7 @@
 """Feature specs (TOML) and causal featurisation of canonical case tables into ``phi``.
 
 A :class:`FeatureSpec` says which columns become features; :class:`Featuriser` turns each batch
-of :func:`~sentencing_cli.data.ingest.read_cases` into a :class:`CaseBatch` of numpy arrays: the
+of :func:`~sentencing_cli.data.stream.read_cases` into a :class:`CaseBatch` of numpy arrays: the
 regressors ``phi`` (shape ``(n, dim)``), the targets ``y`` and the saturation bounds ``L, U`` of
 the saturated linear model ``y = clip(phi' theta + e, L, U)`` (Example 2 of the paper).
 
@@ -12,7 +12,7 @@ column (``[features.max_levels]``, default 32); later levels share an ``<other>`
 statistic of the whole table is used (no standardisation, no global vocabulary).
 
 >>> import pyarrow as pa
->>> from sentencing_cli.data.ingest import coerce_batch
+>>> from sentencing_cli.data.coerce import coerce_batch
 >>> raw = pa.table(
 ...     {
 ...         "case_id": ["a", "b"],

@@ -84,7 +84,8 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from sentencing_cli.data.ingest import ROW_COLUMN, canonical_arrow_schema, detect_format
+from sentencing_cli.data.coerce import ROW_COLUMN, canonical_arrow_schema
+from sentencing_cli.data.sniff import detect_format
 from sentencing_cli.errors import DataError, OutputExistsError
 
 GENERATOR_VERSION = "1"
@@ -403,7 +404,7 @@ def write_sample(
 
     Raises :class:`OutputExistsError` if ``out`` exists and ``force`` is false.
     """
-    from sentencing_cli.data.ingest import scan_bytes
+    from sentencing_cli.data.sniff import scan_bytes
 
     t0 = time.perf_counter()
     path = Path(out)

@@ -29,9 +29,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 
+from sentencing_cli.data.coerce import coerce_batch, coerce_column, trimmed_strings
+from sentencing_cli.data.columns import resolve_columns
 from sentencing_cli.data.features import (
     NO_TERM_TYPES,
     FeatureSpec,
@@ -40,18 +42,11 @@ from sentencing_cli.data.features import (
     case_tiers,
     load_feature_spec,
 )
-from sentencing_cli.data.ingest import (
-    DEFAULT_BATCH_SIZE,
-    Problem,
-    ProblemError,
-    _strings,
-    coerce_batch,
-    raw_batches,
-    resolve_columns,
-    scan_bytes,
-    source_columns,
-)
+from sentencing_cli.data.keys import KeyScan, hash_strings
+from sentencing_cli.data.problems import Problem, ProblemError
+from sentencing_cli.data.readers import DEFAULT_BATCH_SIZE, count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import load_schema
+from sentencing_cli.data.sniff import scan_bytes
 
 TERM_TYPES = ("fixed_term", "detention", "surveillance")
 
@@ -128,9 +123,134 @@ class ValidationReport:
         return "\n".join(lines)
 
 
-def _dates_as_int(table: pa.Table) -> np.ndarray:
-    d = table.column("judgment_date").to_numpy().astype("datetime64[D]").astype(np.int64)
-    return d
+_TERM_SET = pa.array(TERM_TYPES, pa.string())
+_NO_TERM_SET = pa.array(sorted(NO_TERM_TYPES), pa.string())
+
+
+def _np(arr: Any) -> np.ndarray:
+    return arr.to_numpy(zero_copy_only=False)
+
+
+def check_rows(
+    table: pa.Table, spec: FeatureSpec, mapping: dict[str, str], file: str
+) -> tuple[list[Problem], int]:
+    """The rules across the columns of each row of a canonical batch; ``(problems, n_no_term)``.
+
+    Errors: the lower bound not below the upper bound. Warnings: a sentence outside its bounds, a
+    month term given for life, death or exemption, a month term missing for a term sentence.
+    """
+    problems: list[Problem] = []
+    n = table.num_rows
+    if n == 0:
+        return problems, 0
+    rows = _np(table.column("row"))
+    lo_col = spec.bounds[0] or "statutory_min_months"
+    hi_col = spec.bounds[1] or "statutory_max_months"
+    tiers = case_tiers(table)
+    lower, upper = case_bounds(table, spec, tiers)
+    for i in np.flatnonzero(~(lower < upper)):
+        msg = f"lower bound {lower[i]:g} is not below the upper bound {upper[i]:g}"
+        problems.append(Problem(file, int(rows[i]), lo_col, msg))
+    y = case_targets(table)
+    n_no_term = int(np.count_nonzero(~np.isfinite(y)))
+    months_col = table.column("sentence_months")
+    kinds_col = table.column("sentence_type")
+    given = _np(months_col.is_valid())
+    no_term = _np(pc.is_in(kinds_col, value_set=_NO_TERM_SET))
+    flagged = np.flatnonzero(given & no_term)
+    missing = np.flatnonzero(~given & _np(pc.is_in(kinds_col, value_set=_TERM_SET)))
+    if flagged.size or missing.size:
+        months = _np(months_col)
+        kinds = _np(kinds_col)
+        for i in flagged:
+            msg = f"sentence_months {months[i]:g} ignored for a {kinds[i]} sentence"
+            problems.append(Problem(file, int(rows[i]), "sentence_months", msg, "warning"))
+        if "sentence_months" in mapping:
+            for i in missing:
+                msg = f"no month term for a {kinds[i]} sentence: predicted, not learned from"
+                problems.append(Problem(file, int(rows[i]), "sentence_months", msg, "warning"))
+    with np.errstate(invalid="ignore"):
+        below = y < lower
+        above = y > upper
+    out = np.flatnonzero(below | above)
+    if out.size:
+        lo_given = _np(table.column(lo_col).is_valid())
+        hi_given = _np(table.column(hi_col).is_valid())
+        for i in out:
+            where = "below the lower" if below[i] else "above the upper"
+            bound = lower[i] if below[i] else upper[i]
+            from_column = lo_given[i] if below[i] else hi_given[i]
+            source = (lo_col if below[i] else hi_col) if from_column else f"{tiers[i]} tier"
+            msg = f"{y[i]:g} months is {where} bound {bound:g} ({source})"
+            problems.append(Problem(file, int(rows[i]), "sentence_months", msg, "warning"))
+    return problems, n_no_term
+
+
+class TableCheck:
+    """Every check of one case table, batch by batch: the single reading pass.
+
+    Construction sniffs the file (hashing it) and maps its header; :meth:`batches` then reads it
+    once, yielding each canonical batch with its problems (cells, rows), while counting rows and
+    rows without a month term; :meth:`finish` adds the problems only the whole table shows (no
+    rows, duplicate ``case_id``). Fatal problems (the file cannot be read) raise
+    :class:`~sentencing_cli.data.problems.ProblemError`.
+
+    ``keys``: follow the replay order and the ``case_id`` hashes here (:class:`KeyScan`); a
+    caller that scanned the keys beforehand passes False.
+    """
+
+    def __init__(self, path: Path, spec: FeatureSpec, batch_size: int = DEFAULT_BATCH_SIZE) -> None:
+        self.path = path
+        self.spec = spec
+        self.batch_size = batch_size
+        self.schema = load_schema()
+        self.sha256 = scan_bytes(path)
+        self.mapping, self.header_problems = resolve_columns(source_columns(path), spec, path.name)
+        self.has_keys = "case_id" in self.mapping and "judgment_date" in self.mapping
+        self.keys = KeyScan()
+        self.n_rows = 0
+        self.n_no_term = 0
+        self.expected_rows = count_rows(path)
+
+    def batches(self, keys: bool = True) -> Any:
+        """Yield ``(canonical table, problems of its rows sorted by row)`` for each batch."""
+        name = self.path.name
+        for raw, rows, parse_problems in raw_batches(self.path, self.batch_size):
+            table, problems = coerce_batch(raw, rows, self.mapping, name, self.schema)
+            row_problems, no_term = check_rows(table, self.spec, self.mapping, name)
+            self.n_rows += table.num_rows
+            self.n_no_term += no_term
+            if keys and self.has_keys and table.num_rows:
+                self.keys.add(table.column("case_id"), table.column("judgment_date"), rows)
+            found = parse_problems + problems + row_problems
+            found.sort(key=lambda prob: prob.row)  # stable: file order within a row
+            yield table, found
+
+    def scan_keys(self) -> None:
+        """Read only the two key columns and follow their order and hashes (:class:`KeyScan`)."""
+        if not self.has_keys:
+            return
+        id_src, date_src = self.mapping["case_id"], self.mapping["judgment_date"]
+        id_field, date_field = self.schema.field("case_id"), self.schema.field("judgment_date")
+        cols = list(dict.fromkeys([id_src, date_src]))
+        for raw, rows, _ in raw_batches(self.path, self.batch_size, columns=cols):
+            ids, _e = coerce_column(raw.column(id_src).combine_chunks(), id_field)
+            dates, _e = coerce_column(raw.column(date_src).combine_chunks(), date_field)
+            self.keys.add(ids, dates, rows)
+
+    def finish_keys(self) -> list[Problem]:
+        """Every repeated ``case_id`` (after :meth:`batches` or :meth:`scan_keys`), in order."""
+        dup = self.keys.duplicate_hashes()
+        if not dup.size:
+            return []
+        return _duplicates(self.path, dup, self.mapping["case_id"], self.batch_size)
+
+    def finish(self) -> list[Problem]:
+        """The problems of the whole table: no data rows, duplicate ``case_id``."""
+        out: list[Problem] = []
+        if self.n_rows == 0:
+            out.append(Problem(self.path.name, 0, None, "the table has no data rows"))
+        return out + self.finish_keys()
 
 
 def validate_cases(
@@ -149,111 +269,45 @@ def validate_cases(
     schema = load_schema()
     report = ValidationReport(p, schema_version=schema.version, limit=limit)
     try:
-        _validate(p, spec, report, batch_size)
+        check = TableCheck(p, spec, batch_size)
+        report.sha256 = check.sha256
+        report.mapping = check.mapping
+        for prob in check.header_problems:
+            report.add(prob)
+        try:
+            for _table, problems in check.batches():
+                for prob in problems:
+                    report.add(prob)
+        finally:
+            report.n_rows = check.n_rows
+            report.n_no_term = check.n_no_term
+        for prob in check.finish():
+            report.add(prob)
+        report.sorted = check.keys.sorted
     except ProblemError as exc:
         report.add(exc.problem)
     report.problems.sort(key=lambda prob: prob.row)  # stable: file order within a row
     return report
 
 
-def _validate(p: Path, spec: FeatureSpec, report: ValidationReport, batch_size: int) -> None:
-    name = p.name
-    report.sha256 = scan_bytes(p)
-    mapping, header_problems = resolve_columns(source_columns(p), spec, name)
-    report.mapping = mapping
-    for prob in header_problems:
-        report.add(prob)
-    has_keys = "case_id" in mapping and "judgment_date" in mapping
-    hashes: list[np.ndarray] = []
-    last_key: tuple[int, str] | None = None
-    lo_col = spec.bounds[0] or "statutory_min_months"
-    for raw, rows, parse_problems in raw_batches(p, batch_size):
-        for prob in parse_problems:
-            report.add(prob)
-        table, cell_problems = coerce_batch(raw, rows, mapping, name)
-        for prob in cell_problems:
-            report.add(prob)
-        n = table.num_rows
-        report.n_rows += n
-        if n == 0:
-            continue
-        ids = table.column("case_id").to_numpy(zero_copy_only=False)
-        if has_keys:
-            present = table.column("case_id").is_valid().to_numpy(zero_copy_only=False)
-            hashes.append(pd.util.hash_array(ids[present].astype(object)))
-            if report.sorted:
-                report.sorted, last_key = _still_sorted(table, ids, last_key)
-        tiers = case_tiers(table)
-        lower, upper = case_bounds(table, spec, tiers)
-        for i in np.flatnonzero(~(lower < upper)):
-            msg = f"lower bound {lower[i]:g} is not below the upper bound {upper[i]:g}"
-            report.add(Problem(name, int(rows[i]), lo_col, msg))
-        y = case_targets(table)
-        report.n_no_term += int(np.count_nonzero(~np.isfinite(y)))
-        months = table.column("sentence_months").to_numpy(zero_copy_only=False)
-        kinds = table.column("sentence_type").to_numpy(zero_copy_only=False)
-        given = np.isfinite(months.astype(np.float64))
-        for i in np.flatnonzero(given & np.isin(kinds, list(NO_TERM_TYPES))):
-            msg = f"sentence_months {months[i]:g} ignored for a {kinds[i]} sentence"
-            report.add(Problem(name, int(rows[i]), "sentence_months", msg, "warning"))
-        for i in np.flatnonzero(~given & np.isin(kinds, TERM_TYPES)):
-            if "sentence_months" not in mapping:
-                break
-            msg = f"no month term for a {kinds[i]} sentence: predicted, not learned from"
-            report.add(Problem(name, int(rows[i]), "sentence_months", msg, "warning"))
-        with np.errstate(invalid="ignore"):
-            below = y < lower
-            above = y > upper
-        hi_col = spec.bounds[1] or "statutory_max_months"
-        lo_given = table.column(lo_col).is_valid().to_numpy(zero_copy_only=False)
-        hi_given = table.column(hi_col).is_valid().to_numpy(zero_copy_only=False)
-        for i in np.flatnonzero(below | above):
-            where = "below the lower" if below[i] else "above the upper"
-            bound = lower[i] if below[i] else upper[i]
-            from_column = lo_given[i] if below[i] else hi_given[i]
-            source = (lo_col if below[i] else hi_col) if from_column else f"{tiers[i]} tier"
-            msg = f"{y[i]:g} months is {where} bound {bound:g} ({source})"
-            report.add(Problem(name, int(rows[i]), "sentence_months", msg, "warning"))
-    if report.n_rows == 0:
-        report.add(Problem(name, 0, None, "the table has no data rows"))
-    if hashes:
-        _duplicates(p, np.concatenate(hashes), mapping["case_id"], report, batch_size)
-
-
-def _still_sorted(
-    table: pa.Table, ids: np.ndarray, last: tuple[int, str] | None
-) -> tuple[bool, tuple[int, str] | None]:
-    """Whether the rows continue the replay order (date ascending, then case_id)."""
-    dates = _dates_as_int(table)
-    if table.column("judgment_date").null_count or table.column("case_id").null_count:
-        return False, None
-    keys_d = dates if last is None else np.concatenate([[last[0]], dates])
-    keys_i = ids if last is None else np.concatenate([np.array([last[1]], dtype=object), ids])
-    d0, d1 = keys_d[:-1], keys_d[1:]
-    i0, i1 = keys_i[:-1], keys_i[1:]
-    same = d1 == d0
-    ok = bool(np.all(d1 >= d0)) and all(a < b for a, b in zip(i0[same], i1[same], strict=True))
-    return ok, (int(dates[-1]), str(ids[-1]))
-
-
-def _duplicates(
-    p: Path, hashes: np.ndarray, source: str, report: ValidationReport, batch_size: int
-) -> None:
-    """Report every repeated ``case_id`` (found by 64-bit hash, confirmed on the strings)."""
-    hashes.sort()
-    dup = np.unique(hashes[1:][hashes[1:] == hashes[:-1]])
-    if dup.size == 0:
-        return
+def _duplicates(p: Path, dup: np.ndarray, source: str, batch_size: int) -> list[Problem]:
+    """Every repeated ``case_id`` among the rows whose hash is in ``dup``, confirmed on the
+    strings, in file order: ``duplicate case_id 'x' (first at row r)``."""
+    out: list[Problem] = []
     first: dict[str, int] = {}
     for raw, rows, _ in raw_batches(p, batch_size, columns=[source]):
-        ids = _strings(raw.column(source).combine_chunks()).to_numpy(zero_copy_only=False)
-        present = np.array([v is not None for v in ids], dtype=bool)
+        ids = trimmed_strings(raw.column(source).combine_chunks())
+        present = _np(ids.is_valid())
         h = np.zeros(len(ids), dtype=np.uint64)
-        h[present] = pd.util.hash_array(ids[present].astype(object))
-        for i in np.flatnonzero(present & np.isin(h, dup)):
-            cid = str(ids[i])
+        h[present] = hash_strings(ids.filter(pa.array(present)))
+        hit = np.flatnonzero(present & np.isin(h, dup))
+        if not hit.size:
+            continue
+        values = ids.take(pa.array(hit)).to_pylist()
+        for i, cid in zip(hit.tolist(), values, strict=True):
             if cid in first:
                 msg = f"duplicate case_id {cid!r} (first at row {first[cid]})"
-                report.add(Problem(p.name, int(rows[i]), "case_id", msg))
+                out.append(Problem(p.name, int(rows[i]), "case_id", msg))
             else:
                 first[cid] = int(rows[i])
+    return out

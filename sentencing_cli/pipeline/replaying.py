@@ -2,7 +2,7 @@
 
 The pipeline, one record batch at a time (memory does not grow with the number of cases):
 
-1. :func:`~sentencing_cli.data.ingest.read_cases` yields canonical batches in replay order
+1. :func:`~sentencing_cli.data.stream.read_cases` yields canonical batches in replay order
    (``judgment_date`` ascending, ties by ``case_id``);
 2. one causal :class:`~sentencing_cli.data.features.Featuriser` turns each batch into ``phi``, ``y``
    and the saturation bounds ``L_k, U_k``;
@@ -356,7 +356,7 @@ def _now() -> str:
 # ------------------------------------------------------------------------------ drivers
 def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tuple[Any, Any]:
     from sentencing_cli.data.features import load_feature_spec
-    from sentencing_cli.data.ingest import read_cases
+    from sentencing_cli.data.stream import read_cases
 
     path = Path(cases)
     if not path.exists():

@@ -1,0 +1,416 @@
+"""Coercion: a raw batch's source columns into the schema's canonical columns and types.
+
+Schema-driven: every :class:`~sentencing_cli.data.schema.Field` names a column type, and the type's
+coercer turns one whole source column (an Arrow array: strings from CSV and JSON Lines, native
+types from Parquet) into an Arrow array of the type's canonical Arrow type, with the list of its
+bad cells as ``(index, message)``. Nothing here loops over cells in Python except to word the
+message of a bad cell; an input already in its canonical type (as Parquet written by
+``sentencing sample``) passes through untouched after its checks.
+
+The column types are a registry (:data:`COLUMN_TYPES`, :func:`register_type`): a new type is a
+name, an Arrow type and one function ``(array, field) -> (array, [(index, message)])``;
+:func:`coerce_batch` and :func:`canonical_arrow_schema` need no change for it.
+
+>>> arr, errs = coerce_column(pa.array(["3", " 4 ", "", "x"]), Field("n", "integer"))
+>>> arr.to_pylist(), errs
+([3, 4, None, None], [(3, "expected an integer, got 'x'")])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from sentencing_cli.data.problems import Problem
+from sentencing_cli.data.schema import Field, Schema, load_schema
+
+__all__ = [
+    "COLUMN_TYPES",
+    "ROW_COLUMN",
+    "ColumnType",
+    "Errors",
+    "canonical_arrow_schema",
+    "coerce_batch",
+    "coerce_column",
+    "register_type",
+    "trimmed_strings",
+]
+
+ROW_COLUMN = "row"
+_ISO_DATE = r"^\d{4}-\d{2}-\d{2}$"
+_MAX_EXACT_INT = 2**53
+#: Bad cells of one column: ``(index in the batch, message)``.
+Errors = list[tuple[int, str]]
+Coercer = Callable[[pa.Array, Field], tuple[pa.Array, Errors]]
+
+
+@dataclass(frozen=True)
+class ColumnType:
+    """A schema column type: its canonical Arrow type and its coercer.
+
+    ``limits``: the field's ``minimum``/``maximum`` apply to the coerced values.
+    """
+
+    name: str
+    arrow: pa.DataType
+    coerce: Coercer
+    limits: bool = False
+
+
+#: Column types by schema type name (see :func:`register_type`).
+COLUMN_TYPES: dict[str, ColumnType] = {}
+
+
+def register_type(name: str, arrow: pa.DataType, coerce: Coercer, *, limits: bool = False) -> None:
+    """Add (or replace) the column type ``name``.
+
+    >>> register_type("upper", pa.string(), lambda a, f: (pc.utf8_upper(trimmed_strings(a)), []))
+    >>> coerce_column(pa.array([" ab"]), Field("x", "upper"))[0].to_pylist()
+    ['AB']
+    >>> del COLUMN_TYPES["upper"]
+    """
+    COLUMN_TYPES[name] = ColumnType(name, arrow, coerce, limits)
+    _ARROW_SCHEMAS.clear()
+
+
+def _idx(mask: np.ndarray) -> list[int]:
+    return np.flatnonzero(mask).tolist()
+
+
+def _np(arr: pa.Array | pa.ChunkedArray) -> np.ndarray:
+    return arr.to_numpy(zero_copy_only=False)
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    return repr(value)
+
+
+def trimmed_strings(arr: pa.Array) -> pa.Array:
+    """Trimmed strings with empty cells as null.
+
+    >>> trimmed_strings(pa.array([" a ", "", None, "b"])).to_pylist()
+    ['a', None, None, 'b']
+    """
+    if not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)):
+        arr = pc.cast(arr, pa.string())
+    s = pc.utf8_trim_whitespace(arr)
+    empty = pc.equal(s, "")
+    if not pc.any(empty).as_py():
+        return s
+    return pc.if_else(empty, pa.scalar(None, pa.string()), s)
+
+
+_strings = trimmed_strings  # the name other helpers know
+
+
+def _numbers_native(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors] | None:
+    """The fast path for numeric Arrow input: checks with Arrow kernels, values untouched.
+
+    None when the slower general path is needed (fractional or non-finite values to report).
+    """
+    if pa.types.is_integer(arr.type):
+        if integer:
+            big = pc.or_(pc.greater(arr, _MAX_EXACT_INT), pc.less(arr, -_MAX_EXACT_INT))
+            if pc.any(big).as_py():
+                return None
+            return pc.cast(arr, pa.int64()), []
+        out = pc.cast(arr, pa.float64())
+        if pc.any(pc.is_inf(out)).as_py():
+            return None
+        return out, []
+    if pa.types.is_floating(arr.type):
+        out = pc.cast(arr, pa.float64())
+        if integer or pc.any(pc.is_inf(out)).as_py():
+            return None
+        nan = pc.is_nan(out)
+        if pc.any(nan).as_py():  # a NaN stored in a float column is an empty cell
+            out = pc.if_else(nan, pa.scalar(None, pa.float64()), out)
+        return out, []
+    return None
+
+
+def _numbers(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors]:
+    fast = _numbers_native(arr, integer)
+    if fast is not None:
+        return fast
+    what = "an integer" if integer else "a number"
+    errs: Errors = []
+    if pa.types.is_integer(arr.type) or pa.types.is_floating(arr.type):
+        # null -> NaN; a NaN stored in a float column is empty too
+        vals = _np(pc.cast(arr, pa.float64())).copy()
+        raw: np.ndarray | None = None
+    elif pa.types.is_boolean(arr.type):
+        vals = _np(pc.cast(arr, pa.float64())).copy()
+        raw = None
+    else:
+        s = trimmed_strings(arr)
+        raw = _np(s)
+        try:
+            vals = _np(pc.cast(s, pa.float64())).copy()
+            parsed_nan = np.isnan(vals) & _np(pc.is_valid(s))
+        except pa.ArrowInvalid:
+            vals = np.full(len(s), np.nan)
+            parsed_nan = np.zeros(len(s), dtype=bool)
+            for i, v in enumerate(raw):
+                if v is None:
+                    continue
+                try:
+                    vals[i] = float(v)
+                except ValueError:
+                    errs.append((i, f"expected {what}, got {v!r}"))
+                    continue
+                parsed_nan[i] = np.isnan(vals[i])
+        for i in _idx(parsed_nan):
+            errs.append((i, f"expected {what}, got {raw[i]!r}"))
+    bad_inf = np.isinf(vals)
+    for i in _idx(bad_inf):
+        errs.append((i, f"expected a finite number, got {_fmt(float(vals[i]))}"))
+    vals[bad_inf] = np.nan
+    if integer:
+        frac = np.isfinite(vals) & (vals != np.floor(vals))
+        for i in _idx(frac):
+            got = repr(raw[i]) if raw is not None else _fmt(float(vals[i]))
+            errs.append((i, f"expected an integer, got {got}"))
+        vals[frac] = np.nan
+        huge = np.abs(np.nan_to_num(vals)) > float(_MAX_EXACT_INT)
+        for i in _idx(huge):
+            got = repr(raw[i]) if raw is not None else _fmt(float(vals[i]))
+            errs.append((i, f"integer out of range, got {got}"))
+        vals[huge] = np.nan
+        mask = np.isnan(vals)
+        out = pa.array(np.where(mask, 0, vals).astype(np.int64), pa.int64(), mask=mask)
+    else:
+        out = pa.array(vals, pa.float64(), mask=np.isnan(vals))
+    return out, errs
+
+
+def _dates(arr: pa.Array) -> tuple[pa.Array, Errors]:
+    if pa.types.is_date(arr.type):
+        return pc.cast(arr, pa.date32()), []
+    if pa.types.is_timestamp(arr.type):
+        return pc.cast(pc.cast(arr, pa.timestamp("s"), safe=False), pa.date32()), []
+    s = trimmed_strings(arr)
+    parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
+    back = pc.strftime(parsed, format="%Y-%m-%d")
+    iso = pc.match_substring_regex(s, _ISO_DATE)
+    ok = pc.and_kleene(iso, pc.equal(back, s))
+    bad = pc.and_(pc.is_valid(s), pc.invert(pc.fill_null(ok, False)))
+    bad_np = _np(bad)
+    errs: Errors = []
+    if bad_np.any():
+        raw = _np(s)
+        iso_np = _np(pc.fill_null(iso, False))
+        for i in _idx(bad_np):
+            if iso_np[i]:
+                errs.append((i, f"impossible date {raw[i]!r}"))
+            else:
+                errs.append((i, f"unparseable date {raw[i]!r}; expected YYYY-MM-DD"))
+    out = pc.if_else(bad, pa.scalar(None, pa.date32()), pc.cast(parsed, pa.date32()))
+    return out, errs
+
+
+def _map_strings(
+    s: pa.Array, table: dict[str, Any], out_type: pa.DataType
+) -> tuple[pa.Array, np.ndarray]:
+    """Look each lower-cased string up in ``table``, once per distinct value.
+
+    Returns the mapped Arrow array (null where empty or unknown) and the mask of unknown values.
+    """
+    enc = pc.utf8_lower(s).dictionary_encode()
+    if isinstance(enc, pa.ChunkedArray):
+        enc = enc.combine_chunks()
+    keys = enc.dictionary.to_pylist()
+    bad_key = np.array([k not in table for k in keys] + [False], dtype=bool)
+    mapped = pa.array([table.get(k) for k in keys] + [None], out_type)
+    idx = _np(pc.fill_null(enc.indices, len(keys))).astype(np.int64)
+    return mapped.take(pa.array(idx)), bad_key[idx]
+
+
+def _booleans(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
+    if pa.types.is_boolean(arr.type):
+        return arr, []
+    if pa.types.is_integer(arr.type):
+        v = _np(pc.cast(arr, pa.int64()))
+        mask = _np(pc.is_null(arr))
+        bad = ~mask & (v != 0) & (v != 1)
+        errs = [(i, f"expected a boolean, got {int(v[i])}") for i in _idx(bad)]
+        return pa.array(v == 1, pa.bool_(), mask=mask | bad), errs
+    s = trimmed_strings(arr)
+    table: dict[str, Any] = dict.fromkeys(f.true_values, True) | dict.fromkeys(
+        f.false_values, False
+    )
+    vals, bad = _map_strings(s, table, pa.bool_())
+    errs: Errors = []
+    if bad.any():
+        raw = _np(s)
+        pairs = zip(f.true_values[:3], f.false_values[:3], strict=False)
+        spell = "/".join(f"{t}|{fv}" for t, fv in pairs)
+        errs = [(i, f"expected a boolean ({spell}), got {raw[i]!r}") for i in _idx(bad)]
+    return vals, errs
+
+
+def _strings_field(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
+    s = trimmed_strings(arr)
+    if f.enum is None:
+        return s, []
+    distinct = pc.unique(s).drop_null().to_pylist()
+    if all(v in f.enum for v in distinct):  # already canonical spellings: nothing to map
+        return s, []
+    table: dict[str, Any] = {v.lower(): v for v in f.enum}
+    table |= {k.lower(): v for k, v in f.aliases.items()}
+    vals, bad = _map_strings(s, table, pa.string())
+    errs: Errors = []
+    if bad.any():
+        raw = _np(s)
+        allowed = ", ".join(f.enum)
+        errs = [(i, f"{raw[i]!r} is not one of {allowed}") for i in _idx(bad)]
+    return vals, errs
+
+
+def _column_type(f: Field) -> ColumnType:
+    try:
+        return COLUMN_TYPES[f.type]
+    except KeyError:
+        raise KeyError(f"column {f.name!r}: no coercer for type {f.type!r}") from None
+
+
+def _limits(out: pa.Array, f: Field) -> Errors:
+    if not _column_type(f).limits or (f.minimum is None and f.maximum is None):
+        return []
+    errs: Errors = []
+    checks = (
+        (f.minimum, pc.less, ">="),
+        (f.maximum, pc.greater, "<="),
+    )
+    for bound, op, word in checks:
+        if bound is None:
+            continue
+        outside = op(out, bound)
+        if not pc.any(outside).as_py():
+            continue
+        vals = _np(pc.cast(out, pa.float64()))
+        for i in _idx(_np(pc.fill_null(outside, False))):
+            errs.append((i, f"must be {word} {bound:g}, got {_fmt(float(vals[i]))}"))
+    errs.sort(key=lambda e: e[0])  # stable: a row below its minimum is never above its maximum
+    return errs
+
+
+def coerce_column(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
+    """One source column coerced to the field's type, with the field's limits checked.
+
+    Bad cells are reported and become null; empty cells stay null (defaults are filled by
+    :func:`coerce_batch`).
+
+    >>> coerce_column(pa.array([1.5, -2.0]), Field("x", "number", minimum=0))
+    (<pyarrow.lib.DoubleArray object at ...>
+    [
+      1.5,
+      null
+    ], [(1, 'must be >= 0, got -2')])
+    """
+    out, errs = _column_type(f).coerce(arr, f)
+    errs = errs + _limits(out, f)
+    if errs:
+        bad = np.zeros(len(out), dtype=bool)
+        bad[[i for i, _ in errs]] = True
+        out = pc.if_else(pa.array(bad), pa.scalar(None, out.type), out)
+    return out, errs
+
+
+_ARROW_SCHEMAS: dict[int, tuple[Schema, pa.Schema]] = {}
+
+
+def _arrow_schema(schema: Schema) -> pa.Schema:
+    hit = _ARROW_SCHEMAS.get(id(schema))
+    if hit is not None and hit[0] is schema:
+        return hit[1]
+    fields = [pa.field(f.name, _column_type(f).arrow) for f in schema.fields]
+    out = pa.schema([*fields, pa.field(ROW_COLUMN, pa.int64())])
+    if len(_ARROW_SCHEMAS) > 16:
+        _ARROW_SCHEMAS.clear()
+    _ARROW_SCHEMAS[id(schema)] = (schema, out)
+    return out
+
+
+def canonical_arrow_schema(schema: Schema | None = None) -> pa.Schema:
+    """The Arrow schema of every canonical table (schema columns, then ``row``).
+
+    >>> canonical_arrow_schema().field("judgment_date").type
+    DataType(date32[day])
+    """
+    return _arrow_schema(schema or load_schema())
+
+
+def coerce_batch(
+    raw: pa.Table,
+    rows: np.ndarray,
+    mapping: dict[str, str],
+    file: str,
+    schema: Schema | None = None,
+) -> tuple[pa.Table, list[Problem]]:
+    """The canonical table of one raw batch, and the problems of its cells.
+
+    Every schema column is present in the result, in schema order, plus ``row``; absent columns
+    and empty cells take the field's default (or stay null); bad cells become null.
+
+    >>> raw = pa.table(
+    ...     {
+    ...         "case_id": ["a", "b"],
+    ...         "judgment_date": ["2020-01-31", "2020-02-30"],
+    ...         "sentence_months": ["12", ""],
+    ...         "victims_minor": ["1", "-2"],
+    ...     }
+    ... )
+    >>> m = {c: c for c in raw.column_names}
+    >>> t, probs = coerce_batch(raw, np.array([1, 2]), m, "c.csv")
+    >>> for p in probs:
+    ...     print(p)
+    c.csv:2:judgment_date: impossible date '2020-02-30'
+    c.csv:2:victims_minor: must be >= 0, got -2
+    >>> t.column("victims_slight").to_pylist(), t.column("sentence_months").to_pylist()
+    ([0, 0], [12.0, None])
+    """
+    schema = schema or load_schema()
+    n = raw.num_rows
+    columns: list[pa.Array] = []
+    problems: list[Problem] = []
+    for f in schema.fields:
+        atype = _column_type(f).arrow
+        if f.name in mapping:
+            src = raw.column(mapping[f.name]).combine_chunks()
+            out, errs = coerce_column(src, f)
+            for i, msg in errs:
+                problems.append(Problem(file, int(rows[i]), f.name, msg))
+            if f.value_required and out.null_count:
+                already = {i for i, _ in errs}
+                for i in _idx(_np(pc.is_null(out))):
+                    if i not in already:
+                        problems.append(
+                            Problem(
+                                file, int(rows[i]), f.name, f"empty value; {f.name} is required"
+                            )
+                        )
+            if f.default is not None and out.null_count:
+                out = pc.fill_null(out, pa.scalar(f.default, atype))
+        elif f.default is not None:
+            out = pa.repeat(pa.scalar(f.default, atype), n)
+        else:
+            out = pa.nulls(n, atype)
+        columns.append(out)
+    columns.append(pa.array(rows, pa.int64()))
+    problems.sort(key=lambda p: p.row)
+    return pa.Table.from_arrays(columns, schema=canonical_arrow_schema(schema)), problems
+
+
+register_type("number", pa.float64(), lambda a, f: _numbers(a, integer=False), limits=True)
+register_type("integer", pa.int64(), lambda a, f: _numbers(a, integer=True), limits=True)
+register_type("date", pa.date32(), lambda a, f: _dates(a))
+register_type("boolean", pa.bool_(), _booleans)
+register_type("string", pa.string(), _strings_field)

@@ -1,0 +1,141 @@
+"""Replay-order keys: is a table in replay order, and is every ``case_id`` unique?
+
+Replay order is ``judgment_date`` ascending, ties by ``case_id`` in Unicode code-point order (the
+byte order of UTF-8). :class:`KeyScan` follows both checks batch by batch on whole Arrow columns:
+the order by comparing each key with the next (and the last key of the previous batch), the
+uniqueness by a 64-bit hash of every ``case_id`` (:func:`hash_strings`, numpy on the Arrow string
+buffers, no per-string Python), sorted once at the end; equal hashes are then confirmed on the
+strings themselves by the caller, so a hash collision can never report a false duplicate.
+Memory: 8 bytes per row (the hash).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+__all__ = ["KeyScan", "hash_strings"]
+
+_SEED = 20261213
+_weights = np.random.default_rng(_SEED).integers(0, 2**64, size=64, dtype=np.uint64) | 1
+_LEN_MIX = np.uint64(0x9E3779B97F4A7C15)
+
+
+def _position_weights(n: int) -> np.ndarray:
+    global _weights
+    if n > _weights.size:
+        rng = np.random.default_rng([_SEED, n])
+        extra = rng.integers(0, 2**64, size=n - _weights.size, dtype=np.uint64) | 1
+        _weights = np.concatenate([_weights, extra])
+    return _weights[:n]
+
+
+def _mix(h: np.ndarray) -> np.ndarray:
+    """The splitmix64 finaliser: spreads the bits of ``h`` (uint64, wrapping arithmetic)."""
+    h = h ^ (h >> np.uint64(30))
+    h = h * np.uint64(0xBF58476D1CE4E5B9)
+    h = h ^ (h >> np.uint64(27))
+    h = h * np.uint64(0x94D049BB133111EB)
+    return h ^ (h >> np.uint64(31))
+
+
+def hash_strings(arr: pa.Array) -> np.ndarray:
+    """A 64-bit hash of each string of an Arrow string array without nulls (uint64).
+
+    ``sum_i byte_i * w_i + length * c`` over the string's bytes with fixed random odd weights per
+    position, then mixed: equal strings hash equal; distinct strings collide with a tiny
+    probability (confirm on the strings).
+
+    >>> h = hash_strings(pa.array(["a", "b", "a", "a\\x00", ""]))
+    >>> bool(h[0] == h[2]), len(set(h.tolist()))
+    (True, 4)
+    """
+    if isinstance(arr, pa.ChunkedArray):
+        arr = arr.combine_chunks()
+    if arr.null_count:
+        raise ValueError("hash_strings: the array has nulls")
+    n = len(arr)
+    if n == 0:
+        return np.zeros(0, dtype=np.uint64)
+    off_type = np.int64 if pa.types.is_large_string(arr.type) else np.int32
+    bufs = arr.buffers()
+    offsets = np.frombuffer(bufs[1], dtype=off_type)[arr.offset : arr.offset + n + 1]
+    offsets = offsets.astype(np.int64)
+    start = int(offsets[0])
+    total = int(offsets[-1]) - start
+    data = (
+        np.frombuffer(bufs[2], dtype=np.uint8)[start : start + total]
+        if bufs[2] is not None
+        else np.zeros(0, dtype=np.uint8)
+    )
+    lengths = np.diff(offsets)
+    rel = offsets - start
+    pos = np.arange(total, dtype=np.int64) - np.repeat(rel[:-1], lengths)
+    weights = _position_weights(int(lengths.max()) if n else 0)
+    with np.errstate(over="ignore"):
+        terms = data.astype(np.uint64) * weights[pos]
+        cum = np.concatenate([np.zeros(1, np.uint64), np.cumsum(terms, dtype=np.uint64)])
+        h = cum[rel[1:]] - cum[rel[:-1]] + lengths.astype(np.uint64) * _LEN_MIX
+        return _mix(h)
+
+
+class KeyScan:
+    """Follows the replay order and the ``case_id`` hashes of a table, batch by batch.
+
+    >>> import datetime as dt
+    >>> scan = KeyScan()
+    >>> d = pa.array([dt.date(2020, 1, 1)] * 2, pa.date32())
+    >>> scan.add(pa.array(["a", "b"]), d, np.array([1, 2]))
+    >>> scan.add(pa.array(["a"]), pa.array([dt.date(2020, 1, 2)], pa.date32()), np.array([3]))
+    >>> scan.sorted, scan.duplicate_hashes().size
+    (True, 1)
+    """
+
+    def __init__(self) -> None:
+        self.sorted = True
+        self.n_rows = 0
+        self._last: tuple[int, str] | None = None
+        self._hashes: list[np.ndarray] = []
+
+    def add(self, ids: pa.Array, dates: pa.Array, rows: np.ndarray) -> None:
+        """One batch's coerced ``case_id`` (strings) and ``judgment_date`` (date32) columns."""
+        n = len(ids)
+        self.n_rows += n
+        if n == 0:
+            return
+        present = pc.is_valid(ids)
+        if ids.null_count:
+            self._hashes.append(hash_strings(ids.filter(present)))
+        else:
+            self._hashes.append(hash_strings(ids))
+        if not self.sorted:
+            return
+        if ids.null_count or dates.null_count:
+            self.sorted, self._last = False, None
+            return
+        d = dates.cast(pa.int32()).to_numpy(zero_copy_only=False)
+        if self._last is not None:
+            d_prev = np.concatenate([[self._last[0]], d[:-1]])
+            i_prev = pa.concat_arrays([pa.array([self._last[1]], ids.type), ids.slice(0, n - 1)])
+        else:
+            d_prev, i_prev = d[:-1], ids.slice(0, n - 1)
+        d_next, i_next = (d, ids) if self._last is not None else (d[1:], ids.slice(1))
+        same = d_next == d_prev
+        if not bool(np.all(d_next >= d_prev)):
+            self.sorted = False
+            return
+        if same.any():
+            m = pa.array(same)
+            if not pc.all(pc.less(i_prev.filter(m), i_next.filter(m))).as_py():
+                self.sorted = False
+                return
+        self._last = (int(d[-1]), str(ids[n - 1].as_py()))
+
+    def duplicate_hashes(self) -> np.ndarray:
+        """The hashes seen more than once (candidates; confirm on the strings)."""
+        if not self._hashes:
+            return np.zeros(0, dtype=np.uint64)
+        h = np.concatenate(self._hashes)
+        h.sort()
+        return np.unique(h[1:][h[1:] == h[:-1]])

@@ -1,0 +1,243 @@
+"""Readers: a CSV, Parquet or JSON Lines case table as record batches with their row numbers.
+
+:func:`raw_batches` yields the source table in batches of at most ``batch_size`` rows, with the
+source column names (before any mapping): CSV and JSON Lines cells as strings, Parquet columns in
+their own types. Each batch comes with the 1-based data-row number of every record, so that every
+problem found later can name its row. :func:`source_columns` gives the header alone.
+
+Each format has its own batch reader (:func:`_csv_batches`, :func:`_parquet_batches`,
+:func:`_jsonl_batches`); none of them validates anything beyond parsing.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from sentencing_cli.data.problems import Problem, fatal, one_line
+from sentencing_cli.data.sniff import detect_format
+
+__all__ = ["DEFAULT_BATCH_SIZE", "RawBatch", "count_rows", "raw_batches", "source_columns"]
+
+DEFAULT_BATCH_SIZE = 65_536
+#: ``(table, rows, problems)``: source columns, 1-based data-row numbers (int64), records that
+#: could not be parsed at all (skipped).
+RawBatch = tuple[pa.Table, np.ndarray, list[Problem]]
+
+
+def _csv_header(path: Path) -> list[str]:
+    with path.open(encoding="utf-8-sig", newline="") as fh:
+        try:
+            header = next(csv.reader(fh))
+        except StopIteration:
+            raise fatal(path, "empty file: no header and no data rows") from None
+        except csv.Error as exc:
+            raise fatal(path, f"cannot parse the header: {exc}") from None
+    return [h.strip() for h in header]
+
+
+def _parquet_file(path: Path) -> pq.ParquetFile:
+    try:
+        return pq.ParquetFile(path)
+    except (pa.ArrowException, OSError) as exc:
+        raise fatal(path, f"cannot read the Parquet file: {one_line(exc)}") from None
+
+
+def source_columns(path: str | Path) -> list[str]:
+    """The column names of the file as written (before any mapping).
+
+    >>> from sentencing_cli.data.paths import sample_dir
+    >>> source_columns(sample_dir() / "cases.csv")[:2]
+    ['case_id', 'judgment_date']
+    """
+    p = Path(path)
+    fmt = detect_format(p)
+    if fmt == "csv":
+        return _csv_header(p)
+    if fmt == "parquet":
+        return list(_parquet_file(p).schema_arrow.names)
+    with p.open(encoding="utf-8-sig") as fh:
+        for line_no, line in enumerate(fh, start=1):
+            if line.strip():
+                record = _json_record(p, line, line_no)
+                return list(record)
+    raise fatal(p, "empty file: no records")
+
+
+def count_rows(path: str | Path) -> int | None:
+    """The number of data rows when the file says it without being read (Parquet), else None."""
+    p = Path(path)
+    if detect_format(p) != "parquet":
+        return None
+    return int(_parquet_file(p).metadata.num_rows)
+
+
+def _json_record(path: Path, line: str, line_no: int) -> dict[str, Any]:
+    try:
+        record = json.loads(line)
+    except json.JSONDecodeError as exc:
+        raise fatal(path, f"not valid JSON: {exc.msg} (column {exc.colno})", line_no) from None
+    if not isinstance(record, dict):
+        raise fatal(path, "a JSON Lines record must be an object {...}", line_no)
+    return record
+
+
+def _json_cell(value: Any) -> str | None:
+    if value is None:
+        return None
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float | str):
+        return str(value)
+    return json.dumps(value, ensure_ascii=False)
+
+
+def raw_batches(
+    path: str | Path, batch_size: int = DEFAULT_BATCH_SIZE, columns: list[str] | None = None
+) -> Iterator[RawBatch]:
+    """The source table in batches of at most ``batch_size`` rows, with source column names.
+
+    Yields ``(table, rows, problems)``: ``rows`` the 1-based data-row numbers (int64) of the
+    records, ``problems`` records that could not be parsed at all (a CSV row with the wrong number
+    of fields, skipped). ``columns`` restricts the source columns read. Raises
+    :class:`~sentencing_cli.errors.DataError` when the file cannot be parsed.
+
+    >>> from sentencing_cli.data.paths import sample_dir
+    >>> [(t.num_rows, int(r[0])) for t, r, _ in raw_batches(sample_dir() / "cases.csv", 3000)]
+    [(3000, 1), (2000, 3001)]
+    """
+    p = Path(path)
+    fmt = detect_format(p)
+    try:
+        if fmt == "csv":
+            yield from _csv_batches(p, batch_size, columns)
+        elif fmt == "parquet":
+            yield from _parquet_batches(p, batch_size, columns)
+        else:
+            yield from _jsonl_batches(p, batch_size, columns)
+    except pa.ArrowException as exc:
+        raise fatal(p, f"cannot parse the {fmt} file: {one_line(exc)}") from None
+
+
+def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
+    header = _csv_header(path)
+    seen: set[str] = set()
+    for h in header:
+        if h in seen:
+            raise fatal(path, f"duplicate column {h!r} in the header", 0, h)
+        seen.add(h)
+    bad: list[Problem] = []
+
+    def on_invalid(row: Any) -> str:
+        line = row.number if row.number is not None else 0
+        msg = f"expected {row.expected_columns} fields, got {row.actual_columns}; row skipped"
+        bad.append(Problem(path.name, max(line - 1, 0), None, msg))
+        return "skip"
+
+    reader = pacsv.open_csv(
+        path,
+        read_options=pacsv.ReadOptions(
+            use_threads=False,
+            block_size=1 << 22,
+            skip_rows=1,
+            column_names=header,
+            encoding="utf8",
+        ),
+        parse_options=pacsv.ParseOptions(invalid_row_handler=on_invalid),
+        convert_options=pacsv.ConvertOptions(
+            column_types={h: pa.string() for h in header},
+            strings_can_be_null=False,
+            quoted_strings_can_be_null=False,
+            include_columns=columns,
+        ),
+    )
+    tables = (pa.Table.from_batches([b]) for b in reader)
+    yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
+
+
+def _parquet_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
+    pf = _parquet_file(path)
+    start = 1
+    for batch in pf.iter_batches(batch_size=batch_size, columns=columns):
+        n = batch.num_rows
+        yield pa.Table.from_batches([batch]), np.arange(start, start + n, dtype=np.int64), []
+        start += n
+
+
+def _jsonl_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
+    names: list[str] | None = None
+    buf: list[dict[str, Any]] = []
+    rows: list[int] = []
+
+    def flush() -> RawBatch:
+        assert names is not None
+        wanted = names if columns is None else [c for c in names if c in columns]
+        data = {c: pa.array([_json_cell(r.get(c)) for r in buf], pa.string()) for c in wanted}
+        out = (pa.table(data), np.asarray(rows, dtype=np.int64), [])
+        buf.clear()
+        rows.clear()
+        return out
+
+    with path.open(encoding="utf-8-sig") as fh:
+        for line_no, line in enumerate(fh, start=1):
+            if not line.strip():
+                continue
+            record = _json_record(path, line, line_no)
+            if names is None:
+                names = list(record)
+            buf.append(record)
+            rows.append(line_no)
+            if len(buf) >= batch_size:
+                yield flush()
+    if buf:
+        yield flush()
+
+
+def _rebatch(
+    tables: Iterator[pa.Table], size: int, problems: list[Problem], names: list[str]
+) -> Iterator[RawBatch]:
+    """Re-cut a stream of tables into tables of exactly ``size`` rows (the last may be shorter).
+
+    ``problems`` fills up with the records the parser skipped; their data-row numbers are left
+    out of the numbering, so the rows after a malformed record keep their true numbers.
+    """
+    pending: list[pa.Table] = []
+    n_pending = 0
+    start = 1
+    skipped: list[int] = []
+
+    def emit(table: pa.Table) -> RawBatch:
+        nonlocal start
+        found = list(problems)
+        problems.clear()
+        skipped.extend(p.row for p in found)
+        n = table.num_rows
+        if not skipped:
+            rows = np.arange(start, start + n, dtype=np.int64)
+        else:
+            rows = np.arange(start, start + n + len(skipped), dtype=np.int64)
+            rows = rows[~np.isin(rows, skipped)][:n]
+        if n:
+            start = int(rows[-1]) + 1
+        return table, rows, found
+
+    for t in tables:
+        pending.append(t)
+        n_pending += t.num_rows
+        while n_pending >= size:
+            whole = pa.concat_tables(pending)
+            yield emit(whole.slice(0, size))
+            rest = whole.slice(size)
+            pending, n_pending = [rest], rest.num_rows
+    if n_pending:
+        yield emit(pa.concat_tables(pending))
+    if problems:
+        yield emit(pa.table({c: pa.array([], pa.string()) for c in names}))
