@@ -209,3 +209,14 @@ def test_write_text_names_the_file_on_a_write_error(
         write_text(tmp_path / "m.json", "{}")
     assert info.value.filename == str(tmp_path / "m.json")
     assert list(tmp_path.iterdir()) == []  # no temporary file left
+
+
+def test_the_run_folder_families_match_what_the_commands_write() -> None:
+    from fnmatch import fnmatchcase
+
+    from sentencing_cli.io.runfolder import REPLAY_OWNS, REPORT_OWNS, replay_outputs
+    from sentencing_cli.report.render import report_outputs
+
+    assert set(REPORT_OWNS) == {rel.split("/")[0] for rel in report_outputs()}
+    for rel in replay_outputs(["proposed", "classical"]):
+        assert any(fnmatchcase(rel, pattern) for pattern in REPLAY_OWNS), rel

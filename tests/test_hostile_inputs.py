@@ -23,9 +23,9 @@ import pytest
 from typer.testing import CliRunner
 
 from sentencing_cli.cli import app
-from sentencing_cli.data import ingest
-from sentencing_cli.data.ingest import raw_batches
+from sentencing_cli.data import readers
 from sentencing_cli.data.paths import sample_dir
+from sentencing_cli.data.readers import raw_batches
 from sentencing_cli.data.validate import validate_cases
 
 runner = CliRunner()
@@ -254,7 +254,9 @@ CASES = [
         "diverged at case 1",
     ),
     # model files for fit --resume (#14)
-    Case("model-deep", _resume(text=DEEP), 1, "values nested deeper than 64 levels"),
+    Case(
+        "model-deep", _resume(text=DEEP), 1, "old.json: not usable JSON (values nested too deeply)"
+    ),
     Case(
         "model-deep-field",
         _resume(lambda m: m.update(featuriser=json.loads("[" * 80 + "]" * 80))),
@@ -288,12 +290,12 @@ CASES = [
         1,
         'manifest.json:config: expected an object, got "saturated"',
     ),
-    Case("manifest-deep", _manifest(text=DEEP), 1, "values nested deeper than 64 levels"),
+    Case("manifest-deep", _manifest(text=DEEP), 1, "manifest.json: not usable JSON (values nested"),
     Case(
         "state-deep",
         _report(lambda run: (run / "state_proposed.json").write_text(DEEP)),
         1,
-        "state_proposed.json: values nested deeper than 64 levels",
+        "state_proposed.json: not usable JSON (values nested too deeply)",
     ),
     Case(
         "predictions-nan",
@@ -376,7 +378,7 @@ def test_a_csv_row_larger_than_the_read_block_is_read(tmp_path: Path) -> None:
 def test_a_csv_row_beyond_the_largest_block_is_one_line(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(ingest, "_CSV_BLOCK_MAX", ingest._CSV_BLOCK)  # no growing
+    monkeypatch.setattr(readers, "_CSV_BLOCK_MAX", readers._CSV_BLOCK)  # no growing
     recs = _records()
     recs[3] = {**recs[3], "province": "x" * (9 << 20)}
     path = _csv(tmp_path / "cases.csv", recs)

@@ -10,6 +10,7 @@ documents with one field replaced by an arbitrary JSON value; the property is th
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -21,11 +22,14 @@ from hypothesis import strategies as st
 
 from sentencing_cli.data.paths import sample_dir
 from sentencing_cli.data.validate import validate_cases
-from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.config import EngineConfig, engine_configs
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import SentencingError
-from sentencing_cli.pipeline import replaying as rp
-from sentencing_cli.pipeline.modelfile import Model, load_model
+from sentencing_cli.io.jsonio import loads
+from sentencing_cli.io.runfolder import MANIFEST
+from sentencing_cli.pipeline.fit import fit
+from sentencing_cli.pipeline.fitted import FittedModel, load_fitted
+from sentencing_cli.pipeline.replay import replay_to_dir
 from sentencing_cli.report import render
 
 json_values = st.recursive(
@@ -101,14 +105,14 @@ def small_cases(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def replay_folder(small_cases: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("run") / "run"
-    rp.replay_to_dir(small_cases, out, rp.engine_configs())
+    replay_to_dir(small_cases, out, engine_configs())
     return out
 
 
 @pytest.fixture(scope="module")
 def model_doc(small_cases: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("model") / "model.json"
-    rp.fit(small_cases, out)
+    fit(small_cases, out)
     return json.loads(out.read_text(encoding="utf-8"))
 
 
@@ -138,8 +142,8 @@ def test_model_reader_and_resume_raise_only_library_errors(
     path.write_text(_dumps(doc), encoding="utf-8")
 
     def resume() -> None:
-        load_model(path)
-        rp.fit(small_cases, tmp_path / "new.json", resume=path, allow_older=False, force=True)
+        load_fitted(path)
+        fit(small_cases, tmp_path / "new.json", resume=path, allow_older=False, force=True)
 
     _assert_clean(_outcome(resume))
 
@@ -150,12 +154,12 @@ def test_model_reader_and_resume_raise_only_library_errors(
 def test_manifest_reader_and_report_raise_only_library_errors(
     data: st.DataObject, replay_folder: Path, tmp_path: Path
 ) -> None:
-    manifest = json.loads((replay_folder / rp.MANIFEST).read_text(encoding="utf-8"))
+    manifest = json.loads((replay_folder / MANIFEST).read_text(encoding="utf-8"))
     doc = data.draw(json_values | _mutations(manifest))
     folder = tmp_path / "run"
     shutil.rmtree(folder, ignore_errors=True)
     shutil.copytree(replay_folder, folder)
-    (folder / rp.MANIFEST).write_text(_dumps(doc), encoding="utf-8")
+    (folder / MANIFEST).write_text(_dumps(doc), encoding="utf-8")
 
     def report() -> None:
         data = render.compute(folder)
@@ -182,13 +186,21 @@ def test_jsonl_reader_reports_problems_and_never_raises(doc: Any, tmp_path: Path
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("[" * 5000 + "]" * 5000, "nested deeper than 64 levels"),
-        ('{"a": ' + "[" * 100 + "]" * 100 + "}", "nested deeper than 64 levels"),
-        ('{"n": ' + "7" * 5000 + "}", "a number with too many digits"),
+        ("[" * 5000 + "]" * 5000, "not usable JSON (values nested too deeply)"),
+        ('{"n": ' + "7" * 5000 + "}", "not usable JSON (a number with too many digits)"),
     ],
 )
-def test_state_reader_refuses_deep_or_huge_documents(text: str, message: str) -> None:
-    with pytest.raises(SentencingError, match=message):
+def test_state_and_model_readers_refuse_deep_or_huge_documents(text: str, message: str) -> None:
+    with pytest.raises(SentencingError, match=re.escape(message)):
         EngineState.from_json(text, "state.json")
-    with pytest.raises(SentencingError, match=message):
-        Model.from_json(text, "model.json")
+    with pytest.raises(SentencingError, match=re.escape(message)):
+        FittedModel.from_json(text, "model.json")
+
+
+def test_model_and_manifest_readers_refuse_values_nested_beyond_64_levels() -> None:
+    text = '{"a": ' + "[" * 65 + "]" * 65 + "}"
+    with pytest.raises(SentencingError, match=r"deeper than 64 levels"):
+        FittedModel.from_json(text, "model.json")
+    assert loads("[" * 64 + "]" * 64, "m.json") == json.loads("[" * 64 + "]" * 64)  # the limit
+    with pytest.raises(SentencingError, match=r"m\.json: not usable JSON \(values nested deeper"):
+        loads("[" * 65 + "]" * 65, "m.json")

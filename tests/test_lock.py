@@ -30,14 +30,14 @@ HOOK = """
 import os, pathlib, time
 marker = os.environ.get("SENTENCING_TEST_PAUSE")
 if marker:
-    from sentencing_cli.pipeline import replaying
-    _write = replaying.PredictionWriter.write
+    from sentencing_cli.pipeline import replay
+    _write = replay.PredictionWriter.write
     def write(self, batch, preds):
         _write(self, batch, preds)
         pathlib.Path(marker).write_text(str(os.getpid()))
         while True:
             time.sleep(0.02)
-    replaying.PredictionWriter.write = write
+    replay.PredictionWriter.write = write
 """
 
 

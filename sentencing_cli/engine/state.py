@@ -32,46 +32,23 @@ VERSION = 1
 
 
 def parse_json(text: str, source: str) -> Any:
-    """``json.loads``, with a :class:`StateError` naming ``source:line:column`` on bad JSON.
+    """``json.loads``, with a :class:`StateError` naming ``source:line:column`` on bad JSON, and
+    on JSON nested too deeply for the parser or with integers of more digits than Python
+    converts (a state file never holds either).
 
-    Values nested more than :data:`MAX_DEPTH` deep and integers of more digits than Python
-    converts are refused too (a state or model file never holds either).
-
-    >>> parse_json("[" * 100 + "]" * 100, "m.json")
+    >>> parse_json("[" * 5000 + "]" * 5000, "s.json")
     Traceback (most recent call last):
     ...
-    sentencing_cli.errors.StateError: m.json: values nested deeper than 64 levels
+    sentencing_cli.errors.StateError: s.json: not usable JSON (values nested too deeply)
     """
     try:
-        data = json.loads(text)
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise StateError(f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})") from None
     except RecursionError:
-        raise StateError(f"{source}: values nested deeper than {MAX_DEPTH} levels") from None
+        raise StateError(f"{source}: not usable JSON (values nested too deeply)") from None
     except ValueError:  # more digits than sys.get_int_max_str_digits()
-        raise StateError(f"{source}: not valid JSON (a number with too many digits)") from None
-    if _depth(data) > MAX_DEPTH:
-        raise StateError(f"{source}: values nested deeper than {MAX_DEPTH} levels")
-    return data
-
-
-#: The deepest nesting a state, model or manifest file may hold (they need about 5).
-MAX_DEPTH = 64
-
-
-def _depth(value: Any) -> int:
-    """Nesting depth of a parsed JSON value, iteratively (no recursion limit to hit)."""
-    deepest, stack = 0, [(value, 1)]
-    while stack:
-        v, d = stack.pop()
-        if isinstance(v, dict):
-            v = list(v.values())
-        if isinstance(v, list):
-            deepest = max(deepest, d)
-            if d > MAX_DEPTH:
-                return d
-            stack.extend((x, d + 1) for x in v)
-    return deepest
+        raise StateError(f"{source}: not usable JSON (a number with too many digits)") from None
 
 
 def _count(value: Any, name: str) -> int:
