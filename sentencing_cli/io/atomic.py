@@ -205,7 +205,7 @@ def _describe_owner(info: dict[str, object]) -> str:
 def _try_remove_stale(lock: Path) -> bool:
     """Remove ``lock`` if its owner is gone; True when the caller may try again."""
     try:
-        fd = os.open(lock, os.O_RDWR)
+        fd = os.open(lock, os.O_RDONLY)
     except FileNotFoundError:
         return True
     try:
