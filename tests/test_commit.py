@@ -8,6 +8,7 @@ left beside it but what the next command removes.
 
 from __future__ import annotations
 
+import json
 import os
 import stat
 from pathlib import Path
@@ -220,3 +221,33 @@ def test_the_run_folder_families_match_what_the_commands_write() -> None:
     assert set(REPORT_OWNS) == {rel.split("/")[0] for rel in report_outputs()}
     for rel in replay_outputs(["proposed", "classical"]):
         assert any(fnmatchcase(rel, pattern) for pattern in REPLAY_OWNS), rel
+
+
+def test_a_report_refuses_a_folder_swapped_while_it_read(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sentencing_cli.data.paths import sample_dir
+    from sentencing_cli.engine.config import engine_configs
+    from sentencing_cli.engine.state import EngineState
+    from sentencing_cli.errors import DataError
+    from sentencing_cli.io.runfolder import MANIFEST
+    from sentencing_cli.pipeline.replay import replay_to_dir
+    from sentencing_cli.report import render
+
+    head = (sample_dir() / "cases.csv").read_text(encoding="utf-8").splitlines()[:31]
+    cases = tmp_path / "cases.csv"
+    cases.write_text("\n".join(head) + "\n", encoding="utf-8")
+    run = tmp_path / "run"
+    replay_to_dir(cases, run, engine_configs())
+    render.compute(run)  # undisturbed: fine
+    load = EngineState.load
+
+    def swapped_meanwhile(path: Path) -> EngineState:  # another replay finishes into run/
+        doc = json.loads((run / MANIFEST).read_text())
+        doc["finished_at"] = "later"
+        (run / MANIFEST).write_text(json.dumps(doc))
+        return load(path)
+
+    monkeypatch.setattr(EngineState, "load", staticmethod(swapped_meanwhile))
+    with pytest.raises(DataError, match="rewritten by another command while the report read it"):
+        render.compute(run)

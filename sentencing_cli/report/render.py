@@ -302,6 +302,10 @@ def compute(folder: str | Path) -> ReportData:
     }
     if fold.folded:
         counts["levels_folded_into_other"] = {"province": len(fold.folded)}
+    if read_manifest(folder) != manifest:  # (it carries the replay's start and end times)
+        raise DataError(
+            f"{folder}: rewritten by another command while the report read it; run it again"
+        )
     return ReportData(
         manifest=manifest,
         algorithms=algorithms,
