@@ -205,13 +205,11 @@ def _dates(arr: pa.Array) -> tuple[pa.Array, Errors]:
             arr = pc.local_timestamp(arr)
         return pc.cast(pc.cast(arr, pa.timestamp("s"), safe=False), pa.date32()), []
     s = trimmed_strings(arr)
-    with_time = pc.fill_null(pc.match_substring_regex(s, _ISO_DATETIME), False)
-    s = pc.if_else(with_time, pc.utf8_slice_codeunits(s, 0, 10), s)
-    parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
-    back = pc.strftime(parsed, format="%Y-%m-%d")
-    iso = pc.match_substring_regex(s, _ISO_DATE)
-    ok = pc.and_kleene(iso, pc.equal(back, s))
-    bad = pc.and_(pc.is_valid(s), pc.invert(pc.fill_null(ok, False)))
+    out, bad, iso = _iso_dates(s)
+    if _np(bad).any():  # date-times: their calendar date as written (looked for only then)
+        with_time = pc.and_(bad, pc.fill_null(pc.match_substring_regex(s, _ISO_DATETIME), False))
+        if _np(with_time).any():
+            out, bad, iso = _iso_dates(pc.if_else(with_time, pc.utf8_slice_codeunits(s, 0, 10), s))
     bad_np = _np(bad)
     errs: Errors = []
     if bad_np.any():
@@ -222,8 +220,18 @@ def _dates(arr: pa.Array) -> tuple[pa.Array, Errors]:
                 errs.append((i, f"impossible date {raw[i]!r}"))
             else:
                 errs.append((i, f"unparseable date {raw[i]!r}; expected YYYY-MM-DD"))
-    out = pc.if_else(bad, pa.scalar(None, pa.date32()), pc.cast(parsed, pa.date32()))
     return out, errs
+
+
+def _iso_dates(s: pa.Array) -> tuple[pa.Array, pa.Array, pa.Array]:
+    """``YYYY-MM-DD`` strings as dates: ``(dates, bad, looks_iso)`` (bad and empty cells null)."""
+    parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
+    back = pc.strftime(parsed, format="%Y-%m-%d")
+    iso = pc.match_substring_regex(s, _ISO_DATE)
+    ok = pc.and_kleene(iso, pc.equal(back, s))
+    bad = pc.and_(pc.is_valid(s), pc.invert(pc.fill_null(ok, False)))
+    out = pc.if_else(bad, pa.scalar(None, pa.date32()), pc.cast(parsed, pa.date32()))
+    return out, bad, iso
 
 
 def _map_strings(
