@@ -413,3 +413,27 @@ def test_dates_far_outside_a_courts_range_are_warned_about(tmp_path: Path) -> No
         " 1900-01-01 to 2100-12-31"
     ) in result.output
     assert "cases.csv:2:judgment_date: warning: date 9999-12-31 is outside" in result.output
+
+
+def test_every_breakdown_is_capped_at_the_models_levels_plus_other(tmp_path: Path) -> None:
+    # 300 cases, each with its own province: the model keeps 34 slots (features.toml), filled by
+    # the first 34 provinces in replay order (date, then case id); the other 266 share <other>
+    with (sample_dir() / "cases.csv").open(encoding="utf-8") as fh:
+        recs = [r for _, r in zip(range(300), csv.DictReader(fh), strict=False)]
+    recs = [{**r, "province": f"P{i:03d}"} for i, r in enumerate(reversed(recs))]
+    path = _csv(tmp_path / "cases.csv", recs)
+    order = sorted(recs, key=lambda r: (r["judgment_date"], r["case_id"]))
+    kept = []
+    for r in order:
+        if r["province"] not in kept and len(kept) < 34:
+            kept.append(r["province"])
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["run", str(path), "--out", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    by = metrics["by_province"]
+    assert set(by) == {*kept, "<other>"}
+    assert by["<other>"]["proposed"]["n_cases"] == 300 - 34
+    assert metrics["counts"]["levels_folded_into_other"] == {"province": 266}
+    table = (out / "tables" / "by_province.csv").read_text(encoding="utf-8")
+    assert "\n<other> (266 levels),266," in table

@@ -186,12 +186,12 @@ class _LevelFold:
                     break
                 if k != NONE_KEY:
                     self.levels.add(k)
-        uniq, inverse = np.unique(keys.astype(str), return_inverse=True)
+        codes, uniq = pd.factorize(keys)
         keep = np.array([u in self.levels or u == NONE_KEY for u in uniq.tolist()], dtype=bool)
-        self.folded.update(uniq[~keep].tolist())
         if keep.all():
             return keys
-        return np.where(keep[inverse], keys, OTHER_KEY).astype(object)
+        self.folded.update(str(u) for u in uniq[~keep].tolist())
+        return np.where(keep[codes], keys, OTHER_KEY).astype(object)
 
 
 def compute(folder: str | Path) -> ReportData:
