@@ -24,10 +24,11 @@ from sentencing_cli.engine.losses import loss_value, update_scale
 from sentencing_cli.engine.models import link
 from sentencing_cli.engine.stepsize import gain
 
-_link = link.py_func
-_loss_value = loss_value.py_func
-_update_scale = update_scale.py_func
-_gain = gain.py_func
+# (with NUMBA_DISABLE_JIT=1, as the mutation runs use, they are plain functions already)
+_link = getattr(link, "py_func", link)
+_loss_value = getattr(loss_value, "py_func", loss_value)
+_update_scale = getattr(update_scale, "py_func", update_scale)
+_gain = getattr(gain, "py_func", gain)
 
 
 def reference_replay(
