@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sentencing_cli import EngineConfig, replay
-from sentencing_cli.engine.stepsize import CLASSICAL, PROPOSED, gain, rule_code
+from sentencing_cli.engine.stepsize import CLASSICAL, PROPOSED, RULES, gain, gains, rule_code
 
 # A tiny stream: linear model, squared loss (dL/dx = 2 (x - y)), theta_0 = 0.
 PHI = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 2.0]])
@@ -87,6 +87,47 @@ def test_gain_functions_directly() -> None:
     assert gain(PROPOSED, r, 1.5, 0.3, 0.7, 0.0) == pytest.approx(expected, rel=1e-15)
 
 
+E = math.e
+
+
+@pytest.mark.parametrize(
+    ("r", "grad_sq", "beta1", "beta2", "denominator"),
+    [
+        # mu_k = mu / (r^beta1 log^beta2 r + |g|^2), written out by hand:
+        (E**2, 1.5, 0.5, 1.0, E * 2.0 + 1.5),  # sqrt(e^2) = e, log e^2 = 2
+        (E**4, 0.5, 0.5, 0.5, E**2 * 2.0 + 0.5),  # log^(1/2) e^4 = 2
+        (16.0, 2.0, 0.75, 0.0, 8.0 + 2.0),  # 16^(3/4) = 8, no log factor
+        (E**4, 1.0, 0.75, 1.0, E**3 * 4.0 + 1.0),  # (e^4)^(3/4) = e^3
+        (81.0, 0.0, 1.0, 0.0, 81.0),  # beta1 = 1, beta2 = 0: mu / r (plus |g|^2 = 0)
+    ],
+)
+def test_proposed_gain_hand_values(
+    r: float, grad_sq: float, beta1: float, beta2: float, denominator: float
+) -> None:
+    want = 0.3 / denominator
+    assert gain(PROPOSED, r, grad_sq, 0.3, beta1, beta2) == pytest.approx(want, rel=1e-14)
+    # the vectorised form, on an array holding the point twice
+    got = gains(PROPOSED, np.array([r, r]), np.array([grad_sq, grad_sq]), 0.3, beta1, beta2,
+                np.empty(2))  # fmt: skip
+    np.testing.assert_allclose(got, [want, want], rtol=1e-14)
+
+
+def test_classical_gains_hand_values() -> None:
+    # mu / r_k whatever |g|^2 and the exponents
+    got = gains(CLASSICAL, np.array([2.0, 4.0, 8.0]), np.array([9.0, 9.0, 9.0]), 0.3, 0.5, 0.51,
+                np.empty(3))  # fmt: skip
+    np.testing.assert_allclose(got, [0.15, 0.075, 0.0375], rtol=1e-15)
+
+
+def test_rule_codes_are_distinct_small_integers() -> None:
+    # the compiled kernel dispatches on these integers
+    assert (PROPOSED, CLASSICAL) == (0, 1)
+    assert RULES == {"proposed": PROPOSED, "classical": CLASSICAL}
+    assert rule_code("proposed") == PROPOSED
+
+
 def test_unknown_rule_names_the_choices() -> None:
     with pytest.raises(ValueError, match="unknown step-size rule 'adam'"):
+        rule_code("adam")
+    with pytest.raises(ValueError, match=r"; choose one of classical, proposed$"):
         rule_code("adam")

@@ -1,0 +1,238 @@
+#!/usr/bin/env python3
+"""Mutation testing of the engine, the metrics and the theory code with mutmut (not part of CI).
+
+A mutant is a copy of one module with one small change (``<`` for ``<=``, ``-`` for ``+``, a
+constant off by one, a line removed); a good test suite fails on it ("kills" it). For every module
+listed in :data:`MODULES` this script
+
+1. copies the tracked files of the checkout into ``WORKDIR/<module>/`` (the checkout itself is
+   never modified: mutmut edits files in place),
+2. runs ``mutmut run`` there on that one module with the tests that exercise it (a scoped
+   selection, so that one mutant costs seconds, not the whole suite),
+3. writes ``WORKDIR/<module>/survivors.txt`` (the diff of every surviving mutant) and prints a
+   table of killed / survived / timed-out mutants per module; ``WORKDIR/summary.json`` keeps it.
+
+The tests run with ``NUMBA_DISABLE_JIT=1``: mutmut 2 rewrites the source file of a numba-compiled
+function like any other, and without the JIT every mutant takes effect at once (a compiled caller
+in another module would otherwise keep a stale copy of an inlined callee, and a fresh compile per
+mutant costs a minute). The few tests that depend on compiled-code behaviour (float overflow to
+``inf`` instead of ``OverflowError``, the on-disk cache) are deselected in :data:`NO_JIT_DESELECT`.
+
+Usage (mutmut is in the optional extra ``[mutation]``)::
+
+    pip install -e '.[test,mutation]'
+    python tools/mutation.py                      # every module (about an hour on 2 cores)
+    python tools/mutation.py engine/stepsize.py   # one module
+    python tools/mutation.py --list               # the modules and their test selections
+    python tools/mutation.py --again engine/losses.py   # after new tests: retest the survivors
+
+Why mutmut 2 and not mutmut 3: mutmut 3 leaves every decorated function unmutated (its
+trampolines cannot wrap a decorator), and the engine's formulas are all ``@numba.njit``
+functions. Results, and every surviving mutant explained, are in ``docs/development.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: module (relative to ``sentencing_cli/``) -> the tests that exercise it (the module's own
+#: doctests are always added).
+MODULES: dict[str, list[str]] = {
+    "engine/registry.py": ["tests/test_stepsize.py", "tests/test_models.py"],
+    "engine/models.py": ["tests/test_models.py"],
+    "engine/losses.py": ["tests/test_losses.py"],
+    "engine/stepsize.py": ["tests/test_stepsize.py"],
+    "engine/config.py": ["tests/test_config.py"],
+    "engine/state.py": ["tests/test_state.py"],
+    "engine/reference.py": ["tests/test_kernel.py"],
+    "report/metrics.py": ["tests/test_metrics.py"],
+    "simulate/diagnostics.py": ["tests/test_diagnostics.py"],
+    "simulate/examples.py": ["tests/test_diagnostics.py", "tests/test_examples.py"],
+}
+
+#: Tests that hold for compiled code only; deselected when the JIT is disabled.
+NO_JIT_DESELECT: tuple[str, ...] = (
+    # math.exp overflows to OverflowError in plain Python, to inf in compiled code
+    "tests/test_losses.py::test_cross_entropy_is_stable_and_its_update_is_the_gradient",
+    "tests/test_models.py::test_logistic_and_tanh_are_finite_at_extremes",
+    # the compiled kernel's on-disk cache does not exist without the JIT
+    "tests/test_kernel.py::test_compilation_is_cached_on_disk",
+)
+
+#: mutmut's hook, written into each copy: skip the mutants of ``@numba...`` decorator lines.
+#: Without the JIT a decorator is not applied at all, so its mutants cannot be killed (with the
+#: JIT a removed or broken decorator fails to compile and every kernel test fails).
+MUTMUT_CONFIG = """\
+def pre_mutation(context):
+    if context.current_source_line.lstrip().startswith("@numba."):
+        context.skip = True
+"""
+
+STATUSES = ("ok_killed", "bad_survived", "bad_timeout", "ok_suspicious", "untested", "skipped")
+
+
+def tracked_files() -> list[str]:
+    """The files of the checkout as git sees them (tracked plus new, not ignored)."""
+    out = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    return [line for line in out.splitlines() if (ROOT / line).is_file()]
+
+
+def copy_checkout(dest: Path, keep_cache: bool = False) -> None:
+    """A fresh copy of the checkout's files in ``dest`` (removed first).
+
+    With ``keep_cache``, mutmut's results from an earlier run in ``dest`` are kept: killed mutants
+    stay killed, the others are tested again against the current tests.
+    """
+    cache = dest / ".mutmut-cache"
+    saved = cache.read_bytes() if keep_cache and cache.exists() else None
+    if dest.exists():
+        shutil.rmtree(dest)
+    dest.mkdir(parents=True)
+    if saved is not None:
+        cache.write_bytes(saved)
+    for rel in tracked_files():
+        target = dest / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / rel, target)
+
+
+def runner_command(module: str) -> str:
+    """The pytest command mutmut runs for each mutant of ``module``."""
+    source = f"sentencing_cli/{module}"
+    tests = [*MODULES[module], source]
+    deselect = [f"--deselect={t}" for t in NO_JIT_DESELECT if t.split("::")[0] in tests]
+    parts = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+    return " ".join([*parts, *deselect])
+
+
+def counts(cache: Path) -> tuple[dict[str, int], list[int]]:
+    """Mutants per status and the ids of the survivors, from mutmut's cache."""
+    con = sqlite3.connect(cache)
+    try:
+        rows = con.execute("SELECT id, status FROM Mutant").fetchall()
+    finally:
+        con.close()
+    per = {s: 0 for s in STATUSES}
+    for _, status in rows:
+        per[status] = per.get(status, 0) + 1
+    survivors = sorted(i for i, s in rows if s in ("bad_survived", "bad_timeout", "ok_suspicious"))
+    return per, survivors
+
+
+def run_module(module: str, workdir: Path, again: bool = False) -> dict[str, object]:
+    """Run mutmut on one module in its own copy; returns its counts."""
+    dest = workdir / module.replace("/", "_").removesuffix(".py")
+    copy_checkout(dest, keep_cache=again)
+    (dest / "mutmut_config.py").write_text(MUTMUT_CONFIG, encoding="utf-8")
+    env = {
+        **os.environ,
+        "NUMBA_DISABLE_JIT": "1",
+        "PYTHONPATH": str(dest),  # the copy, not an editable install of the checkout
+        "HYPOTHESIS_PROFILE": "ci",
+    }
+    env.pop("NUMBA_CACHE_DIR", None)
+    cmd = [
+        sys.executable,
+        "-m",
+        "mutmut",
+        "run",
+        "--paths-to-mutate",
+        f"sentencing_cli/{module}",
+        "--tests-dir",
+        "tests",
+        "--runner",
+        runner_command(module),
+        "--simple-output",
+        "--no-progress",
+        # generous: the machine is shared, and a slow run must not count as a kill
+        "--test-time-multiplier",
+        "3",
+        "--test-time-base",
+        "10",
+    ]
+    start = time.monotonic()
+    with open(dest / "mutmut.log", "w", encoding="utf-8") as log:
+        subprocess.run(cmd, cwd=dest, env=env, stdout=log, stderr=subprocess.STDOUT, check=False)
+    elapsed = time.monotonic() - start
+    per, survivors = counts(dest / ".mutmut-cache")
+    with open(dest / "survivors.txt", "w", encoding="utf-8") as out:
+        for mid in survivors:
+            diff = subprocess.run(
+                [sys.executable, "-m", "mutmut", "show", str(mid)],
+                cwd=dest,
+                env=env,
+                capture_output=True,
+                text=True,
+                check=False,
+            ).stdout
+            out.write(f"# mutant {mid}\n{diff}\n")
+    total = sum(per.values()) - per["skipped"]  # decorator lines are not counted
+    killed = per["ok_killed"]
+    return {
+        "module": module,
+        "mutants": total,
+        "killed": killed,
+        "survived": per["bad_survived"],
+        "timeout": per["bad_timeout"],
+        "suspicious": per["ok_suspicious"],
+        "untested": per["untested"],
+        "skipped_decorators": per["skipped"],
+        "kill_rate": killed / total if total else float("nan"),
+        "seconds": round(elapsed),
+        "survivors_file": str(dest / "survivors.txt"),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("modules", nargs="*", help="modules under sentencing_cli/ (default: all)")
+    parser.add_argument("--workdir", type=Path, default=Path("/tmp/sentencing-mutation"))
+    parser.add_argument("--list", action="store_true", help="print the modules and their tests")
+    parser.add_argument(
+        "--again",
+        action="store_true",
+        help="keep earlier results in WORKDIR: test only the mutants not yet killed",
+    )
+    args = parser.parse_args(argv)
+    if args.list:
+        for module in MODULES:
+            print(f"{module}: {runner_command(module)}")
+        return 0
+    unknown = [m for m in args.modules if m not in MODULES]
+    if unknown:
+        parser.error(f"unknown module(s) {', '.join(unknown)}; choose from {', '.join(MODULES)}")
+    args.workdir.mkdir(parents=True, exist_ok=True)
+    summary_path = args.workdir / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    print("| module | mutants | killed | survived | timeout | kill rate | seconds |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for module in args.modules or list(MODULES):
+        row = run_module(module, args.workdir, args.again)
+        summary[module] = row
+        summary_path.write_text(json.dumps(summary, indent=2) + "\n")
+        print(
+            f"| {module} | {row['mutants']} | {row['killed']} | {row['survived']} "
+            f"| {row['timeout']} | {row['kill_rate']:.1%} | {row['seconds']} |",
+            flush=True,
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
