@@ -1,7 +1,7 @@
 """sentencing-cli: online sentence prediction with adaptive stochastic-gradient algorithms.
 
 The engine implements the stochastic-gradient (SG) recursion of Liu, Zheng, Liu and Guo,
-*Gradient-Based Adaptive Prediction and Control for Nonlinear Dynamical Systems*, equation (sgalg):
+*Gradient-Based Adaptive Prediction and Control for Nonlinear Dynamical Systems*, equation (6):
 predict each case with ``f(phi_k, theta_k)``, then update ``theta`` with the proposed gain
 ``mu / (r_k^b1 log^b2 r_k + |grad f|^2)`` or the classical ``mu / r_k``.
 

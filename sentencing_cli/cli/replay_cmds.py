@@ -4,7 +4,7 @@ Each command parses its options, calls one library function
 (:mod:`sentencing_cli.pipeline.replaying`,
 :mod:`sentencing_cli.report.render`) and prints a short summary (``--json`` for a machine-readable
 one).
-Defaults are the paper's sentencing configuration (Liu, Zheng, Liu and Guo, Section 5.1).
+Defaults are the paper's sentencing configuration (Liu, Zheng, Liu and Guo, Section 4.1).
 """
 
 from __future__ import annotations

@@ -92,7 +92,7 @@ def control_cmd(
     force: ForceOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
-    """Closed-loop tracking with certainty-equivalence control (paper, Section 5.2).
+    """Closed-loop tracking with certainty-equivalence control (paper, Section 4.2).
 
     Example: sentencing simulate control --n 5000 --seed 0 --out reports/control
     """

@@ -1,6 +1,6 @@
 """The engine configuration: model, loss, step-size rule and hyper-parameters, validated.
 
-Defaults are the paper's (Liu, Zheng, Liu and Guo, Section 5.1): ``mu = 0.3``, ``beta1 = 0.5``,
+Defaults are the paper's (Liu, Zheng, Liu and Guo, Section 4.1): ``mu = 0.3``, ``beta1 = 0.5``,
 ``beta2 = 0.51``, ``beta3 = 2``, ``theta_0 = 0``; the classical rule starts at ``r0 = 1``.
 
 Values that make no sense (``mu <= 0``, ``beta3 <= 0``, NaN, ...) raise

@@ -7,7 +7,7 @@ For each case ``i`` (in replay order), with ``theta`` the estimate before the ca
    whose coefficient is fixed at 1, e.g. the floor of the case's statutory tier);
 2. ``g = grad_theta f = h'(z) phi_i``, so ``|g|^2 = h'(z)^2 |phi_i|^2``;
 3. if the case is learned from: ``r <- r + |g|^2``, ``mu_k`` from the step-size rule and
-   ``theta <- theta - mu_k * h'(z) * dL/dx(y_i, x) * phi_i`` (equation (sgalg) of Liu, Zheng, Liu
+   ``theta <- theta - mu_k * h'(z) * dL/dx(y_i, x) * phi_i`` (equation (6) of Liu, Zheng, Liu
    and Guo); otherwise ``theta`` and ``r`` are left alone and ``mu_k = 0``, loss NaN.
 
 The kernel stops at the first case whose prediction or updated ``theta`` is not finite and returns

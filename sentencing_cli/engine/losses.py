@@ -1,6 +1,6 @@
 """Losses ``L(y, x)`` between an observation ``y`` and a prediction ``x``, with ``dL/dx``.
 
-The engine updates ``theta <- theta - mu_k * grad_theta f * dL/dx(y, f)`` (equation (sgalg) of Liu,
+The engine updates ``theta <- theta - mu_k * grad_theta f * dL/dx(y, f)`` (equation (6) of Liu,
 Zheng, Liu and Guo), so only the derivative in the prediction ``x`` matters to the recursion; the
 value is reported per case.
 

@@ -6,7 +6,7 @@ link functions are compiled with numba so that the replay kernel
 (:mod:`sentencing_cli.engine.kernel`)
 calls them without overhead; each is also usable from plain Python.
 
-Models (Liu, Zheng, Liu and Guo, Remark 2, Examples 1-4):
+Models (Liu, Zheng, Liu and Guo, Remark 3, Examples 1-4):
 
 ``linear``
     ``h(z) = z``.

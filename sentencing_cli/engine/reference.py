@@ -1,6 +1,6 @@
 """A plain-Python reference implementation of the SG recursion (for tests and benchmarks only).
 
-It follows equation (sgalg) of Liu, Zheng, Liu and Guo line by line, with Python floats and lists
+It follows equation (6) of Liu, Zheng, Liu and Guo line by line, with Python floats and lists
 and no numba, so that the compiled kernel can be checked against it (to ~1e-12) and its speed
 compared with it. The scalar formulas (links, losses, gains) are the same functions the kernel
 compiles, run here as plain Python through numba's ``py_func``; they are checked on their own

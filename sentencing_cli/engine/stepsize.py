@@ -2,7 +2,7 @@
 
 For case ``k = 1, 2, ...`` with ``g_k = grad_theta f(phi_k, theta_k)``:
 
-``proposed`` (Liu, Zheng, Liu and Guo, equation (sgalg))
+``proposed`` (Liu, Zheng, Liu and Guo, equation (6))
     ``r_0 = beta3``, ``r_k = r_{k-1} + |g_k|^2``,
     ``mu_k = mu / (r_k^beta1 * (log r_k)^beta2 + |g_k|^2)``.
 ``classical`` (the standard SG of Guo 1985, cited in the paper)

@@ -7,7 +7,7 @@ The pipeline, one record batch at a time (memory does not grow with the number o
 2. one causal :class:`~sentencing_cli.data.features.Featuriser` turns each batch into ``phi``, ``y``
    and the saturation bounds ``L_k, U_k``;
 3. every algorithm (by default the proposed and the classical step size, Liu, Zheng, Liu and Guo,
-   equation (sgalg)) replays the *same* batch from its own state, predicting each case before
+   equation (6)) replays the *same* batch from its own state, predicting each case before
    learning from it; the states are carried over to the next batch (chunked replay equals one
    pass bit for bit, see :func:`sentencing_cli.engine.online.replay`);
 4. a :class:`PredictionWriter` appends the batch's rows to ``predictions.parquet``.
@@ -79,7 +79,7 @@ __all__ = [
 
 #: The algorithms, by the name of their step-size rule.
 ALGORITHMS: tuple[str, ...] = ("proposed", "classical")
-#: The paper's sentencing configuration (Section 5.1): saturated model, noise N(0, 25),
+#: The paper's sentencing configuration (Section 4.1): saturated model, noise N(0, 25),
 #: mu = 0.3, b1 = 0.5, b2 = 0.51, b3 = 2, theta_0 = 0; the classical rule starts at r0 = 1.
 DEFAULTS: dict[str, Any] = {
     "model": "saturated",

@@ -5,7 +5,7 @@ Each function takes already-computed numbers (rendering is kept apart from compu
 
 * :func:`running_criterion_figure`: ``(1/k) sum_{i<=k} |y_i - y_hat_i| / y_i`` against ``k``
   for each algorithm, like Figure 1 ("Comparison of prediction accuracy") of Liu, Zheng, Liu
-  and Guo, Section 5.1;
+  and Guo, Section 4.1;
 * :func:`grouped_bar_figure`: the criterion by year or by tier;
 * :func:`coefficients_figure`: the final coefficients by feature name.
 

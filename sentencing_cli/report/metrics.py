@@ -4,7 +4,7 @@ All terms are in months. ``y`` is the imposed term (NaN where the case has no mo
 death, exemption or a missing value); ``pred`` the prediction made *before* the case was learned
 from. A case is *scored* by the paper's criterion when ``y > 0``.
 
-* The paper's criterion (Liu, Zheng, Liu and Guo, Section 5.1, equation (sentencing_loss)):
+* The paper's criterion (Liu, Zheng, Liu and Guo, Section 4.1, equation (37)):
   ``(1/T) sum_k |y_{k+1} - y_hat_{k+1}| / y_{k+1}`` over the ``T`` cases with ``y > 0``.
 * MAE and RMSE in months, over the cases with a month term.
 * The share of scored cases predicted within 10%, 20% and 30% (``|y - y_hat| / y <= tol``).
@@ -14,7 +14,7 @@ from. A case is *scored* by the paper's criterion when ``y > 0``.
   1 only on an exact match (a prediction in months never is one, so it scores 0); an exemption is
   a term of 0 months, as in CAIL2018. The task score is the mean over every case with a known
   outcome. Negative predictions (possible with an unsaturated linear model) count as 0 months.
-* The paper's average regret against the optimal predictor (Section 5.2):
+* The paper's average regret against the optimal predictor (Section 4.2):
   ``(1/T) sum_k (f(phi_k, theta*) - f(phi_k, theta_k))^2``, where the input carries the oracle.
 
 The array functions compute one number from whole arrays; :class:`Accumulator` computes the same
@@ -86,7 +86,7 @@ def relative_errors(y: np.ndarray, pred: np.ndarray) -> np.ndarray:
     """
     y, pred = _f(y), _f(pred)
     scored = y > 0  # NaN > 0 is False
-    # |y_{k+1} - y_hat_{k+1}| / y_{k+1}   (paper, equation (sentencing_loss))
+    # |y_{k+1} - y_hat_{k+1}| / y_{k+1}   (paper, equation (37))
     return np.abs(y[scored] - pred[scored]) / y[scored]
 
 
@@ -172,7 +172,7 @@ def cail_term_scores(
 
 
 def average_regret(pred: np.ndarray, oracle: np.ndarray) -> float:
-    """The paper's average regret ``(1/T) sum (f(phi, theta*) - f(phi, theta_k))^2`` (Section 5.2).
+    """The paper's average regret ``(1/T) sum (f(phi, theta*) - f(phi, theta_k))^2`` (Section 4.2).
 
     >>> average_regret(np.array([1.0, 2.0]), np.array([1.0, 4.0]))
     2.0

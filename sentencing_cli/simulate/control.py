@@ -1,20 +1,20 @@
 """Adaptive tracking control of the paper's simulation example, closed loop, compiled.
 
-The system (Liu, Zheng, Liu and Guo, Section "Prediction and Control for a Simulation Example",
-equation (control simulation)) is
+The system (Liu, Zheng, Liu and Guo, Section 4.2 "Prediction and Control for a Simulation Example",
+equation (38)) is
 
     y_{k+1} = tanh(phi_k' theta*) + w_{k+1},   phi_k = [y_k, y_{k-1}, y_{k-2}, u_k, u_{k-1}]',
 
 with ``theta* = [0.01, 3, -0.1, 0.6, -0.3]``, ``y_k = u_k = w_{k+1} = 0`` for ``k < 0`` (so
 ``y_0 = 0``) and ``w_{k+1} ~ N(0, 0.05^2)`` i.i.d. At every step ``k`` the certainty-equivalence
-control (equation (con)) picks ``u_k`` so that the *estimated* one-step prediction hits the target:
+control (equation (21)) picks ``u_k`` so that the *estimated* one-step prediction hits the target:
 
     f(phi_k, theta_k) = tanh(phi_k' theta_k) = y*_{k+1}
     <=>  u_k = (atanh(y*_{k+1}) - a_k) / theta_{k,4},
     a_k = theta_{k,1} y_k + theta_{k,2} y_{k-1} + theta_{k,3} y_{k-2} + theta_{k,5} u_{k-1}.
 
 Then ``y_{k+1}`` is drawn from the true system and ``theta`` is updated by the engine's SG recursion
-(equation (sgalg)) with the tanh model and the squared loss, ``dL/dx = 2 (x - y)``, through the
+(equation (6)) with the tanh model and the squared loss, ``dL/dx = 2 (x - y)``, through the
 same compiled scalar functions the replay kernel uses (:func:`sentencing_cli.engine.models.link`,
 :func:`sentencing_cli.engine.losses.update_scale`,
 :func:`sentencing_cli.engine.stepsize.accumulate` and
@@ -188,7 +188,7 @@ class ControlRun:
 def certainty_equivalence_input(
     theta: np.ndarray, y0: float, y1: float, y2: float, u1: float, target: float, floor: float
 ) -> tuple[float, bool]:
-    """Solve ``tanh(phi_k' theta) = target`` for ``u_k`` (equation (con)); returns ``(u, guarded)``.
+    """Solve ``tanh(phi_k' theta) = target`` for ``u_k`` (equation (21)); returns ``(u, guarded)``.
 
     ``y0, y1, y2`` are ``y_k, y_{k-1}, y_{k-2}`` and ``u1`` is ``u_{k-1}``. If
     ``|theta_4| < floor``, ``copysign(floor, theta_4)`` is divided by instead and ``guarded`` is
@@ -259,7 +259,7 @@ def control_loop(
     for k in range(n):
         for j in range(5):
             out_theta[k, j] = theta[j]
-        # certainty equivalence: f(phi_k, theta_k) = y*_{k+1}  (equation (con))
+        # certainty equivalence: f(phi_k, theta_k) = y*_{k+1}  (equation (21))
         u, guarded = certainty_equivalence_input(theta, y0, y1, y2, u1, target, floor)
         phi[0] = y0
         phi[1] = y1
