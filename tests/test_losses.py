@@ -10,14 +10,19 @@ import pytest
 
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.losses import (
+    ABSOLUTE,
     CROSS_ENTROPY,
+    HUBER,
     LOSSES,
+    QUANTILE,
+    SQUARED,
+    SQUARED_HINGE,
     loss_code,
     loss_derivative,
     loss_value,
     update_scale,
 )
-from sentencing_cli.engine.models import LOGISTIC, MODELS, link
+from sentencing_cli.engine.models import LINEAR, LOGISTIC, MODELS, link
 
 RNG = np.random.default_rng(7)
 PARAM = {"huber": 1.3, "quantile": 0.8}
@@ -58,6 +63,45 @@ def test_squared_loss_convention_is_two_x_minus_y() -> None:
     # dL/dx = 2 (x - y): the convention under which the paper's Remark gives delta = 2, c1 = 4
     assert loss_derivative(loss_code("squared"), 5.0, 2.0, 0.0) == -6.0
     assert loss_value(loss_code("squared"), 5.0, 2.0, 0.0, 0.0) == 9.0
+
+
+@pytest.mark.parametrize(
+    ("loss", "param", "y", "x", "value", "derivative"),
+    [
+        # L(y, x) and dL/dx written out by hand; r = x - y
+        (SQUARED, 0.0, 3.0, 1.0, 4.0, -4.0),  # (3 - 1)^2, 2 (1 - 3)
+        (ABSOLUTE, 0.0, 3.0, 1.0, 2.0, -1.0),
+        (ABSOLUTE, 0.0, 1.0, 3.5, 2.5, 1.0),
+        (ABSOLUTE, 0.0, 2.0, 2.0, 0.0, 0.0),  # sign(0) = 0
+        (HUBER, 1.3, 3.0, 1.0, 1.755, -1.3),  # |r| = 2 > 1.3: 1.3 (2 - 0.65); clip(-2) = -1.3
+        (HUBER, 2.5, 3.0, 1.0, 2.0, -2.0),  # |r| = 2 <= 2.5: r^2 / 2
+        (HUBER, 1.0, 0.0, 0.5, 0.125, 0.5),
+        (QUANTILE, 0.8, 3.0, 1.0, 1.6, -0.8),  # under-prediction: (3 - 1) 0.8; 0 - 0.8
+        (QUANTILE, 0.8, 1.0, 3.0, 0.4, 0.2),  # over-prediction: (1 - 3)(0.8 - 1); 1 - 0.8
+        (QUANTILE, 0.3, 1.0, 3.0, 1.4, 0.7),
+        (SQUARED_HINGE, 0.0, 1.0, 0.25, 0.5625, -1.5),  # m = 0.75: m^2, -2 y m
+        (SQUARED_HINGE, 0.0, -1.0, 0.5, 2.25, 3.0),  # m = 1.5
+        (SQUARED_HINGE, 0.0, 1.0, 2.0, 0.0, 0.0),  # margin reached
+    ],
+)
+def test_loss_values_and_derivatives_by_hand(
+    loss: int, param: float, y: float, x: float, value: float, derivative: float
+) -> None:
+    assert loss_value(loss, y, x, 0.0, param) == pytest.approx(value, rel=1e-14, abs=1e-15)
+    assert loss_derivative(loss, y, x, param) == pytest.approx(derivative, rel=1e-14, abs=1e-15)
+    # away from cross-entropy the update multiplies dL/dx by h'(z)
+    assert update_scale(loss, LINEAR, y, x, 0.5, param) == pytest.approx(0.5 * derivative)
+
+
+def test_cross_entropy_by_hand() -> None:
+    # y = 1/4, x = s(log 3) = 3/4: L = -(1/4) log(3/4) - (3/4) log(1/4) = 1.1116413...,
+    # dL/dx = (x - y) / (x (1 - x)) = 0.5 / 0.1875 = 8/3, and the update scale x - y = 1/2
+    z = math.log(3.0)
+    assert loss_value(CROSS_ENTROPY, 0.25, 0.75, z, 0.0) == pytest.approx(1.1116413, abs=1e-7)
+    assert loss_derivative(CROSS_ENTROPY, 0.25, 0.75, 0.0) == pytest.approx(8 / 3, rel=1e-14)
+    assert update_scale(CROSS_ENTROPY, LOGISTIC, 0.25, 0.75, 0.1875, 0.0) == 0.5
+    # with another model the ratio is multiplied by the slope as for any loss
+    assert update_scale(CROSS_ENTROPY, LINEAR, 0.25, 0.75, 0.5, 0.0) == pytest.approx(4 / 3)
 
 
 @pytest.mark.parametrize("y", [0.0, 0.3, 1.0])

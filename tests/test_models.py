@@ -100,8 +100,10 @@ def test_saturated_link_is_the_mean_of_the_clipped_normal(z: float, sigma: float
 
 @pytest.mark.parametrize("x", [-2.0, 0.0, 1.5, 4.0, 7.0])
 def test_saturated_link_equals_the_papers_formula_at_sigma_one(x: float) -> None:
-    # Example 2: G(x) = U + (L-x) F(L-x) - (U-x) F(U-x) + f(L-x) - f(U-x)
-    F, f = normal_cdf, normal_pdf
+    # Example 2: G(x) = U + (L-x) F(L-x) - (U-x) F(U-x) + f(L-x) - f(U-x), with F and f
+    # written here from math.erfc and math.exp (not the module's normal_cdf / normal_pdf)
+    F = lambda t: 0.5 * math.erfc(-t / math.sqrt(2.0))  # noqa: E731
+    f = lambda t: math.exp(-0.5 * t * t) / math.sqrt(2.0 * math.pi)  # noqa: E731
     paper = U + (L - x) * F(L - x) - (U - x) * F(U - x) + f(L - x) - f(U - x)
     value, slope = saturated_link(x, L, U, 1.0)
     assert value == pytest.approx(paper, abs=1e-12)
@@ -123,6 +125,36 @@ def test_logistic_and_tanh_are_finite_at_extremes() -> None:
             assert math.isfinite(value)
             assert math.isfinite(slope)
             assert slope >= 0.0
+
+
+@pytest.mark.parametrize(
+    ("model", "z", "value", "slope"),
+    [
+        # h(z) and h'(z) written out by hand
+        ("linear", -1.5, -1.5, 1.0),
+        ("logistic", 0.0, 0.5, 0.25),
+        ("logistic", math.log(3.0), 0.75, 0.1875),  # s = 3/4, s (1 - s) = 3/16
+        ("logistic", -math.log(3.0), 0.25, 0.1875),
+        ("tanh", 0.0, 0.0, 1.0),
+        ("tanh", math.atanh(0.5), 0.5, 0.75),  # 1 - tanh^2
+        ("tanh", -math.atanh(0.6), -0.6, 0.64),
+        ("relu", 2.0, 2.0, 1.0),
+        ("relu", -1.0, 0.0, 0.0),
+        ("relu", 0.0, 0.0, 0.0),  # the subgradient 0 at the kink
+    ],
+)
+def test_links_by_hand(model: str, z: float, value: float, slope: float) -> None:
+    got_value, got_slope = link(model_code(model), z, 0.0, 0.0, 1.0)
+    assert got_value == pytest.approx(value, rel=1e-14, abs=1e-15)
+    assert got_slope == pytest.approx(slope, rel=1e-14, abs=1e-15)
+
+
+def test_normal_cdf_and_pdf_by_hand() -> None:
+    assert normal_cdf(0.0) == 0.5
+    assert normal_cdf(1.959963984540054) == pytest.approx(0.975, rel=1e-14)
+    assert normal_cdf(-1.0) == pytest.approx(0.15865525393145707, rel=1e-14)
+    assert normal_pdf(0.0) == pytest.approx(1 / math.sqrt(2 * math.pi), rel=1e-15)
+    assert normal_pdf(2.0) == pytest.approx(math.exp(-2.0) / math.sqrt(2 * math.pi), rel=1e-14)
 
 
 def test_sigmoid_is_the_logistic_model() -> None:
