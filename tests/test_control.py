@@ -145,6 +145,8 @@ def test_proposed_transient_overshoot_is_real_at_1000_steps() -> None:
 
 
 def test_paper_configuration_numbers_pinned_for_the_docs() -> None:
+    """Regression baseline: the numbers quoted in docs/simulate.md, pinned from the code itself
+    (seed 0, n = 5000); they detect a change of behaviour, not a wrong formula."""
     runs = simulate_control(ControlConfig(), seed=0)
     assert average_regret(runs["proposed"].regret)[-1] == pytest.approx(0.1496, abs=5e-4)
     assert average_regret(runs["classical"].regret)[-1] == pytest.approx(0.2495, abs=5e-4)

@@ -136,6 +136,8 @@ def test_runs_are_the_engines_replay_on_the_same_stream() -> None:
         one = replay(s.phi, s.y, config=cfg, lower=-1.0, upper=2.0)
         np.testing.assert_array_equal(run.predictions, one.predictions)  # chunking is exact
         assert run.checkpoint_k[-1] == 700
+        # wiring only: the run's ratio is built from the engine's r and |grad f|^2 (the ratio
+        # itself is checked against hand-computed values in test_diagnostics.py)
         np.testing.assert_allclose(
             run.theorem1, theorem1_ratio(run.regret, one.r, one.grad_sq, 0.5, 2.0 / 3.0)
         )

@@ -14,8 +14,9 @@ from sentencing_cli.data.ingest import read_cases
 from sentencing_cli.data.validate import validate_cases
 from sentencing_cli.errors import DataError, OutputExistsError
 
-# sha256 of `sentencing sample --n 300 --seed 7 --out x.csv`. Changing it is a change of the
-# generator's output: bump GENERATOR_VERSION, regenerate data/sample and say so in the changelog.
+# Regression baseline: sha256 of `sentencing sample --n 300 --seed 7 --out x.csv`, pinned from the
+# generator itself. Changing it is a change of the generator's output: bump GENERATOR_VERSION,
+# regenerate data/sample and say so in the changelog.
 PINNED_SHA256 = "07d81a3f581a74a263881b85b4d15f03f943d713fe2becd1daa65daa95db4736"
 
 

@@ -22,7 +22,14 @@ def test_criterion_is_mean_relative_error_over_positive_terms() -> None:
     assert math.isnan(mt.criterion(np.array([np.nan, 0.0]), np.array([1.0, 1.0])))
 
 
+def test_running_criterion_by_hand() -> None:
+    # relative errors 0.5, (y = 0 not scored), 0.25, 0: running means 0.5, 0.375, 0.25
+    got = mt.running_criterion(np.array([10.0, 0.0, 4.0, 2.0]), np.array([5.0, 1.0, 5.0, 2.0]))
+    np.testing.assert_allclose(got, [0.5, 0.375, 0.25], rtol=1e-15)
+
+
 def test_running_criterion_last_value_is_criterion() -> None:
+    # consistency of two functions, each checked by hand above
     rng = np.random.default_rng(1)
     y = rng.uniform(1, 50, 300)
     pred = y + rng.normal(0, 5, 300)
@@ -40,11 +47,16 @@ def test_mae_rmse_over_month_terms_including_zero() -> None:
 
 def test_within_share_is_inclusive() -> None:
     y = np.array([10.0, 10.0, 10.0, 10.0])
-    pred = np.array([11.0, 12.0, 13.0, 6.0])  # relative errors 0.1, 0.2, 0.3, 0.4 (floats)
-    rel = mt.relative_errors(y, pred)
-    for tol in (0.1, 0.2, 0.3):
-        assert mt.within_share(y, pred, tol) == float((rel <= tol).mean())
+    # relative errors 1/10, 2/10, 3/10, 4/10: each division rounds to the same float as the
+    # literal 0.1, 0.2, 0.3, 0.4, so "within tol" includes the case exactly at tol
+    pred = np.array([11.0, 12.0, 13.0, 6.0])
+    assert mt.relative_errors(y, pred).tolist() == [0.1, 0.2, 0.3, 0.4]
+    assert mt.within_share(y, pred, 0.1) == 0.25
+    assert mt.within_share(y, pred, 0.2) == 0.5
+    assert mt.within_share(y, pred, 0.3) == 0.75
     assert mt.within_share(y, pred, 0.5) == 1.0
+    assert mt.within_share(y, pred, 0.05) == 0.0
+    assert math.isnan(mt.within_share(np.array([np.nan]), np.array([1.0]), 0.1))
 
 
 @pytest.mark.parametrize(
@@ -75,9 +87,14 @@ def test_cail_life_death_exact_match_only_and_exempt_is_zero_months() -> None:
 
 
 def test_average_regret_is_papers_definition() -> None:
+    # (1/T) sum (f* - f)^2 over the cases with an oracle: ((1 - 1)^2 + (4 - 2)^2) / 2
     pred = np.array([1.0, 2.0, 3.0])
     oracle = np.array([1.0, 4.0, np.nan])
     assert mt.average_regret(pred, oracle) == 2.0
+    # the sign of the error does not matter, its square does: (1 + 9 + 0.25) / 3
+    got = mt.average_regret(np.array([2.0, 1.0, 5.5]), np.array([1.0, 4.0, 5.0]))
+    assert got == pytest.approx(10.25 / 3, rel=1e-15)
+    assert math.isnan(mt.average_regret(np.array([1.0]), np.array([np.nan])))
 
 
 def test_clean_float() -> None:
