@@ -65,6 +65,7 @@ NO_JIT_DESELECT: tuple[str, ...] = (
     # math.exp overflows to OverflowError in plain Python, to inf in compiled code
     "tests/test_losses.py::test_cross_entropy_is_stable_and_its_update_is_the_gradient",
     "tests/test_models.py::test_logistic_and_tanh_are_finite_at_extremes",
+    "tests/test_kernel.py::test_proposed_gain_times_gradient_is_below_mu_and_r_never_decreases",
     # the compiled kernel's on-disk cache does not exist without the JIT
     "tests/test_kernel.py::test_compilation_is_cached_on_disk",
 )
