@@ -79,9 +79,11 @@ def test_squared_loss_convention_is_two_x_minus_y() -> None:
         (QUANTILE, 0.8, 3.0, 1.0, 1.6, -0.8),  # under-prediction: (3 - 1) 0.8; 0 - 0.8
         (QUANTILE, 0.8, 1.0, 3.0, 0.4, 0.2),  # over-prediction: (1 - 3)(0.8 - 1); 1 - 0.8
         (QUANTILE, 0.3, 1.0, 3.0, 1.4, 0.7),
+        (QUANTILE, 0.8, 2.0, 2.0, 0.0, -0.8),  # at x = y: the subgradient 1[x > y] - tau
         (SQUARED_HINGE, 0.0, 1.0, 0.25, 0.5625, -1.5),  # m = 0.75: m^2, -2 y m
         (SQUARED_HINGE, 0.0, -1.0, 0.5, 2.25, 3.0),  # m = 1.5
         (SQUARED_HINGE, 0.0, 1.0, 2.0, 0.0, 0.0),  # margin reached
+        (SQUARED_HINGE, 0.0, 0.5, 1.0, 0.25, -0.5),  # the formula for any y: m = 0.5
     ],
 )
 def test_loss_values_and_derivatives_by_hand(
@@ -178,6 +180,15 @@ def test_update_direction_is_the_gradient_of_its_own_loss(model: str, loss: str)
             [(total(theta + h * e) - total(theta - h * e)) / (2 * h) for e in np.eye(3)]
         )
         np.testing.assert_allclose(analytic, numeric, rtol=1e-5, atol=1e-7)
+
+
+def test_loss_codes_are_distinct_small_integers() -> None:
+    # the compiled kernel dispatches on these integers
+    codes = (SQUARED, ABSOLUTE, HUBER, QUANTILE, CROSS_ENTROPY, SQUARED_HINGE)
+    assert codes == (0, 1, 2, 3, 4, 5)
+    names = ("squared", "absolute", "huber", "quantile", "cross_entropy", "squared_hinge")
+    assert {name: LOSSES[name] for name in names} == dict(zip(names, codes, strict=True))
+    assert sorted(LOSSES) == sorted(names)
 
 
 def test_unknown_loss_names_the_choices() -> None:

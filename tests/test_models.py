@@ -157,12 +157,23 @@ def test_normal_cdf_and_pdf_by_hand() -> None:
     assert normal_pdf(2.0) == pytest.approx(math.exp(-2.0) / math.sqrt(2 * math.pi), rel=1e-14)
 
 
+def test_model_codes_are_distinct_small_integers() -> None:
+    # the compiled kernel dispatches on these integers; sigmoid is another name for logistic
+    from sentencing_cli.engine.models import LINEAR, LOGISTIC, RELU, SATURATED, TANH
+
+    assert (LINEAR, SATURATED, LOGISTIC, TANH, RELU) == (0, 1, 2, 3, 4)
+    assert MODELS == {"linear": 0, "saturated": 1, "logistic": 2, "sigmoid": 2, "tanh": 3,
+                      "relu": 4}  # fmt: skip
+
+
 def test_sigmoid_is_the_logistic_model() -> None:
     assert model_code("sigmoid") == model_code("logistic")
 
 
 def test_unknown_model_names_the_choices() -> None:
     with pytest.raises(ValueError, match="unknown model 'probit'; choose one of"):
+        model_code("probit")
+    with pytest.raises(ValueError, match=r"of linear, logistic, relu, saturated, sigmoid, tanh$"):
         model_code("probit")
 
 

@@ -11,6 +11,8 @@ listed in :data:`MODULES` this script
    selection, so that one mutant costs seconds, not the whole suite),
 3. writes ``WORKDIR/<module>/survivors.txt`` (the diff of every surviving mutant) and prints a
    table of killed / survived / timed-out mutants per module; ``WORKDIR/summary.json`` keeps it.
+   A mutant whose tests fail slowly ("suspicious") counts as killed; one whose tests run past
+   10 times the unmutated run is a timeout (usually an endless loop), reported on its own.
 
 The tests run with ``NUMBA_DISABLE_JIT=1``: mutmut 2 rewrites the source file of a numba-compiled
 function like any other, and without the JIT every mutant takes effect at once (a compiled caller
@@ -132,7 +134,7 @@ def counts(cache: Path) -> tuple[dict[str, int], list[int]]:
     per = {s: 0 for s in STATUSES}
     for _, status in rows:
         per[status] = per.get(status, 0) + 1
-    survivors = sorted(i for i, s in rows if s in ("bad_survived", "bad_timeout", "ok_suspicious"))
+    survivors = sorted(i for i, s in rows if s == "bad_survived")
     return per, survivors
 
 
@@ -184,14 +186,14 @@ def run_module(module: str, workdir: Path, again: bool = False) -> dict[str, obj
             ).stdout
             out.write(f"# mutant {mid}\n{diff}\n")
     total = sum(per.values()) - per["skipped"]  # decorator lines are not counted
-    killed = per["ok_killed"]
+    # "suspicious": the tests failed, but slowly (the machine is shared): a kill
+    killed = per["ok_killed"] + per["ok_suspicious"]
     return {
         "module": module,
         "mutants": total,
         "killed": killed,
         "survived": per["bad_survived"],
         "timeout": per["bad_timeout"],
-        "suspicious": per["ok_suspicious"],
         "untested": per["untested"],
         "skipped_decorators": per["skipped"],
         "kill_rate": killed / total if total else float("nan"),
