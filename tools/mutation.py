@@ -138,11 +138,7 @@ def counts(cache: Path) -> tuple[dict[str, int], list[int]]:
     return per, survivors
 
 
-def run_module(module: str, workdir: Path, again: bool = False) -> dict[str, object]:
-    """Run mutmut on one module in its own copy; returns its counts."""
-    dest = workdir / module.replace("/", "_").removesuffix(".py")
-    copy_checkout(dest, keep_cache=again)
-    (dest / "mutmut_config.py").write_text(MUTMUT_CONFIG, encoding="utf-8")
+def _env(dest: Path) -> dict[str, str]:
     env = {
         **os.environ,
         "NUMBA_DISABLE_JIT": "1",
@@ -150,6 +146,24 @@ def run_module(module: str, workdir: Path, again: bool = False) -> dict[str, obj
         "HYPOTHESIS_PROFILE": "ci",
     }
     env.pop("NUMBA_CACHE_DIR", None)
+    return env
+
+
+def run_module(
+    module: str, workdir: Path, again: bool = False, run: bool = True
+) -> dict[str, object]:
+    """Run mutmut on one module in its own copy (``run=False``: only read earlier results)."""
+    dest = workdir / module.replace("/", "_").removesuffix(".py")
+    env = _env(dest)
+    elapsed = 0.0
+    if run:
+        elapsed = _run_mutmut(module, dest, env, again)
+    return _collect(module, dest, env, elapsed)
+
+
+def _run_mutmut(module: str, dest: Path, env: dict[str, str], again: bool) -> float:
+    copy_checkout(dest, keep_cache=again)
+    (dest / "mutmut_config.py").write_text(MUTMUT_CONFIG, encoding="utf-8")
     cmd = [
         sys.executable,
         "-m",
@@ -172,7 +186,10 @@ def run_module(module: str, workdir: Path, again: bool = False) -> dict[str, obj
     start = time.monotonic()
     with open(dest / "mutmut.log", "w", encoding="utf-8") as log:
         subprocess.run(cmd, cwd=dest, env=env, stdout=log, stderr=subprocess.STDOUT, check=False)
-    elapsed = time.monotonic() - start
+    return time.monotonic() - start
+
+
+def _collect(module: str, dest: Path, env: dict[str, str], elapsed: float) -> dict[str, object]:
     per, survivors = counts(dest / ".mutmut-cache")
     with open(dest / "survivors.txt", "w", encoding="utf-8") as out:
         for mid in survivors:
@@ -197,7 +214,7 @@ def run_module(module: str, workdir: Path, again: bool = False) -> dict[str, obj
         "untested": per["untested"],
         "skipped_decorators": per["skipped"],
         "kill_rate": killed / total if total else float("nan"),
-        "seconds": round(elapsed),
+        "seconds": round(elapsed) if elapsed else None,
         "survivors_file": str(dest / "survivors.txt"),
     }
 
@@ -211,6 +228,9 @@ def main(argv: list[str] | None = None) -> int:
         "--again",
         action="store_true",
         help="keep earlier results in WORKDIR: test only the mutants not yet killed",
+    )
+    parser.add_argument(
+        "--report", action="store_true", help="run nothing: summarise the results in WORKDIR"
     )
     args = parser.parse_args(argv)
     if args.list:
@@ -226,7 +246,9 @@ def main(argv: list[str] | None = None) -> int:
     print("| module | mutants | killed | survived | timeout | kill rate | seconds |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for module in args.modules or list(MODULES):
-        row = run_module(module, args.workdir, args.again)
+        row = run_module(module, args.workdir, args.again, run=not args.report)
+        if args.report and module in summary:
+            row["seconds"] = summary[module].get("seconds")
         summary[module] = row
         summary_path.write_text(json.dumps(summary, indent=2) + "\n")
         print(
