@@ -118,6 +118,37 @@ def test_saturated_link_stays_inside_the_bounds_far_out() -> None:
         assert 0.0 <= slope < 1e-100
 
 
+def test_saturated_link_is_exactly_at_its_bound_far_outside() -> None:
+    # 8 to 14 sigma outside [L, U] the true G is within 1e-16 of the bound, so it must round to
+    # the bound exactly: the branch that avoids cancelling large terms (the mirror form above the
+    # middle of [L, U]) is what makes this hold on both sides
+    s = 0.5
+    for z in np.linspace(U + 8 * s, U + 14 * s, 200):
+        assert saturated_link(z, L, U, s)[0] == U
+    for z in np.linspace(L - 14 * s, L - 8 * s, 200):
+        assert saturated_link(z, L, U, s)[0] == L
+
+
+def test_predict_and_gradient_by_hand_and_their_defaults() -> None:
+    # default model: linear, f = phi' theta, grad = phi
+    assert predict([1.0, 2.0], [3.0, 4.0]) == 11.0
+    np.testing.assert_array_equal(gradient([1.0, 2.0], [3.0, 4.0]), [1.0, 2.0])
+    # several rows (n = 3 != d = 2), with an offset: f = o + phi' theta
+    phi = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    got = predict(phi, [2.0, -3.0], "relu", offset=np.array([0.0, 4.0, 0.5]))
+    np.testing.assert_array_equal(got, [2.0, 1.0, 0.0])  # relu(2), relu(1), relu(-0.5)
+    np.testing.assert_array_equal(
+        gradient(phi, [2.0, -3.0], "relu", offset=np.array([0.0, 4.0, 0.5])),
+        [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]],
+    )
+    # the saturated model's default sigma is 1 (the paper's Example 2): G'(z) = Phi(U-z) - Phi(L-z)
+    F = lambda t: 0.5 * math.erfc(-t / math.sqrt(2.0))  # noqa: E731
+    z = 3.0
+    want = F(U - z) - F(L - z)
+    got = gradient([1.0], [z], "saturated", lower=L, upper=U)
+    assert got[0] == pytest.approx(want, rel=1e-13)
+
+
 def test_logistic_and_tanh_are_finite_at_extremes() -> None:
     for code in (model_code("logistic"), model_code("tanh")):
         for z in (-800.0, -40.0, 40.0, 800.0):
@@ -141,6 +172,7 @@ def test_logistic_and_tanh_are_finite_at_extremes() -> None:
         ("relu", 2.0, 2.0, 1.0),
         ("relu", -1.0, 0.0, 0.0),
         ("relu", 0.0, 0.0, 0.0),  # the subgradient 0 at the kink
+        ("relu", 0.5, 0.5, 1.0),
     ],
 )
 def test_links_by_hand(model: str, z: float, value: float, slope: float) -> None:
