@@ -13,7 +13,7 @@ from typing import Any
 
 __all__ = ["PAPER_ALGORITHMS", "PAPER_HYPERPARAMETERS", "SENTENCING_PRESET"]
 
-#: The paper's step-size hyper-parameters (Section 5.1), the defaults of :class:`EngineConfig`.
+#: The paper's step-size hyper-parameters (Section 4.1), the defaults of :class:`EngineConfig`.
 PAPER_HYPERPARAMETERS: dict[str, float] = {
     "mu": 0.3,
     "beta1": 0.5,
@@ -22,7 +22,7 @@ PAPER_HYPERPARAMETERS: dict[str, float] = {
     "r0": 1.0,
     "theta0": 0.0,
 }
-#: The paper's sentencing configuration (Section 5.1): saturated model, noise ``N(0, 5^2)``.
+#: The paper's sentencing configuration (Section 4.1): saturated model, noise ``N(0, 5^2)``.
 SENTENCING_PRESET: dict[str, Any] = {"model": "saturated", "noise_sd": 5.0, **PAPER_HYPERPARAMETERS}
 #: The paper's two step-size rules: the proposed ``mu / (r^b1 log^b2 r + |g|^2)``, the classical
 #: ``mu / r``.

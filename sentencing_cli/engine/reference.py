@@ -1,6 +1,6 @@
 """A plain-Python reference implementation of the SG recursion (for tests and benchmarks only).
 
-It follows equation (sgalg) of Liu, Zheng, Liu and Guo line by line, with Python floats and lists
+It follows equation (6) of Liu, Zheng, Liu and Guo line by line, with Python floats and lists
 and no numba, so that the compiled kernel can be checked against it (to ~1e-12) and its speed
 compared with it. The scalar formulas (links, losses, gains) are the same functions the kernel
 compiles, run here as plain Python through numba's ``py_func``; they are checked on their own
@@ -24,10 +24,11 @@ from sentencing_cli.engine.losses import loss_value, update_scale
 from sentencing_cli.engine.models import link
 from sentencing_cli.engine.stepsize import gain
 
-_link = link.py_func
-_loss_value = loss_value.py_func
-_update_scale = update_scale.py_func
-_gain = gain.py_func
+# (with NUMBA_DISABLE_JIT=1, as the mutation runs use, they are plain functions already)
+_link = getattr(link, "py_func", link)
+_loss_value = getattr(loss_value, "py_func", loss_value)
+_update_scale = getattr(update_scale, "py_func", update_scale)
+_gain = getattr(gain, "py_func", gain)
 
 
 def reference_replay(
