@@ -19,8 +19,8 @@ import pytest
 
 from sentencing_cli.simulate.control import ControlConfig
 from sentencing_cli.simulate.diagnostics import (
-    average_regret,
     classical_ratio,
+    running_average_regret,
     theorem1_denominator,
     theorem1_ratio,
     theorem2_ratio,
@@ -116,7 +116,7 @@ def test_classical_ratio_hand_values() -> None:
 
 def test_average_regret_hand_values() -> None:
     # (1/(k+1)) sum_{i<=k}: one curve per row
-    got = average_regret(np.array([[3.0, 1.0, 2.0, 6.0], [0.0, 4.0, 2.0, 2.0]]))
+    got = running_average_regret(np.array([[3.0, 1.0, 2.0, 6.0], [0.0, 4.0, 2.0, 2.0]]))
     np.testing.assert_allclose(got, [[3.0, 2.0, 2.0, 3.0], [0.0, 2.0, 2.0, 2.0]], rtol=1e-15)
 
 
