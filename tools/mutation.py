@@ -62,6 +62,14 @@ MODULES: dict[str, list[str]] = {
     "simulate/examples.py": ["tests/test_diagnostics.py", "tests/test_examples.py"],
 }
 
+#: Run only when named on the command line: the compiled loop and its entry point are exercised
+#: by the whole of tests/test_kernel.py, about 20 s per mutant without the JIT (hours per module on
+#: a shared 2-core machine).
+OPTIONAL: dict[str, list[str]] = {
+    "engine/kernel.py": ["tests/test_kernel.py", "tests/test_stepsize.py"],
+    "engine/online.py": ["tests/test_kernel.py", "tests/test_stepsize.py"],
+}
+
 #: Tests that hold for compiled code only; deselected when the JIT is disabled.
 NO_JIT_DESELECT: tuple[str, ...] = (
     # math.exp overflows to OverflowError in plain Python, to inf in compiled code
@@ -118,7 +126,7 @@ def copy_checkout(dest: Path, keep_cache: bool = False) -> None:
 def runner_command(module: str) -> str:
     """The pytest command mutmut runs for each mutant of ``module``."""
     source = f"sentencing_cli/{module}"
-    tests = [*MODULES[module], source]
+    tests = [*{**MODULES, **OPTIONAL}[module], source]
     deselect = [f"--deselect={t}" for t in NO_JIT_DESELECT if t.split("::")[0] in tests]
     parts = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
     return " ".join([*parts, *deselect])
@@ -234,12 +242,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     if args.list:
-        for module in MODULES:
+        for module in {**MODULES, **OPTIONAL}:
             print(f"{module}: {runner_command(module)}")
         return 0
-    unknown = [m for m in args.modules if m not in MODULES]
+    known = {**MODULES, **OPTIONAL}
+    unknown = [m for m in args.modules if m not in known]
     if unknown:
-        parser.error(f"unknown module(s) {', '.join(unknown)}; choose from {', '.join(MODULES)}")
+        parser.error(f"unknown module(s) {', '.join(unknown)}; choose from {', '.join(known)}")
     args.workdir.mkdir(parents=True, exist_ok=True)
     summary_path = args.workdir / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
