@@ -52,7 +52,7 @@ import pyarrow.compute as pc
 
 from sentencing_cli.data.paths import schema_dir
 from sentencing_cli.data.schema import load_schema
-from sentencing_cli.data.tiers import tier_bounds, tier_of
+from sentencing_cli.data.tiers import TIER_NAMES, TIERS, tier_bounds, tier_codes
 from sentencing_cli.errors import DataError
 
 SPEC_VERSION = 1
@@ -254,7 +254,9 @@ def load_feature_spec(path: str | Path | None = None) -> FeatureSpec:
     return parse_feature_spec(raw, p)
 
 
-@dataclass
+_TEXT_FIELDS = ("case_id", "sentence_type", "province", "tier")
+
+
 class CaseBatch:
     """One featurised batch; every array has length ``n`` (``phi`` has shape ``(n, dim)``).
 
@@ -262,21 +264,103 @@ class CaseBatch:
     ``isfinite(y)``; ``lower < upper`` are the saturation bounds ``L_k, U_k``; ``oracle`` the
     generator's noise-free mean (``true_mean_months``) or None; ``row`` the 1-based source row;
     ``offset`` the known term ``o_k`` of the index (see :class:`FeatureSpec`) or None.
+
+    The text fields (``case_id``, ``sentence_type``, ``province``, ``tier``) may be given as Arrow
+    arrays; they are then kept as such (:meth:`arrow`, for writers) and turned into numpy object
+    arrays only when read as attributes.
+
+    >>> b = CaseBatch(
+    ...     case_id=pa.array(["a"]),
+    ...     judgment_date=np.array(["2020-01-01"], "datetime64[D]"),
+    ...     phi=np.ones((1, 1)),
+    ...     y=np.array([3.0]),
+    ...     lower=np.array([1.0]),
+    ...     upper=np.array([36.0]),
+    ...     learn=np.array([True]),
+    ...     sentence_type=pa.array(["life"]),
+    ...     tier=np.array(["minor"], object),
+    ...     province=pa.array([None], pa.string()),
+    ...     oracle=None,
+    ...     row=np.array([1]),
+    ... )
+    >>> b.case_id, b.arrow("tier").to_pylist(), len(b)
+    (array(['a'], dtype=object), ['minor'], 1)
     """
 
-    case_id: np.ndarray
-    judgment_date: np.ndarray
-    phi: np.ndarray
-    y: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    learn: np.ndarray
-    sentence_type: np.ndarray
-    tier: np.ndarray
-    province: np.ndarray
-    oracle: np.ndarray | None
-    row: np.ndarray
-    offset: np.ndarray | None = None
+    def __init__(
+        self,
+        *,
+        case_id: Any,
+        judgment_date: np.ndarray,
+        phi: np.ndarray,
+        y: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        learn: np.ndarray,
+        sentence_type: Any,
+        tier: Any,
+        province: Any,
+        oracle: np.ndarray | None,
+        row: np.ndarray,
+        offset: np.ndarray | None = None,
+    ) -> None:
+        self.judgment_date = judgment_date
+        self.phi = phi
+        self.y = y
+        self.lower = lower
+        self.upper = upper
+        self.learn = learn
+        self.oracle = oracle
+        self.row = row
+        self.offset = offset
+        self._text: dict[str, Any] = {
+            "case_id": case_id,
+            "sentence_type": sentence_type,
+            "tier": tier,
+            "province": province,
+        }
+        self._numpy: dict[str, np.ndarray] = {}
+
+    def _as_numpy(self, name: str) -> np.ndarray:
+        if name not in self._numpy:
+            v = self._text[name]
+            if isinstance(v, pa.DictionaryArray):
+                v = v.dictionary_decode()
+            if isinstance(v, pa.Array | pa.ChunkedArray):
+                v = v.to_numpy(zero_copy_only=False)
+            self._numpy[name] = np.asarray(v, dtype=object)
+        return self._numpy[name]
+
+    @property
+    def case_id(self) -> np.ndarray:
+        """Case ids (object array of str)."""
+        return self._as_numpy("case_id")
+
+    @property
+    def sentence_type(self) -> np.ndarray:
+        """Sentence types (object array; None where empty)."""
+        return self._as_numpy("sentence_type")
+
+    @property
+    def tier(self) -> np.ndarray:
+        """Article 234 tiers (object array of ``minor``/``serious``/``grave``)."""
+        return self._as_numpy("tier")
+
+    @property
+    def province(self) -> np.ndarray:
+        """Provinces (object array; None where empty)."""
+        return self._as_numpy("province")
+
+    def arrow(self, name: str) -> pa.Array:
+        """A text field as an Arrow string array (nulls where empty)."""
+        v = self._text[name]
+        if isinstance(v, pa.DictionaryArray):
+            return v.cast(pa.string())
+        if isinstance(v, pa.ChunkedArray):
+            return v.combine_chunks()
+        if isinstance(v, pa.Array):
+            return v
+        return pa.array(np.asarray(v, dtype=object), pa.string(), from_pandas=True)
 
     def __len__(self) -> int:
         return int(self.y.shape[0])
@@ -288,9 +372,9 @@ def _floats(table: pa.Table, name: str) -> np.ndarray:
     return col.to_numpy().astype(np.float64, copy=True)
 
 
-def case_tiers(table: pa.Table) -> np.ndarray:
-    """The Article 234 tier of every row of a canonical table."""
-    return tier_of(
+def case_tier_codes(table: pa.Table) -> np.ndarray:
+    """The Article 234 tier of every row of a canonical table, as codes (index into ``TIERS``)."""
+    return tier_codes(
         _floats(table, "victims_minor"),
         np.nan_to_num(_floats(table, "victims_serious")),
         np.nan_to_num(_floats(table, "victims_dead")),
@@ -299,12 +383,17 @@ def case_tiers(table: pa.Table) -> np.ndarray:
     )
 
 
+def case_tiers(table: pa.Table) -> np.ndarray:
+    """The Article 234 tier of every row of a canonical table (object array of names)."""
+    return TIER_NAMES[case_tier_codes(table)]
+
+
 def case_bounds(
     table: pa.Table, spec: FeatureSpec, tiers: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Saturation bounds ``(L, U)``: the spec's ``[bounds]`` columns, else ``statutory_min_months``
     / ``statutory_max_months``, each empty cell falling back to the tier's bound."""
-    tiers = case_tiers(table) if tiers is None else tiers
+    tiers = case_tier_codes(table) if tiers is None else tiers
     lo_t, hi_t = tier_bounds(tiers)
     lo_col, hi_col = spec.bounds
     lo_col = lo_col or "statutory_min_months"
@@ -323,11 +412,14 @@ def case_offset(table: pa.Table, spec: FeatureSpec, lower: np.ndarray) -> np.nda
     return np.nan_to_num(_floats(table, spec.offset), nan=0.0)
 
 
+_NO_TERM_SET = pa.array(sorted(NO_TERM_TYPES), pa.string())
+
+
 def case_targets(table: pa.Table) -> np.ndarray:
     """``sentence_months`` as float64, NaN for life, death, exempt and empty cells."""
     y = _floats(table, "sentence_months")
-    kinds = table.column("sentence_type").to_numpy(zero_copy_only=False)
-    y[np.isin(kinds, list(NO_TERM_TYPES))] = np.nan
+    no_term = pc.is_in(table.column("sentence_type"), value_set=_NO_TERM_SET)
+    y[no_term.to_numpy(zero_copy_only=False)] = np.nan
     return y
 
 
@@ -369,9 +461,9 @@ class Featuriser:
 
     def _value(self, table: pa.Table, name: str, tiers: np.ndarray) -> np.ndarray:
         if name == "tier_serious":
-            return (tiers == "serious").astype(np.float64)
+            return (tiers == TIERS.index("serious")).astype(np.float64)
         if name == "tier_grave":
-            return (tiers == "grave").astype(np.float64)
+            return (tiers == TIERS.index("grave")).astype(np.float64)
         if name == "disability_severity":
             g = _floats(table, "disability_grade")
             return np.where(np.isnan(g), 0.0, 11.0 - g)
@@ -381,12 +473,14 @@ class Featuriser:
             return (np.nan_to_num(_floats(table, "defendant_age"), nan=0.0) >= 75).astype(float)
         return np.nan_to_num(_floats(table, name), nan=0.0)
 
-    def _slots(self, column: str, values: np.ndarray) -> np.ndarray:
+    def _slots(self, column: str, values: pa.Array | pa.ChunkedArray) -> np.ndarray:
         """One-hot slot of each value (-1 for empty), growing the vocabulary in row order."""
         vocab = self.vocabulary[column]
         cap = self.spec.levels(column)
-        out = np.full(values.shape[0], -1, dtype=np.int64)
-        enc = pa.array(values, pa.string()).dictionary_encode()
+        if isinstance(values, pa.ChunkedArray):
+            values = values.combine_chunks()
+        out = np.full(len(values), -1, dtype=np.int64)
+        enc = values.dictionary_encode()
         levels = enc.dictionary.to_pylist()  # in order of first appearance
         slot_of_code = np.empty(len(levels), dtype=np.int64)
         for code, level in enumerate(levels):
@@ -400,14 +494,22 @@ class Featuriser:
             out[valid] = slot_of_code[codes[valid]]
         return out
 
-    def transform(self, table: pa.Table) -> CaseBatch:
-        """Featurise one canonical batch (in replay order), updating the vocabulary."""
+    def transform(self, table: pa.Table, out: np.ndarray | None = None) -> CaseBatch:
+        """Featurise one canonical batch (in replay order), updating the vocabulary.
+
+        Every feature is computed as a whole column, then written into ``phi`` in one pass
+        (:func:`~sentencing_cli.data.phi.fill_phi`). ``out``: a C-ordered float64 buffer of at
+        least ``n`` rows and ``dim`` columns to fill instead of a new array (the caller must not
+        keep the previous batch's ``phi`` then).
+        """
+        from sentencing_cli.data.phi import fill_phi  # numba: only when featurising
+
         n = table.num_rows
-        tiers = case_tiers(table)
-        phi = np.zeros((n, self.dim), dtype=np.float64, order="F")  # filled column by column
+        tiers = case_tier_codes(table)
+        dense = np.empty((len(self._fixed), n), dtype=np.float64)
         j = 0
         if self.spec.intercept:
-            phi[:, 0] = 1.0
+            dense[0] = 1.0
             j = 1
         cache: dict[str, np.ndarray] = {}
 
@@ -417,32 +519,35 @@ class Featuriser:
             return cache[name]
 
         for name in (*self.spec.numeric, *self.spec.flags):
-            phi[:, j] = value(name)
+            dense[j] = value(name)
             j += 1
         for a, b in self.spec.interactions:
-            phi[:, j] = value(a) * value(b)  # interaction: product of the two features
+            dense[j] = value(a) * value(b)  # interaction: product of the two features
             j += 1
-        rows = np.arange(n)
-        for c in self.spec.categorical:
-            slots = self._slots(c, table.column(c).to_numpy(zero_copy_only=False))
-            hit = slots >= 0
-            phi[rows[hit], self._offsets[c] + slots[hit]] = 1.0
+        slots = np.empty((len(self.spec.categorical), n), dtype=np.int64)
+        for i, c in enumerate(self.spec.categorical):
+            slots[i] = self._slots(c, table.column(c))
+        offsets = np.array([self._offsets[c] for c in self.spec.categorical], dtype=np.int64)
+        phi = fill_phi(out, dense, slots, offsets, self.dim)
         y = case_targets(table)
         lower, upper = case_bounds(table, self.spec, tiers)
         oracle: np.ndarray | None = None
         if ORACLE_COLUMN in table.column_names and table.column(ORACLE_COLUMN).null_count < n:
             oracle = _floats(table, ORACLE_COLUMN)
+        tier_arr = pa.DictionaryArray.from_arrays(
+            pa.array(tiers, pa.int8()), pa.array(TIERS, pa.string())
+        )
         return CaseBatch(
-            case_id=table.column("case_id").to_numpy(zero_copy_only=False).astype(object),
+            case_id=table.column("case_id").combine_chunks(),
             judgment_date=table.column("judgment_date").to_numpy().astype("datetime64[D]"),
-            phi=np.ascontiguousarray(phi),
+            phi=phi,
             y=y,
             lower=lower,
             upper=upper,
             learn=np.isfinite(y),
-            sentence_type=table.column("sentence_type").to_numpy(zero_copy_only=False),
-            tier=tiers,
-            province=table.column("province").to_numpy(zero_copy_only=False).astype(object),
+            sentence_type=table.column("sentence_type").combine_chunks(),
+            tier=tier_arr,
+            province=table.column("province").combine_chunks(),
             oracle=oracle,
             row=table.column("row").to_numpy().astype(np.int64),
             offset=case_offset(table, self.spec, lower),

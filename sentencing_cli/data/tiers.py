@@ -32,18 +32,23 @@ TIER_BOUNDS: dict[str, tuple[float, float]] = {
     "serious": (36.0, 120.0),
     "grave": (120.0, 180.0),
 }
+#: Tier names indexed by tier code (:func:`tier_codes`).
+TIER_NAMES = np.array(TIERS, dtype=object)
+_LOWER = np.array([TIER_BOUNDS[t][0] for t in TIERS])
+_UPPER = np.array([TIER_BOUNDS[t][1] for t in TIERS])
 # Disability grades 1 (most severe) to 6 count as severe disability (严重残疾).
 SEVERE_DISABILITY_GRADE = 6
 
 
-def tier_of(
+def tier_codes(
     victims_minor: Sequence[Any] | np.ndarray,
     victims_serious: Sequence[Any] | np.ndarray,
     victims_dead: Sequence[Any] | np.ndarray,
     disability_grade: Sequence[Any] | np.ndarray | None = None,
     cruel_means: Sequence[Any] | np.ndarray | None = None,
 ) -> np.ndarray:
-    """The Article 234 tier of each case, as an object array of ``'minor'|'serious'|'grave'``.
+    """The Article 234 tier of each case as an int8 code: the index into :data:`TIERS`
+    (0 minor, 1 serious, 2 grave).
 
     Grave: any death, or a serious injury by cruel means with disability grade 1-6. Serious: any
     other serious injury. Minor: everything else (``victims_minor`` is accepted for symmetry).
@@ -60,10 +65,21 @@ def tier_of(
         else np.nan_to_num(_as_float(cruel_means), nan=0.0) > 0
     )
     severe = np.nan_to_num(grade, nan=99.0) <= SEVERE_DISABILITY_GRADE
-    out = np.full(n, "minor", dtype=object)
-    out[serious] = "serious"
-    out[dead | (serious & cruel & severe)] = "grave"
-    return out
+    codes = serious.astype(np.int8)  # 0 minor, 1 serious
+    codes[dead | (serious & cruel & severe)] = 2  # grave
+    return codes
+
+
+def tier_of(
+    victims_minor: Sequence[Any] | np.ndarray,
+    victims_serious: Sequence[Any] | np.ndarray,
+    victims_dead: Sequence[Any] | np.ndarray,
+    disability_grade: Sequence[Any] | np.ndarray | None = None,
+    cruel_means: Sequence[Any] | np.ndarray | None = None,
+) -> np.ndarray:
+    """The tier name of each case (object array of ``minor``, ``serious``, ``grave``)."""
+    codes = tier_codes(victims_minor, victims_serious, victims_dead, disability_grade, cruel_means)
+    return TIER_NAMES[codes]
 
 
 def _as_float(values: Sequence[Any] | np.ndarray) -> np.ndarray:
@@ -74,7 +90,10 @@ def _as_float(values: Sequence[Any] | np.ndarray) -> np.ndarray:
 
 
 def tier_bounds(tiers: Sequence[str] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper month bounds ``(L, U)`` of each tier, as float64 arrays."""
+    """Lower and upper month bounds ``(L, U)`` of each tier (names, or codes from
+    :func:`tier_codes`), as float64 arrays."""
+    if isinstance(tiers, np.ndarray) and tiers.dtype.kind in "iu":
+        return _LOWER[tiers], _UPPER[tiers]
     t = np.asarray(tiers, dtype=object)
     lo = np.zeros(t.shape[0], dtype=np.float64)
     hi = np.zeros(t.shape[0], dtype=np.float64)

@@ -39,7 +39,7 @@ from sentencing_cli.data.features import (
     FeatureSpec,
     case_bounds,
     case_targets,
-    case_tiers,
+    case_tier_codes,
     load_feature_spec,
 )
 from sentencing_cli.data.keys import KeyScan, hash_strings
@@ -47,6 +47,7 @@ from sentencing_cli.data.problems import Problem, ProblemError
 from sentencing_cli.data.readers import DEFAULT_BATCH_SIZE, count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import load_schema
 from sentencing_cli.data.sniff import scan_bytes
+from sentencing_cli.data.tiers import TIERS
 
 TERM_TYPES = ("fixed_term", "detention", "surveillance")
 
@@ -146,7 +147,7 @@ def check_rows(
     rows = _np(table.column("row"))
     lo_col = spec.bounds[0] or "statutory_min_months"
     hi_col = spec.bounds[1] or "statutory_max_months"
-    tiers = case_tiers(table)
+    tiers = case_tier_codes(table)
     lower, upper = case_bounds(table, spec, tiers)
     for i in np.flatnonzero(~(lower < upper)):
         msg = f"lower bound {lower[i]:g} is not below the upper bound {upper[i]:g}"
@@ -180,7 +181,7 @@ def check_rows(
             where = "below the lower" if below[i] else "above the upper"
             bound = lower[i] if below[i] else upper[i]
             from_column = lo_given[i] if below[i] else hi_given[i]
-            source = (lo_col if below[i] else hi_col) if from_column else f"{tiers[i]} tier"
+            source = (lo_col if below[i] else hi_col) if from_column else f"{TIERS[tiers[i]]} tier"
             msg = f"{y[i]:g} months is {where} bound {bound:g} ({source})"
             problems.append(Problem(file, int(rows[i]), "sentence_months", msg, "warning"))
     return problems, n_no_term

@@ -253,7 +253,10 @@ class PredictionWriter:
         dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
         years = dates.astype("datetime64[Y]").astype(np.int64) + 1970
 
-        def text(values: Any) -> pa.Array:
+        def text(name: str) -> pa.Array:
+            if hasattr(batch, "arrow"):  # a CaseBatch keeps its text columns in Arrow
+                return batch.arrow(name)
+            values = getattr(batch, name, None)
             if values is None:
                 return pa.nulls(n, pa.string())
             arr = np.asarray(values, dtype=object)
@@ -263,14 +266,14 @@ class PredictionWriter:
                 return pa.array([None if v is None else str(v) for v in arr], pa.string())
 
         cols: dict[str, pa.Array] = {
-            "case_id": text(batch.case_id),
+            "case_id": text("case_id"),
             "judgment_date": pa.array(dates, pa.date32()),
             "year": pa.array(years.astype(np.int32), pa.int32()),
             "row": pa.array(np.asarray(getattr(batch, "row", np.zeros(n)), np.int64)),
             "y": pa.array(np.asarray(batch.y, np.float64), pa.float64(), from_pandas=True),
-            "sentence_type": text(getattr(batch, "sentence_type", None)),
-            "tier": text(getattr(batch, "tier", None)),
-            "province": text(getattr(batch, "province", None)),
+            "sentence_type": text("sentence_type"),
+            "tier": text("tier"),
+            "province": text("province"),
             "learned": pa.array(np.asarray(batch.learn, np.bool_)),
         }
         for a in self.algorithms:
