@@ -372,14 +372,26 @@ def _floats(table: pa.Table, name: str) -> np.ndarray:
     return col.to_numpy().astype(np.float64, copy=True)
 
 
+def _filled(table: pa.Table, name: str, fill: float) -> np.ndarray:
+    """A numeric or boolean column as float64 with empty cells as ``fill`` (read-only).
+
+    Canonical numeric columns hold no NaN or infinity (coercion makes them errors or nulls), so
+    this equals ``np.nan_to_num(_floats(table, name), nan=fill)`` at a fraction of the passes.
+    """
+    col = table.column(name)
+    if col.null_count:
+        col = pc.fill_null(pc.cast(col, pa.float64()), fill)
+    return pc.cast(col, pa.float64()).to_numpy()
+
+
 def case_tier_codes(table: pa.Table) -> np.ndarray:
     """The Article 234 tier of every row of a canonical table, as codes (index into ``TIERS``)."""
     return tier_codes(
         _floats(table, "victims_minor"),
-        np.nan_to_num(_floats(table, "victims_serious")),
-        np.nan_to_num(_floats(table, "victims_dead")),
+        _filled(table, "victims_serious", 0.0),
+        _filled(table, "victims_dead", 0.0),
         _floats(table, "disability_grade"),
-        np.nan_to_num(_floats(table, "cruel_means")) > 0,
+        _filled(table, "cruel_means", 0.0) > 0,
     )
 
 
@@ -409,7 +421,7 @@ def case_offset(table: pa.Table, spec: FeatureSpec, lower: np.ndarray) -> np.nda
         return None
     if spec.offset == "lower":
         return lower.copy()
-    return np.nan_to_num(_floats(table, spec.offset), nan=0.0)
+    return _filled(table, spec.offset, 0.0).copy()
 
 
 _NO_TERM_SET = pa.array(sorted(NO_TERM_TYPES), pa.string())
@@ -468,10 +480,10 @@ class Featuriser:
             g = _floats(table, "disability_grade")
             return np.where(np.isnan(g), 0.0, 11.0 - g)
         if name == "minor_offender":
-            return (np.nan_to_num(_floats(table, "defendant_age"), nan=99.0) < 18).astype(float)
+            return (_filled(table, "defendant_age", 99.0) < 18).astype(float)
         if name == "elderly_offender":
-            return (np.nan_to_num(_floats(table, "defendant_age"), nan=0.0) >= 75).astype(float)
-        return np.nan_to_num(_floats(table, name), nan=0.0)
+            return (_filled(table, "defendant_age", 0.0) >= 75).astype(float)
+        return _filled(table, name, 0.0)
 
     def _slots(self, column: str, values: pa.Array | pa.ChunkedArray) -> np.ndarray:
         """One-hot slot of each value (-1 for empty), growing the vocabulary in row order."""

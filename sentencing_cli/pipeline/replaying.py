@@ -371,8 +371,10 @@ def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tu
 
 
 def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:
+    buffer = None  # phi of each batch is replayed, then dropped: one buffer serves them all
     for table in stream:
-        batch = feat.transform(table)
+        batch = feat.transform(table, out=buffer)
+        buffer = batch.phi if buffer is None else buffer
         counts.add(batch)
         yield batch
         bar.advance(len(batch.y))
