@@ -46,9 +46,12 @@ __all__ = [
     "SPECIAL_TYPES",
     "WITHIN",
     "Accumulator",
+    "GroupSums",
     "RunningCurve",
     "average_regret",
+    "cail_scores_masked",
     "cail_term_scores",
+    "case_terms",
     "clean_float",
     "criterion",
     "mae",
@@ -157,17 +160,32 @@ def cail_term_scores(
     >>> cail_term_scores(y, pred, ["fixed_term"] * 3 + ["life", "exempt"]).tolist()
     [1.0, 0.8, 0.0, 0.0, 0.8]
     """
-    y, pred = _f(y).copy(), np.maximum(_f(pred), 0.0)
-    special = np.zeros(y.shape, dtype=bool)
+    special = exempt = None
     if sentence_type is not None:
         st = np.asarray(sentence_type, dtype=object)
         special = np.isin(st, list(SPECIAL_TYPES))
-        y[(st == "exempt") & ~np.isfinite(y)] = 0.0  # exemption = 0 months (CAIL2018)
+        exempt = st == "exempt"
+    return cail_scores_masked(y, pred, special, exempt)
+
+
+def cail_scores_masked(
+    y: np.ndarray, pred: np.ndarray, special: np.ndarray | None, exempt: np.ndarray | None
+) -> np.ndarray:
+    """:func:`cail_term_scores` with the sentence types given as two boolean masks: ``special``
+    (life or death: exact match only) and ``exempt`` (a term of 0 months); None: no such case.
+
+    >>> cail_scores_masked(np.array([np.nan]), np.array([0.4]), None, np.array([True])).tolist()
+    [0.8]
+    """
+    y, pred = _f(y).copy(), np.maximum(_f(pred), 0.0)
+    if exempt is not None:
+        y[exempt & ~np.isfinite(y)] = 0.0  # exemption = 0 months (CAIL2018)
     known = np.isfinite(y)
     # v = |log(y + 1) - log(y_hat + 1)|   (CAIL2018 judger)
     v = np.abs(np.log1p(np.where(known, y, 0.0)) - np.log1p(pred))
     out = np.where(known, _cail_from_v(v), np.nan)
-    out[special] = 0.0
+    if special is not None:
+        out[special] = 0.0
     return out
 
 
@@ -211,6 +229,96 @@ _SUMS = (
 )
 
 
+def case_terms(
+    y: np.ndarray,
+    pred: np.ndarray,
+    cail: np.ndarray,
+    oracle: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """The per-case terms whose group sums give every metric (see :data:`_SUMS`).
+
+    ``cail`` is the per-case CAIL2018 score (:func:`cail_scores_masked`). Computed once per
+    prediction column and batch, then summed for each grouping (:class:`GroupSums`).
+
+    >>> t = case_terms(np.array([10.0, np.nan]), np.array([12.0, 3.0]), np.array([0.8, np.nan]))
+    >>> t["sum_rel"].tolist(), t["n_month_term"].tolist(), t["n_cail"].tolist()
+    ([0.2, 0.0], [1.0, 0.0], [1.0, 0.0])
+    """
+    y, pred = _f(y), _f(pred)
+    month = np.isfinite(y)
+    scored = y > 0
+    ys = np.where(scored, y, 1.0)
+    rel = np.where(scored, np.abs(y - pred) / ys, 0.0)  # |y - y_hat| / y  (paper)
+    err = np.where(month, y - pred, 0.0)
+    terms = {
+        "n_cases": np.ones(y.size),
+        "n_month_term": month.astype(float),
+        "n_scored": scored.astype(float),
+        "sum_rel": rel,
+        "sum_abs": np.abs(err),
+        "sum_sq": err**2,
+        "n_cail": np.isfinite(cail).astype(float),
+        "sum_cail": np.nan_to_num(cail, nan=0.0),
+    }
+    for tol in WITHIN:
+        terms[f"within_{round(tol * 100)}"] = (scored & (rel <= tol)).astype(float)
+    if oracle is not None:
+        o = _f(oracle)
+        has = np.isfinite(o)
+        terms["n_oracle"] = has.astype(float)
+        terms["sum_regret"] = np.where(has, (o - pred) ** 2, 0.0)
+    return terms
+
+
+class GroupSums:
+    """Running sums of :func:`case_terms` per group, the groups given as integer ids.
+
+    :meth:`add` takes one batch's ids (``0 <= id < n_groups``) and terms; the sums grow as new
+    groups appear. Each batch adds ``np.bincount`` of its terms, so the result does not depend
+    on how the ids are numbered.
+
+    >>> g = GroupSums()
+    >>> g.add(np.array([0, 1, 0]), 2, {"n_cases": np.ones(3)})
+    >>> g.sums["n_cases"].tolist()
+    [2.0, 1.0]
+    """
+
+    def __init__(self) -> None:
+        self.sums: dict[str, np.ndarray] = {name: np.zeros(0) for name in _SUMS}
+
+    def add(self, ids: np.ndarray, n_groups: int, terms: dict[str, np.ndarray]) -> None:
+        """Add one batch: a group id and the terms per case."""
+        for name, arr in self.sums.items():
+            if arr.size < n_groups:
+                self.sums[name] = np.concatenate([arr, np.zeros(n_groups - arr.size)])
+        for name, weights in terms.items():
+            self.sums[name] += np.bincount(ids, weights=weights, minlength=n_groups)
+
+    def result(self, j: int) -> dict[str, float | int | None]:
+        """The metrics of group ``j`` (NaN where the group has no case to compute one on)."""
+        s = self.sums
+
+        def ratio(num: str, den: str) -> float:
+            return float(s[num][j] / s[den][j]) if s[den][j] > 0 else math.nan
+
+        row: dict[str, float | int | None] = {
+            "n_cases": int(s["n_cases"][j]),
+            "n_month_term": int(s["n_month_term"][j]),
+            "n_scored": int(s["n_scored"][j]),
+            "criterion": ratio("sum_rel", "n_scored"),
+            "mae_months": ratio("sum_abs", "n_month_term"),
+            "rmse_months": math.sqrt(ratio("sum_sq", "n_month_term")),
+            "cail_term_score": ratio("sum_cail", "n_cail"),
+            "n_cail": int(s["n_cail"][j]),
+        }
+        for tol in WITHIN:
+            pct = round(tol * 100)
+            row[f"within_{pct}pct"] = ratio(f"within_{pct}", "n_scored")
+        if s["n_oracle"][j] > 0:
+            row["average_regret"] = ratio("sum_regret", "n_oracle")
+        return row
+
+
 class Accumulator:
     """Streaming sums of every metric for one prediction column, per group.
 
@@ -228,7 +336,7 @@ class Accumulator:
 
     def __init__(self) -> None:
         self._index: dict[Hashable, int] = {}
-        self._sums = {name: np.zeros(0) for name in _SUMS}
+        self._sums = GroupSums()
 
     def _ids(self, keys: Sequence[Hashable] | np.ndarray) -> tuple[np.ndarray, int]:
         codes, uniques = pd.factorize(np.asarray(keys, dtype=object), use_na_sentinel=False)
@@ -238,12 +346,7 @@ class Accumulator:
             if j is None:
                 j = self._index[key] = len(self._index)
             lookup[i] = j
-        ids = lookup[codes]
-        n = len(self._index)
-        for name, arr in self._sums.items():
-            if arr.size < n:
-                self._sums[name] = np.concatenate([arr, np.zeros(n - arr.size)])
-        return ids, n
+        return lookup[codes], len(self._index)
 
     def add(
         self,
@@ -255,33 +358,9 @@ class Accumulator:
         oracle: np.ndarray | None = None,
     ) -> None:
         """Add one batch: a group key, ``y`` and the prediction per case."""
-        y, pred = _f(y), _f(pred)
         ids, n = self._ids(keys)
-
-        def add(name: str, weights: np.ndarray) -> None:
-            self._sums[name] += np.bincount(ids, weights=weights, minlength=n)
-
-        month = np.isfinite(y)
-        scored = y > 0
-        ys = np.where(scored, y, 1.0)
-        rel = np.where(scored, np.abs(y - pred) / ys, 0.0)  # |y - y_hat| / y  (paper)
-        err = np.where(month, y - pred, 0.0)
         cail = cail_term_scores(y, pred, sentence_type)
-        add("n_cases", np.ones(y.size))
-        add("n_month_term", month.astype(float))
-        add("n_scored", scored.astype(float))
-        add("sum_rel", rel)
-        add("sum_abs", np.abs(err))
-        add("sum_sq", err**2)
-        add("n_cail", np.isfinite(cail).astype(float))
-        add("sum_cail", np.nan_to_num(cail, nan=0.0))
-        for tol in WITHIN:
-            add(f"within_{round(tol * 100)}", (scored & (rel <= tol)).astype(float))
-        if oracle is not None:
-            o = _f(oracle)
-            has = np.isfinite(o)
-            add("n_oracle", has.astype(float))
-            add("sum_regret", np.where(has, (o - pred) ** 2, 0.0))
+        self._sums.add(ids, n, case_terms(y, pred, cail, oracle))
 
     def keys(self) -> list[Hashable]:
         """Group keys in order of first appearance."""
@@ -289,30 +368,7 @@ class Accumulator:
 
     def result(self) -> dict[Hashable, dict[str, float | int | None]]:
         """The metrics of each group (NaN where a group has no case to compute one on)."""
-        out: dict[Hashable, dict[str, float | int | None]] = {}
-        s = self._sums
-        for key, j in self._index.items():
-
-            def ratio(num: str, den: str, j: int = j) -> float:
-                return float(s[num][j] / s[den][j]) if s[den][j] > 0 else math.nan
-
-            row: dict[str, float | int | None] = {
-                "n_cases": int(s["n_cases"][j]),
-                "n_month_term": int(s["n_month_term"][j]),
-                "n_scored": int(s["n_scored"][j]),
-                "criterion": ratio("sum_rel", "n_scored"),
-                "mae_months": ratio("sum_abs", "n_month_term"),
-                "rmse_months": math.sqrt(ratio("sum_sq", "n_month_term")),
-                "cail_term_score": ratio("sum_cail", "n_cail"),
-                "n_cail": int(s["n_cail"][j]),
-            }
-            for tol in WITHIN:
-                pct = round(tol * 100)
-                row[f"within_{pct}pct"] = ratio(f"within_{pct}", "n_scored")
-            if s["n_oracle"][j] > 0:
-                row["average_regret"] = ratio("sum_regret", "n_oracle")
-            out[key] = row
-        return out
+        return {key: self._sums.result(j) for key, j in self._index.items()}
 
 
 class RunningCurve:

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
+import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
@@ -42,8 +42,15 @@ from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.pipeline.replaying import PREDICTIONS, read_manifest, state_file
-from sentencing_cli.report import figures
-from sentencing_cli.report.metrics import NO_TERM_TYPES, Accumulator, RunningCurve, clean_float
+from sentencing_cli.report.metrics import (
+    NO_TERM_TYPES,
+    SPECIAL_TYPES,
+    GroupSums,
+    RunningCurve,
+    cail_scores_masked,
+    case_terms,
+    clean_float,
+)
 
 __all__ = [
     "METRICS",
@@ -65,6 +72,8 @@ NONE_KEY = "(none)"
 #: Points of the running-criterion curve kept (evenly spaced in k).
 CURVE_POINTS = 2000
 _READ_BATCH = 65_536
+#: Text columns of ``predictions.parquet`` read as dictionaries (few distinct values).
+_TEXT_COLUMNS = ("sentence_type", "tier", "province")
 #: Metrics shown in the overall table, with their labels.
 _LABELS: dict[str, str] = {
     "criterion": "criterion (1/T) sum |y - y_hat| / y",
@@ -145,16 +154,53 @@ def _order(grouping: str, keys: Iterable[Any], sizes: dict[Any, int]) -> list[An
     return sorted(keys, key=lambda k: (-sizes.get(k, 0), str(k)))
 
 
-def _text(rb: Any, name: str, fill: str | None) -> np.ndarray:
-    """A string column of a record batch as an object array, nulls replaced by ``fill``."""
+class _Keys:
+    """Global integer ids of the keys of one grouping, in order of first appearance."""
+
+    def __init__(self) -> None:
+        self.index: dict[Any, int] = {}
+        self.sizes = np.zeros(0, dtype=np.int64)
+
+    def ids(self, local_keys: list[Any], local_ids: np.ndarray) -> np.ndarray:
+        """Global ids of a batch whose cases carry ``local_ids`` into ``local_keys``."""
+        used = np.bincount(local_ids, minlength=len(local_keys)) > 0
+        lookup = np.zeros(len(local_keys), dtype=np.int64)
+        for i, key in enumerate(local_keys):
+            if not used[i]:  # a key of the batch's dictionary that no case carries
+                continue
+            j = self.index.get(key)
+            if j is None:
+                j = self.index[key] = len(self.index)
+            lookup[i] = j
+        ids = lookup[local_ids]
+        counts = np.bincount(ids, minlength=len(self.index))
+        self.sizes = np.concatenate([self.sizes, np.zeros(len(self.index) - self.sizes.size, int)])
+        self.sizes += counts
+        return ids
+
+    @property
+    def n(self) -> int:
+        return len(self.index)
+
+
+def _dictionary(rb: Any, name: str) -> tuple[list[Any], np.ndarray]:
+    """A string column of a record batch as (distinct values, index of each case); a null is
+    the last index, with value None."""
     col = rb.column(name)
-    if fill is not None:
-        col = pc.fill_null(col, fill)
-    return col.to_numpy(zero_copy_only=False).astype(object)
+    if not pa.types.is_dictionary(col.type):
+        col = col.dictionary_encode()
+    values = col.dictionary.to_pylist()
+    idx = pc.fill_null(col.indices, len(values)).to_numpy(zero_copy_only=False).astype(np.int64)
+    return [*values, None], idx
 
 
 def compute(folder: str | Path) -> ReportData:
     """Read a replay folder and compute every metric, table and curve, batch by batch.
+
+    One vectorised pass over ``predictions.parquet``: the text columns are read as Arrow
+    dictionaries, so every grouping is an integer id per case, and each prediction column's
+    per-case terms (:func:`~sentencing_cli.report.metrics.case_terms`) are computed once and
+    summed per group with ``np.bincount``.
 
     Raises:
         DataError: the folder is not a replay folder, or a file in it is unreadable.
@@ -164,7 +210,7 @@ def compute(folder: str | Path) -> ReportData:
     algorithms = list(manifest["config"]["algorithms"])
     path = folder / PREDICTIONS
     try:
-        pf = pq.ParquetFile(path)
+        pf = pq.ParquetFile(path, read_dictionary=list(_TEXT_COLUMNS))
     except FileNotFoundError:
         raise DataError(f"{path}: missing; run `sentencing replay` first") from None
     except Exception as exc:  # pyarrow raises ArrowInvalid and friends
@@ -178,37 +224,48 @@ def compute(folder: str | Path) -> ReportData:
     n_rows = pf.metadata.num_rows
     stride = max(1, n_rows // CURVE_POINTS)
 
-    overall = {s: Accumulator() for s in series}
-    groups = {g: {s: Accumulator() for s in series} for g in ("year", "tier", "province")}
+    overall = {s: GroupSums() for s in series}
+    groups = {g: {s: GroupSums() for s in series} for g in ("year", "tier", "province")}
+    keys = {g: _Keys() for g in groups}
     curves = {s: RunningCurve(stride) for s in series}
-    sizes: dict[str, dict[Any, int]] = {g: {} for g in groups}
     not_scored: dict[str, int] = {}
     n_cases = n_scored = n_learned = 0
     for rb in pf.iter_batches(batch_size=_READ_BATCH):
         y = rb.column("y").to_numpy(zero_copy_only=False).astype(np.float64)  # null -> NaN
-        st = _text(rb, "sentence_type", None)
-        keys = {
-            "year": rb.column("year").to_numpy(zero_copy_only=False).astype(np.int64),
-            "tier": _text(rb, "tier", NONE_KEY),
-            "province": _text(rb, "province", NONE_KEY),
-        }
+        n = rb.num_rows
+        types, type_idx = _dictionary(rb, "sentence_type")
+        special = np.array([t in SPECIAL_TYPES for t in types])[type_idx]
+        exempt = np.array([t == "exempt" for t in types])[type_idx]
+        years = rb.column("year").to_numpy(zero_copy_only=False).astype(np.int64)
+        year_keys, year_idx = np.unique(years, return_inverse=True)
+        ids = {"year": keys["year"].ids(year_keys.tolist(), year_idx.reshape(-1))}
+        for g in ("tier", "province"):
+            values, idx = _dictionary(rb, g)
+            ids[g] = keys[g].ids([NONE_KEY if v is None else v for v in values], idx)
         oracle = (
             rb.column("pred_oracle").to_numpy(zero_copy_only=False).astype(np.float64)
             if with_oracle
             else None
         )
-        n = rb.num_rows
         n_cases += n
         scored = y > 0
         n_scored += int(scored.sum())
         n_learned += int(rb.column("learned").to_numpy(zero_copy_only=False).sum())
-        for t, yy in zip(st[~scored].tolist(), y[~scored].tolist(), strict=True):
-            reason = t if t in NO_TERM_TYPES else ("zero_months" if yy == 0 else "no_month_term")
-            not_scored[reason] = not_scored.get(reason, 0) + 1
-        for g, k in keys.items():
-            counts_g = pd.Series(k).value_counts(sort=False)
-            for key, cnt in zip(counts_g.index.tolist(), counts_g.tolist(), strict=True):
-                sizes[g][key] = sizes[g].get(key, 0) + cnt
+        if not scored.all():
+            reasons = [t if t in NO_TERM_TYPES else None for t in types]
+            out = ~scored
+            codes = type_idx[out]
+            named = np.array([r is not None for r in reasons])[codes]
+            for code, cnt in enumerate(np.bincount(codes[named], minlength=len(types)).tolist()):
+                if cnt:
+                    reason = reasons[code]
+                    not_scored[reason] = not_scored.get(reason, 0) + cnt
+            zero = int(np.count_nonzero(y[out][~named] == 0))
+            other = int(np.count_nonzero(~named)) - zero
+            for reason, cnt in (("zero_months", zero), ("no_month_term", other)):
+                if cnt:
+                    not_scored[reason] = not_scored.get(reason, 0) + cnt
+        zeros = np.zeros(n, np.int64)
         for s in series:
             pred = (
                 oracle
@@ -219,23 +276,26 @@ def compute(folder: str | Path) -> ReportData:
             if s == "oracle":
                 pred = np.where(np.isfinite(pred), pred, np.nan)
             orc = oracle if s != "oracle" else None
-            overall[s].add(np.zeros(n, np.int64), y, pred, sentence_type=st, oracle=orc)
-            for g, k in keys.items():
-                groups[g][s].add(k, y, pred, sentence_type=st, oracle=orc)
+            terms = case_terms(y, pred, cail_scores_masked(y, pred, special, exempt), orc)
+            overall[s].add(zeros, 1, terms)
+            for g in groups:
+                groups[g][s].add(ids[g], keys[g].n, terms)
             curves[s].add(y, pred)
     if n_cases == 0:
         raise DataError(f"{path}: no predictions")
 
-    overall_m = {s: overall[s].result()[0] for s in series}
+    overall_m = {s: overall[s].result(0) for s in series}
     if with_oracle:
         base = overall_m["oracle"]["criterion"]
         for a in algorithms:
             overall_m[a]["criterion_minus_oracle"] = overall_m[a]["criterion"] - base
     by: dict[str, dict[str, dict[str, dict[str, Any]]]] = {}
     for g, accs in groups.items():
-        results = {s: accs[s].result() for s in series}
+        index = keys[g].index
+        sizes = {key: int(keys[g].sizes[j]) for key, j in index.items()}
         by[g] = {
-            str(key): {s: results[s][key] for s in series} for key in _order(g, sizes[g], sizes[g])
+            str(key): {s: accs[s].result(index[key]) for s in series}
+            for key in _order(g, sizes, sizes)
         }
     coefficients = {}
     for a in algorithms:
@@ -388,6 +448,8 @@ def _html_table(header: Sequence[str], rows: Sequence[Sequence[Any]], label_keys
 
 # ------------------------------------------------------------------------------ rendering
 def _figures(data: ReportData, folder: Path) -> dict[str, Path]:
+    from sentencing_cli.report import figures  # matplotlib: only when drawing
+
     figdir = folder / "figures"
     made: dict[str, Path] = {}
     fig = figures.running_criterion_figure(data.curves)
