@@ -129,16 +129,24 @@ TIER_CEIL = np.array([36.0, 120.0, 180.0, 180.0])  # D1
 ART63_FLOOR = np.array([1.0, 6.0, 36.0, 36.0])  # next lower range's floor
 P_ART63 = (0.15, 0.03)  # with / without a statutory ground for mitigation
 NOISE_SD = (1.5, 0.10)  # s = 1.5 + 0.10 m
+# Text columns are built as codes, then taken from these Arrow arrays (no per-case strings).
+_TYPES = ("fixed_term", "detention", "surveillance", "life", "death", "exempt")
+_TYPE_CODE = {t: i for i, t in enumerate(_TYPES)}
+_TYPE_NAMES = pa.array(_TYPES, pa.string())
+_PROVINCE_NAMES = pa.array([p for p, _ in PROVINCES], pa.string())
+_SEX_NAMES = pa.array(["M", "F"], pa.string())
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _clip_round_mean(m: np.ndarray, s: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """E[clip(floor(m + e + 0.5), a, b)], e ~ N(0, s^2), for integer a < b (elementwise).
 
     Compiled once and cached by numba (``__pycache__``), so ``sentencing sample`` starts fast.
+    The cases are shared among the cores (``prange``); each case's sum is taken in the same
+    order whatever the number of threads, so the result does not depend on it.
     """
     out = np.empty(m.shape[0])
-    for k in range(m.shape[0]):
+    for k in numba.prange(m.shape[0]):
         # E[clip(R, a, b)] = a + sum_{j=a}^{b-1} P(R > j) = a + sum_j Phi((m - j - 0.5) / s)
         lo = int(a[k])
         hi = int(b[k])
@@ -206,7 +214,7 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
     young = np.where(minor_t, rng.integers(16, 18, n), rng.integers(14, 18, n))
     old = rng.integers(75, 86, n)
     age = np.where(ua < 0.03, young, np.where(ua < 0.036, old, adult)).astype(np.int64)
-    sex = np.where(_bern(rng, 0.91, n), "M", "F")
+    male = _bern(rng, 0.91, n)
 
     # circumstances (assumed frequencies); plea leniency rises over 2019-2024 (D2)
     grave = death_t | cruel_t
@@ -275,15 +283,16 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
     death = ~life & (uo < p_life + p_death)
     exempt = uo < p_exempt
     no_term = life | death | exempt
-    kind_s = np.where(Y < 6, "detention", "fixed_term").astype(object)
-    kind_s[(Y == 6) & _bern(rng, 0.15, n)] = "detention"
-    kind_s[minor_t & (Y >= 3) & (Y <= 24) & _bern(rng, 0.02, n)] = "surveillance"
-    kind_s[life] = "life"
-    kind_s[death] = "death"
-    kind_s[exempt] = "exempt"
+    kind_s = np.where(Y < 6, _TYPE_CODE["detention"], _TYPE_CODE["fixed_term"])
+    kind_s[(Y == 6) & _bern(rng, 0.15, n)] = _TYPE_CODE["detention"]
+    kind_s[minor_t & (Y >= 3) & (Y <= 24) & _bern(rng, 0.02, n)] = _TYPE_CODE["surveillance"]
+    kind_s[life] = _TYPE_CODE["life"]
+    kind_s[death] = _TYPE_CODE["death"]
+    kind_s[exempt] = _TYPE_CODE["exempt"]
     p_susp = 0.10 + 0.30 * forgiveness + 0.20 * reconciliation + 0.10 * surrender + 0.10 * plea
     p_susp = np.clip(p_susp - 0.15 * (Y > 24), 0.0, 0.85)
-    can = ~no_term & ~recidivist & (Y <= 36) & np.isin(kind_s, ["fixed_term", "detention"])
+    term_or_detention = (kind_s == _TYPE_CODE["fixed_term"]) | (kind_s == _TYPE_CODE["detention"])
+    can = ~no_term & ~recidivist & (Y <= 36) & term_or_detention
     suspended = (can & _bern(rng, p_susp, n)) | (death & _bern(rng, 0.75, n))
 
     ids = pc.binary_join_element_wise(
@@ -291,7 +300,6 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
         pc.utf8_lpad(pc.cast(pa.array(np.arange(first_id, first_id + n)), pa.string()), 9, "0"),
         "",
     )
-    names = np.array([p for p, _ in PROVINCES], dtype=object)
     months = np.where(no_term, np.nan, Y)
     oracle = np.where(no_term, np.nan, np.round(mean, 4))
     lo = np.where(kind == 0, 1.0, np.where(kind == 1, 36.0, 120.0))
@@ -304,16 +312,16 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
         "case_id": ids,
         "judgment_date": pa.array(dates.astype("datetime64[D]"), pa.date32()),
         "sentence_months": f64(months),
-        "sentence_type": pa.array(kind_s, pa.string()),
+        "sentence_type": _TYPE_NAMES.take(pa.array(kind_s)),
         "suspended": pa.array(suspended),
-        "province": pa.array(names[prov], pa.string()),
+        "province": _PROVINCE_NAMES.take(pa.array(prov)),
         "victims_slight": pa.array(v_slight, pa.int64()),
         "victims_minor": pa.array(v_minor, pa.int64()),
         "victims_serious": pa.array(v_serious, pa.int64()),
         "victims_dead": pa.array(v_dead, pa.int64()),
         "disability_grade": pa.array(grade, pa.int64(), mask=grade == 0),
         "defendant_age": pa.array(age, pa.int64()),
-        "defendant_sex": pa.array(sex, pa.string()),
+        "defendant_sex": _SEX_NAMES.take(pa.array(np.where(male, 0, 1))),
         "surrender": pa.array(surrender),
         "confession": pa.array(confession),
         "court_plea": pa.array(court_plea),
