@@ -18,10 +18,8 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from sentencing_cli.engine.config import EngineConfig
-from sentencing_cli.engine.models import gradient, kron_lift, predict
-from sentencing_cli.engine.online import ReplayResult, oracle_predict, replay
-from sentencing_cli.engine.state import EngineState
+from typing import TYPE_CHECKING, Any
+
 from sentencing_cli.errors import (
     ConfigError,
     DataError,
@@ -30,6 +28,42 @@ from sentencing_cli.errors import (
     StateError,
     TheoremWarning,
 )
+
+if TYPE_CHECKING:
+    from sentencing_cli.engine.config import EngineConfig
+    from sentencing_cli.engine.models import gradient, kron_lift, predict
+    from sentencing_cli.engine.online import ReplayResult, oracle_predict, replay
+    from sentencing_cli.engine.state import EngineState
+
+#: The engine's public names, imported on first use (the engine loads numba, which
+#: ``sentencing --help`` or ``sentencing validate`` never need).
+_LAZY: dict[str, str] = {
+    "EngineConfig": "sentencing_cli.engine.config",
+    "gradient": "sentencing_cli.engine.models",
+    "kron_lift": "sentencing_cli.engine.models",
+    "predict": "sentencing_cli.engine.models",
+    "ReplayResult": "sentencing_cli.engine.online",
+    "oracle_predict": "sentencing_cli.engine.online",
+    "replay": "sentencing_cli.engine.online",
+    "EngineState": "sentencing_cli.engine.state",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """Import an engine name on first use (PEP 562)."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'sentencing_cli' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "ConfigError",
