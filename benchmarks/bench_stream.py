@@ -1,20 +1,33 @@
-"""Benchmark: stream a 10-million-case table through `sentencing replay` (both algorithms).
+"""Benchmark: the data path end to end (`sentencing sample`, `replay`, `report`) against a floor.
 
-Generates the table with ``sentencing sample`` (Parquet), then runs ``sentencing replay`` and
-``sentencing report`` in fresh subprocesses under ``/usr/bin/time -v`` (falling back to
-``resource.getrusage(RUSAGE_CHILDREN)``) and reports wall time and peak resident memory.
-Target: peak RSS under 1 GB, i.e. memory that does not grow with the number of cases.
+Every step runs as a fresh ``python -m sentencing_cli ...`` process under ``/usr/bin/time -v``
+(wall time and peak resident memory), in this order, all in one run so that the machine's load
+is shared alike:
 
-Usage (from the repository root; needs a few GB of disk and several minutes)::
+1. the **floor**: a fresh process that only reads the input with ``pyarrow.parquet.read_table``
+   and writes a Parquet file shaped like ``predictions.parquet`` (same columns, types, writer
+   options and row groups), i.e. what no replay can avoid;
+2. ``sentencing sample --n N`` (Parquet), ``sentencing replay`` (both algorithms, defaults) and
+   ``sentencing report``; with ``--csv`` also ``sentencing replay`` of the same table as CSV;
+3. with ``--before DIR`` the same steps with the code checked out in ``DIR`` (``PYTHONPATH``), for
+   a before/after table measured in the same run;
+4. with ``--stages``, the replay and the report once more *in process*, timed stage by stage
+   (read, coerce and check, featurise, replay, write; report compute and render).
 
-    python benchmarks/bench_stream.py [--n 10000000] [--workdir DIR] [--keep]
+``--quick`` is the check anyone can run: 2 million cases; ``replay`` should take at most 2x and
+``sample`` at most 1.5x the floor. Output: Markdown tables on standard output.
+
+Usage (from the repository root; the 10 M run needs a few GB of disk and several minutes)::
+
+    python benchmarks/bench_stream.py --quick
+    python benchmarks/bench_stream.py --n 10000000 --csv --stages --before ../old-checkout
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
-import resource
 import shutil
 import subprocess
 import sys
@@ -22,55 +35,231 @@ import tempfile
 import time
 from pathlib import Path
 
+ROOT = Path(__file__).resolve().parent.parent
 
-def _run(cmd: list[str], cwd: Path) -> tuple[float, float]:
-    """Run ``cmd``; return (wall seconds, peak RSS in MB)."""
+FLOOR = """
+import sys, time
+import numpy as np, pyarrow as pa, pyarrow.parquet as pq
+src, out = sys.argv[1], sys.argv[2]
+t = pq.read_table(src)
+n = t.num_rows
+schema = pa.schema([
+    pa.field("case_id", pa.string(), nullable=False),
+    pa.field("judgment_date", pa.date32(), nullable=False),
+    pa.field("year", pa.int32(), nullable=False),
+    pa.field("row", pa.int64()),
+    pa.field("y", pa.float64()),
+    pa.field("sentence_type", pa.string()),
+    pa.field("tier", pa.string()),
+    pa.field("province", pa.string()),
+    pa.field("learned", pa.bool_(), nullable=False),
+    pa.field("pred_proposed", pa.float64(), nullable=False),
+    pa.field("pred_classical", pa.float64(), nullable=False),
+    pa.field("pred_oracle", pa.float64()),
+])
+w = pq.ParquetWriter(out, schema, compression="zstd", compression_level=3,
+                     use_dictionary=["sentence_type", "tier", "province"],
+                     write_statistics=True, version="2.6")
+rng = np.random.default_rng(0)
+for start in range(0, n, 65536):
+    s = t.slice(start, 65536)
+    k = s.num_rows
+    cols = [s.column("case_id"), s.column("judgment_date"),
+            pa.array(np.full(k, 2020, np.int32)), pa.array(np.arange(start, start + k)),
+            s.column("sentence_months"), s.column("sentence_type"),
+            s.column("sentence_type"), s.column("province"),
+            pa.array(np.ones(k, bool)), pa.array(rng.random(k) * 40),
+            pa.array(rng.random(k) * 40), s.column("true_mean_months")]
+    w.write_table(pa.Table.from_arrays(cols, schema=schema), row_group_size=k)
+w.close()
+"""
+
+
+def _run(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> tuple[float, float]:
+    """Run ``cmd`` as a fresh process; return (wall seconds, peak RSS in MB)."""
     timer = shutil.which("time") or ("/usr/bin/time" if Path("/usr/bin/time").exists() else None)
     t = time.perf_counter()
     if timer:
-        res = subprocess.run([timer, "-v", *cmd], cwd=cwd, capture_output=True, text=True)
+        res = subprocess.run([timer, "-v", *cmd], cwd=cwd, capture_output=True, text=True, env=env)
         wall = time.perf_counter() - t
         if res.returncode != 0:
             sys.exit(f"failed: {' '.join(cmd)}\n{res.stderr[-2000:]}")
         m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", res.stderr)
         return wall, int(m.group(1)) / 1024 if m else float("nan")
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    subprocess.run(cmd, cwd=cwd, check=True)
-    wall = time.perf_counter() - t
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return wall, max(peak, before) / 1024
+    subprocess.run(cmd, cwd=cwd, check=True, env=env)
+    return time.perf_counter() - t, float("nan")
+
+
+def _load() -> str:
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:  # pragma: no cover
+        return "n/a"
+
+
+def _steps(
+    work: Path, n: int, tag: str, env: dict[str, str], csv: bool
+) -> dict[str, tuple[float, float]]:
+    py = [sys.executable, "-m", "sentencing_cli"]
+    cases = work / f"cases-{tag}.parquet"
+    out: dict[str, tuple[float, float]] = {}
+    out["sentencing sample"] = _run(
+        [*py, "sample", "--n", str(n), "--seed", "0", "--out", str(cases), "--force"], ROOT, env
+    )
+    out["sentencing replay"] = _run(
+        [*py, "replay", str(cases), "--out", str(work / f"run-{tag}"), "--quiet", "--force"],
+        ROOT,
+        env,
+    )
+    out["sentencing report"] = _run(
+        [*py, "report", str(work / f"run-{tag}"), "--quiet", "--force"], ROOT, env
+    )
+    if csv:
+        table = work / "cases.csv"
+        if not table.exists():
+            import pyarrow.csv as pacsv
+            import pyarrow.parquet as pq
+
+            pacsv.write_csv(pq.read_table(cases), table)
+        out["sentencing replay (CSV)"] = _run(
+            [*py, "replay", str(table), "--out", str(work / f"csv-{tag}"), "--quiet", "--force"],
+            ROOT,
+            env,
+        )
+    return out
+
+
+def _stages(work: Path) -> None:
+    """The replay and the report in process, by stage (seconds and share of their sum)."""
+    sys.path.insert(0, str(ROOT))
+    import numpy as np
+
+    from sentencing_cli.data.features import Featuriser, load_feature_spec
+    from sentencing_cli.data.readers import raw_batches
+    from sentencing_cli.data.stream import read_cases
+    from sentencing_cli.engine.online import replay
+    from sentencing_cli.pipeline import replaying as rp
+    from sentencing_cli.report import render
+
+    cases = work / "cases-after.parquet"
+    spec = load_feature_spec(None)
+    configs = rp.engine_configs()
+    # warm-up: the file in the page cache, the compiled functions loaded from numba's cache
+    for _ in raw_batches(cases):
+        pass
+    small = next(iter(read_cases(cases, spec, batch_size=100)))
+    warm = Featuriser(spec).transform(small)
+    warm_states = rp.initial_states(configs, warm.phi.shape[1])
+    rp.replay_batches([warm], warm_states)
+    t = time.perf_counter()
+    for _ in raw_batches(cases):
+        pass
+    t_read = time.perf_counter() - t
+    feat = Featuriser(spec)
+    states = rp.initial_states(configs, feat.dim, list(feat.names))
+    writer = rp.PredictionWriter(work / "stages-predictions.parquet", configs)
+    times = dict.fromkeys(("stream", "featurise", "replay", "write"), 0.0)
+    buffer = None
+    stream = read_cases(cases, spec)
+    it = iter(stream)
+    while True:
+        t = time.perf_counter()
+        table = next(it, None)
+        times["stream"] += time.perf_counter() - t
+        if table is None:
+            break
+        t = time.perf_counter()
+        batch = feat.transform(table, out=buffer)
+        buffer = batch.phi if buffer is None else buffer
+        times["featurise"] += time.perf_counter() - t
+        t = time.perf_counter()
+        preds = {}
+        for name, st in states.items():
+            res = replay(batch.phi, batch.y, st, lower=batch.lower, upper=batch.upper,
+                         learn=batch.learn, offset=batch.offset)  # fmt: skip
+            preds[name], states[name] = res.predictions, res.state
+        times["replay"] += time.perf_counter() - t
+        t = time.perf_counter()
+        writer.write(batch, {k: np.asarray(v) for k, v in preds.items()})
+        times["write"] += time.perf_counter() - t
+    writer.close()
+    rows = {
+        "read (Parquet batches alone)": t_read,
+        "key scan, coerce and check (stream minus read)": times["stream"] - t_read,
+        "featurise": times["featurise"],
+        "replay (both algorithms)": times["replay"],
+        "write predictions.parquet": times["write"],
+    }
+    total = sum(rows.values())
+    print(f"\nReplay by stage, in process (load {_load()}):\n")
+    print("| stage | s | share |")
+    print("|---|---:|---:|")
+    for name, sec in rows.items():
+        print(f"| {name} | {sec:.2f} | {sec / total:.0%} |")
+    print(f"| sum | {total:.2f} | 100% |")
+    t = time.perf_counter()
+    data = render.compute(work / "run-after")
+    t_compute = time.perf_counter() - t
+    (work / "stages-report").mkdir(exist_ok=True)
+    t = time.perf_counter()
+    render._render(data, work / "stages-report")
+    t_render = time.perf_counter() - t
+    total = t_compute + t_render
+    print("\nReport by stage, in process:\n")
+    print("| stage | s | share |")
+    print("|---|---:|---:|")
+    print(f"| read predictions and compute metrics | {t_compute:.2f} | {t_compute / total:.0%} |")
+    print(f"| render (figures, tables, Markdown, HTML) | {t_render:.2f} | {t_render / total:.0%} |")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=10_000_000)
+    ap.add_argument("--quick", action="store_true", help="2 M cases and the ratio checks")
+    ap.add_argument("--csv", action="store_true", help="also replay the table as CSV")
+    ap.add_argument("--stages", action="store_true", help="stage breakdown, in process")
+    ap.add_argument("--before", type=Path, default=None, help="checkout of the code before")
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--keep", action="store_true", help="keep the generated files")
     args = ap.parse_args()
-    root = Path(__file__).resolve().parent.parent
+    n = 2_000_000 if args.quick else args.n
     work = args.workdir or Path(tempfile.mkdtemp(prefix="bench-stream-"))
     work.mkdir(parents=True, exist_ok=True)
-    cases = work / "cases.parquet"
-    py = [sys.executable, "-m", "sentencing_cli"]
+    env_after = dict(os.environ)
+    env_after.pop("PYTHONPATH", None)
+    print(f"n = {n:,} cases; load average at start {_load()}; {os.cpu_count()} CPUs")
     try:
-        gen = _run(
-            [*py, "sample", "--n", str(args.n), "--seed", "0", "--out", str(cases), "--force"], root
+        after = _steps(work, n, "after", env_after, args.csv)
+        floor = _run(
+            [sys.executable, "-c", FLOOR, str(work / "cases-after.parquet"), str(work / "f.pq")],
+            ROOT,
+            env_after,
         )
-        rep = _run(
-            [*py, "replay", str(cases), "--out", str(work / "run"), "--quiet", "--force"], root
-        )
-        rpt = _run([*py, "report", str(work / "run"), "--quiet", "--force"], root)
-        size = (work / "run" / "predictions.parquet").stat().st_size / 2**20
-        print(f"n = {args.n:,} cases ({cases.stat().st_size / 2**20:.0f} MB Parquet input)")
-        print("| step | wall s | peak RSS MB | cases/s |")
-        print("|---|---:|---:|---:|")
-        for name, (wall, rss) in (
-            ("sentencing sample", gen),
-            ("sentencing replay (proposed + classical)", rep),
-            ("sentencing report", rpt),
-        ):
-            print(f"| {name} | {wall:.1f} | {rss:.0f} | {args.n / wall:,.0f} |")
-        print(f"predictions.parquet: {size:.0f} MB")
+        before = None
+        if args.before is not None:
+            env_before = dict(env_after, PYTHONPATH=str(args.before.resolve()))
+            before = _steps(work, n, "before", env_before, args.csv)
+        size_in = (work / "cases-after.parquet").stat().st_size / 2**20
+        size_pred = (work / "run-after" / "predictions.parquet").stat().st_size / 2**20
+        print(f"input {size_in:.0f} MB Parquet; predictions.parquet {size_pred:.0f} MB")
+        print(f"load average at end {_load()}\n")
+        head = "| step | "
+        head += "before s | before MB | " if before else ""
+        head += "after s | after MB | after / floor |"
+        print(head)
+        print("|---|" + "---:|" * (head.count("|") - 2))
+        print(f"| floor (read_table + write predictions-shaped Parquet) | "
+              f"{'- | - | ' if before else ''}{floor[0]:.1f} | {floor[1]:.0f} | 1 |")  # fmt: skip
+        for step, (wall, rss) in after.items():
+            b = f"{before[step][0]:.1f} | {before[step][1]:.0f} | " if before else ""
+            print(f"| {step} | {b}{wall:.1f} | {rss:.0f} | {wall / floor[0]:.2f} |")
+        if args.quick:
+            ok_r = after["sentencing replay"][0] <= 2 * floor[0]
+            ok_s = after["sentencing sample"][0] <= 1.5 * floor[0]
+            print(f"\nquick check: replay <= 2x floor: {'met' if ok_r else 'missed'}; "
+                  f"sample <= 1.5x floor: {'met' if ok_s else 'missed'}")  # fmt: skip
+        if args.stages:
+            _stages(work)
     finally:
         if not args.keep and args.workdir is None:
             shutil.rmtree(work, ignore_errors=True)
