@@ -136,8 +136,29 @@ def _numbers_native(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors] | N
     return None
 
 
+def _numbers_text(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors] | None:
+    """The fast path for text that parses as it is (no empty cell, no space, no error to
+    report); None otherwise (the general path trims, parses and words every bad cell)."""
+    if not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)) or arr.null_count:
+        return None
+    try:
+        vals = pc.cast(arr, pa.float64())
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None
+    if pc.any(pc.is_nan(vals)).as_py() or pc.any(pc.is_inf(vals)).as_py():
+        return None
+    if not integer:
+        return vals, []
+    v = _np(vals)
+    if not (np.all(v == np.floor(v)) and np.all(np.abs(v) <= float(_MAX_EXACT_INT))):
+        return None
+    return pa.array(v.astype(np.int64), pa.int64()), []
+
+
 def _numbers(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors]:
     fast = _numbers_native(arr, integer)
+    if fast is None:
+        fast = _numbers_text(arr, integer)
     if fast is not None:
         return fast
     what = "an integer" if integer else "a number"
@@ -223,14 +244,28 @@ def _map_strings(
 
     Returns the mapped Arrow array (null where empty or unknown) and the mask of unknown values.
     """
-    enc = pc.utf8_lower(s).dictionary_encode()
+    enc = s.dictionary_encode()
     if isinstance(enc, pa.ChunkedArray):
         enc = enc.combine_chunks()
-    keys = enc.dictionary.to_pylist()
+    keys = pc.utf8_lower(enc.dictionary).to_pylist()  # lower-cased once per distinct value
     bad_key = np.array([k not in table for k in keys] + [False], dtype=bool)
     mapped = pa.array([table.get(k) for k in keys] + [None], out_type)
     idx = _np(pc.fill_null(enc.indices, len(keys))).astype(np.int64)
     return mapped.take(pa.array(idx)), bad_key[idx]
+
+
+def _trimmed_dictionary(arr: pa.Array) -> pa.Array:
+    """:func:`trimmed_strings` computed once per distinct value: the trimmed strings, with nulls
+    for empty cells, as a plain string array (for columns of few distinct values)."""
+    if not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)):
+        return trimmed_strings(arr)
+    enc = arr.dictionary_encode()
+    if isinstance(enc, pa.ChunkedArray):
+        enc = enc.combine_chunks()
+    if len(enc.dictionary) * 4 > len(arr) + 16:  # many distinct values: trim every cell
+        return trimmed_strings(arr)
+    values = trimmed_strings(enc.dictionary)
+    return values.take(enc.indices)
 
 
 def _booleans(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
@@ -242,7 +277,7 @@ def _booleans(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
         bad = ~mask & (v != 0) & (v != 1)
         errs = [(i, f"expected a boolean, got {int(v[i])}") for i in _idx(bad)]
         return pa.array(v == 1, pa.bool_(), mask=mask | bad), errs
-    s = trimmed_strings(arr)
+    s = _trimmed_dictionary(arr)
     table: dict[str, Any] = dict.fromkeys(f.true_values, True) | dict.fromkeys(
         f.false_values, False
     )
@@ -257,9 +292,9 @@ def _booleans(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
 
 
 def _strings_field(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
-    s = trimmed_strings(arr)
     if f.enum is None:
-        return s, []
+        return trimmed_strings(arr), []
+    s = _trimmed_dictionary(arr)
     distinct = pc.unique(s).drop_null().to_pylist()
     if all(v in f.enum for v in distinct):  # already canonical spellings: nothing to map
         return s, []
