@@ -291,8 +291,19 @@ class GroupSums:
         for name, arr in self.sums.items():
             if arr.size < n_groups:
                 self.sums[name] = np.concatenate([arr, np.zeros(n_groups - arr.size)])
-        for name, weights in terms.items():
-            self.sums[name] += np.bincount(ids, weights=weights, minlength=n_groups)
+        names = list(terms)
+        self.add_stacked(ids, n_groups, names, np.stack([_f(terms[k]) for k in names]))
+
+    def add_stacked(
+        self, ids: np.ndarray, n_groups: int, names: list[str], weights: np.ndarray
+    ) -> None:
+        """:meth:`add` with the terms stacked as the rows of ``weights``, named by ``names``."""
+        for name, arr in self.sums.items():
+            if arr.size < n_groups:
+                self.sums[name] = np.concatenate([arr, np.zeros(n_groups - arr.size)])
+        batch = _bincounts(ids, n_groups, weights)
+        for j, name in enumerate(names):
+            self.sums[name] += batch[j]
 
     def result(self, j: int) -> dict[str, float | int | None]:
         """The metrics of group ``j`` (NaN where the group has no case to compute one on)."""
@@ -317,6 +328,14 @@ class GroupSums:
         if s["n_oracle"][j] > 0:
             row["average_regret"] = ratio("sum_regret", "n_oracle")
         return row
+
+
+def _bincounts(ids: np.ndarray, n_groups: int, weights: np.ndarray) -> np.ndarray:
+    """``np.bincount(ids, weights=w, minlength=n_groups)`` for every row ``w`` of ``weights``,
+    in one compiled pass (the same additions in the same order, so the same bits)."""
+    from sentencing_cli.report._sums import bincounts  # numba, loaded on first use
+
+    return bincounts(np.ascontiguousarray(ids, dtype=np.int64), n_groups, weights)
 
 
 class Accumulator:

@@ -277,9 +277,11 @@ def compute(folder: str | Path) -> ReportData:
                 pred = np.where(np.isfinite(pred), pred, np.nan)
             orc = oracle if s != "oracle" else None
             terms = case_terms(y, pred, cail_scores_masked(y, pred, special, exempt), orc)
-            overall[s].add(zeros, 1, terms)
+            term_names = list(terms)
+            stacked = np.stack([terms[k] for k in term_names])
+            overall[s].add_stacked(zeros, 1, term_names, stacked)
             for g in groups:
-                groups[g][s].add(ids[g], keys[g].n, terms)
+                groups[g][s].add_stacked(ids[g], keys[g].n, term_names, stacked)
             curves[s].add(y, pred)
     if n_cases == 0:
         raise DataError(f"{path}: no predictions")
