@@ -379,6 +379,10 @@ def _filled(table: pa.Table, name: str, fill: float) -> np.ndarray:
     this equals ``np.nan_to_num(_floats(table, name), nan=fill)`` at a fraction of the passes.
     """
     col = table.column(name)
+    if pa.types.is_boolean(col.type):  # 0/1 as numpy bool: no float copy in Arrow
+        if col.null_count:
+            col = pc.fill_null(col, bool(fill))
+        return col.to_numpy(zero_copy_only=False).astype(np.float64)
     if col.null_count:
         col = pc.fill_null(pc.cast(col, pa.float64()), fill)
     return pc.cast(col, pa.float64()).to_numpy()
