@@ -137,13 +137,14 @@ def _stages(work: Path) -> None:
     from sentencing_cli.data.features import Featuriser, load_feature_spec
     from sentencing_cli.data.readers import raw_batches
     from sentencing_cli.data.stream import read_cases
+    from sentencing_cli.engine.config import engine_configs
     from sentencing_cli.engine.online import replay
-    from sentencing_cli.pipeline import replaying as rp
+    from sentencing_cli.pipeline import replay as rp
     from sentencing_cli.report import render
 
     cases = work / "cases-after.parquet"
     spec = load_feature_spec(None)
-    configs = rp.engine_configs()
+    configs = engine_configs()
     # warm-up: the file in the page cache, the compiled functions loaded from numba's cache
     for _ in raw_batches(cases):
         pass

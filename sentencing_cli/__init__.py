@@ -20,7 +20,20 @@ __version__ = "0.1.0"
 
 from typing import TYPE_CHECKING, Any
 
-from sentencing_cli.errors import (
+# The public API, by the module that defines each name. Imported on first use (PEP 562), so that
+# ``import sentencing_cli`` and the CLI's ``--help`` do not load numba, pyarrow or matplotlib.
+_API: dict[str, str] = {
+    "EngineConfig": "sentencing_cli.engine.config",
+    "EngineState": "sentencing_cli.engine.state",
+    "ReplayResult": "sentencing_cli.engine.online",
+    "oracle_predict": "sentencing_cli.engine.online",
+    "replay": "sentencing_cli.engine.online",
+    "gradient": "sentencing_cli.engine.models",
+    "kron_lift": "sentencing_cli.engine.models",
+    "predict": "sentencing_cli.engine.models",
+}
+
+from sentencing_cli.errors import (  # noqa: E402  (light: no third-party imports)
     ConfigError,
     DataError,
     DivergenceError,
@@ -35,34 +48,19 @@ if TYPE_CHECKING:
     from sentencing_cli.engine.online import ReplayResult, oracle_predict, replay
     from sentencing_cli.engine.state import EngineState
 
-#: The engine's public names, imported on first use (the engine loads numba, which
-#: ``sentencing --help`` or ``sentencing validate`` never need).
-_LAZY: dict[str, str] = {
-    "EngineConfig": "sentencing_cli.engine.config",
-    "gradient": "sentencing_cli.engine.models",
-    "kron_lift": "sentencing_cli.engine.models",
-    "predict": "sentencing_cli.engine.models",
-    "ReplayResult": "sentencing_cli.engine.online",
-    "oracle_predict": "sentencing_cli.engine.online",
-    "replay": "sentencing_cli.engine.online",
-    "EngineState": "sentencing_cli.engine.state",
-}
-
 
 def __getattr__(name: str) -> Any:
-    """Import an engine name on first use (PEP 562)."""
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'sentencing_cli' has no attribute {name!r}")
-    import importlib
+    if name in _API:
+        import importlib
 
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
+        value = getattr(importlib.import_module(_API[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'sentencing_cli' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(set(globals()) | set(_API))
 
 
 __all__ = [

@@ -22,12 +22,13 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, fatal, one_line
 from sentencing_cli.data.sniff import detect_format
 
 __all__ = ["DEFAULT_BATCH_SIZE", "RawBatch", "count_rows", "raw_batches", "source_columns"]
 
-DEFAULT_BATCH_SIZE = 65_536
+
 #: ``(table, rows, problems)``: source columns, 1-based data-row numbers (int64), records that
 #: could not be parsed at all (skipped).
 RawBatch = tuple[pa.Table, np.ndarray, list[Problem]]

@@ -35,7 +35,6 @@ import pyarrow.compute as pc
 from sentencing_cli.data.coerce import coerce_batch, coerce_column, trimmed_strings
 from sentencing_cli.data.columns import resolve_columns
 from sentencing_cli.data.features import (
-    NO_TERM_TYPES,
     FeatureSpec,
     case_bounds,
     case_targets,
@@ -43,9 +42,10 @@ from sentencing_cli.data.features import (
     load_feature_spec,
 )
 from sentencing_cli.data.keys import KeyScan, hash_strings
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, ProblemError
-from sentencing_cli.data.readers import DEFAULT_BATCH_SIZE, count_rows, raw_batches, source_columns
-from sentencing_cli.data.schema import load_schema
+from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
+from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 from sentencing_cli.data.sniff import scan_bytes
 from sentencing_cli.data.tiers import TIERS
 

@@ -42,7 +42,6 @@ import pandas as pd
 
 __all__ = [
     "CAIL_THRESHOLDS",
-    "NO_TERM_TYPES",
     "SPECIAL_TYPES",
     "WITHIN",
     "Accumulator",
@@ -52,7 +51,6 @@ __all__ = [
     "cail_scores_masked",
     "cail_term_scores",
     "case_terms",
-    "clean_float",
     "criterion",
     "mae",
     "relative_errors",
@@ -71,8 +69,6 @@ CAIL_THRESHOLDS: tuple[tuple[float, float], ...] = (
 )
 #: Sentence types scored by exact match only in CAIL2018.
 SPECIAL_TYPES: frozenset[str] = frozenset({"life", "death"})
-#: Sentence types without a month term.
-NO_TERM_TYPES: frozenset[str] = frozenset({"life", "death", "exempt"})
 #: Tolerances of the "share within" metrics.
 WITHIN: tuple[float, ...] = (0.1, 0.2, 0.3)
 
@@ -198,17 +194,6 @@ def average_regret(pred: np.ndarray, oracle: np.ndarray) -> float:
     pred, oracle = _f(pred), _f(oracle)
     m = np.isfinite(oracle)
     return float(((oracle[m] - pred[m]) ** 2).mean()) if m.any() else math.nan
-
-
-def clean_float(x: float | None, digits: int = 12) -> float | None:
-    """A float fit for byte-stable JSON: ``digits`` significant digits, ``None`` for NaN/inf.
-
-    >>> clean_float(0.1 + 0.2), clean_float(float("nan")), clean_float(1234.5678901234567)
-    (0.3, None, 1234.56789012)
-    """
-    if x is None or not math.isfinite(x):
-        return None
-    return float(f"{x:.{digits}g}")
 
 
 # ------------------------------------------------------------------------------ streaming
