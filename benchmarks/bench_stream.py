@@ -9,8 +9,8 @@ is shared alike:
    options and row groups), i.e. what no replay can avoid;
 2. ``sentencing sample --n N`` (Parquet), ``sentencing replay`` (both algorithms, defaults) and
    ``sentencing report``; with ``--csv`` also ``sentencing replay`` of the same table as CSV;
-3. with ``--before DIR`` the same steps with the code checked out in ``DIR`` (``PYTHONPATH``), for
-   a before/after table measured in the same run;
+3. with ``--before DIR`` the same steps (without the CSV replay) with the code checked out in
+   ``DIR`` (``PYTHONPATH``), for a before/after table measured in the same run;
 4. with ``--stages``, the replay and the report once more *in process*, timed stage by stage
    (read, coerce and check, featurise, replay, write; report compute and render).
 
@@ -239,7 +239,7 @@ def main() -> None:
         before = None
         if args.before is not None:
             env_before = dict(env_after, PYTHONPATH=str(args.before.resolve()))
-            before = _steps(work, n, "before", env_before, args.csv)
+            before = _steps(work, n, "before", env_before, csv=False)
         size_in = (work / "cases-after.parquet").stat().st_size / 2**20
         size_pred = (work / "run-after" / "predictions.parquet").stat().st_size / 2**20
         print(f"input {size_in:.0f} MB Parquet; predictions.parquet {size_pred:.0f} MB")
@@ -252,7 +252,13 @@ def main() -> None:
         print(f"| floor (read_table + write predictions-shaped Parquet) | "
               f"{'- | - | ' if before else ''}{floor[0]:.1f} | {floor[1]:.0f} | 1 |")  # fmt: skip
         for step, (wall, rss) in after.items():
-            b = f"{before[step][0]:.1f} | {before[step][1]:.0f} | " if before else ""
+            b = ""
+            if before:
+                b = (
+                    f"{before[step][0]:.1f} | {before[step][1]:.0f} | "
+                    if step in before
+                    else "- | - | "
+                )
             print(f"| {step} | {b}{wall:.1f} | {rss:.0f} | {wall / floor[0]:.2f} |")
         if args.quick:
             ok_r = after["sentencing replay"][0] <= 2 * floor[0]
