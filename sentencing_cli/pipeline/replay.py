@@ -48,6 +48,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from sentencing_cli import __version__
@@ -250,16 +251,31 @@ class ReplayCounts:
         self.read += n
         self.learned += int(learn.sum())
         self.scored += int((np.asarray(batch.y) > 0).sum())
-        st = getattr(batch, "sentence_type", None)
-        types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
-        for t in types[~learn]:
-            reason = t if t in NO_TERM_TYPES else "no_month_term"
-            self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
+        if hasattr(batch, "arrow"):  # a CaseBatch: count from its Arrow column, no object array
+            st = batch.arrow("sentence_type").filter(pa.array(~learn))
+            types = st.dictionary_encode()
+            counts = np.bincount(
+                pc.fill_null(types.indices, len(types.dictionary)).to_numpy(zero_copy_only=False),
+                minlength=len(types.dictionary) + 1,
+            )
+            levels = [*types.dictionary.to_pylist(), None]
+            for t, c in zip(levels, counts.tolist(), strict=True):
+                if c:
+                    reason = t if t in NO_TERM_TYPES else "no_month_term"
+                    self.not_learned[reason] = self.not_learned.get(reason, 0) + c
+            last_id = batch.arrow("case_id")[n - 1].as_py()
+        else:
+            st = getattr(batch, "sentence_type", None)
+            types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
+            for t in types[~learn]:
+                reason = t if t in NO_TERM_TYPES else "no_month_term"
+                self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
+            last_id = batch.case_id[-1]
         dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
         if self.first_date is None:
             self.first_date = str(dates[0])
         self.last_date = str(dates[-1])
-        self.last_case_id = str(batch.case_id[-1])
+        self.last_case_id = str(last_id)
         self.with_oracle = self.with_oracle or getattr(batch, "oracle", None) is not None
 
     def to_dict(self) -> dict[str, Any]:
