@@ -43,6 +43,12 @@ __all__ = [
 
 ROW_COLUMN = "row"
 _ISO_DATE = r"^\d{4}-\d{2}-\d{2}$"
+#: An ISO 8601 date-time (``2019-01-09T00:00+08:00``, ``2019-01-09 08:30:00Z``, ...): its date is
+#: the calendar date as written, in the zone it is written in, never converted to UTC.
+_ISO_DATETIME = (
+    r"^\d{4}-\d{2}-\d{2}[T ](?:[01]\d|2[0-3]):[0-5]\d(?::(?:[0-5]\d|60)(?:\.\d{1,9})?)?"
+    r"(?:Z|[+-](?:[01]\d|2[0-3])(?::?[0-5]\d)?)?$"
+)
 _MAX_EXACT_INT = 2**53
 #: Bad cells of one column: ``(index in the batch, message)``.
 Errors = list[tuple[int, str]]
@@ -216,8 +222,13 @@ def _dates(arr: pa.Array) -> tuple[pa.Array, Errors]:
     if pa.types.is_date(arr.type):
         return pc.cast(arr, pa.date32()), []
     if pa.types.is_timestamp(arr.type):
+        if arr.type.tz is not None:  # the calendar date where it was written, not in UTC
+            arr = pc.local_timestamp(arr)
         return pc.cast(pc.cast(arr, pa.timestamp("s"), safe=False), pa.date32()), []
     s = trimmed_strings(arr)
+    with_time = pc.fill_null(pc.match_substring_regex(s, _ISO_DATETIME), False)
+    if pc.any(with_time).as_py():
+        s = pc.if_else(with_time, pc.utf8_slice_codeunits(s, 0, 10), s)
     parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
     back = pc.strftime(parsed, format="%Y-%m-%d")
     iso = pc.match_substring_regex(s, _ISO_DATE)
@@ -337,6 +348,29 @@ def _limits(out: pa.Array, f: Field) -> Errors:
     return errs
 
 
+def _coerce_typed(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
+    """The type's coercer; a dictionary column is decoded first, and a column whose Arrow type
+    cannot hold the field's type (a list, a struct, ...) is all errors (:func:`_unreadable`)."""
+    if pa.types.is_nested(arr.type) or pa.types.is_dictionary(arr.type):
+        if pa.types.is_dictionary(arr.type) and not pa.types.is_nested(arr.type.value_type):
+            return _coerce_typed(pc.cast(arr, arr.type.value_type), f)
+        return _unreadable(arr, f)
+    try:
+        return _column_type(f).coerce(arr, f)
+    except (pa.ArrowNotImplementedError, pa.ArrowInvalid, pa.ArrowTypeError):
+        return _unreadable(arr, f)
+
+
+def _unreadable(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
+    """Every non-null cell of a column whose Arrow type cannot hold a ``f.type`` (a list, a
+    struct, ...) is an error; the column is all null."""
+    valid = _np(pc.is_valid(arr))
+    msg = (
+        f"expected {'an' if f.type == 'integer' else 'a'} {f.type}, got a value of type {arr.type}"
+    )
+    return pa.nulls(len(arr), _column_type(f).arrow), [(i, msg) for i in _idx(valid)]
+
+
 def coerce_column(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
     """One source column coerced to the field's type, with the field's limits checked.
 
@@ -350,7 +384,7 @@ def coerce_column(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
       null
     ], [(1, 'must be >= 0, got -2')])
     """
-    out, errs = _column_type(f).coerce(arr, f)
+    out, errs = _coerce_typed(arr, f)
     errs = errs + _limits(out, f)
     if errs:
         bad = np.zeros(len(out), dtype=bool)
@@ -413,7 +447,7 @@ def coerce_batch(
     ([0, 0], [12.0, None])
     """
     schema = schema or load_schema()
-    n = raw.num_rows
+    n = len(rows)  # (a table without columns has no rows of its own)
     columns: list[pa.Array] = []
     problems: list[Problem] = []
     for f in schema.fields:

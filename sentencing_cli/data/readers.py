@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,10 @@ from sentencing_cli.data.problems import Problem, fatal, one_line
 from sentencing_cli.data.sniff import detect_format
 
 __all__ = ["DEFAULT_BATCH_SIZE", "RawBatch", "count_rows", "raw_batches", "source_columns"]
+
+#: Bytes of CSV read at a time; grown (x4) up to ``_CSV_BLOCK_MAX`` for a file with huge rows.
+_CSV_BLOCK = 1 << 22
+_CSV_BLOCK_MAX = 1 << 28
 
 
 #: ``(table, rows, problems)``: source columns, 1-based data-row numbers (int64), records that
@@ -86,9 +91,38 @@ def _json_record(path: Path, line: str, line_no: int) -> dict[str, Any]:
         record = json.loads(line)
     except json.JSONDecodeError as exc:
         raise fatal(path, f"not valid JSON: {exc.msg} (column {exc.colno})", line_no) from None
+    except RecursionError:
+        raise fatal(path, "not valid JSON: values nested too deeply", line_no) from None
+    except ValueError:  # an integer of more digits than Python converts (sys.int_info)
+        raise fatal(
+            path,
+            f"not valid JSON: a number with more than {sys.get_int_max_str_digits()} digits",
+            line_no,
+        ) from None
     if not isinstance(record, dict):
         raise fatal(path, "a JSON Lines record must be an object {...}", line_no)
+    if "\\u" in line:  # only an escape can produce a lone surrogate (the bytes are UTF-8)
+        _check_unicode(path, record, line_no)
     return record
+
+
+def _check_unicode(path: Path, record: dict[str, Any], line_no: int) -> None:
+    """Refuse a lone surrogate escape (``"\\ud800"``): not a character, cannot be stored."""
+    for key, value in record.items():
+        try:
+            key.encode("utf-8")
+            if not isinstance(value, int | float | bool) and value is not None:
+                json.dumps(value, ensure_ascii=False).encode("utf-8")
+        except UnicodeEncodeError as exc:
+            bad = exc.object[exc.start : exc.end].encode("unicode_escape").decode("ascii")
+            raise fatal(
+                path,
+                f"invalid text: a lone surrogate escape ({bad}) is not a character",
+                line_no,
+                key,
+            ) from None
+        except RecursionError:
+            raise fatal(path, "values nested too deeply", line_no, key) from None
 
 
 def _json_cell(value: Any) -> str | None:
@@ -136,18 +170,60 @@ def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iter
             raise fatal(path, f"duplicate column {h!r} in the header", 0, h)
         seen.add(h)
     bad: list[Problem] = []
+    reported: set[int] = set()
 
     def on_invalid(row: Any) -> str:
         line = row.number if row.number is not None else 0
-        msg = f"expected {row.expected_columns} fields, got {row.actual_columns}; row skipped"
-        bad.append(Problem(path.name, max(line - 1, 0), None, msg))
+        if line not in reported:  # (a re-read after growing the block sees it again)
+            reported.add(line)
+            msg = f"expected {row.expected_columns} fields, got {row.actual_columns}; row skipped"
+            bad.append(Problem(path.name, max(line - 1, 0), None, msg))
         return "skip"
 
-    reader = pacsv.open_csv(
+    tables = _csv_tables(path, header, on_invalid, columns)
+    yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
+
+
+def _csv_tables(
+    path: Path, header: list[str], on_invalid: Any, columns: list[str] | None
+) -> Iterator[pa.Table]:
+    """The CSV records as tables. Arrow reads blocks of ``_CSV_BLOCK`` bytes and cannot parse a
+    row much larger than one block ("straddling object"): the file is then read again with a
+    block four times larger, skipping the records already yielded, up to ``_CSV_BLOCK_MAX``."""
+    block, done = _CSV_BLOCK, 0
+    while True:
+        skip = done
+        try:
+            for b in _open_csv(path, header, on_invalid, columns, block):
+                t = pa.Table.from_batches([b])
+                if skip:
+                    cut = min(skip, t.num_rows)
+                    t, skip = t.slice(cut), skip - cut
+                    if not t.num_rows:
+                        continue
+                done += t.num_rows
+                yield t
+            return
+        except pa.ArrowInvalid as exc:
+            if "straddl" not in str(exc):
+                raise
+            if block >= _CSV_BLOCK_MAX:
+                row = _first_long_row(path, _CSV_BLOCK_MAX)
+                mib = _CSV_BLOCK_MAX >> 20
+                raise fatal(
+                    path, f"a row larger than {mib} MiB, the largest CSV row accepted", row
+                ) from None
+            block *= 4
+
+
+def _open_csv(
+    path: Path, header: list[str], on_invalid: Any, columns: list[str] | None, block: int
+) -> pacsv.CSVStreamingReader:
+    return pacsv.open_csv(
         path,
         read_options=pacsv.ReadOptions(
             use_threads=False,
-            block_size=1 << 22,
+            block_size=block,
             skip_rows=1,
             column_names=header,
             encoding="utf8",
@@ -160,8 +236,19 @@ def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iter
             include_columns=columns,
         ),
     )
-    tables = (pa.Table.from_batches([b]) for b in reader)
-    yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
+
+
+def _first_long_row(path: Path, limit: int) -> int:
+    """1-based data row of the first CSV record longer than ``limit`` characters (0: unknown)."""
+    old = csv.field_size_limit(sys.maxsize)
+    try:
+        with path.open(encoding="utf-8-sig", newline="") as fh:
+            for i, rec in enumerate(csv.reader(fh)):
+                if sum(len(c) + 1 for c in rec) > limit:
+                    return i  # (the header is record 0)
+    finally:
+        csv.field_size_limit(old)
+    return 0
 
 
 def _parquet_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:

@@ -46,6 +46,8 @@ class Field:
         aliases: other spellings accepted for enum values (for example Chinese labels).
         default: value used when the column is absent or the cell empty (None: stays empty).
         true_values, false_values: accepted spellings of booleans (compared case-insensitively).
+        plausible: ``(minimum, maximum)`` of ``x-plausibleRange``: values outside are accepted
+            with a warning (for dates, ISO strings), or None.
     """
 
     name: str
@@ -60,6 +62,7 @@ class Field:
     default: Any = None
     true_values: tuple[str, ...] = ()
     false_values: tuple[str, ...] = ()
+    plausible: tuple[Any, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -106,6 +109,11 @@ def _parse_field(raw: dict[str, Any], where: str) -> Field:
         default=raw.get("x-default"),
         true_values=tuple(v.lower() for v in raw.get("trueValues", ["true"])),
         false_values=tuple(v.lower() for v in raw.get("falseValues", ["false"])),
+        plausible=(
+            (raw["x-plausibleRange"].get("minimum"), raw["x-plausibleRange"].get("maximum"))
+            if isinstance(raw.get("x-plausibleRange"), dict)
+            else None
+        ),
     )
 
 

@@ -145,6 +145,9 @@ def check_rows(
     if n == 0:
         return problems, 0
     rows = _np(table.column("row"))
+    date_range = load_schema().field("judgment_date").plausible
+    if date_range is not None:
+        problems += _implausible_dates(table, rows, file, date_range)
     lo_col = spec.bounds[0] or "statutory_min_months"
     hi_col = spec.bounds[1] or "statutory_max_months"
     tiers = case_tier_codes(table)
@@ -185,6 +188,27 @@ def check_rows(
             msg = f"{y[i]:g} months is {where} bound {bound:g} ({source})"
             problems.append(Problem(file, int(rows[i]), "sentence_months", msg, "warning"))
     return problems, n_no_term
+
+
+def _implausible_dates(
+    table: pa.Table, rows: np.ndarray, name: str, bounds: tuple[Any, Any]
+) -> list[Problem]:
+    """A warning for each judgment date outside the schema's plausible range (a typo such as
+    year 0001 or 9999 would otherwise move the case to one end of the replay silently)."""
+    lo, hi = (np.datetime64(b, "D") if b else None for b in bounds)
+    dates = table.column("judgment_date").to_numpy(zero_copy_only=False).astype("datetime64[D]")
+    valid = ~np.isnat(dates)
+    out = valid & (((dates < lo) if lo is not None else False) | ((dates > hi) if hi else False))
+    return [
+        Problem(
+            name,
+            int(rows[i]),
+            "judgment_date",
+            f"date {dates[i]} is outside the plausible range {bounds[0]} to {bounds[1]}",
+            "warning",
+        )
+        for i in np.flatnonzero(out)
+    ]
 
 
 class TableCheck:
