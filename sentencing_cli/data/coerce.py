@@ -43,6 +43,12 @@ __all__ = [
 
 ROW_COLUMN = "row"
 _ISO_DATE = r"^\d{4}-\d{2}-\d{2}$"
+#: An ISO 8601 date-time (``2019-01-09T00:00+08:00``, ``2019-01-09 08:30:00Z``, ...): its date is
+#: the calendar date as written, in the zone it is written in, never converted to UTC.
+_ISO_DATETIME = (
+    r"^\d{4}-\d{2}-\d{2}[T ](?:[01]\d|2[0-3]):[0-5]\d(?::(?:[0-5]\d|60)(?:\.\d{1,9})?)?"
+    r"(?:Z|[+-](?:[01]\d|2[0-3])(?::?[0-5]\d)?)?$"
+)
 _MAX_EXACT_INT = 2**53
 #: Bad cells of one column: ``(index in the batch, message)``.
 Errors = list[tuple[int, str]]
@@ -136,8 +142,29 @@ def _numbers_native(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors] | N
     return None
 
 
+def _numbers_text(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors] | None:
+    """The fast path for text that parses as it is (no empty cell, no space, no error to
+    report); None otherwise (the general path trims, parses and words every bad cell)."""
+    if not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)) or arr.null_count:
+        return None
+    try:
+        vals = pc.cast(arr, pa.float64())
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None
+    if pc.any(pc.is_nan(vals)).as_py() or pc.any(pc.is_inf(vals)).as_py():
+        return None
+    if not integer:
+        return vals, []
+    v = _np(vals)
+    if not (np.all(v == np.floor(v)) and np.all(np.abs(v) <= float(_MAX_EXACT_INT))):
+        return None
+    return pa.array(v.astype(np.int64), pa.int64()), []
+
+
 def _numbers(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors]:
     fast = _numbers_native(arr, integer)
+    if fast is None:
+        fast = _numbers_text(arr, integer)
     if fast is not None:
         return fast
     what = "an integer" if integer else "a number"
@@ -195,8 +222,13 @@ def _dates(arr: pa.Array) -> tuple[pa.Array, Errors]:
     if pa.types.is_date(arr.type):
         return pc.cast(arr, pa.date32()), []
     if pa.types.is_timestamp(arr.type):
+        if arr.type.tz is not None:  # the calendar date where it was written, not in UTC
+            arr = pc.local_timestamp(arr)
         return pc.cast(pc.cast(arr, pa.timestamp("s"), safe=False), pa.date32()), []
     s = trimmed_strings(arr)
+    with_time = pc.fill_null(pc.match_substring_regex(s, _ISO_DATETIME), False)
+    if pc.any(with_time).as_py():
+        s = pc.if_else(with_time, pc.utf8_slice_codeunits(s, 0, 10), s)
     parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
     back = pc.strftime(parsed, format="%Y-%m-%d")
     iso = pc.match_substring_regex(s, _ISO_DATE)
@@ -223,14 +255,28 @@ def _map_strings(
 
     Returns the mapped Arrow array (null where empty or unknown) and the mask of unknown values.
     """
-    enc = pc.utf8_lower(s).dictionary_encode()
+    enc = s.dictionary_encode()
     if isinstance(enc, pa.ChunkedArray):
         enc = enc.combine_chunks()
-    keys = enc.dictionary.to_pylist()
+    keys = pc.utf8_lower(enc.dictionary).to_pylist()  # lower-cased once per distinct value
     bad_key = np.array([k not in table for k in keys] + [False], dtype=bool)
     mapped = pa.array([table.get(k) for k in keys] + [None], out_type)
     idx = _np(pc.fill_null(enc.indices, len(keys))).astype(np.int64)
     return mapped.take(pa.array(idx)), bad_key[idx]
+
+
+def _trimmed_dictionary(arr: pa.Array) -> pa.Array:
+    """:func:`trimmed_strings` computed once per distinct value: the trimmed strings, with nulls
+    for empty cells, as a plain string array (for columns of few distinct values)."""
+    if not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)):
+        return trimmed_strings(arr)
+    enc = arr.dictionary_encode()
+    if isinstance(enc, pa.ChunkedArray):
+        enc = enc.combine_chunks()
+    if len(enc.dictionary) * 4 > len(arr) + 16:  # many distinct values: trim every cell
+        return trimmed_strings(arr)
+    values = trimmed_strings(enc.dictionary)
+    return values.take(enc.indices)
 
 
 def _booleans(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
@@ -242,7 +288,7 @@ def _booleans(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
         bad = ~mask & (v != 0) & (v != 1)
         errs = [(i, f"expected a boolean, got {int(v[i])}") for i in _idx(bad)]
         return pa.array(v == 1, pa.bool_(), mask=mask | bad), errs
-    s = trimmed_strings(arr)
+    s = _trimmed_dictionary(arr)
     table: dict[str, Any] = dict.fromkeys(f.true_values, True) | dict.fromkeys(
         f.false_values, False
     )
@@ -257,9 +303,9 @@ def _booleans(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
 
 
 def _strings_field(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
-    s = trimmed_strings(arr)
     if f.enum is None:
-        return s, []
+        return trimmed_strings(arr), []
+    s = _trimmed_dictionary(arr)
     distinct = pc.unique(s).drop_null().to_pylist()
     if all(v in f.enum for v in distinct):  # already canonical spellings: nothing to map
         return s, []
@@ -302,6 +348,29 @@ def _limits(out: pa.Array, f: Field) -> Errors:
     return errs
 
 
+def _coerce_typed(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
+    """The type's coercer; a dictionary column is decoded first, and a column whose Arrow type
+    cannot hold the field's type (a list, a struct, ...) is all errors (:func:`_unreadable`)."""
+    if pa.types.is_nested(arr.type) or pa.types.is_dictionary(arr.type):
+        if pa.types.is_dictionary(arr.type) and not pa.types.is_nested(arr.type.value_type):
+            return _coerce_typed(pc.cast(arr, arr.type.value_type), f)
+        return _unreadable(arr, f)
+    try:
+        return _column_type(f).coerce(arr, f)
+    except (pa.ArrowNotImplementedError, pa.ArrowInvalid, pa.ArrowTypeError):
+        return _unreadable(arr, f)
+
+
+def _unreadable(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
+    """Every non-null cell of a column whose Arrow type cannot hold a ``f.type`` (a list, a
+    struct, ...) is an error; the column is all null."""
+    valid = _np(pc.is_valid(arr))
+    msg = (
+        f"expected {'an' if f.type == 'integer' else 'a'} {f.type}, got a value of type {arr.type}"
+    )
+    return pa.nulls(len(arr), _column_type(f).arrow), [(i, msg) for i in _idx(valid)]
+
+
 def coerce_column(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
     """One source column coerced to the field's type, with the field's limits checked.
 
@@ -315,7 +384,7 @@ def coerce_column(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
       null
     ], [(1, 'must be >= 0, got -2')])
     """
-    out, errs = _column_type(f).coerce(arr, f)
+    out, errs = _coerce_typed(arr, f)
     errs = errs + _limits(out, f)
     if errs:
         bad = np.zeros(len(out), dtype=bool)
@@ -378,7 +447,7 @@ def coerce_batch(
     ([0, 0], [12.0, None])
     """
     schema = schema or load_schema()
-    n = raw.num_rows
+    n = len(rows)  # (a table without columns has no rows of its own)
     columns: list[pa.Array] = []
     problems: list[Problem] = []
     for f in schema.fields:

@@ -48,6 +48,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from sentencing_cli import __version__
@@ -188,7 +189,10 @@ class PredictionWriter:
         dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
         years = dates.astype("datetime64[Y]").astype(np.int64) + 1970
 
-        def text(values: Any) -> pa.Array:
+        def text(name: str) -> pa.Array:
+            if hasattr(batch, "arrow"):  # a CaseBatch keeps its text columns in Arrow
+                return batch.arrow(name)
+            values = getattr(batch, name, None)
             if values is None:
                 return pa.nulls(n, pa.string())
             arr = np.asarray(values, dtype=object)
@@ -198,14 +202,14 @@ class PredictionWriter:
                 return pa.array([None if v is None else str(v) for v in arr], pa.string())
 
         cols: dict[str, pa.Array] = {
-            "case_id": text(batch.case_id),
+            "case_id": text("case_id"),
             "judgment_date": pa.array(dates, pa.date32()),
             "year": pa.array(years.astype(np.int32), pa.int32()),
             "row": pa.array(np.asarray(getattr(batch, "row", np.zeros(n)), np.int64)),
             "y": pa.array(np.asarray(batch.y, np.float64), pa.float64(), from_pandas=True),
-            "sentence_type": text(getattr(batch, "sentence_type", None)),
-            "tier": text(getattr(batch, "tier", None)),
-            "province": text(getattr(batch, "province", None)),
+            "sentence_type": text("sentence_type"),
+            "tier": text("tier"),
+            "province": text("province"),
             "learned": pa.array(np.asarray(batch.learn, np.bool_)),
         }
         for a in self.algorithms:
@@ -247,16 +251,31 @@ class ReplayCounts:
         self.read += n
         self.learned += int(learn.sum())
         self.scored += int((np.asarray(batch.y) > 0).sum())
-        st = getattr(batch, "sentence_type", None)
-        types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
-        for t in types[~learn]:
-            reason = t if t in NO_TERM_TYPES else "no_month_term"
-            self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
+        if hasattr(batch, "arrow"):  # a CaseBatch: count from its Arrow column, no object array
+            st = batch.arrow("sentence_type").filter(pa.array(~learn))
+            types = st.dictionary_encode()
+            counts = np.bincount(
+                pc.fill_null(types.indices, len(types.dictionary)).to_numpy(zero_copy_only=False),
+                minlength=len(types.dictionary) + 1,
+            )
+            levels = [*types.dictionary.to_pylist(), None]
+            for t, c in zip(levels, counts.tolist(), strict=True):
+                if c:
+                    reason = t if t in NO_TERM_TYPES else "no_month_term"
+                    self.not_learned[reason] = self.not_learned.get(reason, 0) + c
+            last_id = batch.arrow("case_id")[n - 1].as_py()
+        else:
+            st = getattr(batch, "sentence_type", None)
+            types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
+            for t in types[~learn]:
+                reason = t if t in NO_TERM_TYPES else "no_month_term"
+                self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
+            last_id = batch.case_id[-1]
         dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
         if self.first_date is None:
             self.first_date = str(dates[0])
         self.last_date = str(dates[-1])
-        self.last_case_id = str(batch.case_id[-1])
+        self.last_case_id = str(last_id)
         self.with_oracle = self.with_oracle or getattr(batch, "oracle", None) is not None
 
     def to_dict(self) -> dict[str, Any]:
@@ -303,8 +322,10 @@ def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tu
 
 
 def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:
+    buffer = None  # phi of each batch is replayed, then dropped: one buffer serves them all
     for table in stream:
-        batch = feat.transform(table)
+        batch = feat.transform(table, out=buffer)
+        buffer = batch.phi if buffer is None else buffer
         counts.add(batch)
         yield batch
         bar.advance(len(batch.y))
