@@ -145,7 +145,7 @@ def test_a_bad_date_time_is_an_error_with_its_row(text: str, tmp_path: Path) -> 
         json.dumps(rows[0]) + "\n" + json.dumps({**rows[1], "judgment_date": text}) + "\n"
     )
     with pytest.raises(DataError, match=r"cases\.jsonl:2:judgment_date: (impossible|unparseable)"):
-        read_cases(path).read_all()
+        read_cases(path).read_all()  # one pass: raised when the stream reaches the row
 
 
 def test_the_by_year_table_counts_each_case_in_its_own_year(tmp_path: Path) -> None:

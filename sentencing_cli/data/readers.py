@@ -29,6 +29,10 @@ from sentencing_cli.data.sniff import detect_format
 
 __all__ = ["DEFAULT_BATCH_SIZE", "RawBatch", "count_rows", "raw_batches", "source_columns"]
 
+#: Bytes of CSV read at a time; grown (x4) up to ``_CSV_BLOCK_MAX`` for a file with huge rows.
+_CSV_BLOCK = 1 << 22
+_CSV_BLOCK_MAX = 1 << 28
+
 
 #: ``(table, rows, problems)``: source columns, 1-based data-row numbers (int64), records that
 #: could not be parsed at all (skipped).

@@ -5,7 +5,7 @@ The presets live in :mod:`sentencing_cli.engine.presets` (free of compiled code,
 CLI's help can show them without loading numba):
 
 * :data:`PAPER_HYPERPARAMETERS`: the step-size hyper-parameters of the paper's sentencing
-  experiment (Liu, Zheng, Liu and Guo, Section 5.1): ``mu = 0.3``, ``beta1 = 0.5``,
+  experiment (Liu, Zheng, Liu and Guo, Section 4.1): ``mu = 0.3``, ``beta1 = 0.5``,
   ``beta2 = 0.51``, ``beta3 = 2``, ``theta_0 = 0``; the classical rule starts at ``r0 = 1``.
   They are :class:`EngineConfig`'s field defaults.
 * :data:`SENTENCING_PRESET`: those plus the sentencing model, the saturated predictor with
