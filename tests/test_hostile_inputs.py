@@ -437,3 +437,16 @@ def test_every_breakdown_is_capped_at_the_models_levels_plus_other(tmp_path: Pat
     assert metrics["counts"]["levels_folded_into_other"] == {"province": 266}
     table = (out / "tables" / "by_province.csv").read_text(encoding="utf-8")
     assert "\n<other> (266 levels),266," in table
+
+
+TABLE_CASES = [c for c in CASES if c.name.split("-")[0] in ("jsonl", "parquet", "csv")]
+TABLE_CASES += [c for c in CASES if c.name == "unknown-extension"]
+
+
+@pytest.mark.parametrize("case", TABLE_CASES, ids=[c.name for c in TABLE_CASES])
+def test_validate_reports_the_same_problem_without_a_traceback(case: Case, tmp_path: Path) -> None:
+    args = case.make(tmp_path)
+    result = runner.invoke(app, ["validate", args[1]])
+    assert result.exit_code == 1, result.output
+    assert case.fragment in result.output
+    assert "Traceback" not in result.output
