@@ -297,14 +297,14 @@ def output_lock(target: str | Path) -> Iterator[Path]:
     >>> from pathlib import Path
     >>> root = Path(tempfile.mkdtemp())
     >>> with output_lock(root / "model.json") as lock:
-    ...     lock.name, lock.exists()
-    ...     with output_lock(root / "model.json"):
+    ...     held = lock.name, lock.exists()
+    ...     with output_lock(root / "model.json"):  # a second writer
     ...         pass
     Traceback (most recent call last):
     ...
     sentencing_cli.errors.OutputLockedError: .../model.json is being written by another command ...
-    >>> list(root.iterdir())
-    []
+    >>> held, list(root.iterdir())  # released on the way out
+    (('.model.json.lock', True), [])
     """
     target = Path(os.path.realpath(target))
     target.parent.mkdir(parents=True, exist_ok=True)
