@@ -450,3 +450,14 @@ def test_validate_reports_the_same_problem_without_a_traceback(case: Case, tmp_p
     assert result.exit_code == 1, result.output
     assert case.fragment in result.output
     assert "Traceback" not in result.output
+
+
+def test_a_newline_in_a_column_name_stays_on_one_line(tmp_path: Path) -> None:
+    # found by the property test of test_json_readers.py: a key "\n" printed a broken line
+    recs = [{**r, "note\nx": "1"} for r in _records()]
+    path = _csv(tmp_path / "cases.csv", recs)
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 0, result.output
+    assert "cases.csv:header:note\\nx: warning: column is not in the schema; ignored" in (
+        result.output.splitlines()
+    )

@@ -98,7 +98,15 @@ def _on_sigterm(signum: int, frame: object) -> None:
 
 
 def fail(message: str, code: int = 1) -> typer.Exit:
-    """Print ``error: message`` on standard error and return the ``typer.Exit`` to raise."""
+    """Print ``error: message`` on standard error and return the ``typer.Exit`` to raise.
+
+    The message stays on one line: control characters from the data (a newline in a column
+    name or a file name) are escaped.
+    """
+    if not message.isprintable():
+        message = "".join(
+            c if c.isprintable() else c.encode("unicode_escape").decode() for c in message
+        )
     typer.echo(f"error: {message}", err=True)
     return typer.Exit(code=code)
 

@@ -39,7 +39,8 @@ class Problem:
     def __str__(self) -> str:
         row = "header" if self.row == 0 else str(self.row)
         tag = "warning: " if self.severity == "warning" else ""
-        return f"{self.file}:{row}:{self.column or '-'}: {tag}{self.message}"
+        text = f"{self.file}:{row}:{self.column or '-'}: {tag}{self.message}"
+        return text if text.isprintable() else _printable(text)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (``row`` 0 for header or file)."""
@@ -75,3 +76,12 @@ def one_line(exc: BaseException) -> str:
     'a b'
     """
     return " ".join(str(exc).split())
+
+
+def _printable(text: str) -> str:
+    """``text`` on one line: control characters (a newline in a column name...) escaped.
+
+    >>> _printable("a\\nb\\tc")
+    'a\\\\nb\\\\tc'
+    """
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)
