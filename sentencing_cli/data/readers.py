@@ -43,14 +43,20 @@ _CSV_BLOCK_MAX = 1 << 28
 
 
 def _csv_header(path: Path) -> list[str]:
+    return _csv_header_lines(path)[0]
+
+
+def _csv_header_lines(path: Path) -> tuple[list[str], int]:
+    """The header's names and the physical lines it spans (a quoted name may hold a newline)."""
     with path.open(encoding="utf-8-sig", newline="") as fh:
+        reader = csv.reader(fh)
         try:
-            header = next(csv.reader(fh))
+            header = next(reader)
         except StopIteration:
             raise fatal(path, "empty file: no header and no data rows") from None
         except csv.Error as exc:
             raise fatal(path, f"cannot parse the header: {exc}") from None
-    return [h.strip() for h in header]
+    return [h.strip() for h in header], max(reader.line_num, 1)
 
 
 def _parquet_file(path: Path) -> pq.ParquetFile:
@@ -166,7 +172,7 @@ def raw_batches(
 
 
 def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
-    header = _csv_header(path)
+    header, header_lines = _csv_header_lines(path)
     seen: set[str] = set()
     for h in header:
         if h in seen:
@@ -180,15 +186,19 @@ def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iter
         if line not in reported:  # (a re-read after growing the block sees it again)
             reported.add(line)
             msg = f"expected {row.expected_columns} fields, got {row.actual_columns}; row skipped"
-            bad.append(Problem(path.name, max(line - 1, 0), None, msg))
+            bad.append(Problem(path.name, max(line - header_lines, 0), None, msg))
         return "skip"
 
-    tables = _csv_tables(path, header, on_invalid, columns)
+    tables = _csv_tables(path, header, on_invalid, columns, header_lines)
     yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
 
 
 def _csv_tables(
-    path: Path, header: list[str], on_invalid: Any, columns: list[str] | None
+    path: Path,
+    header: list[str],
+    on_invalid: Any,
+    columns: list[str] | None,
+    header_lines: int = 1,
 ) -> Iterator[pa.Table]:
     """The CSV records as tables. Arrow reads blocks of ``_CSV_BLOCK`` bytes and cannot parse a
     row much larger than one block ("straddling object"): the file is then read again with a
@@ -197,7 +207,7 @@ def _csv_tables(
     while True:
         skip = done
         try:
-            for b in _open_csv(path, header, on_invalid, columns, block):
+            for b in _open_csv(path, header, on_invalid, columns, block, header_lines):
                 t = pa.Table.from_batches([b])
                 if skip:
                     cut = min(skip, t.num_rows)
@@ -220,14 +230,19 @@ def _csv_tables(
 
 
 def _open_csv(
-    path: Path, header: list[str], on_invalid: Any, columns: list[str] | None, block: int
+    path: Path,
+    header: list[str],
+    on_invalid: Any,
+    columns: list[str] | None,
+    block: int,
+    header_lines: int = 1,
 ) -> pacsv.CSVStreamingReader:
     return pacsv.open_csv(
         path,
         read_options=pacsv.ReadOptions(
             use_threads=False,
             block_size=block,
-            skip_rows=1,
+            skip_rows=header_lines,  # (physical lines)
             column_names=header,
             encoding="utf8",
         ),
