@@ -461,3 +461,22 @@ def test_a_newline_in_a_column_name_stays_on_one_line(tmp_path: Path) -> None:
     assert "cases.csv:header:note\\nx: warning: column is not in the schema; ignored" in (
         result.output.splitlines()
     )
+
+
+@pytest.mark.parametrize("batch_size", [1, 7, 29, 1000])
+def test_validate_reads_a_table_of_several_batches(batch_size: int, tmp_path: Path) -> None:
+    # every table larger than one batch (65,536 rows by default) crashed `validate` with a
+    # pyarrow TypeError in the replay-order check, from the second batch on
+    recs = _records()
+    path = _csv(tmp_path / "cases.csv", recs)
+    report = validate_cases(path, batch_size=batch_size)
+    assert (report.n_rows, report.n_errors, report.sorted) == (N_ROWS, 0, True)
+    swapped = [*recs[:6], recs[7], recs[6], *recs[8:]]  # out of order across 7-row batches
+    swapped[6] = {**swapped[6], "judgment_date": "2030-01-01"}
+    report = validate_cases(_csv(tmp_path / "swapped.csv", swapped), batch_size=batch_size)
+    assert report.sorted is False
+    twice = [*recs[:-1], {**recs[-1], "case_id": recs[0]["case_id"]}]
+    report = validate_cases(_csv(tmp_path / "twice.csv", twice), batch_size=batch_size)
+    assert [str(p) for p in report.problems if p.severity == "error"] == [
+        f"twice.csv:{N_ROWS}:case_id: duplicate case_id '{recs[0]['case_id']}' (first at row 1)"
+    ]

@@ -120,7 +120,12 @@ class KeyScan:
         self._hashes: list[np.ndarray] = []
 
     def add(self, ids: pa.Array, dates: pa.Array, rows: np.ndarray) -> None:
-        """One batch's coerced ``case_id`` (strings) and ``judgment_date`` (date32) columns."""
+        """One batch's coerced ``case_id`` (strings) and ``judgment_date`` (date32) columns
+        (arrays, or a table's chunked columns)."""
+        if isinstance(ids, pa.ChunkedArray):  # (table.column() gives one)
+            ids = ids.combine_chunks()
+        if isinstance(dates, pa.ChunkedArray):
+            dates = dates.combine_chunks()
         n = len(ids)
         self.n_rows += n
         if n == 0:
