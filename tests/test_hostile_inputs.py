@@ -185,6 +185,15 @@ CASES = [
         1,
         "c.jsonl:header:case_id: missing required column",
     ),
+    Case(
+        "jsonl-key-missing-from-the-first-record",
+        lambda d: _replay(
+            d,
+            _jsonl(d / "c.jsonl", json.dumps({k: v for k, v in _records()[0].items() if k != "province"})),
+        ),
+        1,
+        "c.jsonl:2:province: key 'province' is not in the first record",
+    ),
     # Parquet (#14)
     Case(
         "parquet-list-column",

@@ -279,7 +279,10 @@ def _parquet_batches(path: Path, batch_size: int, columns: list[str] | None) -> 
 
 
 def _jsonl_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
+    """JSON Lines records in batches; the first record's keys are the columns (a later key
+    outside them is an error: ignoring it would drop that column's values silently)."""
     names: list[str] | None = None
+    known: set[str] = set()
     buf: list[dict[str, Any]] = []
     rows: list[int] = []
 
@@ -299,6 +302,16 @@ def _jsonl_batches(path: Path, batch_size: int, columns: list[str] | None) -> It
             record = _json_record(path, line, line_no)
             if names is None:
                 names = list(record)
+                known = set(names)
+            elif not known.issuperset(record):  # a column the first record did not give
+                new = next(k for k in record if k not in known)
+                raise fatal(
+                    path,
+                    f"key {new!r} is not in the first record, whose keys are the table's"
+                    " columns; give every column in the first record (null when empty)",
+                    line_no,
+                    new,
+                )
             buf.append(record)
             rows.append(line_no)
             if len(buf) >= batch_size:
