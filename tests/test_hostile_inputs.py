@@ -68,6 +68,10 @@ def _with(record: dict[str, str], key: str, raw_json: str) -> str:
     return text[:-1] + f', "{key}": {raw_json}}}'
 
 
+def _without(record: dict[str, str], key: str) -> dict[str, str]:
+    return {k: v for k, v in record.items() if k != key}
+
+
 def _parquet(path: Path, column: str, values: pa.Array) -> Path:
     recs = _records()
     cols = {k: pa.array([r[k] for r in recs]) for k in recs[0]}
@@ -188,8 +192,7 @@ CASES = [
     Case(
         "jsonl-key-missing-from-the-first-record",
         lambda d: _replay(
-            d,
-            _jsonl(d / "c.jsonl", json.dumps({k: v for k, v in _records()[0].items() if k != "province"})),
+            d, _jsonl(d / "c.jsonl", json.dumps(_without(_records()[0], "province")))
         ),
         1,
         "c.jsonl:2:province: key 'province' is not in the first record",
