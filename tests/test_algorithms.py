@@ -15,11 +15,11 @@ from hypothesis import strategies as st
 from sentencing_cli import ConfigError, EngineConfig, EngineState, StateError, replay
 from sentencing_cli.engine.algorithms import (
     ALGORITHMS,
-    DEFAULT_ALGORITHMS,
     LEARNERS,
     REFERENCES,
 )
 from sentencing_cli.engine.losses import LOSSES
+from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.engine.reference import reference_replay
 from sentencing_cli.engine.references import MedianState, NormalEquations, running_median
 
@@ -51,7 +51,7 @@ def _stream(model: str, loss: str, n: int, seed: int) -> dict[str, np.ndarray]:
 
 def test_one_registry_of_names() -> None:
     assert tuple(ALGORITHMS) == (*LEARNERS, *REFERENCES)
-    assert DEFAULT_ALGORITHMS == ("proposed", "classical")
+    assert set(PAPER_ALGORITHMS) <= set(LEARNERS)
 
 
 # ---------------------------------------------------------------- hand-computed first steps

@@ -7,8 +7,7 @@ Learners (the compiled predict-then-learn kernel, :mod:`sentencing_cli.engine.ke
 ``k`` with ``g_k = grad_theta f(phi_k, theta_k)`` and ``s_k = dL/dx(y_{k+1}, f)``:
 
 ``proposed``
-    the paper's rule (Liu, Zheng, Liu and Guo, the SG algorithm of Section 3.1, "Adaptive
-    Prediction"):
+    the paper's rule (Liu, Zheng, Liu and Guo, equation (6)):
     ``theta <- theta - mu_k s_k g_k``, ``mu_k = mu / (r_k^b1 log^b2 r_k + |g_k|^2)``.
 ``classical``
     the standard SG rule, ``mu_k = mu / r_k``.
@@ -34,8 +33,9 @@ References (not learners; they ignore ``phi`` except ``hindsight_ols``, :mod:`.r
 
 >>> algorithm_code("rls") == RLS, is_learner("rls"), is_learner("median")
 (True, True, False)
->>> DEFAULT_ALGORITHMS
-('proposed', 'classical')
+
+What runs by default is the paper's two rules,
+:data:`sentencing_cli.engine.presets.PAPER_ALGORITHMS`.
 """
 
 from __future__ import annotations
@@ -70,8 +70,6 @@ LEARNERS: tuple[str, ...] = ("proposed", "classical", "nlms", "adagrad", "rls")
 REFERENCES: tuple[str, ...] = ("mean", "median", "group_median", "hindsight_ols")
 #: References that are not online predictors (they see the whole table before predicting).
 NOT_ONLINE: tuple[str, ...] = ("hindsight_ols",)
-#: What ``--algorithms`` runs when not given: the paper's two rules.
-DEFAULT_ALGORITHMS: tuple[str, ...] = ("proposed", "classical")
 
 
 def algorithm_code(name: str) -> int:

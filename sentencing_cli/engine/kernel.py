@@ -9,7 +9,7 @@ For each case ``i`` (in replay order), with ``theta`` the estimate before the ca
 3. if the case is learned from, one step of the learner (:func:`sg_update`, the one step shared
    by every compiled loop, the paper's closed-loop control included): ``r <- r + |g|^2``,
    ``mu_k`` from the step-size rule and ``theta <- theta - mu_k * h'(z) * dL/dx(y_i, x) * phi_i``
-   (the SG algorithm of Liu, Zheng, Liu and Guo, Section 3.1), or the per-coordinate
+   (equation (6) of Liu, Zheng, Liu and Guo), or the per-coordinate
    (``adagrad``) or ``P``-matrix (``rls``) update; otherwise ``theta`` and ``r`` are left alone
    and ``mu_k = 0``, loss NaN.
 

@@ -1,70 +1,30 @@
-"""Writing simulation outputs: JSON and Parquet on top of :mod:`sentencing_cli.io.atomic`.
+"""Writing simulation outputs: Parquet on top of :mod:`sentencing_cli.io.atomic` (JSON goes
+through :mod:`sentencing_cli.io.jsonio`).
 
-The simulation commands stage every output in a :class:`~sentencing_cli.io.atomic.StagedDir` and
-refuse existing outputs unless ``force``, so an interrupted run leaves earlier outputs intact.
-JSON keeps the dict's own (deterministic) order, with a two-space indent and non-finite floats as
-``null``; no timestamps anywhere, so the same run gives the same bytes.
+The simulation commands stage every output in a :class:`~sentencing_cli.io.atomic.StagedDir` (the
+one atomic mechanism of the project: the folder is committed whole, by one writer at a time) and
+refuse existing outputs unless ``force`` (:func:`~sentencing_cli.io.atomic.check_outputs`), so an
+interrupted run leaves earlier outputs intact. This module only encodes; every byte goes through
+:func:`~sentencing_cli.io.atomic.write_bytes`. No timestamps anywhere, so the same run gives the
+same bytes.
 
 >>> import tempfile, pathlib
 >>> d = pathlib.Path(tempfile.mkdtemp())
->>> write_json(d / "a.json", {"x": float("nan"), "y": 1.5})
->>> (d / "a.json").read_text()
-'{\\n  "x": null,\\n  "y": 1.5\\n}\\n'
->>> check_outputs([d / "a.json"], force=False)
-Traceback (most recent call last):
-...
-sentencing_cli.errors.OutputExistsError: ... already exists (use --force to overwrite)
+>>> write_parquet(d / "t.parquet", pd.DataFrame({"k": [1, 2]}))
+>>> pd.read_parquet(d / "t.parquet")["k"].tolist()
+[1, 2]
 """
 
 from __future__ import annotations
 
 import io
-import json
-import math
-from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
 
-import numpy as np
 import pandas as pd
 
-from sentencing_cli.io.atomic import check_absent, write_bytes, write_text
+from sentencing_cli.io.atomic import write_bytes
 
-__all__ = ["check_outputs", "jsonable", "write_json", "write_parquet"]
-
-
-def check_outputs(paths: Iterable[Path], force: bool) -> None:
-    """Refuse the first existing path unless ``force`` (before any computation starts)."""
-    for path in paths:
-        check_absent(path, force)
-
-
-def jsonable(value: Any) -> Any:
-    """Numpy scalars and arrays to Python, non-finite floats to ``None``, recursively.
-
-    >>> jsonable({"a": np.float64(2.0), "b": [np.inf, np.int64(3)]})
-    {'a': 2.0, 'b': [None, 3]}
-    """
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return [jsonable(v) for v in value.tolist()]
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer, int)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        f = float(value)
-        return f if math.isfinite(f) else None
-    return value
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as indented JSON (see the module docstring), atomically."""
-    text = json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n"
-    write_text(path, text, force=True)
+__all__ = ["write_parquet"]
 
 
 def write_parquet(path: Path, frame: pd.DataFrame) -> None:

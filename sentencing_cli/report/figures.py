@@ -5,7 +5,7 @@ Each function takes already-computed numbers (rendering is kept apart from compu
 
 * :func:`running_criterion_figure`: ``(1/k) sum_{i<=k} |y_i - y_hat_i| / y_i`` against ``k``
   for each algorithm, like Figure 1 ("Comparison of prediction accuracy") of Liu, Zheng, Liu
-  and Guo, Section 5.1;
+  and Guo, Section 4.1;
 * :func:`grouped_bar_figure`: the criterion by year or by tier;
 * :func:`coefficients_figure`: the final coefficients by feature name;
 * :func:`predicted_actual_figure`: predicted against actual, hexbin, for two series;
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -33,8 +34,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from sentencing_cli.io.plotstyle import BASE_RC
+from sentencing_cli.io.plotstyle import colour as _colour
+
 __all__ = [
-    "COLOURS",
     "coefficients_figure",
     "error_distribution_figure",
     "grouped_bar_figure",
@@ -43,33 +46,13 @@ __all__ = [
     "save",
 ]
 
-#: One colour per series, stable across figures (colour-blind-safe Okabe-Ito palette).
-COLOURS: dict[str, str] = {
-    "proposed": "#0072B2",
-    "classical": "#D55E00",
-    "oracle": "#009E73",
-    "nlms": "#CC79A7",
-    "adagrad": "#E69F00",
-    "rls": "#56B4E9",
-    "mean": "#999999",
-    "median": "#000000",
-    "group_median": "#8C564B",
-    "hindsight_ols": "#F0E442",
-}
 _STYLE = {
-    "svg.hashsalt": "sentencing-cli",
-    "svg.fonttype": "none",  # text stays text (XML-escaped): smaller, faster, searchable
+    **BASE_RC,
     "font.size": 10,
-    "axes.grid": True,
-    "grid.alpha": 0.3,
     "axes.spines.top": False,
     "axes.spines.right": False,
 }
-plt.rcParams["svg.hashsalt"] = "sentencing-cli"
-
-
-def _colour(name: str, i: int) -> str:
-    return COLOURS.get(name, f"C{i}")
+plt.rcParams["svg.hashsalt"] = BASE_RC["svg.hashsalt"]
 
 
 def _label(name: str) -> str:
@@ -100,12 +83,19 @@ def running_criterion_figure(
                 top = max(top, float(np.max(v[len(v) // 20 :])))
         if top > 0:
             ax.set_ylim(0, top * 1.15)
+        if not any(len(v) for _, v in curves.values()):
+            _no_data(ax)
         ax.set_xlabel("k (cases scored, in replay order)")
         ax.set_ylabel("(1/k) sum |y - y_hat| / y")
         ax.set_title(title or "Running prediction criterion, case by case")
         ax.legend(loc="lower right", frameon=False)
         fig.subplots_adjust(left=0.11, right=0.98, bottom=0.12, top=0.92)
     return fig
+
+
+def _no_data(ax: Any) -> None:
+    """Say so on an empty plot, instead of leaving empty axes."""
+    ax.text(0.5, 0.5, "no scored cases", transform=ax.transAxes, ha="center", va="center")
 
 
 def grouped_bar_figure(
@@ -135,9 +125,14 @@ def grouped_bar_figure(
         ax.set_ylabel(ylabel)
         ax.set_title(title)
         # headroom above the tallest bar, so that the legend never covers a bar
-        top = np.nanmax([np.nan if v is None else v for vals in values.values() for v in vals])
-        if np.isfinite(top):
-            ax.set_ylim(0.0, 1.3 * top)
+        heights = np.array(
+            [np.nan if v is None else v for vs in values.values() for v in vs], float
+        )
+        finite = heights[np.isfinite(heights)]
+        if finite.size:
+            ax.set_ylim(0.0, 1.3 * float(finite.max()))
+        else:
+            _no_data(ax)
         ax.legend(frameon=False, ncol=max(1, len(values)), loc="upper center")
         fig.subplots_adjust(left=0.11, right=0.98, bottom=0.13, top=0.91)
     return fig

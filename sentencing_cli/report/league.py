@@ -283,7 +283,7 @@ def write_league(league: League, folder: Path) -> dict[str, Path]:
 
 
 def _cell(v: Any) -> Any:
-    from sentencing_cli.report.metrics import clean_float
+    from sentencing_cli.io.jsonio import clean_float
 
     if v is None:
         return ""

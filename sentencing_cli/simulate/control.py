@@ -1,20 +1,20 @@
 """Adaptive tracking control of the paper's simulation example, closed loop, compiled.
 
-The system (Liu, Zheng, Liu and Guo, Section "Prediction and Control for a Simulation Example",
-equation (control simulation)) is
+The system (Liu, Zheng, Liu and Guo, Section 4.2 "Prediction and Control for a Simulation Example",
+equation (38)) is
 
     y_{k+1} = tanh(phi_k' theta*) + w_{k+1},   phi_k = [y_k, y_{k-1}, y_{k-2}, u_k, u_{k-1}]',
 
 with ``theta* = [0.01, 3, -0.1, 0.6, -0.3]``, ``y_k = u_k = w_{k+1} = 0`` for ``k < 0`` (so
 ``y_0 = 0``) and ``w_{k+1} ~ N(0, 0.05^2)`` i.i.d. At every step ``k`` the certainty-equivalence
-control (equation (con)) picks ``u_k`` so that the *estimated* one-step prediction hits the target:
+control (equation (21)) picks ``u_k`` so that the *estimated* one-step prediction hits the target:
 
     f(phi_k, theta_k) = tanh(phi_k' theta_k) = y*_{k+1}
     <=>  u_k = (atanh(y*_{k+1}) - a_k) / theta_{k,4},
     a_k = theta_{k,1} y_k + theta_{k,2} y_{k-1} + theta_{k,3} y_{k-2} + theta_{k,5} u_{k-1}.
 
 Then ``y_{k+1}`` is drawn from the true system and ``theta`` is updated by the engine's SG recursion
-(equation (sgalg)) with the tanh model and the squared loss, ``dL/dx = 2 (x - y)``, through the
+(equation (6)) with the tanh model and the squared loss, ``dL/dx = 2 (x - y)``, through the
 replay kernel's own compiled functions: the link :func:`sentencing_cli.engine.models.link` and
 the learning step :func:`sentencing_cli.engine.kernel.sg_update` (``r_k``, ``mu_k`` and the
 ``theta`` update, shared with the batch replay). Because ``u_k`` depends on ``theta_k`` the loop
@@ -54,7 +54,9 @@ import numpy as np
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.kernel import Hyper, sg_update
 from sentencing_cli.engine.models import link
+from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.errors import ConfigError, DivergenceError
+from sentencing_cli.simulate.presets import CONTROL_PRESET
 
 __all__ = [
     "THETA_STAR",
@@ -71,7 +73,6 @@ THETA_STAR = (0.01, 3.0, -0.1, 0.6, -0.3)
 #: 0-based index of the input gain ``theta_4``: ``phi_k = [y_k, y_{k-1}, y_{k-2}, u_k, u_{k-1}]``.
 INPUT = 3
 
-ALGORITHMS = ("proposed", "classical")
 
 #: Loop exit statuses.
 OK, DIVERGED = 0, 1
@@ -93,16 +94,16 @@ class ControlConfig:
         theta_star: the true parameter.
     """
 
-    n: int = 5000
-    target: float = 0.5
-    noise_sd: float = 0.05
-    mu: float = 0.3
-    beta1: float = 0.5
-    beta2: float = 2.0 / 3.0
-    beta3: float = 2.0
-    r0: float = 1.0
-    theta0: float = 0.01
-    gain_floor: float = 1e-3
+    n: int = CONTROL_PRESET["n"]
+    target: float = CONTROL_PRESET["target"]
+    noise_sd: float = CONTROL_PRESET["noise_sd"]
+    mu: float = CONTROL_PRESET["mu"]
+    beta1: float = CONTROL_PRESET["beta1"]
+    beta2: float = CONTROL_PRESET["beta2"]
+    beta3: float = CONTROL_PRESET["beta3"]
+    r0: float = CONTROL_PRESET["r0"]
+    theta0: float = CONTROL_PRESET["theta0"]
+    gain_floor: float = CONTROL_PRESET["gain_floor"]
     theta_star: tuple[float, ...] = field(default=THETA_STAR)
 
     def __post_init__(self) -> None:
@@ -128,7 +129,7 @@ class ControlConfig:
         >>> ControlConfig().engine_config("classical").r_initial
         1.0
         """
-        if algorithm not in ALGORITHMS:
+        if algorithm not in PAPER_ALGORITHMS:
             raise ConfigError(f"unknown algorithm {algorithm!r}; choose proposed or classical")
         return EngineConfig(
             model="tanh",
@@ -186,7 +187,7 @@ class ControlRun:
 def certainty_equivalence_input(
     theta: np.ndarray, y0: float, y1: float, y2: float, u1: float, target: float, floor: float
 ) -> tuple[float, bool]:
-    """Solve ``tanh(phi_k' theta) = target`` for ``u_k`` (equation (con)); returns ``(u, guarded)``.
+    """Solve ``tanh(phi_k' theta) = target`` for ``u_k`` (equation (21)); returns ``(u, guarded)``.
 
     ``y0, y1, y2`` are ``y_k, y_{k-1}, y_{k-2}`` and ``u1`` is ``u_{k-1}``. If
     ``|theta_4| < floor``, ``copysign(floor, theta_4)`` is divided by instead and ``guarded`` is
@@ -256,7 +257,7 @@ def control_loop(
     for k in range(n):
         for j in range(5):
             out_theta[k, j] = theta[j]
-        # certainty equivalence: f(phi_k, theta_k) = y*_{k+1}  (equation (con))
+        # certainty equivalence: f(phi_k, theta_k) = y*_{k+1}  (equation (21))
         u, guarded = certainty_equivalence_input(theta, y0, y1, y2, u1, target, floor)
         phi[0] = y0
         phi[1] = y1
@@ -365,4 +366,4 @@ def simulate_control(config: ControlConfig, seed: int) -> dict[str, ControlRun]:
     True
     """
     noise = control_noise(config, seed)
-    return {alg: run_algorithm(config, alg, noise) for alg in ALGORITHMS}
+    return {alg: run_algorithm(config, alg, noise) for alg in PAPER_ALGORITHMS}

@@ -2,19 +2,19 @@
 
 The pipeline, one record batch at a time (memory does not grow with the number of cases):
 
-1. :func:`~sentencing_cli.data.ingest.read_cases` yields canonical batches in replay order
+1. :func:`~sentencing_cli.data.stream.read_cases` yields canonical batches in replay order
    (``judgment_date`` ascending, ties by ``case_id``);
 2. one causal :class:`~sentencing_cli.data.features.Featuriser` turns each batch into ``phi``, ``y``
    and the saturation bounds ``L_k, U_k``;
 3. every algorithm (by default the proposed and the classical step size, Liu, Zheng, Liu and Guo,
-   equation (sgalg)) replays the *same* batch from its own state, predicting each case before
+   equation (6)) replays the *same* batch from its own state, predicting each case before
    learning from it; the states are carried over to the next batch (chunked replay equals one
    pass bit for bit, see :func:`sentencing_cli.engine.online.replay`);
 4. a :class:`PredictionWriter` appends the batch's rows to ``predictions.parquet``.
 
 :func:`replay_to_dir` writes ``predictions.parquet``, ``state_<algorithm>.json`` and
-``manifest.json`` into a folder; :func:`fit` keeps only the final states, as one model file
-(:mod:`sentencing_cli.pipeline.modelfile`) that a later :func:`fit` can resume on newer cases.
+``manifest.json`` into a folder (their names: :mod:`sentencing_cli.io.runfolder`);
+:func:`sentencing_cli.pipeline.fit.fit` keeps only the final states, as one model file.
 
 The loop itself, :func:`replay_batches`, accepts any iterable of featurised batches (objects with
 the fields of :class:`~sentencing_cli.data.features.CaseBatch`):
@@ -28,6 +28,7 @@ the fields of :class:`~sentencing_cli.data.features.CaseBatch`):
 ...     upper=np.full(3, 36.0),
 ...     learn=np.array([True, False, True]),
 ... )
+>>> from sentencing_cli.engine.config import engine_configs
 >>> states = initial_states(engine_configs(("proposed", "classical"), model="linear"), 1)
 >>> preds = []
 >>> states = replay_batches([b], states, sink=lambda batch, p: preds.append(p))
@@ -38,7 +39,6 @@ the fields of :class:`~sentencing_cli.data.features.CaseBatch`):
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import platform
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -48,57 +48,51 @@ from typing import Any, Protocol
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from sentencing_cli import __version__
-from sentencing_cli.engine.algorithms import ALGORITHMS as _REGISTRY
-from sentencing_cli.engine.algorithms import DEFAULT_ALGORITHMS
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
+from sentencing_cli.data.schema import NO_TERM_TYPES
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
-from sentencing_cli.errors import ConfigError, DataError, StateError
-from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
+from sentencing_cli.errors import DataError, DivergenceError
+from sentencing_cli.io.atomic import StagedDir, check_absent, with_filename, write_text
+from sentencing_cli.io.jsonio import write_json
 from sentencing_cli.io.progress import progress
-from sentencing_cli.report.metrics import NO_TERM_TYPES
+from sentencing_cli.io.runfolder import (
+    MANIFEST,
+    MANIFEST_FORMAT,
+    MANIFEST_VERSION,
+    PREDICTIONS,
+    REPLAY_OWNS,
+    REPORT_OWNS,
+    replay_outputs,
+    state_file,
+)
 
 __all__ = [
-    "ALGORITHMS",
-    "DEFAULTS",
-    "DEFAULT_ALGORITHMS",
-    "MANIFEST",
-    "PREDICTIONS",
     "BatchLike",
     "PredictionWriter",
     "ReplayCounts",
-    "engine_configs",
-    "fit",
+    "dependency_versions",
     "initial_states",
-    "parse_algorithms",
     "replay_batches",
-    "replay_outputs",
     "replay_to_dir",
-    "state_file",
 ]
 
-#: Every algorithm name (learners, then references), from the engine's one registry.
-ALGORITHMS: tuple[str, ...] = tuple(_REGISTRY)
-#: The paper's sentencing configuration (Section 5.1): saturated model, noise N(0, 25),
-#: mu = 0.3, b1 = 0.5, b2 = 0.51, b3 = 2, theta_0 = 0; the classical rule starts at r0 = 1.
-DEFAULTS: dict[str, Any] = {
-    "model": "saturated",
-    "mu": 0.3,
-    "beta1": 0.5,
-    "beta2": 0.51,
-    "beta3": 2.0,
-    "r0": 1.0,
-    "noise_sd": 5.0,
-    "theta0": 0.0,
-}
-PREDICTIONS = "predictions.parquet"
-MANIFEST = "manifest.json"
-MANIFEST_FORMAT = "sentencing-cli/replay-manifest"
-MANIFEST_VERSION = 1
-DEFAULT_BATCH_SIZE = 65_536
+
+#: A finite prediction larger in magnitude than this multiple of the largest ``|y|`` seen so far
+#: (at least 1) stops the replay as a divergence does: no sentence model predicts a million times
+#: the longest term it has seen, and such values (1e246 months with ``--model linear --mu 1e9``)
+#: would only turn every metric into noise. It never triggers on the bundled sample with any of
+#: the five models in the paper's configuration.
+ABSURD_PREDICTION_FACTOR = 1e6
+#: Rows per row group of ``predictions.parquet``, whatever ``--batch-size``: the file's bytes do
+#: not depend on how the input was batched (equal to the default batch size, so a default replay
+#: lays the file out as before).
+PREDICTION_ROW_GROUP = DEFAULT_BATCH_SIZE
 
 
 class BatchLike(Protocol):
@@ -109,65 +103,6 @@ class BatchLike(Protocol):
     lower: np.ndarray
     upper: np.ndarray
     learn: np.ndarray
-
-
-def state_file(algorithm: str) -> str:
-    """``state_<algorithm>.json``."""
-    return f"state_{algorithm}.json"
-
-
-def replay_outputs(algorithms: Iterable[str]) -> list[str]:
-    """The files :func:`replay_to_dir` writes, relative to its folder."""
-    return [PREDICTIONS, MANIFEST, *(state_file(a) for a in algorithms)]
-
-
-def parse_algorithms(text: str | Iterable[str]) -> tuple[str, ...]:
-    """``"proposed,classical"`` -> ``("proposed", "classical")``, validated, duplicates refused.
-
-    >>> parse_algorithms("classical, proposed")
-    ('classical', 'proposed')
-    >>> parse_algorithms("adam")
-    Traceback (most recent call last):
-    ...
-    sentencing_cli.errors.ConfigError: unknown algorithm 'adam' (choose from proposed, ...)
-    """
-    names = [t.strip() for t in (text.split(",") if isinstance(text, str) else text)]
-    names = [n for n in names if n]
-    if not names:
-        raise ConfigError(f"no algorithm given (choose from {', '.join(ALGORITHMS)})")
-    for n in names:
-        if n not in ALGORITHMS:
-            raise ConfigError(f"unknown algorithm {n!r} (choose from {', '.join(ALGORITHMS)})")
-    if len(set(names)) != len(names):
-        raise ConfigError(f"an algorithm is listed twice: {','.join(names)}")
-    return tuple(names)
-
-
-def engine_configs(
-    algorithms: Iterable[str] = DEFAULT_ALGORITHMS, **params: Any
-) -> dict[str, EngineConfig]:
-    """One :class:`EngineConfig` per algorithm: :data:`DEFAULTS` overridden by ``params``
-    (``None`` values are ignored), with the algorithm's step-size rule.
-
-    >>> cfgs = engine_configs(mu=0.1)
-    >>> cfgs["classical"].rule, cfgs["proposed"].mu, cfgs["proposed"].model
-    ('classical', 0.1, 'saturated')
-    """
-    values = dict(DEFAULTS)
-    values.update({k: v for k, v in params.items() if v is not None})
-    return {a: EngineConfig(rule=a, **values) for a in parse_algorithms(list(algorithms))}
-
-
-def reference_configs(configs: dict[str, EngineConfig]) -> dict[str, EngineConfig]:
-    """A configuration for each reference not already among ``configs`` (same model and loss).
-
-    >>> list(reference_configs(engine_configs()))
-    ['mean', 'median', 'group_median', 'hindsight_ols']
-    """
-    from sentencing_cli.engine.algorithms import REFERENCES
-
-    base = next(iter(configs.values()))
-    return {r: base.with_(rule=r) for r in REFERENCES if r not in configs}
 
 
 def initial_states(
@@ -191,29 +126,62 @@ def replay_batches(
     not modified.
 
     Raises:
-        DivergenceError: an algorithm's prediction or estimate became non-finite (the message
-            names the case, counted from the start of the stream).
+        DivergenceError: an algorithm's prediction or estimate became non-finite, or a
+            prediction exceeded :data:`ABSURD_PREDICTION_FACTOR` times the largest ``|y|`` seen
+            (the message names the case counted from the start of the stream, and the input row
+            and case id when the batch carries them).
     """
     states = dict(states)
+    y_max = 1.0
     for batch in batches:
         preds: dict[str, np.ndarray] = {}
+        with np.errstate(invalid="ignore"):
+            scale = np.fmax.accumulate(np.fmax(np.abs(np.asarray(batch.y, np.float64)), y_max))
         for name, state in states.items():
-            res = replay(
-                batch.phi,
-                batch.y,
-                state,
-                lower=batch.lower,
-                upper=batch.upper,
-                learn=batch.learn,
-                offset=getattr(batch, "offset", None),
-                groups=batch_groups(batch) if state.config.rule == "group_median" else None,
-            )
+            try:
+                res = _replay_one(batch, state)
+            except DivergenceError as exc:
+                raise _at_row(exc, batch, exc.case_index - state.n_seen, name) from None
+            absurd = ~(np.abs(res.predictions) <= ABSURD_PREDICTION_FACTOR * scale)
+            if absurd.any():
+                i = int(np.flatnonzero(absurd)[0])
+                last = state if i == 0 else _replay_one(batch, state, i).state
+                exc = DivergenceError(
+                    f"the recursion diverged at case {state.n_seen + i} (0-based, in replay"
+                    f" order): prediction {res.predictions[i]:.3g} is more than"
+                    f" {ABSURD_PREDICTION_FACTOR:g} times the largest |y| seen ({scale[i]:g});"
+                    f" last state after {last.n_seen} cases (k = {last.k}, r = {last.r:.6g},"
+                    f" max |theta| = {np.abs(last.theta).max():.6g})",
+                    case_index=state.n_seen + i,
+                    last_state=last,
+                )
+                raise _at_row(exc, batch, i, name)
             preds[name] = res.predictions
             states[name] = res.state
-
+        if len(scale):
+            y_max = float(scale[-1])
         if sink is not None:
             sink(batch, preds)
     return states
+
+
+def _replay_one(batch: BatchLike, state: EngineState, stop: int | None = None) -> Any:
+    """One algorithm over one batch (its first ``stop`` cases, when given)."""
+    cut = slice(None, stop)
+
+    def part(values: Any) -> Any:
+        return values[cut] if isinstance(values, np.ndarray) and values.ndim else values
+
+    return replay(
+        batch.phi[cut],
+        batch.y[cut],
+        state,
+        lower=part(batch.lower),
+        upper=part(batch.upper),
+        learn=part(batch.learn),
+        offset=part(getattr(batch, "offset", None)),
+        groups=part(batch_groups(batch)) if state.config.rule == "group_median" else None,
+    )
 
 
 def batch_groups(batch: Any) -> np.ndarray | None:
@@ -232,9 +200,7 @@ def fit_hindsight(
     """
     from sentencing_cli.engine.references import NormalEquations, fitted_ols_state
 
-    todo = [
-        a for a, s in states.items() if s.config.rule == "hindsight_ols" and not s.aux.get("fitted")
-    ]
+    todo = [a for a, s in states.items() if _unfitted_ols(s)]
     if not todo:
         return states
     ne = NormalEquations(next(iter(states.values())).dim)
@@ -245,9 +211,38 @@ def fit_hindsight(
     return {a: fitted_ols_state(s, theta) if a in todo else s for a, s in states.items()}
 
 
+def _unfitted_ols(state: EngineState) -> bool:
+    return state.config.rule == "hindsight_ols" and not state.aux.get("fitted")
+
+
+def hindsight_pass(
+    cases: str | Path, features: str | Path | None, batch_size: int, states: dict[str, EngineState]
+) -> dict[str, EngineState]:
+    """Fit ``hindsight_ols`` (if asked for) in a first pass over the table, its own featuriser."""
+    if not any(_unfitted_ols(s) for s in states.values()):
+        return states
+    from sentencing_cli.data.features import Featuriser
+
+    spec, stream = _open(cases, features, batch_size)
+    feat = Featuriser(spec)
+    return fit_hindsight((feat.transform(t) for t in stream), states)
+
+
+def _at_row(exc: DivergenceError, batch: Any, i: int, algorithm: str) -> DivergenceError:
+    """``exc`` with the input row and case id of the ``i``-th case of ``batch`` (when known)."""
+    where = [f"algorithm {algorithm}"]
+    rows, ids = getattr(batch, "row", None), getattr(batch, "case_id", None)
+    if rows is not None and 0 <= i < len(rows):
+        where.insert(0, f"input row {int(rows[i])}")
+    if ids is not None and 0 <= i < len(ids):
+        where.insert(1 if len(where) > 1 else 0, f"case_id {ids[i]}")
+    return DivergenceError(f"{exc} [{', '.join(where)}]", exc.case_index, exc.last_state)
+
+
 # ------------------------------------------------------------------------------ predictions
 class PredictionWriter:
-    """Appends one row group per batch to ``predictions.parquet`` (created on the first batch).
+    """Appends batches to ``predictions.parquet`` (created on the first batch), in row groups of
+    :data:`PREDICTION_ROW_GROUP` rows (the last one shorter) whatever the batch size.
 
     Columns, in replay order: ``case_id``, ``judgment_date``, ``year``, ``row`` (1-based source
     row), ``y`` (months; null without a month term), ``sentence_type``, ``tier``, ``province``,
@@ -261,6 +256,8 @@ class PredictionWriter:
         self.algorithms = tuple(algorithms)
         self._writer: pq.ParquetWriter | None = None
         self._schema: pa.Schema | None = None
+        self._pending: list[pa.Table] = []
+        self._n_pending = 0
         self.n_rows = 0
 
     def _make_schema(self, with_oracle: bool) -> pa.Schema:
@@ -299,7 +296,10 @@ class PredictionWriter:
         dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
         years = dates.astype("datetime64[Y]").astype(np.int64) + 1970
 
-        def text(values: Any) -> pa.Array:
+        def text(name: str) -> pa.Array:
+            if hasattr(batch, "arrow"):  # a CaseBatch keeps its text columns in Arrow
+                return batch.arrow(name)
+            values = getattr(batch, name, None)
             if values is None:
                 return pa.nulls(n, pa.string())
             arr = np.asarray(values, dtype=object)
@@ -309,14 +309,14 @@ class PredictionWriter:
                 return pa.array([None if v is None else str(v) for v in arr], pa.string())
 
         cols: dict[str, pa.Array] = {
-            "case_id": text(batch.case_id),
+            "case_id": text("case_id"),
             "judgment_date": pa.array(dates, pa.date32()),
             "year": pa.array(years.astype(np.int32), pa.int32()),
             "row": pa.array(np.asarray(getattr(batch, "row", np.zeros(n)), np.int64)),
             "y": pa.array(np.asarray(batch.y, np.float64), pa.float64(), from_pandas=True),
-            "sentence_type": text(getattr(batch, "sentence_type", None)),
-            "tier": text(getattr(batch, "tier", None)),
-            "province": text(getattr(batch, "province", None)),
+            "sentence_type": text("sentence_type"),
+            "tier": text("tier"),
+            "province": text("province"),
             "learned": pa.array(np.asarray(batch.learn, np.bool_)),
         }
         for a in self.algorithms:
@@ -325,14 +325,40 @@ class PredictionWriter:
             values = np.full(n, np.nan) if oracle is None else np.asarray(oracle, np.float64)
             cols["pred_oracle"] = pa.array(values, pa.float64(), from_pandas=True)
         table = pa.Table.from_pydict(cols, schema=self._schema)
-        self._writer.write_table(table, row_group_size=max(n, 1))
+        if n:
+            self._pending.append(table)
+            self._n_pending += n
         self.n_rows += n
+        if self._n_pending >= PREDICTION_ROW_GROUP:
+            self._flush(final=False)
+
+    def _flush(self, final: bool) -> None:
+        """Write every complete row group buffered (and the remainder when ``final``)."""
+        if not self._pending or self._writer is None:
+            return
+        whole = pa.concat_tables(self._pending).combine_chunks()
+        start, size = 0, PREDICTION_ROW_GROUP
+        try:
+            while whole.num_rows - start >= size or (final and start < whole.num_rows):
+                part = whole.slice(start, size)
+                self._writer.write_table(part, row_group_size=part.num_rows)
+                start += part.num_rows
+        except OSError as exc:
+            raise with_filename(exc, self.path) from None
+        rest = whole.slice(start)
+        self._pending = [rest] if rest.num_rows else []
+        self._n_pending = rest.num_rows
 
     def close(self) -> None:
-        """Finish the file (write the footer)."""
+        """Write the last row group and finish the file (the footer)."""
         if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+            try:
+                self._flush(final=True)
+                self._writer.close()
+            except OSError as exc:
+                raise with_filename(exc, self.path) from None
+            finally:
+                self._writer = None
 
 
 # ------------------------------------------------------------------------------ counting
@@ -358,16 +384,31 @@ class ReplayCounts:
         self.read += n
         self.learned += int(learn.sum())
         self.scored += int((np.asarray(batch.y) > 0).sum())
-        st = getattr(batch, "sentence_type", None)
-        types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
-        for t in types[~learn]:
-            reason = t if t in NO_TERM_TYPES else "no_month_term"
-            self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
+        if hasattr(batch, "arrow"):  # a CaseBatch: count from its Arrow column, no object array
+            st = batch.arrow("sentence_type").filter(pa.array(~learn))
+            types = st.dictionary_encode()
+            counts = np.bincount(
+                pc.fill_null(types.indices, len(types.dictionary)).to_numpy(zero_copy_only=False),
+                minlength=len(types.dictionary) + 1,
+            )
+            levels = [*types.dictionary.to_pylist(), None]
+            for t, c in zip(levels, counts.tolist(), strict=True):
+                if c:
+                    reason = t if t in NO_TERM_TYPES else "no_month_term"
+                    self.not_learned[reason] = self.not_learned.get(reason, 0) + c
+            last_id = batch.arrow("case_id")[n - 1].as_py()
+        else:
+            st = getattr(batch, "sentence_type", None)
+            types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
+            for t in types[~learn]:
+                reason = t if t in NO_TERM_TYPES else "no_month_term"
+                self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
+            last_id = batch.case_id[-1]
         dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
         if self.first_date is None:
             self.first_date = str(dates[0])
         self.last_date = str(dates[-1])
-        self.last_case_id = str(batch.case_id[-1])
+        self.last_case_id = str(last_id)
         self.with_oracle = self.with_oracle or getattr(batch, "oracle", None) is not None
 
     def to_dict(self) -> dict[str, Any]:
@@ -402,7 +443,7 @@ def _now() -> str:
 # ------------------------------------------------------------------------------ drivers
 def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tuple[Any, Any]:
     from sentencing_cli.data.features import load_feature_spec
-    from sentencing_cli.data.ingest import read_cases
+    from sentencing_cli.data.stream import read_cases
 
     path = Path(cases)
     if not path.exists():
@@ -414,8 +455,10 @@ def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tu
 
 
 def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:
+    buffer = None  # phi of each batch is replayed, then dropped: one buffer serves them all
     for table in stream:
-        batch = feat.transform(table)
+        batch = feat.transform(table, out=buffer)
+        buffer = batch.phi if buffer is None else buffer
         counts.add(batch)
         yield batch
         bar.advance(len(batch.y))
@@ -477,7 +520,8 @@ def replay_to_dir(
     started = _now()
     outputs = replay_outputs(configs)
     if staged:
-        with StagedDir(out_dir, outputs, force=force) as stage:
+        owns = (*REPLAY_OWNS, *REPORT_OWNS)
+        with StagedDir(out_dir, outputs, force=force, owns=owns) as stage:
             manifest = _replay_into(
                 cases, stage.path, configs, features, batch_size, show_progress, started,
                 references,
@@ -502,12 +546,13 @@ def _replay_into(
     references: bool = True,
 ) -> dict[str, Any]:
     from sentencing_cli.data.features import Featuriser
+    from sentencing_cli.engine.config import reference_configs
 
     spec, stream = _open(cases, features, batch_size)
     feat = Featuriser(spec)
     ref_configs = reference_configs(configs) if references else {}
     states = initial_states({**configs, **ref_configs}, feat.dim, list(feat.names))
-    states = _hindsight_pass(cases, features, batch_size, states)
+    states = hindsight_pass(cases, features, batch_size, states)
     counts = ReplayCounts()
     writer = PredictionWriter(folder / PREDICTIONS, [*configs, *ref_configs])
     try:
@@ -549,142 +594,5 @@ def _replay_into(
         "started_at": started,
         "finished_at": _now(),
     }
-    write_text(folder / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n", force=True)
+    write_json(folder / MANIFEST, manifest, sort_keys=True)
     return manifest
-
-
-def _hindsight_pass(
-    cases: str | Path, features: str | Path | None, batch_size: int, states: dict[str, EngineState]
-) -> dict[str, EngineState]:
-    """Fit ``hindsight_ols`` (if asked for) in a first pass over the table, its own featuriser."""
-    if not any(
-        s.config.rule == "hindsight_ols" and not s.aux.get("fitted") for s in states.values()
-    ):
-        return states
-    from sentencing_cli.data.features import Featuriser
-
-    spec, stream = _open(cases, features, batch_size)
-    feat = Featuriser(spec)
-    return fit_hindsight((feat.transform(t) for t in stream), states)
-
-
-def read_manifest(folder: str | Path) -> dict[str, Any]:
-    """Read and check ``manifest.json`` of a replay folder."""
-    p = Path(folder) / MANIFEST
-    if not Path(folder).is_dir():
-        raise DataError(f"{folder}: no such replay folder")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DataError(
-            f"{p}: missing; is {folder} a folder written by `sentencing replay`?"
-        ) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DataError(f"{p}: not a valid manifest ({exc})") from None
-    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
-        raise DataError(f"{p}: not a sentencing-cli replay manifest")
-    if data.get("version") != MANIFEST_VERSION:
-        raise DataError(
-            f"{p}: unsupported manifest version {data.get('version')!r}"
-            f" (this sentencing-cli reads version {MANIFEST_VERSION})"
-        )
-    return data
-
-
-# ------------------------------------------------------------------------------ fit
-def fit(
-    cases: str | Path,
-    out: str | Path,
-    configs: dict[str, EngineConfig] | None = None,
-    *,
-    resume: str | Path | None = None,
-    features: str | Path | None = None,
-    allow_older: bool = False,
-    batch_size: int = DEFAULT_BATCH_SIZE,
-    force: bool = False,
-    show_progress: bool = False,
-) -> dict[str, Any]:
-    """Replay a table without keeping per-case output and save the final states as a model file.
-
-    With ``resume``, start from an earlier model file instead of ``theta_0`` (its configuration,
-    featuriser vocabulary and states); cases dated before the model's last case (or on the same
-    date with a ``case_id`` not after it) are refused unless ``allow_older``. Fitting a table in
-    two parts, the second resumed from the first, equals fitting it in one pass, bit for bit.
-
-    Returns:
-        A summary dict (algorithms, rows, final k, r and coefficients by name).
-    """
-    from sentencing_cli.data.features import Featuriser
-    from sentencing_cli.pipeline.modelfile import Model, load_model
-
-    check_absent(out, force)
-    spec, stream = _open(cases, features, batch_size)
-    counts = ReplayCounts()
-    previous: Model | None = None
-    if resume is not None:
-        previous = load_model(resume)
-        if configs is not None and configs != previous.configs:
-            raise ConfigError(
-                f"{resume}: the resumed model's configuration differs from the one given;"
-                " drop the engine options when resuming"
-            )
-        try:
-            feat = Featuriser.from_dict(previous.featuriser, spec)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise StateError(f"{resume}: featuriser state does not fit this spec ({exc})") from None
-        states = previous.states
-        if any(s.dim != feat.dim for s in states.values()):
-            raise StateError(
-                f"{resume}: the model has {next(iter(states.values())).dim} coefficients"
-                f" but this feature spec gives {feat.dim}"
-            )
-    else:
-        feat = Featuriser(spec)
-        states = initial_states(configs or engine_configs(), feat.dim, list(feat.names))
-
-    def ordered(batches: Iterable[Any]) -> Iterable[Any]:
-        first = True
-        for batch in batches:
-            if first and previous is not None and not allow_older and len(batch.y):
-                _check_newer(batch, previous, cases)
-            first = False
-            yield batch
-
-    states = _hindsight_pass(cases, features, batch_size, states)
-    with progress(stream.n_rows, show_progress, "fitting") as bar:
-        states = replay_batches(ordered(_featurised(stream, feat, counts, bar)), states)
-    if counts.read == 0:
-        raise DataError(f"{cases}: the table has no cases")
-    states = _with_meta(states, feat, counts, stream.source_sha256)
-    prev_rows = previous.n_cases if previous is not None else 0
-    model = Model(
-        states=states,
-        featuriser=feat.to_dict(),
-        last_judgment_date=counts.last_date,
-        last_case_id=counts.last_case_id,
-        n_cases=prev_rows + counts.read,
-        sources=[*(previous.sources if previous else []), stream.source_sha256],
-    )
-    write_text(out, model.to_json(), force=force)
-    return {
-        "model": str(out),
-        "resumed_from": None if resume is None else str(resume),
-        "rows": counts.to_dict(),
-        "algorithms": {
-            a: {"k": s.k, "n_seen": s.n_seen, "r": s.r, "coefficients": s.coefficients()}
-            for a, s in states.items()
-        },
-    }
-
-
-def _check_newer(batch: Any, previous: Any, cases: str | Path) -> None:
-    date = str(np.asarray(batch.judgment_date).astype("datetime64[D]")[0])
-    case_id = str(batch.case_id[0])
-    last_date, last_id = previous.last_judgment_date, previous.last_case_id
-    if last_date is None:
-        return
-    if (date, case_id) <= (last_date, last_id or ""):
-        raise DataError(
-            f"{cases}: case {case_id} ({date}) is not after the model's last case"
-            f" {last_id} ({last_date}); resume only on newer cases, or pass --allow-older"
-        )

@@ -1,17 +1,20 @@
-"""The model file written by ``sentencing fit``: every algorithm's state plus the featuriser.
+"""The fitted-model file written by ``sentencing fit``: every algorithm's state plus the
+featuriser. ("Model" alone, in this project, names the predictor family ``f``; see
+:mod:`sentencing_cli.engine.models`.)
 
 A JSON document (never pickle) with a format name and a version; unknown versions are refused.
 It holds what a later ``sentencing fit --resume`` needs to continue exactly where the fit
 stopped: one :class:`~sentencing_cli.engine.state.EngineState` per algorithm, the causal
-featuriser's
-vocabulary, and the last case replayed (so that older cases can be refused).
+featuriser's vocabulary, and the last case replayed (so that older cases can be refused).
 
 >>> from sentencing_cli.engine.config import EngineConfig
 >>> from sentencing_cli.engine.state import EngineState
->>> m = Model({"proposed": EngineState.initial(EngineConfig(), 2)}, {}, "2020-01-01", "a", 1, [])
->>> Model.from_json(m.to_json()).last_case_id
+>>> m = FittedModel(
+...     {"proposed": EngineState.initial(EngineConfig(), 2)}, {}, "2020-01-01", "a", 1, []
+... )
+>>> FittedModel.from_json(m.to_json()).last_case_id
 'a'
->>> Model.from_json('{"format": "sentencing-cli/model", "version": 99}', "m.json")
+>>> FittedModel.from_json('{"format": "sentencing-cli/model", "version": 99}', "m.json")
 Traceback (most recent call last):
 ...
 sentencing_cli.errors.StateError: m.json: unsupported model version 99 ...
@@ -19,23 +22,23 @@ sentencing_cli.errors.StateError: m.json: unsupported model version 99 ...
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from sentencing_cli.engine.config import EngineConfig
-from sentencing_cli.engine.state import EngineState, parse_json
+from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import StateError
+from sentencing_cli.io.jsonio import dumps, loads
 
-__all__ = ["FORMAT", "VERSION", "Model", "load_model"]
+__all__ = ["FORMAT", "VERSION", "FittedModel", "load_fitted"]
 
 FORMAT = "sentencing-cli/model"
 VERSION = 1
 
 
 @dataclass
-class Model:
+class FittedModel:
     """A fitted model: states by algorithm, featuriser state, and where the fit stopped."""
 
     states: dict[str, EngineState]
@@ -65,12 +68,12 @@ class Model:
 
     def to_json(self) -> str:
         """Indented JSON; floats in shortest round-trip form (exact resume)."""
-        return json.dumps(self.to_dict(), indent=2, allow_nan=False, ensure_ascii=False) + "\n"
+        return dumps(self.to_dict(), ensure_ascii=False)
 
     @classmethod
-    def from_json(cls, text: str, source: str = "model") -> Model:
+    def from_json(cls, text: str, source: str = "model") -> FittedModel:
         """Parse :meth:`to_json` output, refusing anything malformed or of another version."""
-        data = parse_json(text, source)
+        data = loads(text, source, StateError)
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise StateError(f"{source}: not a sentencing-cli model file (format != {FORMAT!r})")
         if data.get("version") != VERSION:
@@ -83,13 +86,24 @@ class Model:
             if not isinstance(algs, dict) or not algs:
                 raise ValueError("no algorithm states")
             states = {str(a): EngineState.from_dict(s, f"{source}: {a}") for a, s in algs.items()}
+            for key in ("last_judgment_date", "last_case_id"):
+                if not isinstance(data.get(key), str | None):
+                    raise StateError(f"{source}:{key}: expected a string or null")
+            n_cases = data.get("n_cases", 0)
+            if isinstance(n_cases, bool) or not isinstance(n_cases, int) or n_cases < 0:
+                raise StateError(f"{source}:n_cases: expected a count (an integer >= 0)")
+            if not isinstance(data["featuriser"], dict):
+                raise StateError(f"{source}:featuriser: expected an object")
+            sources = data.get("sources_sha256", [])
+            if not isinstance(sources, list) or not all(isinstance(s, str) for s in sources):
+                raise StateError(f"{source}:sources_sha256: expected a list of strings")
             return cls(
                 states=states,
                 featuriser=dict(data["featuriser"]),
                 last_judgment_date=data.get("last_judgment_date"),
                 last_case_id=data.get("last_case_id"),
-                n_cases=int(data.get("n_cases", 0)),
-                sources=[str(s) for s in data.get("sources_sha256", [])],
+                n_cases=n_cases,
+                sources=list(sources),
             )
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, StateError):
@@ -97,7 +111,7 @@ class Model:
             raise StateError(f"{source}: malformed model file ({exc})") from None
 
 
-def load_model(path: str | Path) -> Model:
+def load_fitted(path: str | Path) -> FittedModel:
     """Read a model file written by ``sentencing fit``."""
     p = Path(path)
     try:
@@ -108,4 +122,4 @@ def load_model(path: str | Path) -> Model:
         raise StateError(f"{p}: is a folder, expected a model file") from None
     except UnicodeDecodeError:
         raise StateError(f"{p}: not a UTF-8 JSON model file") from None
-    return Model.from_json(text, str(p))
+    return FittedModel.from_json(text, str(p))
