@@ -47,9 +47,14 @@ def test_run_with_new_algorithms_ranks_everything(cases: Path, tmp_path: Path) -
     report = (out / "report.md").read_text()
     assert report.index("## League table") < report.index("## Overall")
     assert "hindsight_ols (not online" in report
-    # references have predictions but no state file
-    table = pq.read_table(out / "predictions.parquet")
-    assert {f"pred_{r}" for r in REFERENCES} <= set(table.column_names)
+    # references have predictions in their own file (predictions.parquet is the algorithms'
+    # alone, the same bytes as without references) but no state file
+    table = pq.read_table(out / "references.parquet")
+    assert table.column_names == [f"pred_{r}" for r in REFERENCES]
+    assert table.num_rows == pq.read_table(out / "predictions.parquet").num_rows
+    assert not any(
+        c.endswith(REFERENCES) for c in pq.read_schema(out / "predictions.parquet").names
+    )
     assert not (out / "state_median.json").exists()
     rls = EngineState.load(out / "state_rls.json")
     assert np.array(rls.aux["P"]).shape == (rls.dim, rls.dim)
@@ -65,6 +70,7 @@ def test_references_can_be_algorithms_and_can_be_skipped(cases: Path, tmp_path: 
     ]  # fmt: skip
     manifest = json.loads((tmp_path / "r" / "manifest.json").read_text())
     assert "references" not in manifest["config"]
+    assert not (tmp_path / "r" / "references.parquet").exists()
 
 
 @pytest.mark.parametrize(

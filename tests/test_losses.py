@@ -15,6 +15,7 @@ from sentencing_cli.engine.losses import (
     HUBER,
     LOSSES,
     QUANTILE,
+    RELATIVE,
     SQUARED,
     SQUARED_HINGE,
     loss_code,
@@ -184,9 +185,10 @@ def test_update_direction_is_the_gradient_of_its_own_loss(model: str, loss: str)
 
 def test_loss_codes_are_distinct_small_integers() -> None:
     # the compiled kernel dispatches on these integers
-    codes = (SQUARED, ABSOLUTE, HUBER, QUANTILE, CROSS_ENTROPY, SQUARED_HINGE)
-    assert codes == (0, 1, 2, 3, 4, 5)
-    names = ("squared", "absolute", "huber", "quantile", "cross_entropy", "squared_hinge")
+    codes = (SQUARED, ABSOLUTE, HUBER, QUANTILE, CROSS_ENTROPY, SQUARED_HINGE, RELATIVE)
+    assert codes == (0, 1, 2, 3, 4, 5, 6)
+    names = ("squared", "absolute", "huber", "quantile", "cross_entropy", "squared_hinge",
+             "relative")  # fmt: skip
     assert {name: LOSSES[name] for name in names} == dict(zip(names, codes, strict=True))
     assert sorted(LOSSES) == sorted(names)
 

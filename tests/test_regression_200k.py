@@ -7,6 +7,11 @@ computed by the code under test; a change that moves any output byte fails here.
 files carry the writing library's version string, so their bytes are compared only under the
 pyarrow version they were pinned with (the states, tables, metrics and report text always are).
 
+``metrics.json``, ``report.md`` and ``report.html`` were re-pinned when issue #9 added the
+league table: content was added only (a ``diff`` against the outputs pinned before removes no
+line of ``metrics.json`` or ``report.md``; in ``report.html`` the one line ``</ul><h2>Figures</h2>``
+is split to let the league's section in); every other file keeps its hash.
+
 Commands (the same as the test runs)::
 
     sentencing sample --n 200000 --seed 0 --out c200k.parquet
@@ -41,13 +46,13 @@ OUTPUTS = {
         "342b2864d2ef865a0d4287bbc835dea3c5391e78b1738f620e510e9de3eeb05f"
     ),
     "rep200k_report/metrics.json": (
-        "95f0cf72b91f3857419114d1a862fd0f70ea57b76b73270b35d35fdf9f8f3840"
+        "c42ab6d2dfed19071b2ea793cbf229a4a9d480e15e1daa312449ae701aa9f57c"
     ),
     "rep200k_report/report.md": (
-        "174095593a3995f80a276fe65670c60a4f66fd4bc35a9eaa0641f8e3539ce3f3"
+        "bd2e85a54c8f2da23e331cfaf9e315da893bce3036bc37ff2f3f24f2528cf66a"
     ),
     "rep200k_report/report.html": (
-        "916206ec8dbd2804b5a8b0efb2d100da023843c013cab7ee572c291124df99cc"
+        "735fc17d07c6551d212c898254fbd251b5018a0af4813fc476e9200971a9edfc"
     ),
     "rep200k_report/tables/by_province.csv": (
         "a684e876a0adc8ff6f5a8e7d0b24cfd5f69b12b1823dff2c3b9b57702e865625"

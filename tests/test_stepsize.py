@@ -122,12 +122,13 @@ def test_classical_gains_hand_values() -> None:
 def test_rule_codes_are_distinct_small_integers() -> None:
     # the compiled kernel dispatches on these integers
     assert (PROPOSED, CLASSICAL) == (0, 1)
-    assert RULES == {"proposed": PROPOSED, "classical": CLASSICAL}
+    assert {"proposed": PROPOSED, "classical": CLASSICAL}.items() <= RULES.items()
+    assert sorted(RULES.values()) == list(range(len(RULES)))  # every algorithm, codes 0..n-1
     assert rule_code("proposed") == PROPOSED
 
 
 def test_unknown_rule_names_the_choices() -> None:
     with pytest.raises(ValueError, match="unknown step-size rule 'adam'"):
         rule_code("adam")
-    with pytest.raises(ValueError, match=r"; choose one of classical, proposed$"):
+    with pytest.raises(ValueError, match=r"; choose one of adagrad, classical, .*, rls$"):
         rule_code("adam")

@@ -195,9 +195,7 @@ def replay(
     n = phi.shape[0]
     cfg = state.config
     if not is_learner(cfg.rule):
-        from sentencing_cli.engine.references import replay_reference
-
-        pred, losses, new = replay_reference(phi, y, state, mask, off, groups)
+        pred, losses, new = _replay_reference(phi, y, state, mask, off, groups)
         zeros = np.zeros(n)
         return ReplayResult(pred, losses, zeros, zeros.copy(), np.full(n, state.r), new)
     hyper = cfg.hyper
@@ -280,3 +278,67 @@ def oracle_predict(
             offset=offset,
         )
     )
+
+
+def _replay_reference(
+    phi: np.ndarray,
+    y: np.ndarray,
+    state: EngineState,
+    learn: np.ndarray,
+    offset: np.ndarray,
+    groups: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, EngineState]:
+    """Replay a batch through a reference (:mod:`sentencing_cli.engine.references`):
+    ``(predictions, losses, new state)``.
+
+    The losses are the configuration's loss at each prediction (NaN where not learned from); the
+    state's ``theta``, ``r`` and ``k`` are those of a learner that never moves, except that ``k``
+    counts the targets learned from and ``hindsight_ols``'s ``theta`` is its fit.
+    """
+    from sentencing_cli.engine import references as refs
+
+    cfg = state.config
+    rule = cfg.rule
+    aux = dict(state.aux)
+    theta = state.theta
+    n = phi.shape[0]
+    if rule == "mean":
+        pred, s, c, m = refs.running_mean(
+            y, learn, float(aux["sum"]), float(aux["compensation"]), int(aux["count"])
+        )
+        aux = {"sum": s, "compensation": c, "count": m}
+    elif rule == "median":
+        pred, med = refs.running_median(y, learn, refs.MedianState.from_dict(aux))
+        aux = med.to_dict()
+    elif rule == "group_median":
+        if groups is None or len(groups) != n:
+            raise ConfigError("group_median needs a group label for every case")
+        states = {k: refs.MedianState.from_dict(v) for k, v in dict(aux["groups"]).items()}
+        pred, states, overall = refs.group_median(
+            y, learn, groups, states, refs.MedianState.from_dict(aux["overall"])
+        )
+        aux = {"overall": overall.to_dict(), "groups": {k: v.to_dict() for k, v in states.items()}}
+    elif rule == "hindsight_ols":
+        if not aux.get("fitted"):
+            ne = refs.NormalEquations(phi.shape[1])
+            ne.add(phi, y, learn, offset)
+            theta = ne.solve()
+            aux = {"fitted": True}
+        # o_k + phi_k' theta_hat
+        pred = phi @ theta + (offset if offset.shape[0] == n else offset[0])
+    else:  # pragma: no cover - the registry and this function list the same references
+        raise ConfigError(f"{rule} is not a reference")
+    losses = refs.reference_losses(cfg.codes[1], y, pred, learn, cfg.loss_param)
+    new = EngineState(
+        cfg, theta, state.r, state.k + int(learn.sum()), state.n_seen + n, state.feature_names,
+        dict(state.meta), aux,
+    )  # fmt: skip
+    return pred, losses, new
+
+
+def fitted_ols_state(state: EngineState, theta: np.ndarray) -> EngineState:
+    """``state`` (a ``hindsight_ols`` state) with its fit set to ``theta``."""
+    new = state.copy()
+    new.theta = np.asarray(theta, np.float64).copy()
+    new.aux = {"fitted": True}
+    return new

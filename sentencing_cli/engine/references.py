@@ -43,9 +43,8 @@ from sentencing_cli.engine.losses import loss_value
 __all__ = [
     "MedianState",
     "NormalEquations",
-    "fitted_ols_state",
     "group_median",
-    "replay_reference",
+    "reference_losses",
     "running_mean",
     "running_median",
 ]
@@ -337,10 +336,31 @@ class NormalEquations:
     [1.0, 2.0]
     """
 
+    #: Learned rows are summed in chunks of this many, counted from the first learned case, so
+    #: that the fit does not depend on how the table was cut into batches (bit for bit).
+    CHUNK = 8192
+
     def __init__(self, dim: int) -> None:
         self.xtx = np.zeros((dim, dim))
         self.xty = np.zeros(dim)
         self.n = 0
+        self._rows: list[np.ndarray] = []
+        self._targets: list[np.ndarray] = []
+        self._pending = 0
+
+    def _sum(self, final: bool) -> None:
+        if not self._pending:
+            return
+        x = np.concatenate(self._rows)
+        t = np.concatenate(self._targets)
+        start = 0
+        while x.shape[0] - start >= self.CHUNK or (final and start < x.shape[0]):
+            xc, tc = x[start : start + self.CHUNK], t[start : start + self.CHUNK]
+            self.xtx += xc.T @ xc
+            self.xty += xc.T @ tc
+            start += xc.shape[0]
+        self._rows, self._targets = ([x[start:]], [t[start:]]) if start < x.shape[0] else ([], [])
+        self._pending = x.shape[0] - start
 
     def add(
         self, phi: np.ndarray, y: np.ndarray, learn: np.ndarray, offset: np.ndarray | float
@@ -352,12 +372,16 @@ class NormalEquations:
         t = np.asarray(y, np.float64) - off
         if not learn.all():  # copy only when some cases are not learned from
             x, t = x[learn], t[learn]
-        self.xtx += x.T @ x
-        self.xty += x.T @ t
-        self.n += int(learn.sum())
+        self._rows.append(np.ascontiguousarray(x))
+        self._targets.append(np.ascontiguousarray(t))
+        self._pending += x.shape[0]
+        self.n += x.shape[0]
+        if self._pending >= self.CHUNK:
+            self._sum(final=False)
 
     def solve(self) -> np.ndarray:
         """``theta_hat``: the minimum-norm least-squares solution (0 with no case)."""
+        self._sum(final=True)
         if self.n == 0:
             return np.zeros_like(self.xty)
         # the normal equations may be singular (collinear one-hot columns): minimum-norm solution
@@ -365,7 +389,6 @@ class NormalEquations:
         return np.linalg.lstsq(self.xtx, self.xty, rcond=None)[0]
 
 
-# ------------------------------------------------------------------------------ the replay
 @numba.njit(cache=True, nogil=True)
 def _losses(loss: int, y: np.ndarray, pred: np.ndarray, learn: np.ndarray, param: float,
             out: np.ndarray) -> None:  # fmt: skip
@@ -373,64 +396,10 @@ def _losses(loss: int, y: np.ndarray, pred: np.ndarray, learn: np.ndarray, param
         out[i] = loss_value(loss, y[i], pred[i], pred[i], param) if learn[i] else math.nan
 
 
-def replay_reference(
-    phi: np.ndarray,
-    y: np.ndarray,
-    state: Any,
-    learn: np.ndarray,
-    offset: np.ndarray,
-    groups: np.ndarray | None,
-) -> tuple[np.ndarray, np.ndarray, Any]:
-    """Replay a batch through a reference: ``(predictions, losses, new state)``.
-
-    The losses are the configuration's loss at each prediction (NaN where not learned from); the
-    state's ``theta``, ``r`` and ``k`` are those of a learner that never moves, except that ``k``
-    counts the targets learned from and ``hindsight_ols``'s ``theta`` is its fit.
-    """
-    from sentencing_cli.engine.state import EngineState
-    from sentencing_cli.errors import ConfigError
-
-    cfg = state.config
-    rule = cfg.rule
-    aux = dict(state.aux)
-    theta = state.theta
-    n = phi.shape[0]
-    if rule == "mean":
-        pred, s, c, m = running_mean(y, learn, float(aux["sum"]), float(aux["compensation"]),
-                                     int(aux["count"]))  # fmt: skip
-        aux = {"sum": s, "compensation": c, "count": m}
-    elif rule == "median":
-        pred, med = running_median(y, learn, MedianState.from_dict(aux))
-        aux = med.to_dict()
-    elif rule == "group_median":
-        if groups is None or len(groups) != n:
-            raise ConfigError("group_median needs a group label for every case")
-        states = {k: MedianState.from_dict(v) for k, v in dict(aux["groups"]).items()}
-        pred, states, overall = group_median(
-            y, learn, groups, states, MedianState.from_dict(aux["overall"])
-        )
-        aux = {"overall": overall.to_dict(), "groups": {k: v.to_dict() for k, v in states.items()}}
-    elif rule == "hindsight_ols":
-        if not aux.get("fitted"):
-            ne = NormalEquations(phi.shape[1])
-            ne.add(phi, y, learn, offset)
-            theta = ne.solve()
-            aux = {"fitted": True}
-        # o_k + phi_k' theta_hat
-        pred = phi @ theta + (offset if offset.shape[0] == n else offset[0])
-    else:  # pragma: no cover - the registry and this function list the same references
-        raise ConfigError(f"{rule} is not a reference")
-    losses = np.empty(n)
-    _losses(cfg.codes[1], y, pred, learn, cfg.loss_param, losses)
-    k = int(learn.sum())
-    new = EngineState(cfg, theta, state.r, state.k + k, state.n_seen + n, state.feature_names,
-                      dict(state.meta), aux)  # fmt: skip
-    return pred, losses, new
-
-
-def fitted_ols_state(state: Any, theta: np.ndarray) -> Any:
-    """``state`` (a ``hindsight_ols`` state) with its fit set to ``theta``."""
-    new = state.copy()
-    new.theta = np.asarray(theta, np.float64).copy()
-    new.aux = {"fitted": True}
-    return new
+def reference_losses(
+    loss: int, y: np.ndarray, pred: np.ndarray, learn: np.ndarray, param: float
+) -> np.ndarray:
+    """``L(y, pred)`` per case under a loss code (NaN where not learned from)."""
+    out = np.empty(y.shape[0])
+    _losses(loss, y, pred, learn, param, out)
+    return out

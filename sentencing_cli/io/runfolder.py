@@ -6,7 +6,9 @@ drift apart:
 
 * ``predictions.parquet``: one row per case, the prediction each algorithm made before learning;
 * ``state_<algorithm>.json``: each algorithm's final engine state (``EngineState``);
-* ``manifest.json``: configuration, input SHA-256, row counts, versions and times.
+* ``manifest.json``: configuration, input SHA-256, row counts, versions and times;
+* ``references.parquet``: the predictions of the references replayed beside the algorithms
+  (``pred_<reference>`` columns, same rows in the same order), for the report's league table.
 
 >>> replay_outputs(["proposed", "classical"])
 ['predictions.parquet', 'manifest.json', 'state_proposed.json', 'state_classical.json']
@@ -27,6 +29,7 @@ __all__ = [
     "MANIFEST_FORMAT",
     "MANIFEST_VERSION",
     "PREDICTIONS",
+    "REFERENCES",
     "REPLAY_OWNS",
     "REPORT_OWNS",
     "read_manifest",
@@ -35,11 +38,12 @@ __all__ = [
 ]
 
 PREDICTIONS = "predictions.parquet"
+REFERENCES = "references.parquet"
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "sentencing-cli/replay-manifest"
 MANIFEST_VERSION = 1
 #: The top-level names a replay owns in its folder (for any set of algorithms).
-REPLAY_OWNS: tuple[str, ...] = (PREDICTIONS, MANIFEST, "state_*.json")
+REPLAY_OWNS: tuple[str, ...] = (PREDICTIONS, MANIFEST, "state_*.json", REFERENCES)
 #: The top-level names of a report (those of ``report.render.report_outputs()``, without
 #: importing matplotlib here; a test keeps the two in step). A replay owns them too: a report
 #: left beside new predictions would describe other data.
@@ -51,9 +55,11 @@ def state_file(algorithm: str) -> str:
     return f"state_{algorithm}.json"
 
 
-def replay_outputs(algorithms: Iterable[str]) -> list[str]:
-    """The files a replay writes, relative to its folder."""
-    return [PREDICTIONS, MANIFEST, *(state_file(a) for a in algorithms)]
+def replay_outputs(algorithms: Iterable[str], references: bool = False) -> list[str]:
+    """The files a replay writes, relative to its folder (``references.parquet`` too when the
+    references are replayed)."""
+    out = [PREDICTIONS, MANIFEST, *(state_file(a) for a in algorithms)]
+    return [*out, REFERENCES] if references else out
 
 
 def read_manifest(folder: str | Path) -> dict[str, Any]:

@@ -66,6 +66,7 @@ from sentencing_cli.io.runfolder import (
     MANIFEST_FORMAT,
     MANIFEST_VERSION,
     PREDICTIONS,
+    REFERENCES,
     REPLAY_OWNS,
     REPORT_OWNS,
     replay_outputs,
@@ -198,7 +199,8 @@ def fit_hindsight(
     The least-squares fit needs the whole table before its first prediction: this is the pass
     over the table that makes it a hindsight reference (not an online predictor).
     """
-    from sentencing_cli.engine.references import NormalEquations, fitted_ols_state
+    from sentencing_cli.engine.online import fitted_ols_state
+    from sentencing_cli.engine.references import NormalEquations
 
     todo = [a for a, s in states.items() if _unfitted_ols(s)]
     if not todo:
@@ -361,6 +363,34 @@ class PredictionWriter:
                 self._writer = None
 
 
+class ReferenceWriter(PredictionWriter):
+    """Appends the references' predictions to ``references.parquet``: one ``pred_<reference>``
+    column each, the rows of ``predictions.parquet`` in the same order and row groups (so that
+    the file of the algorithms is exactly what it would be without the references)."""
+
+    def _make_schema(self, with_oracle: bool) -> pa.Schema:
+        fields = [pa.field(f"pred_{a}", pa.float64(), nullable=False) for a in self.algorithms]
+        return pa.schema(fields, metadata={"sentencing_cli": "references v1"})
+
+    def write(self, batch: Any, preds: dict[str, np.ndarray]) -> None:
+        """Append one batch's predictions by reference."""
+        if self._writer is None:
+            self._schema = self._make_schema(False)
+            self._writer = pq.ParquetWriter(
+                self.path, self._schema, compression="zstd", compression_level=3,
+                write_statistics=True, version="2.6",
+            )  # fmt: skip
+        cols = {f"pred_{a}": pa.array(np.asarray(preds[a], np.float64)) for a in self.algorithms}
+        table = pa.Table.from_pydict(cols, schema=self._schema)
+        n = table.num_rows
+        if n:
+            self._pending.append(table)
+            self._n_pending += n
+        self.n_rows += n
+        if self._n_pending >= PREDICTION_ROW_GROUP:
+            self._flush(final=False)
+
+
 # ------------------------------------------------------------------------------ counting
 @dataclass
 class ReplayCounts:
@@ -518,7 +548,7 @@ def replay_to_dir(
         DivergenceError: an algorithm diverged (nothing is written then).
     """
     started = _now()
-    outputs = replay_outputs(configs)
+    outputs = replay_outputs(configs, references=references)
     if staged:
         owns = (*REPLAY_OWNS, *REPORT_OWNS)
         with StagedDir(out_dir, outputs, force=force, owns=owns) as stage:
@@ -554,14 +584,21 @@ def _replay_into(
     states = initial_states({**configs, **ref_configs}, feat.dim, list(feat.names))
     states = hindsight_pass(cases, features, batch_size, states)
     counts = ReplayCounts()
-    writer = PredictionWriter(folder / PREDICTIONS, [*configs, *ref_configs])
+    writer = PredictionWriter(folder / PREDICTIONS, configs)
+    ref_writer = ReferenceWriter(folder / REFERENCES, ref_configs) if ref_configs else None
+
+    def sink(batch: Any, preds: dict[str, np.ndarray]) -> None:
+        writer.write(batch, preds)
+        if ref_writer is not None:
+            ref_writer.write(batch, preds)
+
     try:
         with progress(stream.n_rows, show_progress) as bar:
-            states = replay_batches(
-                _featurised(stream, feat, counts, bar), states, sink=writer.write
-            )
+            states = replay_batches(_featurised(stream, feat, counts, bar), states, sink=sink)
     finally:
         writer.close()
+        if ref_writer is not None:
+            ref_writer.close()
     if counts.read == 0:
         raise DataError(f"{cases}: the table has no cases")
     states = _with_meta(states, feat, counts, stream.source_sha256)
@@ -590,7 +627,7 @@ def _replay_into(
         "rows": counts.to_dict(),
         "final_state": {a: {"k": st.k, "n_seen": st.n_seen, "r": st.r} for a, st in states.items()},
         "versions": dependency_versions(),
-        "outputs": replay_outputs(configs),
+        "outputs": replay_outputs(configs, references=bool(ref_configs)),
         "started_at": started,
         "finished_at": _now(),
     }

@@ -82,7 +82,7 @@ def run(
     if not path.exists():
         raise DataError(f"{path}: no such file")
     configs = configs if configs is not None else engine_configs()
-    outputs = replay_outputs(configs) + report_outputs()
+    outputs = replay_outputs(configs, references=references) + report_outputs()
     with StagedDir(target, outputs, force=force, owns=REPLAY_OWNS) as stage:
         manifest = replay_to_dir(
             path,

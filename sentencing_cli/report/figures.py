@@ -195,12 +195,18 @@ def predicted_actual_figure(y: np.ndarray, preds: Mapping[str, np.ndarray]) -> F
     m = np.isfinite(y)
     with plt.rc_context(_STYLE):
         fig, axes = plt.subplots(1, max(1, len(preds)), figsize=(7.0, 3.6), dpi=100, squeeze=False)
-        finite = [y[m], *(p[m] for p in preds.values())]
-        hi = max((float(np.nanpercentile(v, 99.5)) for v in finite if v.size), default=1.0)
-        lo = min(0.0, *(float(np.nanpercentile(v, 0.5)) for v in finite if v.size))
+        finite = [v for v in (y[m], *(p[m] for p in preds.values())) if v.size]
+        hi = max((float(np.percentile(v, 99.5)) for v in finite), default=1.0)
+        lo = min([0.0, *(float(np.percentile(v, 0.5)) for v in finite)])
+        if not hi > lo:
+            lo, hi = lo - 1.0, lo + 1.0
         for ax, (name, p) in zip(axes[0], preds.items(), strict=False):
-            ax.hexbin(y[m], p[m], gridsize=40, extent=(lo, hi, lo, hi), bins="log", mincnt=1,
-                      cmap="viridis")  # fmt: skip
+            if m.any():
+                ax.hexbin(y[m], p[m], gridsize=40, extent=(lo, hi, lo, hi), bins="log", mincnt=1,
+                          cmap="viridis")  # fmt: skip
+            else:
+                ax.text(0.5, 0.5, "no cases with a month term", ha="center", va="center",
+                        transform=ax.transAxes)  # fmt: skip
             ax.plot([lo, hi], [lo, hi], color="0.3", lw=0.8)
             ax.set_xlim(lo, hi)
             ax.set_ylim(lo, hi)
@@ -231,6 +237,9 @@ def error_distribution_figure(y: np.ndarray, preds: Mapping[str, np.ndarray]) ->
         for i, (name, e) in enumerate(errs.items()):
             ax.hist(np.clip(e, lo, hi), bins=bins, histtype="step", lw=1.3,
                     color=_colour(name, i), label=name)  # fmt: skip
+        if not m.any():
+            ax.text(0.5, 0.5, "no cases with a month term", ha="center", va="center",
+                    transform=ax.transAxes)  # fmt: skip
         ax.axvline(0, color="0.3", lw=0.8)
         ax.set_xlabel("y_hat - y (months)")
         ax.set_ylabel("cases")

@@ -78,23 +78,35 @@ class League:
 
 def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     """Read ``predictions.parquet`` of a replay folder and build its league."""
-    path = Path(folder) / "predictions.parquet"
+    from sentencing_cli.io.runfolder import PREDICTIONS, REFERENCES
+
+    path = Path(folder) / PREDICTIONS
     config = manifest.get("config", {})
-    names = [*config.get("algorithms", []), *config.get("references", [])]
+    algorithms = list(config.get("algorithms", []))
+    references = list(config.get("references", []))
     try:
         schema = pq.read_schema(path)
-    except Exception as exc:  # pyarrow raises ArrowInvalid and friends
-        raise DataError(f"{path}: not a readable Parquet file ({exc})") from None
-    if "pred_oracle" in schema.names:
-        names.append("oracle")
-    cols = ["y", "sentence_type", *(f"pred_{n}" for n in names)]
-    table = pq.read_table(path, columns=cols)
+        table = pq.read_table(path, columns=["y", "sentence_type", *(f"pred_{n}" for n in
+                              algorithms), *(["pred_oracle"] if "pred_oracle" in schema.names
+                              else [])])  # fmt: skip
+        ref_table = (
+            pq.read_table(Path(folder) / REFERENCES, columns=[f"pred_{n}" for n in references])
+            if references
+            else None
+        )
+    except Exception as exc:  # pyarrow raises ArrowInvalid, FileNotFoundError and friends
+        raise DataError(f"{path.parent}: predictions not readable for the league ({exc})") from None
+    if ref_table is not None and ref_table.num_rows != table.num_rows:
+        raise DataError(f"{path.parent / REFERENCES}: not the rows of {PREDICTIONS}")
+    names = [*algorithms, *references, *(["oracle"] if "pred_oracle" in schema.names else [])]
     y = table.column("y").to_numpy(zero_copy_only=False).astype(np.float64)
     st = table.column("sentence_type").to_numpy(zero_copy_only=False).astype(object)
-    preds = {
-        n: table.column(f"pred_{n}").to_numpy(zero_copy_only=False).astype(np.float64)
-        for n in names
-    }
+
+    def column(n: str) -> np.ndarray:
+        src = ref_table if n in references else table
+        return src.column(f"pred_{n}").to_numpy(zero_copy_only=False).astype(np.float64)
+
+    preds = {n: column(n) for n in names}
     oracle = preds.get("oracle")
     has_oracle = oracle is not None and bool(np.isfinite(oracle).any())
     scored = y > 0
