@@ -47,8 +47,8 @@ def _preds(folder: Path) -> dict[str, np.ndarray]:
 
 def test_outputs_and_columns(replayed: Path) -> None:
     names = sorted(p.name for p in replayed.iterdir())
-    assert names == ["manifest.json", "predictions.parquet", "state_classical.json",
-                     "state_proposed.json"]  # fmt: skip
+    assert names == ["manifest.json", "predictions.parquet", "references.parquet",
+                     "state_classical.json", "state_proposed.json"]  # fmt: skip
     t = pq.read_table(replayed / rf.PREDICTIONS)
     assert t.num_rows == N
     for col in ("case_id", "judgment_date", "y", "pred_proposed", "pred_classical",
