@@ -89,6 +89,14 @@ def pre_mutation(context):
         context.skip = True
 """
 
+#: A pytest plugin, written into each copy: any failure (a collection error exits with 2) is
+#: reported as exit status 1, the only status mutmut 2 counts as a kill.
+EXIT_PLUGIN = """\
+def pytest_sessionfinish(session, exitstatus):
+    if exitstatus not in (0, 1):
+        session.exitstatus = 1
+"""
+
 STATUSES = ("ok_killed", "bad_survived", "bad_timeout", "ok_suspicious", "untested", "skipped")
 
 
@@ -124,12 +132,17 @@ def copy_checkout(dest: Path, keep_cache: bool = False) -> None:
 
 
 def runner_command(module: str) -> str:
-    """The pytest command mutmut runs for each mutant of ``module``."""
+    """The pytest command mutmut runs for each mutant of ``module``.
+
+    mutmut 2 counts a mutant as killed only if the runner exits with status 1, and pytest exits
+    with 2 when collection fails (a mutant that breaks an import): the plugin
+    :data:`EXIT_PLUGIN`, written into each copy, turns every failure into status 1.
+    """
     source = f"sentencing_cli/{module}"
     tests = [*{**MODULES, **OPTIONAL}[module], source]
     deselect = [f"--deselect={t}" for t in NO_JIT_DESELECT if t.split("::")[0] in tests]
-    parts = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
-    return " ".join([*parts, *deselect])
+    parts = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
+    return " ".join([*parts, "-p", "mutmut_exit_status", *tests, *deselect])
 
 
 def counts(cache: Path) -> tuple[dict[str, int], list[int]]:
@@ -172,6 +185,7 @@ def run_module(
 def _run_mutmut(module: str, dest: Path, env: dict[str, str], again: bool) -> float:
     copy_checkout(dest, keep_cache=again)
     (dest / "mutmut_config.py").write_text(MUTMUT_CONFIG, encoding="utf-8")
+    (dest / "mutmut_exit_status.py").write_text(EXIT_PLUGIN, encoding="utf-8")
     cmd = [
         sys.executable,
         "-m",
