@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 
 from sentencing_cli import EngineConfig, replay
-from sentencing_cli.engine.stepsize import CLASSICAL, PROPOSED, RULES, gain, gains, rule_code
+from sentencing_cli.engine.stepsize import (
+    ALGORITHMS,
+    CLASSICAL,
+    PROPOSED,
+    RULES,
+    gain,
+    gains,
+    rule_code,
+)
 
 # A tiny stream: linear model, squared loss (dL/dx = 2 (x - y)), theta_0 = 0.
 PHI = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 2.0]])
@@ -124,6 +132,9 @@ def test_rule_codes_are_distinct_small_integers() -> None:
     assert (PROPOSED, CLASSICAL) == (0, 1)
     assert RULES == {"proposed": PROPOSED, "classical": CLASSICAL}
     assert rule_code("proposed") == PROPOSED
+    # every rule, in registry order: the paper's two first
+    assert ALGORITHMS == tuple(RULES)
+    assert ALGORITHMS[:2] == ("proposed", "classical")
 
 
 def test_unknown_rule_names_the_choices() -> None:
