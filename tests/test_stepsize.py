@@ -133,7 +133,7 @@ def test_rule_codes_are_distinct_small_integers() -> None:
     assert RULES == {"proposed": PROPOSED, "classical": CLASSICAL}
     assert rule_code("proposed") == PROPOSED
     # every rule, in registry order: the paper's two first
-    assert ALGORITHMS == tuple(RULES)
+    assert tuple(RULES) == ALGORITHMS
     assert ALGORITHMS[:2] == ("proposed", "classical")
 
 
