@@ -211,7 +211,47 @@ def _run_mutmut(module: str, dest: Path, env: dict[str, str], again: bool) -> fl
     return time.monotonic() - start
 
 
+def confirm_survivors(module: str, dest: Path, env: dict[str, str]) -> int:
+    """Test every reported survivor again, alone: ``mutmut apply``, the same pytest command,
+    restore. A survivor whose tests fail this time is recorded as killed; returns how many.
+
+    mutmut 2's batch run reported some mutants as survivors that fail their tests when applied
+    on their own (seen on a loaded machine, cause not found); this pass makes the count honest.
+    """
+    cache = dest / ".mutmut-cache"
+    _, survivors = counts(cache)
+    source = dest / "sentencing_cli" / module
+    original = source.read_bytes()
+    reclassified = []
+    try:
+        for mid in survivors:
+            subprocess.run(
+                [sys.executable, "-m", "mutmut", "apply", str(mid)],
+                cwd=dest, env=env, capture_output=True, check=True,
+            )  # fmt: skip
+            result = subprocess.run(
+                runner_command(module), shell=True, cwd=dest, env=env,
+                capture_output=True, check=False,
+            )  # fmt: skip
+            source.write_bytes(original)
+            if result.returncode != 0:
+                reclassified.append(mid)
+    finally:
+        source.write_bytes(original)
+    if reclassified:
+        con = sqlite3.connect(cache)
+        try:
+            con.executemany(
+                "UPDATE Mutant SET status = 'ok_killed' WHERE id = ?", [(m,) for m in reclassified]
+            )
+            con.commit()
+        finally:
+            con.close()
+    return len(reclassified)
+
+
 def _collect(module: str, dest: Path, env: dict[str, str], elapsed: float) -> dict[str, object]:
+    confirmed_kills = confirm_survivors(module, dest, env)
     per, survivors = counts(dest / ".mutmut-cache")
     with open(dest / "survivors.txt", "w", encoding="utf-8") as out:
         for mid in survivors:
@@ -235,6 +275,7 @@ def _collect(module: str, dest: Path, env: dict[str, str], elapsed: float) -> di
         "timeout": per["bad_timeout"],
         "untested": per["untested"],
         "skipped_decorators": per["skipped"],
+        "killed_on_confirmation": confirmed_kills,
         "kill_rate": killed / total if total else float("nan"),
         "seconds": round(elapsed) if elapsed else None,
         "survivors_file": str(dest / "survivors.txt"),
