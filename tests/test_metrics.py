@@ -102,6 +102,9 @@ def test_clean_float() -> None:
     assert clean_float(1 / 3) == 0.333333333333
     assert clean_float(float("inf")) is None
     assert clean_float(None) is None
+    assert clean_float(1234.5678, digits=3) == 1230.0
+    assert clean_float(-0.000123456789012345) == -0.000123456789012
+    assert clean_float(float("-inf")) is None
 
 
 @settings(max_examples=40, deadline=None)
@@ -166,3 +169,55 @@ def test_running_curve_stride_keeps_last_point() -> None:
     k, v = curve.points()
     assert k.tolist() == [4, 8, 10]
     np.testing.assert_allclose(v, mt.running_criterion(y, pred)[[3, 7, 9]])
+
+
+def test_no_month_term_gives_nan_everywhere() -> None:
+    y = np.array([np.nan, np.nan])
+    pred = np.array([1.0, 2.0])
+    assert math.isnan(mt.mae(y, pred))
+    assert math.isnan(mt.rmse(y, pred))
+    assert math.isnan(mt.within_share(y, pred, 0.2))
+    assert mt.relative_errors(y, pred).size == 0
+    assert mt.running_criterion(y, pred).size == 0
+
+
+def test_accumulator_by_hand() -> None:
+    acc = mt.Accumulator()
+    # group a: y = 10, 20, 0 (month term, not scored), NaN (no term); pred = 12, 15, 3, 7
+    acc.add(["a"] * 4, np.array([10.0, 20.0, 0.0, np.nan]), np.array([12.0, 15.0, 3.0, 7.0]),
+            oracle=np.array([11.0, 20.0, np.nan, np.nan]))  # fmt: skip
+    # group b: only a case without a term
+    acc.add(["b"], np.array([np.nan]), np.array([4.0]))
+    r = acc.result()
+    a = r["a"]
+    assert (a["n_cases"], a["n_month_term"], a["n_scored"], a["n_cail"]) == (4, 3, 2, 3)
+    assert a["criterion"] == pytest.approx((0.2 + 0.25) / 2, rel=1e-15)
+    assert a["mae_months"] == pytest.approx((2 + 5 + 3) / 3, rel=1e-15)
+    assert a["rmse_months"] == pytest.approx(math.sqrt((4 + 25 + 9) / 3), rel=1e-15)
+    assert (a["within_10pct"], a["within_20pct"], a["within_30pct"]) == (0.0, 0.5, 1.0)
+    # (11 - 12)^2 and (20 - 15)^2 over the two cases with an oracle
+    assert a["average_regret"] == pytest.approx(13.0, rel=1e-15)
+    # CAIL: |log 11 - log 13| = 0.167 -> 1.0; |log 21 - log 16| = 0.272 -> 0.8;
+    # |log 1 - log 4| = 1.386 -> 0.0
+    assert a["cail_term_score"] == pytest.approx((1.0 + 0.8 + 0.0) / 3, rel=1e-15)
+    b = r["b"]
+    assert (b["n_cases"], b["n_scored"], b["n_cail"]) == (1, 0, 0)
+    assert math.isnan(b["criterion"])
+    assert math.isnan(b["mae_months"])
+    assert math.isnan(b["cail_term_score"])
+    assert "average_regret" not in b
+    assert acc.keys() == ["a", "b"]
+
+
+def test_running_curve_edges() -> None:
+    empty = mt.RunningCurve(stride=3)
+    empty.add(np.array([np.nan, 0.0]), np.array([1.0, 1.0]))  # nothing scored
+    k, v = empty.points()
+    assert (k.tolist(), v.tolist()) == ([], [])
+    assert mt.RunningCurve(stride=0).stride == 1
+    curve = mt.RunningCurve(stride=2)
+    curve.add(np.array([10.0, 10.0]), np.array([11.0, 12.0]))  # 0.1, 0.2
+    curve.add(np.array([10.0]), np.array([16.0]))  # 0.6
+    k, v = curve.points()
+    assert k.tolist() == [2, 3]
+    np.testing.assert_allclose(v, [0.15, 0.3], rtol=1e-15)
