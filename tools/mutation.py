@@ -36,6 +36,7 @@ functions. Results, and every surviving mutant explained, are in ``docs/developm
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import shutil
@@ -80,14 +81,41 @@ NO_JIT_DESELECT: tuple[str, ...] = (
     "tests/test_kernel.py::test_compilation_is_cached_on_disk",
 )
 
-#: mutmut's hook, written into each copy: skip the mutants of ``@numba...`` decorator lines.
-#: Without the JIT a decorator is not applied at all, so its mutants cannot be killed (with the
-#: JIT a removed or broken decorator fails to compile and every kernel test fails).
+#: Modules mutated only inside some functions: the theory code of ``examples.py`` is its regret
+#: and the run that computes it; its stream generators are checked by ``tests/test_examples.py``
+#: against their formulas, not by mutation (a mutant there costs a minute of simulations).
+SCOPES: dict[str, tuple[str, ...]] = {
+    "simulate/examples.py": ("regret_terms", "run_algorithm", "run_example", "_checkpoints"),
+}
+
+#: mutmut's hook, written into each copy: skip the mutants of ``@numba...`` decorator lines
+#: (without the JIT a decorator is not applied at all, so its mutants cannot be killed; with the
+#: JIT a removed or broken decorator fails to compile and every kernel test fails) and those
+#: outside the module's :data:`SCOPES`. ``LINES`` is filled in per module.
 MUTMUT_CONFIG = """\
+LINES = {lines!r}
+
+
 def pre_mutation(context):
     if context.current_source_line.lstrip().startswith("@numba."):
         context.skip = True
+    if LINES is not None and context.mutation_id.line_number not in LINES:
+        context.skip = True
 """
+
+
+def scoped_lines(module: str, source: str) -> set[int] | None:
+    """The 0-based line numbers (mutmut's convention) of the module's :data:`SCOPES` functions,
+    or ``None`` when the whole module is mutated."""
+    names = SCOPES.get(module)
+    if names is None:
+        return None
+    lines: set[int] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef) and node.name in names:
+            lines.update(range(node.lineno - 1, node.end_lineno or node.lineno))
+    return lines
+
 
 #: A pytest plugin, written into each copy: any failure (a collection error exits with 2) is
 #: reported as exit status 1, the only status mutmut 2 counts as a kill.
@@ -184,7 +212,9 @@ def run_module(
 
 def _run_mutmut(module: str, dest: Path, env: dict[str, str], again: bool) -> float:
     copy_checkout(dest, keep_cache=again)
-    (dest / "mutmut_config.py").write_text(MUTMUT_CONFIG, encoding="utf-8")
+    source = (dest / "sentencing_cli" / module).read_text(encoding="utf-8")
+    hook = MUTMUT_CONFIG.format(lines=scoped_lines(module, source))
+    (dest / "mutmut_config.py").write_text(hook, encoding="utf-8")
     (dest / "mutmut_exit_status.py").write_text(EXIT_PLUGIN, encoding="utf-8")
     cmd = [
         sys.executable,
@@ -264,7 +294,7 @@ def _collect(module: str, dest: Path, env: dict[str, str], elapsed: float) -> di
                 check=False,
             ).stdout
             out.write(f"# mutant {mid}\n{diff}\n")
-    total = sum(per.values()) - per["skipped"]  # decorator lines are not counted
+    total = sum(per.values()) - per["skipped"]  # decorators and out-of-scope lines: not counted
     # "suspicious": the tests failed, but slowly (the machine is shared): a kill
     killed = per["ok_killed"] + per["ok_suspicious"]
     return {
@@ -274,7 +304,7 @@ def _collect(module: str, dest: Path, env: dict[str, str], elapsed: float) -> di
         "survived": per["bad_survived"],
         "timeout": per["bad_timeout"],
         "untested": per["untested"],
-        "skipped_decorators": per["skipped"],
+        "skipped": per["skipped"],
         "killed_on_confirmation": confirmed_kills,
         "kill_rate": killed / total if total else float("nan"),
         "seconds": round(elapsed) if elapsed else None,
