@@ -252,6 +252,22 @@ CASES = [
         1,
         "unknown file type '.xlsx'",
     ),
+    Case(
+        "features-deep-toml",
+        lambda d: [
+            *_replay(d, _csv(d / "cases.csv", _records())),
+            "--features",
+            str((d / "f.toml").write_text("a = " + "[" * 3000 + "]" * 3000) and d / "f.toml"),
+        ],
+        1,
+        "f.toml: invalid TOML: values nested too deeply",
+    ),
+    Case(
+        "features-folder",
+        lambda d: [*_replay(d, _csv(d / "cases.csv", _records())), "--features", str(d)],
+        1,
+        "is a folder, expected a feature spec (.toml)",
+    ),
     # divergence (#14)
     Case(
         "absurd-predictions",

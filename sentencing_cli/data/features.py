@@ -250,6 +250,10 @@ def load_feature_spec(path: str | Path | None = None) -> FeatureSpec:
         raise DataError(f"{p.name}: undecodable bytes, not UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
         raise DataError(f"{p.name}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise DataError(f"{p.name}: invalid TOML: values nested too deeply") from None
+    except IsADirectoryError:
+        raise DataError(f"{p}: is a folder, expected a feature spec (.toml)") from None
     return parse_feature_spec(raw, p)
 
 
