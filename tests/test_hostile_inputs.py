@@ -355,6 +355,30 @@ CASES.append(
     )
 )
 
+
+def _columns(edit: Callable[[pa.Table], pa.Table]) -> Callable[[Path], list[str]]:
+    def damage(run: Path) -> None:
+        path = run / "predictions.parquet"
+        pq.write_table(edit(pq.read_table(path)), path)
+
+    return _report(damage)
+
+
+CASES += [
+    Case(
+        "predictions-without-y",
+        _columns(lambda t: t.drop(["y"])),
+        1,
+        "predictions.parquet: missing column y",
+    ),
+    Case(
+        "predictions-text-y",
+        _columns(lambda t: t.set_column(4, "y", pa.array(["x"] * t.num_rows))),
+        1,
+        "predictions.parquet: column y has type string, which the report cannot read",
+    ),
+]
+
 REPORT_FILES = ("metrics.json", "report.md", "report.html", "figures", "tables")
 
 

@@ -182,6 +182,29 @@ def _dictionary(rb: Any, name: str) -> tuple[list[Any], np.ndarray]:
     return [*values, None], idx
 
 
+def _check_columns(path: Path, schema: pa.Schema, algorithms: list[str]) -> None:
+    """The columns the report reads, with types it can read (a damaged or foreign file)."""
+    number = (pa.types.is_floating, pa.types.is_integer)
+    text = (pa.types.is_string, pa.types.is_large_string, pa.types.is_dictionary, pa.types.is_null)
+    wanted: dict[str, tuple[Any, ...]] = {
+        "y": number,
+        "year": (pa.types.is_integer,),
+        "learned": (pa.types.is_boolean,),
+        "sentence_type": text,
+        "tier": text,
+        "province": text,
+        **{f"pred_{a}": number for a in algorithms},
+    }
+    if "pred_oracle" in schema.names:
+        wanted["pred_oracle"] = number
+    for name, kinds in wanted.items():
+        if name not in schema.names:
+            raise DataError(f"{path}: missing column {name}")
+        kind = schema.field(name).type
+        if not any(k(kind) for k in kinds):
+            raise DataError(f"{path}: column {name} has type {kind}, which the report cannot read")
+
+
 def _refuse_non_finite(path: Path, rb: Any, series: str, pred: np.ndarray, start: int) -> None:
     """A NaN or infinite prediction cannot be scored: refuse the file, naming the first one."""
     bad = ~np.isfinite(pred)
@@ -258,6 +281,7 @@ def compute(folder: str | Path) -> ReportData:
     missing = [f"pred_{a}" for a in algorithms if f"pred_{a}" not in names]
     if missing:
         raise DataError(f"{path}: missing column {missing[0]}")
+    _check_columns(path, pf.schema_arrow, algorithms)
     with_oracle = "pred_oracle" in names
     series = [*algorithms, "oracle"] if with_oracle else list(algorithms)
     n_rows = pf.metadata.num_rows
