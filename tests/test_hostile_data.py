@@ -169,3 +169,23 @@ def test_dates_far_outside_a_courts_range_are_warned_about(tmp_path: Path) -> No
         " 1900-01-01 to 2100-12-31"
     ) in result.output
     assert "cases.csv:2:judgment_date: warning: date 9999-12-31 is outside" in result.output
+
+
+def test_an_error_late_in_a_streamed_table_leaves_nothing(tmp_path: Path) -> None:
+    """One pass: batches before the bad row are already replayed when the stream reaches it;
+    the error still names the cell, and the staged replay folder is discarded."""
+    from sentencing_cli.engine.config import engine_configs
+    from sentencing_cli.errors import DataError
+    from sentencing_cli.pipeline.replay import replay_to_dir
+
+    from sentencing_cli.data.stream import read_cases
+
+    recs = _records()
+    recs[25] = {**recs[25], "victims_minor": "-4"}
+    src = _csv(tmp_path / "cases.csv", recs)
+    assert read_cases(src, batch_size=4).sorted_on_disk  # streamed: 6 batches before row 26
+    out = tmp_path / "run"
+    with pytest.raises(DataError) as info:
+        replay_to_dir(src, out, engine_configs(), batch_size=4)
+    assert str(info.value) == "cases.csv:26:victims_minor: must be >= 0, got -4"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cases.csv"]
