@@ -75,8 +75,14 @@ w.close()
 """
 
 
-def _run(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> tuple[float, float]:
-    """Run ``cmd`` as a fresh process; return (wall seconds, peak RSS in MB)."""
+Result = tuple[float, float, float]  # wall seconds, peak RSS MB, CPU seconds (user + system)
+
+
+def _run(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> Result:
+    """Run ``cmd`` as a fresh process; return (wall seconds, peak RSS in MB, CPU seconds).
+
+    CPU time (user + system) is less sensitive than wall time to other processes on the machine.
+    """
     timer = shutil.which("time") or ("/usr/bin/time" if Path("/usr/bin/time").exists() else None)
     t = time.perf_counter()
     if timer:
@@ -85,9 +91,12 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> tuple[
         if res.returncode != 0:
             sys.exit(f"failed: {' '.join(cmd)}\n{res.stderr[-2000:]}")
         m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", res.stderr)
-        return wall, int(m.group(1)) / 1024 if m else float("nan")
+        user = re.search(r"User time \(seconds\): ([\d.]+)", res.stderr)
+        system = re.search(r"System time \(seconds\): ([\d.]+)", res.stderr)
+        cpu = float(user.group(1)) + float(system.group(1)) if user and system else float("nan")
+        return wall, int(m.group(1)) / 1024 if m else float("nan"), cpu
     subprocess.run(cmd, cwd=cwd, check=True, env=env)
-    return time.perf_counter() - t, float("nan")
+    return time.perf_counter() - t, float("nan"), float("nan")
 
 
 def _load() -> str:
@@ -97,12 +106,10 @@ def _load() -> str:
         return "n/a"
 
 
-def _steps(
-    work: Path, n: int, tag: str, env: dict[str, str], csv: bool
-) -> dict[str, tuple[float, float]]:
+def _steps(work: Path, n: int, tag: str, env: dict[str, str], csv: bool) -> dict[str, Result]:
     py = [sys.executable, "-m", "sentencing_cli"]
     cases = work / f"cases-{tag}.parquet"
-    out: dict[str, tuple[float, float]] = {}
+    out: dict[str, Result] = {}
     out["sentencing sample"] = _run(
         [*py, "sample", "--n", str(n), "--seed", "0", "--out", str(cases), "--force"], ROOT, env
     )
@@ -245,24 +252,25 @@ def main() -> None:
         print(f"input {size_in:.0f} MB Parquet; predictions.parquet {size_pred:.0f} MB")
         print(f"load average at end {_load()}\n")
         head = "| step | "
-        head += "before s | before MB | " if before else ""
-        head += "after s | after MB | after / floor |"
+        head += "before wall s | before CPU s | before MB | " if before else ""
+        head += "after wall s | after CPU s | after MB | after / floor (wall) | (CPU) |"
         print(head)
         print("|---|" + "---:|" * (head.count("|") - 2))
-        print(f"| floor (read_table + write predictions-shaped Parquet) | "
-              f"{'- | - | ' if before else ''}{floor[0]:.1f} | {floor[1]:.0f} | 1 |")  # fmt: skip
-        for step, (wall, rss) in after.items():
+        dash = "- | - | - | " if before else ""
+        print(f"| floor (read_table + write predictions-shaped Parquet) | {dash}"
+              f"{floor[0]:.1f} | {floor[2]:.1f} | {floor[1]:.0f} | 1 | 1 |")  # fmt: skip
+        for step, (wall, rss, cpu) in after.items():
             b = ""
             if before:
-                b = (
-                    f"{before[step][0]:.1f} | {before[step][1]:.0f} | "
-                    if step in before
-                    else "- | - | "
-                )
-            print(f"| {step} | {b}{wall:.1f} | {rss:.0f} | {wall / floor[0]:.2f} |")
+                b = "- | - | - | "
+                if step in before:
+                    bw, br, bc = before[step]
+                    b = f"{bw:.1f} | {bc:.1f} | {br:.0f} | "
+            print(f"| {step} | {b}{wall:.1f} | {cpu:.1f} | {rss:.0f} | "
+                  f"{wall / floor[0]:.2f} | {cpu / floor[2]:.2f} |")  # fmt: skip
         if args.quick:
             ok_r = after["sentencing replay"][0] <= 2 * floor[0]
-            ok_s = after["sentencing sample"][0] <= 1.5 * floor[0]
+            ok_s = after["sentencing sample"][0] <= 1.5 * floor[0]  # wall time, as the issue says
             print(f"\nquick check: replay <= 2x floor: {'met' if ok_r else 'missed'}; "
                   f"sample <= 1.5x floor: {'met' if ok_s else 'missed'}")  # fmt: skip
         if args.stages:

@@ -42,6 +42,7 @@ array([[1., 1., 1., 0., 0.],
 from __future__ import annotations
 
 import tomllib
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -387,8 +388,28 @@ def _filled(table: pa.Table, name: str, fill: float) -> np.ndarray:
     return pc.cast(col, pa.float64()).to_numpy()
 
 
+#: The derived columns of the last canonical table seen (a weak reference to it, then the
+#: values by key): the stream's checks and the featuriser compute tiers, bounds and targets of
+#: the same batch, one after the other.
+_MEMO: list[Any] = [None, {}]
+
+
+def _memo(table: pa.Table, key: Any, compute: Any) -> Any:
+    ref = _MEMO[0]
+    if ref is None or ref() is not table:
+        _MEMO[0], _MEMO[1] = weakref.ref(table), {}
+    values = _MEMO[1]
+    if key not in values:
+        values[key] = compute()
+    return values[key]
+
+
 def case_tier_codes(table: pa.Table) -> np.ndarray:
     """The Article 234 tier of every row of a canonical table, as codes (index into ``TIERS``)."""
+    return _memo(table, "tiers", lambda: _tier_codes(table)).copy()
+
+
+def _tier_codes(table: pa.Table) -> np.ndarray:
     return tier_codes(
         _floats(table, "victims_minor"),
         _filled(table, "victims_serious", 0.0),
@@ -408,14 +429,20 @@ def case_bounds(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Saturation bounds ``(L, U)``: the spec's ``[bounds]`` columns, else ``statutory_min_months``
     / ``statutory_max_months``, each empty cell falling back to the tier's bound."""
-    tiers = case_tier_codes(table) if tiers is None else tiers
-    lo_t, hi_t = tier_bounds(tiers)
     lo_col, hi_col = spec.bounds
     lo_col = lo_col or "statutory_min_months"
     hi_col = hi_col or "statutory_max_months"
-    lo = _floats(table, lo_col)
-    hi = _floats(table, hi_col)
-    return np.where(np.isnan(lo), lo_t, lo), np.where(np.isnan(hi), hi_t, hi)
+
+    def compute() -> tuple[np.ndarray, np.ndarray]:
+        lo_t, hi_t = tier_bounds(case_tier_codes(table) if tiers is None else tiers)
+        lo = _floats(table, lo_col)
+        hi = _floats(table, hi_col)
+        return np.where(np.isnan(lo), lo_t, lo), np.where(np.isnan(hi), hi_t, hi)
+
+    if tiers is not None:  # given by the caller: not necessarily this table's own
+        return compute()
+    lower, upper = _memo(table, ("bounds", lo_col, hi_col), compute)
+    return lower.copy(), upper.copy()
 
 
 def case_offset(table: pa.Table, spec: FeatureSpec, lower: np.ndarray) -> np.ndarray | None:
@@ -432,6 +459,10 @@ _NO_TERM_SET = pa.array(sorted(NO_TERM_TYPES), pa.string())
 
 def case_targets(table: pa.Table) -> np.ndarray:
     """``sentence_months`` as float64, NaN for life, death, exempt and empty cells."""
+    return _memo(table, "targets", lambda: _targets(table)).copy()
+
+
+def _targets(table: pa.Table) -> np.ndarray:
     y = _floats(table, "sentence_months")
     no_term = pc.is_in(table.column("sentence_type"), value_set=_NO_TERM_SET)
     y[no_term.to_numpy(zero_copy_only=False)] = np.nan
@@ -545,7 +576,7 @@ class Featuriser:
         offsets = np.array([self._offsets[c] for c in self.spec.categorical], dtype=np.int64)
         phi = fill_phi(out, dense, slots, offsets, self.dim)
         y = case_targets(table)
-        lower, upper = case_bounds(table, self.spec, tiers)
+        lower, upper = case_bounds(table, self.spec)
         oracle: np.ndarray | None = None
         if ORACLE_COLUMN in table.column_names and table.column(ORACLE_COLUMN).null_count < n:
             oracle = _floats(table, ORACLE_COLUMN)

@@ -151,7 +151,7 @@ def check_rows(
     lo_col = spec.bounds[0] or "statutory_min_months"
     hi_col = spec.bounds[1] or "statutory_max_months"
     tiers = case_tier_codes(table)
-    lower, upper = case_bounds(table, spec, tiers)
+    lower, upper = case_bounds(table, spec)
     for i in np.flatnonzero(~(lower < upper)):
         msg = f"lower bound {lower[i]:g} is not below the upper bound {upper[i]:g}"
         problems.append(Problem(file, int(rows[i]), lo_col, msg))
