@@ -106,20 +106,32 @@ def _load() -> str:
         return "n/a"
 
 
-def _steps(work: Path, n: int, tag: str, env: dict[str, str], csv: bool) -> dict[str, Result]:
+def _steps(
+    work: Path, n: int, tag: str, env: dict[str, str], csv: bool, root: Path = ROOT
+) -> dict[str, Result]:
+    """Run the steps with the code in ``root`` (``python -m`` imports from the working folder)."""
     py = [sys.executable, "-m", "sentencing_cli"]
+    where = subprocess.run(
+        [sys.executable, "-c", "import sentencing_cli; print(sentencing_cli.__file__)"],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    print(f"{tag}: code from {where}")
     cases = work / f"cases-{tag}.parquet"
     out: dict[str, Result] = {}
     out["sentencing sample"] = _run(
-        [*py, "sample", "--n", str(n), "--seed", "0", "--out", str(cases), "--force"], ROOT, env
+        [*py, "sample", "--n", str(n), "--seed", "0", "--out", str(cases), "--force"], root, env
     )
     out["sentencing replay"] = _run(
         [*py, "replay", str(cases), "--out", str(work / f"run-{tag}"), "--quiet", "--force"],
-        ROOT,
+        root,
         env,
     )
     out["sentencing report"] = _run(
-        [*py, "report", str(work / f"run-{tag}"), "--quiet", "--force"], ROOT, env
+        [*py, "report", str(work / f"run-{tag}"), "--quiet", "--force"], root, env
     )
     if csv:
         table = work / "cases.csv"
@@ -130,7 +142,7 @@ def _steps(work: Path, n: int, tag: str, env: dict[str, str], csv: bool) -> dict
             pacsv.write_csv(pq.read_table(cases), table)
         out["sentencing replay (CSV)"] = _run(
             [*py, "replay", str(table), "--out", str(work / f"csv-{tag}"), "--quiet", "--force"],
-            ROOT,
+            root,
             env,
         )
     return out
@@ -245,8 +257,9 @@ def main() -> None:
         )
         before = None
         if args.before is not None:
-            env_before = dict(env_after, PYTHONPATH=str(args.before.resolve()))
-            before = _steps(work, n, "before", env_before, csv=False)
+            old = args.before.resolve()
+            env_before = dict(env_after, PYTHONPATH=str(old))
+            before = _steps(work, n, "before", env_before, csv=False, root=old)
         size_in = (work / "cases-after.parquet").stat().st_size / 2**20
         size_pred = (work / "run-after" / "predictions.parquet").stat().st_size / 2**20
         print(f"input {size_in:.0f} MB Parquet; predictions.parquet {size_pred:.0f} MB")
