@@ -137,8 +137,17 @@ def check_rows(
 ) -> tuple[list[Problem], int]:
     """The rules across the columns of each row of a canonical batch; ``(problems, n_no_term)``.
 
-    Errors: the lower bound not below the upper bound. Warnings: a sentence outside its bounds, a
-    month term given for life, death or exemption, a month term missing for a term sentence.
+    Errors: the lower bound not below the upper bound. Warnings: a judgment date outside the
+    schema's plausible range, a sentence outside its bounds, a month term given for life, death
+    or exemption, a month term missing for a term sentence.
+
+    >>> from sentencing_cli.data.coerce import coerce_batch
+    >>> raw = pa.table({"case_id": ["a"], "judgment_date": ["2020-01-01"],
+    ...                 "sentence_months": ["50"], "victims_minor": ["1"]})
+    >>> table, _ = coerce_batch(raw, np.array([7]), {c: c for c in raw.column_names}, "c.csv")
+    >>> found, n_no_term = check_rows(table, load_feature_spec(None), {}, "c.csv")
+    >>> [str(p) for p in found], n_no_term
+    (['c.csv:7:sentence_months: warning: 50 months is above the upper bound 36 (minor tier)'], 0)
     """
     problems: list[Problem] = []
     n = table.num_rows
@@ -222,6 +231,13 @@ class TableCheck:
 
     ``keys``: follow the replay order and the ``case_id`` hashes here (:class:`KeyScan`); a
     caller that scanned the keys beforehand passes False.
+
+    >>> from sentencing_cli.data.paths import sample_dir
+    >>> check = TableCheck(sample_dir() / "cases.csv", load_feature_spec(None), 2000)
+    >>> [t.num_rows for t, _found in check.batches()]
+    [2000, 2000, 1000]
+    >>> check.n_rows, check.n_no_term, check.keys.sorted, check.finish()
+    (5000, 111, True, [])
     """
 
     def __init__(self, path: Path, spec: FeatureSpec, batch_size: int = DEFAULT_BATCH_SIZE) -> None:
