@@ -48,6 +48,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from sentencing_cli import __version__
@@ -56,8 +57,8 @@ from sentencing_cli.data.schema import NO_TERM_TYPES
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
-from sentencing_cli.errors import DataError
-from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
+from sentencing_cli.errors import DataError, DivergenceError
+from sentencing_cli.io.atomic import StagedDir, check_absent, with_filename, write_text
 from sentencing_cli.io.jsonio import write_json
 from sentencing_cli.io.progress import progress
 from sentencing_cli.io.runfolder import (
@@ -65,6 +66,8 @@ from sentencing_cli.io.runfolder import (
     MANIFEST_FORMAT,
     MANIFEST_VERSION,
     PREDICTIONS,
+    REPLAY_OWNS,
+    REPORT_OWNS,
     replay_outputs,
     state_file,
 )
@@ -78,6 +81,18 @@ __all__ = [
     "replay_batches",
     "replay_to_dir",
 ]
+
+
+#: A finite prediction larger in magnitude than this multiple of the largest ``|y|`` seen so far
+#: (at least 1) stops the replay as a divergence does: no sentence model predicts a million times
+#: the longest term it has seen, and such values (1e246 months with ``--model linear --mu 1e9``)
+#: would only turn every metric into noise. It never triggers on the bundled sample with any of
+#: the five models in the paper's configuration.
+ABSURD_PREDICTION_FACTOR = 1e6
+#: Rows per row group of ``predictions.parquet``, whatever ``--batch-size``: the file's bytes do
+#: not depend on how the input was batched (equal to the default batch size, so a default replay
+#: lays the file out as before).
+PREDICTION_ROW_GROUP = DEFAULT_BATCH_SIZE
 
 
 class BatchLike(Protocol):
@@ -111,32 +126,78 @@ def replay_batches(
     not modified.
 
     Raises:
-        DivergenceError: an algorithm's prediction or estimate became non-finite (the message
-            names the case, counted from the start of the stream).
+        DivergenceError: an algorithm's prediction or estimate became non-finite, or a
+            prediction exceeded :data:`ABSURD_PREDICTION_FACTOR` times the largest ``|y|`` seen
+            (the message names the case counted from the start of the stream, and the input row
+            and case id when the batch carries them).
     """
     states = dict(states)
+    y_max = 1.0
     for batch in batches:
         preds: dict[str, np.ndarray] = {}
+        with np.errstate(invalid="ignore"):
+            scale = np.fmax.accumulate(np.fmax(np.abs(np.asarray(batch.y, np.float64)), y_max))
         for name, state in states.items():
-            res = replay(
-                batch.phi,
-                batch.y,
-                state,
-                lower=batch.lower,
-                upper=batch.upper,
-                learn=batch.learn,
-                offset=getattr(batch, "offset", None),
-            )
+            try:
+                res = _replay_one(batch, state)
+            except DivergenceError as exc:
+                raise _at_row(exc, batch, exc.case_index - state.n_seen, name) from None
+            absurd = ~(np.abs(res.predictions) <= ABSURD_PREDICTION_FACTOR * scale)
+            if absurd.any():
+                i = int(np.flatnonzero(absurd)[0])
+                last = state if i == 0 else _replay_one(batch, state, i).state
+                exc = DivergenceError(
+                    f"the recursion diverged at case {state.n_seen + i} (0-based, in replay"
+                    f" order): prediction {res.predictions[i]:.3g} is more than"
+                    f" {ABSURD_PREDICTION_FACTOR:g} times the largest |y| seen ({scale[i]:g});"
+                    f" last state after {last.n_seen} cases (k = {last.k}, r = {last.r:.6g},"
+                    f" max |theta| = {np.abs(last.theta).max():.6g})",
+                    case_index=state.n_seen + i,
+                    last_state=last,
+                )
+                raise _at_row(exc, batch, i, name)
             preds[name] = res.predictions
             states[name] = res.state
+        if len(scale):
+            y_max = float(scale[-1])
         if sink is not None:
             sink(batch, preds)
     return states
 
 
+def _replay_one(batch: BatchLike, state: EngineState, stop: int | None = None) -> Any:
+    """One algorithm over one batch (its first ``stop`` cases, when given)."""
+    cut = slice(None, stop)
+
+    def part(values: Any) -> Any:
+        return values[cut] if isinstance(values, np.ndarray) and values.ndim else values
+
+    return replay(
+        batch.phi[cut],
+        batch.y[cut],
+        state,
+        lower=part(batch.lower),
+        upper=part(batch.upper),
+        learn=part(batch.learn),
+        offset=part(getattr(batch, "offset", None)),
+    )
+
+
+def _at_row(exc: DivergenceError, batch: Any, i: int, algorithm: str) -> DivergenceError:
+    """``exc`` with the input row and case id of the ``i``-th case of ``batch`` (when known)."""
+    where = [f"algorithm {algorithm}"]
+    rows, ids = getattr(batch, "row", None), getattr(batch, "case_id", None)
+    if rows is not None and 0 <= i < len(rows):
+        where.insert(0, f"input row {int(rows[i])}")
+    if ids is not None and 0 <= i < len(ids):
+        where.insert(1 if len(where) > 1 else 0, f"case_id {ids[i]}")
+    return DivergenceError(f"{exc} [{', '.join(where)}]", exc.case_index, exc.last_state)
+
+
 # ------------------------------------------------------------------------------ predictions
 class PredictionWriter:
-    """Appends one row group per batch to ``predictions.parquet`` (created on the first batch).
+    """Appends batches to ``predictions.parquet`` (created on the first batch), in row groups of
+    :data:`PREDICTION_ROW_GROUP` rows (the last one shorter) whatever the batch size.
 
     Columns, in replay order: ``case_id``, ``judgment_date``, ``year``, ``row`` (1-based source
     row), ``y`` (months; null without a month term), ``sentence_type``, ``tier``, ``province``,
@@ -150,6 +211,8 @@ class PredictionWriter:
         self.algorithms = tuple(algorithms)
         self._writer: pq.ParquetWriter | None = None
         self._schema: pa.Schema | None = None
+        self._pending: list[pa.Table] = []
+        self._n_pending = 0
         self.n_rows = 0
 
     def _make_schema(self, with_oracle: bool) -> pa.Schema:
@@ -188,7 +251,10 @@ class PredictionWriter:
         dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
         years = dates.astype("datetime64[Y]").astype(np.int64) + 1970
 
-        def text(values: Any) -> pa.Array:
+        def text(name: str) -> pa.Array:
+            if hasattr(batch, "arrow"):  # a CaseBatch keeps its text columns in Arrow
+                return batch.arrow(name)
+            values = getattr(batch, name, None)
             if values is None:
                 return pa.nulls(n, pa.string())
             arr = np.asarray(values, dtype=object)
@@ -198,14 +264,14 @@ class PredictionWriter:
                 return pa.array([None if v is None else str(v) for v in arr], pa.string())
 
         cols: dict[str, pa.Array] = {
-            "case_id": text(batch.case_id),
+            "case_id": text("case_id"),
             "judgment_date": pa.array(dates, pa.date32()),
             "year": pa.array(years.astype(np.int32), pa.int32()),
             "row": pa.array(np.asarray(getattr(batch, "row", np.zeros(n)), np.int64)),
             "y": pa.array(np.asarray(batch.y, np.float64), pa.float64(), from_pandas=True),
-            "sentence_type": text(getattr(batch, "sentence_type", None)),
-            "tier": text(getattr(batch, "tier", None)),
-            "province": text(getattr(batch, "province", None)),
+            "sentence_type": text("sentence_type"),
+            "tier": text("tier"),
+            "province": text("province"),
             "learned": pa.array(np.asarray(batch.learn, np.bool_)),
         }
         for a in self.algorithms:
@@ -214,14 +280,40 @@ class PredictionWriter:
             values = np.full(n, np.nan) if oracle is None else np.asarray(oracle, np.float64)
             cols["pred_oracle"] = pa.array(values, pa.float64(), from_pandas=True)
         table = pa.Table.from_pydict(cols, schema=self._schema)
-        self._writer.write_table(table, row_group_size=max(n, 1))
+        if n:
+            self._pending.append(table)
+            self._n_pending += n
         self.n_rows += n
+        if self._n_pending >= PREDICTION_ROW_GROUP:
+            self._flush(final=False)
+
+    def _flush(self, final: bool) -> None:
+        """Write every complete row group buffered (and the remainder when ``final``)."""
+        if not self._pending or self._writer is None:
+            return
+        whole = pa.concat_tables(self._pending).combine_chunks()
+        start, size = 0, PREDICTION_ROW_GROUP
+        try:
+            while whole.num_rows - start >= size or (final and start < whole.num_rows):
+                part = whole.slice(start, size)
+                self._writer.write_table(part, row_group_size=part.num_rows)
+                start += part.num_rows
+        except OSError as exc:
+            raise with_filename(exc, self.path) from None
+        rest = whole.slice(start)
+        self._pending = [rest] if rest.num_rows else []
+        self._n_pending = rest.num_rows
 
     def close(self) -> None:
-        """Finish the file (write the footer)."""
+        """Write the last row group and finish the file (the footer)."""
         if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+            try:
+                self._flush(final=True)
+                self._writer.close()
+            except OSError as exc:
+                raise with_filename(exc, self.path) from None
+            finally:
+                self._writer = None
 
 
 # ------------------------------------------------------------------------------ counting
@@ -247,16 +339,31 @@ class ReplayCounts:
         self.read += n
         self.learned += int(learn.sum())
         self.scored += int((np.asarray(batch.y) > 0).sum())
-        st = getattr(batch, "sentence_type", None)
-        types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
-        for t in types[~learn]:
-            reason = t if t in NO_TERM_TYPES else "no_month_term"
-            self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
+        if hasattr(batch, "arrow"):  # a CaseBatch: count from its Arrow column, no object array
+            st = batch.arrow("sentence_type").filter(pa.array(~learn))
+            types = st.dictionary_encode()
+            counts = np.bincount(
+                pc.fill_null(types.indices, len(types.dictionary)).to_numpy(zero_copy_only=False),
+                minlength=len(types.dictionary) + 1,
+            )
+            levels = [*types.dictionary.to_pylist(), None]
+            for t, c in zip(levels, counts.tolist(), strict=True):
+                if c:
+                    reason = t if t in NO_TERM_TYPES else "no_month_term"
+                    self.not_learned[reason] = self.not_learned.get(reason, 0) + c
+            last_id = batch.arrow("case_id")[n - 1].as_py()
+        else:
+            st = getattr(batch, "sentence_type", None)
+            types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
+            for t in types[~learn]:
+                reason = t if t in NO_TERM_TYPES else "no_month_term"
+                self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
+            last_id = batch.case_id[-1]
         dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
         if self.first_date is None:
             self.first_date = str(dates[0])
         self.last_date = str(dates[-1])
-        self.last_case_id = str(batch.case_id[-1])
+        self.last_case_id = str(last_id)
         self.with_oracle = self.with_oracle or getattr(batch, "oracle", None) is not None
 
     def to_dict(self) -> dict[str, Any]:
@@ -303,8 +410,10 @@ def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tu
 
 
 def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:
+    buffer = None  # phi of each batch is replayed, then dropped: one buffer serves them all
     for table in stream:
-        batch = feat.transform(table)
+        batch = feat.transform(table, out=buffer)
+        buffer = batch.phi if buffer is None else buffer
         counts.add(batch)
         yield batch
         bar.advance(len(batch.y))
@@ -359,7 +468,8 @@ def replay_to_dir(
     started = _now()
     outputs = replay_outputs(configs)
     if staged:
-        with StagedDir(out_dir, outputs, force=force) as stage:
+        owns = (*REPLAY_OWNS, *REPORT_OWNS)
+        with StagedDir(out_dir, outputs, force=force, owns=owns) as stage:
             manifest = _replay_into(
                 cases, stage.path, configs, features, batch_size, show_progress, started
             )
