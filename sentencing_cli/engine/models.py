@@ -99,7 +99,14 @@ def saturated_link(z: float, L: float, U: float, sigma: float) -> tuple[float, f
     >>> g, dg = saturated_link(0.0, -1.0, 1.0, 1.0)
     >>> round(g, 12), round(dg, 12)  # symmetric bounds: G(0) = 0, G'(0) = Phi(1) - Phi(-1)
     (0.0, 0.682689492137)
+    >>> saturated_link(2.0, -math.inf, math.inf, 1.0)  # no bounds: the identity
+    (2.0, 1.0)
+    >>> g, dg = saturated_link(0.0, 0.0, math.inf, 1.0)  # E[max(Z, 0)] = 1 / sqrt(2 pi)
+    >>> round(g, 12), dg
+    (0.398942280401, 0.5)
     """
+    if L == -math.inf and U == math.inf:  # no bound on either side: G(z) = z
+        return z, 1.0
     if z <= 0.5 * (L + U):
         p = (z - L) / sigma  # q < p and q < 0
         q = (z - U) / sigma
@@ -113,7 +120,9 @@ def saturated_link(z: float, L: float, U: float, sigma: float) -> tuple[float, f
     Pp = normal_cdf(p)
     Pq = normal_cdf(q)
     # psi(p) - psi(q), psi(t) = t Phi(t) + phi(t)
-    dpsi = (p * Pp + normal_pdf(p)) - (q * Pq + normal_pdf(q))
+    # an absent bound (L = -inf or U = inf) makes q = -inf, where psi(q) = 0
+    psi_q = 0.0 if q == -math.inf else q * Pq + normal_pdf(q)
+    dpsi = (p * Pp + normal_pdf(p)) - psi_q
     # G = L + sigma (psi((z-L)/s) - psi((z-U)/s))   or   G = U - sigma (psi((U-z)/s) - psi((L-z)/s))
     value = base + sign * sigma * dpsi
     # G'(z) = Phi((U - z)/s) - Phi((L - z)/s), here = Phi(p) - Phi(q) in both branches
