@@ -123,7 +123,12 @@ def test_casebatch_fields() -> None:
     ("text", "message"),
     [
         ("[features\n", "spec.toml: invalid TOML:"),
-        ("spec_version = 2\n", "spec.toml: spec_version 2 is not supported (expected 1)"),
+        ("spec_version = 3\n", "spec.toml: spec_version 3 is not supported (expected 1 or 2)"),
+        (
+            'spec_version = 2\nprofile = "generc"\n',
+            "spec.toml: unknown profile 'generc' (did you mean 'generic'?)",
+        ),
+        ("[featurs]\n", "spec.toml: unknown key 'featurs' (did you mean 'features'?)"),
         ("[features]\nnumeric = ['height']\n", "spec.toml: numeric feature 'height' is not one of"),
         ("[features]\ncategorical = ['case_id']\n", "spec.toml: categorical feature 'case_id'"),
         ("[features]\ncolour = 1\n", "spec.toml: unknown key features.colour"),

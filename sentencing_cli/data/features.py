@@ -184,12 +184,15 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
     sentencing_cli.errors.DataError: feature spec: flag 'sentence_months' is not one of ...
     """
     where = path.name if path is not None else "feature spec"
+    from sentencing_cli.data.spec import did_you_mean, parse_generic_spec, spec_profile
+
+    if spec_profile(raw, where) == "generic":  # version 2, any table (data/spec.py)
+        return parse_generic_spec(raw, path)  # type: ignore[return-value]
+    raw = {k: v for k, v in raw.items() if k not in ("spec_version", "profile")}
     unknown = set(raw) - _TOP_KEYS
     if unknown:
-        raise DataError(f"{where}: unknown key {sorted(unknown)[0]!r}")
-    version = raw.get("spec_version", SPEC_VERSION)
-    if version != SPEC_VERSION:
-        raise DataError(f"{where}: spec_version {version!r} is not supported (expected 1)")
+        key = sorted(unknown)[0]
+        raise DataError(f"{where}: unknown key {key!r}{did_you_mean(key, sorted(_TOP_KEYS))}")
     columns = raw.get("columns", {})
     if not isinstance(columns, dict) or not all(isinstance(v, str) for v in columns.values()):
         raise DataError(f"{where}: [columns] must map source headers to canonical names")
@@ -198,7 +201,9 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         raise DataError(f"{where}: [features] must be a table")
     unknown = set(feats) - _FEATURE_KEYS
     if unknown:
-        raise DataError(f"{where}: unknown key features.{sorted(unknown)[0]}")
+        key = sorted(unknown)[0]
+        hint = did_you_mean(key, sorted(_FEATURE_KEYS))
+        raise DataError(f"{where}: unknown key features.{key}{hint}")
     intercept = feats.get("intercept", True)
     if not isinstance(intercept, bool):
         raise DataError(f"{where}: features.intercept must be true or false")

@@ -311,16 +311,17 @@ class ReplayCounts:
         learn = np.asarray(batch.learn, np.bool_)
         self.read += n
         self.learned += int(learn.sum())
-        self.scored += int((np.asarray(batch.y) > 0).sum())
+        self.scored += int((np.asarray(getattr(batch, "y_original", batch.y)) > 0).sum())
         st = getattr(batch, "sentence_type", None)
         types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
         for t in types[~learn]:
             reason = t if t in NO_TERM_TYPES else "no_month_term"
             self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
-        dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
-        if self.first_date is None:
-            self.first_date = str(dates[0])
-        self.last_date = str(dates[-1])
+        if batch.judgment_date is not None:  # (a generic table may have no dates)
+            dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
+            if self.first_date is None:
+                self.first_date = str(dates[0])
+            self.last_date = str(dates[-1])
         self.last_case_id = str(batch.case_id[-1])
         self.with_oracle = self.with_oracle or getattr(batch, "oracle", None) is not None
 
@@ -364,7 +365,20 @@ def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tu
     if path.is_dir():
         raise DataError(f"{path}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
     spec = load_feature_spec(features)
+    if getattr(spec, "profile", "article234") == "generic":
+        from sentencing_cli.data.generic import read_generic
+
+        return spec, read_generic(path, spec, batch_size=batch_size)
     return spec, read_cases(path, spec, batch_size=batch_size)
+
+
+def _featuriser(spec: Any, saved: dict[str, Any] | None = None) -> Any:
+    """The featuriser of a spec's profile, fresh or restored from its saved state."""
+    from sentencing_cli.data.features import Featuriser
+    from sentencing_cli.data.generic import GenericFeaturiser
+
+    klass = GenericFeaturiser if getattr(spec, "profile", "") == "generic" else Featuriser
+    return klass(spec) if saved is None else klass.from_dict(saved, spec)
 
 
 def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:
@@ -444,18 +458,27 @@ def _replay_into(
     show_progress: bool,
     started: str,
 ) -> dict[str, Any]:
-    from sentencing_cli.data.features import Featuriser
-
     spec, stream = _open(cases, features, batch_size)
-    feat = Featuriser(spec)
+    feat = _featuriser(spec)
     states = initial_states(configs, feat.dim, list(feat.names))
     counts = ReplayCounts()
-    writer = PredictionWriter(folder / PREDICTIONS, configs)
+    generic = getattr(spec, "profile", "") == "generic"
+    if generic:
+        from sentencing_cli.pipeline.tables import GenericPredictionWriter, replay_delayed
+
+        writer: Any = GenericPredictionWriter(
+            folder / PREDICTIONS, configs, spec, dated=spec.date is not None
+        )
+    else:
+        writer = PredictionWriter(folder / PREDICTIONS, configs)
     try:
         with progress(stream.n_rows, show_progress) as bar:
-            states = replay_batches(
-                _featurised(stream, feat, counts, bar), states, sink=writer.write
-            )
+            batches = _featurised(stream, feat, counts, bar)
+            if generic and spec.predict_at is not None:
+                times = stream.table.column(spec.predict_at).to_numpy(zero_copy_only=False)
+                states = replay_delayed(batches, states, times, sink=writer.write)
+            else:
+                states = replay_batches(batches, states, sink=writer.write)
     finally:
         writer.close()
     if counts.read == 0:
@@ -482,6 +505,7 @@ def _replay_into(
         },
         "rows": counts.to_dict(),
         "final_state": {a: {"k": st.k, "n_seen": st.n_seen, "r": st.r} for a, st in states.items()},
+        **({"table": _table_info(spec, stream)} if generic else {}),
         "versions": dependency_versions(),
         "outputs": replay_outputs(configs),
         "started_at": started,
@@ -489,6 +513,31 @@ def _replay_into(
     }
     write_text(folder / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n", force=True)
     return manifest
+
+
+def _table_info(spec: Any, stream: Any) -> dict[str, Any]:
+    """What the manifest records about a generic table: profile, order, target, breakdowns."""
+    order = (
+        f"date ({spec.date} ascending, ties by {spec.id or 'row number'})"
+        if spec.order == "date"
+        else "row (file order)"
+    )
+    return {
+        "profile": "generic",
+        "order": order,
+        "id": spec.id,
+        "date": spec.date,
+        "predict_at": spec.predict_at,
+        "target": spec.target,
+        "target_unit": spec.target_unit,
+        "target_transform": spec.target_transform,
+        "scale": spec.scale,
+        "bounds": {"lower": spec.lower, "upper": spec.upper},
+        "report_by": list(spec.report_by),
+        "report_group": spec.report_group,
+        "unused_columns": list(stream.unused),
+        "n_bound_warnings": len(stream.warnings),
+    }
 
 
 def read_manifest(folder: str | Path) -> dict[str, Any]:
@@ -537,7 +586,6 @@ def fit(
     Returns:
         A summary dict (algorithms, rows, final k, r and coefficients by name).
     """
-    from sentencing_cli.data.features import Featuriser
     from sentencing_cli.pipeline.modelfile import Model, load_model
 
     check_absent(out, force)
@@ -552,7 +600,7 @@ def fit(
                 " drop the engine options when resuming"
             )
         try:
-            feat = Featuriser.from_dict(previous.featuriser, spec)
+            feat = _featuriser(spec, previous.featuriser)
         except (KeyError, TypeError, ValueError) as exc:
             raise StateError(f"{resume}: featuriser state does not fit this spec ({exc})") from None
         states = previous.states
@@ -562,7 +610,7 @@ def fit(
                 f" but this feature spec gives {feat.dim}"
             )
     else:
-        feat = Featuriser(spec)
+        feat = _featuriser(spec)
         states = initial_states(configs or engine_configs(), feat.dim, list(feat.names))
 
     def ordered(batches: Iterable[Any]) -> Iterable[Any]:
@@ -600,6 +648,8 @@ def fit(
 
 
 def _check_newer(batch: Any, previous: Any, cases: str | Path) -> None:
+    if batch.judgment_date is None:  # a table without dates: its file order is the replay order
+        return
     date = str(np.asarray(batch.judgment_date).astype("datetime64[D]")[0])
     case_id = str(batch.case_id[0])
     last_date, last_id = previous.last_judgment_date, previous.last_case_id
