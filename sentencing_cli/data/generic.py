@@ -14,10 +14,19 @@ bounds transformed alike; :func:`inverse_target` brings predictions back to the 
 >>> d = pathlib.Path(tempfile.mkdtemp())
 >>> _ = (d / "t.csv").write_text("days,priors,court\\n10,1,A\\n20,3,B\\n15,2.5,A\\n")
 >>> from sentencing_cli.data.spec import parse_generic_spec
->>> spec = parse_generic_spec({"spec_version": 2, "profile": "generic",
-...     "table": {"target": "days", "order": "row"},
-...     "features": {"numeric": ["priors"], "categorical": ["court"], "scale": "standardize",
-...                  "max_levels": {"court": 2}}})
+>>> spec = parse_generic_spec(
+...     {
+...         "spec_version": 2,
+...         "profile": "generic",
+...         "table": {"target": "days", "order": "row"},
+...         "features": {
+...             "numeric": ["priors"],
+...             "categorical": ["court"],
+...             "scale": "standardize",
+...             "max_levels": {"court": 2},
+...         },
+...     }
+... )
 >>> stream = read_generic(d / "t.csv", spec)
 >>> feat = GenericFeaturiser(spec)
 >>> batch = feat.transform(stream.read_all())
@@ -413,7 +422,9 @@ class GenericFeaturiser(Featuriser):
     def _numeric(self, table: pa.Table) -> np.ndarray:
         cols = []
         for name in self.gspec.numeric:
-            cols.append(forward_target(_floats(table, name), self.gspec.transform.get(name, "none")))
+            cols.append(
+                forward_target(_floats(table, name), self.gspec.transform.get(name, "none"))
+            )
         x = np.column_stack(cols) if cols else np.zeros((table.num_rows, 0))
         if self.scaler is not None:
             return self.scaler.transform(x)
@@ -461,8 +472,7 @@ class GenericFeaturiser(Featuriser):
             case_id = row.astype(str).astype(object)
         by = {
             c: table.column(c).to_numpy(zero_copy_only=False).astype(object)
-            for c in dict.fromkeys([*spec.report_by, *([spec.report_group] or [])])
-            if c
+            for c in spec.report_columns
         }
         y = forward_target(y_orig, tf)
         return GenericBatch(

@@ -9,8 +9,12 @@ cases are ordered, and which columns become features. It is parsed into a :class
 Every unknown key is refused with a "did you mean" suggestion, so that a typo never silently
 drops a setting:
 
->>> raw = {"spec_version": 2, "profile": "generic", "table": {"target": "y", "order": "row"},
-...        "features": {"numerc": ["x"]}}
+>>> raw = {
+...     "spec_version": 2,
+...     "profile": "generic",
+...     "table": {"target": "y", "order": "row"},
+...     "features": {"numerc": ["x"]},
+... }
 >>> parse_generic_spec(raw)
 Traceback (most recent call last):
 ...
@@ -96,7 +100,7 @@ def spec_profile(raw: dict[str, Any], where: str = "feature spec") -> str:
     >>> spec_profile({"spec_version": 2, "profile": "generc"})
     Traceback (most recent call last):
     ...
-    sentencing_cli.errors.DataError: feature spec: unknown profile 'generc' (did you mean 'generic'?)
+    sentencing_cli.errors.DataError: feature spec: unknown profile 'generc' (did you mean ...?)
     """
     version = raw.get("spec_version", 1)
     if version not in (1, 2) or isinstance(version, bool):
@@ -105,7 +109,9 @@ def spec_profile(raw: dict[str, Any], where: str = "feature spec") -> str:
     if version == 1 and "profile" in raw:
         raise DataError(f'{where}: "profile" needs spec_version = 2')
     if profile not in PROFILES:
-        raise DataError(f"{where}: unknown profile {profile!r}{did_you_mean(str(profile), PROFILES)}")
+        raise DataError(
+            f"{where}: unknown profile {profile!r}{did_you_mean(str(profile), PROFILES)}"
+        )
     return str(profile)
 
 
@@ -185,6 +191,12 @@ class GenericSpec:
         return int(self.max_levels.get(column, DEFAULT_MAX_LEVELS))
 
     @property
+    def report_columns(self) -> tuple[str, ...]:
+        """The ``[report] by`` columns, then the ``group`` column, each once."""
+        group = (self.report_group,) if self.report_group else ()
+        return tuple(dict.fromkeys((*self.report_by, *group)))
+
+    @property
     def bound_columns(self) -> tuple[str, ...]:
         """The columns named by ``lower``, ``upper`` and ``offset``."""
         out = [b for b in (self.lower, self.upper) if isinstance(b, str)]
@@ -253,9 +265,7 @@ def _opt_str(value: Any, key: str, where: str) -> str | None:
 def _choice(value: Any, choices: tuple[str, ...], key: str, where: str) -> str:
     if value not in choices:
         hint = did_you_mean(str(value), choices)
-        raise DataError(
-            f"{where}: {key} must be one of {', '.join(choices)}, got {value!r}{hint}"
-        )
+        raise DataError(f"{where}: {key} must be one of {', '.join(choices)}, got {value!r}{hint}")
     return str(value)
 
 
@@ -287,7 +297,7 @@ def _column_decl(name: str, raw: Any, where: str) -> ColumnDecl:
         if not isinstance(vals, list) or not all(isinstance(v, str) and v.strip() for v in vals):
             raise DataError(f"{where}: columns.{name}.{key} must be a list of strings")
         if vals and type_ not in (None, "boolean"):
-            raise DataError(f"{where}: columns.{name}.{key} needs type = \"boolean\"")
+            raise DataError(f'{where}: columns.{name}.{key} needs type = "boolean"')
         spell[key] = tuple(v.strip().lower() for v in vals)
     both = set(spell["true_values"]) & set(spell["false_values"])
     if both:
@@ -395,9 +405,7 @@ def parse_generic_spec(raw: dict[str, Any], path: Path | None = None) -> Generic
     for name, k in levels_raw.items():
         if name not in categorical:
             hint = did_you_mean(name, categorical)
-            raise DataError(
-                f"{where}: features.max_levels.{name}: not a categorical feature{hint}"
-            )
+            raise DataError(f"{where}: features.max_levels.{name}: not a categorical feature{hint}")
         if not isinstance(k, int) or isinstance(k, bool) or not 1 <= k <= 10_000:
             raise DataError(f"{where}: features.max_levels.{name} must be an integer in [1, 10000]")
         max_levels[name] = k

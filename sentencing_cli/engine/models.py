@@ -105,7 +105,7 @@ def saturated_link(z: float, L: float, U: float, sigma: float) -> tuple[float, f
     >>> round(g, 12), dg
     (0.398942280401, 0.5)
     """
-    if L == -math.inf and U == math.inf:  # no bound on either side: G(z) = z
+    if math.isinf(L) and math.isinf(U):  # no bound on either side (L < U): G(z) = z
         return z, 1.0
     if z <= 0.5 * (L + U):
         p = (z - L) / sigma  # q < p and q < 0
@@ -121,7 +121,7 @@ def saturated_link(z: float, L: float, U: float, sigma: float) -> tuple[float, f
     Pq = normal_cdf(q)
     # psi(p) - psi(q), psi(t) = t Phi(t) + phi(t)
     # an absent bound (L = -inf or U = inf) makes q = -inf, where psi(q) = 0
-    psi_q = 0.0 if q == -math.inf else q * Pq + normal_pdf(q)
+    psi_q = 0.0 if math.isinf(q) else q * Pq + normal_pdf(q)
     dpsi = (p * Pp + normal_pdf(p)) - psi_q
     # G = L + sigma (psi((z-L)/s) - psi((z-U)/s))   or   G = U - sigma (psi((U-z)/s) - psi((L-z)/s))
     value = base + sign * sigma * dpsi

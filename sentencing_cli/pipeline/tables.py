@@ -151,14 +151,11 @@ class GenericPredictionWriter:
     ``pred_<algorithm>`` on the original scale (back-transformed from the model's scale).
     """
 
-    def __init__(
-        self, path: str | Path, algorithms: Iterable[str], spec: Any, dated: bool
-    ) -> None:
+    def __init__(self, path: str | Path, algorithms: Iterable[str], spec: Any, dated: bool) -> None:
         self.path = Path(path)
         self.algorithms = tuple(algorithms)
         self.spec = spec
-        self.by = list(dict.fromkeys([*spec.report_by, *([spec.report_group] or [])]))
-        self.by = [c for c in self.by if c]
+        self.by = list(spec.report_columns)
         fields = [
             pa.field("case_id", pa.string(), nullable=False),
             pa.field("judgment_date", pa.date32()),

@@ -28,6 +28,7 @@ import html
 import io
 import json
 import math
+import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +45,8 @@ from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.pipeline.replaying import PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report import figures
 from sentencing_cli.report.metrics import NO_TERM_TYPES, Accumulator, RunningCurve, clean_float
+
+BY_PREFIX = "by:"  # the predictions column of a generic table's ``[report] by`` column
 
 __all__ = [
     "METRICS",
@@ -83,7 +86,8 @@ _LABELS: dict[str, str] = {
 
 
 def report_outputs() -> list[str]:
-    """The files :func:`write_report` writes, relative to its folder."""
+    """The files :func:`write_report` writes, relative to its folder (built-in profile; a
+    generic table's report writes its own set of tables and figures, see :func:`_tables`)."""
     out = [METRICS, "report.md", "report.html"]
     out += [f"figures/{f}.{ext}" for f in FIGURES for ext in ("png", "svg")]
     out += [f"tables/{t}.csv" for t in TABLES]
@@ -103,8 +107,33 @@ class ReportData:
     coefficients: dict[str, dict[str, float]]
     counts: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def table(self) -> dict[str, Any] | None:
+        """The manifest's ``table`` record of a generic table (None for the built-in profile)."""
+        return self.manifest.get("table")
+
+    @property
+    def unit(self) -> str:
+        """The target's unit (``months`` for the built-in profile)."""
+        return str(self.table["target_unit"]) if self.table else "months"
+
     def metrics_dict(self) -> dict[str, Any]:
         """The content of ``metrics.json`` (floats rounded, NaN as null)."""
+        if self.table is not None:  # generic profile: by year when dated, by the report columns
+            out: dict[str, Any] = {
+                "format": METRICS_FORMAT,
+                "version": METRICS_VERSION,
+                "input_sha256": self.manifest.get("input", {}).get("sha256"),
+                "config": self.manifest.get("config", {}).get("engine", {}),
+                "table": self.table,
+                "counts": self.counts,
+                "algorithms": {s: self.overall[s] for s in self.series},
+                "by": {g[len(BY_PREFIX) :]: v for g, v in self.by.items() if g != "year"},
+                "coefficients": self.coefficients,
+            }
+            if "year" in self.by:
+                out["by_year"] = self.by["year"]
+            return _clean(out)
         return _clean(
             {
                 "format": METRICS_FORMAT,
@@ -174,23 +203,32 @@ def compute(folder: str | Path) -> ReportData:
     if missing:
         raise DataError(f"{path}: missing column {missing[0]}")
     with_oracle = "pred_oracle" in names
+    table_info = manifest.get("table")
+    if table_info is not None:  # generic profile
+        group_names = ["year"] if table_info.get("date") else []
+        group_names += [BY_PREFIX + c for c in table_info.get("report_by", [])]
+    else:
+        group_names = ["year", "tier", "province"]
     series = [*algorithms, "oracle"] if with_oracle else list(algorithms)
     n_rows = pf.metadata.num_rows
     stride = max(1, n_rows // CURVE_POINTS)
 
     overall = {s: Accumulator() for s in series}
-    groups = {g: {s: Accumulator() for s in series} for g in ("year", "tier", "province")}
+    groups = {g: {s: Accumulator() for s in series} for g in group_names}
     curves = {s: RunningCurve(stride) for s in series}
     sizes: dict[str, dict[Any, int]] = {g: {} for g in groups}
     not_scored: dict[str, int] = {}
     n_cases = n_scored = n_learned = 0
     for rb in pf.iter_batches(batch_size=_READ_BATCH):
         y = rb.column("y").to_numpy(zero_copy_only=False).astype(np.float64)  # null -> NaN
-        st = _text(rb, "sentence_type", None)
+        st = _text(rb, "sentence_type", None) if "sentence_type" in names else None
         keys = {
-            "year": rb.column("year").to_numpy(zero_copy_only=False).astype(np.int64),
-            "tier": _text(rb, "tier", NONE_KEY),
-            "province": _text(rb, "province", NONE_KEY),
+            g: (
+                rb.column("year").to_numpy(zero_copy_only=False).astype(np.int64)
+                if g == "year"
+                else _text(rb, g, NONE_KEY)
+            )
+            for g in group_names
         }
         oracle = (
             rb.column("pred_oracle").to_numpy(zero_copy_only=False).astype(np.float64)
@@ -202,9 +240,19 @@ def compute(folder: str | Path) -> ReportData:
         scored = y > 0
         n_scored += int(scored.sum())
         n_learned += int(rb.column("learned").to_numpy(zero_copy_only=False).sum())
-        for t, yy in zip(st[~scored].tolist(), y[~scored].tolist(), strict=True):
-            reason = t if t in NO_TERM_TYPES else ("zero_months" if yy == 0 else "no_month_term")
-            not_scored[reason] = not_scored.get(reason, 0) + 1
+        if st is None:  # generic: an empty target, or one the criterion cannot divide by
+            for reason, count in (
+                ("empty_target", int(np.isnan(y).sum())),
+                ("not_positive", int((y <= 0).sum())),
+            ):
+                if count:
+                    not_scored[reason] = not_scored.get(reason, 0) + count
+        else:
+            for t, yy in zip(st[~scored].tolist(), y[~scored].tolist(), strict=True):
+                reason = (
+                    t if t in NO_TERM_TYPES else ("zero_months" if yy == 0 else "no_month_term")
+                )
+                not_scored[reason] = not_scored.get(reason, 0) + 1
         for g, k in keys.items():
             counts_g = pd.Series(k).value_counts(sort=False)
             for key, cnt in zip(counts_g.index.tolist(), counts_g.tolist(), strict=True):
@@ -298,10 +346,21 @@ def _fmt(value: Any, key: str = "") -> str:
 
 
 # ------------------------------------------------------------------------------ tables
+def _labels(data: ReportData) -> dict[str, str]:
+    """The metric labels, in the target's unit."""
+    if data.table is None:
+        return _LABELS
+    unit = data.unit
+    out = {k: v.replace("months", unit) for k, v in _LABELS.items()}
+    out["n_month_term"] = "cases with a target value"
+    return out
+
+
 def _overall_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
     header = ["metric", *data.series]
-    keys = [k for k in _LABELS if any(k in data.overall[s] for s in data.series)]
-    return header, [[_LABELS[k], *(data.overall[s].get(k) for s in data.series)] for k in keys]
+    labels = _labels(data)
+    keys = [k for k in labels if any(k in data.overall[s] for s in data.series)]
+    return header, [[labels[k], *(data.overall[s].get(k) for s in data.series)] for k in keys]
 
 
 def _group_rows(data: ReportData, grouping: str) -> tuple[list[str], list[list[Any]]]:
@@ -324,7 +383,27 @@ def _coef_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
     return header, [[n, *(data.coefficients[a][n] for a in data.algorithms)] for n in names]
 
 
+def _slug(name: str) -> str:
+    """A file-name-safe form of a column name (``by_<slug>.csv``)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "column"
+
+
+def _by_keys(data: ReportData) -> list[str]:
+    """A generic report's ``[report] by`` groupings (``by:<column>``), in spec order."""
+    return [g for g in data.by if g.startswith(BY_PREFIX)]
+
+
 def _tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[Any]]]]:
+    if data.table is not None:  # generic: no tier table; by year when dated, by the columns
+        out = {"overall": ("Overall", *_overall_rows(data))}
+        if "year" in data.by:
+            out["by_year"] = ("By year", *_group_rows(data, "year"))
+        for g in _by_keys(data):
+            col = g[len(BY_PREFIX) :]
+            header, rows = _group_rows(data, g)
+            out[f"by_{_slug(col)}"] = (f"By {col}", [col, *header[1:]], rows)
+        out["coefficients"] = ("Final coefficients by feature", *_coef_rows(data))
+        return out
     return {
         "overall": ("Overall", *_overall_rows(data)),
         "by_year": ("By year", *_group_rows(data, "year")),
@@ -352,13 +431,18 @@ def _row_keys(header: Sequence[str]) -> list[str]:
     return [("criterion" if h.startswith("criterion") else h) for h in header]
 
 
-def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]], label_keys: bool) -> str:
+def _md_table(
+    header: Sequence[str],
+    rows: Sequence[Sequence[Any]],
+    label_keys: bool,
+    labels: dict[str, str] = _LABELS,
+) -> str:
     lines = ["| " + " | ".join(md_escape(h) for h in header) + " |"]
     lines.append("|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|")
     keys = _row_keys(header)
     for row in rows:
         if label_keys:  # overall table: the metric name decides the format
-            key = next((k for k, v in _LABELS.items() if v == row[0]), "")
+            key = next((k for k, v in labels.items() if v == row[0]), "")
             cells = [md_escape(row[0]), *(_fmt(v, key) for v in row[1:])]
         else:
             cells = [
@@ -369,14 +453,19 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]], label_keys: 
     return "\n".join(lines)
 
 
-def _html_table(header: Sequence[str], rows: Sequence[Sequence[Any]], label_keys: bool) -> str:
+def _html_table(
+    header: Sequence[str],
+    rows: Sequence[Sequence[Any]],
+    label_keys: bool,
+    labels: dict[str, str] = _LABELS,
+) -> str:
     esc = html.escape
     out = ["<table>", "<thead><tr>" + "".join(f"<th>{esc(str(h))}</th>" for h in header)]
     out.append("</tr></thead><tbody>")
     keys = _row_keys(header)
     for row in rows:
         if label_keys:
-            key = next((k for k, v in _LABELS.items() if v == row[0]), "")
+            key = next((k for k, v in labels.items() if v == row[0]), "")
             vals = [_fmt(v, key) for v in row[1:]]
         else:
             vals = [_fmt(v, k) for v, k in zip(row[1:], keys[1:], strict=True)]
@@ -392,19 +481,93 @@ def _figures(data: ReportData, folder: Path) -> dict[str, Path]:
     made: dict[str, Path] = {}
     fig = figures.running_criterion_figure(data.curves)
     made["running_criterion"] = figures.save(fig, figdir, "running_criterion")[0]
-    for grouping, label in (("year", "judgment year"), ("tier", "tier (Article 234)")):
+    for grouping, label, stem in _bar_figures(data):
         keys = list(data.by[grouping])
         values = {s: [data.by[grouping][k][s]["criterion"] for k in keys] for s in data.series}
+        name = grouping[len(BY_PREFIX) :] if grouping.startswith(BY_PREFIX) else grouping
         fig = figures.grouped_bar_figure(
-            keys, values, xlabel=label, title=f"Prediction criterion by {grouping}"
+            keys, values, xlabel=label, title=f"Prediction criterion by {name}"
         )
-        made[f"criterion_by_{grouping}"] = figures.save(fig, figdir, f"criterion_by_{grouping}")[0]
+        made[stem] = figures.save(fig, figdir, stem)[0]
     fig = figures.coefficients_figure(data.coefficients)
     made["coefficients"] = figures.save(fig, figdir, "coefficients")[0]
     return made
 
 
+def _bar_figures(data: ReportData) -> list[tuple[str, str, str]]:
+    """``(grouping, axis label, file stem)`` of each bar chart of the criterion."""
+    if data.table is None:
+        return [
+            ("year", "judgment year", "criterion_by_year"),
+            ("tier", "tier (Article 234)", "criterion_by_tier"),
+        ]
+    out = [("year", "year", "criterion_by_year")] if "year" in data.by else []
+    out += [
+        (g, g[len(BY_PREFIX) :], f"criterion_by_{_slug(g[len(BY_PREFIX) :])}")
+        for g in _by_keys(data)
+    ]
+    return out
+
+
+def _fig_titles(data: ReportData) -> dict[str, str]:
+    if data.table is None:
+        return _FIG_TITLES
+    out = {"running_criterion": "Running criterion against k (the paper's Figure 1)"}
+    for _, label, stem in _bar_figures(data):
+        out[stem] = f"Criterion by {label}"
+    out["coefficients"] = "Final coefficients by feature"
+    return out
+
+
+def _warning_lines(data: ReportData) -> list[str]:
+    """The "no silent defaults" warnings recorded in the manifest (shown at the top)."""
+    return [str(w) for w in data.manifest.get("warnings", [])]
+
+
+def _table_lines(data: ReportData) -> list[str]:
+    """A generic table's summary: the target, its scale, the replay order and the labels."""
+    t = data.table
+    assert t is not None
+    rows = data.manifest.get("rows", {})
+    lines = [
+        f"Input: `{md_escape(Path(str(data.manifest['input']['path'])).name)}`"
+        f" (SHA-256 `{md_escape(data.manifest['input']['sha256'])}`), generic profile.",
+        f"Target: `{md_escape(t['target'])}` in {md_escape(t['target_unit'])}.",
+    ]
+    if t["target_transform"] != "none":
+        lines.append(
+            f"Learned on the {md_escape(t['target_transform'])} scale (bounds transformed alike);"
+            " predictions and metrics are on the original scale. A back-transformed prediction"
+            " is a median of the target, not a mean."
+        )
+    lines.append(f"Replay order: {md_escape(t['order'])}.")
+    if rows.get("first_judgment_date"):
+        lines.append(
+            f"Dates (`{md_escape(t['date'])}`): {md_escape(rows['first_judgment_date'])} to"
+            f" {md_escape(rows['last_judgment_date'])}."
+        )
+    if t.get("predict_at"):
+        lines.append(
+            f"Delayed labels: each case predicted at `{md_escape(t['predict_at'])}` with what was"
+            " learned from cases dated strictly earlier; learned from at its date."
+        )
+    lines.append(
+        f"Cases replayed: {data.counts['n_cases']:,};"
+        f" learned from: {data.counts['n_learned_from']:,};"
+        f" scored by the criterion (y > 0): {data.counts['n_scored']:,}."
+    )
+    ns = data.counts["not_scored"]
+    if ns:
+        parts = ", ".join(f"{md_escape(k)} {v:,}" for k, v in ns.items())
+        lines.append(f"Not scored (kept, predicted, counted): {parts}.")
+    crit = ", ".join(f"{s} {_fmt(data.overall[s]['criterion'], 'criterion')}" for s in data.series)
+    lines.append(f"Criterion (1/T) sum |y - y_hat| / y: {crit}.")
+    return lines
+
+
 def _summary_lines(data: ReportData) -> list[str]:
+    if data.table is not None:
+        return _table_lines(data)
     m = data.manifest
     rows = m.get("rows", {})
     lines = [
@@ -446,6 +609,11 @@ def _offset_note(data: ReportData) -> str:
     offset = data.manifest.get("config", {}).get("offset")
     if not offset:
         return " No offset: the index is phi' theta."
+    if offset == "lower" and data.table is not None:
+        return (
+            " Offset `lower`: each case's index starts at its lower bound L_k,"
+            f" so the coefficients are {md_escape(data.unit)} above it (on the model's scale)."
+        )
     if offset == "lower":
         return (
             " Offset `lower`: each case's index starts at its tier's floor L_k,"
@@ -470,20 +638,28 @@ _CSS = (
 
 def _markdown(data: ReportData, tables: dict[str, tuple[str, list[str], list[list[Any]]]]) -> str:
     out = ["# Sentencing prediction report", ""]
+    out += [f"> **warning:** {md_escape(w)}\n" for w in _warning_lines(data)]
     out += [f"- {line}" for line in _summary_lines(data)]
     out += [f"- {_config_line(data)}", ""]
     out += ["## Figures", ""]
-    for stem, title in _FIG_TITLES.items():
-        out += [f"![{title}](figures/{stem}.png)", ""]
+    for stem, title in _fig_titles(data).items():
+        out += [f"![{md_escape(title)}](figures/{stem}.png)", ""]
+    labels = _labels(data)
     for key, (title, header, rows) in tables.items():
-        out += [f"## {title}", "", _md_table(header, rows, key == "overall"), ""]
+        out += [f"## {md_escape(title)}", "", _md_table(header, rows, key == "overall", labels), ""]
     out += [
         "## Notes",
         "",
         "- Each prediction is made *before* its case is learned from (predict, then update).",
-        "- The criterion is the paper's (1/T) sum |y - y_hat| / y over cases with a month term"
-        " y > 0; MAE and RMSE are over every case with a month term; the CAIL2018 score counts"
-        " life and death sentences (exact match only) and exemptions (0 months) too.",
+        (
+            "- The criterion is the paper's (1/T) sum |y - y_hat| / y over cases with y > 0;"
+            " MAE and RMSE are over every case with a target value; the CAIL2018 score is"
+            " computed on the target as if it were a term of months."
+            if data.table is not None
+            else "- The criterion is the paper's (1/T) sum |y - y_hat| / y over cases with a month"
+            " term y > 0; MAE and RMSE are over every case with a month term; the CAIL2018 score"
+            " counts life and death sentences (exact match only) and exemptions (0 months) too."
+        ),
         "- The report shows aggregates, feature names and counts only.",
         "",
     ]
@@ -507,20 +683,23 @@ def _html(
         " img-src data:; style-src 'unsafe-inline'\">",
         "<title>Sentencing prediction report</title>",
         f"<style>{_CSS}</style></head><body>",
-        "<h1>Sentencing prediction report</h1><ul>",
+        "<h1>Sentencing prediction report</h1>"
+        + "".join(f"<p><strong>warning:</strong> {esc(w)}</p>" for w in _warning_lines(data))
+        + "<ul>",
     ]
     for line in [*_summary_lines(data), _config_line(data)]:
         # md_escape already HTML-escaped every data string; undo nothing, drop Markdown marks.
         parts.append(f"<li>{md_to_text(line)}</li>")
     parts.append("</ul><h2>Figures</h2>")
-    for stem, title in _FIG_TITLES.items():
+    for stem, title in _fig_titles(data).items():
         b64 = base64.b64encode(figs[stem].read_bytes()).decode("ascii")
         parts.append(
             f'<figure><img alt="{esc(title)}" src="data:image/png;base64,{b64}">'
             f"<figcaption>{esc(title)}</figcaption></figure>"
         )
+    labels = _labels(data)
     for key, (title, header, rows) in tables.items():
-        parts += [f"<h2>{esc(title)}</h2>", _html_table(header, rows, key == "overall")]
+        parts += [f"<h2>{esc(title)}</h2>", _html_table(header, rows, key == "overall", labels)]
     parts.append(
         "<p>Each prediction is made before its case is learned from. The report shows"
         " aggregates, feature names and counts only.</p></body></html>"
