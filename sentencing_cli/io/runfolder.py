@@ -21,7 +21,12 @@ from typing import Any
 
 from sentencing_cli.errors import DataError
 
+#: Prefix of the ``predictions.parquet`` columns that carry a generic table's ``[report] by``
+#: and ``group`` columns (``by:charge``).
+BY_PREFIX = "by:"
+
 __all__ = [
+    "BY_PREFIX",
     "MANIFEST",
     "MANIFEST_FORMAT",
     "MANIFEST_VERSION",

@@ -37,10 +37,9 @@ from sentencing_cli.data.generic import inverse_target
 from sentencing_cli.engine.models import predict
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
+from sentencing_cli.io.runfolder import BY_PREFIX
 
 __all__ = ["GenericPredictionWriter", "event_order", "replay_delayed"]
-
-BY_PREFIX = "by:"
 
 
 def event_order(

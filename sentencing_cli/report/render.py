@@ -43,11 +43,9 @@ from sentencing_cli.data.schema import NO_TERM_TYPES
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
-from sentencing_cli.io.runfolder import PREDICTIONS, read_manifest, state_file
+from sentencing_cli.io.runfolder import BY_PREFIX, PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report import figures
 from sentencing_cli.report.metrics import Accumulator, RunningCurve, clean_float
-
-BY_PREFIX = "by:"  # the predictions column of a generic table's ``[report] by`` column
 
 __all__ = [
     "METRICS",
