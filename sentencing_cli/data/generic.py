@@ -49,19 +49,14 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from sentencing_cli.data.coerce import coerce_column
 from sentencing_cli.data.features import Featuriser
-from sentencing_cli.data.ingest import (
-    DEFAULT_BATCH_SIZE,
-    Problem,
-    ProblemError,
-    _coerce_field,
-    _limits,
-    raw_batches,
-    scan_bytes,
-    source_columns,
-)
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
+from sentencing_cli.data.problems import Problem, ProblemError
+from sentencing_cli.data.readers import raw_batches, source_columns
 from sentencing_cli.data.scaling import RunningStandardiser
 from sentencing_cli.data.schema import Field, load_schema
+from sentencing_cli.data.sniff import scan_bytes
 from sentencing_cli.data.spec import GenericSpec, did_you_mean
 from sentencing_cli.errors import DataError
 
@@ -236,8 +231,7 @@ def check_generic(
             cols: dict[str, pa.Array] = {}
             for col, f in fields.items():
                 src = raw.column(col).combine_chunks()
-                out, errs = _coerce_field(src, f)
-                errs += _limits(out, f)
+                out, errs = coerce_column(src, f)  # the schema's coercion and limits
                 if col == spec.target:
                     errs += _domain_errors(out, spec.target_transform, "target_transform")
                 elif col in spec.transform:

@@ -44,7 +44,7 @@ __all__ = ["GenericPredictionWriter", "event_order", "replay_delayed"]
 
 def event_order(
     dates: np.ndarray, predict_at: np.ndarray, ids: np.ndarray
-) -> list[tuple[str, Any]]:
+) -> list[tuple[str, str]]:
     """The event stream of a delayed-label replay: ``("predict" | "update", id)`` in order.
 
     Sort key of a prediction: ``(predict_at, 0, id)``; of an update: ``(date, 1, id)``. So time
@@ -54,10 +54,10 @@ def event_order(
     >>> event_order(np.array([2, 4]), np.array([1, 2]), np.array(["x", "y"]))
     [('predict', 'x'), ('predict', 'y'), ('update', 'x'), ('update', 'y')]
     """
-    events = [(int(t), 0, str(i), "predict", i) for t, i in zip(predict_at, ids, strict=True)]
-    events += [(int(t), 1, str(i), "update", i) for t, i in zip(dates, ids, strict=True)]
-    events.sort(key=lambda e: e[:3])
-    return [(kind, i) for *_, kind, i in events]
+    events = [(int(t), 0, str(i), "predict") for t, i in zip(predict_at, ids, strict=True)]
+    events += [(int(t), 1, str(i), "update") for t, i in zip(dates, ids, strict=True)]
+    events.sort()
+    return [(kind, i) for _, _, i, kind in events]
 
 
 def _days(values: np.ndarray) -> np.ndarray:
