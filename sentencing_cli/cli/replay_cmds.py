@@ -46,6 +46,12 @@ def _criterion_line(metrics: dict[str, Any]) -> str:
     return "criterion (1/T) sum |y - y_hat| / y: " + ", ".join(parts)
 
 
+def _warn(manifest: dict[str, Any]) -> None:
+    """The replay's "no silent defaults" warnings, one ``warning:`` line each on stderr."""
+    for message in manifest.get("warnings", []):
+        typer.echo(f"warning: {message}", err=True)
+
+
 def _emit(as_json: bool, quiet: bool, summary: dict[str, Any], lines: list[str]) -> None:
     if as_json:
         typer.echo(json.dumps(summary, indent=2, sort_keys=True, ensure_ascii=False))
@@ -86,6 +92,7 @@ def replay_cmd(
         force=force,
         show_progress=progress_on(quiet, as_json),
     )
+    _warn(manifest)
     summary = {"out": str(out), "rows": manifest["rows"], "final_state": manifest["final_state"]}
     _emit(as_json, quiet, summary, [f"{_rows_line(manifest['rows'])} -> {out}"])
 
@@ -205,6 +212,7 @@ def run_cmd(
         force=force,
         show_progress=progress_on(quiet, as_json),
     )
+    _warn(result["manifest"])
     target, rows, metrics = result["out"], result["manifest"]["rows"], result["metrics"]
     summary = {"out": str(target), "rows": rows, "algorithms": metrics["algorithms"]}
     lines = [_rows_line(rows), _criterion_line(metrics), f"report -> {target / 'report.html'}"]

@@ -90,6 +90,7 @@ class FeatureSpec:
             starts at its own tier instead of at 0, where the saturated model's slope vanishes for
             the upper tiers), a numeric column, or None (no offset).
         path: where the spec was read from (None if built in code).
+        notes: warnings about sections a partial spec leaves to their defaults.
     """
 
     columns: dict[str, str] = field(default_factory=dict)
@@ -102,6 +103,7 @@ class FeatureSpec:
     bounds: tuple[str | None, str | None] = (None, None)
     offset: str | None = None
     path: Path | None = None
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         _check_spec(self)
@@ -231,7 +233,30 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         bounds=(bounds.get("lower"), bounds.get("upper")),
         offset=None if offset in (None, "none") else offset,
         path=path,
+        notes=_partial_spec_notes(raw, where) if path is not None else (),
     )
+
+
+def _partial_spec_notes(raw: dict[str, Any], where: str) -> tuple[str, ...]:
+    """What a partial spec silently leaves out: a missing section takes the defaults of the
+    :class:`FeatureSpec` fields (no renames, an intercept only, the statutory/tier bounds and no
+    offset), not the bundled ``features.toml``'s settings.
+
+    >>> _partial_spec_notes({"columns": {}}, "mine.toml")[0][:62]
+    'mine.toml has no [features]: the model has an intercept only, '
+    """
+    notes = []
+    if "features" not in raw:
+        notes.append(
+            f"{where} has no [features]: the model has an intercept only, none of the bundled"
+            " spec's features (copy its [features] section, or see `sentencing init`)"
+        )
+    if "bounds" not in raw:
+        notes.append(
+            f"{where} has no [bounds]: no offset (the bundled spec starts each case at its"
+            ' floor with offset = "lower")'
+        )
+    return tuple(notes)
 
 
 def default_spec_path() -> Path:

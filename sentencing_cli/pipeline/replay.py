@@ -237,6 +237,7 @@ class ReplayCounts:
     last_date: str | None = None
     last_case_id: str | None = None
     with_oracle: bool = False
+    outside_bounds: int = 0
 
     def add(self, batch: Any) -> None:
         """Count one featurised batch."""
@@ -246,6 +247,10 @@ class ReplayCounts:
         learn = np.asarray(batch.learn, np.bool_)
         self.read += n
         self.learned += int(learn.sum())
+        y = np.asarray(batch.y, np.float64)
+        with np.errstate(invalid="ignore"):
+            outside = (y < np.asarray(batch.lower)) | (y > np.asarray(batch.upper))
+        self.outside_bounds += int(outside.sum())
         self.scored += int((np.asarray(getattr(batch, "y_original", batch.y)) > 0).sum())
         st = getattr(batch, "sentence_type", None)
         types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
@@ -441,6 +446,7 @@ def _replay_into(
         "rows": counts.to_dict(),
         "final_state": {a: {"k": st.k, "n_seen": st.n_seen, "r": st.r} for a, st in states.items()},
         **({"table": _table_info(spec, stream)} if generic else {}),
+        "warnings": default_warnings(cases, spec, counts),
         "versions": dependency_versions(),
         "outputs": replay_outputs(configs),
         "started_at": started,
@@ -448,6 +454,49 @@ def _replay_into(
     }
     write_text(folder / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n", force=True)
     return manifest
+
+
+#: Share of cases outside their bounds above which ``run``/``replay`` warn (built-in profile:
+#: the table may not follow Article 234 at all).
+OUTSIDE_BOUNDS_WARN = 0.05
+
+
+def default_warnings(cases: str | Path, spec: Any, counts: ReplayCounts) -> list[str]:
+    """The "no silent defaults" warnings of a replay, one line each (printed by the commands and
+    shown at the top of the report).
+
+    Built-in profile: most of the table's columns are unknown to the schema, or more than
+    :data:`OUTSIDE_BOUNDS_WARN` of its cases fall outside their tier bounds (both say the table is
+    of another kind and point to ``sentencing init``). Any profile: the notes of a partial spec.
+    """
+    out = list(getattr(spec, "notes", ()))
+    name = Path(cases).name
+    if getattr(spec, "profile", "") != "generic":
+        from sentencing_cli.data.readers import source_columns
+        from sentencing_cli.data.schema import load_schema
+
+        schema = load_schema()
+        headers = source_columns(cases)
+        unknown = [h for h in headers if spec.columns.get(h, h) not in schema]
+        if headers and len(unknown) > len(headers) / 2:
+            out.append(
+                f"{len(unknown)} of the {len(headers)} columns of {name} are not in the built-in"
+                f" schema and are ignored (e.g. {unknown[0]!r}); for a table of another kind,"
+                f" write a spec with `sentencing init {name} --target COLUMN`"
+            )
+    if counts.read and counts.outside_bounds > OUTSIDE_BOUNDS_WARN * counts.read:
+        share = counts.outside_bounds / counts.read
+        where = "their tier bounds" if getattr(spec, "profile", "") != "generic" else "[bounds]"
+        hint = (
+            f"; this table may not follow Article 234: see `sentencing init {name} --target COLUMN`"
+            if getattr(spec, "profile", "") != "generic"
+            else ""
+        )
+        out.append(
+            f"{counts.outside_bounds:,} of {counts.read:,} cases ({share:.0%}) fall outside"
+            f" {where}{hint}"
+        )
+    return out
 
 
 def _table_info(spec: Any, stream: Any) -> dict[str, Any]:
