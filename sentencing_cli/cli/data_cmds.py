@@ -50,7 +50,12 @@ def validate_cmd(
     from sentencing_cli.data.validate import validate_cases
 
     spec = load_feature_spec(features)
-    report = validate_cases(cases, spec, limit=max(max_problems, 1000))
+    if getattr(spec, "profile", "") == "generic":  # any table (docs/tables.md)
+        from sentencing_cli.data.generic import validate_generic
+
+        report = validate_generic(cases, spec, limit=max(max_problems, 1000))
+    else:
+        report = validate_cases(cases, spec, limit=max(max_problems, 1000))
     if as_json:
         typer.echo(json.dumps(report.to_dict(max_problems), ensure_ascii=False, indent=2))
     else:

@@ -348,6 +348,31 @@ def _replay_order(table: pa.Table, spec: GenericSpec) -> pa.Table:
     return table.take(pc.sort_indices(table, sort_keys=keys))
 
 
+def validate_generic(
+    path: str | Path, spec: GenericSpec, *, limit: int = 1000, batch_size: int = DEFAULT_BATCH_SIZE
+) -> Any:
+    """``sentencing validate`` under a generic spec: a
+    :class:`~sentencing_cli.data.validate.ValidationReport` of every problem (never raises for a
+    bad table)."""
+    from sentencing_cli.data.schema import load_schema
+    from sentencing_cli.data.validate import ValidationReport
+
+    p = Path(path)
+    report = ValidationReport(p, schema_version=load_schema().version, limit=limit)
+    stream, problems, sha = check_generic(p, spec, batch_size=batch_size)
+    report.sha256 = sha
+    for prob in problems:
+        report.add(prob)
+    if stream is not None:
+        report.n_rows, report.n_no_term = stream.n_rows, stream.n_no_term
+        report.sorted = stream.sorted_on_disk
+    elif sha:
+        from sentencing_cli.data.readers import count_rows
+
+        report.n_rows = count_rows(p) or 0
+    return report
+
+
 def read_generic(
     path: str | Path, spec: GenericSpec, batch_size: int = DEFAULT_BATCH_SIZE
 ) -> GenericStream:

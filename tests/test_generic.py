@@ -1,0 +1,578 @@
+"""Generic tables (issue #8): any table in, spec v2, standardisation, log targets, delayed labels.
+
+Every table here is made by the test and shares no column name with the built-in schema.
+Expected values come from hand computation or from an independent reference (numpy's mean and
+standard deviation, a quadrature of the saturated link), never from the code under test.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from sentencing_cli.cli import app
+from sentencing_cli.data.features import load_feature_spec
+from sentencing_cli.data.generic import GenericFeaturiser, read_generic, validate_generic
+from sentencing_cli.data.scaling import RunningStandardiser
+from sentencing_cli.data.schema import load_schema
+from sentencing_cli.data.spec import parse_generic_spec
+from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.models import saturated_link
+from sentencing_cli.errors import DataError
+from sentencing_cli.pipeline.fit import fit
+from sentencing_cli.pipeline.replay import replay_to_dir
+from sentencing_cli.pipeline.tables import event_order
+
+runner = CliRunner()
+
+
+def cli(*args: object) -> object:
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def base(**table: object) -> dict[str, object]:
+    return {"spec_version": 2, "profile": "generic", "table": dict(table)}
+
+
+def write_spec(path: Path, text: str) -> Path:
+    path.write_text('spec_version = 2\nprofile = "generic"\n' + text, encoding="utf-8")
+    return path
+
+
+def custody_table(n: int, seed: int = 0) -> dict[str, list[object]]:
+    """Custody days with priors, age, charge and a felony flag in mixed spellings; capped at 365."""
+    rng = np.random.default_rng(seed)
+    days = np.datetime64("2018-01-01") + rng.integers(0, 2000, n)
+    priors = rng.poisson(2.0, n)
+    age = np.round(rng.uniform(18, 70, n), 1)
+    felony = rng.random(n) < 0.4
+    spell_t = np.array(["yes", "Y", "true", "1", "是"])
+    spell_f = np.array(["no", "N", "false", "0", "否"])
+    pick = rng.integers(0, 5, n)
+    charge = rng.choice(["theft", "assault", "drugs", "fraud"], n)
+    held = np.exp(1.0 + 0.3 * priors + 0.8 * felony + rng.normal(0, 0.3, n))
+    held = np.minimum(np.round(held, 1), 365.0)
+    return {
+        "booking": [f"B{i:05d}" for i in range(n)],
+        "jail_in": [str(d) for d in days],
+        "days_held": held.tolist(),
+        "priors_count": priors.tolist(),
+        "age_at_booking": age.tolist(),
+        "felony": np.where(felony, spell_t[pick], spell_f[pick]).tolist(),
+        "charge": charge.tolist(),
+    }
+
+
+def write_table(cols: dict[str, list[object]], path: Path) -> Path:
+    if path.suffix == ".parquet":
+        pq.write_table(pa.table(cols), path)
+    elif path.suffix == ".jsonl":
+        keys = list(cols)
+        with path.open("w", encoding="utf-8") as fh:
+            for i in range(len(cols[keys[0]])):
+                fh.write(json.dumps({k: cols[k][i] for k in keys}, ensure_ascii=False) + "\n")
+    else:
+        keys = list(cols)
+        lines = [",".join(keys)]
+        lines += [",".join(str(cols[k][i]) for k in keys) for i in range(len(cols[keys[0]]))]
+        path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+CUSTODY_SPEC = """
+[table]
+id = "booking"
+date = "jail_in"
+target = "days_held"
+target_unit = "days"
+target_transform = "log1p"
+
+[columns.priors_count]
+type = "integer"
+minimum = 0
+
+[features]
+numeric = ["priors_count", "age_at_booking"]
+flags = ["felony"]
+categorical = ["charge"]
+interactions = [["felony", "priors_count"]]
+scale = "standardize"
+
+[features.max_levels]
+charge = 3
+
+[bounds]
+lower = 0
+upper = 365
+
+[report]
+by = ["charge"]
+"""
+
+
+def test_no_shared_column_names() -> None:
+    schema = set(load_schema().names)
+    assert not schema & set(custody_table(3))
+
+
+# ------------------------------------------------------------------------------ spec
+@pytest.mark.parametrize(
+    ("raw", "message"),
+    [
+        (base(target="y"), "no date, so order must be given"),
+        (base(target="y", order="date"), 'order = "date" needs table.date'),
+        (base(target="y", order="row", colour=1), "unknown key table.colour"),
+        (base(targit="y"), "unknown key table.targit (did you mean 'target'?)"),
+        (base(order="row"), "table.target is missing"),
+        (base(target="y", order="rows"), "table.order must be one of date, row, got 'rows'"),
+        (
+            {**base(target="y", order="row"), "features": {"numeric": ["y"]}},
+            "the target 'y' cannot be a feature",
+        ),
+        (
+            {**base(target="y", order="row"), "features": {"numeric": ["a"], "flags": ["a"]}},
+            "feature 'a' is listed twice",
+        ),
+        (
+            {
+                **base(target="y", order="row"),
+                "features": {"numeric": ["a"]},
+                "bounds": {"lowr": 0},
+            },
+            "unknown key bounds.lowr (did you mean 'lower'?)",
+        ),
+        (
+            {
+                **base(target="y", order="row"),
+                "features": {"flags": ["f"], "interactions": [["f", "g"]]},
+            },
+            "'g' is not a numeric or flag feature",
+        ),
+        (
+            {
+                **base(target="y", order="row"),
+                "features": {"flags": ["f"], "transform": {"f": "log"}},
+            },
+            "features.transform.f: not a numeric feature",
+        ),
+        (
+            {**base(target="y", order="row"), "columns": {"y": {"type": "string"}}},
+            "columns.y.type = 'string' does not fit its role",
+        ),
+        (
+            {**base(target="y", order="row", target_transform="log"), "bounds": {"lower": -1}},
+            "outside the domain of target_transform = 'log'",
+        ),
+        (base(target="y", order="row", predict_at="p"), "predict_at needs a date column"),
+        ({**base(target="y", order="row"), "bounds": {"offset": "lower"}}, "needs bounds.lower"),
+    ],
+)
+def test_bad_generic_specs(raw: dict[str, object], message: str) -> None:
+    with pytest.raises(DataError, match=None) as info:
+        parse_generic_spec(raw)
+    assert message in str(info.value)
+
+
+def test_version_one_and_article234_profile_are_the_builtin_spec(tmp_path: Path) -> None:
+    default = load_feature_spec(None)
+    text = (
+        Path(default.path)
+        .read_text(encoding="utf-8")
+        .replace("spec_version = 1", 'spec_version = 2\nprofile = "article234"')
+    )
+    assert 'profile = "article234"' in text
+    (tmp_path / "v2.toml").write_text(text, encoding="utf-8")
+    v2 = load_feature_spec(tmp_path / "v2.toml")
+    assert dataclasses.replace(v2, path=default.path) == default
+    assert v2.notes == ()
+
+
+# ------------------------------------------------------------------------------ standardiser
+def test_welford_matches_numpy_after_every_case() -> None:
+    rng = np.random.default_rng(3)
+    x = np.concatenate([[5.0, 5.0, 5.0], rng.normal(10, 3, 200), -rng.exponential(2, 50)])
+    x[[10, 40]] = np.nan
+    sc = RunningStandardiser(["x"])
+    z = sc.transform(x[:, None])[:, 0]
+    seen: list[float] = []
+    for k, v in enumerate(x):
+        if np.isnan(v):
+            assert z[k] == 0.0
+            continue
+        seen.append(v)
+        arr = np.array(seen)
+        sd = arr.std(ddof=1) if len(set(seen)) > 1 else 1.0
+        assert z[k] == pytest.approx((v - arr.mean()) / sd, rel=1e-10, abs=1e-12)
+    assert z[:3].tolist() == [0.0, 0.0, 0.0]  # one distinct value so far: s_k = 1, x - m_k = 0
+
+
+def test_standardisation_is_causal_by_truncation(tmp_path: Path) -> None:
+    cols = custody_table(300, seed=1)
+    spec = parse_generic_spec(
+        {**base(id="booking", date="jail_in", target="days_held"),
+         "features": {"numeric": ["priors_count", "age_at_booking"], "categorical": ["charge"],
+                      "scale": "standardize"}}
+    )  # fmt: skip
+    full = read_generic(write_table(cols, tmp_path / "full.csv"), spec)
+    order = np.argsort(np.array(cols["jail_in"], dtype="datetime64[D]"), kind="stable")
+    m = 120
+    keep = sorted(order[:m].tolist())  # the first m cases in replay order, nothing later
+    short = {k: [v[i] for i in keep] for k, v in cols.items()}
+    part = read_generic(write_table(short, tmp_path / "part.csv"), spec)
+    phi_full = GenericFeaturiser(spec).transform(full.read_all()).phi
+    phi_part = GenericFeaturiser(spec).transform(part.read_all()).phi
+    assert np.array_equal(phi_full[:m], phi_part)
+
+
+# ------------------------------------------------------------------------------ reading
+@pytest.mark.parametrize("suffix", [".csv", ".parquet", ".jsonl"])
+def test_every_format_reads_the_same(tmp_path: Path, suffix: str) -> None:
+    cols = custody_table(80)
+    spec = load_feature_spec(write_spec(tmp_path / "s.toml", CUSTODY_SPEC))
+    ref = read_generic(write_table(cols, tmp_path / "ref.csv"), spec).read_all()
+    got = read_generic(write_table(cols, tmp_path / f"t{suffix}"), spec).read_all()
+    for name in ("booking", "days_held", "priors_count", "felony", "charge"):
+        assert got.column(name).to_pylist() == ref.column(name).to_pylist(), name
+    truth = [v in ("yes", "Y", "true", "1", "是") for v in cols["felony"]]
+    order = np.argsort(np.array(cols["jail_in"], dtype="datetime64[D]"), kind="stable")
+    assert got.column("felony").to_pylist() == [truth[i] for i in order]
+
+
+def test_hand_checked_features_without_dates(tmp_path: Path) -> None:
+    # fractional and negative covariates, a string category, booleans in several spellings
+    path = tmp_path / "m.csv"
+    path.write_text(
+        "months_served,score,court,remorse\n"
+        "6,-1.5,East,是\n"
+        "12,0.5,West,no\n"
+        ",2.5,East,TRUE\n"
+        "9,-1.5,North,0\n",
+        encoding="utf-8",
+    )
+    spec = load_feature_spec(write_spec(tmp_path / "s.toml", """
+[table]
+order = "row"
+target = "months_served"
+[features]
+numeric = ["score"]
+flags = ["remorse"]
+categorical = ["court"]
+interactions = [["score", "remorse"]]
+[features.max_levels]
+court = 2
+"""))  # fmt: skip
+    stream = read_generic(path, spec)
+    feat = GenericFeaturiser(spec)
+    b = feat.transform(stream.read_all())
+    assert feat.names == [
+        "intercept", "score", "remorse", "score:remorse",
+        "court=East", "court=West", "court=<other>",
+    ]  # fmt: skip
+    assert b.phi.tolist() == [
+        [1, -1.5, 1, -1.5, 1, 0, 0],
+        [1, 0.5, 0, 0.0, 0, 1, 0],
+        [1, 2.5, 1, 2.5, 1, 0, 0],
+        [1, -1.5, 0, -0.0, 0, 0, 1],
+    ]
+    assert b.case_id.tolist() == ["1", "2", "3", "4"]  # no id: the row number
+    assert b.learn.tolist() == [True, True, False, True]  # an empty target: predicted only
+    assert b.judgment_date is None
+
+
+def test_bad_cells_are_file_row_column_errors(tmp_path: Path) -> None:
+    cols = custody_table(10)
+    cols["priors_count"][2] = -1
+    cols["felony"][4] = "maybe"
+    cols["jail_in"][6] = "2021-02-30"
+    cols["booking"][8] = cols["booking"][1]
+    cols["days_held"][3] = "lots"
+    path = write_table(cols, tmp_path / "bad.csv")
+    spec = load_feature_spec(write_spec(tmp_path / "s.toml", CUSTODY_SPEC))
+    report = validate_generic(path, spec)
+    got = [str(p) for p in report.problems]
+    assert got == [
+        "bad.csv:3:priors_count: must be >= 0, got -1",
+        "bad.csv:4:days_held: expected a number, got 'lots'",
+        "bad.csv:5:felony: expected a boolean (true|false/1|0/yes|no), got 'maybe'",
+        "bad.csv:7:jail_in: impossible date '2021-02-30'",
+        "bad.csv:9:booking: duplicate id 'B00001' (first at row 2)",
+    ]
+    with pytest.raises(DataError, match=r"^bad.csv:3:priors_count: .* \(and 4 more errors"):
+        read_generic(path, spec)
+
+
+def test_missing_column_suggests_the_closest(tmp_path: Path) -> None:
+    path = write_table(custody_table(5), tmp_path / "t.csv")
+    spec = parse_generic_spec(
+        {**base(order="row", target="days_held"), "features": {"numeric": ["prior_count"]}}
+    )
+    with pytest.raises(
+        DataError, match=r"t.csv:header:prior_count: missing column .*'priors_count'"
+    ):
+        read_generic(path, spec)
+
+
+def test_log_target_domain_is_checked(tmp_path: Path) -> None:
+    path = tmp_path / "t.csv"
+    path.write_text("y,x\n1,2\n0,3\n", encoding="utf-8")
+    spec = parse_generic_spec(
+        {**base(order="row", target="y", target_transform="log"), "features": {"numeric": ["x"]}}
+    )
+    with pytest.raises(DataError) as info:
+        read_generic(path, spec)
+    assert str(info.value) == "t.csv:2:y: target_transform log needs values > 0, got 0"
+
+
+def test_capped_target_bounds_are_transformed(tmp_path: Path) -> None:
+    path = tmp_path / "cap.csv"
+    path.write_text("prison_months,prior\n12,1\n3,0\n13,2\n", encoding="utf-8")
+    spec = parse_generic_spec(
+        {**base(order="row", target="prison_months", target_transform="log1p"),
+         "features": {"numeric": ["prior"]}, "bounds": {"lower": 0, "upper": 12}}
+    )  # fmt: skip
+    stream = read_generic(path, spec)
+    assert [str(w) for w in stream.warnings] == [
+        "cap.csv:3:prison_months: warning: 13 months is above the upper bound 12"
+    ]
+    b = GenericFeaturiser(spec).transform(stream.read_all())
+    assert b.lower.tolist() == [0.0] * 3
+    assert b.upper.tolist() == [math.log1p(12.0)] * 3
+    assert b.y.tolist() == np.log1p([12.0, 3.0, 13.0]).tolist()
+    assert b.y_original.tolist() == [12.0, 3.0, 13.0]
+
+
+# ------------------------------------------------------------------------------ saturated link
+@pytest.mark.parametrize(("L", "U"), [(-math.inf, 2.0), (0.5, math.inf), (-math.inf, math.inf)])
+@pytest.mark.parametrize("z", [-3.0, 0.7, 4.0])
+def test_one_sided_saturated_link_against_quadrature(L: float, U: float, z: float) -> None:
+    sigma = 1.3
+    t = np.linspace(-12, 12, 480_001)
+    pdf = np.exp(-0.5 * t * t) / math.sqrt(2 * math.pi)
+    expect = np.trapezoid(np.clip(z + sigma * t, L, U) * pdf, t)
+    g, dg = saturated_link(z, L, U, sigma)
+    assert g == pytest.approx(expect, abs=1e-7)
+    h = 1e-4  # five-point stencil on the link's own value
+    f = [saturated_link(z + k * h, L, U, sigma)[0] for k in (-2, -1, 1, 2)]
+    fd = (f[0] - 8 * f[1] + 8 * f[2] - f[3]) / (12 * h)
+    assert dg == pytest.approx(fd, rel=1e-7, abs=1e-9)
+
+
+# ------------------------------------------------------------------------------ delayed labels
+def test_event_order_ties_put_predictions_before_updates() -> None:
+    dates = np.array([10, 12, 12])
+    at = np.array([1, 10, 12])
+    got = event_order(dates, at, np.array(["a", "b", "c"]))
+    assert got == [
+        ("predict", "a"),
+        ("predict", "b"),  # at 10: a's label (dated 10) is not strictly earlier
+        ("update", "a"),
+        ("predict", "c"),  # at 12: before the updates dated 12 (its own included)
+        ("update", "b"),
+        ("update", "c"),
+    ]
+
+
+FIVE = (
+    "ref,decided,filed,outcome\na,2020-01-10,2020-01-01,4\nb,2020-01-12,2020-01-10,8\n"
+    "c,2020-01-12,2020-01-11,2\nd,2020-01-15,2020-01-12,6\ne,2020-01-20,2020-01-16,10\n"
+)
+
+
+def test_delayed_labels_five_cases_by_hand(tmp_path: Path) -> None:
+    """Intercept-only linear model, classical rule, mu = 0.5, r0 = 1: the update is
+    theta <- theta - (mu / r_k) * 2 (theta - y) = theta - (theta - y) / r_k with r_k = 1 + k.
+
+    Updates in date order a, b, c, d, e: theta = 2, 4, 3.5, 4, 5.
+    Predictions at filing: a (01-01) sees nothing: 0; b (01-10) sees nothing dated before 01-10:
+    0; c (01-11) sees a: 2; d (01-12) sees a only (b and c are dated 01-12): 2; e (01-16) sees
+    a-d: 4. The plain replay would predict 0, 2, 4, 3.5, 4; the final state is the same.
+    """
+    (tmp_path / "five.csv").write_text(FIVE, encoding="utf-8")
+    spec_text = """
+[table]
+id = "ref"
+date = "decided"
+predict_at = "filed"
+target = "outcome"
+[features]
+intercept = true
+"""
+    write_spec(tmp_path / "delayed.toml", spec_text)
+    write_spec(tmp_path / "plain.toml", spec_text.replace('predict_at = "filed"\n', ""))
+    cfg = {"classical": EngineConfig(model="linear", rule="classical", mu=0.5, r0=1.0)}
+    for name, expect in (("delayed", [0, 0, 2, 2, 4]), ("plain", [0, 2, 4, 3.5, 4])):
+        out = tmp_path / name
+        m = replay_to_dir(tmp_path / "five.csv", out, cfg, features=tmp_path / f"{name}.toml")
+        preds = pq.read_table(out / "predictions.parquet")
+        assert preds.column("case_id").to_pylist() == list("abcde")
+        assert preds.column("pred_classical").to_pylist() == pytest.approx(expect, abs=1e-12)
+        state = json.loads((out / "state_classical.json").read_text())
+        assert state["theta"] == pytest.approx([5.0], abs=1e-12)
+        assert m["table"]["predict_at"] == (None if name == "plain" else "filed")
+
+
+def test_delayed_labels_chunking_does_not_matter(tmp_path: Path) -> None:
+    cols = custody_table(400, seed=5)
+    rng = np.random.default_rng(9)
+    days = np.array(cols["jail_in"], dtype="datetime64[D]")
+    cols["booked"] = [str(d - int(k)) for d, k in zip(days, rng.integers(0, 90, 400), strict=True)]
+    path = write_table(cols, tmp_path / "t.csv")
+    spec = write_spec(
+        tmp_path / "s.toml",
+        CUSTODY_SPEC.replace('date = "jail_in"', 'date = "jail_in"\npredict_at = "booked"'),
+    )
+    cfg = {
+        "proposed": EngineConfig(model="linear"),
+        "classical": EngineConfig(model="linear", rule="classical"),
+    }
+    outs = []
+    for bs in (7, 100_000):
+        out = tmp_path / f"b{bs}"
+        replay_to_dir(path, out, cfg, features=spec, batch_size=bs)
+        outs.append(pq.read_table(out / "predictions.parquet"))
+        assert (out / "state_proposed.json").exists()
+    for a in cfg:
+        assert outs[0].column(f"pred_{a}").to_pylist() == outs[1].column(f"pred_{a}").to_pylist()
+    s7 = json.loads((tmp_path / "b7" / "state_proposed.json").read_text())
+    s1 = json.loads((tmp_path / f"b{100_000}" / "state_proposed.json").read_text())
+    assert s7["theta"] == s1["theta"]
+
+
+# ------------------------------------------------------------------------------ resume, chunks
+def test_resume_and_chunks_with_standardisation_equal_one_pass(tmp_path: Path) -> None:
+    cols = custody_table(500, seed=2)
+    order = np.argsort(np.array(cols["jail_in"], dtype="datetime64[D]"), kind="stable")
+    cols = {k: [v[i] for i in order] for k, v in cols.items()}
+    spec = write_spec(tmp_path / "s.toml", CUSTODY_SPEC)
+    whole = write_table(cols, tmp_path / "whole.csv")
+    first = write_table({k: v[:230] for k, v in cols.items()}, tmp_path / "first.csv")
+    rest = write_table({k: v[230:] for k, v in cols.items()}, tmp_path / "rest.csv")
+    fit(whole, tmp_path / "one.json", features=spec)
+    fit(whole, tmp_path / "chunked.json", features=spec, batch_size=13)
+    fit(first, tmp_path / "a.json", features=spec)
+    fit(rest, tmp_path / "b.json", features=spec, resume=tmp_path / "a.json")
+    one = json.loads((tmp_path / "one.json").read_text())
+    for other in ("chunked.json", "b.json"):
+        got = json.loads((tmp_path / other).read_text())
+        assert got["featuriser"] == one["featuriser"]  # vocabulary and running statistics
+        for a in one["algorithms"]:
+            assert got["algorithms"][a]["theta"] == one["algorithms"][a]["theta"]
+            assert got["algorithms"][a]["r"] == one["algorithms"][a]["r"]
+    assert one["featuriser"]["scaler"]["n"] == [500.0, 500.0]
+
+
+# ------------------------------------------------------------------------------ log targets
+def test_log_target_recovers_a_multiplicative_mechanism(tmp_path: Path) -> None:
+    """y = exp(1.5 + 0.4 x + 0.7 f) e^eps: percentage adjustments are additive on the log scale;
+    the linear model on log y recovers (1.5, 0.4, 0.7)."""
+    rng = np.random.default_rng(11)
+    n = 20_000
+    x = rng.normal(0, 1, n)
+    f = rng.random(n) < 0.5
+    y = np.exp(1.5 + 0.4 * x + 0.7 * f + rng.normal(0, 0.05, n))
+    path = tmp_path / "mult.parquet"
+    pq.write_table(pa.table({"term": y, "load": x, "flagged": f}), path)
+    spec = write_spec(tmp_path / "s.toml", """
+[table]
+order = "row"
+target = "term"
+target_transform = "log"
+[features]
+numeric = ["load"]
+flags = ["flagged"]
+""")  # fmt: skip
+    out = tmp_path / "r"
+    replay_to_dir(path, out, {"proposed": EngineConfig(model="linear")}, features=spec)
+    theta = json.loads((out / "state_proposed.json").read_text())["theta"]
+    assert theta == pytest.approx([1.5, 0.4, 0.7], abs=0.03)
+    preds = pq.read_table(out / "predictions.parquet")
+    p = np.array(preds.column("pred_proposed").to_pylist())
+    assert np.all(p > 0)  # exp of the log-scale prediction: on the original scale
+    assert preds.column("y").to_pylist()[:3] == pytest.approx(y[:3].tolist(), rel=1e-15)
+    tail = slice(n // 2, None)  # late predictions: medians exp(1.5 + 0.4 x + 0.7 f)
+    med = np.exp(1.5 + 0.4 * x + 0.7 * f)
+    assert np.median(np.abs(p[tail] / med[tail] - 1)) < 0.03
+
+
+# ------------------------------------------------------------------------------ init + run
+@pytest.mark.parametrize("suffix", [".csv", ".parquet", ".jsonl"])
+@pytest.mark.parametrize("dated", [True, False])
+def test_init_then_run_end_to_end(tmp_path: Path, suffix: str, dated: bool) -> None:
+    cols = custody_table(150, seed=4)
+    cols["notes"] = [f"free text {i}" for i in range(150)]  # near-unique: left out
+    cols["county"] = ["Lake"] * 150  # constant: left out
+    if not dated:
+        del cols["jail_in"]
+    path = write_table(cols, tmp_path / f"custody{suffix}")
+    spec = tmp_path / "spec.toml"
+    res = cli("init", path, "--target", "days_held", "--out", spec)
+    assert res.exit_code == 0, res.output
+    text = spec.read_text(encoding="utf-8")
+    assert all(line.startswith("#") or "#" in line for line in text.splitlines() if line)
+    assert ('order = "date"' in text) == dated
+    assert 'id = "booking"' in text
+    assert 'scale = "standardize"' in text
+    assert '# left out: "notes": near-unique' in text
+    assert '# left out: "county": constant' in text
+    top = max(cols["days_held"])
+    assert f"# upper = {int(top) if top.is_integer() else top!r}  #" in text
+    assert 'target_unit = "days"' in text
+    out = tmp_path / "report"
+    res = cli("run", path, "--features", spec, "--out", out, "--quiet")
+    assert res.exit_code == 0, res.output
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert "tier" not in md.lower()
+    assert "Article 234" not in md
+    assert ("## By year" in md) == dated
+    assert "## By charge" in md
+    assert "MAE (days)" in md
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["counts"]["n_cases"] == 150
+    assert set(metrics["by"]) == {"charge"}
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["table"]["order"].startswith("date" if dated else "row")
+    assert "Replay order: " + ("date" if dated else "row (file order)") in md
+
+
+def test_init_refuses_a_text_target(tmp_path: Path) -> None:
+    path = write_table(custody_table(5), tmp_path / "t.csv")
+    res = cli("init", path, "--target", "charge")
+    assert res.exit_code != 0
+    assert "the target 'charge' must be numeric" in res.output
+    res = cli("init", path, "--target", "day_held")
+    assert "did you mean 'days_held'?" in res.output
+
+
+# ------------------------------------------------------------------------------ warnings
+def test_builtin_profile_warns_on_a_foreign_table(tmp_path: Path) -> None:
+    rows = ["case_id,judgment_date,sentence_months,priors,age_years,charge,bail"]
+    rows += [f"c{i},2020-01-{i % 28 + 1:02d},{200 + i},1,30,theft,0.5" for i in range(40)]
+    path = tmp_path / "foreign.csv"
+    path.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    out = tmp_path / "r"
+    res = cli("run", path, "--out", out, "--quiet")
+    assert res.exit_code == 0, res.output
+    assert "warning: 4 of the 7 columns of foreign.csv are not in the built-in schema" in res.output
+    assert "warning: 40 of 40 cases (100%) fall outside their tier bounds" in res.output
+    assert "sentencing init" in res.output
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert md.splitlines()[2].startswith("> **warning:** 4 of the 7 columns")
+
+
+def test_partial_spec_warns(tmp_path: Path) -> None:
+    from sentencing_cli.data.paths import sample_dir
+
+    spec = tmp_path / "cols.toml"
+    spec.write_text('[columns]\n"案件编号" = "case_id"\n', encoding="utf-8")
+    res = cli("replay", sample_dir() / "cases.csv", "--features", spec, "--out", tmp_path / "r")
+    assert res.exit_code == 0, res.output
+    assert "warning: cols.toml has no [features]: the model has an intercept only" in res.output
+    assert "warning: cols.toml has no [bounds]: no offset" in res.output
