@@ -1,9 +1,9 @@
 """``sentencing sample``: a realistic synthetic table of intentional-injury cases, with its oracle.
 
-The generator follows the three stages of the sentencing guidelines (``DOMAIN.md`` section 2) on
-top of the Article 234 tiers (section 1). Every default below is a module constant; the source
-of each is given beside it (``D1`` = DOMAIN.md section 1, ``D2`` = section 2, ``D3`` = section 3;
-"assumed" = a plausible value chosen here, not taken from a source).
+The generator follows the three stages of the sentencing guidelines (``docs/domain.md``
+section 2) on top of the Article 234 tiers (section 1). Every default below is a module constant;
+the source of each is given beside it (``D1`` = docs/domain.md section 1, ``D2`` = section 2,
+``D3`` = section 3; "assumed" = a plausible value chosen here, not taken from a source).
 
 **Cases.** Judgment dates from 2019-01-01 to 2024-12-31, drawn per day with weekends, the two
 weeks after each Spring Festival and the COVID-19 stop of early 2020 at reduced weight (assumed);

@@ -1,6 +1,6 @@
 """The statutory tiers of intentional injury (Criminal Law, Article 234) and their month bounds.
 
-Source: ``DOMAIN.md`` section 1. Article 234 has three tiers by consequence:
+Source: ``docs/domain.md`` section 1. Article 234 has three tiers by consequence:
 
 * ``minor``: minor injuries (轻伤) only: up to 3 years, detention (1-6 months) or surveillance;
   month bounds ``[1, 36]``;
@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 TIERS: tuple[str, ...] = ("minor", "serious", "grave")
-# Article 234 with Article 45 (15-year ceiling of fixed-term imprisonment); DOMAIN.md section 1.
+# Article 234 with Article 45 (15-year ceiling of fixed-term imprisonment); docs/domain.md, D1.
 TIER_BOUNDS: dict[str, tuple[float, float]] = {
     "minor": (1.0, 36.0),
     "serious": (36.0, 120.0),
