@@ -576,3 +576,56 @@ def test_partial_spec_warns(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "warning: cols.toml has no [features]: the model has an intercept only" in res.output
     assert "warning: cols.toml has no [bounds]: no offset" in res.output
+
+
+# ------------------------------------------------------------------------------ documentation
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_worked_example_of_docs_tables_md_runs(tmp_path: Path) -> None:
+    import re
+
+    text = (ROOT / "docs" / "tables.md").read_text(encoding="utf-8")
+    example = text.split("## A worked example", 1)[1]
+    table = re.search(r"```csv\n(.*?)```", example, re.S)
+    spec = re.search(r"```toml\n(.*?)```", example, re.S)
+    assert table is not None
+    assert spec is not None
+    (tmp_path / "parole.csv").write_text(table.group(1), encoding="utf-8")
+    (tmp_path / "parole.toml").write_text(spec.group(1), encoding="utf-8")
+    res = cli("init", tmp_path / "parole.csv", "--target", "months_inside")
+    assert res.exit_code == 0, res.output
+    for claim in (
+        'id = "file_no"',
+        'date = "lodged"',
+        '# left out: "decided": a second date column',
+        'flags = ["drug_offence", "violent"]',
+        'categorical = ["employment", "region"]',
+        "# upper = 12  #",
+    ):
+        assert claim in res.output, claim
+    res = cli("validate", tmp_path / "parole.csv", "--features", tmp_path / "parole.toml")
+    assert res.exit_code == 0, res.output
+    assert "parole.csv: 12 rows, 1 without a month term; 0 errors, 0 warnings" in res.output
+    out = tmp_path / "rep"
+    res = cli("run", tmp_path / "parole.csv", "--features", tmp_path / "parole.toml", "--out", out)
+    assert res.exit_code == 0, res.output
+    assert "not learned from: empty_target 1" in res.output
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert "Replay order: date (decided ascending, ties by file\\_no)." in md
+    assert "## By region" in md
+
+
+def test_no_file_cites_the_workplace_domain_notes() -> None:
+    hits = []
+    for path in [
+        *ROOT.glob("sentencing_cli/**/*.py"),
+        *ROOT.glob("**/*.md"),
+        *ROOT.glob("**/*.toml"),
+    ]:
+        if ".git" in path.parts or "reports" in path.parts:
+            continue
+        if "DOMAIN.md" in path.read_text(encoding="utf-8", errors="replace"):
+            hits.append(str(path.relative_to(ROOT)))
+    assert hits == []
+    assert "## 3. One row of a case table (D3)" in (ROOT / "docs" / "domain.md").read_text()

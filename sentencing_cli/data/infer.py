@@ -250,7 +250,6 @@ def starter_spec(path: str | Path, target: str) -> str:
     if tgt.minimum is not None and tgt.minimum >= 0:
         hint = '; "log1p" suits right-skewed durations (see docs/tables.md)'
     lines.append(f'target_transform = "none"  # or "log", "log1p"{hint}')
-    lines.append("")
     for c in profiles:
         if c.name in (*numeric, *flags, *(n for n, _ in categorical), id_col, date_col, target):
             kind = c.type
@@ -272,7 +271,8 @@ def starter_spec(path: str | Path, target: str) -> str:
         lines.append("")
         lines.append("[features.max_levels]  # one-hot slots; later new levels share <other>")
         for name, k in categorical:
-            lines.append(f"{_q(name)} = {min(max(k, 1), 10_000)}  # {k} levels seen")
+            room = min(k + max(2, k // 2), 10_000)  # headroom for levels not seen yet
+            lines.append(f"{_q(name)} = {room}  # {k} levels seen, room for {room - k} more")
     for name, why in left_out:
         lines.append(f"# left out: {_q(name)}: {why}")
     lines += ["", "[bounds]  # saturation bounds of the saturated model; absent = unbounded"]

@@ -255,7 +255,9 @@ class ReplayCounts:
         st = getattr(batch, "sentence_type", None)
         types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
         for t in types[~learn]:
-            reason = t if t in NO_TERM_TYPES else "no_month_term"
+            reason = (
+                t if t in NO_TERM_TYPES else ("empty_target" if st is None else "no_month_term")
+            )
             self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
         if batch.judgment_date is not None:  # (a generic table may have no dates)
             dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
