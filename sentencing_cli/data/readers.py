@@ -28,6 +28,7 @@ from sentencing_cli.data.sniff import detect_format
 
 __all__ = ["DEFAULT_BATCH_SIZE", "RawBatch", "count_rows", "raw_batches", "source_columns"]
 
+
 #: ``(table, rows, problems)``: source columns, 1-based data-row numbers (int64), records that
 #: could not be parsed at all (skipped).
 RawBatch = tuple[pa.Table, np.ndarray, list[Problem]]

@@ -42,8 +42,9 @@ from sentencing_cli.data.features import (
     load_feature_spec,
 )
 from sentencing_cli.data.keys import KeyScan, hash_strings
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, ProblemError
-from sentencing_cli.data.readers import DEFAULT_BATCH_SIZE, count_rows, raw_batches, source_columns
+from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 from sentencing_cli.data.sniff import scan_bytes
 
