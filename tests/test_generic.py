@@ -629,3 +629,47 @@ def test_no_file_cites_the_workplace_domain_notes() -> None:
             hits.append(str(path.relative_to(ROOT)))
     assert hits == []
     assert "## 3. One row of a case table (D3)" in (ROOT / "docs" / "domain.md").read_text()
+
+
+def test_init_on_parquet_with_integer_case_numbers_and_a_numeric_report_column(
+    tmp_path: Path,
+) -> None:
+    rng = np.random.default_rng(8)
+    n = 60
+    path = tmp_path / "t.parquet"
+    pq.write_table(
+        pa.table(
+            {
+                "case_no": np.arange(1000, 1000 + n),
+                "fine_eur": rng.uniform(50, 900, n).round(2),
+                "speed_over": rng.integers(1, 60, n),
+                "repeat": rng.random(n) < 0.3,
+            }
+        ),
+        path,
+    )
+    res = cli("init", path, "--target", "fine_eur")
+    assert res.exit_code == 0, res.output
+    assert 'id = "case_no"' in res.output
+    assert 'order = "row"' in res.output
+    assert 'numeric = ["speed_over"]' in res.output
+    assert 'flags = ["repeat"]' in res.output
+    spec = write_spec(tmp_path / "s.toml", """
+[table]
+id = "case_no"
+order = "row"
+target = "fine_eur"
+target_unit = "euros"
+[features]
+numeric = ["speed_over"]
+flags = ["repeat"]
+[report]
+by = ["repeat"]
+""")  # fmt: skip
+    out = tmp_path / "r"
+    res = cli("run", path, "--features", spec, "--out", out, "--quiet")
+    assert res.exit_code == 0, res.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["by"]["repeat"]) == {"true", "false"}
+    assert "by_year" not in metrics
+    assert "MAE (euros)" in (out / "report.md").read_text(encoding="utf-8")

@@ -489,8 +489,8 @@ class GenericFeaturiser(Featuriser):
             case_id = table.column(spec.id).to_numpy(zero_copy_only=False).astype(object)
         else:
             case_id = row.astype(str).astype(object)
-        by = {
-            c: table.column(c).to_numpy(zero_copy_only=False).astype(object)
+        by = {  # as text: a report column may also be a numeric feature or a flag
+            c: pc.cast(table.column(c), pa.string()).to_numpy(zero_copy_only=False).astype(object)
             for c in spec.report_columns
         }
         y = forward_target(y_orig, tf)

@@ -178,6 +178,17 @@ def _unit(target: str) -> tuple[str, str]:
     return "months", "a guess: say what the target counts"
 
 
+def _id_like(name: str) -> bool:
+    """Whether a column name reads like a case number.
+
+    >>> _id_like("case_no"), _id_like("BookingID"), _id_like("age")
+    (True, True, False)
+    """
+    low = name.lower()
+    words = set(low.replace("-", "_").replace(" ", "_").split("_"))
+    return bool(words & {"id", "no", "nr", "num", "number", "ref"}) or low.endswith("id")
+
+
 def _fmt(x: float) -> str:
     return str(int(x)) if float(x).is_integer() else repr(float(x))
 
@@ -199,6 +210,11 @@ def starter_spec(path: str | Path, target: str) -> str:
             f"{p.name}: the target {target!r} must be numeric; its values look like {tgt.type}"
         )
     id_col = next((c.name for c in profiles if c.type == "string" and c.unique), None)
+    if id_col is None:  # unique integers named like a case number (``case_no``, ``ref_id``)
+        id_col = next(
+            (c.name for c in profiles if c.type == "integer" and c.unique and _id_like(c.name)),
+            None,
+        )
     date_col = next((c.name for c in profiles if c.type == "date" and c.n == n_rows), None)
     numeric: list[str] = []
     flags: list[str] = []
@@ -211,6 +227,8 @@ def starter_spec(path: str | Path, target: str) -> str:
             left_out.append((c.name, "every cell is empty"))
         elif c.distinct <= 1:
             left_out.append((c.name, "constant: the same value in every filled cell"))
+        elif c.type == "date" and date_col is None:
+            left_out.append((c.name, "a date column with empty cells: not a replay order"))
         elif c.type == "date":
             left_out.append((c.name, "a second date column (could be table.predict_at)"))
         elif c.type == "boolean":
@@ -252,7 +270,7 @@ def starter_spec(path: str | Path, target: str) -> str:
     lines.append(f'target_transform = "none"  # or "log", "log1p"{hint}')
     for c in profiles:
         if c.name in (*numeric, *flags, *(n for n, _ in categorical), id_col, date_col, target):
-            kind = c.type
+            kind = "string" if c.name == id_col else c.type
             lines.append("")
             lines.append(f"[columns.{_q(c.name)}]  # declared so that a bad cell is an error")
             lines.append(f"type = {_q(kind)}  # inferred from {c.n} filled cells")
