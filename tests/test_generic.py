@@ -673,3 +673,11 @@ by = ["repeat"]
     assert set(metrics["by"]["repeat"]) == {"true", "false"}
     assert "by_year" not in metrics
     assert "MAE (euros)" in (out / "report.md").read_text(encoding="utf-8")
+
+
+def test_a_foreign_table_without_the_required_columns_points_to_init(tmp_path: Path) -> None:
+    path = write_table(custody_table(5), tmp_path / "custody.csv")
+    res = cli("run", path, "--out", tmp_path / "r")
+    assert res.exit_code != 0
+    assert "custody.csv:header:case_id: missing required column" in res.output
+    assert "`sentencing init custody.csv --target COLUMN`" in res.output

@@ -50,6 +50,8 @@ def validate_cmd(
     from sentencing_cli.data.validate import validate_cases
 
     spec = load_feature_spec(features)
+    for note in getattr(spec, "notes", ()):  # what a partial spec leaves to its defaults
+        typer.echo(f"warning: {note}", err=True)
     if getattr(spec, "profile", "") == "generic":  # any table (docs/tables.md)
         from sentencing_cli.data.generic import validate_generic
 

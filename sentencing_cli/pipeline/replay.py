@@ -311,7 +311,16 @@ def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tu
         from sentencing_cli.data.generic import read_generic
 
         return spec, read_generic(path, spec, batch_size=batch_size)
-    return spec, read_cases(path, spec, batch_size=batch_size)
+    try:
+        return spec, read_cases(path, spec, batch_size=batch_size)
+    except DataError as exc:
+        if ": missing required column" not in str(exc):
+            raise
+        hint = (
+            f"; for a table of another kind write a generic spec:"
+            f" `sentencing init {path.name} --target COLUMN` (docs/tables.md)"
+        )
+        raise DataError(f"{exc}{hint}") from None
 
 
 def _featuriser(spec: Any, saved: dict[str, Any] | None = None) -> Any:
