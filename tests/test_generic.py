@@ -681,3 +681,18 @@ def test_a_foreign_table_without_the_required_columns_points_to_init(tmp_path: P
     assert res.exit_code != 0
     assert "custody.csv:header:case_id: missing required column" in res.output
     assert "`sentencing init custody.csv --target COLUMN`" in res.output
+
+
+@pytest.mark.parametrize("cut", [0, 1, 2, 37, 99, 100])
+def test_welford_in_two_calls_equals_one_bit_for_bit(cut: int) -> None:
+    rng = np.random.default_rng(cut)
+    x = rng.normal(0, 1e3, (100, 3))
+    x[rng.random((100, 3)) < 0.1] = np.nan
+    one = RunningStandardiser(["a", "b", "c"])
+    z1 = one.transform(x)
+    two = RunningStandardiser(["a", "b", "c"])
+    first = two.transform(x[:cut])
+    resumed = RunningStandardiser.from_dict(json.loads(json.dumps(two.to_dict())))
+    z2 = np.vstack([first, resumed.transform(x[cut:])])
+    assert z1.tobytes() == z2.tobytes()
+    assert one.to_dict() == resumed.to_dict()
