@@ -39,7 +39,7 @@ def test_no_arguments_shows_the_help() -> None:
 
 def test_every_command_has_help_with_an_example() -> None:
     for args in (
-        ["run"], ["replay"], ["fit"], ["report"], ["validate"], ["sample"],
+        ["run"], ["replay"], ["fit"], ["report"], ["validate"], ["sample"], ["init"],
         ["simulate", "control"], ["simulate", "examples"],
     ):  # fmt: skip
         result = runner.invoke(app, [*args, "--help"])
