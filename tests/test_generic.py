@@ -696,3 +696,31 @@ def test_welford_in_two_calls_equals_one_bit_for_bit(cut: int) -> None:
     z2 = np.vstack([first, resumed.transform(x[cut:])])
     assert z1.tobytes() == z2.tobytes()
     assert one.to_dict() == resumed.to_dict()
+
+
+@pytest.mark.filterwarnings("error")  # no Python warning (a missing CJK glyph) may escape
+def test_init_and_run_with_awkward_headers(tmp_path: Path) -> None:
+    path = tmp_path / "odd.csv"
+    lines = ['"Sentence (days)",是否累犯,row,"say ""hi"""']
+    lines += [
+        f"{10 + i % 7},{'是' if i % 3 else '否'},{i % 4},{['a', 'b'][i % 2]}" for i in range(30)
+    ]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    spec = tmp_path / "odd.toml"
+    res = cli("init", path, "--target", "Sentence (days)", "--out", spec)
+    assert res.exit_code == 0, res.output
+    text = spec.read_text(encoding="utf-8")
+    assert 'flags = ["是否累犯"]' in text
+    assert 'numeric = ["row"]' in text
+    assert 'categorical = ["say \\"hi\\""]' in text
+    res = cli("run", path, "--features", spec, "--out", tmp_path / "r", "--quiet")
+    assert res.exit_code == 0, res.output
+    coefs = json.loads((tmp_path / "r" / "metrics.json").read_text())["coefficients"]["proposed"]
+    assert set(coefs) == {
+        "intercept",
+        "row",
+        "是否累犯",
+        'say "hi"=a',
+        'say "hi"=b',
+        'say "hi"=<other>',
+    }

@@ -71,7 +71,8 @@ __all__ = [
 ]
 
 GENERIC_FEATURISER_VERSION = 1
-ROW = "row"
+#: The source-row column added to the coerced table; a name no real header has.
+ROW = "\x00row"
 _ARROW = {
     "string": pa.string(),
     "date": pa.date32(),

@@ -153,6 +153,9 @@ def infer_columns(path: str | Path) -> tuple[list[ColumnProfile], int]:
     p = Path(path)
     scan_bytes(p)  # the file is what its extension says, and decodable
     headers = source_columns(p)
+    dup = sorted({h for h in headers if headers.count(h) > 1})
+    if dup:
+        raise DataError(f"{p.name}:header:{dup[0]}: duplicate column {dup[0]!r} in the header")
     parts = [raw for raw, _, _ in raw_batches(p)]
     if not parts or sum(t.num_rows for t in parts) == 0:
         raise DataError(f"{p.name}: the table has no data rows")

@@ -20,6 +20,7 @@ software version, so the same numbers give the same bytes.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -161,7 +162,10 @@ def save(fig: Figure, folder: str | Path, stem: str) -> list[Path]:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     png, svg = folder / f"{stem}.png", folder / f"{stem}.svg"
-    with plt.rc_context({"svg.hashsalt": "sentencing-cli"}):
+    with plt.rc_context({"svg.hashsalt": "sentencing-cli"}), warnings.catch_warnings():
+        # a label in a script the font lacks (a Chinese column name) is drawn as boxes; the
+        # report's tables carry the names, so no Python warning reaches the terminal for it
+        warnings.filterwarnings("ignore", message=r"Glyph \d+ .* missing from font")
         fig.savefig(png, format="png", metadata={"Software": None})
         fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
     plt.close(fig)
