@@ -724,3 +724,58 @@ def test_init_and_run_with_awkward_headers(tmp_path: Path) -> None:
         'say "hi"=b',
         'say "hi"=<other>',
     }
+
+
+@pytest.mark.parametrize("model", ["linear", "saturated"])
+def test_delayed_replay_equals_the_literal_event_stream(tmp_path: Path, model: str) -> None:
+    """Reference: walk :func:`event_order` one event at a time (a prediction with the current
+    theta, an update as a one-case replay) and compare with the snapshot implementation."""
+    from sentencing_cli.engine.models import predict
+    from sentencing_cli.engine.online import replay
+    from sentencing_cli.engine.state import EngineState
+    from sentencing_cli.pipeline.tables import replay_delayed
+
+    cols = custody_table(120, seed=13)
+    rng = np.random.default_rng(2)
+    days = np.array(cols["jail_in"], dtype="datetime64[D]")
+    cols["booked"] = [str(d - int(k)) for d, k in zip(days, rng.integers(0, 40, 120), strict=True)]
+    text = CUSTODY_SPEC.replace('date = "jail_in"', 'date = "jail_in"\npredict_at = "booked"')
+    spec = load_feature_spec(write_spec(tmp_path / "s.toml", text))
+    stream = read_generic(write_table(cols, tmp_path / "t.csv"), spec, batch_size=17)
+    feat = GenericFeaturiser(spec)
+    batches = [feat.transform(t) for t in stream]
+    cfg = EngineConfig(model=model, noise_sd=0.5)
+    start = {"a": EngineState.initial(cfg, feat.dim)}
+    got: list[np.ndarray] = []
+    final = replay_delayed(
+        batches,
+        start,
+        stream.table.column("booked").to_numpy(zero_copy_only=False),
+        sink=lambda b, p: got.append(p["a"]),
+    )
+    whole = {
+        k: np.concatenate([getattr(b, k) for b in batches])
+        for k in ("phi", "y", "lower", "upper", "learn", "judgment_date", "predict_at", "case_id")
+    }
+    events = event_order(
+        whole["judgment_date"].astype(np.int64), whole["predict_at"].astype(np.int64),
+        whole["case_id"],
+    )  # fmt: skip
+    index = {str(c): i for i, c in enumerate(whole["case_id"])}
+    state = start["a"]
+    expect = np.empty(len(index))
+    for kind, cid in events:
+        i = index[cid]
+        if kind == "predict":
+            expect[i] = predict(
+                whole["phi"][i : i + 1], state.theta, model,
+                lower=whole["lower"][i : i + 1], upper=whole["upper"][i : i + 1], sigma=0.5,
+            )[0]  # fmt: skip
+        else:
+            state = replay(
+                whole["phi"][i : i + 1], whole["y"][i : i + 1], state,
+                lower=whole["lower"][i : i + 1], upper=whole["upper"][i : i + 1],
+                learn=whole["learn"][i : i + 1],
+            ).state  # fmt: skip
+    assert np.concatenate(got).tobytes() == expect.tobytes()
+    assert final["a"].theta.tobytes() == state.theta.tobytes()

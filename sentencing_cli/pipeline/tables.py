@@ -54,10 +54,11 @@ def event_order(
     >>> event_order(np.array([2, 4]), np.array([1, 2]), np.array(["x", "y"]))
     [('predict', 'x'), ('predict', 'y'), ('update', 'x'), ('update', 'y')]
     """
-    events = [(int(t), 0, str(i), "predict") for t, i in zip(predict_at, ids, strict=True)]
-    events += [(int(t), 1, str(i), "update") for t, i in zip(dates, ids, strict=True)]
-    events.sort()
-    return [(kind, i) for _, _, i, kind in events]
+    keys = [i.item() if hasattr(i, "item") else i for i in ids]  # row numbers compare as ints
+    events = [(int(t), 0, i, "predict") for t, i in zip(predict_at, keys, strict=True)]
+    events += [(int(t), 1, i, "update") for t, i in zip(dates, keys, strict=True)]
+    events.sort(key=lambda e: e[:3])
+    return [(kind, str(i)) for _, _, i, kind in events]
 
 
 def _days(values: np.ndarray) -> np.ndarray:
