@@ -450,8 +450,13 @@ class GenericFeaturiser(Featuriser):
             return self.scaler.transform(x)
         return np.nan_to_num(x, nan=0.0)
 
-    def transform(self, table: pa.Table) -> GenericBatch:  # type: ignore[override]
-        """Featurise one slice (in replay order), updating the vocabulary and the statistics."""
+    def transform(  # type: ignore[override]
+        self, table: pa.Table, out: np.ndarray | None = None
+    ) -> GenericBatch:
+        """Featurise one slice (in replay order), updating the vocabulary and the statistics.
+
+        ``out`` is accepted for the replay loop's signature and not used: ``phi`` is new.
+        """
         spec = self.gspec
         n = table.num_rows
         phi = np.zeros((n, self.dim), dtype=np.float64, order="F")
@@ -473,7 +478,7 @@ class GenericFeaturiser(Featuriser):
             j += 1
         rows = np.arange(n)
         for c in spec.categorical:
-            slots = self._slots(c, table.column(c).to_numpy(zero_copy_only=False))
+            slots = self._slots(c, table.column(c))
             hit = slots >= 0
             phi[rows[hit], self._offsets[c] + slots[hit]] = 1.0
         y_orig = _floats(table, spec.target)
