@@ -779,3 +779,37 @@ def test_delayed_replay_equals_the_literal_event_stream(tmp_path: Path, model: s
             ).state  # fmt: skip
     assert np.concatenate(got).tobytes() == expect.tobytes()
     assert final["a"].theta.tobytes() == state.theta.tobytes()
+
+
+def test_resume_without_ids_checks_dates_only_and_undated_tables_continue(tmp_path: Path) -> None:
+    head = "served,when,score\n"
+    (tmp_path / "a.csv").write_text(head + "3,2020-01-01,1\n5,2020-01-05,2\n", encoding="utf-8")
+    (tmp_path / "b.csv").write_text(head + "4,2020-01-05,0\n6,2020-01-09,1\n", encoding="utf-8")
+    (tmp_path / "old.csv").write_text(head + "4,2020-01-04,0\n", encoding="utf-8")
+    dated = write_spec(tmp_path / "d.toml", """
+[table]
+date = "when"
+target = "served"
+[features]
+numeric = ["score"]
+scale = "standardize"
+""")  # fmt: skip
+    fit(tmp_path / "a.csv", tmp_path / "a.json", features=dated)
+    # same date as the model's last case, row ids restart at 1: accepted (dates only)
+    fit(tmp_path / "b.csv", tmp_path / "b.json", features=dated, resume=tmp_path / "a.json")
+    with pytest.raises(DataError, match=r"the first case \(2020-01-04\) is dated before"):
+        fit(tmp_path / "old.csv", tmp_path / "c.json", features=dated, resume=tmp_path / "a.json")
+    undated = write_spec(tmp_path / "u.toml", """
+[table]
+order = "row"
+target = "served"
+[features]
+numeric = ["score"]
+scale = "standardize"
+""")  # fmt: skip
+    fit(tmp_path / "old.csv", tmp_path / "u1.json", features=undated)
+    fit(tmp_path / "a.csv", tmp_path / "u2.json", features=undated, resume=tmp_path / "u1.json")
+    scaler = json.loads((tmp_path / "u2.json").read_text())["featuriser"]["scaler"]
+    assert scaler["n"] == [3.0]
+    assert scaler["mean"] == [1.0]  # (0 + 1 + 2) / 3
+    assert scaler["m2"] == [2.0]  # 1 + 0 + 1

@@ -396,7 +396,8 @@ class GenericBatch:
 
     ``y``, ``lower``, ``upper`` and ``offset`` are on the model scale (after ``target_transform``);
     ``y_original`` is the target as given (NaN where empty). ``judgment_date`` and ``predict_at``
-    are ``datetime64[D]`` arrays or None; ``by`` holds the ``[report] by`` and ``group`` columns.
+    are ``datetime64[D]`` arrays or None; ``by`` holds the ``[report] by`` and ``group`` columns;
+    ``ids_are_rows``: the table has no id column, so ``case_id`` is the row number in its file.
     """
 
     case_id: np.ndarray
@@ -412,6 +413,7 @@ class GenericBatch:
     predict_at: np.ndarray | None = None
     by: dict[str, np.ndarray] = field(default_factory=dict)
     oracle: None = None
+    ids_are_rows: bool = False
 
     def __len__(self) -> int:
         return int(self.y.shape[0])
@@ -513,6 +515,7 @@ class GenericFeaturiser(Featuriser):
             offset=offset,
             predict_at=_dates(table, spec.predict_at),
             by=by,
+            ids_are_rows=spec.id is None,
         )
 
     def to_dict(self) -> dict[str, Any]:

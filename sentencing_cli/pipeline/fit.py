@@ -121,6 +121,13 @@ def _check_newer(batch: Any, previous: Any, cases: str | Path) -> None:
     last_date, last_id = previous.last_judgment_date, previous.last_case_id
     if last_date is None:
         return
+    if getattr(batch, "ids_are_rows", False):  # row numbers restart in every file: dates only
+        if date < last_date:
+            raise DataError(
+                f"{cases}: the first case ({date}) is dated before the model's last case"
+                f" ({last_date}); resume only on newer cases, or pass --allow-older"
+            )
+        return
     if (date, case_id) <= (last_date, last_id or ""):
         raise DataError(
             f"{cases}: case {case_id} ({date}) is not after the model's last case"
