@@ -16,6 +16,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from sentencing_cli.cli import app
@@ -813,3 +815,32 @@ scale = "standardize"
     assert scaler["n"] == [3.0]
     assert scaler["mean"] == [1.0]  # (0 + 1 + 2) / 3
     assert scaler["m2"] == [2.0]  # 1 + 0 + 1
+
+
+def test_init_on_a_zero_one_target_declares_it_an_integer(tmp_path: Path) -> None:
+    path = tmp_path / "t.csv"
+    path.write_text("reoffended,age\n" + "".join(f"{i % 2},{20 + i}\n" for i in range(20)))
+    res = cli("init", path, "--target", "reoffended")
+    assert res.exit_code == 0, res.output
+    assert (
+        '[columns."reoffended"]  # declared so that a bad cell is an error\ntype = "integer"'
+        in (res.output)
+    )
+    path.write_text(
+        "verdict,age\n" + "".join(f"{'yes' if i % 2 else 'no'},{i}\n" for i in range(9))
+    )
+    res = cli("init", path, "--target", "verdict")
+    assert "the target 'verdict' must be numeric; its values look like boolean" in res.output
+
+
+@given(st.lists(st.text(min_size=1, max_size=12), min_size=1, max_size=5, unique=True))
+@settings(max_examples=60, deadline=None)
+def test_init_quotes_any_column_name_as_toml(names: list[str]) -> None:
+    import tomllib
+
+    from sentencing_cli.data.infer import _list, _q
+
+    doc = f"a = {_list(names)}\n[t.{_q(names[0])}]\nb = {_q(names[-1])}\n"
+    parsed = tomllib.loads(doc)
+    assert parsed["a"] == names
+    assert parsed["t"] == {names[0]: {"b": names[-1]}}

@@ -107,7 +107,7 @@ def _profile(name: str, arr: pa.Array, n_rows: int) -> ColumnProfile:
     uniq = pc.unique(s)
     distinct = len(uniq)
     lowered = set(pc.utf8_lower(uniq).to_pylist()) if distinct <= 12 else None
-    if lowered is not None and lowered <= _bool_words():
+    if lowered is not None and lowered <= _bool_words() and not lowered <= {"0", "1"}:
         return ColumnProfile(name, "boolean", n, distinct)
     try:
         f = pc.cast(s, pa.float64())
@@ -165,8 +165,12 @@ def infer_columns(path: str | Path) -> tuple[list[ColumnProfile], int]:
 
 
 def _q(text: str) -> str:
-    """A TOML basic string (JSON escapes are valid TOML)."""
-    return json.dumps(text, ensure_ascii=False)
+    r"""A TOML basic string: JSON's escapes are valid TOML, and TOML also forbids a raw DEL.
+
+    >>> print(_q('say "hi" \x7f'))
+    "say \"hi\" \u007f"
+    """
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
 
 
 def _list(names: list[str]) -> str:
@@ -208,10 +212,15 @@ def starter_spec(path: str | Path, target: str) -> str:
         hint = did_you_mean(target, list(by_name))
         raise DataError(f"{p.name}: no column {target!r} for --target{hint}")
     tgt = by_name[target]
-    if tgt.type not in ("integer", "number", "boolean"):
+    numeric_01 = tgt.type == "boolean" and tgt.minimum is not None  # a 0/1 numeric column
+    if tgt.type not in ("integer", "number") and not numeric_01:
         raise DataError(
             f"{p.name}: the target {target!r} must be numeric; its values look like {tgt.type}"
         )
+    if numeric_01:
+        tgt = ColumnProfile(tgt.name, "integer", tgt.n, tgt.distinct, tgt.minimum, tgt.maximum)
+        by_name[target] = tgt
+        profiles = [tgt if c.name == target else c for c in profiles]
     id_col = next((c.name for c in profiles if c.type == "string" and c.unique), None)
     if id_col is None:  # unique integers named like a case number (``case_no``, ``ref_id``)
         id_col = next(
