@@ -120,9 +120,10 @@ def saturated_link(z: float, L: float, U: float, sigma: float) -> tuple[float, f
     Pp = normal_cdf(p)
     Pq = normal_cdf(q)
     # psi(p) - psi(q), psi(t) = t Phi(t) + phi(t)
-    # an absent bound (L = -inf or U = inf) makes q = -inf, where psi(q) = 0
-    psi_q = 0.0 if math.isinf(q) else q * Pq + normal_pdf(q)
-    dpsi = (p * Pp + normal_pdf(p)) - psi_q
+    if math.isinf(q):  # an absent bound (L = -inf or U = inf) makes q = -inf: psi(q) = 0
+        dpsi = p * Pp + normal_pdf(p)
+    else:  # (the finite-bound expression exactly as before: the same bits under fastmath)
+        dpsi = (p * Pp + normal_pdf(p)) - (q * Pq + normal_pdf(q))
     # G = L + sigma (psi((z-L)/s) - psi((z-U)/s))   or   G = U - sigma (psi((U-z)/s) - psi((L-z)/s))
     value = base + sign * sigma * dpsi
     # G'(z) = Phi((U - z)/s) - Phi((L - z)/s), here = Phi(p) - Phi(q) in both branches
