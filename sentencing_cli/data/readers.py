@@ -37,17 +37,26 @@ _CSV_BLOCK_MAX = 1 << 28
 #: ``(table, rows, problems)``: source columns, 1-based data-row numbers (int64), records that
 #: could not be parsed at all (skipped).
 RawBatch = tuple[pa.Table, np.ndarray, list[Problem]]
+#: Bytes of CSV read at a time; grown (x4) up to ``_CSV_BLOCK_MAX`` for a file with huge rows.
+_CSV_BLOCK = 1 << 22
+_CSV_BLOCK_MAX = 1 << 28
 
 
 def _csv_header(path: Path) -> list[str]:
+    return _csv_header_lines(path)[0]
+
+
+def _csv_header_lines(path: Path) -> tuple[list[str], int]:
+    """The header's names and the physical lines it spans (a quoted name may hold a newline)."""
     with path.open(encoding="utf-8-sig", newline="") as fh:
+        reader = csv.reader(fh)
         try:
-            header = next(csv.reader(fh))
+            header = next(reader)
         except StopIteration:
             raise fatal(path, "empty file: no header and no data rows") from None
         except csv.Error as exc:
             raise fatal(path, f"cannot parse the header: {exc}") from None
-    return [h.strip() for h in header]
+    return [h.strip() for h in header], max(reader.line_num, 1)
 
 
 def _parquet_file(path: Path) -> pq.ParquetFile:
@@ -163,7 +172,7 @@ def raw_batches(
 
 
 def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
-    header = _csv_header(path)
+    header, header_lines = _csv_header_lines(path)
     seen: set[str] = set()
     for h in header:
         if h in seen:
@@ -177,15 +186,19 @@ def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iter
         if line not in reported:  # (a re-read after growing the block sees it again)
             reported.add(line)
             msg = f"expected {row.expected_columns} fields, got {row.actual_columns}; row skipped"
-            bad.append(Problem(path.name, max(line - 1, 0), None, msg))
+            bad.append(Problem(path.name, max(line - header_lines, 0), None, msg))
         return "skip"
 
-    tables = _csv_tables(path, header, on_invalid, columns)
+    tables = _csv_tables(path, header, on_invalid, columns, header_lines)
     yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
 
 
 def _csv_tables(
-    path: Path, header: list[str], on_invalid: Any, columns: list[str] | None
+    path: Path,
+    header: list[str],
+    on_invalid: Any,
+    columns: list[str] | None,
+    header_lines: int = 1,
 ) -> Iterator[pa.Table]:
     """The CSV records as tables. Arrow reads blocks of ``_CSV_BLOCK`` bytes and cannot parse a
     row much larger than one block ("straddling object"): the file is then read again with a
@@ -194,7 +207,7 @@ def _csv_tables(
     while True:
         skip = done
         try:
-            for b in _open_csv(path, header, on_invalid, columns, block):
+            for b in _open_csv(path, header, on_invalid, columns, block, header_lines):
                 t = pa.Table.from_batches([b])
                 if skip:
                     cut = min(skip, t.num_rows)
@@ -217,14 +230,19 @@ def _csv_tables(
 
 
 def _open_csv(
-    path: Path, header: list[str], on_invalid: Any, columns: list[str] | None, block: int
+    path: Path,
+    header: list[str],
+    on_invalid: Any,
+    columns: list[str] | None,
+    block: int,
+    header_lines: int = 1,
 ) -> pacsv.CSVStreamingReader:
     return pacsv.open_csv(
         path,
         read_options=pacsv.ReadOptions(
             use_threads=False,
             block_size=block,
-            skip_rows=1,
+            skip_rows=header_lines,  # (physical lines)
             column_names=header,
             encoding="utf8",
         ),
@@ -261,7 +279,10 @@ def _parquet_batches(path: Path, batch_size: int, columns: list[str] | None) -> 
 
 
 def _jsonl_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
+    """JSON Lines records in batches; the first record's keys are the columns (a later key
+    outside them is an error: ignoring it would drop that column's values silently)."""
     names: list[str] | None = None
+    known: set[str] = set()
     buf: list[dict[str, Any]] = []
     rows: list[int] = []
 
@@ -281,6 +302,16 @@ def _jsonl_batches(path: Path, batch_size: int, columns: list[str] | None) -> It
             record = _json_record(path, line, line_no)
             if names is None:
                 names = list(record)
+                known = set(names)
+            elif not known.issuperset(record):  # a column the first record did not give
+                new = next(k for k in record if k not in known)
+                raise fatal(
+                    path,
+                    f"key {new!r} is not in the first record, whose keys are the table's"
+                    " columns; give every column in the first record (null when empty)",
+                    line_no,
+                    new,
+                )
             buf.append(record)
             rows.append(line_no)
             if len(buf) >= batch_size:

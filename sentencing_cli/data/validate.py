@@ -12,7 +12,7 @@ Problems found (errors unless marked):
 * across rows: duplicate ``case_id``; lower bound not below the upper bound;
 * warnings: a sentence outside its bounds ``[L_k, U_k]`` (courts may mitigate below a floor), a
   month term missing for a fixed-term, detention or surveillance sentence, a month term given for
-  life, death or exemption (ignored).
+  life, death or exemption (ignored), a judgment date outside the schema's plausible range.
 
 Rows without a month term are counted (``n_no_term``), never dropped.
 

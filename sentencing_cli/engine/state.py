@@ -32,11 +32,32 @@ VERSION = 1
 
 
 def parse_json(text: str, source: str) -> Any:
-    """``json.loads``, with a :class:`StateError` naming ``source:line:column`` on bad JSON."""
+    """``json.loads``, with a :class:`StateError` naming ``source:line:column`` on bad JSON, and
+    on JSON nested too deeply for the parser or with integers of more digits than Python
+    converts (a state file never holds either).
+
+    >>> parse_json("[" * 5000 + "]" * 5000, "s.json")
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.StateError: s.json: not usable JSON (values nested too deeply)
+    """
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise StateError(f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})") from None
+    except RecursionError:
+        raise StateError(f"{source}: not usable JSON (values nested too deeply)") from None
+    except ValueError:  # more digits than sys.get_int_max_str_digits()
+        raise StateError(f"{source}: not usable JSON (a number with too many digits)") from None
+
+
+def _count(value: Any, name: str) -> int:
+    """A JSON count: an integer (a float with an integral value is accepted), not a bool."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
+    if isinstance(value, float) and not value.is_integer():
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    return int(value)
 
 
 @dataclass
@@ -133,13 +154,23 @@ class EngineState:
                 f" (this sentencing-cli reads version {VERSION})"
             )
         try:
+            if not isinstance(data["config"], dict):
+                raise TypeError(f"config must be an object, got {type(data['config']).__name__}")
             config = EngineConfig.from_dict(dict(data["config"]))
+            if not isinstance(data["theta"], list):
+                raise TypeError("theta must be a list of numbers")
             theta = np.asarray(data["theta"], dtype=np.float64)
             r = float(data["r"])
-            k, n_seen = int(data["k"]), int(data.get("n_seen", data["k"]))
+            k, n_seen = _count(data["k"], "k"), _count(data.get("n_seen", data["k"]), "n_seen")
             names = data.get("feature_names")
+            if names is not None and (
+                not isinstance(names, list) or not all(isinstance(n, str) for n in names)
+            ):
+                raise TypeError("feature_names must be a list of strings")
+            if not isinstance(data.get("meta") or {}, dict):
+                raise TypeError("meta must be an object")
             meta = dict(data.get("meta") or {})
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise StateError(f"{source}: malformed state ({exc})") from None
         if theta.ndim != 1 or theta.size == 0 or not np.all(np.isfinite(theta)):
             raise StateError(f"{source}: theta must be a non-empty list of finite numbers")

@@ -14,6 +14,7 @@ drift apart:
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,8 @@ __all__ = [
     "MANIFEST_FORMAT",
     "MANIFEST_VERSION",
     "PREDICTIONS",
+    "REPLAY_OWNS",
+    "REPORT_OWNS",
     "read_manifest",
     "replay_outputs",
     "state_file",
@@ -40,6 +43,12 @@ PREDICTIONS = "predictions.parquet"
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "sentencing-cli/replay-manifest"
 MANIFEST_VERSION = 1
+#: The top-level names a replay owns in its folder (for any set of algorithms).
+REPLAY_OWNS: tuple[str, ...] = (PREDICTIONS, MANIFEST, "state_*.json")
+#: The top-level names of a report (those of ``report.render.report_outputs()``, without
+#: importing matplotlib here; a test keeps the two in step). A replay owns them too: a report
+#: left beside new predictions would describe other data.
+REPORT_OWNS: tuple[str, ...] = ("metrics.json", "report.md", "report.html", "figures", "tables")
 
 
 def state_file(algorithm: str) -> str:
@@ -72,4 +81,36 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
             f"{p}: unsupported manifest version {data.get('version')!r}"
             f" (this sentencing-cli reads version {MANIFEST_VERSION})"
         )
+    _check_manifest(data, p)
     return data
+
+
+def _check_manifest(data: dict[str, Any], p: Path) -> None:
+    """The fields a report reads, with the right types (``file:field: ...`` otherwise)."""
+
+    def need(value: Any, types: tuple[type, ...], where: str, what: str) -> Any:
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            raise DataError(f"{p}:{where}: expected {what}, got {json.dumps(value)[:40]}")
+        return value
+
+    number = (int, float)
+    need(data.get("input"), (dict,), "input", "an object")
+    need(data["input"].get("path"), (str,), "input.path", "a string")
+    need(data["input"].get("sha256"), (str,), "input.sha256", "a string")
+    config = need(data.get("config"), (dict,), "config", "an object")
+    algorithms = need(config.get("algorithms"), (list,), "config.algorithms", "a list of names")
+    if not algorithms or not all(isinstance(a, str) and a.isidentifier() for a in algorithms):
+        raise DataError(f"{p}:config.algorithms: expected a non-empty list of algorithm names")
+    engine = need(config.get("engine", {}), (dict,), "config.engine", "an object")
+    for a, c in engine.items():
+        need(c, (dict,), f"config.engine.{a}", "an object")
+        for key in ("model", "loss"):
+            need(c.get(key), (str,), f"config.engine.{a}.{key}", "a string")
+        for key in ("mu", "beta1", "beta2", "beta3", "r0", "noise_sd", "theta0"):
+            need(c.get(key), number, f"config.engine.{a}.{key}", "a number")
+    if engine and algorithms[0] not in engine:
+        raise DataError(f"{p}:config.engine: no configuration for {algorithms[0]}")
+    need(config.get("offset"), (str, type(None)), "config.offset", "a string or null")
+    rows = need(data.get("rows", {}), (dict,), "rows", "an object")
+    for key in ("first_judgment_date", "last_judgment_date"):
+        need(rows.get(key), (str, type(None)), f"rows.{key}", "a string or null")

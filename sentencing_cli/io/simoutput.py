@@ -1,37 +1,30 @@
 """Writing simulation outputs: Parquet on top of :mod:`sentencing_cli.io.atomic` (JSON goes
 through :mod:`sentencing_cli.io.jsonio`).
 
-The simulation commands stage every output in a :class:`~sentencing_cli.io.atomic.StagedDir` and
-refuse existing outputs unless ``force``, so an interrupted run leaves earlier outputs intact. No
-timestamps anywhere, so the same run gives the same bytes.
+The simulation commands stage every output in a :class:`~sentencing_cli.io.atomic.StagedDir` (the
+one atomic mechanism of the project: the folder is committed whole, by one writer at a time) and
+refuse existing outputs unless ``force`` (:func:`~sentencing_cli.io.atomic.check_outputs`), so an
+interrupted run leaves earlier outputs intact. This module only encodes; every byte goes through
+:func:`~sentencing_cli.io.atomic.write_bytes`. No timestamps anywhere, so the same run gives the
+same bytes.
 
 >>> import tempfile, pathlib
 >>> d = pathlib.Path(tempfile.mkdtemp())
->>> (d / "a.json").write_text("{}")
-2
->>> check_outputs([d / "a.json"], force=False)
-Traceback (most recent call last):
-...
-sentencing_cli.errors.OutputExistsError: ... already exists (use --force to overwrite)
+>>> write_parquet(d / "t.parquet", pd.DataFrame({"k": [1, 2]}))
+>>> pd.read_parquet(d / "t.parquet")["k"].tolist()
+[1, 2]
 """
 
 from __future__ import annotations
 
 import io
-from collections.abc import Iterable
 from pathlib import Path
 
 import pandas as pd
 
-from sentencing_cli.io.atomic import check_absent, write_bytes
+from sentencing_cli.io.atomic import write_bytes
 
-__all__ = ["check_outputs", "write_parquet"]
-
-
-def check_outputs(paths: Iterable[Path], force: bool) -> None:
-    """Refuse the first existing path unless ``force`` (before any computation starts)."""
-    for path in paths:
-        check_absent(path, force)
+__all__ = ["write_parquet"]
 
 
 def write_parquet(path: Path, frame: pd.DataFrame) -> None:

@@ -43,7 +43,7 @@ from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.io.jsonio import clean_float, jsonable, write_json
-from sentencing_cli.io.runfolder import BY_PREFIX, PREDICTIONS, read_manifest, state_file
+from sentencing_cli.io.runfolder import BY_PREFIX, MANIFEST, PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report.metrics import (
     SPECIAL_TYPES,
     GroupSums,
@@ -69,6 +69,8 @@ FIGURES = ("running_criterion", "criterion_by_year", "criterion_by_tier", "coeff
 TABLES = ("overall", "by_year", "by_tier", "by_province", "coefficients")
 TIER_ORDER = ("minor", "serious", "grave")
 NONE_KEY = "(none)"
+#: Breakdown key of the levels the model folds together (the featuriser's ``<other>`` column).
+OTHER_KEY = "<other>"
 #: Points of the running-criterion curve kept (evenly spaced in k).
 CURVE_POINTS = 2000
 _READ_BATCH = 65_536
@@ -207,6 +209,57 @@ def _dictionary(rb: Any, name: str) -> tuple[list[Any], np.ndarray]:
     return [*values, None], idx
 
 
+def _refuse_non_finite(path: Path, rb: Any, series: str, pred: np.ndarray, start: int) -> None:
+    """A NaN or infinite prediction cannot be scored: refuse the file, naming the first one."""
+    bad = ~np.isfinite(pred)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        src = rb.column("row")[i].as_py() if "row" in rb.schema.names else None
+        where = f" (input row {src})" if src else ""
+        raise DataError(
+            f"{path}:{start + i + 1}:pred_{series}: prediction {float(pred[i])} is not finite"
+            f"{where}; a replay never writes one, so the file was damaged or changed"
+        )
+
+
+class _LevelFold:
+    """Caps the province breakdown at the model's levels plus ``<other>``.
+
+    The levels are the featuriser vocabulary saved in the first algorithm's state (at most the
+    spec's ``max_levels``); without one, the first ``DEFAULT_MAX_LEVELS`` levels met (the
+    featuriser's own rule). Every other level is counted under ``<other>``; ``folded`` holds the
+    distinct levels folded.
+    """
+
+    def __init__(self, folder: Path, algorithms: list[str]) -> None:
+        from sentencing_cli.data.features import DEFAULT_MAX_LEVELS
+
+        self.levels: set[str] = set()
+        self.fixed = False
+        self.cap = DEFAULT_MAX_LEVELS
+        self.folded: set[str] = set()
+        try:
+            meta = EngineState.load(folder / state_file(algorithms[0])).meta
+            vocab = meta["featuriser"]["vocabulary"]["province"]
+            self.levels, self.fixed = {str(v) for v in vocab}, True
+        except (KeyError, TypeError, DataError):
+            pass  # (an unreadable state is reported when the coefficients are read)
+
+    def __call__(self, keys: list[Any]) -> list[Any]:
+        """The keys of one batch's dictionary, with the levels outside the model folded."""
+        out = []
+        for k in keys:
+            if k == NONE_KEY or k in self.levels:
+                out.append(k)
+            elif not self.fixed and len(self.levels) < self.cap:
+                self.levels.add(k)
+                out.append(k)
+            else:
+                self.folded.add(str(k))
+                out.append(OTHER_KEY)
+        return out
+
+
 def compute(folder: str | Path) -> ReportData:
     """Read a replay folder and compute every metric, table and curve, batch by batch.
 
@@ -244,7 +297,14 @@ def compute(folder: str | Path) -> ReportData:
     typed = "sentence_type" in names
     series = [*algorithms, "oracle"] if with_oracle else list(algorithms)
     n_rows = pf.metadata.num_rows
+    expected = manifest.get("rows", {}).get("read")
+    if isinstance(expected, int) and not isinstance(expected, bool) and expected != n_rows:
+        raise DataError(
+            f"{path}: {n_rows:,} rows, but {MANIFEST} says {expected:,} cases were replayed;"
+            " the folder mixes files of two runs"
+        )
     stride = max(1, n_rows // CURVE_POINTS)
+    fold = _LevelFold(folder, algorithms)
 
     overall = {s: GroupSums() for s in series}
     groups = {g: {s: GroupSums() for s in series} for g in group_names}
@@ -267,9 +327,14 @@ def compute(folder: str | Path) -> ReportData:
                 years = rb.column("year").to_numpy(zero_copy_only=False).astype(np.int64)
                 year_keys, year_idx = np.unique(years, return_inverse=True)
                 ids[g] = keys[g].ids(year_keys.tolist(), year_idx.reshape(-1))
-            else:
-                values, idx = _dictionary(rb, g)
-                ids[g] = keys[g].ids([NONE_KEY if v is None else v for v in values], idx)
+                continue
+            values, idx = _dictionary(rb, g)
+            local = [NONE_KEY if v is None else v for v in values]
+            if g == "province":
+                used = np.bincount(idx, minlength=len(local)) > 0
+                local = [k if u else NONE_KEY for k, u in zip(local, used, strict=True)]
+                local = fold(local)
+            ids[g] = keys[g].ids(local, idx)
         oracle = (
             rb.column("pred_oracle").to_numpy(zero_copy_only=False).astype(np.float64)
             if with_oracle
@@ -310,6 +375,8 @@ def compute(folder: str | Path) -> ReportData:
             assert pred is not None
             if s == "oracle":
                 pred = np.where(np.isfinite(pred), pred, np.nan)
+            else:
+                _refuse_non_finite(path, rb, s, pred, n_cases - n)
             orc = oracle if s != "oracle" else None
             terms = case_terms(y, pred, cail_scores_masked(y, pred, special, exempt), orc)
             term_names = list(terms)
@@ -347,6 +414,12 @@ def compute(folder: str | Path) -> ReportData:
         "n_learned_from": n_learned,
         "not_scored": dict(sorted(not_scored.items())),
     }
+    if fold.folded:
+        counts["levels_folded_into_other"] = {"province": len(fold.folded)}
+    if read_manifest(folder) != manifest:  # (it carries the replay's start and end times)
+        raise DataError(
+            f"{folder}: rewritten by another command while the report read it; run it again"
+        )
     return ReportData(
         manifest=manifest,
         algorithms=algorithms,
@@ -419,7 +492,9 @@ def _group_rows(data: ReportData, grouping: str) -> tuple[list[str], list[list[A
     rows = []
     for key, per in data.by[grouping].items():
         first = per[data.series[0]]
-        row: list[Any] = [key, first["n_cases"], first["n_scored"]]
+        folded = data.counts.get("levels_folded_into_other", {}).get(grouping)
+        label = f"{key} ({folded:,} levels)" if key == OTHER_KEY and folded else key
+        row: list[Any] = [label, first["n_cases"], first["n_scored"]]
         row += [per[s]["criterion"] for s in data.series]
         row += [per[s]["mae_months"] for s in data.algorithms]
         rows.append(row)
