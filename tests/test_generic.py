@@ -844,3 +844,31 @@ def test_init_quotes_any_column_name_as_toml(names: list[str]) -> None:
     parsed = tomllib.loads(doc)
     assert parsed["a"] == names
     assert parsed["t"] == {names[0]: {"b": names[-1]}}
+
+
+def test_report_columns_are_capped_like_the_model(tmp_path: Path) -> None:
+    n = 80
+    path = tmp_path / "t.csv"
+    rows = [f"{5 + i % 9},{i % 3},court{i % 40},desk{i % 50}" for i in range(n)]
+    path.write_text("days,prior,court,desk\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    spec = write_spec(tmp_path / "s.toml", """
+[table]
+order = "row"
+target = "days"
+[features]
+numeric = ["prior"]
+categorical = ["court"]
+[features.max_levels]
+court = 5
+[report]
+by = ["court", "desk"]
+""")  # fmt: skip
+    out = tmp_path / "r"
+    res = cli("run", path, "--features", spec, "--out", out, "--quiet")
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())
+    # court: the model's 5 levels + <other>; desk (no feature): the first 32 levels + <other>
+    assert sorted(m["by"]["court"]) == sorted([f"court{i}" for i in range(5)] + ["<other>"])
+    assert len(m["by"]["desk"]) == 33
+    assert m["by"]["court"]["<other>"]["proposed"]["n_cases"] == n - 5 * 2
+    assert m["counts"]["levels_folded_into_other"] == {"court": 35, "desk": 18}

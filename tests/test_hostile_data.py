@@ -174,11 +174,10 @@ def test_dates_far_outside_a_courts_range_are_warned_about(tmp_path: Path) -> No
 def test_an_error_late_in_a_streamed_table_leaves_nothing(tmp_path: Path) -> None:
     """One pass: batches before the bad row are already replayed when the stream reaches it;
     the error still names the cell, and the staged replay folder is discarded."""
+    from sentencing_cli.data.stream import read_cases
     from sentencing_cli.engine.config import engine_configs
     from sentencing_cli.errors import DataError
     from sentencing_cli.pipeline.replay import replay_to_dir
-
-    from sentencing_cli.data.stream import read_cases
 
     recs = _records()
     recs[25] = {**recs[25], "victims_minor": "-4"}

@@ -223,7 +223,8 @@ def _refuse_non_finite(path: Path, rb: Any, series: str, pred: np.ndarray, start
 
 
 class _LevelFold:
-    """Caps the province breakdown at the model's levels plus ``<other>``.
+    """Caps a breakdown (the province; a generic table's ``[report] by`` columns) at the model's
+    levels plus ``<other>``.
 
     The levels are the featuriser vocabulary saved in the first algorithm's state (at most the
     spec's ``max_levels``); without one, the first ``DEFAULT_MAX_LEVELS`` levels met (the
@@ -231,7 +232,7 @@ class _LevelFold:
     distinct levels folded.
     """
 
-    def __init__(self, folder: Path, algorithms: list[str]) -> None:
+    def __init__(self, folder: Path, algorithms: list[str], column: str = "province") -> None:
         from sentencing_cli.data.features import DEFAULT_MAX_LEVELS
 
         self.levels: set[str] = set()
@@ -240,7 +241,7 @@ class _LevelFold:
         self.folded: set[str] = set()
         try:
             meta = EngineState.load(folder / state_file(algorithms[0])).meta
-            vocab = meta["featuriser"]["vocabulary"]["province"]
+            vocab = meta["featuriser"]["vocabulary"][column]
             self.levels, self.fixed = {str(v) for v in vocab}, True
         except (KeyError, TypeError, DataError):
             pass  # (an unreadable state is reported when the coefficients are read)
@@ -305,6 +306,11 @@ def compute(folder: str | Path) -> ReportData:
         )
     stride = max(1, n_rows // CURVE_POINTS)
     fold = _LevelFold(folder, algorithms)
+    folds = {  # a generic report column: its feature's vocabulary, or the first 32 levels met
+        g: _LevelFold(folder, algorithms, g[len(BY_PREFIX) :])
+        for g in group_names
+        if g.startswith(BY_PREFIX)
+    }
 
     overall = {s: GroupSums() for s in series}
     groups = {g: {s: GroupSums() for s in series} for g in group_names}
@@ -330,10 +336,10 @@ def compute(folder: str | Path) -> ReportData:
                 continue
             values, idx = _dictionary(rb, g)
             local = [NONE_KEY if v is None else v for v in values]
-            if g == "province":
+            if g == "province" or g in folds:
                 used = np.bincount(idx, minlength=len(local)) > 0
                 local = [k if u else NONE_KEY for k, u in zip(local, used, strict=True)]
-                local = fold(local)
+                local = fold(local) if g == "province" else folds[g](local)
             ids[g] = keys[g].ids(local, idx)
         oracle = (
             rb.column("pred_oracle").to_numpy(zero_copy_only=False).astype(np.float64)
@@ -416,6 +422,9 @@ def compute(folder: str | Path) -> ReportData:
     }
     if fold.folded:
         counts["levels_folded_into_other"] = {"province": len(fold.folded)}
+    folded = {g[len(BY_PREFIX) :]: len(f.folded) for g, f in folds.items() if f.folded}
+    if folded:
+        counts["levels_folded_into_other"] = folded
     if read_manifest(folder) != manifest:  # (it carries the replay's start and end times)
         raise DataError(
             f"{folder}: rewritten by another command while the report read it; run it again"
