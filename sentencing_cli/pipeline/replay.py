@@ -329,6 +329,7 @@ class ReplayCounts:
     last_date: str | None = None
     last_case_id: str | None = None
     with_oracle: bool = False
+    outside_bounds: int = 0
 
     def add(self, batch: Any) -> None:
         """Count one featurised batch."""
@@ -338,7 +339,11 @@ class ReplayCounts:
         learn = np.asarray(batch.learn, np.bool_)
         self.read += n
         self.learned += int(learn.sum())
-        self.scored += int((np.asarray(batch.y) > 0).sum())
+        y = np.asarray(batch.y, np.float64)
+        with np.errstate(invalid="ignore"):
+            outside = (y < np.asarray(batch.lower)) | (y > np.asarray(batch.upper))
+        self.outside_bounds += int(outside.sum())
+        self.scored += int((np.asarray(getattr(batch, "y_original", batch.y)) > 0).sum())
         if hasattr(batch, "arrow"):  # a CaseBatch: count from its Arrow column, no object array
             st = batch.arrow("sentence_type").filter(pa.array(~learn))
             types = st.dictionary_encode()
@@ -356,13 +361,16 @@ class ReplayCounts:
             st = getattr(batch, "sentence_type", None)
             types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
             for t in types[~learn]:
-                reason = t if t in NO_TERM_TYPES else "no_month_term"
+                reason = (
+                    t if t in NO_TERM_TYPES else ("empty_target" if st is None else "no_month_term")
+                )
                 self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
             last_id = batch.case_id[-1]
-        dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
-        if self.first_date is None:
-            self.first_date = str(dates[0])
-        self.last_date = str(dates[-1])
+        if batch.judgment_date is not None:  # (a generic table may have no dates)
+            dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
+            if self.first_date is None:
+                self.first_date = str(dates[0])
+            self.last_date = str(dates[-1])
         self.last_case_id = str(last_id)
         self.with_oracle = self.with_oracle or getattr(batch, "oracle", None) is not None
 
@@ -406,7 +414,29 @@ def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tu
     if path.is_dir():
         raise DataError(f"{path}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
     spec = load_feature_spec(features)
-    return spec, read_cases(path, spec, batch_size=batch_size)
+    if getattr(spec, "profile", "article234") == "generic":
+        from sentencing_cli.data.generic import read_generic
+
+        return spec, read_generic(path, spec, batch_size=batch_size)
+    try:
+        return spec, read_cases(path, spec, batch_size=batch_size)
+    except DataError as exc:
+        if ": missing required column" not in str(exc):
+            raise
+        hint = (
+            f"; for a table of another kind write a generic spec:"
+            f" `sentencing init {path.name} --target COLUMN` (docs/tables.md)"
+        )
+        raise DataError(f"{exc}{hint}") from None
+
+
+def _featuriser(spec: Any, saved: dict[str, Any] | None = None) -> Any:
+    """The featuriser of a spec's profile, fresh or restored from its saved state."""
+    from sentencing_cli.data.features import Featuriser
+    from sentencing_cli.data.generic import GenericFeaturiser
+
+    klass = GenericFeaturiser if getattr(spec, "profile", "") == "generic" else Featuriser
+    return klass(spec) if saved is None else klass.from_dict(saved, spec)
 
 
 def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:
@@ -489,18 +519,27 @@ def _replay_into(
     show_progress: bool,
     started: str,
 ) -> dict[str, Any]:
-    from sentencing_cli.data.features import Featuriser
-
     spec, stream = _open(cases, features, batch_size)
-    feat = Featuriser(spec)
+    feat = _featuriser(spec)
     states = initial_states(configs, feat.dim, list(feat.names))
     counts = ReplayCounts()
-    writer = PredictionWriter(folder / PREDICTIONS, configs)
+    generic = getattr(spec, "profile", "") == "generic"
+    if generic:
+        from sentencing_cli.pipeline.tables import GenericPredictionWriter, replay_delayed
+
+        writer: Any = GenericPredictionWriter(
+            folder / PREDICTIONS, configs, spec, dated=spec.date is not None
+        )
+    else:
+        writer = PredictionWriter(folder / PREDICTIONS, configs)
     try:
         with progress(stream.n_rows, show_progress) as bar:
-            states = replay_batches(
-                _featurised(stream, feat, counts, bar), states, sink=writer.write
-            )
+            batches = _featurised(stream, feat, counts, bar)
+            if generic and spec.predict_at is not None:
+                times = stream.table.column(spec.predict_at).to_numpy(zero_copy_only=False)
+                states = replay_delayed(batches, states, times, sink=writer.write)
+            else:
+                states = replay_batches(batches, states, sink=writer.write)
     finally:
         writer.close()
     if counts.read == 0:
@@ -527,6 +566,8 @@ def _replay_into(
         },
         "rows": counts.to_dict(),
         "final_state": {a: {"k": st.k, "n_seen": st.n_seen, "r": st.r} for a, st in states.items()},
+        **({"table": _table_info(spec, stream)} if generic else {}),
+        "warnings": default_warnings(cases, spec, counts),
         "versions": dependency_versions(),
         "outputs": replay_outputs(configs),
         "started_at": started,
@@ -534,3 +575,71 @@ def _replay_into(
     }
     write_json(folder / MANIFEST, manifest, sort_keys=True)
     return manifest
+
+
+#: Share of cases outside their bounds above which ``run``/``replay`` warn (built-in profile:
+#: the table may not follow Article 234 at all).
+OUTSIDE_BOUNDS_WARN = 0.05
+
+
+def default_warnings(cases: str | Path, spec: Any, counts: ReplayCounts) -> list[str]:
+    """The "no silent defaults" warnings of a replay, one line each (printed by the commands and
+    shown at the top of the report).
+
+    Built-in profile: most of the table's columns are unknown to the schema, or more than
+    :data:`OUTSIDE_BOUNDS_WARN` of its cases fall outside their tier bounds (both say the table is
+    of another kind and point to ``sentencing init``). Any profile: the notes of a partial spec.
+    """
+    out = list(getattr(spec, "notes", ()))
+    name = Path(cases).name
+    if getattr(spec, "profile", "") != "generic":
+        from sentencing_cli.data.readers import source_columns
+        from sentencing_cli.data.schema import load_schema
+
+        schema = load_schema()
+        headers = source_columns(cases)
+        unknown = [h for h in headers if spec.columns.get(h, h) not in schema]
+        if headers and len(unknown) > len(headers) / 2:
+            out.append(
+                f"{len(unknown)} of the {len(headers)} columns of {name} are not in the built-in"
+                f" schema and are ignored (e.g. {unknown[0]!r}); for a table of another kind,"
+                f" write a spec with `sentencing init {name} --target COLUMN`"
+            )
+    if counts.read and counts.outside_bounds > OUTSIDE_BOUNDS_WARN * counts.read:
+        share = counts.outside_bounds / counts.read
+        where = "their tier bounds" if getattr(spec, "profile", "") != "generic" else "[bounds]"
+        hint = (
+            f"; this table may not follow Article 234: see `sentencing init {name} --target COLUMN`"
+            if getattr(spec, "profile", "") != "generic"
+            else ""
+        )
+        out.append(
+            f"{counts.outside_bounds:,} of {counts.read:,} cases ({share:.0%}) fall outside"
+            f" {where}{hint}"
+        )
+    return out
+
+
+def _table_info(spec: Any, stream: Any) -> dict[str, Any]:
+    """What the manifest records about a generic table: profile, order, target, breakdowns."""
+    order = (
+        f"date ({spec.date} ascending, ties by {spec.id or 'row number'})"
+        if spec.order == "date"
+        else "row (file order)"
+    )
+    return {
+        "profile": "generic",
+        "order": order,
+        "id": spec.id,
+        "date": spec.date,
+        "predict_at": spec.predict_at,
+        "target": spec.target,
+        "target_unit": spec.target_unit,
+        "target_transform": spec.target_transform,
+        "scale": spec.scale,
+        "bounds": {"lower": spec.lower, "upper": spec.upper},
+        "report_by": list(spec.report_by),
+        "report_group": spec.report_group,
+        "unused_columns": list(stream.unused),
+        "n_bound_warnings": len(stream.warnings),
+    }
