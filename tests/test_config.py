@@ -194,3 +194,17 @@ def test_round_trip_and_unknown_keys() -> None:
 def test_r_initial_depends_on_the_rule() -> None:
     assert EngineConfig(beta3=3.0).r_initial == 3.0
     assert EngineConfig(rule="classical", r0=5.0).r_initial == 5.0
+
+
+def test_parse_algorithms_messages_in_full() -> None:
+    from sentencing_cli.engine.config import parse_algorithms
+
+    assert parse_algorithms(["classical", " proposed "]) == ("classical", "proposed")
+    assert parse_algorithms("proposed,,") == ("proposed",)
+    with pytest.raises(ConfigError) as info:
+        parse_algorithms(" , ")
+    assert str(info.value).startswith("no algorithm given (choose from proposed, classical")
+    assert str(info.value).endswith(")")
+    with pytest.raises(ConfigError) as info:
+        parse_algorithms("proposed,classical,proposed")
+    assert str(info.value) == "an algorithm is listed twice: proposed,classical,proposed"
