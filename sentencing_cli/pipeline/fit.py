@@ -15,7 +15,7 @@ import numpy as np
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.engine.config import EngineConfig, engine_configs
 from sentencing_cli.errors import ConfigError, DataError, StateError
-from sentencing_cli.io.atomic import check_absent, write_text
+from sentencing_cli.io.atomic import check_absent, output_lock, write_text
 from sentencing_cli.io.progress import progress
 from sentencing_cli.pipeline.replay import (
     ReplayCounts,
@@ -26,10 +26,18 @@ from sentencing_cli.pipeline.replay import (
     replay_batches,
 )
 
-__all__ = ["fit"]
+__all__ = ["fit", "fit_unlocked"]
 
 
 def fit(
+    cases: str | Path, out: str | Path, configs: dict[str, EngineConfig] | None = None, **kw: Any
+) -> dict[str, Any]:
+    """:func:`fit_unlocked` while holding the lock of ``out`` (one writer per model file)."""
+    with output_lock(out):
+        return fit_unlocked(cases, out, configs, **kw)
+
+
+def fit_unlocked(
     cases: str | Path,
     out: str | Path,
     configs: dict[str, EngineConfig] | None = None,

@@ -28,9 +28,9 @@ import pandas as pd
 from sentencing_cli import __version__
 from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.errors import ConfigError
-from sentencing_cli.io.atomic import StagedDir, write_bytes, write_text
+from sentencing_cli.io.atomic import StagedDir, check_outputs, write_bytes, write_text
 from sentencing_cli.io.jsonio import jsonable, write_json
-from sentencing_cli.io.simoutput import check_outputs, write_parquet
+from sentencing_cli.io.simoutput import write_parquet
 from sentencing_cli.simulate.control import ControlConfig, ControlRun, simulate_control
 from sentencing_cli.simulate.diagnostics import (
     classical_ratio,
