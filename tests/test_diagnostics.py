@@ -265,3 +265,22 @@ def test_example_runs_theorem1_ratio_from_the_papers_formula() -> None:
             assert run.theorem1[n] == pytest.approx(total / (run.r[n] ** 0.75 + d), rel=1e-12)
         # the gradient does shrink somewhere, so the running maximum matters on this stream
         assert (np.diff(run.grad_sq) < 0).any()
+
+
+def test_theta_error_is_measured_at_the_checkpoints() -> None:
+    """``|theta_n - theta*|`` at n = 1, 4, 7, 10 (``linspace(1, n, count)``), each from a one-pass
+    replay of the first n cases (chunked replay is exact)."""
+    from sentencing_cli.engine.online import replay
+
+    stream = make_stream("saturated", 10, 3)
+    settings = ExampleSettings(checkpoints=4)
+    run = run_example(stream, settings)["proposed"]
+    assert run.checkpoint_k.tolist() == [1, 4, 7, 10]
+    cfg = settings.engine_config("saturated", "squared", "proposed")
+    for n, err in zip(run.checkpoint_k, run.theta_error, strict=True):
+        res = replay(stream.phi[:n], stream.y[:n], config=cfg, lower=-1.0, upper=2.0)
+        assert err == pytest.approx(float(np.linalg.norm(res.state.theta - stream.theta_star)))
+    # more checkpoints than cases: one per case
+    assert run_example(make_stream("feedback", 3, 0), ExampleSettings(checkpoints=9))[
+        "classical"
+    ].checkpoint_k.tolist() == [1, 2, 3]
