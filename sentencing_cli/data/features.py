@@ -42,6 +42,7 @@ array([[1., 1., 1., 0., 0.],
 from __future__ import annotations
 
 import tomllib
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -90,6 +91,7 @@ class FeatureSpec:
             starts at its own tier instead of at 0, where the saturated model's slope vanishes for
             the upper tiers), a numeric column, or None (no offset).
         path: where the spec was read from (None if built in code).
+        notes: warnings about sections a partial spec leaves to their defaults.
     """
 
     columns: dict[str, str] = field(default_factory=dict)
@@ -102,6 +104,7 @@ class FeatureSpec:
     bounds: tuple[str | None, str | None] = (None, None)
     offset: str | None = None
     path: Path | None = None
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         _check_spec(self)
@@ -183,12 +186,15 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
     sentencing_cli.errors.DataError: feature spec: flag 'sentence_months' is not one of ...
     """
     where = path.name if path is not None else "feature spec"
+    from sentencing_cli.data.spec import did_you_mean, parse_generic_spec, spec_profile
+
+    if spec_profile(raw, where) == "generic":  # version 2, any table (data/spec.py)
+        return parse_generic_spec(raw, path)  # type: ignore[return-value]
+    raw = {k: v for k, v in raw.items() if k not in ("spec_version", "profile")}
     unknown = set(raw) - _TOP_KEYS
     if unknown:
-        raise DataError(f"{where}: unknown key {sorted(unknown)[0]!r}")
-    version = raw.get("spec_version", SPEC_VERSION)
-    if version != SPEC_VERSION:
-        raise DataError(f"{where}: spec_version {version!r} is not supported (expected 1)")
+        key = sorted(unknown)[0]
+        raise DataError(f"{where}: unknown key {key!r}{did_you_mean(key, sorted(_TOP_KEYS))}")
     columns = raw.get("columns", {})
     if not isinstance(columns, dict) or not all(isinstance(v, str) for v in columns.values()):
         raise DataError(f"{where}: [columns] must map source headers to canonical names")
@@ -197,7 +203,9 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         raise DataError(f"{where}: [features] must be a table")
     unknown = set(feats) - _FEATURE_KEYS
     if unknown:
-        raise DataError(f"{where}: unknown key features.{sorted(unknown)[0]}")
+        key = sorted(unknown)[0]
+        hint = did_you_mean(key, sorted(_FEATURE_KEYS))
+        raise DataError(f"{where}: unknown key features.{key}{hint}")
     intercept = feats.get("intercept", True)
     if not isinstance(intercept, bool):
         raise DataError(f"{where}: features.intercept must be true or false")
@@ -226,7 +234,30 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         bounds=(bounds.get("lower"), bounds.get("upper")),
         offset=None if offset in (None, "none") else offset,
         path=path,
+        notes=_partial_spec_notes(raw, where) if path is not None else (),
     )
+
+
+def _partial_spec_notes(raw: dict[str, Any], where: str) -> tuple[str, ...]:
+    """What a partial spec silently leaves out: a missing section takes the defaults of the
+    :class:`FeatureSpec` fields (no renames, an intercept only, the statutory/tier bounds and no
+    offset), not the bundled ``features.toml``'s settings.
+
+    >>> _partial_spec_notes({"columns": {}}, "mine.toml")[0][:62]
+    'mine.toml has no [features]: the model has an intercept only, '
+    """
+    notes = []
+    if "features" not in raw:
+        notes.append(
+            f"{where} has no [features]: the model has an intercept only, none of the bundled"
+            " spec's features (copy its [features] section, or see `sentencing init`)"
+        )
+    if "bounds" not in raw:
+        notes.append(
+            f"{where} has no [bounds]: no offset (the bundled spec starts each case at its"
+            ' floor with offset = "lower")'
+        )
+    return tuple(notes)
 
 
 def default_spec_path() -> Path:
@@ -250,6 +281,10 @@ def load_feature_spec(path: str | Path | None = None) -> FeatureSpec:
         raise DataError(f"{p.name}: undecodable bytes, not UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
         raise DataError(f"{p.name}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise DataError(f"{p.name}: invalid TOML: values nested too deeply") from None
+    except IsADirectoryError:
+        raise DataError(f"{p}: is a folder, expected a feature spec (.toml)") from None
     return parse_feature_spec(raw, p)
 
 
@@ -387,8 +422,28 @@ def _filled(table: pa.Table, name: str, fill: float) -> np.ndarray:
     return pc.cast(col, pa.float64()).to_numpy()
 
 
+#: The derived columns of the last canonical table seen (a weak reference to it, then the
+#: values by key): the stream's checks and the featuriser compute tiers, bounds and targets of
+#: the same batch, one after the other.
+_MEMO: list[Any] = [None, {}]
+
+
+def _memo(table: pa.Table, key: Any, compute: Any) -> Any:
+    ref = _MEMO[0]
+    if ref is None or ref() is not table:
+        _MEMO[0], _MEMO[1] = weakref.ref(table), {}
+    values = _MEMO[1]
+    if key not in values:
+        values[key] = compute()
+    return values[key]
+
+
 def case_tier_codes(table: pa.Table) -> np.ndarray:
     """The Article 234 tier of every row of a canonical table, as codes (index into ``TIERS``)."""
+    return _memo(table, "tiers", lambda: _tier_codes(table)).copy()
+
+
+def _tier_codes(table: pa.Table) -> np.ndarray:
     return tier_codes(
         _floats(table, "victims_minor"),
         _filled(table, "victims_serious", 0.0),
@@ -408,14 +463,20 @@ def case_bounds(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Saturation bounds ``(L, U)``: the spec's ``[bounds]`` columns, else ``statutory_min_months``
     / ``statutory_max_months``, each empty cell falling back to the tier's bound."""
-    tiers = case_tier_codes(table) if tiers is None else tiers
-    lo_t, hi_t = tier_bounds(tiers)
     lo_col, hi_col = spec.bounds
     lo_col = lo_col or "statutory_min_months"
     hi_col = hi_col or "statutory_max_months"
-    lo = _floats(table, lo_col)
-    hi = _floats(table, hi_col)
-    return np.where(np.isnan(lo), lo_t, lo), np.where(np.isnan(hi), hi_t, hi)
+
+    def compute() -> tuple[np.ndarray, np.ndarray]:
+        lo_t, hi_t = tier_bounds(case_tier_codes(table) if tiers is None else tiers)
+        lo = _floats(table, lo_col)
+        hi = _floats(table, hi_col)
+        return np.where(np.isnan(lo), lo_t, lo), np.where(np.isnan(hi), hi_t, hi)
+
+    if tiers is not None:  # given by the caller: not necessarily this table's own
+        return compute()
+    lower, upper = _memo(table, ("bounds", lo_col, hi_col), compute)
+    return lower.copy(), upper.copy()
 
 
 def case_offset(table: pa.Table, spec: FeatureSpec, lower: np.ndarray) -> np.ndarray | None:
@@ -432,6 +493,10 @@ _NO_TERM_SET = pa.array(sorted(NO_TERM_TYPES), pa.string())
 
 def case_targets(table: pa.Table) -> np.ndarray:
     """``sentence_months`` as float64, NaN for life, death, exempt and empty cells."""
+    return _memo(table, "targets", lambda: _targets(table)).copy()
+
+
+def _targets(table: pa.Table) -> np.ndarray:
     y = _floats(table, "sentence_months")
     no_term = pc.is_in(table.column("sentence_type"), value_set=_NO_TERM_SET)
     y[no_term.to_numpy(zero_copy_only=False)] = np.nan
@@ -545,7 +610,7 @@ class Featuriser:
         offsets = np.array([self._offsets[c] for c in self.spec.categorical], dtype=np.int64)
         phi = fill_phi(out, dense, slots, offsets, self.dim)
         y = case_targets(table)
-        lower, upper = case_bounds(table, self.spec, tiers)
+        lower, upper = case_bounds(table, self.spec)
         oracle: np.ndarray | None = None
         if ORACLE_COLUMN in table.column_names and table.column(ORACLE_COLUMN).null_count < n:
             oracle = _floats(table, ORACLE_COLUMN)

@@ -20,6 +20,7 @@ from sentencing_cli.io.progress import progress
 from sentencing_cli.pipeline.replay import (
     ReplayCounts,
     _featurised,
+    _featuriser,
     _open,
     _with_meta,
     hindsight_pass,
@@ -60,7 +61,6 @@ def fit_unlocked(
     Returns:
         A summary dict (algorithms, rows, final k, r and coefficients by name).
     """
-    from sentencing_cli.data.features import Featuriser
     from sentencing_cli.pipeline.fitted import FittedModel, load_fitted
 
     check_absent(out, force)
@@ -75,7 +75,7 @@ def fit_unlocked(
                 " drop the engine options when resuming"
             )
         try:
-            feat = Featuriser.from_dict(previous.featuriser, spec)
+            feat = _featuriser(spec, previous.featuriser)
         except (KeyError, TypeError, ValueError) as exc:
             raise StateError(f"{resume}: featuriser state does not fit this spec ({exc})") from None
         states = previous.states
@@ -85,7 +85,7 @@ def fit_unlocked(
                 f" but this feature spec gives {feat.dim}"
             )
     else:
-        feat = Featuriser(spec)
+        feat = _featuriser(spec)
         states = initial_states(configs or engine_configs(), feat.dim, list(feat.names))
 
     def ordered(batches: Iterable[Any]) -> Iterable[Any]:
@@ -124,10 +124,19 @@ def fit_unlocked(
 
 
 def _check_newer(batch: Any, previous: Any, cases: str | Path) -> None:
+    if batch.judgment_date is None:  # a table without dates: its file order is the replay order
+        return
     date = str(np.asarray(batch.judgment_date).astype("datetime64[D]")[0])
     case_id = str(batch.case_id[0])
     last_date, last_id = previous.last_judgment_date, previous.last_case_id
     if last_date is None:
+        return
+    if getattr(batch, "ids_are_rows", False):  # row numbers restart in every file: dates only
+        if date < last_date:
+            raise DataError(
+                f"{cases}: the first case ({date}) is dated before the model's last case"
+                f" ({last_date}); resume only on newer cases, or pass --allow-older"
+            )
         return
     if (date, case_id) <= (last_date, last_id or ""):
         raise DataError(
