@@ -872,3 +872,40 @@ by = ["court", "desk"]
     assert len(m["by"]["desk"]) == 33
     assert m["by"]["court"]["<other>"]["proposed"]["n_cases"] == n - 5 * 2
     assert m["counts"]["levels_folded_into_other"] == {"court": 35, "desk": 18}
+
+
+def test_references_run_on_generic_tables_on_the_tables_scale(tmp_path: Path) -> None:
+    """The league's references (running mean/median, group_median by the declared group,
+    hindsight OLS) are replayed on a generic table too, learned on the log1p scale and written
+    back on the table's own: the running median of the past days held, checked by numpy."""
+    src = write_table(custody_table(301), tmp_path / "custody.csv")
+    spec = write_spec(tmp_path / "s.toml", CUSTODY_SPEC + 'group = "charge"\n')
+    res = cli("replay", src, "--features", spec, "--out", tmp_path / "run", "--quiet")
+    assert res.exit_code == 0, res.output
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert manifest["config"]["references"] == ["mean", "median", "group_median", "hindsight_ols"]
+    preds = pq.read_table(tmp_path / "run" / "predictions.parquet").to_pydict()
+    refs = pq.read_table(tmp_path / "run" / "references.parquet").to_pydict()
+    y = np.array(preds["y"])
+    charge = np.array(preds["by:charge"], dtype=object)
+    for i in range(1, 301, 2):  # an odd number of past cases: the median is one of them
+        assert refs["pred_median"][i] == pytest.approx(np.median(y[:i]), rel=1e-9)
+        past = y[:i][charge[:i] == charge[i]]
+        if past.size % 2 == 1:
+            assert refs["pred_group_median"][i] == pytest.approx(np.median(past), rel=1e-9)
+    res = cli("report", tmp_path / "run", "--quiet")
+    assert res.exit_code == 0, res.output
+    league = json.loads((tmp_path / "run" / "metrics.json").read_text())["league"]
+    assert {r["name"] for r in league["rows"]} >= {"median", "group_median", "hindsight_ols"}
+    text = (tmp_path / "run" / "report.md").read_text()
+    assert "same `charge`" in text
+    assert "bias (days)" in text
+
+
+def test_generic_table_without_a_group_has_no_group_median(tmp_path: Path) -> None:
+    src = write_table(custody_table(60), tmp_path / "custody.csv")
+    spec = write_spec(tmp_path / "s.toml", CUSTODY_SPEC)
+    res = cli("replay", src, "--features", spec, "--out", tmp_path / "run", "--quiet")
+    assert res.exit_code == 0, res.output
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert manifest["config"]["references"] == ["mean", "median", "hindsight_ols"]

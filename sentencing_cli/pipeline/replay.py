@@ -213,6 +213,14 @@ def fit_hindsight(
     return {a: fitted_ols_state(s, theta) if a in todo else s for a, s in states.items()}
 
 
+def _with_group(batches: Iterable[Any], column: str) -> Iterable[Any]:
+    """A generic table's batches with ``group`` (what ``group_median`` groups by) set to the
+    declared ``[report] group`` column."""
+    for batch in batches:
+        batch.group = batch.by.get(column)
+        yield batch
+
+
 def _unfitted_ols(state: EngineState) -> bool:
     return state.config.rule == "hindsight_ols" and not state.aux.get("fitted")
 
@@ -364,7 +372,17 @@ class PredictionWriter:
 class ReferenceWriter(PredictionWriter):
     """Appends the references' predictions to ``references.parquet``: one ``pred_<reference>``
     column each, the rows of ``predictions.parquet`` in the same order and row groups (so that
-    the file of the algorithms is exactly what it would be without the references)."""
+    the file of the algorithms is exactly what it would be without the references).
+
+    ``transform`` is a generic table's target transform: the references learn on the model's
+    scale like the algorithms, and are written back on the table's own scale like them.
+    """
+
+    def __init__(
+        self, path: str | Path, algorithms: Iterable[str], transform: str = "none"
+    ) -> None:
+        super().__init__(path, algorithms)
+        self.transform = transform
 
     def _make_schema(self, with_oracle: bool) -> pa.Schema:
         fields = [pa.field(f"pred_{a}", pa.float64(), nullable=False) for a in self.algorithms]
@@ -378,6 +396,10 @@ class ReferenceWriter(PredictionWriter):
                 self.path, self._schema, compression="zstd", compression_level=3,
                 write_statistics=True, version="2.6",
             )  # fmt: skip
+        if self.transform != "none":
+            from sentencing_cli.data.generic import inverse_target
+
+            preds = {a: inverse_target(np.asarray(preds[a]), self.transform) for a in preds}
         cols = {f"pred_{a}": pa.array(np.asarray(preds[a], np.float64)) for a in self.algorithms}
         table = pa.Table.from_pydict(cols, schema=self._schema)
         n = table.num_rows
@@ -608,9 +630,14 @@ def _replay_into(
     spec, stream = _open(cases, features, batch_size)
     feat = _featuriser(spec)
     generic = getattr(spec, "profile", "") == "generic"
-    # The references are replayed beside the algorithms on the built-in profile; a generic table
-    # (target transforms, delayed labels) does not have them yet.
-    ref_configs = reference_configs(configs) if references and not generic else {}
+    # The references are replayed beside the algorithms, on the same batches. Not with delayed
+    # labels (their predictions would need the event stream's snapshots too); on a generic table
+    # group_median needs a declared `[report] group` column.
+    delayed = generic and spec.predict_at is not None
+    ref_configs = reference_configs(configs) if references and not delayed else {}
+    group_column = getattr(spec, "report_group", None) if generic else None
+    if generic and group_column is None:
+        ref_configs.pop("group_median", None)
     states = initial_states({**configs, **ref_configs}, feat.dim, list(feat.names))
     states = hindsight_pass(cases, features, batch_size, states)
     counts = ReplayCounts()
@@ -622,7 +649,10 @@ def _replay_into(
         )
     else:
         writer = PredictionWriter(folder / PREDICTIONS, configs)
-    ref_writer = ReferenceWriter(folder / REFERENCES, ref_configs) if ref_configs else None
+    transform = getattr(spec, "target_transform", "none") if generic else "none"
+    ref_writer = (
+        ReferenceWriter(folder / REFERENCES, ref_configs, transform) if ref_configs else None
+    )
 
     def sink(batch: Any, preds: dict[str, np.ndarray]) -> None:
         writer.write(batch, preds)
@@ -632,6 +662,8 @@ def _replay_into(
     try:
         with progress(stream.n_rows, show_progress) as bar:
             batches = _featurised(stream, feat, counts, bar)
+            if group_column is not None:
+                batches = _with_group(batches, group_column)
             if generic and spec.predict_at is not None:
                 times = stream.table.column(spec.predict_at).to_numpy(zero_copy_only=False)
                 states = replay_delayed(batches, states, times, sink=writer.write)

@@ -86,9 +86,11 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     references = list(config.get("references", []))
     try:
         schema = pq.read_schema(path)
-        table = pq.read_table(path, columns=["y", "sentence_type", *(f"pred_{n}" for n in
-                              algorithms), *(["pred_oracle"] if "pred_oracle" in schema.names
-                              else [])])  # fmt: skip
+        typed = "sentence_type" in schema.names  # a generic table has none
+        columns = ["y", *(["sentence_type"] if typed else []), *(f"pred_{n}" for n in algorithms)]
+        if "pred_oracle" in schema.names:
+            columns.append("pred_oracle")
+        table = pq.read_table(path, columns=columns)
         ref_table = (
             pq.read_table(Path(folder) / REFERENCES, columns=[f"pred_{n}" for n in references])
             if references
@@ -100,7 +102,11 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         raise DataError(f"{path.parent / REFERENCES}: not the rows of {PREDICTIONS}")
     names = [*algorithms, *references, *(["oracle"] if "pred_oracle" in schema.names else [])]
     y = table.column("y").to_numpy(zero_copy_only=False).astype(np.float64)
-    st = table.column("sentence_type").to_numpy(zero_copy_only=False).astype(object)
+    st = (
+        table.column("sentence_type").to_numpy(zero_copy_only=False).astype(object)
+        if typed
+        else None
+    )
 
     def column(n: str) -> np.ndarray:
         src = ref_table if n in references else table
@@ -162,10 +168,13 @@ def _f(value: Any, digits: int = 4) -> str:
     return f"{value:.{digits}f}"
 
 
-def league_markdown(league: League) -> list[str]:
-    """The league's Markdown section (the report's first table), as lines."""
+def league_markdown(league: League, unit: str = "months", group: str | None = "tier") -> list[str]:
+    """The league's Markdown section (the report's first table), as lines; ``unit`` is the
+    target's unit and ``group`` what ``group_median`` groups by (a generic table's declared
+    column; None: no group_median)."""
     has_regret = any("average_regret" in r for r in league.rows)
-    header = ["rank", "algorithm", "criterion", "MAE", "RMSE", "log-ratio", "bias (months)",
+    grouped = f" group_median (past cases of the same {group})," if group else ""
+    header = ["rank", "algorithm", "criterion", "MAE", "RMSE", "log-ratio", f"bias ({unit})",
               "CAIL2018", "within 10%", "within 20%", "within 30%"]  # fmt: skip
     if has_regret:
         header.append("regret vs oracle")
@@ -176,7 +185,7 @@ def league_markdown(league: League) -> list[str]:
         " (1/T) sum |y - y_hat| / y (lower is better). The criterion rewards under-prediction"
         " (predicting 0 scores exactly 1), so read it with the bias and the log-ratio error"
         " mean |log((y_hat + 1) / (y + 1))|. References: mean and median of the past targets,"
-        " group_median (past cases of the same tier), hindsight_ols (one least-squares fit on"
+        f"{grouped} hindsight_ols (one least-squares fit on"
         " the whole table: not an online predictor, the ceiling a linear model could reach).",
         "",
         "| " + " | ".join(header) + " |",
@@ -315,13 +324,15 @@ def league_figures_markdown() -> list[str]:
     return out
 
 
-def league_html(league: League, figs: dict[str, Path]) -> list[str]:
+def league_html(
+    league: League, figs: dict[str, Path], unit: str = "months", group: str | None = "tier"
+) -> list[str]:
     """The league's section of ``report.html``: its tables (from the Markdown) and figures."""
     import base64
     import html
 
     parts = []
-    for line in league_markdown(league):
+    for line in league_markdown(league, unit, group):
         if line.startswith("## "):
             parts.append(f"<h2>{html.escape(line[3:])}</h2>")
         elif line.startswith("### "):

@@ -811,7 +811,7 @@ def _markdown(
     if league is not None:  # the league table (report/league.py) comes first
         from sentencing_cli.report.league import league_markdown
 
-        out += league_markdown(league)
+        out += league_markdown(league, data.unit, _league_group(data))
     out += ["## Figures", ""]
     for stem, title in _fig_titles(data).items():
         out += [f"![{md_escape(title)}](figures/{stem}.png)", ""]
@@ -911,6 +911,14 @@ def write_report(
     return _render(data, out, league)
 
 
+def _league_group(data: ReportData) -> str | None:
+    """What ``group_median`` grouped by: the tier, or a generic table's declared column."""
+    if not data.table:
+        return "tier"
+    group = data.table.get("report_group")
+    return f"`{group}`" if group else None
+
+
 def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any]:
     from sentencing_cli.report.league import league_html, write_league
 
@@ -925,6 +933,7 @@ def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any
     figs = _figures(data, folder)
     league_figs = write_league(league, folder) if league is not None else {}
     write_text(folder / "report.md", _markdown(data, tables, league), force=True)
-    parts = league_html(league, league_figs) if league is not None else []
+    group = _league_group(data)
+    parts = league_html(league, league_figs, data.unit, group) if league is not None else []
     write_text(folder / "report.html", _html(data, tables, figs, parts), force=True)
     return metrics
