@@ -31,14 +31,27 @@ import math
 import numba
 import numpy as np
 
-from sentencing_cli.engine.algorithms import ALGORITHMS, CLASSICAL, NLMS, PROPOSED
+from sentencing_cli.engine.algorithms import ALGORITHMS as _REGISTRY
+from sentencing_cli.engine.algorithms import CLASSICAL, NLMS, PROPOSED
 from sentencing_cli.engine.registry import lookup_code
 
-__all__ = ["CLASSICAL", "NLMS", "PROPOSED", "RULES", "accumulate", "gain", "gains", "rule_code"]
+__all__ = [
+    "ALGORITHMS",
+    "CLASSICAL",
+    "NLMS",
+    "PROPOSED",
+    "RULES",
+    "accumulate",
+    "gain",
+    "gains",
+    "rule_code",
+]
 
 #: Rule (algorithm) name -> integer code used by the compiled kernel: the engine's one registry
 #: (:mod:`sentencing_cli.engine.algorithms`).
-RULES: dict[str, int] = ALGORITHMS
+RULES: dict[str, int] = _REGISTRY
+#: Every algorithm name, in registry order (the names ``--algorithms`` accepts).
+ALGORITHMS: tuple[str, ...] = tuple(RULES)
 
 
 def rule_code(name: str) -> int:
