@@ -119,7 +119,7 @@ def _register_commands() -> None:
     """Import the command modules so that they attach their commands to :data:`app`."""
     import importlib
 
-    for name in ("data_cmds", "replay_cmds", "simulate_cmds"):
+    for name in ("data_cmds", "replay_cmds", "simulate_cmds", "sweep_cmds"):
         try:
             importlib.import_module(f"sentencing_cli.cli.{name}")
         except ModuleNotFoundError as exc:  # a command group not written yet

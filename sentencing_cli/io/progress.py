@@ -31,16 +31,23 @@ __all__ = ["CaseProgress", "progress"]
 
 
 class _RateColumn(ProgressColumn):
-    """Cases per second, e.g. ``1.2M cases/s``."""
+    """Items per second, e.g. ``1.2M cases/s`` (``unit``: what is counted)."""
+
+    def __init__(self, unit: str = "cases") -> None:
+        super().__init__()
+        self.unit = unit
 
     def render(self, task: Task) -> Text:
         speed = task.finished_speed or task.speed
+        unit = self.unit
         if speed is None:
-            return Text("- cases/s", style="progress.data.speed")
+            return Text(f"- {unit}/s", style="progress.data.speed")
         for scale, suffix in ((1e6, "M"), (1e3, "k")):
             if speed >= scale:
-                return Text(f"{speed / scale:.1f}{suffix} cases/s", style="progress.data.speed")
-        return Text(f"{speed:.0f} cases/s", style="progress.data.speed")
+                return Text(f"{speed / scale:.1f}{suffix} {unit}/s", style="progress.data.speed")
+        if speed < 10:
+            return Text(f"{speed:.2f} {unit}/s", style="progress.data.speed")
+        return Text(f"{speed:.0f} {unit}/s", style="progress.data.speed")
 
 
 class CaseProgress:
@@ -52,6 +59,7 @@ class CaseProgress:
         enabled: bool = True,
         description: str = "replaying",
         console: Console | None = None,
+        unit: str = "cases",
     ) -> None:
         self.total = total
         self.done = 0
@@ -62,7 +70,7 @@ class CaseProgress:
                 TextColumn("[bold]{task.description}"),
                 BarColumn(),
                 MofNCompleteColumn(),
-                _RateColumn(),
+                _RateColumn(unit),
                 TimeElapsedColumn(),
                 TextColumn("left"),
                 TimeRemainingColumn(),
@@ -93,7 +101,7 @@ class CaseProgress:
 
 
 def progress(
-    total: int | None, enabled: bool = True, description: str = "replaying"
+    total: int | None, enabled: bool = True, description: str = "replaying", unit: str = "cases"
 ) -> CaseProgress:
-    """A :class:`CaseProgress` for ``total`` cases (``None`` if unknown)."""
-    return CaseProgress(total, enabled, description)
+    """A :class:`CaseProgress` for ``total`` cases, or other ``unit`` (``None`` if unknown)."""
+    return CaseProgress(total, enabled, description, unit=unit)

@@ -43,6 +43,7 @@ import pandas as pd
 __all__ = [
     "CAIL_THRESHOLDS",
     "NO_TERM_TYPES",
+    "READ_BATCH",
     "SPECIAL_TYPES",
     "WITHIN",
     "Accumulator",
@@ -72,6 +73,8 @@ SPECIAL_TYPES: frozenset[str] = frozenset({"life", "death"})
 NO_TERM_TYPES: frozenset[str] = frozenset({"life", "death", "exempt"})
 #: Tolerances of the "share within" metrics.
 WITHIN: tuple[float, ...] = (0.1, 0.2, 0.3)
+#: Cases summed at a time by the report (and by a sweep's cells, so that both give the same bits).
+READ_BATCH = 65_536
 
 
 def _f(a: Any) -> np.ndarray:

@@ -43,7 +43,13 @@ from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.pipeline.replaying import PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report import figures
-from sentencing_cli.report.metrics import NO_TERM_TYPES, Accumulator, RunningCurve, clean_float
+from sentencing_cli.report.metrics import (
+    NO_TERM_TYPES,
+    READ_BATCH,
+    Accumulator,
+    RunningCurve,
+    clean_float,
+)
 
 __all__ = [
     "METRICS",
@@ -64,7 +70,6 @@ TIER_ORDER = ("minor", "serious", "grave")
 NONE_KEY = "(none)"
 #: Points of the running-criterion curve kept (evenly spaced in k).
 CURVE_POINTS = 2000
-_READ_BATCH = 65_536
 #: Metrics shown in the overall table, with their labels.
 _LABELS: dict[str, str] = {
     "criterion": "criterion (1/T) sum |y - y_hat| / y",
@@ -184,7 +189,7 @@ def compute(folder: str | Path) -> ReportData:
     sizes: dict[str, dict[Any, int]] = {g: {} for g in groups}
     not_scored: dict[str, int] = {}
     n_cases = n_scored = n_learned = 0
-    for rb in pf.iter_batches(batch_size=_READ_BATCH):
+    for rb in pf.iter_batches(batch_size=READ_BATCH):
         y = rb.column("y").to_numpy(zero_copy_only=False).astype(np.float64)  # null -> NaN
         st = _text(rb, "sentence_type", None)
         keys = {

@@ -1,0 +1,347 @@
+"""``sentencing sweep CASES`` and ``sentencing sweep simulate control|examples``.
+
+Each command parses its options and calls one library function
+(:func:`sentencing_cli.pipeline.sweep.sweep_cases`,
+:func:`~sentencing_cli.pipeline.sweep.sweep_simulation`); notices (Theorem 1, resuming) are
+printed as ``warning:`` or plain lines on standard error, the summary on standard output
+(``--json`` for all of ``summary.json``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from typer.core import TyperGroup
+
+from sentencing_cli.cli._app import app, handle_errors
+from sentencing_cli.cli.replay_cmds import (
+    R0,
+    Algorithms,
+    AsJson,
+    BatchSize,
+    Beta1,
+    Beta2,
+    Beta3,
+    Features,
+    Force,
+    HuberDelta,
+    Loss,
+    Model,
+    Mu,
+    NoiseSd,
+    QuantileTau,
+    Quiet,
+    Theta0,
+)
+from sentencing_cli.pipeline.replaying import DEFAULT_BATCH_SIZE
+
+
+class _CasesByDefault(TyperGroup):
+    """``sentencing sweep CASES ...`` runs the ``cases`` command; ``sweep simulate ...`` the
+    simulation group."""
+
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
+        if args and args[0] not in self.commands and args[0] not in ("--help", "-h"):
+            args = ["cases", *args]
+        return super().parse_args(ctx, args)
+
+
+sweep_app = typer.Typer(
+    cls=_CasesByDefault,
+    help=(
+        "Sweep a grid of settings over many orders (and subsets) of a table, or over seeds of"
+        " the paper's simulations; on local processes or a Dask cluster.\n\n"
+        "Example: sentencing sweep cases.parquet --out sweeps/mu --grid mu=0.1,0.3,0.5"
+        " --orders 20"
+    ),
+    no_args_is_help=True,
+)
+app.add_typer(sweep_app, name="sweep")
+simulate_sweep = typer.Typer(
+    help="Sweep the paper's simulations over a grid and seeds.", no_args_is_help=True
+)
+sweep_app.add_typer(simulate_sweep, name="simulate")
+
+Out = Annotated[Path, typer.Option("--out", help="Sweep folder (created; a rerun resumes).")]
+Grid = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--grid",
+        help=(
+            "NAME=V1,V2,... (repeatable; the cross product is the set of cells). Any engine"
+            " option (mu, beta1, beta2, beta3, r0, noise-sd, model, loss, huber-delta, ...)"
+            " or algorithms (sets joined by +: proposed+classical,proposed)."
+        ),
+    ),
+]
+Heatmap = Annotated[
+    str | None,
+    typer.Option(
+        "--heatmap",
+        help="X,Y: the two swept parameters of the heatmap (default: the"
+        " first two with several values).",
+    ),
+]
+Workers = Annotated[
+    int | None,
+    typer.Option(
+        "--workers",
+        help="Local worker processes (default: the number of cores; 0 runs in this process)."
+        " With --scheduler dask-local: the LocalCluster's workers.",
+        show_default=False,
+    ),
+]
+Scheduler = Annotated[
+    str | None,
+    typer.Option(
+        "--scheduler",
+        help="tcp://HOST:PORT of a Dask scheduler, or dask-local for a LocalCluster started and"
+        " stopped here (needs the [dask] extra).",
+    ),
+]
+
+
+def _notify(quiet: bool, as_json: bool) -> Any:
+    def notify(message: str) -> None:
+        if message.startswith("warning:"):
+            typer.echo(message, err=True)  # warnings are shown even with --quiet
+        elif not quiet and not as_json:
+            typer.echo(message, err=True)
+
+    return notify
+
+
+def _report(summary: dict[str, Any], out: Path, quiet: bool, as_json: bool) -> None:
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2, sort_keys=True, ensure_ascii=False))
+        return
+    if quiet:
+        return
+    metric = summary["study"]["metrics"]["primary"]
+    for label, s in summary["subsets"].items():
+        prefix = f"{label}: " if len(summary["subsets"]) > 1 else ""
+        for alg, best in s["best"].items():
+            if best is None:
+                typer.echo(f"{prefix}{alg}: diverged in every configuration")
+                continue
+            q = best[metric]
+            params = ", ".join(f"{k} = {v}" for k, v in best["params"].items()) or "defaults"
+            typer.echo(
+                f"{prefix}best {alg}: {params}; median {metric} {q['median']:.4g}"
+                f" (5-95% {q['p5']:.4g} - {q['p95']:.4g})"
+            )
+    typer.echo(
+        f"{summary['n_rows']:,} cells -> {out / 'report.html'} (best figures are optimistic)"
+    )
+
+
+def _heatmap(text: str | None) -> list[str] | None:
+    return None if text is None else text.split(",")
+
+
+@sweep_app.command("cases")
+@handle_errors
+def sweep_cases_cmd(
+    cases: Annotated[Path, typer.Argument(help="Case table: .csv, .parquet or .jsonl.")],
+    *,
+    out: Out,
+    grid: Grid = None,
+    orders: Annotated[
+        int, typer.Option("--orders", help="Random orders besides the table's own.")
+    ] = 0,
+    order_seed: Annotated[int, typer.Option("--order-seed", help="Seed of the orders.")] = 0,
+    order_scheme: Annotated[
+        str,
+        typer.Option(
+            "--order-scheme",
+            help="within-date: shuffle the cases of each date, dates in order; shuffle: every"
+            " case anywhere.",
+        ),
+    ] = "within-date",
+    subsets: Annotated[
+        str | None,
+        typer.Option(
+            "--subsets", help="A column (province, tier, year, ...): one sweep per value."
+        ),
+    ] = None,
+    heatmap: Heatmap = None,
+    workers: Workers = None,
+    scheduler: Scheduler = None,
+    features: Features = None,
+    model: Model = None,
+    loss: Loss = None,
+    huber_delta: HuberDelta = None,
+    quantile_tau: QuantileTau = None,
+    algorithms: Algorithms = None,
+    mu: Mu = None,
+    beta1: Beta1 = None,
+    beta2: Beta2 = None,
+    beta3: Beta3 = None,
+    r0: R0 = None,
+    noise_sd: NoiseSd = None,
+    theta0: Theta0 = None,
+    batch_size: BatchSize = DEFAULT_BATCH_SIZE,
+    force: Force = False,
+    quiet: Quiet = False,
+    as_json: AsJson = False,
+) -> None:
+    """Run a grid of engine settings over the table's order and random orders of its cases.
+
+    Writes DIR/cells.parquet (one row per cell x order x subset), DIR/summary.json,
+    DIR/report.md and DIR/report.html; finished cells are kept in DIR/cells/, so an interrupted
+    sweep resumes when rerun with the same arguments.
+
+    Example: sentencing sweep cases.parquet --out sweeps/mu --grid mu=0.1,0.3 --grid
+    beta1=0.5,0.75 --orders 20
+    """
+    from sentencing_cli.pipeline.sweep import sweep_cases
+
+    base = dict(
+        model=model,
+        loss=loss,
+        huber_delta=huber_delta,
+        quantile_tau=quantile_tau,
+        mu=mu,
+        beta1=beta1,
+        beta2=beta2,
+        beta3=beta3,
+        r0=r0,
+        noise_sd=noise_sd,
+        theta0=theta0,
+    )
+    summary = sweep_cases(
+        cases,
+        out,
+        grid=grid or [],
+        base=base,
+        algorithms=algorithms or "proposed,classical",
+        orders=orders,
+        order_seed=order_seed,
+        order_scheme=order_scheme,
+        subsets=subsets,
+        features=features,
+        heatmap=_heatmap(heatmap),
+        workers=workers,
+        scheduler=scheduler,
+        batch_size=batch_size,
+        force=force,
+        show_progress=not quiet and not as_json,
+        notify=_notify(quiet, as_json),
+    )
+    _report(summary, out, quiet, as_json)
+
+
+def _simulate(kind: str, out: Path, **kwargs: Any) -> None:
+    from sentencing_cli.pipeline.sweep import sweep_simulation
+
+    quiet, as_json = kwargs.pop("quiet"), kwargs.pop("as_json")
+    summary = sweep_simulation(
+        kind,
+        out,
+        show_progress=not quiet and not as_json,
+        notify=_notify(quiet, as_json),
+        **kwargs,
+    )
+    _report(summary, out, quiet, as_json)
+
+
+SimGrid = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--grid",
+        help="NAME=V1,V2,... (repeatable) over the simulation's settings:"
+        " mu, beta1, beta2, beta3, r0, theta0, n, and for control target, noise_sd,"
+        " gain_floor; for examples labels, checkpoints.",
+    ),
+]
+SimN = Annotated[int | None, typer.Option("--n", help="Steps per run. (default: 5000)")]
+Seed = Annotated[int, typer.Option("--seed", help="First seed.")]
+Seeds = Annotated[int, typer.Option("--seeds", help="Seeds per cell: seed .. seed+N-1.")]
+
+
+@simulate_sweep.command("control")
+@handle_errors
+def sweep_control_cmd(
+    *,
+    out: Out,
+    grid: SimGrid = None,
+    n: SimN = None,
+    seed: Seed = 0,
+    seeds: Seeds = 20,
+    heatmap: Heatmap = None,
+    workers: Workers = None,
+    scheduler: Scheduler = None,
+    force: Force = False,
+    quiet: Quiet = False,
+    as_json: AsJson = False,
+) -> None:
+    """Sweep the closed-loop tracking example over a grid and seeds (average regret).
+
+    Example: sentencing sweep simulate control --out sweeps/control --grid mu=0.1,0.3,0.6
+    --seeds 20
+    """
+    _simulate(
+        "control",
+        out,
+        grid=grid or [],
+        n=n,
+        seed=seed,
+        seeds=seeds,
+        heatmap=_heatmap(heatmap),
+        workers=workers,
+        scheduler=scheduler,
+        force=force,
+        quiet=quiet,
+        as_json=as_json,
+    )
+
+
+@simulate_sweep.command("examples")
+@handle_errors
+def sweep_examples_cmd(
+    *,
+    out: Out,
+    grid: SimGrid = None,
+    examples: Annotated[
+        str | None,
+        typer.Option(
+            "--examples", help="Comma-separated examples (default: all); one subset each."
+        ),
+    ] = None,
+    n: SimN = None,
+    seed: Seed = 0,
+    seeds: Seeds = 20,
+    heatmap: Heatmap = None,
+    workers: Workers = None,
+    scheduler: Scheduler = None,
+    force: Force = False,
+    quiet: Quiet = False,
+    as_json: AsJson = False,
+) -> None:
+    """Sweep the paper's Examples 1-4 (and the feedback stream) over a grid and seeds.
+
+    Example: sentencing sweep simulate examples --out sweeps/examples --grid mu=0.1,0.3
+    --grid beta1=0.5,0.75 --grid beta2=0,0.6 --seeds 10
+    """
+    names = [e.strip() for e in examples.split(",") if e.strip()] if examples else None
+    _simulate(
+        "examples",
+        out,
+        grid=grid or [],
+        examples=names,
+        n=n,
+        seed=seed,
+        seeds=seeds,
+        heatmap=_heatmap(heatmap),
+        workers=workers,
+        scheduler=scheduler,
+        force=force,
+        quiet=quiet,
+        as_json=as_json,
+    )
+
+
+__all__ = ["sweep_cases_cmd", "sweep_control_cmd", "sweep_examples_cmd"]
