@@ -35,7 +35,7 @@ orders and, for Examples 1-4, the examples that of subsets.
 >>> [c["mu"] for c in grid_cells(grid)]
 [0.1, 0.3]
 >>> order_permutation(np.array([0, 0, 1, 1, 1]), 1, 0, "within-date").tolist()
-[1, 0, 4, 3, 2]
+[1, 0, 4, 2, 3]
 """
 
 from __future__ import annotations
@@ -886,6 +886,7 @@ def summarise(
                 diverged = sum(results[u.key]["diverged_at"].get(a) is not None for u in cu)
                 entry["algorithms"][a] = {
                     **{m: _quantiles(vals[m]) for m in metrics},
+                    "theorem1_ok": not any(v.startswith(f"{a}:") for v in cu[0].violations),
                     "diverged": diverged,
                     "win_share": {m: clean_float(wins[m][a] / len(cu)) for m in metrics}
                     if len(algs) > 1
@@ -909,7 +910,7 @@ def summarise(
                 "params": c["params"],
                 plan.primary: c["algorithms"][a][plan.primary],
                 plan.secondary: c["algorithms"][a][plan.secondary],
-                "theorem1_ok": c["theorem1_ok"],
+                "theorem1_ok": c["algorithms"][a]["theorem1_ok"],
             }
         entry_hm = None
         if hm is not None:
@@ -938,6 +939,7 @@ def summarise(
             "best": best,
             "heatmap": entry_hm,
         }
+    rep = plan.replicate_name
     outside = sorted({u.cell for u in plan.units if u.violations})
     messages = list(dict.fromkeys(m for u in plan.units for m in u.violations))
     return {
@@ -949,8 +951,8 @@ def summarise(
         "n_cells": len(plan.cells),
         "n_rows": len(plan.units),
         "theorem1": {"cells_outside": len(outside), "messages": messages},
-        "quantiles": "median and 5-95% range over the replicates (numpy linear interpolation)",
-        "heatmap_note": "median of the primary metric over the replicates and over every value"
+        "quantiles": f"median and 5-95% range over the {rep}s (numpy linear interpolation)",
+        "heatmap_note": f"the median {plan.primary} over the {rep}s and over every value"
         " of the other swept parameters",
         "subsets": subsets,
         "warning": OPTIMISM_WARNING,

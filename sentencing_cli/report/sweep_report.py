@@ -160,8 +160,9 @@ def _blocks(summary: dict[str, Any], figures: dict[str, str]) -> list[Block]:
             f" and flagged): {md_escape('; '.join(t1['messages']))}."
         )
     items.append(
-        f"Figures are the median and the 5-95% range over the {rep}s; a win is the lowest"
-        f" {metric} (or {second}) in a {rep}, ties shared."
+        f"Figures are the median and the 5-95% range over the {rep}s; the win share is the"
+        f" share of {rep}s in which an algorithm has the lowest {metric} (or {second}) of its"
+        " configuration, ties shared."
     )
     b.append(("list", items))
     b.append(("warn", summary["warning"]))
@@ -240,14 +241,14 @@ def _blocks(summary: dict[str, Any], figures: dict[str, str]) -> list[Block]:
                         ws.get(metric),
                         ws.get(second),
                         m["diverged"],
-                        "inside" if c["theorem1_ok"] else "outside",
+                        "inside" if m["theorem1_ok"] else "outside",
                     ]
                 )
         b.append(("table", (header, rows)))
         hm = s["heatmap"]
         if hm:
             b.append(("h3", f"Heatmap: median {metric} over {hm['x']} and {hm['y']}"))
-            b.append(("p", summary["heatmap_note"] + "."))
+            b.append(("p", f"Each square: {summary['heatmap_note']}."))
             if f"heatmap_{i}" in figures:
                 b.append(("figure", (figures[f"heatmap_{i}"], f"median {metric}, {label}")))
             for a, grid_vals in hm["median"].items():

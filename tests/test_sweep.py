@@ -1,0 +1,387 @@
+"""Sweeps: grid parsing, orders, metrics equal to a replay's report, summaries computed by hand,
+resuming, the executors giving the same bytes (in-process, process pool, Dask LocalCluster), the
+simulation sweeps and the command line."""
+
+from __future__ import annotations
+
+import builtins
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from sentencing_cli.cli import app
+from sentencing_cli.data.generator import write_sample
+from sentencing_cli.data.ingest import read_cases, write_table
+from sentencing_cli.errors import ConfigError, OutputExistsError
+from sentencing_cli.pipeline import executors
+from sentencing_cli.pipeline.executors import InProcess, Task
+from sentencing_cli.pipeline.sweep import (
+    SweepPlan,
+    Unit,
+    order_permutation,
+    parse_grid,
+    summarise,
+    sweep_cases,
+    sweep_simulation,
+    sweepable,
+)
+from sentencing_cli.report.metrics import clean_float
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def cases(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("sweep") / "cases.parquet"
+    write_sample(path, 600, seed=5)
+    return path
+
+
+def cells(folder: Path) -> list[dict[str, Any]]:
+    return pq.read_table(folder / "cells.parquet").to_pylist()
+
+
+# ------------------------------------------------------------------------------ grid
+def test_every_engine_field_but_rule_is_sweepable() -> None:
+    from dataclasses import fields
+
+    from sentencing_cli.engine.config import EngineConfig
+
+    names = sweepable("cases")
+    assert set(names) == {f.name for f in fields(EngineConfig)} - {"rule"} | {"algorithms"}
+
+
+def test_parse_grid_types_and_names() -> None:
+    grid = parse_grid(
+        ["noise-sd=2,5", "model=linear,saturated", "algorithms=classical"], sweepable("cases")
+    )
+    assert grid == {
+        "noise_sd": [2.0, 5.0],
+        "model": ["linear", "saturated"],
+        "algorithms": [("classical",)],
+    }
+
+
+@pytest.mark.parametrize(
+    ("items", "fragment"),
+    [
+        (["mu"], "expected NAME=V1,V2"),
+        (["mu=0.1", "mu=0.2"], "given twice"),
+        (["mu=0.1,0.1"], "listed twice"),
+        (["mu=fast"], "'fast' is not a float"),
+        (["mu=0.1,"], "empty value"),
+        (["rule=classical"], "unknown parameter 'rule'"),
+        (["algorithms=adam"], "unknown algorithm 'adam'"),
+    ],
+)
+def test_parse_grid_refuses(items: list[str], fragment: str) -> None:
+    with pytest.raises(ConfigError, match=fragment):
+        parse_grid(items, sweepable("cases"))
+
+
+# ------------------------------------------------------------------------------ orders
+def test_order_zero_is_the_table_order_and_orders_are_reproducible() -> None:
+    dates = np.repeat(np.arange(6), 5)
+    assert order_permutation(dates, 0, 3, "shuffle").tolist() == list(range(30))
+    a = order_permutation(dates, 2, 3, "shuffle")
+    assert np.array_equal(a, order_permutation(dates, 2, 3, "shuffle"))
+    assert not np.array_equal(a, order_permutation(dates, 1, 3, "shuffle"))
+    assert not np.array_equal(a, order_permutation(dates, 2, 4, "shuffle"))
+    assert sorted(a.tolist()) == list(range(30))
+    assert np.any(np.diff(dates[a]) < 0)  # a full shuffle mixes the dates
+
+
+def test_within_date_orders_keep_each_date_together() -> None:
+    dates = np.repeat(np.arange(6), 5)
+    p = order_permutation(dates, 1, 0, "within-date")
+    assert sorted(p.tolist()) == list(range(30))
+    # the dates stay in order: positions 5k..5k+4 hold exactly the cases of date k
+    for k in range(6):
+        assert sorted(p[5 * k : 5 * k + 5].tolist()) == list(range(5 * k, 5 * k + 5))
+    assert not np.array_equal(p, np.arange(30))
+
+
+def test_unknown_order_scheme() -> None:
+    with pytest.raises(ConfigError, match="unknown order scheme"):
+        order_permutation(np.zeros(3), 1, 0, "reverse")
+
+
+# ------------------------------------------------------------------------------ cells
+def test_table_order_cell_equals_the_report_of_a_replay(cases: Path, tmp_path: Path) -> None:
+    """The sweep's default cell on order 0 scores exactly what `replay` + `report` score."""
+    res = runner.invoke(app, ["replay", str(cases), "--out", str(tmp_path / "r"), "-q"])
+    assert res.exit_code == 0, res.stderr
+    res = runner.invoke(app, ["report", str(tmp_path / "r"), "-q"])
+    assert res.exit_code == 0, res.stderr
+    metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())["algorithms"]
+    sweep_cases(cases, tmp_path / "s", executor=InProcess())
+    (row,) = cells(tmp_path / "s")
+    assert row["order"] == 0 and row["subset"] == "all"
+    for series, values in metrics.items():
+        for key, value in values.items():
+            assert clean_float(row[f"{series}_{key}"]) == value, (series, key)
+    assert row["theorem1_ok"] is True and row["proposed_diverged_at"] is None
+
+
+def test_subsets_are_the_cases_of_each_value(cases: Path, tmp_path: Path) -> None:
+    sweep_cases(cases, tmp_path / "s", subsets="tier", executor=InProcess())
+    rows = {r["subset"]: r for r in cells(tmp_path / "s")}
+    summary = json.loads((tmp_path / "s" / "summary.json").read_text())
+    sizes = summary["study"]["subsets"]["values"]
+    assert sum(sizes.values()) == 600 and set(rows) == set(sizes)
+    # one subset replayed on its own, through the CLI, gives the same criterion
+    from sentencing_cli.data.features import case_tiers
+
+    table = read_cases(cases).read_all()
+    minor = table.filter(pc.equal(case_tiers(table).astype(str), "minor"))
+    write_table(minor, tmp_path / "minor.parquet")
+    out = tmp_path / "minor_run"
+    res = runner.invoke(app, ["run", str(tmp_path / "minor.parquet"), "--out", str(out), "-q"])
+    assert res.exit_code == 0, res.stderr
+    want = json.loads((out / "metrics.json").read_text())["algorithms"]["proposed"]["criterion"]
+    assert clean_float(rows["minor"]["proposed_criterion"]) == want
+    assert rows["minor"]["proposed_n_cases"] == sizes["minor"]
+
+
+def test_divergent_cells_are_recorded_not_fatal(cases: Path, tmp_path: Path) -> None:
+    summary = sweep_cases(
+        cases, tmp_path / "s", grid={"mu": [0.3, 1e6]}, base={"model": "linear"},
+        executor=InProcess(),
+    )  # fmt: skip
+    rows = cells(tmp_path / "s")
+    ok, bad = rows
+    assert ok["proposed_diverged_at"] is None and math.isfinite(ok["proposed_criterion"])
+    assert bad["proposed_diverged_at"] is not None and bad["proposed_criterion"] is None
+    assert bad["theorem1_ok"] is False and "mu must be in (0, 1)" in bad["theorem1_violations"]
+    conf = summary["subsets"]["all"]["configurations"][1]["algorithms"]["proposed"]
+    assert conf["diverged"] == 1 and conf["criterion"]["median"] is None
+    assert summary["subsets"]["all"]["best"]["proposed"]["cell"] == 0
+
+
+# ------------------------------------------------------------------------------ summaries
+def _plan(results: dict[str, dict[str, Any]], cells: int, reps: int) -> SweepPlan:
+    units = [
+        Unit("all", r, c, f"c{c}r{r}", Task(print, ()), ("proposed", "classical"), [])
+        for c in range(cells)
+        for r in range(reps)
+    ]
+    grid = {"mu": [0.1, 0.2][:cells]}
+    return SweepPlan(
+        kind="cases", grid=grid, cells=[{"mu": v} for v in grid["mu"]],
+        params=[{"mu": v} for v in grid["mu"]], replicate_name="order", primary="criterion",
+        secondary="mae_months", describe={}, units=units, subset_sizes={"all": 10},
+    )  # fmt: skip
+
+
+def _res(p: float | None, c: float, mae_p: float = 1.0, mae_c: float = 1.0) -> dict[str, Any]:
+    return {
+        "metrics": {
+            "proposed": {} if p is None else {"criterion": p, "mae_months": mae_p},
+            "classical": {"criterion": c, "mae_months": mae_c},
+        },
+        "diverged_at": {"proposed": 7 if p is None else None, "classical": None},
+    }
+
+
+def test_summary_quantiles_wins_and_best_by_hand() -> None:
+    results = {
+        "c0r0": _res(0.1, 0.3, mae_p=2.0, mae_c=2.0),  # MAE tie: half a win each
+        "c0r1": _res(0.2, 0.1),
+        "c0r2": _res(0.4, 0.5),
+        "c1r0": _res(0.05, 0.3),
+        "c1r1": _res(None, 0.3),  # proposed diverged: classical wins
+        "c1r2": _res(0.07, 0.3),
+    }
+    s = summarise(_plan(results, 2, 3), results)["subsets"]["all"]
+    prop0 = s["configurations"][0]["algorithms"]["proposed"]
+    # numpy's linear interpolation on [0.1, 0.2, 0.4]: p5 at position 0.1, p95 at 1.9
+    assert prop0["criterion"] == {"median": 0.2, "p5": 0.11, "p95": 0.38}
+    assert prop0["win_share"]["criterion"] == clean_float(2 / 3)
+    assert prop0["win_share"]["mae_months"] == clean_float(0.5)  # tie, tie, tie -> 1.5 / 3
+    prop1 = s["configurations"][1]["algorithms"]["proposed"]
+    assert prop1["diverged"] == 1 and prop1["criterion"]["median"] == 0.06
+    assert prop1["win_share"]["criterion"] == clean_float(2 / 3)
+    assert s["best"]["proposed"]["cell"] == 1 and s["best"]["proposed"]["params"] == {"mu": 0.2}
+    assert s["best"]["classical"]["cell"] == 0  # median 0.3 in both: the first cell
+    assert s["heatmap"] is None
+
+
+def test_heatmap_over_two_parameters(cases: Path, tmp_path: Path) -> None:
+    summary = sweep_cases(
+        cases, tmp_path / "s", grid=["mu=0.2,0.4", "beta1=0.5,0.75", "noise-sd=4,6"],
+        heatmap=["beta1", "mu"], executor=InProcess(),
+    )  # fmt: skip
+    hm = summary["subsets"]["all"]["heatmap"]
+    assert (hm["x"], hm["y"]) == ("beta1", "mu") and hm["y_values"] == [0.2, 0.4]
+    rows = cells(tmp_path / "s")
+    # the square (beta1 = 0.75, mu = 0.2): median over the two noise_sd cells
+    pool = [r["proposed_criterion"] for r in rows if r["beta1"] == 0.75 and r["mu"] == 0.2]
+    assert len(pool) == 2
+    assert hm["median"]["proposed"][0][1] == clean_float(float(np.median(pool)))
+    assert (tmp_path / "s" / "figures" / "heatmap_1.png").exists()
+    html = (tmp_path / "s" / "report.html").read_text()
+    assert "data:image/png;base64," in html and "optimistic" in html
+    with pytest.raises(ConfigError, match="not a swept parameter"):
+        sweep_cases(cases, tmp_path / "t", grid=["mu=0.2,0.4"], heatmap=["mu", "r0"])
+
+
+# ------------------------------------------------------------------------------ resuming
+class _Interrupting(InProcess):
+    def __init__(self, after: int) -> None:
+        self.after = after
+        self.ran = 0
+
+    def run(self, tasks, datasets):  # type: ignore[no-untyped-def]
+        for item in super().run(tasks, datasets):
+            if self.ran == self.after:
+                raise KeyboardInterrupt
+            self.ran += 1
+            yield item
+
+
+def test_interrupted_sweep_resumes_and_gives_the_same_bytes(cases: Path, tmp_path: Path) -> None:
+    args: dict[str, Any] = {"grid": ["mu=0.1,0.3"], "orders": 2}
+    sweep_cases(cases, tmp_path / "whole", executor=InProcess(), **args)
+    with pytest.raises(KeyboardInterrupt):
+        sweep_cases(cases, tmp_path / "s", executor=_Interrupting(4), **args)
+    assert len(list((tmp_path / "s" / "cells").glob("*.json"))) == 4
+    assert not (tmp_path / "s" / "cells.parquet").exists()
+    notes: list[str] = []
+    second = _Interrupting(100)
+    sweep_cases(cases, tmp_path / "s", executor=second, notify=notes.append, **args)
+    assert second.ran == 2  # only the 6 - 4 missing cells ran
+    assert "resuming: 4 of 6 cells already done" in notes
+    for name in ("cells.parquet", "summary.json", "report.md"):
+        assert (tmp_path / "s" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
+    # a rerun of a finished sweep runs nothing and keeps the identical outputs
+    third = _Interrupting(100)
+    sweep_cases(cases, tmp_path / "s", executor=third, **args)
+    assert third.ran == 0
+
+
+def test_a_different_sweep_into_the_same_folder_is_refused(cases: Path, tmp_path: Path) -> None:
+    sweep_cases(cases, tmp_path / "s", grid=["mu=0.1,0.3"], executor=InProcess())
+    with pytest.raises(OutputExistsError, match="holds a different sweep"):
+        sweep_cases(cases, tmp_path / "s", grid=["mu=0.2"], executor=InProcess())
+    sweep_cases(cases, tmp_path / "s", grid=["mu=0.2"], executor=InProcess(), force=True)
+    assert [r["mu"] for r in cells(tmp_path / "s")] == [0.2]
+
+
+# ------------------------------------------------------------------------------ executors
+def test_same_bytes_in_process_in_a_pool_and_on_dask(cases: Path, tmp_path: Path) -> None:
+    """One small sweep three ways; cells.parquet and summary.json are identical bytes."""
+    pytest.importorskip("distributed", reason="the [dask] extra is not installed")
+    args: dict[str, Any] = {"grid": ["mu=0.1,0.3", "beta1=0.5,0.75"], "orders": 2}
+    sweep_cases(cases, tmp_path / "a", workers=0, **args)
+    sweep_cases(cases, tmp_path / "b", workers=2, **args)
+    sweep_cases(cases, tmp_path / "c", workers=2, scheduler="dask-local", **args)
+    for name in ("cells.parquet", "summary.json", "report.md"):
+        a = (tmp_path / "a" / name).read_bytes()
+        assert a == (tmp_path / "b" / name).read_bytes(), name
+        assert a == (tmp_path / "c" / name).read_bytes(), name
+    assert len(cells(tmp_path / "a")) == 12
+
+
+def test_without_dask_the_error_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    real = builtins.__import__
+
+    def no_dask(name: str, *a: Any, **k: Any) -> Any:
+        if name == "distributed" or name.startswith("distributed."):
+            raise ImportError(name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_dask)
+    with pytest.raises(ConfigError, match=r"pip install 'sentencing-cli\[dask\]'"):
+        executors.make_executor(scheduler="dask-local")
+
+
+def test_bad_scheduler_address() -> None:
+    pytest.importorskip("distributed", reason="the [dask] extra is not installed")
+    with pytest.raises(ConfigError, match="tcp://HOST:PORT or dask-local"):
+        executors.make_executor(scheduler="localhost:8786")
+
+
+# ------------------------------------------------------------------------------ simulations
+def test_control_sweep_equals_the_simulation(tmp_path: Path) -> None:
+    from sentencing_cli.simulate.control import ControlConfig
+    from sentencing_cli.simulate.runner import control_summary, run_control_experiment
+
+    summary = sweep_simulation(
+        "control", tmp_path / "s", grid=["mu=0.1,0.3"], n=300, seed=4, seeds=2,
+        executor=InProcess(),
+    )  # fmt: skip
+    rows = cells(tmp_path / "s")
+    assert [(r["mu"], r["seed"]) for r in rows] == [(0.1, 4), (0.1, 5), (0.3, 4), (0.3, 5)]
+    exp = run_control_experiment(ControlConfig(n=300, mu=0.1), [4, 5])
+    per_seed = control_summary(exp)["algorithms"]["classical"]["per_seed"]
+    assert [r["classical_average_regret_final"] for r in rows[:2]] == (
+        per_seed["average_regret_final"]
+    )
+    assert summary["study"]["metrics"]["primary"] == "average_regret_final"
+
+
+def test_examples_sweep_has_one_subset_per_example(tmp_path: Path) -> None:
+    summary = sweep_simulation(
+        "examples", tmp_path / "s", grid=["beta1=0.5,0.75"], n=200, seeds=2,
+        examples=["feedback", "saturated"], executor=InProcess(),
+    )  # fmt: skip
+    assert list(summary["subsets"]) == ["feedback", "saturated"]
+    assert summary["theorem1"]["cells_outside"] == 1  # beta1 = 0.75 with beta2 = 2/3
+    assert len(cells(tmp_path / "s")) == 2 * 2 * 2
+
+
+# ------------------------------------------------------------------------------ CLI
+@pytest.mark.parametrize(
+    "command",
+    [["sweep"], ["sweep", "cases"], ["sweep", "simulate", "control"],
+     ["sweep", "simulate", "examples"]],
+)  # fmt: skip
+def test_help_has_an_example(command: list[str]) -> None:
+    res = runner.invoke(app, [*command, "--help"])
+    assert res.exit_code == 0 and "Example: sentencing sweep" in res.stdout
+
+
+def test_cli_sweep_prints_best_and_json(cases: Path, tmp_path: Path) -> None:
+    res = runner.invoke(
+        app, ["sweep", str(cases), "--out", str(tmp_path / "s"), "--grid", "mu=0.1,1.5",
+              "--workers", "0"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.stderr
+    assert "best proposed: mu = " in res.stdout
+    assert res.stderr.count("warning: 1 of 2 cells are outside Theorem 1") == 1
+    res = runner.invoke(
+        app, ["sweep", str(cases), "--out", str(tmp_path / "s"), "--grid", "mu=0.1,1.5",
+              "--workers", "0", "--json"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.stderr
+    assert json.loads(res.stdout)["n_rows"] == 2
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "fragment"),
+    [
+        (["--grid", "speed=1"], 2, "unknown parameter 'speed'"),
+        (["--grid", "mu=-1"], 2, "mu must be > 0"),
+        (["--grid", "mu=0.1", "--mu", "0.2"], 2, "mu is both swept"),
+        (["--orders", "-1"], 2, "--orders must be >= 0"),
+        (["--order-scheme", "reverse"], 2, "unknown scheme 'reverse'"),
+        (["--subsets", "crime"], 1, "--subsets crime: no such column"),
+        (["--workers", "-2"], 2, "--workers must be >= 0"),
+    ],
+)
+def test_cli_errors_are_one_line(
+    cases: Path, tmp_path: Path, args: list[str], code: int, fragment: str
+) -> None:
+    res = runner.invoke(app, ["sweep", str(cases), "--out", str(tmp_path / "s"), *args])
+    assert res.exit_code == code, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert lines[-1].startswith("error: ") and fragment in lines[-1], res.stderr
+    assert "Traceback" not in res.stderr
+    assert not (tmp_path / "s" / "cells.parquet").exists()
