@@ -28,7 +28,7 @@ import json
 import os
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +80,8 @@ class Dataset:
     sentence_types: list[str | None]
     offset: np.ndarray | None = None
     oracle: np.ndarray | None = None
+    #: Results that depend on the data set only (the oracle's metrics), kept by each worker.
+    cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def n(self) -> int:
@@ -89,9 +91,7 @@ class Dataset:
     def materialised(self) -> Dataset:
         """A copy held in memory (what Dask pickles), from memory-mapped arrays."""
         arrays = {
-            k: None if v is None else np.array(v)
-            for k, v in self.__dict__.items()
-            if k != "sentence_types"
+            k: None if getattr(self, k) is None else np.array(getattr(self, k)) for k in ARRAYS
         }
         return Dataset(sentence_types=list(self.sentence_types), **arrays)
 
@@ -106,7 +106,9 @@ def load_dataset(folder: str | Path, mmap: bool = True) -> Dataset:
     arrays: dict[str, Any] = {}
     for name in ARRAYS:
         path = folder / f"{name}.npy"
-        arrays[name] = np.load(path, mmap_mode="r" if mmap else None) if path.exists() else None
+        # copy-on-write maps: writeable arrays (the kernel's usual signature, no recompilation
+        # for read-only ones), pages shared between processes as long as nobody writes
+        arrays[name] = np.load(path, mmap_mode="c" if mmap else None) if path.exists() else None
     return Dataset(sentence_types=meta["sentence_types"], **arrays)
 
 
@@ -119,6 +121,10 @@ class Executor:
 
     def run(self, tasks: list[Task], datasets: Mapping[str, Path]) -> Iterator[tuple[int, Any]]:
         raise NotImplementedError  # pragma: no cover
+
+    def start(self) -> None:
+        """Start the workers now rather than with the first task (a no-op where there are
+        none); used by the benchmark to time start-up apart from the cells."""
 
     def close(self) -> None:
         """Release the workers (a no-op where there are none)."""
@@ -155,6 +161,25 @@ def _call(fn: Callable[..., Any], args: tuple[Any, ...], path: str | None) -> An
     return fn(ds, *args)
 
 
+def _worker_init() -> None:
+    """A pool worker ignores Ctrl-C: the command's own process handles it and stops the pool
+    (otherwise every worker would print its own traceback)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _warm(_: int) -> int:
+    """Import the sweep's cell functions and load the compiled kernel (benchmark start-up)."""
+    import time
+
+    from sentencing_cli.engine.online import replay
+
+    replay(np.ones((2, 1)), np.ones(2))
+    time.sleep(0.05)  # so that each worker of the pool gets one of these tasks
+    return os.getpid()
+
+
 def _dataset_path(task: Task, datasets: Mapping[str, Path]) -> str | None:
     return None if task.dataset is None else str(datasets[task.dataset])
 
@@ -176,8 +201,13 @@ class ProcessPool(Executor):
         if self.workers < 1:
             raise ConfigError(f"--workers must be >= 1, got {self.workers}")
         self._pool = ProcessPoolExecutor(
-            max_workers=self.workers, mp_context=multiprocessing.get_context("spawn")
+            max_workers=self.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_worker_init,
         )
+
+    def start(self) -> None:
+        list(self._pool.map(_warm, range(self.workers)))
 
     def run(self, tasks: list[Task], datasets: Mapping[str, Path]) -> Iterator[tuple[int, Any]]:
         # keep a bounded number of tasks in flight, so that an interrupted sweep stops soon
@@ -251,6 +281,9 @@ class DaskCluster(Executor):
                 raise ConfigError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
             self.workers = len(self._client.scheduler_info().get("workers", {})) or 1
             self.name = f"dask {scheduler}"
+
+    def start(self) -> None:
+        self._client.run(_warm, 0)
 
     def run(self, tasks: list[Task], datasets: Mapping[str, Path]) -> Iterator[tuple[int, Any]]:
         from distributed import as_completed

@@ -328,6 +328,9 @@ def case_metrics(
         series["oracle"] = oracle
     out: dict[str, dict[str, float | int | None]] = {}
     for name, pred in series.items():
+        if name == "oracle" and "oracle_metrics" in ds.cache:  # the same for every cell
+            out[name] = dict(ds.cache["oracle_metrics"])
+            continue
         acc = Accumulator()
         orc = oracle if name != "oracle" else None
         for start in range(0, y.shape[0], READ_BATCH):
@@ -341,6 +344,8 @@ def case_metrics(
                 oracle=None if orc is None else orc[sl],
             )
         out[name] = acc.result()[0]
+        if name == "oracle":
+            ds.cache["oracle_metrics"] = dict(out[name])
     if oracle is not None:
         base = out["oracle"]["criterion"]
         for name in preds:

@@ -1,0 +1,188 @@
+"""Benchmark: a 100-cell `sentencing sweep` over 87,588 cases on each executor.
+
+Grid: ``mu`` (10 values) x ``noise_sd`` (10 values), the table's own order, both algorithms in
+every cell (so 200 replays of 87,588 cases). Everything is measured in one run, interleaved, so
+that the ratios share the machine's load:
+
+* the floor: one *bare* cell, i.e. the cell function called in this process on in-memory arrays
+  (both replays and their metrics), and the two bare ``replay()`` calls alone (median of
+  ``--repeat`` cells);
+* the cell phase of each executor (``--rounds`` runs each, interleaved; medians): every cell
+  submitted and its result written to the cache the
+  way ``sentencing sweep`` does (JSON, atomic rename), executor start-up excluded and reported
+  apart; per-cell cost = wall time x workers / cells, overhead = per-cell cost / bare cell - 1;
+* end to end: ``sweep_cases`` into a fresh folder (reading, validation, featurising, cells,
+  summary, report).
+
+The executors: in-process, a local pool of 1 and of 2 processes, a 2-worker Dask
+``LocalCluster`` on 127.0.0.1 (skipped if the [dask] extra is absent). Results of every executor
+are checked to be identical.
+
+Usage (from the repository root)::
+
+    python benchmarks/bench_sweep.py [--n 87588] [--repeat 3] [--rounds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from sentencing_cli.data.generator import write_sample
+from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.engine.online import replay
+from sentencing_cli.engine.state import EngineState
+from sentencing_cli.io.atomic import write_bytes
+from sentencing_cli.pipeline import executors as ex
+from sentencing_cli.pipeline import sweep as sw
+
+MU = [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]
+NOISE = [2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 6.5]
+
+
+def _load() -> str:
+    return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=87_588)
+    ap.add_argument("--repeat", type=int, default=3, help="bare cells timed before each run")
+    ap.add_argument("--rounds", type=int, default=3, help="runs of each executor (medians)")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
+    cases = tmp / "cases.parquet"
+    write_sample(cases, args.n, seed=0)
+    grid = {"mu": MU, "noise_sd": NOISE}
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    print(f"load before: {_load()}")
+
+    plan, featurise = sw.plan_cases(
+        cases, tmp / "plan", grid=grid, base={}, algorithms=("proposed", "classical"), orders=0,
+        order_seed=0, order_scheme="within-date", subsets=None, features=None,
+        batch_size=65_536, notify=lambda _m: None,
+    )  # fmt: skip
+    t = time.perf_counter()
+    featurise()
+    t_feat = time.perf_counter() - t
+    tasks = [u.task for u in plan.units]
+    ds = ex.load_dataset(next(iter(plan.datasets.values()))).materialised()
+    print(
+        f"{len(tasks)} cells, {ds.n:,} cases, d = {ds.phi.shape[1]}; featurised in {t_feat:.2f} s"
+    )
+
+    def bare_cell(i: int) -> float:
+        t = time.perf_counter()
+        sw.run_case_cell(ds, *tasks[i].args)
+        return time.perf_counter() - t
+
+    def bare_replay(i: int) -> float:
+        t = time.perf_counter()
+        for cfg in tasks[i].args[0].values():
+            c = EngineConfig.from_dict(dict(cfg))
+            replay(ds.phi, ds.y, EngineState.initial(c, ds.phi.shape[1]), lower=ds.lower,
+                   upper=ds.upper, learn=ds.learn, offset=ds.offset)  # fmt: skip
+        return time.perf_counter() - t
+
+    bare_cell(0), bare_replay(0)  # warm-up: compilation cache, page cache, oracle metrics
+
+    def executor_phase(make) -> tuple[float, float, int, list]:  # type: ignore[no-untyped-def]
+        t = time.perf_counter()
+        e = make()
+        e.start()
+        startup = time.perf_counter() - t
+        cache = Path(tempfile.mkdtemp(dir=tmp))
+        results = [None] * len(tasks)
+        t = time.perf_counter()
+        for i, res in e.run(tasks, plan.datasets):
+            write_bytes(cache / f"{i}.json", sw._encode(res).encode(), force=True)
+            results[i] = sw._encode(res)
+        wall = time.perf_counter() - t
+        workers = e.workers
+        e.close()
+        return startup, wall, workers, results
+
+    makers = {
+        "in-process": ex.InProcess,
+        "process pool, 1 worker": lambda: ex.ProcessPool(1),
+        "process pool, 2 workers": lambda: ex.ProcessPool(2),
+    }
+    try:
+        import distributed  # noqa: F401
+
+        makers["Dask LocalCluster, 2 workers"] = lambda: ex.DaskCluster("dask-local", 2)
+    except ImportError:
+        print("Dask not installed: LocalCluster skipped")
+
+    measured: dict[str, list[tuple[float, float, int, bool]]] = {name: [] for name in makers}
+    floors_cell, floors_replay = [], []
+    reference = None
+    for rnd in range(args.rounds):
+        for name, make in makers.items():
+            # a floor measured right before each executor, so both see the same load
+            floors_cell += [bare_cell(i) for i in range(args.repeat)]
+            floors_replay += [bare_replay(i) for i in range(args.repeat)]
+            startup, wall, workers, results = executor_phase(make)
+            if reference is None:
+                reference = results
+            same = results == reference
+            measured[name].append((startup, wall, workers, same))
+            print(f"round {rnd + 1}, {name}: start-up {startup:.2f} s, cells {wall:.2f} s,"
+                  f" identical {same}; load {_load().split('load average: ')[-1]}")  # fmt: skip
+    rows = []
+    for name, ms in measured.items():
+        rows.append(
+            (
+                name,
+                ms[0][2],
+                statistics.median(m[0] for m in ms),
+                statistics.median(m[1] for m in ms),
+                all(m[3] for m in ms),
+            )
+        )
+    cell = statistics.median(floors_cell)
+    rep = statistics.median(floors_replay)
+    print(f"bare cell (2 replays + metrics): median {cell * 1e3:.1f} ms;"
+          f" bare replays alone {rep * 1e3:.1f} ms")  # fmt: skip
+
+    print()
+    print("| executor | workers | start-up (s) | cells wall (s) | wall x workers / cell (ms) |"
+          " overhead per cell (ms) | % of bare cell | % of bare replays | identical |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---|")
+    for name, workers, startup, wall, same in rows:
+        per = wall * workers / len(tasks)
+        over = per - cell
+        print(
+            f"| {name} | {workers} | {startup:.2f} | {wall:.2f} | {per * 1e3:.1f} |"
+            f" {over * 1e3:+.1f} | {over / cell:+.1%} | {over / rep:+.1%} |"
+            f" {'yes' if same else 'NO'} |"
+        )
+
+    print()
+    print("| end to end `sweep_cases` | wall (s) |")
+    print("|---|---:|")
+    for name, kwargs in {
+        "in-process (--workers 0)": {"workers": 0},
+        "--workers 1": {"workers": 1},
+        "--workers 2": {"workers": 2},
+        "--scheduler dask-local --workers 2": {"workers": 2, "scheduler": "dask-local"},
+    }.items():
+        if "scheduler" in kwargs and "Dask LocalCluster, 2 workers" not in makers:
+            continue
+        t = time.perf_counter()
+        sw.sweep_cases(cases, tmp / name.replace(" ", "_"), grid=grid, **kwargs)
+        print(f"| {name} | {time.perf_counter() - t:.2f} |")
+    print(f"\nload after: {_load()}")
+
+
+if __name__ == "__main__":
+    main()
