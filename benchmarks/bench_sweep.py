@@ -11,6 +11,9 @@ that the ratios share the machine's load:
   submitted and its result written to the cache the
   way ``sentencing sweep`` does (JSON, atomic rename), executor start-up excluded and reported
   apart; per-cell cost = wall time x workers / cells, overhead = per-cell cost / bare cell - 1;
+* CPU time of the cell phase, this process and its finished worker processes together
+  (``getrusage``), less that of starting and stopping the same executor without tasks: unlike
+  wall time it hardly depends on what else runs on the machine;
 * end to end: ``sweep_cases`` into a fresh folder (reading, validation, featurising, cells,
   summary, report).
 
@@ -28,6 +31,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -85,6 +89,11 @@ def main() -> None:
         sw.run_case_cell(ds, *tasks[i].args)
         return time.perf_counter() - t
 
+    def bare_cell_cpu(i: int) -> float:
+        t = time.process_time()
+        sw.run_case_cell(ds, *tasks[i].args)
+        return time.process_time() - t
+
     def bare_replay(i: int) -> float:
         t = time.perf_counter()
         for cfg in tasks[i].args[0].values():
@@ -95,7 +104,21 @@ def main() -> None:
 
     bare_cell(0), bare_replay(0)  # warm-up: compilation cache, page cache, oracle metrics
 
-    def executor_phase(make) -> tuple[float, float, int, list]:  # type: ignore[no-untyped-def]
+    def cpu() -> float:
+        """CPU seconds of this process and of its finished (waited-for) descendants."""
+        own = time.process_time()
+        kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return own + kids.ru_utime + kids.ru_stime
+
+    def executor_phase(make) -> tuple[float, float, float, int, list]:  # type: ignore[no-untyped-def]
+        # 1. start and stop only: the CPU that start-up and shut-down cost
+        c0 = cpu()
+        e = make()
+        e.start()
+        e.close()
+        c_start = cpu() - c0
+        # 2. start, run every cell, stop
+        c0 = cpu()
         t = time.perf_counter()
         e = make()
         e.start()
@@ -104,12 +127,14 @@ def main() -> None:
         results = [None] * len(tasks)
         t = time.perf_counter()
         for i, res in e.run(tasks, plan.datasets):
-            write_bytes(cache / f"{i}.json", sw._encode(res).encode(), force=True)
-            results[i] = sw._encode(res)
+            text = sw._encode(res)
+            write_bytes(cache / f"{i}.json", text.encode(), force=True)
+            results[i] = text
         wall = time.perf_counter() - t
         workers = e.workers
         e.close()
-        return startup, wall, workers, results
+        cpu_cells = cpu() - c0 - c_start
+        return startup, wall, cpu_cells, workers, results
 
     makers = {
         "in-process": ex.InProcess,
@@ -123,34 +148,38 @@ def main() -> None:
     except ImportError:
         print("Dask not installed: LocalCluster skipped")
 
-    measured: dict[str, list[tuple[float, float, int, bool]]] = {name: [] for name in makers}
-    floors_cell, floors_replay = [], []
+    measured: dict[str, list[tuple[float, float, float, int, bool]]] = {n: [] for n in makers}
+    floors_cell, floors_replay, floors_cpu = [], [], []
     reference = None
     for rnd in range(args.rounds):
         for name, make in makers.items():
             # a floor measured right before each executor, so both see the same load
             floors_cell += [bare_cell(i) for i in range(args.repeat)]
             floors_replay += [bare_replay(i) for i in range(args.repeat)]
-            startup, wall, workers, results = executor_phase(make)
+            floors_cpu += [bare_cell_cpu(i) for i in range(args.repeat)]
+            startup, wall, cpu_cells, workers, results = executor_phase(make)
             if reference is None:
                 reference = results
             same = results == reference
-            measured[name].append((startup, wall, workers, same))
-            print(f"round {rnd + 1}, {name}: start-up {startup:.2f} s, cells {wall:.2f} s,"
-                  f" identical {same}; load {_load().split('load average: ')[-1]}")  # fmt: skip
+            measured[name].append((startup, wall, cpu_cells, workers, same))
+            print(f"round {rnd + 1}, {name}: start-up {startup:.2f} s, cells {wall:.2f} s"
+                  f" (CPU {cpu_cells:.2f} s), identical {same};"
+                  f" load {_load().split('load average: ')[-1]}")  # fmt: skip
     rows = []
     for name, ms in measured.items():
         rows.append(
             (
                 name,
-                ms[0][2],
+                ms[0][3],
                 statistics.median(m[0] for m in ms),
                 statistics.median(m[1] for m in ms),
-                all(m[3] for m in ms),
+                statistics.median(m[2] for m in ms),
+                all(m[4] for m in ms),
             )
         )
     cell = statistics.median(floors_cell)
     rep = statistics.median(floors_replay)
+    cell_cpu = statistics.median(floors_cpu)
     print(f"bare cell (2 replays + metrics): median {cell * 1e3:.1f} ms;"
           f" bare replays alone {rep * 1e3:.1f} ms")  # fmt: skip
 
@@ -158,7 +187,7 @@ def main() -> None:
     print("| executor | workers | start-up (s) | cells wall (s) | wall x workers / cell (ms) |"
           " overhead per cell (ms) | % of bare cell | % of bare replays | identical |")  # fmt: skip
     print("|---|---:|---:|---:|---:|---:|---:|---:|---|")
-    for name, workers, startup, wall, same in rows:
+    for name, workers, startup, wall, _, same in rows:
         per = wall * workers / len(tasks)
         over = per - cell
         print(
@@ -166,6 +195,14 @@ def main() -> None:
             f" {over * 1e3:+.1f} | {over / cell:+.1%} | {over / rep:+.1%} |"
             f" {'yes' if same else 'NO'} |"
         )
+    print()
+    print(f"CPU time (robust to the machine's load): bare cell {cell_cpu * 1e3:.1f} ms")
+    print("| executor | CPU per cell (ms) | CPU overhead per cell (ms) | % of bare cell CPU |")
+    print("|---|---:|---:|---:|")
+    for name, _, _, _, cpu_cells, _ in rows:
+        per = cpu_cells / len(tasks)
+        print(f"| {name} | {per * 1e3:.1f} | {(per - cell_cpu) * 1e3:+.1f} |"
+              f" {(per - cell_cpu) / cell_cpu:+.1%} |")  # fmt: skip
 
     print()
     print("| end to end `sweep_cases` | wall (s) |")
