@@ -18,8 +18,10 @@ from typer.testing import CliRunner
 
 from sentencing_cli.cli import app
 from sentencing_cli.data.generator import write_sample
-from sentencing_cli.data.ingest import read_cases, write_table
+from sentencing_cli.data.stream import read_cases
+from sentencing_cli.data.writer import write_table
 from sentencing_cli.errors import ConfigError, OutputExistsError
+from sentencing_cli.io.jsonio import clean_float
 from sentencing_cli.pipeline import executors
 from sentencing_cli.pipeline.executors import InProcess, Task
 from sentencing_cli.pipeline.sweep import (
@@ -32,7 +34,6 @@ from sentencing_cli.pipeline.sweep import (
     sweep_simulation,
     sweepable,
 )
-from sentencing_cli.report.metrics import clean_float
 
 runner = CliRunner()
 
@@ -123,11 +124,13 @@ def test_table_order_cell_equals_the_report_of_a_replay(cases: Path, tmp_path: P
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())["algorithms"]
     sweep_cases(cases, tmp_path / "s", executor=InProcess())
     (row,) = cells(tmp_path / "s")
-    assert row["order"] == 0 and row["subset"] == "all"
+    assert row["order"] == 0
+    assert row["subset"] == "all"
     for series, values in metrics.items():
         for key, value in values.items():
             assert clean_float(row[f"{series}_{key}"]) == value, (series, key)
-    assert row["theorem1_ok"] is True and row["proposed_diverged_at"] is None
+    assert row["theorem1_ok"] is True
+    assert row["proposed_diverged_at"] is None
 
 
 def test_subsets_are_the_cases_of_each_value(cases: Path, tmp_path: Path) -> None:
@@ -135,7 +138,8 @@ def test_subsets_are_the_cases_of_each_value(cases: Path, tmp_path: Path) -> Non
     rows = {r["subset"]: r for r in cells(tmp_path / "s")}
     summary = json.loads((tmp_path / "s" / "summary.json").read_text())
     sizes = summary["study"]["subsets"]["values"]
-    assert sum(sizes.values()) == 600 and set(rows) == set(sizes)
+    assert sum(sizes.values()) == 600
+    assert set(rows) == set(sizes)
     # one subset replayed on its own, through the CLI, gives the same criterion
     from sentencing_cli.data.features import case_tiers
 
@@ -152,16 +156,23 @@ def test_subsets_are_the_cases_of_each_value(cases: Path, tmp_path: Path) -> Non
 
 def test_divergent_cells_are_recorded_not_fatal(cases: Path, tmp_path: Path) -> None:
     summary = sweep_cases(
-        cases, tmp_path / "s", grid={"mu": [0.3, 1e6]}, base={"model": "linear"},
+        cases,
+        tmp_path / "s",
+        grid={"mu": [0.3, 1e6]},
+        base={"model": "linear"},
         executor=InProcess(),
-    )  # fmt: skip
+    )
     rows = cells(tmp_path / "s")
     ok, bad = rows
-    assert ok["proposed_diverged_at"] is None and math.isfinite(ok["proposed_criterion"])
-    assert bad["proposed_diverged_at"] is not None and bad["proposed_criterion"] is None
-    assert bad["theorem1_ok"] is False and "mu must be in (0, 1)" in bad["theorem1_violations"]
+    assert ok["proposed_diverged_at"] is None
+    assert math.isfinite(ok["proposed_criterion"])
+    assert bad["proposed_diverged_at"] is not None
+    assert bad["proposed_criterion"] is None
+    assert bad["theorem1_ok"] is False
+    assert "mu must be in (0, 1)" in bad["theorem1_violations"]
     conf = summary["subsets"]["all"]["configurations"][1]["algorithms"]["proposed"]
-    assert conf["diverged"] == 1 and conf["criterion"]["median"] is None
+    assert conf["diverged"] == 1
+    assert conf["criterion"]["median"] is None
     assert summary["subsets"]["all"]["best"]["proposed"]["cell"] == 0
 
 
@@ -174,10 +185,17 @@ def _plan(results: dict[str, dict[str, Any]], cells: int, reps: int) -> SweepPla
     ]
     grid = {"mu": [0.1, 0.2][:cells]}
     return SweepPlan(
-        kind="cases", grid=grid, cells=[{"mu": v} for v in grid["mu"]],
-        params=[{"mu": v} for v in grid["mu"]], replicate_name="order", primary="criterion",
-        secondary="mae_months", describe={}, units=units, subset_sizes={"all": 10},
-    )  # fmt: skip
+        kind="cases",
+        grid=grid,
+        cells=[{"mu": v} for v in grid["mu"]],
+        params=[{"mu": v} for v in grid["mu"]],
+        replicate_name="order",
+        primary="criterion",
+        secondary="mae_months",
+        describe={},
+        units=units,
+        subset_sizes={"all": 10},
+    )
 
 
 def _res(p: float | None, c: float, mae_p: float = 1.0, mae_c: float = 1.0) -> dict[str, Any]:
@@ -206,20 +224,26 @@ def test_summary_quantiles_wins_and_best_by_hand() -> None:
     assert prop0["win_share"]["criterion"] == clean_float(2 / 3)
     assert prop0["win_share"]["mae_months"] == clean_float(0.5)  # tie, tie, tie -> 1.5 / 3
     prop1 = s["configurations"][1]["algorithms"]["proposed"]
-    assert prop1["diverged"] == 1 and prop1["criterion"]["median"] == 0.06
+    assert prop1["diverged"] == 1
+    assert prop1["criterion"]["median"] == 0.06
     assert prop1["win_share"]["criterion"] == clean_float(2 / 3)
-    assert s["best"]["proposed"]["cell"] == 1 and s["best"]["proposed"]["params"] == {"mu": 0.2}
+    assert s["best"]["proposed"]["cell"] == 1
+    assert s["best"]["proposed"]["params"] == {"mu": 0.2}
     assert s["best"]["classical"]["cell"] == 0  # median 0.3 in both: the first cell
     assert s["heatmap"] is None
 
 
 def test_heatmap_over_two_parameters(cases: Path, tmp_path: Path) -> None:
     summary = sweep_cases(
-        cases, tmp_path / "s", grid=["mu=0.2,0.4", "beta1=0.5,0.75", "noise-sd=4,6"],
-        heatmap=["beta1", "mu"], executor=InProcess(),
-    )  # fmt: skip
+        cases,
+        tmp_path / "s",
+        grid=["mu=0.2,0.4", "beta1=0.5,0.75", "noise-sd=4,6"],
+        heatmap=["beta1", "mu"],
+        executor=InProcess(),
+    )
     hm = summary["subsets"]["all"]["heatmap"]
-    assert (hm["x"], hm["y"]) == ("beta1", "mu") and hm["y_values"] == [0.2, 0.4]
+    assert (hm["x"], hm["y"]) == ("beta1", "mu")
+    assert hm["y_values"] == [0.2, 0.4]
     rows = cells(tmp_path / "s")
     # the square (beta1 = 0.75, mu = 0.2): median over the two noise_sd cells
     pool = [r["proposed_criterion"] for r in rows if r["beta1"] == 0.75 and r["mu"] == 0.2]
@@ -227,7 +251,8 @@ def test_heatmap_over_two_parameters(cases: Path, tmp_path: Path) -> None:
     assert hm["median"]["proposed"][0][1] == clean_float(float(np.median(pool)))
     assert (tmp_path / "s" / "figures" / "heatmap_1.png").exists()
     html = (tmp_path / "s" / "report.html").read_text()
-    assert "data:image/png;base64," in html and "optimistic" in html
+    assert "data:image/png;base64," in html
+    assert "optimistic" in html
     with pytest.raises(ConfigError, match="not a swept parameter"):
         sweep_cases(cases, tmp_path / "t", grid=["mu=0.2,0.4"], heatmap=["mu", "r0"])
 
@@ -314,9 +339,14 @@ def test_control_sweep_equals_the_simulation(tmp_path: Path) -> None:
     from sentencing_cli.simulate.runner import control_summary, run_control_experiment
 
     summary = sweep_simulation(
-        "control", tmp_path / "s", grid=["mu=0.1,0.3"], n=300, seed=4, seeds=2,
+        "control",
+        tmp_path / "s",
+        grid=["mu=0.1,0.3"],
+        n=300,
+        seed=4,
+        seeds=2,
         executor=InProcess(),
-    )  # fmt: skip
+    )
     rows = cells(tmp_path / "s")
     assert [(r["mu"], r["seed"]) for r in rows] == [(0.1, 4), (0.1, 5), (0.3, 4), (0.3, 5)]
     exp = run_control_experiment(ControlConfig(n=300, mu=0.1), [4, 5])
@@ -329,9 +359,14 @@ def test_control_sweep_equals_the_simulation(tmp_path: Path) -> None:
 
 def test_examples_sweep_has_one_subset_per_example(tmp_path: Path) -> None:
     summary = sweep_simulation(
-        "examples", tmp_path / "s", grid=["beta1=0.5,0.75"], n=200, seeds=2,
-        examples=["feedback", "saturated"], executor=InProcess(),
-    )  # fmt: skip
+        "examples",
+        tmp_path / "s",
+        grid=["beta1=0.5,0.75"],
+        n=200,
+        seeds=2,
+        examples=["feedback", "saturated"],
+        executor=InProcess(),
+    )
     assert list(summary["subsets"]) == ["feedback", "saturated"]
     assert summary["theorem1"]["cells_outside"] == 1  # beta1 = 0.75 with beta2 = 2/3
     assert len(cells(tmp_path / "s")) == 2 * 2 * 2
@@ -340,28 +375,65 @@ def test_examples_sweep_has_one_subset_per_example(tmp_path: Path) -> None:
 # ------------------------------------------------------------------------------ CLI
 @pytest.mark.parametrize(
     "command",
-    [["sweep"], ["sweep", "cases"], ["sweep", "simulate", "control"],
-     ["sweep", "simulate", "examples"]],
-)  # fmt: skip
+    [
+        ["sweep"],
+        ["sweep", "cases"],
+        ["sweep", "simulate", "control"],
+        ["sweep", "simulate", "examples"],
+    ],
+)
 def test_help_has_an_example(command: list[str]) -> None:
     res = runner.invoke(app, [*command, "--help"])
-    assert res.exit_code == 0 and "Example: sentencing sweep" in res.stdout
+    assert res.exit_code == 0
+    assert "Example: sentencing sweep" in res.stdout
 
 
 def test_cli_sweep_prints_best_and_json(cases: Path, tmp_path: Path) -> None:
     res = runner.invoke(
-        app, ["sweep", str(cases), "--out", str(tmp_path / "s"), "--grid", "mu=0.1,1.5",
-              "--workers", "0"],
-    )  # fmt: skip
+        app,
+        [
+            "sweep",
+            str(cases),
+            "--out",
+            str(tmp_path / "s"),
+            "--grid",
+            "mu=0.1,1.5",
+            "--workers",
+            "0",
+        ],
+    )
     assert res.exit_code == 0, res.stderr
     assert "best proposed: mu = " in res.stdout
     assert res.stderr.count("warning: 1 of 2 cells are outside Theorem 1") == 1
     res = runner.invoke(
-        app, ["sweep", str(cases), "--out", str(tmp_path / "s"), "--grid", "mu=0.1,1.5",
-              "--workers", "0", "--json"],
-    )  # fmt: skip
+        app,
+        [
+            "sweep",
+            str(cases),
+            "--out",
+            str(tmp_path / "s"),
+            "--grid",
+            "mu=0.1,1.5",
+            "--workers",
+            "0",
+            "--json",
+        ],
+    )
     assert res.exit_code == 0, res.stderr
     assert json.loads(res.stdout)["n_rows"] == 2
+
+
+def test_cli_simulate_control_sweep(tmp_path: Path) -> None:
+    out = tmp_path / "c"
+    args = ["sweep", "simulate", "control", "--out", str(out), "--grid", "mu=0.1,0.3"]
+    res = runner.invoke(app, [*args, "--grid", "beta3=2,3", "--n", "200", "--seeds", "2"])
+    assert res.exit_code == 0, res.stderr
+    assert "best proposed: mu = " in res.stdout
+    assert len(cells(out)) == 8
+    assert (out / "figures" / "heatmap_1.png").exists()
+    res = runner.invoke(app, [*args, "--n", "200", "--grid", "n=300"])
+    assert res.exit_code == 2
+    assert "n is both swept" in res.stderr
 
 
 @pytest.mark.parametrize(
@@ -382,6 +454,7 @@ def test_cli_errors_are_one_line(
     res = runner.invoke(app, ["sweep", str(cases), "--out", str(tmp_path / "s"), *args])
     assert res.exit_code == code, (res.stdout, res.stderr)
     lines = res.stderr.strip().splitlines()
-    assert lines[-1].startswith("error: ") and fragment in lines[-1], res.stderr
+    assert lines[-1].startswith("error: "), res.stderr
+    assert fragment in lines[-1], res.stderr
     assert "Traceback" not in res.stderr
     assert not (tmp_path / "s" / "cells.parquet").exists()

@@ -10,6 +10,7 @@ printed as ``warning:`` or plain lines on standard error, the summary on standar
 from __future__ import annotations
 
 import json
+from dataclasses import fields
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -17,26 +18,18 @@ import typer
 from typer.core import TyperGroup
 
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.cli.replay_cmds import (
-    R0,
-    Algorithms,
+from sentencing_cli.cli.options import (
+    DEFAULT_BATCH_SIZE,
     AsJson,
     BatchSize,
-    Beta1,
-    Beta2,
-    Beta3,
+    Cases,
+    EngineOptions,
     Features,
     Force,
-    HuberDelta,
-    Loss,
-    Model,
-    Mu,
-    NoiseSd,
-    QuantileTau,
     Quiet,
-    Theta0,
+    engine_options,
+    progress_on,
 )
-from sentencing_cli.pipeline.replaying import DEFAULT_BATCH_SIZE
 
 
 class _CasesByDefault(TyperGroup):
@@ -144,8 +137,9 @@ def _heatmap(text: str | None) -> list[str] | None:
 
 @sweep_app.command("cases")
 @handle_errors
+@engine_options
 def sweep_cases_cmd(
-    cases: Annotated[Path, typer.Argument(help="Case table: .csv, .parquet or .jsonl.")],
+    cases: Cases,
     *,
     out: Out,
     grid: Grid = None,
@@ -171,18 +165,7 @@ def sweep_cases_cmd(
     workers: Workers = None,
     scheduler: Scheduler = None,
     features: Features = None,
-    model: Model = None,
-    loss: Loss = None,
-    huber_delta: HuberDelta = None,
-    quantile_tau: QuantileTau = None,
-    algorithms: Algorithms = None,
-    mu: Mu = None,
-    beta1: Beta1 = None,
-    beta2: Beta2 = None,
-    beta3: Beta3 = None,
-    r0: R0 = None,
-    noise_sd: NoiseSd = None,
-    theta0: Theta0 = None,
+    engine: EngineOptions,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -197,27 +180,16 @@ def sweep_cases_cmd(
     Example: sentencing sweep cases.parquet --out sweeps/mu --grid mu=0.1,0.3 --grid
     beta1=0.5,0.75 --orders 20
     """
+    from sentencing_cli.engine.presets import PAPER_ALGORITHMS
     from sentencing_cli.pipeline.sweep import sweep_cases
 
-    base = dict(
-        model=model,
-        loss=loss,
-        huber_delta=huber_delta,
-        quantile_tau=quantile_tau,
-        mu=mu,
-        beta1=beta1,
-        beta2=beta2,
-        beta3=beta3,
-        r0=r0,
-        noise_sd=noise_sd,
-        theta0=theta0,
-    )
+    base = {f.name: getattr(engine, f.name) for f in fields(engine) if f.name != "algorithms"}
     summary = sweep_cases(
         cases,
         out,
         grid=grid or [],
         base=base,
-        algorithms=algorithms or "proposed,classical",
+        algorithms=engine.algorithms or PAPER_ALGORITHMS,
         orders=orders,
         order_seed=order_seed,
         order_scheme=order_scheme,
@@ -228,7 +200,7 @@ def sweep_cases_cmd(
         scheduler=scheduler,
         batch_size=batch_size,
         force=force,
-        show_progress=not quiet and not as_json,
+        show_progress=progress_on(quiet, as_json),
         notify=_notify(quiet, as_json),
     )
     _report(summary, out, quiet, as_json)
@@ -241,7 +213,7 @@ def _simulate(kind: str, out: Path, **kwargs: Any) -> None:
     summary = sweep_simulation(
         kind,
         out,
-        show_progress=not quiet and not as_json,
+        show_progress=progress_on(quiet, as_json),
         notify=_notify(quiet, as_json),
         **kwargs,
     )

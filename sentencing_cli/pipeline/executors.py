@@ -16,8 +16,8 @@ How the arrays reach the workers, once per worker and never per task:
   ``Client.scatter``; every task gets the future, and Dask copies the arrays to a worker the first
   time a task there needs them. Only the futures' keys and each cell's few numbers travel per task.
 
->>> import numpy as np
->>> tasks = [Task(fn=np.add, args=(i, 1)) for i in range(3)]
+>>> import operator
+>>> tasks = [Task(fn=operator.add, args=(i, 1)) for i in range(3)]
 >>> sorted(InProcess().run(tasks, {}))
 [(0, 1), (1, 2), (2, 3)]
 """

@@ -58,11 +58,15 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from sentencing_cli import __version__
-from sentencing_cli.engine.config import EngineConfig
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
+from sentencing_cli.engine.config import EngineConfig, engine_configs, parse_algorithms
 from sentencing_cli.engine.online import replay
+from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.engine.state import EngineState
+from sentencing_cli.engine.stepsize import ALGORITHMS
 from sentencing_cli.errors import ConfigError, DataError, DivergenceError, OutputExistsError
 from sentencing_cli.io.atomic import StagedDir, write_bytes, write_text
+from sentencing_cli.io.jsonio import clean_float
 from sentencing_cli.io.progress import progress
 from sentencing_cli.pipeline.executors import (
     DATASET_META,
@@ -71,14 +75,7 @@ from sentencing_cli.pipeline.executors import (
     Task,
     make_executor,
 )
-from sentencing_cli.pipeline.replaying import (
-    ALGORITHMS,
-    DEFAULT_BATCH_SIZE,
-    DEFAULTS,
-    engine_configs,
-    parse_algorithms,
-)
-from sentencing_cli.report.metrics import READ_BATCH, Accumulator, clean_float
+from sentencing_cli.report.metrics import READ_BATCH, Accumulator
 
 __all__ = [
     "CELLS",
@@ -392,7 +389,7 @@ def run_control_cell(config: Mapping[str, Any], seed: int) -> dict[str, Any]:
     noise = control.control_noise(cfg, seed)
     metrics: dict[str, Any] = {}
     diverged: dict[str, int | None] = {}
-    for alg in control.ALGORITHMS:
+    for alg in PAPER_ALGORITHMS:
         try:
             run = control.run_algorithm(cfg, alg, noise)
         except DivergenceError as exc:
@@ -415,7 +412,7 @@ def run_example_cell(
     stream = examples.make_stream(example, n, seed, st)
     metrics: dict[str, Any] = {}
     diverged: dict[str, int | None] = {}
-    for alg in examples.ALGORITHMS:
+    for alg in PAPER_ALGORITHMS:
         try:
             run = examples.run_algorithm(stream, st, alg)
         except DivergenceError as exc:
@@ -484,7 +481,7 @@ def _case_params(
     names = [f.name for f in fields(EngineConfig) if f.name != "rule"]
     params, configs = [], []
     for cell in grid_cells(grid):
-        values = {**DEFAULTS, **{k: v for k, v in base.items() if v is not None}, **cell}
+        values = {**{k: v for k, v in base.items() if v is not None}, **cell}
         algs = tuple(values.pop("algorithms", tuple(algorithms)))
         cfgs = engine_configs(algs, **values)  # nonsense values refused here, before any work
         first = next(iter(cfgs.values()))
@@ -497,7 +494,7 @@ def _case_params(
 
 def _read_table(cases: str | Path, features: str | Path | None, batch_size: int) -> Any:
     from sentencing_cli.data.features import load_feature_spec
-    from sentencing_cli.data.ingest import read_cases
+    from sentencing_cli.data.stream import read_cases
 
     path = Path(cases)
     if not path.exists():
@@ -664,11 +661,12 @@ def plan_simulation(
         primary, secondary = "average_regret_final", "tracking_mse_last_1000"
     elif kind == "examples":
         from sentencing_cli.simulate.examples import EXAMPLES, ExampleSettings
+        from sentencing_cli.simulate.presets import STEPS
 
         params = []
         for cell in grid_cells(grid):
             values = dict(cell)
-            steps = values.pop("n", n if n is not None else 5000)
+            steps = values.pop("n", n if n is not None else STEPS)
             if steps < 1:
                 raise ConfigError(f"n must be >= 1, got {steps}")
             params.append({"n": steps, **ExampleSettings(**values).to_dict()})
@@ -701,7 +699,7 @@ def plan_simulation(
                 key = _digest(
                     {"format": f"{kind}-cell", "version": __version__, "args": [list(task.args)]}
                 )
-                plan.units.append(Unit(label, seed, i, key, task, ("proposed", "classical"), []))
+                plan.units.append(Unit(label, seed, i, key, task, PAPER_ALGORITHMS, []))
     plan.describe = {
         "kind": kind,
         "grid": plan.grid,
@@ -1068,7 +1066,7 @@ def sweep_cases(
     *,
     grid: Mapping[str, Sequence[Any]] | Iterable[str] = (),
     base: Mapping[str, Any] | None = None,
-    algorithms: Sequence[str] | str = ALGORITHMS,
+    algorithms: Sequence[str] | str = PAPER_ALGORITHMS,
     orders: int = 0,
     order_seed: int = 0,
     order_scheme: str = "within-date",
@@ -1183,23 +1181,15 @@ def sweep_simulation(
     if n is not None and "n" in grid:
         raise ConfigError("n is both swept (--grid) and fixed (--n); give it once")
     plan = plan_simulation(kind, grid=grid, seeds=seed_list(seed, seeds), n=n, examples=examples)
-    for i, p in enumerate(plan.params):
-        from sentencing_cli.simulate.control import ControlConfig
+    from sentencing_cli.simulate.control import ControlConfig
+    from sentencing_cli.simulate.examples import ExampleSettings
 
+    for i, p in enumerate(plan.params):
         if kind == "control":
-            cfgs = {a: ControlConfig(**p).engine_config(a) for a in ("proposed", "classical")}
+            cfgs = {a: ControlConfig(**p).engine_config(a) for a in PAPER_ALGORITHMS}
         else:
-            cfgs = {
-                a: EngineConfig(
-                    rule=a,
-                    mu=p["mu"],
-                    beta1=p["beta1"],
-                    beta2=p["beta2"],
-                    beta3=p["beta3"],
-                    r0=p["r0"],
-                )
-                for a in ("proposed", "classical")
-            }
+            st = ExampleSettings(**{k: v for k, v in p.items() if k != "n"})
+            cfgs = {a: st.engine_config("linear", "squared", a) for a in PAPER_ALGORITHMS}
         msgs = _theorem_messages(cfgs)
         for u in plan.units:
             if u.cell == i:
