@@ -171,9 +171,12 @@ def _worker_init() -> None:
 
 def _warm(_: int) -> int:
     """Import the sweep's cell functions and load the compiled kernel (benchmark start-up)."""
+    import importlib
     import time
 
     from sentencing_cli.engine.online import replay
+
+    importlib.import_module("sentencing_cli.pipeline.sweep")  # what unpickling a cell imports
 
     replay(np.ones((2, 1)), np.ones(2))
     time.sleep(0.05)  # so that each worker of the pool gets one of these tasks

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from sentencing_cli.io.atomic import write_text
+from sentencing_cli.io.plotstyle import BASE_RC
 from sentencing_cli.report.render import md_escape
 
 __all__ = ["heatmap_figure", "render_sweep", "sweep_outputs"]
@@ -82,10 +83,10 @@ def _params_text(params: dict[str, Any]) -> str:
 # ---------------------------------------------------------------------------------------------
 def heatmap_figure(hm: dict[str, Any], metric: str, title: str) -> Any:
     """One panel per algorithm: the median ``metric`` over the heatmap's two parameters."""
-    from sentencing_cli.report.figures import _STYLE, plt
+    from sentencing_cli.report.figures import plt  # (sets the Agg backend)
 
     algs = list(hm["median"])
-    with plt.rc_context(_STYLE):
+    with plt.rc_context({**BASE_RC, "font.size": 9}):
         fig, axes = plt.subplots(
             1, len(algs), figsize=(4.2 * len(algs) + 0.6, 3.6), squeeze=False, layout="constrained"
         )
