@@ -14,6 +14,8 @@ import numpy as np
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from sentencing_cli.cli import app
@@ -85,6 +87,16 @@ def test_parse_grid_types_and_names() -> None:
 def test_parse_grid_refuses(items: list[str], fragment: str) -> None:
     with pytest.raises(ConfigError, match=fragment):
         parse_grid(items, sweepable("cases"))
+
+
+@given(
+    st.lists(
+        st.floats(allow_nan=False, allow_infinity=False), min_size=1, max_size=6, unique=True
+    ).filter(lambda xs: len({float(x) for x in xs}) == len(xs))
+)
+def test_parse_grid_round_trips_floats(values: list[float]) -> None:
+    item = "beta2=" + ",".join(repr(v) for v in values)
+    assert parse_grid([item], sweepable("cases")) == {"beta2": values}
 
 
 # ------------------------------------------------------------------------------ orders

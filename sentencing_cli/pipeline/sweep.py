@@ -583,6 +583,7 @@ def plan_cases(
         for order in range(orders + 1):
             dkey = _digest(
                 {
+                    "version": __version__,
                     "input_sha256": stream.source_sha256,
                     "feature_spec_sha256": spec_sha,
                     "subset": [subsets, label],
