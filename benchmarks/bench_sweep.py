@@ -14,6 +14,11 @@ that the ratios share the machine's load:
 * CPU time of the cell phase, this process and its finished worker processes together
   (``getrusage``), less that of starting and stopping the same executor without tasks: unlike
   wall time it hardly depends on what else runs on the machine;
+* the steady state: ``STEADY`` more cells on the warm executor, each timing its own CPU
+  inside the worker, while this process's CPU (client, a LocalCluster's scheduler, result
+  handling) is timed around them: overhead per cell = worker CPU - bare cell CPU + this
+  process's CPU. One-time costs (a worker's first touch of the memory map, its first oracle
+  metrics) are in the CPU row above but not here;
 * end to end: ``sweep_cases`` into a fresh folder (reading, validation, featurising, cells,
   summary, report).
 
@@ -50,7 +55,15 @@ from sentencing_cli.pipeline import executors as ex
 from sentencing_cli.pipeline import sweep as sw
 
 MU = [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]
+STEADY = 20  # cells of the steady-state measurement
 NOISE = [2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 6.5]
+
+
+def _timed_cell(ds: ex.Dataset, engine: dict) -> float:
+    """A cell that returns the CPU seconds it took in the worker."""
+    t = time.process_time()
+    sw.run_case_cell(ds, engine)
+    return time.process_time() - t
 
 
 def _load() -> str:
@@ -88,6 +101,14 @@ def main() -> None:
         t = time.perf_counter()
         sw.run_case_cell(ds, *tasks[i].args)
         return time.perf_counter() - t
+
+    def bare_replay_cpu(i: int) -> float:
+        t = time.process_time()
+        for cfg in tasks[i].args[0].values():
+            c = EngineConfig.from_dict(dict(cfg))
+            replay(ds.phi, ds.y, EngineState.initial(c, ds.phi.shape[1]), lower=ds.lower,
+                   upper=ds.upper, learn=ds.learn, offset=ds.offset)  # fmt: skip
+        return time.process_time() - t
 
     def bare_cell_cpu(i: int) -> float:
         t = time.process_time()
@@ -132,9 +153,16 @@ def main() -> None:
             results[i] = text
         wall = time.perf_counter() - t
         workers = e.workers
+        # 3. steady state, workers warm: CPU inside the worker per cell, and in this process
+        # (client, scheduler of a LocalCluster, result handling) per cell
+        key = next(iter(plan.datasets))
+        timed = [ex.Task(_timed_cell, tasks[i % len(tasks)].args, key) for i in range(STEADY)]
+        p0 = time.process_time()
+        inside = [r for _, r in e.run(timed, plan.datasets)]
+        parent = (time.process_time() - p0) / STEADY
         e.close()
         cpu_cells = cpu() - c0 - c_start
-        return startup, wall, cpu_cells, workers, results
+        return startup, wall, cpu_cells, workers, results, statistics.median(inside), parent
 
     makers = {
         "in-process": ex.InProcess,
@@ -149,7 +177,8 @@ def main() -> None:
         print("Dask not installed: LocalCluster skipped")
 
     measured: dict[str, list[tuple[float, float, float, int, bool]]] = {n: [] for n in makers}
-    floors_cell, floors_replay, floors_cpu = [], [], []
+    steady: dict[str, list[tuple[float, float]]] = {n: [] for n in makers}
+    floors_cell, floors_replay, floors_cpu, floors_rep_cpu = [], [], [], []
     reference = None
     for rnd in range(args.rounds):
         for name, make in makers.items():
@@ -157,11 +186,13 @@ def main() -> None:
             floors_cell += [bare_cell(i) for i in range(args.repeat)]
             floors_replay += [bare_replay(i) for i in range(args.repeat)]
             floors_cpu += [bare_cell_cpu(i) for i in range(args.repeat)]
-            startup, wall, cpu_cells, workers, results = executor_phase(make)
+            floors_rep_cpu += [bare_replay_cpu(i) for i in range(args.repeat)]
+            startup, wall, cpu_cells, workers, results, inside, parent = executor_phase(make)
             if reference is None:
                 reference = results
             same = results == reference
             measured[name].append((startup, wall, cpu_cells, workers, same))
+            steady[name].append((inside, parent))
             print(f"round {rnd + 1}, {name}: start-up {startup:.2f} s, cells {wall:.2f} s"
                   f" (CPU {cpu_cells:.2f} s), identical {same};"
                   f" load {_load().split('load average: ')[-1]}")  # fmt: skip
@@ -180,6 +211,7 @@ def main() -> None:
     cell = statistics.median(floors_cell)
     rep = statistics.median(floors_replay)
     cell_cpu = statistics.median(floors_cpu)
+    rep_cpu = statistics.median(floors_rep_cpu)
     print(f"bare cell (2 replays + metrics): median {cell * 1e3:.1f} ms;"
           f" bare replays alone {rep * 1e3:.1f} ms")  # fmt: skip
 
@@ -196,13 +228,30 @@ def main() -> None:
             f" {'yes' if same else 'NO'} |"
         )
     print()
-    print(f"CPU time (robust to the machine's load): bare cell {cell_cpu * 1e3:.1f} ms")
+    print(f"CPU time (robust to the machine's load): bare cell {cell_cpu * 1e3:.1f} ms,"
+          f" its two bare replays {rep_cpu * 1e3:.1f} ms")  # fmt: skip
     print("| executor | CPU per cell (ms) | CPU overhead per cell (ms) | % of bare cell CPU |")
     print("|---|---:|---:|---:|")
     for name, _, _, _, cpu_cells, _ in rows:
         per = cpu_cells / len(tasks)
-        print(f"| {name} | {per * 1e3:.1f} | {(per - cell_cpu) * 1e3:+.1f} |"
-              f" {(per - cell_cpu) / cell_cpu:+.1%} |")  # fmt: skip
+        print(
+            f"| {name} | {per * 1e3:.1f} | {(per - cell_cpu) * 1e3:+.1f} |"
+            f" {(per - cell_cpu) / cell_cpu:+.1%} |"
+        )
+    print()
+    print(f"Steady state ({STEADY} cells on warm workers; medians over the rounds):")
+    print(
+        "| executor | worker CPU per cell (ms) | this process's CPU per cell (ms) |"
+        " overhead per cell (ms) | % of bare cell CPU | % of bare replays (wall) |"
+    )
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, ms in steady.items():
+        inside = statistics.median(m[0] for m in ms)
+        parent = statistics.median(m[1] for m in ms)
+        # in-process, the cell runs in this process: its CPU is counted once, inside
+        over = inside - cell_cpu + (parent - inside if name == "in-process" else parent)
+        print(f"| {name} | {inside * 1e3:.1f} | {parent * 1e3:.1f} | {over * 1e3:+.2f} |"
+              f" {over / cell_cpu:+.1%} | {over / rep_cpu:+.1%} |")  # fmt: skip
 
     print()
     print("| end to end `sweep_cases` | wall (s) |")
