@@ -66,6 +66,26 @@ def _timed_cell(ds: ex.Dataset, engine: dict) -> float:
     return time.process_time() - t
 
 
+def _steady_only(tasks: list[ex.Task], datasets: dict, rounds: int) -> None:
+    """Cells on a warm executor, each timing its own CPU; this process's CPU around them."""
+    picked = [ex.Task(_timed_cell, tasks[i].args, tasks[i].dataset) for i in range(0, 100, 10)]
+    picked = picked * 2
+    for rnd in range(rounds):
+        for make in (ex.InProcess, lambda: ex.ProcessPool(1)):
+            e = make()
+            e.start()
+            list(e.run(picked[:2], datasets))  # first touch of the map, the oracle's metrics
+            t = time.process_time()
+            inside = [r for _, r in e.run(picked, datasets)]
+            parent = (time.process_time() - t) / len(picked)
+            e.close()
+            print(
+                f"round {rnd + 1}, {e.name}: cell CPU median {statistics.median(inside) * 1e3:.1f}"
+                f" ms; this process {parent * 1e3:.2f} ms per cell;"
+                f" load {_load().split('load average: ')[-1]}"
+            )
+
+
 def _load() -> str:
     return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
 
@@ -75,6 +95,12 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=87_588)
     ap.add_argument("--repeat", type=int, default=3, help="bare cells timed before each run")
     ap.add_argument("--rounds", type=int, default=3, help="runs of each executor (medians)")
+    ap.add_argument(
+        "--steady-only",
+        action="store_true",
+        help="only the steady state of the in-process and 1-worker pool executors, on 10"
+        " configurations run twice (a short check, less exposed to a changing load)",
+    )
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
     cases = tmp / "cases.parquet"
@@ -96,6 +122,10 @@ def main() -> None:
     print(
         f"{len(tasks)} cells, {ds.n:,} cases, d = {ds.phi.shape[1]}; featurised in {t_feat:.2f} s"
     )
+
+    if args.steady_only:
+        _steady_only(tasks, plan.datasets, args.rounds)
+        return
 
     def bare_cell(i: int) -> float:
         t = time.perf_counter()
@@ -161,7 +191,7 @@ def main() -> None:
         inside = [r for _, r in e.run(timed, plan.datasets)]
         parent = (time.process_time() - p0) / STEADY
         e.close()
-        cpu_cells = cpu() - c0 - c_start
+        cpu_cells = cpu() - c0 - c_start  # all len(tasks) + STEADY cells
         return startup, wall, cpu_cells, workers, results, statistics.median(inside), parent
 
     makers = {
@@ -233,7 +263,7 @@ def main() -> None:
     print("| executor | CPU per cell (ms) | CPU overhead per cell (ms) | % of bare cell CPU |")
     print("|---|---:|---:|---:|")
     for name, _, _, _, cpu_cells, _ in rows:
-        per = cpu_cells / len(tasks)
+        per = cpu_cells / (len(tasks) + STEADY)  # the steady-state cells ran in the same window
         print(
             f"| {name} | {per * 1e3:.1f} | {(per - cell_cpu) * 1e3:+.1f} |"
             f" {(per - cell_cpu) / cell_cpu:+.1%} |"
@@ -242,7 +272,7 @@ def main() -> None:
     print(f"Steady state ({STEADY} cells on warm workers; medians over the rounds):")
     print(
         "| executor | worker CPU per cell (ms) | this process's CPU per cell (ms) |"
-        " overhead per cell (ms) | % of bare cell CPU | % of bare replays (wall) |"
+        " overhead per cell (ms) | % of bare cell CPU | % of bare replays CPU |"
     )
     print("|---|---:|---:|---:|---:|---:|")
     for name, ms in steady.items():

@@ -326,6 +326,25 @@ def test_same_bytes_in_process_in_a_pool_and_on_dask(cases: Path, tmp_path: Path
     assert len(cells(tmp_path / "a")) == 12
 
 
+def test_an_existing_scheduler_by_address(cases: Path, tmp_path: Path) -> None:
+    """``--scheduler tcp://HOST:PORT``: a cluster started outside the sweep (on loopback)."""
+    distributed = pytest.importorskip("distributed", reason="the [dask] extra is not installed")
+    args: dict[str, Any] = {"grid": ["mu=0.1,0.3"], "orders": 1}
+    sweep_cases(cases, tmp_path / "a", workers=0, **args)
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=50,
+    ) as cluster:
+        address = cluster.scheduler_address
+        assert address.startswith("tcp://127.0.0.1:")
+        sweep_cases(cases, tmp_path / "b", scheduler=address, **args)
+    a, b = (tmp_path / "a" / "cells.parquet"), (tmp_path / "b" / "cells.parquet")
+    assert a.read_bytes() == b.read_bytes()
+
+
 def test_without_dask_the_error_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     real = builtins.__import__
 
