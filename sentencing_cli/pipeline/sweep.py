@@ -113,6 +113,10 @@ OPTIMISM_WARNING = (
     "The best configuration is chosen on the same cases it is scored on, so its figures are"
     " optimistic: confirm it on cases the sweep has not seen (for example a later period)."
 )
+OPTIMISM_WARNING_SIMULATION = (
+    "The best configuration is chosen on the same seeds it is scored on, so its figures are"
+    " optimistic: confirm it on seeds the sweep has not used."
+)
 QUANTILES = (5.0, 95.0)
 
 
@@ -959,7 +963,7 @@ def summarise(
         "heatmap_note": f"the median {plan.primary} over the {rep}s and over every value"
         " of the other swept parameters",
         "subsets": subsets,
-        "warning": OPTIMISM_WARNING,
+        "warning": OPTIMISM_WARNING if plan.kind == "cases" else OPTIMISM_WARNING_SIMULATION,
     }
 
 

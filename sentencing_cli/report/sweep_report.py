@@ -66,7 +66,9 @@ def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return f"{v:.4g}"
     if isinstance(v, (list, tuple)):
-        return "+".join(str(x) for x in v)
+        if all(isinstance(x, str) for x in v):  # a set of algorithms
+            return "+".join(v)
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
     return str(v)
 
 
