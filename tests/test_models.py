@@ -100,8 +100,10 @@ def test_saturated_link_is_the_mean_of_the_clipped_normal(z: float, sigma: float
 
 @pytest.mark.parametrize("x", [-2.0, 0.0, 1.5, 4.0, 7.0])
 def test_saturated_link_equals_the_papers_formula_at_sigma_one(x: float) -> None:
-    # Example 2: G(x) = U + (L-x) F(L-x) - (U-x) F(U-x) + f(L-x) - f(U-x)
-    F, f = normal_cdf, normal_pdf
+    # Example 2: G(x) = U + (L-x) F(L-x) - (U-x) F(U-x) + f(L-x) - f(U-x), with F and f
+    # written here from math.erfc and math.exp (not the module's normal_cdf / normal_pdf)
+    F = lambda t: 0.5 * math.erfc(-t / math.sqrt(2.0))  # noqa: E731
+    f = lambda t: math.exp(-0.5 * t * t) / math.sqrt(2.0 * math.pi)  # noqa: E731
     paper = U + (L - x) * F(L - x) - (U - x) * F(U - x) + f(L - x) - f(U - x)
     value, slope = saturated_link(x, L, U, 1.0)
     assert value == pytest.approx(paper, abs=1e-12)
@@ -116,6 +118,37 @@ def test_saturated_link_stays_inside_the_bounds_far_out() -> None:
         assert 0.0 <= slope < 1e-100
 
 
+def test_saturated_link_is_exactly_at_its_bound_far_outside() -> None:
+    # 8 to 14 sigma outside [L, U] the true G is within 1e-16 of the bound, so it must round to
+    # the bound exactly: the branch that avoids cancelling large terms (the mirror form above the
+    # middle of [L, U]) is what makes this hold on both sides
+    s = 0.5
+    for z in np.linspace(U + 8 * s, U + 14 * s, 200):
+        assert saturated_link(z, L, U, s)[0] == U
+    for z in np.linspace(L - 14 * s, L - 8 * s, 200):
+        assert saturated_link(z, L, U, s)[0] == L
+
+
+def test_predict_and_gradient_by_hand_and_their_defaults() -> None:
+    # default model: linear, f = phi' theta, grad = phi
+    assert predict([1.0, 2.0], [3.0, 4.0]) == 11.0
+    np.testing.assert_array_equal(gradient([1.0, 2.0], [3.0, 4.0]), [1.0, 2.0])
+    # several rows (n = 3 != d = 2), with an offset: f = o + phi' theta
+    phi = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    got = predict(phi, [2.0, -3.0], "relu", offset=np.array([0.0, 4.0, 0.5]))
+    np.testing.assert_array_equal(got, [2.0, 1.0, 0.0])  # relu(2), relu(1), relu(-0.5)
+    np.testing.assert_array_equal(
+        gradient(phi, [2.0, -3.0], "relu", offset=np.array([0.0, 4.0, 0.5])),
+        [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]],
+    )
+    # the saturated model's default sigma is 1 (the paper's Example 2): G'(z) = Phi(U-z) - Phi(L-z)
+    F = lambda t: 0.5 * math.erfc(-t / math.sqrt(2.0))  # noqa: E731
+    z = 3.0
+    want = F(U - z) - F(L - z)
+    got = gradient([1.0], [z], "saturated", lower=L, upper=U)
+    assert got[0] == pytest.approx(want, rel=1e-13)
+
+
 def test_logistic_and_tanh_are_finite_at_extremes() -> None:
     for code in (model_code("logistic"), model_code("tanh")):
         for z in (-800.0, -40.0, 40.0, 800.0):
@@ -125,12 +158,54 @@ def test_logistic_and_tanh_are_finite_at_extremes() -> None:
             assert slope >= 0.0
 
 
+@pytest.mark.parametrize(
+    ("model", "z", "value", "slope"),
+    [
+        # h(z) and h'(z) written out by hand
+        ("linear", -1.5, -1.5, 1.0),
+        ("logistic", 0.0, 0.5, 0.25),
+        ("logistic", math.log(3.0), 0.75, 0.1875),  # s = 3/4, s (1 - s) = 3/16
+        ("logistic", -math.log(3.0), 0.25, 0.1875),
+        ("tanh", 0.0, 0.0, 1.0),
+        ("tanh", math.atanh(0.5), 0.5, 0.75),  # 1 - tanh^2
+        ("tanh", -math.atanh(0.6), -0.6, 0.64),
+        ("relu", 2.0, 2.0, 1.0),
+        ("relu", -1.0, 0.0, 0.0),
+        ("relu", 0.0, 0.0, 0.0),  # the subgradient 0 at the kink
+        ("relu", 0.5, 0.5, 1.0),
+    ],
+)
+def test_links_by_hand(model: str, z: float, value: float, slope: float) -> None:
+    got_value, got_slope = link(model_code(model), z, 0.0, 0.0, 1.0)
+    assert got_value == pytest.approx(value, rel=1e-14, abs=1e-15)
+    assert got_slope == pytest.approx(slope, rel=1e-14, abs=1e-15)
+
+
+def test_normal_cdf_and_pdf_by_hand() -> None:
+    assert normal_cdf(0.0) == 0.5
+    assert normal_cdf(1.959963984540054) == pytest.approx(0.975, rel=1e-14)
+    assert normal_cdf(-1.0) == pytest.approx(0.15865525393145707, rel=1e-14)
+    assert normal_pdf(0.0) == pytest.approx(1 / math.sqrt(2 * math.pi), rel=1e-15)
+    assert normal_pdf(2.0) == pytest.approx(math.exp(-2.0) / math.sqrt(2 * math.pi), rel=1e-14)
+
+
+def test_model_codes_are_distinct_small_integers() -> None:
+    # the compiled kernel dispatches on these integers; sigmoid is another name for logistic
+    from sentencing_cli.engine.models import LINEAR, LOGISTIC, RELU, SATURATED, TANH
+
+    assert (LINEAR, SATURATED, LOGISTIC, TANH, RELU) == (0, 1, 2, 3, 4)
+    assert MODELS == {"linear": 0, "saturated": 1, "logistic": 2, "sigmoid": 2, "tanh": 3,
+                      "relu": 4}  # fmt: skip
+
+
 def test_sigmoid_is_the_logistic_model() -> None:
     assert model_code("sigmoid") == model_code("logistic")
 
 
 def test_unknown_model_names_the_choices() -> None:
     with pytest.raises(ValueError, match="unknown model 'probit'; choose one of"):
+        model_code("probit")
+    with pytest.raises(ValueError, match=r"of linear, logistic, relu, saturated, sigmoid, tanh$"):
         model_code("probit")
 
 

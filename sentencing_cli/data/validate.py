@@ -12,7 +12,7 @@ Problems found (errors unless marked):
 * across rows: duplicate ``case_id``; lower bound not below the upper bound;
 * warnings: a sentence outside its bounds ``[L_k, U_k]`` (courts may mitigate below a floor), a
   month term missing for a fixed-term, detention or surveillance sentence, a month term given for
-  life, death or exemption (ignored).
+  life, death or exemption (ignored), a judgment date outside the schema's plausible range.
 
 Rows without a month term are counted (``n_no_term``), never dropped.
 
@@ -38,7 +38,7 @@ from sentencing_cli.data.features import (
     FeatureSpec,
     case_bounds,
     case_targets,
-    case_tiers,
+    case_tier_codes,
     load_feature_spec,
 )
 from sentencing_cli.data.keys import KeyScan, hash_strings
@@ -47,6 +47,7 @@ from sentencing_cli.data.problems import Problem, ProblemError
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 from sentencing_cli.data.sniff import scan_bytes
+from sentencing_cli.data.tiers import TIERS
 
 TERM_TYPES = ("fixed_term", "detention", "surveillance")
 
@@ -144,9 +145,12 @@ def check_rows(
     if n == 0:
         return problems, 0
     rows = _np(table.column("row"))
+    date_range = load_schema().field("judgment_date").plausible
+    if date_range is not None:
+        problems += _implausible_dates(table, rows, file, date_range)
     lo_col = spec.bounds[0] or "statutory_min_months"
     hi_col = spec.bounds[1] or "statutory_max_months"
-    tiers = case_tiers(table)
+    tiers = case_tier_codes(table)
     lower, upper = case_bounds(table, spec, tiers)
     for i in np.flatnonzero(~(lower < upper)):
         msg = f"lower bound {lower[i]:g} is not below the upper bound {upper[i]:g}"
@@ -180,10 +184,31 @@ def check_rows(
             where = "below the lower" if below[i] else "above the upper"
             bound = lower[i] if below[i] else upper[i]
             from_column = lo_given[i] if below[i] else hi_given[i]
-            source = (lo_col if below[i] else hi_col) if from_column else f"{tiers[i]} tier"
+            source = (lo_col if below[i] else hi_col) if from_column else f"{TIERS[tiers[i]]} tier"
             msg = f"{y[i]:g} months is {where} bound {bound:g} ({source})"
             problems.append(Problem(file, int(rows[i]), "sentence_months", msg, "warning"))
     return problems, n_no_term
+
+
+def _implausible_dates(
+    table: pa.Table, rows: np.ndarray, name: str, bounds: tuple[Any, Any]
+) -> list[Problem]:
+    """A warning for each judgment date outside the schema's plausible range (a typo such as
+    year 0001 or 9999 would otherwise move the case to one end of the replay silently)."""
+    lo, hi = (np.datetime64(b, "D") if b else None for b in bounds)
+    dates = table.column("judgment_date").to_numpy(zero_copy_only=False).astype("datetime64[D]")
+    valid = ~np.isnat(dates)
+    out = valid & (((dates < lo) if lo is not None else False) | ((dates > hi) if hi else False))
+    return [
+        Problem(
+            name,
+            int(rows[i]),
+            "judgment_date",
+            f"date {dates[i]} is outside the plausible range {bounds[0]} to {bounds[1]}",
+            "warning",
+        )
+        for i in np.flatnonzero(out)
+    ]
 
 
 class TableCheck:

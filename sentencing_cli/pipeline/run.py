@@ -15,7 +15,7 @@ from sentencing_cli.data.paths import sample_dir
 from sentencing_cli.engine.config import EngineConfig, engine_configs
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir
-from sentencing_cli.io.runfolder import replay_outputs
+from sentencing_cli.io.runfolder import REPLAY_OWNS, replay_outputs
 from sentencing_cli.pipeline.replay import replay_to_dir
 
 __all__ = ["RunResult", "default_target", "run"]
@@ -80,7 +80,7 @@ def run(
         raise DataError(f"{path}: no such file")
     configs = configs if configs is not None else engine_configs()
     outputs = replay_outputs(configs) + report_outputs()
-    with StagedDir(target, outputs, force=force) as stage:
+    with StagedDir(target, outputs, force=force, owns=REPLAY_OWNS) as stage:
         manifest = replay_to_dir(
             path,
             stage.path,

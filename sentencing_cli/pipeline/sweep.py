@@ -75,7 +75,13 @@ from sentencing_cli.pipeline.executors import (
     Task,
     make_executor,
 )
-from sentencing_cli.report.metrics import READ_BATCH, Accumulator
+from sentencing_cli.report.metrics import (
+    READ_BATCH,
+    SPECIAL_TYPES,
+    GroupSums,
+    cail_scores_masked,
+    case_terms,
+)
 
 __all__ = [
     "CELLS",
@@ -317,12 +323,18 @@ def case_metrics(
 ) -> dict[str, dict[str, float | int | None]]:
     """Every overall metric of a replay's ``metrics.json`` for each prediction series.
 
-    Summed in batches of :data:`~sentencing_cli.report.metrics.READ_BATCH` cases, as the report
-    reads ``predictions.parquet``, so the numbers equal those of ``sentencing report`` bit for bit.
-    The generator's oracle is added as a series where the table carries it.
+    The report's own computation (:func:`~sentencing_cli.report.metrics.case_terms` summed by
+    :class:`~sentencing_cli.report.metrics.GroupSums`), in batches of
+    :data:`~sentencing_cli.report.metrics.READ_BATCH` cases as the report reads
+    ``predictions.parquet``, so the numbers equal those of ``sentencing report`` bit for bit. The
+    generator's oracle is added as a series where the table carries it (computed once per data
+    set and worker: it does not depend on the cell).
     """
     y = np.asarray(ds.y)
-    st = np.array(ds.sentence_types, dtype=object)[np.asarray(ds.sentence_type)]
+    types = ds.sentence_types
+    codes = np.asarray(ds.sentence_type)
+    special = np.array([t in SPECIAL_TYPES for t in types], dtype=np.bool_)[codes]
+    exempt = np.array([t == "exempt" for t in types], dtype=np.bool_)[codes]
     oracle = None if ds.oracle is None else np.asarray(ds.oracle)
     series: dict[str, np.ndarray] = dict(preds)
     if oracle is not None:
@@ -332,19 +344,17 @@ def case_metrics(
         if name == "oracle" and "oracle_metrics" in ds.cache:  # the same for every cell
             out[name] = dict(ds.cache["oracle_metrics"])
             continue
-        acc = Accumulator()
+        sums = GroupSums()
         orc = oracle if name != "oracle" else None
         for start in range(0, y.shape[0], READ_BATCH):
             sl = slice(start, start + READ_BATCH)
-            n = y[sl].shape[0]
-            acc.add(
-                np.zeros(n, np.int64),
-                y[sl],
-                pred[sl],
-                sentence_type=st[sl],
-                oracle=None if orc is None else orc[sl],
-            )
-        out[name] = acc.result()[0]
+            yb, pb = y[sl], np.asarray(pred[sl])
+            cail = cail_scores_masked(yb, pb, special[sl], exempt[sl])
+            terms = case_terms(yb, pb, cail, None if orc is None else orc[sl])
+            names = list(terms)
+            zeros = np.zeros(yb.shape[0], np.int64)
+            sums.add_stacked(zeros, 1, names, np.stack([terms[k] for k in names]))
+        out[name] = sums.result(0)
         if name == "oracle":
             ds.cache["oracle_metrics"] = dict(out[name])
     if oracle is not None:

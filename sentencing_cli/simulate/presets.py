@@ -1,4 +1,4 @@
-"""The simulations' presets: the defaults of the paper's tanh tracking example (Section 5.2)
+"""The simulations' presets: the defaults of the paper's tanh tracking example (Section 4.2)
 and of Examples 1-4, in one place.
 
 Plain data, no compiled code, so that the CLI's help shows them without loading numba;
