@@ -311,6 +311,20 @@ def test_a_different_sweep_into_the_same_folder_is_refused(cases: Path, tmp_path
     assert [r["mu"] for r in cells(tmp_path / "s")] == [0.2]
 
 
+def test_a_second_sweep_into_a_busy_folder_is_refused(cases: Path, tmp_path: Path) -> None:
+    from sentencing_cli.errors import OutputLockedError
+    from sentencing_cli.io.atomic import output_lock
+
+    (tmp_path / "s").mkdir()
+    with (
+        output_lock(tmp_path / "s" / "cells"),
+        pytest.raises(OutputLockedError, match="being written by another command"),
+    ):
+        sweep_cases(cases, tmp_path / "s", executor=InProcess())
+    sweep_cases(cases, tmp_path / "s", executor=InProcess())  # free again
+    assert not list((tmp_path / "s").glob(".*lock"))
+
+
 # ------------------------------------------------------------------------------ executors
 def test_same_bytes_in_process_in_a_pool_and_on_dask(cases: Path, tmp_path: Path) -> None:
     """One small sweep three ways; cells.parquet and summary.json are identical bytes."""

@@ -65,7 +65,7 @@ from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.engine.stepsize import ALGORITHMS
 from sentencing_cli.errors import ConfigError, DataError, DivergenceError, OutputExistsError
-from sentencing_cli.io.atomic import StagedDir, write_bytes, write_text
+from sentencing_cli.io.atomic import StagedDir, output_lock, write_bytes, write_text
 from sentencing_cli.io.jsonio import clean_float
 from sentencing_cli.io.progress import progress
 from sentencing_cli.pipeline.executors import (
@@ -1019,60 +1019,65 @@ def _execute(
     )
     if out.exists() and not out.is_dir():
         raise OutputExistsError(f"{out} exists and is not a folder")
-    old = out / PLAN
-    if old.exists() and old.read_text(encoding="utf-8") != plan_text and not force:
-        raise OutputExistsError(
-            f"{out} holds a different sweep ({PLAN} differs); use another --out, or --force to"
-            " replace its results"
-        )
-    (out / CACHE).mkdir(parents=True, exist_ok=True)
-    write_text(old, plan_text, force=True)
-    results: dict[str, dict[str, Any]] = {}
-    todo: list[Unit] = []
-    for u in plan.units:
-        cached = _load_cached(out / CACHE / f"{u.key}.json")
-        if cached is not None:
-            results[u.key] = cached
-        else:
-            todo.append(u)
-    if len(results):
-        notify(f"resuming: {len(results):,} of {len(plan.units):,} cells already done")
-    if todo and prepare is not None:
-        prepare()
-    own = executor is None and bool(todo)
-    ex = make_executor(workers, scheduler) if own else executor
-    try:
-        with progress(len(plan.units), show_progress, "sweeping", unit="cells") as bar:
-            bar.advance(len(results))
-            if todo:
-                assert ex is not None
-                tasks = [u.task for u in todo]
-                for i, res in ex.run(tasks, plan.datasets):
-                    u = todo[i]
-                    text = _encode(res)
-                    write_bytes(out / CACHE / f"{u.key}.json", text.encode("utf-8"), force=True)
-                    results[u.key] = json.loads(text)
-                    bar.advance(1)
-    finally:
-        if own and ex is not None:
-            ex.close()
-    # every result as read back from its cache file: fresh and resumed cells give the same bytes
-    for u in plan.units:
-        if u.key not in results:  # pragma: no cover - the executor returned every task
-            raise RuntimeError(f"cell {u.key} has no result")
-    summary = summarise(plan, results, heatmap)
-    from sentencing_cli.report.sweep_report import render_sweep, sweep_outputs
+    # One sweep at a time computes into this folder (a second one is refused, naming the first);
+    # the final outputs are then committed as a whole folder by StagedDir, under its own lock.
+    with output_lock(out / CACHE):
+        old = out / PLAN
+        if old.exists() and old.read_text(encoding="utf-8") != plan_text and not force:
+            raise OutputExistsError(
+                f"{out} holds a different sweep ({PLAN} differs); use another --out, or --force to"
+                " replace its results"
+            )
+        (out / CACHE).mkdir(parents=True, exist_ok=True)
+        write_text(old, plan_text, force=True)
+        results: dict[str, dict[str, Any]] = {}
+        todo: list[Unit] = []
+        for u in plan.units:
+            cached = _load_cached(out / CACHE / f"{u.key}.json")
+            if cached is not None:
+                results[u.key] = cached
+            else:
+                todo.append(u)
+        if len(results):
+            notify(f"resuming: {len(results):,} of {len(plan.units):,} cells already done")
+        if todo and prepare is not None:
+            prepare()
+        own = executor is None and bool(todo)
+        ex = make_executor(workers, scheduler) if own else executor
+        try:
+            with progress(len(plan.units), show_progress, "sweeping", unit="cells") as bar:
+                bar.advance(len(results))
+                if todo:
+                    assert ex is not None
+                    tasks = [u.task for u in todo]
+                    for i, res in ex.run(tasks, plan.datasets):
+                        u = todo[i]
+                        text = _encode(res)
+                        write_bytes(out / CACHE / f"{u.key}.json", text.encode("utf-8"), force=True)
+                        results[u.key] = json.loads(text)
+                        bar.advance(1)
+        finally:
+            if own and ex is not None:
+                ex.close()
+        # every result as read back from its cache file: fresh and resumed cells give the same bytes
+        for u in plan.units:
+            if u.key not in results:  # pragma: no cover - the executor returned every task
+                raise RuntimeError(f"cell {u.key} has no result")
+        summary = summarise(plan, results, heatmap)
+        shutil.rmtree(
+            out / DATA, ignore_errors=True
+        )  # featurised orders: reproducible, can be large
+        from sentencing_cli.report.sweep_report import render_sweep, sweep_outputs
 
-    with StagedDir(out, sweep_outputs(summary), force=force, volatile=()) as stage:
-        write_bytes(stage.path / CELLS, _parquet_bytes(cells_table(plan, results)), force=True)
-        write_text(
-            stage.path / SUMMARY,
-            json.dumps(summary, indent=2, sort_keys=True, ensure_ascii=False) + "\n",
-            force=True,
-        )
-        render_sweep(summary, stage.path)
-    shutil.rmtree(out / DATA, ignore_errors=True)  # featurised orders: reproducible, can be large
-    return summary
+        with StagedDir(out, sweep_outputs(summary), force=force, volatile=()) as stage:
+            write_bytes(stage.path / CELLS, _parquet_bytes(cells_table(plan, results)), force=True)
+            write_text(
+                stage.path / SUMMARY,
+                json.dumps(summary, indent=2, sort_keys=True, ensure_ascii=False) + "\n",
+                force=True,
+            )
+            render_sweep(summary, stage.path)
+        return summary
 
 
 def sweep_cases(
