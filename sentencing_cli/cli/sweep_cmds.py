@@ -92,7 +92,7 @@ Scheduler = Annotated[
     typer.Option(
         "--scheduler",
         help="tcp://HOST:PORT of a Dask scheduler, or dask-local for a LocalCluster started and"
-        " stopped here (needs the [dask] extra).",
+        " stopped here (needs the dask extra: pip install 'sentencing-cli\\[dask]').",
     ),
 ]
 
