@@ -36,6 +36,7 @@ functions. Results, and every surviving mutant explained, are in ``docs/developm
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import shutil
@@ -80,13 +81,48 @@ NO_JIT_DESELECT: tuple[str, ...] = (
     "tests/test_kernel.py::test_compilation_is_cached_on_disk",
 )
 
-#: mutmut's hook, written into each copy: skip the mutants of ``@numba...`` decorator lines.
-#: Without the JIT a decorator is not applied at all, so its mutants cannot be killed (with the
-#: JIT a removed or broken decorator fails to compile and every kernel test fails).
+#: Modules mutated only inside some functions: the theory code of ``examples.py`` is its regret
+#: and the run that computes it; its stream generators are checked by ``tests/test_examples.py``
+#: against their formulas, not by mutation (a mutant there costs a minute of simulations).
+SCOPES: dict[str, tuple[str, ...]] = {
+    "simulate/examples.py": ("regret_terms", "run_algorithm", "run_example", "_checkpoints"),
+}
+
+#: mutmut's hook, written into each copy: skip the mutants of ``@numba...`` decorator lines
+#: (without the JIT a decorator is not applied at all, so its mutants cannot be killed; with the
+#: JIT a removed or broken decorator fails to compile and every kernel test fails) and those
+#: outside the module's :data:`SCOPES`. ``LINES`` is filled in per module.
 MUTMUT_CONFIG = """\
+LINES = {lines!r}
+
+
 def pre_mutation(context):
     if context.current_source_line.lstrip().startswith("@numba."):
         context.skip = True
+    if LINES is not None and context.mutation_id.line_number not in LINES:
+        context.skip = True
+"""
+
+
+def scoped_lines(module: str, source: str) -> set[int] | None:
+    """The 0-based line numbers (mutmut's convention) of the module's :data:`SCOPES` functions,
+    or ``None`` when the whole module is mutated."""
+    names = SCOPES.get(module)
+    if names is None:
+        return None
+    lines: set[int] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef) and node.name in names:
+            lines.update(range(node.lineno - 1, node.end_lineno or node.lineno))
+    return lines
+
+
+#: A pytest plugin, written into each copy: any failure (a collection error exits with 2) is
+#: reported as exit status 1, the only status mutmut 2 counts as a kill.
+EXIT_PLUGIN = """\
+def pytest_sessionfinish(session, exitstatus):
+    if exitstatus not in (0, 1):
+        session.exitstatus = 1
 """
 
 STATUSES = ("ok_killed", "bad_survived", "bad_timeout", "ok_suspicious", "untested", "skipped")
@@ -124,12 +160,17 @@ def copy_checkout(dest: Path, keep_cache: bool = False) -> None:
 
 
 def runner_command(module: str) -> str:
-    """The pytest command mutmut runs for each mutant of ``module``."""
+    """The pytest command mutmut runs for each mutant of ``module``.
+
+    mutmut 2 counts a mutant as killed only if the runner exits with status 1, and pytest exits
+    with 2 when collection fails (a mutant that breaks an import): the plugin
+    :data:`EXIT_PLUGIN`, written into each copy, turns every failure into status 1.
+    """
     source = f"sentencing_cli/{module}"
     tests = [*{**MODULES, **OPTIONAL}[module], source]
     deselect = [f"--deselect={t}" for t in NO_JIT_DESELECT if t.split("::")[0] in tests]
-    parts = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
-    return " ".join([*parts, *deselect])
+    parts = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
+    return " ".join([*parts, "-p", "mutmut_exit_status", *tests, *deselect])
 
 
 def counts(cache: Path) -> tuple[dict[str, int], list[int]]:
@@ -171,7 +212,10 @@ def run_module(
 
 def _run_mutmut(module: str, dest: Path, env: dict[str, str], again: bool) -> float:
     copy_checkout(dest, keep_cache=again)
-    (dest / "mutmut_config.py").write_text(MUTMUT_CONFIG, encoding="utf-8")
+    source = (dest / "sentencing_cli" / module).read_text(encoding="utf-8")
+    hook = MUTMUT_CONFIG.format(lines=scoped_lines(module, source))
+    (dest / "mutmut_config.py").write_text(hook, encoding="utf-8")
+    (dest / "mutmut_exit_status.py").write_text(EXIT_PLUGIN, encoding="utf-8")
     cmd = [
         sys.executable,
         "-m",
@@ -197,7 +241,47 @@ def _run_mutmut(module: str, dest: Path, env: dict[str, str], again: bool) -> fl
     return time.monotonic() - start
 
 
+def confirm_survivors(module: str, dest: Path, env: dict[str, str]) -> int:
+    """Test every reported survivor again, alone: ``mutmut apply``, the same pytest command,
+    restore. A survivor whose tests fail this time is recorded as killed; returns how many.
+
+    mutmut 2's batch run reported some mutants as survivors that fail their tests when applied
+    on their own (seen on a loaded machine, cause not found); this pass makes the count honest.
+    """
+    cache = dest / ".mutmut-cache"
+    _, survivors = counts(cache)
+    source = dest / "sentencing_cli" / module
+    original = source.read_bytes()
+    reclassified = []
+    try:
+        for mid in survivors:
+            subprocess.run(
+                [sys.executable, "-m", "mutmut", "apply", str(mid)],
+                cwd=dest, env=env, capture_output=True, check=True,
+            )  # fmt: skip
+            result = subprocess.run(
+                runner_command(module), shell=True, cwd=dest, env=env,
+                capture_output=True, check=False,
+            )  # fmt: skip
+            source.write_bytes(original)
+            if result.returncode != 0:
+                reclassified.append(mid)
+    finally:
+        source.write_bytes(original)
+    if reclassified:
+        con = sqlite3.connect(cache)
+        try:
+            con.executemany(
+                "UPDATE Mutant SET status = 'ok_killed' WHERE id = ?", [(m,) for m in reclassified]
+            )
+            con.commit()
+        finally:
+            con.close()
+    return len(reclassified)
+
+
 def _collect(module: str, dest: Path, env: dict[str, str], elapsed: float) -> dict[str, object]:
+    confirmed_kills = confirm_survivors(module, dest, env)
     per, survivors = counts(dest / ".mutmut-cache")
     with open(dest / "survivors.txt", "w", encoding="utf-8") as out:
         for mid in survivors:
@@ -210,7 +294,7 @@ def _collect(module: str, dest: Path, env: dict[str, str], elapsed: float) -> di
                 check=False,
             ).stdout
             out.write(f"# mutant {mid}\n{diff}\n")
-    total = sum(per.values()) - per["skipped"]  # decorator lines are not counted
+    total = sum(per.values()) - per["skipped"]  # decorators and out-of-scope lines: not counted
     # "suspicious": the tests failed, but slowly (the machine is shared): a kill
     killed = per["ok_killed"] + per["ok_suspicious"]
     return {
@@ -220,7 +304,8 @@ def _collect(module: str, dest: Path, env: dict[str, str], elapsed: float) -> di
         "survived": per["bad_survived"],
         "timeout": per["bad_timeout"],
         "untested": per["untested"],
-        "skipped_decorators": per["skipped"],
+        "skipped": per["skipped"],
+        "killed_on_confirmation": confirmed_kills,
         "kill_rate": killed / total if total else float("nan"),
         "seconds": round(elapsed) if elapsed else None,
         "survivors_file": str(dest / "survivors.txt"),
