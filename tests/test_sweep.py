@@ -47,6 +47,16 @@ def cases(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+def _dask() -> Any:
+    """``distributed``, or a skip that says why it could not be imported (in [test]: CI runs
+    the Dask tests; a skip there is worth reading)."""
+    try:
+        import distributed
+    except ImportError as exc:
+        pytest.skip(f"the [dask] extra is not installed: {exc}")
+    return distributed
+
+
 def cells(folder: Path) -> list[dict[str, Any]]:
     return pq.read_table(folder / "cells.parquet").to_pylist()
 
@@ -328,7 +338,7 @@ def test_a_second_sweep_into_a_busy_folder_is_refused(cases: Path, tmp_path: Pat
 # ------------------------------------------------------------------------------ executors
 def test_same_bytes_in_process_in_a_pool_and_on_dask(cases: Path, tmp_path: Path) -> None:
     """One small sweep three ways; cells.parquet and summary.json are identical bytes."""
-    pytest.importorskip("distributed", reason="the [dask] extra is not installed")
+    _dask()
     args: dict[str, Any] = {"grid": ["mu=0.1,0.3", "beta1=0.5,0.75"], "orders": 2}
     sweep_cases(cases, tmp_path / "a", workers=0, **args)
     sweep_cases(cases, tmp_path / "b", workers=2, **args)
@@ -342,7 +352,7 @@ def test_same_bytes_in_process_in_a_pool_and_on_dask(cases: Path, tmp_path: Path
 
 def test_an_existing_scheduler_by_address(cases: Path, tmp_path: Path) -> None:
     """``--scheduler tcp://HOST:PORT``: a cluster started outside the sweep (on loopback)."""
-    distributed = pytest.importorskip("distributed", reason="the [dask] extra is not installed")
+    distributed = _dask()
     args: dict[str, Any] = {"grid": ["mu=0.1,0.3"], "orders": 1}
     sweep_cases(cases, tmp_path / "a", workers=0, **args)
     with distributed.LocalCluster(
@@ -373,7 +383,7 @@ def test_without_dask_the_error_names_the_extra(monkeypatch: pytest.MonkeyPatch)
 
 
 def test_bad_scheduler_address() -> None:
-    pytest.importorskip("distributed", reason="the [dask] extra is not installed")
+    _dask()
     with pytest.raises(ConfigError, match="tcp://HOST:PORT or dask-local"):
         executors.make_executor(scheduler="localhost:8786")
 
