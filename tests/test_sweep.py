@@ -501,6 +501,7 @@ def test_cli_simulate_control_sweep(tmp_path: Path) -> None:
         (["--order-scheme", "reverse"], 2, "unknown scheme 'reverse'"),
         (["--subsets", "crime"], 1, "--subsets crime: no such column"),
         (["--workers", "-2"], 2, "--workers must be >= 0"),
+        (["--scheduler", "localhost:8786"], 2, "tcp://HOST:PORT or dask-local"),
     ],
 )
 def test_cli_errors_are_one_line(
@@ -513,3 +514,5 @@ def test_cli_errors_are_one_line(
     assert fragment in lines[-1], res.stderr
     assert "Traceback" not in res.stderr
     assert not (tmp_path / "s" / "cells.parquet").exists()
+    if "--subsets" not in args:  # refused before the table is read: nothing written at all
+        assert not (tmp_path / "s").exists()

@@ -142,8 +142,14 @@ def check_rows(
     or exemption, a month term missing for a term sentence.
 
     >>> from sentencing_cli.data.coerce import coerce_batch
-    >>> raw = pa.table({"case_id": ["a"], "judgment_date": ["2020-01-01"],
-    ...                 "sentence_months": ["50"], "victims_minor": ["1"]})
+    >>> raw = pa.table(
+    ...     {
+    ...         "case_id": ["a"],
+    ...         "judgment_date": ["2020-01-01"],
+    ...         "sentence_months": ["50"],
+    ...         "victims_minor": ["1"],
+    ...     }
+    ... )
     >>> table, _ = coerce_batch(raw, np.array([7]), {c: c for c in raw.column_names}, "c.csv")
     >>> found, n_no_term = check_rows(table, load_feature_spec(None), {}, "c.csv")
     >>> [str(p) for p in found], n_no_term

@@ -44,12 +44,15 @@ __all__ = [
     "InProcess",
     "ProcessPool",
     "Task",
+    "check_executor",
     "load_dataset",
     "make_executor",
 ]
 
 #: What to install for ``--scheduler``.
 DASK_EXTRA_HINT = "pip install 'sentencing-cli[dask]'"
+#: Address schemes of a Dask scheduler.
+_SCHEMES = ("tcp://", "tls://", "inproc://", "ucx://")
 #: File holding a data set's description beside its arrays.
 DATASET_META = "dataset.json"
 
@@ -274,7 +277,7 @@ class DaskCluster(Executor):
             self._client = Client(self._cluster)
             self.name = "dask LocalCluster"
         else:
-            if not scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+            if not scheduler.startswith(_SCHEMES):
                 raise ConfigError(
                     f"--scheduler must be tcp://HOST:PORT or dask-local, got {scheduler!r}"
                 )
@@ -327,6 +330,28 @@ class DaskCluster(Executor):
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()
+
+
+def check_executor(workers: int | None = None, scheduler: str | None = None) -> None:
+    """Refuse a bad ``--workers`` or ``--scheduler`` before any work (and before Dask starts).
+
+    >>> check_executor(workers=-1)
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.ConfigError: --workers must be >= 0, got -1
+    """
+    if workers is not None and workers < 0:
+        raise ConfigError(f"--workers must be >= 0, got {workers}")
+    if not scheduler:
+        return
+    if scheduler != "dask-local" and not scheduler.startswith(_SCHEMES):
+        raise ConfigError(f"--scheduler must be tcp://HOST:PORT or dask-local, got {scheduler!r}")
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ConfigError(
+            f"--scheduler needs Dask distributed, which is not installed: {DASK_EXTRA_HINT}"
+        ) from None
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:

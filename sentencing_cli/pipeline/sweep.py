@@ -73,6 +73,7 @@ from sentencing_cli.pipeline.executors import (
     Dataset,
     Executor,
     Task,
+    check_executor,
     make_executor,
 )
 from sentencing_cli.report.metrics import (
@@ -1120,6 +1121,8 @@ def sweep_cases(
         The summary (the content of ``summary.json``).
     """
     notify = notify or (lambda _msg: None)
+    if executor is None:
+        check_executor(workers, scheduler)
     if not isinstance(grid, Mapping):
         grid = parse_grid(list(grid), sweepable("cases"))
     base = dict(base or {})
@@ -1194,6 +1197,8 @@ def sweep_simulation(
     from sentencing_cli.simulate.runner import seed_list
 
     notify = notify or (lambda _msg: None)
+    if executor is None:
+        check_executor(workers, scheduler)
     if not isinstance(grid, Mapping):
         grid = parse_grid(list(grid), sweepable(kind))
     if n is not None and n < 1:
