@@ -91,6 +91,7 @@ class FeatureSpec:
             starts at its own tier instead of at 0, where the saturated model's slope vanishes for
             the upper tiers), a numeric column, or None (no offset).
         path: where the spec was read from (None if built in code).
+        notes: warnings about sections a partial spec leaves to their defaults.
     """
 
     columns: dict[str, str] = field(default_factory=dict)
@@ -103,6 +104,7 @@ class FeatureSpec:
     bounds: tuple[str | None, str | None] = (None, None)
     offset: str | None = None
     path: Path | None = None
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         _check_spec(self)
@@ -184,12 +186,15 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
     sentencing_cli.errors.DataError: feature spec: flag 'sentence_months' is not one of ...
     """
     where = path.name if path is not None else "feature spec"
+    from sentencing_cli.data.spec import did_you_mean, parse_generic_spec, spec_profile
+
+    if spec_profile(raw, where) == "generic":  # version 2, any table (data/spec.py)
+        return parse_generic_spec(raw, path)  # type: ignore[return-value]
+    raw = {k: v for k, v in raw.items() if k not in ("spec_version", "profile")}
     unknown = set(raw) - _TOP_KEYS
     if unknown:
-        raise DataError(f"{where}: unknown key {sorted(unknown)[0]!r}")
-    version = raw.get("spec_version", SPEC_VERSION)
-    if version != SPEC_VERSION:
-        raise DataError(f"{where}: spec_version {version!r} is not supported (expected 1)")
+        key = sorted(unknown)[0]
+        raise DataError(f"{where}: unknown key {key!r}{did_you_mean(key, sorted(_TOP_KEYS))}")
     columns = raw.get("columns", {})
     if not isinstance(columns, dict) or not all(isinstance(v, str) for v in columns.values()):
         raise DataError(f"{where}: [columns] must map source headers to canonical names")
@@ -198,7 +203,9 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         raise DataError(f"{where}: [features] must be a table")
     unknown = set(feats) - _FEATURE_KEYS
     if unknown:
-        raise DataError(f"{where}: unknown key features.{sorted(unknown)[0]}")
+        key = sorted(unknown)[0]
+        hint = did_you_mean(key, sorted(_FEATURE_KEYS))
+        raise DataError(f"{where}: unknown key features.{key}{hint}")
     intercept = feats.get("intercept", True)
     if not isinstance(intercept, bool):
         raise DataError(f"{where}: features.intercept must be true or false")
@@ -227,7 +234,30 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         bounds=(bounds.get("lower"), bounds.get("upper")),
         offset=None if offset in (None, "none") else offset,
         path=path,
+        notes=_partial_spec_notes(raw, where) if path is not None else (),
     )
+
+
+def _partial_spec_notes(raw: dict[str, Any], where: str) -> tuple[str, ...]:
+    """What a partial spec silently leaves out: a missing section takes the defaults of the
+    :class:`FeatureSpec` fields (no renames, an intercept only, the statutory/tier bounds and no
+    offset), not the bundled ``features.toml``'s settings.
+
+    >>> _partial_spec_notes({"columns": {}}, "mine.toml")[0][:62]
+    'mine.toml has no [features]: the model has an intercept only, '
+    """
+    notes = []
+    if "features" not in raw:
+        notes.append(
+            f"{where} has no [features]: the model has an intercept only, none of the bundled"
+            " spec's features (copy its [features] section, or see `sentencing init`)"
+        )
+    if "bounds" not in raw:
+        notes.append(
+            f"{where} has no [bounds]: no offset (the bundled spec starts each case at its"
+            ' floor with offset = "lower")'
+        )
+    return tuple(notes)
 
 
 def default_spec_path() -> Path:

@@ -517,6 +517,11 @@ def _read_table(cases: str | Path, features: str | Path | None, batch_size: int)
     if path.is_dir():
         raise DataError(f"{path}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
     spec = load_feature_spec(features)
+    if getattr(spec, "profile", "article234") == "generic":
+        raise ConfigError(
+            f'{spec.path}: a generic spec (profile = "generic"); `sentencing sweep` sweeps'
+            " sentencing tables only for now: use `sentencing replay` for each setting"
+        )
     stream = read_cases(path, spec, batch_size=batch_size)
     table = stream.read_all()
     if table.num_rows == 0:
