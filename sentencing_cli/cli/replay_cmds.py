@@ -24,6 +24,7 @@ from sentencing_cli.cli.options import (
     Features,
     Force,
     Quiet,
+    References,
     engine_options,
     progress_on,
 )
@@ -69,6 +70,7 @@ def replay_cmd(
     out: Annotated[Path, typer.Option("--out", help="Output folder (created if missing).")],
     features: Features = None,
     engine: EngineOptions,
+    references: References = True,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -91,6 +93,7 @@ def replay_cmd(
         batch_size=batch_size,
         force=force,
         show_progress=progress_on(quiet, as_json),
+        references=references,
     )
     _warn(manifest)
     summary = {"out": str(out), "rows": manifest["rows"], "final_state": manifest["final_state"]}
@@ -190,6 +193,7 @@ def run_cmd(
     ] = None,
     features: Features = None,
     engine: EngineOptions,
+    references: References = True,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -211,6 +215,7 @@ def run_cmd(
         batch_size=batch_size,
         force=force,
         show_progress=progress_on(quiet, as_json),
+        references=references,
     )
     _warn(result["manifest"])
     target, rows, metrics = result["out"], result["manifest"]["rows"], result["metrics"]

@@ -39,15 +39,27 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+from sentencing_cli.engine.algorithms import ALGORITHMS, PROPOSED
+from sentencing_cli.engine.kernel import Hyper
 from sentencing_cli.engine.losses import loss_code
 from sentencing_cli.engine.models import LOGISTIC, model_code
 from sentencing_cli.engine.presets import (
+    LEARNER_DEFAULTS,
     PAPER_ALGORITHMS,
     PAPER_HYPERPARAMETERS,
     SENTENCING_PRESET,
 )
-from sentencing_cli.engine.stepsize import ALGORITHMS, PROPOSED, rule_code
+from sentencing_cli.engine.stepsize import rule_code
 from sentencing_cli.errors import ConfigError, TheoremWarning
+
+#: Fields only some algorithms use, with those algorithms: :meth:`EngineConfig.to_dict` writes
+#: them only for these, so that the configuration (and state) files of the paper's two rules are
+#: the same bytes as before the fields existed.
+ALGORITHM_FIELDS: dict[str, tuple[str, ...]] = {
+    "eps": ("nlms", "adagrad"),
+    "forgetting": ("rls",),
+    "rls_delta": ("rls",),
+}
 
 
 @dataclass(frozen=True)
@@ -57,7 +69,8 @@ class EngineConfig:
     Attributes:
         model: predictor family, a key of :data:`sentencing_cli.engine.models.MODELS`.
         loss: a key of :data:`sentencing_cli.engine.losses.LOSSES`.
-        rule: ``"proposed"`` or ``"classical"`` (:mod:`sentencing_cli.engine.stepsize`).
+        rule: the algorithm, a key of :data:`sentencing_cli.engine.algorithms.ALGORITHMS`
+            (``"proposed"``, ``"classical"``, ``"nlms"``, ``"adagrad"``, ``"rls"`` or a reference).
         mu: the step-size scalar ``mu``.
         beta1, beta2, beta3: the proposed rule's exponents and ``r_0 = beta3``.
         r0: the classical rule's ``r_0``.
@@ -66,6 +79,10 @@ class EngineConfig:
         huber_delta: Huber threshold ``delta``.
         quantile_tau: pinball level ``tau`` in ``(0, 1)``.
         theta0: the scalar every coordinate of the initial ``theta`` is set to.
+        eps: the regulariser of ``nlms`` (``mu / (eps + |g|^2)``) and ``adagrad``
+            (``mu / sqrt(eps + G_j)``).
+        forgetting: ``rls``'s forgetting factor ``lambda`` in ``(0, 1]`` (1: no forgetting).
+        rls_delta: ``rls``'s ``P_0 = delta I`` (large: a vague start).
     """
 
     model: str = "linear"
@@ -80,6 +97,9 @@ class EngineConfig:
     huber_delta: float = 1.0
     quantile_tau: float = 0.5
     theta0: float = PAPER_HYPERPARAMETERS["theta0"]
+    eps: float = LEARNER_DEFAULTS["eps"]
+    forgetting: float = LEARNER_DEFAULTS["forgetting"]
+    rls_delta: float = LEARNER_DEFAULTS["rls_delta"]
 
     def __post_init__(self) -> None:
         for name, to_code in (("model", model_code), ("loss", loss_code), ("rule", rule_code)):
@@ -116,6 +136,12 @@ class EngineConfig:
             raise ConfigError(f"huber_delta must be > 0, got {self.huber_delta:g}")
         if not 0 < self.quantile_tau < 1:
             raise ConfigError(f"quantile_tau must be in (0, 1), got {self.quantile_tau:g}")
+        if self.eps <= 0:
+            raise ConfigError(f"eps must be > 0, got {self.eps:g}")
+        if not 0 < self.forgetting <= 1:
+            raise ConfigError(f"the forgetting factor must be in (0, 1], got {self.forgetting:g}")
+        if self.rls_delta <= 0:
+            raise ConfigError(f"rls_delta must be > 0, got {self.rls_delta:g}")
         if self.loss == "cross_entropy" and model_code(self.model) != LOGISTIC:
             raise ConfigError("the cross_entropy loss needs the logistic (sigmoid) model")
 
@@ -124,6 +150,24 @@ class EngineConfig:
     def codes(self) -> tuple[int, int, int]:
         """``(model, loss, rule)`` integer codes for the kernel."""
         return model_code(self.model), loss_code(self.loss), rule_code(self.rule)
+
+    @property
+    def algorithm(self) -> str:
+        """The algorithm's name (the same as :attr:`rule`)."""
+        return self.rule
+
+    @property
+    def hyper(self) -> Hyper:
+        """The kernel's typed parameter record (:class:`sentencing_cli.engine.kernel.Hyper`).
+
+        >>> EngineConfig().hyper.mu
+        0.3
+        """
+        model, loss, rule = self.codes
+        return Hyper(
+            model, loss, rule, self.mu, self.beta1, self.beta2, self.noise_sd, self.loss_param,
+            self.eps, self.forgetting,
+        )  # fmt: skip
 
     @property
     def loss_param(self) -> float:
@@ -144,6 +188,8 @@ class EngineConfig:
         out: list[str] = []
         if not 0 < self.mu < 1:
             out.append(f"mu must be in (0, 1) (got {self.mu:g})")
+        if self.rule not in ("proposed", "classical"):
+            return []  # Theorem 1 is about the paper's two rules only
         if self.rule != "proposed":
             return out
         if not 0.5 <= self.beta1 <= 1:
@@ -175,8 +221,16 @@ class EngineConfig:
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dict of every field."""
-        return asdict(self)
+        """A JSON-ready dict of every field the algorithm uses (see :data:`ALGORITHM_FIELDS`).
+
+        >>> "eps" in EngineConfig().to_dict(), EngineConfig(rule="nlms").to_dict()["eps"]
+        (False, 1.0)
+        """
+        out = asdict(self)
+        for name, users in ALGORITHM_FIELDS.items():
+            if self.rule not in users:
+                del out[name]
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EngineConfig:
@@ -196,7 +250,7 @@ def parse_algorithms(text: str | Iterable[str]) -> tuple[str, ...]:
     >>> parse_algorithms("adam")
     Traceback (most recent call last):
     ...
-    sentencing_cli.errors.ConfigError: unknown algorithm 'adam' (choose from proposed, classical)
+    sentencing_cli.errors.ConfigError: unknown algorithm 'adam' (choose from proposed, ...)
     """
     names = [t.strip() for t in (text.split(",") if isinstance(text, str) else text)]
     names = [n for n in names if n]
@@ -224,3 +278,16 @@ def engine_configs(
     values = dict(SENTENCING_PRESET)
     values.update({k: v for k, v in params.items() if v is not None})
     return {a: EngineConfig(rule=a, **values) for a in parse_algorithms(algorithms)}
+
+
+def reference_configs(configs: dict[str, EngineConfig]) -> dict[str, EngineConfig]:
+    """A configuration for each reference not already among ``configs`` (same model and loss):
+    what a replay runs beside the algorithms so that the report can rank them.
+
+    >>> list(reference_configs(engine_configs()))
+    ['mean', 'median', 'group_median', 'hindsight_ols']
+    """
+    from sentencing_cli.engine.algorithms import REFERENCES
+
+    base = next(iter(configs.values()))
+    return {r: base.with_(rule=r) for r in REFERENCES if r not in configs}

@@ -18,6 +18,13 @@ COLOURS: dict[str, str] = {
     "proposed": "#0072B2",
     "classical": "#D55E00",
     "oracle": "#009E73",
+    "nlms": "#CC79A7",
+    "adagrad": "#E69F00",
+    "rls": "#56B4E9",
+    "mean": "#999999",
+    "median": "#000000",
+    "group_median": "#8C564B",
+    "hindsight_ols": "#F0E442",
 }
 
 #: Short legend labels of the paper's two rules.
