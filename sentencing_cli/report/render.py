@@ -45,6 +45,7 @@ from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.io.jsonio import clean_float, jsonable, write_json
 from sentencing_cli.io.runfolder import BY_PREFIX, MANIFEST, PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report.metrics import (
+    READ_BATCH,
     SPECIAL_TYPES,
     GroupSums,
     RunningCurve,
@@ -73,7 +74,6 @@ NONE_KEY = "(none)"
 OTHER_KEY = "<other>"
 #: Points of the running-criterion curve kept (evenly spaced in k).
 CURVE_POINTS = 2000
-_READ_BATCH = 65_536
 #: Text columns of ``predictions.parquet`` read as dictionaries (few distinct values).
 _TEXT_COLUMNS = ("sentence_type", "tier", "province")
 #: Metrics shown in the overall table, with their labels.
@@ -346,7 +346,7 @@ def compute(folder: str | Path) -> ReportData:
     curves = {s: RunningCurve(stride) for s in series}
     not_scored: dict[str, int] = {}
     n_cases = n_scored = n_learned = 0
-    for rb in pf.iter_batches(batch_size=_READ_BATCH):
+    for rb in pf.iter_batches(batch_size=READ_BATCH):
         y = rb.column("y").to_numpy(zero_copy_only=False).astype(np.float64)  # null -> NaN
         n = rb.num_rows
         if typed:
@@ -902,7 +902,9 @@ def write_report(
 
     out = Path(out_dir) if out_dir is not None else Path(replay_dir)
     data = compute(replay_dir)
-    league = league_table(replay_dir, data.manifest)
+    # the league table ranks the built-in profile's replays (a generic table's report, with its
+    # own target and transforms, does not have one yet)
+    league = None if "table" in data.manifest else league_table(replay_dir, data.manifest)
     if staged:
         with StagedDir(out, report_outputs(), force=force) as stage:
             return _render(data, stage.path, league)
