@@ -902,9 +902,9 @@ def write_report(
 
     out = Path(out_dir) if out_dir is not None else Path(replay_dir)
     data = compute(replay_dir)
-    # the league table ranks the built-in profile's replays (a generic table's report, with its
-    # own target and transforms, does not have one yet)
-    league = None if "table" in data.manifest else league_table(replay_dir, data.manifest)
+    # the league ranks every algorithm and reference on the table's own scale (a generic
+    # table's predictions and references are written back from its target transform)
+    league = league_table(replay_dir, data.manifest)
     if staged:
         with StagedDir(out, report_outputs(), force=force) as stage:
             return _render(data, stage.path, league)
