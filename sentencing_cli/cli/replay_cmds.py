@@ -28,7 +28,7 @@ from sentencing_cli.cli.options import (
     progress_on,
 )
 
-__all__ = ["fit_cmd", "replay_cmd", "report_cmd", "run_cmd"]
+__all__ = ["fit_cmd", "predict_cmd", "replay_cmd", "report_cmd", "run_cmd"]
 
 
 def _rows_line(rows: dict[str, Any]) -> str:
@@ -208,4 +208,68 @@ def run_cmd(
     target, rows, metrics = result["out"], result["manifest"]["rows"], result["metrics"]
     summary = {"out": str(target), "rows": rows, "algorithms": metrics["algorithms"]}
     lines = [_rows_line(rows), _criterion_line(metrics), f"report -> {target / 'report.html'}"]
+    _emit(as_json, quiet, summary, lines)
+
+
+@app.command("predict")
+@handle_errors
+def predict_cmd(
+    model: Annotated[
+        Path,
+        typer.Argument(
+            help="A model file from `sentencing fit`, a replay's state_<algorithm>.json, or a"
+            " replay folder."
+        ),
+    ],
+    cases: Cases,
+    *,
+    out: Annotated[Path, typer.Option("--out", help="Predictions to write: .parquet or .csv.")],
+    interval: Annotated[
+        float | None,
+        typer.Option(
+            "--interval",
+            help="Add the central interval of this probability (e.g. 0.8) of the saturated"
+            " model's predictive distribution clip(phi'theta + sigma Z, L, U).",
+        ),
+    ] = None,
+    features: Annotated[
+        Path | None,
+        typer.Option(
+            "--features", help="TOML feature spec (default: the one saved with the model)."
+        ),
+    ] = None,
+    batch_size: BatchSize = DEFAULT_BATCH_SIZE,
+    force: Force = False,
+    quiet: Quiet = False,
+    as_json: AsJson = False,
+) -> None:
+    """Predict new cases with a fitted model, without learning from them.
+
+    Uses the model's own featuriser (vocabulary, bounds, offset); every case is predicted from
+    the same coefficients. CASES need no sentence columns.
+
+    Example: sentencing predict model.json new-cases.csv --out predictions.parquet --interval 0.8
+    """
+    from sentencing_cli.pipeline.predict import predict_cases
+
+    summary = predict_cases(
+        model,
+        cases,
+        out,
+        interval=interval,
+        features=features,
+        batch_size=batch_size,
+        force=force,
+        show_progress=progress_on(quiet, as_json),
+    )
+    lines = [f"predicted {summary['predicted']:,} cases with {', '.join(summary['algorithms'])}"]
+    for column, levels in summary["unseen_levels"].items():
+        shown = ", ".join(levels[:5]) + (", ..." if len(levels) > 5 else "")
+        lines.append(f"note: {len(levels)} {column} level(s) the fit never met: {shown}")
+    if summary["not_after_model"]:
+        lines.append(
+            f"note: {summary['not_after_model']:,} cases are dated on or before the model's last"
+            f" case ({summary['model_last_judgment_date']}): the fit may have learned from them"
+        )
+    lines.append(f"-> {out}")
     _emit(as_json, quiet, summary, lines)

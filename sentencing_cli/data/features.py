@@ -229,6 +229,79 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
     )
 
 
+def spec_to_dict(spec: FeatureSpec) -> dict[str, Any]:
+    """The spec as the dict its TOML file parses to (``path`` left out);
+    :func:`parse_feature_spec` reads it back.
+
+    >>> from dataclasses import replace
+    >>> spec = load_feature_spec(None)
+    >>> parse_feature_spec(spec_to_dict(spec)) == replace(spec, path=None)
+    True
+    """
+    bounds: dict[str, str] = {}
+    if spec.bounds[0] is not None and spec.bounds[1] is not None:
+        bounds = {"lower": spec.bounds[0], "upper": spec.bounds[1]}
+    if spec.offset is not None:
+        bounds["offset"] = spec.offset
+    return {
+        "spec_version": SPEC_VERSION,
+        "columns": dict(spec.columns),
+        "features": {
+            "intercept": spec.intercept,
+            "numeric": list(spec.numeric),
+            "flags": list(spec.flags),
+            "interactions": [list(p) for p in spec.interactions],
+            "categorical": list(spec.categorical),
+            "max_levels": dict(spec.max_levels),
+        },
+        "bounds": bounds,
+    }
+
+
+def spec_difference(spec: FeatureSpec, saved: dict[str, Any]) -> str | None:
+    """What differs between ``spec`` and a spec saved with a model (:func:`spec_to_dict`), in the
+    features, bounds or offset (the ``[columns]`` mapping of source headers may differ: another
+    export of the same data); None when they agree.
+
+    >>> saved = spec_to_dict(FeatureSpec(flags=("surrender",), offset="lower"))
+    >>> print(spec_difference(FeatureSpec(flags=("surrender",)), saved))
+    bounds: {} here, the model has {'offset': 'lower'}
+    """
+    mine = spec_to_dict(spec)
+    for key in ("features", "bounds"):
+        if mine[key] != saved.get(key):
+            return f"{key}: {mine[key]} here, the model has {saved.get(key)}"
+    return None
+
+
+#: Canonical columns the Article 234 tier is computed from (:func:`case_tiers`).
+TIER_COLUMNS = ("victims_serious", "victims_dead", "disability_grade", "cruel_means")
+#: Canonical columns each derived feature is computed from.
+_DERIVED_FROM: dict[str, tuple[str, ...]] = {
+    "disability_severity": ("disability_grade",),
+    "tier_serious": TIER_COLUMNS,
+    "tier_grave": TIER_COLUMNS,
+    "minor_offender": ("defendant_age",),
+    "elderly_offender": ("defendant_age",),
+}
+
+
+def feature_columns(spec: FeatureSpec) -> list[str]:
+    """The canonical columns the spec's features read, in spec order (derived features name
+    the columns they are computed from).
+
+    >>> feature_columns(FeatureSpec(numeric=("disability_severity",), flags=("surrender",)))
+    ['disability_grade', 'surrender']
+    """
+    out: list[str] = []
+    names = [*spec.numeric, *spec.flags, *(x for p in spec.interactions for x in p)]
+    for name in [*names, *spec.categorical]:
+        for col in _DERIVED_FROM.get(name, (name,)):
+            if col not in out:
+                out.append(col)
+    return out
+
+
 def default_spec_path() -> Path:
     """``data/schema/features.toml``."""
     return schema_dir() / "features.toml"
@@ -337,11 +410,14 @@ class Featuriser:
         spec: the feature spec.
         dim: number of features, fixed at construction.
         vocabulary: per categorical column, the levels in order of first appearance.
+        unseen: per categorical column, levels met while the vocabulary was frozen.
     """
 
     def __init__(self, spec: FeatureSpec) -> None:
         self.spec = spec
         self.vocabulary: dict[str, dict[str, int]] = {c: {} for c in spec.categorical}
+        #: Levels met by ``transform(..., grow=False)`` that are not in the vocabulary.
+        self.unseen: dict[str, set[str]] = {}
         fixed: list[str] = ["intercept"] if spec.intercept else []
         fixed += list(spec.numeric) + list(spec.flags)
         fixed += [f"{a}:{b}" for a, b in spec.interactions]
@@ -380,8 +456,13 @@ class Featuriser:
             return (np.nan_to_num(_floats(table, "defendant_age"), nan=0.0) >= 75).astype(float)
         return np.nan_to_num(_floats(table, name), nan=0.0)
 
-    def _slots(self, column: str, values: np.ndarray) -> np.ndarray:
-        """One-hot slot of each value (-1 for empty), growing the vocabulary in row order."""
+    def _slots(self, column: str, values: np.ndarray, grow: bool = True) -> np.ndarray:
+        """One-hot slot of each value (-1 for empty), growing the vocabulary in row order.
+
+        With ``grow=False`` the vocabulary is left as it is and every unseen level takes the slot
+        it would take if it came next: the first free slot (whose coefficient no case has moved
+        from ``theta_0``), or ``<other>`` when the slots are full.
+        """
         vocab = self.vocabulary[column]
         cap = self.spec.levels(column)
         out = np.full(values.shape[0], -1, dtype=np.int64)
@@ -389,8 +470,13 @@ class Featuriser:
         levels = enc.dictionary.to_pylist()  # in order of first appearance
         slot_of_code = np.empty(len(levels), dtype=np.int64)
         for code, level in enumerate(levels):
-            if level not in vocab and len(vocab) < cap:
-                vocab[level] = len(vocab)
+            if level not in vocab:
+                if not grow:
+                    self.unseen.setdefault(column, set()).add(level)
+                    slot_of_code[code] = min(len(vocab), cap)
+                    continue
+                if len(vocab) < cap:
+                    vocab[level] = len(vocab)
             slot_of_code[code] = vocab.get(level, cap)
         idx = enc.indices
         valid = pc.is_valid(idx).to_numpy(zero_copy_only=False)
@@ -399,8 +485,12 @@ class Featuriser:
             out[valid] = slot_of_code[codes[valid]]
         return out
 
-    def transform(self, table: pa.Table) -> CaseBatch:
-        """Featurise one canonical batch (in replay order), updating the vocabulary."""
+    def transform(self, table: pa.Table, *, grow: bool = True) -> CaseBatch:
+        """Featurise one canonical batch (in replay order), updating the vocabulary.
+
+        ``grow=False`` leaves the vocabulary as it is (prediction without learning, see
+        :meth:`_slots`); the unseen levels are collected in :attr:`unseen`.
+        """
         n = table.num_rows
         tiers = case_tiers(table)
         phi = np.zeros((n, self.dim), dtype=np.float64, order="F")  # filled column by column
@@ -423,7 +513,7 @@ class Featuriser:
             j += 1
         rows = np.arange(n)
         for c in self.spec.categorical:
-            slots = self._slots(c, table.column(c).to_numpy(zero_copy_only=False))
+            slots = self._slots(c, table.column(c).to_numpy(zero_copy_only=False), grow)
             hit = slots >= 0
             phi[rows[hit], self._offsets[c] + slots[hit]] = 1.0
         y = case_targets(table)
@@ -448,12 +538,15 @@ class Featuriser:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable state: the layout and the vocabulary (levels in slot order)."""
+        """JSON-serialisable state: the layout, the vocabulary (levels in slot order) and the
+        feature spec itself (:func:`spec_to_dict`), so that a model file or a state file carries
+        the bounds, the offset and the column mapping it was fitted with."""
         return {
             "featuriser_version": FEATURISER_VERSION,
             "dim": self.dim,
             "fixed": list(self._fixed),
             "vocabulary": {c: sorted(v, key=v.__getitem__) for c, v in self.vocabulary.items()},
+            "spec": spec_to_dict(self.spec),
         }
 
     @classmethod

@@ -379,13 +379,18 @@ def _rebatch(
 
 
 def resolve_columns(
-    headers: list[str], spec: FeatureSpec | None, file: str, schema: Schema | None = None
+    headers: list[str],
+    spec: FeatureSpec | None,
+    file: str,
+    schema: Schema | None = None,
+    required: tuple[str, ...] | None = None,
 ) -> tuple[dict[str, str], list[Problem]]:
     """Map canonical names to source headers through ``spec.columns``.
 
     Returns ``(mapping canonical -> source, problems)``: errors for a missing required column or
     two source columns landing on one canonical name; warnings for source columns not in the schema
     (ignored). A header equal to a canonical name maps to itself unless the spec renames it.
+    ``required`` replaces the schema's required columns (``sentencing predict`` needs no outcome).
 
     >>> m, probs = resolve_columns(["案号", "判决日期", "刑期", "x"], None, "c.csv")
     >>> [str(p) for p in probs if p.severity == "error"][:1]
@@ -409,7 +414,7 @@ def resolve_columns(
             )
             continue
         mapping[canon] = h
-    for name in schema.required_columns:
+    for name in schema.required_columns if required is None else required:
         if name not in mapping:
             problems.append(Problem(file, 0, name, "missing required column"))
     return mapping, problems
@@ -696,13 +701,20 @@ class CaseStream:
         warnings: the validation warnings (at most ``limit`` of them kept).
     """
 
-    def __init__(self, path: Path, spec: FeatureSpec, batch_size: int, limit: int = 1000) -> None:
+    def __init__(
+        self,
+        path: Path,
+        spec: FeatureSpec,
+        batch_size: int,
+        limit: int = 1000,
+        required: tuple[str, ...] | None = None,
+    ) -> None:
         from sentencing_cli.data.validate import validate_cases
 
         self.path = path
         self.spec = spec
         self.batch_size = batch_size
-        report = validate_cases(path, spec, limit=limit, batch_size=batch_size)
+        report = validate_cases(path, spec, limit=limit, batch_size=batch_size, required=required)
         if report.n_errors:
             first = next(p for p in report.problems if p.severity == "error")
             more = report.n_errors - 1
@@ -741,10 +753,12 @@ def read_cases(
     path: str | Path,
     spec: FeatureSpec | None = None,
     batch_size: int = DEFAULT_BATCH_SIZE,
+    required: tuple[str, ...] | None = None,
 ) -> CaseStream:
     """Validate a case table and return the stream of its canonical batches in replay order.
 
-    ``spec`` None means the default feature spec (its ``[columns]`` mapping applies). Raises
+    ``spec`` None means the default feature spec (its ``[columns]`` mapping applies);
+    ``required`` replaces the schema's required columns (see :func:`resolve_columns`). Raises
     :class:`DataError` with ``file:row:column: message`` on the first error, before any batch.
 
     >>> from sentencing_cli.data.paths import sample_dir
@@ -756,7 +770,8 @@ def read_cases(
 
     if batch_size < 1:
         raise DataError(f"batch_size must be >= 1, got {batch_size}")
-    return CaseStream(Path(path), spec if spec is not None else load_feature_spec(None), batch_size)
+    spec = spec if spec is not None else load_feature_spec(None)
+    return CaseStream(Path(path), spec, batch_size, required=required)
 
 
 def write_table(table: pa.Table, path: str | Path) -> None:

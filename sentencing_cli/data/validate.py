@@ -138,27 +138,35 @@ def validate_cases(
     *,
     limit: int = 1000,
     batch_size: int = DEFAULT_BATCH_SIZE,
+    required: tuple[str, ...] | None = None,
 ) -> ValidationReport:
     """Check a case table (CSV, Parquet or JSON Lines) and report every problem.
 
     Never raises for a bad table: everything wrong with it is a :class:`Problem` in the report.
+    ``required`` replaces the schema's required columns (new cases to predict have no outcome).
     """
     p = Path(path)
     spec = spec if spec is not None else load_feature_spec(None)
     schema = load_schema()
     report = ValidationReport(p, schema_version=schema.version, limit=limit)
     try:
-        _validate(p, spec, report, batch_size)
+        _validate(p, spec, report, batch_size, required)
     except ProblemError as exc:
         report.add(exc.problem)
     report.problems.sort(key=lambda prob: prob.row)  # stable: file order within a row
     return report
 
 
-def _validate(p: Path, spec: FeatureSpec, report: ValidationReport, batch_size: int) -> None:
+def _validate(
+    p: Path,
+    spec: FeatureSpec,
+    report: ValidationReport,
+    batch_size: int,
+    required: tuple[str, ...] | None = None,
+) -> None:
     name = p.name
     report.sha256 = scan_bytes(p)
-    mapping, header_problems = resolve_columns(source_columns(p), spec, name)
+    mapping, header_problems = resolve_columns(source_columns(p), spec, name, required=required)
     report.mapping = mapping
     for prob in header_problems:
         report.add(prob)

@@ -38,13 +38,14 @@ import errno
 import os
 import shutil
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 
 from sentencing_cli.errors import OutputExistsError
 
-__all__ = ["StagedDir", "check_absent", "write_bytes", "write_text"]
+__all__ = ["StagedDir", "check_absent", "staged_file", "write_bytes", "write_text"]
 
 
 def check_absent(path: str | Path, force: bool = False) -> None:
@@ -180,3 +181,28 @@ def _same_bytes(a: Path, b: Path) -> bool:
                 return False
             if not ca:
                 return True
+
+
+@contextmanager
+def staged_file(path: str | Path, *, force: bool = False) -> Iterator[Path]:
+    """A temporary path beside ``path`` that is renamed to ``path`` when the block succeeds
+    (for writers that stream into a file); removed if the block fails.
+
+    >>> import tempfile
+    >>> target = Path(tempfile.mkdtemp()) / "p.bin"
+    >>> with staged_file(target) as tmp:
+    ...     _ = tmp.write_bytes(b"x")
+    >>> target.read_bytes()
+    b'x'
+    """
+    p = Path(path)
+    check_absent(p, force)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        check_absent(p, force)  # created meanwhile by someone else: do not clobber it
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, p)
+    finally:
+        Path(tmp).unlink(missing_ok=True)

@@ -43,23 +43,40 @@ def fit(
 ) -> dict[str, Any]:
     """Replay a table without keeping per-case output and save the final states as a model file.
 
-    With ``resume``, start from an earlier model file instead of ``theta_0`` (its configuration,
-    featuriser vocabulary and states); cases dated before the model's last case (or on the same
+    With ``resume``, start from an earlier model instead of ``theta_0`` (its configuration,
+    featuriser vocabulary, feature spec and states): a model file from ``fit``, a replay's
+    ``state_<algorithm>.json`` or a replay folder
+    (:func:`~sentencing_cli.pipeline.fitted.load_model`); ``features``, if given, must describe
+    the same features. Cases dated before the model's last case (or on the same
     date with a ``case_id`` not after it) are refused unless ``allow_older``. Fitting a table in
     two parts, the second resumed from the first, equals fitting it in one pass, bit for bit.
 
     Returns:
         A summary dict (algorithms, rows, final k, r and coefficients by name).
     """
-    from sentencing_cli.data.features import Featuriser
-    from sentencing_cli.pipeline.fitted import FittedModel, load_fitted
+    from sentencing_cli.data.features import Featuriser, parse_feature_spec, spec_difference
+    from sentencing_cli.pipeline.fitted import FittedModel, load_model
 
-    check_absent(out, force)
-    spec, stream = _open(cases, features, batch_size)
-    counts = ReplayCounts()
+    if not Path(cases).exists():
+        raise DataError(f"{cases}: no such file")
     previous: FittedModel | None = None
     if resume is not None:
-        previous = load_fitted(resume)
+        previous = load_model(resume)
+    check_absent(out, force)
+    saved = previous.feature_spec if previous is not None else None
+    spec_arg: Any = features
+    if features is None and saved is not None:
+        try:
+            spec_arg = parse_feature_spec(saved)
+        except DataError as exc:
+            raise StateError(f"{resume}: the saved feature spec is unusable ({exc})") from None
+    spec, stream = _open(cases, spec_arg, batch_size)
+    if features is not None and saved is not None:
+        diff = spec_difference(spec, saved)
+        if diff is not None:
+            raise StateError(f"{features}: not the feature spec {resume} was fitted with ({diff})")
+    counts = ReplayCounts()
+    if previous is not None:
         if configs is not None and configs != previous.configs:
             raise ConfigError(
                 f"{resume}: the resumed model's configuration differs from the one given;"

@@ -28,10 +28,10 @@ from typing import Any
 
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.state import EngineState
-from sentencing_cli.errors import StateError
+from sentencing_cli.errors import SentencingError, StateError
 from sentencing_cli.io.jsonio import dumps, loads
 
-__all__ = ["FORMAT", "VERSION", "FittedModel", "load_fitted"]
+__all__ = ["FORMAT", "VERSION", "FittedModel", "load_fitted", "load_model"]
 
 FORMAT = "sentencing-cli/model"
 VERSION = 1
@@ -47,6 +47,36 @@ class FittedModel:
     last_case_id: str | None
     n_cases: int
     sources: list[str]
+
+    @property
+    def feature_spec(self) -> dict[str, Any] | None:
+        """The feature spec the model was fitted with, as its TOML dict (None in files written
+        before the spec was saved with the featuriser)."""
+        spec = self.featuriser.get("spec")
+        return spec if isinstance(spec, dict) else None
+
+    @classmethod
+    def from_states(cls, states: dict[str, EngineState], source: str) -> FittedModel:
+        """A model from a replay's final states (``state_<algorithm>.json``), which carry the
+        featuriser and the last case in their ``meta``; refused if they do not."""
+        first = next(iter(states.values()))
+        meta = first.meta
+        if not isinstance(meta.get("featuriser"), dict):
+            raise StateError(
+                f"{source}: this engine state carries no featuriser (it was not written by"
+                " `sentencing replay`); pass a model file from `sentencing fit`"
+            )
+        if any(s.meta.get("featuriser") != meta["featuriser"] for s in states.values()):
+            raise StateError(f"{source}: the states were written with different featurisers")
+        sha = meta.get("source_sha256")
+        return cls(
+            states=states,
+            featuriser=dict(meta["featuriser"]),
+            last_judgment_date=meta.get("last_judgment_date"),
+            last_case_id=meta.get("last_case_id"),
+            n_cases=first.n_seen,
+            sources=[str(sha)] if sha else [],
+        )
 
     @property
     def configs(self) -> dict[str, EngineConfig]:
@@ -112,3 +142,64 @@ def load_fitted(path: str | Path) -> FittedModel:
     except UnicodeDecodeError:
         raise StateError(f"{p}: not a UTF-8 JSON model file") from None
     return FittedModel.from_json(text, str(p))
+
+
+def load_model(path: str | Path) -> FittedModel:
+    """Read what ``predict`` and ``fit --resume`` accept, as a :class:`FittedModel`:
+
+    * a model file written by ``sentencing fit`` (every algorithm);
+    * one ``state_<algorithm>.json`` of a replay folder (that algorithm alone);
+    * a replay folder itself (every ``state_<algorithm>.json`` its manifest lists).
+
+    Anything else is refused with a one-line :class:`StateError` that says what to pass.
+    """
+    from sentencing_cli.engine.state import FORMAT as STATE_FORMAT
+    from sentencing_cli.io.runfolder import MANIFEST, read_manifest, state_file
+
+    p = Path(path)
+    if p.is_dir():
+        if not (p / MANIFEST).is_file():
+            raise StateError(
+                f"{p}: is a folder without {MANIFEST}; pass a model file from `sentencing fit`,"
+                " a replay folder or one of its state_<algorithm>.json"
+            )
+        try:
+            algorithms = list(read_manifest(p)["config"]["algorithms"])
+        except (KeyError, TypeError) as exc:
+            raise StateError(f"{p / MANIFEST}: no algorithm list ({exc})") from None
+        except SentencingError as exc:
+            raise StateError(str(exc)) from None
+        states = {}
+        for a in algorithms:
+            states[a] = _load_state(p / state_file(a))
+        return FittedModel.from_states(states, str(p))
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise StateError(f"{p}: no such model file") from None
+    except UnicodeDecodeError:
+        raise StateError(f"{p}: not a UTF-8 JSON model file") from None
+    data = loads(text, str(p), StateError)
+    kind = data.get("format") if isinstance(data, dict) else None
+    if kind == STATE_FORMAT:
+        state = EngineState.from_dict(data, str(p))
+        name = state.config.rule
+        stem = p.stem
+        if stem.startswith("state_") and stem[len("state_") :]:
+            name = stem[len("state_") :]
+        return FittedModel.from_states({name: state}, str(p))
+    if kind != FORMAT:
+        raise StateError(
+            f"{p}: neither a model file from `sentencing fit` nor a replay's"
+            f" state_<algorithm>.json (format is not {FORMAT!r})"
+        )
+    return FittedModel.from_json(text, str(p))
+
+
+def _load_state(path: Path) -> EngineState:
+    try:
+        return EngineState.load(path)
+    except StateError:
+        raise
+    except OSError as exc:
+        raise StateError(f"{path}: {exc.strerror or exc}") from None

@@ -289,8 +289,10 @@ def _now() -> str:
 
 
 # ------------------------------------------------------------------------------ drivers
-def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tuple[Any, Any]:
-    from sentencing_cli.data.features import load_feature_spec
+def _open(cases: str | Path, features: Any, batch_size: int) -> tuple[Any, Any]:
+    """The feature spec (a path, None for the default, or a ``FeatureSpec`` already read) and
+    the case stream."""
+    from sentencing_cli.data.features import FeatureSpec, load_feature_spec
     from sentencing_cli.data.ingest import read_cases
 
     path = Path(cases)
@@ -298,7 +300,7 @@ def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tu
         raise DataError(f"{path}: no such file")
     if path.is_dir():
         raise DataError(f"{path}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
-    spec = load_feature_spec(features)
+    spec = features if isinstance(features, FeatureSpec) else load_feature_spec(features)
     return spec, read_cases(path, spec, batch_size=batch_size)
 
 
