@@ -31,7 +31,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-from sentencing_cli.io.plotstyle import BASE_RC
+from sentencing_cli.io.plotstyle import BASE_RC, register_fonts
 from sentencing_cli.io.plotstyle import colour as _colour
 
 __all__ = [
@@ -48,6 +48,7 @@ _STYLE = {
     "axes.spines.right": False,
 }
 plt.rcParams["svg.hashsalt"] = BASE_RC["svg.hashsalt"]
+register_fonts()
 
 
 def _label(name: str) -> str:

@@ -27,7 +27,7 @@ from matplotlib import ticker
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from sentencing_cli.io.plotstyle import BASE_RC, COLOURS, SHORT_LABELS
+from sentencing_cli.io.plotstyle import BASE_RC, COLOURS, SHORT_LABELS, register_fonts
 from sentencing_cli.simulate.diagnostics import band
 
 __all__ = [
@@ -42,6 +42,7 @@ __all__ = [
 MAX_POINTS = 4000
 # no mathtext tick labels (slow to lay out)
 _RC = {**BASE_RC, "font.size": 9, "axes.formatter.use_mathtext": False}
+register_fonts()
 
 Curves = dict[str, np.ndarray]
 
