@@ -42,7 +42,8 @@ def test_control_writes_every_output(control_runs: Path) -> None:
     output = (control_runs / "a.stdout").read_text()
     assert "proposed" in output
     assert "classical" in output
-    assert sorted(p.name for p in out.iterdir()) == sorted(CONTROL_FILES)
+    written = [p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()]
+    assert sorted(written) == sorted(CONTROL_FILES)
     summary = json.loads((out / "summary.json").read_text())
     for alg in ("proposed", "classical"):
         s = summary["algorithms"][alg]
@@ -50,8 +51,8 @@ def test_control_writes_every_output(control_runs: Path) -> None:
     table = pd.read_parquet(out / "trajectory.parquet")
     assert len(table) == 600
     assert {"y", "u", "regret", "theta_error", "theorem1_ratio"} <= set(table.columns)
-    assert (out / "average_regret.png").read_bytes()[:4] == b"\x89PNG"
-    assert b"<svg" in (out / "tracking.svg").read_bytes()[:500]
+    assert (out / "figures" / "average_regret.png").read_bytes()[:4] == b"\x89PNG"
+    assert b"<svg" in (out / "figures" / "tracking.svg").read_bytes()[:500]
 
 
 def test_control_is_byte_identical_per_seed(control_runs: Path) -> None:
@@ -122,19 +123,19 @@ def test_control_options_reach_the_config(tmp_path: Path) -> None:
 
 def test_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
     out = tmp_path / "c"
-    out.mkdir()
-    (out / "tracking.svg").write_text("the user's own file")
+    (out / "figures").mkdir(parents=True)
+    (out / "figures" / "tracking.svg").write_text("the user's own file")
     r = _run("simulate", "control", "--n", "60", "-q", "--out", str(out))
     assert r.exit_code == 1
     assert "error:" in r.output
     assert "tracking.svg already exists (use --force" in r.output
     assert "Traceback" not in r.output
-    assert [p.name for p in out.iterdir()] == ["tracking.svg"]  # nothing written
-    assert (out / "tracking.svg").read_text() == "the user's own file"
+    assert [p.name for p in out.rglob("*")] == ["figures", "tracking.svg"]  # nothing written
+    assert (out / "figures" / "tracking.svg").read_text() == "the user's own file"
     r = _run("simulate", "control", "--n", "60", "-q", "--force", "--out", str(out))
     assert r.exit_code == 0
     assert json.loads((out / "summary.json").read_text())["config"]["n"] == 60
-    assert (out / "tracking.svg").read_bytes().startswith(b"<?xml")
+    assert (out / "figures" / "tracking.svg").read_bytes().startswith(b"<?xml")
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
     assert (out / "summary.json").stat().st_mode & 0o044  # not mkstemp's private 0600
 
@@ -185,7 +186,8 @@ def examples_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_examples_writes_every_output(examples_runs: Path) -> None:
     out = examples_runs / "a"
-    assert sorted(p.name for p in out.iterdir()) == sorted(EXAMPLE_FILES)
+    written = [p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()]
+    assert sorted(written) == sorted(EXAMPLE_FILES)
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["examples"]) == [
         "hinge",

@@ -118,7 +118,7 @@ def control_cmd(
     n_seeds = len(summary["seeds"])
     note = f"{n_seeds} seed(s), n = {n}" + (", means" if n_seeds > 1 else "")
     _print_table(f"simulate control ({note})", rows, header)
-    typer.echo(f"wrote {out}/ (trajectory.parquet, summary.json, figures)")
+    typer.echo(f"wrote {out}/ (trajectory.parquet, summary.json, figures/)")
 
 
 @simulate_app.command("examples")
@@ -172,4 +172,4 @@ def examples_cmd(
         )
     header = ("example", "regret prop.", "regret class.", "Thm-1 prop.", "Thm-1 class.")
     _print_table(f"simulate examples ({len(summary['seeds'])} seed(s), n = {n})", rows, header)
-    typer.echo(f"wrote {out}/ (summary.json, summary.md, trajectory.parquet, figures)")
+    typer.echo(f"wrote {out}/ (summary.json, summary.md, trajectory.parquet, figures/)")

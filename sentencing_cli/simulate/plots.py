@@ -16,6 +16,7 @@ seed a curve is drawn as its mean with a shaded 5-95 % band. Long curves are thi
 from __future__ import annotations
 
 import io
+from typing import Any
 
 import matplotlib
 
@@ -72,15 +73,16 @@ def _draw(ax: Axes, x: np.ndarray, curves: Curves) -> None:
 
 def _figure(size: tuple[float, float] = (5.0, 3.4)) -> tuple[Figure, Axes]:
     with plt.rc_context(_RC):
-        fig = Figure(figsize=size)
-        fig.subplots_adjust(left=0.14, right=0.97, bottom=0.14, top=0.9)
+        # constrained layout: axis labels, tick labels and titles are never cut at the edges
+        fig = Figure(figsize=size, layout="constrained")
         ax = fig.add_subplot()
     return fig, ax
 
 
 def _seed_note(curves: Curves) -> str:
+    """A second title line for Monte Carlo runs (a long one-line title would be cut)."""
     seeds = max(np.atleast_2d(v).shape[0] for v in curves.values())
-    return "" if seeds == 1 else f" ({seeds} seeds, 5-95 % band)"
+    return "" if seeds == 1 else f"\n{seeds} seeds: mean and 5-95 % band"
 
 
 def regret_figure(curves: Curves, title: str = "Average regret") -> Figure:
@@ -118,15 +120,30 @@ def series_figure(
     return fig
 
 
+def _log_minor_labels(axis: Any) -> ticker.Formatter:
+    """Minor-tick labels of a log axis: ``2`` and ``5`` times a power of ten, but only while the
+    axis spans less than two decades (otherwise the decades alone are labelled), so that an axis
+    over 0.1-0.8 does not carry a single label."""
+
+    def label(value: float, _: int) -> str:
+        lo, hi = sorted(axis.get_view_interval())
+        if value <= 0 or lo <= 0 or hi / lo >= 100:
+            return ""
+        mantissa = value / 10 ** np.floor(np.log10(value) + 1e-9)
+        return f"{value:g}" if round(mantissa) in (2, 5) else ""
+
+    return ticker.FuncFormatter(label)
+
+
 def _axes(ax: Axes, ylabel: str, logx: bool, logy: bool) -> None:
     ax.set_xlabel("k")
     ax.set_ylabel(ylabel)
-    plain = ticker.FuncFormatter(lambda v, _: f"{v:g}")
+    plain = ticker.FuncFormatter(lambda v, _: f"{v:g}")  # 0.001, 10, 1000: no 10^x notation
     for on, axis, setter in ((logx, ax.xaxis, ax.set_xscale), (logy, ax.yaxis, ax.set_yscale)):
         if on:
             setter("log")
             axis.set_major_formatter(plain)
-            axis.set_minor_formatter(ticker.NullFormatter())
+            axis.set_minor_formatter(_log_minor_labels(axis))
 
 
 def panel_figure(
@@ -142,8 +159,7 @@ def panel_figure(
     cols = min(3, count)
     rows = -(-count // cols)
     with plt.rc_context(_RC):
-        fig = Figure(figsize=(4.0 * cols, 3.0 * rows))
-        fig.subplots_adjust(left=0.07, right=0.98, bottom=0.08, top=0.9, wspace=0.3, hspace=0.4)
+        fig = Figure(figsize=(4.0 * cols, 3.0 * rows), layout="constrained")
         axes = fig.subplots(rows, cols, squeeze=False)
         for ax, (name, (x, curves)) in zip(axes.flat, panels.items(), strict=False):
             _draw(ax, np.asarray(x), curves)
@@ -153,7 +169,7 @@ def panel_figure(
             ax.set_axis_off()
         first = next(iter(panels.values()))[1]
         axes.flat[0].legend(loc="best", fontsize=7)
-        fig.suptitle(title + _seed_note(first))
+        fig.suptitle(title + _seed_note(first).replace("\n", ", "))
     return fig
 
 

@@ -68,18 +68,23 @@ __all__ = [
 
 TRACKING_WINDOW = 1000
 _FIGURES = ("average_regret", "theorem1_ratio", "theta_error")
+#: The folder of the figures inside a simulation's output folder (as in a report).
+FIGURES_DIR = "figures"
 CONTROL_FILES = (
     "trajectory.parquet",
     "summary.json",
-    *(f"{name}.{ext}" for name in ("average_regret", "tracking") for ext in ("png", "svg")),
-    *(f"{name}.{ext}" for name in ("theorem1_ratio", "theta_error") for ext in ("png", "svg")),
+    *(
+        f"{FIGURES_DIR}/{name}.{ext}"
+        for name in ("average_regret", "tracking", "theorem1_ratio", "theta_error")
+        for ext in ("png", "svg")
+    ),
 )
 EXAMPLE_FILES = (
     "trajectory.parquet",
     "theta_error.parquet",
     "summary.json",
     "summary.md",
-    *(f"{name}.{ext}" for name in _FIGURES for ext in ("png", "svg")),
+    *(f"{FIGURES_DIR}/{name}.{ext}" for name in _FIGURES for ext in ("png", "svg")),
 )
 
 
@@ -218,6 +223,12 @@ def control_table(exp: ControlExperiment) -> pd.DataFrame:
     return table
 
 
+#: The Theorem 1 ratio in mathtext (:func:`~sentencing_cli.simulate.diagnostics.theorem1_ratio`).
+THEOREM1_TITLE = (
+    "Theorem 1: $\\sum_{k \\leq n} L_k \\,/\\, (r_n^{\\beta_1} \\log^{\\beta_2} r_n + d_n)$"
+)
+
+
 def control_figures(exp: ControlExperiment) -> dict[str, Any]:
     """The four control figures: Figures 2 and 3 of the paper and two theory diagnostics."""
     from sentencing_cli.simulate import plots as simplots
@@ -232,13 +243,15 @@ def control_figures(exp: ControlExperiment) -> dict[str, Any]:
         "tracking": simplots.tracking_figure(curves("y"), exp.config.target),
         "theorem1_ratio": simplots.series_figure(
             ratio,
-            title="Theorem 1: sum L / (r^b1 log^b2 r + d)",
-            ylabel="ratio (-> 0)",
+            title=THEOREM1_TITLE,
+            ylabel="ratio (Theorem 1: $\\to 0$)",
             logx=True,
             logy=True,
         ),
         "theta_error": simplots.series_figure(
-            curves("theta_error"), title="|theta_k - theta*|", ylabel="|theta_k - theta*|"
+            curves("theta_error"),
+            title="Distance to the true parameter",
+            ylabel="$|\\theta_k - \\theta^*|$",
         ),
     }
 
@@ -247,9 +260,10 @@ def _write_figures(out: Path, figures: dict[str, Any]) -> list[Path]:
     from sentencing_cli.simulate.plots import render
 
     written = []
+    (out / FIGURES_DIR).mkdir(parents=True, exist_ok=True)
     for name, fig in figures.items():
         for ext, data in render(fig).items():
-            path = out / f"{name}.{ext}"
+            path = out / FIGURES_DIR / f"{name}.{ext}"
             write_bytes(path, data, force=True)
             written.append(path)
     return written
@@ -470,13 +484,13 @@ def examples_figures(exp: ExamplesExperiment) -> dict[str, Any]:
         ),
         "theorem1_ratio": simplots.panel_figure(
             ratio,
-            title="Theorem 1: sum L / (r^b1 log^b2 r + d)",
-            ylabel="ratio (-> 0)",
+            title=THEOREM1_TITLE,
+            ylabel="ratio (Theorem 1: $\\to 0$)",
             logx=True,
             logy=True,
         ),
         "theta_error": simplots.panel_figure(
-            error, title="|theta_n - theta*|", ylabel="|theta_n - theta*|"
+            error, title="Distance to the true parameter", ylabel="$|\\theta_n - \\theta^*|$"
         ),
     }
 
