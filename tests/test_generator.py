@@ -16,7 +16,8 @@ from sentencing_cli.errors import DataError, OutputExistsError
 
 # sha256 of `sentencing sample --n 300 --seed 7 --out x.csv`. Changing it is a change of the
 # generator's output: bump GENERATOR_VERSION, regenerate data/sample and say so in the changelog.
-PINNED_SHA256 = "07d81a3f581a74a263881b85b4d15f03f943d713fe2becd1daa65daa95db4736"
+# Regression baseline of generator version 2.
+PINNED_SHA256 = "095f5cbef0aac9b328b106800306ea329c9b7888770654165a718db42465e3e9"
 
 
 def test_csv_output_is_pinned(tmp_path: Path) -> None:

@@ -122,14 +122,57 @@ def test_bounds_min_above_max(tmp_path: Path) -> None:
     )
 
 
+NO_GROUND = (
+    "; no ground for a term below the floor (surrender, accessory, attempt, age under 18 or 75+)"
+)
+
+
 def test_sentence_outside_bounds_is_a_warning(tmp_path: Path) -> None:
-    rows = ["A1,2020-01-01,24,0,1,Henan,true", "A2,2020-01-02,40,1,0,Henan,false"]
+    rows = ["A1,2020-01-01,24,0,1,Henan,false", "A2,2020-01-02,40,1,0,Henan,false"]
     code, out = run(str(write_csv(tmp_path / "c.csv", rows)))
     assert code == 0
     assert out.splitlines()[:2] == [
-        "c.csv:1:sentence_months: warning: 24 months is below the lower bound 36 (serious tier)",
+        "c.csv:1:sentence_months: warning: 24 months is below the lower bound 36 (serious tier)"
+        + NO_GROUND,
         "c.csv:2:sentence_months: warning: 40 months is above the upper bound 36 (minor tier)",
     ]
+
+
+def test_lawful_mitigation_below_the_floor_is_not_a_warning(tmp_path: Path) -> None:
+    """Article 63(1): with a statutory ground (here surrender, or an offender aged 16) a serious
+    case may be sentenced within the minor tier's range, a grave one within the serious tier's
+    range [36, 120], not below it."""
+    header = (
+        "case_id,judgment_date,sentence_months,victims_serious,victims_dead,surrender,defendant_age"
+    )
+    rows = [
+        "A1,2020-01-01,24,1,0,true,40",  # serious, surrender: 24 in [1, 36] is lawful
+        "A2,2020-01-02,30,1,0,false,16",  # serious, minor offender: lawful
+        "A3,2020-01-03,60,0,1,true,40",  # grave, surrender: 60 in [36, 120] is lawful
+        "A4,2020-01-04,30,0,1,true,40",  # grave, surrender: 30 is below 36
+        "A5,2020-01-05,30,1,0,false,40",  # serious, no ground
+    ]
+    code, out = run(str(write_csv(tmp_path / "c.csv", rows, header)))
+    assert code == 0
+    assert out.splitlines()[:2] == [
+        "c.csv:4:sentence_months: warning: 30 months is below the lower bound 120 (grave tier);"
+        " even mitigated, not below 36 (the next lower tier's floor)",
+        "c.csv:5:sentence_months: warning: 30 months is below the lower bound 36 (serious tier)"
+        + NO_GROUND,
+    ]
+    assert out.splitlines()[-1].endswith("0 errors, 2 warnings")
+
+
+def test_generated_tables_have_no_warnings(tmp_path: Path) -> None:
+    """The generator sentences below a floor only with a statutory ground, within the next lower
+    tier's range: the check and the generator agree."""
+    from sentencing_cli.data.generator import write_sample
+    from sentencing_cli.data.validate import validate_cases
+
+    path = tmp_path / "g.parquet"
+    write_sample(path, 20_000, seed=3)
+    report = validate_cases(path)
+    assert (report.n_errors, report.n_warnings) == (0, 0), report.format(5)
 
 
 def test_outside_statutory_bounds_names_the_column(tmp_path: Path) -> None:
@@ -139,7 +182,7 @@ def test_outside_statutory_bounds_names_the_column(tmp_path: Path) -> None:
     assert code == 0
     assert first_line(out) == (
         "c.csv:1:sentence_months: warning: 12 months is below the lower bound 24"
-        " (statutory_min_months)"
+        " (statutory_min_months)" + NO_GROUND
     )
 
 

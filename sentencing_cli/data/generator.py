@@ -37,8 +37,10 @@ logistically from about 20% in early 2019 to about 90% in 2024, each province wi
 ceiling and ``L'`` the tier's floor ``L`` (D1: 1, 36, 120), except that a serious or grave case
 with at least 30% mitigation is sentenced below the floor (减轻处罚, Criminal Law Articles 63 and
 67) with probability 15% when it has a statutory ground (surrender, accessory, attempt,
-minority) and 3% otherwise; then ``L'`` is the floor of the next lower range (6 for serious, 36
-for grave): the few cases below ``L_k`` (D1).
+minority), never without one (Article 63(2) allows it only with the Supreme People's Court's
+approval, far too rare to model); then ``L'`` is the floor of the next lower range (6 for
+serious, 36 for grave): the few cases below ``L_k`` (D1). ``sentencing validate`` accepts exactly
+these as lawful mitigation, so a generated table validates without warnings.
 
 **Oracle** (``true_mean_months``): the exact mean of that distribution of ``Y`` given the case,
 ``E[Y] = (1 - q) E[clip(R, L, U)] + q E[clip(R, L63, U)]``, ``R = floor(m + e + 0.5)``, ``q`` the
@@ -88,7 +90,7 @@ from sentencing_cli.data.ingest import ROW_COLUMN, canonical_arrow_schema, detec
 from sentencing_cli.data.tiers import TIER_BOUNDS
 from sentencing_cli.errors import DataError, OutputExistsError
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"  # 2 (#13): no term below the floor without a statutory ground
 CHUNK = 100_000
 FIRST_DAY = date(2019, 1, 1)
 LAST_DAY = date(2024, 12, 31)
@@ -130,7 +132,9 @@ _KIND_TIER = ("minor", "serious", "grave", "grave")
 TIER_FLOOR = np.array([TIER_BOUNDS[t][0] for t in _KIND_TIER])
 TIER_CEIL = np.array([TIER_BOUNDS[t][1] for t in _KIND_TIER])
 ART63_FLOOR = np.array([1.0, 6.0, 36.0, 36.0])  # next lower range's floor
-P_ART63 = (0.15, 0.03)  # with / without a statutory ground for mitigation
+# With / without a statutory ground for mitigation below the floor. Without one (Article 63(2),
+# Supreme People's Court approval) it is practically never done: 0 (was 3% before #13).
+P_ART63 = (0.15, 0.0)
 NOISE_SD = (1.5, 0.10)  # s = 1.5 + 0.10 m
 
 

@@ -32,6 +32,9 @@ TIER_BOUNDS: dict[str, tuple[float, float]] = {
     "serious": (36.0, 120.0),
     "grave": (120.0, 180.0),
 }
+# Mitigation below a tier's floor (减轻处罚, Criminal Law Article 63(1)) sentences within the next
+# lower tier's range, so it never goes below that tier's floor.
+NEXT_LOWER_TIER: dict[str, str] = {"minor": "minor", "serious": "minor", "grave": "serious"}
 # Disability grades 1 (most severe) to 6 count as severe disability (严重残疾).
 SEVERE_DISABILITY_GRADE = 6
 
@@ -64,6 +67,19 @@ def tier_of(
     out[serious] = "serious"
     out[dead | (serious & cruel & severe)] = "grave"
     return out
+
+
+def mitigated_floor(tiers: Sequence[Any] | np.ndarray) -> np.ndarray:
+    """The lowest lawful term of each case's tier under mitigation below the floor (Article
+    63(1)): the floor of the next lower tier's range (the minor tier keeps its own floor).
+
+    >>> mitigated_floor(["minor", "serious", "grave"]).tolist()
+    [1.0, 1.0, 36.0]
+    """
+    return np.array(
+        [TIER_BOUNDS[NEXT_LOWER_TIER[str(t)]][0] for t in np.asarray(tiers, dtype=object)],
+        dtype=np.float64,
+    )
 
 
 def _as_float(values: Sequence[Any] | np.ndarray) -> np.ndarray:

@@ -10,9 +10,13 @@ Problems found (errors unless marked):
   (negative counts, disability grade outside 1-10, ...), an empty required value, a value not in
   an enum;
 * across rows: duplicate ``case_id``; lower bound not below the upper bound;
-* warnings: a sentence outside its bounds ``[L_k, U_k]`` (courts may mitigate below a floor), a
-  month term missing for a fixed-term, detention or surveillance sentence, a month term given for
-  life, death or exemption (ignored).
+* warnings: a sentence above its upper bound ``U_k``; a sentence below its lower bound ``L_k``
+  unless it is lawful mitigation below the floor (减轻处罚, Criminal Law Article 63(1)): the case
+  has a statutory ground for it (:data:`MITIGATION_GROUNDS`: surrender, accessory, attempt, an
+  offender under 18 or aged 75 or more) and the term is within the next lower tier's range (not
+  below its floor, :func:`~sentencing_cli.data.tiers.mitigated_floor`); a month term missing
+  for a fixed-term, detention or surveillance sentence, a month term given for life, death or
+  exemption (ignored).
 
 Rows without a month term are counted (``n_no_term``), never dropped.
 
@@ -34,6 +38,7 @@ import pyarrow as pa
 
 from sentencing_cli.data.features import (
     FeatureSpec,
+    _floats,
     case_bounds,
     case_targets,
     case_tiers,
@@ -51,8 +56,24 @@ from sentencing_cli.data.ingest import (
     source_columns,
 )
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
+from sentencing_cli.data.tiers import mitigated_floor
 
 TERM_TYPES = ("fixed_term", "detention", "surveillance")
+#: Statutory grounds that allow a term below the tier's floor (Article 63(1); Articles 17, 17-1,
+#: 23, 27 and 67 of the Criminal Law): the flag columns, and the offender's age.
+MITIGATION_GROUNDS = ("surrender", "accessory", "attempted")
+
+
+def mitigation_ground(table: pa.Table) -> np.ndarray:
+    """Whether each case has a statutory ground for a term below the tier's floor: surrender,
+    accessory, attempt, or an offender under 18 or aged 75 or more."""
+    out = np.zeros(table.num_rows, dtype=bool)
+    for name in MITIGATION_GROUNDS:
+        out |= np.nan_to_num(_floats(table, name), nan=0.0) > 0
+    age = _floats(table, "defendant_age")
+    with np.errstate(invalid="ignore"):
+        out |= (age < 18) | (age >= 75)
+    return out
 
 
 @dataclass
@@ -211,6 +232,10 @@ def _validate(
         with np.errstate(invalid="ignore"):
             below = y < lower
             above = y > upper
+            lawful_ground = mitigation_ground(table)
+            floor63 = mitigated_floor(tiers)
+            lawful = lawful_ground & (y >= floor63)
+        below &= ~lawful
         hi_col = spec.bounds[1] or "statutory_max_months"
         lo_given = table.column(lo_col).is_valid().to_numpy(zero_copy_only=False)
         hi_given = table.column(hi_col).is_valid().to_numpy(zero_copy_only=False)
@@ -220,6 +245,13 @@ def _validate(
             from_column = lo_given[i] if below[i] else hi_given[i]
             source = (lo_col if below[i] else hi_col) if from_column else f"{tiers[i]} tier"
             msg = f"{y[i]:g} months is {where} bound {bound:g} ({source})"
+            if below[i]:
+                msg += (
+                    "; no ground for a term below the floor (surrender, accessory, attempt,"
+                    " age under 18 or 75+)"
+                    if not lawful_ground[i]
+                    else f"; even mitigated, not below {floor63[i]:g} (the next lower tier's floor)"
+                )
             report.add(Problem(name, int(rows[i]), "sentence_months", msg, "warning"))
     if report.n_rows == 0:
         report.add(Problem(name, 0, None, "the table has no data rows"))
