@@ -39,9 +39,13 @@ def test_no_arguments_shows_the_help() -> None:
 
 def test_every_command_has_help_with_an_example() -> None:
     for args in (
-        ["run"], ["replay"], ["fit"], ["report"], ["validate"], ["sample"],
+        ["run"], ["replay"], ["fit"], ["report"], ["validate"], ["sample"], ["predict"],
         ["simulate", "control"], ["simulate", "examples"],
     ):  # fmt: skip
         result = runner.invoke(app, [*args, "--help"])
         assert result.exit_code == 0, args
         assert "Example" in result.stdout, args
+        # flags as flags (typer would print `--force <bool>`), and the per-command options
+        assert "<bool>" not in result.stdout, args
+        for flag in ("--debug", "--quiet", "--json"):
+            assert flag in result.stdout, (args, flag)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import sys
 from collections.abc import Callable
 from functools import wraps
@@ -24,6 +25,27 @@ def _click_exception() -> type[Exception]:
 
 
 _ClickException = _click_exception()
+
+
+def _flags_as_flags() -> None:
+    """``--help`` lists an on/off flag as ``--force``, not ``--force <bool>``: recent typer
+    releases print a type for every option, a flag included; give flags none."""
+    from typer.core import TyperOption
+
+    shown = getattr(TyperOption, "display_type_rich", None)
+    if shown is None or getattr(shown, "_flags_as_flags", False):
+        return  # an older typer (no type column), or already done
+
+    def display_type_rich(self: Any, ctx: Any) -> str | None:
+        if getattr(self, "is_flag", False) and not getattr(self, "count", False):
+            return None
+        return shown(self, ctx)
+
+    display_type_rich._flags_as_flags = True  # type: ignore[attr-defined]
+    TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+
+
+_flags_as_flags()
 
 
 class _OneLineErrors(TyperGroup):
@@ -62,6 +84,11 @@ app = typer.Typer(
 )
 
 _DEBUG = {"on": False}
+#: ``--quiet`` and ``--json`` given before the command (``sentencing --json run``).
+_ROOT: dict[str, bool] = {"quiet": False, "as_json": False}
+
+DEBUG_HELP = "Show the full traceback when a command fails."
+Debug = Annotated[bool, typer.Option("--debug", help=DEBUG_HELP)]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -74,15 +101,18 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _root(
-    debug: Annotated[
-        bool, typer.Option("--debug", help="Show the full traceback when a command fails.")
+    debug: Debug = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="Like the command's own --quiet.")
     ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Like the command's own --json.")] = False,
     version: Annotated[
         bool,
         typer.Option("--version", callback=_version, is_eager=True, help="Print the version."),
     ] = False,
 ) -> None:
     _DEBUG["on"] = debug
+    _ROOT["quiet"], _ROOT["as_json"] = quiet, as_json
 
 
 def fail(message: str, code: int = 1) -> typer.Exit:
@@ -92,10 +122,25 @@ def fail(message: str, code: int = 1) -> typer.Exit:
 
 
 def handle_errors(func: F) -> F:
-    """Decorator for commands: a library error becomes one line and its exit code."""
+    """Decorator for commands: a library error becomes one line and its exit code.
+
+    It also gives the command ``--debug`` (so that it works after the command name as well as
+    before it) and applies ``--quiet`` / ``--json`` given before the command name to the
+    command's own ``quiet`` / ``as_json`` parameters.
+    """
+    sig = inspect.signature(func, eval_str=True)
+    own = set(sig.parameters)
+    debug_param = inspect.Parameter(
+        "debug", inspect.Parameter.KEYWORD_ONLY, default=False, annotation=Debug
+    )
 
     @wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if kwargs.pop("debug", False):
+            _DEBUG["on"] = True
+        for name in ("quiet", "as_json"):
+            if name in own and _ROOT[name]:
+                kwargs[name] = True
         try:
             return func(*args, **kwargs)
         except SentencingError as exc:
@@ -112,6 +157,10 @@ def handle_errors(func: F) -> F:
             where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
             raise fail(f"{where}{exc.strerror or exc}", 1) from None
 
+    params = list(sig.parameters.values())
+    if "debug" not in own:
+        params.append(debug_param)
+    wrapper.__signature__ = sig.replace(parameters=params)  # type: ignore[attr-defined]
     return wrapper  # type: ignore[return-value]
 
 

@@ -12,7 +12,7 @@ from typing import Annotated
 import typer
 
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.cli.options import Cases, Force
+from sentencing_cli.cli.options import AsJson, Cases, Force
 
 VALIDATE_HELP = (
     "Check a case table against the schema; exit code 1 if it has errors.\n\n"
@@ -44,6 +44,9 @@ def validate_cmd(
     max_problems: Annotated[
         int, typer.Option("--max-problems", min=0, help="Show at most this many problems.")
     ] = 20,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="Print nothing; the exit code tells.")
+    ] = False,
 ) -> None:
     """``sentencing validate``: see :data:`VALIDATE_HELP`."""
     from sentencing_cli.data.features import load_feature_spec
@@ -51,7 +54,9 @@ def validate_cmd(
 
     spec = load_feature_spec(features)
     report = validate_cases(cases, spec, limit=max(max_problems, 1000))
-    if as_json:
+    if quiet and not as_json:
+        pass
+    elif as_json:
         typer.echo(json.dumps(report.to_dict(max_problems), ensure_ascii=False, indent=2))
     else:
         typer.echo(report.format(max_problems))
@@ -69,12 +74,18 @@ def sample_cmd(
         "cases.csv"
     ),
     force: Force = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing on success.")] = False,
+    as_json: AsJson = False,
 ) -> None:
     """``sentencing sample``: see :data:`SAMPLE_HELP`."""
     from sentencing_cli.data.generator import write_sample  # numba: imported only when needed
 
     result = write_sample(out, n, seed, force=force)
-    typer.echo(
-        f"wrote {result.n_rows} cases to {result.path} in {result.seconds:.2f} s"
-        f" (sha256 {result.sha256})"
-    )
+    if as_json:
+        summary = {"out": str(result.path), "n_rows": result.n_rows, "sha256": result.sha256}
+        typer.echo(json.dumps(summary, indent=2, sort_keys=True))
+    elif not quiet:
+        typer.echo(
+            f"wrote {result.n_rows} cases to {result.path} in {result.seconds:.2f} s"
+            f" (sha256 {result.sha256})"
+        )

@@ -39,6 +39,7 @@ B2Opt = Annotated[float, typer.Option("--beta2", help="Proposed rule: log expone
 B3Opt = Annotated[float, typer.Option("--beta3", help="Proposed rule: r_0 = beta3.")]
 R0Opt = Annotated[float, typer.Option("--r0", help="Classical rule: r_0.")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing on success.")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print summary.json instead of the table.")]
 
 
 def _print_table(title: str, rows: list[tuple[str, ...]], header: tuple[str, ...]) -> None:
@@ -48,6 +49,15 @@ def _print_table(title: str, rows: list[tuple[str, ...]], header: tuple[str, ...
     for row in rows:
         table.add_row(*row)
     Console().print(table)
+
+
+def _printed_json(as_json: bool, summary: dict[str, Any]) -> bool:
+    """Print ``summary`` (the content of summary.json) as JSON if asked; whether it was."""
+    if as_json:
+        from sentencing_cli.io.jsonio import dumps, jsonable
+
+        typer.echo(dumps(jsonable(summary)), nl=False)
+    return as_json
 
 
 def _fmt(value: Any) -> str:
@@ -79,6 +89,7 @@ def control_cmd(
     ] = C["gain_floor"],
     force: Force = False,
     quiet: QuietOpt = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Closed-loop tracking with certainty-equivalence control (paper, Section 5.2).
 
@@ -100,7 +111,7 @@ def control_cmd(
         gain_floor=gain_floor,
     )
     summary = control_job(config, seed_list(seed, seeds), out, force)
-    if quiet:
+    if _printed_json(as_json, summary) or quiet:
         return
     rows = []
     for alg, s in summary["algorithms"].items():
@@ -146,6 +157,7 @@ def examples_cmd(
     r0: R0Opt = E["r0"],
     force: Force = False,
     quiet: QuietOpt = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Prediction-only streams of Examples 1-4 and a feedback loop, proposed vs classical.
 
@@ -156,7 +168,7 @@ def examples_cmd(
 
     settings = ExampleSettings(mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0, labels=labels)
     summary = examples_job(n, seed_list(seed, seeds), settings, out, only, force)
-    if quiet:
+    if _printed_json(as_json, summary) or quiet:
         return
     rows = []
     for name, ex in summary["examples"].items():

@@ -289,6 +289,15 @@ def _now() -> str:
 
 
 # ------------------------------------------------------------------------------ drivers
+def _check_input(cases: str | Path) -> None:
+    """A missing table or a folder in its place: one line naming the path as given."""
+    path = Path(cases)
+    if not path.exists():
+        raise DataError(f"{cases}: no such file")
+    if path.is_dir():
+        raise DataError(f"{cases}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
+
+
 def _open(cases: str | Path, features: Any, batch_size: int) -> tuple[Any, Any]:
     """The feature spec (a path, None for the default, or a ``FeatureSpec`` already read) and
     the case stream."""
@@ -296,10 +305,7 @@ def _open(cases: str | Path, features: Any, batch_size: int) -> tuple[Any, Any]:
     from sentencing_cli.data.ingest import read_cases
 
     path = Path(cases)
-    if not path.exists():
-        raise DataError(f"{path}: no such file")
-    if path.is_dir():
-        raise DataError(f"{path}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
+    _check_input(cases)
     spec = features if isinstance(features, FeatureSpec) else load_feature_spec(features)
     return spec, read_cases(path, spec, batch_size=batch_size)
 
@@ -360,6 +366,7 @@ def replay_to_dir(
     """
     started = _now()
     outputs = replay_outputs(configs)
+    _check_input(cases)  # an input problem is reported before any output problem
     if staged:
         with StagedDir(out_dir, outputs, force=force) as stage:
             manifest = _replay_into(

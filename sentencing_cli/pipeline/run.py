@@ -13,7 +13,7 @@ from typing import Any
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.paths import sample_dir
 from sentencing_cli.engine.config import EngineConfig, engine_configs
-from sentencing_cli.errors import DataError
+from sentencing_cli.errors import DataError, OutputExistsError
 from sentencing_cli.io.atomic import StagedDir
 from sentencing_cli.io.runfolder import replay_outputs
 from sentencing_cli.pipeline.replay import replay_to_dir
@@ -40,6 +40,27 @@ def default_target(cases: str | Path | None) -> tuple[Path, Path]:
 
 
 RunResult = dict[str, Any]
+
+
+def _check_same_table(target: Path, table: Path) -> None:
+    """The default folder ``reports/<stem>/`` of another table with the same stem (``c.csv``
+    then ``c.parquet``) is not replaced silently: refuse, naming both and what to pass.
+
+    >>> _check_same_table(Path("no/such/folder"), Path("c.csv"))  # nothing there yet: fine
+    """
+    from sentencing_cli.io.runfolder import MANIFEST, read_manifest
+
+    if not (target / MANIFEST).is_file():
+        return
+    try:
+        previous = read_manifest(target)["input"]["path"]
+    except (DataError, KeyError, TypeError):
+        return  # not our manifest: the staged writer refuses it as an existing output
+    if Path(previous).resolve() != table.resolve():
+        raise OutputExistsError(
+            f"{target} holds the report of {previous}, not of {table}; give this table its own"
+            f" folder with --out (or replace that report with --force)"
+        )
 
 
 def run(
@@ -78,6 +99,8 @@ def run(
     target = Path(out) if out is not None else default
     if not path.exists():
         raise DataError(f"{path}: no such file")
+    if out is None and not force:
+        _check_same_table(target, path)
     configs = configs if configs is not None else engine_configs()
     outputs = replay_outputs(configs) + report_outputs()
     with StagedDir(target, outputs, force=force) as stage:
