@@ -117,9 +117,6 @@ def test_engine_imports_nothing_else() -> None:
             assert {_part(t) for t in targets} <= {"engine", "errors"}, (module, targets)
 
 
-@pytest.mark.xfail(
-    strict=True, reason="data/ingest and data/validate import each other until ingest is split"
-)
 def test_no_import_cycle() -> None:
     """No cycle between modules (a depth-first search over the whole graph)."""
     state: dict[str, int] = {}

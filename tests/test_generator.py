@@ -10,13 +10,13 @@ import pyarrow as pa
 import pytest
 
 from sentencing_cli.data.generator import _clip_round_mean, generate, write_sample
-from sentencing_cli.data.ingest import read_cases
+from sentencing_cli.data.stream import read_cases
 from sentencing_cli.data.validate import validate_cases
 from sentencing_cli.errors import DataError, OutputExistsError
 
-# sha256 of `sentencing sample --n 300 --seed 7 --out x.csv`. Changing it is a change of the
-# generator's output: bump GENERATOR_VERSION, regenerate data/sample and say so in the changelog.
-# Regression baseline of generator version 2.
+# Regression baseline: sha256 of `sentencing sample --n 300 --seed 7 --out x.csv`, pinned from the
+# generator itself (version 2). Changing it is a change of the generator's output: bump
+# GENERATOR_VERSION, regenerate data/sample and say so in the changelog.
 PINNED_SHA256 = "095f5cbef0aac9b328b106800306ea329c9b7888770654165a718db42465e3e9"
 
 

@@ -132,8 +132,10 @@ def predict_cases(
     Returns:
         A summary dict (cases, algorithms, levels never seen by the fit, the interval level).
     """
+    from sentencing_cli.data.columns import resolve_columns
     from sentencing_cli.data.features import Featuriser
-    from sentencing_cli.data.ingest import read_cases, resolve_columns, source_columns
+    from sentencing_cli.data.readers import source_columns
+    from sentencing_cli.data.stream import read_cases
     from sentencing_cli.engine.models import predict as model_predict
     from sentencing_cli.pipeline.fitted import load_model
 

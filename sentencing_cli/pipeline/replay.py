@@ -2,12 +2,12 @@
 
 The pipeline, one record batch at a time (memory does not grow with the number of cases):
 
-1. :func:`~sentencing_cli.data.ingest.read_cases` yields canonical batches in replay order
+1. :func:`~sentencing_cli.data.stream.read_cases` yields canonical batches in replay order
    (``judgment_date`` ascending, ties by ``case_id``);
 2. one causal :class:`~sentencing_cli.data.features.Featuriser` turns each batch into ``phi``, ``y``
    and the saturation bounds ``L_k, U_k``;
 3. every algorithm (by default the proposed and the classical step size, Liu, Zheng, Liu and Guo,
-   equation (sgalg)) replays the *same* batch from its own state, predicting each case before
+   equation (6)) replays the *same* batch from its own state, predicting each case before
    learning from it; the states are carried over to the next batch (chunked replay equals one
    pass bit for bit, see :func:`sentencing_cli.engine.online.replay`);
 4. a :class:`PredictionWriter` appends the batch's rows to ``predictions.parquet``.
@@ -302,7 +302,7 @@ def _open(cases: str | Path, features: Any, batch_size: int) -> tuple[Any, Any]:
     """The feature spec (a path, None for the default, or a ``FeatureSpec`` already read) and
     the case stream."""
     from sentencing_cli.data.features import FeatureSpec, load_feature_spec
-    from sentencing_cli.data.ingest import read_cases
+    from sentencing_cli.data.stream import read_cases
 
     path = Path(cases)
     _check_input(cases)
