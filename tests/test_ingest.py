@@ -208,11 +208,12 @@ def test_valid_tables_validate_and_replay_in_order(
     assert keys == sorted((date.fromisoformat(r["judgment_date"]), r["case_id"]) for r in rows)
 
 
+YMD = "year-month-day: 2021-03-05, 2021/03/05, 2021.03.05 or 2021年3月5日"
 CORRUPTIONS = [
     ("victims_minor", "-2", "must be >= 0, got -2"),
     ("victims_minor", "two", "expected an integer, got 'two'"),
     ("judgment_date", "2021-02-30", "impossible date '2021-02-30'"),
-    ("judgment_date", "30.01.2021", "unparseable date '30.01.2021'; expected YYYY-MM-DD"),
+    ("judgment_date", "30.01.2021", "unparseable date '30.01.2021'; expected " + YMD),
     ("surrender", "perhaps", "expected a boolean (true|false/1|0/yes|no), got 'perhaps'"),
     ("sentence_months", "-1", "must be >= 0, got -1"),
 ]  # fmt: skip

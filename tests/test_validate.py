@@ -42,10 +42,12 @@ CELL_ERRORS = [
     ("A9,2020-01-01,x,1,0,Henan,true", "sentence_months", "expected a number, got 'x'"),
     ("A9,2020-01-01,inf,1,0,Henan,true", "sentence_months", "expected a finite number, got inf"),
     (
-        "A9,2020/01/01,12,1,0,Henan,true",
+        "A9,01/02/2020,12,1,0,Henan,true",
         "judgment_date",
-        "unparseable date '2020/01/01'; expected YYYY-MM-DD",
+        "unparseable date '01/02/2020'; expected year-month-day: 2021-03-05, 2021/03/05,"
+        " 2021.03.05 or 2021年3月5日",
     ),
+    ("A9,2020/02/30,12,1,0,Henan,true", "judgment_date", "impossible date '2020/02/30'"),
     ("A9,2023-02-29,12,1,0,Henan,true", "judgment_date", "impossible date '2023-02-29'"),
     ("A9,2023-13-01,12,1,0,Henan,true", "judgment_date", "impossible date '2023-13-01'"),
     ("A9,,12,1,0,Henan,true", "judgment_date", "empty value; judgment_date is required"),
@@ -136,6 +138,23 @@ def test_sentence_outside_bounds_is_a_warning(tmp_path: Path) -> None:
         + NO_GROUND,
         "c.csv:2:sentence_months: warning: 40 months is above the upper bound 36 (minor tier)",
     ]
+
+
+def test_year_month_day_dates_in_other_spellings(tmp_path: Path) -> None:
+    """Chinese exports often write 2021/3/5 or 2021年3月5日: read as 2021-03-05."""
+    from sentencing_cli.data.stream import read_cases
+
+    rows = [
+        "A1,2021/3/5,12,1,0,Henan,true",
+        "A2,2021年3月6日,12,1,0,Henan,true",
+        "A3,2021.03.07,12,1,0,Henan,true",
+        "A4,2021-03-08,12,1,0,Henan,true",
+    ]
+    path = write_csv(tmp_path / "c.csv", rows)
+    code, out = run(str(path))
+    assert code == 0, out
+    dates = read_cases(path).read_all().column("judgment_date").to_pylist()
+    assert [d.isoformat() for d in dates] == [f"2021-03-0{d}" for d in (5, 6, 7, 8)]
 
 
 def test_lawful_mitigation_below_the_floor_is_not_a_warning(tmp_path: Path) -> None:

@@ -43,6 +43,26 @@ __all__ = [
 
 ROW_COLUMN = "row"
 _ISO_DATE = r"^\d{4}-\d{2}-\d{2}$"
+#: Other spellings of year-month-day accepted for a date, normalised to ISO first: 2021/3/5,
+#: 2021.03.05, 2021-3-5, 2021年3月5日 (one- or two-digit month and day; day-first forms such as
+#: 05.03.2021 are ambiguous and refused).
+_YMD_DATE = r"^(\d{4})\s*[-/.年]\s*(\d{1,2})\s*[-/.月]\s*(\d{1,2})\s*日?$"
+DATE_FORMATS_HELP = "year-month-day: 2021-03-05, 2021/03/05, 2021.03.05 or 2021年3月5日"
+
+
+def normalise_dates(s: pa.Array) -> pa.Array:
+    """Year-month-day spellings (:data:`_YMD_DATE`) rewritten as ISO ``YYYY-MM-DD``; anything
+    else unchanged.
+
+    >>> normalise_dates(
+    ...     pa.array(["2021/3/5", "2021年3月15日", "2021.12.01", "5.3.2021"])
+    ... ).to_pylist()
+    ['2021-03-05', '2021-03-15', '2021-12-01', '5.3.2021']
+    """
+    out = pc.replace_substring_regex(s, _YMD_DATE, r"\1-0\2-0\3")  # pad, then trim to 2
+    return pc.replace_substring_regex(out, r"^(\d{4})-0?(\d{2})-0?(\d{2})$", r"\1-\2-\3")
+
+
 _MAX_EXACT_INT = 2**53
 #: Bad cells of one column: ``(index in the batch, message)``.
 Errors = list[tuple[int, str]]
@@ -196,7 +216,10 @@ def _dates(arr: pa.Array) -> tuple[pa.Array, Errors]:
         return pc.cast(arr, pa.date32()), []
     if pa.types.is_timestamp(arr.type):
         return pc.cast(pc.cast(arr, pa.timestamp("s"), safe=False), pa.date32()), []
-    s = trimmed_strings(arr)
+    original = trimmed_strings(arr)
+    s = original
+    if not pc.all(pc.match_substring_regex(s, _ISO_DATE)).as_py():  # not only ISO: normalise
+        s = normalise_dates(s)
     parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
     back = pc.strftime(parsed, format="%Y-%m-%d")
     iso = pc.match_substring_regex(s, _ISO_DATE)
@@ -205,13 +228,13 @@ def _dates(arr: pa.Array) -> tuple[pa.Array, Errors]:
     bad_np = _np(bad)
     errs: Errors = []
     if bad_np.any():
-        raw = _np(s)
+        raw = _np(original)
         iso_np = _np(pc.fill_null(iso, False))
         for i in _idx(bad_np):
             if iso_np[i]:
                 errs.append((i, f"impossible date {raw[i]!r}"))
             else:
-                errs.append((i, f"unparseable date {raw[i]!r}; expected YYYY-MM-DD"))
+                errs.append((i, f"unparseable date {raw[i]!r}; expected {DATE_FORMATS_HELP}"))
     out = pc.if_else(bad, pa.scalar(None, pa.date32()), pc.cast(parsed, pa.date32()))
     return out, errs
 
