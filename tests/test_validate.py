@@ -437,3 +437,43 @@ def test_arbitrary_cells_never_raise(tmp_path: Path, cells: list[list[str]]) -> 
     report = validate_cases(path)
     if report.ok:
         assert sum(t.num_rows for t in read_cases(path)) == len(cells)
+
+
+GB_TABLE = (
+    "案号,判决日期,刑期,province,surrender\nA1,2021年3月5日,12,广东,是\nA2,2021/3/6,10,河南,否\n"
+)
+
+
+@pytest.mark.parametrize("encoding", ["gb18030", "gbk"])
+def test_a_chinese_export_in_gb18030_or_gbk(tmp_path: Path, encoding: str) -> None:
+    """Without --encoding the error says which one the bytes decode as; with it the table reads,
+    Chinese headers mapped, dates in Chinese spelling, 是/否 flags."""
+    from sentencing_cli.data.features import load_feature_spec, with_encoding
+    from sentencing_cli.data.stream import read_cases
+
+    path = tmp_path / "c.csv"
+    path.write_bytes(GB_TABLE.encode(encoding))
+    code, out = run(str(path))
+    assert code == 1
+    assert first_line(out) == (
+        "c.csv:header:-: undecodable bytes: not UTF-8 at byte offset 0;"
+        " they decode as GB18030 (or GBK): pass --encoding gb18030"
+    )
+    code, out = run(str(path), "--encoding", encoding)
+    assert code == 0, out
+    spec = with_encoding(load_feature_spec(None), encoding)
+    table = read_cases(path, spec).read_all()
+    assert table.column("province").to_pylist() == ["广东", "河南"]
+    assert table.column("surrender").to_pylist() == [True, False]
+    assert [d.isoformat() for d in table.column("judgment_date").to_pylist()] == [
+        "2021-03-05",
+        "2021-03-06",
+    ]
+
+
+def test_an_unknown_encoding_is_one_line(tmp_path: Path, good_rows: list[str]) -> None:
+    code, out = run(str(write_csv(tmp_path / "c.csv", good_rows)), "--encoding", "klingon")
+    assert code == 1
+    assert out.strip() == (
+        "error: --encoding: unknown text encoding 'klingon' (for example utf-8, gb18030, gbk, big5)"
+    )

@@ -12,7 +12,7 @@ from typing import Annotated
 import typer
 
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.cli.options import AsJson, Cases, Force
+from sentencing_cli.cli.options import AsJson, Cases, Encoding, Force
 
 VALIDATE_HELP = (
     "Check a case table against the schema; exit code 1 if it has errors.\n\n"
@@ -47,12 +47,13 @@ def validate_cmd(
     quiet: Annotated[
         bool, typer.Option("--quiet", "-q", help="Print nothing; the exit code tells.")
     ] = False,
+    encoding: Encoding = None,
 ) -> None:
     """``sentencing validate``: see :data:`VALIDATE_HELP`."""
-    from sentencing_cli.data.features import load_feature_spec
+    from sentencing_cli.data.features import load_feature_spec, with_encoding
     from sentencing_cli.data.validate import validate_cases
 
-    spec = load_feature_spec(features)
+    spec = with_encoding(load_feature_spec(features), encoding)
     report = validate_cases(cases, spec, limit=max(max_problems, 1000))
     if quiet and not as_json:
         pass

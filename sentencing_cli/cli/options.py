@@ -36,6 +36,15 @@ Features = Annotated[
 Force = Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")]
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar, no summary.")]
 AsJson = Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")]
+Encoding = Annotated[
+    str | None,
+    typer.Option(
+        "--encoding",
+        help="Text encoding of a CSV or JSON Lines table, e.g. gb18030 or gbk for many Chinese"
+        " exports. (default: the feature spec's, UTF-8)",
+        show_default=False,
+    ),
+]
 BatchSize = Annotated[
     int,
     typer.Option("--batch-size", min=1, help="Cases per record batch (memory vs overhead)."),
@@ -170,6 +179,7 @@ __all__ = [
     "AsJson",
     "BatchSize",
     "Cases",
+    "Encoding",
     "EngineOptions",
     "Features",
     "Force",

@@ -20,6 +20,7 @@ from sentencing_cli.cli.options import (
     AsJson,
     BatchSize,
     Cases,
+    Encoding,
     EngineOptions,
     Features,
     Force,
@@ -62,6 +63,7 @@ def replay_cmd(
     *,
     out: Annotated[Path, typer.Option("--out", help="Output folder (created if missing).")],
     features: Features = None,
+    encoding: Encoding = None,
     engine: EngineOptions,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
@@ -85,6 +87,7 @@ def replay_cmd(
         batch_size=batch_size,
         force=force,
         show_progress=progress_on(quiet, as_json),
+        encoding=encoding,
     )
     summary = {"out": str(out), "rows": manifest["rows"], "final_state": manifest["final_state"]}
     _emit(as_json, quiet, summary, [f"{_rows_line(manifest['rows'])} -> {out}"])
@@ -108,6 +111,7 @@ def fit_cmd(
         ),
     ] = False,
     features: Features = None,
+    encoding: Encoding = None,
     engine: EngineOptions,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
@@ -139,6 +143,7 @@ def fit_cmd(
         batch_size=batch_size,
         force=force,
         show_progress=progress_on(quiet, as_json),
+        encoding=encoding,
     )
     ks = ", ".join(f"{a} k = {s['k']:,}" for a, s in summary["algorithms"].items())
     _emit(as_json, quiet, summary, [f"{_rows_line(summary['rows'])}; {ks} -> {out}"])
@@ -182,6 +187,7 @@ def run_cmd(
         typer.Option("--out", help="Output folder (default: reports/<input name>/)."),
     ] = None,
     features: Features = None,
+    encoding: Encoding = None,
     engine: EngineOptions,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
@@ -204,6 +210,7 @@ def run_cmd(
         batch_size=batch_size,
         force=force,
         show_progress=progress_on(quiet, as_json),
+        encoding=encoding,
     )
     target, rows, metrics = result["out"], result["manifest"]["rows"], result["metrics"]
     summary = {"out": str(target), "rows": rows, "algorithms": metrics["algorithms"]}
@@ -238,6 +245,7 @@ def predict_cmd(
             "--features", help="TOML feature spec (default: the one saved with the model)."
         ),
     ] = None,
+    encoding: Encoding = None,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -261,6 +269,7 @@ def predict_cmd(
         batch_size=batch_size,
         force=force,
         show_progress=progress_on(quiet, as_json),
+        encoding=encoding,
     )
     lines = [f"predicted {summary['predicted']:,} cases with {', '.join(summary['algorithms'])}"]
     for column, levels in summary["unseen_levels"].items():

@@ -89,6 +89,9 @@ class FeatureSpec:
             coefficient is fixed at 1: ``"lower"`` (the case's floor ``L_k``, so that every case
             starts at its own tier instead of at 0, where the saturated model's slope vanishes for
             the upper tiers), a numeric column, or None (no offset).
+        encoding: the text encoding of CSV and JSON Lines tables (``[source] encoding``;
+            default UTF-8, with or without a byte-order mark); GB18030 or GBK for many Chinese
+            court exports. ``--encoding`` overrides it.
         path: where the spec was read from (None if built in code).
     """
 
@@ -101,6 +104,7 @@ class FeatureSpec:
     max_levels: dict[str, int] = field(default_factory=dict)
     bounds: tuple[str | None, str | None] = (None, None)
     offset: str | None = None
+    encoding: str = "utf-8"
     path: Path | None = None
 
     def __post_init__(self) -> None:
@@ -118,6 +122,8 @@ def _check_spec(spec: FeatureSpec) -> None:
 
     def bad(msg: str) -> DataError:
         return DataError(f"{where}: {msg}")
+
+    check_encoding(spec.encoding, where)
 
     for src, canon in spec.columns.items():
         if canon not in types:
@@ -162,7 +168,37 @@ def _check_spec(spec: FeatureSpec) -> None:
         )
 
 
-_TOP_KEYS = {"spec_version", "columns", "features", "bounds"}
+_TOP_KEYS = {"spec_version", "columns", "features", "bounds", "source"}
+
+
+def check_encoding(name: str, where: str = "--encoding") -> str:
+    """``name`` if Python knows the text encoding, else a one-line :class:`DataError`.
+
+    >>> check_encoding("GB18030")
+    'GB18030'
+    >>> check_encoding("gb2312x")
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.DataError: --encoding: unknown text encoding 'gb2312x' (for example ...)
+    """
+    import codecs
+
+    try:
+        codecs.lookup(name)
+    except (LookupError, TypeError):
+        raise DataError(
+            f"{where}: unknown text encoding {name!r} (for example utf-8, gb18030, gbk, big5)"
+        ) from None
+    return name
+
+
+def with_encoding(spec: FeatureSpec, encoding: str | None) -> FeatureSpec:
+    """The spec with another source encoding (``--encoding``); the same spec for None."""
+    from dataclasses import replace
+
+    return spec if encoding is None else replace(spec, encoding=check_encoding(encoding))
+
+
 _FEATURE_KEYS = {"intercept", "numeric", "flags", "interactions", "categorical", "max_levels"}
 
 
@@ -215,6 +251,12 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
     offset = bounds.get("offset")
     if offset is not None and not isinstance(offset, str):
         raise DataError(f"{where}: [bounds] offset must be a string")
+    source = raw.get("source", {})
+    if not isinstance(source, dict) or set(source) - {"encoding"}:
+        raise DataError(f"{where}: [source] takes only encoding")
+    encoding = source.get("encoding", "utf-8")
+    if not isinstance(encoding, str):
+        raise DataError(f"{where}: [source] encoding must be a string")
     return FeatureSpec(
         columns=dict(columns),
         intercept=intercept,
@@ -225,6 +267,7 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         max_levels=dict(max_levels),
         bounds=(bounds.get("lower"), bounds.get("upper")),
         offset=None if offset in (None, "none") else offset,
+        encoding=encoding,
         path=path,
     )
 
@@ -255,6 +298,7 @@ def spec_to_dict(spec: FeatureSpec) -> dict[str, Any]:
             "max_levels": dict(spec.max_levels),
         },
         "bounds": bounds,
+        "source": {"encoding": spec.encoding},
     }
 
 

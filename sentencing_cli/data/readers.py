@@ -34,8 +34,15 @@ __all__ = ["DEFAULT_BATCH_SIZE", "RawBatch", "count_rows", "raw_batches", "sourc
 RawBatch = tuple[pa.Table, np.ndarray, list[Problem]]
 
 
-def _csv_header(path: Path) -> list[str]:
-    with path.open(encoding="utf-8-sig", newline="") as fh:
+def _text_encoding(encoding: str) -> str:
+    """Python's name for reading text: UTF-8 drops a byte-order mark."""
+    import codecs
+
+    return "utf-8-sig" if codecs.lookup(encoding).name == "utf-8" else encoding
+
+
+def _csv_header(path: Path, encoding: str = "utf-8") -> list[str]:
+    with path.open(encoding=_text_encoding(encoding), newline="") as fh:
         try:
             header = next(csv.reader(fh))
         except StopIteration:
@@ -52,8 +59,9 @@ def _parquet_file(path: Path) -> pq.ParquetFile:
         raise fatal(path, f"cannot read the Parquet file: {one_line(exc)}") from None
 
 
-def source_columns(path: str | Path) -> list[str]:
-    """The column names of the file as written (before any mapping).
+def source_columns(path: str | Path, encoding: str = "utf-8") -> list[str]:
+    """The column names of the file as written (before any mapping); ``encoding`` of a CSV or
+    JSON Lines file.
 
     >>> from sentencing_cli.data.paths import sample_dir
     >>> source_columns(sample_dir() / "cases.csv")[:2]
@@ -62,10 +70,10 @@ def source_columns(path: str | Path) -> list[str]:
     p = Path(path)
     fmt = detect_format(p)
     if fmt == "csv":
-        return _csv_header(p)
+        return _csv_header(p, encoding)
     if fmt == "parquet":
         return list(_parquet_file(p).schema_arrow.names)
-    with p.open(encoding="utf-8-sig") as fh:
+    with p.open(encoding=_text_encoding(encoding)) as fh:
         for line_no, line in enumerate(fh, start=1):
             if line.strip():
                 record = _json_record(p, line, line_no)
@@ -102,13 +110,17 @@ def _json_cell(value: Any) -> str | None:
 
 
 def raw_batches(
-    path: str | Path, batch_size: int = DEFAULT_BATCH_SIZE, columns: list[str] | None = None
+    path: str | Path,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    columns: list[str] | None = None,
+    encoding: str = "utf-8",
 ) -> Iterator[RawBatch]:
     """The source table in batches of at most ``batch_size`` rows, with source column names.
 
     Yields ``(table, rows, problems)``: ``rows`` the 1-based data-row numbers (int64) of the
     records, ``problems`` records that could not be parsed at all (a CSV row with the wrong number
-    of fields, skipped). ``columns`` restricts the source columns read. Raises
+    of fields, skipped). ``columns`` restricts the source columns read; ``encoding`` is that of a
+    CSV or JSON Lines file (transcoded to UTF-8 on the way). Raises
     :class:`~sentencing_cli.errors.DataError` when the file cannot be parsed.
 
     >>> from sentencing_cli.data.paths import sample_dir
@@ -119,17 +131,19 @@ def raw_batches(
     fmt = detect_format(p)
     try:
         if fmt == "csv":
-            yield from _csv_batches(p, batch_size, columns)
+            yield from _csv_batches(p, batch_size, columns, encoding)
         elif fmt == "parquet":
             yield from _parquet_batches(p, batch_size, columns)
         else:
-            yield from _jsonl_batches(p, batch_size, columns)
+            yield from _jsonl_batches(p, batch_size, columns, encoding)
     except pa.ArrowException as exc:
         raise fatal(p, f"cannot parse the {fmt} file: {one_line(exc)}") from None
 
 
-def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
-    header = _csv_header(path)
+def _csv_batches(
+    path: Path, batch_size: int, columns: list[str] | None, encoding: str = "utf-8"
+) -> Iterator[RawBatch]:
+    header = _csv_header(path, encoding)
     seen: set[str] = set()
     for h in header:
         if h in seen:
@@ -150,7 +164,7 @@ def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iter
             block_size=1 << 22,
             skip_rows=1,
             column_names=header,
-            encoding="utf8",
+            encoding="utf8" if _text_encoding(encoding) == "utf-8-sig" else encoding,
         ),
         parse_options=pacsv.ParseOptions(invalid_row_handler=on_invalid),
         convert_options=pacsv.ConvertOptions(
@@ -173,7 +187,9 @@ def _parquet_batches(path: Path, batch_size: int, columns: list[str] | None) -> 
         start += n
 
 
-def _jsonl_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
+def _jsonl_batches(
+    path: Path, batch_size: int, columns: list[str] | None, encoding: str = "utf-8"
+) -> Iterator[RawBatch]:
     names: list[str] | None = None
     buf: list[dict[str, Any]] = []
     rows: list[int] = []
@@ -187,7 +203,7 @@ def _jsonl_batches(path: Path, batch_size: int, columns: list[str] | None) -> It
         rows.clear()
         return out
 
-    with path.open(encoding="utf-8-sig") as fh:
+    with path.open(encoding=_text_encoding(encoding)) as fh:
         for line_no, line in enumerate(fh, start=1):
             if not line.strip():
                 continue

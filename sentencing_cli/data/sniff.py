@@ -50,12 +50,23 @@ def row_of_line(fmt: str, line: int) -> int:
     return max(line - 1, 0) if fmt == "csv" else line
 
 
-def scan_bytes(path: str | Path) -> str:
+def _guess(chunk: bytes) -> str:
+    """A hint for bytes that are not UTF-8: GB18030 (a superset of GBK and GB2312, common in
+    Chinese court exports) if they decode as that, else a general one."""
+    try:
+        chunk.decode("gb18030")
+    except UnicodeDecodeError:
+        return "pass --encoding with the file's encoding (for example gb18030, gbk or big5)"
+    return "they decode as GB18030 (or GBK): pass --encoding gb18030"
+
+
+def scan_bytes(path: str | Path, encoding: str = "utf-8") -> str:
     """SHA-256 of the file, checking on the way that its content matches its extension.
 
     Raises :class:`~sentencing_cli.errors.DataError` for a missing file, a ``.parquet`` without
     the ``PAR1`` magic bytes, a text file holding binary data (NUL bytes, or a Parquet file) or
-    bytes that are not UTF-8.
+    bytes that do not decode in ``encoding`` (UTF-8 unless told; the message suggests
+    ``--encoding``).
 
     >>> from sentencing_cli.data.paths import sample_dir
     >>> len(scan_bytes(sample_dir() / "cases.csv"))
@@ -66,7 +77,8 @@ def scan_bytes(path: str | Path) -> str:
     if not p.is_file():
         raise fatal(p, "no such file")
     digest = hashlib.sha256()
-    decoder = codecs.getincrementaldecoder("utf-8")()
+    decoder = codecs.getincrementaldecoder(encoding)()
+    name = "UTF-8" if codecs.lookup(encoding).name == "utf-8" else encoding
     lines = 0
     offset = 0
     with p.open("rb") as fh:
@@ -93,9 +105,9 @@ def scan_bytes(path: str | Path) -> str:
                 decoder.decode(chunk)
             except UnicodeDecodeError as exc:
                 row = row_of_line(fmt, lines + chunk.count(b"\n", 0, exc.start) + 1)
-                raise fatal(
-                    p, f"undecodable bytes: not UTF-8 at byte offset {offset + exc.start}", row
-                ) from None
+                where = f"undecodable bytes: not {name} at byte offset {offset + exc.start}"
+                hint = f"; {_guess(chunk)}" if name == "UTF-8" else ""
+                raise fatal(p, where + hint, row) from None
             lines += chunk.count(b"\n")
             offset += len(chunk)
         if fmt != "parquet":
@@ -103,6 +115,6 @@ def scan_bytes(path: str | Path) -> str:
                 decoder.decode(b"", final=True)
             except UnicodeDecodeError:
                 raise fatal(
-                    p, "undecodable bytes: truncated UTF-8 at the end of the file"
+                    p, f"undecodable bytes: truncated {name} at the end of the file"
                 ) from None
     return digest.hexdigest()

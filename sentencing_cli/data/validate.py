@@ -245,9 +245,9 @@ class TableCheck:
         self.spec = spec
         self.batch_size = batch_size
         self.schema = load_schema()
-        self.sha256 = scan_bytes(path)
+        self.sha256 = scan_bytes(path, spec.encoding)
         self.mapping, self.header_problems = resolve_columns(
-            source_columns(path), spec, path.name, required=required
+            source_columns(path, spec.encoding), spec, path.name, required=required
         )
         self.has_keys = "case_id" in self.mapping and "judgment_date" in self.mapping
         self.keys = KeyScan()
@@ -258,7 +258,9 @@ class TableCheck:
     def batches(self, keys: bool = True) -> Any:
         """Yield ``(canonical table, problems of its rows sorted by row)`` for each batch."""
         name = self.path.name
-        for raw, rows, parse_problems in raw_batches(self.path, self.batch_size):
+        for raw, rows, parse_problems in raw_batches(
+            self.path, self.batch_size, encoding=self.spec.encoding
+        ):
             table, problems = coerce_batch(raw, rows, self.mapping, name, self.schema)
             row_problems, no_term = check_rows(table, self.spec, self.mapping, name)
             self.n_rows += table.num_rows
@@ -276,7 +278,9 @@ class TableCheck:
         id_src, date_src = self.mapping["case_id"], self.mapping["judgment_date"]
         id_field, date_field = self.schema.field("case_id"), self.schema.field("judgment_date")
         cols = list(dict.fromkeys([id_src, date_src]))
-        for raw, rows, _ in raw_batches(self.path, self.batch_size, columns=cols):
+        for raw, rows, _ in raw_batches(
+            self.path, self.batch_size, columns=cols, encoding=self.spec.encoding
+        ):
             ids, _e = coerce_column(raw.column(id_src).combine_chunks(), id_field)
             dates, _e = coerce_column(raw.column(date_src).combine_chunks(), date_field)
             self.keys.add(ids, dates, rows)
@@ -286,7 +290,9 @@ class TableCheck:
         dup = self.keys.duplicate_hashes()
         if not dup.size:
             return []
-        return _duplicates(self.path, dup, self.mapping["case_id"], self.batch_size)
+        return _duplicates(
+            self.path, dup, self.mapping["case_id"], self.batch_size, self.spec.encoding
+        )
 
     def finish(self) -> list[Problem]:
         """The problems of the whole table: no data rows, duplicate ``case_id``."""
@@ -335,12 +341,14 @@ def validate_cases(
     return report
 
 
-def _duplicates(p: Path, dup: np.ndarray, source: str, batch_size: int) -> list[Problem]:
+def _duplicates(
+    p: Path, dup: np.ndarray, source: str, batch_size: int, encoding: str = "utf-8"
+) -> list[Problem]:
     """Every repeated ``case_id`` among the rows whose hash is in ``dup``, confirmed on the
     strings, in file order: ``duplicate case_id 'x' (first at row r)``."""
     out: list[Problem] = []
     first: dict[str, int] = {}
-    for raw, rows, _ in raw_batches(p, batch_size, columns=[source]):
+    for raw, rows, _ in raw_batches(p, batch_size, columns=[source], encoding=encoding):
         ids = trimmed_strings(raw.column(source).combine_chunks())
         present = _np(ids.is_valid())
         h = np.zeros(len(ids), dtype=np.uint64)

@@ -40,6 +40,7 @@ def fit(
     batch_size: int = DEFAULT_BATCH_SIZE,
     force: bool = False,
     show_progress: bool = False,
+    encoding: str | None = None,
 ) -> dict[str, Any]:
     """Replay a table without keeping per-case output and save the final states as a model file.
 
@@ -70,7 +71,7 @@ def fit(
             spec_arg = parse_feature_spec(saved)
         except DataError as exc:
             raise StateError(f"{resume}: the saved feature spec is unusable ({exc})") from None
-    spec, stream = _open(cases, spec_arg, batch_size)
+    spec, stream = _open(cases, spec_arg, batch_size, encoding)
     if features is not None and saved is not None:
         diff = spec_difference(spec, saved)
         if diff is not None:

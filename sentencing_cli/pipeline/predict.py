@@ -115,6 +115,7 @@ def predict_cases(
     batch_size: int = DEFAULT_BATCH_SIZE,
     force: bool = False,
     show_progress: bool = False,
+    encoding: str | None = None,
 ) -> dict[str, Any]:
     """Predict every case of ``cases`` with the model at ``model_path`` and write ``out``.
 
@@ -133,7 +134,7 @@ def predict_cases(
         A summary dict (cases, algorithms, levels never seen by the fit, the interval level).
     """
     from sentencing_cli.data.columns import resolve_columns
-    from sentencing_cli.data.features import Featuriser
+    from sentencing_cli.data.features import Featuriser, with_encoding
     from sentencing_cli.data.readers import source_columns
     from sentencing_cli.data.stream import read_cases
     from sentencing_cli.engine.models import predict as model_predict
@@ -157,7 +158,7 @@ def predict_cases(
                 f"--interval needs the saturated model; {model_path} uses {', '.join(others)}"
             )
     check_absent(out_path, force)
-    spec = _spec_for(model, features, model_path)
+    spec = with_encoding(_spec_for(model, features, model_path), encoding)
     try:
         feat = Featuriser.from_dict(model.featuriser, spec)
     except (KeyError, TypeError, ValueError) as exc:
@@ -171,7 +172,7 @@ def predict_cases(
             f" {feat.dim}"
         )
     mapping, _ = resolve_columns(
-        source_columns(cases_path), spec, cases_path.name, required=PREDICT_REQUIRED
+        source_columns(cases_path, spec.encoding), spec, cases_path.name, required=PREDICT_REQUIRED
     )
     saturated = any(c.model == "saturated" for c in model.configs.values())
     missing = missing_columns(spec, mapping, saturated or spec.offset == "lower")

@@ -298,15 +298,18 @@ def _check_input(cases: str | Path) -> None:
         raise DataError(f"{cases}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
 
 
-def _open(cases: str | Path, features: Any, batch_size: int) -> tuple[Any, Any]:
-    """The feature spec (a path, None for the default, or a ``FeatureSpec`` already read) and
-    the case stream."""
-    from sentencing_cli.data.features import FeatureSpec, load_feature_spec
+def _open(
+    cases: str | Path, features: Any, batch_size: int, encoding: str | None = None
+) -> tuple[Any, Any]:
+    """The feature spec (a path, None for the default, or a ``FeatureSpec`` already read; with
+    ``encoding`` as its source encoding when given) and the case stream."""
+    from sentencing_cli.data.features import FeatureSpec, load_feature_spec, with_encoding
     from sentencing_cli.data.stream import read_cases
 
     path = Path(cases)
     _check_input(cases)
     spec = features if isinstance(features, FeatureSpec) else load_feature_spec(features)
+    spec = with_encoding(spec, encoding)
     return spec, read_cases(path, spec, batch_size=batch_size)
 
 
@@ -347,6 +350,7 @@ def replay_to_dir(
     force: bool = False,
     show_progress: bool = False,
     staged: bool = True,
+    encoding: str | None = None,
 ) -> dict[str, Any]:
     """Replay a case table through each algorithm and write the replay folder.
 
@@ -354,7 +358,8 @@ def replay_to_dir(
     ``out_dir``. With ``staged`` (the default) everything is written into a staging folder first
     and moved into ``out_dir`` at the end (:class:`~sentencing_cli.io.atomic.StagedDir`), so an
     interrupted replay leaves ``out_dir`` as it was; ``staged=False`` writes straight into
-    ``out_dir`` (for a caller that stages itself, as ``sentencing run`` does).
+    ``out_dir`` (for a caller that stages itself, as ``sentencing run`` does). ``encoding``: the
+    text encoding of a CSV or JSON Lines table (default: the feature spec's, UTF-8).
 
     Returns:
         The manifest (a dict).
@@ -370,13 +375,15 @@ def replay_to_dir(
     if staged:
         with StagedDir(out_dir, outputs, force=force) as stage:
             manifest = _replay_into(
-                cases, stage.path, configs, features, batch_size, show_progress, started
+                cases, stage.path, configs, features, batch_size, show_progress, started, encoding
             )
         return manifest
     target = Path(out_dir)
     for rel in outputs:
         check_absent(target / rel, force)
-    return _replay_into(cases, target, configs, features, batch_size, show_progress, started)
+    return _replay_into(
+        cases, target, configs, features, batch_size, show_progress, started, encoding
+    )
 
 
 def _replay_into(
@@ -387,10 +394,11 @@ def _replay_into(
     batch_size: int,
     show_progress: bool,
     started: str,
+    encoding: str | None = None,
 ) -> dict[str, Any]:
     from sentencing_cli.data.features import Featuriser
 
-    spec, stream = _open(cases, features, batch_size)
+    spec, stream = _open(cases, features, batch_size, encoding)
     feat = Featuriser(spec)
     states = initial_states(configs, feat.dim, list(feat.names))
     counts = ReplayCounts()

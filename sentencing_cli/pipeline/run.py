@@ -72,6 +72,7 @@ def run(
     batch_size: int = DEFAULT_BATCH_SIZE,
     force: bool = False,
     show_progress: bool = False,
+    encoding: str | None = None,
 ) -> RunResult:
     """Replay a table through each algorithm and write the report, into one folder.
 
@@ -85,6 +86,7 @@ def run(
         batch_size: cases per record batch.
         force: replace existing outputs that differ.
         show_progress: draw a progress bar on standard error.
+        encoding: the text encoding of a CSV or JSON Lines table (default: the spec's, UTF-8).
 
     Returns:
         ``{"out": folder, "manifest": ..., "metrics": ...}``.
@@ -112,6 +114,7 @@ def run(
             batch_size=batch_size,
             show_progress=show_progress,
             staged=False,
+            encoding=encoding,
         )
         metrics = write_report(stage.path, stage.path, staged=False)
     return {"out": target, "manifest": manifest, "metrics": metrics}
