@@ -3,9 +3,12 @@
 The hashes below are **regression baselines**: they were pinned from the code *before* the fast
 data path (issue #10) on this project's reference platform (x86-64 Linux, Python 3.11, numpy 2.4,
 numba 0.68, pyarrow 26.0.1), by running the same three commands with that code. They are not
-computed by the code under test; a change that moves any output byte fails here. The Parquet
-files carry the writing library's version string, so their bytes are compared only under the
-pyarrow version they were pinned with (the states, tables, metrics and report text always are).
+computed by the code under test; a change that moves any output byte fails here. Re-pinned once
+for #13, whose changes move these bytes on purpose: generator version 2 (no term below a tier's
+floor without a statutory ground) and the feature spec saved with the featuriser in the states.
+The Parquet files carry the writing library's version string, so their bytes are compared only
+under the pyarrow version they were pinned with (the states, tables, metrics and report text
+always are).
 
 Commands (the same as the test runs)::
 
@@ -28,65 +31,65 @@ N_CASES = 200_000
 PINNED_PYARROW = "26.0.1"
 #: Parquet outputs: bytes depend on the pyarrow version that wrote them.
 PARQUET = {
-    "c200k.parquet": "1a83ca4409c5d3482c0ebcceb42ffb6f487f0f3cb685943f49ac4ee9f71c1a96",
+    "c200k.parquet": "6d77b8764b89fcd9494f503d12bdebcafded0a8bb1c96cbd37a968dadd73e2bd",
     "rep200k/predictions.parquet": (
-        "505f2061bcf589816f157d863e74d725108f681dbdf960f320ef063743557d73"
+        "41649c957e02ad82c7ecb31b5b7b46312e12c384598dde88e3d75b88823f5265"
     ),
 }
 OUTPUTS = {
     "rep200k/state_classical.json": (
-        "d2b06c13b95a833bde15781b4eac0ca5d2b4aad313e593c9343f58e9616f6669"
+        "9b27dea923af995ac2658a9dc08454d05602f6a49819dc3f1d0b50ec6e966572"
     ),
     "rep200k/state_proposed.json": (
-        "342b2864d2ef865a0d4287bbc835dea3c5391e78b1738f620e510e9de3eeb05f"
+        "4325e35e8465a459303b7612720ac7351943485351eb157b2bf2d092fece40c6"
     ),
     "rep200k_report/metrics.json": (
-        "95f0cf72b91f3857419114d1a862fd0f70ea57b76b73270b35d35fdf9f8f3840"
+        "7897ab521dc6e2833c477124861cf2f5d38ef848b91c302db652bf4653275b2b"
     ),
     "rep200k_report/report.md": (
-        "174095593a3995f80a276fe65670c60a4f66fd4bc35a9eaa0641f8e3539ce3f3"
+        "08ffebac2e4d2c82a553f76f6d97885860753c769f418e31c5278e0e7a202b91"
     ),
     "rep200k_report/report.html": (
-        "916206ec8dbd2804b5a8b0efb2d100da023843c013cab7ee572c291124df99cc"
+        "f5b2ab8ebd37c7ff4f50e35ff30e54d797c6cab0fd90408e359711d9c30cd591"
     ),
     "rep200k_report/tables/by_province.csv": (
-        "a684e876a0adc8ff6f5a8e7d0b24cfd5f69b12b1823dff2c3b9b57702e865625"
+        "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"
     ),
     "rep200k_report/tables/by_tier.csv": (
-        "9dfb53523544e909756dd100234d371e6a9073dbb64d8e3468faab1a36f015de"
+        "c17a296f8cbe712639a95cdd656b38b476d71a07ac2a4e43af5b079554f448cf"
     ),
     "rep200k_report/tables/by_year.csv": (
-        "9851d89a5bbfa6529701ff88b9bbcb35c59a3fd51b4dd0174a49019240dc3c14"
+        "360adf74c9a58d35107c2ec98fb147fa57b990f07ea6941d4872b1f488771c1f"
     ),
     "rep200k_report/tables/coefficients.csv": (
-        "ace439acd182a9408f037b47809da5b2ee9c552d61cc03517f09768b33297b19"
+        "32f4f6c20eec18850a92fcc89a320a748a5c3ebe36344034ea69ec614f064ab6"
     ),
     "rep200k_report/tables/overall.csv": (
-        "6402e9ffd2442ecc2efc9ea704c0e3a3cbbba67cb77e97a0c6bda9c57517ed44"
+        "3f7c514a9ba744c687dacd764998428c47ce70f4ab3e5100d17666d1aeeee87b"
     ),
     "rep200k_report/figures/coefficients.png": (
-        "bfcbd4b2bad7101c0821720efb4976032279720ef84701ccef348ef4d29db367"
+        "c44511edb834ea3224c9842278fa8e930a1567bf2a2f74caa10758b65c563847"
     ),
     "rep200k_report/figures/coefficients.svg": (
-        "a5293225024c5f86b0415ed3277fd8185798f5b5079d304fa7a860ebd8242d65"
+        "6a080a0005f2918967de62440dd8bd31fa01e733d2bec4809091c56b25b4797a"
     ),
     "rep200k_report/figures/criterion_by_tier.png": (
-        "0a6d186e4a1bc796a563f59cefe97a2c02b5ef773ceb53b4d5081298da3abb9d"
+        "4bb07da4f995017a447e27b30b0d7c4c48c62603e68da0e12c7ba35069724b7b"
     ),
     "rep200k_report/figures/criterion_by_tier.svg": (
-        "0ec7ae48b8ee56a164ec420fd21b29f61fd841c2fc95f666602d3f82c00775ad"
+        "9f0fe7f1af8f4686e46ab49ab6ec71c7e6fbece964629c1ee43361ab4cb560e6"
     ),
     "rep200k_report/figures/criterion_by_year.png": (
-        "7e2e7b73f4cc8005b4df68d8a3a133e6cb8652a7ba148f39b6a5a0d3c3266dea"
+        "d52c0051adb920566f11b57220b7ad7fe90addc80d125a2076d3d45ecffbbdd9"
     ),
     "rep200k_report/figures/criterion_by_year.svg": (
-        "4c53d93c16476c1a21cafeeca05af31a7b4b67097795f76e4a063a92f0a6ac7d"
+        "b94925f84abc7cacc51ff4789d223758910418894205bf5318f5f1be0a7f7629"
     ),
     "rep200k_report/figures/running_criterion.png": (
-        "6149d9088b8d3fcc2732d9760e5df3a62e3c5f7d0691539593499de0f066f918"
+        "0fc5d1c307f6757657b990816e6305c907250b040c5a236fb814cafb1617a9c6"
     ),
     "rep200k_report/figures/running_criterion.svg": (
-        "adf8e71c7452cd2bcb151e8acea134aec2592eb593b3e8494cac478618c6833c"
+        "12786397570fc2e6f0210f4898e487e6b631dceb06924b1eea9dfaa3de25b534"
     ),
 }
 
