@@ -274,7 +274,10 @@ def test_undecodable_bytes(tmp_path: Path, good_rows: list[str]) -> None:
     code, out = run(str(path))
     assert code == 1
     offset = len(path.read_bytes().split(b"\xe4")[0])
-    assert first_line(out) == f"c.csv:4:-: undecodable bytes: not UTF-8 at byte offset {offset}"
+    assert first_line(out) == (
+        f"c.csv:4:-: undecodable bytes: not UTF-8 at byte offset {offset}; they decode as"
+        " GB18030: if that is the file's encoding (or GBK), pass --encoding gb18030"
+    )
 
 
 def test_unknown_extension(tmp_path: Path) -> None:
@@ -456,8 +459,8 @@ def test_a_chinese_export_in_gb18030_or_gbk(tmp_path: Path, encoding: str) -> No
     code, out = run(str(path))
     assert code == 1
     assert first_line(out) == (
-        "c.csv:header:-: undecodable bytes: not UTF-8 at byte offset 0;"
-        " they decode as GB18030 (or GBK): pass --encoding gb18030"
+        "c.csv:header:-: undecodable bytes: not UTF-8 at byte offset 0; they decode as"
+        " GB18030: if that is the file's encoding (or GBK), pass --encoding gb18030"
     )
     code, out = run(str(path), "--encoding", encoding)
     assert code == 0, out

@@ -57,7 +57,9 @@ def _guess(chunk: bytes) -> str:
         chunk.decode("gb18030")
     except UnicodeDecodeError:
         return "pass --encoding with the file's encoding (for example gb18030, gbk or big5)"
-    return "they decode as GB18030 (or GBK): pass --encoding gb18030"
+    return (
+        "they decode as GB18030: if that is the file's encoding (or GBK), pass --encoding gb18030"
+    )
 
 
 def scan_bytes(path: str | Path, encoding: str = "utf-8") -> str:
