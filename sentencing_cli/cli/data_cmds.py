@@ -52,9 +52,11 @@ def validate_cmd(
     """``sentencing validate``: see :data:`VALIDATE_HELP`."""
     from sentencing_cli.data.features import load_feature_spec, with_encoding
     from sentencing_cli.data.validate import validate_cases
+    from sentencing_cli.io.progress import command_progress
 
     spec = with_encoding(load_feature_spec(features), encoding)
-    report = validate_cases(cases, spec, limit=max(max_problems, 1000))
+    with command_progress(not quiet and not as_json):
+        report = validate_cases(cases, spec, limit=max(max_problems, 1000))
     if quiet and not as_json:
         pass
     elif as_json:

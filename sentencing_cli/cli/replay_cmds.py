@@ -28,6 +28,7 @@ from sentencing_cli.cli.options import (
     engine_options,
     progress_on,
 )
+from sentencing_cli.io.progress import command_progress
 
 __all__ = ["fit_cmd", "predict_cmd", "replay_cmd", "report_cmd", "run_cmd"]
 
@@ -79,16 +80,17 @@ def replay_cmd(
     """
     from sentencing_cli.pipeline.replay import replay_to_dir
 
-    manifest = replay_to_dir(
-        cases,
-        out,
-        engine.configs(),
-        features=features,
-        batch_size=batch_size,
-        force=force,
-        show_progress=progress_on(quiet, as_json),
-        encoding=encoding,
-    )
+    with command_progress(progress_on(quiet, as_json)):
+        manifest = replay_to_dir(
+            cases,
+            out,
+            engine.configs(),
+            features=features,
+            batch_size=batch_size,
+            force=force,
+            show_progress=progress_on(quiet, as_json),
+            encoding=encoding,
+        )
     summary = {"out": str(out), "rows": manifest["rows"], "final_state": manifest["final_state"]}
     _emit(as_json, quiet, summary, [f"{_rows_line(manifest['rows'])} -> {out}"])
 
@@ -133,18 +135,19 @@ def fit_cmd(
             "--resume continues the model file's own configuration;"
             " drop --model, --algorithms and the hyper-parameter options"
         )
-    summary = fit(
-        cases,
-        out,
-        None if resume is not None else engine.configs(),
-        resume=resume,
-        features=features,
-        allow_older=allow_older,
-        batch_size=batch_size,
-        force=force,
-        show_progress=progress_on(quiet, as_json),
-        encoding=encoding,
-    )
+    with command_progress(progress_on(quiet, as_json)):
+        summary = fit(
+            cases,
+            out,
+            None if resume is not None else engine.configs(),
+            resume=resume,
+            features=features,
+            allow_older=allow_older,
+            batch_size=batch_size,
+            force=force,
+            show_progress=progress_on(quiet, as_json),
+            encoding=encoding,
+        )
     ks = ", ".join(f"{a} k = {s['k']:,}" for a, s in summary["algorithms"].items())
     _emit(as_json, quiet, summary, [f"{_rows_line(summary['rows'])}; {ks} -> {out}"])
 
@@ -167,7 +170,8 @@ def report_cmd(
     """
     from sentencing_cli.report.render import write_report
 
-    metrics = write_report(replay_dir, out, force=force)
+    with command_progress(progress_on(quiet, as_json)):
+        metrics = write_report(replay_dir, out, force=force)
     target = out or replay_dir
     summary = {"out": str(target), "algorithms": metrics["algorithms"], "counts": metrics["counts"]}
     _emit(as_json, quiet, summary, [_criterion_line(metrics), f"report -> {target}"])
@@ -202,16 +206,17 @@ def run_cmd(
     """
     from sentencing_cli.pipeline.run import run
 
-    result = run(
-        cases,
-        out,
-        engine.configs(),
-        features=features,
-        batch_size=batch_size,
-        force=force,
-        show_progress=progress_on(quiet, as_json),
-        encoding=encoding,
-    )
+    with command_progress(progress_on(quiet, as_json)):
+        result = run(
+            cases,
+            out,
+            engine.configs(),
+            features=features,
+            batch_size=batch_size,
+            force=force,
+            show_progress=progress_on(quiet, as_json),
+            encoding=encoding,
+        )
     target, rows, metrics = result["out"], result["manifest"]["rows"], result["metrics"]
     summary = {"out": str(target), "rows": rows, "algorithms": metrics["algorithms"]}
     lines = [_rows_line(rows), _criterion_line(metrics), f"report -> {target / 'report.html'}"]
@@ -260,17 +265,18 @@ def predict_cmd(
     """
     from sentencing_cli.pipeline.predict import predict_cases
 
-    summary = predict_cases(
-        model,
-        cases,
-        out,
-        interval=interval,
-        features=features,
-        batch_size=batch_size,
-        force=force,
-        show_progress=progress_on(quiet, as_json),
-        encoding=encoding,
-    )
+    with command_progress(progress_on(quiet, as_json)):
+        summary = predict_cases(
+            model,
+            cases,
+            out,
+            interval=interval,
+            features=features,
+            batch_size=batch_size,
+            force=force,
+            show_progress=progress_on(quiet, as_json),
+            encoding=encoding,
+        )
     lines = [f"predicted {summary['predicted']:,} cases with {', '.join(summary['algorithms'])}"]
     for column, levels in summary["unseen_levels"].items():
         shown = ", ".join(levels[:5]) + (", ..." if len(levels) > 5 else "")

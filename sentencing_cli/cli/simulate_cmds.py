@@ -95,6 +95,7 @@ def control_cmd(
 
     Example: sentencing simulate control --n 5000 --seed 0 --out reports/control
     """
+    from sentencing_cli.io.progress import command_progress
     from sentencing_cli.simulate.control import ControlConfig
     from sentencing_cli.simulate.runner import control_job, seed_list
 
@@ -110,7 +111,8 @@ def control_cmd(
         theta0=theta0,
         gain_floor=gain_floor,
     )
-    summary = control_job(config, seed_list(seed, seeds), out, force)
+    with command_progress(not quiet and not as_json):
+        summary = control_job(config, seed_list(seed, seeds), out, force)
     if _printed_json(as_json, summary) or quiet:
         return
     rows = []
@@ -163,11 +165,13 @@ def examples_cmd(
 
     Example: sentencing simulate examples --n 5000 --seed 0 --out reports/examples
     """
+    from sentencing_cli.io.progress import command_progress
     from sentencing_cli.simulate.examples import ExampleSettings
     from sentencing_cli.simulate.runner import examples_job, seed_list
 
     settings = ExampleSettings(mu=mu, beta1=beta1, beta2=beta2, beta3=beta3, r0=r0, labels=labels)
-    summary = examples_job(n, seed_list(seed, seeds), settings, out, only, force)
+    with command_progress(not quiet and not as_json):
+        summary = examples_job(n, seed_list(seed, seeds), settings, out, only, force)
     if _printed_json(as_json, summary) or quiet:
         return
     rows = []

@@ -53,6 +53,7 @@ from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 from sentencing_cli.data.sniff import scan_bytes
 from sentencing_cli.data.tiers import mitigated_floor
+from sentencing_cli.io.progress import phase
 
 TERM_TYPES = ("fixed_term", "detention", "surveillance")
 #: Statutory grounds that allow a term below the tier's floor (Article 63(1); Articles 17, 17-1,
@@ -326,9 +327,11 @@ def validate_cases(
         for prob in check.header_problems:
             report.add(prob)
         try:
-            for _table, problems in check.batches():
-                for prob in problems:
-                    report.add(prob)
+            with phase(f"checking {path}", total=check.expected_rows) as step:
+                for table, problems in check.batches():
+                    for prob in problems:
+                        report.add(prob)
+                    step.advance(table.num_rows)
         finally:
             report.n_rows = check.n_rows
             report.n_no_term = check.n_no_term

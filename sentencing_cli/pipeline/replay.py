@@ -59,7 +59,7 @@ from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.io.jsonio import write_json
-from sentencing_cli.io.progress import progress
+from sentencing_cli.io.progress import phase, progress
 from sentencing_cli.io.runfolder import (
     MANIFEST,
     MANIFEST_FORMAT,
@@ -310,7 +310,9 @@ def _open(
     _check_input(cases)
     spec = features if isinstance(features, FeatureSpec) else load_feature_spec(features)
     spec = with_encoding(spec, encoding)
-    return spec, read_cases(path, spec, batch_size=batch_size)
+    with phase(f"checking {cases}"):  # the key scan reads the whole table once
+        stream = read_cases(path, spec, batch_size=batch_size)
+    return spec, stream
 
 
 def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:

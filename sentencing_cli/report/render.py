@@ -42,6 +42,7 @@ from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.io.jsonio import clean_float, jsonable, write_json
+from sentencing_cli.io.progress import phase
 from sentencing_cli.io.runfolder import PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report import figures
 from sentencing_cli.report.metrics import Accumulator, RunningCurve
@@ -141,6 +142,14 @@ def _text(rb: Any, name: str, fill: str | None) -> np.ndarray:
     return col.to_numpy(zero_copy_only=False).astype(object)
 
 
+def _counted(batches: Iterable[Any], step: Any) -> Iterable[Any]:
+    """The batches, counting their rows on a progress row (shown complete at the end)."""
+    with step:
+        for rb in batches:
+            yield rb
+            step.advance(rb.num_rows)
+
+
 def compute(folder: str | Path) -> ReportData:
     """Read a replay folder and compute every metric, table and curve, batch by batch.
 
@@ -172,7 +181,8 @@ def compute(folder: str | Path) -> ReportData:
     sizes: dict[str, dict[Any, int]] = {g: {} for g in groups}
     not_scored: dict[str, int] = {}
     n_cases = n_scored = n_learned = 0
-    for rb in pf.iter_batches(batch_size=_READ_BATCH):
+    reading = phase("reading the predictions", total=n_rows)
+    for rb in _counted(pf.iter_batches(batch_size=_READ_BATCH), reading):
         y = rb.column("y").to_numpy(zero_copy_only=False).astype(np.float64)  # null -> NaN
         st = _text(rb, "sentence_type", None)
         keys = {
@@ -375,11 +385,13 @@ def _html_table(header: Sequence[str], rows: Sequence[Sequence[Any]], label_keys
 
 
 # ------------------------------------------------------------------------------ rendering
-def _figures(data: ReportData, folder: Path) -> dict[str, Path]:
+def _figures(data: ReportData, folder: Path, step: Any = None) -> dict[str, Path]:
     figdir = folder / "figures"
     made: dict[str, Path] = {}
+    tick = step.advance if step is not None else (lambda: None)
     fig = figures.running_criterion_figure(data.curves)
     made["running_criterion"] = figures.save(fig, figdir, "running_criterion")[0]
+    tick()
     for grouping, label in (("year", "judgment year"), ("tier", "tier (Article 234)")):
         keys = list(data.by[grouping])
         values = {s: [data.by[grouping][k][s]["criterion"] for k in keys] for s in data.series}
@@ -387,8 +399,10 @@ def _figures(data: ReportData, folder: Path) -> dict[str, Path]:
             keys, values, xlabel=label, title=f"Prediction criterion by {grouping}"
         )
         made[f"criterion_by_{grouping}"] = figures.save(fig, figdir, f"criterion_by_{grouping}")[0]
+        tick()
     fig = figures.coefficients_figure(data.coefficients)
     made["coefficients"] = figures.save(fig, figdir, "coefficients")[0]
+    tick()
     return made
 
 
@@ -540,13 +554,16 @@ def write_report(
 
 
 def _render(data: ReportData, folder: Path) -> dict[str, Any]:
-    metrics = data.metrics_dict()
-    write_json(folder / METRICS, metrics, sort_keys=True)
-    tables = _tables(data)
-    (folder / "tables").mkdir(parents=True, exist_ok=True)
-    for key, (_, header, rows) in tables.items():
-        write_text(folder / "tables" / f"{key}.csv", _csv(header, rows), force=True)
-    figs = _figures(data, folder)
-    write_text(folder / "report.md", _markdown(data, tables), force=True)
-    write_text(folder / "report.html", _html(data, tables, figs), force=True)
+    with phase("writing the report", total=len(FIGURES) + 2) as step:
+        metrics = data.metrics_dict()
+        write_json(folder / METRICS, metrics, sort_keys=True)
+        tables = _tables(data)
+        (folder / "tables").mkdir(parents=True, exist_ok=True)
+        for key, (_, header, rows) in tables.items():
+            write_text(folder / "tables" / f"{key}.csv", _csv(header, rows), force=True)
+        step.advance()
+        figs = _figures(data, folder, step)
+        write_text(folder / "report.md", _markdown(data, tables), force=True)
+        write_text(folder / "report.html", _html(data, tables, figs), force=True)
+        step.advance()
     return metrics

@@ -30,6 +30,7 @@ from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.errors import ConfigError
 from sentencing_cli.io.atomic import StagedDir, write_bytes, write_text
 from sentencing_cli.io.jsonio import jsonable, write_json
+from sentencing_cli.io.progress import phase
 from sentencing_cli.io.simoutput import check_outputs, write_parquet
 from sentencing_cli.simulate.control import ControlConfig, ControlRun, simulate_control
 from sentencing_cli.simulate.diagnostics import (
@@ -142,7 +143,12 @@ class ControlExperiment:
 
 def run_control_experiment(config: ControlConfig, seeds: list[int]) -> ControlExperiment:
     """Simulate both algorithms for every seed."""
-    return ControlExperiment(config, list(seeds), [simulate_control(config, s) for s in seeds])
+    runs = []
+    with phase("simulating (seeds)", total=len(seeds)) as step:
+        for s in seeds:
+            runs.append(simulate_control(config, s))
+            step.advance()
+    return ControlExperiment(config, list(seeds), runs)
 
 
 def _control_stats(exp: ControlExperiment, run: ControlRun) -> dict[str, float]:
@@ -261,11 +267,13 @@ def _write_figures(out: Path, figures: dict[str, Any]) -> list[Path]:
 
     written = []
     (out / FIGURES_DIR).mkdir(parents=True, exist_ok=True)
-    for name, fig in figures.items():
-        for ext, data in render(fig).items():
-            path = out / FIGURES_DIR / f"{name}.{ext}"
-            write_bytes(path, data, force=True)
-            written.append(path)
+    with phase("drawing the figures", total=len(figures)) as step:
+        for name, fig in figures.items():
+            for ext, data in render(fig).items():
+                path = out / FIGURES_DIR / f"{name}.{ext}"
+                write_bytes(path, data, force=True)
+                written.append(path)
+            step.advance()
     return written
 
 
@@ -329,8 +337,14 @@ def run_examples_experiment(
     for name in names:
         if name not in EXAMPLES:
             raise ConfigError(f"unknown example {name!r}; choose from {', '.join(EXAMPLES)}")
-    streams = {name: [make_stream(name, n, s, settings) for s in seeds] for name in names}
-    runs = {name: [run_example(st, settings) for st in streams[name]] for name in names}
+    streams: dict[str, list[Any]] = {name: [] for name in names}
+    runs: dict[str, list[Any]] = {name: [] for name in names}
+    with phase("simulating (examples x seeds)", total=len(names) * len(seeds)) as step:
+        for name in names:
+            for s in seeds:
+                streams[name].append(make_stream(name, n, s, settings))
+                runs[name].append(run_example(streams[name][-1], settings))
+                step.advance()
     return ExamplesExperiment(n, settings, list(seeds), names, streams, runs)
 
 
