@@ -36,8 +36,11 @@ def test_sample_writes_and_refuses_overwrite(tmp_path: Path) -> None:
 def test_sample_bad_arguments(tmp_path: Path) -> None:
     result = runner.invoke(app, ["sample", "--n", "10", "--out", str(tmp_path / "s.xlsx")])
     assert result.exit_code == 1
-    assert result.output.startswith("error: s.xlsx:header:-: unknown file type '.xlsx'")
+    assert result.output.startswith(f"error: {tmp_path / 's.xlsx'}:header:-: unknown file type")
     result = runner.invoke(app, ["sample", "--n", "10", "--out", str(tmp_path / "s.jsonl")])
-    assert result.output == "error: s.jsonl: sample writes .csv or .parquet, not JSON Lines\n"
+    assert (
+        result.output
+        == f"error: {tmp_path / 's.jsonl'}: sample writes .csv or .parquet, not JSON Lines\n"
+    )
     result = runner.invoke(app, ["sample", "--n", "0"])
     assert result.exit_code == 2  # typer's usage error

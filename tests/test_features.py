@@ -141,7 +141,7 @@ def test_bad_specs(tmp_path: Path, text: str, message: str) -> None:
     path.write_text(text, encoding="utf-8")
     with pytest.raises(DataError) as info:
         load_feature_spec(path)
-    assert str(info.value).startswith(message)
+    assert str(info.value).startswith(f"{tmp_path}/{message}")  # the path as given
 
 
 def test_missing_spec_file(tmp_path: Path) -> None:
@@ -204,4 +204,4 @@ def test_bad_offsets_are_refused(tmp_path: Path, bounds: str, message: str) -> N
     with pytest.raises(DataError) as info:
         load_feature_spec(_spec_file(tmp_path, bounds))
     assert message in str(info.value)
-    assert str(info.value).startswith("spec.toml: ")
+    assert str(info.value).startswith(f"{tmp_path}/spec.toml: ")

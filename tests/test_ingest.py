@@ -63,8 +63,8 @@ def test_error_is_raised_at_the_first_bad_cell(tmp_path: Path, good_rows: list[s
     path = write_csv(tmp_path / "cases.csv", bad)
     with pytest.raises(DataError) as info:
         list(read_cases(path))
-    assert str(info.value) == (
-        "cases.csv:4:judgment_date: impossible date '2023-02-29'"
+    assert str(info.value) == (  # the path as given, the line an editor shows (header = 1)
+        f"{path}:5:judgment_date: impossible date '2023-02-29'"
         " (and 1 more errors; run `sentencing validate`)"
     )
 
@@ -105,8 +105,8 @@ def test_parquet_native_types_and_type_errors(tmp_path: Path) -> None:
     pq.write_table(t, tmp_path / "c.parquet")
     report = validate_cases(tmp_path / "c.parquet")
     assert [str(p) for p in report.problems if p.severity == "error"] == [
-        "c.parquet:2:victims_minor: expected an integer, got 1.5"
-    ]
+        f"{tmp_path / 'c.parquet'}:2:victims_minor: expected an integer, got 1.5"
+    ]  # a Parquet file has rows, not lines: row 2
 
 
 def test_chinese_header_file_validates_and_replays(tmp_path: Path) -> None:
@@ -231,8 +231,9 @@ def test_broken_tables_report_the_exact_cell(
         rows[i]["sentence_type"] = "fixed_term"
     report = validate_cases(_write(tmp_path / "h.csv", rows))
     errors = [str(p) for p in report.problems if p.severity == "error"]
-    assert errors == [f"h.csv:{i + 1}:{column}: {message}"]
-    with pytest.raises(DataError, match=r"^h\.csv:"):
+    # data row i + 1 is line i + 2 of the file (after the header)
+    assert errors == [f"{tmp_path / 'h.csv'}:{i + 2}:{column}: {message}"]
+    with pytest.raises(DataError, match=r"h\.csv:"):
         list(read_cases(tmp_path / "h.csv"))
 
 

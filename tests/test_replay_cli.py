@@ -137,7 +137,7 @@ def test_error_bad_table(tmp_path: Path) -> None:
     bad = tmp_path / "bad.csv"
     bad.write_text("case_id,judgment_date,sentence_months\nA1,2020-02-30,12\n")
     result = invoke("run", bad, "--out", tmp_path / "r")
-    assert_error(result, 1, "bad.csv:1:judgment_date:")
+    assert_error(result, 1, f"{bad}:2:judgment_date:")  # line 2: the header is line 1
     assert not (tmp_path / "r").exists()
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -15,8 +16,20 @@ from tests.conftest import write_csv
 runner = CliRunner()
 
 
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Run in the test's folder, so that paths are given (and named back) as a user types them."""
+    monkeypatch.chdir(tmp_path)
+
+
+def _as_typed(arg: str) -> str:
+    """A path under the current folder, as a user in it would type it (``c.csv``)."""
+    here = str(Path.cwd())
+    return os.path.relpath(arg) if arg.startswith(here + os.sep) else arg
+
+
 def run(*args: str) -> tuple[int, str]:
-    result = runner.invoke(app, ["validate", *args])
+    result = runner.invoke(app, ["validate", *(_as_typed(str(a)) for a in args)])
     assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
     return result.exit_code, result.output
 
@@ -30,7 +43,7 @@ def test_valid_table_exits_0(tmp_path: Path, good_rows: list[str]) -> None:
     assert code == 0
     assert out.splitlines()[-1] == "c.csv: 3 rows, 1 without a month term; 0 errors, 1 warning"
     assert first_line(out) == (
-        "c.csv:3:sentence_months: warning: no month term for a fixed_term sentence:"
+        "c.csv:4:sentence_months: warning: no month term for a fixed_term sentence:"
         " predicted, not learned from"
     )
 
@@ -60,7 +73,7 @@ CELL_ERRORS = [
         "surrender",
         "expected a boolean (true|false/1|0/yes|no), got 'maybe'",
     ),
-    ("A1,2020-01-05,12,1,0,Henan,true", "case_id", "duplicate case_id 'A1' (first at row 1)"),
+    ("A1,2020-01-05,12,1,0,Henan,true", "case_id", "duplicate case_id 'A1' (first at line 2)"),
     ("A9,2020-01-01,12,1,0,Henan", "-", "expected 7 fields, got 6; row skipped"),
 ]
 
@@ -72,7 +85,7 @@ def test_cell_errors(
     code, out = run(str(write_csv(tmp_path / "c.csv", [*good_rows, row])))
     assert code == 1
     errors = [line for line in out.splitlines() if "warning" not in line]
-    assert errors[0] == f"c.csv:4:{column}: {message}"
+    assert errors[0] == f"c.csv:5:{column}: {message}"
 
 
 def test_rows_after_a_malformed_row_keep_their_numbers(tmp_path: Path) -> None:
@@ -80,8 +93,8 @@ def test_rows_after_a_malformed_row_keep_their_numbers(tmp_path: Path) -> None:
     code, out = run(str(write_csv(tmp_path / "c.csv", rows)))
     assert code == 1
     assert out.splitlines()[:2] == [
-        "c.csv:2:-: expected 7 fields, got 2; row skipped",
-        "c.csv:3:judgment_date: impossible date '2020-02-30'",
+        "c.csv:3:-: expected 7 fields, got 2; row skipped",
+        "c.csv:4:judgment_date: impossible date '2020-02-30'",
     ]
 
 
@@ -90,7 +103,7 @@ def test_only_malformed_rows(tmp_path: Path) -> None:
     assert code == 1
     assert out.splitlines()[:2] == [
         "c.csv:header:-: the table has no data rows",
-        "c.csv:1:-: expected 7 fields, got 2; row skipped",
+        "c.csv:2:-: expected 7 fields, got 2; row skipped",
     ]
 
 
@@ -120,7 +133,7 @@ def test_bounds_min_above_max(tmp_path: Path) -> None:
     code, out = run(str(path))
     assert code == 1
     assert first_line(out) == (
-        "c.csv:2:statutory_min_months: lower bound 40 is not below the upper bound 36"
+        "c.csv:3:statutory_min_months: lower bound 40 is not below the upper bound 36"
     )
 
 
@@ -134,9 +147,9 @@ def test_sentence_outside_bounds_is_a_warning(tmp_path: Path) -> None:
     code, out = run(str(write_csv(tmp_path / "c.csv", rows)))
     assert code == 0
     assert out.splitlines()[:2] == [
-        "c.csv:1:sentence_months: warning: 24 months is below the lower bound 36 (serious tier)"
+        "c.csv:2:sentence_months: warning: 24 months is below the lower bound 36 (serious tier)"
         + NO_GROUND,
-        "c.csv:2:sentence_months: warning: 40 months is above the upper bound 36 (minor tier)",
+        "c.csv:3:sentence_months: warning: 40 months is above the upper bound 36 (minor tier)",
     ]
 
 
@@ -174,9 +187,9 @@ def test_lawful_mitigation_below_the_floor_is_not_a_warning(tmp_path: Path) -> N
     code, out = run(str(write_csv(tmp_path / "c.csv", rows, header)))
     assert code == 0
     assert out.splitlines()[:2] == [
-        "c.csv:4:sentence_months: warning: 30 months is below the lower bound 120 (grave tier);"
+        "c.csv:5:sentence_months: warning: 30 months is below the lower bound 120 (grave tier);"
         " even mitigated, not below 36 (the next lower tier's floor)",
-        "c.csv:5:sentence_months: warning: 30 months is below the lower bound 36 (serious tier)"
+        "c.csv:6:sentence_months: warning: 30 months is below the lower bound 36 (serious tier)"
         + NO_GROUND,
     ]
     assert out.splitlines()[-1].endswith("0 errors, 2 warnings")
@@ -200,7 +213,7 @@ def test_outside_statutory_bounds_names_the_column(tmp_path: Path) -> None:
     code, out = run(str(path))
     assert code == 0
     assert first_line(out) == (
-        "c.csv:1:sentence_months: warning: 12 months is below the lower bound 24"
+        "c.csv:2:sentence_months: warning: 12 months is below the lower bound 24"
         " (statutory_min_months)" + NO_GROUND
     )
 
@@ -211,7 +224,7 @@ def test_life_and_exempt_are_counted_not_dropped(tmp_path: Path) -> None:
     code, out = run(str(write_csv(tmp_path / "c.csv", rows, header)))
     assert code == 0
     assert out.splitlines() == [
-        "c.csv:3:sentence_months: warning: sentence_months 200 ignored for a death sentence",
+        "c.csv:4:sentence_months: warning: sentence_months 200 ignored for a death sentence",
         "c.csv: 3 rows, 3 without a month term; 0 errors, 1 warning",
     ]
 
@@ -221,7 +234,7 @@ def test_bad_enum(tmp_path: Path) -> None:
     code, out = run(str(write_csv(tmp_path / "c.csv", ["A1,2020-01-01,3,prison"], header)))
     assert code == 1
     assert first_line(out) == (
-        "c.csv:1:sentence_type: 'prison' is not one of fixed_term, detention, surveillance,"
+        "c.csv:2:sentence_type: 'prison' is not one of fixed_term, detention, surveillance,"
         " life, death, exempt"
     )
 
@@ -265,7 +278,7 @@ def test_binary_file_named_csv(tmp_path: Path) -> None:
     (tmp_path / "c.csv").write_bytes(b"case_id\n\x00\x01\x02")
     code, out = run(str(tmp_path / "c.csv"))
     assert code == 1
-    assert first_line(out) == "c.csv:1:-: binary data (NUL byte at offset 8), not csv"
+    assert first_line(out) == "c.csv:2:-: binary data (NUL byte at offset 8), not csv"
 
 
 def test_undecodable_bytes(tmp_path: Path, good_rows: list[str]) -> None:
@@ -275,7 +288,7 @@ def test_undecodable_bytes(tmp_path: Path, good_rows: list[str]) -> None:
     assert code == 1
     offset = len(path.read_bytes().split(b"\xe4")[0])
     assert first_line(out) == (
-        f"c.csv:4:-: undecodable bytes: not UTF-8 at byte offset {offset}; they decode as"
+        f"c.csv:5:-: undecodable bytes: not UTF-8 at byte offset {offset}; they decode as"
         " GB18030: if that is the file's encoding (or GBK), pass --encoding gb18030"
     )
 
@@ -325,6 +338,7 @@ def test_json_report(tmp_path: Path, good_rows: list[str]) -> None:
     assert report["problems"] == [
         {
             "row": 3,
+            "line": 4,
             "column": "sentence_months",
             "severity": "warning",
             "message": "no month term for a fixed_term sentence: predicted, not learned from",
@@ -364,12 +378,12 @@ def test_custom_mapping_spec(tmp_path: Path) -> None:
 def test_bad_feature_spec(tmp_path: Path, good_rows: list[str]) -> None:
     spec = tmp_path / "spec.toml"
     spec.write_text('[features]\nflags = ["sentence_months"]\n')
-    path = write_csv(tmp_path / "c.csv", good_rows)
-    result = runner.invoke(app, ["validate", str(path), "--features", str(spec)])
+    write_csv(tmp_path / "c.csv", good_rows)
+    result = runner.invoke(app, ["validate", "c.csv", "--features", "spec.toml"])
     assert result.exit_code == 1
     assert result.output.startswith("error: spec.toml: flag 'sentence_months' is not one of")
     spec.write_text("[features\n")
-    result = runner.invoke(app, ["validate", str(path), "--features", str(spec)])
+    result = runner.invoke(app, ["validate", "c.csv", "--features", "spec.toml"])
     assert result.exit_code == 1
     assert result.output.startswith("error: spec.toml: invalid TOML:")
 

@@ -16,7 +16,7 @@ from sentencing_cli.cli.options import AsJson, Cases, Encoding, Force
 
 VALIDATE_HELP = (
     "Check a case table against the schema; exit code 1 if it has errors.\n\n"
-    "Every problem is one line `file:row:column: message` (row `header` for the header or the"
+    "Every problem is one line `file:line:column: message` (line `header` for the header or the"
     " file as a whole). Warnings, such as a sentence below its tier's floor, do not fail.\n\n"
     "Example: sentencing validate cases.csv --features my-headers.toml --max-problems 20"
 )

@@ -395,8 +395,8 @@ def coerce_batch(
     >>> t, probs = coerce_batch(raw, np.array([1, 2]), m, "c.csv")
     >>> for p in probs:
     ...     print(p)
-    c.csv:2:judgment_date: impossible date '2020-02-30'
-    c.csv:2:victims_minor: must be >= 0, got -2
+    c.csv:3:judgment_date: impossible date '2020-02-30'
+    c.csv:3:victims_minor: must be >= 0, got -2
     >>> t.column("victims_slight").to_pylist(), t.column("sentence_months").to_pylist()
     ([0, 0], [12.0, None])
     """

@@ -116,7 +116,7 @@ class FeatureSpec:
 
 
 def _check_spec(spec: FeatureSpec) -> None:
-    where = spec.path.name if spec.path is not None else "feature spec"
+    where = str(spec.path) if spec.path is not None else "feature spec"
     schema = load_schema()
     types = {f.name: f.type for f in schema.fields}
 
@@ -218,7 +218,7 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
     ...
     sentencing_cli.errors.DataError: feature spec: flag 'sentence_months' is not one of ...
     """
-    where = path.name if path is not None else "feature spec"
+    where = str(path) if path is not None else "feature spec"
     unknown = set(raw) - _TOP_KEYS
     if unknown:
         raise DataError(f"{where}: unknown key {sorted(unknown)[0]!r}")
@@ -364,9 +364,9 @@ def load_feature_spec(path: str | Path | None = None) -> FeatureSpec:
     except FileNotFoundError:
         raise DataError(f"{p}: no such feature spec") from None
     except UnicodeDecodeError:
-        raise DataError(f"{p.name}: undecodable bytes, not UTF-8") from None
+        raise DataError(f"{p}: undecodable bytes, not UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
-        raise DataError(f"{p.name}: invalid TOML: {exc}") from None
+        raise DataError(f"{p}: invalid TOML: {exc}") from None
     return parse_feature_spec(raw, p)
 
 

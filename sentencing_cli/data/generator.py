@@ -418,7 +418,7 @@ def write_sample(
     path = Path(out)
     fmt = detect_format(path)
     if fmt == "jsonl":
-        raise DataError(f"{path.name}: sample writes .csv or .parquet, not JSON Lines")
+        raise DataError(f"{path}: sample writes .csv or .parquet, not JSON Lines")
     if path.exists() and not force:
         raise OutputExistsError(f"{path}: already exists; pass --force to overwrite it")
     if n < 1:

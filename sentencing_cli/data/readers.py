@@ -154,7 +154,7 @@ def _csv_batches(
     def on_invalid(row: Any) -> str:
         line = row.number if row.number is not None else 0
         msg = f"expected {row.expected_columns} fields, got {row.actual_columns}; row skipped"
-        bad.append(Problem(path.name, max(line - 1, 0), None, msg))
+        bad.append(Problem(str(path), max(line - 1, 0), None, msg))
         return "skip"
 
     reader = pacsv.open_csv(

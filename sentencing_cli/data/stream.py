@@ -10,7 +10,7 @@ be known before the first batch is handed out. Then every batch is read (:mod:`~
 coerced (:mod:`~.coerce`) and checked (:mod:`~.validate`) once, and yielded at once.
 
 On the first error the stream checks the rest of the file without yielding anything more, then
-raises :class:`~sentencing_cli.errors.DataError` with ``file:row:column: message`` and the count
+raises :class:`~sentencing_cli.errors.DataError` with ``file:line:column: message`` and the count
 of the other errors; the caller writes into a staging folder, so nothing half-written is left.
 
 Replay order is ``judgment_date`` ascending, ties by ``case_id`` (Unicode code-point order). An
@@ -81,7 +81,7 @@ class CaseStream:
         self._mapping = self._check.mapping
         self._used = False
         if self.n_rows == 0:
-            empty = Problem(path.name, 0, None, "the table has no data rows")
+            empty = Problem(str(path), 0, None, "the table has no data rows")
             self._fail(self._check.batches(keys=False), [empty, *self._pending])
 
     @property
@@ -120,7 +120,7 @@ class CaseStream:
     def _checked(self) -> Iterator[pa.Table]:
         """Every canonical batch in file order, checked; raises at the first error."""
         if self._used:
-            raise DataError(f"{self.path.name}: the case stream was already read")
+            raise DataError(f"{self.path}: the case stream was already read")
         self._used = True
         batches = self._check.batches(keys=False)
         pending = list(self._pending)  # duplicate case_id, found by the key scan
@@ -174,7 +174,7 @@ def read_cases(
 
     ``spec`` None means the default feature spec (its ``[columns]`` mapping applies);
     ``required`` replaces the schema's required columns. Raises
-    :class:`DataError` with ``file:row:column: message`` on the first error: problems of the
+    :class:`DataError` with ``file:line:column: message`` on the first error: problems of the
     file, its header or its keys before any batch, problems of a cell or a row when the stream
     reaches it.
 

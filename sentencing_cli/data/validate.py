@@ -1,4 +1,4 @@
-"""Validation of a case table against the schema: every problem as ``file:row:column: message``.
+"""Validation of a case table against the schema: every problem as ``file:line:column: message``.
 
 Problems found (errors unless marked):
 
@@ -48,7 +48,7 @@ from sentencing_cli.data.features import (
 )
 from sentencing_cli.data.keys import KeyScan, hash_strings
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
-from sentencing_cli.data.problems import Problem, ProblemError
+from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 from sentencing_cli.data.sniff import scan_bytes
@@ -128,9 +128,9 @@ class ValidationReport:
         """Human-readable report: at most ``max_problems`` lines, then the count of the rest.
 
         >>> r = ValidationReport(Path("c.csv"), n_rows=3)
-        >>> r.add(Problem("c.csv", 2, "case_id", "duplicate case_id 'a' (first at row 1)"))
+        >>> r.add(Problem("c.csv", 2, "case_id", "duplicate case_id 'a' (first at line 2)"))
         >>> print(r.format())
-        c.csv:2:case_id: duplicate case_id 'a' (first at row 1)
+        c.csv:3:case_id: duplicate case_id 'a' (first at line 2)
         c.csv: 3 rows, 0 without a month term; 1 error, 0 warnings
         """
         lines = [str(p) for p in self.problems[:max_problems]]
@@ -139,7 +139,7 @@ class ValidationReport:
             lines.append(f"... and {rest} more problem{'s' if rest != 1 else ''}")
         e, w = self.n_errors, self.n_warnings
         lines.append(
-            f"{self.path.name}: {self.n_rows} rows, {self.n_no_term} without a month term; "
+            f"{self.path}: {self.n_rows} rows, {self.n_no_term} without a month term; "
             f"{e} error{'s' if e != 1 else ''}, {w} warning{'s' if w != 1 else ''}"
         )
         return "\n".join(lines)
@@ -248,7 +248,7 @@ class TableCheck:
         self.schema = load_schema()
         self.sha256 = scan_bytes(path, spec.encoding)
         self.mapping, self.header_problems = resolve_columns(
-            source_columns(path, spec.encoding), spec, path.name, required=required
+            source_columns(path, spec.encoding), spec, str(path), required=required
         )
         self.has_keys = "case_id" in self.mapping and "judgment_date" in self.mapping
         self.keys = KeyScan()
@@ -258,7 +258,7 @@ class TableCheck:
 
     def batches(self, keys: bool = True) -> Any:
         """Yield ``(canonical table, problems of its rows sorted by row)`` for each batch."""
-        name = self.path.name
+        name = str(self.path)
         for raw, rows, parse_problems in raw_batches(
             self.path, self.batch_size, encoding=self.spec.encoding
         ):
@@ -299,7 +299,7 @@ class TableCheck:
         """The problems of the whole table: no data rows, duplicate ``case_id``."""
         out: list[Problem] = []
         if self.n_rows == 0:
-            out.append(Problem(self.path.name, 0, None, "the table has no data rows"))
+            out.append(Problem(str(self.path), 0, None, "the table has no data rows"))
         return out + self.finish_keys()
 
 
@@ -362,8 +362,8 @@ def _duplicates(
         values = ids.take(pa.array(hit)).to_pylist()
         for i, cid in zip(hit.tolist(), values, strict=True):
             if cid in first:
-                msg = f"duplicate case_id {cid!r} (first at row {first[cid]})"
-                out.append(Problem(p.name, int(rows[i]), "case_id", msg))
+                msg = f"duplicate case_id {cid!r} (first at {where_in(str(p), first[cid])})"
+                out.append(Problem(str(p), int(rows[i]), "case_id", msg))
             else:
                 first[cid] = int(rows[i])
     return out

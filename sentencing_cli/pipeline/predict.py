@@ -172,7 +172,7 @@ def predict_cases(
             f" {feat.dim}"
         )
     mapping, _ = resolve_columns(
-        source_columns(cases_path, spec.encoding), spec, cases_path.name, required=PREDICT_REQUIRED
+        source_columns(cases_path, spec.encoding), spec, str(cases), required=PREDICT_REQUIRED
     )
     saturated = any(c.model == "saturated" for c in model.configs.values())
     missing = missing_columns(spec, mapping, saturated or spec.offset == "lower")
