@@ -62,6 +62,14 @@ MODULES: dict[str, list[str]] = {
     "simulate/examples.py": ["tests/test_diagnostics.py", "tests/test_examples.py"],
 }
 
+#: Run only when named on the command line: the compiled loop and its entry point are exercised
+#: by the whole of tests/test_kernel.py, about 20 s per mutant without the JIT (hours per module on
+#: a shared 2-core machine).
+OPTIONAL: dict[str, list[str]] = {
+    "engine/kernel.py": ["tests/test_kernel.py", "tests/test_stepsize.py"],
+    "engine/online.py": ["tests/test_kernel.py", "tests/test_stepsize.py"],
+}
+
 #: Tests that hold for compiled code only; deselected when the JIT is disabled.
 NO_JIT_DESELECT: tuple[str, ...] = (
     # math.exp overflows to OverflowError in plain Python, to inf in compiled code
@@ -118,7 +126,7 @@ def copy_checkout(dest: Path, keep_cache: bool = False) -> None:
 def runner_command(module: str) -> str:
     """The pytest command mutmut runs for each mutant of ``module``."""
     source = f"sentencing_cli/{module}"
-    tests = [*MODULES[module], source]
+    tests = [*{**MODULES, **OPTIONAL}[module], source]
     deselect = [f"--deselect={t}" for t in NO_JIT_DESELECT if t.split("::")[0] in tests]
     parts = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
     return " ".join([*parts, *deselect])
@@ -138,11 +146,7 @@ def counts(cache: Path) -> tuple[dict[str, int], list[int]]:
     return per, survivors
 
 
-def run_module(module: str, workdir: Path, again: bool = False) -> dict[str, object]:
-    """Run mutmut on one module in its own copy; returns its counts."""
-    dest = workdir / module.replace("/", "_").removesuffix(".py")
-    copy_checkout(dest, keep_cache=again)
-    (dest / "mutmut_config.py").write_text(MUTMUT_CONFIG, encoding="utf-8")
+def _env(dest: Path) -> dict[str, str]:
     env = {
         **os.environ,
         "NUMBA_DISABLE_JIT": "1",
@@ -150,6 +154,24 @@ def run_module(module: str, workdir: Path, again: bool = False) -> dict[str, obj
         "HYPOTHESIS_PROFILE": "ci",
     }
     env.pop("NUMBA_CACHE_DIR", None)
+    return env
+
+
+def run_module(
+    module: str, workdir: Path, again: bool = False, run: bool = True
+) -> dict[str, object]:
+    """Run mutmut on one module in its own copy (``run=False``: only read earlier results)."""
+    dest = workdir / module.replace("/", "_").removesuffix(".py")
+    env = _env(dest)
+    elapsed = 0.0
+    if run:
+        elapsed = _run_mutmut(module, dest, env, again)
+    return _collect(module, dest, env, elapsed)
+
+
+def _run_mutmut(module: str, dest: Path, env: dict[str, str], again: bool) -> float:
+    copy_checkout(dest, keep_cache=again)
+    (dest / "mutmut_config.py").write_text(MUTMUT_CONFIG, encoding="utf-8")
     cmd = [
         sys.executable,
         "-m",
@@ -172,7 +194,10 @@ def run_module(module: str, workdir: Path, again: bool = False) -> dict[str, obj
     start = time.monotonic()
     with open(dest / "mutmut.log", "w", encoding="utf-8") as log:
         subprocess.run(cmd, cwd=dest, env=env, stdout=log, stderr=subprocess.STDOUT, check=False)
-    elapsed = time.monotonic() - start
+    return time.monotonic() - start
+
+
+def _collect(module: str, dest: Path, env: dict[str, str], elapsed: float) -> dict[str, object]:
     per, survivors = counts(dest / ".mutmut-cache")
     with open(dest / "survivors.txt", "w", encoding="utf-8") as out:
         for mid in survivors:
@@ -197,7 +222,7 @@ def run_module(module: str, workdir: Path, again: bool = False) -> dict[str, obj
         "untested": per["untested"],
         "skipped_decorators": per["skipped"],
         "kill_rate": killed / total if total else float("nan"),
-        "seconds": round(elapsed),
+        "seconds": round(elapsed) if elapsed else None,
         "survivors_file": str(dest / "survivors.txt"),
     }
 
@@ -212,21 +237,27 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="keep earlier results in WORKDIR: test only the mutants not yet killed",
     )
+    parser.add_argument(
+        "--report", action="store_true", help="run nothing: summarise the results in WORKDIR"
+    )
     args = parser.parse_args(argv)
     if args.list:
-        for module in MODULES:
+        for module in {**MODULES, **OPTIONAL}:
             print(f"{module}: {runner_command(module)}")
         return 0
-    unknown = [m for m in args.modules if m not in MODULES]
+    known = {**MODULES, **OPTIONAL}
+    unknown = [m for m in args.modules if m not in known]
     if unknown:
-        parser.error(f"unknown module(s) {', '.join(unknown)}; choose from {', '.join(MODULES)}")
+        parser.error(f"unknown module(s) {', '.join(unknown)}; choose from {', '.join(known)}")
     args.workdir.mkdir(parents=True, exist_ok=True)
     summary_path = args.workdir / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     print("| module | mutants | killed | survived | timeout | kill rate | seconds |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for module in args.modules or list(MODULES):
-        row = run_module(module, args.workdir, args.again)
+        row = run_module(module, args.workdir, args.again, run=not args.report)
+        if args.report and module in summary:
+            row["seconds"] = summary[module].get("seconds")
         summary[module] = row
         summary_path.write_text(json.dumps(summary, indent=2) + "\n")
         print(

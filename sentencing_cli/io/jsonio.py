@@ -81,13 +81,45 @@ def write_json(
     write_text(path, dumps(data, sort_keys=sort_keys, ensure_ascii=ensure_ascii), force=True)
 
 
+#: The deepest nesting :func:`loads` accepts (the tool's files need about 6 levels); deeper
+#: values would only wait for a ``RecursionError`` in whatever code walks them next.
+MAX_DEPTH = 64
+
+
 def loads(text: str, source: str, error: type[DataError] = DataError) -> Any:
-    """Parse JSON text; any failure is one ``error`` naming ``source`` (and line:column)."""
+    """Parse JSON text; any failure is one ``error`` naming ``source`` (and line:column).
+
+    Also refused: values nested deeper than :data:`MAX_DEPTH`, integers of more digits than
+    Python converts.
+
+    >>> loads("[" * 100 + "]" * 100, "m.json")
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.DataError: m.json: not usable JSON (values nested deeper than 64 levels)
+    """
     try:
-        return json.loads(text)
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise error(f"{source}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg})") from None
     except RecursionError:
-        raise error(f"{source}: not usable JSON (nested too deeply)") from None
-    except ValueError as exc:  # e.g. an integer beyond Python's digit limit
-        raise error(f"{source}: not usable JSON ({exc})") from None
+        raise error(f"{source}: not usable JSON (values nested too deeply)") from None
+    except ValueError:  # an integer beyond Python's digit limit (sys.get_int_max_str_digits)
+        raise error(f"{source}: not usable JSON (a number with too many digits)") from None
+    if _depth(data) > MAX_DEPTH:
+        raise error(f"{source}: not usable JSON (values nested deeper than {MAX_DEPTH} levels)")
+    return data
+
+
+def _depth(value: Any) -> int:
+    """Nesting depth of a parsed JSON value, iteratively (no recursion limit to hit)."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, dict):
+            v = list(v.values())
+        if isinstance(v, list):
+            deepest = max(deepest, d)
+            if d > MAX_DEPTH:
+                return d
+            stack.extend((x, d + 1) for x in v)
+    return deepest

@@ -198,10 +198,10 @@ def predict_cases(
             for table in stream:
                 batch = feat.transform(table, grow=False)
                 cols: dict[str, Any] = {
-                    "case_id": pa.array(batch.case_id.astype(object), pa.string()),
+                    "case_id": _strings(batch.case_id),
                     "row": pa.array(batch.row, pa.int64()),
                     "judgment_date": table.column("judgment_date"),
-                    "tier": pa.array(batch.tier.astype(object), pa.string()),
+                    "tier": _strings(batch.tier),
                     "province": table.column("province"),
                     "lower": pa.array(batch.lower, pa.float64()),
                     "upper": pa.array(batch.upper, pa.float64()),
@@ -259,6 +259,18 @@ def predict_cases(
         "not_after_model": not_after if last is not None else None,
         "model_last_judgment_date": last,
     }
+
+
+def _strings(values: Any) -> pa.Array:
+    """A text column of a featurised batch (an Arrow array, a dictionary array or a numpy
+    object array) as a plain Arrow string array."""
+    if isinstance(values, pa.ChunkedArray):
+        values = values.combine_chunks()
+    if isinstance(values, pa.Array):
+        if pa.types.is_dictionary(values.type):
+            values = values.cast(pa.string())
+        return values.cast(pa.string())
+    return pa.array(np.asarray(values, dtype=object), pa.string())
 
 
 def _writer(tmp: Path, fmt: str, schema: pa.Schema, interval: float | None) -> Any:
