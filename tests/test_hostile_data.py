@@ -106,7 +106,7 @@ CASES: list[tuple[str, Callable[[Path], Path], str]] = [
     (
         "csv-months-1e308",
         _cells(sentence_months="1e308"),
-        "cases.csv:5:sentence_months: must be <= 1200, got 1e+308",
+        "cases.csv:6:sentence_months: must be <= 1200, got 1e+308",
     ),
     ("csv-bad-date", _cells(judgment_date="2023-02-30"), "impossible date '2023-02-30'"),
     ("csv-duplicate-id", _cells(case_id="SYN-000000001"), "duplicate case_id"),
@@ -138,7 +138,7 @@ def test_a_csv_row_larger_than_the_read_block_is_read(tmp_path: Path) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     report = validate_cases(path)
     errors = [str(p) for p in report.problems if p.severity == "error"]
-    assert errors == ["cases.csv:2:-: expected 30 fields, got 3; row skipped"]
+    assert errors == [f"{path}:3:-: expected 30 fields, got 3; row skipped"]  # line 3 of the file
     rows = np.concatenate([r for _, r, _ in raw_batches(path, batch_size=7)])
     assert rows.tolist() == [1, *range(3, N_ROWS + 2)]  # true data-row numbers after the skip
     provinces = next(t.column("province").to_pylist() for t, _, _ in raw_batches(path, 1000))
@@ -154,7 +154,7 @@ def test_a_csv_row_beyond_the_largest_block_is_one_line(
     path = _csv(tmp_path / "cases.csv", recs)
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 1
-    assert "cases.csv:4:-: a row larger than 4 MiB, the largest CSV row accepted" in result.output
+    assert "cases.csv:5:-: a row larger than 4 MiB, the largest CSV row accepted" in result.output
 
 
 def test_dates_far_outside_a_courts_range_are_warned_about(tmp_path: Path) -> None:
@@ -165,7 +165,7 @@ def test_dates_far_outside_a_courts_range_are_warned_about(tmp_path: Path) -> No
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 0  # warnings do not fail
     assert (
-        "cases.csv:1:judgment_date: warning: date 0001-01-01 is outside the plausible range"
+        "cases.csv:2:judgment_date: warning: date 0001-01-01 is outside the plausible range"
         " 1900-01-01 to 2100-12-31"
     ) in result.output
-    assert "cases.csv:2:judgment_date: warning: date 9999-12-31 is outside" in result.output
+    assert "cases.csv:3:judgment_date: warning: date 9999-12-31 is outside" in result.output
