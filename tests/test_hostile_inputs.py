@@ -252,6 +252,22 @@ CASES = [
         1,
         "unknown file type '.xlsx'",
     ),
+    Case(
+        "features-deep-toml",
+        lambda d: [
+            *_replay(d, _csv(d / "cases.csv", _records())),
+            "--features",
+            str((d / "f.toml").write_text("a = " + "[" * 3000 + "]" * 3000) and d / "f.toml"),
+        ],
+        1,
+        "f.toml: invalid TOML: values nested too deeply",
+    ),
+    Case(
+        "features-folder",
+        lambda d: [*_replay(d, _csv(d / "cases.csv", _records())), "--features", str(d)],
+        1,
+        "is a folder, expected a feature spec (.toml)",
+    ),
     # divergence (#14)
     Case(
         "absurd-predictions",
@@ -338,6 +354,30 @@ CASES.append(
         "predictions.parquet: 20 rows, but manifest.json says 30 cases were replayed",
     )
 )
+
+
+def _columns(edit: Callable[[pa.Table], pa.Table]) -> Callable[[Path], list[str]]:
+    def damage(run: Path) -> None:
+        path = run / "predictions.parquet"
+        pq.write_table(edit(pq.read_table(path)), path)
+
+    return _report(damage)
+
+
+CASES += [
+    Case(
+        "predictions-without-y",
+        _columns(lambda t: t.drop(["y"])),
+        1,
+        "predictions.parquet: missing column y",
+    ),
+    Case(
+        "predictions-text-y",
+        _columns(lambda t: t.set_column(4, "y", pa.array(["x"] * t.num_rows))),
+        1,
+        "predictions.parquet: column y has type string, which the report cannot read",
+    ),
+]
 
 REPORT_FILES = ("metrics.json", "report.md", "report.html", "figures", "tables")
 
