@@ -94,9 +94,27 @@ def test_csv_tables_guard_against_formula_injection(run_dir: Path) -> None:
 
 
 def test_reports_show_no_case_level_text(run_dir: Path) -> None:
+    """Only the case ids of the 20 worst predictions appear (computed here with pandas, apart
+    from the report): every other case id stays out of the report."""
     df = pd.read_parquet(run_dir / rf.PREDICTIONS)
     page = (run_dir / "report.html").read_text() + (run_dir / "report.md").read_text()
-    assert not any(cid in page for cid in df["case_id"].head(50))
+    err = (df["y"] - df["pred_proposed"]).abs()
+    ranked = df.assign(err=err).dropna(subset=["err"])
+    ranked = ranked.sort_values(["err", "row"], ascending=[False, True])
+    worst = set(ranked["case_id"].head(rep.WORST))
+    shown = {cid for cid in df["case_id"] if cid in page}
+    assert shown == worst
+
+
+def test_the_worst_predictions_table(run_dir: Path) -> None:
+    df = pd.read_parquet(run_dir / rf.PREDICTIONS)
+    table = pd.read_csv(run_dir / "tables" / "worst_predictions.csv")
+    assert len(table) == min(rep.WORST, int(df["y"].notna().sum()))
+    joined = table.merge(df, on="case_id", suffixes=("", "_p"))
+    assert (
+        joined["error (months)"] - (joined["y"] - joined["pred_proposed"]).abs()
+    ).abs().max() < 1e-9
+    assert list(table["error (months)"]) == sorted(table["error (months)"], reverse=True)
 
 
 def test_figure_metadata_has_no_date_or_software(run_dir: Path) -> None:
@@ -186,3 +204,47 @@ def test_report_on_a_hand_made_predictions_table(tmp_path: Path) -> None:
     assert list(m["by_tier"]) == ["minor", "serious", "grave"]
     assert m["by_province"]["(none)"]["proposed"]["n_cases"] == 1
     assert m["coefficients"]["proposed"] == {"intercept": 0.0, "x": 0.0}
+
+
+def test_what_this_report_says_follows_the_numbers(run_dir: Path) -> None:
+    """The plain-language section names the best algorithm and its error as metrics.json has
+    them; a 300-case table carries the small-table warning with its threshold."""
+    import json
+
+    m = json.loads((run_dir / "metrics.json").read_text())["algorithms"]
+    md = (run_dir / "report.md").read_text()
+    says = md.split("## What this report says\n\n", 1)[1].split("\n\n", 1)[0]
+    best = min(("proposed", "classical"), key=lambda a: m[a]["criterion"])
+    other = "classical" if best == "proposed" else "proposed"
+    assert says.count("predicted best") == 1
+    assert f"The {best} step size" in says.split("predicted best")[0]
+    assert f"{m[best]['criterion']:.1%} of the actual term" in says
+    assert f"{m[other]['criterion']:.1%}" in says
+    rel = abs(m[other]["criterion"] - m[best]["criterion"]) / m[best]["criterion"]
+    assert f"{rel:.0%} larger" in says
+    assert "The table has 300 cases" in says
+    assert md.index("**Small table.** Only") < md.index("## What this report says")
+    assert f"Below {rep.SMALL_TABLE:,} the numbers" in md
+
+
+def test_glossary_as_mathematics_without_scripts(run_dir: Path) -> None:
+    page = (run_dir / "report.html").read_text()
+    assert page.count('<math display="block">') == len(rep._GLOSSARY)
+    assert "<script" not in page.lower()
+    assert "default-src 'none'" in page  # the CSP is unchanged: MathML needs no script
+    md = (run_dir / "report.md").read_text()
+    assert r"$\frac{1}{T}\sum_{k=1}^{T} \frac{|y_k - \hat y_k|}{y_k}$" in md
+
+
+def test_a_profile_that_does_not_fit_is_warned_about(tmp_path: Path) -> None:
+    """A table without most of the profile's columns: their features never occur."""
+    cases = tmp_path / "thin.csv"
+    rows = ["case_id,judgment_date,sentence_months,victims_minor"]
+    rows += [f"c{i},2020-01-{1 + i % 28:02d},{6 + i % 20},1" for i in range(60)]
+    cases.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "run"
+    rp.replay_to_dir(cases, out, engine_config.engine_configs())
+    rep.write_report(out)
+    md = (out / "report.md").read_text()
+    assert "**The feature profile may not fit this table.**" in md
+    assert "never occur in a case learned from (`victims_slight`" in md

@@ -52,12 +52,20 @@ plt.rcParams["svg.hashsalt"] = BASE_RC["svg.hashsalt"]
 register_fonts()
 
 
+#: Legend labels with the step sizes as mathematics (matplotlib mathtext).
+LABELS: dict[str, str] = {
+    "proposed": r"proposed SG  $\mu\,/\,(r_k^{\beta_1}\log^{\beta_2} r_k + |\nabla f|^2)$",
+    "classical": r"classical SG  $\mu\,/\,r_k$",
+    "oracle": "oracle (ground-truth mean)",
+}
+#: The paper's criterion, as an axis label.
+CRITERION_LABEL = r"criterion $\frac{1}{T}\sum_k |y_k - \hat y_k|\,/\,y_k$"
+#: Features drawn in the coefficient chart; the rest are summarised in a note.
+TOP_COEFFICIENTS = 25
+
+
 def _label(name: str) -> str:
-    return {
-        "proposed": "proposed SG  mu/(r^b1 log^b2 r + |grad f|^2)",
-        "classical": "classical SG  mu/r",
-        "oracle": "oracle (ground-truth mean)",
-    }.get(name, name)
+    return LABELS.get(name, name)
 
 
 def running_criterion_figure(
@@ -83,16 +91,16 @@ def running_criterion_figure(
         if not any(len(v) for _, v in curves.values()):
             _no_data(ax)
         ax.set_xlabel("k (cases scored, in replay order)")
-        ax.set_ylabel("(1/k) sum |y - y_hat| / y")
+        ax.set_ylabel(r"$\frac{1}{k}\sum_{i \leq k} |y_i - \hat y_i|\,/\,y_i$")
         ax.set_title(title or "Running prediction criterion, case by case")
         ax.legend(loc="lower right", frameon=False)
         fig.subplots_adjust(left=0.11, right=0.98, bottom=0.12, top=0.92)
     return fig
 
 
-def _no_data(ax: Any) -> None:
+def _no_data(ax: Any, text: str = "no scored cases") -> None:
     """Say so on an empty plot, instead of leaving empty axes."""
-    ax.text(0.5, 0.5, "no scored cases", transform=ax.transAxes, ha="center", va="center")
+    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center")
 
 
 def grouped_bar_figure(
@@ -100,7 +108,7 @@ def grouped_bar_figure(
     values: Mapping[str, Sequence[float | None]],
     *,
     xlabel: str,
-    ylabel: str = "criterion (1/T) sum |y - y_hat| / y",
+    ylabel: str = CRITERION_LABEL,
     title: str,
 ) -> Figure:
     """Side-by-side bars: one group per x position, one bar per algorithm (None = no bar)."""
@@ -115,7 +123,7 @@ def grouped_bar_figure(
                 heights,
                 width,
                 color=_colour(name, i),
-                label=name,
+                label=_label(name),
             )
         ax.set_xticks(x, [str(g) for g in groups])
         ax.set_xlabel(xlabel)
@@ -130,19 +138,51 @@ def grouped_bar_figure(
             ax.set_ylim(0.0, 1.3 * float(finite.max()))
         else:
             _no_data(ax)
-        ax.legend(frameon=False, ncol=max(1, len(values)), loc="upper center")
+        ax.legend(frameon=False, ncol=min(2, max(1, len(values))), loc="upper center", fontsize=8)
         fig.subplots_adjust(left=0.11, right=0.98, bottom=0.13, top=0.91)
     return fig
 
 
-def coefficients_figure(coefficients: Mapping[str, Mapping[str, float]]) -> Figure:
-    """Final coefficients by feature name, one bar per algorithm (horizontal bars).
+def chart_features(
+    coefficients: Mapping[str, Mapping[str, float]],
+    theta0: float = 0.0,
+    top: int = TOP_COEFFICIENTS,
+) -> tuple[list[str], int, list[str]]:
+    """The features the coefficient chart draws: ``(drawn, n_rest, never)``.
+
+    A feature whose coefficient is still ``theta0`` in every algorithm never occurred in a case
+    learned from (its gradient was always 0): it is left out (``never``). The others are sorted by
+    the largest absolute coefficient over the algorithms, largest first; the ``top`` largest are
+    drawn and the ``n_rest`` others summarised.
+
+    >>> coefs = {"proposed": {"a": 0.5, "b": -2.0, "c": 0.0, "d": 1.0}}
+    >>> chart_features(coefs, 0.0, top=2)
+    (['b', 'd'], 1, ['c'])
+    """
+    names = list(next(iter(coefficients.values()))) if coefficients else []
+    never = [n for n in names if all(c[n] == theta0 for c in coefficients.values())]
+    seen = [n for n in names if n not in never]
+    size = {n: max(abs(c[n]) for c in coefficients.values()) for n in seen}
+    ranked = sorted(seen, key=lambda n: (-size[n], seen.index(n)))
+    return ranked[:top], max(0, len(ranked) - top), never
+
+
+def coefficients_figure(
+    coefficients: Mapping[str, Mapping[str, float]],
+    theta0: float = 0.0,
+    top: int = TOP_COEFFICIENTS,
+) -> Figure:
+    """Final coefficients by feature name, one bar per algorithm (horizontal bars): the ``top``
+    largest in absolute value, largest on top, the rest summarised below the axis; features
+    that never occurred (coefficient still ``theta0``) left out (:func:`chart_features`).
 
     Args:
         coefficients: algorithm -> {feature name: coefficient}; every algorithm has the same
             names in the same order.
+        theta0: the initial value of every coefficient.
+        top: how many features to draw.
     """
-    names = list(next(iter(coefficients.values()))) if coefficients else []
+    names, n_rest, never = chart_features(coefficients, theta0, top)
     with plt.rc_context(_STYLE):
         height = max(3.0, 0.22 * len(names) * max(1, len(coefficients)) ** 0.5 + 1.2)
         fig, ax = plt.subplots(figsize=(7.0, height), dpi=100)
@@ -154,18 +194,31 @@ def coefficients_figure(coefficients: Mapping[str, Mapping[str, float]]) -> Figu
                 [coefs[n] for n in names],
                 h,
                 color=_colour(alg, i),
-                label=alg,
+                label=_label(alg),
             )
         ax.set_yticks(y, names, fontsize=7)
-        ax.set_ylim(len(names) - 0.5, -0.5)  # first feature on top, no empty margins
+        if names:
+            ax.set_ylim(len(names) - 0.5, -0.5)  # first feature on top, no empty margins
+        else:
+            _no_data(ax, "no feature occurred in a case learned from")
         ax.axvline(0, color="0.3", lw=0.8)
-        ax.set_xlabel("coefficient (months per unit of the feature)")
-        ax.set_title("Final coefficients by feature")
-        ax.legend(frameon=False, loc="lower right")
+        notes = []
+        if n_rest:
+            notes.append(f"{n_rest} smaller coefficient{'s' if n_rest != 1 else ''} not drawn")
+        if never:
+            notes.append(
+                f"{len(never)} feature{'s' if len(never) != 1 else ''} never occurred (left out)"
+            )
+        note = ("\n" + "; ".join(notes)) if notes else ""
+        ax.set_xlabel(f"coefficient (months per unit of the feature){note}", fontsize=8)
+        ax.set_title(
+            f"Final coefficients: the {len(names)} largest" if n_rest else "Final coefficients"
+        )
+        ax.legend(frameon=False, loc="lower right", fontsize=7)
         # fixed margins (tight_layout would draw the whole figure once more): room for the
         # longest feature name at 7 pt, about 4.2 pt per character
         left = min(0.6, (max((len(n) for n in names), default=4) * 4.2 + 12) / (72 * 7.0))
-        fig.subplots_adjust(left=left, right=0.98, bottom=0.6 / height, top=1 - 0.4 / height)
+        fig.subplots_adjust(left=left, right=0.98, bottom=0.75 / height, top=1 - 0.4 / height)
     return fig
 
 

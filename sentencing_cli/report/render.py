@@ -66,7 +66,15 @@ METRICS = "metrics.json"
 METRICS_FORMAT = "sentencing-cli/metrics"
 METRICS_VERSION = 1
 FIGURES = ("running_criterion", "criterion_by_year", "criterion_by_tier", "coefficients")
-TABLES = ("overall", "by_year", "by_tier", "by_province", "coefficients")
+TABLES = ("overall", "by_year", "by_tier", "by_province", "coefficients", "worst_predictions")
+#: Rows of the table of the worst mispredictions (largest |y - y_hat| of the first algorithm).
+WORST = 20
+#: Below this many scored cases a report warns that the criterion mostly reflects the start-up.
+SMALL_TABLE = 1000
+#: Above this share of cases not scored a report warns.
+MANY_EXCLUDED = 0.10
+#: Above this share of the features never occurring a report warns that the profile may not fit.
+UNFIT_PROFILE = 0.25
 TIER_ORDER = ("minor", "serious", "grave")
 NONE_KEY = "(none)"
 #: Breakdown key of the levels the model folds together (the featuriser's ``<other>`` column).
@@ -113,6 +121,7 @@ class ReportData:
     curves: dict[str, tuple[np.ndarray, np.ndarray]]
     coefficients: dict[str, dict[str, float]]
     counts: dict[str, Any] = field(default_factory=dict)
+    worst: list[dict[str, Any]] = field(default_factory=list)
 
     def metrics_dict(self) -> dict[str, Any]:
         """The content of ``metrics.json`` (floats rounded, NaN as null)."""
@@ -265,6 +274,40 @@ def _counted(batches: Iterable[Any], step: Any) -> Iterable[Any]:
             step.advance(rb.num_rows)
 
 
+class _Worst:
+    """The :data:`WORST` cases with the largest ``|y - y_hat|`` of the first algorithm (cases
+    with a month term), kept batch by batch; ties by source row."""
+
+    def __init__(self, algorithms: list[str], with_oracle: bool) -> None:
+        self.key = f"pred_{algorithms[0]}"
+        self.preds = [f"pred_{a}" for a in algorithms] + (["pred_oracle"] if with_oracle else [])
+        self.kept: list[dict[str, Any]] = []
+
+    def add(self, rb: Any, y: np.ndarray) -> None:
+        pred = rb.column(self.key).to_numpy(zero_copy_only=False).astype(np.float64)
+        err = np.abs(y - pred)
+        err[~np.isfinite(err)] = -1.0
+        n = min(WORST, len(err))
+        if n == 0:
+            return
+        idx = np.argpartition(-err, n - 1)[:n]
+        idx = idx[err[idx] >= 0]
+        if not idx.size:
+            return
+        take = pa.array(idx)
+        cols = ["case_id", "row", "judgment_date", "tier", "province", "sentence_type", "y"]
+        got = {c: rb.column(c).take(take).to_pylist() for c in [*cols, *self.preds]}
+        for j in range(idx.size):
+            rec = {c: got[c][j] for c in got}
+            rec["error"] = float(err[idx[j]])
+            self.kept.append(rec)
+        self.kept.sort(key=lambda r: (-r["error"], r["row"]))
+        del self.kept[WORST:]
+
+    def rows(self) -> list[dict[str, Any]]:
+        return list(self.kept)
+
+
 def compute(folder: str | Path) -> ReportData:
     """Read a replay folder and compute every metric, table and curve, batch by batch.
 
@@ -309,6 +352,7 @@ def compute(folder: str | Path) -> ReportData:
     curves = {s: RunningCurve(stride) for s in series}
     not_scored: dict[str, int] = {}
     n_cases = n_scored = n_learned = 0
+    worst = _Worst(algorithms, with_oracle)
     reading = phase("reading the predictions", total=n_rows)
     for rb in _counted(pf.iter_batches(batch_size=_READ_BATCH), reading):
         y = rb.column("y").to_numpy(zero_copy_only=False).astype(np.float64)  # null -> NaN
@@ -370,6 +414,7 @@ def compute(folder: str | Path) -> ReportData:
             for g in groups:
                 groups[g][s].add_stacked(ids[g], keys[g].n, term_names, stacked)
             curves[s].add(y, pred)
+        worst.add(rb, y)
     if n_cases == 0:
         raise DataError(f"{path}: no predictions")
 
@@ -414,6 +459,7 @@ def compute(folder: str | Path) -> ReportData:
         curves={s: c.points() for s, c in curves.items()},
         coefficients=coefficients,
         counts=counts,
+        worst=worst.rows(),
     )
 
 
@@ -445,6 +491,8 @@ def csv_cell(value: Any) -> Any:
 def _fmt(value: Any, key: str = "") -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "-"
+    if isinstance(value, str):  # (escaped by the caller: Markdown or HTML)
+        return value
     if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
         return f"{int(value):,}"
     if key.startswith(("criterion", "within", "cail")):
@@ -481,6 +529,29 @@ def _coef_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
     return header, [[n, *(data.coefficients[a][n] for a in data.algorithms)] for n in names]
 
 
+def _worst_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
+    preds = [a for a in data.algorithms] + (["oracle"] if "oracle" in data.series else [])
+    header = ["case_id", "row", "judgment date", "tier", "province", "sentence", "y (months)"]
+    header += [f"prediction {a}" for a in preds] + ["error (months)"]
+    rows = []
+    for r in data.worst:
+        date = r["judgment_date"]
+        rows.append(
+            [
+                r["case_id"],
+                str(r["row"]),  # a source row number, not a quantity: no thousands separator
+                date.isoformat() if date is not None else None,
+                r["tier"],
+                r["province"],
+                r["sentence_type"],
+                r["y"],
+                *(r[f"pred_{a}"] for a in preds),
+                r["error"],
+            ]
+        )
+    return header, rows
+
+
 def _tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[Any]]]]:
     return {
         "overall": ("Overall", *_overall_rows(data)),
@@ -488,6 +559,10 @@ def _tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[Any]]
         "by_tier": ("By tier (Article 234)", *_group_rows(data, "tier")),
         "by_province": ("By province", *_group_rows(data, "province")),
         "coefficients": ("Final coefficients by feature", *_coef_rows(data)),
+        "worst_predictions": (
+            f"The {WORST} worst predictions ({data.algorithms[0]}, largest |y - y_hat|)",
+            *_worst_rows(data),
+        ),
     }
 
 
@@ -520,7 +595,10 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]], label_keys: 
         else:
             cells = [
                 md_escape(row[0]),
-                *(_fmt(v, k) for v, k in zip(row[1:], keys[1:], strict=True)),
+                *(
+                    md_escape(v) if isinstance(v, str) else _fmt(v, k)
+                    for v, k in zip(row[1:], keys[1:], strict=True)
+                ),
             ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -561,7 +639,7 @@ def _figures(data: ReportData, folder: Path, step: Any = None) -> dict[str, Path
         )
         made[f"criterion_by_{grouping}"] = figures.save(fig, figdir, f"criterion_by_{grouping}")[0]
         tick()
-    fig = figures.coefficients_figure(data.coefficients)
+    fig = figures.coefficients_figure(data.coefficients, _theta0(data))
     made["coefficients"] = figures.save(fig, figdir, "coefficients")[0]
     tick()
     return made
@@ -623,16 +701,225 @@ _FIG_TITLES = {
     "criterion_by_tier": "Criterion by tier",
     "coefficients": "Final coefficients by feature",
 }
+
+
+def _md_inline(text: str) -> str:
+    """A generated Markdown sentence as HTML: ``**bold**`` and ``code`` marks, Markdown escapes
+    dropped (every data string in it was HTML-escaped by :func:`md_escape` already)."""
+    import re
+
+    text = text.replace("\\", "")
+    text = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", text)
+    return re.sub(r"`(.+?)`", r"<code>\1</code>", text)
+
+
 _CSS = (
     "body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;"
     "color:#222}table{border-collapse:collapse;margin:0.5rem 0 1.5rem}td,th{border:1px solid"
     " #ccc;padding:0.2rem 0.5rem}td.n{text-align:right;font-variant-numeric:tabular-nums}"
     "th{background:#f4f4f4}img{max-width:100%}code{background:#f4f4f4}"
+    ".warn{background:#fff4e5;border-left:4px solid #d55e00;padding:0.5rem 0.8rem}"
 )
+
+
+def _theta0(data: ReportData) -> float:
+    """The initial coefficient value of the first algorithm (0 when the manifest says none)."""
+    engine = data.manifest.get("config", {}).get("engine", {})
+    first = engine.get(data.algorithms[0], {}) if data.algorithms else {}
+    value = first.get("theta0", 0.0)
+    return float(value) if isinstance(value, (int, float)) else 0.0
+
+
+def _never_occurring(data: ReportData) -> tuple[list[str], int]:
+    """Features whose coefficient never moved from ``theta_0`` (never in a learned case), and the
+    number of features (intercept and unfilled categorical slots not counted)."""
+    names = [n for n in (next(iter(data.coefficients.values()), {}) or {}) if n != "intercept"]
+    theta0 = _theta0(data)
+    never = [n for n in names if all(c[n] == theta0 for c in data.coefficients.values())]
+    return never, len(names)
+
+
+def _warnings(data: ReportData) -> list[str]:
+    """Warnings a reader should see first (each a Markdown sentence), when they apply."""
+    out: list[str] = []
+    c = data.counts
+    if c["n_scored"] < SMALL_TABLE:
+        out.append(
+            f"**Small table.** Only {c['n_scored']:,} cases were scored. Below"
+            f" {SMALL_TABLE:,} the numbers mostly reflect the start: every algorithm begins from"
+            " coefficients of 0 and its first few hundred predictions come from a model that"
+            " has seen few cases (see the running criterion), so the differences between"
+            " algorithms are not reliable."
+        )
+    left_out = c["n_cases"] - c["n_scored"]
+    if c["n_cases"] and left_out / c["n_cases"] > MANY_EXCLUDED:
+        reasons = ", ".join(f"{md_escape(k)} {v:,}" for k, v in c["not_scored"].items())
+        out.append(
+            f"**Many cases not scored.** {left_out:,} of {c['n_cases']:,} cases"
+            f" ({left_out / c['n_cases']:.0%}) have no month term and are not in the criterion"
+            f" ({reasons}); the numbers describe the others only."
+        )
+    never, total = _never_occurring(data)
+    if total and len(never) / total > UNFIT_PROFILE:
+        shown = ", ".join("`" + html.escape(n).replace("`", "'") + "`" for n in never[:6])
+        more = f" and {len(never) - 6} more" if len(never) > 6 else ""
+        out.append(
+            f"**The feature profile may not fit this table.** {len(never)} of its {total}"
+            f" features never occur in a case learned from ({shown}{more}): their columns are"
+            " missing or always 0. Map your columns in a feature spec (`--features`)."
+        )
+    return out
+
+
+def _pct(a: float, b: float) -> str:
+    return f"{abs(a - b) / b:.0%}" if b else "-"
+
+
+def _says(data: ReportData) -> list[str]:
+    """'What this report says': plain sentences generated from the numbers."""
+    c = data.counts
+    rows = data.manifest.get("rows", {})
+    crit = {s: data.overall[s].get("criterion") for s in data.series}
+    algs = [a for a in data.algorithms if crit.get(a) is not None]
+    out: list[str] = []
+    span = ""
+    if rows.get("first_judgment_date"):
+        span = (
+            f", judged between {md_escape(rows['first_judgment_date'])} and"
+            f" {md_escape(rows['last_judgment_date'])}"
+        )
+    out.append(
+        f"The table has {c['n_cases']:,} cases{span}. Each was predicted before the algorithms"
+        f" learned from it; {c['n_scored']:,} have a prison term in months and are scored."
+    )
+    if algs:
+        best = min(algs, key=lambda a: crit[a])
+        mae = data.overall[best].get("mae_months")
+        line = (
+            f"The {md_escape(_NAMES.get(best, best))} predicted best: on average its prediction"
+            f" was off by {crit[best]:.1%} of the actual term (criterion {crit[best]:.4f})"
+        )
+        if isinstance(mae, float):
+            line += f", or {mae:.2f} months"
+        out.append(line + ".")
+        for other in algs:
+            if other != best:
+                out.append(
+                    f"The {md_escape(_NAMES.get(other, other))} was off by {crit[other]:.1%}"
+                    f" (criterion {crit[other]:.4f}): its relative error is"
+                    f" {_pct(crit[other], crit[best])} larger."
+                )
+        if crit.get("oracle") is not None:
+            out.append(
+                f"The true mean of each case, known here because the table is synthetic, would"
+                f" be off by {crit['oracle']:.1%} (criterion {crit['oracle']:.4f}): no"
+                f" predictor can do much better, and the best algorithm is"
+                f" {crit[best] - crit['oracle']:.4f} above it."
+            )
+    ns = c["not_scored"]
+    if ns:
+        parts = ", ".join(f"{md_escape(k)} {v:,}" for k, v in ns.items())
+        out.append(
+            f"Not scored ({c['n_cases'] - c['n_scored']:,} cases, kept and predicted): {parts};"
+            " life and death sentences and exemptions have no term in months."
+        )
+    return out
+
+
+_NAMES = {
+    "proposed": "proposed step size (the paper's adaptive SG)",
+    "classical": "classical step size (mu / r_k)",
+}
+
+#: The glossary: term, explanation in plain words, formula (LaTeX for Markdown, MathML for HTML).
+_GLOSSARY: list[tuple[str, str, str, str]] = [
+    (
+        "criterion",
+        "The paper's measure: the average relative error of the predicted term, over the T"
+        " cases with a term y > 0. 0.30 means off by 30% of the actual term on average.",
+        r"\frac{1}{T}\sum_{k=1}^{T} \frac{|y_k - \hat y_k|}{y_k}",
+        "<mfrac><mn>1</mn><mi>T</mi></mfrac><munderover><mo>&#x2211;</mo><mrow><mi>k</mi>"
+        "<mo>=</mo><mn>1</mn></mrow><mi>T</mi></munderover><mfrac><mrow><mo>|</mo>"
+        "<msub><mi>y</mi><mi>k</mi></msub><mo>&#x2212;</mo><msub><mover><mi>y</mi><mo>^</mo>"
+        "</mover><mi>k</mi></msub><mo>|</mo></mrow><msub><mi>y</mi><mi>k</mi></msub></mfrac>",
+    ),
+    (
+        "MAE",
+        "Mean absolute error: how many months a prediction is off, on average, over the cases"
+        " with a term.",
+        r"\frac{1}{T}\sum_{k} |y_k - \hat y_k|",
+        "<mfrac><mn>1</mn><mi>T</mi></mfrac><munder><mo>&#x2211;</mo><mi>k</mi></munder>"
+        "<mo>|</mo><msub><mi>y</mi><mi>k</mi></msub><mo>&#x2212;</mo><msub><mover><mi>y</mi>"
+        "<mo>^</mo></mover><mi>k</mi></msub><mo>|</mo>",
+    ),
+    (
+        "RMSE",
+        "Root mean squared error, in months: like the MAE, but large errors count more.",
+        r"\sqrt{\frac{1}{T}\sum_{k} (y_k - \hat y_k)^2}",
+        "<msqrt><mfrac><mn>1</mn><mi>T</mi></mfrac><munder><mo>&#x2211;</mo><mi>k</mi>"
+        "</munder><msup><mrow><mo>(</mo><msub><mi>y</mi><mi>k</mi></msub><mo>&#x2212;</mo>"
+        "<msub><mover><mi>y</mi><mo>^</mo></mover><mi>k</mi></msub><mo>)</mo></mrow><mn>2</mn>"
+        "</msup></msqrt>",
+    ),
+    (
+        "CAIL2018 score",
+        "The score of the Chinese legal AI challenge of 2018: 1 for a prediction within about"
+        " 20% of the term on a log scale, then 0.8, 0.6, 0.4, 0.2 and 0 as the log distance v"
+        " passes 0.2, 0.4, 0.6, 0.8 and 1; life and death count only when predicted exactly.",
+        r"v = |\log(y+1) - \log(\hat y+1)|",
+        "<mi>v</mi><mo>=</mo><mo>|</mo><mi>log</mi><mo>(</mo><mi>y</mi><mo>+</mo><mn>1</mn>"
+        "<mo>)</mo><mo>&#x2212;</mo><mi>log</mi><mo>(</mo><mover><mi>y</mi><mo>^</mo></mover>"
+        "<mo>+</mo><mn>1</mn><mo>)</mo><mo>|</mo>",
+    ),
+    (
+        "oracle",
+        "The true average sentence of each case (the generator's noise-free mean), known only"
+        " for synthetic tables: the best any predictor can do, since the rest is the judges'"
+        " discretion.",
+        r"f^*_k = E[\,y_k \mid \text{case } k\,]",
+        "<msubsup><mi>f</mi><mi>k</mi><mo>*</mo></msubsup><mo>=</mo><mi>E</mi><mo>[</mo>"
+        "<msub><mi>y</mi><mi>k</mi></msub><mo>|</mo><mtext>case&#xA0;</mtext><mi>k</mi>"
+        "<mo>]</mo>",
+    ),
+    (
+        "regret",
+        "How far the predictions are from the oracle's, in squared months, on average: 0 would"
+        " mean predicting as well as knowing the true average of every case.",
+        r"\frac{1}{T}\sum_{k} (f^*_k - \hat y_k)^2",
+        "<mfrac><mn>1</mn><mi>T</mi></mfrac><munder><mo>&#x2211;</mo><mi>k</mi></munder>"
+        "<msup><mrow><mo>(</mo><msubsup><mi>f</mi><mi>k</mi><mo>*</mo></msubsup>"
+        "<mo>&#x2212;</mo><msub><mover><mi>y</mi><mo>^</mo></mover><mi>k</mi></msub><mo>)"
+        "</mo></mrow><mn>2</mn></msup>",
+    ),
+    (
+        "offset",
+        "A known starting point of each prediction: with the offset L_k, every case starts at"
+        " the lowest term of its tier and the coefficients add months above it.",
+        r"\hat y_k = G(L_k + \phi_k^\top \theta_k)",
+        "<msub><mover><mi>y</mi><mo>^</mo></mover><mi>k</mi></msub><mo>=</mo><mi>G</mi>"
+        "<mo>(</mo><msub><mi>L</mi><mi>k</mi></msub><mo>+</mo><msubsup><mi>&#x3C6;</mi>"
+        "<mi>k</mi><mo>&#x22A4;</mo></msubsup><msub><mi>&#x3B8;</mi><mi>k</mi></msub><mo>)</mo>",
+    ),
+    (
+        "step size",
+        "How far each case moves the coefficients. The paper's proposed rule divides by the"
+        " accumulated gradients r_k and the current one, so it adapts; the classical rule is"
+        " mu / r_k.",
+        r"\mu_k = \frac{\mu}{r_k^{\beta_1}\log^{\beta_2} r_k + |\nabla f|^2}",
+        "<msub><mi>&#x3BC;</mi><mi>k</mi></msub><mo>=</mo><mfrac><mi>&#x3BC;</mi><mrow>"
+        "<msubsup><mi>r</mi><mi>k</mi><msub><mi>&#x3B2;</mi><mn>1</mn></msub></msubsup>"
+        "<msup><mi>log</mi><msub><mi>&#x3B2;</mi><mn>2</mn></msub></msup><msub><mi>r</mi>"
+        "<mi>k</mi></msub><mo>+</mo><mo>|</mo><mo>&#x2207;</mo><mi>f</mi><msup><mo>|</mo>"
+        "<mn>2</mn></msup></mrow></mfrac>",
+    ),
+]
 
 
 def _markdown(data: ReportData, tables: dict[str, tuple[str, list[str], list[list[Any]]]]) -> str:
     out = ["# Sentencing prediction report", ""]
+    for warning in _warnings(data):
+        out += [f"> {warning}", ""]
+    out += ["## What this report says", "", " ".join(_says(data)), "", "## The run", ""]
     out += [f"- {line}" for line in _summary_lines(data)]
     out += [f"- {_config_line(data)}", ""]
     out += ["## Figures", ""]
@@ -647,9 +934,14 @@ def _markdown(data: ReportData, tables: dict[str, tuple[str, list[str], list[lis
         "- The criterion is the paper's (1/T) sum |y - y_hat| / y over cases with a month term"
         " y > 0; MAE and RMSE are over every case with a month term; the CAIL2018 score counts"
         " life and death sentences (exact match only) and exemptions (0 months) too.",
-        "- The report shows aggregates, feature names and counts only.",
+        "- The report shows aggregates, feature names and counts, and the case ids of the"
+        f" {WORST} worst predictions; no free text of the table.",
+        "",
+        "## Glossary",
         "",
     ]
+    out += [f"- **{term}**: {text} ${tex}$" for term, text, tex, _ in _GLOSSARY]
+    out += [""]
     return "\n".join(out)
 
 
@@ -670,8 +962,12 @@ def _html(
         " img-src data:; style-src 'unsafe-inline'\">",
         "<title>Sentencing prediction report</title>",
         f"<style>{_CSS}</style></head><body>",
-        "<h1>Sentencing prediction report</h1><ul>",
+        "<h1>Sentencing prediction report</h1>",
     ]
+    for warning in _warnings(data):
+        parts.append(f'<p class="warn">{_md_inline(warning)}</p>')
+    parts += ["<h2>What this report says</h2>", f"<p>{_md_inline(' '.join(_says(data)))}</p>"]
+    parts.append("<h2>The run</h2><ul>")
     for line in [*_summary_lines(data), _config_line(data)]:
         # md_escape already HTML-escaped every data string; undo nothing, drop Markdown marks.
         parts.append(f"<li>{md_to_text(line)}</li>")
@@ -684,9 +980,16 @@ def _html(
         )
     for key, (title, header, rows) in tables.items():
         parts += [f"<h2>{esc(title)}</h2>", _html_table(header, rows, key == "overall")]
+    parts.append("<h2>Glossary</h2><dl>")
+    for term, text, _tex, mathml in _GLOSSARY:
+        parts.append(
+            f'<dt>{esc(term)}</dt><dd>{esc(text)} <math display="block">{mathml}</math></dd>'
+        )
+    parts.append("</dl>")
     parts.append(
         "<p>Each prediction is made before its case is learned from. The report shows"
-        " aggregates, feature names and counts only.</p></body></html>"
+        f" aggregates, feature names and counts, and the case ids of the {WORST} worst"
+        " predictions; no free text of the table.</p></body></html>"
     )
     return "\n".join(parts) + "\n"
 
