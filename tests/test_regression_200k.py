@@ -5,7 +5,9 @@ data path (issue #10) on this project's reference platform (x86-64 Linux, Python
 numba 0.68, pyarrow 26.0.1), by running the same three commands with that code. They are not
 computed by the code under test; a change that moves any output byte fails here. Re-pinned once
 for #13, whose changes move these bytes on purpose: generator version 2 (no term below a tier's
-floor without a statutory ground) and the feature spec saved with the featuriser in the states.
+floor without a statutory ground), the feature spec saved with the featuriser in the states, and
+the report's new sections and figure legends (report.md, report.html, figures; the metrics and
+the tables unchanged).
 The Parquet files carry the writing library's version string, so their bytes are compared only
 under the pyarrow version they were pinned with (the states, tables, metrics and report text
 always are).
@@ -47,10 +49,10 @@ OUTPUTS = {
         "7897ab521dc6e2833c477124861cf2f5d38ef848b91c302db652bf4653275b2b"
     ),
     "rep200k_report/report.md": (
-        "08ffebac2e4d2c82a553f76f6d97885860753c769f418e31c5278e0e7a202b91"
+        "63f6bfe21ba23fc19300350d466392b596c0478e98135824f5a9ab434ba9a8a6"
     ),
     "rep200k_report/report.html": (
-        "f5b2ab8ebd37c7ff4f50e35ff30e54d797c6cab0fd90408e359711d9c30cd591"
+        "7b0048d022006ce17d1dd8baa931c864894ed0c39b17bc533fb61afd0dc240fd"
     ),
     "rep200k_report/tables/by_province.csv": (
         "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"
@@ -68,28 +70,28 @@ OUTPUTS = {
         "3f7c514a9ba744c687dacd764998428c47ce70f4ab3e5100d17666d1aeeee87b"
     ),
     "rep200k_report/figures/coefficients.png": (
-        "c44511edb834ea3224c9842278fa8e930a1567bf2a2f74caa10758b65c563847"
+        "40f3d086054adfee803bc5b19ed055cf35df411924cace86c894be2ab6f38de2"
     ),
     "rep200k_report/figures/coefficients.svg": (
-        "6a080a0005f2918967de62440dd8bd31fa01e733d2bec4809091c56b25b4797a"
+        "0cb4a27c2db1413ec06c42d4abbe52105bfe4c170a8bea15b06fcfcf6144ce9f"
     ),
     "rep200k_report/figures/criterion_by_tier.png": (
-        "4bb07da4f995017a447e27b30b0d7c4c48c62603e68da0e12c7ba35069724b7b"
+        "72f1e7cb76578dce0dbb4094ebd58eab2d2cb694787d3c102c579db63cb97d91"
     ),
     "rep200k_report/figures/criterion_by_tier.svg": (
-        "9f0fe7f1af8f4686e46ab49ab6ec71c7e6fbece964629c1ee43361ab4cb560e6"
+        "36c646ca87d5ec330f6816a92ca0a024f255fa402eab99f1a2aee7f74650fd2f"
     ),
     "rep200k_report/figures/criterion_by_year.png": (
-        "d52c0051adb920566f11b57220b7ad7fe90addc80d125a2076d3d45ecffbbdd9"
+        "9296ef22a598218e583999e4d1c21572fa149dca1b4da80d07497f37b02ce30b"
     ),
     "rep200k_report/figures/criterion_by_year.svg": (
-        "b94925f84abc7cacc51ff4789d223758910418894205bf5318f5f1be0a7f7629"
+        "f5f65b884b45b1bbfbfcfc3593c8117c037d01ba1605c4e39b48c4f8018c8601"
     ),
     "rep200k_report/figures/running_criterion.png": (
-        "0fc5d1c307f6757657b990816e6305c907250b040c5a236fb814cafb1617a9c6"
+        "4ecf17fac7e67d91fbe25b43cc5218f447af46fb527e275a422881ee35d0344e"
     ),
     "rep200k_report/figures/running_criterion.svg": (
-        "12786397570fc2e6f0210f4898e487e6b631dceb06924b1eea9dfaa3de25b534"
+        "46b43970487f90daeb5f62ceae0003e88b95d7db2041c355f579c168b15c98a2"
     ),
 }
 
