@@ -55,8 +55,15 @@ def validate_cmd(
     from sentencing_cli.io.progress import command_progress
 
     spec = with_encoding(load_feature_spec(features), encoding)
+    for note in getattr(spec, "notes", ()):  # what a partial spec leaves to its defaults
+        typer.echo(f"warning: {note}", err=True)
     with command_progress(not quiet and not as_json):
-        report = validate_cases(cases, spec, limit=max(max_problems, 1000))
+        if getattr(spec, "profile", "") == "generic":  # any table (docs/tables.md)
+            from sentencing_cli.data.generic import validate_generic
+
+            report = validate_generic(cases, spec, limit=max(max_problems, 1000))
+        else:
+            report = validate_cases(cases, spec, limit=max(max_problems, 1000))
     if quiet and not as_json:
         pass
     elif as_json:

@@ -48,6 +48,12 @@ def _criterion_line(metrics: dict[str, Any]) -> str:
     return "criterion (1/T) sum |y - y_hat| / y: " + ", ".join(parts)
 
 
+def _warn(manifest: dict[str, Any]) -> None:
+    """The replay's "no silent defaults" warnings, one ``warning:`` line each on stderr."""
+    for message in manifest.get("warnings", []):
+        typer.echo(f"warning: {message}", err=True)
+
+
 def _emit(as_json: bool, quiet: bool, summary: dict[str, Any], lines: list[str]) -> None:
     if as_json:
         typer.echo(json.dumps(summary, indent=2, sort_keys=True, ensure_ascii=False))
@@ -91,6 +97,7 @@ def replay_cmd(
             show_progress=progress_on(quiet, as_json),
             encoding=encoding,
         )
+    _warn(manifest)
     summary = {"out": str(out), "rows": manifest["rows"], "final_state": manifest["final_state"]}
     _emit(as_json, quiet, summary, [f"{_rows_line(manifest['rows'])} -> {out}"])
 
@@ -217,6 +224,7 @@ def run_cmd(
             show_progress=progress_on(quiet, as_json),
             encoding=encoding,
         )
+    _warn(result["manifest"])
     target, rows, metrics = result["out"], result["manifest"]["rows"], result["metrics"]
     summary = {"out": str(target), "rows": rows, "algorithms": metrics["algorithms"]}
     lines = [_rows_line(rows), _criterion_line(metrics), f"report -> {target / 'report.html'}"]

@@ -94,6 +94,7 @@ class FeatureSpec:
             default UTF-8, with or without a byte-order mark); GB18030 or GBK for many Chinese
             court exports. ``--encoding`` overrides it.
         path: where the spec was read from (None if built in code).
+        notes: warnings about sections a partial spec leaves to their defaults.
     """
 
     columns: dict[str, str] = field(default_factory=dict)
@@ -107,6 +108,7 @@ class FeatureSpec:
     offset: str | None = None
     encoding: str = "utf-8"
     path: Path | None = None
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         _check_spec(self)
@@ -197,7 +199,11 @@ def with_encoding(spec: FeatureSpec, encoding: str | None) -> FeatureSpec:
     """The spec with another source encoding (``--encoding``); the same spec for None."""
     from dataclasses import replace
 
-    return spec if encoding is None else replace(spec, encoding=check_encoding(encoding))
+    if encoding is None:
+        return spec
+    if not hasattr(spec, "encoding"):
+        raise DataError("--encoding applies to sentencing tables (article234 specs) only, for now")
+    return replace(spec, encoding=check_encoding(encoding))
 
 
 _FEATURE_KEYS = {"intercept", "numeric", "flags", "interactions", "categorical", "max_levels"}
@@ -220,12 +226,15 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
     sentencing_cli.errors.DataError: feature spec: flag 'sentence_months' is not one of ...
     """
     where = str(path) if path is not None else "feature spec"
+    from sentencing_cli.data.spec import did_you_mean, parse_generic_spec, spec_profile
+
+    if spec_profile(raw, where) == "generic":  # version 2, any table (data/spec.py)
+        return parse_generic_spec(raw, path)  # type: ignore[return-value]
+    raw = {k: v for k, v in raw.items() if k not in ("spec_version", "profile")}
     unknown = set(raw) - _TOP_KEYS
     if unknown:
-        raise DataError(f"{where}: unknown key {sorted(unknown)[0]!r}")
-    version = raw.get("spec_version", SPEC_VERSION)
-    if version != SPEC_VERSION:
-        raise DataError(f"{where}: spec_version {version!r} is not supported (expected 1)")
+        key = sorted(unknown)[0]
+        raise DataError(f"{where}: unknown key {key!r}{did_you_mean(key, sorted(_TOP_KEYS))}")
     columns = raw.get("columns", {})
     if not isinstance(columns, dict) or not all(isinstance(v, str) for v in columns.values()):
         raise DataError(f"{where}: [columns] must map source headers to canonical names")
@@ -234,7 +243,9 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         raise DataError(f"{where}: [features] must be a table")
     unknown = set(feats) - _FEATURE_KEYS
     if unknown:
-        raise DataError(f"{where}: unknown key features.{sorted(unknown)[0]}")
+        key = sorted(unknown)[0]
+        hint = did_you_mean(key, sorted(_FEATURE_KEYS))
+        raise DataError(f"{where}: unknown key features.{key}{hint}")
     intercept = feats.get("intercept", True)
     if not isinstance(intercept, bool):
         raise DataError(f"{where}: features.intercept must be true or false")
@@ -270,6 +281,7 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         offset=None if offset in (None, "none") else offset,
         encoding=encoding,
         path=path,
+        notes=_partial_spec_notes(raw, where) if path is not None else (),
     )
 
 
@@ -345,6 +357,28 @@ def feature_columns(spec: FeatureSpec) -> list[str]:
             if col not in out:
                 out.append(col)
     return out
+
+
+def _partial_spec_notes(raw: dict[str, Any], where: str) -> tuple[str, ...]:
+    """What a partial spec silently leaves out: a missing section takes the defaults of the
+    :class:`FeatureSpec` fields (no renames, an intercept only, the statutory/tier bounds and no
+    offset), not the bundled ``features.toml``'s settings.
+
+    >>> _partial_spec_notes({"columns": {}}, "mine.toml")[0][:62]
+    'mine.toml has no [features]: the model has an intercept only, '
+    """
+    notes = []
+    if "features" not in raw:
+        notes.append(
+            f"{where} has no [features]: the model has an intercept only, none of the bundled"
+            " spec's features (copy its [features] section, or see `sentencing init`)"
+        )
+    if "bounds" not in raw:
+        notes.append(
+            f"{where} has no [bounds]: no offset (the bundled spec starts each case at its"
+            ' floor with offset = "lower")'
+        )
+    return tuple(notes)
 
 
 def default_spec_path() -> Path:
@@ -748,7 +782,7 @@ class Featuriser:
             "dim": self.dim,
             "fixed": list(self._fixed),
             "vocabulary": {c: sorted(v, key=v.__getitem__) for c, v in self.vocabulary.items()},
-            "spec": spec_to_dict(self.spec),
+            **({"spec": spec_to_dict(self.spec)} if isinstance(self.spec, FeatureSpec) else {}),
         }
 
     @classmethod

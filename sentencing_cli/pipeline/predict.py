@@ -146,6 +146,11 @@ def predict_cases(
     if cases_path.is_dir():
         raise DataError(f"{cases}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
     model = load_model(model_path)
+    if "generic_version" in model.featuriser:
+        raise StateError(
+            f"{model_path}: fitted under a generic spec; `sentencing predict` applies sentencing"
+            " models (article234 specs) only, for now"
+        )
     fmt = OUTPUT_FORMATS.get(out_path.suffix.lower())
     if fmt is None:
         raise ConfigError(f"{out}: the output must end in .parquet or .csv")
