@@ -47,5 +47,6 @@ def test_every_command_has_help_with_an_example() -> None:
         assert "Example" in result.stdout, args
         # flags as flags (typer would print `--force <bool>`), and the per-command options
         assert "<bool>" not in result.stdout, args
-        for flag in ("--debug", "--quiet", "--json"):
+        long_command = args != ["init"]  # init writes a spec file at once: no summary to quiet
+        for flag in ("--debug", "--quiet", "--json") if long_command else ("--debug",):
             assert flag in result.stdout, (args, flag)

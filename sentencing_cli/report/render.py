@@ -651,7 +651,7 @@ def _tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[Any]]
         "by_province": ("By province", *_group_rows(data, "province")),
         "coefficients": ("Final coefficients by feature", *_coef_rows(data)),
         "worst_predictions": (
-            f"The {WORST} worst predictions ({data.algorithms[0]}, largest |y - y_hat|)",
+            f"The {WORST} worst predictions ({data.algorithms[0]}: the largest errors in months)",
             *_worst_rows(data),
         ),
     }
