@@ -49,10 +49,10 @@ OUTPUTS = {
         "7897ab521dc6e2833c477124861cf2f5d38ef848b91c302db652bf4653275b2b"
     ),
     "rep200k_report/report.md": (
-        "63f6bfe21ba23fc19300350d466392b596c0478e98135824f5a9ab434ba9a8a6"
+        "a67c385fa4f5e530fa3f3c91498bc194d436aaedbb7a0544d568ed37fc264ddd"
     ),
     "rep200k_report/report.html": (
-        "7b0048d022006ce17d1dd8baa931c864894ed0c39b17bc533fb61afd0dc240fd"
+        "93786f1e67da1ad455dff52cab15b3c757e742a4b38524aafd3effdf06112e04"
     ),
     "rep200k_report/tables/by_province.csv": (
         "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"
