@@ -301,13 +301,13 @@ def test_bad_cells_are_file_row_column_errors(tmp_path: Path) -> None:
     report = validate_generic(path, spec)
     got = [str(p) for p in report.problems]
     assert got == [
-        "bad.csv:3:priors_count: must be >= 0, got -1",
-        "bad.csv:4:days_held: expected a number, got 'lots'",
-        "bad.csv:5:felony: expected a boolean (true|false/1|0/yes|no), got 'maybe'",
-        "bad.csv:7:jail_in: impossible date '2021-02-30'",
-        "bad.csv:9:booking: duplicate id 'B00001' (first at row 2)",
+        "bad.csv:4:priors_count: must be >= 0, got -1",
+        "bad.csv:5:days_held: expected a number, got 'lots'",
+        "bad.csv:6:felony: expected a boolean (true|false/1|0/yes|no), got 'maybe'",
+        "bad.csv:8:jail_in: impossible date '2021-02-30'",
+        "bad.csv:10:booking: duplicate id 'B00001' (first at line 3)",
     ]
-    with pytest.raises(DataError, match=r"^bad.csv:3:priors_count: .* \(and 4 more errors"):
+    with pytest.raises(DataError, match=r"bad.csv:4:priors_count: .* \(and 4 more errors"):
         read_generic(path, spec)
 
 
@@ -330,7 +330,7 @@ def test_log_target_domain_is_checked(tmp_path: Path) -> None:
     )
     with pytest.raises(DataError) as info:
         read_generic(path, spec)
-    assert str(info.value) == "t.csv:2:y: target_transform log needs values > 0, got 0"
+    assert str(info.value) == "t.csv:3:y: target_transform log needs values > 0, got 0"
 
 
 def test_capped_target_bounds_are_transformed(tmp_path: Path) -> None:
@@ -342,7 +342,7 @@ def test_capped_target_bounds_are_transformed(tmp_path: Path) -> None:
     )  # fmt: skip
     stream = read_generic(path, spec)
     assert [str(w) for w in stream.warnings] == [
-        "cap.csv:3:prison_months: warning: 13 months is above the upper bound 12"
+        "cap.csv:4:prison_months: warning: 13 months is above the upper bound 12"
     ]
     b = GenericFeaturiser(spec).transform(stream.read_all())
     assert b.lower.tolist() == [0.0] * 3
@@ -576,8 +576,8 @@ def test_partial_spec_warns(tmp_path: Path) -> None:
     spec.write_text('[columns]\n"案件编号" = "case_id"\n', encoding="utf-8")
     res = cli("replay", sample_dir() / "cases.csv", "--features", spec, "--out", tmp_path / "r")
     assert res.exit_code == 0, res.output
-    assert "warning: cols.toml has no [features]: the model has an intercept only" in res.output
-    assert "warning: cols.toml has no [bounds]: no offset" in res.output
+    assert f"warning: {spec} has no [features]: the model has an intercept only" in res.output
+    assert f"warning: {spec} has no [bounds]: no offset" in res.output
 
 
 # ------------------------------------------------------------------------------ documentation

@@ -52,7 +52,7 @@ import pyarrow.compute as pc
 from sentencing_cli.data.coerce import coerce_column
 from sentencing_cli.data.features import Featuriser
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
-from sentencing_cli.data.problems import Problem, ProblemError
+from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import raw_batches, source_columns
 from sentencing_cli.data.scaling import RunningStandardiser
 from sentencing_cli.data.schema import Field, load_schema
@@ -308,7 +308,7 @@ def _across_rows(table: pa.Table, spec: GenericSpec, name: str) -> list[Problem]
                 c = int(codes[i])
                 if c in first:
                     val = enc.dictionary[c].as_py()
-                    msg = f"duplicate id {val!r} (first at row {first[c]})"
+                    msg = f"duplicate id {val!r} (first at {where_in(name, first[c])})"
                     out.append(Problem(name, int(rows[i]), spec.id, msg))
                 else:
                     first[c] = int(rows[i])

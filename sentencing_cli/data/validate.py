@@ -394,7 +394,7 @@ def _duplicates(
     p: Path, dup: np.ndarray, source: str, batch_size: int, encoding: str = "utf-8"
 ) -> list[Problem]:
     """Every repeated ``case_id`` among the rows whose hash is in ``dup``, confirmed on the
-    strings, in file order: ``duplicate case_id 'x' (first at row r)``."""
+    strings, in file order: ``duplicate case_id 'x' (first at line r)``."""
     out: list[Problem] = []
     first: dict[str, int] = {}
     for raw, rows, _ in raw_batches(p, batch_size, columns=[source], encoding=encoding):

@@ -325,7 +325,11 @@ class _Worst:
             return
         take = pa.array(idx)
         cols = ["case_id", "row", "judgment_date", "tier", "province", "sentence_type", "y"]
-        got = {c: rb.column(c).take(take).to_pylist() for c in [*cols, *self.preds]}
+        names = set(rb.schema.names)  # a generic table has no tier, province or sentence type
+        got = {
+            c: rb.column(c).take(take).to_pylist() if c in names else [None] * idx.size
+            for c in [*cols, *self.preds]
+        }
         for j in range(idx.size):
             rec = {c: got[c][j] for c in got}
             rec["error"] = float(err[idx[j]])
@@ -602,24 +606,22 @@ def _coef_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
 
 def _worst_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
     preds = [a for a in data.algorithms] + (["oracle"] if "oracle" in data.series else [])
-    header = ["case_id", "row", "judgment date", "tier", "province", "sentence", "y (months)"]
-    header += [f"prediction {a}" for a in preds] + ["error (months)"]
+    sentencing = data.table is None  # a generic table has no tier, province or sentence type
+    unit = "months" if sentencing else "target"
+    header = ["case_id", "row", "judgment date"]
+    header += ["tier", "province", "sentence"] if sentencing else []
+    header += [f"y ({unit})", *(f"prediction {a}" for a in preds), f"error ({unit})"]
     rows = []
     for r in data.worst:
         date = r["judgment_date"]
-        rows.append(
-            [
-                r["case_id"],
-                str(r["row"]),  # a source row number, not a quantity: no thousands separator
-                date.isoformat() if date is not None else None,
-                r["tier"],
-                r["province"],
-                r["sentence_type"],
-                r["y"],
-                *(r[f"pred_{a}"] for a in preds),
-                r["error"],
-            ]
-        )
+        row = [
+            r["case_id"],
+            str(r["row"]),  # a source row number, not a quantity: no thousands separator
+            date.isoformat() if hasattr(date, "isoformat") else date,
+        ]
+        row += [r["tier"], r["province"], r["sentence_type"]] if sentencing else []
+        row += [r["y"], *(r[f"pred_{a}"] for a in preds), r["error"]]
+        rows.append(row)
     return header, rows
 
 
@@ -1074,7 +1076,8 @@ _GLOSSARY: list[tuple[str, str, str, str]] = [
     (
         "offset",
         "A known starting point of each prediction: with the offset L_k, every case starts at"
-        " the lowest term of its tier and the coefficients add months above it.",
+        " its lower bound (for a sentence, the lowest term the law allows for the case) and the"
+        " coefficients add to it.",
         r"\hat y_k = G(L_k + \phi_k^\top \theta_k)",
         "<msub><mover><mi>y</mi><mo>^</mo></mover><mi>k</mi></msub><mo>=</mo><mi>G</mi>"
         "<mo>(</mo><msub><mi>L</mi><mi>k</mi></msub><mo>+</mo><msubsup><mi>&#x3C6;</mi>"
