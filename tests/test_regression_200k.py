@@ -49,10 +49,10 @@ OUTPUTS = {
         "7897ab521dc6e2833c477124861cf2f5d38ef848b91c302db652bf4653275b2b"
     ),
     "rep200k_report/report.md": (
-        "a67c385fa4f5e530fa3f3c91498bc194d436aaedbb7a0544d568ed37fc264ddd"
+        "40ec7657d71f6d38854c00ea97273ac2d27e208fadc05075f5d7bd30812e4a50"
     ),
     "rep200k_report/report.html": (
-        "93786f1e67da1ad455dff52cab15b3c757e742a4b38524aafd3effdf06112e04"
+        "24aff0c2fbb26813aae2ebfafa4fdf8502551955d03c09cda0581cca0873f4bc"
     ),
     "rep200k_report/tables/by_province.csv": (
         "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"
