@@ -12,6 +12,11 @@ The Parquet files carry the writing library's version string, so their bytes are
 under the pyarrow version they were pinned with (the states, tables, metrics and report text
 always are).
 
+``metrics.json``, ``report.md`` and ``report.html`` were re-pinned when issue #9 added the
+league table: content was added only (a ``diff`` against the outputs pinned before removes no
+line of ``metrics.json`` or ``report.md``; in ``report.html`` the one line ``</ul><h2>Figures</h2>``
+is split to let the league's section in); every other file keeps its hash.
+
 Commands (the same as the test runs)::
 
     sentencing sample --n 200000 --seed 0 --out c200k.parquet
@@ -46,13 +51,13 @@ OUTPUTS = {
         "4325e35e8465a459303b7612720ac7351943485351eb157b2bf2d092fece40c6"
     ),
     "rep200k_report/metrics.json": (
-        "7897ab521dc6e2833c477124861cf2f5d38ef848b91c302db652bf4653275b2b"
+        "c42ab6d2dfed19071b2ea793cbf229a4a9d480e15e1daa312449ae701aa9f57c"
     ),
     "rep200k_report/report.md": (
-        "40ec7657d71f6d38854c00ea97273ac2d27e208fadc05075f5d7bd30812e4a50"
+        "bd2e85a54c8f2da23e331cfaf9e315da893bce3036bc37ff2f3f24f2528cf66a"
     ),
     "rep200k_report/report.html": (
-        "24aff0c2fbb26813aae2ebfafa4fdf8502551955d03c09cda0581cca0873f4bc"
+        "735fc17d07c6551d212c898254fbd251b5018a0af4813fc476e9200971a9edfc"
     ),
     "rep200k_report/tables/by_province.csv": (
         "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"

@@ -25,6 +25,7 @@ from sentencing_cli.cli.options import (
     Features,
     Force,
     Quiet,
+    References,
     engine_options,
     progress_on,
 )
@@ -72,6 +73,7 @@ def replay_cmd(
     features: Features = None,
     encoding: Encoding = None,
     engine: EngineOptions,
+    references: References = True,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -96,6 +98,7 @@ def replay_cmd(
             force=force,
             show_progress=progress_on(quiet, as_json),
             encoding=encoding,
+            references=references,
         )
     _warn(manifest)
     summary = {"out": str(out), "rows": manifest["rows"], "final_state": manifest["final_state"]}
@@ -200,6 +203,7 @@ def run_cmd(
     features: Features = None,
     encoding: Encoding = None,
     engine: EngineOptions,
+    references: References = True,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -223,6 +227,7 @@ def run_cmd(
             force=force,
             show_progress=progress_on(quiet, as_json),
             encoding=encoding,
+            references=references,
         )
     _warn(result["manifest"])
     target, rows, metrics = result["out"], result["manifest"]["rows"], result["metrics"]

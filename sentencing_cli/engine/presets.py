@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["PAPER_ALGORITHMS", "PAPER_HYPERPARAMETERS", "SENTENCING_PRESET"]
+__all__ = ["LEARNER_DEFAULTS", "PAPER_ALGORITHMS", "PAPER_HYPERPARAMETERS", "SENTENCING_PRESET"]
 
 #: The paper's step-size hyper-parameters (Section 4.1), the defaults of :class:`EngineConfig`.
 PAPER_HYPERPARAMETERS: dict[str, float] = {
@@ -27,3 +27,7 @@ SENTENCING_PRESET: dict[str, Any] = {"model": "saturated", "noise_sd": 5.0, **PA
 #: The paper's two step-size rules: the proposed ``mu / (r^b1 log^b2 r + |g|^2)``, the classical
 #: ``mu / r``.
 PAPER_ALGORITHMS: tuple[str, ...] = ("proposed", "classical")
+#: Defaults of the other learners' hyper-parameters (not the paper's; issue 9): the regulariser
+#: ``eps`` of ``nlms`` and ``adagrad``, ``rls``'s forgetting factor ``lambda`` (1: none) and
+#: ``P_0 = delta I`` (a vague start).
+LEARNER_DEFAULTS: dict[str, float] = {"eps": 1.0, "forgetting": 1.0, "rls_delta": 100.0}

@@ -23,6 +23,7 @@ from sentencing_cli.pipeline.replay import (
     _featuriser,
     _open,
     _with_meta,
+    hindsight_pass,
     initial_states,
     replay_batches,
 )
@@ -114,6 +115,7 @@ def fit_unlocked(
             first = False
             yield batch
 
+    states = hindsight_pass(cases, features, batch_size, states)
     with progress(stream.n_rows, show_progress, "fitting") as bar:
         states = replay_batches(ordered(_featurised(stream, feat, counts, bar)), states)
     if counts.read == 0:

@@ -66,6 +66,7 @@ from sentencing_cli.io.runfolder import (
     MANIFEST_FORMAT,
     MANIFEST_VERSION,
     PREDICTIONS,
+    REFERENCES,
     REPLAY_OWNS,
     REPORT_OWNS,
     replay_outputs,
@@ -180,7 +181,51 @@ def _replay_one(batch: BatchLike, state: EngineState, stop: int | None = None) -
         upper=part(batch.upper),
         learn=part(batch.learn),
         offset=part(getattr(batch, "offset", None)),
+        groups=part(batch_groups(batch)) if state.config.rule == "group_median" else None,
     )
+
+
+def batch_groups(batch: Any) -> np.ndarray | None:
+    """The groups of ``group_median``: a batch's declared ``group`` column, else its tier."""
+    groups = getattr(batch, "group", None)
+    return getattr(batch, "tier", None) if groups is None else groups
+
+
+def fit_hindsight(
+    batches: Iterable[BatchLike], states: dict[str, EngineState]
+) -> dict[str, EngineState]:
+    """``states`` with every unfitted ``hindsight_ols`` state fitted on all the ``batches``.
+
+    The least-squares fit needs the whole table before its first prediction: this is the pass
+    over the table that makes it a hindsight reference (not an online predictor).
+    """
+    from sentencing_cli.engine.online import fitted_ols_state
+    from sentencing_cli.engine.references import NormalEquations
+
+    todo = [a for a, s in states.items() if _unfitted_ols(s)]
+    if not todo:
+        return states
+    ne = NormalEquations(next(iter(states.values())).dim)
+    for batch in batches:
+        off = getattr(batch, "offset", None)
+        ne.add(batch.phi, batch.y, batch.learn, 0.0 if off is None else off)
+    theta = ne.solve()
+    return {a: fitted_ols_state(s, theta) if a in todo else s for a, s in states.items()}
+
+
+def _unfitted_ols(state: EngineState) -> bool:
+    return state.config.rule == "hindsight_ols" and not state.aux.get("fitted")
+
+
+def hindsight_pass(
+    cases: str | Path, features: str | Path | None, batch_size: int, states: dict[str, EngineState]
+) -> dict[str, EngineState]:
+    """Fit ``hindsight_ols`` (if asked for) in a first pass over the table, its own featuriser."""
+    if not any(_unfitted_ols(s) for s in states.values()):
+        return states
+    spec, stream = _open(cases, features, batch_size)
+    feat = _featuriser(spec)
+    return fit_hindsight((feat.transform(t) for t in stream), states)
 
 
 def _at_row(exc: DivergenceError, batch: Any, i: int, algorithm: str) -> DivergenceError:
@@ -314,6 +359,34 @@ class PredictionWriter:
                 raise with_filename(exc, self.path) from None
             finally:
                 self._writer = None
+
+
+class ReferenceWriter(PredictionWriter):
+    """Appends the references' predictions to ``references.parquet``: one ``pred_<reference>``
+    column each, the rows of ``predictions.parquet`` in the same order and row groups (so that
+    the file of the algorithms is exactly what it would be without the references)."""
+
+    def _make_schema(self, with_oracle: bool) -> pa.Schema:
+        fields = [pa.field(f"pred_{a}", pa.float64(), nullable=False) for a in self.algorithms]
+        return pa.schema(fields, metadata={"sentencing_cli": "references v1"})
+
+    def write(self, batch: Any, preds: dict[str, np.ndarray]) -> None:
+        """Append one batch's predictions by reference."""
+        if self._writer is None:
+            self._schema = self._make_schema(False)
+            self._writer = pq.ParquetWriter(
+                self.path, self._schema, compression="zstd", compression_level=3,
+                write_statistics=True, version="2.6",
+            )  # fmt: skip
+        cols = {f"pred_{a}": pa.array(np.asarray(preds[a], np.float64)) for a in self.algorithms}
+        table = pa.Table.from_pydict(cols, schema=self._schema)
+        n = table.num_rows
+        if n:
+            self._pending.append(table)
+            self._n_pending += n
+        self.n_rows += n
+        if self._n_pending >= PREDICTION_ROW_GROUP:
+            self._flush(final=False)
 
 
 # ------------------------------------------------------------------------------ counting
@@ -492,8 +565,15 @@ def replay_to_dir(
     show_progress: bool = False,
     staged: bool = True,
     encoding: str | None = None,
+    references: bool = True,
 ) -> dict[str, Any]:
     """Replay a case table through each algorithm and write the replay folder.
+
+    With ``references`` (the default) the references of
+    :data:`sentencing_cli.engine.algorithms.REFERENCES` not among ``configs`` are replayed too,
+    side by side, so that the report can rank the algorithms against them: their predictions are
+    ``pred_<reference>`` columns, no state file is written for them, and the manifest lists them
+    under ``config.references``. ``hindsight_ols`` costs one more pass over the table (its fit).
 
     Writes ``predictions.parquet``, ``state_<algorithm>.json`` and ``manifest.json`` into
     ``out_dir``. With ``staged`` (the default) everything is written into a staging folder first
@@ -511,20 +591,29 @@ def replay_to_dir(
         DivergenceError: an algorithm diverged (nothing is written then).
     """
     started = _now()
-    outputs = replay_outputs(configs)
+    outputs = replay_outputs(configs, references=references)
     _check_input(cases)  # an input problem is reported before any output problem
     if staged:
         owns = (*REPLAY_OWNS, *REPORT_OWNS)
         with StagedDir(out_dir, outputs, force=force, owns=owns) as stage:
             manifest = _replay_into(
-                cases, stage.path, configs, features, batch_size, show_progress, started, encoding
-            )
+                cases, stage.path, configs, features, batch_size, show_progress, started,
+                encoding, references,
+            )  # fmt: skip
         return manifest
     target = Path(out_dir)
     for rel in outputs:
         check_absent(target / rel, force)
     return _replay_into(
-        cases, target, configs, features, batch_size, show_progress, started, encoding
+        cases,
+        target,
+        configs,
+        features,
+        batch_size,
+        show_progress,
+        started,
+        encoding,
+        references,
     )
 
 
@@ -537,12 +626,19 @@ def _replay_into(
     show_progress: bool,
     started: str,
     encoding: str | None = None,
+    references: bool = True,
 ) -> dict[str, Any]:
+    from sentencing_cli.engine.config import reference_configs
+
     spec, stream = _open(cases, features, batch_size, encoding)
     feat = _featuriser(spec)
-    states = initial_states(configs, feat.dim, list(feat.names))
-    counts = ReplayCounts()
     generic = getattr(spec, "profile", "") == "generic"
+    # The references are replayed beside the algorithms on the built-in profile; a generic table
+    # (target transforms, delayed labels) does not have them yet.
+    ref_configs = reference_configs(configs) if references and not generic else {}
+    states = initial_states({**configs, **ref_configs}, feat.dim, list(feat.names))
+    states = hindsight_pass(cases, features, batch_size, states)
+    counts = ReplayCounts()
     if generic:
         from sentencing_cli.pipeline.tables import GenericPredictionWriter, replay_delayed
 
@@ -551,6 +647,13 @@ def _replay_into(
         )
     else:
         writer = PredictionWriter(folder / PREDICTIONS, configs)
+    ref_writer = ReferenceWriter(folder / REFERENCES, ref_configs) if ref_configs else None
+
+    def sink(batch: Any, preds: dict[str, np.ndarray]) -> None:
+        writer.write(batch, preds)
+        if ref_writer is not None:
+            ref_writer.write(batch, preds)
+
     try:
         with progress(stream.n_rows, show_progress) as bar:
             batches = _featurised(stream, feat, counts, bar)
@@ -558,12 +661,16 @@ def _replay_into(
                 times = stream.table.column(spec.predict_at).to_numpy(zero_copy_only=False)
                 states = replay_delayed(batches, states, times, sink=writer.write)
             else:
-                states = replay_batches(batches, states, sink=writer.write)
+                states = replay_batches(batches, states, sink=sink)
     finally:
         writer.close()
+        if ref_writer is not None:
+            ref_writer.close()
     if counts.read == 0:
         raise DataError(f"{cases}: the table has no cases")
     states = _with_meta(states, feat, counts, stream.source_sha256)
+    for a in ref_configs:  # references keep no state file
+        del states[a]
     for name, st in states.items():
         write_text(folder / state_file(name), st.to_json(), force=True)
     manifest = {
@@ -576,6 +683,7 @@ def _replay_into(
         },
         "config": {
             "algorithms": list(configs),
+            **({"references": list(ref_configs)} if ref_configs else {}),
             "engine": {a: c.to_dict() for a, c in configs.items()},
             "feature_spec": str(spec.path) if getattr(spec, "path", None) else "default",
             "feature_names": list(feat.names),
@@ -588,7 +696,7 @@ def _replay_into(
         **({"table": _table_info(spec, stream)} if generic else {}),
         "warnings": default_warnings(cases, spec, counts),
         "versions": dependency_versions(),
-        "outputs": replay_outputs(configs),
+        "outputs": replay_outputs(configs, references=bool(ref_configs)),
         "started_at": started,
         "finished_at": _now(),
     }

@@ -73,6 +73,7 @@ def run(
     force: bool = False,
     show_progress: bool = False,
     encoding: str | None = None,
+    references: bool = True,
 ) -> RunResult:
     """Replay a table through each algorithm and write the report, into one folder.
 
@@ -87,6 +88,8 @@ def run(
         force: replace existing outputs that differ.
         show_progress: draw a progress bar on standard error.
         encoding: the text encoding of a CSV or JSON Lines table (default: the spec's, UTF-8).
+        references: also replay the references, for the report's league table
+            (:func:`~sentencing_cli.pipeline.replay.replay_to_dir`).
 
     Returns:
         ``{"out": folder, "manifest": ..., "metrics": ...}``.
@@ -104,7 +107,7 @@ def run(
     if out is None and not force:
         _check_same_table(target, path)
     configs = configs if configs is not None else engine_configs()
-    outputs = replay_outputs(configs) + report_outputs()
+    outputs = replay_outputs(configs, references=references) + report_outputs()
     with StagedDir(target, outputs, force=force, owns=REPLAY_OWNS) as stage:
         manifest = replay_to_dir(
             path,
@@ -115,6 +118,7 @@ def run(
             show_progress=show_progress,
             staged=False,
             encoding=encoding,
+            references=references,
         )
         metrics = write_report(stage.path, stage.path, staged=False)
     return {"out": target, "manifest": manifest, "metrics": metrics}
