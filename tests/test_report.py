@@ -217,7 +217,7 @@ def test_what_this_report_says_follows_the_numbers(run_dir: Path) -> None:
     best = min(("proposed", "classical"), key=lambda a: m[a]["criterion"])
     other = "classical" if best == "proposed" else "proposed"
     assert says.count("predicted best") == 1
-    assert f"The {best} step size" in says.split("predicted best")[0]
+    assert f"the {best} step size" in says.split("predicted best")[0]
     assert f"{m[best]['criterion']:.1%} of the actual term" in says
     assert f"{m[other]['criterion']:.1%}" in says
     rel = abs(m[other]["criterion"] - m[best]["criterion"]) / m[best]["criterion"]

@@ -959,8 +959,46 @@ def _pct(a: float, b: float) -> str:
     return f"{abs(a - b) / b:.0%}" if b else "-"
 
 
-def _says(data: ReportData) -> list[str]:
-    """'What this report says': plain sentences generated from the numbers."""
+def _league_says(league: Any) -> list[str]:
+    """The league table's part of 'What this report says': the paired tests against the
+    proposed rule, and the simplest reference (the running mean of the terms seen so far)."""
+    lg = league.to_dict() if league is not None else {}
+    tests = lg.get("against_proposed", {}) or {}
+    rows = {r.get("name"): r for r in lg.get("rows", []) or []}
+    out: list[str] = []
+    t = tests.get("classical")
+    if isinstance(t, dict) and t.get("p_value") is not None:
+        worse = t["mean_difference"] > 0
+        verdict = (
+            f"a significant difference (paired Diebold-Mariano test, p = {t['p_value']:.2g})"
+            if t.get("significant")
+            else f"not a significant difference (p = {t['p_value']:.2g})"
+        )
+        out.append(
+            f"Case by case, the classical rule's relative error is"
+            f" {abs(t['mean_difference']):.3f} {'higher' if worse else 'lower'} than the proposed"
+            f" rule's on average ({t.get('level', 0.95):.0%} interval {t['ci_low']:.3f} to"
+            f" {t['ci_high']:.3f}): {verdict}."
+        )
+    simplest = rows.get("mean")
+    if isinstance(simplest, dict) and simplest.get("criterion") is not None:
+        out.append(
+            f"The simplest reference, the running mean of the terms seen so far, is off by"
+            f" {simplest['criterion']:.1%}."
+        )
+    online = [r for r in rows.values() if r.get("online") and r.get("criterion") is not None]
+    if online:
+        top = min(online, key=lambda r: r["criterion"])
+        out.append(
+            f"Of every online predictor in the league table, `{md_escape(top['name'])}` is"
+            f" first (criterion {top['criterion']:.4f})."
+        )
+    return out
+
+
+def _says(data: ReportData, league: Any = None) -> list[str]:
+    """'What this report says': plain sentences generated from the numbers (and the league
+    table's paired tests, when there is one)."""
     c = data.counts
     rows = data.manifest.get("rows", {})
     crit = {s: data.overall[s].get("criterion") for s in data.series}
@@ -980,7 +1018,8 @@ def _says(data: ReportData) -> list[str]:
         best = min(algs, key=lambda a: crit[a])
         mae = data.overall[best].get("mae_months")
         line = (
-            f"The {md_escape(_NAMES.get(best, best))} predicted best: on average its prediction"
+            f"Of the algorithms replayed, the {md_escape(_NAMES.get(best, best))} predicted best:"
+            " on average its prediction"
             f" was off by {crit[best]:.1%} of the actual term (criterion {crit[best]:.4f})"
         )
         if isinstance(mae, float):
@@ -1000,6 +1039,7 @@ def _says(data: ReportData) -> list[str]:
                 f" predictor can do much better, and the best algorithm is"
                 f" {crit[best] - crit['oracle']:.4f} above it."
             )
+    out += _league_says(league)
     ns = c["not_scored"]
     if ns:
         parts = ", ".join(f"{md_escape(k)} {v:,}" for k, v in ns.items())
@@ -1110,7 +1150,7 @@ def _markdown(
     for warning in _warnings(data):
         out += [f"> {warning}", ""]
     if data.table is None:  # a sentencing table: the plain-language summary
-        out += ["## What this report says", "", " ".join(_says(data)), ""]
+        out += ["## What this report says", "", " ".join(_says(data, league)), ""]
     out += ["## The run", ""]
     out += [f"- {line}" for line in _summary_lines(data)]
     out += [f"- {_config_line(data)}", ""]
@@ -1157,6 +1197,7 @@ def _html(
     tables: dict[str, tuple[str, list[str], list[list[Any]]]],
     figs: dict[str, Path],
     league_parts: Sequence[str] = (),
+    league: Any = None,
 ) -> str:
     esc = html.escape
 
@@ -1176,7 +1217,10 @@ def _html(
     for warning in _warnings(data):
         parts.append(f'<p class="warn">{_md_inline(warning)}</p>')
     if data.table is None:  # a sentencing table: the plain-language summary
-        parts += ["<h2>What this report says</h2>", f"<p>{_md_inline(' '.join(_says(data)))}</p>"]
+        parts += [
+            "<h2>What this report says</h2>",
+            f"<p>{_md_inline(' '.join(_says(data, league)))}</p>",
+        ]
     parts.append("<h2>The run</h2><ul>")
     for line in [*_summary_lines(data), _config_line(data)]:
         # md_escape already HTML-escaped every data string; undo nothing, drop Markdown marks.
@@ -1250,6 +1294,6 @@ def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any
         league_figs = write_league(league, folder) if league is not None else {}
         write_text(folder / "report.md", _markdown(data, tables, league), force=True)
         parts = league_html(league, league_figs) if league is not None else []
-        write_text(folder / "report.html", _html(data, tables, figs, parts), force=True)
+        write_text(folder / "report.html", _html(data, tables, figs, parts, league), force=True)
         step.advance()
     return metrics
