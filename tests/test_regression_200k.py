@@ -51,13 +51,13 @@ OUTPUTS = {
         "4325e35e8465a459303b7612720ac7351943485351eb157b2bf2d092fece40c6"
     ),
     "rep200k_report/metrics.json": (
-        "c42ab6d2dfed19071b2ea793cbf229a4a9d480e15e1daa312449ae701aa9f57c"
+        "ca5913e9dab07a0775891c60d93de490636c8cf513feb14e4ec3acff75d33963"
     ),
     "rep200k_report/report.md": (
-        "bd2e85a54c8f2da23e331cfaf9e315da893bce3036bc37ff2f3f24f2528cf66a"
+        "36377a218a8e3fc5f3ea0489380f0ef5bed1e5a2289b604e2c4e3e166e7b3fbb"
     ),
     "rep200k_report/report.html": (
-        "735fc17d07c6551d212c898254fbd251b5018a0af4813fc476e9200971a9edfc"
+        "aea9dde09667e1cbffe7728f54a56dd7073fc0d3172b1755ddd9190909c7e797"
     ),
     "rep200k_report/tables/by_province.csv": (
         "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"
