@@ -86,7 +86,8 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     references = list(config.get("references", []))
     try:
         schema = pq.read_schema(path)
-        table = pq.read_table(path, columns=["y", "sentence_type", *(f"pred_{n}" for n in
+        kinds = ["sentence_type"] if "sentence_type" in schema.names else []  # (generic: none)
+        table = pq.read_table(path, columns=["y", *kinds, *(f"pred_{n}" for n in
                               algorithms), *(["pred_oracle"] if "pred_oracle" in schema.names
                               else [])])  # fmt: skip
         ref_table = (
@@ -100,7 +101,11 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         raise DataError(f"{path.parent / REFERENCES}: not the rows of {PREDICTIONS}")
     names = [*algorithms, *references, *(["oracle"] if "pred_oracle" in schema.names else [])]
     y = table.column("y").to_numpy(zero_copy_only=False).astype(np.float64)
-    st = table.column("sentence_type").to_numpy(zero_copy_only=False).astype(object)
+    st = (
+        table.column("sentence_type").to_numpy(zero_copy_only=False).astype(object)
+        if "sentence_type" in table.column_names
+        else np.full(table.num_rows, None, dtype=object)
+    )
 
     def column(n: str) -> np.ndarray:
         src = ref_table if n in references else table
