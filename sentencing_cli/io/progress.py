@@ -47,18 +47,20 @@ _DISPLAY: ContextVar[Progress | None] = ContextVar("sentencing_progress", defaul
 
 
 class _RateColumn(ProgressColumn):
-    """Cases per second, e.g. ``1.2M cases/s``; nothing for a phase that is not a case count."""
+    """Items per second, e.g. ``1.2M cases/s`` (the task's ``unit``: what is counted); nothing
+    for a phase that is not a count of items."""
 
     def render(self, task: Task) -> Text:
         if not task.fields.get("cases", False):
             return Text("")
+        unit = task.fields.get("unit", "cases")
         speed = task.finished_speed or task.speed
         if speed is None:
-            return Text("" if task.finished else "- cases/s", style="progress.data.speed")
+            return Text("" if task.finished else f"- {unit}/s", style="progress.data.speed")
         for scale, suffix in ((1e6, "M"), (1e3, "k")):
             if speed >= scale:
-                return Text(f"{speed / scale:.1f}{suffix} cases/s", style="progress.data.speed")
-        return Text(f"{speed:.0f} cases/s", style="progress.data.speed")
+                return Text(f"{speed / scale:.1f}{suffix} {unit}/s", style="progress.data.speed")
+        return Text(f"{speed:.0f} {unit}/s", style="progress.data.speed")
 
 
 class _CountColumn(MofNCompleteColumn):
@@ -116,6 +118,7 @@ class CaseProgress:
         description: str = "replaying",
         console: Console | None = None,
         cases: bool = True,
+        unit: str = "cases",
     ) -> None:
         self.total = total
         self.done = 0
@@ -128,7 +131,7 @@ class CaseProgress:
         self._task: TaskID | None = None
         if self._bar is not None:
             self._task = self._bar.add_task(
-                description, total=total, cases=cases, counted=total is not None
+                description, total=total, cases=cases, counted=total is not None, unit=unit
             )
 
     def __enter__(self) -> CaseProgress:
@@ -156,10 +159,10 @@ class CaseProgress:
 
 
 def progress(
-    total: int | None, enabled: bool = True, description: str = "replaying"
+    total: int | None, enabled: bool = True, description: str = "replaying", unit: str = "cases"
 ) -> CaseProgress:
-    """A :class:`CaseProgress` for ``total`` cases (``None`` if unknown)."""
-    return CaseProgress(total, enabled, description)
+    """A :class:`CaseProgress` for ``total`` cases, or other ``unit`` (``None`` if unknown)."""
+    return CaseProgress(total, enabled, description, unit=unit)
 
 
 def phase(description: str, total: int | None = None) -> CaseProgress:

@@ -42,6 +42,7 @@ import pandas as pd
 
 __all__ = [
     "CAIL_THRESHOLDS",
+    "READ_BATCH",
     "SPECIAL_TYPES",
     "WITHIN",
     "Accumulator",
@@ -71,6 +72,8 @@ CAIL_THRESHOLDS: tuple[tuple[float, float], ...] = (
 SPECIAL_TYPES: frozenset[str] = frozenset({"life", "death"})
 #: Tolerances of the "share within" metrics.
 WITHIN: tuple[float, ...] = (0.1, 0.2, 0.3)
+#: Cases summed at a time by the report (and by a sweep's cells, so that both give the same bits).
+READ_BATCH = 65_536
 
 
 def _f(a: Any) -> np.ndarray:
