@@ -63,8 +63,8 @@ def test_error_is_raised_at_the_first_bad_cell(tmp_path: Path, good_rows: list[s
     path = write_csv(tmp_path / "cases.csv", bad)
     with pytest.raises(DataError) as info:
         list(read_cases(path))
-    assert str(info.value) == (
-        "cases.csv:4:judgment_date: impossible date '2023-02-29'"
+    assert str(info.value) == (  # the path as given, the line an editor shows (header = 1)
+        f"{path}:5:judgment_date: impossible date '2023-02-29'"
         " (and 1 more errors; run `sentencing validate`)"
     )
 
@@ -105,8 +105,8 @@ def test_parquet_native_types_and_type_errors(tmp_path: Path) -> None:
     pq.write_table(t, tmp_path / "c.parquet")
     report = validate_cases(tmp_path / "c.parquet")
     assert [str(p) for p in report.problems if p.severity == "error"] == [
-        "c.parquet:2:victims_minor: expected an integer, got 1.5"
-    ]
+        f"{tmp_path / 'c.parquet'}:2:victims_minor: expected an integer, got 1.5"
+    ]  # a Parquet file has rows, not lines: row 2
 
 
 def test_chinese_header_file_validates_and_replays(tmp_path: Path) -> None:
@@ -208,11 +208,12 @@ def test_valid_tables_validate_and_replay_in_order(
     assert keys == sorted((date.fromisoformat(r["judgment_date"]), r["case_id"]) for r in rows)
 
 
+YMD = "year-month-day: 2021-03-05, 2021/03/05, 2021.03.05 or 2021年3月5日"
 CORRUPTIONS = [
     ("victims_minor", "-2", "must be >= 0, got -2"),
     ("victims_minor", "two", "expected an integer, got 'two'"),
     ("judgment_date", "2021-02-30", "impossible date '2021-02-30'"),
-    ("judgment_date", "30.01.2021", "unparseable date '30.01.2021'; expected YYYY-MM-DD"),
+    ("judgment_date", "30.01.2021", "unparseable date '30.01.2021'; expected " + YMD),
     ("surrender", "perhaps", "expected a boolean (true|false/1|0/yes|no), got 'perhaps'"),
     ("sentence_months", "-1", "must be >= 0, got -1"),
 ]  # fmt: skip
@@ -230,8 +231,9 @@ def test_broken_tables_report_the_exact_cell(
         rows[i]["sentence_type"] = "fixed_term"
     report = validate_cases(_write(tmp_path / "h.csv", rows))
     errors = [str(p) for p in report.problems if p.severity == "error"]
-    assert errors == [f"h.csv:{i + 1}:{column}: {message}"]
-    with pytest.raises(DataError, match=r"^h\.csv:"):
+    # data row i + 1 is line i + 2 of the file (after the header)
+    assert errors == [f"{tmp_path / 'h.csv'}:{i + 2}:{column}: {message}"]
+    with pytest.raises(DataError, match=r"h\.csv:"):
         list(read_cases(tmp_path / "h.csv"))
 
 

@@ -37,7 +37,8 @@ def test_an_error_late_in_a_streamed_table_leaves_nothing(tmp_path: Path) -> Non
     assert read_cases(src, batch_size=4).sorted_on_disk  # streamed: 6 batches before row 26
     with pytest.raises(DataError) as info:
         replay_to_dir(src, tmp_path / "run", engine_configs(), batch_size=4)
-    assert str(info.value) == "cases.csv:26:victims_minor: must be >= 0, got -4"
+    # data row 26 is line 27 (the header is line 1); the path as given
+    assert str(info.value) == f"{src}:27:victims_minor: must be >= 0, got -4"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cases.csv"]
 
 
@@ -53,6 +54,6 @@ def test_the_first_error_is_named_with_the_count_of_the_others(tmp_path: Path) -
         consume()
     assert seen == [4, 4]  # rows 1-8 were handed out before the batch holding row 10
     assert str(info.value) == (
-        "cases.csv:10:victims_minor: must be >= 0, got -1"
+        f"{src}:11:victims_minor: must be >= 0, got -1"  # data row 10, line 11
         " (and 1 more errors; run `sentencing validate`)"
     )

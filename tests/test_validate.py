@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -15,8 +16,20 @@ from tests.conftest import write_csv
 runner = CliRunner()
 
 
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Run in the test's folder, so that paths are given (and named back) as a user types them."""
+    monkeypatch.chdir(tmp_path)
+
+
+def _as_typed(arg: str) -> str:
+    """A path under the current folder, as a user in it would type it (``c.csv``)."""
+    here = str(Path.cwd())
+    return os.path.relpath(arg) if arg.startswith(here + os.sep) else arg
+
+
 def run(*args: str) -> tuple[int, str]:
-    result = runner.invoke(app, ["validate", *args])
+    result = runner.invoke(app, ["validate", *(_as_typed(str(a)) for a in args)])
     assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
     return result.exit_code, result.output
 
@@ -30,7 +43,7 @@ def test_valid_table_exits_0(tmp_path: Path, good_rows: list[str]) -> None:
     assert code == 0
     assert out.splitlines()[-1] == "c.csv: 3 rows, 1 without a month term; 0 errors, 1 warning"
     assert first_line(out) == (
-        "c.csv:3:sentence_months: warning: no month term for a fixed_term sentence:"
+        "c.csv:4:sentence_months: warning: no month term for a fixed_term sentence:"
         " predicted, not learned from"
     )
 
@@ -42,10 +55,12 @@ CELL_ERRORS = [
     ("A9,2020-01-01,x,1,0,Henan,true", "sentence_months", "expected a number, got 'x'"),
     ("A9,2020-01-01,inf,1,0,Henan,true", "sentence_months", "expected a finite number, got inf"),
     (
-        "A9,2020/01/01,12,1,0,Henan,true",
+        "A9,01/02/2020,12,1,0,Henan,true",
         "judgment_date",
-        "unparseable date '2020/01/01'; expected YYYY-MM-DD",
+        "unparseable date '01/02/2020'; expected year-month-day: 2021-03-05, 2021/03/05,"
+        " 2021.03.05 or 2021年3月5日",
     ),
+    ("A9,2020/02/30,12,1,0,Henan,true", "judgment_date", "impossible date '2020/02/30'"),
     ("A9,2023-02-29,12,1,0,Henan,true", "judgment_date", "impossible date '2023-02-29'"),
     ("A9,2023-13-01,12,1,0,Henan,true", "judgment_date", "impossible date '2023-13-01'"),
     ("A9,,12,1,0,Henan,true", "judgment_date", "empty value; judgment_date is required"),
@@ -58,7 +73,7 @@ CELL_ERRORS = [
         "surrender",
         "expected a boolean (true|false/1|0/yes|no), got 'maybe'",
     ),
-    ("A1,2020-01-05,12,1,0,Henan,true", "case_id", "duplicate case_id 'A1' (first at row 1)"),
+    ("A1,2020-01-05,12,1,0,Henan,true", "case_id", "duplicate case_id 'A1' (first at line 2)"),
     ("A9,2020-01-01,12,1,0,Henan", "-", "expected 7 fields, got 6; row skipped"),
 ]
 
@@ -70,7 +85,7 @@ def test_cell_errors(
     code, out = run(str(write_csv(tmp_path / "c.csv", [*good_rows, row])))
     assert code == 1
     errors = [line for line in out.splitlines() if "warning" not in line]
-    assert errors[0] == f"c.csv:4:{column}: {message}"
+    assert errors[0] == f"c.csv:5:{column}: {message}"
 
 
 def test_rows_after_a_malformed_row_keep_their_numbers(tmp_path: Path) -> None:
@@ -78,8 +93,8 @@ def test_rows_after_a_malformed_row_keep_their_numbers(tmp_path: Path) -> None:
     code, out = run(str(write_csv(tmp_path / "c.csv", rows)))
     assert code == 1
     assert out.splitlines()[:2] == [
-        "c.csv:2:-: expected 7 fields, got 2; row skipped",
-        "c.csv:3:judgment_date: impossible date '2020-02-30'",
+        "c.csv:3:-: expected 7 fields, got 2; row skipped",
+        "c.csv:4:judgment_date: impossible date '2020-02-30'",
     ]
 
 
@@ -88,7 +103,7 @@ def test_only_malformed_rows(tmp_path: Path) -> None:
     assert code == 1
     assert out.splitlines()[:2] == [
         "c.csv:header:-: the table has no data rows",
-        "c.csv:1:-: expected 7 fields, got 2; row skipped",
+        "c.csv:2:-: expected 7 fields, got 2; row skipped",
     ]
 
 
@@ -118,18 +133,78 @@ def test_bounds_min_above_max(tmp_path: Path) -> None:
     code, out = run(str(path))
     assert code == 1
     assert first_line(out) == (
-        "c.csv:2:statutory_min_months: lower bound 40 is not below the upper bound 36"
+        "c.csv:3:statutory_min_months: lower bound 40 is not below the upper bound 36"
     )
 
 
+NO_GROUND = (
+    "; no ground for a term below the floor (surrender, accessory, attempt, age under 18 or 75+)"
+)
+
+
 def test_sentence_outside_bounds_is_a_warning(tmp_path: Path) -> None:
-    rows = ["A1,2020-01-01,24,0,1,Henan,true", "A2,2020-01-02,40,1,0,Henan,false"]
+    rows = ["A1,2020-01-01,24,0,1,Henan,false", "A2,2020-01-02,40,1,0,Henan,false"]
     code, out = run(str(write_csv(tmp_path / "c.csv", rows)))
     assert code == 0
     assert out.splitlines()[:2] == [
-        "c.csv:1:sentence_months: warning: 24 months is below the lower bound 36 (serious tier)",
-        "c.csv:2:sentence_months: warning: 40 months is above the upper bound 36 (minor tier)",
+        "c.csv:2:sentence_months: warning: 24 months is below the lower bound 36 (serious tier)"
+        + NO_GROUND,
+        "c.csv:3:sentence_months: warning: 40 months is above the upper bound 36 (minor tier)",
     ]
+
+
+def test_year_month_day_dates_in_other_spellings(tmp_path: Path) -> None:
+    """Chinese exports often write 2021/3/5 or 2021年3月5日: read as 2021-03-05."""
+    from sentencing_cli.data.stream import read_cases
+
+    rows = [
+        "A1,2021/3/5,12,1,0,Henan,true",
+        "A2,2021年3月6日,12,1,0,Henan,true",
+        "A3,2021.03.07,12,1,0,Henan,true",
+        "A4,2021-03-08,12,1,0,Henan,true",
+    ]
+    path = write_csv(tmp_path / "c.csv", rows)
+    code, out = run(str(path))
+    assert code == 0, out
+    dates = read_cases(path).read_all().column("judgment_date").to_pylist()
+    assert [d.isoformat() for d in dates] == [f"2021-03-0{d}" for d in (5, 6, 7, 8)]
+
+
+def test_lawful_mitigation_below_the_floor_is_not_a_warning(tmp_path: Path) -> None:
+    """Article 63(1): with a statutory ground (here surrender, or an offender aged 16) a serious
+    case may be sentenced within the minor tier's range, a grave one within the serious tier's
+    range [36, 120], not below it."""
+    header = (
+        "case_id,judgment_date,sentence_months,victims_serious,victims_dead,surrender,defendant_age"
+    )
+    rows = [
+        "A1,2020-01-01,24,1,0,true,40",  # serious, surrender: 24 in [1, 36] is lawful
+        "A2,2020-01-02,30,1,0,false,16",  # serious, minor offender: lawful
+        "A3,2020-01-03,60,0,1,true,40",  # grave, surrender: 60 in [36, 120] is lawful
+        "A4,2020-01-04,30,0,1,true,40",  # grave, surrender: 30 is below 36
+        "A5,2020-01-05,30,1,0,false,40",  # serious, no ground
+    ]
+    code, out = run(str(write_csv(tmp_path / "c.csv", rows, header)))
+    assert code == 0
+    assert out.splitlines()[:2] == [
+        "c.csv:5:sentence_months: warning: 30 months is below the lower bound 120 (grave tier);"
+        " even mitigated, not below 36 (the next lower tier's floor)",
+        "c.csv:6:sentence_months: warning: 30 months is below the lower bound 36 (serious tier)"
+        + NO_GROUND,
+    ]
+    assert out.splitlines()[-1].endswith("0 errors, 2 warnings")
+
+
+def test_generated_tables_have_no_warnings(tmp_path: Path) -> None:
+    """The generator sentences below a floor only with a statutory ground, within the next lower
+    tier's range: the check and the generator agree."""
+    from sentencing_cli.data.generator import write_sample
+    from sentencing_cli.data.validate import validate_cases
+
+    path = tmp_path / "g.parquet"
+    write_sample(path, 20_000, seed=3)
+    report = validate_cases(path)
+    assert (report.n_errors, report.n_warnings) == (0, 0), report.format(5)
 
 
 def test_outside_statutory_bounds_names_the_column(tmp_path: Path) -> None:
@@ -138,8 +213,8 @@ def test_outside_statutory_bounds_names_the_column(tmp_path: Path) -> None:
     code, out = run(str(path))
     assert code == 0
     assert first_line(out) == (
-        "c.csv:1:sentence_months: warning: 12 months is below the lower bound 24"
-        " (statutory_min_months)"
+        "c.csv:2:sentence_months: warning: 12 months is below the lower bound 24"
+        " (statutory_min_months)" + NO_GROUND
     )
 
 
@@ -149,7 +224,7 @@ def test_life_and_exempt_are_counted_not_dropped(tmp_path: Path) -> None:
     code, out = run(str(write_csv(tmp_path / "c.csv", rows, header)))
     assert code == 0
     assert out.splitlines() == [
-        "c.csv:3:sentence_months: warning: sentence_months 200 ignored for a death sentence",
+        "c.csv:4:sentence_months: warning: sentence_months 200 ignored for a death sentence",
         "c.csv: 3 rows, 3 without a month term; 0 errors, 1 warning",
     ]
 
@@ -159,7 +234,7 @@ def test_bad_enum(tmp_path: Path) -> None:
     code, out = run(str(write_csv(tmp_path / "c.csv", ["A1,2020-01-01,3,prison"], header)))
     assert code == 1
     assert first_line(out) == (
-        "c.csv:1:sentence_type: 'prison' is not one of fixed_term, detention, surveillance,"
+        "c.csv:2:sentence_type: 'prison' is not one of fixed_term, detention, surveillance,"
         " life, death, exempt"
     )
 
@@ -203,7 +278,7 @@ def test_binary_file_named_csv(tmp_path: Path) -> None:
     (tmp_path / "c.csv").write_bytes(b"case_id\n\x00\x01\x02")
     code, out = run(str(tmp_path / "c.csv"))
     assert code == 1
-    assert first_line(out) == "c.csv:1:-: binary data (NUL byte at offset 8), not csv"
+    assert first_line(out) == "c.csv:2:-: binary data (NUL byte at offset 8), not csv"
 
 
 def test_undecodable_bytes(tmp_path: Path, good_rows: list[str]) -> None:
@@ -212,7 +287,10 @@ def test_undecodable_bytes(tmp_path: Path, good_rows: list[str]) -> None:
     code, out = run(str(path))
     assert code == 1
     offset = len(path.read_bytes().split(b"\xe4")[0])
-    assert first_line(out) == f"c.csv:4:-: undecodable bytes: not UTF-8 at byte offset {offset}"
+    assert first_line(out) == (
+        f"c.csv:5:-: undecodable bytes: not UTF-8 at byte offset {offset}; they decode as"
+        " GB18030: if that is the file's encoding (or GBK), pass --encoding gb18030"
+    )
 
 
 def test_unknown_extension(tmp_path: Path) -> None:
@@ -260,6 +338,7 @@ def test_json_report(tmp_path: Path, good_rows: list[str]) -> None:
     assert report["problems"] == [
         {
             "row": 3,
+            "line": 4,
             "column": "sentence_months",
             "severity": "warning",
             "message": "no month term for a fixed_term sentence: predicted, not learned from",
@@ -299,12 +378,12 @@ def test_custom_mapping_spec(tmp_path: Path) -> None:
 def test_bad_feature_spec(tmp_path: Path, good_rows: list[str]) -> None:
     spec = tmp_path / "spec.toml"
     spec.write_text('[features]\nflags = ["sentence_months"]\n')
-    path = write_csv(tmp_path / "c.csv", good_rows)
-    result = runner.invoke(app, ["validate", str(path), "--features", str(spec)])
+    write_csv(tmp_path / "c.csv", good_rows)
+    result = runner.invoke(app, ["validate", "c.csv", "--features", "spec.toml"])
     assert result.exit_code == 1
     assert result.output.startswith("error: spec.toml: flag 'sentence_months' is not one of")
     spec.write_text("[features\n")
-    result = runner.invoke(app, ["validate", str(path), "--features", str(spec)])
+    result = runner.invoke(app, ["validate", "c.csv", "--features", "spec.toml"])
     assert result.exit_code == 1
     assert result.output.startswith("error: spec.toml: invalid TOML:")
 
@@ -375,3 +454,43 @@ def test_arbitrary_cells_never_raise(tmp_path: Path, cells: list[list[str]]) -> 
     report = validate_cases(path)
     if report.ok:
         assert sum(t.num_rows for t in read_cases(path)) == len(cells)
+
+
+GB_TABLE = (
+    "案号,判决日期,刑期,province,surrender\nA1,2021年3月5日,12,广东,是\nA2,2021/3/6,10,河南,否\n"
+)
+
+
+@pytest.mark.parametrize("encoding", ["gb18030", "gbk"])
+def test_a_chinese_export_in_gb18030_or_gbk(tmp_path: Path, encoding: str) -> None:
+    """Without --encoding the error says which one the bytes decode as; with it the table reads,
+    Chinese headers mapped, dates in Chinese spelling, 是/否 flags."""
+    from sentencing_cli.data.features import load_feature_spec, with_encoding
+    from sentencing_cli.data.stream import read_cases
+
+    path = tmp_path / "c.csv"
+    path.write_bytes(GB_TABLE.encode(encoding))
+    code, out = run(str(path))
+    assert code == 1
+    assert first_line(out) == (
+        "c.csv:header:-: undecodable bytes: not UTF-8 at byte offset 0; they decode as"
+        " GB18030: if that is the file's encoding (or GBK), pass --encoding gb18030"
+    )
+    code, out = run(str(path), "--encoding", encoding)
+    assert code == 0, out
+    spec = with_encoding(load_feature_spec(None), encoding)
+    table = read_cases(path, spec).read_all()
+    assert table.column("province").to_pylist() == ["广东", "河南"]
+    assert table.column("surrender").to_pylist() == [True, False]
+    assert [d.isoformat() for d in table.column("judgment_date").to_pylist()] == [
+        "2021-03-05",
+        "2021-03-06",
+    ]
+
+
+def test_an_unknown_encoding_is_one_line(tmp_path: Path, good_rows: list[str]) -> None:
+    code, out = run(str(write_csv(tmp_path / "c.csv", good_rows)), "--encoding", "klingon")
+    assert code == 1
+    assert out.strip() == (
+        "error: --encoding: unknown text encoding 'klingon' (for example utf-8, gb18030, gbk, big5)"
+    )

@@ -12,11 +12,11 @@ from typing import Annotated
 import typer
 
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.cli.options import Cases, Force
+from sentencing_cli.cli.options import AsJson, Cases, Encoding, Force
 
 VALIDATE_HELP = (
     "Check a case table against the schema; exit code 1 if it has errors.\n\n"
-    "Every problem is one line `file:row:column: message` (row `header` for the header or the"
+    "Every problem is one line `file:line:column: message` (line `header` for the header or the"
     " file as a whole). Warnings, such as a sentence below its tier's floor, do not fail.\n\n"
     "Example: sentencing validate cases.csv --features my-headers.toml --max-problems 20"
 )
@@ -44,21 +44,29 @@ def validate_cmd(
     max_problems: Annotated[
         int, typer.Option("--max-problems", min=0, help="Show at most this many problems.")
     ] = 20,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="Print nothing; the exit code tells.")
+    ] = False,
+    encoding: Encoding = None,
 ) -> None:
     """``sentencing validate``: see :data:`VALIDATE_HELP`."""
-    from sentencing_cli.data.features import load_feature_spec
+    from sentencing_cli.data.features import load_feature_spec, with_encoding
     from sentencing_cli.data.validate import validate_cases
+    from sentencing_cli.io.progress import command_progress
 
-    spec = load_feature_spec(features)
+    spec = with_encoding(load_feature_spec(features), encoding)
     for note in getattr(spec, "notes", ()):  # what a partial spec leaves to its defaults
         typer.echo(f"warning: {note}", err=True)
-    if getattr(spec, "profile", "") == "generic":  # any table (docs/tables.md)
-        from sentencing_cli.data.generic import validate_generic
+    with command_progress(not quiet and not as_json):
+        if getattr(spec, "profile", "") == "generic":  # any table (docs/tables.md)
+            from sentencing_cli.data.generic import validate_generic
 
-        report = validate_generic(cases, spec, limit=max(max_problems, 1000))
-    else:
-        report = validate_cases(cases, spec, limit=max(max_problems, 1000))
-    if as_json:
+            report = validate_generic(cases, spec, limit=max(max_problems, 1000))
+        else:
+            report = validate_cases(cases, spec, limit=max(max_problems, 1000))
+    if quiet and not as_json:
+        pass
+    elif as_json:
         typer.echo(json.dumps(report.to_dict(max_problems), ensure_ascii=False, indent=2))
     else:
         typer.echo(report.format(max_problems))
@@ -76,12 +84,18 @@ def sample_cmd(
         "cases.csv"
     ),
     force: Force = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing on success.")] = False,
+    as_json: AsJson = False,
 ) -> None:
     """``sentencing sample``: see :data:`SAMPLE_HELP`."""
     from sentencing_cli.data.generator import write_sample  # numba: imported only when needed
 
     result = write_sample(out, n, seed, force=force)
-    typer.echo(
-        f"wrote {result.n_rows} cases to {result.path} in {result.seconds:.2f} s"
-        f" (sha256 {result.sha256})"
-    )
+    if as_json:
+        summary = {"out": str(result.path), "n_rows": result.n_rows, "sha256": result.sha256}
+        typer.echo(json.dumps(summary, indent=2, sort_keys=True))
+    elif not quiet:
+        typer.echo(
+            f"wrote {result.n_rows} cases to {result.path} in {result.seconds:.2f} s"
+            f" (sha256 {result.sha256})"
+        )

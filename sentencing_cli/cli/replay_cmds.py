@@ -20,6 +20,7 @@ from sentencing_cli.cli.options import (
     AsJson,
     BatchSize,
     Cases,
+    Encoding,
     EngineOptions,
     Features,
     Force,
@@ -28,8 +29,9 @@ from sentencing_cli.cli.options import (
     engine_options,
     progress_on,
 )
+from sentencing_cli.io.progress import command_progress
 
-__all__ = ["fit_cmd", "replay_cmd", "report_cmd", "run_cmd"]
+__all__ = ["fit_cmd", "predict_cmd", "replay_cmd", "report_cmd", "run_cmd"]
 
 
 def _rows_line(rows: dict[str, Any]) -> str:
@@ -69,6 +71,7 @@ def replay_cmd(
     *,
     out: Annotated[Path, typer.Option("--out", help="Output folder (created if missing).")],
     features: Features = None,
+    encoding: Encoding = None,
     engine: EngineOptions,
     references: References = True,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
@@ -85,16 +88,18 @@ def replay_cmd(
     """
     from sentencing_cli.pipeline.replay import replay_to_dir
 
-    manifest = replay_to_dir(
-        cases,
-        out,
-        engine.configs(),
-        features=features,
-        batch_size=batch_size,
-        force=force,
-        show_progress=progress_on(quiet, as_json),
-        references=references,
-    )
+    with command_progress(progress_on(quiet, as_json)):
+        manifest = replay_to_dir(
+            cases,
+            out,
+            engine.configs(),
+            features=features,
+            batch_size=batch_size,
+            force=force,
+            show_progress=progress_on(quiet, as_json),
+            encoding=encoding,
+            references=references,
+        )
     _warn(manifest)
     summary = {"out": str(out), "rows": manifest["rows"], "final_state": manifest["final_state"]}
     _emit(as_json, quiet, summary, [f"{_rows_line(manifest['rows'])} -> {out}"])
@@ -118,6 +123,7 @@ def fit_cmd(
         ),
     ] = False,
     features: Features = None,
+    encoding: Encoding = None,
     engine: EngineOptions,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
@@ -139,17 +145,19 @@ def fit_cmd(
             "--resume continues the model file's own configuration;"
             " drop --model, --algorithms and the hyper-parameter options"
         )
-    summary = fit(
-        cases,
-        out,
-        None if resume is not None else engine.configs(),
-        resume=resume,
-        features=features,
-        allow_older=allow_older,
-        batch_size=batch_size,
-        force=force,
-        show_progress=progress_on(quiet, as_json),
-    )
+    with command_progress(progress_on(quiet, as_json)):
+        summary = fit(
+            cases,
+            out,
+            None if resume is not None else engine.configs(),
+            resume=resume,
+            features=features,
+            allow_older=allow_older,
+            batch_size=batch_size,
+            force=force,
+            show_progress=progress_on(quiet, as_json),
+            encoding=encoding,
+        )
     ks = ", ".join(f"{a} k = {s['k']:,}" for a, s in summary["algorithms"].items())
     _emit(as_json, quiet, summary, [f"{_rows_line(summary['rows'])}; {ks} -> {out}"])
 
@@ -172,7 +180,8 @@ def report_cmd(
     """
     from sentencing_cli.report.render import write_report
 
-    metrics = write_report(replay_dir, out, force=force)
+    with command_progress(progress_on(quiet, as_json)):
+        metrics = write_report(replay_dir, out, force=force)
     target = out or replay_dir
     summary = {"out": str(target), "algorithms": metrics["algorithms"], "counts": metrics["counts"]}
     _emit(as_json, quiet, summary, [_criterion_line(metrics), f"report -> {target}"])
@@ -192,6 +201,7 @@ def run_cmd(
         typer.Option("--out", help="Output folder (default: reports/<input name>/)."),
     ] = None,
     features: Features = None,
+    encoding: Encoding = None,
     engine: EngineOptions,
     references: References = True,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
@@ -207,18 +217,87 @@ def run_cmd(
     """
     from sentencing_cli.pipeline.run import run
 
-    result = run(
-        cases,
-        out,
-        engine.configs(),
-        features=features,
-        batch_size=batch_size,
-        force=force,
-        show_progress=progress_on(quiet, as_json),
-        references=references,
-    )
+    with command_progress(progress_on(quiet, as_json)):
+        result = run(
+            cases,
+            out,
+            engine.configs(),
+            features=features,
+            batch_size=batch_size,
+            force=force,
+            show_progress=progress_on(quiet, as_json),
+            encoding=encoding,
+            references=references,
+        )
     _warn(result["manifest"])
     target, rows, metrics = result["out"], result["manifest"]["rows"], result["metrics"]
     summary = {"out": str(target), "rows": rows, "algorithms": metrics["algorithms"]}
     lines = [_rows_line(rows), _criterion_line(metrics), f"report -> {target / 'report.html'}"]
+    _emit(as_json, quiet, summary, lines)
+
+
+@app.command("predict")
+@handle_errors
+def predict_cmd(
+    model: Annotated[
+        Path,
+        typer.Argument(
+            help="A model file from `sentencing fit`, a replay's state_<algorithm>.json, or a"
+            " replay folder."
+        ),
+    ],
+    cases: Cases,
+    *,
+    out: Annotated[Path, typer.Option("--out", help="Predictions to write: .parquet or .csv.")],
+    interval: Annotated[
+        float | None,
+        typer.Option(
+            "--interval",
+            help="Add the central interval of this probability (e.g. 0.8) of the saturated"
+            " model's predictive distribution clip(phi'theta + sigma Z, L, U).",
+        ),
+    ] = None,
+    features: Annotated[
+        Path | None,
+        typer.Option(
+            "--features", help="TOML feature spec (default: the one saved with the model)."
+        ),
+    ] = None,
+    encoding: Encoding = None,
+    batch_size: BatchSize = DEFAULT_BATCH_SIZE,
+    force: Force = False,
+    quiet: Quiet = False,
+    as_json: AsJson = False,
+) -> None:
+    """Predict new cases with a fitted model, without learning from them.
+
+    Uses the model's own featuriser (vocabulary, bounds, offset); every case is predicted from
+    the same coefficients. CASES need no sentence columns.
+
+    Example: sentencing predict model.json new-cases.csv --out predictions.parquet --interval 0.8
+    """
+    from sentencing_cli.pipeline.predict import predict_cases
+
+    with command_progress(progress_on(quiet, as_json)):
+        summary = predict_cases(
+            model,
+            cases,
+            out,
+            interval=interval,
+            features=features,
+            batch_size=batch_size,
+            force=force,
+            show_progress=progress_on(quiet, as_json),
+            encoding=encoding,
+        )
+    lines = [f"predicted {summary['predicted']:,} cases with {', '.join(summary['algorithms'])}"]
+    for column, levels in summary["unseen_levels"].items():
+        shown = ", ".join(levels[:5]) + (", ..." if len(levels) > 5 else "")
+        lines.append(f"note: {len(levels)} {column} level(s) the fit never met: {shown}")
+    if summary["not_after_model"]:
+        lines.append(
+            f"note: {summary['not_after_model']:,} cases are dated on or before the model's last"
+            f" case ({summary['model_last_judgment_date']}): the fit may have learned from them"
+        )
+    lines.append(f"-> {out}")
     _emit(as_json, quiet, summary, lines)

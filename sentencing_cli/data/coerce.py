@@ -43,6 +43,26 @@ __all__ = [
 
 ROW_COLUMN = "row"
 _ISO_DATE = r"^\d{4}-\d{2}-\d{2}$"
+#: Other spellings of year-month-day accepted for a date, normalised to ISO first: 2021/3/5,
+#: 2021.03.05, 2021-3-5, 2021年3月5日 (one- or two-digit month and day; day-first forms such as
+#: 05.03.2021 are ambiguous and refused).
+_YMD_DATE = r"^(\d{4})\s*[-/.年]\s*(\d{1,2})\s*[-/.月]\s*(\d{1,2})\s*日?$"
+DATE_FORMATS_HELP = "year-month-day: 2021-03-05, 2021/03/05, 2021.03.05 or 2021年3月5日"
+
+
+def normalise_dates(s: pa.Array) -> pa.Array:
+    """Year-month-day spellings (:data:`_YMD_DATE`) rewritten as ISO ``YYYY-MM-DD``; anything
+    else unchanged.
+
+    >>> normalise_dates(
+    ...     pa.array(["2021/3/5", "2021年3月15日", "2021.12.01", "5.3.2021"])
+    ... ).to_pylist()
+    ['2021-03-05', '2021-03-15', '2021-12-01', '5.3.2021']
+    """
+    out = pc.replace_substring_regex(s, _YMD_DATE, r"\1-0\2-0\3")  # pad, then trim to 2
+    return pc.replace_substring_regex(out, r"^(\d{4})-0?(\d{2})-0?(\d{2})$", r"\1-\2-\3")
+
+
 #: An ISO 8601 date-time (``2019-01-09T00:00+08:00``, ``2019-01-09 08:30:00Z``, ...): its date is
 #: the calendar date as written, in the zone it is written in, never converted to UTC.
 _ISO_DATETIME = (
@@ -231,6 +251,13 @@ def _dates(arr: pa.Array) -> tuple[pa.Array, Errors]:
         with_time = pc.and_(bad, pc.fill_null(pc.match_substring_regex(s, _ISO_DATETIME), False))
         if _np(with_time).any():
             out, bad, iso = _iso_dates(pc.if_else(with_time, pc.utf8_slice_codeunits(s, 0, 10), s))
+    if _np(bad).any():  # other year-month-day spellings: 2021/3/5, 2021年3月5日 (only then)
+        spelled = pc.and_(bad, pc.fill_null(pc.match_substring_regex(s, _YMD_DATE), False))
+        if _np(spelled).any():
+            fixed_out, fixed_bad, fixed_iso = _iso_dates(normalise_dates(s))
+            out = pc.if_else(spelled, fixed_out, out)
+            bad = pc.if_else(spelled, fixed_bad, bad)
+            iso = pc.if_else(spelled, fixed_iso, iso)
     bad_np = _np(bad)
     errs: Errors = []
     if bad_np.any():
@@ -240,7 +267,7 @@ def _dates(arr: pa.Array) -> tuple[pa.Array, Errors]:
             if iso_np[i]:
                 errs.append((i, f"impossible date {raw[i]!r}"))
             else:
-                errs.append((i, f"unparseable date {raw[i]!r}; expected YYYY-MM-DD"))
+                errs.append((i, f"unparseable date {raw[i]!r}; expected {DATE_FORMATS_HELP}"))
     return out, errs
 
 
@@ -464,8 +491,8 @@ def coerce_batch(
     >>> t, probs = coerce_batch(raw, np.array([1, 2]), m, "c.csv")
     >>> for p in probs:
     ...     print(p)
-    c.csv:2:judgment_date: impossible date '2020-02-30'
-    c.csv:2:victims_minor: must be >= 0, got -2
+    c.csv:3:judgment_date: impossible date '2020-02-30'
+    c.csv:3:victims_minor: must be >= 0, got -2
     >>> t.column("victims_slight").to_pylist(), t.column("sentence_months").to_pylist()
     ([0, 0], [12.0, None])
     """

@@ -19,13 +19,18 @@ __all__ = ["resolve_columns"]
 
 
 def resolve_columns(
-    headers: list[str], spec: FeatureSpec | None, file: str, schema: Schema | None = None
+    headers: list[str],
+    spec: FeatureSpec | None,
+    file: str,
+    schema: Schema | None = None,
+    required: tuple[str, ...] | None = None,
 ) -> tuple[dict[str, str], list[Problem]]:
     """Map canonical names to source headers through ``spec.columns``.
 
     Returns ``(mapping canonical -> source, problems)``: errors for a missing required column or
     two source columns landing on one canonical name; warnings for source columns not in the schema
     (ignored). A header equal to a canonical name maps to itself unless the spec renames it.
+    ``required`` replaces the schema's required columns (``sentencing predict`` needs no outcome).
 
     >>> m, probs = resolve_columns(["案号", "判决日期", "刑期", "x"], None, "c.csv")
     >>> [str(p) for p in probs if p.severity == "error"][:1]
@@ -49,7 +54,7 @@ def resolve_columns(
             )
             continue
         mapping[canon] = h
-    for name in schema.required_columns:
+    for name in schema.required_columns if required is None else required:
         if name not in mapping:
             problems.append(Problem(file, 0, name, "missing required column"))
     return mapping, problems

@@ -90,6 +90,9 @@ class FeatureSpec:
             coefficient is fixed at 1: ``"lower"`` (the case's floor ``L_k``, so that every case
             starts at its own tier instead of at 0, where the saturated model's slope vanishes for
             the upper tiers), a numeric column, or None (no offset).
+        encoding: the text encoding of CSV and JSON Lines tables (``[source] encoding``;
+            default UTF-8, with or without a byte-order mark); GB18030 or GBK for many Chinese
+            court exports. ``--encoding`` overrides it.
         path: where the spec was read from (None if built in code).
         notes: warnings about sections a partial spec leaves to their defaults.
     """
@@ -103,6 +106,7 @@ class FeatureSpec:
     max_levels: dict[str, int] = field(default_factory=dict)
     bounds: tuple[str | None, str | None] = (None, None)
     offset: str | None = None
+    encoding: str = "utf-8"
     path: Path | None = None
     notes: tuple[str, ...] = field(default=(), compare=False)
 
@@ -115,12 +119,14 @@ class FeatureSpec:
 
 
 def _check_spec(spec: FeatureSpec) -> None:
-    where = spec.path.name if spec.path is not None else "feature spec"
+    where = str(spec.path) if spec.path is not None else "feature spec"
     schema = load_schema()
     types = {f.name: f.type for f in schema.fields}
 
     def bad(msg: str) -> DataError:
         return DataError(f"{where}: {msg}")
+
+    check_encoding(spec.encoding, where)
 
     for src, canon in spec.columns.items():
         if canon not in types:
@@ -165,7 +171,41 @@ def _check_spec(spec: FeatureSpec) -> None:
         )
 
 
-_TOP_KEYS = {"spec_version", "columns", "features", "bounds"}
+_TOP_KEYS = {"spec_version", "columns", "features", "bounds", "source"}
+
+
+def check_encoding(name: str, where: str = "--encoding") -> str:
+    """``name`` if Python knows the text encoding, else a one-line :class:`DataError`.
+
+    >>> check_encoding("GB18030")
+    'GB18030'
+    >>> check_encoding("gb2312x")
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.DataError: --encoding: unknown text encoding 'gb2312x' (for example ...)
+    """
+    import codecs
+
+    try:
+        codecs.lookup(name)
+    except (LookupError, TypeError):
+        raise DataError(
+            f"{where}: unknown text encoding {name!r} (for example utf-8, gb18030, gbk, big5)"
+        ) from None
+    return name
+
+
+def with_encoding(spec: FeatureSpec, encoding: str | None) -> FeatureSpec:
+    """The spec with another source encoding (``--encoding``); the same spec for None."""
+    from dataclasses import replace
+
+    if encoding is None:
+        return spec
+    if not hasattr(spec, "encoding"):
+        raise DataError("--encoding applies to sentencing tables (article234 specs) only, for now")
+    return replace(spec, encoding=check_encoding(encoding))
+
+
 _FEATURE_KEYS = {"intercept", "numeric", "flags", "interactions", "categorical", "max_levels"}
 
 
@@ -185,7 +225,7 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
     ...
     sentencing_cli.errors.DataError: feature spec: flag 'sentence_months' is not one of ...
     """
-    where = path.name if path is not None else "feature spec"
+    where = str(path) if path is not None else "feature spec"
     from sentencing_cli.data.spec import did_you_mean, parse_generic_spec, spec_profile
 
     if spec_profile(raw, where) == "generic":  # version 2, any table (data/spec.py)
@@ -223,6 +263,12 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
     offset = bounds.get("offset")
     if offset is not None and not isinstance(offset, str):
         raise DataError(f"{where}: [bounds] offset must be a string")
+    source = raw.get("source", {})
+    if not isinstance(source, dict) or set(source) - {"encoding"}:
+        raise DataError(f"{where}: [source] takes only encoding")
+    encoding = source.get("encoding", "utf-8")
+    if not isinstance(encoding, str):
+        raise DataError(f"{where}: [source] encoding must be a string")
     return FeatureSpec(
         columns=dict(columns),
         intercept=intercept,
@@ -233,9 +279,84 @@ def parse_feature_spec(raw: dict[str, Any], path: Path | None = None) -> Feature
         max_levels=dict(max_levels),
         bounds=(bounds.get("lower"), bounds.get("upper")),
         offset=None if offset in (None, "none") else offset,
+        encoding=encoding,
         path=path,
         notes=_partial_spec_notes(raw, where) if path is not None else (),
     )
+
+
+def spec_to_dict(spec: FeatureSpec) -> dict[str, Any]:
+    """The spec as the dict its TOML file parses to (``path`` left out);
+    :func:`parse_feature_spec` reads it back.
+
+    >>> from dataclasses import replace
+    >>> spec = load_feature_spec(None)
+    >>> parse_feature_spec(spec_to_dict(spec)) == replace(spec, path=None)
+    True
+    """
+    bounds: dict[str, str] = {}
+    if spec.bounds[0] is not None and spec.bounds[1] is not None:
+        bounds = {"lower": spec.bounds[0], "upper": spec.bounds[1]}
+    if spec.offset is not None:
+        bounds["offset"] = spec.offset
+    return {
+        "spec_version": SPEC_VERSION,
+        "columns": dict(spec.columns),
+        "features": {
+            "intercept": spec.intercept,
+            "numeric": list(spec.numeric),
+            "flags": list(spec.flags),
+            "interactions": [list(p) for p in spec.interactions],
+            "categorical": list(spec.categorical),
+            "max_levels": dict(spec.max_levels),
+        },
+        "bounds": bounds,
+        "source": {"encoding": spec.encoding},
+    }
+
+
+def spec_difference(spec: FeatureSpec, saved: dict[str, Any]) -> str | None:
+    """What differs between ``spec`` and a spec saved with a model (:func:`spec_to_dict`), in the
+    features, bounds or offset (the ``[columns]`` mapping of source headers may differ: another
+    export of the same data); None when they agree.
+
+    >>> saved = spec_to_dict(FeatureSpec(flags=("surrender",), offset="lower"))
+    >>> print(spec_difference(FeatureSpec(flags=("surrender",)), saved))
+    bounds: {} here, the model has {'offset': 'lower'}
+    """
+    mine = spec_to_dict(spec)
+    for key in ("features", "bounds"):
+        if mine[key] != saved.get(key):
+            return f"{key}: {mine[key]} here, the model has {saved.get(key)}"
+    return None
+
+
+#: Canonical columns the Article 234 tier is computed from (:func:`case_tiers`).
+TIER_COLUMNS = ("victims_serious", "victims_dead", "disability_grade", "cruel_means")
+#: Canonical columns each derived feature is computed from.
+_DERIVED_FROM: dict[str, tuple[str, ...]] = {
+    "disability_severity": ("disability_grade",),
+    "tier_serious": TIER_COLUMNS,
+    "tier_grave": TIER_COLUMNS,
+    "minor_offender": ("defendant_age",),
+    "elderly_offender": ("defendant_age",),
+}
+
+
+def feature_columns(spec: FeatureSpec) -> list[str]:
+    """The canonical columns the spec's features read, in spec order (derived features name
+    the columns they are computed from).
+
+    >>> feature_columns(FeatureSpec(numeric=("disability_severity",), flags=("surrender",)))
+    ['disability_grade', 'surrender']
+    """
+    out: list[str] = []
+    names = [*spec.numeric, *spec.flags, *(x for p in spec.interactions for x in p)]
+    for name in [*names, *spec.categorical]:
+        for col in _DERIVED_FROM.get(name, (name,)):
+            if col not in out:
+                out.append(col)
+    return out
 
 
 def _partial_spec_notes(raw: dict[str, Any], where: str) -> tuple[str, ...]:
@@ -278,11 +399,11 @@ def load_feature_spec(path: str | Path | None = None) -> FeatureSpec:
     except FileNotFoundError:
         raise DataError(f"{p}: no such feature spec") from None
     except UnicodeDecodeError:
-        raise DataError(f"{p.name}: undecodable bytes, not UTF-8") from None
+        raise DataError(f"{p}: undecodable bytes, not UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
-        raise DataError(f"{p.name}: invalid TOML: {exc}") from None
+        raise DataError(f"{p}: invalid TOML: {exc}") from None
     except RecursionError:
-        raise DataError(f"{p.name}: invalid TOML: values nested too deeply") from None
+        raise DataError(f"{p}: invalid TOML: values nested too deeply") from None
     except IsADirectoryError:
         raise DataError(f"{p}: is a folder, expected a feature spec (.toml)") from None
     return parse_feature_spec(raw, p)
@@ -510,11 +631,14 @@ class Featuriser:
         spec: the feature spec.
         dim: number of features, fixed at construction.
         vocabulary: per categorical column, the levels in order of first appearance.
+        unseen: per categorical column, levels met while the vocabulary was frozen.
     """
 
     def __init__(self, spec: FeatureSpec) -> None:
         self.spec = spec
         self.vocabulary: dict[str, dict[str, int]] = {c: {} for c in spec.categorical}
+        #: Levels met by ``transform(..., grow=False)`` that are not in the vocabulary.
+        self.unseen: dict[str, set[str]] = {}
         fixed: list[str] = ["intercept"] if spec.intercept else []
         fixed += list(spec.numeric) + list(spec.flags)
         fixed += [f"{a}:{b}" for a, b in spec.interactions]
@@ -553,8 +677,15 @@ class Featuriser:
             return (_filled(table, "defendant_age", 0.0) >= 75).astype(float)
         return _filled(table, name, 0.0)
 
-    def _slots(self, column: str, values: pa.Array | pa.ChunkedArray) -> np.ndarray:
-        """One-hot slot of each value (-1 for empty), growing the vocabulary in row order."""
+    def _slots(
+        self, column: str, values: pa.Array | pa.ChunkedArray, grow: bool = True
+    ) -> np.ndarray:
+        """One-hot slot of each value (-1 for empty), growing the vocabulary in row order.
+
+        With ``grow=False`` the vocabulary is left as it is and every unseen level takes the slot
+        it would take if it came next: the first free slot (whose coefficient no case has moved
+        from ``theta_0``), or ``<other>`` when the slots are full.
+        """
         vocab = self.vocabulary[column]
         cap = self.spec.levels(column)
         if isinstance(values, pa.ChunkedArray):
@@ -564,8 +695,13 @@ class Featuriser:
         levels = enc.dictionary.to_pylist()  # in order of first appearance
         slot_of_code = np.empty(len(levels), dtype=np.int64)
         for code, level in enumerate(levels):
-            if level not in vocab and len(vocab) < cap:
-                vocab[level] = len(vocab)
+            if level not in vocab:
+                if not grow:
+                    self.unseen.setdefault(column, set()).add(level)
+                    slot_of_code[code] = min(len(vocab), cap)
+                    continue
+                if len(vocab) < cap:
+                    vocab[level] = len(vocab)
             slot_of_code[code] = vocab.get(level, cap)
         idx = enc.indices
         valid = pc.is_valid(idx).to_numpy(zero_copy_only=False)
@@ -574,13 +710,17 @@ class Featuriser:
             out[valid] = slot_of_code[codes[valid]]
         return out
 
-    def transform(self, table: pa.Table, out: np.ndarray | None = None) -> CaseBatch:
+    def transform(
+        self, table: pa.Table, out: np.ndarray | None = None, *, grow: bool = True
+    ) -> CaseBatch:
         """Featurise one canonical batch (in replay order), updating the vocabulary.
 
         Every feature is computed as a whole column, then written into ``phi`` in one pass
         (:func:`~sentencing_cli.data.phi.fill_phi`). ``out``: a C-ordered float64 buffer of at
         least ``n`` rows and ``dim`` columns to fill instead of a new array (the caller must not
-        keep the previous batch's ``phi`` then).
+        keep the previous batch's ``phi`` then). ``grow=False`` leaves the vocabulary as it is
+        (prediction without learning, see :meth:`_slots`); the unseen levels are collected in
+        :attr:`unseen`.
         """
         from sentencing_cli.data.phi import fill_phi  # numba: only when featurising
 
@@ -606,7 +746,7 @@ class Featuriser:
             j += 1
         slots = np.empty((len(self.spec.categorical), n), dtype=np.int64)
         for i, c in enumerate(self.spec.categorical):
-            slots[i] = self._slots(c, table.column(c))
+            slots[i] = self._slots(c, table.column(c), grow)
         offsets = np.array([self._offsets[c] for c in self.spec.categorical], dtype=np.int64)
         phi = fill_phi(out, dense, slots, offsets, self.dim)
         y = case_targets(table)
@@ -634,12 +774,15 @@ class Featuriser:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable state: the layout and the vocabulary (levels in slot order)."""
+        """JSON-serialisable state: the layout, the vocabulary (levels in slot order) and the
+        feature spec itself (:func:`spec_to_dict`), so that a model file or a state file carries
+        the bounds, the offset and the column mapping it was fitted with."""
         return {
             "featuriser_version": FEATURISER_VERSION,
             "dim": self.dim,
             "fixed": list(self._fixed),
             "vocabulary": {c: sorted(v, key=v.__getitem__) for c, v in self.vocabulary.items()},
+            **({"spec": spec_to_dict(self.spec)} if isinstance(self.spec, FeatureSpec) else {}),
         }
 
     @classmethod

@@ -42,13 +42,25 @@ _CSV_BLOCK = 1 << 22
 _CSV_BLOCK_MAX = 1 << 28
 
 
-def _csv_header(path: Path) -> list[str]:
-    return _csv_header_lines(path)[0]
+def _text_encoding(encoding: str) -> str:
+    """Python's name for reading text: UTF-8 drops a byte-order mark."""
+    import codecs
+
+    return "utf-8-sig" if codecs.lookup(encoding).name == "utf-8" else encoding
 
 
-def _csv_header_lines(path: Path) -> tuple[list[str], int]:
+def _arrow_encoding(encoding: str) -> str:
+    """Arrow's name: ``utf8`` reads UTF-8 as it is; any other is transcoded by Python's codec."""
+    return "utf8" if _text_encoding(encoding) == "utf-8-sig" else encoding
+
+
+def _csv_header(path: Path, encoding: str = "utf-8") -> list[str]:
+    return _csv_header_lines(path, encoding)[0]
+
+
+def _csv_header_lines(path: Path, encoding: str = "utf-8") -> tuple[list[str], int]:
     """The header's names and the physical lines it spans (a quoted name may hold a newline)."""
-    with path.open(encoding="utf-8-sig", newline="") as fh:
+    with path.open(encoding=_text_encoding(encoding), newline="") as fh:
         reader = csv.reader(fh)
         try:
             header = next(reader)
@@ -66,8 +78,9 @@ def _parquet_file(path: Path) -> pq.ParquetFile:
         raise fatal(path, f"cannot read the Parquet file: {one_line(exc)}") from None
 
 
-def source_columns(path: str | Path) -> list[str]:
-    """The column names of the file as written (before any mapping).
+def source_columns(path: str | Path, encoding: str = "utf-8") -> list[str]:
+    """The column names of the file as written (before any mapping); ``encoding`` of a CSV or
+    JSON Lines file.
 
     >>> from sentencing_cli.data.paths import sample_dir
     >>> source_columns(sample_dir() / "cases.csv")[:2]
@@ -76,10 +89,10 @@ def source_columns(path: str | Path) -> list[str]:
     p = Path(path)
     fmt = detect_format(p)
     if fmt == "csv":
-        return _csv_header(p)
+        return _csv_header(p, encoding)
     if fmt == "parquet":
         return list(_parquet_file(p).schema_arrow.names)
-    with p.open(encoding="utf-8-sig") as fh:
+    with p.open(encoding=_text_encoding(encoding)) as fh:
         for line_no, line in enumerate(fh, start=1):
             if line.strip():
                 record = _json_record(p, line, line_no)
@@ -145,13 +158,17 @@ def _json_cell(value: Any) -> str | None:
 
 
 def raw_batches(
-    path: str | Path, batch_size: int = DEFAULT_BATCH_SIZE, columns: list[str] | None = None
+    path: str | Path,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    columns: list[str] | None = None,
+    encoding: str = "utf-8",
 ) -> Iterator[RawBatch]:
     """The source table in batches of at most ``batch_size`` rows, with source column names.
 
     Yields ``(table, rows, problems)``: ``rows`` the 1-based data-row numbers (int64) of the
     records, ``problems`` records that could not be parsed at all (a CSV row with the wrong number
-    of fields, skipped). ``columns`` restricts the source columns read. Raises
+    of fields, skipped). ``columns`` restricts the source columns read; ``encoding`` is that of a
+    CSV or JSON Lines file (transcoded to UTF-8 on the way). Raises
     :class:`~sentencing_cli.errors.DataError` when the file cannot be parsed.
 
     >>> from sentencing_cli.data.paths import sample_dir
@@ -162,17 +179,19 @@ def raw_batches(
     fmt = detect_format(p)
     try:
         if fmt == "csv":
-            yield from _csv_batches(p, batch_size, columns)
+            yield from _csv_batches(p, batch_size, columns, encoding)
         elif fmt == "parquet":
             yield from _parquet_batches(p, batch_size, columns)
         else:
-            yield from _jsonl_batches(p, batch_size, columns)
+            yield from _jsonl_batches(p, batch_size, columns, encoding)
     except pa.ArrowException as exc:
         raise fatal(p, f"cannot parse the {fmt} file: {one_line(exc)}") from None
 
 
-def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
-    header, header_lines = _csv_header_lines(path)
+def _csv_batches(
+    path: Path, batch_size: int, columns: list[str] | None, encoding: str = "utf-8"
+) -> Iterator[RawBatch]:
+    header, header_lines = _csv_header_lines(path, encoding)
     seen: set[str] = set()
     for h in header:
         if h in seen:
@@ -186,10 +205,10 @@ def _csv_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iter
         if line not in reported:  # (a re-read after growing the block sees it again)
             reported.add(line)
             msg = f"expected {row.expected_columns} fields, got {row.actual_columns}; row skipped"
-            bad.append(Problem(path.name, max(line - header_lines, 0), None, msg))
+            bad.append(Problem(str(path), max(line - header_lines, 0), None, msg))
         return "skip"
 
-    tables = _csv_tables(path, header, on_invalid, columns, header_lines)
+    tables = _csv_tables(path, header, on_invalid, columns, header_lines, encoding)
     yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
 
 
@@ -199,6 +218,7 @@ def _csv_tables(
     on_invalid: Any,
     columns: list[str] | None,
     header_lines: int = 1,
+    encoding: str = "utf-8",
 ) -> Iterator[pa.Table]:
     """The CSV records as tables. Arrow reads blocks of ``_CSV_BLOCK`` bytes and cannot parse a
     row much larger than one block ("straddling object"): the file is then read again with a
@@ -207,7 +227,7 @@ def _csv_tables(
     while True:
         skip = done
         try:
-            for b in _open_csv(path, header, on_invalid, columns, block, header_lines):
+            for b in _open_csv(path, header, on_invalid, columns, block, header_lines, encoding):
                 t = pa.Table.from_batches([b])
                 if skip:
                     cut = min(skip, t.num_rows)
@@ -221,7 +241,7 @@ def _csv_tables(
             if "straddl" not in str(exc):
                 raise
             if block >= _CSV_BLOCK_MAX:
-                row = _first_long_row(path, _CSV_BLOCK_MAX)
+                row = _first_long_row(path, _CSV_BLOCK_MAX, encoding)
                 mib = _CSV_BLOCK_MAX >> 20
                 raise fatal(
                     path, f"a row larger than {mib} MiB, the largest CSV row accepted", row
@@ -236,6 +256,7 @@ def _open_csv(
     columns: list[str] | None,
     block: int,
     header_lines: int = 1,
+    encoding: str = "utf-8",
 ) -> pacsv.CSVStreamingReader:
     return pacsv.open_csv(
         path,
@@ -244,7 +265,7 @@ def _open_csv(
             block_size=block,
             skip_rows=header_lines,  # (physical lines)
             column_names=header,
-            encoding="utf8",
+            encoding=_arrow_encoding(encoding),
         ),
         parse_options=pacsv.ParseOptions(invalid_row_handler=on_invalid),
         convert_options=pacsv.ConvertOptions(
@@ -256,11 +277,11 @@ def _open_csv(
     )
 
 
-def _first_long_row(path: Path, limit: int) -> int:
+def _first_long_row(path: Path, limit: int, encoding: str = "utf-8") -> int:
     """1-based data row of the first CSV record longer than ``limit`` characters (0: unknown)."""
     old = csv.field_size_limit(sys.maxsize)
     try:
-        with path.open(encoding="utf-8-sig", newline="") as fh:
+        with path.open(encoding=_text_encoding(encoding), newline="") as fh:
             for i, rec in enumerate(csv.reader(fh)):
                 if sum(len(c) + 1 for c in rec) > limit:
                     return i  # (the header is record 0)
@@ -278,7 +299,9 @@ def _parquet_batches(path: Path, batch_size: int, columns: list[str] | None) -> 
         start += n
 
 
-def _jsonl_batches(path: Path, batch_size: int, columns: list[str] | None) -> Iterator[RawBatch]:
+def _jsonl_batches(
+    path: Path, batch_size: int, columns: list[str] | None, encoding: str = "utf-8"
+) -> Iterator[RawBatch]:
     """JSON Lines records in batches; the first record's keys are the columns (a later key
     outside them is an error: ignoring it would drop that column's values silently)."""
     names: list[str] | None = None
@@ -295,7 +318,7 @@ def _jsonl_batches(path: Path, batch_size: int, columns: list[str] | None) -> It
         rows.clear()
         return out
 
-    with path.open(encoding="utf-8-sig") as fh:
+    with path.open(encoding=_text_encoding(encoding)) as fh:
         for line_no, line in enumerate(fh, start=1):
             if not line.strip():
                 continue

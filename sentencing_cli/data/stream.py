@@ -10,7 +10,7 @@ be known before the first batch is handed out. Then every batch is read (:mod:`~
 coerced (:mod:`~.coerce`) and checked (:mod:`~.validate`) once, and yielded at once.
 
 On the first error the stream checks the rest of the file without yielding anything more, then
-raises :class:`~sentencing_cli.errors.DataError` with ``file:row:column: message`` and the count
+raises :class:`~sentencing_cli.errors.DataError` with ``file:line:column: message`` and the count
 of the other errors; the caller writes into a staging folder, so nothing half-written is left.
 
 Replay order is ``judgment_date`` ascending, ties by ``case_id`` (Unicode code-point order). An
@@ -55,14 +55,21 @@ class CaseStream:
         warnings: the validation warnings found so far (at most ``limit`` of them kept).
     """
 
-    def __init__(self, path: Path, spec: FeatureSpec, batch_size: int, limit: int = 1000) -> None:
+    def __init__(
+        self,
+        path: Path,
+        spec: FeatureSpec,
+        batch_size: int,
+        limit: int = 1000,
+        required: tuple[str, ...] | None = None,
+    ) -> None:
         self.path = path
         self.spec = spec
         self.batch_size = batch_size
         self.limit = limit
         self.warnings: list[Problem] = []
         try:
-            self._check = TableCheck(path, spec, batch_size)
+            self._check = TableCheck(path, spec, batch_size, required)
             self._raise_first(self._check.header_problems)
             self._check.scan_keys()
             self._pending = self._check.finish_keys()
@@ -74,7 +81,7 @@ class CaseStream:
         self._mapping = self._check.mapping
         self._used = False
         if self.n_rows == 0:
-            empty = Problem(path.name, 0, None, "the table has no data rows")
+            empty = Problem(str(path), 0, None, "the table has no data rows")
             self._fail(self._check.batches(keys=False), [empty, *self._pending])
 
     @property
@@ -113,7 +120,7 @@ class CaseStream:
     def _checked(self) -> Iterator[pa.Table]:
         """Every canonical batch in file order, checked; raises at the first error."""
         if self._used:
-            raise DataError(f"{self.path.name}: the case stream was already read")
+            raise DataError(f"{self.path}: the case stream was already read")
         self._used = True
         batches = self._check.batches(keys=False)
         pending = list(self._pending)  # duplicate case_id, found by the key scan
@@ -161,11 +168,13 @@ def read_cases(
     path: str | Path,
     spec: FeatureSpec | None = None,
     batch_size: int = DEFAULT_BATCH_SIZE,
+    required: tuple[str, ...] | None = None,
 ) -> CaseStream:
     """Open a case table as the stream of its canonical batches in replay order.
 
-    ``spec`` None means the default feature spec (its ``[columns]`` mapping applies). Raises
-    :class:`DataError` with ``file:row:column: message`` on the first error: problems of the
+    ``spec`` None means the default feature spec (its ``[columns]`` mapping applies);
+    ``required`` replaces the schema's required columns. Raises
+    :class:`DataError` with ``file:line:column: message`` on the first error: problems of the
     file, its header or its keys before any batch, problems of a cell or a row when the stream
     reaches it.
 
@@ -178,4 +187,5 @@ def read_cases(
 
     if batch_size < 1:
         raise DataError(f"batch_size must be >= 1, got {batch_size}")
-    return CaseStream(Path(path), spec if spec is not None else load_feature_spec(None), batch_size)
+    spec = spec if spec is not None else load_feature_spec(None)
+    return CaseStream(Path(path), spec, batch_size, required=required)

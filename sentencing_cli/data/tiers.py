@@ -32,6 +32,9 @@ TIER_BOUNDS: dict[str, tuple[float, float]] = {
     "serious": (36.0, 120.0),
     "grave": (120.0, 180.0),
 }
+# Mitigation below a tier's floor (减轻处罚, Criminal Law Article 63(1)) sentences within the next
+# lower tier's range, so it never goes below that tier's floor.
+NEXT_LOWER_TIER: dict[str, str] = {"minor": "minor", "serious": "minor", "grave": "serious"}
 #: Tier names indexed by tier code (:func:`tier_codes`).
 TIER_NAMES = np.array(TIERS, dtype=object)
 _LOWER = np.array([TIER_BOUNDS[t][0] for t in TIERS])
@@ -80,6 +83,22 @@ def tier_of(
     """The tier name of each case (object array of ``minor``, ``serious``, ``grave``)."""
     codes = tier_codes(victims_minor, victims_serious, victims_dead, disability_grade, cruel_means)
     return TIER_NAMES[codes]
+
+
+def mitigated_floor(tiers: Sequence[Any] | np.ndarray) -> np.ndarray:
+    """The lowest lawful term of each case's tier under mitigation below the floor (Article
+    63(1)): the floor of the next lower tier's range (the minor tier keeps its own floor).
+    ``tiers``: names, or codes as :func:`tier_codes` gives them.
+
+    >>> mitigated_floor(["minor", "serious", "grave"]).tolist(), mitigated_floor([2, 0]).tolist()
+    ([1.0, 1.0, 36.0], [36.0, 1.0])
+    """
+    floors = np.array([TIER_BOUNDS[NEXT_LOWER_TIER[t]][0] for t in TIERS], dtype=np.float64)
+    arr = np.asarray(tiers)
+    if arr.dtype.kind in "iu":
+        return floors[arr.astype(np.int64)]
+    rank = {t: i for i, t in enumerate(TIERS)}
+    return floors[np.array([rank[str(t)] for t in arr.tolist()], dtype=np.int64)]
 
 
 def _as_float(values: Sequence[Any] | np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Validation of a case table against the schema: every problem as ``file:row:column: message``.
+"""Validation of a case table against the schema: every problem as ``file:line:column: message``.
 
 Problems found (errors unless marked):
 
@@ -10,9 +10,13 @@ Problems found (errors unless marked):
   (negative counts, disability grade outside 1-10, ...), an empty required value, a value not in
   an enum;
 * across rows: duplicate ``case_id``; lower bound not below the upper bound;
-* warnings: a sentence outside its bounds ``[L_k, U_k]`` (courts may mitigate below a floor), a
-  month term missing for a fixed-term, detention or surveillance sentence, a month term given for
-  life, death or exemption (ignored), a judgment date outside the schema's plausible range.
+* warnings: a sentence above its upper bound ``U_k``; a sentence below its lower bound ``L_k``
+  unless it is lawful mitigation below the floor (减轻处罚, Criminal Law Article 63(1)): the case
+  has a statutory ground for it (:data:`MITIGATION_GROUNDS`: surrender, accessory, attempt, an
+  offender under 18 or aged 75 or more) and the term is within the next lower tier's range (not
+  below its floor, :func:`~sentencing_cli.data.tiers.mitigated_floor`); a month term missing
+  for a fixed-term, detention or surveillance sentence, a month term given for life, death or
+  exemption (ignored), a judgment date outside the schema's plausible range.
 
 Rows without a month term are counted (``n_no_term``), never dropped.
 
@@ -36,6 +40,7 @@ from sentencing_cli.data.coerce import coerce_batch, coerce_column, trimmed_stri
 from sentencing_cli.data.columns import resolve_columns
 from sentencing_cli.data.features import (
     FeatureSpec,
+    _floats,
     case_bounds,
     case_targets,
     case_tier_codes,
@@ -43,13 +48,29 @@ from sentencing_cli.data.features import (
 )
 from sentencing_cli.data.keys import KeyScan, hash_strings
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
-from sentencing_cli.data.problems import Problem, ProblemError
+from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 from sentencing_cli.data.sniff import scan_bytes
-from sentencing_cli.data.tiers import TIERS
+from sentencing_cli.data.tiers import TIERS, mitigated_floor
+from sentencing_cli.io.progress import phase
 
 TERM_TYPES = ("fixed_term", "detention", "surveillance")
+#: Statutory grounds that allow a term below the tier's floor (Article 63(1); Articles 17, 17-1,
+#: 23, 27 and 67 of the Criminal Law): the flag columns, and the offender's age.
+MITIGATION_GROUNDS = ("surrender", "accessory", "attempted")
+
+
+def mitigation_ground(table: pa.Table) -> np.ndarray:
+    """Whether each case has a statutory ground for a term below the tier's floor: surrender,
+    accessory, attempt, or an offender under 18 or aged 75 or more."""
+    out = np.zeros(table.num_rows, dtype=bool)
+    for name in MITIGATION_GROUNDS:
+        out |= np.nan_to_num(_floats(table, name), nan=0.0) > 0
+    age = _floats(table, "defendant_age")
+    with np.errstate(invalid="ignore"):
+        out |= (age < 18) | (age >= 75)
+    return out
 
 
 @dataclass
@@ -107,9 +128,9 @@ class ValidationReport:
         """Human-readable report: at most ``max_problems`` lines, then the count of the rest.
 
         >>> r = ValidationReport(Path("c.csv"), n_rows=3)
-        >>> r.add(Problem("c.csv", 2, "case_id", "duplicate case_id 'a' (first at row 1)"))
+        >>> r.add(Problem("c.csv", 2, "case_id", "duplicate case_id 'a' (first at line 2)"))
         >>> print(r.format())
-        c.csv:2:case_id: duplicate case_id 'a' (first at row 1)
+        c.csv:3:case_id: duplicate case_id 'a' (first at line 2)
         c.csv: 3 rows, 0 without a month term; 1 error, 0 warnings
         """
         lines = [str(p) for p in self.problems[:max_problems]]
@@ -118,7 +139,7 @@ class ValidationReport:
             lines.append(f"... and {rest} more problem{'s' if rest != 1 else ''}")
         e, w = self.n_errors, self.n_warnings
         lines.append(
-            f"{self.path.name}: {self.n_rows} rows, {self.n_no_term} without a month term; "
+            f"{self.path}: {self.n_rows} rows, {self.n_no_term} without a month term; "
             f"{e} error{'s' if e != 1 else ''}, {w} warning{'s' if w != 1 else ''}"
         )
         return "\n".join(lines)
@@ -138,8 +159,9 @@ def check_rows(
     """The rules across the columns of each row of a canonical batch; ``(problems, n_no_term)``.
 
     Errors: the lower bound not below the upper bound. Warnings: a judgment date outside the
-    schema's plausible range, a sentence outside its bounds, a month term given for life, death
-    or exemption, a month term missing for a term sentence.
+    schema's plausible range, a sentence above its upper bound or below its lower bound but not
+    lawful mitigation (see the module's docstring), a month term given for life, death or
+    exemption, a month term missing for a term sentence.
 
     >>> from sentencing_cli.data.coerce import coerce_batch
     >>> raw = pa.table(
@@ -152,8 +174,8 @@ def check_rows(
     ... )
     >>> table, _ = coerce_batch(raw, np.array([7]), {c: c for c in raw.column_names}, "c.csv")
     >>> found, n_no_term = check_rows(table, load_feature_spec(None), {}, "c.csv")
-    >>> [str(p) for p in found], n_no_term
-    (['c.csv:7:sentence_months: warning: 50 months is above the upper bound 36 (minor tier)'], 0)
+    >>> [str(p) for p in found], n_no_term  # data row 7 is line 8 of a CSV file
+    (['c.csv:8:sentence_months: warning: 50 months is above the upper bound 36 (minor tier)'], 0)
     """
     problems: list[Problem] = []
     n = table.num_rows
@@ -191,6 +213,11 @@ def check_rows(
     with np.errstate(invalid="ignore"):
         below = y < lower
         above = y > upper
+    if below.any():  # lawful mitigation below the floor: a statutory ground, the next range
+        ground = mitigation_ground(table)
+        floor63 = mitigated_floor(tiers)
+        with np.errstate(invalid="ignore"):
+            below &= ~(ground & (y >= floor63))
     out = np.flatnonzero(below | above)
     if out.size:
         lo_given = _np(table.column(lo_col).is_valid())
@@ -201,6 +228,13 @@ def check_rows(
             from_column = lo_given[i] if below[i] else hi_given[i]
             source = (lo_col if below[i] else hi_col) if from_column else f"{TIERS[tiers[i]]} tier"
             msg = f"{y[i]:g} months is {where} bound {bound:g} ({source})"
+            if below[i]:
+                msg += (
+                    "; no ground for a term below the floor (surrender, accessory, attempt,"
+                    " age under 18 or 75+)"
+                    if not ground[i]
+                    else f"; even mitigated, not below {floor63[i]:g} (the next lower tier's floor)"
+                )
             problems.append(Problem(file, int(rows[i]), "sentence_months", msg, "warning"))
     return problems, n_no_term
 
@@ -236,7 +270,8 @@ class TableCheck:
     :class:`~sentencing_cli.data.problems.ProblemError`.
 
     ``keys``: follow the replay order and the ``case_id`` hashes here (:class:`KeyScan`); a
-    caller that scanned the keys beforehand passes False.
+    caller that scanned the keys beforehand passes False. ``required`` replaces the schema's
+    required columns (new cases to predict have no outcome).
 
     >>> from sentencing_cli.data.paths import sample_dir
     >>> check = TableCheck(sample_dir() / "cases.csv", load_feature_spec(None), 2000)
@@ -246,13 +281,21 @@ class TableCheck:
     (5000, 111, True, [])
     """
 
-    def __init__(self, path: Path, spec: FeatureSpec, batch_size: int = DEFAULT_BATCH_SIZE) -> None:
+    def __init__(
+        self,
+        path: Path,
+        spec: FeatureSpec,
+        batch_size: int = DEFAULT_BATCH_SIZE,
+        required: tuple[str, ...] | None = None,
+    ) -> None:
         self.path = path
         self.spec = spec
         self.batch_size = batch_size
         self.schema = load_schema()
-        self.sha256 = scan_bytes(path)
-        self.mapping, self.header_problems = resolve_columns(source_columns(path), spec, path.name)
+        self.sha256 = scan_bytes(path, spec.encoding)
+        self.mapping, self.header_problems = resolve_columns(
+            source_columns(path, spec.encoding), spec, str(path), required=required
+        )
         self.has_keys = "case_id" in self.mapping and "judgment_date" in self.mapping
         self.keys = KeyScan()
         self.n_rows = 0
@@ -261,8 +304,10 @@ class TableCheck:
 
     def batches(self, keys: bool = True) -> Any:
         """Yield ``(canonical table, problems of its rows sorted by row)`` for each batch."""
-        name = self.path.name
-        for raw, rows, parse_problems in raw_batches(self.path, self.batch_size):
+        name = str(self.path)
+        for raw, rows, parse_problems in raw_batches(
+            self.path, self.batch_size, encoding=self.spec.encoding
+        ):
             table, problems = coerce_batch(raw, rows, self.mapping, name, self.schema)
             row_problems, no_term = check_rows(table, self.spec, self.mapping, name)
             self.n_rows += table.num_rows
@@ -280,7 +325,9 @@ class TableCheck:
         id_src, date_src = self.mapping["case_id"], self.mapping["judgment_date"]
         id_field, date_field = self.schema.field("case_id"), self.schema.field("judgment_date")
         cols = list(dict.fromkeys([id_src, date_src]))
-        for raw, rows, _ in raw_batches(self.path, self.batch_size, columns=cols):
+        for raw, rows, _ in raw_batches(
+            self.path, self.batch_size, columns=cols, encoding=self.spec.encoding
+        ):
             ids, _e = coerce_column(raw.column(id_src).combine_chunks(), id_field)
             dates, _e = coerce_column(raw.column(date_src).combine_chunks(), date_field)
             self.keys.add(ids, dates, rows)
@@ -290,13 +337,15 @@ class TableCheck:
         dup = self.keys.duplicate_hashes()
         if not dup.size:
             return []
-        return _duplicates(self.path, dup, self.mapping["case_id"], self.batch_size)
+        return _duplicates(
+            self.path, dup, self.mapping["case_id"], self.batch_size, self.spec.encoding
+        )
 
     def finish(self) -> list[Problem]:
         """The problems of the whole table: no data rows, duplicate ``case_id``."""
         out: list[Problem] = []
         if self.n_rows == 0:
-            out.append(Problem(self.path.name, 0, None, "the table has no data rows"))
+            out.append(Problem(str(self.path), 0, None, "the table has no data rows"))
         return out + self.finish_keys()
 
 
@@ -306,25 +355,29 @@ def validate_cases(
     *,
     limit: int = 1000,
     batch_size: int = DEFAULT_BATCH_SIZE,
+    required: tuple[str, ...] | None = None,
 ) -> ValidationReport:
     """Check a case table (CSV, Parquet or JSON Lines) and report every problem.
 
     Never raises for a bad table: everything wrong with it is a :class:`Problem` in the report.
+    ``required`` replaces the schema's required columns (see :class:`TableCheck`).
     """
     p = Path(path)
     spec = spec if spec is not None else load_feature_spec(None)
     schema = load_schema()
     report = ValidationReport(p, schema_version=schema.version, limit=limit)
     try:
-        check = TableCheck(p, spec, batch_size)
+        check = TableCheck(p, spec, batch_size, required)
         report.sha256 = check.sha256
         report.mapping = check.mapping
         for prob in check.header_problems:
             report.add(prob)
         try:
-            for _table, problems in check.batches():
-                for prob in problems:
-                    report.add(prob)
+            with phase(f"checking {path}", total=check.expected_rows) as step:
+                for table, problems in check.batches():
+                    for prob in problems:
+                        report.add(prob)
+                    step.advance(table.num_rows)
         finally:
             report.n_rows = check.n_rows
             report.n_no_term = check.n_no_term
@@ -337,12 +390,14 @@ def validate_cases(
     return report
 
 
-def _duplicates(p: Path, dup: np.ndarray, source: str, batch_size: int) -> list[Problem]:
+def _duplicates(
+    p: Path, dup: np.ndarray, source: str, batch_size: int, encoding: str = "utf-8"
+) -> list[Problem]:
     """Every repeated ``case_id`` among the rows whose hash is in ``dup``, confirmed on the
-    strings, in file order: ``duplicate case_id 'x' (first at row r)``."""
+    strings, in file order: ``duplicate case_id 'x' (first at line r)``."""
     out: list[Problem] = []
     first: dict[str, int] = {}
-    for raw, rows, _ in raw_batches(p, batch_size, columns=[source]):
+    for raw, rows, _ in raw_batches(p, batch_size, columns=[source], encoding=encoding):
         ids = trimmed_strings(raw.column(source).combine_chunks())
         present = _np(ids.is_valid())
         h = np.zeros(len(ids), dtype=np.uint64)
@@ -353,8 +408,8 @@ def _duplicates(p: Path, dup: np.ndarray, source: str, batch_size: int) -> list[
         values = ids.take(pa.array(hit)).to_pylist()
         for i, cid in zip(hit.tolist(), values, strict=True):
             if cid in first:
-                msg = f"duplicate case_id {cid!r} (first at row {first[cid]})"
-                out.append(Problem(p.name, int(rows[i]), "case_id", msg))
+                msg = f"duplicate case_id {cid!r} (first at {where_in(str(p), first[cid])})"
+                out.append(Problem(str(p), int(rows[i]), "case_id", msg))
             else:
                 first[cid] = int(rows[i])
     return out

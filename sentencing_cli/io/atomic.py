@@ -67,6 +67,7 @@ import sys
 import tempfile
 import threading
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 
@@ -83,6 +84,7 @@ __all__ = [
     "check_outputs",
     "notify",
     "output_lock",
+    "staged_file",
     "with_filename",
     "write_bytes",
     "write_text",
@@ -694,3 +696,28 @@ def _same_bytes(a: Path, b: Path) -> bool:
                 return False
             if not ca:
                 return True
+
+
+@contextmanager
+def staged_file(path: str | Path, *, force: bool = False) -> Iterator[Path]:
+    """A temporary path beside ``path`` that is renamed to ``path`` when the block succeeds
+    (for writers that stream into a file); removed if the block fails.
+
+    >>> import tempfile
+    >>> target = Path(tempfile.mkdtemp()) / "p.bin"
+    >>> with staged_file(target) as tmp:
+    ...     _ = tmp.write_bytes(b"x")
+    >>> target.read_bytes()
+    b'x'
+    """
+    p = Path(path)
+    check_absent(p, force)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        check_absent(p, force)  # created meanwhile by someone else: do not clobber it
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, p)
+    finally:
+        Path(tmp).unlink(missing_ok=True)

@@ -60,7 +60,7 @@ from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, DivergenceError
 from sentencing_cli.io.atomic import StagedDir, check_absent, with_filename, write_text
 from sentencing_cli.io.jsonio import write_json
-from sentencing_cli.io.progress import progress
+from sentencing_cli.io.progress import phase, progress
 from sentencing_cli.io.runfolder import (
     MANIFEST,
     MANIFEST_FORMAT,
@@ -499,22 +499,35 @@ def _now() -> str:
 
 
 # ------------------------------------------------------------------------------ drivers
-def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tuple[Any, Any]:
-    from sentencing_cli.data.features import load_feature_spec
+def _check_input(cases: str | Path) -> None:
+    """A missing table or a folder in its place: one line naming the path as given."""
+    path = Path(cases)
+    if not path.exists():
+        raise DataError(f"{cases}: no such file")
+    if path.is_dir():
+        raise DataError(f"{cases}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
+
+
+def _open(
+    cases: str | Path, features: Any, batch_size: int, encoding: str | None = None
+) -> tuple[Any, Any]:
+    """The feature spec (a path, None for the default, or a ``FeatureSpec`` already read; with
+    ``encoding`` as its source encoding when given) and the case stream."""
+    from sentencing_cli.data.features import FeatureSpec, load_feature_spec, with_encoding
     from sentencing_cli.data.stream import read_cases
 
     path = Path(cases)
-    if not path.exists():
-        raise DataError(f"{path}: no such file")
-    if path.is_dir():
-        raise DataError(f"{path}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
-    spec = load_feature_spec(features)
+    _check_input(cases)
+    spec = features if isinstance(features, FeatureSpec) else load_feature_spec(features)
+    spec = with_encoding(spec, encoding)
     if getattr(spec, "profile", "article234") == "generic":
         from sentencing_cli.data.generic import read_generic
 
-        return spec, read_generic(path, spec, batch_size=batch_size)
+        with phase(f"checking {cases}"):
+            return spec, read_generic(path, spec, batch_size=batch_size)
     try:
-        return spec, read_cases(path, spec, batch_size=batch_size)
+        with phase(f"checking {cases}"):  # the key scan reads the whole table once
+            return spec, read_cases(path, spec, batch_size=batch_size)
     except DataError as exc:
         if ": missing required column" not in str(exc):
             raise
@@ -573,6 +586,7 @@ def replay_to_dir(
     force: bool = False,
     show_progress: bool = False,
     staged: bool = True,
+    encoding: str | None = None,
     references: bool = True,
 ) -> dict[str, Any]:
     """Replay a case table through each algorithm and write the replay folder.
@@ -587,7 +601,8 @@ def replay_to_dir(
     ``out_dir``. With ``staged`` (the default) everything is written into a staging folder first
     and moved into ``out_dir`` at the end (:class:`~sentencing_cli.io.atomic.StagedDir`), so an
     interrupted replay leaves ``out_dir`` as it was; ``staged=False`` writes straight into
-    ``out_dir`` (for a caller that stages itself, as ``sentencing run`` does).
+    ``out_dir`` (for a caller that stages itself, as ``sentencing run`` does). ``encoding``: the
+    text encoding of a CSV or JSON Lines table (default: the feature spec's, UTF-8).
 
     Returns:
         The manifest (a dict).
@@ -599,19 +614,28 @@ def replay_to_dir(
     """
     started = _now()
     outputs = replay_outputs(configs, references=references)
+    _check_input(cases)  # an input problem is reported before any output problem
     if staged:
         owns = (*REPLAY_OWNS, *REPORT_OWNS)
         with StagedDir(out_dir, outputs, force=force, owns=owns) as stage:
             manifest = _replay_into(
                 cases, stage.path, configs, features, batch_size, show_progress, started,
-                references,
+                encoding, references,
             )  # fmt: skip
         return manifest
     target = Path(out_dir)
     for rel in outputs:
         check_absent(target / rel, force)
     return _replay_into(
-        cases, target, configs, features, batch_size, show_progress, started, references
+        cases,
+        target,
+        configs,
+        features,
+        batch_size,
+        show_progress,
+        started,
+        encoding,
+        references,
     )
 
 
@@ -623,11 +647,12 @@ def _replay_into(
     batch_size: int,
     show_progress: bool,
     started: str,
+    encoding: str | None = None,
     references: bool = True,
 ) -> dict[str, Any]:
     from sentencing_cli.engine.config import reference_configs
 
-    spec, stream = _open(cases, features, batch_size)
+    spec, stream = _open(cases, features, batch_size, encoding)
     feat = _featuriser(spec)
     generic = getattr(spec, "profile", "") == "generic"
     # The references are replayed beside the algorithms, on the same batches. Not with delayed

@@ -30,6 +30,7 @@ from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.errors import ConfigError
 from sentencing_cli.io.atomic import StagedDir, check_outputs, write_bytes, write_text
 from sentencing_cli.io.jsonio import jsonable, write_json
+from sentencing_cli.io.progress import phase
 from sentencing_cli.io.simoutput import write_parquet
 from sentencing_cli.simulate.control import ControlConfig, ControlRun, simulate_control
 from sentencing_cli.simulate.diagnostics import (
@@ -68,18 +69,23 @@ __all__ = [
 
 TRACKING_WINDOW = 1000
 _FIGURES = ("average_regret", "theorem1_ratio", "theta_error")
+#: The folder of the figures inside a simulation's output folder (as in a report).
+FIGURES_DIR = "figures"
 CONTROL_FILES = (
     "trajectory.parquet",
     "summary.json",
-    *(f"{name}.{ext}" for name in ("average_regret", "tracking") for ext in ("png", "svg")),
-    *(f"{name}.{ext}" for name in ("theorem1_ratio", "theta_error") for ext in ("png", "svg")),
+    *(
+        f"{FIGURES_DIR}/{name}.{ext}"
+        for name in ("average_regret", "tracking", "theorem1_ratio", "theta_error")
+        for ext in ("png", "svg")
+    ),
 )
 EXAMPLE_FILES = (
     "trajectory.parquet",
     "theta_error.parquet",
     "summary.json",
     "summary.md",
-    *(f"{name}.{ext}" for name in _FIGURES for ext in ("png", "svg")),
+    *(f"{FIGURES_DIR}/{name}.{ext}" for name in _FIGURES for ext in ("png", "svg")),
 )
 
 
@@ -137,7 +143,12 @@ class ControlExperiment:
 
 def run_control_experiment(config: ControlConfig, seeds: list[int]) -> ControlExperiment:
     """Simulate both algorithms for every seed."""
-    return ControlExperiment(config, list(seeds), [simulate_control(config, s) for s in seeds])
+    runs = []
+    with phase("simulating (seeds)", total=len(seeds)) as step:
+        for s in seeds:
+            runs.append(simulate_control(config, s))
+            step.advance()
+    return ControlExperiment(config, list(seeds), runs)
 
 
 def _control_stats(exp: ControlExperiment, run: ControlRun) -> dict[str, float]:
@@ -218,6 +229,12 @@ def control_table(exp: ControlExperiment) -> pd.DataFrame:
     return table
 
 
+#: The Theorem 1 ratio in mathtext (:func:`~sentencing_cli.simulate.diagnostics.theorem1_ratio`).
+THEOREM1_TITLE = (
+    "Theorem 1: $\\sum_{k \\leq n} L_k \\,/\\, (r_n^{\\beta_1} \\log^{\\beta_2} r_n + d_n)$"
+)
+
+
 def control_figures(exp: ControlExperiment) -> dict[str, Any]:
     """The four control figures: Figures 2 and 3 of the paper and two theory diagnostics."""
     from sentencing_cli.simulate import plots as simplots
@@ -232,13 +249,15 @@ def control_figures(exp: ControlExperiment) -> dict[str, Any]:
         "tracking": simplots.tracking_figure(curves("y"), exp.config.target),
         "theorem1_ratio": simplots.series_figure(
             ratio,
-            title="Theorem 1: sum L / (r^b1 log^b2 r + d)",
-            ylabel="ratio (-> 0)",
+            title=THEOREM1_TITLE,
+            ylabel="ratio (Theorem 1: $\\to 0$)",
             logx=True,
             logy=True,
         ),
         "theta_error": simplots.series_figure(
-            curves("theta_error"), title="|theta_k - theta*|", ylabel="|theta_k - theta*|"
+            curves("theta_error"),
+            title="Distance to the true parameter",
+            ylabel="$|\\theta_k - \\theta^*|$",
         ),
     }
 
@@ -247,11 +266,14 @@ def _write_figures(out: Path, figures: dict[str, Any]) -> list[Path]:
     from sentencing_cli.simulate.plots import render
 
     written = []
-    for name, fig in figures.items():
-        for ext, data in render(fig).items():
-            path = out / f"{name}.{ext}"
-            write_bytes(path, data, force=True)
-            written.append(path)
+    (out / FIGURES_DIR).mkdir(parents=True, exist_ok=True)
+    with phase("drawing the figures", total=len(figures)) as step:
+        for name, fig in figures.items():
+            for ext, data in render(fig).items():
+                path = out / FIGURES_DIR / f"{name}.{ext}"
+                write_bytes(path, data, force=True)
+                written.append(path)
+            step.advance()
     return written
 
 
@@ -315,8 +337,14 @@ def run_examples_experiment(
     for name in names:
         if name not in EXAMPLES:
             raise ConfigError(f"unknown example {name!r}; choose from {', '.join(EXAMPLES)}")
-    streams = {name: [make_stream(name, n, s, settings) for s in seeds] for name in names}
-    runs = {name: [run_example(st, settings) for st in streams[name]] for name in names}
+    streams: dict[str, list[Any]] = {name: [] for name in names}
+    runs: dict[str, list[Any]] = {name: [] for name in names}
+    with phase("simulating (examples x seeds)", total=len(names) * len(seeds)) as step:
+        for name in names:
+            for s in seeds:
+                streams[name].append(make_stream(name, n, s, settings))
+                runs[name].append(run_example(streams[name][-1], settings))
+                step.advance()
     return ExamplesExperiment(n, settings, list(seeds), names, streams, runs)
 
 
@@ -470,13 +498,13 @@ def examples_figures(exp: ExamplesExperiment) -> dict[str, Any]:
         ),
         "theorem1_ratio": simplots.panel_figure(
             ratio,
-            title="Theorem 1: sum L / (r^b1 log^b2 r + d)",
-            ylabel="ratio (-> 0)",
+            title=THEOREM1_TITLE,
+            ylabel="ratio (Theorem 1: $\\to 0$)",
             logx=True,
             logy=True,
         ),
         "theta_error": simplots.panel_figure(
-            error, title="|theta_n - theta*|", ylabel="|theta_n - theta*|"
+            error, title="Distance to the true parameter", ylabel="$|\\theta_n - \\theta^*|$"
         ),
     }
 
