@@ -199,21 +199,35 @@ def _env(dest: Path) -> dict[str, str]:
 
 
 def run_module(
-    module: str, workdir: Path, again: bool = False, run: bool = True
+    module: str,
+    workdir: Path,
+    again: bool = False,
+    run: bool = True,
+    lines: range | None = None,
 ) -> dict[str, object]:
-    """Run mutmut on one module in its own copy (``run=False``: only read earlier results)."""
+    """Run mutmut on one module in its own copy (``run=False``: only read earlier results).
+
+    ``lines`` (1-based file lines) restricts the run to part of the module, e.g. to share one
+    module between two processes, each with its own ``--workdir``.
+    """
     dest = workdir / module.replace("/", "_").removesuffix(".py")
     env = _env(dest)
     elapsed = 0.0
     if run:
-        elapsed = _run_mutmut(module, dest, env, again)
+        elapsed = _run_mutmut(module, dest, env, again, lines)
     return _collect(module, dest, env, elapsed)
 
 
-def _run_mutmut(module: str, dest: Path, env: dict[str, str], again: bool) -> float:
+def _run_mutmut(
+    module: str, dest: Path, env: dict[str, str], again: bool, part: range | None = None
+) -> float:
     copy_checkout(dest, keep_cache=again)
     source = (dest / "sentencing_cli" / module).read_text(encoding="utf-8")
-    hook = MUTMUT_CONFIG.format(lines=scoped_lines(module, source))
+    lines = scoped_lines(module, source)
+    if part is not None:
+        wanted = {n - 1 for n in part}  # mutmut counts lines from 0
+        lines = wanted if lines is None else lines & wanted
+    hook = MUTMUT_CONFIG.format(lines=lines)
     (dest / "mutmut_config.py").write_text(hook, encoding="utf-8")
     (dest / "mutmut_exit_status.py").write_text(EXIT_PLUGIN, encoding="utf-8")
     cmd = [
@@ -325,6 +339,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--report", action="store_true", help="run nothing: summarise the results in WORKDIR"
     )
+    parser.add_argument(
+        "--lines", help="FROM-TO: mutate only these lines (1-based) of the module(s)"
+    )
     args = parser.parse_args(argv)
     if args.list:
         for module in {**MODULES, **OPTIONAL}:
@@ -340,7 +357,11 @@ def main(argv: list[str] | None = None) -> int:
     print("| module | mutants | killed | survived | timeout | kill rate | seconds |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for module in args.modules or list(MODULES):
-        row = run_module(module, args.workdir, args.again, run=not args.report)
+        part = None
+        if args.lines:
+            lo, hi = (int(v) for v in args.lines.split("-"))
+            part = range(lo, hi + 1)
+        row = run_module(module, args.workdir, args.again, run=not args.report, lines=part)
         if args.report and module in summary:
             row["seconds"] = summary[module].get("seconds")
         summary[module] = row
