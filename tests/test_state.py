@@ -165,3 +165,36 @@ def test_a_file_that_is_not_utf8_is_named(tmp_path) -> None:
     with pytest.raises(StateError) as info:
         EngineState.load(path)
     assert str(info.value) == f"{path}: not a UTF-8 JSON state file"
+
+
+def test_direct_construction_defaults_and_no_shared_theta() -> None:
+    theta = np.array([1.0, 2.0])
+    s = EngineState(EngineConfig(), theta, 0.5)  # r_k in (0, 1) is a valid classical state
+    assert (s.k, s.n_seen, s.feature_names, s.meta) == (0, 0, None, {})
+    theta[0] = 9.0
+    assert s.theta.tolist() == [1.0, 2.0]  # the state holds its own copy
+    back = EngineState.from_dict(s.to_dict())
+    assert back.r == 0.5
+
+
+def test_round_trip_keeps_n_seen_apart_from_k() -> None:
+    cfg = EngineConfig()
+    s = EngineState(cfg, np.array([0.5]), 3.0, k=7, n_seen=10)
+    back = EngineState.from_json(s.to_json())
+    assert (back.k, back.n_seen) == (7, 10)
+
+
+def test_default_source_names_and_strict_json(tmp_path) -> None:
+    with pytest.raises(StateError) as info:
+        EngineState.from_dict({"format": "x"})
+    assert str(info.value).startswith("state: not a sentencing-cli engine state")
+    with pytest.raises(StateError) as info:
+        EngineState.from_json("[")
+    assert str(info.value) == ("state:1:2: not valid JSON (Expecting value)")
+    missing = tmp_path / "missing.json"
+    with pytest.raises(StateError) as info:
+        EngineState.load(missing)
+    assert str(info.value) == f"{missing}: no such state file"
+    s = EngineState(EngineConfig(), np.array([1.0]), 2.0, meta={"x": float("nan")})
+    with pytest.raises(ValueError, match="not JSON compliant"):
+        s.to_json()  # NaN is not JSON: refused rather than written
