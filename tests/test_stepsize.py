@@ -107,6 +107,7 @@ E = math.e
         (16.0, 2.0, 0.75, 0.0, 8.0 + 2.0),  # 16^(3/4) = 8, no log factor
         (E**4, 1.0, 0.75, 1.0, E**3 * 4.0 + 1.0),  # (e^4)^(3/4) = e^3
         (81.0, 0.0, 1.0, 0.0, 81.0),  # beta1 = 1, beta2 = 0: mu / r (plus |g|^2 = 0)
+        (4.0, 1.0, 1.5, 0.0, 9.0),  # outside Theorem 1 but computed all the same: 4^1.5 = 8
     ],
 )
 def test_proposed_gain_hand_values(
