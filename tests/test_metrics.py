@@ -221,3 +221,27 @@ def test_running_curve_edges() -> None:
     k, v = curve.points()
     assert k.tolist() == [2, 3]
     np.testing.assert_allclose(v, [0.15, 0.3], rtol=1e-15)
+
+
+def test_group_sums_grow_with_new_groups() -> None:
+    g = mt.GroupSums()
+    g.add(np.array([0, 0]), 1, {"n_cases": np.ones(2), "sum_abs": np.array([1.0, 2.0])})
+    g.add(np.array([1, 0, 2]), 3, {"n_cases": np.ones(3), "sum_abs": np.array([4.0, 8.0, 16.0])})
+    assert g.sums["n_cases"].tolist() == [3.0, 1.0, 1.0]
+    assert g.sums["sum_abs"].tolist() == [11.0, 4.0, 16.0]
+    assert g.sums["n_scored"].tolist() == [0.0, 0.0, 0.0]  # grown, never added to
+    h = mt.GroupSums()
+    h.add_stacked(np.array([0]), 1, ["n_cases"], np.ones((1, 1)))
+    h.add_stacked(np.array([1, 1]), 2, ["n_cases"], np.ones((1, 2)))
+    assert h.sums["n_cases"].tolist() == [1.0, 2.0]
+    assert h.sums["sum_rel"].tolist() == [0.0, 0.0]
+
+
+def test_cail_thresholds_are_inclusive() -> None:
+    # y = 0 months and y_hat = expm1(t): v = |log1p(0) - log1p(expm1(t))| = t exactly (checked
+    # for these t), so each threshold itself still earns its score (the judger's "<=")
+    thresholds = [0.2, 0.4, 0.6, 0.8, 1.0]
+    pred = np.array([math.expm1(t) for t in thresholds])
+    assert [abs(math.log1p(p)) for p in pred] == thresholds
+    got = mt.cail_term_scores(np.zeros(5), pred)
+    assert got.tolist() == [1.0, 0.8, 0.6, 0.4, 0.2]
