@@ -198,3 +198,33 @@ def test_default_source_names_and_strict_json(tmp_path) -> None:
     s = EngineState(EngineConfig(), np.array([1.0]), 2.0, meta={"x": float("nan")})
     with pytest.raises(ValueError, match="not JSON compliant"):
         s.to_json()  # NaN is not JSON: refused rather than written
+
+
+@pytest.mark.parametrize(
+    ("changes", "detail"),
+    [
+        ({"k": "3"}, "k must be an integer, got str"),
+        ({"k": 2.5}, "k must be an integer, got 2.5"),
+        ({"k": True}, "k must be an integer, got bool"),
+        ({"n_seen": "4"}, "n_seen must be an integer, got str"),
+        ({"config": [1]}, "config must be an object, got list"),
+        ({"theta": "abc"}, "theta must be a list of numbers"),
+        ({"feature_names": [1]}, "feature_names must be a list of strings"),
+        ({"feature_names": "ab"}, "feature_names must be a list of strings"),
+        ({"meta": [1]}, "meta must be an object"),
+    ],
+)
+def test_malformed_fields_are_named_in_full(changes: dict, detail: str) -> None:
+    data = {**EngineState(EngineConfig(), np.array([1.0]), 2.0, k=3, n_seen=4).to_dict(), **changes}
+    with pytest.raises(StateError) as info:
+        EngineState.from_dict(data, "model.json")
+    assert str(info.value) == f"model.json: malformed state ({detail})"
+
+
+def test_integral_floats_are_counts_and_huge_numbers_are_refused() -> None:
+    data = EngineState(EngineConfig(), np.array([1.0]), 2.0, k=3, n_seen=4).to_dict()
+    back = EngineState.from_dict({**data, "k": 3.0, "n_seen": 4.0})
+    assert (back.k, back.n_seen) == (3, 4)
+    with pytest.raises(StateError) as info:
+        EngineState.from_json('{"format": 1' + "0" * 5000 + "}", "m.json")
+    assert str(info.value) == "m.json: not usable JSON (a number with too many digits)"
