@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -188,7 +189,9 @@ def test_accumulator_by_hand() -> None:
             oracle=np.array([11.0, 20.0, np.nan, np.nan]))  # fmt: skip
     # group b: only a case without a term
     acc.add(["b"], np.array([np.nan]), np.array([4.0]))
-    r = acc.result()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # empty groups give NaN without a 0/0 warning
+        r = acc.result()
     a = r["a"]
     assert (a["n_cases"], a["n_month_term"], a["n_scored"], a["n_cail"]) == (4, 3, 2, 3)
     assert a["criterion"] == pytest.approx((0.2 + 0.25) / 2, rel=1e-15)
@@ -245,3 +248,24 @@ def test_cail_thresholds_are_inclusive() -> None:
     assert [abs(math.log1p(p)) for p in pred] == thresholds
     got = mt.cail_term_scores(np.zeros(5), pred)
     assert got.tolist() == [1.0, 0.8, 0.6, 0.4, 0.2]
+
+
+def test_a_missing_group_key_is_a_group_of_its_own() -> None:
+    acc = mt.Accumulator()
+    acc.add(["a", None, "a", None], np.array([10.0, 10.0, 10.0, 10.0]),
+            np.array([11.0, 15.0, 12.0, 17.0]))  # fmt: skip
+    r = acc.result()
+    first, missing = acc.keys()  # the missing key comes back as NaN (pandas' factorize)
+    assert first == "a"
+    assert isinstance(missing, float)
+    assert math.isnan(missing)
+    assert r["a"]["criterion"] == pytest.approx(0.15, rel=1e-15)  # (0.1 + 0.2) / 2
+    assert r[missing]["criterion"] == pytest.approx(0.6, rel=1e-15)  # (0.5 + 0.7) / 2
+
+
+def test_running_curve_default_stride_is_every_case() -> None:
+    curve = mt.RunningCurve()
+    curve.add(np.array([10.0, 10.0, 10.0]), np.array([11.0, 12.0, 13.0]))
+    k, v = curve.points()
+    assert k.tolist() == [1, 2, 3]
+    np.testing.assert_allclose(v, [0.1, 0.15, 0.2], rtol=1e-15)
