@@ -264,6 +264,7 @@ def confirm_survivors(module: str, dest: Path, env: dict[str, str]) -> int:
     """
     cache = dest / ".mutmut-cache"
     _, survivors = counts(cache)
+    (dest / "mutmut_exit_status.py").write_text(EXIT_PLUGIN, encoding="utf-8")  # the runner's
     source = dest / "sentencing_cli" / module
     original = source.read_bytes()
     reclassified = []
