@@ -266,6 +266,9 @@ def confirm_survivors(module: str, dest: Path, env: dict[str, str]) -> int:
     _, survivors = counts(cache)
     (dest / "mutmut_exit_status.py").write_text(EXIT_PLUGIN, encoding="utf-8")  # the runner's
     source = dest / "sentencing_cli" / module
+    backup = source.with_name(source.name + ".bak")
+    if backup.exists():  # a run stopped while a mutant was applied: put the original back
+        backup.replace(source)
     original = source.read_bytes()
     reclassified = []
     try:
