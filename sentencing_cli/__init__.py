@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 _API: dict[str, str] = {
     "EngineConfig": "sentencing_cli.engine.config",
     "EngineState": "sentencing_cli.engine.state",
+    "OnlineRegressor": "sentencing_cli.engine.estimator",
     "ReplayResult": "sentencing_cli.engine.online",
     "oracle_predict": "sentencing_cli.engine.online",
     "replay": "sentencing_cli.engine.online",
@@ -44,6 +45,7 @@ from sentencing_cli.errors import (  # noqa: E402  (light: no third-party import
 
 if TYPE_CHECKING:
     from sentencing_cli.engine.config import EngineConfig
+    from sentencing_cli.engine.estimator import OnlineRegressor
     from sentencing_cli.engine.models import gradient, kron_lift, predict
     from sentencing_cli.engine.online import ReplayResult, oracle_predict, replay
     from sentencing_cli.engine.state import EngineState
@@ -69,6 +71,7 @@ __all__ = [
     "DivergenceError",
     "EngineConfig",
     "EngineState",
+    "OnlineRegressor",
     "ReplayResult",
     "SentencingError",
     "StateError",

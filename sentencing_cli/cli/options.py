@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 import typer
 
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
-from sentencing_cli.engine.presets import PAPER_ALGORITHMS, SENTENCING_PRESET
+from sentencing_cli.engine.presets import LEARNER_DEFAULTS, PAPER_ALGORITHMS, SENTENCING_PRESET
 
 if TYPE_CHECKING:
     from sentencing_cli.engine.config import EngineConfig
@@ -63,7 +63,8 @@ _ENGINE: dict[str, Any] = {
         typer.Option(
             "--loss",
             help="Loss: squared (dL/dx = 2(x - y)), absolute, huber, quantile, cross_entropy"
-            " (logistic model), squared_hinge. (default: squared)",
+            " (logistic model), squared_hinge, relative (|y - x| / y, the criterion's)."
+            " (default: squared)",
             show_default=False,
         ),
     ],
@@ -78,8 +79,9 @@ _ENGINE: dict[str, Any] = {
         str | None,
         typer.Option(
             "--algorithms",
-            help="Comma-separated step-size rules to run side by side."
-            f" (default: {','.join(PAPER_ALGORITHMS)})",
+            help="Comma-separated algorithms to run side by side: learners proposed, classical,"
+            " nlms, adagrad, rls; references mean, median, group_median, hindsight_ols (not"
+            f" online). (default: {','.join(PAPER_ALGORITHMS)})",
             show_default=False,
         ),
     ],
@@ -90,7 +92,39 @@ _ENGINE: dict[str, Any] = {
     "r0": _number("--r0", "Classical rule: r_0."),
     "noise_sd": _number("--noise-sd", "Saturated model: noise standard deviation sigma (months)."),
     "theta0": _number("--theta0", "Initial value of every coefficient."),
+    "eps": Annotated[
+        float | None,
+        typer.Option(
+            "--eps",
+            help="nlms and adagrad: regulariser eps of mu / (eps + |g|^2), mu / sqrt(eps + G_j)."
+            f" (default: {LEARNER_DEFAULTS['eps']:g})",
+        ),
+    ],
+    "forgetting": Annotated[
+        float | None,
+        typer.Option(
+            "--forgetting",
+            help="rls: forgetting factor lambda in (0, 1]."
+            f" (default: {LEARNER_DEFAULTS['forgetting']:g})",
+        ),
+    ],
+    "rls_delta": Annotated[
+        float | None,
+        typer.Option(
+            "--rls-delta",
+            help=f"rls: P_0 = delta I. (default: {LEARNER_DEFAULTS['rls_delta']:g})",
+        ),
+    ],
 }
+#: ``--references/--no-references`` of the commands that replay into a folder.
+References = Annotated[
+    bool,
+    typer.Option(
+        "--references/--no-references",
+        help="Also replay the references (mean, median, group_median, hindsight_ols) for the"
+        " report's league table; hindsight_ols costs one more pass over the table.",
+    ),
+]
 
 
 @dataclass(frozen=True)
@@ -109,6 +143,9 @@ class EngineOptions:
     r0: float | None = None
     noise_sd: float | None = None
     theta0: float | None = None
+    eps: float | None = None
+    forgetting: float | None = None
+    rls_delta: float | None = None
 
     def given(self) -> bool:
         """Whether any engine option was given."""

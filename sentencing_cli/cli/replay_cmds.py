@@ -24,6 +24,7 @@ from sentencing_cli.cli.options import (
     Features,
     Force,
     Quiet,
+    References,
     engine_options,
     progress_on,
 )
@@ -46,6 +47,12 @@ def _criterion_line(metrics: dict[str, Any]) -> str:
     return "criterion (1/T) sum |y - y_hat| / y: " + ", ".join(parts)
 
 
+def _warn(manifest: dict[str, Any]) -> None:
+    """The replay's "no silent defaults" warnings, one ``warning:`` line each on stderr."""
+    for message in manifest.get("warnings", []):
+        typer.echo(f"warning: {message}", err=True)
+
+
 def _emit(as_json: bool, quiet: bool, summary: dict[str, Any], lines: list[str]) -> None:
     if as_json:
         typer.echo(json.dumps(summary, indent=2, sort_keys=True, ensure_ascii=False))
@@ -63,6 +70,7 @@ def replay_cmd(
     out: Annotated[Path, typer.Option("--out", help="Output folder (created if missing).")],
     features: Features = None,
     engine: EngineOptions,
+    references: References = True,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -85,7 +93,9 @@ def replay_cmd(
         batch_size=batch_size,
         force=force,
         show_progress=progress_on(quiet, as_json),
+        references=references,
     )
+    _warn(manifest)
     summary = {"out": str(out), "rows": manifest["rows"], "final_state": manifest["final_state"]}
     _emit(as_json, quiet, summary, [f"{_rows_line(manifest['rows'])} -> {out}"])
 
@@ -183,6 +193,7 @@ def run_cmd(
     ] = None,
     features: Features = None,
     engine: EngineOptions,
+    references: References = True,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
     force: Force = False,
     quiet: Quiet = False,
@@ -204,7 +215,9 @@ def run_cmd(
         batch_size=batch_size,
         force=force,
         show_progress=progress_on(quiet, as_json),
+        references=references,
     )
+    _warn(result["manifest"])
     target, rows, metrics = result["out"], result["manifest"]["rows"], result["metrics"]
     summary = {"out": str(target), "rows": rows, "algorithms": metrics["algorithms"]}
     lines = [_rows_line(rows), _criterion_line(metrics), f"report -> {target / 'report.html'}"]

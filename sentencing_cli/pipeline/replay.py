@@ -66,6 +66,7 @@ from sentencing_cli.io.runfolder import (
     MANIFEST_FORMAT,
     MANIFEST_VERSION,
     PREDICTIONS,
+    REFERENCES,
     REPLAY_OWNS,
     REPORT_OWNS,
     replay_outputs,
@@ -180,7 +181,51 @@ def _replay_one(batch: BatchLike, state: EngineState, stop: int | None = None) -
         upper=part(batch.upper),
         learn=part(batch.learn),
         offset=part(getattr(batch, "offset", None)),
+        groups=part(batch_groups(batch)) if state.config.rule == "group_median" else None,
     )
+
+
+def batch_groups(batch: Any) -> np.ndarray | None:
+    """The groups of ``group_median``: a batch's declared ``group`` column, else its tier."""
+    groups = getattr(batch, "group", None)
+    return getattr(batch, "tier", None) if groups is None else groups
+
+
+def fit_hindsight(
+    batches: Iterable[BatchLike], states: dict[str, EngineState]
+) -> dict[str, EngineState]:
+    """``states`` with every unfitted ``hindsight_ols`` state fitted on all the ``batches``.
+
+    The least-squares fit needs the whole table before its first prediction: this is the pass
+    over the table that makes it a hindsight reference (not an online predictor).
+    """
+    from sentencing_cli.engine.online import fitted_ols_state
+    from sentencing_cli.engine.references import NormalEquations
+
+    todo = [a for a, s in states.items() if _unfitted_ols(s)]
+    if not todo:
+        return states
+    ne = NormalEquations(next(iter(states.values())).dim)
+    for batch in batches:
+        off = getattr(batch, "offset", None)
+        ne.add(batch.phi, batch.y, batch.learn, 0.0 if off is None else off)
+    theta = ne.solve()
+    return {a: fitted_ols_state(s, theta) if a in todo else s for a, s in states.items()}
+
+
+def _unfitted_ols(state: EngineState) -> bool:
+    return state.config.rule == "hindsight_ols" and not state.aux.get("fitted")
+
+
+def hindsight_pass(
+    cases: str | Path, features: str | Path | None, batch_size: int, states: dict[str, EngineState]
+) -> dict[str, EngineState]:
+    """Fit ``hindsight_ols`` (if asked for) in a first pass over the table, its own featuriser."""
+    if not any(_unfitted_ols(s) for s in states.values()):
+        return states
+    spec, stream = _open(cases, features, batch_size)
+    feat = _featuriser(spec)
+    return fit_hindsight((feat.transform(t) for t in stream), states)
 
 
 def _at_row(exc: DivergenceError, batch: Any, i: int, algorithm: str) -> DivergenceError:
@@ -316,6 +361,34 @@ class PredictionWriter:
                 self._writer = None
 
 
+class ReferenceWriter(PredictionWriter):
+    """Appends the references' predictions to ``references.parquet``: one ``pred_<reference>``
+    column each, the rows of ``predictions.parquet`` in the same order and row groups (so that
+    the file of the algorithms is exactly what it would be without the references)."""
+
+    def _make_schema(self, with_oracle: bool) -> pa.Schema:
+        fields = [pa.field(f"pred_{a}", pa.float64(), nullable=False) for a in self.algorithms]
+        return pa.schema(fields, metadata={"sentencing_cli": "references v1"})
+
+    def write(self, batch: Any, preds: dict[str, np.ndarray]) -> None:
+        """Append one batch's predictions by reference."""
+        if self._writer is None:
+            self._schema = self._make_schema(False)
+            self._writer = pq.ParquetWriter(
+                self.path, self._schema, compression="zstd", compression_level=3,
+                write_statistics=True, version="2.6",
+            )  # fmt: skip
+        cols = {f"pred_{a}": pa.array(np.asarray(preds[a], np.float64)) for a in self.algorithms}
+        table = pa.Table.from_pydict(cols, schema=self._schema)
+        n = table.num_rows
+        if n:
+            self._pending.append(table)
+            self._n_pending += n
+        self.n_rows += n
+        if self._n_pending >= PREDICTION_ROW_GROUP:
+            self._flush(final=False)
+
+
 # ------------------------------------------------------------------------------ counting
 @dataclass
 class ReplayCounts:
@@ -329,6 +402,7 @@ class ReplayCounts:
     last_date: str | None = None
     last_case_id: str | None = None
     with_oracle: bool = False
+    outside_bounds: int = 0
 
     def add(self, batch: Any) -> None:
         """Count one featurised batch."""
@@ -338,7 +412,11 @@ class ReplayCounts:
         learn = np.asarray(batch.learn, np.bool_)
         self.read += n
         self.learned += int(learn.sum())
-        self.scored += int((np.asarray(batch.y) > 0).sum())
+        y = np.asarray(batch.y, np.float64)
+        with np.errstate(invalid="ignore"):
+            outside = (y < np.asarray(batch.lower)) | (y > np.asarray(batch.upper))
+        self.outside_bounds += int(outside.sum())
+        self.scored += int((np.asarray(getattr(batch, "y_original", batch.y)) > 0).sum())
         if hasattr(batch, "arrow"):  # a CaseBatch: count from its Arrow column, no object array
             st = batch.arrow("sentence_type").filter(pa.array(~learn))
             types = st.dictionary_encode()
@@ -356,13 +434,16 @@ class ReplayCounts:
             st = getattr(batch, "sentence_type", None)
             types = np.asarray(st, dtype=object) if st is not None else np.full(n, None, object)
             for t in types[~learn]:
-                reason = t if t in NO_TERM_TYPES else "no_month_term"
+                reason = (
+                    t if t in NO_TERM_TYPES else ("empty_target" if st is None else "no_month_term")
+                )
                 self.not_learned[reason] = self.not_learned.get(reason, 0) + 1
             last_id = batch.case_id[-1]
-        dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
-        if self.first_date is None:
-            self.first_date = str(dates[0])
-        self.last_date = str(dates[-1])
+        if batch.judgment_date is not None:  # (a generic table may have no dates)
+            dates = np.asarray(batch.judgment_date).astype("datetime64[D]")
+            if self.first_date is None:
+                self.first_date = str(dates[0])
+            self.last_date = str(dates[-1])
         self.last_case_id = str(last_id)
         self.with_oracle = self.with_oracle or getattr(batch, "oracle", None) is not None
 
@@ -406,7 +487,29 @@ def _open(cases: str | Path, features: str | Path | None, batch_size: int) -> tu
     if path.is_dir():
         raise DataError(f"{path}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
     spec = load_feature_spec(features)
-    return spec, read_cases(path, spec, batch_size=batch_size)
+    if getattr(spec, "profile", "article234") == "generic":
+        from sentencing_cli.data.generic import read_generic
+
+        return spec, read_generic(path, spec, batch_size=batch_size)
+    try:
+        return spec, read_cases(path, spec, batch_size=batch_size)
+    except DataError as exc:
+        if ": missing required column" not in str(exc):
+            raise
+        hint = (
+            f"; for a table of another kind write a generic spec:"
+            f" `sentencing init {path.name} --target COLUMN` (docs/tables.md)"
+        )
+        raise DataError(f"{exc}{hint}") from None
+
+
+def _featuriser(spec: Any, saved: dict[str, Any] | None = None) -> Any:
+    """The featuriser of a spec's profile, fresh or restored from its saved state."""
+    from sentencing_cli.data.features import Featuriser
+    from sentencing_cli.data.generic import GenericFeaturiser
+
+    klass = GenericFeaturiser if getattr(spec, "profile", "") == "generic" else Featuriser
+    return klass(spec) if saved is None else klass.from_dict(saved, spec)
 
 
 def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:
@@ -448,8 +551,15 @@ def replay_to_dir(
     force: bool = False,
     show_progress: bool = False,
     staged: bool = True,
+    references: bool = True,
 ) -> dict[str, Any]:
     """Replay a case table through each algorithm and write the replay folder.
+
+    With ``references`` (the default) the references of
+    :data:`sentencing_cli.engine.algorithms.REFERENCES` not among ``configs`` are replayed too,
+    side by side, so that the report can rank the algorithms against them: their predictions are
+    ``pred_<reference>`` columns, no state file is written for them, and the manifest lists them
+    under ``config.references``. ``hindsight_ols`` costs one more pass over the table (its fit).
 
     Writes ``predictions.parquet``, ``state_<algorithm>.json`` and ``manifest.json`` into
     ``out_dir``. With ``staged`` (the default) everything is written into a staging folder first
@@ -466,18 +576,21 @@ def replay_to_dir(
         DivergenceError: an algorithm diverged (nothing is written then).
     """
     started = _now()
-    outputs = replay_outputs(configs)
+    outputs = replay_outputs(configs, references=references)
     if staged:
         owns = (*REPLAY_OWNS, *REPORT_OWNS)
         with StagedDir(out_dir, outputs, force=force, owns=owns) as stage:
             manifest = _replay_into(
-                cases, stage.path, configs, features, batch_size, show_progress, started
-            )
+                cases, stage.path, configs, features, batch_size, show_progress, started,
+                references,
+            )  # fmt: skip
         return manifest
     target = Path(out_dir)
     for rel in outputs:
         check_absent(target / rel, force)
-    return _replay_into(cases, target, configs, features, batch_size, show_progress, started)
+    return _replay_into(
+        cases, target, configs, features, batch_size, show_progress, started, references
+    )
 
 
 def _replay_into(
@@ -488,24 +601,51 @@ def _replay_into(
     batch_size: int,
     show_progress: bool,
     started: str,
+    references: bool = True,
 ) -> dict[str, Any]:
-    from sentencing_cli.data.features import Featuriser
+    from sentencing_cli.engine.config import reference_configs
 
     spec, stream = _open(cases, features, batch_size)
-    feat = Featuriser(spec)
-    states = initial_states(configs, feat.dim, list(feat.names))
+    feat = _featuriser(spec)
+    generic = getattr(spec, "profile", "") == "generic"
+    # The references are replayed beside the algorithms on the built-in profile; a generic table
+    # (target transforms, delayed labels) does not have them yet.
+    ref_configs = reference_configs(configs) if references and not generic else {}
+    states = initial_states({**configs, **ref_configs}, feat.dim, list(feat.names))
+    states = hindsight_pass(cases, features, batch_size, states)
     counts = ReplayCounts()
-    writer = PredictionWriter(folder / PREDICTIONS, configs)
+    if generic:
+        from sentencing_cli.pipeline.tables import GenericPredictionWriter, replay_delayed
+
+        writer: Any = GenericPredictionWriter(
+            folder / PREDICTIONS, configs, spec, dated=spec.date is not None
+        )
+    else:
+        writer = PredictionWriter(folder / PREDICTIONS, configs)
+    ref_writer = ReferenceWriter(folder / REFERENCES, ref_configs) if ref_configs else None
+
+    def sink(batch: Any, preds: dict[str, np.ndarray]) -> None:
+        writer.write(batch, preds)
+        if ref_writer is not None:
+            ref_writer.write(batch, preds)
+
     try:
         with progress(stream.n_rows, show_progress) as bar:
-            states = replay_batches(
-                _featurised(stream, feat, counts, bar), states, sink=writer.write
-            )
+            batches = _featurised(stream, feat, counts, bar)
+            if generic and spec.predict_at is not None:
+                times = stream.table.column(spec.predict_at).to_numpy(zero_copy_only=False)
+                states = replay_delayed(batches, states, times, sink=writer.write)
+            else:
+                states = replay_batches(batches, states, sink=sink)
     finally:
         writer.close()
+        if ref_writer is not None:
+            ref_writer.close()
     if counts.read == 0:
         raise DataError(f"{cases}: the table has no cases")
     states = _with_meta(states, feat, counts, stream.source_sha256)
+    for a in ref_configs:  # references keep no state file
+        del states[a]
     for name, st in states.items():
         write_text(folder / state_file(name), st.to_json(), force=True)
     manifest = {
@@ -518,6 +658,7 @@ def _replay_into(
         },
         "config": {
             "algorithms": list(configs),
+            **({"references": list(ref_configs)} if ref_configs else {}),
             "engine": {a: c.to_dict() for a, c in configs.items()},
             "feature_spec": str(spec.path) if getattr(spec, "path", None) else "default",
             "feature_names": list(feat.names),
@@ -527,10 +668,80 @@ def _replay_into(
         },
         "rows": counts.to_dict(),
         "final_state": {a: {"k": st.k, "n_seen": st.n_seen, "r": st.r} for a, st in states.items()},
+        **({"table": _table_info(spec, stream)} if generic else {}),
+        "warnings": default_warnings(cases, spec, counts),
         "versions": dependency_versions(),
-        "outputs": replay_outputs(configs),
+        "outputs": replay_outputs(configs, references=bool(ref_configs)),
         "started_at": started,
         "finished_at": _now(),
     }
     write_json(folder / MANIFEST, manifest, sort_keys=True)
     return manifest
+
+
+#: Share of cases outside their bounds above which ``run``/``replay`` warn (built-in profile:
+#: the table may not follow Article 234 at all).
+OUTSIDE_BOUNDS_WARN = 0.05
+
+
+def default_warnings(cases: str | Path, spec: Any, counts: ReplayCounts) -> list[str]:
+    """The "no silent defaults" warnings of a replay, one line each (printed by the commands and
+    shown at the top of the report).
+
+    Built-in profile: most of the table's columns are unknown to the schema, or more than
+    :data:`OUTSIDE_BOUNDS_WARN` of its cases fall outside their tier bounds (both say the table is
+    of another kind and point to ``sentencing init``). Any profile: the notes of a partial spec.
+    """
+    out = list(getattr(spec, "notes", ()))
+    name = Path(cases).name
+    if getattr(spec, "profile", "") != "generic":
+        from sentencing_cli.data.readers import source_columns
+        from sentencing_cli.data.schema import load_schema
+
+        schema = load_schema()
+        headers = source_columns(cases)
+        unknown = [h for h in headers if spec.columns.get(h, h) not in schema]
+        if headers and len(unknown) > len(headers) / 2:
+            out.append(
+                f"{len(unknown)} of the {len(headers)} columns of {name} are not in the built-in"
+                f" schema and are ignored (e.g. {unknown[0]!r}); for a table of another kind,"
+                f" write a spec with `sentencing init {name} --target COLUMN`"
+            )
+    if counts.read and counts.outside_bounds > OUTSIDE_BOUNDS_WARN * counts.read:
+        share = counts.outside_bounds / counts.read
+        where = "their tier bounds" if getattr(spec, "profile", "") != "generic" else "[bounds]"
+        hint = (
+            f"; this table may not follow Article 234: see `sentencing init {name} --target COLUMN`"
+            if getattr(spec, "profile", "") != "generic"
+            else ""
+        )
+        out.append(
+            f"{counts.outside_bounds:,} of {counts.read:,} cases ({share:.0%}) fall outside"
+            f" {where}{hint}"
+        )
+    return out
+
+
+def _table_info(spec: Any, stream: Any) -> dict[str, Any]:
+    """What the manifest records about a generic table: profile, order, target, breakdowns."""
+    order = (
+        f"date ({spec.date} ascending, ties by {spec.id or 'row number'})"
+        if spec.order == "date"
+        else "row (file order)"
+    )
+    return {
+        "profile": "generic",
+        "order": order,
+        "id": spec.id,
+        "date": spec.date,
+        "predict_at": spec.predict_at,
+        "target": spec.target,
+        "target_unit": spec.target_unit,
+        "target_transform": spec.target_transform,
+        "scale": spec.scale,
+        "bounds": {"lower": spec.lower, "upper": spec.upper},
+        "report_by": list(spec.report_by),
+        "report_group": spec.report_group,
+        "unused_columns": list(stream.unused),
+        "n_bound_warnings": len(stream.warnings),
+    }

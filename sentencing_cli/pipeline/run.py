@@ -51,6 +51,7 @@ def run(
     batch_size: int = DEFAULT_BATCH_SIZE,
     force: bool = False,
     show_progress: bool = False,
+    references: bool = True,
 ) -> RunResult:
     """Replay a table through each algorithm and write the report, into one folder.
 
@@ -64,6 +65,8 @@ def run(
         batch_size: cases per record batch.
         force: replace existing outputs that differ.
         show_progress: draw a progress bar on standard error.
+        references: also replay the references, for the report's league table
+            (:func:`~sentencing_cli.pipeline.replay.replay_to_dir`).
 
     Returns:
         ``{"out": folder, "manifest": ..., "metrics": ...}``.
@@ -79,7 +82,7 @@ def run(
     if not path.exists():
         raise DataError(f"{path}: no such file")
     configs = configs if configs is not None else engine_configs()
-    outputs = replay_outputs(configs) + report_outputs()
+    outputs = replay_outputs(configs, references=references) + report_outputs()
     with StagedDir(target, outputs, force=force, owns=REPLAY_OWNS) as stage:
         manifest = replay_to_dir(
             path,
@@ -89,6 +92,7 @@ def run(
             batch_size=batch_size,
             show_progress=show_progress,
             staged=False,
+            references=references,
         )
         metrics = write_report(stage.path, stage.path, staged=False)
     return {"out": target, "manifest": manifest, "metrics": metrics}
