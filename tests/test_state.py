@@ -78,8 +78,8 @@ def test_not_json_names_the_file_and_position(tmp_path) -> None:
     ("mutate", "message"),
     [
         # whole messages: nothing added or lost around the part that matters
-        (lambda d: d.update(version=2),
-         "model.json: unsupported state version 2 (this sentencing-cli reads version 1)"),
+        (lambda d: d.update(version=99),
+         "model.json: unsupported state version 99 (this sentencing-cli reads versions 1, 2)"),
         (lambda d: d.update(format="pickle"),
          "model.json: not a sentencing-cli engine state (format != 'sentencing-cli/engine-state')"),
         (lambda d: d.update(theta=[1.0, float("nan")]),

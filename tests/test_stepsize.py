@@ -134,9 +134,9 @@ def test_rule_codes_are_distinct_small_integers() -> None:
     assert {"proposed": PROPOSED, "classical": CLASSICAL}.items() <= RULES.items()
     assert sorted(RULES.values()) == list(range(len(RULES)))  # every algorithm, codes 0..n-1
     assert rule_code("proposed") == PROPOSED
-    # every rule, in registry order: the paper's two first
-    assert tuple(RULES) == ALGORITHMS
-    assert ALGORITHMS[:2] == ("proposed", "classical")
+    # the step-size rules are the algorithm registry, the paper's two first
+    assert RULES == ALGORITHMS
+    assert list(ALGORITHMS)[:2] == ["proposed", "classical"]
 
 
 def test_unknown_rule_names_the_choices() -> None:
