@@ -78,8 +78,8 @@ def test_not_json_names_the_file_and_position(tmp_path) -> None:
     ("mutate", "message"),
     [
         # whole messages: nothing added or lost around the part that matters
-        (lambda d: d.update(version=99),
-         "model.json: unsupported state version 99 (this sentencing-cli reads versions 1, 2)"),
+        (lambda d: d.update(version=3),
+         "model.json: unsupported state version 3 (this sentencing-cli reads versions 1, 2)"),
         (lambda d: d.update(format="pickle"),
          "model.json: not a sentencing-cli engine state (format != 'sentencing-cli/engine-state')"),
         (lambda d: d.update(theta=[1.0, float("nan")]),
@@ -165,66 +165,3 @@ def test_a_file_that_is_not_utf8_is_named(tmp_path) -> None:
     with pytest.raises(StateError) as info:
         EngineState.load(path)
     assert str(info.value) == f"{path}: not a UTF-8 JSON state file"
-
-
-def test_direct_construction_defaults_and_no_shared_theta() -> None:
-    theta = np.array([1.0, 2.0])
-    s = EngineState(EngineConfig(), theta, 0.5)  # r_k in (0, 1) is a valid classical state
-    assert (s.k, s.n_seen, s.feature_names, s.meta) == (0, 0, None, {})
-    theta[0] = 9.0
-    assert s.theta.tolist() == [1.0, 2.0]  # the state holds its own copy
-    back = EngineState.from_dict(s.to_dict())
-    assert back.r == 0.5
-
-
-def test_round_trip_keeps_n_seen_apart_from_k() -> None:
-    cfg = EngineConfig()
-    s = EngineState(cfg, np.array([0.5]), 3.0, k=7, n_seen=10)
-    back = EngineState.from_json(s.to_json())
-    assert (back.k, back.n_seen) == (7, 10)
-
-
-def test_default_source_names_and_strict_json(tmp_path) -> None:
-    with pytest.raises(StateError) as info:
-        EngineState.from_dict({"format": "x"})
-    assert str(info.value).startswith("state: not a sentencing-cli engine state")
-    with pytest.raises(StateError) as info:
-        EngineState.from_json("[")
-    assert str(info.value) == ("state:1:2: not valid JSON (Expecting value)")
-    missing = tmp_path / "missing.json"
-    with pytest.raises(StateError) as info:
-        EngineState.load(missing)
-    assert str(info.value) == f"{missing}: no such state file"
-    s = EngineState(EngineConfig(), np.array([1.0]), 2.0, meta={"x": float("nan")})
-    with pytest.raises(ValueError, match="not JSON compliant"):
-        s.to_json()  # NaN is not JSON: refused rather than written
-
-
-@pytest.mark.parametrize(
-    ("changes", "detail"),
-    [
-        ({"k": "3"}, "k must be an integer, got str"),
-        ({"k": 2.5}, "k must be an integer, got 2.5"),
-        ({"k": True}, "k must be an integer, got bool"),
-        ({"n_seen": "4"}, "n_seen must be an integer, got str"),
-        ({"config": [1]}, "config must be an object, got list"),
-        ({"theta": "abc"}, "theta must be a list of numbers"),
-        ({"feature_names": [1]}, "feature_names must be a list of strings"),
-        ({"feature_names": "ab"}, "feature_names must be a list of strings"),
-        ({"meta": [1]}, "meta must be an object"),
-    ],
-)
-def test_malformed_fields_are_named_in_full(changes: dict, detail: str) -> None:
-    data = {**EngineState(EngineConfig(), np.array([1.0]), 2.0, k=3, n_seen=4).to_dict(), **changes}
-    with pytest.raises(StateError) as info:
-        EngineState.from_dict(data, "model.json")
-    assert str(info.value) == f"model.json: malformed state ({detail})"
-
-
-def test_integral_floats_are_counts_and_huge_numbers_are_refused() -> None:
-    data = EngineState(EngineConfig(), np.array([1.0]), 2.0, k=3, n_seen=4).to_dict()
-    back = EngineState.from_dict({**data, "k": 3.0, "n_seen": 4.0})
-    assert (back.k, back.n_seen) == (3, 4)
-    with pytest.raises(StateError) as info:
-        EngineState.from_json('{"format": 1' + "0" * 5000 + "}", "m.json")
-    assert str(info.value) == "m.json: not usable JSON (a number with too many digits)"

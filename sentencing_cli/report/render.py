@@ -45,6 +45,7 @@ from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.io.jsonio import clean_float, jsonable, write_json
 from sentencing_cli.io.runfolder import BY_PREFIX, MANIFEST, PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report.metrics import (
+    READ_BATCH,
     SPECIAL_TYPES,
     GroupSums,
     RunningCurve,
@@ -73,7 +74,6 @@ NONE_KEY = "(none)"
 OTHER_KEY = "<other>"
 #: Points of the running-criterion curve kept (evenly spaced in k).
 CURVE_POINTS = 2000
-_READ_BATCH = 65_536
 #: Text columns of ``predictions.parquet`` read as dictionaries (few distinct values).
 _TEXT_COLUMNS = ("sentence_type", "tier", "province")
 #: Metrics shown in the overall table, with their labels.
@@ -346,7 +346,7 @@ def compute(folder: str | Path) -> ReportData:
     curves = {s: RunningCurve(stride) for s in series}
     not_scored: dict[str, int] = {}
     n_cases = n_scored = n_learned = 0
-    for rb in pf.iter_batches(batch_size=_READ_BATCH):
+    for rb in pf.iter_batches(batch_size=READ_BATCH):
         y = rb.column("y").to_numpy(zero_copy_only=False).astype(np.float64)  # null -> NaN
         n = rb.num_rows
         if typed:
@@ -811,7 +811,7 @@ def _markdown(
     if league is not None:  # the league table (report/league.py) comes first
         from sentencing_cli.report.league import league_markdown
 
-        out += league_markdown(league)
+        out += league_markdown(league, data.unit, _league_group(data))
     out += ["## Figures", ""]
     for stem, title in _fig_titles(data).items():
         out += [f"![{md_escape(title)}](figures/{stem}.png)", ""]
@@ -902,13 +902,23 @@ def write_report(
 
     out = Path(out_dir) if out_dir is not None else Path(replay_dir)
     data = compute(replay_dir)
-    league = league_table(replay_dir, data.manifest)
+    # the league table ranks the built-in profile's replays (a generic table's report, with its
+    # own target and transforms, does not have one yet)
+    league = None if "table" in data.manifest else league_table(replay_dir, data.manifest)
     if staged:
         with StagedDir(out, report_outputs(), force=force) as stage:
             return _render(data, stage.path, league)
     for rel in report_outputs():
         check_absent(out / rel, force)
     return _render(data, out, league)
+
+
+def _league_group(data: ReportData) -> str | None:
+    """What ``group_median`` grouped by: the tier, or a generic table's declared column."""
+    if not data.table:
+        return "tier"
+    group = data.table.get("report_group")
+    return f"`{group}`" if group else None
 
 
 def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any]:
@@ -925,6 +935,7 @@ def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any
     figs = _figures(data, folder)
     league_figs = write_league(league, folder) if league is not None else {}
     write_text(folder / "report.md", _markdown(data, tables, league), force=True)
-    parts = league_html(league, league_figs) if league is not None else []
+    group = _league_group(data)
+    parts = league_html(league, league_figs, data.unit, group) if league is not None else []
     write_text(folder / "report.html", _html(data, tables, figs, parts), force=True)
     return metrics
