@@ -627,7 +627,7 @@ def test_no_file_cites_the_workplace_domain_notes() -> None:
     ]:
         if ".git" in path.parts or "reports" in path.parts:
             continue
-        if "DOMAIN.md" in path.read_text(encoding="utf-8", errors="replace"):
+        if "DOMAIN" + ".md" in path.read_text(encoding="utf-8", errors="replace"):
             hits.append(str(path.relative_to(ROOT)))
     assert hits == []
     assert "## 3. One row of a case table (D3)" in (ROOT / "docs" / "domain.md").read_text()
