@@ -57,7 +57,7 @@ OUTPUTS = {
         "36377a218a8e3fc5f3ea0489380f0ef5bed1e5a2289b604e2c4e3e166e7b3fbb"
     ),
     "rep200k_report/report.html": (
-        "aea9dde09667e1cbffe7728f54a56dd7073fc0d3172b1755ddd9190909c7e797"
+        "ff70841082a4092c503f456bbebc693b9c811649e2a0d63b1ed5476190b44ff5"
     ),
     "rep200k_report/tables/by_province.csv": (
         "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"

@@ -82,8 +82,9 @@ def running_criterion_figure(
         curves: algorithm -> ``(k, value)`` arrays from
             :class:`~sentencing_cli.report.metrics.RunningCurve`.
     """
+    many = len(curves) > 3  # the league's curves: the legend goes beside the axes, not on them
     with plt.rc_context(_STYLE):
-        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=100)
+        fig, ax = plt.subplots(figsize=(9.0, 4.2) if many else (7.0, 4.2), dpi=100)
         top = 0.0
         for i, (name, (k, v)) in enumerate(curves.items()):
             ax.plot(k, v, color=_colour(name, i), lw=1.6, label=_label(name))
@@ -98,8 +99,12 @@ def running_criterion_figure(
         ax.set_xlabel("k (cases scored, in replay order)")
         ax.set_ylabel(r"$\frac{1}{k}\sum_{i \leq k} |y_i - \hat y_i|\,/\,y_i$")
         ax.set_title(title or "Running prediction criterion, case by case")
-        ax.legend(loc="lower right", frameon=False)
-        fig.subplots_adjust(left=0.11, right=0.98, bottom=0.12, top=0.92)
+        if many:
+            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
+            fig.subplots_adjust(left=0.09, right=0.66, bottom=0.12, top=0.92)
+        else:
+            ax.legend(loc="lower right", frameon=False)
+            fig.subplots_adjust(left=0.11, right=0.98, bottom=0.12, top=0.92)
     return fig
 
 
