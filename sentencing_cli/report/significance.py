@@ -4,13 +4,23 @@ For two series of per-case errors ``e_a`` and ``e_b`` on the same cases in repla
 the criterion's ``|y - y_hat| / y``), the loss differential is ``d_t = e_a,t - e_b,t`` and its
 mean ``dbar`` is the difference in the criterion.
 
-* Diebold-Mariano: ``DM = dbar / sqrt(S / T)`` with ``S`` the Newey-West (Bartlett kernel) HAC
-  estimate of the long-run variance of ``d_t``, ``L = floor(4 (T / 100)^(2/9))`` lags (the
-  Newey-West 1994 rule of thumb); two-sided p-value from the standard normal. Computed with
-  statsmodels' HAC covariance of the mean (OLS of ``d`` on a constant).
-* Moving-block bootstrap (``arch.bootstrap.MovingBlockBootstrap``): a 95% percentile interval of
-  ``dbar`` from ``reps`` resamples of blocks of ``b = ceil(T^(1/3))`` consecutive cases (so that
-  serial dependence within a block is kept), with a fixed seed, so the report is reproducible.
+* Diebold-Mariano: ``DM = dbar / sqrt(S / T^2)`` with ``S`` the Newey-West (Bartlett kernel)
+  HAC estimate ``S = sum_t u_t^2 + 2 sum_{l=1..L} (1 - l / (L + 1)) sum_t u_t u_{t-l}``,
+  ``u_t = d_t - dbar``, ``L = floor(4 (T / 100)^(2/9))`` lags (the Newey-West 1994 rule of
+  thumb), no small-sample correction; two-sided p-value from the standard normal. This is the
+  HAC variance of the mean (OLS of ``d`` on a constant) that statsmodels computes with
+  ``cov_type="HAC", cov_kwds={"maxlags": L, "use_correction": False}``, written out in numpy;
+  ``tests/test_significance.py`` checks it against statsmodels to 1e-12.
+* Moving-block bootstrap: a 95% percentile interval of ``dbar`` from ``reps`` resamples of
+  ``ceil(T / b)`` blocks of ``b = ceil(T^(1/3))`` consecutive cases (so that serial dependence
+  within a block is kept), cut to ``T`` cases, with a fixed seed, so the report is reproducible.
+  The block starts are drawn exactly as ``arch.bootstrap.MovingBlockBootstrap(b, d, seed=SEED)``
+  draws them (``numpy.random.default_rng(SEED).integers(T - b + 1, size=ceil(T / b))`` per
+  resample) and the interval is ``numpy.percentile`` of the resampled means at 2.5 and 97.5, as
+  arch's ``conf_int(np.mean, reps, method="percentile")``. The mean of a resample is summed
+  from block sums (local prefix sums of ``d``, see :func:`block_bootstrap_means`) in
+  ``O(T / b)`` instead of gathering ``T`` cases: the same interval up to summation rounding
+  (``tests/test_significance.py`` checks it against arch itself to 1e-12).
 
 Errors that are NaN in either series (cases not scored) are dropped pairwise.
 
@@ -19,6 +29,15 @@ Errors that are NaN in either series (cases not scored) are dropped pairwise.
 >>> out = paired_comparison(e_b + 0.2, e_b + rng.normal(0, 0.01, 400), reps=199)
 >>> out["significant"], round(out["mean_difference"], 3), out["block_length"]
 (True, 0.2, 8)
+
+A worked example small enough to check by hand: ``d = (1, 2, 3, 4, 5, 6)``, ``T = 6``, one lag
+(``floor(4 (0.06)^(2/9)) = 2``, but set here by hand through :func:`hac_variance`): ``u = (-2.5,
+-1.5, -0.5, 0.5, 1.5, 2.5)``, ``sum u^2 = 17.5``, ``sum u_t u_{t-1} = 3.75 + 0.75 - 0.25 + 0.75
++ 3.75 = 8.75``, weight ``1 - 1/2``, so ``S = 17.5 + 2 * 0.5 * 8.75 = 26.25`` and the variance of
+the mean is ``26.25 / 36``:
+
+>>> hac_variance(np.arange(1.0, 7.0), 1) * 36
+26.25
 """
 
 from __future__ import annotations
@@ -28,12 +47,21 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["newey_west_lags", "paired_comparison"]
+__all__ = [
+    "block_bootstrap_means",
+    "block_length",
+    "hac_variance",
+    "newey_west_lags",
+    "normal_two_sided_p",
+    "paired_comparison",
+]
 
 #: Bootstrap resamples and seed of the report's intervals.
 REPS = 999
 SEED = 20240101
 LEVEL = 0.95
+#: Block starts drawn and summed at a time (bounds the memory of a 10-million-case bootstrap).
+_DRAW_CELLS = 1 << 22
 
 
 def newey_west_lags(T: int) -> int:
@@ -54,6 +82,93 @@ def block_length(T: int) -> int:
     return max(1, math.ceil(T ** (1.0 / 3.0) - 1e-9))
 
 
+def hac_variance(d: np.ndarray, lags: int) -> float:
+    """The Newey-West (Bartlett kernel) variance of the mean of ``d``: ``S / T^2`` with
+    ``S = sum u_t^2 + 2 sum_{l=1..lags} (1 - l / (lags + 1)) sum_t u_t u_{t-l}``,
+    ``u = d - mean(d)`` (no small-sample correction), as statsmodels' HAC covariance of an OLS
+    fit on a constant.
+
+    >>> hac_variance(np.array([1.0, -1.0, 1.0, -1.0]), 0)  # sum u^2 / T^2 = 4 / 16
+    0.25
+    """
+    d = np.asarray(d, np.float64)
+    T = d.size
+    u = d - d.mean()
+    # S = w_0 u'u + sum_l w_l (u_l'u_{-l} + its transpose),  w_l = 1 - l / (L + 1)
+    s = float(u @ u)
+    for lag in range(1, lags + 1):
+        s += 2.0 * (1.0 - lag / (lags + 1.0)) * float(u[lag:] @ u[:-lag])
+    return s / (T * T)
+
+
+def normal_two_sided_p(z: float) -> float:
+    """``2 P(N(0, 1) > |z|)``, computed as scipy's ``2 * norm.sf(abs(z))`` does (the Cephes
+    ``ndtr`` of ``-|z|``: ``erf`` near 0, ``erfc`` in the tail).
+
+    >>> normal_two_sided_p(0.0), round(normal_two_sided_p(1.959963984540054), 12)
+    (1.0, 0.05)
+    """
+    # ndtr(a) with a = -|z|:  x = a / sqrt(2)
+    x = -abs(z) * math.sqrt(0.5)
+    if abs(x) < math.sqrt(0.5):
+        y = 0.5 + 0.5 * math.erf(x)
+    else:
+        y = 0.5 * math.erfc(abs(x))
+    return 2.0 * y
+
+
+def block_bootstrap_means(d: np.ndarray, block: int, reps: int, seed: int) -> np.ndarray:
+    """The means of ``reps`` moving-block resamples of ``d``, as ``arch``'s
+    ``MovingBlockBootstrap(block, d, seed=seed)`` draws them, in ``O(reps T / block)``.
+
+    Resample ``j`` takes ``m = ceil(T / block)`` starts ``s_i`` uniform on ``0 .. T - block``
+    (``default_rng(seed).integers(T - block + 1, size=m)``, one call per resample), the blocks
+    ``d[s_i : s_i + block]`` one after another, cut to ``T`` cases (the last block keeps its
+    first ``T - (m - 1) block`` cases). Its mean is the sum of its block sums over ``T``; a
+    block sum is read from the local prefix sums of ``d`` in chunks of ``block`` cases
+    (``P_i = d_{qb} + ... + d_{i-1}`` for ``i`` in chunk ``q``), so every term is a sum of at most
+    ``block`` cases: ``sum d[s : e] = P_e - P_s`` in one chunk, ``(C_q - P_s) + P_e`` across two
+    (``C_q`` the total of chunk ``q``).
+
+    By hand, ``d = 0, 1, ..., 9`` in blocks of 3 (4 blocks, the last cut to 1 case), seed 1:
+    ``default_rng(1)`` draws the starts ``3 4 6 7``, then ``0 1 6 7``, so the resamples are
+    ``3 4 5 | 4 5 6 | 6 7 8 | 7`` (mean 55 / 10) and ``0 1 2 | 1 2 3 | 6 7 8 | 7`` (37 / 10):
+
+    >>> block_bootstrap_means(np.arange(10.0), 3, 2, 1).round(12).tolist()
+    [5.5, 3.7]
+    """
+    d = np.asarray(d, np.float64)
+    T = d.size
+    b = int(block)
+    m = -(-T // b)  # blocks per resample, ceil(T / b)
+    last = T - (m - 1) * b  # cases kept of the last block, 1..b
+    chunks = T // b + 1
+    x = np.zeros(chunks * b)
+    x[:T] = d
+    # P_i: the sum of chunk q's cases before case i (q = i // b); C_q: chunk q's total
+    inclusive = np.cumsum(x.reshape(chunks, b), axis=1)
+    P = np.zeros((chunks, b))
+    P[:, 1:] = inclusive[:, :-1]
+    C = inclusive[:, -1]
+    P = P.reshape(-1)
+    starts = np.arange(T - b + 1)
+    q = starts // b
+    head = C[q] - P[starts]  # sum d[s : (q + 1) b], the rest of the start's chunk
+    # sum d[s : s + b] = (C_q - P_s) + P_{s+b}  (s + b is always in the next chunk)
+    full = head + P[starts + b]
+    ends = starts + last  # the last block: sum d[s : s + last], in one chunk or across two
+    tail = np.where(ends // b == q, P[ends] - P[starts], head + P[ends])
+    rng = np.random.default_rng(int(seed))
+    out = np.empty(reps)
+    per = max(1, _DRAW_CELLS // m)
+    for j in range(0, reps, per):
+        k = min(per, reps - j)
+        # k resamples of m starts in one call: the same numbers as k calls of size m
+        s = rng.integers(T - b + 1, size=(k, m), dtype=np.int64)
+        out[j : j + k] = (full[s[:, :-1]].sum(axis=1) + tail[s[:, -1]]) / T
+    return out
+
+
 def paired_comparison(
     e_a: np.ndarray,
     e_b: np.ndarray,
@@ -69,9 +184,6 @@ def paired_comparison(
     ``reps``, ``level`` and ``significant`` (``p_value < 1 - level``); NaN where fewer than 3
     cases are shared, and a zero-variance differential gives a ``p_value`` of 1 when identical.
     """
-    from arch.bootstrap import MovingBlockBootstrap
-    from statsmodels.regression.linear_model import OLS
-
     a = np.asarray(e_a, np.float64)
     b = np.asarray(e_b, np.float64)
     keep = np.isfinite(a) & np.isfinite(b)
@@ -106,21 +218,18 @@ def paired_comparison(
             significant=not same,
         )
         return out
-    fit = OLS(d, np.ones(T)).fit(
-        cov_type="HAC", cov_kwds={"maxlags": lags, "use_correction": False}
-    )
-    se = float(np.sqrt(fit.cov_params()[0, 0]))
-    dm = float(fit.params[0]) / se
-    from scipy.stats import norm
-
-    p = float(2.0 * norm.sf(abs(dm)))
-    bs = MovingBlockBootstrap(block, d, seed=seed)
-    ci = bs.conf_int(np.mean, reps=reps, method="percentile", size=level)
+    # DM = dbar / sqrt(S / T^2)
+    dm = float(d.mean()) / math.sqrt(hac_variance(d, lags))
+    p = normal_two_sided_p(dm)
+    # percentile interval, as arch's conf_int(size=level, method="percentile", tail="two")
+    alpha = (1.0 - level) / 2
+    means = block_bootstrap_means(d, block, reps, seed)
+    lo, hi = np.percentile(means, [100 * alpha, 100 * (1.0 - alpha)])
     out.update(
         dm_statistic=dm,
         p_value=p,
-        ci_low=float(ci[0, 0]),
-        ci_high=float(ci[1, 0]),
+        ci_low=float(lo),
+        ci_high=float(hi),
         significant=p < 1.0 - level,
     )
     return out

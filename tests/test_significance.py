@@ -1,0 +1,119 @@
+"""The paired comparison's numpy formulas against the libraries they replace (test-only
+references): arch's moving-block bootstrap, statsmodels' HAC variance, scipy's normal tail."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sentencing_cli.report.significance import (
+    LEVEL,
+    REPS,
+    SEED,
+    block_bootstrap_means,
+    block_length,
+    hac_variance,
+    newey_west_lags,
+    normal_two_sided_p,
+    paired_comparison,
+)
+
+arch_bootstrap = pytest.importorskip("arch.bootstrap")
+sm_linear = pytest.importorskip("statsmodels.regression.linear_model")
+scipy_stats = pytest.importorskip("scipy.stats")
+
+
+def _ar1(n: int, rho: float, mean: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    e = rng.normal(size=n)
+    d = np.empty(n)
+    d[0] = e[0]
+    for t in range(1, n):
+        d[t] = rho * d[t - 1] + e[t]
+    return d + mean
+
+
+# sizes where T / b is whole, where the last block is cut to one case, odd block counts, tiny T
+SIZES = [3, 4, 10, 27, 64, 100, 101, 999, 1000, 5000, 12_345]
+
+
+@pytest.mark.parametrize("n", SIZES)
+def test_block_bootstrap_means_are_arch_resample_means(n: int) -> None:
+    d = _ar1(n, 0.5, 0.1, n)
+    b = block_length(n)
+    reps = 57
+    bs = arch_bootstrap.MovingBlockBootstrap(b, d, seed=SEED)
+    want = np.array([np.mean(pos[0]) for pos, _ in bs.bootstrap(reps)])
+    got = block_bootstrap_means(d, b, reps, SEED)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("n", [50, 1000, 5000, 20_000])
+def test_interval_is_arch_conf_int(n: int) -> None:
+    d = _ar1(n, 0.3, 0.02, 7 + n)
+    out = paired_comparison(d, np.zeros(n))
+    bs = arch_bootstrap.MovingBlockBootstrap(block_length(n), d, seed=SEED)
+    ci = bs.conf_int(np.mean, reps=REPS, method="percentile", size=LEVEL)
+    assert out["ci_low"] == pytest.approx(float(ci[0, 0]), rel=1e-12, abs=1e-15)
+    assert out["ci_high"] == pytest.approx(float(ci[1, 0]), rel=1e-12, abs=1e-15)
+
+
+def test_draws_in_one_call_are_draws_one_resample_at_a_time() -> None:
+    # block_bootstrap_means draws k resamples of m starts in one call; arch draws m per call
+    for m in (1, 5, 6, 46_417):
+        one = np.random.default_rng(SEED).integers(1000, size=(4, m), dtype=np.int64)
+        g = np.random.default_rng(SEED)
+        each = np.stack([g.integers(1000, size=m, dtype=np.int64) for _ in range(4)])
+        assert (one == each).all()
+
+
+def test_many_resamples_in_several_draws_equal_arch(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a small draw budget forces several chunks of resamples: the stream must not change
+    import sentencing_cli.report.significance as sig
+
+    d = _ar1(3000, 0.4, 0.0, 3)
+    whole = block_bootstrap_means(d, 15, 101, SEED)
+    monkeypatch.setattr(sig, "_DRAW_CELLS", 7 * 200)
+    np.testing.assert_array_equal(block_bootstrap_means(d, 15, 101, SEED), whole)
+
+
+@pytest.mark.parametrize(("n", "rho"), [(5, 0.0), (100, 0.6), (2000, 0.6), (5000, -0.3)])
+def test_hac_variance_and_dm_are_statsmodels(n: int, rho: float) -> None:
+    d = _ar1(n, rho, 0.05, 100 + n)
+    lags = newey_west_lags(n)
+    fit = sm_linear.OLS(d, np.ones(n)).fit(
+        cov_type="HAC", cov_kwds={"maxlags": lags, "use_correction": False}
+    )
+    assert hac_variance(d, lags) == pytest.approx(float(fit.cov_params()[0, 0]), rel=1e-12)
+    out = paired_comparison(d, np.zeros(n), reps=19)
+    se = math.sqrt(float(fit.cov_params()[0, 0]))
+    assert out["dm_statistic"] == pytest.approx(float(fit.params[0]) / se, rel=1e-12)
+    want_p = float(2.0 * scipy_stats.norm.sf(abs(out["dm_statistic"])))
+    assert out["p_value"] == pytest.approx(want_p, rel=1e-13, abs=1e-300)
+
+
+@pytest.mark.parametrize("z", [0.0, 1e-8, 0.3, -0.7071, 0.99, 1.0, 1.5, -1.96, 3.0, 8.0, 30.0])
+def test_normal_two_sided_p_is_scipy(z: float) -> None:
+    want = float(2.0 * scipy_stats.norm.sf(abs(z)))
+    # (far in the tail the relative error of erfc grows with z^2 times that of its argument)
+    assert normal_two_sided_p(z) == pytest.approx(want, rel=1e-14 * max(1.0, z * z / 10), abs=0)
+
+
+def test_hac_variance_by_hand() -> None:
+    # d = 1..6: u = (-2.5, -1.5, -0.5, 0.5, 1.5, 2.5); sum u^2 = 17.5; lag-1 products sum to
+    # 3.75 + 0.75 - 0.25 + 0.75 + 3.75 = 8.75; lag-2 products: 1.25 - 0.75 - 0.75 + 1.25 = 1.0
+    d = np.arange(1.0, 7.0)
+    assert hac_variance(d, 0) == pytest.approx(17.5 / 36, rel=1e-15)
+    assert hac_variance(d, 1) == pytest.approx((17.5 + 2 * 0.5 * 8.75) / 36, rel=1e-15)
+    w1, w2 = 1 - 1 / 3, 1 - 2 / 3
+    assert hac_variance(d, 2) == pytest.approx((17.5 + 2 * (w1 * 8.75 + w2 * 1.0)) / 36)
+
+
+def test_block_means_by_hand() -> None:
+    # T = 7, b = 2: 4 blocks, the last cut to 1 case; default_rng(5) draws the starts
+    d = np.array([1.0, 10.0, 100.0, 1000.0, 1e4, 1e5, 1e6])
+    starts = np.random.default_rng(5).integers(6, size=(3, 4))
+    want = [sum(d[s] + d[s + 1] for s in row[:3]) + d[row[3]] for row in starts]
+    np.testing.assert_allclose(block_bootstrap_means(d, 2, 3, 5), np.array(want) / 7, rtol=1e-15)
