@@ -110,10 +110,8 @@ def normal_two_sided_p(z: float) -> float:
     """
     # ndtr(a) with a = -|z|:  x = a / sqrt(2)
     x = -abs(z) * math.sqrt(0.5)
-    if abs(x) < math.sqrt(0.5):
-        y = 0.5 + 0.5 * math.erf(x)
-    else:
-        y = 0.5 * math.erfc(abs(x))
+    near = abs(x) < math.sqrt(0.5)
+    y = 0.5 + 0.5 * math.erf(x) if near else 0.5 * math.erfc(abs(x))
     return 2.0 * y
 
 
