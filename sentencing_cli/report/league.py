@@ -28,7 +28,7 @@ import pyarrow.parquet as pq
 
 from sentencing_cli.engine.algorithms import ALGORITHMS, NOT_ONLINE
 from sentencing_cli.errors import DataError
-from sentencing_cli.report.metrics import Accumulator
+from sentencing_cli.report.metrics import SPECIAL_TYPES, GroupSums, cail_scores_masked, case_terms
 from sentencing_cli.report.significance import paired_comparison
 
 __all__ = ["League", "bias", "league_markdown", "league_table", "log_ratio_error"]
@@ -102,11 +102,7 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         raise DataError(f"{path.parent / REFERENCES}: not the rows of {PREDICTIONS}")
     names = [*algorithms, *references, *(["oracle"] if "pred_oracle" in schema.names else [])]
     y = table.column("y").to_numpy(zero_copy_only=False).astype(np.float64)
-    st = (
-        table.column("sentence_type").to_numpy(zero_copy_only=False).astype(object)
-        if typed
-        else None
-    )
+    special, exempt = _type_masks(table) if typed else (None, None)
 
     def column(n: str) -> np.ndarray:
         src = ref_table if n in references else table
@@ -116,14 +112,19 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     oracle = preds.get("oracle")
     has_oracle = oracle is not None and bool(np.isfinite(oracle).any())
     scored = y > 0
+    ys = np.where(scored, y, 1.0)
+    zeros = np.zeros(y.size, np.int64)
     rows = []
     errors: dict[str, np.ndarray] = {}
     for n in names:
         p = preds[n]
-        acc = Accumulator()
-        acc.add(np.zeros(y.size, np.int64), y, p, sentence_type=st,
-                oracle=oracle if has_oracle and n != "oracle" else None)  # fmt: skip
-        m = acc.result()[0]
+        # every metric from one stacked pass of per-case terms, summed as one group (the sums
+        # of metrics.Accumulator with a constant key, in the same order: the same bits)
+        orc = oracle if has_oracle and n != "oracle" else None
+        terms = case_terms(y, p, cail_scores_masked(y, p, special, exempt), orc)
+        sums = GroupSums()
+        sums.add_stacked(zeros, 1, list(terms), np.stack(list(terms.values())))
+        m = sums.result(0)
         row = {
             "name": n,
             "online": n not in NOT_ONLINE and n != "oracle",
@@ -143,7 +144,7 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         if "average_regret" in m:
             row["average_regret"] = m["average_regret"]
         rows.append(row)
-        errors[n] = np.where(scored, np.abs(y - p) / np.where(scored, y, 1.0), np.nan)
+        errors[n] = np.where(scored, np.abs(y - p) / ys, np.nan)
     rows.sort(key=lambda r: (_key(r["criterion"]), names.index(r["name"])))
     for rank, r in enumerate(rows, 1):
         r["rank"] = rank
@@ -153,6 +154,23 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
             if n != "proposed":
                 comparisons[n] = paired_comparison(errors[n], errors["proposed"])
     return League(rows, comparisons, errors, y, preds)
+
+
+def _type_masks(table: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(special, exempt)`` per case from the ``sentence_type`` column, through its Arrow
+    dictionary (one comparison per distinct type, not per case): life or death, and exemption."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    col = table.column("sentence_type").combine_chunks()
+    if not pa.types.is_dictionary(col.type):
+        col = col.dictionary_encode()
+    values = col.dictionary.to_pylist()
+    idx = pc.fill_null(col.indices, len(values)).to_numpy(zero_copy_only=False)
+    values.append(None)  # a missing type: neither
+    special = np.array([v in SPECIAL_TYPES for v in values])[idx]
+    exempt = np.array([v == "exempt" for v in values])[idx]
+    return special, exempt
 
 
 _LEARNERS = {n for n in ALGORITHMS if n not in ("mean", "median", "group_median", *NOT_ONLINE)}

@@ -38,7 +38,6 @@ from collections.abc import Hashable, Sequence
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 __all__ = [
     "CAIL_THRESHOLDS",
@@ -346,6 +345,8 @@ class Accumulator:
         self._sums = GroupSums()
 
     def _ids(self, keys: Sequence[Hashable] | np.ndarray) -> tuple[np.ndarray, int]:
+        import pandas as pd  # its hash-based factorize of any keys; loaded on first use
+
         codes, uniques = pd.factorize(np.asarray(keys, dtype=object), use_na_sentinel=False)
         lookup = np.empty(len(uniques), dtype=np.int64)
         for i, key in enumerate(uniques.tolist()):
