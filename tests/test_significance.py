@@ -117,3 +117,29 @@ def test_block_means_by_hand() -> None:
     starts = np.random.default_rng(5).integers(6, size=(3, 4))
     want = [sum(d[s] + d[s + 1] for s in row[:3]) + d[row[3]] for row in starts]
     np.testing.assert_allclose(block_bootstrap_means(d, 2, 3, 5), np.array(want) / 7, rtol=1e-15)
+
+
+def test_league_metrics_in_chunks_are_the_bits_of_one_pass(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the league adds its per-case terms 65,536 cases at a time, in case order, into running
+    # sums: the result is bit for bit that of one pass, whatever the chunk
+    import sentencing_cli.report.league as lg
+
+    rng = np.random.default_rng(4)
+    n = 5001
+    y = rng.gamma(2.0, 10.0, n)
+    y[rng.random(n) < 0.05] = np.nan
+    p = y * rng.uniform(0.5, 1.5, n) + rng.normal(0, 1, n)
+    special = rng.random(n) < 0.02
+    exempt = ~special & (rng.random(n) < 0.02)
+    oracle = y * 0.9
+    whole = lg._metrics(y, p, special, exempt, oracle)
+    for chunk in (1, 7, 1000):
+        monkeypatch.setattr(lg, "_CHUNK", chunk)
+        assert lg._metrics(y, p, special, exempt, oracle) == whole
+    # and the numbers are the metrics, by an independent numpy computation
+    scored = y > 0
+    rel = np.abs(y[scored] - p[scored]) / y[scored]
+    assert whole["criterion"] == pytest.approx(rel.mean(), rel=1e-12)
+    assert whole["mae_months"] == pytest.approx(np.nanmean(np.abs(y - p)), rel=1e-12)
+    assert whole["within_20pct"] == pytest.approx((rel <= 0.2).mean(), rel=1e-12)
+    assert whole["average_regret"] == pytest.approx(np.mean((oracle - p)[scored] ** 2), rel=1e-12)

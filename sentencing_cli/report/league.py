@@ -20,6 +20,7 @@ criterion (:func:`sentencing_cli.report.significance.paired_comparison`).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +59,7 @@ class League:
     """The league of one replay folder: ``rows`` ranked by the criterion and ``comparisons``."""
 
     def __init__(self, rows: list[dict[str, Any]], comparisons: dict[str, dict[str, Any]],
-                 errors: dict[str, np.ndarray], y: np.ndarray,
+                 errors: Mapping[str, np.ndarray], y: np.ndarray,
                  preds: dict[str, np.ndarray]) -> None:  # fmt: skip
         self.rows = rows
         self.comparisons = comparisons
@@ -85,14 +86,17 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     algorithms = list(config.get("algorithms", []))
     references = list(config.get("references", []))
     try:
-        schema = pq.read_schema(path)
+        pf = pq.ParquetFile(path)  # (pq.read_table would import pyarrow.dataset, and pandas)
+        schema = pf.schema_arrow
         typed = "sentence_type" in schema.names  # a generic table has none
         columns = ["y", *(["sentence_type"] if typed else []), *(f"pred_{n}" for n in algorithms)]
         if "pred_oracle" in schema.names:
             columns.append("pred_oracle")
-        table = pq.read_table(path, columns=columns)
+        table = pf.read(columns=columns)
         ref_table = (
-            pq.read_table(Path(folder) / REFERENCES, columns=[f"pred_{n}" for n in references])
+            pq.ParquetFile(Path(folder) / REFERENCES).read(
+                columns=[f"pred_{n}" for n in references]
+            )
             if references
             else None
         )
@@ -101,30 +105,18 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     if ref_table is not None and ref_table.num_rows != table.num_rows:
         raise DataError(f"{path.parent / REFERENCES}: not the rows of {PREDICTIONS}")
     names = [*algorithms, *references, *(["oracle"] if "pred_oracle" in schema.names else [])]
-    y = table.column("y").to_numpy(zero_copy_only=False).astype(np.float64)
+    y = _floats(table.column("y"))
     special, exempt = _type_masks(table) if typed else (None, None)
-
-    def column(n: str) -> np.ndarray:
-        src = ref_table if n in references else table
-        return src.column(f"pred_{n}").to_numpy(zero_copy_only=False).astype(np.float64)
-
-    preds = {n: column(n) for n in names}
+    preds = {
+        n: _floats((ref_table if n in references else table).column(f"pred_{n}")) for n in names
+    }
+    del table, ref_table  # the numpy copies are all that is kept
     oracle = preds.get("oracle")
     has_oracle = oracle is not None and bool(np.isfinite(oracle).any())
-    scored = y > 0
-    ys = np.where(scored, y, 1.0)
-    zeros = np.zeros(y.size, np.int64)
     rows = []
-    errors: dict[str, np.ndarray] = {}
     for n in names:
         p = preds[n]
-        # every metric from one stacked pass of per-case terms, summed as one group (the sums
-        # of metrics.Accumulator with a constant key, in the same order: the same bits)
-        orc = oracle if has_oracle and n != "oracle" else None
-        terms = case_terms(y, p, cail_scores_masked(y, p, special, exempt), orc)
-        sums = GroupSums()
-        sums.add_stacked(zeros, 1, list(terms), np.stack(list(terms.values())))
-        m = sums.result(0)
+        m = _metrics(y, p, special, exempt, oracle if has_oracle and n != "oracle" else None)
         row = {
             "name": n,
             "online": n not in NOT_ONLINE and n != "oracle",
@@ -144,16 +136,70 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         if "average_regret" in m:
             row["average_regret"] = m["average_regret"]
         rows.append(row)
-        errors[n] = np.where(scored, np.abs(y - p) / ys, np.nan)
     rows.sort(key=lambda r: (_key(r["criterion"]), names.index(r["name"])))
     for rank, r in enumerate(rows, 1):
         r["rank"] = rank
+    errors = _Errors(y, preds)
     comparisons = {}
-    if "proposed" in errors:
+    if "proposed" in preds:
+        base = errors["proposed"]
         for n in names:
             if n != "proposed":
-                comparisons[n] = paired_comparison(errors[n], errors["proposed"])
+                comparisons[n] = paired_comparison(errors[n], base)
     return League(rows, comparisons, errors, y, preds)
+
+
+#: Cases whose per-case terms are computed at a time (bounds the league's memory).
+_CHUNK = 65_536
+
+
+def _floats(col: Any) -> np.ndarray:
+    """An Arrow column as float64 (null as NaN), copied once."""
+    a = col.to_numpy(zero_copy_only=False)
+    return a if a.dtype == np.float64 else a.astype(np.float64)
+
+
+def _metrics(
+    y: np.ndarray,
+    p: np.ndarray,
+    special: np.ndarray | None,
+    exempt: np.ndarray | None,
+    oracle: np.ndarray | None,
+) -> dict[str, Any]:
+    """Every metric of one prediction column: the per-case terms of
+    :func:`~sentencing_cli.report.metrics.case_terms`, :data:`_CHUNK` cases at a time, added in
+    case order into one group's sums (the bits of one pass over the whole column)."""
+    sums = GroupSums()
+    zeros = np.zeros(min(_CHUNK, y.size), np.int64)
+    for a in range(0, y.size, _CHUNK):
+        sl = slice(a, a + _CHUNK)
+        ys, ps = y[sl], p[sl]
+        cail = cail_scores_masked(
+            ys, ps, None if special is None else special[sl], None if exempt is None else exempt[sl]
+        )
+        terms = case_terms(ys, ps, cail, None if oracle is None else oracle[sl])
+        sums.add_in_order(zeros[: ys.size], 1, list(terms), np.stack(list(terms.values())))
+    return sums.result(0)
+
+
+class _Errors(Mapping[str, np.ndarray]):
+    """The criterion's per-case errors ``|y - y_hat| / y`` of each row (NaN where not scored),
+    computed when asked for rather than held (ten million cases: 80 MB a row)."""
+
+    def __init__(self, y: np.ndarray, preds: dict[str, np.ndarray]) -> None:
+        self._y = y
+        self._preds = preds
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        y, p = self._y, self._preds[name]
+        scored = y > 0
+        return np.where(scored, np.abs(y - p) / np.where(scored, y, 1.0), np.nan)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._preds)
+
+    def __len__(self) -> int:
+        return len(self._preds)
 
 
 def _type_masks(table: Any) -> tuple[np.ndarray, np.ndarray]:

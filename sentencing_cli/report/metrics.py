@@ -292,6 +292,31 @@ class GroupSums:
         for j, name in enumerate(names):
             self.sums[name] += batch[j]
 
+    def add_in_order(
+        self, ids: np.ndarray, n_groups: int, names: list[str], weights: np.ndarray
+    ) -> None:
+        """:meth:`add_stacked`, but each case's terms are added to the running sums themselves,
+        in case order, not summed per batch first: a whole table added in batches this way gives
+        the bits of :meth:`add_stacked` of the whole table at once (the league's sums).
+
+        >>> a, b = GroupSums(), GroupSums()
+        >>> w = np.array([[0.1, 0.2, 0.3]])
+        >>> a.add_stacked(np.zeros(3, np.int64), 1, ["n_cases"], w)
+        >>> b.add_in_order(np.zeros(2, np.int64), 1, ["n_cases"], w[:, :2])
+        >>> b.add_in_order(np.zeros(1, np.int64), 1, ["n_cases"], w[:, 2:])
+        >>> float(a.sums["n_cases"][0]) == float(b.sums["n_cases"][0])
+        True
+        """
+        from sentencing_cli.report._sums import bincounts  # numba, loaded on first use
+
+        for name, arr in self.sums.items():
+            if arr.size < n_groups:
+                self.sums[name] = np.concatenate([arr, np.zeros(n_groups - arr.size)])
+        out = np.stack([self.sums[k] for k in names])
+        bincounts(np.ascontiguousarray(ids, dtype=np.int64), n_groups, weights, out=out)
+        for j, name in enumerate(names):
+            self.sums[name] = out[j]
+
     def result(self, j: int) -> dict[str, float | int | None]:
         """The metrics of group ``j`` (NaN where the group has no case to compute one on)."""
         s = self.sums

@@ -61,7 +61,7 @@ REPS = 999
 SEED = 20240101
 LEVEL = 0.95
 #: Block starts drawn and summed at a time (bounds the memory of a 10-million-case bootstrap).
-_DRAW_CELLS = 1 << 22
+_DRAW_CELLS = 1 << 21
 
 
 def newey_west_lags(T: int) -> int:
@@ -141,29 +141,34 @@ def block_bootstrap_means(d: np.ndarray, block: int, reps: int, seed: int) -> np
     m = -(-T // b)  # blocks per resample, ceil(T / b)
     last = T - (m - 1) * b  # cases kept of the last block, 1..b
     chunks = T // b + 1
-    x = np.zeros(chunks * b)
-    x[:T] = d
+    x = np.zeros((chunks, b))
+    x.reshape(-1)[:T] = d
     # P_i: the sum of chunk q's cases before case i (q = i // b); C_q: chunk q's total
-    inclusive = np.cumsum(x.reshape(chunks, b), axis=1)
-    P = np.zeros((chunks, b))
-    P[:, 1:] = inclusive[:, :-1]
-    C = inclusive[:, -1]
+    np.cumsum(x, axis=1, out=x)
+    C = x[:, -1].copy()
+    P = np.empty((chunks, b))
+    P[:, 0] = 0.0
+    P[:, 1:] = x[:, :-1]
+    del x
     P = P.reshape(-1)
-    starts = np.arange(T - b + 1)
-    q = starts // b
-    head = C[q] - P[starts]  # sum d[s : (q + 1) b], the rest of the start's chunk
+    n_starts = T - b + 1
     # sum d[s : s + b] = (C_q - P_s) + P_{s+b}  (s + b is always in the next chunk)
-    full = head + P[starts + b]
-    ends = starts + last  # the last block: sum d[s : s + last], in one chunk or across two
-    tail = np.where(ends // b == q, P[ends] - P[starts], head + P[ends])
+    full = np.repeat(C, b)[:n_starts]
+    full -= P[:n_starts]
+    full += P[b : b + n_starts]
     rng = np.random.default_rng(int(seed))
     out = np.empty(reps)
     per = max(1, _DRAW_CELLS // m)
     for j in range(0, reps, per):
         k = min(per, reps - j)
         # k resamples of m starts in one call: the same numbers as k calls of size m
-        s = rng.integers(T - b + 1, size=(k, m), dtype=np.int64)
-        out[j : j + k] = (full[s[:, :-1]].sum(axis=1) + tail[s[:, -1]]) / T
+        s = rng.integers(n_starts, size=(k, m), dtype=np.int64)
+        # the last block, sum d[s : s + last], in the start's chunk or across two
+        s_last = s[:, -1]
+        q, e = s_last // b, s_last + last
+        head = C[q] - P[s_last]
+        tail = np.where(e // b == q, P[e] - P[s_last], head + P[e])
+        out[j : j + k] = (full[s[:, :-1]].sum(axis=1) + tail) / T
     return out
 
 
