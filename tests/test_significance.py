@@ -119,27 +119,45 @@ def test_block_means_by_hand() -> None:
     np.testing.assert_allclose(block_bootstrap_means(d, 2, 3, 5), np.array(want) / 7, rtol=1e-15)
 
 
-def test_league_metrics_in_chunks_are_the_bits_of_one_pass(monkeypatch: pytest.MonkeyPatch) -> None:
-    # the league adds its per-case terms 65,536 cases at a time, in case order, into running
-    # sums: the result is bit for bit that of one pass, whatever the chunk
-    import sentencing_cli.report.league as lg
+@pytest.mark.parametrize("typed", [True, False])
+@pytest.mark.parametrize("with_oracle", [True, False])
+def test_compiled_case_sums_are_the_bits_of_bincount_of_case_terms(
+    typed: bool, with_oracle: bool
+) -> None:
+    # the report's one-pass kernel against the plain numpy terms summed by np.bincount (the
+    # reference): every sum of every group, bit for bit, including NaN predictions (the oracle
+    # series), negative predictions, exemptions without a term and life sentences
+    from sentencing_cli.report._sums import case_sums
+    from sentencing_cli.report.metrics import (
+        CAIL_THRESHOLDS,
+        SUMS,
+        WITHIN,
+        cail_scores_masked,
+        case_terms,
+    )
 
     rng = np.random.default_rng(4)
     n = 5001
     y = rng.gamma(2.0, 10.0, n)
     y[rng.random(n) < 0.05] = np.nan
-    p = y * rng.uniform(0.5, 1.5, n) + rng.normal(0, 1, n)
-    special = rng.random(n) < 0.02
-    exempt = ~special & (rng.random(n) < 0.02)
-    oracle = y * 0.9
-    whole = lg._metrics(y, p, special, exempt, oracle)
-    for chunk in (1, 7, 1000):
-        monkeypatch.setattr(lg, "_CHUNK", chunk)
-        assert lg._metrics(y, p, special, exempt, oracle) == whole
-    # and the numbers are the metrics, by an independent numpy computation
-    scored = y > 0
-    rel = np.abs(y[scored] - p[scored]) / y[scored]
-    assert whole["criterion"] == pytest.approx(rel.mean(), rel=1e-12)
-    assert whole["mae_months"] == pytest.approx(np.nanmean(np.abs(y - p)), rel=1e-12)
-    assert whole["within_20pct"] == pytest.approx((rel <= 0.2).mean(), rel=1e-12)
-    assert whole["average_regret"] == pytest.approx(np.mean((oracle - p)[scored] ** 2), rel=1e-12)
+    y[rng.random(n) < 0.02] = 0.0
+    p = y * rng.uniform(0.5, 1.5, n) + rng.normal(0, 3, n)
+    p[np.isnan(p)] = rng.normal(5, 5, int(np.isnan(p).sum()))
+    p[rng.random(n) < 0.01] = np.nan
+    special = rng.random(n) < 0.02 if typed else None
+    exempt = (~special & (rng.random(n) < 0.03)) if typed else None
+    oracle = np.where(rng.random(n) < 0.9, y * 0.9, np.nan) if with_oracle else None
+    ids = np.stack([np.zeros(n, np.int64), rng.integers(0, 7, n), rng.integers(0, 3, n)])
+    names = list(SUMS if with_oracle else SUMS[:-2])
+    got = np.zeros((3, len(names), 7))
+    case_sums(y, p, special, exempt, oracle, ids, got, WITHIN, CAIL_THRESHOLDS)
+    terms = case_terms(y, p, cail_scores_masked(y, p, special, exempt), oracle)
+    assert list(terms) == names
+    for g in range(3):
+        for j, name in enumerate(names):
+            want = np.bincount(ids[g], weights=terms[name], minlength=7)
+            np.testing.assert_array_equal(got[g, j], want, err_msg=f"{name}, grouping {g}")
+    # without ids: every case in one group, the bits of the first grouping
+    one = np.zeros((1, len(names), 1))
+    case_sums(y, p, special, exempt, oracle, None, one, WITHIN, CAIL_THRESHOLDS)
+    np.testing.assert_array_equal(one[0, :, 0], got[0, :, 0])

@@ -29,7 +29,7 @@ import pyarrow.parquet as pq
 
 from sentencing_cli.engine.algorithms import ALGORITHMS, NOT_ONLINE
 from sentencing_cli.errors import DataError
-from sentencing_cli.report.metrics import SPECIAL_TYPES, GroupSums, cail_scores_masked, case_terms
+from sentencing_cli.report.metrics import CAIL_THRESHOLDS, SPECIAL_TYPES, SUMS, WITHIN, GroupSums
 from sentencing_cli.report.significance import paired_comparison
 
 __all__ = ["League", "bias", "league_markdown", "league_table", "log_ratio_error"]
@@ -149,10 +149,6 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     return League(rows, comparisons, errors, y, preds)
 
 
-#: Cases whose per-case terms are computed at a time (bounds the league's memory).
-_CHUNK = 65_536
-
-
 def _floats(col: Any) -> np.ndarray:
     """An Arrow column as float64 (null as NaN), copied once."""
     a = col.to_numpy(zero_copy_only=False)
@@ -166,19 +162,16 @@ def _metrics(
     exempt: np.ndarray | None,
     oracle: np.ndarray | None,
 ) -> dict[str, Any]:
-    """Every metric of one prediction column: the per-case terms of
-    :func:`~sentencing_cli.report.metrics.case_terms`, :data:`_CHUNK` cases at a time, added in
-    case order into one group's sums (the bits of one pass over the whole column)."""
+    """Every metric of one prediction column: the sums of the per-case terms of
+    :func:`~sentencing_cli.report.metrics.case_terms` over the whole column, in one compiled
+    pass without per-term arrays (the bits of ``np.bincount`` of the terms)."""
+    from sentencing_cli.report._sums import case_sums  # numba, loaded on first use
+
+    names = list(SUMS if oracle is not None else SUMS[:-2])
+    out = np.zeros((1, len(names), 1))
+    case_sums(y, p, special, exempt, oracle, None, out, WITHIN, CAIL_THRESHOLDS)
     sums = GroupSums()
-    zeros = np.zeros(min(_CHUNK, y.size), np.int64)
-    for a in range(0, y.size, _CHUNK):
-        sl = slice(a, a + _CHUNK)
-        ys, ps = y[sl], p[sl]
-        cail = cail_scores_masked(
-            ys, ps, None if special is None else special[sl], None if exempt is None else exempt[sl]
-        )
-        terms = case_terms(ys, ps, cail, None if oracle is None else oracle[sl])
-        sums.add_in_order(zeros[: ys.size], 1, list(terms), np.stack(list(terms.values())))
+    sums.add_sums(names, out[0])
     return sums.result(0)
 
 

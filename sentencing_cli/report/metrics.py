@@ -43,6 +43,7 @@ __all__ = [
     "CAIL_THRESHOLDS",
     "READ_BATCH",
     "SPECIAL_TYPES",
+    "SUMS",
     "WITHIN",
     "Accumulator",
     "GroupSums",
@@ -199,7 +200,8 @@ def average_regret(pred: np.ndarray, oracle: np.ndarray) -> float:
 
 
 # ------------------------------------------------------------------------------ streaming
-_SUMS = (
+#: The per-case terms whose sums give every metric, in the order the compiled pass adds them.
+SUMS: tuple[str, ...] = (
     "n_cases",
     "n_month_term",
     "n_scored",
@@ -222,7 +224,7 @@ def case_terms(
     cail: np.ndarray,
     oracle: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """The per-case terms whose group sums give every metric (see :data:`_SUMS`).
+    """The per-case terms whose group sums give every metric (see :data:`SUMS`).
 
     ``cail`` is the per-case CAIL2018 score (:func:`cail_scores_masked`). Computed once per
     prediction column and batch, then summed for each grouping (:class:`GroupSums`).
@@ -271,7 +273,7 @@ class GroupSums:
     """
 
     def __init__(self) -> None:
-        self.sums: dict[str, np.ndarray] = {name: np.zeros(0) for name in _SUMS}
+        self.sums: dict[str, np.ndarray] = {name: np.zeros(0) for name in SUMS}
 
     def add(self, ids: np.ndarray, n_groups: int, terms: dict[str, np.ndarray]) -> None:
         """Add one batch: a group id and the terms per case."""
@@ -292,30 +294,15 @@ class GroupSums:
         for j, name in enumerate(names):
             self.sums[name] += batch[j]
 
-    def add_in_order(
-        self, ids: np.ndarray, n_groups: int, names: list[str], weights: np.ndarray
-    ) -> None:
-        """:meth:`add_stacked`, but each case's terms are added to the running sums themselves,
-        in case order, not summed per batch first: a whole table added in batches this way gives
-        the bits of :meth:`add_stacked` of the whole table at once (the league's sums).
-
-        >>> a, b = GroupSums(), GroupSums()
-        >>> w = np.array([[0.1, 0.2, 0.3]])
-        >>> a.add_stacked(np.zeros(3, np.int64), 1, ["n_cases"], w)
-        >>> b.add_in_order(np.zeros(2, np.int64), 1, ["n_cases"], w[:, :2])
-        >>> b.add_in_order(np.zeros(1, np.int64), 1, ["n_cases"], w[:, 2:])
-        >>> float(a.sums["n_cases"][0]) == float(b.sums["n_cases"][0])
-        True
-        """
-        from sentencing_cli.report._sums import bincounts  # numba, loaded on first use
-
+    def add_sums(self, names: list[str], batch: np.ndarray) -> None:
+        """Add one batch's sums per group (row ``j`` of ``batch``: the sums of ``names[j]``, one
+        column per group id), as :meth:`add_stacked` adds its ``np.bincount``."""
+        n_groups = batch.shape[1]
         for name, arr in self.sums.items():
             if arr.size < n_groups:
                 self.sums[name] = np.concatenate([arr, np.zeros(n_groups - arr.size)])
-        out = np.stack([self.sums[k] for k in names])
-        bincounts(np.ascontiguousarray(ids, dtype=np.int64), n_groups, weights, out=out)
         for j, name in enumerate(names):
-            self.sums[name] = out[j]
+            self.sums[name][:n_groups] += batch[j]
 
     def result(self, j: int) -> dict[str, float | int | None]:
         """The metrics of group ``j`` (NaN where the group has no case to compute one on)."""

@@ -46,12 +46,13 @@ from sentencing_cli.io.jsonio import clean_float, jsonable, write_json
 from sentencing_cli.io.progress import phase
 from sentencing_cli.io.runfolder import BY_PREFIX, MANIFEST, PREDICTIONS, read_manifest, state_file
 from sentencing_cli.report.metrics import (
+    CAIL_THRESHOLDS,
     READ_BATCH,
     SPECIAL_TYPES,
+    SUMS,
+    WITHIN,
     GroupSums,
     RunningCurve,
-    cail_scores_masked,
-    case_terms,
 )
 
 __all__ = [
@@ -343,13 +344,21 @@ class _Worst:
         return list(self.kept)
 
 
+def case_sums(*args: Any) -> None:
+    """:func:`sentencing_cli.report._sums.case_sums` (numba: loaded on first use)."""
+    from sentencing_cli.report._sums import case_sums as compiled
+
+    compiled(*args)
+
+
 def compute(folder: str | Path) -> ReportData:
     """Read a replay folder and compute every metric, table and curve, batch by batch.
 
     One vectorised pass over ``predictions.parquet``: the text columns are read as Arrow
     dictionaries, so every grouping is an integer id per case, and each prediction column's
-    per-case terms (:func:`~sentencing_cli.report.metrics.case_terms`) are computed once and
-    summed per group with ``np.bincount``.
+    per-case terms (:func:`~sentencing_cli.report.metrics.case_terms`) are added to the sums of
+    every grouping in one compiled pass per batch (``report/_sums.py``, the same additions in
+    the same order as ``np.bincount`` of the terms).
 
     Raises:
         DataError: the folder is not a replay folder, or a file in it is unreadable.
@@ -457,7 +466,10 @@ def compute(folder: str | Path) -> ReportData:
             for reason, cnt in (("zero_months", zero), ("no_month_term", other)):
                 if cnt:
                     not_scored[reason] = not_scored.get(reason, 0) + cnt
-        zeros = np.zeros(n, np.int64)
+        # every grouping's ids in one array (row 0: the overall figures, one group), so that
+        # one compiled pass per series adds each case's terms to all of its sums
+        all_ids = np.stack([np.zeros(n, np.int64), *(ids[g] for g in groups)])
+        width = max([1, *(keys[g].n for g in groups)])
         for s in series:
             pred = (
                 oracle
@@ -470,12 +482,13 @@ def compute(folder: str | Path) -> ReportData:
             else:
                 _refuse_non_finite(path, rb, s, pred, n_cases - n)
             orc = oracle if s != "oracle" else None
-            terms = case_terms(y, pred, cail_scores_masked(y, pred, special, exempt), orc)
-            term_names = list(terms)
-            stacked = np.stack([terms[k] for k in term_names])
-            overall[s].add_stacked(zeros, 1, term_names, stacked)
-            for g in groups:
-                groups[g][s].add_stacked(ids[g], keys[g].n, term_names, stacked)
+            # the sums of metrics.case_terms, per group, in one pass (report/_sums.py)
+            term_names = list(SUMS if orc is not None else SUMS[:-2])
+            batch = np.zeros((all_ids.shape[0], len(term_names), width))
+            case_sums(y, pred, special, exempt, orc, all_ids, batch, WITHIN, CAIL_THRESHOLDS)
+            overall[s].add_sums(term_names, batch[0, :, :1])
+            for gi, g in enumerate(groups, 1):
+                groups[g][s].add_sums(term_names, batch[gi, :, : keys[g].n])
             curves[s].add(y, pred)
         worst.add(rb, y)
     if n_cases == 0:
