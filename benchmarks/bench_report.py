@@ -147,7 +147,7 @@ def timer(mod, name, key):
             T[key] = T.get(key, 0.0) + time.perf_counter() - s
     setattr(mod, name, g)
 timer(render, "compute", "report: metrics, one pass (compute)")
-timer(league, "paired_comparison", "league: paired tests (DM + bootstrap)")
+timer(league, "paired_comparisons", "league: paired tests (DM + bootstrap)")
 timer(league, "league_table", "league: read + metrics + paired tests")
 import matplotlib.figure
 orig_savefig = matplotlib.figure.Figure.savefig
@@ -210,19 +210,18 @@ from pathlib import Path
 T = {}
 t = time.perf_counter()
 from sentencing_cli.report import render, league, figures
-from sentencing_cli.report.significance import paired_comparison
 T["import"] = time.perf_counter() - t
 folder, out = Path(sys.argv[1]), Path(sys.argv[2])
 t = time.perf_counter(); data = render.compute(folder)
 T["compute (one pass, metrics)"] = time.perf_counter() - t
-orig = league.paired_comparison
+orig = league.paired_comparisons
 def pc(*a, **k):
     s = time.perf_counter()
     try:
         return orig(*a, **k)
     finally:
         T["league: paired tests"] = T.get("league: paired tests", 0.0) + time.perf_counter() - s
-league.paired_comparison = pc
+league.paired_comparisons = pc
 t = time.perf_counter(); lg = league.league_table(folder, data.manifest)
 T["league: read + metrics"] = time.perf_counter() - t - T.get("league: paired tests", 0.0)
 out.mkdir(parents=True, exist_ok=True)

@@ -161,3 +161,22 @@ def test_compiled_case_sums_are_the_bits_of_bincount_of_case_terms(
     one = np.zeros((1, len(names), 1))
     case_sums(y, p, special, exempt, oracle, None, one, WITHIN, CAIL_THRESHOLDS)
     np.testing.assert_array_equal(one[0, :, 0], got[0, :, 0])
+
+
+def test_comparisons_sharing_their_draws_equal_each_alone(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sentencing_cli.report.significance as sig
+
+    rng = np.random.default_rng(9)
+    base = rng.uniform(size=3000)
+    others = {
+        "shift": base + 0.05 + rng.normal(0, 0.1, 3000),
+        "noise": base + rng.normal(0, 0.2, 3000),
+        "same": base.copy(),  # settled without a bootstrap
+        "fewer": np.where(rng.random(3000) < 0.1, np.nan, base + _ar1(3000, 0.5, 0.0, 1)),
+        "ar": base + _ar1(3000, 0.7, 0.01, 2),
+    }
+    alone = {k: paired_comparison(v, base) for k, v in others.items()}
+    assert sig.paired_comparisons(base, others) == alone
+    monkeypatch.setattr(sig, "_GROUP_BYTES", 24 * 3000 * 2)  # groups of two
+    assert sig.paired_comparisons(base, others) == alone
+    assert list(sig.paired_comparisons(base, others)) == list(others)

@@ -30,7 +30,7 @@ import pyarrow.parquet as pq
 from sentencing_cli.engine.algorithms import ALGORITHMS, NOT_ONLINE
 from sentencing_cli.errors import DataError
 from sentencing_cli.report.metrics import CAIL_THRESHOLDS, SPECIAL_TYPES, SUMS, WITHIN, GroupSums
-from sentencing_cli.report.significance import paired_comparison
+from sentencing_cli.report.significance import paired_comparisons
 
 __all__ = ["League", "bias", "league_markdown", "league_table", "log_ratio_error"]
 
@@ -142,10 +142,8 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     errors = _Errors(y, preds)
     comparisons = {}
     if "proposed" in preds:
-        base = errors["proposed"]
-        for n in names:
-            if n != "proposed":
-                comparisons[n] = paired_comparison(errors[n], base)
+        others = _Errors(y, {n: preds[n] for n in names if n != "proposed"})
+        comparisons = paired_comparisons(errors["proposed"], others)
     return League(rows, comparisons, errors, y, preds)
 
 

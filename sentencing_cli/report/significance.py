@@ -43,25 +43,31 @@ the mean is ``26.25 / 36``:
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 __all__ = [
     "block_bootstrap_means",
+    "block_bootstrap_means_many",
     "block_length",
     "hac_variance",
     "newey_west_lags",
     "normal_two_sided_p",
     "paired_comparison",
+    "paired_comparisons",
 ]
 
 #: Bootstrap resamples and seed of the report's intervals.
 REPS = 999
 SEED = 20240101
 LEVEL = 0.95
-#: Block starts drawn and summed at a time (bounds the memory of a 10-million-case bootstrap).
+#: Block sums gathered at a time (bounds the memory of a 10-million-case bootstrap).
 _DRAW_CELLS = 1 << 21
+#: Bytes of differentials and block sums held for comparisons that share their draws (320 MB:
+#: all six comparisons of a 2-million-case league together, one at a time above 6.7 million).
+_GROUP_BYTES = 320 << 20
 
 
 def newey_west_lags(T: int) -> int:
@@ -135,9 +141,13 @@ def block_bootstrap_means(d: np.ndarray, block: int, reps: int, seed: int) -> np
     >>> block_bootstrap_means(np.arange(10.0), 3, 2, 1).round(12).tolist()
     [5.5, 3.7]
     """
-    d = np.asarray(d, np.float64)
+    return block_bootstrap_means_many([d], block, reps, seed)[0]
+
+
+def _block_sums(d: np.ndarray, b: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each start ``s`` in ``0 .. T - b``: the sum of the block ``d[s : s + b]`` and of the
+    cut last block ``d[s : s + last]`` (:func:`block_bootstrap_means`), from local prefix sums."""
     T = d.size
-    b = int(block)
     m = -(-T // b)  # blocks per resample, ceil(T / b)
     last = T - (m - 1) * b  # cases kept of the last block, 1..b
     chunks = T // b + 1
@@ -152,23 +162,51 @@ def block_bootstrap_means(d: np.ndarray, block: int, reps: int, seed: int) -> np
     del x
     P = P.reshape(-1)
     n_starts = T - b + 1
+    head = np.repeat(C, b)[:n_starts]
+    head -= P[:n_starts]  # C_q - P_s: the rest of the start's chunk
     # sum d[s : s + b] = (C_q - P_s) + P_{s+b}  (s + b is always in the next chunk)
-    full = np.repeat(C, b)[:n_starts]
-    full -= P[:n_starts]
-    full += P[b : b + n_starts]
+    full = head + P[b : b + n_starts]
+    # sum d[s : s + last]: P_e - P_s in the start's chunk, (C_q - P_s) + P_e across two
+    s = np.arange(n_starts)
+    e = s + last
+    tail = np.where(e // b == s // b, P[last : last + n_starts] - P[:n_starts], head + P[e])
+    return full, tail
+
+
+def block_bootstrap_means_many(
+    ds: list[np.ndarray], block: int, reps: int, seed: int
+) -> np.ndarray:
+    """:func:`block_bootstrap_means` of several series of the same length at once, shape
+    ``(len(ds), reps)``: every series gets the same starts (as ``arch`` would draw for each,
+    from the same seed), drawn once; a start's block sums of all series sit side by side, so
+    one random read fetches them all.
+
+    >>> d = np.arange(10.0)
+    >>> block_bootstrap_means_many([d, 2 * d], 3, 2, 1).round(12).tolist()
+    [[5.5, 3.7], [11.0, 7.4]]
+    """
+    c = len(ds)
+    T = int(np.asarray(ds[0]).size)
+    b = int(block)
+    m = -(-T // b)
+    n_starts = T - b + 1
+    F = np.empty((n_starts, c))  # block sums: row s, one column per series
+    L = np.empty((n_starts, c))  # the cut last block's sums
+    for i, d in enumerate(ds):
+        d = np.asarray(d, np.float64)
+        if d.size != T:
+            raise ValueError("block_bootstrap_means_many: the series differ in length")
+        F[:, i], L[:, i] = _block_sums(d, b)
     rng = np.random.default_rng(int(seed))
-    out = np.empty(reps)
-    per = max(1, _DRAW_CELLS // m)
+    out = np.empty((c, reps))
+    per = max(1, _DRAW_CELLS // (m * c))
     for j in range(0, reps, per):
         k = min(per, reps - j)
         # k resamples of m starts in one call: the same numbers as k calls of size m
         s = rng.integers(n_starts, size=(k, m), dtype=np.int64)
-        # the last block, sum d[s : s + last], in the start's chunk or across two
-        s_last = s[:, -1]
-        q, e = s_last // b, s_last + last
-        head = C[q] - P[s_last]
-        tail = np.where(e // b == q, P[e] - P[s_last], head + P[e])
-        out[j : j + k] = (full[s[:, :-1]].sum(axis=1) + tail) / T
+        # (series, resample, block): each resample's block sums added along the last axis
+        blocks = np.ascontiguousarray(F[s[:, :-1]].transpose(2, 0, 1))
+        out[:, j : j + k] = (blocks.sum(axis=-1) + L[s[:, -1]].T) / T
     return out
 
 
@@ -187,6 +225,57 @@ def paired_comparison(
     ``reps``, ``level`` and ``significant`` (``p_value < 1 - level``); NaN where fewer than 3
     cases are shared, and a zero-variance differential gives a ``p_value`` of 1 when identical.
     """
+    return paired_comparisons(e_b, {"a": e_a}, reps=reps, seed=seed, level=level)["a"]
+
+
+def paired_comparisons(
+    e_b: np.ndarray,
+    others: Mapping[str, np.ndarray],
+    *,
+    reps: int = REPS,
+    seed: int = SEED,
+    level: float = LEVEL,
+) -> dict[str, dict[str, Any]]:
+    """:func:`paired_comparison` of ``others[name]`` against ``e_b`` for every name, in order:
+    the same numbers, with the bootstrap's starts drawn once for the comparisons on the same
+    number of cases (up to :data:`_GROUP_BYTES` of block sums at a time), so that six
+    comparisons cost little more than one. ``others`` may compute each series when asked.
+
+    >>> rng = np.random.default_rng(0)
+    >>> e = rng.uniform(size=300)
+    >>> both = paired_comparisons(e, {"x": e + 0.1, "y": e + rng.normal(0, 0.1, 300)}, reps=99)
+    >>> both["x"] == paired_comparison(e + 0.1, e, reps=99), both["y"]["significant"]
+    (True, False)
+    """
+    results: dict[str, dict[str, Any]] = {}
+    pending: dict[int, list[tuple[str, np.ndarray]]] = {}
+    alpha = (1.0 - level) / 2
+
+    def flush(T: int) -> None:
+        group = pending.pop(T)
+        means = block_bootstrap_means_many([d for _, d in group], block_length(T), reps, seed)
+        for (name, _), row in zip(group, means, strict=True):
+            # percentile interval, as arch's conf_int(size=level, method="percentile")
+            lo, hi = np.percentile(row, [100 * alpha, 100 * (1.0 - alpha)])
+            results[name].update(ci_low=float(lo), ci_high=float(hi))
+
+    for name in others:
+        out, d = _compare(others[name], e_b, reps, level)
+        results[name] = out
+        if d is not None:
+            pending.setdefault(d.size, []).append((name, d))
+            if len(pending[d.size]) >= max(1, _GROUP_BYTES // (24 * d.size)):  # d, 2 sums
+                flush(d.size)
+    for T in list(pending):
+        flush(T)
+    return {name: results[name] for name in others}
+
+
+def _compare(
+    e_a: np.ndarray, e_b: np.ndarray, reps: int, level: float
+) -> tuple[dict[str, Any], np.ndarray | None]:
+    """Everything of :func:`paired_comparison` but the interval, and the differential ``d``
+    when the interval is still to be bootstrapped (None when it is settled already)."""
     a = np.asarray(e_a, np.float64)
     b = np.asarray(e_b, np.float64)
     keep = np.isfinite(a) & np.isfinite(b)
@@ -208,7 +297,7 @@ def paired_comparison(
         "significant": False,
     }
     if T < 3:
-        return out
+        return out, None
     if np.all(d == d[0]):
         # no variation: identical predictors (d = 0) cannot be told apart; a constant shift is
         # certain, but the HAC statistic is undefined
@@ -220,19 +309,9 @@ def paired_comparison(
             ci_high=float(d[0]),
             significant=not same,
         )
-        return out
+        return out, None
     # DM = dbar / sqrt(S / T^2)
     dm = float(d.mean()) / math.sqrt(hac_variance(d, lags))
     p = normal_two_sided_p(dm)
-    # percentile interval, as arch's conf_int(size=level, method="percentile", tail="two")
-    alpha = (1.0 - level) / 2
-    means = block_bootstrap_means(d, block, reps, seed)
-    lo, hi = np.percentile(means, [100 * alpha, 100 * (1.0 - alpha)])
-    out.update(
-        dm_statistic=dm,
-        p_value=p,
-        ci_low=float(lo),
-        ci_high=float(hi),
-        significant=p < 1.0 - level,
-    )
-    return out
+    out.update(dm_statistic=dm, p_value=p, significant=p < 1.0 - level)
+    return out, d
