@@ -180,3 +180,16 @@ def test_comparisons_sharing_their_draws_equal_each_alone(monkeypatch: pytest.Mo
     monkeypatch.setattr(sig, "_GROUP_BYTES", 24 * 3000 * 2)  # groups of two
     assert sig.paired_comparisons(base, others) == alone
     assert list(sig.paired_comparisons(base, others)) == list(others)
+
+
+def test_compiled_helpers_against_numpy() -> None:
+    from sentencing_cli.report._sums import lagged_products, resample_sums
+
+    rng = np.random.default_rng(2)
+    u = rng.normal(size=10_000)
+    want = [float(u @ u)] + [float(u[lag:] @ u[:-lag]) for lag in range(1, 12)]
+    np.testing.assert_allclose(lagged_products(u, 11), want, rtol=1e-12)
+    F, L = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    s = rng.integers(0, 50, size=(7, 9))
+    want2 = F[s[:, :-1]].sum(axis=1).T + L[s[:, -1]].T
+    np.testing.assert_allclose(resample_sums(F, L, s), want2, rtol=1e-13)

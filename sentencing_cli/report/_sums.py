@@ -10,7 +10,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["bincounts", "case_sums"]
+__all__ = ["bincounts", "case_sums", "lagged_products", "resample_sums"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -160,3 +160,67 @@ def case_sums(
         np.array([t for t, _ in cail], dtype=np.float64),
         np.array([v for _, v in cail], dtype=np.float64),
     )
+
+
+#: Cases per partial sum of :func:`lagged_products` (two-level summation: accurate and fixed).
+_BLOCK = 4096
+
+
+@numba.njit(cache=True, nogil=True)
+def _lagged_products(u: np.ndarray, lags: int, out: np.ndarray) -> None:  # pragma: no cover
+    n = u.size
+    part = np.zeros(lags + 1)
+    for start in range(0, n, _BLOCK):
+        part[:] = 0.0
+        for t in range(start, min(n, start + _BLOCK)):
+            ut = u[t]
+            for lag in range(min(lags, t) + 1):
+                part[lag] += ut * u[t - lag]
+        for lag in range(lags + 1):
+            out[lag] += part[lag]
+
+
+def lagged_products(u: np.ndarray, lags: int) -> np.ndarray:
+    """``sum_t u_t u_{t-l}`` for ``l = 0 .. lags`` in one compiled pass: partial sums over blocks
+    of 4,096 cases, then their sum (the same bits on every machine; no BLAS threads).
+
+    >>> lagged_products(np.array([1.0, 2.0, 3.0]), 2).tolist()  # 1+4+9, 2+6, 3
+    [14.0, 8.0, 3.0]
+    """
+    out = np.zeros(lags + 1)
+    _lagged_products(np.ascontiguousarray(u, dtype=np.float64), int(lags), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _resample_sums(
+    F: np.ndarray, L: np.ndarray, s: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover
+    k, m = s.shape
+    c = F.shape[1]
+    acc = np.empty(c)
+    for r in range(k):
+        acc[:] = 0.0
+        for i in range(m - 1):
+            row = s[r, i]
+            for j in range(c):
+                acc[j] += F[row, j]
+        last = s[r, m - 1]
+        for j in range(c):
+            out[j, r] = acc[j] + L[last, j]
+
+
+def resample_sums(F: np.ndarray, L: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """The sums of moving-block resamples: ``out[j, r] = sum_i F[s_ri, j] + L[s_r,last, j]``
+    over the first ``m - 1`` starts of resample ``r`` (whole blocks, ``F``) and its last one
+    (the cut block, ``L``), for every series ``j`` (a column of ``F`` and ``L``), added in start
+    order: one random read per start fetches the block sums of every series.
+
+    >>> F = np.array([[1.0, 10.0], [2.0, 20.0]])
+    >>> resample_sums(F, F / 2, np.array([[0, 1, 1], [1, 1, 0]])).tolist()
+    [[4.0, 4.5], [40.0, 45.0]]
+    """
+    out = np.empty((F.shape[1], starts.shape[0]))
+    f = np.ascontiguousarray
+    _resample_sums(f(F, dtype=np.float64), f(L, dtype=np.float64), f(starts, np.int64), out)
+    return out

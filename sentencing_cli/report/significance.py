@@ -63,8 +63,8 @@ __all__ = [
 REPS = 999
 SEED = 20240101
 LEVEL = 0.95
-#: Block sums gathered at a time (bounds the memory of a 10-million-case bootstrap).
-_DRAW_CELLS = 1 << 21
+#: Block starts drawn at a time (bounds the memory of a 10-million-case bootstrap).
+_DRAW_CELLS = 1 << 22
 #: Bytes of differentials and block sums held for comparisons that share their draws (320 MB:
 #: all six comparisons of a 2-million-case league together, one at a time above 6.7 million).
 _GROUP_BYTES = 320 << 20
@@ -97,13 +97,16 @@ def hac_variance(d: np.ndarray, lags: int) -> float:
     >>> hac_variance(np.array([1.0, -1.0, 1.0, -1.0]), 0)  # sum u^2 / T^2 = 4 / 16
     0.25
     """
+    from sentencing_cli.report._sums import lagged_products  # numba, loaded on first use
+
     d = np.asarray(d, np.float64)
     T = d.size
     u = d - d.mean()
+    g = lagged_products(u, lags)  # g_l = sum_t u_t u_{t-l}
     # S = w_0 u'u + sum_l w_l (u_l'u_{-l} + its transpose),  w_l = 1 - l / (L + 1)
-    s = float(u @ u)
+    s = float(g[0])
     for lag in range(1, lags + 1):
-        s += 2.0 * (1.0 - lag / (lags + 1.0)) * float(u[lag:] @ u[:-lag])
+        s += 2.0 * (1.0 - lag / (lags + 1.0)) * float(g[lag])
     return s / (T * T)
 
 
@@ -185,6 +188,8 @@ def block_bootstrap_means_many(
     >>> block_bootstrap_means_many([d, 2 * d], 3, 2, 1).round(12).tolist()
     [[5.5, 3.7], [11.0, 7.4]]
     """
+    from sentencing_cli.report._sums import resample_sums  # numba, loaded on first use
+
     c = len(ds)
     T = int(np.asarray(ds[0]).size)
     b = int(block)
@@ -199,14 +204,12 @@ def block_bootstrap_means_many(
         F[:, i], L[:, i] = _block_sums(d, b)
     rng = np.random.default_rng(int(seed))
     out = np.empty((c, reps))
-    per = max(1, _DRAW_CELLS // (m * c))
+    per = max(1, _DRAW_CELLS // m)
     for j in range(0, reps, per):
         k = min(per, reps - j)
         # k resamples of m starts in one call: the same numbers as k calls of size m
         s = rng.integers(n_starts, size=(k, m), dtype=np.int64)
-        # (series, resample, block): each resample's block sums added along the last axis
-        blocks = np.ascontiguousarray(F[s[:, :-1]].transpose(2, 0, 1))
-        out[:, j : j + k] = (blocks.sum(axis=-1) + L[s[:, -1]].T) / T
+        out[:, j : j + k] = resample_sums(F, L, s) / T
     return out
 
 
