@@ -85,32 +85,26 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     config = manifest.get("config", {})
     algorithms = list(config.get("algorithms", []))
     references = list(config.get("references", []))
+    unreadable = f"{path.parent}: predictions not readable for the league"
     try:
         pf = pq.ParquetFile(path)  # (pq.read_table would import pyarrow.dataset, and pandas)
-        schema = pf.schema_arrow
-        typed = "sentence_type" in schema.names  # a generic table has none
-        columns = ["y", *(["sentence_type"] if typed else []), *(f"pred_{n}" for n in algorithms)]
-        if "pred_oracle" in schema.names:
-            columns.append("pred_oracle")
-        table = pf.read(columns=columns)
-        ref_table = (
-            pq.ParquetFile(Path(folder) / REFERENCES).read(
-                columns=[f"pred_{n}" for n in references]
-            )
-            if references
-            else None
-        )
+        rf = pq.ParquetFile(Path(folder) / REFERENCES) if references else None
     except Exception as exc:  # pyarrow raises ArrowInvalid, FileNotFoundError and friends
-        raise DataError(f"{path.parent}: predictions not readable for the league ({exc})") from None
-    if ref_table is not None and ref_table.num_rows != table.num_rows:
+        raise DataError(f"{unreadable} ({exc})") from None
+    schema = pf.schema_arrow
+    typed = "sentence_type" in schema.names  # a generic table has none
+    if rf is not None and rf.metadata.num_rows != pf.metadata.num_rows:
         raise DataError(f"{path.parent / REFERENCES}: not the rows of {PREDICTIONS}")
     names = [*algorithms, *references, *(["oracle"] if "pred_oracle" in schema.names else [])]
-    y = _floats(table.column("y"))
-    special, exempt = _type_masks(table) if typed else (None, None)
-    preds = {
-        n: _floats((ref_table if n in references else table).column(f"pred_{n}")) for n in names
-    }
-    del table, ref_table  # the numpy copies are all that is kept
+    try:  # one column at a time: only its numpy copy is kept
+        y = _floats(pf.read(columns=["y"]).column(0))
+        special, exempt = _type_masks(pf.read(columns=["sentence_type"])) if typed else (None, None)
+        preds = {}
+        for n in names:
+            src = rf if rf is not None and n in references else pf
+            preds[n] = _floats(src.read(columns=[f"pred_{n}"]).column(0))
+    except Exception as exc:
+        raise DataError(f"{unreadable} ({exc})") from None
     oracle = preds.get("oracle")
     has_oracle = oracle is not None and bool(np.isfinite(oracle).any())
     rows = []
