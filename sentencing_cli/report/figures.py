@@ -289,16 +289,32 @@ def error_distribution_figure(y: np.ndarray, preds: Mapping[str, np.ndarray]) ->
     'y_hat - y (months)'
     """
     m = np.isfinite(y)
-    errs = {name: p[m] - y[m] for name, p in preds.items()}
-    allv = np.concatenate([e[np.isfinite(e)] for e in errs.values()]) if errs else np.zeros(1)
-    lo, hi = np.percentile(allv, [1, 99]) if allv.size else (-1.0, 1.0)
+    ym = y[m]
+
+    def error(p: np.ndarray) -> np.ndarray:
+        return p[m] - ym
+
+    # every series' finite errors in one buffer, partitioned in place for the percentiles (ten
+    # million cases: the errors are computed again per series rather than all held twice)
+    if preds:
+        sizes = [int(np.count_nonzero(np.isfinite(error(p)))) for p in preds.values()]
+        allv = np.empty(sum(sizes))
+        at = 0
+        for p, size in zip(preds.values(), sizes, strict=True):
+            e = error(p)
+            allv[at : at + size] = e[np.isfinite(e)]
+            at += size
+    else:
+        allv = np.zeros(1)
+    lo, hi = np.percentile(allv, [1, 99], overwrite_input=True) if allv.size else (-1.0, 1.0)
+    del allv
     if hi <= lo:
         lo, hi = lo - 1.0, hi + 1.0
     bins = np.linspace(lo, hi, 61)
     with plt.rc_context(_STYLE):
         fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=100)
-        for i, (name, e) in enumerate(errs.items()):
-            ax.hist(np.clip(e, lo, hi), bins=bins, histtype="step", lw=1.3,
+        for i, (name, p) in enumerate(preds.items()):
+            ax.hist(np.clip(error(p), lo, hi), bins=bins, histtype="step", lw=1.3,
                     color=_colour(name, i), label=name)  # fmt: skip
         if not m.any():
             ax.text(0.5, 0.5, "no cases with a month term", ha="center", va="center",

@@ -147,9 +147,10 @@ def block_bootstrap_means(d: np.ndarray, block: int, reps: int, seed: int) -> np
     return block_bootstrap_means_many([d], block, reps, seed)[0]
 
 
-def _block_sums(d: np.ndarray, b: int) -> tuple[np.ndarray, np.ndarray]:
-    """For each start ``s`` in ``0 .. T - b``: the sum of the block ``d[s : s + b]`` and of the
-    cut last block ``d[s : s + last]`` (:func:`block_bootstrap_means`), from local prefix sums."""
+def _block_sums(d: np.ndarray, b: int, full: np.ndarray, tail: np.ndarray) -> None:
+    """For each start ``s`` in ``0 .. T - b``, write into ``full[s]`` the sum of the block
+    ``d[s : s + b]`` and into ``tail[s]`` that of the cut last block ``d[s : s + last]``
+    (:func:`block_bootstrap_means`), from local prefix sums, without arrays of indices."""
     T = d.size
     m = -(-T // b)  # blocks per resample, ceil(T / b)
     last = T - (m - 1) * b  # cases kept of the last block, 1..b
@@ -164,16 +165,16 @@ def _block_sums(d: np.ndarray, b: int) -> tuple[np.ndarray, np.ndarray]:
     P[:, 1:] = x[:, :-1]
     del x
     P = P.reshape(-1)
-    n_starts = T - b + 1
-    head = np.repeat(C, b)[:n_starts]
-    head -= P[:n_starts]  # C_q - P_s: the rest of the start's chunk
+    n = T - b + 1
+    head = np.repeat(C, b)[:n]
+    head -= P[:n]  # C_q - P_s: the rest of the start's chunk
     # sum d[s : s + b] = (C_q - P_s) + P_{s+b}  (s + b is always in the next chunk)
-    full = head + P[b : b + n_starts]
-    # sum d[s : s + last]: P_e - P_s in the start's chunk, (C_q - P_s) + P_e across two
-    s = np.arange(n_starts)
-    e = s + last
-    tail = np.where(e // b == s // b, P[last : last + n_starts] - P[:n_starts], head + P[e])
-    return full, tail
+    np.add(head, P[b : b + n], out=full)
+    # sum d[s : s + last] = P_e - P_s when e = s + last is in the start's chunk (s mod b <
+    # b - last), else (C_q - P_s) + P_e
+    same = np.tile(np.arange(b) < b - last, chunks)[:n]
+    np.subtract(P[last : last + n], P[:n], out=tail, where=same)
+    np.add(head, P[last : last + n], out=tail, where=~same)
 
 
 def block_bootstrap_means_many(
@@ -201,7 +202,7 @@ def block_bootstrap_means_many(
         d = np.asarray(d, np.float64)
         if d.size != T:
             raise ValueError("block_bootstrap_means_many: the series differ in length")
-        F[:, i], L[:, i] = _block_sums(d, b)
+        _block_sums(d, b, F[:, i], L[:, i])
     rng = np.random.default_rng(int(seed))
     out = np.empty((c, reps))
     per = max(1, _DRAW_CELLS // m)
@@ -282,7 +283,8 @@ def _compare(
     a = np.asarray(e_a, np.float64)
     b = np.asarray(e_b, np.float64)
     keep = np.isfinite(a) & np.isfinite(b)
-    d = a[keep] - b[keep]
+    d = a[keep]
+    d -= b[keep]
     T = int(d.size)
     lags = newey_west_lags(T) if T else 0
     block = block_length(T) if T else 0
