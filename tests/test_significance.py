@@ -193,3 +193,21 @@ def test_compiled_helpers_against_numpy() -> None:
     s = rng.integers(0, 50, size=(7, 9))
     want2 = F[s[:, :-1]].sum(axis=1).T + L[s[:, -1]].T
     np.testing.assert_allclose(resample_sums(F, L, s), want2, rtol=1e-13)
+
+
+def test_the_report_imports_no_test_only_reference() -> None:
+    # arch, statsmodels and scipy.stats are the tests' references, not the report's dependencies
+    # (numba imports scipy itself where it is installed; pandas is Accumulator's only)
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from sentencing_cli.report import league, metrics, render, significance\n"
+        "e = np.random.default_rng(0).uniform(size=500)\n"
+        "significance.paired_comparisons(e, {'x': e + 0.1})\n"
+        "bad = [m for m in ('arch', 'statsmodels', 'scipy.stats', 'pandas') if m in sys.modules]\n"
+        "print(','.join(bad))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
