@@ -15,7 +15,10 @@ always are).
 ``metrics.json``, ``report.md`` and ``report.html`` were re-pinned when issue #9 added the
 league table: content was added only (a ``diff`` against the outputs pinned before removes no
 line of ``metrics.json`` or ``report.md``; in ``report.html`` the one line ``</ul><h2>Figures</h2>``
-is split to let the league's section in); every other file keeps its hash.
+is split to let the league's section in); every other file keeps its hash. ``metrics.json`` was
+re-pinned once more for #10's paired tests in numpy (no arch or statsmodels at run time): two
+p-values below 1e-40 move in their 12th significant digit (1.05700694457e-73 to ...456e-73,
+4.08465258454e-41 to ...453e-41; the DM statistic's last bits), nothing else.
 
 Commands (the same as the test runs)::
 
@@ -51,7 +54,7 @@ OUTPUTS = {
         "4325e35e8465a459303b7612720ac7351943485351eb157b2bf2d092fece40c6"
     ),
     "rep200k_report/metrics.json": (
-        "ca5913e9dab07a0775891c60d93de490636c8cf513feb14e4ec3acff75d33963"
+        "1d1bd69d4f1fc78f6f2e75d94d1c52802fd1d751a128418054d00dab3b333a7d"
     ),
     "rep200k_report/report.md": (
         "36377a218a8e3fc5f3ea0489380f0ef5bed1e5a2289b604e2c4e3e166e7b3fbb"
