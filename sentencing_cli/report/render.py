@@ -344,7 +344,7 @@ class _Worst:
         return list(self.kept)
 
 
-def case_sums(*args: Any) -> None:
+def _case_sums(*args: Any) -> None:
     """:func:`sentencing_cli.report._sums.case_sums` (numba: loaded on first use)."""
     from sentencing_cli.report._sums import case_sums as compiled
 
@@ -485,7 +485,7 @@ def compute(folder: str | Path) -> ReportData:
             # the sums of metrics.case_terms, per group, in one pass (report/_sums.py)
             term_names = list(SUMS if orc is not None else SUMS[:-2])
             batch = np.zeros((all_ids.shape[0], len(term_names), width))
-            case_sums(y, pred, special, exempt, orc, all_ids, batch, WITHIN, CAIL_THRESHOLDS)
+            _case_sums(y, pred, special, exempt, orc, all_ids, batch, WITHIN, CAIL_THRESHOLDS)
             overall[s].add_sums(term_names, batch[0, :, :1])
             for gi, g in enumerate(groups, 1):
                 groups[g][s].add_sums(term_names, batch[gi, :, : keys[g].n])
