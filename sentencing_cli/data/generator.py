@@ -79,7 +79,6 @@ from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
 
-import numba
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -145,28 +144,159 @@ _PROVINCE_NAMES = pa.array([p for p, _ in PROVINCES], pa.string())
 _SEX_NAMES = pa.array(["M", "F"], pa.string())
 
 
-@numba.njit(cache=True, parallel=True)
+# --- The oracle: E[clip(R, a, b)] in closed form ------------------------------------------------
+#
+# With R = floor(m + e + 0.5), e ~ N(0, s^2) and integers a < b,
+#     E[clip(R, a, b)] = E[R] + E[(a - R)+] - E[(R - b)+].
+# E[R] = m - E[X - round(X)] and, by the Fourier series of the sawtooth (Poisson summation),
+# |E[R] - m| <= (2 / pi) sum_k exp(-2 pi^2 k^2 s^2) / k < 1e-19 for s >= 1.5, so E[R] = m to
+# double precision. Each tail is a sum over the integers beyond a boundary,
+#     E[(a - R)+] = T(m - a + 0.5, s),  E[(R - b)+] = T(b + 0.5 - m, s),
+#     T(c, s) = sum_{i >= 0} Q((c + i) / s),   Q(z) = P(N(0, 1) > z),
+# which the Euler-Maclaurin formula gives in closed form: with z = c / s and phi the normal
+# density, f(x) = Q((c + x) / s) has f^(2k-1)(0) = -s^(1-2k) He_{2k-2}(z) phi(z), so
+#     T = s (phi(z) - z Q(z)) + Q(z) / 2 + phi(z) sum_{k>=1} B_2k / (2k)! s^(1-2k) He_{2k-2}(z)
+# (B the Bernoulli numbers, He the probabilists' Hermite polynomials). The k-th term is below
+# |B_2k| / (2k)! s^(1-2k) max_z |He_{2k-2}(z) phi(z)|; _EM_TERMS gives, per range of s, the
+# number of terms after which every further term is below 1e-16 (17 at s = 1.5, 4 from s = 15).
+# The result agrees with the direct sum of up to ~50 normal probabilities (generator version 2
+# up to #10) to a few 1e-13 months, which leaves every oracle rounded to 4 decimals unchanged
+# (checked on 10 million generated cases; tests/test_generator.py checks it against the
+# definition on a grid).
+_S_MIN = 1.5  # the closed form needs s >= 1.5; the generator's s = 1.5 + 0.10 m always is
+_EM_S_EDGES = np.array([1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 10.0, 15.0])
+_EM_TERMS = np.array([17, 13, 11, 9, 8, 7, 6, 5, 4])  # for s in [1.5, 1.75), [1.75, 2), ...
+_Z_FAR = 9.0  # beyond 9 standard deviations Q is 0 or 1 and phi is 0 to double precision
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+
+
+def _bernoulli_over_factorial(k_max: int) -> np.ndarray:
+    """``B_2k / (2k)!`` for ``k = 1 .. k_max``, from exact rational Bernoulli numbers.
+
+    >>> _bernoulli_over_factorial(2).tolist()  # 1/6 / 2!, -1/30 / 4!
+    [0.08333333333333333, -0.001388888888888889]
+    """
+    from fractions import Fraction
+
+    a: list[Fraction] = []
+    b = []
+    for j in range(2 * k_max + 1):  # Akiyama-Tanigawa: b[j] = B_j
+        a.append(Fraction(1, j + 1))
+        for i in range(j, 0, -1):
+            a[i - 1] = i * (a[i - 1] - a[i])
+        b.append(a[0])
+    return np.array([float(b[2 * k] / math.factorial(2 * k)) for k in range(1, k_max + 1)])
+
+
+_EM_BETA = _bernoulli_over_factorial(int(_EM_TERMS.max()))
+
+# Q(z) on [-9, 9] by its Taylor expansion about the nearest point of a grid of step 1/16, with
+# the derivatives Q^(n)(z) = (-1)^n He_{n-1}(z) phi(z): the remainder after _Q_ORDER terms is
+# below 1e-17 for |h| <= 1/32. The grid values come from math.erfc.
+_Q_STEP = 16  # grid points per unit
+_Q_ORDER = 10
+
+
+def _q_taylor_table() -> np.ndarray:
+    g = np.arange(-_Z_FAR * _Q_STEP, _Z_FAR * _Q_STEP + 1) / _Q_STEP
+    table = np.empty((_Q_ORDER + 1, g.size))
+    for col, z in enumerate(g.tolist()):
+        phi = math.exp(-0.5 * z * z) / _SQRT_2PI
+        table[0, col] = 0.5 * math.erfc(z / math.sqrt(2.0))
+        he_prev, he, fact = 0.0, 1.0, 1.0  # He_{n-2}, He_{n-1}, n!
+        for n in range(1, _Q_ORDER + 1):
+            fact *= n
+            table[n, col] = (-1.0) ** n * he * phi / fact
+            he_prev, he = he, z * he - (n - 1) * he_prev
+    return table
+
+
+_Q_TABLE = _q_taylor_table()
+
+
+def _normal_sf(z: np.ndarray) -> np.ndarray:
+    """``Q(z) = P(N(0, 1) > z)`` elementwise, to about 2e-16 absolute (0 or 1 beyond 9).
+
+    >>> _normal_sf(np.array([-1.0, 0.0, 1.959963984540054])).round(12).tolist()
+    [0.841344746069, 0.5, 0.025]
+    """
+    z = np.clip(z, -_Z_FAR, _Z_FAR)
+    grid = np.rint(z * _Q_STEP)
+    h = z - grid / _Q_STEP
+    idx = grid.astype(np.intp) + int(_Z_FAR * _Q_STEP)
+    acc = _Q_TABLE[_Q_ORDER].take(idx)
+    for n in range(_Q_ORDER - 1, -1, -1):
+        acc *= h
+        acc += _Q_TABLE[n].take(idx)
+    return acc
+
+
+def _tail_sum(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``T(c, s) = sum_{i >= 0} Q((c + i) / s)`` elementwise (see the comment above), s >= 1.5.
+
+    >>> _tail_sum(np.array([-20.5, 40.0]), np.array([2.0, 2.0])).tolist()  # far below, far above
+    [21.0, 0.0]
+    """
+    out = np.zeros_like(c)
+    act = np.flatnonzero(c < _Z_FAR * s)  # beyond, every term is 0 to double precision
+    if act.size == 0:
+        return out
+    # the cases by number of terms, most first, so that each term is a prefix of the arrays
+    terms = _EM_TERMS[np.searchsorted(_EM_S_EDGES, s[act], side="right")]
+    order = np.argsort(-terms, kind="stable")
+    act = act[order]
+    c, s = c[act], s[act]
+    n_at_least = np.cumsum(np.bincount(terms, minlength=_EM_TERMS.max() + 1)[::-1])[::-1]
+    z = c / s
+    q = _normal_sf(z)
+    phi = np.exp(-0.5 * z * z) / _SQRT_2PI
+    w = 1.0 / (s * s)
+    power = 1.0 / s  # s^(1 - 2k)
+    corr = _EM_BETA[0] * power  # k = 1: He_0 = 1
+    he_prev, he = np.zeros_like(z), np.ones_like(z)  # He_{n-1}, He_n with n = 0
+    n = 0
+    for k in range(2, int(terms[order[0]]) + 1):
+        p = int(n_at_least[k])
+        zp = z[:p]
+        for _ in range(2):  # He_{n+1} = z He_n - n He_{n-1}
+            nxt = zp * he[:p]
+            nxt -= n * he_prev[:p]
+            he_prev, he = he[:p], nxt
+            n += 1
+        power = power[:p] * w[:p]
+        corr[:p] += (_EM_BETA[k - 1] * power) * he
+    out[act] = s * (phi - z * q) + 0.5 * q + phi * corr
+    return out
+
+
+def _clip_round_mean_sum(m: np.ndarray, s: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The same mean as a direct sum over the outcomes within 9 s of m (any s > 0; slower)."""
+    out = np.array(a, dtype=np.float64)
+    j_one = np.clip(np.floor(m - 0.5 - _Z_FAR * s), a, b)
+    j_zero = np.clip(np.ceil(m - 0.5 + _Z_FAR * s) + 1, a, b)
+    out += j_one - a
+    for i in range(int(np.max(j_zero - j_one, initial=0))):
+        j = j_one + i
+        on = j < j_zero
+        out[on] += _normal_sf((j[on] + 0.5 - m[on]) / s[on])  # P(R > j)
+    return out
+
+
 def _clip_round_mean(m: np.ndarray, s: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """E[clip(floor(m + e + 0.5), a, b)], e ~ N(0, s^2), for integer a < b (elementwise).
 
-    Compiled once and cached by numba (``__pycache__``), so ``sentencing sample`` starts fast.
-    The cases are shared among the cores (``prange``); each case's sum is taken in the same
-    order whatever the number of threads, so the result does not depend on it.
+    In closed form (the comment above), a few dozen array operations per case; elements with
+    ``s < 1.5`` (never made by the generator) are summed directly.
+
+    >>> _clip_round_mean(np.array([10.0]), np.array([2.5]), np.array([1.0]), np.array([36.0]))
+    array([10.00008813])
     """
-    out = np.empty(m.shape[0])
-    for k in numba.prange(m.shape[0]):
-        # E[clip(R, a, b)] = a + sum_{j=a}^{b-1} P(R > j) = a + sum_j Phi((m - j - 0.5) / s)
-        lo = int(a[k])
-        hi = int(b[k])
-        total = float(lo)
-        # outside m +- 9 s the terms are 1 or 0 to double precision
-        j_one = min(hi, max(lo, math.floor(m[k] - 0.5 - 9.0 * s[k])))
-        j_zero = min(hi, max(lo, math.ceil(m[k] - 0.5 + 9.0 * s[k]) + 1))
-        total += j_one - lo
-        for j in range(j_one, j_zero):
-            z = (m[k] - j - 0.5) / s[k]
-            total += 0.5 * math.erfc(-z / math.sqrt(2.0))
-        out[k] = total
+    m, s = np.asarray(m, np.float64), np.asarray(s, np.float64)
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    out = m + _tail_sum(m - a + 0.5, s) - _tail_sum(b + 0.5 - m, s)
+    small = s < _S_MIN
+    if small.any():
+        out[small] = _clip_round_mean_sum(m[small], s[small], a[small], b[small])
     return out
 
 
