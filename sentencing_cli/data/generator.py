@@ -139,9 +139,23 @@ NOISE_SD = (1.5, 0.10)  # s = 1.5 + 0.10 m
 # Text columns are built as codes, then taken from these Arrow arrays (no per-case strings).
 _TYPES = ("fixed_term", "detention", "surveillance", "life", "death", "exempt")
 _TYPE_CODE = {t: i for i, t in enumerate(_TYPES)}
-_TYPE_NAMES = pa.array(_TYPES, pa.string())
-_PROVINCE_NAMES = pa.array([p for p, _ in PROVINCES], pa.string())
-_SEX_NAMES = pa.array(["M", "F"], pa.string())
+
+
+def _string_array(values: tuple[str, ...] | list[str]) -> pa.Array:
+    """A small Arrow string array, built from buffers (``pa.array`` would import pandas).
+
+    >>> _string_array(["M", "F"]).to_pylist()
+    ['M', 'F']
+    """
+    data = [v.encode("utf-8") for v in values]
+    offsets = np.cumsum([0] + [len(d) for d in data], dtype=np.int32)
+    buffers = [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(data))]
+    return pa.Array.from_buffers(pa.string(), len(values), buffers, null_count=0)
+
+
+_TYPE_NAMES = _string_array(_TYPES)
+_PROVINCE_NAMES = _string_array([p for p, _ in PROVINCES])
+_SEX_NAMES = _string_array(["M", "F"])
 
 
 # --- The oracle: E[clip(R, a, b)] in closed form ------------------------------------------------
@@ -318,6 +332,60 @@ def _bern(rng: np.random.Generator, p: np.ndarray | float, size: int) -> np.ndar
     return rng.random(size) < p
 
 
+_EPOCH = "1970-01-01"  # date32 counts days from it
+_NUMPY_TYPE = {pa.int8(): np.int8, pa.int32(): np.int32, pa.int64(): np.int64,
+               pa.float64(): np.float64, pa.date32(): np.int32}  # fmt: skip
+
+
+def _arrow(x: np.ndarray, typ: pa.DataType, valid: np.ndarray | None = None) -> pa.Array:
+    """A numpy column as an Arrow array of ``typ`` over the same memory, ``~valid`` as nulls.
+
+    Built from buffers: ``pa.array`` on a numpy array would import pandas (~0.4 s) and copy.
+
+    >>> _arrow(np.array([1.0, 2.0, 3.0]), pa.float64(), np.array([True, False, True])).to_pylist()
+    [1.0, None, 3.0]
+    >>> _arrow(np.array([True, False]), pa.bool_()).to_pylist()
+    [True, False]
+    """
+    n = x.shape[0]
+    if typ == pa.bool_():
+        data = pa.py_buffer(np.packbits(x, bitorder="little"))
+    else:
+        data = pa.py_buffer(np.ascontiguousarray(x, dtype=_NUMPY_TYPE[typ]))
+    if valid is None:
+        return pa.Array.from_buffers(typ, n, [None, data], null_count=0)
+    bits = pa.py_buffer(np.packbits(valid, bitorder="little"))
+    return pa.Array.from_buffers(typ, n, [bits, data], null_count=n - int(np.count_nonzero(valid)))
+
+
+_ID_PREFIX = "SYN-"
+_ID_DIGITS = 9
+
+
+def _case_ids(first: int, n: int) -> pa.Array:
+    """``SYN-000000001``-style ids ``first .. first + n - 1``, written digit by digit.
+
+    >>> _case_ids(99, 2).to_pylist()
+    ['SYN-000000099', 'SYN-000000100']
+    """
+    width = len(_ID_PREFIX) + _ID_DIGITS
+    if first + n > 10**_ID_DIGITS:  # longer numbers than the padding: the general path
+        k = pa.array(list(range(first, first + n)), pa.int64())
+        return pc.binary_join_element_wise(
+            _ID_PREFIX, pc.utf8_lpad(pc.cast(k, pa.string()), _ID_DIGITS, "0"), ""
+        )
+    k = np.arange(first, first + n, dtype=np.int64)
+    text = np.empty((n, width), np.uint8)
+    text[:, : len(_ID_PREFIX)] = np.frombuffer(_ID_PREFIX.encode("ascii"), np.uint8)
+    for col in range(width - 1, len(_ID_PREFIX) - 1, -1):
+        text[:, col] = k % 10 + ord("0")
+        k //= 10
+    offsets = np.arange(0, width * (n + 1), width, dtype=np.int32)
+    return pa.Array.from_buffers(
+        pa.string(), n, [None, pa.py_buffer(offsets), pa.py_buffer(text)], null_count=0
+    )
+
+
 def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Table:
     """Generate the cases of one chunk (dates given, sorted)."""
     n = dates.shape[0]
@@ -433,50 +501,43 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
     can = ~no_term & ~recidivist & (Y <= 36) & term_or_detention
     suspended = (can & _bern(rng, p_susp, n)) | (death & _bern(rng, 0.75, n))
 
-    ids = pc.binary_join_element_wise(
-        "SYN-",
-        pc.utf8_lpad(pc.cast(pa.array(np.arange(first_id, first_id + n)), pa.string()), 9, "0"),
-        "",
-    )
     months = np.where(no_term, np.nan, Y)
     oracle = np.where(no_term, np.nan, np.round(mean, 4))
     lo = np.where(kind == 0, 1.0, np.where(kind == 1, 36.0, 120.0))
     hi = np.where(kind == 0, 36.0, np.where(kind == 1, 120.0, 180.0))
-
-    def f64(x: np.ndarray) -> pa.Array:
-        return pa.array(x, pa.float64(), mask=np.isnan(x))
-
+    term = ~no_term
+    i64, f64 = pa.int64(), pa.float64()
     cols: dict[str, pa.Array] = {
-        "case_id": ids,
-        "judgment_date": pa.array(dates.astype("datetime64[D]"), pa.date32()),
-        "sentence_months": f64(months),
-        "sentence_type": _TYPE_NAMES.take(pa.array(kind_s)),
-        "suspended": pa.array(suspended),
-        "province": _PROVINCE_NAMES.take(pa.array(prov)),
-        "victims_slight": pa.array(v_slight, pa.int64()),
-        "victims_minor": pa.array(v_minor, pa.int64()),
-        "victims_serious": pa.array(v_serious, pa.int64()),
-        "victims_dead": pa.array(v_dead, pa.int64()),
-        "disability_grade": pa.array(grade, pa.int64(), mask=grade == 0),
-        "defendant_age": pa.array(age, pa.int64()),
-        "defendant_sex": _SEX_NAMES.take(pa.array(np.where(male, 0, 1))),
-        "surrender": pa.array(surrender),
-        "confession": pa.array(confession),
-        "court_plea": pa.array(court_plea),
-        "plea_leniency": pa.array(plea),
-        "compensation": pa.array(compensation),
-        "forgiveness": pa.array(forgiveness),
-        "reconciliation": pa.array(reconciliation),
-        "victim_fault": pa.array(victim_fault),
-        "accessory": pa.array(accessory),
-        "attempted": pa.array(attempted),
-        "recidivist": pa.array(recidivist),
-        "prior_record": pa.array(prior),
-        "weapon": pa.array(weapon),
-        "cruel_means": pa.array(cruel),
-        "statutory_min_months": pa.array(lo, pa.float64()),
-        "statutory_max_months": pa.array(hi, pa.float64()),
-        "true_mean_months": f64(oracle),
+        "case_id": _case_ids(first_id, n),
+        "judgment_date": _arrow((dates - np.datetime64(_EPOCH, "D")).astype(np.int32), pa.date32()),
+        "sentence_months": _arrow(months, f64, term),
+        "sentence_type": _TYPE_NAMES.take(_arrow(kind_s, i64)),
+        "suspended": _arrow(suspended, pa.bool_()),
+        "province": _PROVINCE_NAMES.take(_arrow(prov, i64)),
+        "victims_slight": _arrow(v_slight, i64),
+        "victims_minor": _arrow(v_minor, i64),
+        "victims_serious": _arrow(v_serious, i64),
+        "victims_dead": _arrow(v_dead, i64),
+        "disability_grade": _arrow(grade, i64, grade != 0),
+        "defendant_age": _arrow(age, i64),
+        "defendant_sex": _SEX_NAMES.take(_arrow(~male, pa.int8())),
+        "surrender": _arrow(surrender, pa.bool_()),
+        "confession": _arrow(confession, pa.bool_()),
+        "court_plea": _arrow(court_plea, pa.bool_()),
+        "plea_leniency": _arrow(plea, pa.bool_()),
+        "compensation": _arrow(compensation, pa.bool_()),
+        "forgiveness": _arrow(forgiveness, pa.bool_()),
+        "reconciliation": _arrow(reconciliation, pa.bool_()),
+        "victim_fault": _arrow(victim_fault, pa.bool_()),
+        "accessory": _arrow(accessory, pa.bool_()),
+        "attempted": _arrow(attempted, pa.bool_()),
+        "recidivist": _arrow(recidivist, pa.bool_()),
+        "prior_record": _arrow(prior, pa.bool_()),
+        "weapon": _arrow(weapon, pa.bool_()),
+        "cruel_means": _arrow(cruel, pa.bool_()),
+        "statutory_min_months": _arrow(lo, f64),
+        "statutory_max_months": _arrow(hi, f64),
+        "true_mean_months": _arrow(oracle, f64, term),
     }
     schema = _file_schema()
     return pa.Table.from_arrays([cols[f.name] for f in schema], schema=schema)
@@ -507,6 +568,14 @@ def generate(n: int, seed: int = 0, chunk_size: int = CHUNK) -> Iterator[pa.Tabl
         yield _chunk(np.random.default_rng([seed, 1 + c]), dates, start + 1)
 
 
+# Arrow scalars for the CSV cells, made without pandas (a Python str or float as a compute
+# argument would import it)
+_TEXT = dict(
+    zip(["true", "false", ".", ""], _string_array(["true", "false", ".", ""]), strict=True)
+)
+_F64_ZERO = _arrow(np.zeros(1), pa.float64())[0]
+
+
 def _csv_strings(table: pa.Table) -> pa.Table:
     """Every column as fixed-format strings (platform independent), nulls as empty cells.
 
@@ -518,18 +587,20 @@ def _csv_strings(table: pa.Table) -> pa.Table:
         col = table.column(name).combine_chunks()
         typ = col.type
         if pa.types.is_boolean(typ):
-            v = pc.if_else(col, "true", "false")
+            v = pc.if_else(col, _TEXT["true"], _TEXT["false"])
         elif pa.types.is_floating(typ) and name == "true_mean_months":
             # x is already rounded to 4 decimals: print k / 10^4 with k = rint(x 10^4)
-            k = np.rint(col.fill_null(0.0).to_numpy() * 10_000).astype(np.int64)
-            whole = pc.cast(pa.array(k // 10_000), pa.string())
-            frac = pc.utf8_lpad(pc.cast(pa.array(k % 10_000), pa.string()), 4, "0")
-            v = pc.binary_join_element_wise(whole, frac, ".")
+            filled = col.fill_null(_F64_ZERO)  # to numpy from the buffer: to_numpy imports pandas
+            x = np.frombuffer(filled.buffers()[1], np.float64, len(filled), 8 * filled.offset)
+            k = np.rint(x * 10_000).astype(np.int64)
+            whole = pc.cast(_arrow(k // 10_000, pa.int64()), pa.string())
+            frac = pc.utf8_lpad(pc.cast(_arrow(k % 10_000, pa.int64()), pa.string()), 4, "0")
+            v = pc.binary_join_element_wise(whole, frac, _TEXT["."])
         elif pa.types.is_floating(typ):  # whole months and bounds
-            v = pc.cast(pc.cast(col.fill_null(0.0), pa.int64()), pa.string())
+            v = pc.cast(pc.cast(col.fill_null(_F64_ZERO), pa.int64()), pa.string())
         else:
             v = pc.cast(col, pa.string())
-        cols.append(pc.if_else(col.is_valid(), v, ""))
+        cols.append(pc.if_else(col.is_valid(), v, _TEXT[""]))
     return pa.Table.from_arrays(cols, names=table.column_names)
 
 
