@@ -360,6 +360,17 @@ def _arrow(x: np.ndarray, typ: pa.DataType, valid: np.ndarray | None = None) -> 
 
 _ID_PREFIX = "SYN-"
 _ID_DIGITS = 9
+# "0000" .. "9999" as ASCII bytes, one row each
+_FOUR_DIGITS = np.array([list(f"{i:04d}".encode("ascii")) for i in range(10_000)], np.uint8)
+# one id's bytes: the prefix, then the 9 digits as 1 + 4 + 4 (four bytes copied at a time)
+_ID_LAYOUT = np.dtype(
+    {
+        "names": ["prefix", "d1", "d2_5", "d6_9"],
+        "formats": ["S4", "u1", "u4", "u4"],
+        "offsets": [0, 4, 5, 9],
+        "itemsize": 13,
+    }
+)
 
 
 def _case_ids(first: int, n: int) -> pa.Array:
@@ -375,14 +386,17 @@ def _case_ids(first: int, n: int) -> pa.Array:
             _ID_PREFIX, pc.utf8_lpad(pc.cast(k, pa.string()), _ID_DIGITS, "0"), ""
         )
     k = np.arange(first, first + n, dtype=np.int64)
-    text = np.empty((n, width), np.uint8)
-    text[:, : len(_ID_PREFIX)] = np.frombuffer(_ID_PREFIX.encode("ascii"), np.uint8)
-    for col in range(width - 1, len(_ID_PREFIX) - 1, -1):
-        text[:, col] = k % 10 + ord("0")
-        k //= 10
+    text = np.empty(n, _ID_LAYOUT)
+    text["prefix"] = _ID_PREFIX.encode("ascii")
+    text["d1"] = _FOUR_DIGITS[k // 10**8, 3]
+    text["d2_5"] = _FOUR_DIGITS.view(np.uint32)[(k // 10**4) % 10**4, 0]
+    text["d6_9"] = _FOUR_DIGITS.view(np.uint32)[k % 10**4, 0]
     offsets = np.arange(0, width * (n + 1), width, dtype=np.int32)
     return pa.Array.from_buffers(
-        pa.string(), n, [None, pa.py_buffer(offsets), pa.py_buffer(text)], null_count=0
+        pa.string(),
+        n,
+        [None, pa.py_buffer(offsets), pa.py_buffer(text.view(np.uint8))],
+        null_count=0,
     )
 
 
@@ -549,30 +563,65 @@ def _file_schema() -> pa.Schema:
     return full.remove(full.get_field_index(ROW_COLUMN))
 
 
-def generate(n: int, seed: int = 0, chunk_size: int = CHUNK) -> Iterator[pa.Table]:
+def _default_threads() -> int:
+    """Worker threads for :func:`generate`: the CPUs this process may use, at most 4."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(4, cpus))
+
+
+def generate(
+    n: int, seed: int = 0, chunk_size: int = CHUNK, *, threads: int | None = None
+) -> Iterator[pa.Table]:
     """Yield the ``n`` synthetic cases of ``seed`` in replay order, ``chunk_size`` at a time.
 
-    Tables have the canonical columns (without ``row``). Memory is bounded by ``chunk_size``.
-    The output depends on ``chunk_size``; :func:`write_sample` always uses :data:`CHUNK`.
+    Tables have the canonical columns (without ``row``). The output depends on ``chunk_size``
+    (:func:`write_sample` always uses :data:`CHUNK`) but not on ``threads``: each chunk has its
+    own random stream, so chunks are generated side by side in ``threads`` worker threads
+    (default: the usable CPUs, at most 4; numpy and Arrow release the GIL) and yielded in order.
+    Memory is bounded by ``chunk_size`` times (``threads`` + 2).
     """
     if n < 1:
         raise DataError(f"--n must be at least 1, got {n}")
     if seed < 0:
         raise DataError(f"--seed must be >= 0, got {seed}")
     days, w = _day_weights()
-    counts = np.random.default_rng([seed, 0]).multinomial(n, w)
-    ends = np.cumsum(counts)
-    for c, start in enumerate(range(0, n, chunk_size)):
+    ends = np.cumsum(np.random.default_rng([seed, 0]).multinomial(n, w))
+
+    def make(c: int) -> pa.Table:
+        start = c * chunk_size
         stop = min(start + chunk_size, n)
         dates = days[np.searchsorted(ends, np.arange(start, stop), side="right")]
-        yield _chunk(np.random.default_rng([seed, 1 + c]), dates, start + 1)
+        return _chunk(np.random.default_rng([seed, 1 + c]), dates, start + 1)
+
+    n_chunks = -(-n // chunk_size)
+    workers = min(n_chunks, threads if threads is not None else _default_threads())
+    if workers <= 1:
+        for c in range(n_chunks):
+            yield make(c)
+        return
+    from collections import deque
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="sentencing-sample") as pool:
+        pending: deque[Future[pa.Table]] = deque()
+        try:
+            for c in range(n_chunks):
+                pending.append(pool.submit(make, c))
+                if len(pending) > workers:
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
+        finally:  # closed early or failed: drop what has not started
+            for future in pending:
+                future.cancel()
 
 
 # Arrow scalars for the CSV cells, made without pandas (a Python str or float as a compute
 # argument would import it)
-_TEXT = dict(
-    zip(["true", "false", ".", ""], _string_array(["true", "false", ".", ""]), strict=True)
-)
+_TEXT = {v: _string_array([v])[0] for v in ("true", "false", ".", "")}
 _F64_ZERO = _arrow(np.zeros(1), pa.float64())[0]
 
 
