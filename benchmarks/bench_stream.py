@@ -21,6 +21,7 @@ Usage (from the repository root; the 10 M run needs a few GB of disk and several
 
     python benchmarks/bench_stream.py --quick
     python benchmarks/bench_stream.py --n 10000000 --csv --stages --before ../old-checkout
+    python benchmarks/bench_stream.py --quick --only-sample --before ../old-checkout  # sample alone
 """
 
 from __future__ import annotations
@@ -107,7 +108,13 @@ def _load() -> str:
 
 
 def _steps(
-    work: Path, n: int, tag: str, env: dict[str, str], csv: bool, root: Path = ROOT
+    work: Path,
+    n: int,
+    tag: str,
+    env: dict[str, str],
+    csv: bool,
+    root: Path = ROOT,
+    only_sample: bool = False,
 ) -> dict[str, Result]:
     """Run the steps with the code in ``root`` (``python -m`` imports from the working folder)."""
     py = [sys.executable, "-m", "sentencing_cli"]
@@ -125,6 +132,8 @@ def _steps(
     out["sentencing sample"] = _run(
         [*py, "sample", "--n", str(n), "--seed", "0", "--out", str(cases), "--force"], root, env
     )
+    if only_sample:
+        return out
     out["sentencing replay"] = _run(
         [*py, "replay", str(cases), "--out", str(work / f"run-{tag}"), "--quiet", "--force"],
         root,
@@ -241,6 +250,9 @@ def main() -> None:
     ap.add_argument("--before", type=Path, default=None, help="checkout of the code before")
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--keep", action="store_true", help="keep the generated files")
+    ap.add_argument(
+        "--only-sample", action="store_true", help="time only the floor and `sentencing sample`"
+    )
     args = ap.parse_args()
     n = 2_000_000 if args.quick else args.n
     work = args.workdir or Path(tempfile.mkdtemp(prefix="bench-stream-"))
@@ -249,7 +261,7 @@ def main() -> None:
     env_after.pop("PYTHONPATH", None)
     print(f"n = {n:,} cases; load average at start {_load()}; {os.cpu_count()} CPUs")
     try:
-        after = _steps(work, n, "after", env_after, args.csv)
+        after = _steps(work, n, "after", env_after, args.csv, only_sample=args.only_sample)
         floor = _run(
             [sys.executable, "-c", FLOOR, str(work / "cases-after.parquet"), str(work / "f.pq")],
             ROOT,
@@ -259,10 +271,13 @@ def main() -> None:
         if args.before is not None:
             old = args.before.resolve()
             env_before = dict(env_after, PYTHONPATH=str(old))
-            before = _steps(work, n, "before", env_before, csv=False, root=old)
+            before = _steps(work, n, "before", env_before, False, old, only_sample=args.only_sample)
         size_in = (work / "cases-after.parquet").stat().st_size / 2**20
-        size_pred = (work / "run-after" / "predictions.parquet").stat().st_size / 2**20
-        print(f"input {size_in:.0f} MB Parquet; predictions.parquet {size_pred:.0f} MB")
+        print(f"input {size_in:.0f} MB Parquet", end="")
+        if not args.only_sample:
+            size_pred = (work / "run-after" / "predictions.parquet").stat().st_size / 2**20
+            print(f"; predictions.parquet {size_pred:.0f} MB", end="")
+        print()
         print(f"load average at end {_load()}\n")
         head = "| step | "
         head += "before wall s | before CPU s | before MB | " if before else ""
@@ -281,12 +296,15 @@ def main() -> None:
                     b = f"{bw:.1f} | {bc:.1f} | {br:.0f} | "
             print(f"| {step} | {b}{wall:.1f} | {cpu:.1f} | {rss:.0f} | "
                   f"{wall / floor[0]:.2f} | {cpu / floor[2]:.2f} |")  # fmt: skip
-        if args.quick:
+        if args.quick and args.only_sample:
+            ok_s = after["sentencing sample"][0] <= 1.5 * floor[0]
+            print(f"\nquick check: sample <= 1.5x floor: {'met' if ok_s else 'missed'}")
+        elif args.quick:
             ok_r = after["sentencing replay"][0] <= 2 * floor[0]
             ok_s = after["sentencing sample"][0] <= 1.5 * floor[0]  # wall time, as the issue says
             print(f"\nquick check: replay <= 2x floor: {'met' if ok_r else 'missed'}; "
                   f"sample <= 1.5x floor: {'met' if ok_s else 'missed'}")  # fmt: skip
-        if args.stages:
+        if args.stages and not args.only_sample:
             _stages(work)
     finally:
         if not args.keep and args.workdir is None:

@@ -179,7 +179,7 @@ _SEX_NAMES = _string_array(["M", "F"])
 # definition on a grid).
 _S_MIN = 1.5  # the closed form needs s >= 1.5; the generator's s = 1.5 + 0.10 m always is
 _EM_S_EDGES = np.array([1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 10.0, 15.0])
-_EM_TERMS = np.array([17, 13, 11, 9, 8, 7, 6, 5, 4])  # for s in [1.5, 1.75), [1.75, 2), ...
+_EM_TERMS = np.array([17, 13, 11, 9, 8, 7, 6, 5, 4], np.int8)  # for s in [1.5, 1.75), [1.75, 2), ...
 _Z_FAR = 9.0  # beyond 9 standard deviations Q is 0 or 1 and phi is 0 to double precision
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
 
@@ -257,7 +257,7 @@ def _tail_sum(c: np.ndarray, s: np.ndarray) -> np.ndarray:
         return out
     # the cases by number of terms, most first, so that each term is a prefix of the arrays
     terms = _EM_TERMS[np.searchsorted(_EM_S_EDGES, s[act], side="right")]
-    order = np.argsort(-terms, kind="stable")
+    order = np.argsort(-terms, kind="stable")  # int8: a radix sort
     act = act[order]
     c, s = c[act], s[act]
     n_at_least = np.cumsum(np.bincount(terms, minlength=_EM_TERMS.max() + 1)[::-1])[::-1]
