@@ -2,14 +2,25 @@
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pytest
 
-from sentencing_cli.data.generator import _clip_round_mean, generate, write_sample
+from sentencing_cli.data.generator import (
+    _case_ids,
+    _clip_round_mean,
+    _clip_round_mean_sum,
+    _normal_sf,
+    generate,
+    write_sample,
+)
 from sentencing_cli.data.stream import read_cases
 from sentencing_cli.data.validate import validate_cases
 from sentencing_cli.errors import DataError, OutputExistsError
@@ -74,6 +85,35 @@ def test_oracle_equals_the_mean_of_the_integer_outcomes(m: float, s: float, a: i
     assert got == pytest.approx(_brute_mean(m, s, a, b), abs=1e-9)
 
 
+def test_normal_tail_matches_math_erfc_on_a_dense_grid() -> None:
+    z = np.linspace(-10.0, 10.0, 40_001)
+    want = np.array([0.5 * math.erfc(x / math.sqrt(2.0)) for x in z])
+    got = _normal_sf(z)
+    assert np.max(np.abs(got - want)) < 5e-16
+    inner = np.abs(z) <= 8.0  # and relatively where the tail is not yet below 1e-15
+    assert np.max(np.abs(got - want)[inner] / want[inner]) < 1e-13
+
+
+@pytest.mark.parametrize(("a", "b"), [(1, 36), (36, 120), (120, 180), (6, 120), (36, 180)])
+def test_closed_form_oracle_equals_the_definition_on_a_grid(a: int, b: int) -> None:
+    # every mean from near 0 to far beyond the ceiling, with the generator's s = 1.5 + 0.1 m and
+    # wider and narrower noise (s from 1.5 up); reference: the sum over the outcomes
+    m = np.concatenate([np.linspace(0.0, 260.0, 521), a + np.linspace(-3.0, 3.0, 25)])
+    for s in (1.5 + 0.1 * m, np.full_like(m, 1.5), 1.6 + 0.2 * m):
+        got = _clip_round_mean(m, s, np.full_like(m, a), np.full_like(m, b))
+        want = np.array([_brute_mean(mi, si, a, b) for mi, si in zip(m, s, strict=True)])
+        assert np.max(np.abs(got - want)) < 1e-11
+
+
+def test_narrow_noise_is_summed_directly() -> None:
+    m = np.array([0.4, 1.2, 5.5, 35.7, 36.2])
+    s = np.array([0.3, 0.8, 1.49, 1.0, 0.05])
+    a, b = np.full(5, 1.0), np.full(5, 36.0)
+    want = [_brute_mean(*x) for x in zip(m, s, a.astype(int), b.astype(int), strict=True)]
+    assert _clip_round_mean(m, s, a, b) == pytest.approx(want, abs=1e-11)
+    assert _clip_round_mean_sum(m, s, a, b) == pytest.approx(want, abs=1e-11)
+
+
 def test_oracle_by_monte_carlo() -> None:
     rng = np.random.default_rng(1)
     m, s, a, b = 30.0, 4.5, 36, 120
@@ -122,3 +162,32 @@ def test_chunked_output_validates(tmp_path: Path) -> None:
     assert report.ok
     assert report.sorted
     assert report.n_rows == 2345
+
+
+def test_output_does_not_depend_on_the_number_of_threads() -> None:
+    one = pa.concat_tables(generate(2500, seed=9, chunk_size=400, threads=1))
+    many = pa.concat_tables(generate(2500, seed=9, chunk_size=400, threads=3))
+    assert one.equals(many)
+    # closing the generator early stops the workers
+    it = generate(2500, seed=9, chunk_size=400, threads=2)
+    assert next(it).equals(one.slice(0, 400))
+    it.close()
+
+
+def test_case_ids_equal_the_padded_decimal_ids() -> None:
+    for first, n in ((1, 2500), (99_999_990, 20), (999_999_995, 10)):
+        want = [f"SYN-{i:09d}" for i in range(first, first + n)]
+        assert _case_ids(first, n).to_pylist() == want
+    assert pc.min_max(pc.utf8_length(_case_ids(1, 100))).as_py() == {"min": 13, "max": 13}
+
+
+def test_sample_loads_neither_numba_nor_pandas(tmp_path: Path) -> None:
+    # fresh interpreter: their imports and start-up took about a second of every `sample`
+    code = (
+        "import json, sys; from sentencing_cli.data.generator import write_sample; "
+        f"write_sample({str(tmp_path / 'a.parquet')!r}, 300, 1); "
+        f"write_sample({str(tmp_path / 'a.csv')!r}, 300, 1); "
+        "print(json.dumps([m for m in ('numba', 'pandas', 'scipy') if m in sys.modules]))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert json.loads(done.stdout) == []
