@@ -179,7 +179,9 @@ _SEX_NAMES = _string_array(["M", "F"])
 # definition on a grid).
 _S_MIN = 1.5  # the closed form needs s >= 1.5; the generator's s = 1.5 + 0.10 m always is
 _EM_S_EDGES = np.array([1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 10.0, 15.0])
-_EM_TERMS = np.array([17, 13, 11, 9, 8, 7, 6, 5, 4], np.int8)  # for s in [1.5, 1.75), [1.75, 2), ...
+_EM_TERMS = np.array(
+    [17, 13, 11, 9, 8, 7, 6, 5, 4], np.int8
+)  # for s in [1.5, 1.75), [1.75, 2), ...
 _Z_FAR = 9.0  # beyond 9 standard deviations Q is 0 or 1 and phi is 0 to double precision
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
 
@@ -361,7 +363,9 @@ def _arrow(x: np.ndarray, typ: pa.DataType, valid: np.ndarray | None = None) -> 
 _ID_PREFIX = "SYN-"
 _ID_DIGITS = 9
 # "0000" .. "9999" as ASCII bytes, one row each
-_FOUR_DIGITS = np.array([list(f"{i:04d}".encode("ascii")) for i in range(10_000)], np.uint8)
+_FOUR_DIGITS = (np.arange(10_000)[:, None] // np.array([1000, 100, 10, 1]) % 10 + 48).astype(
+    np.uint8
+)
 # one id's bytes: the prefix, then the 9 digits as 1 + 4 + 4 (four bytes copied at a time)
 _ID_LAYOUT = np.dtype(
     {
