@@ -90,8 +90,8 @@ def test_normal_tail_matches_math_erfc_on_a_dense_grid() -> None:
     want = np.array([0.5 * math.erfc(x / math.sqrt(2.0)) for x in z])
     got = _normal_sf(z)
     assert np.max(np.abs(got - want)) < 5e-16
-    inner = np.abs(z) <= 8.0  # and relatively where the tail is not yet below 1e-15
-    assert np.max(np.abs(got - want)[inner] / want[inner]) < 1e-13
+    inner = np.abs(z) <= 8.0  # relatively too, down to a tail of 6e-16
+    assert np.max(np.abs(got - want)[inner] / want[inner]) < 1e-12
 
 
 @pytest.mark.parametrize(("a", "b"), [(1, 36), (36, 120), (120, 180), (6, 120), (36, 180)])

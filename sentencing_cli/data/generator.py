@@ -206,11 +206,11 @@ def _bernoulli_over_factorial(k_max: int) -> np.ndarray:
 
 _EM_BETA = _bernoulli_over_factorial(int(_EM_TERMS.max()))
 
-# Q(z) on [-9, 9] by its Taylor expansion about the nearest point of a grid of step 1/16, with
+# Q(z) on [-9, 9] by its Taylor expansion about the nearest point of a grid of step 1/64, with
 # the derivatives Q^(n)(z) = (-1)^n He_{n-1}(z) phi(z): the remainder after _Q_ORDER terms is
-# below 1e-17 for |h| <= 1/32. The grid values come from math.erfc.
-_Q_STEP = 16  # grid points per unit
-_Q_ORDER = 10
+# below 1e-17 for |h| <= 1/128. The grid values come from math.erfc.
+_Q_STEP = 64  # grid points per unit
+_Q_ORDER = 6
 
 
 def _q_taylor_table() -> np.ndarray:
@@ -266,21 +266,23 @@ def _tail_sum(c: np.ndarray, s: np.ndarray) -> np.ndarray:
     z = c / s
     q = _normal_sf(z)
     phi = np.exp(-0.5 * z * z) / _SQRT_2PI
+    # term k is B_2k / (2k)! F_{k-1} with F_j = s^-(2j+1) He_2j(z); from
+    # He_{2j+2} = (z^2 - 4j - 1) He_2j - 2j (2j - 1) He_{2j-2}, with w = 1 / s^2:
+    # F_{j+1} = (w z^2 - (4j + 1) w) F_j - 2j (2j - 1) w^2 F_{j-1}
     w = 1.0 / (s * s)
-    power = 1.0 / s  # s^(1 - 2k)
-    corr = _EM_BETA[0] * power  # k = 1: He_0 = 1
-    he_prev, he = np.zeros_like(z), np.ones_like(z)  # He_{n-1}, He_n with n = 0
-    n = 0
+    w2, w4 = w * w, 4.0 * w
+    a = w * (z * z) - w  # w z^2 - (4j + 1) w for j = 0
+    f_prev, f = np.zeros_like(z), 1.0 / s  # F_{j-1}, F_j for j = 0
+    corr = _EM_BETA[0] * f
     for k in range(2, int(terms[order[0]]) + 1):
+        j = k - 2  # F_{j+1} = F_{k-1} from F_j and F_{j-1}
         p = int(n_at_least[k])
-        zp = z[:p]
-        for _ in range(2):  # He_{n+1} = z He_n - n He_{n-1}
-            nxt = zp * he[:p]
-            nxt -= n * he_prev[:p]
-            he_prev, he = he[:p], nxt
-            n += 1
-        power = power[:p] * w[:p]
-        corr[:p] += (_EM_BETA[k - 1] * power) * he
+        nxt = a[:p] * f[:p]
+        if j > 0:
+            nxt -= (2 * j * (2 * j - 1)) * w2[:p] * f_prev[:p]
+        f_prev, f = f[:p], nxt
+        corr[:p] += _EM_BETA[k - 1] * f
+        a = a[:p] - w4[:p]
     out[act] = s * (phi - z * q) + 0.5 * q + phi * corr
     return out
 
