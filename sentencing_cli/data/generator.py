@@ -332,6 +332,17 @@ def _day_weights() -> tuple[np.ndarray, np.ndarray]:
     return days, w / w.sum()
 
 
+# Assumed frequencies that depend on the kind only (minor, serious, grave by death, grave by cruel
+# means), looked up by kind code: Poisson means of the slight and (outside the minor tier) minor
+# injuries, probabilities of a disability grade, a weapon, surrender and compensation.
+_BY_KIND_SLIGHT = np.array([0.35, 0.3, 0.3, 0.3])
+_BY_KIND_MINOR = np.array([0.15, 0.25, 0.15, 0.15])
+_BY_KIND_DISABILITY = np.array([0.02, 0.55, 0.0, 0.0])
+_BY_KIND_WEAPON = np.array([0.45, 0.60, 0.70, 0.70])
+_BY_KIND_SURRENDER = np.array([0.38, 0.30, 0.25, 0.25])
+_BY_KIND_COMPENSATION = np.array([0.55, 0.45, 0.30, 0.30])
+
+
 def _bern(rng: np.random.Generator, p: np.ndarray | float, size: int) -> np.ndarray:
     return rng.random(size) < p
 
@@ -417,17 +428,15 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
 
     # victims and disability (assumed frequencies)
     u = rng.random(n)
-    v_slight = rng.poisson(np.where(minor_t, 0.35, 0.3))
-    v_minor = np.where(
-        minor_t, 1 + (u < 0.18) + (u < 0.04), rng.poisson(np.where(serious_t, 0.25, 0.15))
-    )
+    v_slight = rng.poisson(_BY_KIND_SLIGHT[kind])
+    v_minor = np.where(minor_t, 1 + (u < 0.18) + (u < 0.04), rng.poisson(_BY_KIND_MINOR[kind]))
     v_serious = np.where(serious_t, 1 + (u < 0.08), 0) + np.where(cruel_t, 1, 0)
     v_serious += np.where(death_t, rng.poisson(0.1, n), 0)
     v_dead = np.where(death_t, 1 + (u < 0.05), 0)
     grade = np.zeros(n, dtype=np.int64)  # 0 = none
     g_mild = rng.choice([7, 8, 9, 10], size=n, p=[0.1, 0.2, 0.3, 0.4])
     g_severe = rng.choice([1, 2, 3, 4, 5, 6], size=n, p=[0.05, 0.08, 0.12, 0.15, 0.25, 0.35])
-    has_dis = _bern(rng, np.where(serious_t, 0.55, np.where(minor_t, 0.02, 0.0)), n)
+    has_dis = _bern(rng, _BY_KIND_DISABILITY[kind], n)
     grade = np.where(has_dis, np.where(minor_t, 10, g_mild), grade)
     grade = np.where(cruel_t, g_severe, grade)
     cruel = (
@@ -444,15 +453,15 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
 
     # circumstances (assumed frequencies); plea leniency rises over 2019-2024 (D2)
     grave = death_t | cruel_t
-    weapon = _bern(rng, np.where(minor_t, 0.45, np.where(serious_t, 0.60, 0.70)), n)
+    weapon = _bern(rng, _BY_KIND_WEAPON[kind], n)
     accessory = _bern(rng, 0.08, n)
     attempted = ~minor_t & _bern(rng, 0.01, n)
-    surrender = _bern(rng, np.where(minor_t, 0.38, np.where(serious_t, 0.30, 0.25)), n)
+    surrender = _bern(rng, _BY_KIND_SURRENDER[kind], n)
     p_plea = 0.92 / (1.0 + np.exp(-2.2 * (t - 0.6 - REGION_PLEA_LAG[prov])))
     plea = _bern(rng, p_plea, n)
     confession = ~surrender & (_bern(rng, 0.6, n) | plea)
     court_plea = plea | _bern(rng, 0.9, n)
-    compensation = _bern(rng, np.where(minor_t, 0.55, np.where(serious_t, 0.45, 0.30)), n)
+    compensation = _bern(rng, _BY_KIND_COMPENSATION[kind], n)
     forgiveness = _bern(rng, np.where(compensation, 0.7, 0.06), n)
     reconciliation = minor_t & compensation & forgiveness & _bern(rng, 0.12, n)
     victim_fault = _bern(rng, np.where(grave, 0.18, 0.12), n)
@@ -523,8 +532,6 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
 
     months = np.where(no_term, np.nan, Y)
     oracle = np.where(no_term, np.nan, np.round(mean, 4))
-    lo = np.where(kind == 0, 1.0, np.where(kind == 1, 36.0, 120.0))
-    hi = np.where(kind == 0, 36.0, np.where(kind == 1, 120.0, 180.0))
     term = ~no_term
     i64, f64 = pa.int64(), pa.float64()
     cols: dict[str, pa.Array] = {
@@ -555,8 +562,8 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
         "prior_record": _arrow(prior, pa.bool_()),
         "weapon": _arrow(weapon, pa.bool_()),
         "cruel_means": _arrow(cruel, pa.bool_()),
-        "statutory_min_months": _arrow(lo, f64),
-        "statutory_max_months": _arrow(hi, f64),
+        "statutory_min_months": _arrow(L, f64),
+        "statutory_max_months": _arrow(U, f64),
         "true_mean_months": _arrow(oracle, f64, term),
     }
     schema = _file_schema()
