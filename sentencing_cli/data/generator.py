@@ -343,6 +343,29 @@ _BY_KIND_SURRENDER = np.array([0.38, 0.30, 0.25, 0.25])
 _BY_KIND_COMPENSATION = np.array([0.55, 0.45, 0.30, 0.30])
 
 
+_GRADES_MILD = np.array([7, 8, 9, 10])
+_GRADES_SEVERE = np.array([1, 2, 3, 4, 5, 6])
+
+
+def _choice(rng: np.random.Generator, p: tuple[float, ...] | list[float], n: int) -> np.ndarray:
+    """``rng.choice(len(p), size=n, p=p)`` for a few categories, the same draws a few times faster.
+
+    The same inverse-CDF draw as numpy's (one uniform a case, normalised cumulative sums), with
+    the index counted by comparisons instead of a binary search: identical values and stream.
+
+    >>> a = np.random.default_rng(3).choice(4, size=1000, p=[0.1, 0.2, 0.3, 0.4])
+    >>> bool((_choice(np.random.default_rng(3), [0.1, 0.2, 0.3, 0.4], 1000) == a).all())
+    True
+    """
+    cdf = np.asarray(p, np.float64).cumsum()
+    cdf /= cdf[-1]
+    u = rng.random(n)
+    idx = (u >= cdf[0]).astype(np.int64)
+    for c in cdf[1:-1]:  # u < cdf[-1] = 1 always
+        idx += u >= c
+    return idx
+
+
 def _bern(rng: np.random.Generator, p: np.ndarray | float, size: int) -> np.ndarray:
     return rng.random(size) < p
 
@@ -423,7 +446,7 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
     t = (dates - np.datetime64(FIRST_DAY)).astype(np.float64) / 365.25  # years since 2019
     pop = np.array([p for _, p in PROVINCES])
     prov = rng.choice(len(PROVINCES), size=n, p=pop / pop.sum())
-    kind = rng.choice(4, size=n, p=P_TIER)  # 0 minor, 1 serious, 2 grave death, 3 grave cruel
+    kind = _choice(rng, P_TIER, n)  # 0 minor, 1 serious, 2 grave death, 3 grave cruel
     minor_t, serious_t, death_t, cruel_t = (kind == i for i in range(4))
 
     # victims and disability (assumed frequencies)
@@ -434,8 +457,8 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
     v_serious += np.where(death_t, rng.poisson(0.1, n), 0)
     v_dead = np.where(death_t, 1 + (u < 0.05), 0)
     grade = np.zeros(n, dtype=np.int64)  # 0 = none
-    g_mild = rng.choice([7, 8, 9, 10], size=n, p=[0.1, 0.2, 0.3, 0.4])
-    g_severe = rng.choice([1, 2, 3, 4, 5, 6], size=n, p=[0.05, 0.08, 0.12, 0.15, 0.25, 0.35])
+    g_mild = _GRADES_MILD[_choice(rng, [0.1, 0.2, 0.3, 0.4], n)]
+    g_severe = _GRADES_SEVERE[_choice(rng, [0.05, 0.08, 0.12, 0.15, 0.25, 0.35], n)]
     has_dis = _bern(rng, _BY_KIND_DISABILITY[kind], n)
     grade = np.where(has_dis, np.where(minor_t, 10, g_mild), grade)
     grade = np.where(cruel_t, g_severe, grade)
