@@ -205,6 +205,11 @@ def _bernoulli_over_factorial(k_max: int) -> np.ndarray:
 
 
 _EM_BETA = _bernoulli_over_factorial(int(_EM_TERMS.max()))
+# the same, looked up by floor(4 s) (every edge is a multiple of 1/4): one gather, no search
+_EM_QUARTERS = int(4 * _EM_S_EDGES[-1]) + 1
+_EM_TERMS_BY_QUARTER = _EM_TERMS[
+    np.searchsorted(_EM_S_EDGES, np.arange(_EM_QUARTERS) / 4.0, side="right")
+]
 
 # Q(z) on [-9, 9] by its Taylor expansion about the nearest point of a grid of step 1/64, with
 # the derivatives Q^(n)(z) = (-1)^n He_{n-1}(z) phi(z): the remainder after _Q_ORDER terms is
@@ -258,7 +263,7 @@ def _tail_sum(c: np.ndarray, s: np.ndarray) -> np.ndarray:
     if act.size == 0:
         return out
     # the cases by number of terms, most first, so that each term is a prefix of the arrays
-    terms = _EM_TERMS[np.searchsorted(_EM_S_EDGES, s[act], side="right")]
+    terms = _EM_TERMS_BY_QUARTER[np.minimum(s[act] * 4.0, _EM_QUARTERS - 1).astype(np.intp)]
     order = np.argsort(-terms, kind="stable")  # int8: a radix sort
     act = act[order]
     c, s = c[act], s[act]
