@@ -44,9 +44,11 @@ these as lawful mitigation, so a generated table validates without warnings.
 
 **Oracle** (``true_mean_months``): the exact mean of that distribution of ``Y`` given the case,
 ``E[Y] = (1 - q) E[clip(R, L, U)] + q E[clip(R, L63, U)]``, ``R = floor(m + e + 0.5)``, ``q`` the
-special-mitigation probability, each term summed over the integer outcomes:
-``E[clip(R, a, b)] = a + sum_{j=a}^{b-1} Phi((m - j - 0.5) / s)``. Rounded to 4 decimals. It is
-the optimal predictor of ``sentence_months`` in mean squared error given everything the row says.
+special-mitigation probability, each term a sum over the integer outcomes,
+``E[clip(R, a, b)] = a + sum_{j=a}^{b-1} Phi((m - j - 0.5) / s)``, computed in closed form as
+``m`` plus the two tail sums beyond ``a`` and ``b`` (Euler-Maclaurin; see ``_clip_round_mean``),
+to a few 1e-13 months. Rounded to 4 decimals. It is the optimal predictor of
+``sentence_months`` in mean squared error given everything the row says.
 
 **Outcomes without a month term** (drawn independently of ``e``, so the oracle above is also the
 mean given that a term is imposed): grave cases get life imprisonment with probability 5% (+10%
@@ -62,7 +64,8 @@ and detention without recidivism, with probability 10% + 30% forgiveness + 20% r
 
 **Determinism.** ``numpy.random.default_rng`` seeded with ``[seed, 0]`` for the day counts and
 ``[seed, 1 + c]`` for chunk ``c`` of 100,000 cases, so output is byte-identical for the same
-seed and any amount of memory; CSV has fixed formatting, Parquet fixed writer options.
+seed, any amount of memory and any number of threads (chunks are generated side by side, written
+in order); CSV has fixed formatting, Parquet fixed writer options.
 
 >>> t = next(generate(5, seed=1))
 >>> t.num_rows, t.column_names[:3]
