@@ -88,7 +88,7 @@ def sample_cmd(
     as_json: AsJson = False,
 ) -> None:
     """``sentencing sample``: see :data:`SAMPLE_HELP`."""
-    from sentencing_cli.data.generator import write_sample  # numba: imported only when needed
+    from sentencing_cli.data.generator import write_sample  # numpy, Arrow: only when needed
 
     result = write_sample(out, n, seed, force=force)
     if as_json:
