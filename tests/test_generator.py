@@ -14,7 +14,9 @@ import pyarrow.compute as pc
 import pytest
 
 from sentencing_cli.data.generator import (
+    PROVINCES,
     _case_ids,
+    _choice,
     _clip_round_mean,
     _clip_round_mean_sum,
     _normal_sf,
@@ -191,3 +193,17 @@ def test_sample_loads_neither_numba_nor_pandas(tmp_path: Path) -> None:
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert json.loads(done.stdout) == []
+
+
+@pytest.mark.parametrize(
+    "p",
+    [(0.80, 0.16, 0.03, 0.01), (0.05, 0.08, 0.12, 0.15, 0.25, 0.35), (1.0,), (0.5, 0.0, 0.5),
+     tuple(w for _, w in PROVINCES), tuple(np.full(40, 1 / 40))],
+)  # fmt: skip
+def test_choice_draws_what_numpy_choice_draws(p: tuple[float, ...]) -> None:
+    probs = np.array(p) / np.sum(p)
+    for seed in range(3):
+        want = np.random.default_rng(seed).choice(len(p), size=300_000, p=probs)
+        rng = np.random.default_rng(seed)
+        assert np.array_equal(_choice(rng, probs, 300_000), want)
+        assert rng.random() == np.random.default_rng(seed).random(300_001)[-1]  # same stream

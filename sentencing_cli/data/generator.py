@@ -355,22 +355,40 @@ _GRADES_MILD = np.array([7, 8, 9, 10])
 _GRADES_SEVERE = np.array([1, 2, 3, 4, 5, 6])
 
 
-def _choice(rng: np.random.Generator, p: tuple[float, ...] | list[float], n: int) -> np.ndarray:
-    """``rng.choice(len(p), size=n, p=p)`` for a few categories, the same draws a few times faster.
+_CHOICE_BUCKETS = 1024  # a power of two: floor(u * 1024) is exact
 
-    The same inverse-CDF draw as numpy's (one uniform a case, normalised cumulative sums), with
-    the index counted by comparisons instead of a binary search: identical values and stream.
+
+def _choice(rng: np.random.Generator, p: tuple[float, ...] | np.ndarray, n: int) -> np.ndarray:
+    """``rng.choice(len(p), size=n, p=p)``, the same draws a few times faster.
+
+    The same inverse-CDF draw as numpy's (one uniform ``u`` a case, normalised cumulative sums
+    ``cdf``, the index = the number of ``cdf`` values <= ``u``), counted without a binary search:
+    by comparisons for a few categories; else from a table over 1024 equal buckets of ``u``,
+    exact in every bucket that holds no ``cdf`` value, searched only in the others.
 
     >>> a = np.random.default_rng(3).choice(4, size=1000, p=[0.1, 0.2, 0.3, 0.4])
     >>> bool((_choice(np.random.default_rng(3), [0.1, 0.2, 0.3, 0.4], 1000) == a).all())
+    True
+    >>> p = np.arange(1.0, 32.0) / np.arange(1.0, 32.0).sum()
+    >>> a = np.random.default_rng(4).choice(31, size=1000, p=p)
+    >>> bool((_choice(np.random.default_rng(4), p, 1000) == a).all())
     True
     """
     cdf = np.asarray(p, np.float64).cumsum()
     cdf /= cdf[-1]
     u = rng.random(n)
-    idx = (u >= cdf[0]).astype(np.int64)
-    for c in cdf[1:-1]:  # u < cdf[-1] = 1 always
-        idx += u >= c
+    if cdf.size <= 8:
+        idx = (u >= cdf[0]).astype(np.int64)
+        for c in cdf[1:-1]:  # u < cdf[-1] = 1 always
+            idx += u >= c
+        return idx
+    edges = np.arange(_CHOICE_BUCKETS + 1) / _CHOICE_BUCKETS
+    below = np.searchsorted(cdf, edges[:-1], side="right")  # count of cdf <= bucket start
+    mixed = np.searchsorted(cdf, edges[1:], side="left") != below  # a cdf value inside
+    bucket = (u * _CHOICE_BUCKETS).astype(np.intp)
+    idx = below.take(bucket)
+    redo = np.flatnonzero(mixed.take(bucket))
+    idx[redo] = np.searchsorted(cdf, u[redo], side="right")
     return idx
 
 
@@ -453,7 +471,7 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
     n = dates.shape[0]
     t = (dates - np.datetime64(FIRST_DAY)).astype(np.float64) / 365.25  # years since 2019
     pop = np.array([p for _, p in PROVINCES])
-    prov = rng.choice(len(PROVINCES), size=n, p=pop / pop.sum())
+    prov = _choice(rng, pop / pop.sum(), n)
     kind = _choice(rng, P_TIER, n)  # 0 minor, 1 serious, 2 grave death, 3 grave cruel
     minor_t, serious_t, death_t, cruel_t = (kind == i for i in range(4))
 
