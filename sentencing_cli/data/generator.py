@@ -166,7 +166,7 @@ _SEX_NAMES = _string_array(["M", "F"])
 # With R = floor(m + e + 0.5), e ~ N(0, s^2) and integers a < b,
 #     E[clip(R, a, b)] = E[R] + E[(a - R)+] - E[(R - b)+].
 # E[R] = m - E[X - round(X)] and, by the Fourier series of the sawtooth (Poisson summation),
-# |E[R] - m| <= (2 / pi) sum_k exp(-2 pi^2 k^2 s^2) / k < 1e-19 for s >= 1.5, so E[R] = m to
+# |E[R] - m| <= (1 / pi) sum_k exp(-2 pi^2 k^2 s^2) / k < 1e-19 for s >= 1.5, so E[R] = m to
 # double precision. Each tail is a sum over the integers beyond a boundary,
 #     E[(a - R)+] = T(m - a + 0.5, s),  E[(R - b)+] = T(b + 0.5 - m, s),
 #     T(c, s) = sum_{i >= 0} Q((c + i) / s),   Q(z) = P(N(0, 1) > z),
@@ -182,9 +182,8 @@ _SEX_NAMES = _string_array(["M", "F"])
 # definition on a grid).
 _S_MIN = 1.5  # the closed form needs s >= 1.5; the generator's s = 1.5 + 0.10 m always is
 _EM_S_EDGES = np.array([1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 10.0, 15.0])
-_EM_TERMS = np.array(
-    [17, 13, 11, 9, 8, 7, 6, 5, 4], np.int8
-)  # for s in [1.5, 1.75), [1.75, 2), ...
+# the number of terms for s in [1.5, 1.75), [1.75, 2), ..., [10, 15), [15, inf)
+_EM_TERMS = np.array([17, 13, 11, 9, 8, 7, 6, 5, 4], np.int8)
 _Z_FAR = 9.0  # beyond 9 standard deviations Q is 0 or 1 and phi is 0 to double precision
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
 
