@@ -27,9 +27,14 @@ from sentencing_cli.io.jsonio import loads
 #: Prefix of the ``predictions.parquet`` columns that carry a generic table's ``[report] by``
 #: and ``group`` columns (``by:charge``).
 BY_PREFIX = "by:"
+#: Prefix of the ``predictions.parquet`` columns that carry each case's 0/1 circumstance flags
+#: (``flag:surrender``; a generic table's declared ``[features] flags``), for the report's bias
+#: by circumstance and its table of the worst predictions.
+FLAG_PREFIX = "flag:"
 
 __all__ = [
     "BY_PREFIX",
+    "FLAG_PREFIX",
     "MANIFEST",
     "MANIFEST_FORMAT",
     "MANIFEST_VERSION",

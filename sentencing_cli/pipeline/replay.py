@@ -62,6 +62,7 @@ from sentencing_cli.io.atomic import StagedDir, check_absent, with_filename, wri
 from sentencing_cli.io.jsonio import write_json
 from sentencing_cli.io.progress import phase, progress
 from sentencing_cli.io.runfolder import (
+    FLAG_PREFIX,
     MANIFEST,
     MANIFEST_FORMAT,
     MANIFEST_VERSION,
@@ -77,6 +78,7 @@ __all__ = [
     "BatchLike",
     "PredictionWriter",
     "ReplayCounts",
+    "carried_flags",
     "dependency_versions",
     "initial_states",
     "replay_batches",
@@ -248,20 +250,44 @@ def _at_row(exc: DivergenceError, batch: Any, i: int, algorithm: str) -> Diverge
 
 
 # ------------------------------------------------------------------------------ predictions
+#: Derived flags of the built-in profile not carried as circumstances: the tier is a column.
+_TIER_FLAGS = ("tier_serious", "tier_grave")
+
+
+def carried_flags(spec: Any, names: list[str]) -> dict[str, int]:
+    """The 0/1 flags of a feature spec that ``predictions.parquet`` carries, with their column
+    in ``phi`` (``names``: the featuriser's feature names): every ``[features] flags`` entry,
+    except the built-in profile's tier flags (the ``tier`` column says the same).
+
+    >>> from sentencing_cli.data.features import FeatureSpec
+    >>> carried_flags(FeatureSpec(flags=("tier_grave", "surrender")), ["intercept", "tier_grave",
+    ...     "surrender"])
+    {'surrender': 2}
+    """
+    generic = getattr(spec, "profile", "") == "generic"
+    return {f: names.index(f) for f in spec.flags if generic or f not in _TIER_FLAGS}
+
+
 class PredictionWriter:
     """Appends batches to ``predictions.parquet`` (created on the first batch), in row groups of
     :data:`PREDICTION_ROW_GROUP` rows (the last one shorter) whatever the batch size.
 
     Columns, in replay order: ``case_id``, ``judgment_date``, ``year``, ``row`` (1-based source
     row), ``y`` (months; null without a month term), ``sentence_type``, ``tier``, ``province``,
-    ``learned``, then ``pred_<algorithm>`` per algorithm and ``pred_oracle`` when the input
-    carries the generator's ground truth. Fixed writer options and no timestamp anywhere, so the
-    same input and configuration give a byte-identical file.
+    ``learned``, one boolean ``flag:<name>`` per circumstance flag of ``flags`` (the value that
+    entered ``phi``: an empty cell is not set), then ``pred_<algorithm>`` per algorithm and
+    ``pred_oracle`` when the input carries the generator's ground truth. Fixed writer options
+    and no timestamp anywhere, so the same input and configuration give a byte-identical file.
+
+    ``flags``: flag name -> its column in ``phi`` (:func:`carried_flags`).
     """
 
-    def __init__(self, path: str | Path, algorithms: Iterable[str]) -> None:
+    def __init__(
+        self, path: str | Path, algorithms: Iterable[str], flags: dict[str, int] | None = None
+    ) -> None:
         self.path = Path(path)
         self.algorithms = tuple(algorithms)
+        self.flags = dict(flags or {})
         self._writer: pq.ParquetWriter | None = None
         self._schema: pa.Schema | None = None
         self._pending: list[pa.Table] = []
@@ -279,6 +305,7 @@ class PredictionWriter:
             pa.field("tier", pa.string()),
             pa.field("province", pa.string()),
             pa.field("learned", pa.bool_(), nullable=False),
+            *(pa.field(FLAG_PREFIX + f, pa.bool_(), nullable=False) for f in self.flags),
             *(pa.field(f"pred_{a}", pa.float64(), nullable=False) for a in self.algorithms),
         ]
         if with_oracle:
@@ -327,6 +354,8 @@ class PredictionWriter:
             "province": text("province"),
             "learned": pa.array(np.asarray(batch.learn, np.bool_)),
         }
+        for f, j in self.flags.items():  # 0/1 in phi, as the model saw it
+            cols[FLAG_PREFIX + f] = pa.array(batch.phi[:n, j] != 0.0)
         for a in self.algorithms:
             cols[f"pred_{a}"] = pa.array(np.asarray(preds[a], np.float64))
         if "pred_oracle" in self._schema.names:
@@ -670,10 +699,11 @@ def _replay_into(
         from sentencing_cli.pipeline.tables import GenericPredictionWriter, replay_delayed
 
         writer: Any = GenericPredictionWriter(
-            folder / PREDICTIONS, configs, spec, dated=spec.date is not None
-        )
+            folder / PREDICTIONS, configs, spec, dated=spec.date is not None,
+            flags=carried_flags(spec, feat.names),
+        )  # fmt: skip
     else:
-        writer = PredictionWriter(folder / PREDICTIONS, configs)
+        writer = PredictionWriter(folder / PREDICTIONS, configs, carried_flags(spec, feat.names))
     transform = getattr(spec, "target_transform", "none") if generic else "none"
     ref_writer = (
         ReferenceWriter(folder / REFERENCES, ref_configs, transform) if ref_configs else None

@@ -37,7 +37,7 @@ from sentencing_cli.data.generic import inverse_target
 from sentencing_cli.engine.models import predict
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
-from sentencing_cli.io.runfolder import BY_PREFIX
+from sentencing_cli.io.runfolder import BY_PREFIX, FLAG_PREFIX
 
 __all__ = ["GenericPredictionWriter", "event_order", "replay_delayed"]
 
@@ -147,15 +147,25 @@ class GenericPredictionWriter:
 
     Columns in replay order: ``case_id``, ``judgment_date`` and ``year`` (null without dates),
     ``predict_at`` (with delayed labels), ``row``, ``y`` (the target on its original scale),
-    ``learned``, one ``by:<column>`` per ``[report] by``/``group`` column, then
-    ``pred_<algorithm>`` on the original scale (back-transformed from the model's scale).
+    ``learned``, one ``by:<column>`` per ``[report] by``/``group`` column, one boolean
+    ``flag:<column>`` per declared flag (``flags``: its column in ``phi``; an empty cell is not
+    set), then ``pred_<algorithm>`` on the original scale (back-transformed from the model's
+    scale).
     """
 
-    def __init__(self, path: str | Path, algorithms: Iterable[str], spec: Any, dated: bool) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        algorithms: Iterable[str],
+        spec: Any,
+        dated: bool,
+        flags: dict[str, int] | None = None,
+    ) -> None:
         self.path = Path(path)
         self.algorithms = tuple(algorithms)
         self.spec = spec
         self.by = list(spec.report_columns)
+        self.flags = dict(flags or {})
         fields = [
             pa.field("case_id", pa.string(), nullable=False),
             pa.field("judgment_date", pa.date32()),
@@ -168,6 +178,7 @@ class GenericPredictionWriter:
             pa.field("y", pa.float64()),
             pa.field("learned", pa.bool_(), nullable=False),
             *(pa.field(BY_PREFIX + c, pa.string()) for c in self.by),
+            *(pa.field(FLAG_PREFIX + f, pa.bool_(), nullable=False) for f in self.flags),
             *(pa.field(f"pred_{a}", pa.float64(), nullable=False) for a in self.algorithms),
         ]
         self.schema = pa.schema(fields, metadata={"sentencing_cli": "predictions v1 generic"})
@@ -207,6 +218,8 @@ class GenericPredictionWriter:
         for c in self.by:
             vals = np.asarray(batch.by[c], dtype=object)
             cols[BY_PREFIX + c] = pa.array(vals, pa.string(), from_pandas=True)
+        for f, j in self.flags.items():  # 0/1 in phi, as the model saw it
+            cols[FLAG_PREFIX + f] = pa.array(np.asarray(batch.phi[:, j]) != 0.0)
         tf = self.spec.target_transform
         for a in self.algorithms:
             cols[f"pred_{a}"] = pa.array(inverse_target(preds[a], tf), pa.float64())
