@@ -260,8 +260,9 @@ def carried_flags(spec: Any, names: list[str]) -> dict[str, int]:
     except the built-in profile's tier flags (the ``tier`` column says the same).
 
     >>> from sentencing_cli.data.features import FeatureSpec
-    >>> carried_flags(FeatureSpec(flags=("tier_grave", "surrender")), ["intercept", "tier_grave",
-    ...     "surrender"])
+    >>> carried_flags(
+    ...     FeatureSpec(flags=("tier_grave", "surrender")), ["intercept", "tier_grave", "surrender"]
+    ... )
     {'surrender': 2}
     """
     generic = getattr(spec, "profile", "") == "generic"

@@ -110,7 +110,7 @@ def report_outputs() -> list[str]:
     out += [f"tables/{t}.csv" for t in TABLES]
     from sentencing_cli.report.league import league_outputs
 
-    return out + league_outputs()
+    return out + league_outputs() + _bias_outputs()
 
 
 @dataclass
@@ -126,6 +126,8 @@ class ReportData:
     coefficients: dict[str, dict[str, float]]
     counts: dict[str, Any] = field(default_factory=dict)
     worst: list[dict[str, Any]] = field(default_factory=list)
+    #: The bias and learning sections (report/circumstances.py), set by :func:`write_report`.
+    circumstances: Any = None
 
     @property
     def table(self) -> dict[str, Any] | None:
@@ -613,6 +615,9 @@ def _worst_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
     header = ["case_id", "row", "judgment date"]
     header += ["tier", "province", "sentence"] if sentencing else []
     header += [f"y ({unit})", *(f"prediction {a}" for a in preds), f"error ({unit})"]
+    circ = data.circumstances
+    with_flags = circ is not None and bool(circ.flags)
+    header += ["circumstances (flags set)"] if with_flags else []
     rows = []
     for r in data.worst:
         date = r["judgment_date"]
@@ -623,6 +628,8 @@ def _worst_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
         ]
         row += [r["tier"], r["province"], r["sentence_type"]] if sentencing else []
         row += [r["y"], *(r[f"pred_{a}"] for a in preds), r["error"]]
+        if with_flags:
+            row.append("; ".join(circ.worst.get(int(r["row"]), [])) or "none")
         rows.append(row)
     return header, rows
 
@@ -647,6 +654,11 @@ def _tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[Any]]
             header, rows = _group_rows(data, g)
             out[f"by_{_slug(col)}"] = (f"By {col}", [col, *header[1:]], rows)
         out["coefficients"] = ("Final coefficients by feature", *_coef_rows(data))
+        out["worst_predictions"] = (
+            f"The {WORST} worst predictions ({data.algorithms[0]}: the largest errors in"
+            f" {data.unit})",
+            *_worst_rows(data),
+        )
         return out
     return {
         "overall": ("Overall", *_overall_rows(data)),
@@ -1165,6 +1177,7 @@ def _markdown(
         from sentencing_cli.report.league import league_figures_markdown
 
         out += league_figures_markdown()
+    out += _bias_markdown(data)
     labels = _labels(data)
     for key, (title, header, rows) in tables.items():
         out += [f"## {md_escape(title)}", "", _md_table(header, rows, key == "overall", labels), ""]
@@ -1234,6 +1247,7 @@ def _html(
             f'<figure><img alt="{esc(title)}" src="data:image/png;base64,{b64}">'
             f"<figcaption>{esc(title)}</figcaption></figure>"
         )
+    parts += _bias_html(data, figs)
     labels = _labels(data)
     for key, (title, header, rows) in tables.items():
         parts += [f"<h2>{esc(title)}</h2>", _html_table(header, rows, key == "overall", labels)]
@@ -1271,6 +1285,9 @@ def write_report(
     # the league ranks every algorithm and reference on the table's own scale (a generic
     # table's predictions and references are written back from its target transform)
     league = league_table(replay_dir, data.manifest)
+    from sentencing_cli.report.circumstances import circumstances
+
+    data.circumstances = circumstances(replay_dir, data, league)
     if staged:
         with StagedDir(out, report_outputs(), force=force) as stage:
             return _render(data, stage.path, league)
@@ -1294,17 +1311,223 @@ def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any
         metrics = data.metrics_dict()
         if league is not None:
             metrics["league"] = jsonable(league.to_dict(), digits=12)
+        if data.circumstances is not None:
+            metrics["bias"] = jsonable(data.circumstances.to_dict(), digits=12)
         write_json(folder / METRICS, metrics, sort_keys=True)
         tables = _tables(data)
         (folder / "tables").mkdir(parents=True, exist_ok=True)
-        for key, (_, header, rows) in tables.items():
+        bias_tables = _bias_tables(data)
+        for key, (_, header, rows) in {**tables, **bias_tables}.items():
             write_text(folder / "tables" / f"{key}.csv", _csv(header, rows), force=True)
         step.advance()
         figs = _figures(data, folder, step)
         league_figs = write_league(league, folder) if league is not None else {}
+        figs.update(_bias_figures(data, folder))
         write_text(folder / "report.md", _markdown(data, tables, league), force=True)
         group = _league_group(data)
         parts = league_html(league, league_figs, data.unit, group) if league is not None else []
         write_text(folder / "report.html", _html(data, tables, figs, parts, league), force=True)
         step.advance()
     return metrics
+
+
+# ------------------------------------------------------------------------------ bias sections
+#: Figures of the bias and learning sections (report/circumstances.py), with their titles.
+_BIAS_FIGURES = {
+    "bias_by_circumstance": "Bias by circumstance: mean y_hat - y with and without each flag",
+    "bias_by_group": "Bias by group: mean y_hat - y per group",
+    "learning_by_group": "Learning over time per group: the criterion of each group's last W cases",
+}
+
+
+def _bias_outputs() -> list[str]:
+    """The files of the bias sections in a built-in report."""
+    out = [f"figures/{f}.{ext}" for f in _BIAS_FIGURES for ext in ("png", "svg")]
+    return out + [f"tables/{t}.csv" for t in ("bias_by_circumstance", "bias_by_tier",
+                                              "bias_by_province")]  # fmt: skip
+
+
+def _half95(*ses: Any) -> float:
+    """Half the width of a 95% interval from standard errors (of a difference: in quadrature)."""
+    from sentencing_cli.report.bias_figures import Z95
+
+    vals = [s for s in ses if isinstance(s, float)]
+    if len(vals) != len(ses) or not all(math.isfinite(v) for v in vals):
+        return math.nan
+    return Z95 * math.sqrt(sum(v * v for v in vals))
+
+
+def _bias_tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[Any]]]]:
+    """``tables/bias_by_*.csv``: by circumstance (with, without, the difference and its 95%
+    half-width, per series) and by each grouping (mean and 95% half-width per series)."""
+    circ = data.circumstances
+    if circ is None:
+        return {}
+    unit = data.unit
+    out: dict[str, tuple[str, list[str], list[list[Any]]]] = {}
+    if circ.by_flag:
+        header = ["circumstance", "flag", "series", "cases with", "cases without", "bias with"]
+        header += ["bias without", "difference", "± 95% (difference)"]
+        rows = []
+        for f, per in circ.by_flag.items():
+            for s in circ.series:
+                v = per[s]
+                rows.append(
+                    [circ.words[f], f, s, v["n_with"], v["n_without"], v["bias_with"],
+                     v["bias_without"], v["bias_with"] - v["bias_without"],
+                     _half95(v["se_with"], v["se_without"])]
+                )  # fmt: skip
+        out["bias_by_circumstance"] = (
+            f"Bias by circumstance (mean y_hat - y, {unit})",
+            header,
+            rows,
+        )
+    for g, label in circ.groupings:
+        per_key = circ.by_group.get(g)
+        if not per_key:
+            continue
+        header = [label, "cases", *(f"bias {s}" for s in circ.series)]
+        header += [f"± 95% {s}" for s in circ.series]
+        rows = []
+        for key, per in per_key.items():
+            row = [key, per[circ.series[0]]["n"], *(per[s]["bias"] for s in circ.series)]
+            rows.append(row + [_half95(per[s]["se"]) for s in circ.series])
+        out[f"bias_by_{_slug(label)}"] = (f"Bias by {label} (mean y_hat - y, {unit})", header, rows)
+    return out
+
+
+def _bias_figures(data: ReportData, folder: Path) -> dict[str, Path]:
+    """Draw the bias and learning figures that have data (a section without is left out)."""
+    circ = data.circumstances
+    if circ is None:
+        return {}
+    from sentencing_cli.report import bias_figures as bf
+    from sentencing_cli.report.figures import save
+
+    figdir = folder / "figures"
+    made: dict[str, Path] = {}
+    if circ.by_flag:
+        fig = bf.bias_by_circumstance_figure(circ.by_flag, circ.words, circ.series, data.unit)
+        made["bias_by_circumstance"] = save(fig, figdir, "bias_by_circumstance")[0]
+    if circ.by_group:
+        fig = bf.bias_by_group_figure(circ.by_group, circ.series, circ.groupings, data.unit)
+        made["bias_by_group"] = save(fig, figdir, "bias_by_group")[0]
+    if circ.group_sizes:
+        fig = bf.learning_by_group_figure(
+            circ.learning, circ.windows, circ.group_sizes, circ.learning_series,
+            circ.learning_label,
+        )  # fmt: skip
+        made["learning_by_group"] = save(fig, figdir, "learning_by_group")[0]
+    return made
+
+
+def _bias_text(data: ReportData) -> tuple[list[str], list[str]]:
+    """The plain-language paragraphs of the bias section and of the learning section."""
+    circ = data.circumstances
+    unit = data.unit
+    names = ", ".join(f"`{md_escape(s)}`" for s in circ.series)
+    bias = [
+        f"The mean signed error y_hat - y in {md_escape(unit)} of the cases with a target value:"
+        " above 0 the cases are predicted too high on average, below 0 too low. ± is half the"
+        " width of a 95% interval (1.96 standard errors, the cases taken as independent). Series:"
+        f" {names} (the replayed algorithms, then the league's best online predictors and its"
+        " best online reference). Every prediction was made before its case was learned from,"
+        " so an online rule's bias includes its start-up, when it predicts from theta_0.",
+    ]
+    if circ.by_flag:
+        gaps = []
+        s0 = circ.series[0]
+        for f, per in circ.by_flag.items():
+            v = per[s0]
+            gap = v["bias_with"] - v["bias_without"]
+            half = _half95(v["se_with"], v["se_without"])
+            if math.isfinite(gap) and math.isfinite(half) and abs(gap) > half:
+                gaps.append((abs(gap), f, gap, half))
+        if gaps:
+            _, f, gap, half = max(gaps)
+            bias.append(
+                f"For `{md_escape(s0)}`, of the gaps whose 95% interval excludes 0 (one of"
+                f" {len(circ.by_flag)} flags tested, so read it as a lead, not a finding), the"
+                f" largest is for {md_escape(circ.words[f])}: cases with it are predicted"
+                f" {gap:+.2f} {md_escape(unit)} (± {half:.2f}) against cases without it."
+            )
+    from sentencing_cli.report.circumstances import WINDOW_MAX, WINDOW_SHARE
+
+    learn = []
+    if circ.group_sizes:
+        pair = " and ".join(f"`{md_escape(s)}`" for s in circ.learning_series)
+        learn.append(
+            f"For {pair}, per {md_escape(circ.learning_label)}: the criterion"
+            " (1/W) sum |y - y_hat| / y of the group's last W scored cases, drawn at the case k"
+            " (in replay order) that ends the window. A rolling window, not the running"
+            " criterion of the paper's Figure 1: the running criterion at k averages every error"
+            " since the first case, so late in a long table it mostly shows the start-up, and a"
+            " group that stopped improving looks like one that still improves. W is the group's"
+            f" scored cases / {WINDOW_SHARE}, at most {WINDOW_MAX}, so each panel holds"
+            " about five independent windows; its noise is about that of a criterion over W"
+            " cases."
+        )
+    return bias, learn
+
+
+def _bias_sections(data: ReportData) -> list[tuple[str, list[str], list[str], list[str]]]:
+    """``(title, paragraphs, figure stems, table keys)`` of the bias and learning sections."""
+    circ = data.circumstances
+    if circ is None:
+        return []
+    bias, learn = _bias_text(data)
+    tables = list(_bias_tables(data))
+    figs = [f for f in ("bias_by_circumstance", "bias_by_group") if _has_bias_fig(circ, f)]
+    out = []
+    if figs or tables:
+        out.append(("Bias by circumstance and by group", bias, figs, tables))
+    if circ.group_sizes:
+        out.append((f"Learning over time per {circ.learning_label}", learn,
+                    ["learning_by_group"], []))  # fmt: skip
+    if circ.notes:
+        if out:
+            out[-1][1].extend(circ.notes)
+        else:
+            out.append(("Bias by circumstance and by group", list(circ.notes), [], []))
+    return out
+
+
+def _has_bias_fig(circ: Any, stem: str) -> bool:
+    return bool(circ.by_flag) if stem == "bias_by_circumstance" else bool(circ.by_group)
+
+
+def _bias_markdown(data: ReportData) -> list[str]:
+    out: list[str] = []
+    tables = _bias_tables(data)
+    for title, paragraphs, figs, keys in _bias_sections(data):
+        out += [f"## {md_escape(title)}", ""]
+        out += [" ".join(paragraphs[:2]) if len(paragraphs) > 1 else paragraphs[0], ""]
+        out += [f"{p}\n" for p in paragraphs[2:]]
+        for stem in figs:
+            out += [f"![{md_escape(_BIAS_FIGURES[stem])}](figures/{stem}.png)", ""]
+        for key in keys:
+            t_title, header, rows = tables[key]
+            out += [f"### {md_escape(t_title)}", "", _md_table(header, rows, False), ""]
+    return out
+
+
+def _bias_html(data: ReportData, figs: dict[str, Path]) -> list[str]:
+    esc = html.escape
+    parts: list[str] = []
+    tables = _bias_tables(data)
+    for title, paragraphs, stems, keys in _bias_sections(data):
+        parts.append(f"<h2>{esc(title)}</h2>")
+        parts += [f"<p>{_md_inline(p)}</p>" for p in paragraphs]
+        for stem in stems:
+            if stem not in figs:
+                continue
+            b64 = base64.b64encode(figs[stem].read_bytes()).decode("ascii")
+            cap = esc(_BIAS_FIGURES[stem])
+            parts.append(
+                f'<figure><img alt="{cap}" src="data:image/png;base64,{b64}">'
+                f"<figcaption>{cap}</figcaption></figure>"
+            )
+        for key in keys:
+            t_title, header, rows = tables[key]
+            parts += [f"<h3>{esc(t_title)}</h3>", _html_table(header, rows, False)]
+    return parts
