@@ -39,8 +39,13 @@ ROOT = Path(__file__).resolve().parent.parent
 
 FLOOR = """
 import sys, time
-import numpy as np, pyarrow as pa, pyarrow.parquet as pq
+import numpy as np, pyarrow as pa, pyarrow.compute, pyarrow.parquet as pq
 src, out = sys.argv[1], sys.argv[2]
+# the 16 flag columns of the default spec (#13); the two derived ones stand in as copies
+FLAGS = ["surrender", "confession", "court_plea", "plea_leniency", "compensation", "forgiveness",
+         "reconciliation", "victim_fault", "accessory", "attempted", "recidivist", "prior_record",
+         "weapon", "cruel_means", "minor_offender", "elderly_offender"]
+SOURCE = {"minor_offender": "accessory", "elderly_offender": "attempted"}
 t = pq.read_table(src)
 n = t.num_rows
 schema = pa.schema([
@@ -53,6 +58,7 @@ schema = pa.schema([
     pa.field("tier", pa.string()),
     pa.field("province", pa.string()),
     pa.field("learned", pa.bool_(), nullable=False),
+    *(pa.field("flag:" + f, pa.bool_(), nullable=False) for f in FLAGS),
     pa.field("pred_proposed", pa.float64(), nullable=False),
     pa.field("pred_classical", pa.float64(), nullable=False),
     pa.field("pred_oracle", pa.float64()),
@@ -68,7 +74,9 @@ for start in range(0, n, 65536):
             pa.array(np.full(k, 2020, np.int32)), pa.array(np.arange(start, start + k)),
             s.column("sentence_months"), s.column("sentence_type"),
             s.column("sentence_type"), s.column("province"),
-            pa.array(np.ones(k, bool)), pa.array(rng.random(k) * 40),
+            pa.array(np.ones(k, bool)),
+            *(pa.compute.fill_null(s.column(SOURCE.get(f, f)), False) for f in FLAGS),
+            pa.array(rng.random(k) * 40),
             pa.array(rng.random(k) * 40), s.column("true_mean_months")]
     w.write_table(pa.Table.from_arrays(cols, schema=schema), row_group_size=k)
 w.close()
@@ -177,8 +185,11 @@ def _stages(work: Path) -> None:
     t_read = time.perf_counter() - t
     feat = Featuriser(spec)
     states = rp.initial_states(configs, feat.dim, list(feat.names))
-    writer = rp.PredictionWriter(work / "stages-predictions.parquet", configs)
-    times = dict.fromkeys(("stream", "featurise", "replay", "write"), 0.0)
+    flags = rp.carried_flags(spec, list(feat.names))
+    writer = rp.PredictionWriter(work / "stages-predictions.parquet", configs, flags)
+    # the same file without the circumstance flags (#13), to price them in the same run
+    bare = rp.PredictionWriter(work / "stages-predictions-bare.parquet", configs)
+    times = dict.fromkeys(("stream", "featurise", "replay", "write", "bare"), 0.0)
     buffer = None
     stream = read_cases(cases, spec)
     it = iter(stream)
@@ -202,7 +213,15 @@ def _stages(work: Path) -> None:
         t = time.perf_counter()
         writer.write(batch, {k: np.asarray(v) for k, v in preds.items()})
         times["write"] += time.perf_counter() - t
+        t = time.perf_counter()
+        bare.write(batch, {k: np.asarray(v) for k, v in preds.items()})
+        times["bare"] += time.perf_counter() - t
+    t = time.perf_counter()
     writer.close()
+    times["write"] += time.perf_counter() - t
+    t = time.perf_counter()
+    bare.close()
+    times["bare"] += time.perf_counter() - t
     rows = {
         "read (Parquet batches alone)": t_read,
         "key scan, coerce and check (stream minus read)": times["stream"] - t_read,
@@ -217,6 +236,12 @@ def _stages(work: Path) -> None:
     for name, sec in rows.items():
         print(f"| {name} | {sec:.2f} | {sec / total:.0%} |")
     print(f"| sum | {total:.2f} | 100% |")
+    sizes = [(work / f"stages-predictions{x}.parquet").stat().st_size / 1e6 for x in ("", "-bare")]
+    print(
+        f"\nThe {len(flags)} flag columns: write {times['write']:.2f} s with them,"
+        f" {times['bare']:.2f} s without (ratio {times['write'] / times['bare']:.2f});"
+        f" file {sizes[0]:.1f} MB with, {sizes[1]:.1f} MB without."
+    )
     t = time.perf_counter()
     data = render.compute(work / "run-after")
     t_compute = time.perf_counter() - t
@@ -224,6 +249,12 @@ def _stages(work: Path) -> None:
     t = time.perf_counter()
     render._render(data, work / "stages-report")
     t_render = time.perf_counter() - t
+    from sentencing_cli.report.circumstances import circumstances
+
+    t = time.perf_counter()  # the bias sections' own pass (#13; the algorithms' two series)
+    circumstances(work / "run-after", data, None)
+    print(f"\nBias and learning sections (second pass over the predictions): "
+          f"{time.perf_counter() - t:.2f} s")  # fmt: skip
     total = t_compute + t_render
     print("\nReport by stage, in process:\n")
     print("| stage | s | share |")
