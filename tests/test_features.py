@@ -149,6 +149,22 @@ def test_bad_specs(tmp_path: Path, text: str, message: str) -> None:
     assert str(info.value).startswith(f"{tmp_path}/{message}")  # the path as given
 
 
+@pytest.mark.parametrize(
+    ("text", "hint"),
+    [
+        ("[features]\nflags = ['surender']\n", " (did you mean 'surrender'?)"),
+        ("[features]\nnumeric = ['victim_minor']\n", " (did you mean 'victims_minor'?)"),
+        ("[features]\ncategorical = ['provnce']\n", " (did you mean 'province'?)"),
+    ],
+)
+def test_misspelt_feature_names_get_a_did_you_mean(tmp_path: Path, text: str, hint: str) -> None:
+    p = tmp_path / "spec.toml"
+    p.write_text(text, encoding="utf-8")
+    with pytest.raises(DataError) as info:
+        load_feature_spec(p)
+    assert str(info.value).endswith(hint)
+
+
 def test_missing_spec_file(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="no such feature spec"):
         load_feature_spec(tmp_path / "none.toml")

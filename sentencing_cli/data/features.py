@@ -135,15 +135,17 @@ def _check_spec(spec: FeatureSpec) -> None:
     numeric_ok |= set(DERIVED_NUMERIC)
     flag_ok = ({n for n, t in types.items() if t == "boolean"} - OUTCOMES) | set(DERIVED_FLAGS)
     cat_ok = {n for n, t in types.items() if t == "string"} - OUTCOMES - {"case_id"}
-    for name in spec.numeric:
-        if name not in numeric_ok:
-            raise bad(f"numeric feature {name!r} is not one of {', '.join(sorted(numeric_ok))}")
-    for name in spec.flags:
-        if name not in flag_ok:
-            raise bad(f"flag {name!r} is not one of {', '.join(sorted(flag_ok))}")
-    for name in spec.categorical:
-        if name not in cat_ok:
-            raise bad(f"categorical feature {name!r} is not one of {', '.join(sorted(cat_ok))}")
+    from sentencing_cli.data.spec import did_you_mean  # (loaded only when a spec is checked)
+
+    for kind, names, ok in (
+        ("numeric feature", spec.numeric, numeric_ok),
+        ("flag", spec.flags, flag_ok),
+        ("categorical feature", spec.categorical, cat_ok),
+    ):
+        for name in names:
+            if name not in ok:
+                hint = did_you_mean(name, sorted(ok))
+                raise bad(f"{kind} {name!r} is not one of {', '.join(sorted(ok))}{hint}")
     for col, k in spec.max_levels.items():
         if col not in spec.categorical:
             raise bad(f"max_levels names {col!r}, which is not a categorical feature")
