@@ -41,7 +41,16 @@ GROUPS_DRAWN = 15
 
 
 def _label(name: str) -> str:
-    return LABELS.get(name, name)
+    return LABELS.get(name, _plain(name))
+
+
+def _plain(text: object) -> str:
+    """A data-derived string drawn as it is: a ``$`` would start Matplotlib's mathtext.
+
+    >>> print(_plain("cost $5$"))
+    cost \\$5\\$
+    """
+    return str(text).replace("$", r"\$")
 
 
 def _fit_left(fig: Figure, axes: Sequence[Any], right: float) -> None:
@@ -115,7 +124,9 @@ def bias_by_circumstance_figure(
         ticks = []
         for f in flags:
             v = next(iter(by_flag[f].values()), {}) if by_flag[f] else {}
-            ticks.append(f"{words.get(f, f)} ({v.get('n_with', 0):,} / {v.get('n_without', 0):,})")
+            ticks.append(
+                f"{_plain(words.get(f, f))} ({v.get('n_with', 0):,} / {v.get('n_without', 0):,})"
+            )
         ax.set_yticks(y, ticks)
         ax.axvline(0.0, color="0.3", lw=0.8)
         ax.set_xlabel(f"mean signed error y_hat - y ({unit})")
@@ -170,12 +181,13 @@ def bias_by_group_figure(
                     m, e = _bar(by_group[g][k].get(s, {}), "bias", "se")
                     ax.errorbar(m, y[j] + off, xerr=e, fmt="o", ms=4, color=c, lw=1.0,
                                 capsize=2, label=_label(s) if j == 0 else None)  # fmt: skip
-            ticks = [f"{k} ({next(iter(by_group[g][k].values()), {}).get('n', 0):,})" for k in keys]
+            counts = [next(iter(by_group[g][k].values()), {}).get("n", 0) for k in keys]
+            ticks = [f"{_plain(k)} ({c:,})" for k, c in zip(keys, counts, strict=True)]
             ax.set_yticks(y, ticks)
             ax.axvline(0.0, color="0.3", lw=0.8)
             more = len(by_group.get(g, {})) - len(keys)
             ax.set_title(
-                f"by {label}" + (f" (the {len(keys)} largest; {more} more in the table)"
+                f"by {_plain(label)}" + (f" (the {len(keys)} largest; {more} more in the table)"
                                  if more > 0 else ""), fontsize=10, loc="left",
             )  # fmt: skip
             if not keys:
@@ -231,7 +243,7 @@ def learning_by_group_figure(
             if not curves:
                 text = f"fewer than {MIN_LEARNING_CASES} scored cases"
                 ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center")
-                ax.set_title(f"{key}: {sizes[key]:,} scored cases", fontsize=9)
+                ax.set_title(f"{_plain(key)}: {sizes[key]:,} scored cases", fontsize=9)
                 continue
             top = 0.0
             for i, s in enumerate(series):
@@ -244,14 +256,14 @@ def learning_by_group_figure(
                 ax.set_ylim(0.0, top * 1.1)
             ax.set_xlim(0.0, xmax * 1.02)
             ax.set_xlabel("k (case, in replay order)", fontsize=9)
-            ax.set_title(f"{key}: {sizes[key]:,} scored cases, window W = {windows[key]:,}",
+            ax.set_title(f"{_plain(key)}: {sizes[key]:,} scored cases, window W = {windows[key]:,}",
                          fontsize=9)  # fmt: skip
         for ax in axes[:, 0]:
             ax.set_ylabel(r"$\frac{1}{W}\sum |y - \hat y|\,/\,y$")
         fig.legend(list(handles.values()), [_label(s) for s in handles], loc="lower center",
                    ncol=max(1, len(handles)), frameon=False, fontsize=8)  # fmt: skip
-        fig.suptitle(f"Learning per {label}: the criterion of each group's last W scored cases",
-                     fontsize=10)  # fmt: skip
+        title = f"Learning per {_plain(label)}: the criterion of each group's last W scored cases"
+        fig.suptitle(title, fontsize=10)
         h = 2.6 * nrows + 1.1
         w = 3.4 * cols + 1.4
         fig.subplots_adjust(left=0.9 / w, right=1 - 0.2 / w, bottom=1.0 / h,

@@ -21,16 +21,14 @@ only the cumulative sums at the points drawn, so memory does not grow with the t
 
 >>> s = _Sums(1, 1)
 >>> s.add(np.array([[1.0], [0.0], [1.0]]), np.array([[2.0], [4.0], [-1.0]]))
->>> (
-...     round(s.mean(s.s1_with, s.n_with)[0, 0], 3),
-...     round(s.mean(s.s1_all - s.s1_with, s.n_all - s.n_with)[0, 0], 3),
-... )
+>>> with_flag = s.mean(s.s1_with, s.n_with)[0, 0]  # (2 - 1) / 2
+>>> without = s.mean(s.s1_all - s.s1_with, s.n_all - s.n_with)[0, 0]
+>>> float(with_flag), float(without)
 (0.5, 4.0)
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -480,7 +478,3 @@ def _learning_keys(sizes: dict[Any, int], data: Any, group: str | None) -> list[
     order = list(data.by.get(group, {})) if group in data.by else []
     return [k for k in order if k in top] + [k for k in top if k not in order]
 
-
-def finite(value: float) -> bool:
-    """Whether a value is a finite number (for the renderers)."""
-    return isinstance(value, float) and math.isfinite(value)
