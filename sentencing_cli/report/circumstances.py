@@ -477,4 +477,3 @@ def _learning_keys(sizes: dict[Any, int], data: Any, group: str | None) -> list[
     top = sorted(sizes, key=lambda k: (-sizes[k], str(k)))[:LEARNING_PANELS]
     order = list(data.by.get(group, {})) if group in data.by else []
     return [k for k in order if k in top] + [k for k in top if k not in order]
-
