@@ -17,6 +17,13 @@ league table: content was added only (a ``diff`` against the outputs pinned befo
 line of ``metrics.json`` or ``report.md``; in ``report.html`` the one line ``</ul><h2>Figures</h2>``
 is split to let the league's section in); every other file keeps its hash.
 
+Re-pinned for #13's bias and learning sections: ``predictions.parquet`` carries the 16 circumstance
+flags (``flag:<name>`` columns, added between ``learned`` and the predictions), ``metrics.json``
+gains a ``bias`` record (with that record removed, the file is byte for byte the one pinned
+before: ``ca5913e9...``), and ``report.md``/``report.html`` gain the new sections and the
+circumstances column of the worst predictions. The states, tables and figures pinned here keep
+their hashes.
+
 Commands (the same as the test runs)::
 
     sentencing sample --n 200000 --seed 0 --out c200k.parquet
@@ -40,7 +47,7 @@ PINNED_PYARROW = "26.0.1"
 PARQUET = {
     "c200k.parquet": "6d77b8764b89fcd9494f503d12bdebcafded0a8bb1c96cbd37a968dadd73e2bd",
     "rep200k/predictions.parquet": (
-        "41649c957e02ad82c7ecb31b5b7b46312e12c384598dde88e3d75b88823f5265"
+        "501d9263f920129c367b016e6536b039cadf868d5d2f952aff75966375413451"
     ),
 }
 OUTPUTS = {
@@ -51,13 +58,13 @@ OUTPUTS = {
         "4325e35e8465a459303b7612720ac7351943485351eb157b2bf2d092fece40c6"
     ),
     "rep200k_report/metrics.json": (
-        "ca5913e9dab07a0775891c60d93de490636c8cf513feb14e4ec3acff75d33963"
+        "61f7449d95b368ddac57cf3cc0caec8cfe170a81e31b805250671c94f80371c2"
     ),
     "rep200k_report/report.md": (
-        "36377a218a8e3fc5f3ea0489380f0ef5bed1e5a2289b604e2c4e3e166e7b3fbb"
+        "dbe9f5d068c12ac6e2c44589acc1dff672059519700bd30f2dcd46eb51678a94"
     ),
     "rep200k_report/report.html": (
-        "ff70841082a4092c503f456bbebc693b9c811649e2a0d63b1ed5476190b44ff5"
+        "c39e619ac6851de5d5de324825f8aa34fbc6a12ed5d7a09990d07b454331b3f6"
     ),
     "rep200k_report/tables/by_province.csv": (
         "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"
