@@ -190,6 +190,7 @@ def _stages(work: Path) -> None:
     # the same file without the circumstance flags (#13), to price them in the same run
     bare = rp.PredictionWriter(work / "stages-predictions-bare.parquet", configs)
     times = dict.fromkeys(("stream", "featurise", "replay", "write", "bare"), 0.0)
+    cpu = dict.fromkeys(("write", "bare"), 0.0)  # CPU seconds of the two writers
     buffer = None
     stream = read_cases(cases, spec)
     it = iter(stream)
@@ -210,18 +211,16 @@ def _stages(work: Path) -> None:
                          learn=batch.learn, offset=batch.offset)  # fmt: skip
             preds[name], states[name] = res.predictions, res.state
         times["replay"] += time.perf_counter() - t
-        t = time.perf_counter()
-        writer.write(batch, {k: np.asarray(v) for k, v in preds.items()})
-        times["write"] += time.perf_counter() - t
-        t = time.perf_counter()
-        bare.write(batch, {k: np.asarray(v) for k, v in preds.items()})
-        times["bare"] += time.perf_counter() - t
-    t = time.perf_counter()
-    writer.close()
-    times["write"] += time.perf_counter() - t
-    t = time.perf_counter()
-    bare.close()
-    times["bare"] += time.perf_counter() - t
+        for key, w in (("write", writer), ("bare", bare)):
+            t, c = time.perf_counter(), time.process_time()
+            w.write(batch, {k: np.asarray(v) for k, v in preds.items()})
+            times[key] += time.perf_counter() - t
+            cpu[key] += time.process_time() - c
+    for key, w in (("write", writer), ("bare", bare)):
+        t, c = time.perf_counter(), time.process_time()
+        w.close()
+        times[key] += time.perf_counter() - t
+        cpu[key] += time.process_time() - c
     rows = {
         "read (Parquet batches alone)": t_read,
         "key scan, coerce and check (stream minus read)": times["stream"] - t_read,
@@ -238,9 +237,11 @@ def _stages(work: Path) -> None:
     print(f"| sum | {total:.2f} | 100% |")
     sizes = [(work / f"stages-predictions{x}.parquet").stat().st_size / 1e6 for x in ("", "-bare")]
     print(
-        f"\nThe {len(flags)} flag columns: write {times['write']:.2f} s with them,"
-        f" {times['bare']:.2f} s without (ratio {times['write'] / times['bare']:.2f});"
-        f" file {sizes[0]:.1f} MB with, {sizes[1]:.1f} MB without."
+        f"\nThe {len(flags)} flag columns: write {times['write']:.2f} s wall /"
+        f" {cpu['write']:.2f} s CPU with them, {times['bare']:.2f} s / {cpu['bare']:.2f} s"
+        f" without (ratio {times['write'] / times['bare']:.2f} wall,"
+        f" {cpu['write'] / cpu['bare']:.2f} CPU); file {sizes[0]:.1f} MB with,"
+        f" {sizes[1]:.1f} MB without."
     )
     t = time.perf_counter()
     data = render.compute(work / "run-after")

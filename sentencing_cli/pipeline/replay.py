@@ -355,8 +355,10 @@ class PredictionWriter:
             "province": text("province"),
             "learned": pa.array(np.asarray(batch.learn, np.bool_)),
         }
-        for f, j in self.flags.items():  # 0/1 in phi, as the model saw it
-            cols[FLAG_PREFIX + f] = pa.array(batch.phi[:n, j] != 0.0)
+        if self.flags:  # 0/1 in phi, as the model saw it; one gather of the flag columns
+            set_ = np.ascontiguousarray((batch.phi[:n, list(self.flags.values())] != 0.0).T)
+            for f, values in zip(self.flags, set_, strict=True):
+                cols[FLAG_PREFIX + f] = pa.array(values)
         for a in self.algorithms:
             cols[f"pred_{a}"] = pa.array(np.asarray(preds[a], np.float64))
         if "pred_oracle" in self._schema.names:

@@ -218,8 +218,10 @@ class GenericPredictionWriter:
         for c in self.by:
             vals = np.asarray(batch.by[c], dtype=object)
             cols[BY_PREFIX + c] = pa.array(vals, pa.string(), from_pandas=True)
-        for f, j in self.flags.items():  # 0/1 in phi, as the model saw it
-            cols[FLAG_PREFIX + f] = pa.array(np.asarray(batch.phi[:, j]) != 0.0)
+        if self.flags:  # 0/1 in phi, as the model saw it; one gather of the flag columns
+            set_ = np.ascontiguousarray((batch.phi[:, list(self.flags.values())] != 0.0).T)
+            for f, values in zip(self.flags, set_, strict=True):
+                cols[FLAG_PREFIX + f] = pa.array(values)
         tf = self.spec.target_transform
         for a in self.algorithms:
             cols[f"pred_{a}"] = pa.array(inverse_target(preds[a], tf), pa.float64())
