@@ -215,6 +215,7 @@ def test_old_run_folder_without_flags_still_reports(
 
 # ---------------------------------------------------------------------------- generic profile
 def test_generic_table_gets_the_same_sections(tmp_path: Path) -> None:
+    # (a log target without [bounds]: log(-inf) is an absent floor, not NaN)
     rng = np.random.default_rng(11)
     n = 300
     df = pd.DataFrame(
@@ -231,15 +232,17 @@ def test_generic_table_gets_the_same_sections(tmp_path: Path) -> None:
     df.to_csv(tmp_path / "custody.csv", index=False)
     (tmp_path / "custody.toml").write_text(
         'spec_version = 2\nprofile = "generic"\n[table]\nid = "file"\ndate = "decided"\n'
-        'target = "days"\ntarget_unit = "days"\n[features]\nnumeric = ["priors"]\n'
+        'target = "days"\ntarget_unit = "days"\ntarget_transform = "log"\n'
+        '[features]\nnumeric = ["priors"]\n'
         'flags = ["violent", "drugs"]\ncategorical = ["court"]\n[report]\ngroup = "court"\n',
         encoding="utf-8",
     )
     from sentencing_cli.engine.config import engine_configs
 
     rep = tmp_path / "rep"
+    # the saturated model (the default) with no bounds: G is the identity
     replay_to_dir(tmp_path / "custody.csv", rep, engine_configs(("proposed", "classical"),
-                  model="linear"), features=tmp_path / "custody.toml")  # fmt: skip
+                  noise_sd=0.3), features=tmp_path / "custody.toml")  # fmt: skip
     render.write_report(rep)
     md = (rep / "report.md").read_text(encoding="utf-8")
     assert "## Bias by circumstance and by group" in md

@@ -486,6 +486,7 @@ class GenericFeaturiser(Featuriser):
         y_orig = _floats(table, spec.target)
         tf = spec.target_transform
         lower = forward_target(_bound_values(table, spec.lower, -np.inf), tf)
+        lower[np.isnan(lower)] = -np.inf  # log(-inf), or a floor below the transform's domain
         upper = forward_target(_bound_values(table, spec.upper, np.inf), tf)
         offset: np.ndarray | None = None
         if spec.offset == "lower":
