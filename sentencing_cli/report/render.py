@@ -629,7 +629,7 @@ def _worst_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
         row += [r["tier"], r["province"], r["sentence_type"]] if sentencing else []
         row += [r["y"], *(r[f"pred_{a}"] for a in preds), r["error"]]
         if with_flags:
-            row.append("; ".join(circ.worst.get(int(r["row"]), [])) or "none")
+            row.append("; ".join(circ.worst.get(r["row"], [])) or "none")
         rows.append(row)
     return header, rows
 
