@@ -1464,7 +1464,7 @@ def _bias_text(data: ReportData) -> tuple[list[str], list[str]]:
             " since the first case, so late in a long table it mostly shows the start-up, and a"
             " group that stopped improving looks like one that still improves. W is the group's"
             f" scored cases / {WINDOW_SHARE}, at most {WINDOW_MAX}, so each panel holds"
-            " about five independent windows; its noise is about that of a criterion over W"
+            " at least five independent windows; its noise is about that of a criterion over W"
             " cases."
         )
     return bias, learn
