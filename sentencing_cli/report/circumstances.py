@@ -47,7 +47,7 @@ __all__ = ["Circumstances", "circumstances", "flag_words"]
 #: Largest rolling window of the learning-per-group figure (scored cases of one group).
 WINDOW_MAX = 500
 #: A group's window is its number of scored cases over this (at most :data:`WINDOW_MAX`), so
-#: that every panel shows about this many independent windows.
+#: that every panel shows at least this many independent windows.
 WINDOW_SHARE = 5
 #: Fewest scored cases of a group for a learning panel (fewer: the panel says so).
 MIN_LEARNING_CASES = 20
