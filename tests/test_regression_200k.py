@@ -61,10 +61,10 @@ OUTPUTS = {
         "61f7449d95b368ddac57cf3cc0caec8cfe170a81e31b805250671c94f80371c2"
     ),
     "rep200k_report/report.md": (
-        "dbe9f5d068c12ac6e2c44589acc1dff672059519700bd30f2dcd46eb51678a94"
+        "55c39d2442a2950dcda26437adaa9044f39e92e67e47503efc3a64ca84fb81d6"
     ),
     "rep200k_report/report.html": (
-        "c39e619ac6851de5d5de324825f8aa34fbc6a12ed5d7a09990d07b454331b3f6"
+        "f8656fb8abe5a874cd557d5f97bbb25d965f6d2ac975ec49ad282ed4bcee9a1f"
     ),
     "rep200k_report/tables/by_province.csv": (
         "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"
