@@ -20,6 +20,13 @@ re-pinned once more for #10's paired tests in numpy (no arch or statsmodels at r
 p-values below 1e-40 move in their 12th significant digit (1.05700694457e-73 to ...456e-73,
 4.08465258454e-41 to ...453e-41; the DM statistic's last bits), nothing else.
 
+Re-pinned for #13's bias and learning sections: ``predictions.parquet`` carries the 16 circumstance
+flags (``flag:<name>`` columns, added between ``learned`` and the predictions), ``metrics.json``
+gains a ``bias`` record (with that record removed, the file is byte for byte the one pinned
+before: ``ca5913e9...``), and ``report.md``/``report.html`` gain the new sections and the
+circumstances column of the worst predictions. The states, tables and figures pinned here keep
+their hashes.
+
 Commands (the same as the test runs)::
 
     sentencing sample --n 200000 --seed 0 --out c200k.parquet
@@ -43,7 +50,7 @@ PINNED_PYARROW = "26.0.1"
 PARQUET = {
     "c200k.parquet": "6d77b8764b89fcd9494f503d12bdebcafded0a8bb1c96cbd37a968dadd73e2bd",
     "rep200k/predictions.parquet": (
-        "41649c957e02ad82c7ecb31b5b7b46312e12c384598dde88e3d75b88823f5265"
+        "501d9263f920129c367b016e6536b039cadf868d5d2f952aff75966375413451"
     ),
 }
 OUTPUTS = {
@@ -54,13 +61,13 @@ OUTPUTS = {
         "4325e35e8465a459303b7612720ac7351943485351eb157b2bf2d092fece40c6"
     ),
     "rep200k_report/metrics.json": (
-        "1d1bd69d4f1fc78f6f2e75d94d1c52802fd1d751a128418054d00dab3b333a7d"
+        "61f7449d95b368ddac57cf3cc0caec8cfe170a81e31b805250671c94f80371c2"
     ),
     "rep200k_report/report.md": (
-        "36377a218a8e3fc5f3ea0489380f0ef5bed1e5a2289b604e2c4e3e166e7b3fbb"
+        "55c39d2442a2950dcda26437adaa9044f39e92e67e47503efc3a64ca84fb81d6"
     ),
     "rep200k_report/report.html": (
-        "ff70841082a4092c503f456bbebc693b9c811649e2a0d63b1ed5476190b44ff5"
+        "f8656fb8abe5a874cd557d5f97bbb25d965f6d2ac975ec49ad282ed4bcee9a1f"
     ),
     "rep200k_report/tables/by_province.csv": (
         "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"

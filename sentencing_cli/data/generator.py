@@ -44,9 +44,11 @@ these as lawful mitigation, so a generated table validates without warnings.
 
 **Oracle** (``true_mean_months``): the exact mean of that distribution of ``Y`` given the case,
 ``E[Y] = (1 - q) E[clip(R, L, U)] + q E[clip(R, L63, U)]``, ``R = floor(m + e + 0.5)``, ``q`` the
-special-mitigation probability, each term summed over the integer outcomes:
-``E[clip(R, a, b)] = a + sum_{j=a}^{b-1} Phi((m - j - 0.5) / s)``. Rounded to 4 decimals. It is
-the optimal predictor of ``sentence_months`` in mean squared error given everything the row says.
+special-mitigation probability, each term a sum over the integer outcomes,
+``E[clip(R, a, b)] = a + sum_{j=a}^{b-1} Phi((m - j - 0.5) / s)``, computed in closed form as
+``m`` plus the two tail sums beyond ``a`` and ``b`` (Euler-Maclaurin; see ``_clip_round_mean``),
+to a few 1e-13 months. Rounded to 4 decimals. It is the optimal predictor of
+``sentence_months`` in mean squared error given everything the row says.
 
 **Outcomes without a month term** (drawn independently of ``e``, so the oracle above is also the
 mean given that a term is imposed): grave cases get life imprisonment with probability 5% (+10%
@@ -62,7 +64,8 @@ and detention without recidivism, with probability 10% + 30% forgiveness + 20% r
 
 **Determinism.** ``numpy.random.default_rng`` seeded with ``[seed, 0]`` for the day counts and
 ``[seed, 1 + c]`` for chunk ``c`` of 100,000 cases, so output is byte-identical for the same
-seed and any amount of memory; CSV has fixed formatting, Parquet fixed writer options.
+seed, any amount of memory and any number of threads (chunks are generated side by side, written
+in order); CSV has fixed formatting, Parquet fixed writer options.
 
 >>> t = next(generate(5, seed=1))
 >>> t.num_rows, t.column_names[:3]
@@ -79,7 +82,6 @@ from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
 
-import numba
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -140,33 +142,186 @@ NOISE_SD = (1.5, 0.10)  # s = 1.5 + 0.10 m
 # Text columns are built as codes, then taken from these Arrow arrays (no per-case strings).
 _TYPES = ("fixed_term", "detention", "surveillance", "life", "death", "exempt")
 _TYPE_CODE = {t: i for i, t in enumerate(_TYPES)}
-_TYPE_NAMES = pa.array(_TYPES, pa.string())
-_PROVINCE_NAMES = pa.array([p for p, _ in PROVINCES], pa.string())
-_SEX_NAMES = pa.array(["M", "F"], pa.string())
 
 
-@numba.njit(cache=True, parallel=True)
+def _string_array(values: tuple[str, ...] | list[str]) -> pa.Array:
+    """A small Arrow string array, built from buffers (``pa.array`` would import pandas).
+
+    >>> _string_array(["M", "F"]).to_pylist()
+    ['M', 'F']
+    """
+    data = [v.encode("utf-8") for v in values]
+    offsets = np.cumsum([0] + [len(d) for d in data], dtype=np.int32)
+    buffers = [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(data))]
+    return pa.Array.from_buffers(pa.string(), len(values), buffers, null_count=0)
+
+
+_TYPE_NAMES = _string_array(_TYPES)
+_PROVINCE_NAMES = _string_array([p for p, _ in PROVINCES])
+_SEX_NAMES = _string_array(["M", "F"])
+
+
+# --- The oracle: E[clip(R, a, b)] in closed form ------------------------------------------------
+#
+# With R = floor(m + e + 0.5), e ~ N(0, s^2) and integers a < b,
+#     E[clip(R, a, b)] = E[R] + E[(a - R)+] - E[(R - b)+].
+# E[R] = m - E[X - round(X)] and, by the Fourier series of the sawtooth (Poisson summation),
+# |E[R] - m| <= (1 / pi) sum_k exp(-2 pi^2 k^2 s^2) / k < 1e-19 for s >= 1.5, so E[R] = m to
+# double precision. Each tail is a sum over the integers beyond a boundary,
+#     E[(a - R)+] = T(m - a + 0.5, s),  E[(R - b)+] = T(b + 0.5 - m, s),
+#     T(c, s) = sum_{i >= 0} Q((c + i) / s),   Q(z) = P(N(0, 1) > z),
+# which the Euler-Maclaurin formula gives in closed form: with z = c / s and phi the normal
+# density, f(x) = Q((c + x) / s) has f^(2k-1)(0) = -s^(1-2k) He_{2k-2}(z) phi(z), so
+#     T = s (phi(z) - z Q(z)) + Q(z) / 2 + phi(z) sum_{k>=1} B_2k / (2k)! s^(1-2k) He_{2k-2}(z)
+# (B the Bernoulli numbers, He the probabilists' Hermite polynomials). The k-th term is below
+# |B_2k| / (2k)! s^(1-2k) max_z |He_{2k-2}(z) phi(z)|; _EM_TERMS gives, per range of s, the
+# number of terms after which every further term is below 1e-16 (17 at s = 1.5, 4 from s = 15).
+# The result agrees with the direct sum of up to ~50 normal probabilities (generator version 2
+# up to #10) to a few 1e-13 months, which leaves every oracle rounded to 4 decimals unchanged
+# (checked on 10 million generated cases; tests/test_generator.py checks it against the
+# definition on a grid).
+_S_MIN = 1.5  # the closed form needs s >= 1.5; the generator's s = 1.5 + 0.10 m always is
+_EM_S_EDGES = np.array([1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 10.0, 15.0])
+# the number of terms for s in [1.5, 1.75), [1.75, 2), ..., [10, 15), [15, inf)
+_EM_TERMS = np.array([17, 13, 11, 9, 8, 7, 6, 5, 4], np.int8)
+_Z_FAR = 9.0  # beyond 9 standard deviations Q is 0 or 1 and phi is 0 to double precision
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+
+
+def _bernoulli_over_factorial(k_max: int) -> np.ndarray:
+    """``B_2k / (2k)!`` for ``k = 1 .. k_max``, from exact rational Bernoulli numbers.
+
+    >>> _bernoulli_over_factorial(2).tolist()  # 1/6 / 2!, -1/30 / 4!
+    [0.08333333333333333, -0.001388888888888889]
+    """
+    from fractions import Fraction
+
+    a: list[Fraction] = []
+    b = []
+    for j in range(2 * k_max + 1):  # Akiyama-Tanigawa: b[j] = B_j
+        a.append(Fraction(1, j + 1))
+        for i in range(j, 0, -1):
+            a[i - 1] = i * (a[i - 1] - a[i])
+        b.append(a[0])
+    return np.array([float(b[2 * k] / math.factorial(2 * k)) for k in range(1, k_max + 1)])
+
+
+_EM_BETA = _bernoulli_over_factorial(int(_EM_TERMS.max()))
+# the same, looked up by floor(4 s) (every edge is a multiple of 1/4): one gather, no search
+_EM_QUARTERS = int(4 * _EM_S_EDGES[-1]) + 1
+_EM_TERMS_BY_QUARTER = _EM_TERMS[
+    np.searchsorted(_EM_S_EDGES, np.arange(_EM_QUARTERS) / 4.0, side="right")
+]
+
+# Q(z) on [-9, 9] by its Taylor expansion about the nearest point of a grid of step 1/64, with
+# the derivatives Q^(n)(z) = (-1)^n He_{n-1}(z) phi(z): the remainder after _Q_ORDER terms is
+# below 1e-17 for |h| <= 1/128. The grid values come from math.erfc.
+_Q_STEP = 64  # grid points per unit
+_Q_ORDER = 6
+
+
+def _q_taylor_table() -> np.ndarray:
+    g = np.arange(-_Z_FAR * _Q_STEP, _Z_FAR * _Q_STEP + 1) / _Q_STEP
+    table = np.empty((_Q_ORDER + 1, g.size))
+    for col, z in enumerate(g.tolist()):
+        phi = math.exp(-0.5 * z * z) / _SQRT_2PI
+        table[0, col] = 0.5 * math.erfc(z / math.sqrt(2.0))
+        he_prev, he, fact = 0.0, 1.0, 1.0  # He_{n-2}, He_{n-1}, n!
+        for n in range(1, _Q_ORDER + 1):
+            fact *= n
+            table[n, col] = (-1.0) ** n * he * phi / fact
+            he_prev, he = he, z * he - (n - 1) * he_prev
+    return table
+
+
+_Q_TABLE = _q_taylor_table()
+
+
+def _normal_sf(z: np.ndarray) -> np.ndarray:
+    """``Q(z) = P(N(0, 1) > z)`` elementwise, to about 2e-16 absolute (0 or 1 beyond 9).
+
+    >>> _normal_sf(np.array([-1.0, 0.0, 1.959963984540054])).round(12).tolist()
+    [0.841344746069, 0.5, 0.025]
+    """
+    z = np.clip(z, -_Z_FAR, _Z_FAR)
+    grid = np.rint(z * _Q_STEP)
+    h = z - grid / _Q_STEP
+    idx = grid.astype(np.intp) + int(_Z_FAR * _Q_STEP)
+    acc = _Q_TABLE[_Q_ORDER].take(idx)
+    for n in range(_Q_ORDER - 1, -1, -1):
+        acc *= h
+        acc += _Q_TABLE[n].take(idx)
+    return acc
+
+
+def _tail_sum(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``T(c, s) = sum_{i >= 0} Q((c + i) / s)`` elementwise (see the comment above), s >= 1.5.
+
+    >>> _tail_sum(np.array([-20.5, 40.0]), np.array([2.0, 2.0])).tolist()  # far below, far above
+    [21.0, 0.0]
+    """
+    out = np.zeros_like(c)
+    act = np.flatnonzero(c < _Z_FAR * s)  # beyond, every term is 0 to double precision
+    if act.size == 0:
+        return out
+    # the cases by number of terms, most first, so that each term is a prefix of the arrays
+    terms = _EM_TERMS_BY_QUARTER[np.minimum(s[act] * 4.0, _EM_QUARTERS - 1).astype(np.intp)]
+    order = np.argsort(-terms, kind="stable")  # int8: a radix sort
+    act = act[order]
+    c, s = c[act], s[act]
+    n_at_least = np.cumsum(np.bincount(terms, minlength=_EM_TERMS.max() + 1)[::-1])[::-1]
+    z = c / s
+    q = _normal_sf(z)
+    phi = np.exp(-0.5 * z * z) / _SQRT_2PI
+    # term k is B_2k / (2k)! F_{k-1} with F_j = s^-(2j+1) He_2j(z); from
+    # He_{2j+2} = (z^2 - 4j - 1) He_2j - 2j (2j - 1) He_{2j-2}, with w = 1 / s^2:
+    # F_{j+1} = (w z^2 - (4j + 1) w) F_j - 2j (2j - 1) w^2 F_{j-1}
+    w = 1.0 / (s * s)
+    w2, w4 = w * w, 4.0 * w
+    a = w * (z * z) - w  # w z^2 - (4j + 1) w for j = 0
+    f_prev, f = np.zeros_like(z), 1.0 / s  # F_{j-1}, F_j for j = 0
+    corr = _EM_BETA[0] * f
+    for k in range(2, int(terms[order[0]]) + 1):
+        j = k - 2  # F_{j+1} = F_{k-1} from F_j and F_{j-1}
+        p = int(n_at_least[k])
+        nxt = a[:p] * f[:p]
+        if j > 0:
+            nxt -= (2 * j * (2 * j - 1)) * w2[:p] * f_prev[:p]
+        f_prev, f = f[:p], nxt
+        corr[:p] += _EM_BETA[k - 1] * f
+        a = a[:p] - w4[:p]
+    out[act] = s * (phi - z * q) + 0.5 * q + phi * corr
+    return out
+
+
+def _clip_round_mean_sum(m: np.ndarray, s: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The same mean as a direct sum over the outcomes within 9 s of m (any s > 0; slower)."""
+    out = np.array(a, dtype=np.float64)
+    j_one = np.clip(np.floor(m - 0.5 - _Z_FAR * s), a, b)
+    j_zero = np.clip(np.ceil(m - 0.5 + _Z_FAR * s) + 1, a, b)
+    out += j_one - a
+    for i in range(int(np.max(j_zero - j_one, initial=0))):
+        j = j_one + i
+        on = j < j_zero
+        out[on] += _normal_sf((j[on] + 0.5 - m[on]) / s[on])  # P(R > j)
+    return out
+
+
 def _clip_round_mean(m: np.ndarray, s: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """E[clip(floor(m + e + 0.5), a, b)], e ~ N(0, s^2), for integer a < b (elementwise).
 
-    Compiled once and cached by numba (``__pycache__``), so ``sentencing sample`` starts fast.
-    The cases are shared among the cores (``prange``); each case's sum is taken in the same
-    order whatever the number of threads, so the result does not depend on it.
+    In closed form (the comment above), a few dozen array operations per case; elements with
+    ``s < 1.5`` (never made by the generator) are summed directly.
+
+    >>> _clip_round_mean(np.array([10.0]), np.array([2.5]), np.array([1.0]), np.array([36.0]))
+    array([10.00008813])
     """
-    out = np.empty(m.shape[0])
-    for k in numba.prange(m.shape[0]):
-        # E[clip(R, a, b)] = a + sum_{j=a}^{b-1} P(R > j) = a + sum_j Phi((m - j - 0.5) / s)
-        lo = int(a[k])
-        hi = int(b[k])
-        total = float(lo)
-        # outside m +- 9 s the terms are 1 or 0 to double precision
-        j_one = min(hi, max(lo, math.floor(m[k] - 0.5 - 9.0 * s[k])))
-        j_zero = min(hi, max(lo, math.ceil(m[k] - 0.5 + 9.0 * s[k]) + 1))
-        total += j_one - lo
-        for j in range(j_one, j_zero):
-            z = (m[k] - j - 0.5) / s[k]
-            total += 0.5 * math.erfc(-z / math.sqrt(2.0))
-        out[k] = total
+    m, s = np.asarray(m, np.float64), np.asarray(s, np.float64)
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    out = m + _tail_sum(m - a + 0.5, s) - _tail_sum(b + 0.5 - m, s)
+    small = s < _S_MIN
+    if small.any():
+        out[small] = _clip_round_mean_sum(m[small], s[small], a[small], b[small])
     return out
 
 
@@ -184,8 +339,130 @@ def _day_weights() -> tuple[np.ndarray, np.ndarray]:
     return days, w / w.sum()
 
 
+# Assumed frequencies that depend on the kind only (minor, serious, grave by death, grave by cruel
+# means), looked up by kind code: Poisson means of the slight and (outside the minor tier) minor
+# injuries, probabilities of a disability grade, a weapon, surrender and compensation.
+_BY_KIND_SLIGHT = np.array([0.35, 0.3, 0.3, 0.3])
+_BY_KIND_MINOR = np.array([0.15, 0.25, 0.15, 0.15])
+_BY_KIND_DISABILITY = np.array([0.02, 0.55, 0.0, 0.0])
+_BY_KIND_WEAPON = np.array([0.45, 0.60, 0.70, 0.70])
+_BY_KIND_SURRENDER = np.array([0.38, 0.30, 0.25, 0.25])
+_BY_KIND_COMPENSATION = np.array([0.55, 0.45, 0.30, 0.30])
+
+
+_GRADES_MILD = np.array([7, 8, 9, 10])
+_GRADES_SEVERE = np.array([1, 2, 3, 4, 5, 6])
+
+
+_CHOICE_BUCKETS = 1024  # a power of two: floor(u * 1024) is exact
+
+
+def _choice(rng: np.random.Generator, p: tuple[float, ...] | np.ndarray, n: int) -> np.ndarray:
+    """``rng.choice(len(p), size=n, p=p)``, the same draws a few times faster.
+
+    The same inverse-CDF draw as numpy's (one uniform ``u`` a case, normalised cumulative sums
+    ``cdf``, the index = the number of ``cdf`` values <= ``u``), counted without a binary search:
+    by comparisons for a few categories; else from a table over 1024 equal buckets of ``u``,
+    exact in every bucket that holds no ``cdf`` value, searched only in the others.
+
+    >>> a = np.random.default_rng(3).choice(4, size=1000, p=[0.1, 0.2, 0.3, 0.4])
+    >>> bool((_choice(np.random.default_rng(3), [0.1, 0.2, 0.3, 0.4], 1000) == a).all())
+    True
+    >>> p = np.arange(1.0, 32.0) / np.arange(1.0, 32.0).sum()
+    >>> a = np.random.default_rng(4).choice(31, size=1000, p=p)
+    >>> bool((_choice(np.random.default_rng(4), p, 1000) == a).all())
+    True
+    """
+    cdf = np.asarray(p, np.float64).cumsum()
+    cdf /= cdf[-1]
+    u = rng.random(n)
+    if cdf.size <= 8:
+        idx = (u >= cdf[0]).astype(np.int64)
+        for c in cdf[1:-1]:  # u < cdf[-1] = 1 always
+            idx += u >= c
+        return idx
+    edges = np.arange(_CHOICE_BUCKETS + 1) / _CHOICE_BUCKETS
+    below = np.searchsorted(cdf, edges[:-1], side="right")  # count of cdf <= bucket start
+    mixed = np.searchsorted(cdf, edges[1:], side="left") != below  # a cdf value inside
+    bucket = (u * _CHOICE_BUCKETS).astype(np.intp)
+    idx = below.take(bucket)
+    redo = np.flatnonzero(mixed.take(bucket))
+    idx[redo] = np.searchsorted(cdf, u[redo], side="right")
+    return idx
+
+
 def _bern(rng: np.random.Generator, p: np.ndarray | float, size: int) -> np.ndarray:
     return rng.random(size) < p
+
+
+_EPOCH = "1970-01-01"  # date32 counts days from it
+_NUMPY_TYPE = {pa.int8(): np.int8, pa.int32(): np.int32, pa.int64(): np.int64,
+               pa.float64(): np.float64, pa.date32(): np.int32}  # fmt: skip
+
+
+def _arrow(x: np.ndarray, typ: pa.DataType, valid: np.ndarray | None = None) -> pa.Array:
+    """A numpy column as an Arrow array of ``typ`` over the same memory, ``~valid`` as nulls.
+
+    Built from buffers: ``pa.array`` on a numpy array would import pandas (~0.4 s) and copy.
+
+    >>> _arrow(np.array([1.0, 2.0, 3.0]), pa.float64(), np.array([True, False, True])).to_pylist()
+    [1.0, None, 3.0]
+    >>> _arrow(np.array([True, False]), pa.bool_()).to_pylist()
+    [True, False]
+    """
+    n = x.shape[0]
+    if typ == pa.bool_():
+        data = pa.py_buffer(np.packbits(x, bitorder="little"))
+    else:
+        data = pa.py_buffer(np.ascontiguousarray(x, dtype=_NUMPY_TYPE[typ]))
+    if valid is None:
+        return pa.Array.from_buffers(typ, n, [None, data], null_count=0)
+    bits = pa.py_buffer(np.packbits(valid, bitorder="little"))
+    return pa.Array.from_buffers(typ, n, [bits, data], null_count=n - int(np.count_nonzero(valid)))
+
+
+_ID_PREFIX = "SYN-"
+_ID_DIGITS = 9
+# "0000" .. "9999" as ASCII bytes, one row each
+_FOUR_DIGITS = (np.arange(10_000)[:, None] // np.array([1000, 100, 10, 1]) % 10 + 48).astype(
+    np.uint8
+)
+# one id's bytes: the prefix, then the 9 digits as 1 + 4 + 4 (four bytes copied at a time)
+_ID_LAYOUT = np.dtype(
+    {
+        "names": ["prefix", "d1", "d2_5", "d6_9"],
+        "formats": ["S4", "u1", "u4", "u4"],
+        "offsets": [0, 4, 5, 9],
+        "itemsize": 13,
+    }
+)
+
+
+def _case_ids(first: int, n: int) -> pa.Array:
+    """``SYN-000000001``-style ids ``first .. first + n - 1``, written digit by digit.
+
+    >>> _case_ids(99, 2).to_pylist()
+    ['SYN-000000099', 'SYN-000000100']
+    """
+    width = len(_ID_PREFIX) + _ID_DIGITS
+    if first + n > 10**_ID_DIGITS:  # longer numbers than the padding: the general path
+        k = pa.array(list(range(first, first + n)), pa.int64())
+        return pc.binary_join_element_wise(
+            _ID_PREFIX, pc.utf8_lpad(pc.cast(k, pa.string()), _ID_DIGITS, "0"), ""
+        )
+    k = np.arange(first, first + n, dtype=np.int64)
+    text = np.empty(n, _ID_LAYOUT)
+    text["prefix"] = _ID_PREFIX.encode("ascii")
+    text["d1"] = _FOUR_DIGITS[k // 10**8, 3]
+    text["d2_5"] = _FOUR_DIGITS.view(np.uint32)[(k // 10**4) % 10**4, 0]
+    text["d6_9"] = _FOUR_DIGITS.view(np.uint32)[k % 10**4, 0]
+    offsets = np.arange(0, width * (n + 1), width, dtype=np.int32)
+    return pa.Array.from_buffers(
+        pa.string(),
+        n,
+        [None, pa.py_buffer(offsets), pa.py_buffer(text.view(np.uint8))],
+        null_count=0,
+    )
 
 
 def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Table:
@@ -193,23 +470,21 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
     n = dates.shape[0]
     t = (dates - np.datetime64(FIRST_DAY)).astype(np.float64) / 365.25  # years since 2019
     pop = np.array([p for _, p in PROVINCES])
-    prov = rng.choice(len(PROVINCES), size=n, p=pop / pop.sum())
-    kind = rng.choice(4, size=n, p=P_TIER)  # 0 minor, 1 serious, 2 grave death, 3 grave cruel
+    prov = _choice(rng, pop / pop.sum(), n)
+    kind = _choice(rng, P_TIER, n)  # 0 minor, 1 serious, 2 grave death, 3 grave cruel
     minor_t, serious_t, death_t, cruel_t = (kind == i for i in range(4))
 
     # victims and disability (assumed frequencies)
     u = rng.random(n)
-    v_slight = rng.poisson(np.where(minor_t, 0.35, 0.3))
-    v_minor = np.where(
-        minor_t, 1 + (u < 0.18) + (u < 0.04), rng.poisson(np.where(serious_t, 0.25, 0.15))
-    )
+    v_slight = rng.poisson(_BY_KIND_SLIGHT[kind])
+    v_minor = np.where(minor_t, 1 + (u < 0.18) + (u < 0.04), rng.poisson(_BY_KIND_MINOR[kind]))
     v_serious = np.where(serious_t, 1 + (u < 0.08), 0) + np.where(cruel_t, 1, 0)
     v_serious += np.where(death_t, rng.poisson(0.1, n), 0)
     v_dead = np.where(death_t, 1 + (u < 0.05), 0)
     grade = np.zeros(n, dtype=np.int64)  # 0 = none
-    g_mild = rng.choice([7, 8, 9, 10], size=n, p=[0.1, 0.2, 0.3, 0.4])
-    g_severe = rng.choice([1, 2, 3, 4, 5, 6], size=n, p=[0.05, 0.08, 0.12, 0.15, 0.25, 0.35])
-    has_dis = _bern(rng, np.where(serious_t, 0.55, np.where(minor_t, 0.02, 0.0)), n)
+    g_mild = _GRADES_MILD[_choice(rng, [0.1, 0.2, 0.3, 0.4], n)]
+    g_severe = _GRADES_SEVERE[_choice(rng, [0.05, 0.08, 0.12, 0.15, 0.25, 0.35], n)]
+    has_dis = _bern(rng, _BY_KIND_DISABILITY[kind], n)
     grade = np.where(has_dis, np.where(minor_t, 10, g_mild), grade)
     grade = np.where(cruel_t, g_severe, grade)
     cruel = (
@@ -226,15 +501,15 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
 
     # circumstances (assumed frequencies); plea leniency rises over 2019-2024 (D2)
     grave = death_t | cruel_t
-    weapon = _bern(rng, np.where(minor_t, 0.45, np.where(serious_t, 0.60, 0.70)), n)
+    weapon = _bern(rng, _BY_KIND_WEAPON[kind], n)
     accessory = _bern(rng, 0.08, n)
     attempted = ~minor_t & _bern(rng, 0.01, n)
-    surrender = _bern(rng, np.where(minor_t, 0.38, np.where(serious_t, 0.30, 0.25)), n)
+    surrender = _bern(rng, _BY_KIND_SURRENDER[kind], n)
     p_plea = 0.92 / (1.0 + np.exp(-2.2 * (t - 0.6 - REGION_PLEA_LAG[prov])))
     plea = _bern(rng, p_plea, n)
     confession = ~surrender & (_bern(rng, 0.6, n) | plea)
     court_plea = plea | _bern(rng, 0.9, n)
-    compensation = _bern(rng, np.where(minor_t, 0.55, np.where(serious_t, 0.45, 0.30)), n)
+    compensation = _bern(rng, _BY_KIND_COMPENSATION[kind], n)
     forgiveness = _bern(rng, np.where(compensation, 0.7, 0.06), n)
     reconciliation = minor_t & compensation & forgiveness & _bern(rng, 0.12, n)
     victim_fault = _bern(rng, np.where(grave, 0.18, 0.12), n)
@@ -303,50 +578,41 @@ def _chunk(rng: np.random.Generator, dates: np.ndarray, first_id: int) -> pa.Tab
     can = ~no_term & ~recidivist & (Y <= 36) & term_or_detention
     suspended = (can & _bern(rng, p_susp, n)) | (death & _bern(rng, 0.75, n))
 
-    ids = pc.binary_join_element_wise(
-        "SYN-",
-        pc.utf8_lpad(pc.cast(pa.array(np.arange(first_id, first_id + n)), pa.string()), 9, "0"),
-        "",
-    )
     months = np.where(no_term, np.nan, Y)
     oracle = np.where(no_term, np.nan, np.round(mean, 4))
-    lo = np.where(kind == 0, 1.0, np.where(kind == 1, 36.0, 120.0))
-    hi = np.where(kind == 0, 36.0, np.where(kind == 1, 120.0, 180.0))
-
-    def f64(x: np.ndarray) -> pa.Array:
-        return pa.array(x, pa.float64(), mask=np.isnan(x))
-
+    term = ~no_term
+    i64, f64 = pa.int64(), pa.float64()
     cols: dict[str, pa.Array] = {
-        "case_id": ids,
-        "judgment_date": pa.array(dates.astype("datetime64[D]"), pa.date32()),
-        "sentence_months": f64(months),
-        "sentence_type": _TYPE_NAMES.take(pa.array(kind_s)),
-        "suspended": pa.array(suspended),
-        "province": _PROVINCE_NAMES.take(pa.array(prov)),
-        "victims_slight": pa.array(v_slight, pa.int64()),
-        "victims_minor": pa.array(v_minor, pa.int64()),
-        "victims_serious": pa.array(v_serious, pa.int64()),
-        "victims_dead": pa.array(v_dead, pa.int64()),
-        "disability_grade": pa.array(grade, pa.int64(), mask=grade == 0),
-        "defendant_age": pa.array(age, pa.int64()),
-        "defendant_sex": _SEX_NAMES.take(pa.array(np.where(male, 0, 1))),
-        "surrender": pa.array(surrender),
-        "confession": pa.array(confession),
-        "court_plea": pa.array(court_plea),
-        "plea_leniency": pa.array(plea),
-        "compensation": pa.array(compensation),
-        "forgiveness": pa.array(forgiveness),
-        "reconciliation": pa.array(reconciliation),
-        "victim_fault": pa.array(victim_fault),
-        "accessory": pa.array(accessory),
-        "attempted": pa.array(attempted),
-        "recidivist": pa.array(recidivist),
-        "prior_record": pa.array(prior),
-        "weapon": pa.array(weapon),
-        "cruel_means": pa.array(cruel),
-        "statutory_min_months": pa.array(lo, pa.float64()),
-        "statutory_max_months": pa.array(hi, pa.float64()),
-        "true_mean_months": f64(oracle),
+        "case_id": _case_ids(first_id, n),
+        "judgment_date": _arrow((dates - np.datetime64(_EPOCH, "D")).astype(np.int32), pa.date32()),
+        "sentence_months": _arrow(months, f64, term),
+        "sentence_type": _TYPE_NAMES.take(_arrow(kind_s, i64)),
+        "suspended": _arrow(suspended, pa.bool_()),
+        "province": _PROVINCE_NAMES.take(_arrow(prov, i64)),
+        "victims_slight": _arrow(v_slight, i64),
+        "victims_minor": _arrow(v_minor, i64),
+        "victims_serious": _arrow(v_serious, i64),
+        "victims_dead": _arrow(v_dead, i64),
+        "disability_grade": _arrow(grade, i64, grade != 0),
+        "defendant_age": _arrow(age, i64),
+        "defendant_sex": _SEX_NAMES.take(_arrow(~male, pa.int8())),
+        "surrender": _arrow(surrender, pa.bool_()),
+        "confession": _arrow(confession, pa.bool_()),
+        "court_plea": _arrow(court_plea, pa.bool_()),
+        "plea_leniency": _arrow(plea, pa.bool_()),
+        "compensation": _arrow(compensation, pa.bool_()),
+        "forgiveness": _arrow(forgiveness, pa.bool_()),
+        "reconciliation": _arrow(reconciliation, pa.bool_()),
+        "victim_fault": _arrow(victim_fault, pa.bool_()),
+        "accessory": _arrow(accessory, pa.bool_()),
+        "attempted": _arrow(attempted, pa.bool_()),
+        "recidivist": _arrow(recidivist, pa.bool_()),
+        "prior_record": _arrow(prior, pa.bool_()),
+        "weapon": _arrow(weapon, pa.bool_()),
+        "cruel_means": _arrow(cruel, pa.bool_()),
+        "statutory_min_months": _arrow(L, f64),
+        "statutory_max_months": _arrow(U, f64),
+        "true_mean_months": _arrow(oracle, f64, term),
     }
     schema = _file_schema()
     return pa.Table.from_arrays([cols[f.name] for f in schema], schema=schema)
@@ -358,23 +624,66 @@ def _file_schema() -> pa.Schema:
     return full.remove(full.get_field_index(ROW_COLUMN))
 
 
-def generate(n: int, seed: int = 0, chunk_size: int = CHUNK) -> Iterator[pa.Table]:
+def _default_threads() -> int:
+    """Worker threads for :func:`generate`: the CPUs this process may use, at most 4."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(4, cpus))
+
+
+def generate(
+    n: int, seed: int = 0, chunk_size: int = CHUNK, *, threads: int | None = None
+) -> Iterator[pa.Table]:
     """Yield the ``n`` synthetic cases of ``seed`` in replay order, ``chunk_size`` at a time.
 
-    Tables have the canonical columns (without ``row``). Memory is bounded by ``chunk_size``.
-    The output depends on ``chunk_size``; :func:`write_sample` always uses :data:`CHUNK`.
+    Tables have the canonical columns (without ``row``). The output depends on ``chunk_size``
+    (:func:`write_sample` always uses :data:`CHUNK`) but not on ``threads``: each chunk has its
+    own random stream, so chunks are generated side by side in ``threads`` worker threads
+    (default: the usable CPUs, at most 4; numpy and Arrow release the GIL) and yielded in order.
+    Memory is bounded by ``chunk_size`` times (``threads`` + 2).
     """
     if n < 1:
         raise DataError(f"--n must be at least 1, got {n}")
     if seed < 0:
         raise DataError(f"--seed must be >= 0, got {seed}")
     days, w = _day_weights()
-    counts = np.random.default_rng([seed, 0]).multinomial(n, w)
-    ends = np.cumsum(counts)
-    for c, start in enumerate(range(0, n, chunk_size)):
+    ends = np.cumsum(np.random.default_rng([seed, 0]).multinomial(n, w))
+
+    def make(c: int) -> pa.Table:
+        start = c * chunk_size
         stop = min(start + chunk_size, n)
         dates = days[np.searchsorted(ends, np.arange(start, stop), side="right")]
-        yield _chunk(np.random.default_rng([seed, 1 + c]), dates, start + 1)
+        return _chunk(np.random.default_rng([seed, 1 + c]), dates, start + 1)
+
+    n_chunks = -(-n // chunk_size)
+    workers = min(n_chunks, threads if threads is not None else _default_threads())
+    if workers <= 1:
+        for c in range(n_chunks):
+            yield make(c)
+        return
+    from collections import deque
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="sentencing-sample") as pool:
+        pending: deque[Future[pa.Table]] = deque()
+        try:
+            for c in range(n_chunks):
+                pending.append(pool.submit(make, c))
+                if len(pending) > workers:
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
+        finally:  # closed early or failed: drop what has not started
+            for future in pending:
+                future.cancel()
+
+
+# Arrow scalars for the CSV cells, made without pandas (a Python str or float as a compute
+# argument would import it)
+_TEXT = {v: _string_array([v])[0] for v in ("true", "false", ".", "")}
+_F64_ZERO = _arrow(np.zeros(1), pa.float64())[0]
 
 
 def _csv_strings(table: pa.Table) -> pa.Table:
@@ -388,18 +697,20 @@ def _csv_strings(table: pa.Table) -> pa.Table:
         col = table.column(name).combine_chunks()
         typ = col.type
         if pa.types.is_boolean(typ):
-            v = pc.if_else(col, "true", "false")
+            v = pc.if_else(col, _TEXT["true"], _TEXT["false"])
         elif pa.types.is_floating(typ) and name == "true_mean_months":
             # x is already rounded to 4 decimals: print k / 10^4 with k = rint(x 10^4)
-            k = np.rint(col.fill_null(0.0).to_numpy() * 10_000).astype(np.int64)
-            whole = pc.cast(pa.array(k // 10_000), pa.string())
-            frac = pc.utf8_lpad(pc.cast(pa.array(k % 10_000), pa.string()), 4, "0")
-            v = pc.binary_join_element_wise(whole, frac, ".")
+            filled = col.fill_null(_F64_ZERO)  # to numpy from the buffer: to_numpy imports pandas
+            x = np.frombuffer(filled.buffers()[1], np.float64, len(filled), 8 * filled.offset)
+            k = np.rint(x * 10_000).astype(np.int64)
+            whole = pc.cast(_arrow(k // 10_000, pa.int64()), pa.string())
+            frac = pc.utf8_lpad(pc.cast(_arrow(k % 10_000, pa.int64()), pa.string()), 4, "0")
+            v = pc.binary_join_element_wise(whole, frac, _TEXT["."])
         elif pa.types.is_floating(typ):  # whole months and bounds
-            v = pc.cast(pc.cast(col.fill_null(0.0), pa.int64()), pa.string())
+            v = pc.cast(pc.cast(col.fill_null(_F64_ZERO), pa.int64()), pa.string())
         else:
             v = pc.cast(col, pa.string())
-        cols.append(pc.if_else(col.is_valid(), v, ""))
+        cols.append(pc.if_else(col.is_valid(), v, _TEXT[""]))
     return pa.Table.from_arrays(cols, names=table.column_names)
 
 
