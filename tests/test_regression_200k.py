@@ -18,7 +18,8 @@ line of ``metrics.json`` or ``report.md``; in ``report.html`` the one line ``</u
 is split to let the league's section in); every other file keeps its hash. ``metrics.json`` was
 re-pinned once more for #10's paired tests in numpy (no arch or statsmodels at run time): two
 p-values below 1e-40 move in their 12th significant digit (1.05700694457e-73 to ...456e-73,
-4.08465258454e-41 to ...453e-41; the DM statistic's last bits), nothing else.
+4.08465258454e-41 to ...453e-41; the DM statistic's last bits), nothing else; with #13's
+``bias`` record below, the file pinned is ``61f7449d...`` (#13 alone) with these two lines changed.
 
 Re-pinned for #13's bias and learning sections: ``predictions.parquet`` carries the 16 circumstance
 flags (``flag:<name>`` columns, added between ``learned`` and the predictions), ``metrics.json``
@@ -61,7 +62,7 @@ OUTPUTS = {
         "4325e35e8465a459303b7612720ac7351943485351eb157b2bf2d092fece40c6"
     ),
     "rep200k_report/metrics.json": (
-        "61f7449d95b368ddac57cf3cc0caec8cfe170a81e31b805250671c94f80371c2"
+        "35437da842163d9d1abcea144bb09a87019456dcc8ca79b655e93505b4b70563"
     ),
     "rep200k_report/report.md": (
         "55c39d2442a2950dcda26437adaa9044f39e92e67e47503efc3a64ca84fb81d6"
