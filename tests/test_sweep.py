@@ -176,20 +176,6 @@ def test_subsets_are_the_cases_of_each_value(cases: Path, tmp_path: Path) -> Non
     assert rows["minor"]["proposed_n_cases"] == sizes["minor"]
 
 
-def test_a_generic_spec_is_refused_clearly(tmp_path: Path) -> None:
-    spec = tmp_path / "spec.toml"
-    spec.write_text(
-        'spec_version = 2\nprofile = "generic"\n[table]\norder = "row"\ntarget = "y"\n'
-        '[features]\nnumeric = ["x"]\n',
-        encoding="utf-8",
-    )
-    table = tmp_path / "t.csv"
-    table.write_text("x,y\n1,2\n2,3\n", encoding="utf-8")
-    with pytest.raises(ConfigError, match="a generic spec"):
-        sweep_cases(table, tmp_path / "s", features=spec, executor=InProcess())
-    assert not (tmp_path / "s").exists()
-
-
 def test_divergent_cells_are_recorded_not_fatal(cases: Path, tmp_path: Path) -> None:
     summary = sweep_cases(
         cases,

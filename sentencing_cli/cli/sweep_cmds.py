@@ -148,17 +148,20 @@ def sweep_cases_cmd(
     ] = 0,
     order_seed: Annotated[int, typer.Option("--order-seed", help="Seed of the orders.")] = 0,
     order_scheme: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--order-scheme",
             help="within-date: shuffle the cases of each date, dates in order; shuffle: every"
-            " case anywhere.",
+            " case anywhere. Default: within-date for a table with dates, shuffle without.",
+            show_default=False,
         ),
-    ] = "within-date",
+    ] = None,
     subsets: Annotated[
         str | None,
         typer.Option(
-            "--subsets", help="A column (province, tier, year, ...): one sweep per value."
+            "--subsets",
+            help="A column (province, tier, year, ...; any column of a generic table): one"
+            " sweep per value.",
         ),
     ] = None,
     heatmap: Heatmap = None,

@@ -71,7 +71,9 @@ class Dataset:
     """The featurised cases of one order (arrays of length ``n``; ``phi`` is ``(n, dim)``).
 
     ``sentence_type`` holds integer codes into ``sentence_types``; ``offset`` and ``oracle`` are
-    None when the spec or the table has none.
+    None when the spec or the table has none. A generic table adds ``y_original`` (the target on
+    its own scale, ``y`` being on the model's scale after ``target_transform``) and, with delayed
+    labels, ``judgment_day`` and ``predict_day`` (day numbers since 1970-01-01).
     """
 
     phi: np.ndarray
@@ -83,6 +85,10 @@ class Dataset:
     sentence_types: list[str | None]
     offset: np.ndarray | None = None
     oracle: np.ndarray | None = None
+    y_original: np.ndarray | None = None
+    judgment_day: np.ndarray | None = None
+    predict_day: np.ndarray | None = None
+    target_transform: str = "none"
     #: Results that depend on the data set only (the oracle's metrics), kept by each worker.
     cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
@@ -96,10 +102,26 @@ class Dataset:
         arrays = {
             k: None if getattr(self, k) is None else np.array(getattr(self, k)) for k in ARRAYS
         }
-        return Dataset(sentence_types=list(self.sentence_types), **arrays)
+        return Dataset(
+            sentence_types=list(self.sentence_types),
+            target_transform=self.target_transform,
+            **arrays,
+        )
 
 
-ARRAYS = ("phi", "y", "lower", "upper", "learn", "sentence_type", "offset", "oracle")
+ARRAYS = (
+    "phi",
+    "y",
+    "lower",
+    "upper",
+    "learn",
+    "sentence_type",
+    "offset",
+    "oracle",
+    "y_original",
+    "judgment_day",
+    "predict_day",
+)
 
 
 def load_dataset(folder: str | Path, mmap: bool = True) -> Dataset:
@@ -112,7 +134,11 @@ def load_dataset(folder: str | Path, mmap: bool = True) -> Dataset:
         # copy-on-write maps: writeable arrays (the kernel's usual signature, no recompilation
         # for read-only ones), pages shared between processes as long as nobody writes
         arrays[name] = np.load(path, mmap_mode="c" if mmap else None) if path.exists() else None
-    return Dataset(sentence_types=meta["sentence_types"], **arrays)
+    return Dataset(
+        sentence_types=meta["sentence_types"],
+        target_transform=meta.get("target_transform", "none"),
+        **arrays,
+    )
 
 
 # ---------------------------------------------------------------------------------------------

@@ -58,6 +58,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from sentencing_cli import __version__
+from sentencing_cli.data.generic import ROW
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.engine.config import EngineConfig, engine_configs, parse_algorithms
 from sentencing_cli.engine.online import replay
@@ -268,8 +269,10 @@ def write_dataset(table: pa.Table, spec: Any, folder: Path, batch_size: int) -> 
     feature dimension.
     """
     from sentencing_cli.data.features import Featuriser
+    from sentencing_cli.data.generic import GenericFeaturiser
 
-    feat = Featuriser(spec)
+    generic = getattr(spec, "profile", "") == "generic"
+    feat = GenericFeaturiser(spec) if generic else Featuriser(spec)
     n = table.num_rows
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
@@ -289,13 +292,27 @@ def write_dataset(table: pa.Table, spec: Any, folder: Path, batch_size: int) -> 
         oracle = np.full(n, np.nan)
         has_oracle = False
         types: dict[Any, int] = {}
+        # a generic table: the target on its own scale (the metrics are computed on it) and,
+        # with delayed labels, the day numbers of the two events of each case
+        delayed = generic and spec.predict_at is not None
+        extra = {"y_original": np.empty(n)} if generic else {}
+        if delayed:
+            extra.update(judgment_day=np.empty(n, np.int64), predict_day=np.empty(n, np.int64))
         for start in range(0, n, batch_size):
             b = feat.transform(table.slice(start, batch_size))
             sl = slice(start, start + len(b))
             mm["phi"][sl] = b.phi
             mm["y"][sl], mm["lower"][sl], mm["upper"][sl] = b.y, b.lower, b.upper
             mm["learn"][sl] = b.learn
-            mm["sentence_type"][sl] = [types.setdefault(t, len(types)) for t in b.sentence_type]
+            if generic:  # no sentence types: every case is a plain numeric target
+                types.setdefault(None, 0)
+                mm["sentence_type"][sl] = 0
+                extra["y_original"][sl] = b.y_original
+                if delayed:
+                    extra["judgment_day"][sl] = _days(b.judgment_date)
+                    extra["predict_day"][sl] = _days(b.predict_at)
+            else:
+                mm["sentence_type"][sl] = [types.setdefault(t, len(types)) for t in b.sentence_type]
             if offset is not None and b.offset is not None:
                 offset[sl] = b.offset
             if b.oracle is not None:
@@ -308,13 +325,24 @@ def write_dataset(table: pa.Table, spec: Any, folder: Path, batch_size: int) -> 
             np.save(tmp / "offset.npy", offset)
         if has_oracle:
             np.save(tmp / "oracle.npy", oracle)
-        meta = {"n": n, "dim": feat.dim, "sentence_types": list(types)}
+        for name, arr in extra.items():
+            np.save(tmp / f"{name}.npy", arr)
+        meta = {
+            "n": n,
+            "dim": feat.dim,
+            "sentence_types": list(types),
+            "target_transform": spec.target_transform if generic else "none",
+        }
         (tmp / DATASET_META).write_text(json.dumps(meta) + "\n", encoding="utf-8")
         os.replace(tmp, folder)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return feat.dim
+
+
+def _days(values: np.ndarray) -> np.ndarray:
+    return np.asarray(values).astype("datetime64[D]").astype(np.int64)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -329,14 +357,20 @@ def case_metrics(
     :data:`~sentencing_cli.report.metrics.READ_BATCH` cases as the report reads
     ``predictions.parquet``, so the numbers equal those of ``sentencing report`` bit for bit. The
     generator's oracle is added as a series where the table carries it (computed once per data
-    set and worker: it does not depend on the cell).
+    set and worker: it does not depend on the cell). A generic table is scored on its own scale,
+    as its report is: the target as given and the predictions back-transformed from the model's
+    scale (:func:`~sentencing_cli.data.generic.inverse_target`).
     """
-    y = np.asarray(ds.y)
+    y = np.asarray(ds.y if ds.y_original is None else ds.y_original)
     types = ds.sentence_types
     codes = np.asarray(ds.sentence_type)
     special = np.array([t in SPECIAL_TYPES for t in types], dtype=np.bool_)[codes]
     exempt = np.array([t == "exempt" for t in types], dtype=np.bool_)[codes]
     oracle = None if ds.oracle is None else np.asarray(ds.oracle)
+    if ds.target_transform != "none":
+        from sentencing_cli.data.generic import inverse_target
+
+        preds = {a: inverse_target(p, ds.target_transform) for a, p in preds.items()}
     series: dict[str, np.ndarray] = dict(preds)
     if oracle is not None:
         series["oracle"] = oracle
@@ -370,7 +404,9 @@ def run_case_cell(ds: Dataset, engine: Mapping[str, Mapping[str, Any]]) -> dict[
     """One cell on one order: replay each algorithm's configuration from ``theta_0``, score it.
 
     A divergent algorithm is recorded (``diverged_at``: the 0-based case) instead of stopping the
-    sweep; its metrics are absent.
+    sweep; its metrics are absent. With delayed labels (a generic table's ``predict_at``) each
+    case is predicted at its ``predict_at`` day with what was learned strictly before it, as
+    ``sentencing replay`` does (:func:`~sentencing_cli.pipeline.tables.replay_delayed`).
     """
     preds: dict[str, np.ndarray] = {}
     diverged: dict[str, int | None] = {}
@@ -378,21 +414,53 @@ def run_case_cell(ds: Dataset, engine: Mapping[str, Mapping[str, Any]]) -> dict[
         cfg = EngineConfig.from_dict(dict(cfg_dict))
         state = EngineState.initial(cfg, ds.phi.shape[1])
         try:
-            res = replay(
-                ds.phi,
-                ds.y,
-                state,
-                lower=ds.lower,
-                upper=ds.upper,
-                learn=ds.learn,
-                offset=ds.offset,
-            )
+            if ds.predict_day is not None:
+                preds[alg] = _delayed_predictions(ds, state)
+            else:
+                preds[alg] = replay(
+                    ds.phi,
+                    ds.y,
+                    state,
+                    lower=ds.lower,
+                    upper=ds.upper,
+                    learn=ds.learn,
+                    offset=ds.offset,
+                ).predictions
         except DivergenceError as exc:
             diverged[alg] = int(exc.case_index)
             continue
-        preds[alg] = res.predictions
         diverged[alg] = None
     return {"metrics": case_metrics(ds, preds), "diverged_at": diverged}
+
+
+def _delayed_predictions(ds: Dataset, state: EngineState) -> np.ndarray:
+    """The predictions of a delayed-label replay of the whole data set (the model's scale)."""
+    from types import SimpleNamespace
+
+    from sentencing_cli.pipeline.tables import replay_delayed
+
+    days = np.asarray(ds.judgment_day).astype("datetime64[D]")
+    at = np.asarray(ds.predict_day).astype("datetime64[D]")
+    batch = SimpleNamespace(
+        phi=ds.phi,
+        y=ds.y,
+        lower=ds.lower,
+        upper=ds.upper,
+        learn=ds.learn,
+        offset=ds.offset,
+        judgment_date=days,
+        predict_at=at,
+    )
+    out: list[np.ndarray] = []
+    try:
+        replay_delayed([batch], {"a": state}, at, sink=lambda _b, p: out.append(p["a"]))
+    except DivergenceError:
+        # the learning path is the plain replay's: replay it plainly for the case's index in
+        # the whole data set (the delayed replay counts from the start of a stretch)
+        replay(ds.phi, ds.y, state, lower=ds.lower, upper=ds.upper, learn=ds.learn,
+               offset=ds.offset)  # fmt: skip
+        raise
+    return out[0]
 
 
 def run_control_cell(config: Mapping[str, Any], seed: int) -> dict[str, Any]:
@@ -507,7 +575,15 @@ def _case_params(
     return params, configs
 
 
-def _read_table(cases: str | Path, features: str | Path | None, batch_size: int) -> Any:
+def _read_table(
+    cases: str | Path, features: str | Path | None, batch_size: int, subsets: str | None
+) -> Any:
+    """The spec, the stream and the whole canonical table in replay order.
+
+    A generic spec's table is read by :func:`~sentencing_cli.data.generic.read_generic`; a
+    ``--subsets`` column it does not use is read with it, as a ``[report] by`` column is (text,
+    which changes no feature).
+    """
     from sentencing_cli.data.features import load_feature_spec
     from sentencing_cli.data.stream import read_cases
 
@@ -518,32 +594,59 @@ def _read_table(cases: str | Path, features: str | Path | None, batch_size: int)
         raise DataError(f"{path}: is a folder, expected a case table (.csv, .parquet, .jsonl)")
     spec = load_feature_spec(features)
     if getattr(spec, "profile", "article234") == "generic":
-        raise ConfigError(
-            f'{spec.path}: a generic spec (profile = "generic"); `sentencing sweep` sweeps'
-            " sentencing tables only for now: use `sentencing replay` for each setting"
-        )
-    stream = read_cases(path, spec, batch_size=batch_size)
+        import dataclasses
+
+        from sentencing_cli.data.generic import read_generic
+        from sentencing_cli.data.readers import source_columns
+
+        derived = ("year",) if spec.date else ()
+        if subsets is not None and subsets not in derived and subsets not in spec.kinds():
+            headers = source_columns(path)
+            if subsets not in headers:
+                known = ", ".join([*derived, *headers])
+                raise DataError(
+                    f"{path}: --subsets {subsets}: no such column (choose from {known})"
+                )
+            spec = dataclasses.replace(spec, report_by=(*spec.report_by, subsets))
+        stream = read_generic(path, spec, batch_size=batch_size)
+    else:
+        stream = read_cases(path, spec, batch_size=batch_size)
     table = stream.read_all()
     if table.num_rows == 0:
         raise DataError(f"{path}: the table has no cases")
     return spec, stream, table
 
 
-def _subset_rows(table: pa.Table, column: str | None, source: str) -> dict[str, np.ndarray]:
-    """Row positions of each subset value (sorted by label; empty cells as ``(none)``)."""
+def _subset_rows(
+    table: pa.Table, column: str | None, source: str, spec: Any = None
+) -> dict[str, np.ndarray]:
+    """Row positions of each subset value (sorted by label; empty cells as ``(none)``).
+
+    A generic table's column is taken as text (``pyarrow`` casts: ``3``, ``2.5``, ``true``); its
+    only derived subset is ``year``, from the spec's date column.
+    """
     if column is None:
         return {"all": np.arange(table.num_rows)}
-    if column == "tier":
+    generic = getattr(spec, "profile", "") == "generic"
+    date = spec.date if generic else "judgment_date"
+    if column == "tier" and not generic:
         from sentencing_cli.data.features import case_tiers
 
         values = np.asarray(case_tiers(table), dtype=object)
-    elif column == "year":
-        dates = table.column("judgment_date").to_numpy().astype("datetime64[Y]")
+    elif column == "year" and date is not None:
+        dates = table.column(date).to_numpy(zero_copy_only=False).astype("datetime64[Y]")
         values = (dates.astype(np.int64) + 1970).astype(str).astype(object)
-    elif column in table.column_names:
-        values = np.asarray(table.column(column).to_pylist(), dtype=object)
+    elif column in table.column_names and column != ROW:
+        col = table.column(column)
+        if generic:
+            import pyarrow.compute as pc
+
+            col = pc.cast(col, pa.string())
+        values = np.asarray(col.to_pylist(), dtype=object)
     else:
-        known = ", ".join([*DERIVED_SUBSETS, *table.column_names])
+        derived = ("year",) if generic and date else () if generic else DERIVED_SUBSETS
+        names = [c for c in table.column_names if c != ROW]
+        known = ", ".join([*derived, *names])
         raise DataError(f"{source}: --subsets {column}: no such column (choose from {known})")
     labels = np.array([NONE_LABEL if v is None else str(v) for v in values], dtype=object)
     return {lab: np.flatnonzero(labels == lab) for lab in sorted(set(labels.tolist()))}
@@ -556,6 +659,39 @@ def _spec_digest(spec: Any) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def _order_scheme(spec: Any, scheme: str | None, orders: int) -> tuple[str, str, str]:
+    """The order scheme that runs (``None``: ``within-date`` for a table with dates, ``shuffle``
+    without), the table's own replay order, and the sentence describing order 0.
+
+    ``within-date`` needs dates; a full shuffle of a table with delayed labels (``predict_at``)
+    is refused, since a case would be predicted after later judgments had been learned from.
+    """
+    generic = getattr(spec, "profile", "") == "generic"
+    dated = not generic or spec.date is not None
+    if scheme is None:
+        scheme = "within-date" if dated else "shuffle"
+    if orders and scheme == "within-date" and not dated:
+        raise ConfigError(
+            "--order-scheme within-date: the table has no dates (its spec has no [table] date);"
+            " use --order-scheme shuffle"
+        )
+    if orders and scheme == "shuffle" and generic and spec.predict_at is not None:
+        raise ConfigError(
+            f"--order-scheme shuffle: the table has delayed labels (predict_at ="
+            f" {spec.predict_at!r}), which need the cases in date order; use within-date"
+        )
+    if not generic:
+        own = "judgment_date, then case_id"
+    elif spec.order == "date":
+        own = f"{spec.date} ascending, ties by {spec.id or 'row number'}"
+    else:
+        own = "the file's row order"
+    note = f"order 0 is the table's own replay order ({own})"
+    if not dated:
+        note += "; the table has no dates, so its random orders are full shuffles"
+    return scheme, own, note
+
+
 def plan_cases(
     cases: str | Path,
     out: Path,
@@ -565,7 +701,7 @@ def plan_cases(
     algorithms: Sequence[str],
     orders: int,
     order_seed: int,
-    order_scheme: str,
+    order_scheme: str | None,
     subsets: str | None,
     features: str | Path | None,
     batch_size: int,
@@ -577,16 +713,25 @@ def plan_cases(
         raise ConfigError(f"--orders must be >= 0, got {orders}")
     if order_seed < 0:
         raise ConfigError(f"--order-seed must be >= 0, got {order_seed}")
-    if order_scheme not in ORDER_SCHEMES:
+    if order_scheme is not None and order_scheme not in ORDER_SCHEMES:
         raise ConfigError(
             f"--order-scheme: unknown scheme {order_scheme!r}"
             f" (choose from {', '.join(ORDER_SCHEMES)})"
         )
     params, configs = _case_params(grid, base, algorithms)
-    spec, stream, table = _read_table(cases, features, batch_size)
-    rows_of = _subset_rows(table, subsets, str(cases))
+    spec, stream, table = _read_table(cases, features, batch_size, subsets)
+    generic = getattr(spec, "profile", "") == "generic"
+    order_scheme, own_order, order_note = _order_scheme(spec, order_scheme, orders)
+    if orders:
+        notify(f"orders: the table's own ({own_order}) and {orders} random, scheme {order_scheme}")
+    rows_of = _subset_rows(table, subsets, str(cases), spec)
     spec_sha = _spec_digest(spec)
-    dates = table.column("judgment_date").to_numpy().astype("datetime64[D]").astype(np.int64)
+    date = spec.date if generic else "judgment_date"
+    if date is None:  # an undated table: only the full shuffle, which needs no dates
+        dates = np.zeros(table.num_rows, np.int64)
+    else:
+        dates = table.column(date).to_numpy(zero_copy_only=False)
+        dates = dates.astype("datetime64[D]").astype(np.int64)
     plan = SweepPlan(
         kind="cases",
         grid={k: [_jsonable(v) for v in vs] for k, vs in grid.items()},
@@ -644,11 +789,23 @@ def plan_cases(
             "n_random": orders,
             "seed": order_seed,
             "scheme": order_scheme,
-            "note": "order 0 is the table's own replay order (judgment_date, then case_id)",
+            "replay_order": own_order,
+            "note": order_note,
         },
         "subsets": {"column": subsets, "values": plan.subset_sizes},
         "metrics": {"primary": plan.primary, "secondary": plan.secondary},
     }
+    if generic:
+        plan.describe["table"] = {
+            "profile": "generic",
+            "target": spec.target,
+            "target_unit": spec.target_unit,
+            "target_transform": spec.target_transform,
+            "date": spec.date,
+            "predict_at": spec.predict_at,
+            "note": "metrics on the target's own scale (mae_months and rmse_months are in"
+            f" {spec.target_unit})",
+        }
 
     def featurise() -> None:
         todo = [(f, r) for f, r in jobs if not (f / DATASET_META).exists()]
@@ -1095,7 +1252,7 @@ def sweep_cases(
     algorithms: Sequence[str] | str = PAPER_ALGORITHMS,
     orders: int = 0,
     order_seed: int = 0,
-    order_scheme: str = "within-date",
+    order_scheme: str | None = None,
     subsets: str | None = None,
     features: str | Path | None = None,
     heatmap: Sequence[str] | None = None,

@@ -129,14 +129,29 @@ def _blocks(summary: dict[str, Any], figures: dict[str, str]) -> list[Block]:
             f"Cases: {md_escape(inp['path'])} ({inp['n_cases']:,} cases, SHA-256"
             f" {inp['sha256'][:12]}...), feature spec {md_escape(study['feature_spec']['path'])}."
         )
+        table = study.get("table")
+        if table is not None:  # a generic table: its target, unit and scale
+            scale = (
+                f", learned on the {table['target_transform']} scale and back-transformed"
+                if table["target_transform"] != "none"
+                else ""
+            )
+            items.append(
+                f"Generic table: target {md_escape(table['target'])} in"
+                f" {md_escape(table['target_unit'])}{scale}; every metric on the target's own"
+                f" scale (MAE and RMSE in {md_escape(table['target_unit'])})."
+            )
         o = study["orders"]
+        dated = table is None or table.get("date") is not None
         items.append(
-            f"Orders: the table's own replay order and {o['n_random']} random orders"
-            f" (scheme {o['scheme']}: "
+            f"Orders: the table's own replay order ({md_escape(o['replay_order'])}) and"
+            f" {o['n_random']} random orders (scheme {o['scheme']}: "
             + (
-                "the cases of each judgment date shuffled among themselves, dates kept in order"
+                "the cases of each date shuffled among themselves, dates kept in order"
                 if o["scheme"] == "within-date"
                 else "every case shuffled, dates ignored"
+                if dated
+                else "every case shuffled; the table has no dates"
             )
             + f"; seed {o['seed']})."
         )
