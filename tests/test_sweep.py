@@ -336,18 +336,61 @@ def test_a_second_sweep_into_a_busy_folder_is_refused(cases: Path, tmp_path: Pat
 
 
 # ------------------------------------------------------------------------------ executors
+GENERIC_SPEC = """spec_version = 2
+profile = "generic"
+[table]
+order = "row"
+target = "tage"
+target_transform = "log"
+[features]
+numeric = ["vorstrafen"]
+categorical = ["kanton"]
+scale = "standardize"
+"""
+
+
+def _generic_table(folder: Path) -> tuple[Path, Path]:
+    """An undated table with other column names and non-ASCII levels (see test_sweep_generic)."""
+    rng = np.random.default_rng(2)
+    lines = ["kanton,vorstrafen,tage"]
+    for _ in range(300):
+        k = int(rng.integers(3))
+        v = int(rng.integers(0, 4))
+        lines.append(
+            f"{('Zürich', 'Genève', 'Bern')[k]},{v},{10 + 7 * v + 4 * k + rng.integers(5)}"
+        )
+    (folder / "t.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    (folder / "t.toml").write_text(GENERIC_SPEC, encoding="utf-8")
+    return folder / "t.csv", folder / "t.toml"
+
+
 def test_same_bytes_in_process_in_a_pool_and_on_dask(cases: Path, tmp_path: Path) -> None:
-    """One small sweep three ways; cells.parquet and summary.json are identical bytes."""
+    """One small sweep three ways, of a sentencing table and of an undated generic table
+    (subsets and random orders); cells.parquet, summary.json and report.md are the same bytes."""
     _dask()
+    table, spec = _generic_table(tmp_path)
     args: dict[str, Any] = {"grid": ["mu=0.1,0.3", "beta1=0.5,0.75"], "orders": 2}
+    gen: dict[str, Any] = {
+        "features": spec,
+        "subsets": "kanton",
+        "orders": 2,
+        "grid": ["mu=0.1,0.3"],
+    }
     sweep_cases(cases, tmp_path / "a", workers=0, **args)
-    sweep_cases(cases, tmp_path / "b", workers=2, **args)
-    sweep_cases(cases, tmp_path / "c", workers=2, scheduler="dask-local", **args)
-    for name in ("cells.parquet", "summary.json", "report.md"):
-        a = (tmp_path / "a" / name).read_bytes()
-        assert a == (tmp_path / "b" / name).read_bytes(), name
-        assert a == (tmp_path / "c" / name).read_bytes(), name
+    sweep_cases(table, tmp_path / "ga", workers=0, **gen)
+    with executors.ProcessPool(2) as pool:
+        sweep_cases(cases, tmp_path / "b", executor=pool, **args)
+        sweep_cases(table, tmp_path / "gb", executor=pool, **gen)
+    with executors.DaskCluster("dask-local", 2) as dask:
+        sweep_cases(cases, tmp_path / "c", executor=dask, **args)
+        sweep_cases(table, tmp_path / "gc", executor=dask, **gen)
+    for x in ("", "g"):
+        for name in ("cells.parquet", "summary.json", "report.md"):
+            a = (tmp_path / f"{x}a" / name).read_bytes()
+            assert a == (tmp_path / f"{x}b" / name).read_bytes(), name
+            assert a == (tmp_path / f"{x}c" / name).read_bytes(), name
     assert len(cells(tmp_path / "a")) == 12
+    assert len(cells(tmp_path / "ga")) == 3 * 3 * 2
 
 
 def test_an_existing_scheduler_by_address(cases: Path, tmp_path: Path) -> None:

@@ -85,16 +85,23 @@ _ARROW = {
 def forward_target(values: np.ndarray, transform: str) -> np.ndarray:
     """The model scale: ``log(y)``, ``log1p(y)`` or ``y`` (``log(0) = -inf``: an absent bound).
 
-    >>> forward_target(np.array([1.0, np.e, 0.0]), "log").tolist()
-    [0.0, 1.0, -inf]
+    An absent lower bound (``-inf``) stays absent (``log(-inf)`` would be NaN).
+
+    >>> forward_target(np.array([1.0, np.e, 0.0, -np.inf]), "log").tolist()
+    [0.0, 1.0, -inf, -inf]
+    >>> forward_target(np.array([-np.inf, np.inf]), "log1p").tolist()
+    [-inf, inf]
     """
     v = np.asarray(values, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         if transform == "log":
-            return np.log(v)
-        if transform == "log1p":
-            return np.log1p(v)
-    return v.copy()
+            out = np.log(v)
+        elif transform == "log1p":
+            out = np.log1p(v)
+        else:
+            return v.copy()
+    out[v == -np.inf] = -np.inf
+    return out
 
 
 def inverse_target(values: np.ndarray, transform: str) -> np.ndarray:
