@@ -466,7 +466,7 @@ def _delayed_predictions(ds: Dataset, state: EngineState) -> np.ndarray:
 def run_control_cell(config: Mapping[str, Any], seed: int) -> dict[str, Any]:
     """The control experiment of one configuration and one seed; each algorithm's statistics."""
     from sentencing_cli.simulate import control
-    from sentencing_cli.simulate.runner import ControlExperiment, _control_stats
+    from sentencing_cli.simulate.runner import control_run_stats
 
     cfg = control.ControlConfig(**config)
     noise = control.control_noise(cfg, seed)
@@ -478,8 +478,7 @@ def run_control_cell(config: Mapping[str, Any], seed: int) -> dict[str, Any]:
         except DivergenceError as exc:
             diverged[alg] = int(exc.case_index)
             continue
-        exp = ControlExperiment(cfg, [seed], [{alg: run}])
-        metrics[alg] = _control_stats(exp, run)
+        metrics[alg] = control_run_stats(cfg, run)
         diverged[alg] = None
     return {"metrics": metrics, "diverged_at": diverged}
 
@@ -489,7 +488,7 @@ def run_example_cell(
 ) -> dict[str, Any]:
     """One of the paper's Examples 1-4 (or the feedback stream) for one setting and seed."""
     from sentencing_cli.simulate import examples
-    from sentencing_cli.simulate.runner import _example_stats
+    from sentencing_cli.simulate.runner import example_run_stats
 
     st = examples.ExampleSettings(**settings)
     stream = examples.make_stream(example, n, seed, st)
@@ -501,7 +500,7 @@ def run_example_cell(
         except DivergenceError as exc:
             diverged[alg] = int(exc.case_index)
             continue
-        metrics[alg] = _example_stats(run)
+        metrics[alg] = example_run_stats(run)
         diverged[alg] = None
     return {"metrics": metrics, "diverged_at": diverged}
 

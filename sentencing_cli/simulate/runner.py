@@ -54,8 +54,10 @@ __all__ = [
     "ControlExperiment",
     "ExamplesExperiment",
     "control_job",
+    "control_run_stats",
     "control_summary",
     "control_table",
+    "example_run_stats",
     "examples_job",
     "examples_summary",
     "examples_summary_markdown",
@@ -138,7 +140,11 @@ class ControlExperiment:
 
     def theorem1(self, run: ControlRun) -> np.ndarray:
         """The Theorem-1 ratio of one run (regret as ``L``, the proposed rule's exponents)."""
-        return theorem1_ratio(run.regret, run.r, run.grad_sq, self.config.beta1, self.config.beta2)
+        return _theorem1(self.config, run)
+
+
+def _theorem1(config: ControlConfig, run: ControlRun) -> np.ndarray:
+    return theorem1_ratio(run.regret, run.r, run.grad_sq, config.beta1, config.beta2)
 
 
 def run_control_experiment(config: ControlConfig, seeds: list[int]) -> ControlExperiment:
@@ -151,19 +157,33 @@ def run_control_experiment(config: ControlConfig, seeds: list[int]) -> ControlEx
     return ControlExperiment(config, list(seeds), runs)
 
 
-def _control_stats(exp: ControlExperiment, run: ControlRun) -> dict[str, float]:
-    cfg = exp.config
-    window = min(TRACKING_WINDOW, cfg.n)
+def control_run_stats(config: ControlConfig, run: ControlRun) -> dict[str, float]:
+    """The statistics of one closed-loop run, as ``summary.json`` aggregates them over seeds
+    (and as a sweep's ``cells.parquet`` records them per seed).
+
+    Keys: ``average_regret_final``, ``tracking_mse_last_1000`` (over the last
+    :data:`TRACKING_WINDOW` steps, or all when ``n`` is smaller), ``theta_error_final``, the final
+    Theorem 1, classical and Theorem 2 ratios, ``r_final``, ``safeguard_steps`` and
+    ``max_abs_input``.
+
+    >>> from sentencing_cli.simulate.control import control_noise, run_algorithm
+    >>> cfg = ControlConfig(n=200)
+    >>> run = run_algorithm(cfg, "proposed", control_noise(cfg, 0))
+    >>> st = control_run_stats(cfg, run)
+    >>> st["r_final"] == float(run.r[-1]), st["tracking_mse_last_1000"] >= 0.0
+    (True, True)
+    """
+    window = min(TRACKING_WINDOW, config.n)
     avg = running_average_regret(run.regret)
     return {
         # (1/k) sum_{i<=k} (f(phi_i, theta*) - f(phi_i, theta_i))^2 at the last k
         "average_regret_final": float(avg[-1]),
         # mean of (y_{k+1} - y*)^2 over the last 1000 steps
-        "tracking_mse_last_1000": float(np.mean((run.y[-window:] - cfg.target) ** 2)),
-        "theta_error_final": float(np.linalg.norm(run.theta_final - np.asarray(cfg.theta_star))),
-        "theorem1_ratio_final": float(exp.theorem1(run)[-1]),
+        "tracking_mse_last_1000": float(np.mean((run.y[-window:] - config.target) ** 2)),
+        "theta_error_final": float(np.linalg.norm(run.theta_final - np.asarray(config.theta_star))),
+        "theorem1_ratio_final": float(_theorem1(config, run)[-1]),
         "classical_ratio_final": float(classical_ratio(run.regret, run.r)[-1]),
-        "theorem2_ratio_final": float(theorem2_ratio(avg, cfg.beta1, cfg.beta2)[-1]),
+        "theorem2_ratio_final": float(theorem2_ratio(avg, config.beta1, config.beta2)[-1]),
         "r_final": float(run.r[-1]),
         "safeguard_steps": float(run.guarded.sum()),
         "max_abs_input": float(np.abs(run.u).max()),
@@ -175,7 +195,7 @@ def control_summary(exp: ControlExperiment) -> dict[str, Any]:
     algorithms: dict[str, Any] = {}
     per_alg: dict[str, list[dict[str, float]]] = {}
     for alg in PAPER_ALGORITHMS:
-        per_alg[alg] = [_control_stats(exp, r[alg]) for r in exp.runs]
+        per_alg[alg] = [control_run_stats(exp.config, r[alg]) for r in exp.runs]
         algorithms[alg] = _aggregate(per_alg[alg])
     prop = np.array([s["average_regret_final"] for s in per_alg["proposed"]])
     clas = np.array([s["average_regret_final"] for s in per_alg["classical"]])
@@ -355,7 +375,18 @@ _REGRET_TEXT = {
 }
 
 
-def _example_stats(run: ExampleRun) -> dict[str, float]:
+def example_run_stats(run: ExampleRun) -> dict[str, float]:
+    """The statistics of one run of an example, as ``summary.json`` aggregates them over seeds
+    (and as a sweep's ``cells.parquet`` records them per seed): ``average_regret_final``,
+    ``regret_last_1000`` (the mean regret over the last :data:`TRACKING_WINDOW` steps),
+    ``theorem1_ratio_final``, ``theta_error_final`` and ``r_final``.
+
+    >>> settings = ExampleSettings()
+    >>> run = run_example(make_stream("feedback", 50, 0, settings), settings)["proposed"]
+    >>> st = example_run_stats(run)
+    >>> st["regret_last_1000"] == float(run.regret.mean()), st["r_final"] == float(run.r[-1])
+    (True, True)
+    """
     window = min(TRACKING_WINDOW, run.regret.shape[0])
     return {
         "average_regret_final": float(running_average_regret(run.regret)[-1]),
@@ -374,7 +405,7 @@ def examples_summary(exp: ExamplesExperiment) -> dict[str, Any]:
         algs: dict[str, Any] = {}
         finals: dict[str, np.ndarray] = {}
         for alg in PAPER_ALGORITHMS:
-            per_seed = [_example_stats(runs[alg]) for runs in exp.runs[name]]
+            per_seed = [example_run_stats(runs[alg]) for runs in exp.runs[name]]
             algs[alg] = _aggregate(per_seed)
             finals[alg] = np.array([s["average_regret_final"] for s in per_seed])
         examples[name] = {
