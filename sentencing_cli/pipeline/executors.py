@@ -24,6 +24,7 @@ How the arrays reach the workers, once per worker and never per task:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from collections.abc import Callable, Iterator, Mapping
@@ -55,6 +56,16 @@ DASK_EXTRA_HINT = "pip install 'sentencing-cli[dask]'"
 _SCHEMES = ("tcp://", "tls://", "inproc://", "ucx://")
 #: File holding a data set's description beside its arrays.
 DATASET_META = "dataset.json"
+#: glibc's allocator in a worker process: freed memory up to this much is kept for the next cell
+#: instead of being returned to the system (``M_TRIM_THRESHOLD``), and allocations up to
+#: ``MMAP_THRESHOLD`` come from that heap (``M_MMAP_THRESHOLD``, glibc's maximum). A cell
+#: allocates its temporaries afresh (tens of MB for 200,000 cases); returned and re-requested,
+#: every page of them is a page fault, and zeroed again, in every cell (see :func:`tune_allocator`).
+TRIM_THRESHOLD = 256 * 2**20
+MMAP_THRESHOLD = 32 * 2**20
+#: Cells per Dask task at most: Dask's per-task cost (scheduler, client, messages) is shared by
+#: the cells of one task (see :meth:`DaskCluster.run`).
+DASK_CELLS_PER_TASK = 8
 
 
 @dataclass(frozen=True)
@@ -190,12 +201,47 @@ def _call(fn: Callable[..., Any], args: tuple[Any, ...], path: str | None) -> An
     return fn(ds, *args)
 
 
-def _worker_init() -> None:
+def tune_allocator() -> bool:
+    """Keep a worker's freed memory for its next cell (glibc only); True if applied.
+
+    glibc returns freed memory at the top of the heap to the system once more than
+    ``M_TRIM_THRESHOLD`` (128 kB, or Dask's 64 kB) is free, and serves large allocations with
+    fresh ``mmap`` s. A cell allocates its temporaries afresh, so in a worker process each of
+    their pages was a page fault, every cell: 5,500-6,400 faults and +8 ms of CPU per cell of
+    200,000 cases (+25% of the cell's scoring) in ``benchmarks/bench_sweep.py``. The command's own
+    process hardly faults, because its earlier large frees had raised glibc's adaptive
+    thresholds. Setting both thresholds fixes the worker at that state; the memory it keeps is
+    what its cells use anyway. Elsewhere than glibc this does nothing.
+
+    >>> isinstance(tune_allocator(), bool)
+    True
+    """
+    import ctypes
+    import ctypes.util
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+    return bool(mallopt(m_mmap_threshold, MMAP_THRESHOLD)) and bool(
+        mallopt(m_trim_threshold, TRIM_THRESHOLD)
+    )
+
+
+def _worker_init(tune: bool = True) -> None:
     """A pool worker ignores Ctrl-C: the command's own process handles it and stops the pool
-    (otherwise every worker would print its own traceback)."""
+    (otherwise every worker would print its own traceback); and keeps its freed memory for the
+    next cell (:func:`tune_allocator`)."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if tune:
+        tune_allocator()
 
 
 def _warm(_: int) -> int:
@@ -221,12 +267,13 @@ class ProcessPool(Executor):
 
     Processes start with the ``spawn`` method (no state inherited from the parent, the same on
     every platform); a worker opens each data set's memory maps the first time one of its tasks
-    needs them and keeps them.
+    needs them and keeps them. ``tune=False`` leaves the workers' allocator at glibc's defaults
+    (for the benchmark's comparison; see :func:`tune_allocator`).
     """
 
     name = "process pool"
 
-    def __init__(self, workers: int | None = None) -> None:
+    def __init__(self, workers: int | None = None, *, tune: bool = True) -> None:
         import multiprocessing
 
         self.workers = workers or os.cpu_count() or 1
@@ -236,6 +283,7 @@ class ProcessPool(Executor):
             max_workers=self.workers,
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_worker_init,
+            initargs=(tune,),
         )
 
     def start(self) -> None:
@@ -275,6 +323,11 @@ class DaskCluster(Executor):
     ``LocalCluster`` of ``workers`` single-threaded processes on the loopback interface, started
     and stopped here.
 
+    A ``LocalCluster``'s workers keep their freed memory for the next cell (as
+    :func:`tune_allocator` does; ``tune=False``: Dask's defaults, for the benchmark's
+    comparison); the workers of an existing cluster are left as they were started
+    (``docs/sweep.md`` says how to start them).
+
     Raises:
         ConfigError: Dask is not installed (the message names the extra), or the scheduler cannot
             be reached.
@@ -282,7 +335,7 @@ class DaskCluster(Executor):
 
     name = "dask"
 
-    def __init__(self, scheduler: str, workers: int | None = None) -> None:
+    def __init__(self, scheduler: str, workers: int | None = None, *, tune: bool = True) -> None:
         try:
             from distributed import Client, LocalCluster
         except ImportError:
@@ -292,14 +345,15 @@ class DaskCluster(Executor):
         self._cluster = None
         if scheduler == "dask-local":
             self.workers = workers or os.cpu_count() or 1
-            self._cluster = LocalCluster(
-                n_workers=self.workers,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                dashboard_address=None,
-                silence_logs=50,  # CRITICAL only: the command's own lines stay readable
-            )
+            with _local_cluster_settings(tune):
+                self._cluster = LocalCluster(
+                    n_workers=self.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                    silence_logs=50,  # CRITICAL only: the command's own lines stay readable
+                )
             self._client = Client(self._cluster)
             self.name = "dask LocalCluster"
         else:
@@ -318,35 +372,42 @@ class DaskCluster(Executor):
         self._client.run(_warm, 0)
 
     def run(self, tasks: list[Task], datasets: Mapping[str, Path]) -> Iterator[tuple[int, Any]]:
+        """Submit the cells in chunks of up to :data:`DASK_CELLS_PER_TASK` cells of one data
+        set (at least four chunks per worker when there are enough cells): Dask costs a few
+        milliseconds per task in the client, the scheduler and the worker, which a chunk shares
+        among its cells. Results are yielded per cell as each chunk finishes."""
         from distributed import as_completed
 
         client = self._client
+        chunks = _chunks(tasks, self.workers)
         remaining: dict[str, int] = {}
-        for task in tasks:
-            if task.dataset is not None:
-                remaining[task.dataset] = remaining.get(task.dataset, 0) + 1
+        for chunk in chunks:
+            key = tasks[chunk[0]].dataset
+            if key is not None:
+                remaining[key] = remaining.get(key, 0) + 1
         scattered: dict[str, Any] = {}
-        futures: dict[Any, int] = {}
+        futures: dict[Any, list[int]] = {}
         try:
-            for i, task in enumerate(tasks):
-                if task.dataset is None:
-                    fut = client.submit(task.fn, *task.args, pure=False)
+            for chunk in chunks:
+                items = [(tasks[i].fn, tasks[i].args) for i in chunk]
+                key = tasks[chunk[0]].dataset
+                if key is None:
+                    fut = client.submit(_cells, items, pure=False)
                 else:
-                    key = task.dataset
                     if key not in scattered:  # once per data set, never per task
                         data = load_dataset(datasets[key]).materialised()
                         scattered[key] = client.scatter(data, hash=False)
-                    fut = client.submit(task.fn, scattered[key], *task.args, pure=False)
-                futures[fut] = i
+                    fut = client.submit(_cells, items, scattered[key], pure=False)
+                futures[fut] = chunk
             for fut in as_completed(futures):
-                i = futures.pop(fut)
-                result = fut.result()
-                key = tasks[i].dataset
+                chunk = futures.pop(fut)
+                results = fut.result()
+                key = tasks[chunk[0]].dataset
                 if key is not None:
                     remaining[key] -= 1
                     if remaining[key] == 0:  # no task needs it any more: let the cluster free it
                         scattered.pop(key, None)
-                yield i, result
+                yield from zip(chunk, results, strict=True)
         finally:
             for fut in futures:
                 fut.cancel()
@@ -356,6 +417,71 @@ class DaskCluster(Executor):
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()
+
+
+@contextlib.contextmanager
+def _local_cluster_settings(tune: bool) -> Iterator[None]:
+    """Dask settings while a ``LocalCluster`` starts its workers (they copy them at start-up).
+
+    With ``tune``: the workers' allocator keeps freed memory for the next cell (Dask's default
+    ``MALLOC_TRIM_THRESHOLD_`` of 64 kB made every page of a cell's temporaries a page fault, in
+    every cell; see :func:`tune_allocator`), and their statistical profiler, which samples every
+    thread's stack each 10 ms for a dashboard this cluster does not have, is off. The nanny
+    prefers the environment to its configuration and writes the variables into this process's
+    environment, so both are set here and the environment is restored afterwards.
+    """
+    import dask
+
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
+    settings: dict[str, Any] = {}
+    if tune:
+        environ.update(
+            MALLOC_TRIM_THRESHOLD_=str(TRIM_THRESHOLD), MALLOC_MMAP_THRESHOLD_=str(MMAP_THRESHOLD)
+        )
+        settings["distributed.worker.profile.enabled"] = False
+    names = [k for k in environ if k.startswith("MALLOC_")]
+    saved = {k: os.environ.get(k) for k in names}
+    os.environ.update({k: str(environ[k]) for k in names})
+    try:
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": environ, **settings}):
+            yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _cells(items: list[tuple[Callable[..., Any], tuple[Any, ...]]], ds: Any = None) -> list[Any]:
+    """Run the cells of one Dask task: ``fn(ds, *args)`` (or ``fn(*args)`` without a data set)."""
+    return [fn(*args) if ds is None else fn(ds, *args) for fn, args in items]
+
+
+def _chunks(tasks: list[Task], workers: int) -> list[list[int]]:
+    """Task indices grouped into runs of consecutive tasks on the same data set, each of at most
+    :data:`DASK_CELLS_PER_TASK` and small enough for four chunks per worker.
+
+    >>> t = [Task(len, (), "a")] * 5 + [Task(len, (), "b")] * 2
+    >>> _chunks(t, 1)
+    [[0], [1], [2], [3], [4], [5], [6]]
+    >>> _chunks(t * 8, 1)[:3]
+    [[0, 1, 2, 3, 4], [5, 6], [7, 8, 9, 10, 11]]
+    """
+    size = max(1, min(DASK_CELLS_PER_TASK, len(tasks) // (4 * max(1, workers))))
+    out: list[list[int]] = []
+    for i, task in enumerate(tasks):
+        last = out[-1] if out else None
+        if (
+            last is not None
+            and len(last) < size
+            and tasks[last[0]].dataset == task.dataset
+            and tasks[last[0]].fn is task.fn
+        ):
+            last.append(i)
+        else:
+            out.append([i])
+    return out
 
 
 def check_executor(workers: int | None = None, scheduler: str | None = None) -> None:
