@@ -1,4 +1,7 @@
-"""Benchmark: a 100-cell `sentencing sweep` over 87,588 cases on each executor.
+"""Benchmark: a 100-cell `sentencing sweep` over 87,588 and over 200,000 cases on each executor.
+
+The issue's target (an executor's overhead under 10% of a cell's replay time) applies to cells of
+100,000 cases or more, hence the second size; every section below is printed once per size.
 
 Grid: ``mu`` (10 values) x ``noise_sd`` (10 values), the table's own order, both algorithms in
 every cell (so 200 replays of 87,588 cases). Everything is measured in one run, interleaved, so
@@ -23,12 +26,16 @@ that the ratios share the machine's load:
   summary, report).
 
 The executors: in-process, a local pool of 1 and of 2 processes, a 2-worker Dask
-``LocalCluster`` on 127.0.0.1 (skipped if the [dask] extra is absent). Results of every executor
-are checked to be identical.
+``LocalCluster`` on 127.0.0.1 (skipped if the [dask] extra is absent), and, for comparison, a
+1-worker pool and the LocalCluster with the allocator and profiler left at their defaults
+(``tune=False``: what the executors did before they kept a worker's freed memory, see
+``executors.tune_allocator``). Results of every executor are checked to be identical. The
+wall-time speed-up of 2 workers (pool of 2 against pool of 1 and against in-process) needs an
+idle core to mean anything: read it beside the load printed with it.
 
 Usage (from the repository root)::
 
-    python benchmarks/bench_sweep.py [--n 87588] [--repeat 3] [--rounds 3]
+    python benchmarks/bench_sweep.py [--n 87588,200000] [--repeat 3] [--rounds 3]
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ import argparse
 import os
 import platform
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -92,7 +100,9 @@ def _load() -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--n", type=int, default=87_588)
+    ap.add_argument(
+        "--n", default="87588,200000", help="cases per cell, comma-separated (one run each)"
+    )
     ap.add_argument("--repeat", type=int, default=3, help="bare cells timed before each run")
     ap.add_argument("--rounds", type=int, default=3, help="runs of each executor (medians)")
     ap.add_argument(
@@ -102,11 +112,30 @@ def main() -> None:
         " configurations run twice (a short check, less exposed to a changing load)",
     )
     args = ap.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    t0, c0 = time.perf_counter(), _cpu()
+    for n in [int(v) for v in args.n.split(",")]:
+        print(f"\n## {n:,} cases per cell\n")
+        bench(n, args)
+    print(
+        f"\nwhole benchmark: {time.perf_counter() - t0:.0f} s wall, {_cpu() - c0:.0f} s CPU"
+        " (this process and its finished workers)"
+    )
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished (waited-for) descendants."""
+    own = time.process_time()
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own + kids.ru_utime + kids.ru_stime
+
+
+def bench(n: int, args: argparse.Namespace) -> None:
+    """Every measurement for cells of ``n`` cases."""
     tmp = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
     cases = tmp / "cases.parquet"
-    write_sample(cases, args.n, seed=0)
+    write_sample(cases, n, seed=0)
     grid = {"mu": MU, "noise_sd": NOISE}
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
     print(f"load before: {_load()}")
 
     plan, featurise = sw.plan_cases(
@@ -155,11 +184,7 @@ def main() -> None:
 
     bare_cell(0), bare_replay(0)  # warm-up: compilation cache, page cache, oracle metrics
 
-    def cpu() -> float:
-        """CPU seconds of this process and of its finished (waited-for) descendants."""
-        own = time.process_time()
-        kids = resource.getrusage(resource.RUSAGE_CHILDREN)
-        return own + kids.ru_utime + kids.ru_stime
+    cpu = _cpu
 
     def executor_phase(make) -> tuple[float, float, float, int, list]:  # type: ignore[no-untyped-def]
         # 1. start and stop only: the CPU that start-up and shut-down cost
@@ -198,11 +223,15 @@ def main() -> None:
         "in-process": ex.InProcess,
         "process pool, 1 worker": lambda: ex.ProcessPool(1),
         "process pool, 2 workers": lambda: ex.ProcessPool(2),
+        "process pool, 1 worker, untuned": lambda: ex.ProcessPool(1, tune=False),
     }
     try:
         import distributed  # noqa: F401
 
         makers["Dask LocalCluster, 2 workers"] = lambda: ex.DaskCluster("dask-local", 2)
+        makers["Dask LocalCluster, 2 workers, untuned"] = lambda: ex.DaskCluster(
+            "dask-local", 2, tune=False
+        )
     except ImportError:
         print("Dask not installed: LocalCluster skipped")
 
@@ -268,20 +297,31 @@ def main() -> None:
             f"| {name} | {per * 1e3:.1f} | {(per - cell_cpu) * 1e3:+.1f} |"
             f" {(per - cell_cpu) / cell_cpu:+.1%} |"
         )
+    walls = {name: wall for name, _, _, wall, _, _ in rows}
+    print()
+    print(f"Wall-time speed-up of 2 workers (load now: {_load().split('load average: ')[-1]}):")
+    one, two = walls["process pool, 1 worker"], walls["process pool, 2 workers"]
+    print(f"- pool of 2 against pool of 1: {one / two:.2f}x ({one:.2f} s -> {two:.2f} s)")
+    print(f"- pool of 2 against in-process: {walls['in-process'] / two:.2f}x")
+    if "Dask LocalCluster, 2 workers" in walls:
+        dask2 = walls["Dask LocalCluster, 2 workers"]
+        print(f"- LocalCluster of 2 against pool of 1: {one / dask2:.2f}x")
     print()
     print(f"Steady state ({STEADY} cells on warm workers; medians over the rounds):")
     print(
         "| executor | worker CPU per cell (ms) | this process's CPU per cell (ms) |"
         " overhead per cell (ms) | % of bare cell CPU | % of bare replays CPU |"
+        " target < 10% (>= 100 k cases) |"
     )
-    print("|---|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---|")
     for name, ms in steady.items():
         inside = statistics.median(m[0] for m in ms)
         parent = statistics.median(m[1] for m in ms)
         # in-process, the cell runs in this process: its CPU is counted once, inside
         over = inside - cell_cpu + (parent - inside if name == "in-process" else parent)
+        verdict = ("met" if over < 0.1 * cell_cpu else "MISSED") if n >= 100_000 else "n/a"
         print(f"| {name} | {inside * 1e3:.1f} | {parent * 1e3:.1f} | {over * 1e3:+.2f} |"
-              f" {over / cell_cpu:+.1%} | {over / rep_cpu:+.1%} |")  # fmt: skip
+              f" {over / cell_cpu:+.1%} | {over / rep_cpu:+.1%} | {verdict} |")  # fmt: skip
 
     print()
     print("| end to end `sweep_cases` | wall (s) |")
@@ -298,6 +338,7 @@ def main() -> None:
         sw.sweep_cases(cases, tmp / name.replace(" ", "_"), grid=grid, **kwargs)
         print(f"| {name} | {time.perf_counter() - t:.2f} |")
     print(f"\nload after: {_load()}")
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":
