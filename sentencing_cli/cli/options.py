@@ -181,29 +181,41 @@ class EngineOptions:
         return configs
 
 
-def engine_options(func: F) -> F:
-    """Give a command every engine option; it receives them as one ``engine: EngineOptions``.
+def option_group(
+    param: str, make: Callable[..., Any], options: dict[str, tuple[Any, Any]]
+) -> Callable[[F], F]:
+    """A decorator giving a command the options ``{name: (annotation, default)}`` in the place of
+    its keyword parameter ``param``, which receives them as one ``make(**values)``.
 
-    The decorated function declares a keyword parameter ``engine``; ``--help`` shows the engine
-    options in its place.
+    ``--help`` shows the options where ``param`` is declared.
     """
-    sig = inspect.signature(func, eval_str=True)
-    params = list(sig.parameters.values())
-    at = [p.name for p in params].index("engine")
-    added = [
-        inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=ann)
-        for name, ann in _ENGINE.items()
-    ]
 
-    @wraps(func)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        engine = EngineOptions(**{name: kwargs.pop(name, None) for name in _ENGINE})
-        return func(*args, engine=engine, **kwargs)
+    def decorate(func: F) -> F:
+        sig = inspect.signature(func, eval_str=True)
+        params = list(sig.parameters.values())
+        at = [p.name for p in params].index(param)
+        added = [
+            inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=dflt, annotation=ann)
+            for name, (ann, dflt) in options.items()
+        ]
 
-    wrapper.__signature__ = sig.replace(  # type: ignore[attr-defined]
-        parameters=[*params[:at], *added, *params[at + 1 :]]
-    )
-    return wrapper  # type: ignore[return-value]
+        @wraps(func)
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            group = make(**{name: kwargs.pop(name, options[name][1]) for name in options})
+            return func(*args, **{param: group}, **kwargs)
+
+        wrapper.__signature__ = sig.replace(  # type: ignore[attr-defined]
+            parameters=[*params[:at], *added, *params[at + 1 :]]
+        )
+        return wrapper  # type: ignore[return-value]
+
+    return decorate
+
+
+#: Give a command every engine option; it receives them as one ``engine: EngineOptions``.
+engine_options = option_group(
+    "engine", EngineOptions, {name: (ann, None) for name, ann in _ENGINE.items()}
+)
 
 
 def progress_on(quiet: bool, as_json: bool) -> bool:
@@ -222,5 +234,6 @@ __all__ = [
     "Force",
     "Quiet",
     "engine_options",
+    "option_group",
     "progress_on",
 ]

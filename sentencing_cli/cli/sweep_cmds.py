@@ -10,7 +10,7 @@ printed as ``warning:`` or plain lines on standard error, the summary on standar
 from __future__ import annotations
 
 import json
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -28,6 +28,7 @@ from sentencing_cli.cli.options import (
     Force,
     Quiet,
     engine_options,
+    option_group,
     progress_on,
 )
 
@@ -97,47 +98,79 @@ Scheduler = Annotated[
 ]
 
 
-def _notify(quiet: bool, as_json: bool) -> Any:
-    def notify(message: str) -> None:
-        if message.startswith("warning:"):
-            typer.echo(message, err=True)  # warnings are shown even with --quiet
-        elif not quiet and not as_json:
+@dataclass(frozen=True)
+class SweepRun:
+    """The options every sweep command shares: where the cells run, and what is printed."""
+
+    heatmap: str | None = None
+    workers: int | None = None
+    scheduler: str | None = None
+    force: bool = False
+    quiet: bool = False
+    as_json: bool = False
+
+    def kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of :func:`~sentencing_cli.pipeline.sweep.sweep_cases` and
+        :func:`~sentencing_cli.pipeline.sweep.sweep_simulation` that these options give."""
+        return {
+            "heatmap": None if self.heatmap is None else self.heatmap.split(","),
+            "workers": self.workers,
+            "scheduler": self.scheduler,
+            "force": self.force,
+            "show_progress": progress_on(self.quiet, self.as_json),
+            "notify": self.notify,
+        }
+
+    def notify(self, message: str) -> None:
+        """A notice on standard error: warnings always, the rest unless --quiet or --json."""
+        if message.startswith("warning:") or (not self.quiet and not self.as_json):
             typer.echo(message, err=True)
 
-    return notify
+    def report(self, summary: dict[str, Any], out: Path) -> None:
+        """The best configuration of each algorithm (per subset), or all of ``summary.json``."""
+        if self.as_json:
+            typer.echo(json.dumps(summary, indent=2, sort_keys=True, ensure_ascii=False))
+            return
+        if self.quiet:
+            return
+        metric = summary["study"]["metrics"]["primary"]
+        for label, s in summary["subsets"].items():
+            prefix = f"{label}: " if len(summary["subsets"]) > 1 else ""
+            for alg, best in s["best"].items():
+                if best is None:
+                    typer.echo(f"{prefix}{alg}: diverged in every configuration")
+                    continue
+                q = best[metric]
+                params = ", ".join(f"{k} = {v}" for k, v in best["params"].items()) or "defaults"
+                typer.echo(
+                    f"{prefix}best {alg}: {params}; median {metric} {q['median']:.4g}"
+                    f" (5-95% {q['p5']:.4g} - {q['p95']:.4g})"
+                )
+        typer.echo(
+            f"{summary['n_rows']:,} cells -> {out / 'report.html'} (best figures are optimistic)"
+        )
 
 
-def _report(summary: dict[str, Any], out: Path, quiet: bool, as_json: bool) -> None:
-    if as_json:
-        typer.echo(json.dumps(summary, indent=2, sort_keys=True, ensure_ascii=False))
-        return
-    if quiet:
-        return
-    metric = summary["study"]["metrics"]["primary"]
-    for label, s in summary["subsets"].items():
-        prefix = f"{label}: " if len(summary["subsets"]) > 1 else ""
-        for alg, best in s["best"].items():
-            if best is None:
-                typer.echo(f"{prefix}{alg}: diverged in every configuration")
-                continue
-            q = best[metric]
-            params = ", ".join(f"{k} = {v}" for k, v in best["params"].items()) or "defaults"
-            typer.echo(
-                f"{prefix}best {alg}: {params}; median {metric} {q['median']:.4g}"
-                f" (5-95% {q['p5']:.4g} - {q['p95']:.4g})"
-            )
-    typer.echo(
-        f"{summary['n_rows']:,} cells -> {out / 'report.html'} (best figures are optimistic)"
-    )
-
-
-def _heatmap(text: str | None) -> list[str] | None:
-    return None if text is None else text.split(",")
+#: ``--heatmap``, ``--workers``, ``--scheduler``, ``--force``, ``--quiet``, ``--json`` as one
+#: ``run: SweepRun``.
+sweep_run_options = option_group(
+    "run",
+    SweepRun,
+    {
+        "heatmap": (Heatmap, None),
+        "workers": (Workers, None),
+        "scheduler": (Scheduler, None),
+        "force": (Force, False),
+        "quiet": (Quiet, False),
+        "as_json": (AsJson, False),
+    },
+)
 
 
 @sweep_app.command("cases")
 @handle_errors
 @engine_options
+@sweep_run_options
 def sweep_cases_cmd(
     cases: Cases,
     *,
@@ -164,15 +197,10 @@ def sweep_cases_cmd(
             " sweep per value.",
         ),
     ] = None,
-    heatmap: Heatmap = None,
-    workers: Workers = None,
-    scheduler: Scheduler = None,
     features: Features = None,
     engine: EngineOptions,
     batch_size: BatchSize = DEFAULT_BATCH_SIZE,
-    force: Force = False,
-    quiet: Quiet = False,
-    as_json: AsJson = False,
+    run: SweepRun,
 ) -> None:
     """Run a grid of engine settings over the table's order and random orders of its cases.
 
@@ -198,29 +226,16 @@ def sweep_cases_cmd(
         order_scheme=order_scheme,
         subsets=subsets,
         features=features,
-        heatmap=_heatmap(heatmap),
-        workers=workers,
-        scheduler=scheduler,
         batch_size=batch_size,
-        force=force,
-        show_progress=progress_on(quiet, as_json),
-        notify=_notify(quiet, as_json),
+        **run.kwargs(),
     )
-    _report(summary, out, quiet, as_json)
+    run.report(summary, out)
 
 
-def _simulate(kind: str, out: Path, **kwargs: Any) -> None:
+def _simulate(kind: str, out: Path, run: SweepRun, **kwargs: Any) -> None:
     from sentencing_cli.pipeline.sweep import sweep_simulation
 
-    quiet, as_json = kwargs.pop("quiet"), kwargs.pop("as_json")
-    summary = sweep_simulation(
-        kind,
-        out,
-        show_progress=progress_on(quiet, as_json),
-        notify=_notify(quiet, as_json),
-        **kwargs,
-    )
-    _report(summary, out, quiet, as_json)
+    run.report(sweep_simulation(kind, out, **kwargs, **run.kwargs()), out)
 
 
 SimGrid = Annotated[
@@ -239,6 +254,7 @@ Seeds = Annotated[int, typer.Option("--seeds", help="Seeds per cell: seed .. see
 
 @simulate_sweep.command("control")
 @handle_errors
+@sweep_run_options
 def sweep_control_cmd(
     *,
     out: Out,
@@ -246,36 +262,19 @@ def sweep_control_cmd(
     n: SimN = None,
     seed: Seed = 0,
     seeds: Seeds = 20,
-    heatmap: Heatmap = None,
-    workers: Workers = None,
-    scheduler: Scheduler = None,
-    force: Force = False,
-    quiet: Quiet = False,
-    as_json: AsJson = False,
+    run: SweepRun,
 ) -> None:
     """Sweep the closed-loop tracking example over a grid and seeds (average regret).
 
     Example: sentencing sweep simulate control --out sweeps/control --grid mu=0.1,0.3,0.6
     --seeds 20
     """
-    _simulate(
-        "control",
-        out,
-        grid=grid or [],
-        n=n,
-        seed=seed,
-        seeds=seeds,
-        heatmap=_heatmap(heatmap),
-        workers=workers,
-        scheduler=scheduler,
-        force=force,
-        quiet=quiet,
-        as_json=as_json,
-    )
+    _simulate("control", out, run, grid=grid or [], n=n, seed=seed, seeds=seeds)
 
 
 @simulate_sweep.command("examples")
 @handle_errors
+@sweep_run_options
 def sweep_examples_cmd(
     *,
     out: Out,
@@ -289,12 +288,7 @@ def sweep_examples_cmd(
     n: SimN = None,
     seed: Seed = 0,
     seeds: Seeds = 20,
-    heatmap: Heatmap = None,
-    workers: Workers = None,
-    scheduler: Scheduler = None,
-    force: Force = False,
-    quiet: Quiet = False,
-    as_json: AsJson = False,
+    run: SweepRun,
 ) -> None:
     """Sweep the paper's Examples 1-4 (and the feedback stream) over a grid and seeds.
 
@@ -302,21 +296,7 @@ def sweep_examples_cmd(
     --grid beta1=0.5,0.75 --grid beta2=0,0.6 --seeds 10
     """
     names = [e.strip() for e in examples.split(",") if e.strip()] if examples else None
-    _simulate(
-        "examples",
-        out,
-        grid=grid or [],
-        examples=names,
-        n=n,
-        seed=seed,
-        seeds=seeds,
-        heatmap=_heatmap(heatmap),
-        workers=workers,
-        scheduler=scheduler,
-        force=force,
-        quiet=quiet,
-        as_json=as_json,
-    )
+    _simulate("examples", out, run, grid=grid or [], examples=names, n=n, seed=seed, seeds=seeds)
 
 
-__all__ = ["sweep_cases_cmd", "sweep_control_cmd", "sweep_examples_cmd"]
+__all__ = ["SweepRun", "sweep_cases_cmd", "sweep_control_cmd", "sweep_examples_cmd"]

@@ -400,6 +400,31 @@ def case_metrics(
     return out
 
 
+def _each_algorithm(
+    algorithms: Iterable[str], run: Callable[[str], Any]
+) -> tuple[dict[str, Any], dict[str, int | None]]:
+    """``run(algorithm)`` for each algorithm: the results of those that did not diverge, and
+    ``diverged_at`` (the 0-based case, or None) of every one. A divergent algorithm is recorded
+    instead of stopping the sweep."""
+    out: dict[str, Any] = {}
+    diverged: dict[str, int | None] = {}
+    for alg in algorithms:
+        try:
+            out[alg] = run(alg)
+        except DivergenceError as exc:
+            diverged[alg] = int(exc.case_index)
+            continue
+        diverged[alg] = None
+    return out, diverged
+
+
+def _replay_all(ds: Dataset, state: EngineState) -> np.ndarray:
+    """The predictions of a replay of the whole data set from ``state`` (the model's scale)."""
+    return replay(
+        ds.phi, ds.y, state, lower=ds.lower, upper=ds.upper, learn=ds.learn, offset=ds.offset
+    ).predictions
+
+
 def run_case_cell(ds: Dataset, engine: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     """One cell on one order: replay each algorithm's configuration from ``theta_0``, score it.
 
@@ -408,28 +433,13 @@ def run_case_cell(ds: Dataset, engine: Mapping[str, Mapping[str, Any]]) -> dict[
     case is predicted at its ``predict_at`` day with what was learned strictly before it, as
     ``sentencing replay`` does (:func:`~sentencing_cli.pipeline.tables.replay_delayed`).
     """
-    preds: dict[str, np.ndarray] = {}
-    diverged: dict[str, int | None] = {}
-    for alg, cfg_dict in engine.items():
-        cfg = EngineConfig.from_dict(dict(cfg_dict))
-        state = EngineState.initial(cfg, ds.phi.shape[1])
-        try:
-            if ds.predict_day is not None:
-                preds[alg] = _delayed_predictions(ds, state)
-            else:
-                preds[alg] = replay(
-                    ds.phi,
-                    ds.y,
-                    state,
-                    lower=ds.lower,
-                    upper=ds.upper,
-                    learn=ds.learn,
-                    offset=ds.offset,
-                ).predictions
-        except DivergenceError as exc:
-            diverged[alg] = int(exc.case_index)
-            continue
-        diverged[alg] = None
+    predict = _replay_all if ds.predict_day is None else _delayed_predictions
+
+    def one(alg: str) -> np.ndarray:
+        cfg = EngineConfig.from_dict(dict(engine[alg]))
+        return predict(ds, EngineState.initial(cfg, ds.phi.shape[1]))
+
+    preds, diverged = _each_algorithm(engine, one)
     return {"metrics": case_metrics(ds, preds), "diverged_at": diverged}
 
 
@@ -439,16 +449,10 @@ def _delayed_predictions(ds: Dataset, state: EngineState) -> np.ndarray:
 
     from sentencing_cli.pipeline.tables import replay_delayed
 
-    days = np.asarray(ds.judgment_day).astype("datetime64[D]")
     at = np.asarray(ds.predict_day).astype("datetime64[D]")
     batch = SimpleNamespace(
-        phi=ds.phi,
-        y=ds.y,
-        lower=ds.lower,
-        upper=ds.upper,
-        learn=ds.learn,
-        offset=ds.offset,
-        judgment_date=days,
+        **{k: getattr(ds, k) for k in ("phi", "y", "lower", "upper", "learn", "offset")},
+        judgment_date=np.asarray(ds.judgment_day).astype("datetime64[D]"),
         predict_at=at,
     )
     out: list[np.ndarray] = []
@@ -457,8 +461,7 @@ def _delayed_predictions(ds: Dataset, state: EngineState) -> np.ndarray:
     except DivergenceError:
         # the learning path is the plain replay's: replay it plainly for the case's index in
         # the whole data set (the delayed replay counts from the start of a stretch)
-        replay(ds.phi, ds.y, state, lower=ds.lower, upper=ds.upper, learn=ds.learn,
-               offset=ds.offset)  # fmt: skip
+        _replay_all(ds, state)
         raise
     return out[0]
 
@@ -470,16 +473,9 @@ def run_control_cell(config: Mapping[str, Any], seed: int) -> dict[str, Any]:
 
     cfg = control.ControlConfig(**config)
     noise = control.control_noise(cfg, seed)
-    metrics: dict[str, Any] = {}
-    diverged: dict[str, int | None] = {}
-    for alg in PAPER_ALGORITHMS:
-        try:
-            run = control.run_algorithm(cfg, alg, noise)
-        except DivergenceError as exc:
-            diverged[alg] = int(exc.case_index)
-            continue
-        metrics[alg] = control_run_stats(cfg, run)
-        diverged[alg] = None
+    metrics, diverged = _each_algorithm(
+        PAPER_ALGORITHMS, lambda a: control_run_stats(cfg, control.run_algorithm(cfg, a, noise))
+    )
     return {"metrics": metrics, "diverged_at": diverged}
 
 
@@ -492,16 +488,9 @@ def run_example_cell(
 
     st = examples.ExampleSettings(**settings)
     stream = examples.make_stream(example, n, seed, st)
-    metrics: dict[str, Any] = {}
-    diverged: dict[str, int | None] = {}
-    for alg in PAPER_ALGORITHMS:
-        try:
-            run = examples.run_algorithm(stream, st, alg)
-        except DivergenceError as exc:
-            diverged[alg] = int(exc.case_index)
-            continue
-        metrics[alg] = example_run_stats(run)
-        diverged[alg] = None
+    metrics, diverged = _each_algorithm(
+        PAPER_ALGORITHMS, lambda a: example_run_stats(examples.run_algorithm(stream, st, a))
+    )
     return {"metrics": metrics, "diverged_at": diverged}
 
 
