@@ -155,6 +155,18 @@ def test_table_order_cell_equals_the_report_of_a_replay(cases: Path, tmp_path: P
     assert row["proposed_diverged_at"] is None
 
 
+def test_group_median_groups_by_tier_as_in_a_replay(cases: Path, tmp_path: Path) -> None:
+    algs = "proposed,group_median"
+    res = runner.invoke(app, ["run", str(cases), "--out", str(tmp_path / "r"), "-q",
+                              "--algorithms", algs])  # fmt: skip
+    assert res.exit_code == 0, res.stderr
+    want = json.loads((tmp_path / "r" / "metrics.json").read_text())["algorithms"]["group_median"]
+    sweep_cases(cases, tmp_path / "s", algorithms=algs, executor=InProcess())
+    (row,) = cells(tmp_path / "s")
+    for key, value in want.items():
+        assert clean_float(row[f"group_median_{key}"]) == value, key
+
+
 def test_subsets_are_the_cases_of_each_value(cases: Path, tmp_path: Path) -> None:
     sweep_cases(cases, tmp_path / "s", subsets="tier", executor=InProcess())
     rows = {r["subset"]: r for r in cells(tmp_path / "s")}

@@ -255,3 +255,32 @@ def test_cli_sweeps_a_generic_table_and_says_which_scheme_ran(
     assert "scheme shuffle" in res.stderr
     assert "best proposed: mu = " in res.stdout
     assert len(_rows(out)) == 4
+
+
+def test_references_group_by_the_declared_group_column(
+    custody: tuple[Path, Path, list[list[str]]], tmp_path: Path
+) -> None:
+    """``group_median`` groups by ``[report] group`` as in ``replay``; without one, or with
+    delayed labels (where ``replay`` runs no reference), the sweep refuses before any work."""
+    table, spec, _ = custody
+    grouped = tmp_path / "grouped.toml"
+    grouped.write_text(CUSTODY_SPEC + '\n[report]\ngroup = "canton"\n', encoding="utf-8")
+    algs = "proposed,group_median,median"
+    sweep_cases(table, tmp_path / "s", features=grouped, algorithms=algs, executor=InProcess())
+    (row,) = _rows(tmp_path / "s")
+    out = tmp_path / "r"
+    cmd = ["replay", str(table), "--features", str(grouped), "--out", str(out), "-q"]
+    assert runner.invoke(app, [*cmd, "--algorithms", algs]).exit_code == 0
+    assert runner.invoke(app, ["report", str(out), "-q"]).exit_code == 0
+    want = json.loads((out / "metrics.json").read_text(encoding="utf-8"))["algorithms"]
+    assert set(want) == {"proposed", "group_median", "median"}
+    _assert_row_equals(row, want)
+    with pytest.raises(ConfigError, match=r"declare one as \[report\] group"):
+        sweep_cases(table, tmp_path / "x", features=spec, algorithms=algs, executor=InProcess())
+    parole, parole_spec = tmp_path / "parole.csv", tmp_path / "parole.toml"
+    _parole(parole)
+    parole_spec.write_text(PAROLE_SPEC, encoding="utf-8")
+    with pytest.raises(ConfigError, match="not replayed with delayed labels"):
+        sweep_cases(parole, tmp_path / "x", features=parole_spec, algorithms="proposed,median",
+                    executor=InProcess())  # fmt: skip
+    assert not (tmp_path / "x").exists()

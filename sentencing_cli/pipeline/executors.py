@@ -84,7 +84,9 @@ class Dataset:
     ``sentence_type`` holds integer codes into ``sentence_types``; ``offset`` and ``oracle`` are
     None when the spec or the table has none. A generic table adds ``y_original`` (the target on
     its own scale, ``y`` being on the model's scale after ``target_transform``) and, with delayed
-    labels, ``judgment_day`` and ``predict_day`` (day numbers since 1970-01-01).
+    labels, ``judgment_day`` and ``predict_day`` (day numbers since 1970-01-01). ``group`` holds
+    codes into ``group_labels``: what ``group_median`` groups by (the tier, or a generic table's
+    ``[report] group`` column).
     """
 
     phi: np.ndarray
@@ -100,6 +102,8 @@ class Dataset:
     judgment_day: np.ndarray | None = None
     predict_day: np.ndarray | None = None
     target_transform: str = "none"
+    group: np.ndarray | None = None
+    group_labels: list[str | None] = field(default_factory=list)
     #: Results that depend on the data set only (the oracle's metrics), kept by each worker.
     cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
@@ -116,6 +120,7 @@ class Dataset:
         return Dataset(
             sentence_types=list(self.sentence_types),
             target_transform=self.target_transform,
+            group_labels=list(self.group_labels),
             **arrays,
         )
 
@@ -132,6 +137,7 @@ ARRAYS = (
     "y_original",
     "judgment_day",
     "predict_day",
+    "group",
 )
 
 
@@ -148,6 +154,7 @@ def load_dataset(folder: str | Path, mmap: bool = True) -> Dataset:
     return Dataset(
         sentence_types=meta["sentence_types"],
         target_transform=meta.get("target_transform", "none"),
+        group_labels=meta.get("group_labels", []),
         **arrays,
     )
 

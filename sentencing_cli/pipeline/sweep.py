@@ -296,6 +296,10 @@ def write_dataset(table: pa.Table, spec: Any, folder: Path, batch_size: int) -> 
         # with delayed labels, the day numbers of the two events of each case
         delayed = generic and spec.predict_at is not None
         extra = {"y_original": np.empty(n)} if generic else {}
+        # the groups of group_median: the tier, or a generic table's [report] group column
+        group_column = spec.report_group if generic else None
+        groups: dict[Any, int] = {}
+        extra["group"] = np.empty(n, np.int32)
         if delayed:
             extra.update(judgment_day=np.empty(n, np.int64), predict_day=np.empty(n, np.int64))
         for start in range(0, n, batch_size):
@@ -304,6 +308,11 @@ def write_dataset(table: pa.Table, spec: Any, folder: Path, batch_size: int) -> 
             mm["phi"][sl] = b.phi
             mm["y"][sl], mm["lower"][sl], mm["upper"][sl] = b.y, b.lower, b.upper
             mm["learn"][sl] = b.learn
+            if not generic or group_column is not None:
+                labels = b.by[group_column] if generic else b.tier
+                extra["group"][sl] = [groups.setdefault(g, len(groups)) for g in labels]
+            else:
+                extra["group"][sl] = 0
             if generic:  # no sentence types: every case is a plain numeric target
                 types.setdefault(None, 0)
                 mm["sentence_type"][sl] = 0
@@ -331,6 +340,7 @@ def write_dataset(table: pa.Table, spec: Any, folder: Path, batch_size: int) -> 
             "n": n,
             "dim": feat.dim,
             "sentence_types": list(types),
+            "group_labels": [None if g is None else str(g) for g in groups],
             "target_transform": spec.target_transform if generic else "none",
         }
         (tmp / DATASET_META).write_text(json.dumps(meta) + "\n", encoding="utf-8")
@@ -419,10 +429,15 @@ def _each_algorithm(
 
 
 def _replay_all(ds: Dataset, state: EngineState) -> np.ndarray:
-    """The predictions of a replay of the whole data set from ``state`` (the model's scale)."""
+    """The predictions of a replay of the whole data set from ``state`` (the model's scale);
+    ``group_median`` groups by the tier, or a generic table's ``[report] group`` column."""
+    groups = None
+    if state.config.rule == "group_median" and ds.group is not None:
+        groups = np.asarray(ds.group_labels, dtype=object)[np.asarray(ds.group)]
     return replay(
-        ds.phi, ds.y, state, lower=ds.lower, upper=ds.upper, learn=ds.learn, offset=ds.offset
-    ).predictions
+        ds.phi, ds.y, state, lower=ds.lower, upper=ds.upper, learn=ds.learn, offset=ds.offset,
+        groups=groups,
+    ).predictions  # fmt: skip
 
 
 def run_case_cell(ds: Dataset, engine: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
@@ -647,6 +662,26 @@ def _spec_digest(spec: Any) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def _check_references(spec: Any, configs: list[dict[str, EngineConfig]]) -> None:
+    """Refuse what ``sentencing replay`` would not run on this table: a reference with delayed
+    labels, ``group_median`` on a generic table without a ``[report] group`` column."""
+    from sentencing_cli.engine.algorithms import REFERENCES
+
+    if getattr(spec, "profile", "") != "generic":
+        return
+    asked = list(dict.fromkeys(a for cfgs in configs for a in cfgs))
+    refs = [a for a in asked if a in REFERENCES]
+    if refs and spec.predict_at is not None:
+        raise ConfigError(
+            f"{refs[0]}: the references are not replayed with delayed labels (predict_at ="
+            f" {spec.predict_at!r}), in a sweep as in `sentencing replay`"
+        )
+    if "group_median" in asked and spec.report_group is None:
+        raise ConfigError(
+            "group_median needs a group column: declare one as [report] group in the spec"
+        )
+
+
 def _order_scheme(spec: Any, scheme: str | None, orders: int) -> tuple[str, str, str]:
     """The order scheme that runs (``None``: ``within-date`` for a table with dates, ``shuffle``
     without), the table's own replay order, and the sentence describing order 0.
@@ -709,6 +744,7 @@ def plan_cases(
     params, configs = _case_params(grid, base, algorithms)
     spec, stream, table = _read_table(cases, features, batch_size, subsets)
     generic = getattr(spec, "profile", "") == "generic"
+    _check_references(spec, configs)
     order_scheme, own_order, order_note = _order_scheme(spec, order_scheme, orders)
     if orders:
         notify(f"orders: the table's own ({own_order}) and {orders} random, scheme {order_scheme}")
