@@ -21,6 +21,7 @@ Usage (from the repository root; the 10 M run needs a few GB of disk and several
 
     python benchmarks/bench_stream.py --quick
     python benchmarks/bench_stream.py --n 10000000 --csv --stages --before ../old-checkout
+    python benchmarks/bench_stream.py --quick --only-sample --before ../old-checkout  # sample alone
 """
 
 from __future__ import annotations
@@ -39,8 +40,13 @@ ROOT = Path(__file__).resolve().parent.parent
 
 FLOOR = """
 import sys, time
-import numpy as np, pyarrow as pa, pyarrow.parquet as pq
+import numpy as np, pyarrow as pa, pyarrow.compute, pyarrow.parquet as pq
 src, out = sys.argv[1], sys.argv[2]
+# the 16 flag columns of the default spec (#13); the two derived ones stand in as copies
+FLAGS = ["surrender", "confession", "court_plea", "plea_leniency", "compensation", "forgiveness",
+         "reconciliation", "victim_fault", "accessory", "attempted", "recidivist", "prior_record",
+         "weapon", "cruel_means", "minor_offender", "elderly_offender"]
+SOURCE = {"minor_offender": "accessory", "elderly_offender": "attempted"}
 t = pq.read_table(src)
 n = t.num_rows
 schema = pa.schema([
@@ -53,6 +59,7 @@ schema = pa.schema([
     pa.field("tier", pa.string()),
     pa.field("province", pa.string()),
     pa.field("learned", pa.bool_(), nullable=False),
+    *(pa.field("flag:" + f, pa.bool_(), nullable=False) for f in FLAGS),
     pa.field("pred_proposed", pa.float64(), nullable=False),
     pa.field("pred_classical", pa.float64(), nullable=False),
     pa.field("pred_oracle", pa.float64()),
@@ -68,7 +75,9 @@ for start in range(0, n, 65536):
             pa.array(np.full(k, 2020, np.int32)), pa.array(np.arange(start, start + k)),
             s.column("sentence_months"), s.column("sentence_type"),
             s.column("sentence_type"), s.column("province"),
-            pa.array(np.ones(k, bool)), pa.array(rng.random(k) * 40),
+            pa.array(np.ones(k, bool)),
+            *(pa.compute.fill_null(s.column(SOURCE.get(f, f)), False) for f in FLAGS),
+            pa.array(rng.random(k) * 40),
             pa.array(rng.random(k) * 40), s.column("true_mean_months")]
     w.write_table(pa.Table.from_arrays(cols, schema=schema), row_group_size=k)
 w.close()
@@ -107,7 +116,13 @@ def _load() -> str:
 
 
 def _steps(
-    work: Path, n: int, tag: str, env: dict[str, str], csv: bool, root: Path = ROOT
+    work: Path,
+    n: int,
+    tag: str,
+    env: dict[str, str],
+    csv: bool,
+    root: Path = ROOT,
+    only_sample: bool = False,
 ) -> dict[str, Result]:
     """Run the steps with the code in ``root`` (``python -m`` imports from the working folder)."""
     py = [sys.executable, "-m", "sentencing_cli"]
@@ -125,6 +140,8 @@ def _steps(
     out["sentencing sample"] = _run(
         [*py, "sample", "--n", str(n), "--seed", "0", "--out", str(cases), "--force"], root, env
     )
+    if only_sample:
+        return out
     out["sentencing replay"] = _run(
         [*py, "replay", str(cases), "--out", str(work / f"run-{tag}"), "--quiet", "--force"],
         root,
@@ -177,8 +194,12 @@ def _stages(work: Path) -> None:
     t_read = time.perf_counter() - t
     feat = Featuriser(spec)
     states = rp.initial_states(configs, feat.dim, list(feat.names))
-    writer = rp.PredictionWriter(work / "stages-predictions.parquet", configs)
-    times = dict.fromkeys(("stream", "featurise", "replay", "write"), 0.0)
+    flags = rp.carried_flags(spec, list(feat.names))
+    writer = rp.PredictionWriter(work / "stages-predictions.parquet", configs, flags)
+    # the same file without the circumstance flags (#13), to price them in the same run
+    bare = rp.PredictionWriter(work / "stages-predictions-bare.parquet", configs)
+    times = dict.fromkeys(("stream", "featurise", "replay", "write", "bare"), 0.0)
+    cpu = dict.fromkeys(("write", "bare"), 0.0)  # CPU seconds of the two writers
     buffer = None
     stream = read_cases(cases, spec)
     it = iter(stream)
@@ -199,10 +220,16 @@ def _stages(work: Path) -> None:
                          learn=batch.learn, offset=batch.offset)  # fmt: skip
             preds[name], states[name] = res.predictions, res.state
         times["replay"] += time.perf_counter() - t
-        t = time.perf_counter()
-        writer.write(batch, {k: np.asarray(v) for k, v in preds.items()})
-        times["write"] += time.perf_counter() - t
-    writer.close()
+        for key, w in (("write", writer), ("bare", bare)):
+            t, c = time.perf_counter(), time.process_time()
+            w.write(batch, {k: np.asarray(v) for k, v in preds.items()})
+            times[key] += time.perf_counter() - t
+            cpu[key] += time.process_time() - c
+    for key, w in (("write", writer), ("bare", bare)):
+        t, c = time.perf_counter(), time.process_time()
+        w.close()
+        times[key] += time.perf_counter() - t
+        cpu[key] += time.process_time() - c
     rows = {
         "read (Parquet batches alone)": t_read,
         "key scan, coerce and check (stream minus read)": times["stream"] - t_read,
@@ -217,6 +244,14 @@ def _stages(work: Path) -> None:
     for name, sec in rows.items():
         print(f"| {name} | {sec:.2f} | {sec / total:.0%} |")
     print(f"| sum | {total:.2f} | 100% |")
+    sizes = [(work / f"stages-predictions{x}.parquet").stat().st_size / 1e6 for x in ("", "-bare")]
+    print(
+        f"\nThe {len(flags)} flag columns: write {times['write']:.2f} s wall /"
+        f" {cpu['write']:.2f} s CPU with them, {times['bare']:.2f} s / {cpu['bare']:.2f} s"
+        f" without (ratio {times['write'] / times['bare']:.2f} wall,"
+        f" {cpu['write'] / cpu['bare']:.2f} CPU); file {sizes[0]:.1f} MB with,"
+        f" {sizes[1]:.1f} MB without."
+    )
     t = time.perf_counter()
     data = render.compute(work / "run-after")
     t_compute = time.perf_counter() - t
@@ -224,6 +259,12 @@ def _stages(work: Path) -> None:
     t = time.perf_counter()
     render._render(data, work / "stages-report")
     t_render = time.perf_counter() - t
+    from sentencing_cli.report.circumstances import circumstances
+
+    t = time.perf_counter()  # the bias sections' own pass (#13; the algorithms' two series)
+    circumstances(work / "run-after", data, None)
+    print(f"\nBias and learning sections (second pass over the predictions): "
+          f"{time.perf_counter() - t:.2f} s")  # fmt: skip
     total = t_compute + t_render
     print("\nReport by stage, in process:\n")
     print("| stage | s | share |")
@@ -241,6 +282,9 @@ def main() -> None:
     ap.add_argument("--before", type=Path, default=None, help="checkout of the code before")
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--keep", action="store_true", help="keep the generated files")
+    ap.add_argument(
+        "--only-sample", action="store_true", help="time only the floor and `sentencing sample`"
+    )
     args = ap.parse_args()
     n = 2_000_000 if args.quick else args.n
     work = args.workdir or Path(tempfile.mkdtemp(prefix="bench-stream-"))
@@ -249,7 +293,7 @@ def main() -> None:
     env_after.pop("PYTHONPATH", None)
     print(f"n = {n:,} cases; load average at start {_load()}; {os.cpu_count()} CPUs")
     try:
-        after = _steps(work, n, "after", env_after, args.csv)
+        after = _steps(work, n, "after", env_after, args.csv, only_sample=args.only_sample)
         floor = _run(
             [sys.executable, "-c", FLOOR, str(work / "cases-after.parquet"), str(work / "f.pq")],
             ROOT,
@@ -259,10 +303,13 @@ def main() -> None:
         if args.before is not None:
             old = args.before.resolve()
             env_before = dict(env_after, PYTHONPATH=str(old))
-            before = _steps(work, n, "before", env_before, csv=False, root=old)
+            before = _steps(work, n, "before", env_before, False, old, only_sample=args.only_sample)
         size_in = (work / "cases-after.parquet").stat().st_size / 2**20
-        size_pred = (work / "run-after" / "predictions.parquet").stat().st_size / 2**20
-        print(f"input {size_in:.0f} MB Parquet; predictions.parquet {size_pred:.0f} MB")
+        print(f"input {size_in:.0f} MB Parquet", end="")
+        if not args.only_sample:
+            size_pred = (work / "run-after" / "predictions.parquet").stat().st_size / 2**20
+            print(f"; predictions.parquet {size_pred:.0f} MB", end="")
+        print()
         print(f"load average at end {_load()}\n")
         head = "| step | "
         head += "before wall s | before CPU s | before MB | " if before else ""
@@ -281,12 +328,15 @@ def main() -> None:
                     b = f"{bw:.1f} | {bc:.1f} | {br:.0f} | "
             print(f"| {step} | {b}{wall:.1f} | {cpu:.1f} | {rss:.0f} | "
                   f"{wall / floor[0]:.2f} | {cpu / floor[2]:.2f} |")  # fmt: skip
-        if args.quick:
+        if args.quick and args.only_sample:
+            ok_s = after["sentencing sample"][0] <= 1.5 * floor[0]
+            print(f"\nquick check: sample <= 1.5x floor: {'met' if ok_s else 'missed'}")
+        elif args.quick:
             ok_r = after["sentencing replay"][0] <= 2 * floor[0]
             ok_s = after["sentencing sample"][0] <= 1.5 * floor[0]  # wall time, as the issue says
             print(f"\nquick check: replay <= 2x floor: {'met' if ok_r else 'missed'}; "
                   f"sample <= 1.5x floor: {'met' if ok_s else 'missed'}")  # fmt: skip
-        if args.stages:
+        if args.stages and not args.only_sample:
             _stages(work)
     finally:
         if not args.keep and args.workdir is None:

@@ -85,23 +85,16 @@ _ARROW = {
 def forward_target(values: np.ndarray, transform: str) -> np.ndarray:
     """The model scale: ``log(y)``, ``log1p(y)`` or ``y`` (``log(0) = -inf``: an absent bound).
 
-    An absent lower bound (``-inf``) stays absent (``log(-inf)`` would be NaN).
-
-    >>> forward_target(np.array([1.0, np.e, 0.0, -np.inf]), "log").tolist()
-    [0.0, 1.0, -inf, -inf]
-    >>> forward_target(np.array([-np.inf, np.inf]), "log1p").tolist()
-    [-inf, inf]
+    >>> forward_target(np.array([1.0, np.e, 0.0]), "log").tolist()
+    [0.0, 1.0, -inf]
     """
     v = np.asarray(values, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         if transform == "log":
-            out = np.log(v)
-        elif transform == "log1p":
-            out = np.log1p(v)
-        else:
-            return v.copy()
-    out[v == -np.inf] = -np.inf
-    return out
+            return np.log(v)
+        if transform == "log1p":
+            return np.log1p(v)
+    return v.copy()
 
 
 def inverse_target(values: np.ndarray, transform: str) -> np.ndarray:
@@ -493,6 +486,7 @@ class GenericFeaturiser(Featuriser):
         y_orig = _floats(table, spec.target)
         tf = spec.target_transform
         lower = forward_target(_bound_values(table, spec.lower, -np.inf), tf)
+        lower[np.isnan(lower)] = -np.inf  # log(-inf), or a floor below the transform's domain
         upper = forward_target(_bound_values(table, spec.upper, np.inf), tf)
         offset: np.ndarray | None = None
         if spec.offset == "lower":
