@@ -909,3 +909,34 @@ def test_generic_table_without_a_group_has_no_group_median(tmp_path: Path) -> No
     assert res.exit_code == 0, res.output
     manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
     assert manifest["config"]["references"] == ["mean", "median", "hindsight_ols"]
+
+
+def test_by_columns_whose_names_share_a_slug_get_distinct_files(tmp_path: Path) -> None:
+    # "法院" and "省份" used to both become "by_column.csv" (one table silently overwrote the
+    # other); "a b" and "a/b" both spell "a_b" in a file name.
+    n = 60
+    cols = {
+        "id": [f"K{i}" for i in range(n)],
+        "months": [float(6 + i % 11) for i in range(n)],
+        "priors": [i % 4 for i in range(n)],
+        "法院": [["中院", "基层"][i % 2] for i in range(n)],
+        "省份": [["广东", "浙江", "四川"][i % 3] for i in range(n)],
+        "a b": [["x", "y"][i % 2] for i in range(n)],
+        "a/b": [["p", "q", "r"][i % 3] for i in range(n)],
+    }
+    path = write_table(cols, tmp_path / "t.parquet")
+    spec = write_spec(
+        tmp_path / "s.toml",
+        '[table]\nid = "id"\ntarget = "months"\norder = "row"\n[features]\nnumeric = ["priors"]\n'
+        '[report]\nby = ["法院", "省份", "a b", "a/b"]\n',
+    )
+    res = cli("run", path, "--features", spec, "--out", tmp_path / "r", "--quiet")
+    assert res.exit_code == 0, res.output
+    tables = {p.name for p in (tmp_path / "r" / "tables").iterdir()}
+    assert {"by_法院.csv", "by_省份.csv", "by_a_b.csv", "by_a_b_2.csv"} <= tables
+    first = (tmp_path / "r" / "tables" / "by_a_b.csv").read_text(encoding="utf-8")
+    second = (tmp_path / "r" / "tables" / "by_a_b_2.csv").read_text(encoding="utf-8")
+    assert first.splitlines()[0].startswith("a b,")
+    assert second.splitlines()[0].startswith("a/b,")
+    figures = {p.stem for p in (tmp_path / "r" / "figures").iterdir()}
+    assert {"criterion_by_法院", "criterion_by_省份", "criterion_by_a_b_2"} <= figures

@@ -648,8 +648,39 @@ def _worst_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
 
 
 def _slug(name: str) -> str:
-    """A file-name-safe form of a column name (``by_<slug>.csv``)."""
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "column"
+    """A file-name-safe form of a column name (``by_<slug>.csv``): letters of any script kept.
+
+    >>> _slug("法院 名称"), _slug("court/level"), _slug("..")
+    ('法院_名称', 'court_level', 'column')
+    """
+    return re.sub(r"[^\w.-]+", "_", name).strip("._") or "column"
+
+
+def _slugs(names: list[str], taken: set[str] | None = None) -> dict[str, str]:
+    """One distinct slug per name, in order: a clash gets ``_2``, ``_3``... (never overwritten).
+
+    ``taken`` holds slugs already used by the caller's other files.
+
+    >>> _slugs(["a b", "a/b", "?"], taken={"year"})
+    {'a b': 'a_b', 'a/b': 'a_b_2', '?': 'column'}
+    """
+    used = set(taken or ())
+    out: dict[str, str] = {}
+    for name in names:
+        base = _slug(name)
+        slug, k = base, 1
+        while slug in used:
+            k += 1
+            slug = f"{base}_{k}"
+        used.add(slug)
+        out[name] = slug
+    return out
+
+
+def _by_slugs(data: ReportData) -> dict[str, str]:
+    """The file slug of each ``[report] by`` column (``year`` reserved when the table is dated)."""
+    cols = [g[len(BY_PREFIX) :] for g in _by_keys(data)]
+    return _slugs(cols, taken={"year"} if "year" in data.by else set())
 
 
 def _by_keys(data: ReportData) -> list[str]:
@@ -662,10 +693,11 @@ def _tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[Any]]
         out = {"overall": ("Overall", *_overall_rows(data))}
         if "year" in data.by:
             out["by_year"] = ("By year", *_group_rows(data, "year"))
+        slugs = _by_slugs(data)
         for g in _by_keys(data):
             col = g[len(BY_PREFIX) :]
             header, rows = _group_rows(data, g)
-            out[f"by_{_slug(col)}"] = (f"By {col}", [col, *header[1:]], rows)
+            out[f"by_{slugs[col]}"] = (f"By {col}", [col, *header[1:]], rows)
         out["coefficients"] = ("Final coefficients by feature", *_coef_rows(data))
         out["worst_predictions"] = (
             f"The {WORST} worst predictions ({data.algorithms[0]}: the largest errors in"
@@ -784,8 +816,9 @@ def _bar_figures(data: ReportData) -> list[tuple[str, str, str]]:
             ("tier", "tier (Article 234)", "criterion_by_tier"),
         ]
     out = [("year", "year", "criterion_by_year")] if "year" in data.by else []
+    slugs = _by_slugs(data)
     out += [
-        (g, g[len(BY_PREFIX) :], f"criterion_by_{_slug(g[len(BY_PREFIX) :])}")
+        (g, g[len(BY_PREFIX) :], f"criterion_by_{slugs[g[len(BY_PREFIX) :]]}")
         for g in _by_keys(data)
     ]
     return out
@@ -1395,6 +1428,7 @@ def _bias_tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[
             header,
             rows,
         )
+    bias_slugs = _slugs([label for _, label in circ.groupings], taken={"circumstance"})
     for g, label in circ.groupings:
         per_key = circ.by_group.get(g)
         if not per_key:
@@ -1405,7 +1439,8 @@ def _bias_tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[
         for key, per in per_key.items():
             row = [key, per[circ.series[0]]["n"], *(per[s]["bias"] for s in circ.series)]
             rows.append(row + [_half95(per[s]["se"]) for s in circ.series])
-        out[f"bias_by_{_slug(label)}"] = (f"Bias by {label} (mean y_hat - y, {unit})", header, rows)
+        title = f"Bias by {label} (mean y_hat - y, {unit})"
+        out[f"bias_by_{bias_slugs[label]}"] = (title, header, rows)
     return out
 
 
