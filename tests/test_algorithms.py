@@ -144,6 +144,27 @@ def test_kernel_matches_reference(model: str, loss: str, rule: str) -> None:
     assert np.abs(res.state.theta - theta0).max() > 0.01  # it learned something
 
 
+@pytest.mark.parametrize("model", ["linear", "saturated"])
+def test_adagrad_matches_reference_at_a_vectorised_width(model: str) -> None:
+    # The compiled adagrad step runs its loop over j in SIMD lanes (kernel._adagrad_step): at
+    # d = 37 (several full vectors and a remainder) with exact zeros in phi it must still agree
+    # with the plain-Python reference to 1e-12, gains (a reassociated sum) included.
+    rng = np.random.default_rng(11)
+    n, d = 300, 37
+    phi = rng.normal(size=(n, d)) * (rng.uniform(size=(n, d)) < 0.6)
+    phi[:, 0] = 1.0
+    y = phi @ rng.normal(size=d) + 0.2 * rng.normal(size=n)
+    lower, upper = np.full(n, -2.0), np.full(n, 2.0)
+    cfg = EngineConfig(model=model, rule="adagrad", mu=0.2, eps=0.5)
+    res = replay(phi, y, config=cfg, lower=lower, upper=upper)
+    ref = reference_replay(phi.tolist(), y.tolist(), cfg, [0.0] * d, cfg.r_initial, 0,
+                           lower.tolist(), upper.tolist(), [True] * n, [0.0] * n)  # fmt: skip
+    for key, got in (("predictions", res.predictions), ("gains", res.gains)):
+        np.testing.assert_allclose(got, ref[key], rtol=1e-12, atol=1e-12, err_msg=key)
+    np.testing.assert_allclose(res.state.theta, ref["theta"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(res.state.aux["G"], ref["aux"], rtol=1e-12, atol=1e-12)
+
+
 # ---------------------------------------------------------------- references, independently
 def _brute_running(y: np.ndarray, learn: np.ndarray, stat) -> list[float]:
     out, past = [], []

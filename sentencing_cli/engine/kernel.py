@@ -115,12 +115,22 @@ def new_outputs(n: int) -> Outputs:
     return Outputs(*(np.empty(n) for _ in Outputs._fields))
 
 
-@numba.njit(cache=True, nogil=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
 def _adagrad_step(
     hyper: Hyper, theta: np.ndarray, G: np.ndarray, row: np.ndarray, slope: float, s: float
 ) -> tuple[float, bool]:
     """``adagrad``'s step of :func:`sg_update` (a call of its own: it keeps the scalar rules'
-    inlined loop small)."""
+    inlined loop small).
+
+    Compiled with ``error_model="numpy"``: under numba's default (Python) error model every
+    float division carries a test for a zero divisor (to raise ``ZeroDivisionError``), and that
+    branch kept the loop over ``j`` scalar: one ``sqrt`` and one division at a time. Without it
+    the loop vectorises (``vsqrtpd``/``vdivpd``, both correctly rounded like their scalar forms:
+    ``theta`` and ``G`` are bit for bit those of the scalar loop; only the sum of the gains in
+    ``mu_k`` is reassociated). Nothing else changes: ``eps > 0`` (the configuration refuses
+    anything else) and ``G_j >= 0``, so the divisor ``sqrt(eps + G_j)`` is never 0, and
+    ``d >= 1``.
+    """
     d = theta.shape[0]
     mu = hyper.mu
     eps = hyper.eps
@@ -364,8 +374,9 @@ def replay_kernel(
 #   there is nothing for SIMD to take over, and the one-loop kernel is already faster than the
 #   proposed rule's blocks (linear, d = 20: 43.8 ns per case classical one loop against 69.0 ns
 #   proposed blocks);
-# * adagrad's d square roots per case are already vectorised by the compiled loop over j, and its
-#   update needs them inside that loop: a separate pass would read G twice;
+# * adagrad's d square roots and divisions per case are vectorised by the compiled loop over j
+#   (see _adagrad_step), and its update needs them inside that loop: a separate pass would read
+#   G twice;
 # * rls is O(d^2) per case in the P update; the gain is a by-product of P phi_k;
 # * above d = 32 reading phi dominates (d = 200: one loop 368.5 ns, blocks 448.3 ns): the second
 #   read of each row in step (3) costs more than the scalar log and pow it saves.
