@@ -244,6 +244,24 @@ def _tree_counts(tree: np.ndarray) -> np.ndarray:
     return out
 
 
+def _ranks(known: np.ndarray, new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sorted distinct values of ``known`` (sorted, distinct) and ``new``, and the index of
+    each of ``new`` among them.
+
+    Hash-based (pandas' ``factorize``, ``O(n)``), then a search among the few distinct values:
+    sorting or binary-searching every target cost more than the median's own loop.
+
+    >>> v, r = _ranks(np.array([2.0, 5.0]), np.array([5.0, 1.0, 5.0, 3.0]))
+    >>> v.tolist(), r.tolist()
+    ([1.0, 2.0, 3.0, 5.0], [3, 0, 3, 2])
+    """
+    import pandas as pd
+
+    codes, uniques = pd.factorize(new)
+    values = np.union1d(known, uniques)
+    return values, np.searchsorted(values, uniques)[codes]
+
+
 def running_median(
     y: np.ndarray, learn: np.ndarray, state: MedianState, *, empty: float = 0.0
 ) -> tuple[np.ndarray, MedianState]:
@@ -252,12 +270,13 @@ def running_median(
     y = np.asarray(y, np.float64)
     learn = np.asarray(learn, np.bool_)
     new = y[learn]
-    values = np.union1d(state.values, new) if new.size else state.values
-    counts = np.zeros(values.shape[0], np.int64)
-    counts[np.searchsorted(values, state.values)] = state.counts
     rank = np.zeros(y.shape[0], np.int64)
     if new.size:
-        rank[learn] = np.searchsorted(values, new)
+        values, rank[learn] = _ranks(state.values, new)
+    else:
+        values = state.values
+    counts = np.zeros(values.shape[0], np.int64)
+    counts[np.searchsorted(values, state.values)] = state.counts
     tree = _build_tree(counts)
     out = np.empty(y.shape[0])
     _median_loop(tree, values, state.size, rank, learn, out)
@@ -295,12 +314,12 @@ def group_median(
     index = {k: i for i, k in enumerate(names)}
     group = np.array([index[k] for k in labels], np.int64)[codes]
     new = y[learn]
-    values = np.unique(
-        np.concatenate([overall.values, *(st.values for st in states.values()), new])
-    )
+    known = np.unique(np.concatenate([overall.values, *(st.values for st in states.values())]))
     rank = np.zeros(y.shape[0], np.int64)
     if new.size:
-        rank[learn] = np.searchsorted(values, new)
+        values, rank[learn] = _ranks(known, new)
+    else:
+        values = known
 
     def counts_of(st: MedianState) -> np.ndarray:
         c = np.zeros(values.shape[0], np.int64)
@@ -349,18 +368,43 @@ class NormalEquations:
         self._pending = 0
 
     def _sum(self, final: bool) -> None:
-        if not self._pending:
+        # Chunk by chunk: a chunk inside one pending batch is a view of it (no copy); only a
+        # chunk that straddles two batches is assembled. phi'phi by BLAS (numpy calls syrk for
+        # x.T @ x), one chunk at a time, in the same order whatever the batches were.
+        if self._pending < self.CHUNK and not (final and self._pending):
             return
-        x = np.concatenate(self._rows)
-        t = np.concatenate(self._targets)
-        start = 0
-        while x.shape[0] - start >= self.CHUNK or (final and start < x.shape[0]):
-            xc, tc = x[start : start + self.CHUNK], t[start : start + self.CHUNK]
+        # One BLAS thread: a chunk's syrk is ~0.1 s at d = 200, too short for threads to pay
+        # on a busy machine (measured: two OpenBLAS threads ran it 4 to 20 times slower than
+        # one, in CPU and in wall time, at a load average of 4 to 8 on 2 cores;
+        # benchmarks/RESULTS.md, "Algorithms"). The sums are the same bits either way.
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            self._sum_chunks(final)
+
+    def _sum_chunks(self, final: bool) -> None:
+        rows, targets = self._rows, self._targets
+        while self._pending >= self.CHUNK or (final and self._pending):
+            size = min(self.CHUNK, self._pending)
+            if rows[0].shape[0] >= size:
+                xc, tc = rows[0][:size], targets[0][:size]
+                rows[0], targets[0] = rows[0][size:], targets[0][size:]
+            else:
+                xs, ts, need = [], [], size
+                while need:
+                    take = min(need, rows[0].shape[0])
+                    xs.append(rows[0][:take])
+                    ts.append(targets[0][:take])
+                    rows[0], targets[0] = rows[0][take:], targets[0][take:]
+                    need -= take
+                    if not rows[0].shape[0]:
+                        del rows[0], targets[0]
+                xc, tc = np.concatenate(xs), np.concatenate(ts)
+            if rows and not rows[0].shape[0]:
+                del rows[0], targets[0]
             self.xtx += xc.T @ xc
             self.xty += xc.T @ tc
-            start += xc.shape[0]
-        self._rows, self._targets = ([x[start:]], [t[start:]]) if start < x.shape[0] else ([], [])
-        self._pending = x.shape[0] - start
+            self._pending -= size
 
     def add(
         self, phi: np.ndarray, y: np.ndarray, learn: np.ndarray, offset: np.ndarray | float
