@@ -16,7 +16,10 @@ from sentencing_cli import ConfigError, EngineConfig, EngineState, StateError, r
 from sentencing_cli.engine.algorithms import (
     ALGORITHMS,
     LEARNERS,
+    NOT_ONLINE,
     REFERENCES,
+    algorithm_code,
+    is_learner,
 )
 from sentencing_cli.engine.losses import LOSSES
 from sentencing_cli.engine.presets import PAPER_ALGORITHMS
@@ -52,6 +55,17 @@ def _stream(model: str, loss: str, n: int, seed: int) -> dict[str, np.ndarray]:
 def test_one_registry_of_names() -> None:
     assert tuple(ALGORITHMS) == (*LEARNERS, *REFERENCES)
     assert set(PAPER_ALGORITHMS) <= set(LEARNERS)
+    # the codes are the kernel's integer `rule` (a typed int field): distinct plain integers
+    codes = list(ALGORITHMS.values())
+    assert all(type(c) is int for c in codes)
+    assert len(set(codes)) == len(codes)
+    assert [algorithm_code(n) for n in ALGORITHMS] == codes
+    # only the hindsight fit sees the future; every other name predicts online
+    assert NOT_ONLINE == ("hindsight_ols",)
+    assert [n for n in ALGORITHMS if is_learner(n)] == ["proposed", "classical", "nlms",
+                                                         "adagrad", "rls"]  # fmt: skip
+    with pytest.raises(ValueError, match=r"unknown algorithm 'sgd'; choose one of adagrad, "):
+        algorithm_code("sgd")
 
 
 # ---------------------------------------------------------------- hand-computed first steps
