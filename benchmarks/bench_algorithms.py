@@ -15,7 +15,13 @@ the rate is ``n`` over the median *CPU time of this process* (``time.process_tim
 shared machine the wall time measures the other sessions' load too; all code here is
 single-threaded except the BLAS call of ``hindsight_ols``'s fit, whose threads are summed), and
 the ratio is to ``proposed`` on the same model.
-``rls`` at ``d = 200`` is ``O(d^2)`` per case and timed on ``--rls-n`` cases.
+``rls`` at ``d = 200`` is ``O(d^2)`` per case and timed on ``--rls-n`` cases. The wall-clock
+rate (median of the same repeats) is printed beside it.
+
+``hindsight_ols`` forms ``phi'phi``, ``d (d + 1) / 2`` multiply-adds per case (BLAS syrk): a row
+"BLAS floor" times a bare ``x.T @ x`` on the same chunks of ``NormalEquations.CHUNK`` rows with
+one BLAS thread (as the fit runs), the most the fit could reach on this machine; its ratio column
+is ``hindsight_ols`` over that floor.
 
 Targets (issue 9): ``nlms`` and ``adagrad`` within 2x of ``proposed`` (ratio >= 0.5); ``rls``
 >= 1 M cases/s at ``d = 20``; the references >= 5 M cases/s. The table is written as the
@@ -26,6 +32,8 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import os
+import resource
 import statistics
 import sys
 import time
@@ -40,10 +48,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_engine import fmt_rate, machine_info, make_stream, write_section
 
 from sentencing_cli import EngineConfig, replay
+from sentencing_cli.engine.references import NormalEquations
 
 SECTION = "## Algorithms"
 LEARNERS = ("proposed", "classical", "nlms", "adagrad", "rls")
 REFERENCES = ("mean", "median", "group_median", "hindsight_ols")
+#: The row timing a bare ``phi'phi`` (see the module docstring).
+FLOOR = "BLAS floor"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     command = " ".join(["python", "benchmarks/bench_algorithms.py", *sys.argv[1:]])
     date = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     info = machine_info()
+    started = time.perf_counter()
     lines = []
     for d in args.dims:
         n = args.n if d <= 20 else max(1, args.n // 5)
@@ -86,17 +98,23 @@ def main(argv: list[str] | None = None) -> int:
                 return replay(phi, months, config=cfg, groups=groups)
 
             runs["(any)", rule] = (run_ref, n)
+        runs["(any)", FLOOR] = (lambda phi=s.phi: blas_floor(phi), n)
         for f, _ in runs.values():  # warm-up: compilation or numba's cache load
             f()
         times: dict[tuple[str, str], list[float]] = {k: [] for k in runs}
+        walls: dict[tuple[str, str], list[float]] = {k: [] for k in runs}
         for _ in range(args.repeats):
             for key, (f, _) in runs.items():
-                t0 = time.process_time()
+                t0, w0 = time.process_time(), time.perf_counter()
                 f()
                 times[key].append(time.process_time() - t0)
+                walls[key].append(time.perf_counter() - w0)
         rate = {k: runs[k][1] / statistics.median(v) for k, v in times.items()}
+        wall = {k: runs[k][1] / statistics.median(v) for k, v in walls.items()}
         for (model, rule), r in rate.items():
             base = rate["linear" if model == "(any)" else model, "proposed"]
+            if rule == "hindsight_ols":
+                base = rate["(any)", FLOOR]
             ratio = r / base
             note = ""
             if rule in ("nlms", "adagrad"):
@@ -105,9 +123,13 @@ def main(argv: list[str] | None = None) -> int:
                 note = f">= 1 M/s: {'met' if r >= 1e6 else 'MISSED'}"
             elif rule in REFERENCES:
                 note = f">= 5 M/s: {'met' if r >= 5e6 else 'MISSED'}"
+                if rule == "hindsight_ols":
+                    note += " (ratio: to the BLAS floor)"
+            elif rule == FLOOR:
+                note = f"{d * (d + 1) // 2:,} multiply-adds per case"
             line = (
                 f"| {d} | {model} | {rule} | {runs[model, rule][1]:,} | {fmt_rate(r)} |"
-                f" {ratio:.2f} | {note} |"
+                f" {fmt_rate(wall[model, rule])} | {ratio:.2f} | {note} |"
             )
             lines.append(line)
             print(line, flush=True)
@@ -127,14 +149,20 @@ def main(argv: list[str] | None = None) -> int:
             "to `proposed` on the same model (references: to `proposed`, linear) in the same run."
             " References",
             "replay whole-month targets with three groups; `hindsight_ols` includes its fit.",
+            f"`{FLOOR}`: a bare `x.T @ x` on the same chunks, one BLAS thread (the ratio of",
+            "`hindsight_ols` is to it). Wall-clock rates (median of the same repeats) beside.",
             "",
-            "| d | model | algorithm | cases timed | cases/s | ratio to proposed | target |",
-            "|---:|---|---|---:|---:|---:|---|",
+            "| d | model | algorithm | cases timed | cases/s (CPU) | cases/s (wall) |"
+            " ratio to proposed | target |",
+            "|---:|---|---|---:|---:|---:|---:|---|",
             *lines,
             "",
             "Machine:",
             "",
             *(f"- {k}: {v}" for k, v in info.items()),
+            f"- load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}",
+            f"- CPU seconds of the process (user + sys): {cpu_seconds():.1f}, wall seconds:"
+            f" {time.perf_counter() - started:.1f}",
             "",
         ]
     )
@@ -143,6 +171,23 @@ def main(argv: list[str] | None = None) -> int:
         write_section_named(args.out, section)
         print(f"wrote {args.out}")
     return 0
+
+
+def blas_floor(phi: np.ndarray) -> None:
+    """A bare ``x.T @ x`` on ``phi``'s chunks of ``NormalEquations.CHUNK`` rows, one BLAS thread:
+    the floor of the hindsight fit's ``phi'phi``."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        for start in range(0, phi.shape[0], NormalEquations.CHUNK):
+            x = phi[start : start + NormalEquations.CHUNK]
+            x.T @ x
+
+
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process so far (all threads)."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
 
 
 def write_section_named(path: Path, section: str) -> None:
