@@ -3,6 +3,8 @@ fitting bit for bit, River-style learning one dict at a time, parameters."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -78,6 +80,32 @@ def test_rls_recovers_the_coefficients() -> None:
     reg = OnlineRegressor(algorithm="rls").fit(X, Y)
     assert reg.intercept_ == pytest.approx(2.0, abs=0.03)
     np.testing.assert_allclose(reg.coef_, [1.0, -2.0, 0.5], atol=0.03)
+
+
+def test_defaults_are_the_documented_ones() -> None:
+    # docs/algorithms.md's table of options (the paper's mu, beta1, beta2, beta3; r0 1; eps 1;
+    # lambda 1; delta 100) and EngineConfig's other defaults, written out by hand
+    assert OnlineRegressor().get_params() == {
+        "algorithm": "proposed", "model": "linear", "loss": "squared", "mu": 0.3,
+        "beta1": 0.5, "beta2": 0.51, "beta3": 2.0, "r0": 1.0, "noise_sd": 1.0,
+        "huber_delta": 1.0, "quantile_tau": 0.5, "theta0": 0.0, "eps": 1.0, "forgetting": 1.0,
+        "rls_delta": 100.0, "lower": None, "upper": None, "fit_intercept": True,
+    }  # fmt: skip
+
+
+def test_saturated_model_uses_the_bounds_given() -> None:
+    # At z = 0 (a zero row, no intercept) the saturated link is E[clip(Z, L, U)], Z ~ N(0, 1):
+    # L Phi(L) + phi(L) - phi(U) + U (1 - Phi(U)); with L = 0, U = 10 that is phi(0) - phi(10)
+    # + 10 (1 - Phi(10)) = 1 / sqrt(2 pi) to 1e-20.
+    reg = OnlineRegressor(model="saturated", lower=0.0, upper=10.0, fit_intercept=False)
+    reg.fit(X, np.clip(Y, 0.0, 10.0))
+    assert reg.predict(np.zeros((1, 3)))[0] == pytest.approx(1 / math.sqrt(2 * math.pi), rel=1e-12)
+    # and the bounds are the ones given: with U = 1 the same row gives
+    # phi(0) - phi(1) + 1 - Phi(1) = 0.39894228 - 0.24197072 + 0.15865525
+    reg.set_params(upper=1.0)
+    assert reg.predict(np.zeros((1, 3)))[0] == pytest.approx(0.31562681, abs=1e-8)
+    with pytest.raises(ValueError):
+        OnlineRegressor(model="saturated").fit(X, Y)  # no bounds
 
 
 def test_params_round_trip_and_refusals() -> None:
