@@ -104,7 +104,7 @@ def test_saturated_model_uses_the_bounds_given() -> None:
     # phi(0) - phi(1) + 1 - Phi(1) = 0.39894228 - 0.24197072 + 0.15865525
     reg.set_params(upper=1.0)
     assert reg.predict(np.zeros((1, 3)))[0] == pytest.approx(0.31562681, abs=1e-8)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="needs lower and upper bounds"):
         OnlineRegressor(model="saturated").fit(X, Y)  # no bounds
 
 
