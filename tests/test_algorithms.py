@@ -245,6 +245,38 @@ def test_hindsight_ols_is_the_least_squares_fit_of_the_whole_table() -> None:
     np.testing.assert_allclose(ne.solve(), np.linalg.lstsq(Xc, yc, rcond=None)[0], atol=1e-10)
 
 
+@pytest.mark.parametrize(
+    "cuts", [[53], [7, 7, 7, 32], [0, 3, 0, 11, 1, 38], [6, 8, 13, 26], [1] * 53]
+)
+def test_normal_equations_sum_fixed_chunks_whatever_the_batches(monkeypatch, cuts) -> None:
+    # X'X and X'(y - o) are summed over chunks of CHUNK learned rows counted from the first
+    # learned case, so every cut of the table gives the same bits: the expected sums are formed
+    # here chunk by chunk, in that order, from the learned rows themselves.
+    monkeypatch.setattr(NormalEquations, "CHUNK", 7)
+    rng = np.random.default_rng(8)
+    X = rng.normal(size=(53, 4))
+    y = rng.normal(size=53)
+    off = rng.normal(size=53)
+    learn = rng.uniform(size=53) > 0.25
+    ne = NormalEquations(4)
+    start = 0
+    for size in cuts:
+        end = start + size
+        ne.add(X[start:end], y[start:end], learn[start:end], off[start:end])
+        start = end
+    theta = ne.solve()
+    xl, tl = X[learn], (y - off)[learn]
+    xtx, xty = np.zeros((4, 4)), np.zeros(4)
+    for a in range(0, xl.shape[0], 7):
+        xtx += xl[a : a + 7].T @ xl[a : a + 7]
+        xty += xl[a : a + 7].T @ tl[a : a + 7]
+    assert ne.n == int(learn.sum())
+    assert np.array_equal(ne.xtx, xtx)
+    assert np.array_equal(ne.xty, xty)
+    np.testing.assert_allclose(theta, np.linalg.lstsq(xl, tl, rcond=None)[0], rtol=1e-10)
+    assert NormalEquations(4).solve().tolist() == [0.0] * 4  # no case: 0
+
+
 def test_median_state_round_trip_and_refusals() -> None:
     _, st_ = running_median(np.array([3.0, 1.0, 3.0]), np.ones(3, bool), MedianState())
     assert st_.to_dict() == {"values": [1.0, 3.0], "counts": [1, 2]}
