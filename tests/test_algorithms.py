@@ -215,6 +215,13 @@ def test_running_mean_is_exact_on_large_and_small_targets() -> None:
     res = replay(np.ones((4, 1)), y, config=EngineConfig(rule="mean"))
     # past sums 1e16, 1e16 + 1, 1: a naive float sum gives 0 for the last mean
     assert res.predictions.tolist() == [0.0, 1e16, (1e16 + 1.0) / 2, 1.0 / 3]
+    # targets larger than the running sum (Neumaier's other branch), the small part carried
+    # through several of them: past sums 3, 1e100 + 3, 3, 1e100 + 3, 3 (a naive float sum
+    # loses the 3 for good at the second case); math.fsum is the exactly rounded reference
+    y = [3.0, 1e100, -1e100, 1e100, -1e100, 0.0]
+    res = replay(np.ones((6, 1)), np.array(y), config=EngineConfig(rule="mean"))
+    assert res.predictions.tolist() == [0.0, *(math.fsum(y[:i]) / i for i in range(1, 6))]
+    assert res.predictions[-1] == 0.6
 
 
 def test_group_median_uses_the_group_and_falls_back_to_the_median() -> None:
