@@ -119,3 +119,47 @@ def test_params_round_trip_and_refusals() -> None:
         OnlineRegressor(mu=-1.0).fit(X, Y)
     with pytest.raises(ValueError, match="not fitted"):
         OnlineRegressor().predict(X)
+
+
+def test_input_errors_name_the_problem() -> None:
+    # the messages a user reads (scikit-learn's wording, so that its checks recognise them)
+    reg = OnlineRegressor()
+    cases = [
+        (X[:, 0], ValueError, "Expected 2D array, got 1D array instead. Reshape your data, e.g."
+         " with X.reshape(-1, 1) for one feature or X.reshape(1, -1) for one sample"),
+        (X[:0], ValueError, "Found array with 0 sample(s) (shape=(0, 3)) while a minimum of 1 is"
+         " required."),
+        (np.where(X > 2.5, np.nan, X), ValueError, "Input X contains NaN or infinity"),
+        (X + 0j, ValueError, "Complex data not supported"),
+    ]  # fmt: skip
+    for bad, kind, message in cases:
+        with pytest.raises(kind) as info:
+            reg.fit(bad, Y[: len(bad)])
+        assert str(info.value) == message
+    with pytest.raises(ValueError, match=r"^requires y to be passed, but the target y is None$"):
+        reg.fit(X, None)
+    scipy_sparse = pytest.importorskip("scipy.sparse")
+    with pytest.raises(TypeError) as info:
+        reg.fit(scipy_sparse.csr_matrix(X), Y)
+    assert str(info.value) == "OnlineRegressor does not accept sparse input; pass a dense array"
+
+
+def test_feature_names_follow_the_last_fit() -> None:
+    pd = pytest.importorskip("pandas")
+    frame = pd.DataFrame(X, columns=["age", "priors", "amount"])
+    reg = OnlineRegressor().fit(frame, Y)
+    assert reg.feature_names_in_.tolist() == ["age", "priors", "amount"]
+    with pytest.raises(ValueError, match="The feature names should match"):
+        reg.predict(frame.rename(columns={"age": "years"}))
+    reg.fit(X, Y)  # refitted on an array: no names any more
+    assert not hasattr(reg, "feature_names_in_")
+
+
+def test_it_is_a_regressor_for_scikit_learn() -> None:
+    base = pytest.importorskip("sklearn.base")
+    reg = OnlineRegressor()
+    assert base.is_regressor(reg)
+    tags = reg.__sklearn_tags__()
+    assert tags.target_tags.required
+    assert tags.target_tags.single_output
+    assert tags.regressor_tags.poor_score
