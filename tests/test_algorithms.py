@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -289,6 +290,18 @@ def test_median_state_round_trip_and_refusals() -> None:
     assert st_.to_dict() == {"values": [1.0, 3.0], "counts": [1, 2]}
     with pytest.raises(ValueError, match="sorted"):
         MedianState.from_dict({"values": [3.0, 1.0], "counts": [1, 1]})
+    bad_shape = "median values and counts must be finite, positive and of one length"
+    for data, message in (
+        ({"values": [1.0, 2.0], "counts": [1]}, bad_shape),
+        ({"values": [1.0, 2.0], "counts": [1, 0]}, bad_shape),
+        ({"values": [1.0, float("inf")], "counts": [1, 1]}, bad_shape),
+        ({"values": [1.0, 1.0], "counts": [1, 1]}, "median values must be sorted and distinct"),
+    ):
+        with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+            MedianState.from_dict(data)
+    # a scalar or nested list is read as the flat list it holds
+    st_ = MedianState.from_dict({"values": [[1.0], [2.5]], "counts": [[2], [1]]})
+    assert (st_.values.tolist(), st_.counts.tolist(), st_.size) == ([1.0, 2.5], [2, 1], 3)
 
 
 # ---------------------------------------------------------------- states and chunks
