@@ -4,6 +4,7 @@ fitting bit for bit, River-style learning one dict at a time, parameters."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -113,7 +114,7 @@ def test_params_round_trip_and_refusals() -> None:
     assert reg.get_params()["eps"] == 0.5
     assert reg.set_params(mu=0.1).mu == 0.1
     assert repr(reg) == "OnlineRegressor(algorithm='nlms', mu=0.1, eps=0.5)"
-    with pytest.raises(ValueError, match="invalid parameter"):
+    with pytest.raises(ValueError, match=r"^invalid parameter 'nope' for OnlineRegressor$"):
         reg.set_params(nope=1)
     with pytest.raises(ValueError, match="mu must be > 0"):
         OnlineRegressor(mu=-1.0).fit(X, Y)
@@ -138,6 +139,13 @@ def test_input_errors_name_the_problem() -> None:
         assert str(info.value) == message
     with pytest.raises(ValueError, match=r"^requires y to be passed, but the target y is None$"):
         reg.fit(X, None)
+    for bad_y, message in (
+        (np.ones((400, 2)), "y must be 1-d, got shape (400, 2)"),
+        (Y[:10], "X has 400 samples but y has 10"),
+        (np.where(Y > 3.0, np.inf, Y), "Input y contains NaN or infinity"),
+    ):
+        with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+            reg.fit(X, bad_y)
     scipy_sparse = pytest.importorskip("scipy.sparse")
     with pytest.raises(TypeError) as info:
         reg.fit(scipy_sparse.csr_matrix(X), Y)
