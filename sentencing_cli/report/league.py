@@ -20,6 +20,7 @@ criterion (:func:`sentencing_cli.report.significance.paired_comparison`).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -28,8 +29,8 @@ import pyarrow.parquet as pq
 
 from sentencing_cli.engine.algorithms import ALGORITHMS, NOT_ONLINE
 from sentencing_cli.errors import DataError
-from sentencing_cli.report.metrics import Accumulator
-from sentencing_cli.report.significance import paired_comparison
+from sentencing_cli.report.metrics import CAIL_THRESHOLDS, SPECIAL_TYPES, SUMS, WITHIN, GroupSums
+from sentencing_cli.report.significance import paired_comparisons
 
 __all__ = ["League", "bias", "league_markdown", "league_table", "log_ratio_error"]
 
@@ -58,7 +59,7 @@ class League:
     """The league of one replay folder: ``rows`` ranked by the criterion and ``comparisons``."""
 
     def __init__(self, rows: list[dict[str, Any]], comparisons: dict[str, dict[str, Any]],
-                 errors: dict[str, np.ndarray], y: np.ndarray,
+                 errors: Mapping[str, np.ndarray], y: np.ndarray,
                  preds: dict[str, np.ndarray]) -> None:  # fmt: skip
         self.rows = rows
         self.comparisons = comparisons
@@ -84,46 +85,32 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     config = manifest.get("config", {})
     algorithms = list(config.get("algorithms", []))
     references = list(config.get("references", []))
+    unreadable = f"{path.parent}: predictions not readable for the league"
     try:
-        schema = pq.read_schema(path)
-        typed = "sentence_type" in schema.names  # a generic table has none
-        columns = ["y", *(["sentence_type"] if typed else []), *(f"pred_{n}" for n in algorithms)]
-        if "pred_oracle" in schema.names:
-            columns.append("pred_oracle")
-        table = pq.read_table(path, columns=columns)
-        ref_table = (
-            pq.read_table(Path(folder) / REFERENCES, columns=[f"pred_{n}" for n in references])
-            if references
-            else None
-        )
+        pf = pq.ParquetFile(path)  # (pq.read_table would import pyarrow.dataset, and pandas)
+        rf = pq.ParquetFile(Path(folder) / REFERENCES) if references else None
     except Exception as exc:  # pyarrow raises ArrowInvalid, FileNotFoundError and friends
-        raise DataError(f"{path.parent}: predictions not readable for the league ({exc})") from None
-    if ref_table is not None and ref_table.num_rows != table.num_rows:
+        raise DataError(f"{unreadable} ({exc})") from None
+    schema = pf.schema_arrow
+    typed = "sentence_type" in schema.names  # a generic table has none
+    if rf is not None and rf.metadata.num_rows != pf.metadata.num_rows:
         raise DataError(f"{path.parent / REFERENCES}: not the rows of {PREDICTIONS}")
     names = [*algorithms, *references, *(["oracle"] if "pred_oracle" in schema.names else [])]
-    y = table.column("y").to_numpy(zero_copy_only=False).astype(np.float64)
-    st = (
-        table.column("sentence_type").to_numpy(zero_copy_only=False).astype(object)
-        if typed
-        else None
-    )
-
-    def column(n: str) -> np.ndarray:
-        src = ref_table if n in references else table
-        return src.column(f"pred_{n}").to_numpy(zero_copy_only=False).astype(np.float64)
-
-    preds = {n: column(n) for n in names}
+    try:  # one column at a time: only its numpy copy is kept
+        y = _floats(pf.read(columns=["y"]).column(0))
+        special, exempt = _type_masks(pf.read(columns=["sentence_type"])) if typed else (None, None)
+        preds = {}
+        for n in names:
+            src = rf if rf is not None and n in references else pf
+            preds[n] = _floats(src.read(columns=[f"pred_{n}"]).column(0))
+    except Exception as exc:
+        raise DataError(f"{unreadable} ({exc})") from None
     oracle = preds.get("oracle")
     has_oracle = oracle is not None and bool(np.isfinite(oracle).any())
-    scored = y > 0
     rows = []
-    errors: dict[str, np.ndarray] = {}
     for n in names:
         p = preds[n]
-        acc = Accumulator()
-        acc.add(np.zeros(y.size, np.int64), y, p, sentence_type=st,
-                oracle=oracle if has_oracle and n != "oracle" else None)  # fmt: skip
-        m = acc.result()[0]
+        m = _metrics(y, p, special, exempt, oracle if has_oracle and n != "oracle" else None)
         row = {
             "name": n,
             "online": n not in NOT_ONLINE and n != "oracle",
@@ -143,16 +130,78 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         if "average_regret" in m:
             row["average_regret"] = m["average_regret"]
         rows.append(row)
-        errors[n] = np.where(scored, np.abs(y - p) / np.where(scored, y, 1.0), np.nan)
     rows.sort(key=lambda r: (_key(r["criterion"]), names.index(r["name"])))
     for rank, r in enumerate(rows, 1):
         r["rank"] = rank
+    errors = _Errors(y, preds)
     comparisons = {}
-    if "proposed" in errors:
-        for n in names:
-            if n != "proposed":
-                comparisons[n] = paired_comparison(errors[n], errors["proposed"])
+    if "proposed" in preds:
+        others = _Errors(y, {n: preds[n] for n in names if n != "proposed"})
+        comparisons = paired_comparisons(errors["proposed"], others)
     return League(rows, comparisons, errors, y, preds)
+
+
+def _floats(col: Any) -> np.ndarray:
+    """An Arrow column as float64 (null as NaN), copied once."""
+    a = col.to_numpy(zero_copy_only=False)
+    return a if a.dtype == np.float64 else a.astype(np.float64)
+
+
+def _metrics(
+    y: np.ndarray,
+    p: np.ndarray,
+    special: np.ndarray | None,
+    exempt: np.ndarray | None,
+    oracle: np.ndarray | None,
+) -> dict[str, Any]:
+    """Every metric of one prediction column: the sums of the per-case terms of
+    :func:`~sentencing_cli.report.metrics.case_terms` over the whole column, in one compiled
+    pass without per-term arrays (the bits of ``np.bincount`` of the terms)."""
+    from sentencing_cli.report._sums import case_sums  # numba, loaded on first use
+
+    names = list(SUMS if oracle is not None else SUMS[:-2])
+    out = np.zeros((1, len(names), 1))
+    case_sums(y, p, special, exempt, oracle, None, out, WITHIN, CAIL_THRESHOLDS)
+    sums = GroupSums()
+    sums.add_sums(names, out[0])
+    return sums.result(0)
+
+
+class _Errors(Mapping[str, np.ndarray]):
+    """The criterion's per-case errors ``|y - y_hat| / y`` of each row (NaN where not scored),
+    computed when asked for rather than held (ten million cases: 80 MB a row)."""
+
+    def __init__(self, y: np.ndarray, preds: dict[str, np.ndarray]) -> None:
+        self._y = y
+        self._preds = preds
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        y, p = self._y, self._preds[name]
+        scored = y > 0
+        return np.where(scored, np.abs(y - p) / np.where(scored, y, 1.0), np.nan)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._preds)
+
+    def __len__(self) -> int:
+        return len(self._preds)
+
+
+def _type_masks(table: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(special, exempt)`` per case from the ``sentence_type`` column, through its Arrow
+    dictionary (one comparison per distinct type, not per case): life or death, and exemption."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    col = table.column("sentence_type").combine_chunks()
+    if not pa.types.is_dictionary(col.type):
+        col = col.dictionary_encode()
+    values = col.dictionary.to_pylist()
+    idx = pc.fill_null(col.indices, len(values)).to_numpy(zero_copy_only=False)
+    values.append(None)  # a missing type: neither
+    special = np.array([v in SPECIAL_TYPES for v in values])[idx]
+    exempt = np.array([v == "exempt" for v in values])[idx]
+    return special, exempt
 
 
 _LEARNERS = {n for n in ALGORITHMS if n not in ("mean", "median", "group_median", *NOT_ONLINE)}

@@ -38,12 +38,12 @@ from collections.abc import Hashable, Sequence
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 __all__ = [
     "CAIL_THRESHOLDS",
     "READ_BATCH",
     "SPECIAL_TYPES",
+    "SUMS",
     "WITHIN",
     "Accumulator",
     "GroupSums",
@@ -200,7 +200,8 @@ def average_regret(pred: np.ndarray, oracle: np.ndarray) -> float:
 
 
 # ------------------------------------------------------------------------------ streaming
-_SUMS = (
+#: The per-case terms whose sums give every metric, in the order the compiled pass adds them.
+SUMS: tuple[str, ...] = (
     "n_cases",
     "n_month_term",
     "n_scored",
@@ -223,7 +224,7 @@ def case_terms(
     cail: np.ndarray,
     oracle: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """The per-case terms whose group sums give every metric (see :data:`_SUMS`).
+    """The per-case terms whose group sums give every metric (see :data:`SUMS`).
 
     ``cail`` is the per-case CAIL2018 score (:func:`cail_scores_masked`). Computed once per
     prediction column and batch, then summed for each grouping (:class:`GroupSums`).
@@ -272,7 +273,7 @@ class GroupSums:
     """
 
     def __init__(self) -> None:
-        self.sums: dict[str, np.ndarray] = {name: np.zeros(0) for name in _SUMS}
+        self.sums: dict[str, np.ndarray] = {name: np.zeros(0) for name in SUMS}
 
     def add(self, ids: np.ndarray, n_groups: int, terms: dict[str, np.ndarray]) -> None:
         """Add one batch: a group id and the terms per case."""
@@ -292,6 +293,16 @@ class GroupSums:
         batch = _bincounts(ids, n_groups, weights)
         for j, name in enumerate(names):
             self.sums[name] += batch[j]
+
+    def add_sums(self, names: list[str], batch: np.ndarray) -> None:
+        """Add one batch's sums per group (row ``j`` of ``batch``: the sums of ``names[j]``, one
+        column per group id), as :meth:`add_stacked` adds its ``np.bincount``."""
+        n_groups = batch.shape[1]
+        for name, arr in self.sums.items():
+            if arr.size < n_groups:
+                self.sums[name] = np.concatenate([arr, np.zeros(n_groups - arr.size)])
+        for j, name in enumerate(names):
+            self.sums[name][:n_groups] += batch[j]
 
     def result(self, j: int) -> dict[str, float | int | None]:
         """The metrics of group ``j`` (NaN where the group has no case to compute one on)."""
@@ -346,6 +357,8 @@ class Accumulator:
         self._sums = GroupSums()
 
     def _ids(self, keys: Sequence[Hashable] | np.ndarray) -> tuple[np.ndarray, int]:
+        import pandas as pd  # its hash-based factorize of any keys; loaded on first use
+
         codes, uniques = pd.factorize(np.asarray(keys, dtype=object), use_na_sentinel=False)
         lookup = np.empty(len(uniques), dtype=np.int64)
         for i, key in enumerate(uniques.tolist()):
