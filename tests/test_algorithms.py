@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -16,7 +17,10 @@ from sentencing_cli import ConfigError, EngineConfig, EngineState, StateError, r
 from sentencing_cli.engine.algorithms import (
     ALGORITHMS,
     LEARNERS,
+    NOT_ONLINE,
     REFERENCES,
+    algorithm_code,
+    is_learner,
 )
 from sentencing_cli.engine.losses import LOSSES
 from sentencing_cli.engine.presets import PAPER_ALGORITHMS
@@ -52,6 +56,17 @@ def _stream(model: str, loss: str, n: int, seed: int) -> dict[str, np.ndarray]:
 def test_one_registry_of_names() -> None:
     assert tuple(ALGORITHMS) == (*LEARNERS, *REFERENCES)
     assert set(PAPER_ALGORITHMS) <= set(LEARNERS)
+    # the codes are the kernel's integer `rule` (a typed int field): distinct plain integers
+    codes = list(ALGORITHMS.values())
+    assert all(type(c) is int for c in codes)
+    assert len(set(codes)) == len(codes)
+    assert [algorithm_code(n) for n in ALGORITHMS] == codes
+    # only the hindsight fit sees the future; every other name predicts online
+    assert NOT_ONLINE == ("hindsight_ols",)
+    assert [n for n in ALGORITHMS if is_learner(n)] == ["proposed", "classical", "nlms",
+                                                         "adagrad", "rls"]  # fmt: skip
+    with pytest.raises(ValueError, match=r"unknown algorithm 'sgd'; choose one of adagrad, "):
+        algorithm_code("sgd")
 
 
 # ---------------------------------------------------------------- hand-computed first steps
@@ -144,6 +159,27 @@ def test_kernel_matches_reference(model: str, loss: str, rule: str) -> None:
     assert np.abs(res.state.theta - theta0).max() > 0.01  # it learned something
 
 
+@pytest.mark.parametrize("model", ["linear", "saturated"])
+def test_adagrad_matches_reference_at_a_vectorised_width(model: str) -> None:
+    # The compiled adagrad step runs its loop over j in SIMD lanes (kernel._adagrad_step): at
+    # d = 37 (several full vectors and a remainder) with exact zeros in phi it must still agree
+    # with the plain-Python reference to 1e-12, gains (a reassociated sum) included.
+    rng = np.random.default_rng(11)
+    n, d = 300, 37
+    phi = rng.normal(size=(n, d)) * (rng.uniform(size=(n, d)) < 0.6)
+    phi[:, 0] = 1.0
+    y = phi @ rng.normal(size=d) + 0.2 * rng.normal(size=n)
+    lower, upper = np.full(n, -2.0), np.full(n, 2.0)
+    cfg = EngineConfig(model=model, rule="adagrad", mu=0.2, eps=0.5)
+    res = replay(phi, y, config=cfg, lower=lower, upper=upper)
+    ref = reference_replay(phi.tolist(), y.tolist(), cfg, [0.0] * d, cfg.r_initial, 0,
+                           lower.tolist(), upper.tolist(), [True] * n, [0.0] * n)  # fmt: skip
+    for key, got in (("predictions", res.predictions), ("gains", res.gains)):
+        np.testing.assert_allclose(got, ref[key], rtol=1e-12, atol=1e-12, err_msg=key)
+    np.testing.assert_allclose(res.state.theta, ref["theta"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(res.state.aux["G"], ref["aux"], rtol=1e-12, atol=1e-12)
+
+
 # ---------------------------------------------------------------- references, independently
 def _brute_running(y: np.ndarray, learn: np.ndarray, stat) -> list[float]:
     out, past = [], []
@@ -180,6 +216,13 @@ def test_running_mean_is_exact_on_large_and_small_targets() -> None:
     res = replay(np.ones((4, 1)), y, config=EngineConfig(rule="mean"))
     # past sums 1e16, 1e16 + 1, 1: a naive float sum gives 0 for the last mean
     assert res.predictions.tolist() == [0.0, 1e16, (1e16 + 1.0) / 2, 1.0 / 3]
+    # targets larger than the running sum (Neumaier's other branch), the small part carried
+    # through several of them: past sums 3, 1e100 + 3, 3, 1e100 + 3, 3 (a naive float sum
+    # loses the 3 for good at the second case); math.fsum is the exactly rounded reference
+    y = [3.0, 1e100, -1e100, 1e100, -1e100, 0.0]
+    res = replay(np.ones((6, 1)), np.array(y), config=EngineConfig(rule="mean"))
+    assert res.predictions.tolist() == [0.0, *(math.fsum(y[:i]) / i for i in range(1, 6))]
+    assert res.predictions[-1] == 0.6
 
 
 def test_group_median_uses_the_group_and_falls_back_to_the_median() -> None:
@@ -210,11 +253,55 @@ def test_hindsight_ols_is_the_least_squares_fit_of_the_whole_table() -> None:
     np.testing.assert_allclose(ne.solve(), np.linalg.lstsq(Xc, yc, rcond=None)[0], atol=1e-10)
 
 
+@pytest.mark.parametrize(
+    "cuts", [[53], [7, 7, 7, 32], [0, 3, 0, 11, 1, 38], [6, 8, 13, 26], [1] * 53]
+)
+def test_normal_equations_sum_fixed_chunks_whatever_the_batches(monkeypatch, cuts) -> None:
+    # X'X and X'(y - o) are summed over chunks of CHUNK learned rows counted from the first
+    # learned case, so every cut of the table gives the same bits: the expected sums are formed
+    # here chunk by chunk, in that order, from the learned rows themselves.
+    monkeypatch.setattr(NormalEquations, "CHUNK", 7)
+    rng = np.random.default_rng(8)
+    X = rng.normal(size=(53, 4))
+    y = rng.normal(size=53)
+    off = rng.normal(size=53)
+    learn = rng.uniform(size=53) > 0.25
+    ne = NormalEquations(4)
+    start = 0
+    for size in cuts:
+        end = start + size
+        ne.add(X[start:end], y[start:end], learn[start:end], off[start:end])
+        start = end
+    theta = ne.solve()
+    xl, tl = X[learn], (y - off)[learn]
+    xtx, xty = np.zeros((4, 4)), np.zeros(4)
+    for a in range(0, xl.shape[0], 7):
+        xtx += xl[a : a + 7].T @ xl[a : a + 7]
+        xty += xl[a : a + 7].T @ tl[a : a + 7]
+    assert ne.n == int(learn.sum())
+    assert np.array_equal(ne.xtx, xtx)
+    assert np.array_equal(ne.xty, xty)
+    np.testing.assert_allclose(theta, np.linalg.lstsq(xl, tl, rcond=None)[0], rtol=1e-10)
+    assert NormalEquations(4).solve().tolist() == [0.0] * 4  # no case: 0
+
+
 def test_median_state_round_trip_and_refusals() -> None:
     _, st_ = running_median(np.array([3.0, 1.0, 3.0]), np.ones(3, bool), MedianState())
     assert st_.to_dict() == {"values": [1.0, 3.0], "counts": [1, 2]}
     with pytest.raises(ValueError, match="sorted"):
         MedianState.from_dict({"values": [3.0, 1.0], "counts": [1, 1]})
+    bad_shape = "median values and counts must be finite, positive and of one length"
+    for data, message in (
+        ({"values": [1.0, 2.0], "counts": [1]}, bad_shape),
+        ({"values": [1.0, 2.0], "counts": [1, 0]}, bad_shape),
+        ({"values": [1.0, float("inf")], "counts": [1, 1]}, bad_shape),
+        ({"values": [1.0, 1.0], "counts": [1, 1]}, "median values must be sorted and distinct"),
+    ):
+        with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+            MedianState.from_dict(data)
+    # a scalar or nested list is read as the flat list it holds
+    st_ = MedianState.from_dict({"values": [[1.0], [2.5]], "counts": [[2], [1]]})
+    assert (st_.values.tolist(), st_.counts.tolist(), st_.size) == ([1.0, 2.5], [2, 1], 3)
 
 
 # ---------------------------------------------------------------- states and chunks
