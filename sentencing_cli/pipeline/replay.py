@@ -38,9 +38,10 @@ the fields of :class:`~sentencing_cli.data.features.CaseBatch`):
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import platform
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -59,6 +60,7 @@ from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, DivergenceError
 from sentencing_cli.io.atomic import StagedDir, check_absent, with_filename, write_text
+from sentencing_cli.io.background import Behind, ahead
 from sentencing_cli.io.jsonio import write_json
 from sentencing_cli.io.progress import phase, progress
 from sentencing_cli.io.runfolder import (
@@ -206,11 +208,28 @@ def fit_hindsight(
     if not todo:
         return states
     ne = NormalEquations(next(iter(states.values())).dim)
-    for batch in batches:
-        off = getattr(batch, "offset", None)
-        ne.add(batch.phi, batch.y, batch.learn, 0.0 if off is None else off)
-    theta = ne.solve()
+    with one_blas_thread():
+        for batch in batches:
+            off = getattr(batch, "offset", None)
+            ne.add(batch.phi, batch.y, batch.learn, 0.0 if off is None else off)
+        theta = ne.solve()
     return {a: fitted_ols_state(s, theta) if a in todo else s for a, s in states.items()}
+
+
+def one_blas_thread() -> contextlib.AbstractContextManager[Any]:
+    """Limit BLAS (numpy's matrix products) to one thread inside the block.
+
+    The hindsight fit's products are small (``dim`` x 8192 blocks of ``phi``): a second BLAS
+    thread gains little on them, and its workers spin while they wait, which on a busy 2-core
+    machine tripled the replay's CPU time (24 s instead of 8 s at 2 million cases). The other
+    core is the data path's reading thread's. One thread or two, the products are the same bits
+    (BLAS splits the output, not the sums).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a dependency; without it, BLAS's own default
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _with_group(batches: Iterable[Any], column: str) -> Iterable[Any]:
@@ -664,7 +683,71 @@ def _replay_into(
     if generic and group_column is None:
         ref_configs.pop("group_median", None)
     states = initial_states({**configs, **ref_configs}, feat.dim, list(feat.names))
-    states = hindsight_pass(cases, features, batch_size, states)
+    with contextlib.ExitStack() as stack:
+        tables: Iterable[Any] = stream
+        if any(_unfitted_ols(s) for s in states.values()):
+            states, tables = _fit_first(stream, spec, folder, states, show_progress, stack)
+        return _replay_pass(
+            cases, folder, configs, ref_configs, spec, stream, tables, feat, states,
+            batch_size, show_progress, started,
+        )  # fmt: skip
+
+
+def _fit_first(
+    stream: Any,
+    spec: Any,
+    folder: Path,
+    states: dict[str, EngineState],
+    show_progress: bool,
+    stack: contextlib.ExitStack,
+) -> tuple[dict[str, EngineState], Iterable[Any]]:
+    """Fit ``hindsight_ols`` in a first pass over the checked batches; return the fitted states
+    and the batches again, for the replay.
+
+    The table is read and checked once: a case stream's batches are kept in a
+    :class:`~sentencing_cli.data.spill.BatchSpill` in ``folder`` as they pass (removed when
+    ``stack`` closes) and read back from it; a stream that holds its table in memory (a generic
+    table's) is simply iterated twice. The fit featurises with a featuriser of its own, so the
+    replay's featuriser starts fresh, as it would without the fit.
+    """
+    from sentencing_cli.data.spill import BatchSpill
+
+    if hasattr(stream, "table"):  # the whole table is in memory already: iterate it again
+        source: Iterable[Any] = stream
+        again: Iterable[Any] = stream
+    else:
+        spill = stack.enter_context(BatchSpill(folder))
+        source, again = spill.keep(stream), spill
+    feat = _featuriser(spec)
+    with progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar:
+
+        def featurised() -> Iterator[Any]:
+            for table in ahead(source):  # read, check and spill in a thread of their own
+                batch = feat.transform(table)
+                yield batch
+                bar.advance(len(batch.y))
+
+        states = fit_hindsight(featurised(), states)
+    return states, again
+
+
+def _replay_pass(
+    cases: str | Path,
+    folder: Path,
+    configs: dict[str, EngineConfig],
+    ref_configs: dict[str, EngineConfig],
+    spec: Any,
+    stream: Any,
+    tables: Iterable[Any],
+    feat: Any,
+    states: dict[str, EngineState],
+    batch_size: int,
+    show_progress: bool,
+    started: str,
+) -> dict[str, Any]:
+    """The replay proper over ``tables`` (the stream's batches): predictions, states, manifest."""
+    generic = getattr(spec, "profile", "") == "generic"
+    group_column = getattr(spec, "report_group", None) if generic else None
     counts = ReplayCounts()
     if generic:
         from sentencing_cli.pipeline.tables import GenericPredictionWriter, replay_delayed
@@ -679,21 +762,26 @@ def _replay_into(
         ReferenceWriter(folder / REFERENCES, ref_configs, transform) if ref_configs else None
     )
 
-    def sink(batch: Any, preds: dict[str, np.ndarray]) -> None:
+    def write(item: tuple[Any, dict[str, np.ndarray]]) -> None:
+        batch, preds = item
         writer.write(batch, preds)
         if ref_writer is not None:
             ref_writer.write(batch, preds)
 
     try:
-        with progress(stream.n_rows, show_progress) as bar:
-            batches = _featurised(stream, feat, counts, bar)
+        # reading (and checking) runs one batch ahead, writing one batch behind, each in a
+        # thread of its own; featurising and the kernels in this one (see io/background.py)
+        with progress(stream.n_rows, show_progress) as bar, Behind(write) as behind:
+            batches = _featurised(ahead(tables), feat, counts, bar)
             if group_column is not None:
                 batches = _with_group(batches, group_column)
             if generic and spec.predict_at is not None:
                 times = stream.table.column(spec.predict_at).to_numpy(zero_copy_only=False)
-                states = replay_delayed(batches, states, times, sink=writer.write)
+                states = replay_delayed(
+                    batches, states, times, sink=lambda b, p: behind.put((b, p))
+                )
             else:
-                states = replay_batches(batches, states, sink=sink)
+                states = replay_batches(batches, states, sink=lambda b, p: behind.put((b, p)))
     finally:
         writer.close()
         if ref_writer is not None:
