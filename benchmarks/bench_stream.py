@@ -149,74 +149,130 @@ def _steps(
 
 
 def _stages(work: Path) -> None:
-    """The replay and the report in process, by stage (seconds and share of their sum)."""
+    """The replay and the report in process, by stage (seconds and share of their sum).
+
+    The replay's stages are timed one after the other in this thread, in the order the replay
+    runs them (the real replay overlaps reading with featurising and writing with replaying, on
+    two threads, so its wall time is less than the sum): first pass (read and check each batch,
+    keep it in the spill, featurise it, add it to the hindsight fit), second pass (read the batch
+    back, featurise it, replay the algorithms and the references, write the two files).
+    """
     sys.path.insert(0, str(ROOT))
     import numpy as np
 
     from sentencing_cli.data.features import Featuriser, load_feature_spec
     from sentencing_cli.data.readers import raw_batches
+    from sentencing_cli.data.spill import BatchSpill
     from sentencing_cli.data.stream import read_cases
-    from sentencing_cli.engine.config import engine_configs
-    from sentencing_cli.engine.online import replay
+    from sentencing_cli.engine.config import engine_configs, reference_configs
+    from sentencing_cli.engine.references import NormalEquations
     from sentencing_cli.pipeline import replay as rp
-    from sentencing_cli.report import render
 
     cases = work / "cases-after.parquet"
     spec = load_feature_spec(None)
     configs = engine_configs()
+    refs = reference_configs(configs)
     # warm-up: the file in the page cache, the compiled functions loaded from numba's cache
     for _ in raw_batches(cases):
         pass
     small = next(iter(read_cases(cases, spec, batch_size=100)))
     warm = Featuriser(spec).transform(small)
-    warm_states = rp.initial_states(configs, warm.phi.shape[1])
+    warm_states = rp.fit_hindsight(
+        [warm], rp.initial_states({**configs, **refs}, warm.phi.shape[1])
+    )
     rp.replay_batches([warm], warm_states)
+    stage = dict.fromkeys(
+        ("read", "keys", "check", "spill", "feat1", "fit", "unspill", "feat2", "algos", "refs",
+         "write", "write_refs"),
+        0.0,
+    )  # fmt: skip
+
+    def timed(name: str, it: object) -> object:
+        iterator = iter(it)  # type: ignore[call-overload]
+        while True:
+            t = time.perf_counter()
+            item = next(iterator, None)
+            stage[name] += time.perf_counter() - t
+            if item is None:
+                return
+            yield item
+
     t = time.perf_counter()
     for _ in raw_batches(cases):
         pass
-    t_read = time.perf_counter() - t
+    stage["read"] = time.perf_counter() - t
+    t = time.perf_counter()
+    stream = read_cases(cases, spec)  # the key scan
+    stage["keys"] = time.perf_counter() - t
     feat = Featuriser(spec)
-    states = rp.initial_states(configs, feat.dim, list(feat.names))
-    writer = rp.PredictionWriter(work / "stages-predictions.parquet", configs)
-    times = dict.fromkeys(("stream", "featurise", "replay", "write"), 0.0)
-    buffer = None
-    stream = read_cases(cases, spec)
-    it = iter(stream)
-    while True:
+    states = rp.initial_states({**configs, **refs}, feat.dim, list(feat.names))
+    ne = NormalEquations(feat.dim)
+    with BatchSpill(work) as spill, rp.one_blas_thread():
+        kept = spill.keep(timed("check", stream))
+        for table in timed("spill", kept):
+            t = time.perf_counter()
+            b = feat.transform(table)
+            stage["feat1"] += time.perf_counter() - t
+            t = time.perf_counter()
+            ne.add(b.phi, b.y, b.learn, b.offset)
+            stage["fit"] += time.perf_counter() - t
         t = time.perf_counter()
-        table = next(it, None)
-        times["stream"] += time.perf_counter() - t
-        if table is None:
-            break
+        theta = ne.solve()
+        from sentencing_cli.engine.online import fitted_ols_state
+
+        states["hindsight_ols"] = fitted_ols_state(states["hindsight_ols"], theta)
+        stage["fit"] += time.perf_counter() - t
+        stage["spill"] -= stage["check"]
+        feat = Featuriser(spec)
+        writer = rp.PredictionWriter(work / "stages-predictions.parquet", configs)
+        ref_writer = rp.ReferenceWriter(work / "stages-references.parquet", refs)
+        buffer = None
+        for table in timed("unspill", spill):
+            t = time.perf_counter()
+            batch = feat.transform(table, out=buffer)
+            buffer = batch.phi if buffer is None else buffer
+            stage["feat2"] += time.perf_counter() - t
+            preds = {}
+            for name, st in states.items():
+                t = time.perf_counter()
+                res = rp._replay_one(batch, st)
+                preds[name], states[name] = res.predictions, res.state
+                stage["algos" if name in configs else "refs"] += time.perf_counter() - t
+            t = time.perf_counter()
+            writer.write(batch, {k: np.asarray(v) for k, v in preds.items()})
+            stage["write"] += time.perf_counter() - t
+            t = time.perf_counter()
+            ref_writer.write(batch, preds)
+            stage["write_refs"] += time.perf_counter() - t
         t = time.perf_counter()
-        batch = feat.transform(table, out=buffer)
-        buffer = batch.phi if buffer is None else buffer
-        times["featurise"] += time.perf_counter() - t
+        writer.close()
+        stage["write"] += time.perf_counter() - t
         t = time.perf_counter()
-        preds = {}
-        for name, st in states.items():
-            res = replay(batch.phi, batch.y, st, lower=batch.lower, upper=batch.upper,
-                         learn=batch.learn, offset=batch.offset)  # fmt: skip
-            preds[name], states[name] = res.predictions, res.state
-        times["replay"] += time.perf_counter() - t
-        t = time.perf_counter()
-        writer.write(batch, {k: np.asarray(v) for k, v in preds.items()})
-        times["write"] += time.perf_counter() - t
-    writer.close()
+        ref_writer.close()
+        stage["write_refs"] += time.perf_counter() - t
     rows = {
-        "read (Parquet batches alone)": t_read,
-        "key scan, coerce and check (stream minus read)": times["stream"] - t_read,
-        "featurise": times["featurise"],
-        "replay (both algorithms)": times["replay"],
-        "write predictions.parquet": times["write"],
+        "read (Parquet batches alone)": stage["read"],
+        "key scan (order, duplicate ids)": stage["keys"],
+        "coerce and check (stream minus read)": stage["check"] - stage["read"],
+        "keep the batch in the spill": stage["spill"],
+        "featurise (first pass)": stage["feat1"],
+        "hindsight fit (X'X, X'y; solve)": stage["fit"],
+        "read the spill back": stage["unspill"],
+        "featurise (second pass)": stage["feat2"],
+        "replay the two algorithms": stage["algos"],
+        "replay the four references": stage["refs"],
+        "write predictions.parquet": stage["write"],
+        "write references.parquet": stage["write_refs"],
     }
     total = sum(rows.values())
-    print(f"\nReplay by stage, in process (load {_load()}):\n")
+    print(f"\nReplay by stage, in process, one thread (load {_load()}):\n")
     print("| stage | s | share |")
     print("|---|---:|---:|")
     for name, sec in rows.items():
         print(f"| {name} | {sec:.2f} | {sec / total:.0%} |")
     print(f"| sum | {total:.2f} | 100% |")
+    from sentencing_cli.report import render
+
     t = time.perf_counter()
     data = render.compute(work / "run-after")
     t_compute = time.perf_counter() - t

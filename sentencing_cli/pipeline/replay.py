@@ -576,6 +576,33 @@ def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any
         bar.advance(len(batch.y))
 
 
+def _featurised_ahead(
+    tables: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any, depth: int = 2
+) -> Iterator[Any]:
+    """:func:`_featurised`, with the reading, checking and featurising of each batch done in a
+    background thread, up to ``depth`` batches ahead of the replay (the same batches, in the
+    same order: :func:`~sentencing_cli.io.background.ahead`).
+
+    ``phi`` is filled into a ring of ``depth + 2`` buffers: one being filled, ``depth`` waiting,
+    one being replayed; a buffer is refilled only after its batch has been replayed (the writer
+    behind the replay does not read ``phi``).
+    """
+    size = depth + 2
+    ring: list[np.ndarray] = []
+
+    def produce() -> Iterator[Any]:
+        for i, table in enumerate(tables):
+            batch = feat.transform(table, out=ring[i % size] if len(ring) == size else None)
+            if len(ring) < size:
+                ring.append(batch.phi)
+            yield batch
+
+    for batch in ahead(produce(), depth):
+        counts.add(batch)
+        yield batch
+        bar.advance(len(batch.y))
+
+
 def _with_meta(
     states: dict[str, EngineState], feat: Any, counts: ReplayCounts, sha: str
 ) -> dict[str, EngineState]:
@@ -720,14 +747,16 @@ def _fit_first(
         source, again = spill.keep(stream), spill
     feat = _featuriser(spec)
     with progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar:
+        # read, check, spill and featurise in a thread of their own; the fit's sums in this one
+        # (each batch's phi is its own: the fit may keep rows of it until its next block)
+        ahead_batches = ahead(feat.transform(table) for table in source)
 
-        def featurised() -> Iterator[Any]:
-            for table in ahead(source):  # read, check and spill in a thread of their own
-                batch = feat.transform(table)
+        def counted() -> Iterator[Any]:
+            for batch in ahead_batches:
                 yield batch
                 bar.advance(len(batch.y))
 
-        states = fit_hindsight(featurised(), states)
+        states = fit_hindsight(counted(), states)
     return states, again
 
 
@@ -772,7 +801,7 @@ def _replay_pass(
         # reading (and checking) runs one batch ahead, writing one batch behind, each in a
         # thread of its own; featurising and the kernels in this one (see io/background.py)
         with progress(stream.n_rows, show_progress) as bar, Behind(write) as behind:
-            batches = _featurised(ahead(tables), feat, counts, bar)
+            batches = _featurised_ahead(tables, feat, counts, bar)
             if group_column is not None:
                 batches = _with_group(batches, group_column)
             if generic and spec.predict_at is not None:
