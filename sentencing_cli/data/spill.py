@@ -8,84 +8,136 @@ an uncompressed Arrow IPC stream file, and the second pass reads the batches bac
 the same order, with the same rows, columns, types and chunks. Nothing is checked again: the
 file was written by this process from batches that passed every check.
 
-The file lives in a folder the caller chooses (the replay's staging folder, so that an aborted
-replay leaves nothing behind, and on the disk the outputs go to, not in memory) and is removed
-when the spill is closed. Batches are read back one at a time into ordinary buffers (not
-memory-mapped), so the memory used does not grow with the table.
+A small table stays in memory (up to :data:`MEMORY_LIMIT` bytes of batches). A larger one goes to
+a file in a folder the caller chooses (the replay's staging folder, so that an aborted replay
+leaves nothing behind, on the disk the outputs go to), removed when the spill is closed; its
+batches are read back one at a time into ordinary buffers (not memory-mapped), so the memory
+used does not grow with the table.
 
 >>> import tempfile
 >>> import pyarrow as pa
 >>> tables = [pa.table({"x": [1, 2]}), pa.table({"x": [3]})]
->>> with tempfile.TemporaryDirectory() as folder, BatchSpill(folder) as spill:
+>>> with tempfile.TemporaryDirectory() as folder, BatchSpill(folder, memory_limit=0) as spill:
 ...     first = [t.num_rows for t in spill.keep(tables)]
 ...     again = list(spill)
->>> first, [t.column("x").to_pylist() for t in again], again[0].equals(tables[0])
-([2, 1], [[1, 2], [3]], True)
+...     on_disk = spill.path is not None and spill.path.exists()
+>>> first, [t.column("x").to_pylist() for t in again], again[0].equals(tables[0]), on_disk
+([2, 1], [[1, 2], [3]], True, True)
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import pyarrow as pa
 
 from sentencing_cli.errors import DataError
+from sentencing_cli.io.atomic import with_filename
 
 __all__ = ["BatchSpill"]
+
+
+#: Bytes of Arrow data a spill keeps in memory before it moves to its file (a few hundred
+#: thousand cases: a small table is never written to disk).
+MEMORY_LIMIT = 64 * 2**20
 
 
 class BatchSpill:
     """Tables written once (:meth:`keep`) and read back in the same order (iteration).
 
     Args:
-        folder: where the spill file is created (a hidden ``.spill-*.arrows`` file).
+        folder: where the spill file is created (a hidden ``.spill-*.arrows`` file), once the
+            tables kept exceed ``memory_limit`` bytes; until then they are kept in memory.
+        memory_limit: see above (0: always a file).
 
     The tables kept must share one schema (the canonical batches of a stream do). Iterating
     before :meth:`keep` has run to its end raises :class:`DataError`; iterating again is
-    allowed. :meth:`close` (or leaving the ``with`` block) removes the file.
+    allowed. :meth:`close` (or leaving the ``with`` block) removes the file. A write that fails
+    (a full disk, a file-size limit) raises an :class:`OSError` naming ``folder``.
     """
 
-    def __init__(self, folder: str | Path) -> None:
-        fd, name = tempfile.mkstemp(prefix=".spill-", suffix=".arrows", dir=folder)
-        os.close(fd)
-        self.path = Path(name)
-        self._chunks: list[int] = []  # record batches per kept table, in order
+    def __init__(self, folder: str | Path, memory_limit: int = MEMORY_LIMIT) -> None:
+        self.folder = Path(folder)
+        self.memory_limit = memory_limit
+        self.path: Path | None = None  # the file, once there is one
+        self._memory: list[pa.Table] = []
+        self._bytes = 0
+        self._chunks: list[int] = []  # record batches per table written to the file, in order
         self._schema: pa.Schema | None = None
+        self._sink: pa.NativeFile | None = None
+        self._writer: pa.ipc.RecordBatchStreamWriter | None = None
         self._complete = False
         self.n_rows = 0
 
-    def keep(self, tables: Iterable[pa.Table]) -> Iterator[pa.Table]:
-        """Yield each of ``tables`` unchanged, after appending it to the spill file."""
-        writer: pa.ipc.RecordBatchStreamWriter | None = None
-        sink = pa.OSFile(str(self.path), "wb")
+    def _open_file(self, schema: pa.Schema) -> None:
+        fd, name = tempfile.mkstemp(prefix=".spill-", suffix=".arrows", dir=self.folder)
+        os.close(fd)
+        self.path = Path(name)
+        self._sink = pa.OSFile(name, "wb")
+        self._writer = pa.ipc.new_stream(self._sink, schema)
+
+    def _write(self, table: pa.Table) -> None:
+        assert self._writer is not None
+        batches = table.to_batches()
+        for batch in batches:
+            self._writer.write_batch(batch)
+        self._chunks.append(len(batches))
+
+    def _add(self, table: pa.Table) -> None:
+        if self._schema is None:
+            self._schema = table.schema
+        if self._writer is None:
+            self._memory.append(table)
+            self._bytes += table.nbytes
+            if self._bytes <= self.memory_limit:
+                return
+            self._open_file(self._schema)
+            for kept in self._memory:
+                self._write(kept)
+            self._memory = []
+        else:
+            self._write(table)
+
+    def _close_file(self) -> None:
         try:
-            for table in tables:
-                if writer is None:
-                    self._schema = table.schema
-                    writer = pa.ipc.new_stream(sink, table.schema)
-                batches = table.to_batches()
-                for batch in batches:
-                    writer.write_batch(batch)
-                self._chunks.append(len(batches))
+            if self._writer is not None:
+                self._writer.close()
+        finally:
+            self._writer = None
+            if self._sink is not None:
+                self._sink.close()
+                self._sink = None
+
+    def _named(self, step: Callable[..., None], *args: Any) -> None:
+        try:
+            step(*args)
+        except OSError as exc:
+            raise with_filename(exc, self.folder) from None
+
+    def keep(self, tables: Iterable[pa.Table]) -> Iterator[pa.Table]:
+        """Yield each of ``tables`` unchanged, after appending it to the spill."""
+        try:
+            for table in tables:  # (an error reading the input passes through as it is)
+                self._named(self._add, table)
                 self.n_rows += table.num_rows
                 yield table
-            if writer is not None:
-                writer.close()
-                writer = None
+            self._named(self._close_file)
         finally:
-            if writer is not None:
-                writer.close()
-            sink.close()
+            with contextlib.suppress(OSError):  # (after a failure: the first error is reported)
+                self._close_file()
         self._complete = True
 
     def __iter__(self) -> Iterator[pa.Table]:
         if not self._complete:
-            raise DataError(f"{self.path}: the spill is read before it was written whole")
-        if self._schema is None:
+            raise DataError(f"{self.folder}: the spill is read before it was written whole")
+        if self.path is None:
+            yield from self._memory
             return
         with pa.OSFile(str(self.path), "rb") as source:
             reader = pa.ipc.open_stream(source)
@@ -94,8 +146,12 @@ class BatchSpill:
                 yield pa.Table.from_batches(batches, schema=self._schema)
 
     def close(self) -> None:
-        """Remove the spill file (if it is still there)."""
-        self.path.unlink(missing_ok=True)
+        """Forget the tables and remove the spill file (if there is one)."""
+        with contextlib.suppress(OSError):  # (only after a failed write, already reported)
+            self._close_file()
+        self._memory = []
+        if self.path is not None:
+            self.path.unlink(missing_ok=True)
 
     def __enter__(self) -> BatchSpill:
         return self

@@ -14,8 +14,9 @@ Order is kept exactly (one thread, one first-in first-out queue), so the outputs
 plain loop would write. An exception in the background thread is raised in the calling thread
 (at the next item, or at :meth:`Behind.close`) with its own type and message; an exception in the
 calling thread (a ``DataError``, Ctrl-C, SIGTERM raised as Ctrl-C) stops the background thread
-after the item it is working on, and the caller's exception propagates as it would without the
-thread. Signals are delivered to the main thread only, so a background thread never sees one.
+after the item it is working on (waiting at most :data:`STOP_WAIT` seconds for it), and the
+caller's exception propagates as it would without the thread. Signals are delivered to the main
+thread only, so a background thread never sees one.
 
 >>> list(ahead(range(5), depth=2))
 [0, 1, 2, 3, 4]
@@ -41,6 +42,10 @@ T = TypeVar("T")
 
 _DONE = object()  # end of the producer's items
 _POLL = 0.1  # seconds between looks at the stop flag while a queue is full or empty
+#: Seconds an interrupted caller waits for the background thread to finish the item in hand.
+#: An item is one batch (tens of milliseconds); a thread stuck longer (a hung disk) is left to
+#: finish on its own, as a daemon, so that Ctrl-C and SIGTERM still end the command promptly.
+STOP_WAIT = 2.0
 
 
 class _Failed:
@@ -104,13 +109,13 @@ def ahead(items: Iterable[T], depth: int = 2) -> Iterator[T]:
         while True:
             item = q.get()
             if item is _DONE:
-                return
+                break
             if isinstance(item, _Failed):
                 raise item.exc
             yield item
     finally:
         stop.set()
-        thread.join()
+        thread.join(STOP_WAIT)
 
 
 class Behind(Generic[T]):
@@ -168,9 +173,16 @@ class Behind(Generic[T]):
         self._raise()
 
     def abort(self) -> None:
-        """Stop the consumer after the item in hand; drop the items not consumed yet."""
+        """Stop the consumer after the item in hand (waiting at most :data:`STOP_WAIT` seconds
+        for it); drop the items not consumed yet."""
         self._stop.set()
-        self._thread.join()
+        self._thread.join(STOP_WAIT)
+
+    @property
+    def running(self) -> bool:
+        """Whether the consumer is still at work (after :meth:`abort`: on an item it has not
+        finished within :data:`STOP_WAIT`); the caller must not touch what it writes to then."""
+        return self._thread.is_alive()
 
     def __enter__(self) -> Behind[T]:
         return self

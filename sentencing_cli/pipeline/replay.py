@@ -797,10 +797,11 @@ def _replay_pass(
         if ref_writer is not None:
             ref_writer.write(batch, preds)
 
+    behind = Behind(write)
     try:
-        # reading (and checking) runs one batch ahead, writing one batch behind, each in a
-        # thread of its own; featurising and the kernels in this one (see io/background.py)
-        with progress(stream.n_rows, show_progress) as bar, Behind(write) as behind:
+        # reading, checking and featurising run ahead, writing behind, each in a thread of its
+        # own; the kernels in this one (see io/background.py)
+        with progress(stream.n_rows, show_progress) as bar, behind:
             batches = _featurised_ahead(tables, feat, counts, bar)
             if group_column is not None:
                 batches = _with_group(batches, group_column)
@@ -812,9 +813,10 @@ def _replay_pass(
             else:
                 states = replay_batches(batches, states, sink=lambda b, p: behind.put((b, p)))
     finally:
-        writer.close()
-        if ref_writer is not None:
-            ref_writer.close()
+        if not behind.running:  # (else interrupted mid-write: the staging folder goes whole)
+            writer.close()
+            if ref_writer is not None:
+                ref_writer.close()
     if counts.read == 0:
         raise DataError(f"{cases}: the table has no cases")
     states = _with_meta(states, feat, counts, stream.source_sha256)

@@ -1,0 +1,292 @@
+"""The data path's threads and its spill: same items, same order, errors and interrupts intact.
+
+``io/background.py`` runs the reading (and featurising) of a replay one thread ahead and the
+writing one thread behind; ``data/spill.py`` keeps the checked batches of the first pass for the
+second. Each must hand on exactly what a plain loop would, in the same order, raise what the
+loop would raise, and leave nothing behind when the replay stops early.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+
+from sentencing_cli.data.features import Featuriser, load_feature_spec
+from sentencing_cli.data.paths import sample_dir
+from sentencing_cli.data.spill import BatchSpill
+from sentencing_cli.data.stream import read_cases
+from sentencing_cli.engine.config import engine_configs
+from sentencing_cli.errors import DataError
+from sentencing_cli.io.background import Behind, ahead
+from sentencing_cli.pipeline import replay as rp
+
+
+# ------------------------------------------------------------------------------ ahead
+@pytest.mark.parametrize("depth", [1, 2, 5])
+def test_ahead_yields_every_item_in_order(depth: int) -> None:
+    def slow_then_fast():
+        for i in range(40):
+            if i % 7 == 0:
+                time.sleep(0.002)  # the producer falls behind now and then
+            yield i
+
+    assert list(ahead(slow_then_fast(), depth)) == list(range(40))
+
+
+def test_ahead_runs_the_producer_in_another_thread() -> None:
+    names = []
+
+    def producer():
+        for i in range(3):
+            names.append(threading.current_thread().name)
+            yield i
+
+    assert list(ahead(producer())) == [0, 1, 2]
+    assert set(names) == {"sentencing-ahead"}
+
+
+def test_ahead_raises_the_producers_error_after_the_items_before_it() -> None:
+    def producer():
+        yield "a"
+        yield "b"
+        raise DataError("cases.csv:5:victims_minor: must be >= 0")
+
+    got: list[str] = []
+
+    def consume() -> None:
+        for item in ahead(producer()):
+            got.append(item)
+
+    with pytest.raises(DataError, match=r"^cases.csv:5:victims_minor: must be >= 0$"):
+        consume()
+    assert got == ["a", "b"]
+
+
+def test_ahead_stops_the_producer_when_the_consumer_stops() -> None:
+    produced = []
+    closed = threading.Event()
+
+    def producer():
+        try:
+            for i in range(1000):
+                produced.append(i)
+                yield i
+        finally:
+            closed.set()
+
+    it = ahead(producer(), depth=2)
+    assert next(it) == 0
+    it.close()  # as a `break` or an exception in the consumer does
+    assert closed.is_set()  # the producer's own clean-up ran, and the thread is gone
+    assert len(produced) <= 4  # one taken, two queued, one in hand
+    assert not any(t.name == "sentencing-ahead" for t in threading.enumerate())
+
+
+def test_ahead_refuses_a_depth_below_one() -> None:
+    with pytest.raises(ValueError, match="depth must be >= 1"):
+        next(ahead([1], depth=0))
+
+
+# ------------------------------------------------------------------------------ Behind
+def test_behind_consumes_every_item_in_order_in_another_thread() -> None:
+    seen: list[tuple[int, str]] = []
+    with Behind(lambda i: seen.append((i, threading.current_thread().name)), depth=1) as b:
+        for i in range(25):
+            b.put(i)
+    assert [i for i, _ in seen] == list(range(25))
+    assert {name for _, name in seen} == {"sentencing-behind"}
+
+
+def test_behind_raises_the_consumers_error_at_put_or_at_close() -> None:
+    def consume(i: int) -> None:
+        if i == 2:
+            raise OSError(28, "No space left on device")
+
+    def feed(n: int, pause: float) -> None:
+        with Behind(consume) as b:
+            for i in range(n):
+                b.put(i)
+                time.sleep(pause)
+
+    with pytest.raises(OSError, match="No space left"):
+        feed(100, 0.001)  # raised by a later put
+    with pytest.raises(OSError, match="No space left"):
+        feed(3, 0.0)  # the error may come only when the block ends
+
+
+def test_behind_drops_the_rest_when_the_block_fails() -> None:
+    seen: list[int] = []
+    gate = threading.Event()
+
+    def consume(i: int) -> None:
+        gate.wait(5)
+        seen.append(i)
+
+    def interrupted() -> None:
+        with Behind(consume, depth=3) as b:
+            for i in range(3):
+                b.put(i)
+            gate.set()
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        interrupted()
+    assert seen == sorted(seen)
+    assert len(seen) <= 3
+    assert not any(t.name == "sentencing-behind" for t in threading.enumerate())
+
+
+# ------------------------------------------------------------------------------ the spill
+@pytest.mark.parametrize("memory_limit", [0, 10**5, 10**9])  # on disk, moved to disk, in memory
+def test_the_spill_gives_back_the_checked_batches_exactly(
+    memory_limit: int, tmp_path: Path
+) -> None:
+    src = sample_dir() / "cases.csv"
+    first = list(read_cases(src, batch_size=700))
+    with BatchSpill(tmp_path, memory_limit) as spill:
+        kept = list(spill.keep(read_cases(src, batch_size=700)))
+        again, twice = list(spill), list(spill)
+        path = spill.path
+        if memory_limit > 10**8:
+            assert path is None
+            assert list(tmp_path.iterdir()) == []
+        else:
+            assert path is not None
+            assert path.parent == tmp_path
+            assert path.name.startswith(".spill-")
+    assert list(tmp_path.iterdir()) == []  # removed on close
+    assert [t.num_rows for t in again] == [700] * 7 + [100]
+    for a, b, c, d in zip(first, kept, again, twice, strict=True):
+        assert a.equals(b)
+        assert a.equals(c)
+        assert a.equals(d)
+        assert a.schema.equals(c.schema, check_metadata=True)
+        assert [col.num_chunks for col in a.columns] == [col.num_chunks for col in c.columns]
+
+
+def test_the_spill_keeps_chunked_and_empty_tables(tmp_path: Path) -> None:
+    chunked = pa.concat_tables([pa.table({"x": [1, 2]}), pa.table({"x": [3]})])
+    empty = pa.table({"x": pa.array([], pa.int64())})
+    with BatchSpill(tmp_path, memory_limit=0) as spill:
+        list(spill.keep([chunked, empty, chunked]))
+        back = list(spill)
+    assert [t.column("x").to_pylist() for t in back] == [[1, 2, 3], [], [1, 2, 3]]
+    assert back[0].column("x").num_chunks == 2
+
+
+def test_the_spill_refuses_to_be_read_before_it_is_whole(tmp_path: Path) -> None:
+    with BatchSpill(tmp_path, memory_limit=0) as spill:
+        kept = spill.keep([pa.table({"x": [1]}), pa.table({"x": [2]})])
+        next(kept)
+        with pytest.raises(DataError, match="read before it was written whole"):
+            list(spill)
+
+
+def test_a_failed_spill_write_names_the_folder(tmp_path: Path) -> None:
+    import resource
+    import subprocess
+    import sys
+
+    script = (
+        "import resource, sys, pyarrow as pa\n"
+        "from sentencing_cli.data.spill import BatchSpill\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))\n"
+        "t = pa.table({'x': list(range(10_000))})\n"
+        "with BatchSpill(sys.argv[1], memory_limit=0) as s:\n"
+        "    try:\n"
+        "        list(s.keep([t, t, t]))\n"
+        "    except OSError as exc:\n"
+        "        print(exc.errno, exc.filename)\n"
+    )
+    assert resource.RLIMIT_FSIZE  # (a POSIX limit; the test runs where the suite runs)
+    res = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path)], capture_output=True, text=True, timeout=120
+    )
+    import errno
+
+    assert res.stdout.split() == [str(errno.EFBIG), str(tmp_path)], res.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------------------ the replay
+def _plain_replay(cases: Path, batch_size: int) -> tuple[dict, dict]:
+    """The replay with the references as a plain loop: fit, then replay (no threads, no spill)."""
+    configs = engine_configs()
+    from sentencing_cli.engine.config import reference_configs
+
+    spec = load_feature_spec(None)
+    refs = reference_configs(configs)
+    fit_feat = Featuriser(spec)
+    dim = fit_feat.dim
+    states = rp.initial_states({**configs, **refs}, dim)
+    fitted = rp.fit_hindsight(
+        [fit_feat.transform(t) for t in read_cases(cases, spec, batch_size)], states
+    )
+    feat = Featuriser(spec)
+    preds: dict[str, list[np.ndarray]] = {}
+
+    def sink(batch: object, p: dict[str, np.ndarray]) -> None:
+        for a, v in p.items():
+            preds.setdefault(a, []).append(v.copy())
+
+    final = rp.replay_batches(
+        [feat.transform(t) for t in read_cases(cases, spec, batch_size)], fitted, sink=sink
+    )
+    return {a: np.concatenate(v) for a, v in preds.items()}, final
+
+
+def test_the_threaded_replay_predicts_what_the_plain_loop_predicts(tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    cases = sample_dir() / "cases.csv"
+    expected, final = _plain_replay(cases, 300)
+    out = tmp_path / "run"
+    rp.replay_to_dir(cases, out, engine_configs(), batch_size=300)
+    got = pq.read_table(out / "predictions.parquet").to_pydict()
+    got |= pq.read_table(out / "references.parquet").to_pydict()
+    assert set(expected) == {c[len("pred_") :] for c in got if c.startswith("pred_")} - {"oracle"}
+    for a, values in expected.items():
+        assert np.array_equal(np.asarray(got[f"pred_{a}"]), values), a  # bit for bit
+    state = (out / "state_proposed.json").read_text()
+    assert f'"n_seen": {final["proposed"].n_seen}' in state
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []  # no spill left
+
+
+def test_an_error_in_the_first_pass_leaves_no_spill_and_no_output(tmp_path: Path) -> None:
+    import csv
+
+    src = tmp_path / "cases.csv"
+    with (sample_dir() / "cases.csv").open(encoding="utf-8") as fh:
+        rows = [r for _, r in zip(range(400), csv.DictReader(fh), strict=False)]
+    rows[350]["victims_minor"] = "-4"
+    with src.open("w", encoding="utf-8", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+    with pytest.raises(DataError, match=r"cases.csv:352:victims_minor"):
+        rp.replay_to_dir(src, tmp_path / "run", engine_configs(), batch_size=50)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cases.csv"]
+
+
+def test_an_interrupt_while_fitting_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls = {"n": 0}
+    original = Featuriser.transform
+
+    def interrupting(self: Featuriser, table: pa.Table, *args: object, **kw: object) -> object:
+        calls["n"] += 1
+        if calls["n"] == 3:  # in the reading thread, during the hindsight fit's pass
+            raise KeyboardInterrupt
+        return original(self, table, *args, **kw)
+
+    monkeypatch.setattr(Featuriser, "transform", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        rp.replay_to_dir(sample_dir() / "cases.csv", tmp_path / "run", engine_configs(),
+                         batch_size=500)  # fmt: skip
+    assert list(tmp_path.iterdir()) == []  # no output, no staging folder, no spill, no lock
