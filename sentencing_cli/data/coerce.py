@@ -239,6 +239,35 @@ def _numbers(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors]:
 
 
 def _dates(arr: pa.Array) -> tuple[pa.Array, Errors]:
+    """Dates from dates, timestamps or text (:func:`_date_cells`); text of few distinct values
+    (a judgment date repeats across the cases of a day) is parsed once per distinct value.
+
+    >>> out, errs = _dates(pa.array(["2021-03-05", "2021/3/5", None, "2021-02-30"] * 20))
+    >>> out[:4].to_pylist()
+    [datetime.date(2021, 3, 5), datetime.date(2021, 3, 5), None, None]
+    >>> len(errs), errs[:2]
+    (20, [(3, "impossible date '2021-02-30'"), (7, "impossible date '2021-02-30'")])
+    """
+    if not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)) or len(arr) < 64:
+        return _date_cells(arr)
+    enc = arr.dictionary_encode()
+    if isinstance(enc, pa.ChunkedArray):
+        enc = enc.combine_chunks()
+    if len(enc.dictionary) * 4 > len(arr):  # mostly distinct: parse every cell
+        return _date_cells(arr)
+    values, errs = _date_cells(enc.dictionary)
+    out = values.take(enc.indices)
+    if not errs:
+        return out, []
+    codes = _np(pc.fill_null(enc.indices, -1)).astype(np.int64)
+    message = dict(errs)
+    bad_codes = np.array(sorted(message), dtype=np.int64)
+    rows = np.flatnonzero(np.isin(codes, bad_codes))
+    return out, [(int(i), message[int(codes[i])]) for i in rows]
+
+
+def _date_cells(arr: pa.Array) -> tuple[pa.Array, Errors]:
+    """Each cell as a date (see :func:`coerce_column`)."""
     if pa.types.is_date(arr.type):
         return pc.cast(arr, pa.date32()), []
     if pa.types.is_timestamp(arr.type):
