@@ -271,6 +271,17 @@ def test_an_error_in_the_first_pass_leaves_no_spill_and_no_output(tmp_path: Path
     with pytest.raises(DataError, match=r"cases.csv:352:victims_minor"):
         rp.replay_to_dir(src, tmp_path / "run", engine_configs(), batch_size=50)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cases.csv"]
+    assert not [t for t in threading.enumerate() if t.name.startswith("sentencing-")]
+
+
+def test_a_divergence_in_the_replay_stops_both_threads(tmp_path: Path) -> None:
+    from sentencing_cli.errors import DivergenceError
+
+    configs = engine_configs(("proposed",), model="linear", mu=1e9)
+    with pytest.raises(DivergenceError, match="diverged at case"):
+        rp.replay_to_dir(sample_dir() / "cases.csv", tmp_path / "run", configs, batch_size=200)
+    assert list(tmp_path.iterdir()) == []
+    assert not [t for t in threading.enumerate() if t.name.startswith("sentencing-")]
 
 
 def test_an_interrupt_while_fitting_leaves_nothing(

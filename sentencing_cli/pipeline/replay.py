@@ -597,10 +597,11 @@ def _featurised_ahead(
                 ring.append(batch.phi)
             yield batch
 
-    for batch in ahead(produce(), depth):
-        counts.add(batch)
-        yield batch
-        bar.advance(len(batch.y))
+    with contextlib.closing(ahead(produce(), depth)) as feed:
+        for batch in feed:
+            counts.add(batch)
+            yield batch
+            bar.advance(len(batch.y))
 
 
 def _with_meta(
@@ -746,13 +747,16 @@ def _fit_first(
         spill = stack.enter_context(BatchSpill(folder))
         source, again = spill.keep(stream), spill
     feat = _featuriser(spec)
-    with progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar:
-        # read, check, spill and featurise in a thread of their own; the fit's sums in this one
-        # (each batch's phi is its own: the fit may keep rows of it until its next block)
-        ahead_batches = ahead(feat.transform(table) for table in source)
+    # read, check, spill and featurise in a thread of their own, the fit's sums in this one (each
+    # batch's phi is its own: the fit may keep rows of it until its next block); the thread is
+    # stopped (`feed` closed) before the spill is closed, whatever happens
+    with (
+        progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar,
+        contextlib.closing(ahead(feat.transform(table) for table in source)) as feed,
+    ):
 
         def counted() -> Iterator[Any]:
-            for batch in ahead_batches:
+            for batch in feed:
                 yield batch
                 bar.advance(len(batch.y))
 
@@ -801,8 +805,12 @@ def _replay_pass(
     try:
         # reading, checking and featurising run ahead, writing behind, each in a thread of its
         # own; the kernels in this one (see io/background.py)
-        with progress(stream.n_rows, show_progress) as bar, behind:
-            batches = _featurised_ahead(tables, feat, counts, bar)
+        with (
+            progress(stream.n_rows, show_progress) as bar,
+            behind,
+            contextlib.closing(_featurised_ahead(tables, feat, counts, bar)) as feed,
+        ):
+            batches: Iterable[Any] = feed
             if group_column is not None:
                 batches = _with_group(batches, group_column)
             if generic and spec.predict_at is not None:
