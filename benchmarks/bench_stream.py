@@ -153,11 +153,14 @@ def _stages(work: Path) -> None:
 
     The replay's stages are timed one after the other in this thread, in the order the replay
     runs them (the real replay overlaps reading with featurising and writing with replaying, on
-    two threads, so its wall time is less than the sum): first pass (read and check each batch,
-    keep it in the spill, featurise it, add it to the hindsight fit), second pass (read the batch
-    back, featurise it, replay the algorithms and the references, write the two files).
+    two threads, so its wall time is less than the sum), in CPU seconds of this process (less
+    sensitive than wall time to the other processes of a busy machine): first pass (read and
+    check each batch, keep it in the spill, featurise it, add it to the hindsight fit), second
+    pass (read the batch back, featurise it, replay the algorithms and the references, write the
+    two files).
     """
     sys.path.insert(0, str(ROOT))
+    clock = time.process_time  # CPU seconds (the replay's BLAS is limited to one thread here)
     import numpy as np
 
     from sentencing_cli.data.features import Featuriser, load_feature_spec
@@ -190,66 +193,66 @@ def _stages(work: Path) -> None:
     def timed(name: str, it: object) -> object:
         iterator = iter(it)  # type: ignore[call-overload]
         while True:
-            t = time.perf_counter()
+            t = clock()
             item = next(iterator, None)
-            stage[name] += time.perf_counter() - t
+            stage[name] += clock() - t
             if item is None:
                 return
             yield item
 
-    t = time.perf_counter()
+    t = clock()
     for _ in raw_batches(cases):
         pass
-    stage["read"] = time.perf_counter() - t
-    t = time.perf_counter()
+    stage["read"] = clock() - t
+    t = clock()
     stream = read_cases(cases, spec)  # the key scan
-    stage["keys"] = time.perf_counter() - t
+    stage["keys"] = clock() - t
     feat = Featuriser(spec)
     states = rp.initial_states({**configs, **refs}, feat.dim, list(feat.names))
     ne = NormalEquations(feat.dim)
     with BatchSpill(work) as spill, rp.one_blas_thread():
         kept = spill.keep(timed("check", stream))
         for table in timed("spill", kept):
-            t = time.perf_counter()
+            t = clock()
             b = feat.transform(table)
-            stage["feat1"] += time.perf_counter() - t
-            t = time.perf_counter()
+            stage["feat1"] += clock() - t
+            t = clock()
             ne.add(b.phi, b.y, b.learn, b.offset)
-            stage["fit"] += time.perf_counter() - t
-        t = time.perf_counter()
+            stage["fit"] += clock() - t
+        t = clock()
         theta = ne.solve()
         from sentencing_cli.engine.online import fitted_ols_state
 
         states["hindsight_ols"] = fitted_ols_state(states["hindsight_ols"], theta)
-        stage["fit"] += time.perf_counter() - t
+        stage["fit"] += clock() - t
         stage["spill"] -= stage["check"]
         feat = Featuriser(spec)
         writer = rp.PredictionWriter(work / "stages-predictions.parquet", configs)
         ref_writer = rp.ReferenceWriter(work / "stages-references.parquet", refs)
         buffer = None
         for table in timed("unspill", spill):
-            t = time.perf_counter()
+            t = clock()
             batch = feat.transform(table, out=buffer)
             buffer = batch.phi if buffer is None else buffer
-            stage["feat2"] += time.perf_counter() - t
+            stage["feat2"] += clock() - t
             preds = {}
             for name, st in states.items():
-                t = time.perf_counter()
+                t = clock()
                 res = rp._replay_one(batch, st)
                 preds[name], states[name] = res.predictions, res.state
-                stage["algos" if name in configs else "refs"] += time.perf_counter() - t
-            t = time.perf_counter()
+                stage["algos" if name in configs else "refs"] += clock() - t
+            t = clock()
             writer.write(batch, {k: np.asarray(v) for k, v in preds.items()})
-            stage["write"] += time.perf_counter() - t
-            t = time.perf_counter()
+            stage["write"] += clock() - t
+            t = clock()
             ref_writer.write(batch, preds)
-            stage["write_refs"] += time.perf_counter() - t
-        t = time.perf_counter()
+            stage["write_refs"] += clock() - t
+        t = clock()
         writer.close()
-        stage["write"] += time.perf_counter() - t
-        t = time.perf_counter()
+        stage["write"] += clock() - t
+        t = clock()
         ref_writer.close()
-        stage["write_refs"] += time.perf_counter() - t
+        stage["write_refs"] += clock() - t
     rows = {
         "read (Parquet batches alone)": stage["read"],
         "key scan (order, duplicate ids)": stage["keys"],
@@ -265,8 +268,8 @@ def _stages(work: Path) -> None:
         "write references.parquet": stage["write_refs"],
     }
     total = sum(rows.values())
-    print(f"\nReplay by stage, in process, one thread (load {_load()}):\n")
-    print("| stage | s | share |")
+    print(f"\nReplay by stage, in process, one thread, CPU seconds (load {_load()}):\n")
+    print("| stage | CPU s | share |")
     print("|---|---:|---:|")
     for name, sec in rows.items():
         print(f"| {name} | {sec:.2f} | {sec / total:.0%} |")
