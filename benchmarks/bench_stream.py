@@ -11,8 +11,10 @@ is shared alike:
    ``sentencing report``; with ``--csv`` also ``sentencing replay`` of the same table as CSV;
 3. with ``--before DIR`` the same steps (without the CSV replay) with the code checked out in
    ``DIR`` (``PYTHONPATH``), for a before/after table measured in the same run;
-4. with ``--stages``, the replay and the report once more *in process*, timed stage by stage
-   (read, coerce and check, featurise, replay, write; report compute and render).
+4. with ``--stages``, the replay and the report once more *in process*, timed stage by stage:
+   the replay's two passes in CPU seconds (read, key scan, coerce and check, spill, featurise,
+   hindsight fit; read the spill, featurise, the algorithms' and the references' kernels, the
+   two writes), the report's compute and render.
 
 ``--quick`` is the check anyone can run: 2 million cases; ``replay`` should take at most 2x and
 ``sample`` at most 1.5x the floor. Output: Markdown tables on standard output.
