@@ -301,3 +301,27 @@ def test_an_interrupt_while_fitting_leaves_nothing(
         rp.replay_to_dir(sample_dir() / "cases.csv", tmp_path / "run", engine_configs(),
                          batch_size=500)  # fmt: skip
     assert list(tmp_path.iterdir()) == []  # no output, no staging folder, no spill, no lock
+
+
+def test_a_slow_writer_still_reads_the_phi_of_its_own_batch(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The writer runs behind the replay and may read phi (the flag columns); the read-ahead's
+    # ring of phi buffers must not refill a buffer the writer has yet to read.
+    cases = sample_dir() / "cases.csv"
+    spec = load_feature_spec(None)
+    feat = Featuriser(spec)
+    expected = [feat.transform(t).phi.copy() for t in read_cases(cases, spec, batch_size=200)]
+    seen: list[np.ndarray] = []
+    original = rp.PredictionWriter.write
+
+    def slow(self: rp.PredictionWriter, batch: object, preds: dict) -> None:
+        time.sleep(0.01)  # the writer lags as far behind as it may
+        seen.append(np.array(batch.phi, copy=True))  # type: ignore[attr-defined]
+        original(self, batch, preds)
+
+    monkeypatch.setattr(rp.PredictionWriter, "write", slow)
+    rp.replay_to_dir(cases, tmp_path / "run", engine_configs(), batch_size=200)
+    assert len(seen) == len(expected) == 25
+    for got, want in zip(seen, expected, strict=True):
+        assert np.array_equal(got, want)

@@ -576,18 +576,31 @@ def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any
         bar.advance(len(batch.y))
 
 
+#: Batches featurised ahead of the kernels, and batches the writing thread may lag behind them
+#: (each batch's ``phi`` is 65,536 x ``dim`` doubles, 37 MB by default: see ``_featurised_ahead``).
+READ_AHEAD = 1
+WRITE_BEHIND = 1
+
+
 def _featurised_ahead(
-    tables: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any, depth: int = 2
+    tables: Iterable[Any],
+    feat: Any,
+    counts: ReplayCounts,
+    bar: Any,
+    depth: int = READ_AHEAD,
+    behind: int = WRITE_BEHIND,
 ) -> Iterator[Any]:
     """:func:`_featurised`, with the reading, checking and featurising of each batch done in a
     background thread, up to ``depth`` batches ahead of the replay (the same batches, in the
     same order: :func:`~sentencing_cli.io.background.ahead`).
 
-    ``phi`` is filled into a ring of ``depth + 2`` buffers: one being filled, ``depth`` waiting,
-    one being replayed; a buffer is refilled only after its batch has been replayed (the writer
-    behind the replay does not read ``phi``).
+    ``phi`` is filled into a ring of ``depth + behind + 3`` buffers, so that no buffer is
+    refilled while its batch may still be read: one being filled, ``depth`` waiting, one being
+    replayed, and ``behind + 1`` handed to a writer that is at most ``behind`` batches behind
+    (a :class:`~sentencing_cli.io.background.Behind` of that depth; the writer may read ``phi``,
+    e.g. the flag columns).
     """
-    size = depth + 2
+    size = depth + behind + 3
     ring: list[np.ndarray] = []
 
     def produce() -> Iterator[Any]:
@@ -801,7 +814,7 @@ def _replay_pass(
         if ref_writer is not None:
             ref_writer.write(batch, preds)
 
-    behind = Behind(write)
+    behind = Behind(write, depth=WRITE_BEHIND)  # (the depth _featurised_ahead's ring allows)
     try:
         # reading, checking and featurising run ahead, writing behind, each in a thread of its
         # own; the kernels in this one (see io/background.py)
