@@ -11,8 +11,10 @@ is shared alike:
    ``sentencing report``; with ``--csv`` also ``sentencing replay`` of the same table as CSV;
 3. with ``--before DIR`` the same steps (without the CSV replay) with the code checked out in
    ``DIR`` (``PYTHONPATH``), for a before/after table measured in the same run;
-4. with ``--stages``, the replay and the report once more *in process*, timed stage by stage
-   (read, coerce and check, featurise, replay, write; report compute and render).
+4. with ``--stages``, the replay and the report once more *in process*, timed stage by stage:
+   the replay's two passes in CPU seconds (read, key scan, coerce and check, spill, featurise,
+   hindsight fit; read the spill, featurise, the algorithms' and the references' kernels, the
+   two writes), the report's compute and render.
 
 ``--quick`` is the check anyone can run: 2 million cases; ``replay`` should take at most 2x and
 ``sample`` at most 1.5x the floor. Output: Markdown tables on standard output.
@@ -166,92 +168,149 @@ def _steps(
 
 
 def _stages(work: Path) -> None:
-    """The replay and the report in process, by stage (seconds and share of their sum)."""
+    """The replay and the report in process, by stage (seconds and share of their sum).
+
+    The replay's stages are timed one after the other in this thread, in the order the replay
+    runs them (the real replay overlaps reading with featurising and writing with replaying, on
+    two threads, so its wall time is less than the sum), in CPU seconds of this process (less
+    sensitive than wall time to the other processes of a busy machine): first pass (read and
+    check each batch, keep it in the spill, featurise it, add it to the hindsight fit), second
+    pass (read the batch back, featurise it, replay the algorithms and the references, write the
+    two files).
+    """
     sys.path.insert(0, str(ROOT))
+    clock = time.process_time  # CPU seconds (the replay's BLAS is limited to one thread here)
     import numpy as np
 
     from sentencing_cli.data.features import Featuriser, load_feature_spec
     from sentencing_cli.data.readers import raw_batches
+    from sentencing_cli.data.spill import BatchSpill
     from sentencing_cli.data.stream import read_cases
-    from sentencing_cli.engine.config import engine_configs
-    from sentencing_cli.engine.online import replay
+    from sentencing_cli.engine.config import engine_configs, reference_configs
+    from sentencing_cli.engine.references import NormalEquations
     from sentencing_cli.pipeline import replay as rp
-    from sentencing_cli.report import render
 
     cases = work / "cases-after.parquet"
     spec = load_feature_spec(None)
     configs = engine_configs()
+    refs = reference_configs(configs)
     # warm-up: the file in the page cache, the compiled functions loaded from numba's cache
     for _ in raw_batches(cases):
         pass
     small = next(iter(read_cases(cases, spec, batch_size=100)))
     warm = Featuriser(spec).transform(small)
-    warm_states = rp.initial_states(configs, warm.phi.shape[1])
+    warm_states = rp.fit_hindsight(
+        [warm], rp.initial_states({**configs, **refs}, warm.phi.shape[1])
+    )
     rp.replay_batches([warm], warm_states)
-    t = time.perf_counter()
+    stage = dict.fromkeys(
+        ("read", "keys", "check", "spill", "feat1", "fit", "unspill", "feat2", "algos", "refs",
+         "write", "write_refs"),
+        0.0,
+    )  # fmt: skip
+
+    def timed(name: str, it: object) -> object:
+        iterator = iter(it)  # type: ignore[call-overload]
+        while True:
+            t = clock()
+            item = next(iterator, None)
+            stage[name] += clock() - t
+            if item is None:
+                return
+            yield item
+
+    t = clock()
     for _ in raw_batches(cases):
         pass
-    t_read = time.perf_counter() - t
+    stage["read"] = clock() - t
+    t = clock()
+    stream = read_cases(cases, spec)  # the key scan
+    stage["keys"] = clock() - t
     feat = Featuriser(spec)
-    states = rp.initial_states(configs, feat.dim, list(feat.names))
-    flags = rp.carried_flags(spec, list(feat.names))
-    writer = rp.PredictionWriter(work / "stages-predictions.parquet", configs, flags)
-    # the same file without the circumstance flags (#13), to price them in the same run
-    bare = rp.PredictionWriter(work / "stages-predictions-bare.parquet", configs)
-    times = dict.fromkeys(("stream", "featurise", "replay", "write", "bare"), 0.0)
-    cpu = dict.fromkeys(("write", "bare"), 0.0)  # CPU seconds of the two writers
-    buffer = None
-    stream = read_cases(cases, spec)
-    it = iter(stream)
-    while True:
-        t = time.perf_counter()
-        table = next(it, None)
-        times["stream"] += time.perf_counter() - t
-        if table is None:
-            break
-        t = time.perf_counter()
-        batch = feat.transform(table, out=buffer)
-        buffer = batch.phi if buffer is None else buffer
-        times["featurise"] += time.perf_counter() - t
-        t = time.perf_counter()
-        preds = {}
-        for name, st in states.items():
-            res = replay(batch.phi, batch.y, st, lower=batch.lower, upper=batch.upper,
-                         learn=batch.learn, offset=batch.offset)  # fmt: skip
-            preds[name], states[name] = res.predictions, res.state
-        times["replay"] += time.perf_counter() - t
-        for key, w in (("write", writer), ("bare", bare)):
-            t, c = time.perf_counter(), time.process_time()
-            w.write(batch, {k: np.asarray(v) for k, v in preds.items()})
-            times[key] += time.perf_counter() - t
-            cpu[key] += time.process_time() - c
-    for key, w in (("write", writer), ("bare", bare)):
-        t, c = time.perf_counter(), time.process_time()
-        w.close()
-        times[key] += time.perf_counter() - t
-        cpu[key] += time.process_time() - c
+    states = rp.initial_states({**configs, **refs}, feat.dim, list(feat.names))
+    ne = NormalEquations(feat.dim)
+    with BatchSpill(work) as spill:
+        kept = spill.keep(timed("check", stream))
+        for table in timed("spill", kept):
+            t = clock()
+            b = feat.transform(table)
+            stage["feat1"] += clock() - t
+            t = clock()
+            ne.add(b.phi, b.y, b.learn, b.offset)
+            stage["fit"] += clock() - t
+        t = clock()
+        theta = ne.solve()
+        from sentencing_cli.engine.online import fitted_ols_state
+
+        states["hindsight_ols"] = fitted_ols_state(states["hindsight_ols"], theta)
+        stage["fit"] += clock() - t
+        stage["spill"] -= stage["check"]
+        feat = Featuriser(spec)
+        flags = rp.carried_flags(spec, list(feat.names))
+        writer = rp.PredictionWriter(work / "stages-predictions.parquet", configs, flags)
+        # the same file without the circumstance flags (#13), to price them in the same run
+        bare = rp.PredictionWriter(work / "stages-predictions-bare.parquet", configs)
+        bare_cpu = 0.0
+        ref_writer = rp.ReferenceWriter(work / "stages-references.parquet", refs)
+        buffer = None
+        for table in timed("unspill", spill):
+            t = clock()
+            batch = feat.transform(table, out=buffer)
+            buffer = batch.phi if buffer is None else buffer
+            stage["feat2"] += clock() - t
+            preds = {}
+            for name, st in states.items():
+                t = clock()
+                res = rp._replay_one(batch, st)
+                preds[name], states[name] = res.predictions, res.state
+                stage["algos" if name in configs else "refs"] += clock() - t
+            t = clock()
+            writer.write(batch, {k: np.asarray(v) for k, v in preds.items()})
+            stage["write"] += clock() - t
+            t = clock()
+            ref_writer.write(batch, preds)
+            stage["write_refs"] += clock() - t
+            t = clock()
+            bare.write(batch, {k: np.asarray(v) for k, v in preds.items()})
+            bare_cpu += clock() - t
+        t = clock()
+        writer.close()
+        stage["write"] += clock() - t
+        t = clock()
+        ref_writer.close()
+        stage["write_refs"] += clock() - t
+        t = clock()
+        bare.close()
+        bare_cpu += clock() - t
     rows = {
-        "read (Parquet batches alone)": t_read,
-        "key scan, coerce and check (stream minus read)": times["stream"] - t_read,
-        "featurise": times["featurise"],
-        "replay (both algorithms)": times["replay"],
-        "write predictions.parquet": times["write"],
+        "read (Parquet batches alone)": stage["read"],
+        "key scan (order, duplicate ids)": stage["keys"],
+        "coerce and check (stream minus read)": stage["check"] - stage["read"],
+        "keep the batch in the spill": stage["spill"],
+        "featurise (first pass)": stage["feat1"],
+        "hindsight fit (X'X, X'y; solve)": stage["fit"],
+        "read the spill back": stage["unspill"],
+        "featurise (second pass)": stage["feat2"],
+        "replay the two algorithms": stage["algos"],
+        "replay the four references": stage["refs"],
+        "write predictions.parquet": stage["write"],
+        "write references.parquet": stage["write_refs"],
     }
     total = sum(rows.values())
-    print(f"\nReplay by stage, in process (load {_load()}):\n")
-    print("| stage | s | share |")
+    print(f"\nReplay by stage, in process, one thread, CPU seconds (load {_load()}):\n")
+    print("| stage | CPU s | share |")
     print("|---|---:|---:|")
     for name, sec in rows.items():
         print(f"| {name} | {sec:.2f} | {sec / total:.0%} |")
     print(f"| sum | {total:.2f} | 100% |")
     sizes = [(work / f"stages-predictions{x}.parquet").stat().st_size / 1e6 for x in ("", "-bare")]
     print(
-        f"\nThe {len(flags)} flag columns: write {times['write']:.2f} s wall /"
-        f" {cpu['write']:.2f} s CPU with them, {times['bare']:.2f} s / {cpu['bare']:.2f} s"
-        f" without (ratio {times['write'] / times['bare']:.2f} wall,"
-        f" {cpu['write'] / cpu['bare']:.2f} CPU); file {sizes[0]:.1f} MB with,"
-        f" {sizes[1]:.1f} MB without."
+        f"\nThe {len(flags)} flag columns: write {stage['write']:.2f} s CPU with them,"
+        f" {bare_cpu:.2f} s without (ratio {stage['write'] / bare_cpu:.2f});"
+        f" file {sizes[0]:.1f} MB with, {sizes[1]:.1f} MB without."
     )
+    from sentencing_cli.report import render
+
     t = time.perf_counter()
     data = render.compute(work / "run-after")
     t_compute = time.perf_counter() - t

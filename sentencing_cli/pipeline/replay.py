@@ -38,9 +38,10 @@ the fields of :class:`~sentencing_cli.data.features.CaseBatch`):
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import platform
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -59,6 +60,7 @@ from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, DivergenceError
 from sentencing_cli.io.atomic import StagedDir, check_absent, with_filename, write_text
+from sentencing_cli.io.background import Behind, ahead
 from sentencing_cli.io.jsonio import write_json
 from sentencing_cli.io.progress import phase, progress
 from sentencing_cli.io.runfolder import (
@@ -208,6 +210,7 @@ def fit_hindsight(
     if not todo:
         return states
     ne = NormalEquations(next(iter(states.values())).dim)
+    # (NormalEquations sums phi'phi on one BLAS thread itself: engine/references.py)
     for batch in batches:
         off = getattr(batch, "offset", None)
         ne.add(batch.phi, batch.y, batch.learn, 0.0 if off is None else off)
@@ -589,6 +592,47 @@ def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any
         bar.advance(len(batch.y))
 
 
+#: Batches featurised ahead of the kernels, and batches the writing thread may lag behind them
+#: (each batch's ``phi`` is 65,536 x ``dim`` doubles, 37 MB by default: see ``_featurised_ahead``).
+READ_AHEAD = 1
+WRITE_BEHIND = 1
+
+
+def _featurised_ahead(
+    tables: Iterable[Any],
+    feat: Any,
+    counts: ReplayCounts,
+    bar: Any,
+    depth: int = READ_AHEAD,
+    behind: int = WRITE_BEHIND,
+) -> Iterator[Any]:
+    """:func:`_featurised`, with the reading, checking and featurising of each batch done in a
+    background thread, up to ``depth`` batches ahead of the replay (the same batches, in the
+    same order: :func:`~sentencing_cli.io.background.ahead`).
+
+    ``phi`` is filled into a ring of ``depth + behind + 3`` buffers, so that no buffer is
+    refilled while its batch may still be read: one being filled, ``depth`` waiting, one being
+    replayed, and ``behind + 1`` handed to a writer that is at most ``behind`` batches behind
+    (a :class:`~sentencing_cli.io.background.Behind` of that depth; the writer may read ``phi``,
+    e.g. the flag columns).
+    """
+    size = depth + behind + 3
+    ring: list[np.ndarray] = []
+
+    def produce() -> Iterator[Any]:
+        for i, table in enumerate(tables):
+            batch = feat.transform(table, out=ring[i % size] if len(ring) == size else None)
+            if len(ring) < size:
+                ring.append(batch.phi)
+            yield batch
+
+    with contextlib.closing(ahead(produce(), depth)) as feed:
+        for batch in feed:
+            counts.add(batch)
+            yield batch
+            bar.advance(len(batch.y))
+
+
 def _with_meta(
     states: dict[str, EngineState], feat: Any, counts: ReplayCounts, sha: str
 ) -> dict[str, EngineState]:
@@ -696,7 +740,76 @@ def _replay_into(
     if generic and group_column is None:
         ref_configs.pop("group_median", None)
     states = initial_states({**configs, **ref_configs}, feat.dim, list(feat.names))
-    states = hindsight_pass(cases, features, batch_size, states)
+    with contextlib.ExitStack() as stack:
+        tables: Iterable[Any] = stream
+        if any(_unfitted_ols(s) for s in states.values()):
+            states, tables = _fit_first(stream, spec, folder, states, show_progress, stack)
+        return _replay_pass(
+            cases, folder, configs, ref_configs, spec, stream, tables, feat, states,
+            batch_size, show_progress, started,
+        )  # fmt: skip
+
+
+def _fit_first(
+    stream: Any,
+    spec: Any,
+    folder: Path,
+    states: dict[str, EngineState],
+    show_progress: bool,
+    stack: contextlib.ExitStack,
+) -> tuple[dict[str, EngineState], Iterable[Any]]:
+    """Fit ``hindsight_ols`` in a first pass over the checked batches; return the fitted states
+    and the batches again, for the replay.
+
+    The table is read and checked once: a case stream's batches are kept in a
+    :class:`~sentencing_cli.data.spill.BatchSpill` in ``folder`` as they pass (removed when
+    ``stack`` closes) and read back from it; a stream that holds its table in memory (a generic
+    table's) is simply iterated twice. The fit featurises with a featuriser of its own, so the
+    replay's featuriser starts fresh, as it would without the fit.
+    """
+    from sentencing_cli.data.spill import BatchSpill
+
+    if hasattr(stream, "table"):  # the whole table is in memory already: iterate it again
+        source: Iterable[Any] = stream
+        again: Iterable[Any] = stream
+    else:
+        spill = stack.enter_context(BatchSpill(folder))
+        source, again = spill.keep(stream), spill
+    feat = _featuriser(spec)
+    # read, check, spill and featurise in a thread of their own, the fit's sums in this one (each
+    # batch's phi is its own: the fit may keep rows of it until its next block); the thread is
+    # stopped (`feed` closed) before the spill is closed, whatever happens
+    with (
+        progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar,
+        contextlib.closing(ahead(feat.transform(table) for table in source)) as feed,
+    ):
+
+        def counted() -> Iterator[Any]:
+            for batch in feed:
+                yield batch
+                bar.advance(len(batch.y))
+
+        states = fit_hindsight(counted(), states)
+    return states, again
+
+
+def _replay_pass(
+    cases: str | Path,
+    folder: Path,
+    configs: dict[str, EngineConfig],
+    ref_configs: dict[str, EngineConfig],
+    spec: Any,
+    stream: Any,
+    tables: Iterable[Any],
+    feat: Any,
+    states: dict[str, EngineState],
+    batch_size: int,
+    show_progress: bool,
+    started: str,
+) -> dict[str, Any]:
+    """The replay proper over ``tables`` (the stream's batches): predictions, states, manifest."""
+    generic = getattr(spec, "profile", "") == "generic"
+    group_column = getattr(spec, "report_group", None) if generic else None
     counts = ReplayCounts()
     if generic:
         from sentencing_cli.pipeline.tables import GenericPredictionWriter, replay_delayed
@@ -712,25 +825,36 @@ def _replay_into(
         ReferenceWriter(folder / REFERENCES, ref_configs, transform) if ref_configs else None
     )
 
-    def sink(batch: Any, preds: dict[str, np.ndarray]) -> None:
+    def write(item: tuple[Any, dict[str, np.ndarray]]) -> None:
+        batch, preds = item
         writer.write(batch, preds)
         if ref_writer is not None:
             ref_writer.write(batch, preds)
 
+    behind = Behind(write, depth=WRITE_BEHIND)  # (the depth _featurised_ahead's ring allows)
     try:
-        with progress(stream.n_rows, show_progress) as bar:
-            batches = _featurised(stream, feat, counts, bar)
+        # reading, checking and featurising run ahead, writing behind, each in a thread of its
+        # own; the kernels in this one (see io/background.py)
+        with (
+            progress(stream.n_rows, show_progress) as bar,
+            behind,
+            contextlib.closing(_featurised_ahead(tables, feat, counts, bar)) as feed,
+        ):
+            batches: Iterable[Any] = feed
             if group_column is not None:
                 batches = _with_group(batches, group_column)
             if generic and spec.predict_at is not None:
                 times = stream.table.column(spec.predict_at).to_numpy(zero_copy_only=False)
-                states = replay_delayed(batches, states, times, sink=writer.write)
+                states = replay_delayed(
+                    batches, states, times, sink=lambda b, p: behind.put((b, p))
+                )
             else:
-                states = replay_batches(batches, states, sink=sink)
+                states = replay_batches(batches, states, sink=lambda b, p: behind.put((b, p)))
     finally:
-        writer.close()
-        if ref_writer is not None:
-            ref_writer.close()
+        if not behind.running:  # (else interrupted mid-write: the staging folder goes whole)
+            writer.close()
+            if ref_writer is not None:
+                ref_writer.close()
     if counts.read == 0:
         raise DataError(f"{cases}: the table has no cases")
     states = _with_meta(states, feat, counts, stream.source_sha256)
