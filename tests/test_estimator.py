@@ -171,3 +171,34 @@ def test_it_is_a_regressor_for_scikit_learn() -> None:
     assert tags.target_tags.required
     assert tags.target_tags.single_output
     assert tags.regressor_tags.poor_score
+
+
+def test_score_on_a_constant_target_follows_scikit_learns_r2() -> None:
+    # R^2 is undefined when y is constant; scikit-learn's r2_score (force_finite) gives 1.0 for a
+    # perfect prediction and 0.0 otherwise: the expected values come from it, not from the code.
+    r2_score = pytest.importorskip("sklearn.metrics").r2_score
+    reg = OnlineRegressor().fit(X, Y)
+    rows = np.repeat(X[:1], 5, axis=0)  # the same case five times: the same prediction
+    c = float(reg.predict(rows)[0])
+    for target in (np.full(5, c), np.full(5, c + 1.0)):
+        assert reg.score(rows, target) == r2_score(target, reg.predict(rows))
+    assert reg.score(rows, np.full(5, c)) == 1.0
+    assert reg.score(rows, np.full(5, c + 1.0)) == 0.0
+    # and the usual case against the same reference
+    assert math.isclose(reg.score(X, Y), r2_score(Y, reg.predict(X)), rel_tol=1e-12)
+
+
+class _OnlyToarray:
+    def toarray(self) -> np.ndarray:
+        return X
+
+
+class _OnlyTocsr:
+    def tocsr(self) -> object:
+        return self
+
+
+@pytest.mark.parametrize("sparse", [_OnlyToarray(), _OnlyTocsr()], ids=["toarray", "tocsr"])
+def test_sparse_like_input_is_refused_by_either_method(sparse: object) -> None:
+    with pytest.raises(TypeError, match="does not accept sparse input; pass a dense array"):
+        OnlineRegressor().fit(sparse, Y)
