@@ -120,36 +120,25 @@ def _median_loop(
     out: np.ndarray,
 ) -> int:
     # tree: a Fenwick (binary indexed) tree of counts over the ranks 1..U of the distinct values
-    u = values.shape[0]
-    top = 1
-    while top * 2 <= u:
-        top *= 2
+    top = _top(values.shape[0])
     for i in range(rank.shape[0]):
         if total == 0:
             out[i] = math.nan  # no past target: the caller decides
         else:
-            # the median: mean of the order statistics (m - 1) // 2 and m // 2 (0-based)
-            med = 0.0
-            for q in ((total - 1) // 2, total // 2):
-                # smallest rank whose prefix count exceeds q (Fenwick descent)
-                pos = 0
-                rem = q
-                step = top
-                while step > 0:
-                    nxt = pos + step
-                    if nxt <= u and tree[nxt] <= rem:
-                        pos = nxt
-                        rem -= tree[nxt]
-                    step //= 2
-                med += values[pos]  # rank pos + 1, 0-based index pos
-            out[i] = 0.5 * med
+            out[i] = _tree_median(tree, values, total, top)
         if learn[i]:
-            j = rank[i] + 1
-            while j <= u:
-                tree[j] += 1
-                j += j & -j
+            _tree_add(tree, rank[i])
             total += 1
     return total
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _top(u: int) -> int:
+    # the largest power of two not above u (at least 1): where a Fenwick descent starts
+    top = 1
+    while top * 2 <= u:
+        top *= 2
+    return top
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -195,10 +184,7 @@ def _group_loop(
     out: np.ndarray,
 ) -> int:
     # trees[g]: the Fenwick tree of group g; tree: of every case (the fallback)
-    u = values.shape[0]
-    top = 1
-    while top * 2 <= u:
-        top *= 2
+    top = _top(values.shape[0])
     for i in range(rank.shape[0]):
         g = group[i]
         if totals[g] > 0:
