@@ -367,7 +367,11 @@ class PredictionWriter:
         if "pred_oracle" in self._schema.names:
             values = np.full(n, np.nan) if oracle is None else np.asarray(oracle, np.float64)
             cols["pred_oracle"] = pa.array(values, pa.float64(), from_pandas=True)
-        table = pa.Table.from_pydict(cols, schema=self._schema)
+        self._append(pa.Table.from_pydict(cols, schema=self._schema))
+
+    def _append(self, table: pa.Table) -> None:
+        """Buffer one batch's rows; write every row group they complete."""
+        n = table.num_rows
         if n:
             self._pending.append(table)
             self._n_pending += n
@@ -436,14 +440,7 @@ class ReferenceWriter(PredictionWriter):
 
             preds = {a: inverse_target(np.asarray(preds[a]), self.transform) for a in preds}
         cols = {f"pred_{a}": pa.array(np.asarray(preds[a], np.float64)) for a in self.algorithms}
-        table = pa.Table.from_pydict(cols, schema=self._schema)
-        n = table.num_rows
-        if n:
-            self._pending.append(table)
-            self._n_pending += n
-        self.n_rows += n
-        if self._n_pending >= PREDICTION_ROW_GROUP:
-            self._flush(final=False)
+        self._append(pa.Table.from_pydict(cols, schema=self._schema))
 
 
 # ------------------------------------------------------------------------------ counting
