@@ -10,7 +10,20 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["bincounts", "case_sums", "lagged_products", "resample_sums"]
+__all__ = [
+    "bincounts",
+    "block_sums",
+    "case_sums",
+    "criterion_differences",
+    "criterion_errors",
+    "hexbin_counts",
+    "hexbin_grid",
+    "histogram_counts",
+    "lagged_products",
+    "month_differences",
+    "resample_sums",
+    "running_points",
+]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -224,3 +237,301 @@ def resample_sums(F: np.ndarray, L: np.ndarray, starts: np.ndarray) -> np.ndarra
     f = np.ascontiguousarray
     _resample_sums(f(F, dtype=np.float64), f(L, dtype=np.float64), f(starts, np.int64), out)
     return out
+
+
+# ------------------------------------------------------------------------------ the league's
+# per-column passes: each writes what a line of numpy would have computed, element by element
+# in case order, without the temporaries of that line (ten million cases: 80 MB each)
+
+
+@numba.njit(cache=True, nogil=True)
+def _running_points(
+    y: np.ndarray, p: np.ndarray, stride: int, k_out: np.ndarray, v_out: np.ndarray
+) -> tuple[int, int, float]:  # pragma: no cover  (compiled; checked against RunningCurve)
+    s = 0.0
+    c = 0
+    j = 0
+    for i in range(y.size):
+        yi = y[i]
+        if yi > 0.0:  # NaN > 0 is False
+            s += abs(yi - p[i]) / yi  # np.cumsum: one addition after another
+            c += 1
+            if c % stride == 0:
+                k_out[j] = c
+                v_out[j] = s / c
+                j += 1
+    return j, c, s
+
+
+def running_points(y: np.ndarray, p: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """``RunningCurve(stride)`` fed the whole column at once, then its ``points()``: the running
+    criterion ``(1/k) sum_{i<=k} |y_i - y_hat_i| / y_i`` every ``stride`` scored cases and at the
+    last one, summed one case after another as ``np.cumsum`` does (the same bits), without the
+    column-sized arrays of errors, sums and indices.
+
+    >>> k, v = running_points(np.array([10.0, 20.0, 10.0]), np.array([11.0, 20.0, 13.0]), 2)
+    >>> k.tolist(), v.round(4).tolist()
+    ([2, 3], [0.05, 0.1333])
+    """
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    p = np.ascontiguousarray(p, dtype=np.float64)
+    stride = max(1, int(stride))
+    cap = y.size // stride + 1
+    k_out = np.empty(cap, np.int64)
+    v_out = np.empty(cap)
+    j, n, total = _running_points(y, p, stride, k_out, v_out)
+    k, v = k_out[:j].tolist(), v_out[:j].tolist()
+    if n and (not k or k[-1] != n):
+        k.append(n)
+        v.append(total / n)
+    return np.array(k, dtype=np.int64), np.array(v)
+
+
+@numba.njit(cache=True, nogil=True)
+def _month_differences(y: np.ndarray, p: np.ndarray, out: np.ndarray) -> int:  # pragma: no cover
+    j = 0
+    for i in range(y.size):
+        if np.isfinite(y[i]):
+            out[j] = p[i] - y[i]
+            j += 1
+    return j
+
+
+def month_differences(y: np.ndarray, p: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``p[m] - y[m]`` with ``m = np.isfinite(y)``, written into the start of ``out``.
+
+    >>> month_differences(np.array([1.0, np.nan, 3.0]), np.array([2.0, 5.0, 1.0]), np.empty(3))
+    array([ 1., -2.])
+    """
+    return out[: _month_differences(_c(y), _c(p), out)]
+
+
+@numba.njit(cache=True, nogil=True)
+def _criterion_errors(y: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    for i in range(y.size):
+        yi = y[i]
+        out[i] = abs(yi - p[i]) / yi if yi > 0.0 else np.nan
+
+
+def criterion_errors(y: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The criterion's per-case errors ``|y - y_hat| / y``, NaN where not scored (``y > 0``
+    fails): ``np.where(y > 0, np.abs(y - p) / np.where(y > 0, y, 1.0), np.nan)``.
+
+    >>> criterion_errors(np.array([10.0, 0.0]), np.array([12.0, 1.0])).tolist()
+    [0.2, nan]
+    """
+    out = np.empty(np.size(y))
+    _criterion_errors(_c(y), _c(p), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _criterion_differences(
+    y: np.ndarray, p: np.ndarray, e_b: np.ndarray, out: np.ndarray
+) -> int:  # pragma: no cover
+    j = 0
+    for i in range(y.size):
+        yi = y[i]
+        a = abs(yi - p[i]) / yi if yi > 0.0 else np.nan
+        b = e_b[i]
+        if np.isfinite(a) and np.isfinite(b):
+            out[j] = a - b
+            j += 1
+    return j
+
+
+def criterion_differences(y: np.ndarray, p: np.ndarray, e_b: np.ndarray) -> np.ndarray:
+    """The paired loss differential ``e_a - e_b`` on the cases where both are finite, with
+    ``e_a = criterion_errors(y, p)``, without holding ``e_a`` (a fresh array of that length).
+
+    >>> criterion_differences(np.array([10.0, 0.0, 5.0]), np.array([12.0, 1.0, 5.0]),
+    ...                       np.array([0.1, 0.5, np.nan])).round(12).tolist()
+    [0.1]
+    """
+    out = np.empty(np.size(y))
+    n = _criterion_differences(_c(y), _c(p), _c(e_b), out)
+    return out if n == out.size else out[:n].copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def _hexbin_counts(
+    x: np.ndarray,
+    y: np.ndarray,
+    xmin: float,
+    ymin: float,
+    sx: float,
+    sy: float,
+    nx1: int,
+    ny1: int,
+    nx2: int,
+    ny2: int,
+    counts: np.ndarray,
+) -> None:  # pragma: no cover  (compiled; checked against matplotlib's hexbin)
+    off = nx1 * ny1
+    for i in range(x.size):
+        tx = x[i]
+        ty = y[i]
+        if not (np.isfinite(tx) and np.isfinite(ty)):
+            continue  # cbook.delete_masked_points
+        ix = (tx - xmin) / sx
+        iy = (ty - ymin) / sy
+        ix1 = np.rint(ix)  # np.round
+        iy1 = np.rint(iy)
+        ix2 = np.floor(ix)
+        iy2 = np.floor(iy)
+        a = ix - ix1
+        b = iy - iy1
+        d1 = a * a + 3.0 * (b * b)
+        a = ix - ix2 - 0.5
+        b = iy - iy2 - 0.5
+        d2 = a * a + 3.0 * (b * b)
+        if d1 < d2:
+            if 0 <= ix1 < nx1 and 0 <= iy1 < ny1:
+                counts[int(ix1) * ny1 + int(iy1)] += 1
+        elif 0 <= ix2 < nx2 and 0 <= iy2 < ny2:
+            counts[off + int(ix2) * ny2 + int(iy2)] += 1
+
+
+def hexbin_counts(
+    x: np.ndarray, y: np.ndarray, grid: tuple[float, float, float, float, int, int, int, int]
+) -> np.ndarray:
+    """The number of points ``(x_i, y_i)`` in each hexagon of matplotlib's ``Axes.hexbin`` grid
+    ``grid = (xmin, ymin, sx, sy, nx1, ny1, nx2, ny2)`` (:func:`hexbin_grid`), in its order
+    (the ``nx1 * ny1`` hexagons of the first lattice, then the second): the same arithmetic,
+    point by point (non-finite points dropped, each point to the nearer lattice's centre),
+    without its ten arrays of the points' length; add the counts of several calls.
+
+    >>> hexbin_counts(np.array([0.0, 1.0, 1.0]), np.array([0.0, 1.0, 1.0]),
+    ...               hexbin_grid((0.0, 1.0, 0.0, 1.0), 2)).tolist()
+    [1, 0, 0, 0, 0, 2, 0, 0]
+    """
+    xmin, ymin, sx, sy, nx1, ny1, nx2, ny2 = grid
+    counts = np.zeros(nx1 * ny1 + nx2 * ny2, np.int64)
+    _hexbin_counts(_c(x), _c(y), xmin, ymin, sx, sy, nx1, ny1, nx2, ny2, counts)
+    return counts
+
+
+def hexbin_grid(
+    extent: tuple[float, float, float, float], gridsize: int
+) -> tuple[float, float, float, float, int, int, int, int]:
+    """``(xmin, ymin, sx, sy, nx1, ny1, nx2, ny2)`` of ``Axes.hexbin(..., gridsize=gridsize,
+    extent=extent)`` on linear axes, computed as matplotlib computes it (``xmin`` padded by
+    ``1e-9`` of the width).
+
+    >>> hexbin_grid((0.0, 1.0, 0.0, 1.0), 2)[4:]
+    (3, 2, 2, 1)
+    """
+    import math
+
+    xmin, xmax, ymin, ymax = extent
+    nx = gridsize
+    ny = int(nx / math.sqrt(3))
+    padding = 1.0e-9 * (xmax - xmin)
+    xmin -= padding
+    xmax += padding
+    sx = (xmax - xmin) / nx
+    sy = (ymax - ymin) / ny
+    return xmin, ymin, sx, sy, nx + 1, ny + 1, nx, ny
+
+
+@numba.njit(cache=True, nogil=True)
+def _histogram_counts(
+    y: np.ndarray, p: np.ndarray, edges: np.ndarray, counts: np.ndarray
+) -> None:  # pragma: no cover  (compiled; checked against np.histogram)
+    lo = edges[0]
+    hi = edges[-1]
+    last = edges.size - 2
+    for i in range(y.size):
+        if not np.isfinite(y[i]):
+            continue
+        e = p[i] - y[i]
+        if e != e:
+            continue  # NaN: no bin
+        v = min(max(e, lo), hi)  # np.clip
+        # np.histogram's search: the bin whose left edge is the last one <= v; the last bin
+        # holds its right edge too
+        a = 0
+        b = last + 1
+        while b - a > 1:
+            mid = (a + b) // 2
+            if edges[mid] <= v:
+                a = mid
+            else:
+                b = mid
+        counts[a] += 1
+
+
+def histogram_counts(y: np.ndarray, p: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``np.histogram(np.clip(p[m] - y[m], edges[0], edges[-1]), bins=edges)[0]`` with
+    ``m = np.isfinite(y)`` (NaN differences in no bin), without the clipped copy.
+
+    >>> histogram_counts(np.array([1.0, 2.0, np.nan]), np.array([1.5, 9.0, 0.0]),
+    ...                  np.array([-1.0, 0.0, 1.0])).tolist()
+    [0, 2]
+    """
+    counts = np.zeros(max(0, edges.size - 1), np.int64)
+    edges = np.ascontiguousarray(edges, dtype=np.float64)
+    if edges.size >= 2:
+        _histogram_counts(_c(y), _c(p), edges, counts)
+    return counts
+
+
+def _c(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+@numba.njit(cache=True, nogil=True)
+def _chunk_prefix(d: np.ndarray, start: int, b: int, P: np.ndarray) -> float:  # pragma: no cover
+    T = d.size
+    acc = d[start] if start < T else 0.0  # np.cumsum starts from the first element
+    P[0] = 0.0
+    for j in range(1, b):
+        P[j] = acc
+        acc += d[start + j] if start + j < T else 0.0  # (the zero padding past T)
+    return acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _block_sums(
+    d: np.ndarray, b: int, last: int, full: np.ndarray, tail: np.ndarray
+) -> None:  # pragma: no cover  (compiled; checked bit for bit against the numpy version)
+    T = d.size
+    n = T - b + 1
+    P = np.empty(b)  # exclusive prefix sums of chunk q
+    Q = np.empty(b)  # of chunk q + 1
+    C = _chunk_prefix(d, 0, b, P)
+    q = 0
+    while q * b < n:
+        D = _chunk_prefix(d, (q + 1) * b, b, Q)
+        for r in range(b):
+            s = q * b + r
+            if s >= n:
+                break
+            head = C - P[r]  # the rest of the start's chunk
+            full[s] = head + Q[r]
+            if r < b - last:
+                tail[s] = P[r + last] - P[r]
+            else:
+                tail[s] = head + Q[r + last - b]
+        P, Q = Q, P
+        C = D
+        q += 1
+
+
+def block_sums(d: np.ndarray, b: int, full: np.ndarray, tail: np.ndarray) -> None:
+    """For each start ``s`` in ``0 .. T - b``, ``full[s]`` = the sum of ``d[s : s + b]`` and
+    ``tail[s]`` = that of ``d[s : s + last]`` (``last = T - (ceil(T / b) - 1) b``), from the local
+    prefix sums of ``d`` in chunks of ``b`` cases, exactly as
+    :func:`sentencing_cli.report.significance.block_bootstrap_means` describes them (the same
+    additions as its numpy form: ``np.cumsum`` per chunk, then ``(C_q - P_s) + P_e`` or
+    ``P_e - P_s``), two chunks at a time instead of four arrays of ``T``.
+
+    >>> full, tail = np.empty(8), np.empty(8)
+    >>> block_sums(np.arange(10.0), 3, full, tail)
+    >>> full.tolist(), tail.tolist()
+    ([3.0, 6.0, 9.0, 12.0, 15.0, 18.0, 21.0, 24.0], [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+    """
+    T = int(np.size(d))
+    b = int(b)
+    last = T - (-(-T // b) - 1) * b
+    _block_sums(_c(d), b, last, full, tail)

@@ -248,24 +248,62 @@ def save(fig: Figure, folder: str | Path, stem: str) -> list[Path]:
     return [png, svg]
 
 
-def predicted_actual_figure(y: np.ndarray, preds: Mapping[str, np.ndarray]) -> Figure:
+def hexbin_centres(
+    extent: tuple[float, float, float, float], gridsize: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The centres of ``Axes.hexbin``'s hexagons for ``extent`` and ``gridsize`` (linear axes), in
+    its order: the first lattice ``(i sx, j sy)``, then the second, offset by half a hexagon (the
+    offsets matplotlib computes)."""
+    from sentencing_cli.report._sums import hexbin_grid
+
+    xmin, ymin, sx, sy, nx1, ny1, nx2, ny2 = hexbin_grid(extent, gridsize)
+    offsets = np.zeros((nx1 * ny1 + nx2 * ny2, 2), float)
+    offsets[: nx1 * ny1, 0] = np.repeat(np.arange(nx1), ny1)
+    offsets[: nx1 * ny1, 1] = np.tile(np.arange(ny1), nx1)
+    offsets[nx1 * ny1 :, 0] = np.repeat(np.arange(nx2) + 0.5, ny2)
+    offsets[nx1 * ny1 :, 1] = np.tile(np.arange(ny2), nx2) + 0.5
+    offsets[:, 0] *= sx
+    offsets[:, 1] *= sy
+    offsets[:, 0] += xmin
+    offsets[:, 1] += ymin
+    return offsets[:, 0], offsets[:, 1]
+
+
+def predicted_actual_figure(
+    hexbins: Mapping[str, np.ndarray],
+    extent: tuple[float, float],
+    gridsize: int = 40,
+    any_month: bool = True,
+) -> Figure:
     """Predicted against actual months (hexbin, log counts), one panel per series.
 
-    >>> fig = predicted_actual_figure(np.array([1.0, 2.0, 3.0]), {"a": np.array([1.0, 2.5, 2.0])})
-    >>> fig.axes[0].get_xlabel()
-    'actual y (months)'
+    Args:
+        hexbins: series -> the number of cases in each hexagon of the grid over ``extent``
+            (:func:`sentencing_cli.report._sums.hexbin_counts`, actual on x, predicted on y).
+        extent: ``(lo, hi)`` of both axes.
+        gridsize: hexagons across.
+        any_month: False: no case has a month term (the panels say so).
+
+    Each panel is matplotlib's own ``hexbin`` of the counts, placed at the hexagons' centres
+    (``C`` = the count, summed), so it draws what ``ax.hexbin`` of the cases would draw.
+
+    >>> from sentencing_cli.report._sums import hexbin_counts, hexbin_grid
+    >>> y, p = np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.5, 2.0])
+    >>> fig = predicted_actual_figure({"a": hexbin_counts(y, p, hexbin_grid((0, 3, 0, 3), 40))},
+    ...                               (0.0, 3.0))
+    >>> fig.axes[0].get_xlabel(), fig.axes[0].collections[0].get_array().tolist()
+    ('actual y (months)', [1.0, 1.0, 1.0])
     """
-    m = np.isfinite(y)
+    lo, hi = extent
+    cx, cy = hexbin_centres((lo, hi, lo, hi), gridsize)
     with plt.rc_context(_STYLE):
-        fig, axes = plt.subplots(1, max(1, len(preds)), figsize=(7.0, 3.6), dpi=100, squeeze=False)
-        finite = [v for v in (y[m], *(p[m] for p in preds.values())) if v.size]
-        hi = max((float(np.percentile(v, 99.5)) for v in finite), default=1.0)
-        lo = min([0.0, *(float(np.percentile(v, 0.5)) for v in finite)])
-        if not hi > lo:
-            lo, hi = lo - 1.0, lo + 1.0
-        for ax, (name, p) in zip(axes[0], preds.items(), strict=False):
-            if m.any():
-                ax.hexbin(y[m], p[m], gridsize=40, extent=(lo, hi, lo, hi), bins="log", mincnt=1,
+        fig, axes = plt.subplots(1, max(1, len(hexbins)), figsize=(7.0, 3.6), dpi=100,
+                                 squeeze=False)  # fmt: skip
+        for ax, (name, counts) in zip(axes[0], hexbins.items(), strict=False):
+            if any_month:
+                at = np.flatnonzero(counts)
+                ax.hexbin(cx[at], cy[at], C=counts[at].astype(float), reduce_C_function=np.sum,
+                          gridsize=gridsize, extent=(lo, hi, lo, hi), bins="log", mincnt=1,
                           cmap="viridis")  # fmt: skip
             else:
                 ax.text(0.5, 0.5, "no cases with a month term", ha="center", va="center",
@@ -280,43 +318,30 @@ def predicted_actual_figure(y: np.ndarray, preds: Mapping[str, np.ndarray]) -> F
     return fig
 
 
-def error_distribution_figure(y: np.ndarray, preds: Mapping[str, np.ndarray]) -> Figure:
+def error_distribution_figure(
+    counts: Mapping[str, np.ndarray], edges: np.ndarray, any_month: bool = True
+) -> Figure:
     """Step histograms of the signed error ``y_hat - y`` (months), one line per series, over
     the middle 98% of all errors.
 
-    >>> fig = error_distribution_figure(np.array([1.0, 2.0]), {"a": np.array([1.5, 2.0])})
+    Args:
+        counts: series -> cases in each bin (errors outside the bins clipped into the end bins;
+            :func:`sentencing_cli.report._sums.histogram_counts`).
+        edges: the bins' edges (``len(counts[s]) + 1`` values).
+        any_month: False: no case has a month term (the axes say so).
+
+    Each line is matplotlib's own ``hist`` of the bins' left edges weighted by the counts.
+
+    >>> fig = error_distribution_figure({"a": np.array([1, 0, 1])}, np.array([0.0, 1.0, 2.0, 3.0]))
     >>> fig.axes[0].get_xlabel()
     'y_hat - y (months)'
     """
-    m = np.isfinite(y)
-    ym = y[m]
-
-    def error(p: np.ndarray) -> np.ndarray:
-        return p[m] - ym
-
-    # every series' finite errors in one buffer, partitioned in place for the percentiles (ten
-    # million cases: the errors are computed again per series rather than all held twice)
-    if preds:
-        sizes = [int(np.count_nonzero(np.isfinite(error(p)))) for p in preds.values()]
-        allv = np.empty(sum(sizes))
-        at = 0
-        for p, size in zip(preds.values(), sizes, strict=True):
-            e = error(p)
-            allv[at : at + size] = e[np.isfinite(e)]
-            at += size
-    else:
-        allv = np.zeros(1)
-    lo, hi = np.percentile(allv, [1, 99], overwrite_input=True) if allv.size else (-1.0, 1.0)
-    del allv
-    if hi <= lo:
-        lo, hi = lo - 1.0, hi + 1.0
-    bins = np.linspace(lo, hi, 61)
     with plt.rc_context(_STYLE):
         fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=100)
-        for i, (name, p) in enumerate(preds.items()):
-            ax.hist(np.clip(error(p), lo, hi), bins=bins, histtype="step", lw=1.3,
+        for i, (name, c) in enumerate(counts.items()):
+            ax.hist(edges[:-1], bins=edges, weights=c, histtype="step", lw=1.3,
                     color=_colour(name, i), label=name)  # fmt: skip
-        if not m.any():
+        if not any_month:
             ax.text(0.5, 0.5, "no cases with a month term", ha="center", va="center",
                     transform=ax.transAxes)  # fmt: skip
         ax.axvline(0, color="0.3", lw=0.8)

@@ -20,7 +20,8 @@ criterion (:func:`sentencing_cli.report.significance.paired_comparison`).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,7 @@ import pyarrow.parquet as pq
 from sentencing_cli.engine.algorithms import ALGORITHMS, NOT_ONLINE
 from sentencing_cli.errors import DataError
 from sentencing_cli.report.metrics import CAIL_THRESHOLDS, SPECIAL_TYPES, SUMS, WITHIN, GroupSums
-from sentencing_cli.report.significance import paired_comparisons
+from sentencing_cli.report.significance import paired_differentials
 
 __all__ = ["League", "bias", "league_markdown", "league_table", "log_ratio_error"]
 
@@ -55,17 +56,37 @@ def bias(y: np.ndarray, pred: np.ndarray) -> float:
     return float(np.mean(pred[m] - y[m])) if m.any() else math.nan
 
 
+@dataclass
+class LeagueFigureData:
+    """What the league's three figures draw, computed column by column (never the columns):
+
+    * ``curves``: each row's running criterion ``(k, value)``, sampled every
+      ``max(1, T // 2000)`` scored cases, in the order of the table;
+    * ``hexbin_extent`` ``(lo, hi)`` and ``hexbins``: for the two best online predictors, the
+      number of cases in each hexagon of the predicted-against-actual grid
+      (:func:`~sentencing_cli.report._sums.hexbin_counts`; 40 hexagons across);
+    * ``error_edges`` and ``error_counts``: the 60 bins over the middle 98% of every row's
+      signed errors ``y_hat - y`` and each row's counts (errors outside clipped into the end bins);
+    * ``any_month``: whether any case has a month term (else the panels say so).
+    """
+
+    curves: dict[str, tuple[np.ndarray, np.ndarray]]
+    hexbin_extent: tuple[float, float]
+    hexbins: dict[str, np.ndarray]
+    error_edges: np.ndarray
+    error_counts: dict[str, np.ndarray]
+    any_month: bool
+
+
 class League:
-    """The league of one replay folder: ``rows`` ranked by the criterion and ``comparisons``."""
+    """The league of one replay folder: ``rows`` ranked by the criterion, ``comparisons`` with
+    the proposed rule, and the data of its figures (``figures``)."""
 
     def __init__(self, rows: list[dict[str, Any]], comparisons: dict[str, dict[str, Any]],
-                 errors: Mapping[str, np.ndarray], y: np.ndarray,
-                 preds: dict[str, np.ndarray]) -> None:  # fmt: skip
+                 figures: LeagueFigureData | None = None) -> None:  # fmt: skip
         self.rows = rows
         self.comparisons = comparisons
-        self.errors = errors
-        self.y = y
-        self.preds = preds
+        self.figures = figures
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ``{"rows": [...], "against_proposed": {name: comparison}}``."""
@@ -77,9 +98,24 @@ class League:
         return names[:k]
 
 
+#: Samples of each running curve (about; every ``T // CURVE_POINTS`` scored cases).
+CURVE_POINTS = 2000
+#: Hexagons across the predicted-against-actual panels, and the bins of the error histogram.
+HEXBIN_GRIDSIZE = 40
+ERROR_BINS = 60
+
+
 def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
-    """Read ``predictions.parquet`` of a replay folder and build its league."""
+    """Read ``predictions.parquet`` of a replay folder and build its league.
+
+    Column by column: ``y`` (and the sentence types, and the oracle where there is one) are
+    held; each prediction column is read once for its metrics, running curve, error quantiles
+    and paired test, and the figures' histogram and hexagon counts are taken in a second read,
+    once the ranking and the bins are known. Every number is the one that whole-column numpy
+    gives (the same operations on the same values, in the same order).
+    """
     from sentencing_cli.io.runfolder import PREDICTIONS, REFERENCES
+    from sentencing_cli.report import _sums
 
     path = Path(folder) / PREDICTIONS
     config = manifest.get("config", {})
@@ -96,49 +132,207 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     if rf is not None and rf.metadata.num_rows != pf.metadata.num_rows:
         raise DataError(f"{path.parent / REFERENCES}: not the rows of {PREDICTIONS}")
     names = [*algorithms, *references, *(["oracle"] if "pred_oracle" in schema.names else [])]
-    try:  # one column at a time: only its numpy copy is kept
-        y = _floats(pf.read(columns=["y"]).column(0))
+
+    def read(name: str) -> np.ndarray:
+        src = rf if rf is not None and name in references else pf
+        try:  # (one thread: as fast, and not slowed by a busy machine)
+            return _floats(src.read(columns=[f"pred_{name}"], use_threads=False).column(0))
+        except Exception as exc:
+            raise DataError(f"{unreadable} ({exc})") from None
+
+    try:
+        y = _floats(pf.read(columns=["y"], use_threads=False).column(0))
         special, exempt = _type_masks(pf.read(columns=["sentence_type"])) if typed else (None, None)
-        preds = {}
-        for n in names:
-            src = rf if rf is not None and n in references else pf
-            preds[n] = _floats(src.read(columns=[f"pred_{n}"]).column(0))
     except Exception as exc:
         raise DataError(f"{unreadable} ({exc})") from None
-    oracle = preds.get("oracle")
+    oracle = read("oracle") if "oracle" in names else None
     has_oracle = oracle is not None and bool(np.isfinite(oracle).any())
-    rows = []
-    for n in names:
-        p = preds[n]
-        m = _metrics(y, p, special, exempt, oracle if has_oracle and n != "oracle" else None)
-        row = {
-            "name": n,
-            "online": n not in NOT_ONLINE and n != "oracle",
-            "kind": "learner"
-            if n in config.get("algorithms", []) and n in _LEARNERS
-            else ("oracle" if n == "oracle" else "reference"),
-            "criterion": m["criterion"],
-            "mae_months": m["mae_months"],
-            "rmse_months": m["rmse_months"],
-            "log_ratio_error": log_ratio_error(y, p),
-            "bias_months": bias(y, p),
-            "cail_term_score": m["cail_term_score"],
-            "within_10pct": m["within_10pct"],
-            "within_20pct": m["within_20pct"],
-            "within_30pct": m["within_30pct"],
-        }
-        if "average_regret" in m:
-            row["average_regret"] = m["average_regret"]
-        rows.append(row)
+    month = np.isfinite(y)
+    n_month = int(np.count_nonzero(month))
+    buf = np.empty(n_month)  # one column's values of the cases with a month term, reused
+    log_y = np.log1p(np.compress(month, y))  # np.log1p(y[m])
+    stride = max(1, y.size // CURVE_POINTS)
+    # the error quantiles (1% and 99% of every row's errors together) from each row's k
+    # smallest and k largest errors: enough for any rank within 1% of either end
+    keep = int(0.01 * n_month * len(names)) + 3
+    lows: list[np.ndarray] = []
+    highs: list[np.ndarray] = []
+    n_errors = 0
+    made: dict[str, dict[str, Any]] = {}
+    curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    e_prop = None
+
+    def first_pass() -> Iterator[tuple[str, np.ndarray]]:
+        nonlocal e_prop, n_errors
+        for n in sorted(names, key=lambda n: n != "proposed"):  # proposed first, then in order
+            p = oracle if n == "oracle" else read(n)
+            assert p is not None
+            m = _metrics(y, p, special, exempt, oracle if has_oracle and n != "oracle" else None)
+            e = _sums.month_differences(y, p, buf)  # p[m] - y[m]
+            row = {
+                "name": n,
+                "online": n not in NOT_ONLINE and n != "oracle",
+                "kind": "learner"
+                if n in config.get("algorithms", []) and n in _LEARNERS
+                else ("oracle" if n == "oracle" else "reference"),
+                "criterion": m["criterion"],
+                "mae_months": m["mae_months"],
+                "rmse_months": m["rmse_months"],
+                "log_ratio_error": math.nan,
+                "bias_months": float(np.mean(e)) if e.size else math.nan,
+                "cail_term_score": m["cail_term_score"],
+                "within_10pct": m["within_10pct"],
+                "within_20pct": m["within_20pct"],
+                "within_30pct": m["within_30pct"],
+            }
+            fin = np.isfinite(e)
+            if not fin.all():
+                e = e[fin]
+            del fin
+            n_errors += e.size
+            k = min(keep, e.size)
+            if k < e.size:
+                e.partition([k - 1, e.size - k])  # in place: the k smallest, the k largest
+            lows.append(e[:k].copy())
+            highs.append(e[e.size - k :].copy())
+            del e
+            row["log_ratio_error"] = _log_ratio(p, month, log_y, buf)
+            if "average_regret" in m:
+                row["average_regret"] = m["average_regret"]
+            made[n] = row
+            curves[n] = _sums.running_points(y, p, stride)
+            if n == "proposed":
+                e_prop = _sums.criterion_errors(y, p)
+            elif e_prop is not None:
+                d = _sums.criterion_differences(y, p, e_prop)
+                del p
+                yield n, d
+
+    comparisons: dict[str, dict[str, Any]] = {}
+    if "proposed" in names:
+        comparisons = paired_differentials(first_pass())
+    else:
+        for _ in first_pass():
+            pass
+    e_prop = None
+    del log_y
+    rows = [made[n] for n in names]
     rows.sort(key=lambda r: (_key(r["criterion"]), names.index(r["name"])))
     for rank, r in enumerate(rows, 1):
         r["rank"] = rank
-    errors = _Errors(y, preds)
-    comparisons = {}
-    if "proposed" in preds:
-        others = _Errors(y, {n: preds[n] for n in names if n != "proposed"})
-        comparisons = paired_comparisons(errors["proposed"], others)
-    return League(rows, comparisons, errors, y, preds)
+    league = League(rows, comparisons)
+    ranked = [r["name"] for r in rows]
+
+    # second read: the histogram of the errors over the middle 98% of all of them (as
+    # np.percentile of all the finite errors together), the hexagons of the two best
+    if not names:
+        lo, hi = np.percentile(np.zeros(1), [1, 99])
+    elif n_errors:
+        lo, hi = _percentiles_of_union(lows, highs, n_errors, (1, 99))
+    else:
+        lo, hi = -1.0, 1.0
+    del lows, highs
+    if hi <= lo:
+        lo, hi = lo - 1.0, hi + 1.0
+    edges = np.linspace(lo, hi, ERROR_BINS + 1)
+    best = league.best(2)
+    held = {n: (oracle if n == "oracle" else read(n)) for n in best}
+    counts = {}
+    extent_v = []
+    if n_month:
+        ym = np.compress(month, y, out=buf)
+        extent_v.append(_extremes(ym))
+        for n in best:
+            extent_v.append(_extremes(np.compress(month, held[n], out=buf)))
+    hi_x = max((v[1] for v in extent_v), default=1.0)
+    lo_x = min([0.0, *(v[0] for v in extent_v)])
+    if not hi_x > lo_x:
+        lo_x, hi_x = lo_x - 1.0, lo_x + 1.0
+    grid = _sums.hexbin_grid((lo_x, hi_x, lo_x, hi_x), HEXBIN_GRIDSIZE)
+    hexbins = {n: _sums.hexbin_counts(y, held[n], grid) for n in best}
+    del buf
+    for n in ranked:
+        p = held[n] if n in held else (oracle if n == "oracle" else read(n))
+        counts[n] = _sums.histogram_counts(y, p, edges)
+        del p
+    league.figures = LeagueFigureData(
+        curves={n: curves[n] for n in ranked},
+        hexbin_extent=(lo_x, hi_x),
+        hexbins=hexbins,
+        error_edges=edges,
+        error_counts=counts,
+        any_month=bool(n_month),
+    )
+    return league
+
+
+def _extremes(v: np.ndarray) -> tuple[float, float]:
+    """``(percentile 0.5, percentile 99.5)`` of ``v`` as floats (``v`` is reordered)."""
+    hi = float(np.percentile(v, 99.5, overwrite_input=True))
+    lo = float(np.percentile(v, 0.5, overwrite_input=True))
+    return lo, hi
+
+
+def _log_ratio(p: np.ndarray, month: np.ndarray, log_y: np.ndarray, buf: np.ndarray) -> float:
+    """:func:`log_ratio_error` of ``p`` given ``month = np.isfinite(y)`` and
+    ``log_y = np.log1p(y[month])``, computed in ``buf`` (the same operations, in place)."""
+    if not log_y.size:
+        return math.nan
+    t = np.compress(month, p, out=buf)
+    np.maximum(t, 0.0, out=t)
+    np.log1p(t, out=t)
+    np.subtract(t, log_y, out=t)
+    np.abs(t, out=t)
+    return float(np.mean(t))
+
+
+def _percentiles_of_union(
+    lows: list[np.ndarray], highs: list[np.ndarray], n: int, qs: tuple[float, ...]
+) -> np.ndarray:
+    """``np.percentile(values, qs)`` (linear method) of ``n`` values known only through
+    ``lows`` and ``highs``: for each part of the values, its ``k`` smallest and ``k`` largest
+    (or all of it), with ``k`` larger than any rank the quantiles need from either end. The
+    ranks and the interpolation are numpy's (its ``_quantile``: virtual index ``(n - 1) q``,
+    ``_lerp``), the order statistics are selected from the kept values.
+
+    >>> rng = np.random.default_rng(3)
+    >>> parts = [rng.normal(size=s) for s in (400, 7, 250)]
+    >>> low = [np.sort(p)[:20] for p in parts]
+    >>> high = [np.sort(p)[-20:] for p in parts]
+    >>> got = _percentiles_of_union(low, high, 657, (1, 99))
+    >>> got.tobytes() == np.percentile(np.concatenate(parts), [1, 99]).tobytes()
+    True
+    """
+    quantiles = np.true_divide(np.asanyarray(qs), 100)
+    virtual = (n - 1) * quantiles
+    prev = np.floor(virtual)
+    nxt = prev + 1
+    above = virtual >= n - 1
+    prev[above] = -1
+    nxt[above] = -1
+    below = virtual < 0
+    prev[below] = 0
+    nxt[below] = 0
+    prev_i = prev.astype(np.intp)
+    next_i = nxt.astype(np.intp)
+    gamma = np.asanyarray(virtual - prev_i, dtype=virtual.dtype)
+    low = np.concatenate(lows)
+    high = np.concatenate(highs)
+    start = n - high.size  # the rank of the smallest kept high value
+
+    def ranked(r: int, q: float) -> float:
+        r = r % n  # -1: the largest
+        if q < 50:
+            return low[np.argpartition(low, r)[r]] if r < low.size else math.nan
+        return high[np.argpartition(high, r - start)[r - start]] if r >= start else math.nan
+
+    a = np.array([ranked(int(r), q) for r, q in zip(prev_i, qs, strict=True)])
+    b = np.array([ranked(int(r), q) for r, q in zip(next_i, qs, strict=True)])
+    # numpy's _lerp(a, b, gamma)
+    diff_b_a = b - a
+    out = np.add(a, diff_b_a * gamma)
+    np.subtract(b, diff_b_a * (1 - gamma), out=out, where=gamma >= 0.5)
+    return out
 
 
 def _floats(col: Any) -> np.ndarray:
@@ -165,26 +359,6 @@ def _metrics(
     sums = GroupSums()
     sums.add_sums(names, out[0])
     return sums.result(0)
-
-
-class _Errors(Mapping[str, np.ndarray]):
-    """The criterion's per-case errors ``|y - y_hat| / y`` of each row (NaN where not scored),
-    computed when asked for rather than held (ten million cases: 80 MB a row)."""
-
-    def __init__(self, y: np.ndarray, preds: dict[str, np.ndarray]) -> None:
-        self._y = y
-        self._preds = preds
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        y, p = self._y, self._preds[name]
-        scored = y > 0
-        return np.where(scored, np.abs(y - p) / np.where(scored, y, 1.0), np.nan)
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._preds)
-
-    def __len__(self) -> int:
-        return len(self._preds)
 
 
 def _type_masks(table: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -304,17 +478,11 @@ def league_outputs() -> list[str]:
     return [*(f"figures/{f}.{ext}" for f in FIGURES for ext in ("png", "svg")), TABLE]
 
 
-def running_curves(league: League, points: int = 2000) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The running criterion of every row, sampled at about ``points`` values of ``k``."""
-    from sentencing_cli.report.metrics import RunningCurve
-
-    stride = max(1, league.y.size // points)
-    out = {}
-    for r in league.rows:
-        c = RunningCurve(stride)
-        c.add(league.y, league.preds[r["name"]])
-        out[r["name"]] = c.points()
-    return out
+def running_curves(league: League) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The running criterion of every row, sampled at about :data:`CURVE_POINTS` values of
+    ``k`` (computed by :func:`league_table`)."""
+    assert league.figures is not None
+    return league.figures.curves
 
 
 def write_league(league: League, folder: Path) -> dict[str, Path]:
@@ -325,18 +493,19 @@ def write_league(league: League, folder: Path) -> dict[str, Path]:
     from sentencing_cli.io.atomic import write_text
     from sentencing_cli.report import figures
 
+    data = league.figures
+    assert data is not None, "a league without its figures' data"
     figdir = folder / "figures"
     made: dict[str, Path] = {}
     fig = figures.running_criterion_figure(
-        running_curves(league), title="Running criterion: every algorithm and reference"
+        data.curves, title="Running criterion: every algorithm and reference"
     )
     made["league_running_criterion"] = figures.save(fig, figdir, "league_running_criterion")[0]
-    best = league.best(2)
-    fig = figures.predicted_actual_figure(league.y, {n: league.preds[n] for n in best})
-    made["predicted_vs_actual"] = figures.save(fig, figdir, "predicted_vs_actual")[0]
-    fig = figures.error_distribution_figure(
-        league.y, {r["name"]: league.preds[r["name"]] for r in league.rows}
+    fig = figures.predicted_actual_figure(
+        data.hexbins, data.hexbin_extent, HEXBIN_GRIDSIZE, data.any_month
     )
+    made["predicted_vs_actual"] = figures.save(fig, figdir, "predicted_vs_actual")[0]
+    fig = figures.error_distribution_figure(data.error_counts, data.error_edges, data.any_month)
     made["error_distribution"] = figures.save(fig, figdir, "error_distribution")[0]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

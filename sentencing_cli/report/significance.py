@@ -43,7 +43,7 @@ the mean is ``26.25 / 36``:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -55,8 +55,10 @@ __all__ = [
     "hac_variance",
     "newey_west_lags",
     "normal_two_sided_p",
+    "differential",
     "paired_comparison",
     "paired_comparisons",
+    "paired_differentials",
 ]
 
 #: Bootstrap resamples and seed of the report's intervals.
@@ -150,31 +152,11 @@ def block_bootstrap_means(d: np.ndarray, block: int, reps: int, seed: int) -> np
 def _block_sums(d: np.ndarray, b: int, full: np.ndarray, tail: np.ndarray) -> None:
     """For each start ``s`` in ``0 .. T - b``, write into ``full[s]`` the sum of the block
     ``d[s : s + b]`` and into ``tail[s]`` that of the cut last block ``d[s : s + last]``
-    (:func:`block_bootstrap_means`), from local prefix sums, without arrays of indices."""
-    T = d.size
-    m = -(-T // b)  # blocks per resample, ceil(T / b)
-    last = T - (m - 1) * b  # cases kept of the last block, 1..b
-    chunks = T // b + 1
-    x = np.zeros((chunks, b))
-    x.reshape(-1)[:T] = d
-    # P_i: the sum of chunk q's cases before case i (q = i // b); C_q: chunk q's total
-    np.cumsum(x, axis=1, out=x)
-    C = x[:, -1].copy()
-    P = np.empty((chunks, b))
-    P[:, 0] = 0.0
-    P[:, 1:] = x[:, :-1]
-    del x
-    P = P.reshape(-1)
-    n = T - b + 1
-    head = np.repeat(C, b)[:n]
-    head -= P[:n]  # C_q - P_s: the rest of the start's chunk
-    # sum d[s : s + b] = (C_q - P_s) + P_{s+b}  (s + b is always in the next chunk)
-    np.add(head, P[b : b + n], out=full)
-    # sum d[s : s + last] = P_e - P_s when e = s + last is in the start's chunk (s mod b <
-    # b - last), else (C_q - P_s) + P_e
-    same = np.tile(np.arange(b) < b - last, chunks)[:n]
-    np.subtract(P[last : last + n], P[:n], out=tail, where=same)
-    np.add(head, P[last : last + n], out=tail, where=~same)
+    (:func:`block_bootstrap_means`), from local prefix sums, in one compiled pass
+    (:func:`sentencing_cli.report._sums.block_sums`)."""
+    from sentencing_cli.report._sums import block_sums  # numba, loaded on first use
+
+    block_sums(d, b, full, tail)
 
 
 def block_bootstrap_means_many(
@@ -251,6 +233,31 @@ def paired_comparisons(
     >>> both["x"] == paired_comparison(e + 0.1, e, reps=99), both["y"]["significant"]
     (True, False)
     """
+    return paired_differentials(
+        ((name, differential(others[name], e_b)) for name in others),
+        reps=reps,
+        seed=seed,
+        level=level,
+    )
+
+
+def paired_differentials(
+    differentials: Iterable[tuple[str, np.ndarray]],
+    *,
+    reps: int = REPS,
+    seed: int = SEED,
+    level: float = LEVEL,
+) -> dict[str, dict[str, Any]]:
+    """:func:`paired_comparisons` from the loss differentials ``d = e_a - e_b`` themselves
+    (:func:`differential`), one ``(name, d)`` after another: a caller that computes each ``d``
+    when asked (the league, column by column) holds one at a time, and ``d`` is consumed (the
+    bootstrap's group may keep it until it is drawn).
+
+    >>> e = np.arange(1.0, 7.0) ** 2 % 5
+    >>> d = differential(e + 0.5, e)
+    >>> paired_differentials([("x", d)], reps=9) == paired_comparisons(e, {"x": e + 0.5}, reps=9)
+    True
+    """
     results: dict[str, dict[str, Any]] = {}
     pending: dict[int, list[tuple[str, np.ndarray]]] = {}
     alpha = (1.0 - level) / 2
@@ -263,8 +270,8 @@ def paired_comparisons(
             lo, hi = np.percentile(row, [100 * alpha, 100 * (1.0 - alpha)])
             results[name].update(ci_low=float(lo), ci_high=float(hi))
 
-    for name in others:
-        out, d = _compare(others[name], e_b, reps, level)
+    for name, d_all in differentials:
+        out, d = _compare(d_all, reps, level)
         results[name] = out
         if d is not None:
             pending.setdefault(d.size, []).append((name, d))
@@ -272,19 +279,28 @@ def paired_comparisons(
                 flush(d.size)
     for T in list(pending):
         flush(T)
-    return {name: results[name] for name in others}
+    return results
 
 
-def _compare(
-    e_a: np.ndarray, e_b: np.ndarray, reps: int, level: float
-) -> tuple[dict[str, Any], np.ndarray | None]:
-    """Everything of :func:`paired_comparison` but the interval, and the differential ``d``
-    when the interval is still to be bootstrapped (None when it is settled already)."""
+def differential(e_a: np.ndarray, e_b: np.ndarray) -> np.ndarray:
+    """The loss differential ``e_a - e_b`` on the cases where both errors are finite (pairwise
+    deletion), in case order.
+
+    >>> differential(np.array([1.0, np.nan, 3.0]), np.array([0.5, 1.0, 1.0])).tolist()
+    [0.5, 2.0]
+    """
     a = np.asarray(e_a, np.float64)
     b = np.asarray(e_b, np.float64)
     keep = np.isfinite(a) & np.isfinite(b)
     d = a[keep]
     d -= b[keep]
+    return d
+
+
+def _compare(d: np.ndarray, reps: int, level: float) -> tuple[dict[str, Any], np.ndarray | None]:
+    """Everything of :func:`paired_comparison` but the interval, from the differential ``d``,
+    and ``d`` itself when the interval is still to be bootstrapped (None when it is settled
+    already)."""
     T = int(d.size)
     lags = newey_west_lags(T) if T else 0
     block = block_length(T) if T else 0
