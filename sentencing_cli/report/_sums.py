@@ -7,6 +7,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numba
 import numpy as np
 
@@ -14,6 +16,7 @@ __all__ = [
     "bincounts",
     "block_sums",
     "case_sums",
+    "centred_lagged_products",
     "criterion_differences",
     "criterion_errors",
     "hexbin_counts",
@@ -21,8 +24,11 @@ __all__ = [
     "histogram_counts",
     "lagged_products",
     "month_differences",
+    "month_values",
     "resample_sums",
+    "resample_sums_with_tails",
     "running_points",
+    "tail_sums",
 ]
 
 
@@ -207,7 +213,7 @@ def lagged_products(u: np.ndarray, lags: int) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True)
 def _resample_sums(
-    F: np.ndarray, L: np.ndarray, s: np.ndarray, out: np.ndarray
+    F: np.ndarray, tails: np.ndarray, s: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover
     k, m = s.shape
     c = F.shape[1]
@@ -218,9 +224,8 @@ def _resample_sums(
             row = s[r, i]
             for j in range(c):
                 acc[j] += F[row, j]
-        last = s[r, m - 1]
         for j in range(c):
-            out[j, r] = acc[j] + L[last, j]
+            out[j, r] = acc[j] + tails[j, r]
 
 
 def resample_sums(F: np.ndarray, L: np.ndarray, starts: np.ndarray) -> np.ndarray:
@@ -233,9 +238,108 @@ def resample_sums(F: np.ndarray, L: np.ndarray, starts: np.ndarray) -> np.ndarra
     >>> resample_sums(F, F / 2, np.array([[0, 1, 1], [1, 1, 0]])).tolist()
     [[4.0, 4.5], [40.0, 45.0]]
     """
-    out = np.empty((F.shape[1], starts.shape[0]))
-    f = np.ascontiguousarray
-    _resample_sums(f(F, dtype=np.float64), f(L, dtype=np.float64), f(starts, np.int64), out)
+    starts = np.ascontiguousarray(starts, np.int64)
+    return resample_sums_with_tails(F, np.asarray(L)[starts[:, -1]].T, starts)
+
+
+def resample_sums_with_tails(
+    F: np.ndarray, tails: np.ndarray, starts: np.ndarray, threads: int = 1
+) -> np.ndarray:
+    """:func:`resample_sums` with the cut blocks' sums given per resample (``tails[j, r]``, as
+    :func:`tail_sums` computes them) instead of for every start; ``threads`` > 1 splits the
+    resamples between threads (each resample's sum is the same, whoever adds it).
+
+    >>> F = np.array([[1.0, 10.0], [2.0, 20.0]])
+    >>> resample_sums_with_tails(
+    ...     F, np.array([[1.0, 0.5], [10.0, 5.0]]), np.array([[0, 1, 1], [1, 1, 0]]), threads=2
+    ... ).tolist()
+    [[4.0, 4.5], [40.0, 45.0]]
+    """
+    F = np.ascontiguousarray(F, dtype=np.float64)
+    tails = np.ascontiguousarray(tails, dtype=np.float64)
+    starts = np.ascontiguousarray(starts, np.int64)
+    k = starts.shape[0]
+    out = np.empty((F.shape[1], k))
+    if threads <= 1 or k < 2:
+        _resample_sums(F, tails, starts, out)
+        return out
+    from concurrent.futures import ThreadPoolExecutor
+
+    cuts = np.linspace(0, k, min(threads, k) + 1).astype(int)
+    parts = [np.empty((F.shape[1], b - a)) for a, b in itertools.pairwise(cuts)]
+    with ThreadPoolExecutor(len(parts)) as pool:  # (the compiled loop releases the GIL)
+        list(pool.map(lambda i: _resample_sums(F, tails[:, cuts[i] : cuts[i + 1]],
+                                               starts[cuts[i] : cuts[i + 1]], parts[i]),
+                      range(len(parts))))  # fmt: skip
+    for i, part in enumerate(parts):
+        out[:, cuts[i] : cuts[i + 1]] = part
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _tail_sums(
+    d: np.ndarray, b: int, last: int, starts: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover
+    P = np.empty(b)
+    Q = np.empty(b)
+    for i in range(starts.size):
+        s = starts[i]
+        q = s // b
+        r = s - q * b
+        C = _chunk_prefix(d, q * b, b, P)
+        if r < b - last:
+            out[i] = P[r + last] - P[r]
+        else:
+            _chunk_prefix(d, (q + 1) * b, b, Q)
+            out[i] = (C - P[r]) + Q[r + last - b]
+
+
+def tail_sums(d: np.ndarray, b: int, starts: np.ndarray) -> np.ndarray:
+    """The sums of the cut last blocks ``d[s : s + last]`` for the given starts, the values
+    :func:`block_sums` writes into ``tail[s]`` (the same additions), from ``d`` itself: a
+    bootstrap needs one per resample, not one per start.
+
+    >>> full, tail = np.empty(8), np.empty(8)
+    >>> block_sums(np.arange(10.0), 3, full, tail)
+    >>> tail_sums(np.arange(10.0), 3, np.array([7, 2, 0])).tolist() == tail[[7, 2, 0]].tolist()
+    True
+    """
+    d = _c(d)
+    T = d.size
+    b = int(b)
+    last = T - (-(-T // b) - 1) * b
+    starts = np.ascontiguousarray(starts, np.int64)
+    out = np.empty(starts.size)
+    _tail_sums(d, b, last, starts, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _centred_lagged_products(
+    d: np.ndarray, mean: float, lags: int, out: np.ndarray
+) -> None:  # pragma: no cover
+    n = d.size
+    part = np.zeros(lags + 1)
+    for start in range(0, n, _BLOCK):
+        part[:] = 0.0
+        for t in range(start, min(n, start + _BLOCK)):
+            ut = d[t] - mean
+            for lag in range(min(lags, t) + 1):
+                part[lag] += ut * (d[t - lag] - mean)
+        for lag in range(lags + 1):
+            out[lag] += part[lag]
+
+
+def centred_lagged_products(d: np.ndarray, mean: float, lags: int) -> np.ndarray:
+    """:func:`lagged_products` of ``u = d - mean``, without the array ``u`` (each ``u_t`` is
+    computed where it is used: the same values, the same additions).
+
+    >>> d = np.array([2.0, 3.0, 4.0])
+    >>> centred_lagged_products(d, 1.0, 2).tolist() == lagged_products(d - 1.0, 2).tolist()
+    True
+    """
+    out = np.zeros(lags + 1)
+    _centred_lagged_products(_c(d), float(mean), int(lags), out)
     return out
 
 
@@ -335,22 +439,31 @@ def _criterion_differences(
         a = abs(yi - p[i]) / yi if yi > 0.0 else np.nan
         b = e_b[i]
         if np.isfinite(a) and np.isfinite(b):
+            if j >= out.size:
+                return -1  # out too short
             out[j] = a - b
             j += 1
     return j
 
 
-def criterion_differences(y: np.ndarray, p: np.ndarray, e_b: np.ndarray) -> np.ndarray:
+def criterion_differences(
+    y: np.ndarray, p: np.ndarray, e_b: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
     """The paired loss differential ``e_a - e_b`` on the cases where both are finite, with
-    ``e_a = criterion_errors(y, p)``, without holding ``e_a`` (a fresh array of that length).
+    ``e_a = criterion_errors(y, p)``, without holding ``e_a``: written into the start of
+    ``out`` (at least as long as the finite ``e_b``), or a fresh array.
 
-    >>> criterion_differences(np.array([10.0, 0.0, 5.0]), np.array([12.0, 1.0, 5.0]),
-    ...                       np.array([0.1, 0.5, np.nan])).round(12).tolist()
+    >>> criterion_differences(
+    ...     np.array([10.0, 0.0, 5.0]), np.array([12.0, 1.0, 5.0]), np.array([0.1, 0.5, np.nan])
+    ... ).round(12).tolist()
     [0.1]
     """
-    out = np.empty(np.size(y))
+    if out is None:
+        out = np.empty(np.size(y))
+        n = _criterion_differences(_c(y), _c(p), _c(e_b), out)
+        return out if n == out.size else out[:n].copy()
     n = _criterion_differences(_c(y), _c(p), _c(e_b), out)
-    return out if n == out.size else out[:n].copy()
+    return out[:n] if n >= 0 else criterion_differences(y, p, e_b)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -401,8 +514,11 @@ def hexbin_counts(
     point by point (non-finite points dropped, each point to the nearer lattice's centre),
     without its ten arrays of the points' length; add the counts of several calls.
 
-    >>> hexbin_counts(np.array([0.0, 1.0, 1.0]), np.array([0.0, 1.0, 1.0]),
-    ...               hexbin_grid((0.0, 1.0, 0.0, 1.0), 2)).tolist()
+    >>> hexbin_counts(
+    ...     np.array([0.0, 1.0, 1.0]),
+    ...     np.array([0.0, 1.0, 1.0]),
+    ...     hexbin_grid((0.0, 1.0, 0.0, 1.0), 2),
+    ... ).tolist()
     [1, 0, 0, 0, 0, 2, 0, 0]
     """
     xmin, ymin, sx, sy, nx1, ny1, nx2, ny2 = grid
@@ -441,6 +557,7 @@ def _histogram_counts(
     lo = edges[0]
     hi = edges[-1]
     last = edges.size - 2
+    scale = (last + 1) / (hi - lo) if hi > lo else 0.0
     for i in range(y.size):
         if not np.isfinite(y[i]):
             continue
@@ -449,15 +566,13 @@ def _histogram_counts(
             continue  # NaN: no bin
         v = min(max(e, lo), hi)  # np.clip
         # np.histogram's search: the bin whose left edge is the last one <= v; the last bin
-        # holds its right edge too
-        a = 0
-        b = last + 1
-        while b - a > 1:
-            mid = (a + b) // 2
-            if edges[mid] <= v:
-                a = mid
-            else:
-                b = mid
+        # holds its right edge too (a first guess by arithmetic, settled by the edges alone)
+        a = int((v - lo) * scale)
+        a = min(max(a, 0), last)
+        while a > 0 and edges[a] > v:
+            a -= 1
+        while a < last and edges[a + 1] <= v:
+            a += 1
         counts[a] += 1
 
 
@@ -465,8 +580,9 @@ def histogram_counts(y: np.ndarray, p: np.ndarray, edges: np.ndarray) -> np.ndar
     """``np.histogram(np.clip(p[m] - y[m], edges[0], edges[-1]), bins=edges)[0]`` with
     ``m = np.isfinite(y)`` (NaN differences in no bin), without the clipped copy.
 
-    >>> histogram_counts(np.array([1.0, 2.0, np.nan]), np.array([1.5, 9.0, 0.0]),
-    ...                  np.array([-1.0, 0.0, 1.0])).tolist()
+    >>> histogram_counts(
+    ...     np.array([1.0, 2.0, np.nan]), np.array([1.5, 9.0, 0.0]), np.array([-1.0, 0.0, 1.0])
+    ... ).tolist()
     [0, 2]
     """
     counts = np.zeros(max(0, edges.size - 1), np.int64)
@@ -474,6 +590,25 @@ def histogram_counts(y: np.ndarray, p: np.ndarray, edges: np.ndarray) -> np.ndar
     if edges.size >= 2:
         _histogram_counts(_c(y), _c(p), edges, counts)
     return counts
+
+
+@numba.njit(cache=True, nogil=True)
+def _month_values(y: np.ndarray, p: np.ndarray, out: np.ndarray) -> int:  # pragma: no cover
+    j = 0
+    for i in range(y.size):
+        if np.isfinite(y[i]):
+            out[j] = p[i]
+            j += 1
+    return j
+
+
+def month_values(y: np.ndarray, p: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``p[np.isfinite(y)]`` written into the start of ``out`` (``np.compress``, faster).
+
+    >>> month_values(np.array([1.0, np.nan, 3.0]), np.array([2.0, 5.0, 1.0]), np.empty(3))
+    array([2., 1.])
+    """
+    return out[: _month_values(_c(y), _c(p), out)]
 
 
 def _c(a: np.ndarray) -> np.ndarray:
@@ -497,6 +632,7 @@ def _block_sums(
 ) -> None:  # pragma: no cover  (compiled; checked bit for bit against the numpy version)
     T = d.size
     n = T - b + 1
+    with_tail = tail.size > 0
     P = np.empty(b)  # exclusive prefix sums of chunk q
     Q = np.empty(b)  # of chunk q + 1
     C = _chunk_prefix(d, 0, b, P)
@@ -509,6 +645,8 @@ def _block_sums(
                 break
             head = C - P[r]  # the rest of the start's chunk
             full[s] = head + Q[r]
+            if not with_tail:
+                continue
             if r < b - last:
                 tail[s] = P[r + last] - P[r]
             else:

@@ -289,8 +289,9 @@ def predicted_actual_figure(
 
     >>> from sentencing_cli.report._sums import hexbin_counts, hexbin_grid
     >>> y, p = np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.5, 2.0])
-    >>> fig = predicted_actual_figure({"a": hexbin_counts(y, p, hexbin_grid((0, 3, 0, 3), 40))},
-    ...                               (0.0, 3.0))
+    >>> fig = predicted_actual_figure(
+    ...     {"a": hexbin_counts(y, p, hexbin_grid((0, 3, 0, 3), 40))}, (0.0, 3.0)
+    ... )
     >>> fig.axes[0].get_xlabel(), fig.axes[0].collections[0].get_array().tolist()
     ('actual y (months)', [1.0, 1.0, 1.0])
     """

@@ -147,10 +147,9 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         raise DataError(f"{unreadable} ({exc})") from None
     oracle = read("oracle") if "oracle" in names else None
     has_oracle = oracle is not None and bool(np.isfinite(oracle).any())
-    month = np.isfinite(y)
-    n_month = int(np.count_nonzero(month))
+    n_month = int(np.count_nonzero(np.isfinite(y)))
     buf = np.empty(n_month)  # one column's values of the cases with a month term, reused
-    log_y = np.log1p(np.compress(month, y))  # np.log1p(y[m])
+    log_y = np.log1p(_sums.month_values(y, y, np.empty(n_month)))  # np.log1p(y[m])
     stride = max(1, y.size // CURVE_POINTS)
     # the error quantiles (1% and 99% of every row's errors together) from each row's k
     # smallest and k largest errors: enough for any rank within 1% of either end
@@ -196,7 +195,7 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
             lows.append(e[:k].copy())
             highs.append(e[e.size - k :].copy())
             del e
-            row["log_ratio_error"] = _log_ratio(p, month, log_y, buf)
+            row["log_ratio_error"] = _log_ratio(p, y, log_y, buf)
             if "average_regret" in m:
                 row["average_regret"] = m["average_regret"]
             made[n] = row
@@ -204,9 +203,9 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
             if n == "proposed":
                 e_prop = _sums.criterion_errors(y, p)
             elif e_prop is not None:
-                d = _sums.criterion_differences(y, p, e_prop)
+                d = _sums.criterion_differences(y, p, e_prop, out=buf)
                 del p
-                yield n, d
+                yield n, d  # (buf: copied if kept)
 
     comparisons: dict[str, dict[str, Any]] = {}
     if "proposed" in names:
@@ -215,7 +214,7 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         for _ in first_pass():
             pass
     e_prop = None
-    del log_y
+    log_y = np.empty(0)
     rows = [made[n] for n in names]
     rows.sort(key=lambda r: (_key(r["criterion"]), names.index(r["name"])))
     for rank, r in enumerate(rows, 1):
@@ -231,7 +230,8 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         lo, hi = _percentiles_of_union(lows, highs, n_errors, (1, 99))
     else:
         lo, hi = -1.0, 1.0
-    del lows, highs
+    lows.clear()
+    highs.clear()
     if hi <= lo:
         lo, hi = lo - 1.0, hi + 1.0
     edges = np.linspace(lo, hi, ERROR_BINS + 1)
@@ -240,17 +240,16 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     counts = {}
     extent_v = []
     if n_month:
-        ym = np.compress(month, y, out=buf)
+        ym = _sums.month_values(y, y, buf)
         extent_v.append(_extremes(ym))
         for n in best:
-            extent_v.append(_extremes(np.compress(month, held[n], out=buf)))
+            extent_v.append(_extremes(_sums.month_values(y, held[n], buf)))
     hi_x = max((v[1] for v in extent_v), default=1.0)
     lo_x = min([0.0, *(v[0] for v in extent_v)])
     if not hi_x > lo_x:
         lo_x, hi_x = lo_x - 1.0, lo_x + 1.0
     grid = _sums.hexbin_grid((lo_x, hi_x, lo_x, hi_x), HEXBIN_GRIDSIZE)
     hexbins = {n: _sums.hexbin_counts(y, held[n], grid) for n in best}
-    del buf
     for n in ranked:
         p = held[n] if n in held else (oracle if n == "oracle" else read(n))
         counts[n] = _sums.histogram_counts(y, p, edges)
@@ -273,12 +272,14 @@ def _extremes(v: np.ndarray) -> tuple[float, float]:
     return lo, hi
 
 
-def _log_ratio(p: np.ndarray, month: np.ndarray, log_y: np.ndarray, buf: np.ndarray) -> float:
-    """:func:`log_ratio_error` of ``p`` given ``month = np.isfinite(y)`` and
-    ``log_y = np.log1p(y[month])``, computed in ``buf`` (the same operations, in place)."""
+def _log_ratio(p: np.ndarray, y: np.ndarray, log_y: np.ndarray, buf: np.ndarray) -> float:
+    """:func:`log_ratio_error` of ``p`` given ``log_y = np.log1p(y[np.isfinite(y)])``, computed
+    in ``buf`` (the same operations, in place)."""
+    from sentencing_cli.report._sums import month_values
+
     if not log_y.size:
         return math.nan
-    t = np.compress(month, p, out=buf)
+    t = month_values(y, p, buf)  # p[m]
     np.maximum(t, 0.0, out=t)
     np.log1p(t, out=t)
     np.subtract(t, log_y, out=t)

@@ -43,6 +43,7 @@ the mean is ``26.25 / 36``:
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -52,10 +53,10 @@ __all__ = [
     "block_bootstrap_means",
     "block_bootstrap_means_many",
     "block_length",
+    "differential",
     "hac_variance",
     "newey_west_lags",
     "normal_two_sided_p",
-    "differential",
     "paired_comparison",
     "paired_comparisons",
     "paired_differentials",
@@ -70,6 +71,9 @@ _DRAW_CELLS = 1 << 22
 #: Bytes of differentials and block sums held for comparisons that share their draws (320 MB:
 #: all six comparisons of a 2-million-case league together, one at a time above 6.7 million).
 _GROUP_BYTES = 320 << 20
+#: Block sums above which the resamples are summed in two threads (their random reads, not the
+#: arithmetic, take the time; each resample's sum is the same either way).
+_THREADED_STARTS = 1 << 20
 
 
 def newey_west_lags(T: int) -> int:
@@ -99,12 +103,12 @@ def hac_variance(d: np.ndarray, lags: int) -> float:
     >>> hac_variance(np.array([1.0, -1.0, 1.0, -1.0]), 0)  # sum u^2 / T^2 = 4 / 16
     0.25
     """
-    from sentencing_cli.report._sums import lagged_products  # numba, loaded on first use
+    from sentencing_cli.report._sums import centred_lagged_products  # numba, on first use
 
     d = np.asarray(d, np.float64)
     T = d.size
-    u = d - d.mean()
-    g = lagged_products(u, lags)  # g_l = sum_t u_t u_{t-l}
+    # g_l = sum_t u_t u_{t-l},  u = d - mean(d)  (u_t computed where it is used)
+    g = centred_lagged_products(d, d.mean(), lags)
     # S = w_0 u'u + sum_l w_l (u_l'u_{-l} + its transpose),  w_l = 1 - l / (L + 1)
     s = float(g[0])
     for lag in range(1, lags + 1):
@@ -171,28 +175,33 @@ def block_bootstrap_means_many(
     >>> block_bootstrap_means_many([d, 2 * d], 3, 2, 1).round(12).tolist()
     [[5.5, 3.7], [11.0, 7.4]]
     """
-    from sentencing_cli.report._sums import resample_sums  # numba, loaded on first use
+    from sentencing_cli.report._sums import (  # numba, loaded on first use
+        block_sums,
+        resample_sums_with_tails,
+        tail_sums,
+    )
 
     c = len(ds)
-    T = int(np.asarray(ds[0]).size)
+    ds = [np.asarray(d, np.float64) for d in ds]
+    T = int(ds[0].size)
     b = int(block)
     m = -(-T // b)
     n_starts = T - b + 1
     F = np.empty((n_starts, c))  # block sums: row s, one column per series
-    L = np.empty((n_starts, c))  # the cut last block's sums
     for i, d in enumerate(ds):
-        d = np.asarray(d, np.float64)
         if d.size != T:
             raise ValueError("block_bootstrap_means_many: the series differ in length")
-        _block_sums(d, b, F[:, i], L[:, i])
+        block_sums(d, b, F[:, i], np.empty(0))  # (the cut blocks: one per resample, below)
     rng = np.random.default_rng(int(seed))
     out = np.empty((c, reps))
     per = max(1, _DRAW_CELLS // m)
+    threads = min(2, os.cpu_count() or 1) if n_starts * c > _THREADED_STARTS else 1
     for j in range(0, reps, per):
         k = min(per, reps - j)
         # k resamples of m starts in one call: the same numbers as k calls of size m
         s = rng.integers(n_starts, size=(k, m), dtype=np.int64)
-        out[:, j : j + k] = resample_sums(F, L, s) / T
+        tails = np.array([tail_sums(d, b, s[:, -1]) for d in ds])  # the cut last blocks
+        out[:, j : j + k] = resample_sums_with_tails(F, tails, s, threads) / T
     return out
 
 
@@ -250,8 +259,9 @@ def paired_differentials(
 ) -> dict[str, dict[str, Any]]:
     """:func:`paired_comparisons` from the loss differentials ``d = e_a - e_b`` themselves
     (:func:`differential`), one ``(name, d)`` after another: a caller that computes each ``d``
-    when asked (the league, column by column) holds one at a time, and ``d`` is consumed (the
-    bootstrap's group may keep it until it is drawn).
+    when asked (the league, column by column) holds one at a time. ``d`` may be a buffer the
+    caller reuses once the next pair is asked for: it is copied where the bootstrap's group
+    keeps it until the group is drawn.
 
     >>> e = np.arange(1.0, 7.0) ** 2 % 5
     >>> d = differential(e + 0.5, e)
@@ -277,6 +287,8 @@ def paired_differentials(
             pending.setdefault(d.size, []).append((name, d))
             if len(pending[d.size]) >= max(1, _GROUP_BYTES // (24 * d.size)):  # d, 2 sums
                 flush(d.size)
+            else:
+                pending[d.size][-1] = (name, d.copy())
     for T in list(pending):
         flush(T)
     return results

@@ -1,0 +1,262 @@
+"""The streaming league (#10) against the whole-column numpy and matplotlib it replaces.
+
+Each helper of ``report/_sums.py`` that the league uses in place of a line of numpy, and each
+figure drawn from counts in place of ``ax.hexbin`` / ``ax.hist`` of the cases, is compared bit
+for bit (values with ``tobytes``, figures by their PNG and SVG bytes) with that line or call on
+small random tables with NaN, infinite and negative values, ties and points outside the grid.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+from sentencing_cli.report import _sums
+from sentencing_cli.report.league import _percentiles_of_union, log_ratio_error
+from sentencing_cli.report.metrics import RunningCurve
+
+
+def _table(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(y, p)``: months with NaN (no month term), zeros (exemption), a few huge values; and
+    predictions with negatives, NaN and infinities, some equal to ``y``."""
+    rng = np.random.default_rng(seed)
+    y = np.round(rng.gamma(2.0, 12.0, n), 1)
+    y[rng.random(n) < 0.05] = np.nan
+    y[rng.random(n) < 0.03] = 0.0
+    y[rng.random(n) < 0.002] = 1e6
+    p = y + rng.normal(0.0, 6.0, n)
+    neg = rng.random(n) < 0.04
+    p[neg] = -rng.uniform(0.0, 5.0, int(neg.sum()))
+    p[rng.random(n) < 0.01] = np.nan
+    p[rng.random(n) < 0.005] = np.inf
+    same = rng.random(n) < 0.02
+    p[same] = y[same]
+    return y, p
+
+
+def _bits(a: object) -> bytes:
+    return np.asarray(a, dtype=np.float64).tobytes()
+
+
+@pytest.mark.parametrize(("seed", "n"), [(0, 0), (1, 1), (2, 7), (3, 1000), (4, 20_011)])
+def test_the_column_helpers_give_numpys_bits(seed: int, n: int) -> None:
+    y, p = _table(seed, n)
+    m = np.isfinite(y)
+    buf = np.empty(n)
+    assert _bits(_sums.month_differences(y, p, buf)) == _bits(p[m] - y[m])
+    assert _bits(_sums.month_values(y, p, buf)) == _bits(p[m])
+    scored = y > 0
+    want = np.where(scored, np.abs(y - p) / np.where(scored, y, 1.0), np.nan)
+    assert _bits(_sums.criterion_errors(y, p)) == _bits(want)
+    e_b = want[::-1].copy()
+    keep = np.isfinite(want) & np.isfinite(e_b)
+    assert _bits(_sums.criterion_differences(y, p, e_b)) == _bits(want[keep] - e_b[keep])
+    assert _bits(_sums.criterion_differences(y, p, e_b, out=buf)) == _bits(want[keep] - e_b[keep])
+    for stride in (1, 3, 1000):
+        curve = RunningCurve(stride)
+        curve.add(y, p)  # the whole column at once, as the league used to
+        k, v = curve.points()
+        k2, v2 = _sums.running_points(y, p, stride)
+        assert k2.tolist() == k.tolist()
+        assert _bits(v2) == _bits(v)
+
+
+@pytest.mark.parametrize(("seed", "n"), [(5, 3), (6, 999), (7, 30_000)])
+def test_histogram_counts_are_numpys(seed: int, n: int) -> None:
+    y, p = _table(seed, n)
+    m = np.isfinite(y)
+    e = p[m] - y[m]
+    for lo, hi in [(-10.0, 10.0), (np.float64(-3.3), np.float64(7.1)), (0.0, 1e-9)]:
+        edges = np.linspace(lo, hi, 61)
+        want = np.histogram(np.clip(e, lo, hi), bins=edges)[0]
+        assert _sums.histogram_counts(y, p, edges).tolist() == want.tolist()
+
+
+@pytest.mark.parametrize(("seed", "n"), [(8, 2), (9, 500), (10, 40_000)])
+def test_hexbin_counts_are_matplotlibs(seed: int, n: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    y, p = _table(seed, n)
+    m = np.isfinite(y)
+    for extent, gridsize in [((-5.0, 60.0, -5.0, 60.0), 40), ((0.0, 1.0, 0.0, 1.0), 7)]:
+        fig, ax = plt.subplots()
+        pc = ax.hexbin(y[m], p[m], gridsize=gridsize, extent=extent)  # mincnt=None: all cells
+        plt.close(fig)
+        got = _sums.hexbin_counts(y, p, _sums.hexbin_grid(extent, gridsize))
+        assert got.astype(float).tolist() == np.asarray(pc.get_array()).tolist()
+
+
+def _figure_bytes(fig: object) -> tuple[bytes, bytes]:
+    import matplotlib.pyplot as plt
+
+    out = []
+    for fmt, meta in (("png", {"Software": None}), ("svg", {"Date": None, "Creator": None})):
+        buf = io.BytesIO()
+        with plt.rc_context({"svg.hashsalt": "sentencing-cli"}):
+            fig.savefig(buf, format=fmt, metadata=meta)  # type: ignore[attr-defined]
+        out.append(buf.getvalue())
+    plt.close(fig)  # type: ignore[arg-type]
+    return out[0], out[1]
+
+
+def _plain_hexbin_figure(y: np.ndarray, preds: dict[str, np.ndarray]) -> object:
+    """The predicted-against-actual figure as it was drawn before #10: ``ax.hexbin`` of the
+    cases themselves (the old ``figures.predicted_actual_figure``, written out)."""
+    import matplotlib.pyplot as plt
+
+    from sentencing_cli.report.figures import _STYLE
+
+    m = np.isfinite(y)
+    with plt.rc_context(_STYLE):
+        fig, axes = plt.subplots(1, max(1, len(preds)), figsize=(7.0, 3.6), dpi=100, squeeze=False)
+        finite = [v for v in (y[m], *(p[m] for p in preds.values())) if v.size]
+        hi = max((float(np.percentile(v, 99.5)) for v in finite), default=1.0)
+        lo = min([0.0, *(float(np.percentile(v, 0.5)) for v in finite)])
+        if not hi > lo:
+            lo, hi = lo - 1.0, lo + 1.0
+        for ax, (name, p) in zip(axes[0], preds.items(), strict=False):
+            ax.hexbin(y[m], p[m], gridsize=40, extent=(lo, hi, lo, hi), bins="log", mincnt=1,
+                      cmap="viridis")  # fmt: skip
+            ax.plot([lo, hi], [lo, hi], color="0.3", lw=0.8)
+            ax.set_xlim(lo, hi)
+            ax.set_ylim(lo, hi)
+            ax.set_title(name)
+            ax.set_xlabel("actual y (months)")
+        axes[0][0].set_ylabel("predicted y_hat (months)")
+        fig.subplots_adjust(left=0.1, right=0.98, bottom=0.14, top=0.9, wspace=0.25)
+    return fig, (lo, hi)
+
+
+def _plain_error_figure(y: np.ndarray, preds: dict[str, np.ndarray]) -> object:
+    """The error histograms as drawn before #10: ``ax.hist`` of each row's clipped errors."""
+    import matplotlib.pyplot as plt
+
+    from sentencing_cli.io.plotstyle import colour
+    from sentencing_cli.report.figures import _STYLE
+
+    m = np.isfinite(y)
+    errs = [p[m] - y[m] for p in preds.values()]
+    allv = np.concatenate([e[np.isfinite(e)] for e in errs])
+    lo, hi = np.percentile(allv, [1, 99])
+    bins = np.linspace(lo, hi, 61)
+    with plt.rc_context(_STYLE):
+        fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=100)
+        for i, (name, e) in enumerate(zip(preds, errs, strict=True)):
+            ax.hist(np.clip(e, lo, hi), bins=bins, histtype="step", lw=1.3,
+                    color=colour(name, i), label=name)  # fmt: skip
+        ax.axvline(0, color="0.3", lw=0.8)
+        ax.set_xlabel("y_hat - y (months)")
+        ax.set_ylabel("cases")
+        ax.set_title("Distribution of errors (clipped to the middle 98%)")
+        ax.legend(frameon=False, fontsize=8, ncol=2)
+        fig.subplots_adjust(left=0.11, right=0.98, bottom=0.13, top=0.91)
+    return fig, bins
+
+
+@pytest.mark.parametrize(("seed", "n"), [(11, 300), (12, 25_000)])
+def test_figures_from_counts_are_byte_identical_to_plain_matplotlib(seed: int, n: int) -> None:
+    from sentencing_cli.report import figures
+
+    y, _ = _table(seed, n)
+    rng = np.random.default_rng(seed + 100)
+    preds = {
+        "proposed": np.where(np.isfinite(y), y, 10.0) + rng.normal(0, 4, n),
+        "classical": np.where(np.isfinite(y), y, 10.0) * 0.8 + rng.normal(0, 8, n),
+        "median": np.full(n, 18.5),
+    }
+    best = {k: preds[k] for k in ("proposed", "classical")}
+    plain, (lo, hi) = _plain_hexbin_figure(y, best)
+    grid = _sums.hexbin_grid((lo, hi, lo, hi), 40)
+    counts = {k: _sums.hexbin_counts(y, v, grid) for k, v in best.items()}
+    ours = figures.predicted_actual_figure(counts, (lo, hi), 40, True)
+    assert _figure_bytes(ours) == _figure_bytes(plain)
+
+    plain, bins = _plain_error_figure(y, preds)
+    hist = {k: _sums.histogram_counts(y, v, bins) for k, v in preds.items()}
+    ours = figures.error_distribution_figure(hist, bins, True)
+    assert _figure_bytes(ours) == _figure_bytes(plain)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_percentiles_of_the_union_are_numpys(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    sizes = rng.integers(0, 3000, size=rng.integers(1, 8))
+    sizes[0] = max(1, sizes[0])
+    parts = [np.round(rng.normal(size=s) * 10, int(rng.integers(0, 3))) for s in sizes]
+    n = int(sum(sizes))
+    k = int(0.01 * n) + 3  # what the league keeps of each part
+    lows = [np.sort(q)[:k] for q in parts]
+    highs = [np.sort(q)[max(0, q.size - k) :] for q in parts]
+    for qs in [(1, 99), (0.5, 99.5), (0, 100)]:
+        got = _percentiles_of_union(lows, highs, n, qs)
+        assert got.tobytes() == np.percentile(np.concatenate(parts), list(qs)).tobytes()
+
+
+def test_log_ratio_in_place_is_the_whole_column_formula() -> None:
+    from sentencing_cli.report.league import _log_ratio
+
+    y, p = _table(13, 5000)
+    m = np.isfinite(y)
+    log_y = np.log1p(y[m])
+    got = _log_ratio(p, y, log_y, np.empty(int(m.sum())))
+    assert np.float64(got).tobytes() == np.float64(log_ratio_error(y, p)).tobytes()
+
+
+def test_block_sums_are_the_numpy_prefix_sums() -> None:
+    """The compiled block sums against the numpy form they replace (cumsum per chunk of b
+    cases, then (C_q - P_s) + P_e or P_e - P_s), written out here."""
+
+    def numpy_form(d: np.ndarray, b: int) -> tuple[np.ndarray, np.ndarray]:
+        T = d.size
+        m = -(-T // b)
+        last = T - (m - 1) * b
+        chunks = T // b + 1
+        x = np.zeros((chunks, b))
+        x.reshape(-1)[:T] = d
+        np.cumsum(x, axis=1, out=x)
+        C = x[:, -1].copy()
+        P = np.empty((chunks, b))
+        P[:, 0] = 0.0
+        P[:, 1:] = x[:, :-1]
+        P = P.reshape(-1)
+        n = T - b + 1
+        head = np.repeat(C, b)[:n] - P[:n]
+        full = head + P[b : b + n]
+        same = np.tile(np.arange(b) < b - last, chunks)[:n]
+        tail = np.where(same, P[last : last + n] - P[:n], head + P[last : last + n])
+        return full, tail
+
+    rng = np.random.default_rng(14)
+    for T in (1, 2, 5, 10, 97, 4001):
+        for b in sorted({1, 2, 3, max(1, round(T ** (1 / 3))), T}):
+            if b > T:
+                continue
+            d = rng.normal(size=T) * rng.choice([1e-8, 1.0, 1e8], size=T)
+            full, tail = np.empty(T - b + 1), np.empty(T - b + 1)
+            _sums.block_sums(d, b, full, tail)
+            want_full, want_tail = numpy_form(d, b)
+            assert _bits(full) == _bits(want_full)
+            assert _bits(tail) == _bits(want_tail)
+            starts = rng.integers(0, T - b + 1, size=50)
+            assert _bits(_sums.tail_sums(d, b, starts)) == _bits(want_tail[starts])
+
+
+def test_centred_lagged_products_and_threaded_resamples() -> None:
+    rng = np.random.default_rng(15)
+    d = rng.normal(size=9000) + 0.3
+    mean = d.mean()
+    got = _sums.centred_lagged_products(d, mean, 9)
+    assert _bits(got) == _bits(_sums.lagged_products(d - mean, 9))
+    F = rng.normal(size=(400, 2))
+    tails = rng.normal(size=(2, 33))
+    s = rng.integers(0, 400, size=(33, 12))
+    one = _sums.resample_sums_with_tails(F, tails, s, threads=1)
+    two = _sums.resample_sums_with_tails(F, tails, s, threads=2)
+    assert _bits(one) == _bits(two)
+    want = F[s[:, :-1]].sum(axis=1).T + tails
+    np.testing.assert_allclose(one, want, rtol=1e-13)
