@@ -200,10 +200,9 @@ def test_percentiles_of_the_union_are_numpys(seed: int) -> None:
 def test_log_ratio_in_place_is_the_whole_column_formula() -> None:
     from sentencing_cli.report.league import _log_ratio
 
-    y, p = _table(13, 5000)
-    m = np.isfinite(y)
-    log_y = np.log1p(y[m])
-    got = _log_ratio(p, y, log_y, np.empty(int(m.sum())))
+    y, p = _table(13, 150_000)  # several slices
+    n_month = int(np.isfinite(y).sum())
+    got = _log_ratio(p, y, n_month, np.empty(n_month))
     assert np.float64(got).tobytes() == np.float64(log_ratio_error(y, p)).tobytes()
 
 

@@ -123,8 +123,10 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     references = list(config.get("references", []))
     unreadable = f"{path.parent}: predictions not readable for the league"
     try:
-        pf = pq.ParquetFile(path)  # (pq.read_table would import pyarrow.dataset, and pandas)
-        rf = pq.ParquetFile(Path(folder) / REFERENCES) if references else None
+        # (pq.read_table would import pyarrow.dataset, and pandas; pre-buffering would keep a
+        # column's compressed pages, 70 MB at ten million cases, after it is read)
+        pf = pq.ParquetFile(path, pre_buffer=False)
+        rf = pq.ParquetFile(Path(folder) / REFERENCES, pre_buffer=False) if references else None
     except Exception as exc:  # pyarrow raises ArrowInvalid, FileNotFoundError and friends
         raise DataError(f"{unreadable} ({exc})") from None
     schema = pf.schema_arrow
@@ -133,23 +135,25 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         raise DataError(f"{path.parent / REFERENCES}: not the rows of {PREDICTIONS}")
     names = [*algorithms, *references, *(["oracle"] if "pred_oracle" in schema.names else [])]
 
-    def read(name: str) -> np.ndarray:
+    n_rows = pf.metadata.num_rows
+    column = np.empty(n_rows)  # the prediction column being read (pass 1), reused
+
+    def read(name: str, out: np.ndarray | None = None) -> np.ndarray:
         src = rf if rf is not None and name in references else pf
-        try:  # (one thread: as fast, and not slowed by a busy machine)
-            return _floats(src.read(columns=[f"pred_{name}"], use_threads=False).column(0))
+        try:
+            return _read_into(src, f"pred_{name}", np.empty(n_rows) if out is None else out)
         except Exception as exc:
             raise DataError(f"{unreadable} ({exc})") from None
 
     try:
-        y = _floats(pf.read(columns=["y"], use_threads=False).column(0))
-        special, exempt = _type_masks(pf.read(columns=["sentence_type"])) if typed else (None, None)
+        y = _read_into(pf, "y", np.empty(n_rows))
+        special, exempt = _type_masks(path, n_rows) if typed else (None, None)
     except Exception as exc:
         raise DataError(f"{unreadable} ({exc})") from None
     oracle = read("oracle") if "oracle" in names else None
     has_oracle = oracle is not None and bool(np.isfinite(oracle).any())
     n_month = int(np.count_nonzero(np.isfinite(y)))
     buf = np.empty(n_month)  # one column's values of the cases with a month term, reused
-    log_y = np.log1p(_sums.month_values(y, y, np.empty(n_month)))  # np.log1p(y[m])
     stride = max(1, y.size // CURVE_POINTS)
     # the error quantiles (1% and 99% of every row's errors together) from each row's k
     # smallest and k largest errors: enough for any rank within 1% of either end
@@ -164,7 +168,7 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     def first_pass() -> Iterator[tuple[str, np.ndarray]]:
         nonlocal e_prop, n_errors
         for n in sorted(names, key=lambda n: n != "proposed"):  # proposed first, then in order
-            p = oracle if n == "oracle" else read(n)
+            p = oracle if n == "oracle" else read(n, column)
             assert p is not None
             m = _metrics(y, p, special, exempt, oracle if has_oracle and n != "oracle" else None)
             e = _sums.month_differences(y, p, buf)  # p[m] - y[m]
@@ -192,10 +196,10 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
             k = min(keep, e.size)
             if k < e.size:
                 e.partition([k - 1, e.size - k])  # in place: the k smallest, the k largest
-            lows.append(e[:k].copy())
-            highs.append(e[e.size - k :].copy())
+            _keep_extremes(lows, e[:k], keep, low=True)
+            _keep_extremes(highs, e[e.size - k :], keep, low=False)
             del e
-            row["log_ratio_error"] = _log_ratio(p, y, log_y, buf)
+            row["log_ratio_error"] = _log_ratio(p, y, n_month, buf)
             if "average_regret" in m:
                 row["average_regret"] = m["average_regret"]
             made[n] = row
@@ -214,7 +218,6 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         for _ in first_pass():
             pass
     e_prop = None
-    log_y = np.empty(0)
     rows = [made[n] for n in names]
     rows.sort(key=lambda r: (_key(r["criterion"]), names.index(r["name"])))
     for rank, r in enumerate(rows, 1):
@@ -236,33 +239,60 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         lo, hi = lo - 1.0, hi + 1.0
     edges = np.linspace(lo, hi, ERROR_BINS + 1)
     best = league.best(2)
-    held = {n: (oracle if n == "oracle" else read(n)) for n in best}
-    counts = {}
+    spare = [column, buf if buf.size == n_rows else np.empty(n_rows)]  # (buf: free till ym)
+    held = {n: (oracle if n == "oracle" else read(n, spare.pop(0))) for n in best}
+    counts = {n: _sums.histogram_counts(y, held[n], edges) for n in best}
     extent_v = []
     if n_month:
-        ym = _sums.month_values(y, y, buf)
-        extent_v.append(_extremes(ym))
+        work = np.empty(n_month) if any(h is buf for h in held.values()) else buf
+        extent_v.append(_extremes(_sums.month_values(y, y, work)))  # y[m]
         for n in best:
-            extent_v.append(_extremes(_sums.month_values(y, held[n], buf)))
+            extent_v.append(_extremes(_sums.month_values(y, held[n], work)))
+        del work
     hi_x = max((v[1] for v in extent_v), default=1.0)
     lo_x = min([0.0, *(v[0] for v in extent_v)])
     if not hi_x > lo_x:
         lo_x, hi_x = lo_x - 1.0, lo_x + 1.0
     grid = _sums.hexbin_grid((lo_x, hi_x, lo_x, hi_x), HEXBIN_GRIDSIZE)
     hexbins = {n: _sums.hexbin_counts(y, held[n], grid) for n in best}
+    held.clear()
     for n in ranked:
-        p = held[n] if n in held else (oracle if n == "oracle" else read(n))
-        counts[n] = _sums.histogram_counts(y, p, edges)
-        del p
+        if n not in counts:
+            p = oracle if n == "oracle" else read(n, column)
+            counts[n] = _sums.histogram_counts(y, p, edges)
+            del p
     league.figures = LeagueFigureData(
         curves={n: curves[n] for n in ranked},
         hexbin_extent=(lo_x, hi_x),
         hexbins=hexbins,
         error_edges=edges,
-        error_counts=counts,
+        error_counts={n: counts[n] for n in ranked},
         any_month=bool(n_month),
     )
     return league
+
+
+def _read_into(src: Any, name: str, out: np.ndarray) -> np.ndarray:
+    """Column ``name`` of a Parquet file as float64 (null as NaN, as ``to_numpy`` gives it)
+    into ``out``, batch by batch (no whole Arrow copy beside it; one thread: as fast, and not
+    slowed by a busy machine)."""
+    at = 0
+    for rb in src.iter_batches(batch_size=1 << 17, columns=[name], use_threads=False):
+        a = rb.column(0).to_numpy(zero_copy_only=False)
+        out[at : at + a.size] = a
+        at += a.size
+    if at != out.size:
+        raise ValueError(f"{name}: {at} rows, expected {out.size}")
+    return out
+
+
+def _keep_extremes(kept: list[np.ndarray], part: np.ndarray, k: int, low: bool) -> None:
+    """Merge ``part`` into ``kept[0]``, the ``k`` smallest (``low``) or largest values so far."""
+    both = np.concatenate([*kept, part])
+    if both.size > k:
+        both.partition(k - 1 if low else both.size - k)
+        both = both[:k] if low else both[both.size - k :]
+    kept[:] = [both.copy()]
 
 
 def _extremes(v: np.ndarray) -> tuple[float, float]:
@@ -272,19 +302,28 @@ def _extremes(v: np.ndarray) -> tuple[float, float]:
     return lo, hi
 
 
-def _log_ratio(p: np.ndarray, y: np.ndarray, log_y: np.ndarray, buf: np.ndarray) -> float:
-    """:func:`log_ratio_error` of ``p`` given ``log_y = np.log1p(y[np.isfinite(y)])``, computed
-    in ``buf`` (the same operations, in place)."""
+def _log_ratio(p: np.ndarray, y: np.ndarray, n_month: int, buf: np.ndarray) -> float:
+    """:func:`log_ratio_error` of ``p``, with ``n_month`` the finite ``y``: the same operations
+    on the same values, in ``buf`` (``np.log1p(y[m])`` taken a slice of cases at a time)."""
     from sentencing_cli.report._sums import month_values
 
-    if not log_y.size:
+    if not n_month:
         return math.nan
     t = month_values(y, p, buf)  # p[m]
     np.maximum(t, 0.0, out=t)
     np.log1p(t, out=t)
-    np.subtract(t, log_y, out=t)
+    at = 0
+    for i in range(0, y.size, _SLICE):
+        ly = y[i : i + _SLICE]
+        ly = np.log1p(ly[np.isfinite(ly)])
+        t[at : at + ly.size] -= ly
+        at += ly.size
     np.abs(t, out=t)
     return float(np.mean(t))
+
+
+#: Cases per slice where a whole-column temporary is avoided.
+_SLICE = 1 << 16
 
 
 def _percentiles_of_union(
@@ -336,12 +375,6 @@ def _percentiles_of_union(
     return out
 
 
-def _floats(col: Any) -> np.ndarray:
-    """An Arrow column as float64 (null as NaN), copied once."""
-    a = col.to_numpy(zero_copy_only=False)
-    return a if a.dtype == np.float64 else a.astype(np.float64)
-
-
 def _metrics(
     y: np.ndarray,
     p: np.ndarray,
@@ -362,20 +395,30 @@ def _metrics(
     return sums.result(0)
 
 
-def _type_masks(table: Any) -> tuple[np.ndarray, np.ndarray]:
-    """``(special, exempt)`` per case from the ``sentence_type`` column, through its Arrow
-    dictionary (one comparison per distinct type, not per case): life or death, and exemption."""
+def _type_masks(path: Path, n_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(special, exempt)`` per case from the ``sentence_type`` column, read batch by batch as
+    an Arrow dictionary (one comparison per distinct type, not per case): life or death, and
+    exemption."""
     import pyarrow as pa
     import pyarrow.compute as pc
 
-    col = table.column("sentence_type").combine_chunks()
-    if not pa.types.is_dictionary(col.type):
-        col = col.dictionary_encode()
-    values = col.dictionary.to_pylist()
-    idx = pc.fill_null(col.indices, len(values)).to_numpy(zero_copy_only=False)
-    values.append(None)  # a missing type: neither
-    special = np.array([v in SPECIAL_TYPES for v in values])[idx]
-    exempt = np.array([v == "exempt" for v in values])[idx]
+    special = np.empty(n_rows, dtype=bool)
+    exempt = np.empty(n_rows, dtype=bool)
+    pf = pq.ParquetFile(path, read_dictionary=["sentence_type"], pre_buffer=False)
+    at = 0
+    for rb in pf.iter_batches(batch_size=1 << 17, columns=["sentence_type"], use_threads=False):
+        col = rb.column(0)
+        if not pa.types.is_dictionary(col.type):
+            col = col.dictionary_encode()
+        values = col.dictionary.to_pylist()
+        idx = pc.fill_null(col.indices, len(values)).to_numpy(zero_copy_only=False)
+        values.append(None)  # a missing type: neither
+        n = idx.size
+        special[at : at + n] = np.array([v in SPECIAL_TYPES for v in values])[idx]
+        exempt[at : at + n] = np.array([v == "exempt" for v in values])[idx]
+        at += n
+    if at != n_rows:
+        raise ValueError(f"sentence_type: {at} rows, expected {n_rows}")
     return special, exempt
 
 

@@ -67,7 +67,7 @@ REPS = 999
 SEED = 20240101
 LEVEL = 0.95
 #: Block starts drawn at a time (bounds the memory of a 10-million-case bootstrap).
-_DRAW_CELLS = 1 << 22
+_DRAW_CELLS = 1 << 20
 #: Bytes of differentials and block sums held for comparisons that share their draws (320 MB:
 #: all six comparisons of a 2-million-case league together, one at a time above 6.7 million).
 _GROUP_BYTES = 320 << 20
