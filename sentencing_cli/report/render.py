@@ -308,6 +308,9 @@ def _counted(batches: Iterable[Any], step: Any) -> Iterable[Any]:
             step.advance(rb.num_rows)
 
 
+_WORST_COLUMNS = ["case_id", "row", "judgment_date", "tier", "province", "sentence_type", "y"]
+
+
 class _Worst:
     """The :data:`WORST` cases with the largest ``|y - y_hat|`` of the first algorithm (cases
     with a month term), kept batch by batch; ties by source row."""
@@ -315,6 +318,8 @@ class _Worst:
     def __init__(self, algorithms: list[str], with_oracle: bool) -> None:
         self.key = f"pred_{algorithms[0]}"
         self.preds = [f"pred_{a}" for a in algorithms] + (["pred_oracle"] if with_oracle else [])
+        #: the columns a kept case carries
+        self.columns = [*_WORST_COLUMNS, *self.preds]
         self.kept: list[dict[str, Any]] = []
 
     def add(self, rb: Any, y: np.ndarray) -> None:
@@ -329,11 +334,10 @@ class _Worst:
         if not idx.size:
             return
         take = pa.array(idx)
-        cols = ["case_id", "row", "judgment_date", "tier", "province", "sentence_type", "y"]
         names = set(rb.schema.names)  # a generic table has no tier, province or sentence type
         got = {
             c: rb.column(c).take(take).to_pylist() if c in names else [None] * idx.size
-            for c in [*cols, *self.preds]
+            for c in self.columns
         }
         for j in range(idx.size):
             rec = {c: got[c][j] for c in got}
@@ -372,7 +376,8 @@ def compute(folder: str | Path) -> ReportData:
     try:
         present = pq.read_schema(path).names  # a generic table has its own text columns
         text = [c for c in present if c in _TEXT_COLUMNS or c.startswith(BY_PREFIX)]
-        pf = pq.ParquetFile(path, read_dictionary=text)
+        # (without pre-buffering: it would keep each row group's compressed pages as well)
+        pf = pq.ParquetFile(path, read_dictionary=text, pre_buffer=False)
     except FileNotFoundError:
         raise DataError(f"{path}: missing; run `sentencing replay` first") from None
     except Exception as exc:  # pyarrow raises ArrowInvalid and friends
@@ -415,7 +420,13 @@ def compute(folder: str | Path) -> ReportData:
     n_cases = n_scored = n_learned = 0
     worst = _Worst(algorithms, with_oracle)
     reading = phase("reading the predictions", total=n_rows)
-    for rb in _counted(pf.iter_batches(batch_size=READ_BATCH), reading):
+    # only the columns read below (not the circumstance flags, which the bias pass reads)
+    wanted = {"y", "learned", "row", *group_names, *worst.columns, *(f"pred_{s}" for s in series)}
+    if typed:
+        wanted.add("sentence_type")
+    columns = [c for c in names if c in wanted]
+    batches = pf.iter_batches(batch_size=READ_BATCH, columns=columns)
+    for rb in _counted(batches, reading):
         y = rb.column("y").to_numpy(zero_copy_only=False).astype(np.float64)  # null -> NaN
         n = rb.num_rows
         if typed:
