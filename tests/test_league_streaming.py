@@ -259,3 +259,14 @@ def test_centred_lagged_products_and_threaded_resamples() -> None:
     assert _bits(one) == _bits(two)
     want = F[s[:, :-1]].sum(axis=1).T + tails
     np.testing.assert_allclose(one, want, rtol=1e-13)
+
+
+def test_the_threaded_bootstrap_gives_the_same_means(monkeypatch: pytest.MonkeyPatch) -> None:
+    from sentencing_cli.report import significance as sig
+
+    rng = np.random.default_rng(16)
+    ds = [rng.normal(size=5000), rng.normal(size=5000) + 0.1]
+    alone = sig.block_bootstrap_means_many(ds, 18, 99, 7)
+    monkeypatch.setattr(sig, "_THREADED_STARTS", 0)  # two threads, draws one chunk ahead
+    monkeypatch.setattr(sig, "_DRAW_CELLS", 278 * 5)  # several chunks of resamples
+    assert _bits(sig.block_bootstrap_means_many(ds, 18, 99, 7)) == _bits(alone)

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -195,14 +195,47 @@ def block_bootstrap_means_many(
     rng = np.random.default_rng(int(seed))
     out = np.empty((c, reps))
     per = max(1, _DRAW_CELLS // m)
-    threads = min(2, os.cpu_count() or 1) if n_starts * c > _THREADED_STARTS else 1
-    for j in range(0, reps, per):
-        k = min(per, reps - j)
-        # k resamples of m starts in one call: the same numbers as k calls of size m
-        s = rng.integers(n_starts, size=(k, m), dtype=np.int64)
+    big = n_starts * c > _THREADED_STARTS
+    threads = min(2, os.cpu_count() or 1) if big else 1
+
+    def draws() -> Iterator[tuple[int, np.ndarray]]:
+        for j in range(0, reps, per):
+            k = min(per, reps - j)
+            # k resamples of m starts in one call: the same numbers as k calls of size m
+            yield j, rng.integers(n_starts, size=(k, m), dtype=np.int64)
+
+    for j, s in _ahead(draws()) if threads > 1 else draws():
         tails = np.array([tail_sums(d, b, s[:, -1]) for d in ds])  # the cut last blocks
-        out[:, j : j + k] = resample_sums_with_tails(F, tails, s, threads) / T
+        out[:, j : j + s.shape[0]] = resample_sums_with_tails(F, tails, s, threads) / T
     return out
+
+
+def _ahead(items: Iterator[Any]) -> Iterator[Any]:
+    """``items``, each produced in a background thread while the one before is used (numpy's
+    generator draws without the GIL; the draws stay in order, so the numbers are the same)."""
+    import queue
+    import threading
+
+    q: queue.Queue[Any] = queue.Queue(maxsize=1)
+    done = object()
+    failed: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            for item in items:
+                q.put(item)
+        except BaseException as exc:  # handed to the consumer
+            failed.append(exc)
+        finally:
+            q.put(done)
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    while (item := q.get()) is not done:
+        yield item
+    worker.join()
+    if failed:
+        raise failed[0]
 
 
 def paired_comparison(
