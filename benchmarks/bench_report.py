@@ -12,14 +12,17 @@ Three parts, each printing a Markdown table (with the load average, ``os.getload
    the replay, the report's metrics, the league table (reading, metrics, paired tests), each
    figure (drawing the Figure, saving the PNG, saving the SVG) and the tables, Markdown and HTML.
 3. ``--report DIR``: the report of an existing replay folder (for example a 2- or 10-million-case
-   ``sentencing replay`` from ``benchmarks/bench_stream.py --keep``), as a fresh ``sentencing
-   report`` process and by stage in process.
+   ``sentencing replay`` from ``benchmarks/bench_stream.py --keep``), as fresh ``sentencing
+   report`` processes (with ``--before``, the old code too, interleaved, and the sha256 of every
+   output file compared: the byte-identity check) and by stage in process (wall, CPU, peak RSS).
 
 Usage (from the repository root)::
 
     python benchmarks/bench_report.py --repeat 5 --breakdown
     python benchmarks/bench_report.py --repeat 5 --before ../old-checkout
     python benchmarks/bench_report.py --no-run --report /tmp/run-2m
+    python benchmarks/bench_report.py --no-run --report /tmp/run-10m --before ../old \\
+        --report-repeat 3
 """
 
 from __future__ import annotations
@@ -147,7 +150,8 @@ def timer(mod, name, key):
             T[key] = T.get(key, 0.0) + time.perf_counter() - s
     setattr(mod, name, g)
 timer(render, "compute", "report: metrics, one pass (compute)")
-timer(league, "paired_comparisons", "league: paired tests (DM + bootstrap)")
+timer(significance, "_compare", "league: paired tests (DM + bootstrap)")
+timer(significance, "block_bootstrap_means_many", "league: paired tests (DM + bootstrap)")
 timer(league, "league_table", "league: read + metrics + paired tests")
 import matplotlib.figure
 orig_savefig = matplotlib.figure.Figure.savefig
@@ -205,49 +209,100 @@ def bench_breakdown(work: Path) -> None:
 
 
 REPORT = r"""
-import sys, time, json, io
+import sys, time, json, resource
 from pathlib import Path
 T = {}
-t = time.perf_counter()
-from sentencing_cli.report import render, league, figures
-T["import"] = time.perf_counter() - t
+def mark(key, t, c):
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    T[key] = [time.perf_counter() - t, time.process_time() - c, rss]
+t, c = time.perf_counter(), time.process_time()
+from sentencing_cli.report import render, league, figures, significance
+mark("import", t, c)
 folder, out = Path(sys.argv[1]), Path(sys.argv[2])
-t = time.perf_counter(); data = render.compute(folder)
-T["compute (one pass, metrics)"] = time.perf_counter() - t
-orig = league.paired_comparisons
-def pc(*a, **k):
-    s = time.perf_counter()
-    try:
-        return orig(*a, **k)
-    finally:
-        T["league: paired tests"] = T.get("league: paired tests", 0.0) + time.perf_counter() - s
-league.paired_comparisons = pc
-t = time.perf_counter(); lg = league.league_table(folder, data.manifest)
-T["league: read + metrics"] = time.perf_counter() - t - T.get("league: paired tests", 0.0)
+t, c = time.perf_counter(), time.process_time(); data = render.compute(folder)
+mark("compute (one pass, metrics)", t, c)
+P = [0.0, 0.0]
+def timed(name):
+    f = getattr(significance, name)
+    def g(*a, **k):
+        s, sc = time.perf_counter(), time.process_time()
+        try:
+            return f(*a, **k)
+        finally:
+            P[0] += time.perf_counter() - s
+            P[1] += time.process_time() - sc
+    setattr(significance, name, g)
+timed("_compare"); timed("block_bootstrap_means_many")  # (what paired_differentials calls)
+t, c = time.perf_counter(), time.process_time(); lg = league.league_table(folder, data.manifest)
+mark("league: read, metrics, curves, counts", t, c)
+L = T["league: read, metrics, curves, counts"]
+L[0] -= P[0]
+L[1] -= P[1]
+T["league: paired tests (DM + bootstrap, within the league)"] = [P[0], P[1], L[2]]
 out.mkdir(parents=True, exist_ok=True)
-t = time.perf_counter(); render._figures(data, out); T["report figures"] = time.perf_counter() - t
-t = time.perf_counter(); league.write_league(lg, out)
-T["league figures + CSV"] = time.perf_counter() - t
+t, c = time.perf_counter(), time.process_time(); render._figures(data, out)
+mark("report figures", t, c)
+t, c = time.perf_counter(), time.process_time(); league.write_league(lg, out)
+mark("league figures + CSV", t, c)
+from sentencing_cli.report.circumstances import circumstances
+t, c = time.perf_counter(), time.process_time(); circumstances(folder, data, lg)
+mark("bias by circumstance and group (circumstances)", t, c)
 print(json.dumps(T))
 """
 
 
-def bench_report(work: Path, folder: Path) -> None:
-    """``sentencing report`` of ``folder`` as a fresh process, and by stage in process."""
+def _digest(folder: Path) -> dict[str, str]:
+    import hashlib
+
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+def bench_report(work: Path, folder: Path, before: Path | None, repeat: int) -> None:
+    """``sentencing report`` of ``folder`` as fresh processes (after, and before when given,
+    interleaved; medians of ``repeat``), the outputs' sha256 compared file by file, and the
+    after code by stage in process (wall, CPU, peak RSS so far)."""
     py = sys.executable
-    cmd = [py, "-m", "sentencing_cli", "report", str(folder), "--out", str(work / "report")]
-    wall, cpu, rss = _timed([*cmd, "--quiet", "--force"], ROOT, _env(None))
+    variants = {"after": (ROOT, _env(None))}
+    if before is not None:
+        variants["before"] = (before, _env(before))
+    got: dict[str, list[Result]] = {k: [] for k in variants}
+    digests: dict[str, dict[str, str]] = {}
+    print(f"\n`sentencing report` of {folder}, {repeat} run(s) each, load at start {_load()}")
+    for i in range(repeat):
+        for name, (code, env) in variants.items():
+            dest = work / f"report-{name}-{i}"
+            cmd = [py, "-m", "sentencing_cli", "report", str(folder), "--out", str(dest)]
+            got[name].append(_timed([*cmd, "--quiet"], code, env))
+            digests[name] = _digest(dest)
+            shutil.rmtree(dest, ignore_errors=True)
+    print(f"load at end {_load()}\n")
+    print("| process | wall s (median) | CPU s (median) | peak RSS MB (median) |")
+    print("|---|---:|---:|---:|")
+    for name in [*(["before"] if before else []), "after"]:
+        w, c, m = _median(got[name])
+        print(f"| `sentencing report`, {name} | {w:.2f} | {c:.2f} | {m:.0f} |")
+    if before is not None:
+        a, b = digests["after"], digests["before"]
+        same = a == b
+        print(f"\noutputs byte-identical (sha256 of all {len(a)} files): {'yes' if same else 'NO'}")
+        if not same:
+            for k in sorted(set(a) | set(b)):
+                if a.get(k) != b.get(k):
+                    print(f"  differs: {k}")
     res = subprocess.run([py, "-c", REPORT, str(folder), str(work / "stages")], cwd=ROOT,
                          env=_env(None), check=True, capture_output=True, text=True)  # fmt: skip
     T = json.loads(res.stdout.strip().splitlines()[-1])
-    total = sum(T.values())
-    print(f"\n`sentencing report` of {folder} (load {_load()}): {wall:.2f} s wall, {cpu:.2f} s CPU,"
-          f" {rss:.0f} MB\n")  # fmt: skip
-    print("| stage (in process) | s | share |")
-    print("|---|---:|---:|")
-    for k, v in T.items():
-        print(f"| {k} | {v:.2f} | {v / total:.0%} |")
-    print(f"| sum | {total:.2f} | 100% |")
+    total = sum(v[0] for v in T.values())
+    print(f"\nThe after code by stage, in one process (load {_load()}):\n")
+    print("| stage (in process) | wall s | CPU s | share of wall | peak RSS MB so far |")
+    print("|---|---:|---:|---:|---:|")
+    for k, (w, c, m) in T.items():
+        print(f"| {k} | {w:.2f} | {c:.2f} | {w / total:.0%} | {m:.0f} |")
+    print(f"| sum of the stages | {total:.2f} | {sum(v[1] for v in T.values()):.2f} | 100% | |")
 
 
 def main() -> None:
@@ -257,6 +312,7 @@ def main() -> None:
     ap.add_argument("--before", type=Path, default=None, help="checkout of the code before")
     ap.add_argument("--breakdown", action="store_true", help="`run` by stage, in process")
     ap.add_argument("--report", type=Path, default=None, help="a replay folder to report on")
+    ap.add_argument("--report-repeat", type=int, default=1, help="fresh `report` runs each")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-report-"))
     print(f"{os.cpu_count()} CPUs")
@@ -266,7 +322,8 @@ def main() -> None:
         if args.breakdown:
             bench_breakdown(work)
         if args.report is not None:
-            bench_report(work, args.report.resolve())
+            before = args.before.resolve() if args.before else None
+            bench_report(work, args.report.resolve(), before, args.report_repeat)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
