@@ -405,6 +405,37 @@ def test_same_bytes_in_process_in_a_pool_and_on_dask(cases: Path, tmp_path: Path
     assert len(cells(tmp_path / "ga")) == 3 * 3 * 2
 
 
+def test_a_local_cluster_maps_the_files_and_runs_quietly(
+    cases: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``dask-local``: the workers map the run folder's arrays (nothing is scattered) and were
+    started with the quieter settings of ``executors._QUIET_CLUSTER`` and the allocator's
+    thresholds; the cells are the same bytes as in-process."""
+    _dask()
+    args: dict[str, Any] = {"grid": ["mu=0.1,0.3"], "orders": 1}
+    sweep_cases(cases, tmp_path / "a", workers=0, **args)
+    with executors.DaskCluster("dask-local", 1) as dask:
+
+        def refuse(*_a: Any, **_k: Any) -> Any:
+            raise AssertionError("a LocalCluster's data sets are mapped, not scattered")
+
+        monkeypatch.setattr(dask._client, "scatter", refuse)
+        sweep_cases(cases, tmp_path / "b", executor=dask, **args)
+
+        def settings() -> list[Any]:
+            import os
+
+            import dask.config
+
+            keys = ["distributed.worker.profile.enabled", "distributed.admin.tick.interval"]
+            return [dask.config.get(k) for k in keys] + [os.environ.get("MALLOC_TRIM_THRESHOLD_")]
+
+        seen = list(dask._client.run(settings).values())
+    assert seen == [[False, "500ms", str(executors.TRIM_THRESHOLD)]]
+    a, b = (tmp_path / "a" / "cells.parquet"), (tmp_path / "b" / "cells.parquet")
+    assert a.read_bytes() == b.read_bytes()
+
+
 def test_an_existing_scheduler_by_address(cases: Path, tmp_path: Path) -> None:
     """``--scheduler tcp://HOST:PORT``: a cluster started outside the sweep (on loopback)."""
     distributed = _dask()
@@ -571,3 +602,31 @@ def test_cli_errors_are_one_line(
     assert not (tmp_path / "s" / "cells.parquet").exists()
     if "--subsets" not in args:  # refused before the table is read: nothing written at all
         assert not (tmp_path / "s").exists()
+
+
+@given(
+    keys=st.lists(st.sampled_from(["a", "b", None]), min_size=1, max_size=120),
+    workers=st.integers(1, 5),
+)
+def test_dask_chunks_cover_every_task_once_in_order(keys: list[str | None], workers: int) -> None:
+    """Every task in exactly one chunk, in order; a chunk holds consecutive tasks of one data set,
+    at most DASK_CELLS_PER_TASK of them; the chunks of one run of tasks differ in size by one at
+    most and come in a multiple of the workers unless there are too few tasks for that."""
+    tasks = [executors.Task(len, (), k) for k in keys]
+    chunks = executors._chunks(tasks, workers)
+    assert [i for c in chunks for i in c] == list(range(len(tasks)))
+    for c in chunks:
+        assert 1 <= len(c) <= executors.DASK_CELLS_PER_TASK
+        assert c == list(range(c[0], c[0] + len(c)))
+        assert len({keys[i] for i in c}) == 1
+    runs: list[list[list[int]]] = []
+    for c in chunks:  # group the chunks back into runs of the same key
+        if runs and keys[runs[-1][-1][-1]] == keys[c[0]] and runs[-1][-1][-1] + 1 == c[0]:
+            runs[-1].append(c)
+        else:
+            runs.append([c])
+    for run in runs:
+        sizes = [len(c) for c in run]
+        assert max(sizes) - min(sizes) <= 1
+        if workers > 1:  # a multiple of the workers, unless one task per chunk is all there is
+            assert len(run) % workers == 0 or len(run) == sum(sizes)

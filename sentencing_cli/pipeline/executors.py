@@ -12,9 +12,12 @@ How the arrays reach the workers, once per worker and never per task:
 * :class:`InProcess` and :class:`ProcessPool` memory-map the ``.npy`` files of the run folder
   (:func:`load_dataset`); each worker process keeps the maps it has opened, so the pages are shared
   through the operating system's cache;
-* :class:`DaskCluster` reads each data set on the client and sends it to the cluster once with
-  ``Client.scatter``; every task gets the future, and Dask copies the arrays to a worker the first
-  time a task there needs them. Only the futures' keys and each cell's few numbers travel per task.
+* :class:`DaskCluster` with a ``LocalCluster`` (``dask-local``) does the same: its workers run on
+  this machine, so a task carries the data set's folder and the worker maps its files;
+* :class:`DaskCluster` with an existing scheduler reads each data set on the client and sends it to
+  the cluster once with ``Client.scatter``; every task gets the future, and Dask copies the arrays
+  to a worker the first time a task there needs them. Only the futures' keys (or the folder's
+  path) and each cell's few numbers travel per task.
 
 >>> import operator
 >>> tasks = [Task(fn=operator.add, args=(i, 1)) for i in range(3)]
@@ -330,10 +333,13 @@ class DaskCluster(Executor):
     ``LocalCluster`` of ``workers`` single-threaded processes on the loopback interface, started
     and stopped here.
 
-    A ``LocalCluster``'s workers keep their freed memory for the next cell (as
-    :func:`tune_allocator` does; ``tune=False``: Dask's defaults, for the benchmark's
-    comparison); the workers of an existing cluster are left as they were started
-    (``docs/sweep.md`` says how to start them).
+    A ``LocalCluster``'s workers map the data sets' files from the run folder, as a pool's do,
+    instead of receiving them by ``scatter`` (a copy of the arrays in this process, then one or
+    two over the loopback: about 10 ms of CPU per cell of 200,000 cases in a 100-cell sweep, in
+    ``benchmarks/bench_sweep.py``), keep their freed memory for the next cell (as
+    :func:`tune_allocator` does) and run their periodic work less often (``tune=False``: Dask's
+    defaults, for the benchmark's comparison); the workers of an existing cluster are left as
+    they were started (``docs/sweep.md`` says how to start them).
 
     Raises:
         ConfigError: Dask is not installed (the message names the extra), or the scheduler cannot
@@ -400,6 +406,8 @@ class DaskCluster(Executor):
                 key = tasks[chunk[0]].dataset
                 if key is None:
                     fut = client.submit(_cells, items, pure=False)
+                elif self._cluster is not None:  # same machine: map the run folder's files
+                    fut = client.submit(_cells_at, items, str(datasets[key]), pure=False)
                 else:
                     if key not in scattered:  # once per data set, never per task
                         data = load_dataset(datasets[key]).materialised()
@@ -426,14 +434,34 @@ class DaskCluster(Executor):
             self._cluster.close()
 
 
+#: A ``LocalCluster``'s periodic work, made rarer (``tune``): it has no dashboard, its tasks are
+#: uniform chunks of cells, and every wake-up of a worker's or the scheduler's event loop takes CPU
+#: from the cells on a machine whose cores the workers already fill.
+_QUIET_CLUSTER: dict[str, Any] = {
+    # the statistical profiler samples every thread's stack each 10 ms for the dashboard
+    "distributed.worker.profile.enabled": False,
+    # the event-loop health check (default every 20 ms), in every worker and the scheduler
+    "distributed.admin.tick.interval": "500ms",
+    # the worker's memory monitor (default every 100 ms): a cell's memory is known and small
+    "distributed.worker.memory.monitor-interval": "1s",
+    # the system monitor (default every 500 ms) feeds the dashboard's CPU and network plots
+    "distributed.admin.system-monitor.interval": "2s",
+    # work stealing rebalances unequal tasks; the scheduler's queue already hands out equal chunks
+    "distributed.scheduler.work-stealing": False,
+    # the cluster's printed summary, refreshed every 500 ms in this process
+    "distributed.deploy.cluster-repr-interval": "10s",
+}
+
+
 @contextlib.contextmanager
 def _local_cluster_settings(tune: bool) -> Iterator[None]:
     """Dask settings while a ``LocalCluster`` starts its workers (they copy them at start-up).
 
     With ``tune``: the workers' allocator keeps freed memory for the next cell (Dask's default
     ``MALLOC_TRIM_THRESHOLD_`` of 64 kB made every page of a cell's temporaries a page fault, in
-    every cell; see :func:`tune_allocator`), and their statistical profiler, which samples every
-    thread's stack each 10 ms for a dashboard this cluster does not have, is off. The nanny
+    every cell; see :func:`tune_allocator`), and the cluster's periodic work is made rarer
+    (:data:`_QUIET_CLUSTER`: the profiler off, the health and memory checks less often, no work
+    stealing). The nanny
     prefers the environment to its configuration and writes the variables into this process's
     environment, so both are set here and the environment is restored afterwards.
     """
@@ -445,7 +473,7 @@ def _local_cluster_settings(tune: bool) -> Iterator[None]:
         environ.update(
             MALLOC_TRIM_THRESHOLD_=str(TRIM_THRESHOLD), MALLOC_MMAP_THRESHOLD_=str(MMAP_THRESHOLD)
         )
-        settings["distributed.worker.profile.enabled"] = False
+        settings.update(_QUIET_CLUSTER)
     names = [k for k in environ if k.startswith("MALLOC_")]
     saved = {k: os.environ.get(k) for k in names}
     os.environ.update({k: str(environ[k]) for k in names})
@@ -465,29 +493,51 @@ def _cells(items: list[tuple[Callable[..., Any], tuple[Any, ...]]], ds: Any = No
     return [fn(*args) if ds is None else fn(ds, *args) for fn, args in items]
 
 
+def _cells_at(items: list[tuple[Callable[..., Any], tuple[Any, ...]]], path: str) -> list[Any]:
+    """Run the cells of one Dask task on the data set memory-mapped from ``path`` (a
+    ``LocalCluster``'s workers share this machine's files, as a pool's workers do)."""
+    return [_call(fn, args, path) for fn, args in items]
+
+
 def _chunks(tasks: list[Task], workers: int) -> list[list[int]]:
-    """Task indices grouped into runs of consecutive tasks on the same data set, each of at most
-    :data:`DASK_CELLS_PER_TASK` and small enough for four chunks per worker.
+    """Task indices grouped into chunks of consecutive tasks on the same data set (and cell
+    function), each of at most :data:`DASK_CELLS_PER_TASK` and small enough for four chunks per
+    worker; a run of tasks is cut into equal chunks (sizes differ by one at most), as many as a
+    multiple of the workers where there are enough tasks, so that no worker is left with a last
+    chunk to run alone while the others wait.
 
     >>> t = [Task(len, (), "a")] * 5 + [Task(len, (), "b")] * 2
     >>> _chunks(t, 1)
     [[0], [1], [2], [3], [4], [5], [6]]
-    >>> _chunks(t * 8, 1)[:3]
-    [[0, 1, 2, 3, 4], [5, 6], [7, 8, 9, 10, 11]]
+    >>> [len(c) for c in _chunks(t * 8, 1)]
+    [5, 2, 5, 2, 5, 2, 5, 2, 5, 2, 5, 2, 5, 2, 5, 2]
+    >>> c = _chunks([Task(len, (), "a")] * 100, 2)
+    >>> [len(x) for x in c], sum(c, []) == list(range(100))
+    ([8, 8, 7, 7, 7, 7, 7, 7, 7, 7, 7, 7, 7, 7], True)
     """
     size = max(1, min(DASK_CELLS_PER_TASK, len(tasks) // (4 * max(1, workers))))
-    out: list[list[int]] = []
+    runs: list[list[int]] = []
     for i, task in enumerate(tasks):
-        last = out[-1] if out else None
+        last = runs[-1] if runs else None
         if (
             last is not None
-            and len(last) < size
             and tasks[last[0]].dataset == task.dataset
             and tasks[last[0]].fn is task.fn
         ):
             last.append(i)
         else:
-            out.append([i])
+            runs.append([i])
+    out: list[list[int]] = []
+    for run in runs:
+        k = -(-len(run) // size)  # chunks of at most `size`
+        if workers > 1:
+            k = min(len(run), -(-k // workers) * workers)  # a multiple of the workers
+        q, extra = divmod(len(run), k)
+        start = 0
+        for j in range(k):
+            stop = start + q + (j < extra)
+            out.append(run[start:stop])
+            start = stop
     return out
 
 
