@@ -270,3 +270,27 @@ def test_the_threaded_bootstrap_gives_the_same_means(monkeypatch: pytest.MonkeyP
     monkeypatch.setattr(sig, "_THREADED_STARTS", 0)  # two threads, draws one chunk ahead
     monkeypatch.setattr(sig, "_DRAW_CELLS", 278 * 5)  # several chunks of resamples
     assert _bits(sig.block_bootstrap_means_many(ds, 18, 99, 7)) == _bits(alone)
+
+
+def test_the_hexbin_extent_percentiles_in_one_call_are_the_separate_ones() -> None:
+    from sentencing_cli.report.league import _extremes
+
+    rng = np.random.default_rng(18)
+    for n in (1, 2, 3, 199, 200, 201, 10_007):
+        v = np.round(rng.normal(size=n) * 30, int(rng.integers(0, 3)))
+        want = (float(np.percentile(v, 0.5)), float(np.percentile(v, 99.5)))
+        got = _extremes(v.copy())
+        assert np.array(got).tobytes() == np.array(want).tobytes()
+    v = np.array([1.0, np.nan, 2.0])  # a NaN prediction: NaN, as np.percentile gives it
+    assert all(np.isnan(_extremes(v)))
+
+
+def test_the_bootstrap_in_a_scratch_buffer_gives_the_same_means() -> None:
+    from sentencing_cli.report import significance as sig
+
+    rng = np.random.default_rng(19)
+    ds = [rng.normal(size=3000), rng.normal(size=3000) - 0.2]
+    alone = sig.block_bootstrap_means_many(ds, 15, 49, 3)
+    scratch = np.full(2 * 3000, np.nan)
+    assert _bits(sig.block_bootstrap_means_many(ds, 15, 49, 3, scratch)) == _bits(alone)
+    assert not np.isnan(scratch[: 2 * (3000 - 15 + 1)]).any()  # it was used

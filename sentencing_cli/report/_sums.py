@@ -17,6 +17,7 @@ __all__ = [
     "block_sums",
     "case_sums",
     "centred_lagged_products",
+    "compact_finite",
     "criterion_differences",
     "criterion_errors",
     "hexbin_counts",
@@ -609,6 +610,28 @@ def month_values(y: np.ndarray, p: np.ndarray, out: np.ndarray) -> np.ndarray:
     array([2., 1.])
     """
     return out[: _month_values(_c(y), _c(p), out)]
+
+
+@numba.njit(cache=True, nogil=True)
+def _compact_finite(a: np.ndarray) -> int:  # pragma: no cover
+    j = 0
+    for i in range(a.size):
+        if np.isfinite(a[i]):
+            a[j] = a[i]  # (j <= i: nothing unread is overwritten)
+            j += 1
+    return j
+
+
+def compact_finite(a: np.ndarray) -> np.ndarray:
+    """``a[np.isfinite(a)]``, moved to the start of ``a`` itself (a contiguous float64 array):
+    the same values in the same order, without a copy.
+
+    >>> compact_finite(np.array([1.0, np.nan, 3.0, np.inf])).tolist()
+    [1.0, 3.0]
+    """
+    if a.dtype != np.float64 or not a.flags.c_contiguous:
+        raise ValueError("compact_finite: a contiguous float64 array")
+    return a[: _compact_finite(a)]
 
 
 def _c(a: np.ndarray) -> np.ndarray:

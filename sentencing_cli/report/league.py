@@ -188,16 +188,19 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
                 "within_20pct": m["within_20pct"],
                 "within_30pct": m["within_30pct"],
             }
-            fin = np.isfinite(e)
-            if not fin.all():
-                e = e[fin]
-            del fin
+            e = _sums.compact_finite(e)  # e[np.isfinite(e)], in place
             n_errors += e.size
-            k = min(keep, e.size)
-            if k < e.size:
-                e.partition([k - 1, e.size - k])  # in place: the k smallest, the k largest
-            _keep_extremes(lows, e[:k], keep, low=True)
-            _keep_extremes(highs, e[e.size - k :], keep, low=False)
+            if lows and lows[0].size == keep and highs[0].size == keep:
+                # only values at or beyond the kept ones can be among the keep smallest or
+                # largest of all: one pass picks them out (no partition of the column)
+                _keep_extremes(lows, e[e <= lows[0].max()], keep, low=True)
+                _keep_extremes(highs, e[e >= highs[0].min()], keep, low=False)
+            else:
+                k = min(keep, e.size)
+                if k < e.size:
+                    e.partition([k - 1, e.size - k])  # in place: the k smallest, the k largest
+                _keep_extremes(lows, e[:k], keep, low=True)
+                _keep_extremes(highs, e[e.size - k :], keep, low=False)
             del e
             row["log_ratio_error"] = _log_ratio(p, y, n_month, buf)
             if "average_regret" in m:
@@ -213,7 +216,7 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
 
     comparisons: dict[str, dict[str, Any]] = {}
     if "proposed" in names:
-        comparisons = paired_differentials(first_pass())
+        comparisons = paired_differentials(first_pass(), scratch=column)  # (p is done with)
     else:
         for _ in first_pass():
             pass
@@ -296,10 +299,10 @@ def _keep_extremes(kept: list[np.ndarray], part: np.ndarray, k: int, low: bool) 
 
 
 def _extremes(v: np.ndarray) -> tuple[float, float]:
-    """``(percentile 0.5, percentile 99.5)`` of ``v`` as floats (``v`` is reordered)."""
-    hi = float(np.percentile(v, 99.5, overwrite_input=True))
-    lo = float(np.percentile(v, 0.5, overwrite_input=True))
-    return lo, hi
+    """``(percentile 0.5, percentile 99.5)`` of ``v`` as floats, in one selection (each is the
+    number ``np.percentile(v, q)`` gives alone; ``v`` is reordered)."""
+    lo, hi = np.percentile(v, [0.5, 99.5], overwrite_input=True)
+    return float(lo), float(hi)
 
 
 def _log_ratio(p: np.ndarray, y: np.ndarray, n_month: int, buf: np.ndarray) -> float:

@@ -164,12 +164,15 @@ def _block_sums(d: np.ndarray, b: int, full: np.ndarray, tail: np.ndarray) -> No
 
 
 def block_bootstrap_means_many(
-    ds: list[np.ndarray], block: int, reps: int, seed: int
+    ds: list[np.ndarray], block: int, reps: int, seed: int, scratch: np.ndarray | None = None
 ) -> np.ndarray:
     """:func:`block_bootstrap_means` of several series of the same length at once, shape
     ``(len(ds), reps)``: every series gets the same starts (as ``arch`` would draw for each,
     from the same seed), drawn once; a start's block sums of all series sit side by side, so
     one random read fetches them all.
+
+    ``scratch``: a float64 buffer the caller does not need meanwhile, used for the block sums
+    when it is large enough (``(T - block + 1) * len(ds)`` values).
 
     >>> d = np.arange(10.0)
     >>> block_bootstrap_means_many([d, 2 * d], 3, 2, 1).round(12).tolist()
@@ -187,7 +190,11 @@ def block_bootstrap_means_many(
     b = int(block)
     m = -(-T // b)
     n_starts = T - b + 1
-    F = np.empty((n_starts, c))  # block sums: row s, one column per series
+    # block sums: row s, one column per series
+    if scratch is not None and scratch.dtype == np.float64 and scratch.size >= n_starts * c:
+        F = scratch[: n_starts * c].reshape(n_starts, c)
+    else:
+        F = np.empty((n_starts, c))
     for i, d in enumerate(ds):
         if d.size != T:
             raise ValueError("block_bootstrap_means_many: the series differ in length")
@@ -289,12 +296,14 @@ def paired_differentials(
     reps: int = REPS,
     seed: int = SEED,
     level: float = LEVEL,
+    scratch: np.ndarray | None = None,
 ) -> dict[str, dict[str, Any]]:
     """:func:`paired_comparisons` from the loss differentials ``d = e_a - e_b`` themselves
     (:func:`differential`), one ``(name, d)`` after another: a caller that computes each ``d``
     when asked (the league, column by column) holds one at a time. ``d`` may be a buffer the
     caller reuses once the next pair is asked for: it is copied where the bootstrap's group
-    keeps it until the group is drawn.
+    keeps it until the group is drawn. ``scratch``: a buffer free whenever a pair has been
+    handed over, for the bootstrap's block sums (:func:`block_bootstrap_means_many`).
 
     >>> e = np.arange(1.0, 7.0) ** 2 % 5
     >>> d = differential(e + 0.5, e)
@@ -307,7 +316,8 @@ def paired_differentials(
 
     def flush(T: int) -> None:
         group = pending.pop(T)
-        means = block_bootstrap_means_many([d for _, d in group], block_length(T), reps, seed)
+        ds = [d for _, d in group]
+        means = block_bootstrap_means_many(ds, block_length(T), reps, seed, scratch)
         for (name, _), row in zip(group, means, strict=True):
             # percentile interval, as arch's conf_int(size=level, method="percentile")
             lo, hi = np.percentile(row, [100 * alpha, 100 * (1.0 - alpha)])
