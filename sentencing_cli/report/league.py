@@ -20,7 +20,8 @@ criterion (:func:`sentencing_cli.report.significance.paired_comparison`).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,7 @@ import pyarrow.parquet as pq
 from sentencing_cli.engine.algorithms import ALGORITHMS, NOT_ONLINE
 from sentencing_cli.errors import DataError
 from sentencing_cli.report.metrics import CAIL_THRESHOLDS, SPECIAL_TYPES, SUMS, WITHIN, GroupSums
-from sentencing_cli.report.significance import paired_comparisons
+from sentencing_cli.report.significance import paired_differentials
 
 __all__ = ["League", "bias", "league_markdown", "league_table", "log_ratio_error"]
 
@@ -55,17 +56,37 @@ def bias(y: np.ndarray, pred: np.ndarray) -> float:
     return float(np.mean(pred[m] - y[m])) if m.any() else math.nan
 
 
+@dataclass
+class LeagueFigureData:
+    """What the league's three figures draw, computed column by column (never the columns):
+
+    * ``curves``: each row's running criterion ``(k, value)``, sampled every
+      ``max(1, T // 2000)`` scored cases, in the order of the table;
+    * ``hexbin_extent`` ``(lo, hi)`` and ``hexbins``: for the two best online predictors, the
+      number of cases in each hexagon of the predicted-against-actual grid
+      (:func:`~sentencing_cli.report._sums.hexbin_counts`; 40 hexagons across);
+    * ``error_edges`` and ``error_counts``: the 60 bins over the middle 98% of every row's
+      signed errors ``y_hat - y`` and each row's counts (errors outside clipped into the end bins);
+    * ``any_month``: whether any case has a month term (else the panels say so).
+    """
+
+    curves: dict[str, tuple[np.ndarray, np.ndarray]]
+    hexbin_extent: tuple[float, float]
+    hexbins: dict[str, np.ndarray]
+    error_edges: np.ndarray
+    error_counts: dict[str, np.ndarray]
+    any_month: bool
+
+
 class League:
-    """The league of one replay folder: ``rows`` ranked by the criterion and ``comparisons``."""
+    """The league of one replay folder: ``rows`` ranked by the criterion, ``comparisons`` with
+    the proposed rule, and the data of its figures (``figures``)."""
 
     def __init__(self, rows: list[dict[str, Any]], comparisons: dict[str, dict[str, Any]],
-                 errors: Mapping[str, np.ndarray], y: np.ndarray,
-                 preds: dict[str, np.ndarray]) -> None:  # fmt: skip
+                 figures: LeagueFigureData | None = None) -> None:  # fmt: skip
         self.rows = rows
         self.comparisons = comparisons
-        self.errors = errors
-        self.y = y
-        self.preds = preds
+        self.figures = figures
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ``{"rows": [...], "against_proposed": {name: comparison}}``."""
@@ -77,9 +98,24 @@ class League:
         return names[:k]
 
 
+#: Samples of each running curve (about; every ``T // CURVE_POINTS`` scored cases).
+CURVE_POINTS = 2000
+#: Hexagons across the predicted-against-actual panels, and the bins of the error histogram.
+HEXBIN_GRIDSIZE = 40
+ERROR_BINS = 60
+
+
 def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
-    """Read ``predictions.parquet`` of a replay folder and build its league."""
+    """Read ``predictions.parquet`` of a replay folder and build its league.
+
+    Column by column: ``y`` (and the sentence types, and the oracle where there is one) are
+    held; each prediction column is read once for its metrics, running curve, error quantiles
+    and paired test, and the figures' histogram and hexagon counts are taken in a second read,
+    once the ranking and the bins are known. Every number is the one that whole-column numpy
+    gives (the same operations on the same values, in the same order).
+    """
     from sentencing_cli.io.runfolder import PREDICTIONS, REFERENCES
+    from sentencing_cli.report import _sums
 
     path = Path(folder) / PREDICTIONS
     config = manifest.get("config", {})
@@ -87,8 +123,10 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     references = list(config.get("references", []))
     unreadable = f"{path.parent}: predictions not readable for the league"
     try:
-        pf = pq.ParquetFile(path)  # (pq.read_table would import pyarrow.dataset, and pandas)
-        rf = pq.ParquetFile(Path(folder) / REFERENCES) if references else None
+        # (pq.read_table would import pyarrow.dataset, and pandas; pre-buffering would keep a
+        # column's compressed pages, 70 MB at ten million cases, after it is read)
+        pf = pq.ParquetFile(path, pre_buffer=False)
+        rf = pq.ParquetFile(Path(folder) / REFERENCES, pre_buffer=False) if references else None
     except Exception as exc:  # pyarrow raises ArrowInvalid, FileNotFoundError and friends
         raise DataError(f"{unreadable} ({exc})") from None
     schema = pf.schema_arrow
@@ -96,55 +134,248 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     if rf is not None and rf.metadata.num_rows != pf.metadata.num_rows:
         raise DataError(f"{path.parent / REFERENCES}: not the rows of {PREDICTIONS}")
     names = [*algorithms, *references, *(["oracle"] if "pred_oracle" in schema.names else [])]
-    try:  # one column at a time: only its numpy copy is kept
-        y = _floats(pf.read(columns=["y"]).column(0))
-        special, exempt = _type_masks(pf.read(columns=["sentence_type"])) if typed else (None, None)
-        preds = {}
-        for n in names:
-            src = rf if rf is not None and n in references else pf
-            preds[n] = _floats(src.read(columns=[f"pred_{n}"]).column(0))
+
+    n_rows = pf.metadata.num_rows
+    column = np.empty(n_rows)  # the prediction column being read (pass 1), reused
+
+    def read(name: str, out: np.ndarray | None = None) -> np.ndarray:
+        src = rf if rf is not None and name in references else pf
+        try:
+            return _read_into(src, f"pred_{name}", np.empty(n_rows) if out is None else out)
+        except Exception as exc:
+            raise DataError(f"{unreadable} ({exc})") from None
+
+    try:
+        y = _read_into(pf, "y", np.empty(n_rows))
+        special, exempt = _type_masks(path, n_rows) if typed else (None, None)
     except Exception as exc:
         raise DataError(f"{unreadable} ({exc})") from None
-    oracle = preds.get("oracle")
+    oracle = read("oracle") if "oracle" in names else None
     has_oracle = oracle is not None and bool(np.isfinite(oracle).any())
-    rows = []
-    for n in names:
-        p = preds[n]
-        m = _metrics(y, p, special, exempt, oracle if has_oracle and n != "oracle" else None)
-        row = {
-            "name": n,
-            "online": n not in NOT_ONLINE and n != "oracle",
-            "kind": "learner"
-            if n in config.get("algorithms", []) and n in _LEARNERS
-            else ("oracle" if n == "oracle" else "reference"),
-            "criterion": m["criterion"],
-            "mae_months": m["mae_months"],
-            "rmse_months": m["rmse_months"],
-            "log_ratio_error": log_ratio_error(y, p),
-            "bias_months": bias(y, p),
-            "cail_term_score": m["cail_term_score"],
-            "within_10pct": m["within_10pct"],
-            "within_20pct": m["within_20pct"],
-            "within_30pct": m["within_30pct"],
-        }
-        if "average_regret" in m:
-            row["average_regret"] = m["average_regret"]
-        rows.append(row)
+    n_month = int(np.count_nonzero(np.isfinite(y)))
+    buf = np.empty(n_month)  # one column's values of the cases with a month term, reused
+    stride = max(1, y.size // CURVE_POINTS)
+    # the error quantiles (1% and 99% of every row's errors together) from each row's k
+    # smallest and k largest errors: enough for any rank within 1% of either end
+    keep = int(0.01 * n_month * len(names)) + 3
+    lows: list[np.ndarray] = []
+    highs: list[np.ndarray] = []
+    n_errors = 0
+    made: dict[str, dict[str, Any]] = {}
+    curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    e_prop = None
+
+    def first_pass() -> Iterator[tuple[str, np.ndarray]]:
+        nonlocal e_prop, n_errors
+        for n in sorted(names, key=lambda n: n != "proposed"):  # proposed first, then in order
+            p = oracle if n == "oracle" else read(n, column)
+            assert p is not None
+            m = _metrics(y, p, special, exempt, oracle if has_oracle and n != "oracle" else None)
+            e = _sums.month_differences(y, p, buf)  # p[m] - y[m]
+            row = {
+                "name": n,
+                "online": n not in NOT_ONLINE and n != "oracle",
+                "kind": "learner"
+                if n in config.get("algorithms", []) and n in _LEARNERS
+                else ("oracle" if n == "oracle" else "reference"),
+                "criterion": m["criterion"],
+                "mae_months": m["mae_months"],
+                "rmse_months": m["rmse_months"],
+                "log_ratio_error": math.nan,
+                "bias_months": float(np.mean(e)) if e.size else math.nan,
+                "cail_term_score": m["cail_term_score"],
+                "within_10pct": m["within_10pct"],
+                "within_20pct": m["within_20pct"],
+                "within_30pct": m["within_30pct"],
+            }
+            e = _sums.compact_finite(e)  # e[np.isfinite(e)], in place
+            n_errors += e.size
+            if lows and lows[0].size == keep and highs[0].size == keep:
+                # only values at or beyond the kept ones can be among the keep smallest or
+                # largest of all: one pass picks them out (no partition of the column)
+                _keep_extremes(lows, e[e <= lows[0].max()], keep, low=True)
+                _keep_extremes(highs, e[e >= highs[0].min()], keep, low=False)
+            else:
+                k = min(keep, e.size)
+                if k < e.size:
+                    e.partition([k - 1, e.size - k])  # in place: the k smallest, the k largest
+                _keep_extremes(lows, e[:k], keep, low=True)
+                _keep_extremes(highs, e[e.size - k :], keep, low=False)
+            del e
+            row["log_ratio_error"] = _log_ratio(p, y, n_month, buf)
+            if "average_regret" in m:
+                row["average_regret"] = m["average_regret"]
+            made[n] = row
+            curves[n] = _sums.running_points(y, p, stride)
+            if n == "proposed":
+                e_prop = _sums.criterion_errors(y, p)
+            elif e_prop is not None:
+                d = _sums.criterion_differences(y, p, e_prop, out=buf)
+                del p
+                yield n, d  # (buf: copied if kept)
+
+    comparisons: dict[str, dict[str, Any]] = {}
+    if "proposed" in names:
+        comparisons = paired_differentials(first_pass(), scratch=column)  # (p is done with)
+    else:
+        for _ in first_pass():
+            pass
+    e_prop = None
+    rows = [made[n] for n in names]
     rows.sort(key=lambda r: (_key(r["criterion"]), names.index(r["name"])))
     for rank, r in enumerate(rows, 1):
         r["rank"] = rank
-    errors = _Errors(y, preds)
-    comparisons = {}
-    if "proposed" in preds:
-        others = _Errors(y, {n: preds[n] for n in names if n != "proposed"})
-        comparisons = paired_comparisons(errors["proposed"], others)
-    return League(rows, comparisons, errors, y, preds)
+    league = League(rows, comparisons)
+    ranked = [r["name"] for r in rows]
+
+    # second read: the histogram of the errors over the middle 98% of all of them (as
+    # np.percentile of all the finite errors together), the hexagons of the two best
+    if not names:
+        lo, hi = np.percentile(np.zeros(1), [1, 99])
+    elif n_errors:
+        lo, hi = _percentiles_of_union(lows, highs, n_errors, (1, 99))
+    else:
+        lo, hi = -1.0, 1.0
+    lows.clear()
+    highs.clear()
+    if hi <= lo:
+        lo, hi = lo - 1.0, hi + 1.0
+    edges = np.linspace(lo, hi, ERROR_BINS + 1)
+    best = league.best(2)
+    spare = [column, buf if buf.size == n_rows else np.empty(n_rows)]  # (buf: free till ym)
+    held = {n: (oracle if n == "oracle" else read(n, spare.pop(0))) for n in best}
+    counts = {n: _sums.histogram_counts(y, held[n], edges) for n in best}
+    extent_v = []
+    if n_month:
+        work = np.empty(n_month) if any(h is buf for h in held.values()) else buf
+        extent_v.append(_extremes(_sums.month_values(y, y, work)))  # y[m]
+        for n in best:
+            extent_v.append(_extremes(_sums.month_values(y, held[n], work)))
+        del work
+    hi_x = max((v[1] for v in extent_v), default=1.0)
+    lo_x = min([0.0, *(v[0] for v in extent_v)])
+    if not hi_x > lo_x:
+        lo_x, hi_x = lo_x - 1.0, lo_x + 1.0
+    grid = _sums.hexbin_grid((lo_x, hi_x, lo_x, hi_x), HEXBIN_GRIDSIZE)
+    hexbins = {n: _sums.hexbin_counts(y, held[n], grid) for n in best}
+    held.clear()
+    for n in ranked:
+        if n not in counts:
+            p = oracle if n == "oracle" else read(n, column)
+            counts[n] = _sums.histogram_counts(y, p, edges)
+            del p
+    league.figures = LeagueFigureData(
+        curves={n: curves[n] for n in ranked},
+        hexbin_extent=(lo_x, hi_x),
+        hexbins=hexbins,
+        error_edges=edges,
+        error_counts={n: counts[n] for n in ranked},
+        any_month=bool(n_month),
+    )
+    return league
 
 
-def _floats(col: Any) -> np.ndarray:
-    """An Arrow column as float64 (null as NaN), copied once."""
-    a = col.to_numpy(zero_copy_only=False)
-    return a if a.dtype == np.float64 else a.astype(np.float64)
+def _read_into(src: Any, name: str, out: np.ndarray) -> np.ndarray:
+    """Column ``name`` of a Parquet file as float64 (null as NaN, as ``to_numpy`` gives it)
+    into ``out``, batch by batch (no whole Arrow copy beside it; one thread: as fast, and not
+    slowed by a busy machine)."""
+    at = 0
+    for rb in src.iter_batches(batch_size=1 << 17, columns=[name], use_threads=False):
+        a = rb.column(0).to_numpy(zero_copy_only=False)
+        out[at : at + a.size] = a
+        at += a.size
+    if at != out.size:
+        raise ValueError(f"{name}: {at} rows, expected {out.size}")
+    return out
+
+
+def _keep_extremes(kept: list[np.ndarray], part: np.ndarray, k: int, low: bool) -> None:
+    """Merge ``part`` into ``kept[0]``, the ``k`` smallest (``low``) or largest values so far."""
+    both = np.concatenate([*kept, part])
+    if both.size > k:
+        both.partition(k - 1 if low else both.size - k)
+        both = both[:k] if low else both[both.size - k :]
+    kept[:] = [both.copy()]
+
+
+def _extremes(v: np.ndarray) -> tuple[float, float]:
+    """``(percentile 0.5, percentile 99.5)`` of ``v`` as floats, in one selection (each is the
+    number ``np.percentile(v, q)`` gives alone; ``v`` is reordered)."""
+    lo, hi = np.percentile(v, [0.5, 99.5], overwrite_input=True)
+    return float(lo), float(hi)
+
+
+def _log_ratio(p: np.ndarray, y: np.ndarray, n_month: int, buf: np.ndarray) -> float:
+    """:func:`log_ratio_error` of ``p``, with ``n_month`` the finite ``y``: the same operations
+    on the same values, in ``buf`` (``np.log1p(y[m])`` taken a slice of cases at a time)."""
+    from sentencing_cli.report._sums import month_values
+
+    if not n_month:
+        return math.nan
+    t = month_values(y, p, buf)  # p[m]
+    np.maximum(t, 0.0, out=t)
+    np.log1p(t, out=t)
+    at = 0
+    for i in range(0, y.size, _SLICE):
+        ly = y[i : i + _SLICE]
+        ly = np.log1p(ly[np.isfinite(ly)])
+        t[at : at + ly.size] -= ly
+        at += ly.size
+    np.abs(t, out=t)
+    return float(np.mean(t))
+
+
+#: Cases per slice where a whole-column temporary is avoided.
+_SLICE = 1 << 16
+
+
+def _percentiles_of_union(
+    lows: list[np.ndarray], highs: list[np.ndarray], n: int, qs: tuple[float, ...]
+) -> np.ndarray:
+    """``np.percentile(values, qs)`` (linear method) of ``n`` values known only through
+    ``lows`` and ``highs``: for each part of the values, its ``k`` smallest and ``k`` largest
+    (or all of it), with ``k`` larger than any rank the quantiles need from either end. The
+    ranks and the interpolation are numpy's (its ``_quantile``: virtual index ``(n - 1) q``,
+    ``_lerp``), the order statistics are selected from the kept values.
+
+    >>> rng = np.random.default_rng(3)
+    >>> parts = [rng.normal(size=s) for s in (400, 7, 250)]
+    >>> low = [np.sort(p)[:20] for p in parts]
+    >>> high = [np.sort(p)[-20:] for p in parts]
+    >>> got = _percentiles_of_union(low, high, 657, (1, 99))
+    >>> got.tobytes() == np.percentile(np.concatenate(parts), [1, 99]).tobytes()
+    True
+    """
+    quantiles = np.true_divide(np.asanyarray(qs), 100)
+    virtual = (n - 1) * quantiles
+    prev = np.floor(virtual)
+    nxt = prev + 1
+    above = virtual >= n - 1
+    prev[above] = -1
+    nxt[above] = -1
+    below = virtual < 0
+    prev[below] = 0
+    nxt[below] = 0
+    prev_i = prev.astype(np.intp)
+    next_i = nxt.astype(np.intp)
+    gamma = np.asanyarray(virtual - prev_i, dtype=virtual.dtype)
+    low = np.concatenate(lows)
+    high = np.concatenate(highs)
+    start = n - high.size  # the rank of the smallest kept high value
+
+    def ranked(r: int, q: float) -> float:
+        r = r % n  # -1: the largest
+        if q < 50:
+            return low[np.argpartition(low, r)[r]] if r < low.size else math.nan
+        return high[np.argpartition(high, r - start)[r - start]] if r >= start else math.nan
+
+    a = np.array([ranked(int(r), q) for r, q in zip(prev_i, qs, strict=True)])
+    b = np.array([ranked(int(r), q) for r, q in zip(next_i, qs, strict=True)])
+    # numpy's _lerp(a, b, gamma)
+    diff_b_a = b - a
+    out = np.add(a, diff_b_a * gamma)
+    np.subtract(b, diff_b_a * (1 - gamma), out=out, where=gamma >= 0.5)
+    return out
 
 
 def _metrics(
@@ -167,40 +398,30 @@ def _metrics(
     return sums.result(0)
 
 
-class _Errors(Mapping[str, np.ndarray]):
-    """The criterion's per-case errors ``|y - y_hat| / y`` of each row (NaN where not scored),
-    computed when asked for rather than held (ten million cases: 80 MB a row)."""
-
-    def __init__(self, y: np.ndarray, preds: dict[str, np.ndarray]) -> None:
-        self._y = y
-        self._preds = preds
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        y, p = self._y, self._preds[name]
-        scored = y > 0
-        return np.where(scored, np.abs(y - p) / np.where(scored, y, 1.0), np.nan)
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._preds)
-
-    def __len__(self) -> int:
-        return len(self._preds)
-
-
-def _type_masks(table: Any) -> tuple[np.ndarray, np.ndarray]:
-    """``(special, exempt)`` per case from the ``sentence_type`` column, through its Arrow
-    dictionary (one comparison per distinct type, not per case): life or death, and exemption."""
+def _type_masks(path: Path, n_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(special, exempt)`` per case from the ``sentence_type`` column, read batch by batch as
+    an Arrow dictionary (one comparison per distinct type, not per case): life or death, and
+    exemption."""
     import pyarrow as pa
     import pyarrow.compute as pc
 
-    col = table.column("sentence_type").combine_chunks()
-    if not pa.types.is_dictionary(col.type):
-        col = col.dictionary_encode()
-    values = col.dictionary.to_pylist()
-    idx = pc.fill_null(col.indices, len(values)).to_numpy(zero_copy_only=False)
-    values.append(None)  # a missing type: neither
-    special = np.array([v in SPECIAL_TYPES for v in values])[idx]
-    exempt = np.array([v == "exempt" for v in values])[idx]
+    special = np.empty(n_rows, dtype=bool)
+    exempt = np.empty(n_rows, dtype=bool)
+    pf = pq.ParquetFile(path, read_dictionary=["sentence_type"], pre_buffer=False)
+    at = 0
+    for rb in pf.iter_batches(batch_size=1 << 17, columns=["sentence_type"], use_threads=False):
+        col = rb.column(0)
+        if not pa.types.is_dictionary(col.type):
+            col = col.dictionary_encode()
+        values = col.dictionary.to_pylist()
+        idx = pc.fill_null(col.indices, len(values)).to_numpy(zero_copy_only=False)
+        values.append(None)  # a missing type: neither
+        n = idx.size
+        special[at : at + n] = np.array([v in SPECIAL_TYPES for v in values])[idx]
+        exempt[at : at + n] = np.array([v == "exempt" for v in values])[idx]
+        at += n
+    if at != n_rows:
+        raise ValueError(f"sentence_type: {at} rows, expected {n_rows}")
     return special, exempt
 
 
@@ -304,17 +525,11 @@ def league_outputs() -> list[str]:
     return [*(f"figures/{f}.{ext}" for f in FIGURES for ext in ("png", "svg")), TABLE]
 
 
-def running_curves(league: League, points: int = 2000) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The running criterion of every row, sampled at about ``points`` values of ``k``."""
-    from sentencing_cli.report.metrics import RunningCurve
-
-    stride = max(1, league.y.size // points)
-    out = {}
-    for r in league.rows:
-        c = RunningCurve(stride)
-        c.add(league.y, league.preds[r["name"]])
-        out[r["name"]] = c.points()
-    return out
+def running_curves(league: League) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The running criterion of every row, sampled at about :data:`CURVE_POINTS` values of
+    ``k`` (computed by :func:`league_table`)."""
+    assert league.figures is not None
+    return league.figures.curves
 
 
 def write_league(league: League, folder: Path) -> dict[str, Path]:
@@ -325,18 +540,19 @@ def write_league(league: League, folder: Path) -> dict[str, Path]:
     from sentencing_cli.io.atomic import write_text
     from sentencing_cli.report import figures
 
+    data = league.figures
+    assert data is not None, "a league without its figures' data"
     figdir = folder / "figures"
     made: dict[str, Path] = {}
     fig = figures.running_criterion_figure(
-        running_curves(league), title="Running criterion: every algorithm and reference"
+        data.curves, title="Running criterion: every algorithm and reference"
     )
     made["league_running_criterion"] = figures.save(fig, figdir, "league_running_criterion")[0]
-    best = league.best(2)
-    fig = figures.predicted_actual_figure(league.y, {n: league.preds[n] for n in best})
-    made["predicted_vs_actual"] = figures.save(fig, figdir, "predicted_vs_actual")[0]
-    fig = figures.error_distribution_figure(
-        league.y, {r["name"]: league.preds[r["name"]] for r in league.rows}
+    fig = figures.predicted_actual_figure(
+        data.hexbins, data.hexbin_extent, HEXBIN_GRIDSIZE, data.any_month
     )
+    made["predicted_vs_actual"] = figures.save(fig, figdir, "predicted_vs_actual")[0]
+    fig = figures.error_distribution_figure(data.error_counts, data.error_edges, data.any_month)
     made["error_distribution"] = figures.save(fig, figdir, "error_distribution")[0]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

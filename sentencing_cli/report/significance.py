@@ -43,7 +43,8 @@ the mean is ``26.25 / 36``:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import os
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -52,11 +53,13 @@ __all__ = [
     "block_bootstrap_means",
     "block_bootstrap_means_many",
     "block_length",
+    "differential",
     "hac_variance",
     "newey_west_lags",
     "normal_two_sided_p",
     "paired_comparison",
     "paired_comparisons",
+    "paired_differentials",
 ]
 
 #: Bootstrap resamples and seed of the report's intervals.
@@ -64,10 +67,13 @@ REPS = 999
 SEED = 20240101
 LEVEL = 0.95
 #: Block starts drawn at a time (bounds the memory of a 10-million-case bootstrap).
-_DRAW_CELLS = 1 << 22
+_DRAW_CELLS = 1 << 20
 #: Bytes of differentials and block sums held for comparisons that share their draws (320 MB:
 #: all six comparisons of a 2-million-case league together, one at a time above 6.7 million).
 _GROUP_BYTES = 320 << 20
+#: Block sums above which the resamples are summed in two threads (their random reads, not the
+#: arithmetic, take the time; each resample's sum is the same either way).
+_THREADED_STARTS = 1 << 20
 
 
 def newey_west_lags(T: int) -> int:
@@ -97,12 +103,12 @@ def hac_variance(d: np.ndarray, lags: int) -> float:
     >>> hac_variance(np.array([1.0, -1.0, 1.0, -1.0]), 0)  # sum u^2 / T^2 = 4 / 16
     0.25
     """
-    from sentencing_cli.report._sums import lagged_products  # numba, loaded on first use
+    from sentencing_cli.report._sums import centred_lagged_products  # numba, on first use
 
     d = np.asarray(d, np.float64)
     T = d.size
-    u = d - d.mean()
-    g = lagged_products(u, lags)  # g_l = sum_t u_t u_{t-l}
+    # g_l = sum_t u_t u_{t-l},  u = d - mean(d)  (u_t computed where it is used)
+    g = centred_lagged_products(d, d.mean(), lags)
     # S = w_0 u'u + sum_l w_l (u_l'u_{-l} + its transpose),  w_l = 1 - l / (L + 1)
     s = float(g[0])
     for lag in range(1, lags + 1):
@@ -150,68 +156,93 @@ def block_bootstrap_means(d: np.ndarray, block: int, reps: int, seed: int) -> np
 def _block_sums(d: np.ndarray, b: int, full: np.ndarray, tail: np.ndarray) -> None:
     """For each start ``s`` in ``0 .. T - b``, write into ``full[s]`` the sum of the block
     ``d[s : s + b]`` and into ``tail[s]`` that of the cut last block ``d[s : s + last]``
-    (:func:`block_bootstrap_means`), from local prefix sums, without arrays of indices."""
-    T = d.size
-    m = -(-T // b)  # blocks per resample, ceil(T / b)
-    last = T - (m - 1) * b  # cases kept of the last block, 1..b
-    chunks = T // b + 1
-    x = np.zeros((chunks, b))
-    x.reshape(-1)[:T] = d
-    # P_i: the sum of chunk q's cases before case i (q = i // b); C_q: chunk q's total
-    np.cumsum(x, axis=1, out=x)
-    C = x[:, -1].copy()
-    P = np.empty((chunks, b))
-    P[:, 0] = 0.0
-    P[:, 1:] = x[:, :-1]
-    del x
-    P = P.reshape(-1)
-    n = T - b + 1
-    head = np.repeat(C, b)[:n]
-    head -= P[:n]  # C_q - P_s: the rest of the start's chunk
-    # sum d[s : s + b] = (C_q - P_s) + P_{s+b}  (s + b is always in the next chunk)
-    np.add(head, P[b : b + n], out=full)
-    # sum d[s : s + last] = P_e - P_s when e = s + last is in the start's chunk (s mod b <
-    # b - last), else (C_q - P_s) + P_e
-    same = np.tile(np.arange(b) < b - last, chunks)[:n]
-    np.subtract(P[last : last + n], P[:n], out=tail, where=same)
-    np.add(head, P[last : last + n], out=tail, where=~same)
+    (:func:`block_bootstrap_means`), from local prefix sums, in one compiled pass
+    (:func:`sentencing_cli.report._sums.block_sums`)."""
+    from sentencing_cli.report._sums import block_sums  # numba, loaded on first use
+
+    block_sums(d, b, full, tail)
 
 
 def block_bootstrap_means_many(
-    ds: list[np.ndarray], block: int, reps: int, seed: int
+    ds: list[np.ndarray], block: int, reps: int, seed: int, scratch: np.ndarray | None = None
 ) -> np.ndarray:
     """:func:`block_bootstrap_means` of several series of the same length at once, shape
     ``(len(ds), reps)``: every series gets the same starts (as ``arch`` would draw for each,
     from the same seed), drawn once; a start's block sums of all series sit side by side, so
     one random read fetches them all.
 
+    ``scratch``: a float64 buffer the caller does not need meanwhile, used for the block sums
+    when it is large enough (``(T - block + 1) * len(ds)`` values).
+
     >>> d = np.arange(10.0)
     >>> block_bootstrap_means_many([d, 2 * d], 3, 2, 1).round(12).tolist()
     [[5.5, 3.7], [11.0, 7.4]]
     """
-    from sentencing_cli.report._sums import resample_sums  # numba, loaded on first use
+    from sentencing_cli.report._sums import (  # numba, loaded on first use
+        block_sums,
+        resample_sums_with_tails,
+        tail_sums,
+    )
 
     c = len(ds)
-    T = int(np.asarray(ds[0]).size)
+    ds = [np.asarray(d, np.float64) for d in ds]
+    T = int(ds[0].size)
     b = int(block)
     m = -(-T // b)
     n_starts = T - b + 1
-    F = np.empty((n_starts, c))  # block sums: row s, one column per series
-    L = np.empty((n_starts, c))  # the cut last block's sums
+    # block sums: row s, one column per series
+    if scratch is not None and scratch.dtype == np.float64 and scratch.size >= n_starts * c:
+        F = scratch[: n_starts * c].reshape(n_starts, c)
+    else:
+        F = np.empty((n_starts, c))
     for i, d in enumerate(ds):
-        d = np.asarray(d, np.float64)
         if d.size != T:
             raise ValueError("block_bootstrap_means_many: the series differ in length")
-        _block_sums(d, b, F[:, i], L[:, i])
+        block_sums(d, b, F[:, i], np.empty(0))  # (the cut blocks: one per resample, below)
     rng = np.random.default_rng(int(seed))
     out = np.empty((c, reps))
     per = max(1, _DRAW_CELLS // m)
-    for j in range(0, reps, per):
-        k = min(per, reps - j)
-        # k resamples of m starts in one call: the same numbers as k calls of size m
-        s = rng.integers(n_starts, size=(k, m), dtype=np.int64)
-        out[:, j : j + k] = resample_sums(F, L, s) / T
+    big = n_starts * c > _THREADED_STARTS
+    threads = min(2, os.cpu_count() or 1) if big else 1
+
+    def draws() -> Iterator[tuple[int, np.ndarray]]:
+        for j in range(0, reps, per):
+            k = min(per, reps - j)
+            # k resamples of m starts in one call: the same numbers as k calls of size m
+            yield j, rng.integers(n_starts, size=(k, m), dtype=np.int64)
+
+    for j, s in _ahead(draws()) if threads > 1 else draws():
+        tails = np.array([tail_sums(d, b, s[:, -1]) for d in ds])  # the cut last blocks
+        out[:, j : j + s.shape[0]] = resample_sums_with_tails(F, tails, s, threads) / T
     return out
+
+
+def _ahead(items: Iterator[Any]) -> Iterator[Any]:
+    """``items``, each produced in a background thread while the one before is used (numpy's
+    generator draws without the GIL; the draws stay in order, so the numbers are the same)."""
+    import queue
+    import threading
+
+    q: queue.Queue[Any] = queue.Queue(maxsize=1)
+    done = object()
+    failed: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            for item in items:
+                q.put(item)
+        except BaseException as exc:  # handed to the consumer
+            failed.append(exc)
+        finally:
+            q.put(done)
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    while (item := q.get()) is not done:
+        yield item
+    worker.join()
+    if failed:
+        raise failed[0]
 
 
 def paired_comparison(
@@ -251,40 +282,80 @@ def paired_comparisons(
     >>> both["x"] == paired_comparison(e + 0.1, e, reps=99), both["y"]["significant"]
     (True, False)
     """
+    return paired_differentials(
+        ((name, differential(others[name], e_b)) for name in others),
+        reps=reps,
+        seed=seed,
+        level=level,
+    )
+
+
+def paired_differentials(
+    differentials: Iterable[tuple[str, np.ndarray]],
+    *,
+    reps: int = REPS,
+    seed: int = SEED,
+    level: float = LEVEL,
+    scratch: np.ndarray | None = None,
+) -> dict[str, dict[str, Any]]:
+    """:func:`paired_comparisons` from the loss differentials ``d = e_a - e_b`` themselves
+    (:func:`differential`), one ``(name, d)`` after another: a caller that computes each ``d``
+    when asked (the league, column by column) holds one at a time. ``d`` may be a buffer the
+    caller reuses once the next pair is asked for: it is copied where the bootstrap's group
+    keeps it until the group is drawn. ``scratch``: a buffer free whenever a pair has been
+    handed over, for the bootstrap's block sums (:func:`block_bootstrap_means_many`).
+
+    >>> e = np.arange(1.0, 7.0) ** 2 % 5
+    >>> d = differential(e + 0.5, e)
+    >>> paired_differentials([("x", d)], reps=9) == paired_comparisons(e, {"x": e + 0.5}, reps=9)
+    True
+    """
     results: dict[str, dict[str, Any]] = {}
     pending: dict[int, list[tuple[str, np.ndarray]]] = {}
     alpha = (1.0 - level) / 2
 
     def flush(T: int) -> None:
         group = pending.pop(T)
-        means = block_bootstrap_means_many([d for _, d in group], block_length(T), reps, seed)
+        ds = [d for _, d in group]
+        means = block_bootstrap_means_many(ds, block_length(T), reps, seed, scratch)
         for (name, _), row in zip(group, means, strict=True):
             # percentile interval, as arch's conf_int(size=level, method="percentile")
             lo, hi = np.percentile(row, [100 * alpha, 100 * (1.0 - alpha)])
             results[name].update(ci_low=float(lo), ci_high=float(hi))
 
-    for name in others:
-        out, d = _compare(others[name], e_b, reps, level)
+    for name, d_all in differentials:
+        out, d = _compare(d_all, reps, level)
         results[name] = out
         if d is not None:
             pending.setdefault(d.size, []).append((name, d))
             if len(pending[d.size]) >= max(1, _GROUP_BYTES // (24 * d.size)):  # d, 2 sums
                 flush(d.size)
+            else:
+                pending[d.size][-1] = (name, d.copy())
     for T in list(pending):
         flush(T)
-    return {name: results[name] for name in others}
+    return results
 
 
-def _compare(
-    e_a: np.ndarray, e_b: np.ndarray, reps: int, level: float
-) -> tuple[dict[str, Any], np.ndarray | None]:
-    """Everything of :func:`paired_comparison` but the interval, and the differential ``d``
-    when the interval is still to be bootstrapped (None when it is settled already)."""
+def differential(e_a: np.ndarray, e_b: np.ndarray) -> np.ndarray:
+    """The loss differential ``e_a - e_b`` on the cases where both errors are finite (pairwise
+    deletion), in case order.
+
+    >>> differential(np.array([1.0, np.nan, 3.0]), np.array([0.5, 1.0, 1.0])).tolist()
+    [0.5, 2.0]
+    """
     a = np.asarray(e_a, np.float64)
     b = np.asarray(e_b, np.float64)
     keep = np.isfinite(a) & np.isfinite(b)
     d = a[keep]
     d -= b[keep]
+    return d
+
+
+def _compare(d: np.ndarray, reps: int, level: float) -> tuple[dict[str, Any], np.ndarray | None]:
+    """Everything of :func:`paired_comparison` but the interval, from the differential ``d``,
+    and ``d`` itself when the interval is still to be bootstrapped (None when it is settled
+    already)."""
     T = int(d.size)
     lags = newey_west_lags(T) if T else 0
     block = block_length(T) if T else 0
