@@ -98,7 +98,8 @@ def run(
         DataError: the table is missing or unusable (checked before any output is touched).
         OutputExistsError: an output differs from what exists and ``force`` is false.
     """
-    from sentencing_cli.report.render import report_outputs, write_report  # matplotlib: here only
+    from sentencing_cli.report.figure_pool import figure_pool
+    from sentencing_cli.report.render import report_outputs, write_report
 
     path, default = default_target(cases)
     target = Path(out) if out is not None else default
@@ -108,7 +109,9 @@ def run(
         _check_same_table(target, path)
     configs = configs if configs is not None else engine_configs()
     outputs = replay_outputs(configs, references=references) + report_outputs()
-    with StagedDir(target, outputs, force=force, owns=REPLAY_OWNS) as stage:
+    # the report's figure workers start now and import Matplotlib while the replay runs; they
+    # are stopped before the staged folder is committed or removed
+    with StagedDir(target, outputs, force=force, owns=REPLAY_OWNS) as stage, figure_pool():
         manifest = replay_to_dir(
             path,
             stage.path,

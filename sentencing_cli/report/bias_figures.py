@@ -28,14 +28,12 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from sentencing_cli.report.circumstances import MIN_LEARNING_CASES
+from sentencing_cli.report.circumstances import MIN_LEARNING_CASES, Z95
 from sentencing_cli.report.figures import _STYLE, LABELS, plt
 from sentencing_cli.report.figures import _colour as colour
 
 __all__ = ["bias_by_circumstance_figure", "bias_by_group_figure", "learning_by_group_figure"]
 
-#: Normal quantile of a two-sided 95% interval (the error bars: mean +- Z95 standard errors).
-Z95 = 1.959963984540054
 #: Groups drawn per panel of the bias-by-group figure (the largest; the table has them all).
 GROUPS_DRAWN = 15
 

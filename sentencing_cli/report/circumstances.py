@@ -51,6 +51,9 @@ WINDOW_MAX = 500
 WINDOW_SHARE = 5
 #: Fewest scored cases of a group for a learning panel (fewer: the panel says so).
 MIN_LEARNING_CASES = 20
+#: Normal quantile of a two-sided 95% interval (the report's intervals: mean +- Z95 standard
+#: errors, in the bias tables and the error bars of the bias figures).
+Z95 = 1.959963984540054
 #: Points drawn per learning curve.
 LEARNING_POINTS = 400
 #: Panels of the learning figure (the largest groups).

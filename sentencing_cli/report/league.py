@@ -323,21 +323,23 @@ def write_league(league: League, folder: Path) -> dict[str, Path]:
     import io
 
     from sentencing_cli.io.atomic import write_text
-    from sentencing_cli.report import figures
+    from sentencing_cli.report.figure_pool import FigureJob, draw  # (drawn in its workers)
 
     figdir = folder / "figures"
     made: dict[str, Path] = {}
-    fig = figures.running_criterion_figure(
-        running_curves(league), title="Running criterion: every algorithm and reference"
-    )
-    made["league_running_criterion"] = figures.save(fig, figdir, "league_running_criterion")[0]
+    fig = FigureJob("figures.running_criterion_figure", "league_running_criterion",
+        (running_curves(league),), {"title": "Running criterion: every algorithm and reference"}
+    )  # fmt: skip
+    made["league_running_criterion"] = draw(fig, figdir)[0]
     best = league.best(2)
-    fig = figures.predicted_actual_figure(league.y, {n: league.preds[n] for n in best})
-    made["predicted_vs_actual"] = figures.save(fig, figdir, "predicted_vs_actual")[0]
-    fig = figures.error_distribution_figure(
-        league.y, {r["name"]: league.preds[r["name"]] for r in league.rows}
-    )
-    made["error_distribution"] = figures.save(fig, figdir, "error_distribution")[0]
+    fig = FigureJob("figures.predicted_actual_figure", "predicted_vs_actual",
+        (league.y, {n: league.preds[n] for n in best})
+    )  # fmt: skip
+    made["predicted_vs_actual"] = draw(fig, figdir)[0]
+    fig = FigureJob("figures.error_distribution_figure", "error_distribution",
+        (league.y, {r["name"]: league.preds[r["name"]] for r in league.rows})
+    )  # fmt: skip
+    made["error_distribution"] = draw(fig, figdir)[0]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     keys = [k for k in league.rows[0] if k not in ("name", "rank")] if league.rows else []

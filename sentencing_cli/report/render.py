@@ -785,26 +785,26 @@ def _html_table(
 
 # ------------------------------------------------------------------------------ rendering
 def _figures(data: ReportData, folder: Path, step: Any = None) -> dict[str, Path]:
-    from sentencing_cli.report import figures  # matplotlib: only when drawing
+    """Draw the running criterion, the bars by year and tier and the coefficients (in the
+    workers of the active :func:`~sentencing_cli.report.figure_pool.figure_pool`, if any: the
+    files are written when the enclosing ``figure_batch`` ends)."""
+    from sentencing_cli.report.figure_pool import FigureJob, draw
 
     figdir = folder / "figures"
     made: dict[str, Path] = {}
-    tick = step.advance if step is not None else (lambda: None)
-    fig = figures.running_criterion_figure(data.curves)
-    made["running_criterion"] = figures.save(fig, figdir, "running_criterion")[0]
-    tick()
+    tick = step.advance if step is not None else None
+    job = FigureJob("figures.running_criterion_figure", "running_criterion", (data.curves,))
+    made["running_criterion"] = draw(job, figdir, tick)[0]
     for grouping, label, stem in _bar_figures(data):
         keys = list(data.by[grouping])
         values = {s: [data.by[grouping][k][s]["criterion"] for k in keys] for s in data.series}
         name = grouping[len(BY_PREFIX) :] if grouping.startswith(BY_PREFIX) else grouping
-        fig = figures.grouped_bar_figure(
-            keys, values, xlabel=label, title=f"Prediction criterion by {name}"
-        )
-        made[stem] = figures.save(fig, figdir, stem)[0]
-        tick()
-    fig = figures.coefficients_figure(data.coefficients, _theta0(data))
-    made["coefficients"] = figures.save(fig, figdir, "coefficients")[0]
-    tick()
+        kwargs = {"xlabel": label, "title": f"Prediction criterion by {name}"}
+        job = FigureJob("figures.grouped_bar_figure", stem, (keys, values), kwargs)
+        made[stem] = draw(job, figdir, tick)[0]
+    job = FigureJob("figures.coefficients_figure", "coefficients",
+                    (data.coefficients, _theta0(data)))  # fmt: skip
+    made["coefficients"] = draw(job, figdir, tick)[0]
     return made
 
 
@@ -1324,22 +1324,26 @@ def write_report(
     With ``staged`` (default) the files are written into a staging folder and moved into place
     at the end; existing outputs are refused unless ``force``.
     """
+    from sentencing_cli.report.figure_pool import figure_pool
     from sentencing_cli.report.league import league_table
 
     out = Path(out_dir) if out_dir is not None else Path(replay_dir)
-    data = compute(replay_dir)
-    # the league ranks every algorithm and reference on the table's own scale (a generic
-    # table's predictions and references are written back from its target transform)
-    league = league_table(replay_dir, data.manifest)
-    from sentencing_cli.report.circumstances import circumstances
+    # the figure workers import Matplotlib while the numbers are computed (an enclosing pool,
+    # as `run`'s, started before its replay, is reused)
+    with figure_pool():
+        data = compute(replay_dir)
+        # the league ranks every algorithm and reference on the table's own scale (a generic
+        # table's predictions and references are written back from its target transform)
+        league = league_table(replay_dir, data.manifest)
+        from sentencing_cli.report.circumstances import circumstances
 
-    data.circumstances = circumstances(replay_dir, data, league)
-    if staged:
-        with StagedDir(out, report_outputs(), force=force) as stage:
-            return _render(data, stage.path, league)
-    for rel in report_outputs():
-        check_absent(out / rel, force)
-    return _render(data, out, league)
+        data.circumstances = circumstances(replay_dir, data, league)
+        if staged:
+            with StagedDir(out, report_outputs(), force=force) as stage:
+                return _render(data, stage.path, league)
+        for rel in report_outputs():
+            check_absent(out / rel, force)
+        return _render(data, out, league)
 
 
 def _league_group(data: ReportData) -> str | None:
@@ -1351,6 +1355,7 @@ def _league_group(data: ReportData) -> str | None:
 
 
 def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any]:
+    from sentencing_cli.report.figure_pool import figure_batch
     from sentencing_cli.report.league import league_html, write_league
 
     with phase("writing the report", total=len(FIGURES) + 2) as step:
@@ -1366,10 +1371,14 @@ def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any
         for key, (_, header, rows) in {**tables, **bias_tables}.items():
             write_text(folder / "tables" / f"{key}.csv", _csv(header, rows), force=True)
         step.advance()
-        figs = _figures(data, folder, step)
-        league_figs = write_league(league, folder) if league is not None else {}
-        figs.update(_bias_figures(data, folder))
-        write_text(folder / "report.md", _markdown(data, tables, league), force=True)
+        # the figures are drawn in the pool's workers, if any, while report.md is written here;
+        # the largest (the bias figures) are handed out first, so that no worker ends long
+        # after the others. report.html embeds the PNG files: it waits for them.
+        with figure_batch():
+            figs = _bias_figures(data, folder)
+            league_figs = write_league(league, folder) if league is not None else {}
+            figs = {**_figures(data, folder, step), **figs}
+            write_text(folder / "report.md", _markdown(data, tables, league), force=True)
         group = _league_group(data)
         parts = league_html(league, league_figs, data.unit, group) if league is not None else []
         write_text(folder / "report.html", _html(data, tables, figs, parts, league), force=True)
@@ -1395,7 +1404,7 @@ def _bias_outputs() -> list[str]:
 
 def _half95(*ses: Any) -> float:
     """Half the width of a 95% interval from standard errors (of a difference: in quadrature)."""
-    from sentencing_cli.report.bias_figures import Z95
+    from sentencing_cli.report.circumstances import Z95
 
     vals = [s for s in ses if isinstance(s, float)]
     if len(vals) != len(ses) or not all(math.isfinite(v) for v in vals):
@@ -1445,27 +1454,28 @@ def _bias_tables(data: ReportData) -> dict[str, tuple[str, list[str], list[list[
 
 
 def _bias_figures(data: ReportData, folder: Path) -> dict[str, Path]:
-    """Draw the bias and learning figures that have data (a section without is left out)."""
+    """Draw the bias and learning figures that have data (a section without is left out); in
+    the active figure pool's workers, as :func:`_figures`."""
     circ = data.circumstances
     if circ is None:
         return {}
-    from sentencing_cli.report import bias_figures as bf
-    from sentencing_cli.report.figures import save
+    from sentencing_cli.report.figure_pool import FigureJob, draw
 
     figdir = folder / "figures"
     made: dict[str, Path] = {}
     if circ.by_flag:
-        fig = bf.bias_by_circumstance_figure(circ.by_flag, circ.words, circ.series, data.unit)
-        made["bias_by_circumstance"] = save(fig, figdir, "bias_by_circumstance")[0]
+        args = (circ.by_flag, circ.words, circ.series, data.unit)
+        job = FigureJob("bias_figures.bias_by_circumstance_figure", "bias_by_circumstance", args)
+        made["bias_by_circumstance"] = draw(job, figdir)[0]
     if circ.by_group:
-        fig = bf.bias_by_group_figure(circ.by_group, circ.series, circ.groupings, data.unit)
-        made["bias_by_group"] = save(fig, figdir, "bias_by_group")[0]
+        args = (circ.by_group, circ.series, circ.groupings, data.unit)
+        job = FigureJob("bias_figures.bias_by_group_figure", "bias_by_group", args)
+        made["bias_by_group"] = draw(job, figdir)[0]
     if circ.group_sizes:
-        fig = bf.learning_by_group_figure(
-            circ.learning, circ.windows, circ.group_sizes, circ.learning_series,
-            circ.learning_label,
-        )  # fmt: skip
-        made["learning_by_group"] = save(fig, figdir, "learning_by_group")[0]
+        args = (circ.learning, circ.windows, circ.group_sizes, circ.learning_series,
+                circ.learning_label)  # fmt: skip
+        job = FigureJob("bias_figures.learning_by_group_figure", "learning_by_group", args)
+        made["learning_by_group"] = draw(job, figdir)[0]
     return made
 
 
