@@ -159,6 +159,12 @@ def batch():
         w0, c0 = time.perf_counter(), time.process_time()
     mark("figures: waiting for the workers", w0, c0)
 fp.figure_batch = batch
+_close = fp.FigurePool.close
+def close(self, abort=False):
+    _close(self, abort)
+    for stem, pid, cpu in self.timings:
+        rows.append((f"  worker {pid}: {stem}", float("nan"), cpu))
+fp.FigurePool.close = close
 timed("sentencing_cli.report.render", "_render", "report: tables, figures, md, html")
 sys.argv = ["sentencing", "run", "data/sample/cases.csv", "--out", sys.argv[1], "--quiet"]
 from sentencing_cli.cli import main
@@ -170,8 +176,14 @@ tw, tc = time.perf_counter() - T0w, time.process_time() - T0c
 print("| stage | wall s | CPU s (this process) | share of wall |")
 print("|---|---:|---:|---:|")
 for n, w, c in rows:
-    print(f"| {n} | {w:.3f} | {c:.3f} | {w / tw:.0%} |")
+    if w != w:  # a worker's figure: CPU only
+        print(f"| {n} | | {c:.3f} | |")
+    else:
+        print(f"| {n} | {w:.3f} | {c:.3f} | {w / tw:.0%} |")
 print(f"| whole process after the interpreter started | {tw:.3f} | {tc:.3f} | 100% |")
+import resource
+ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(f"| the figure workers, whole processes (CPU) | | {ru.ru_utime + ru.ru_stime:.3f} | |")
 """
 
 

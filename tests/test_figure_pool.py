@@ -33,16 +33,15 @@ def _jobs() -> list[FigureJob]:
                        for i, g in enumerate(["minor", "serious", "grave"])},
               "province": {p: {s: {"n": 5, "bias": -0.2, "se": 0.1} for s in preds}
                            for p in ["广东", "北京", "四川"]}}  # fmt: skip
+    bars = (["2019", "2020"], {"proposed": [0.3, None], "classical": [0.4, 0.35]})
+    bias = (groups, list(preds), [("tier", "tier"), ("province", "province")], "months")
     return [
         FigureJob("figures.running_criterion_figure", "running", (curves,)),
-        FigureJob("figures.grouped_bar_figure", "bars", (["2019", "2020"],
-                  {"proposed": [0.3, None], "classical": [0.4, 0.35]}),
-                  {"xlabel": "year", "title": "by year"}),  # fmt: skip
+        FigureJob("figures.grouped_bar_figure", "bars", bars, {"xlabel": "y", "title": "t"}),
         FigureJob("figures.predicted_actual_figure", "hexbin", (y, preds)),
         FigureJob("figures.error_distribution_figure", "errors", (y, preds)),
-        FigureJob("bias_figures.bias_by_group_figure", "bias_group",
-                  (groups, list(preds), [("tier", "tier"), ("province", "province")], "months")),
-    ]  # fmt: skip
+        FigureJob("bias_figures.bias_by_group_figure", "bias_group", bias),
+    ]
 
 
 def _digests(folder: Path) -> dict[str, str]:
@@ -98,10 +97,15 @@ def test_a_failing_figure_aborts_the_batch_and_stops_the_workers(tmp_path: Path)
     # a builder given arguments it cannot use raises in the worker: the error comes here,
     # with the worker's traceback as its cause, and no worker is left
     bad = FigureJob("figures.running_criterion_figure", "bad", ({"x": 5},))  # not (k, value)
-    with pytest.raises(TypeError) as info, figure_pool(workers=2), figure_batch():
-        for job in _jobs():
-            draw(job, tmp_path)
-        draw(bad, tmp_path)
+
+    def report() -> None:
+        with figure_pool(workers=2), figure_batch():
+            for job in _jobs():
+                draw(job, tmp_path)
+            draw(bad, tmp_path)
+
+    with pytest.raises(TypeError) as info:
+        report()
     assert "Traceback" in str(info.value.__cause__)
     assert "running_criterion_figure" in str(info.value.__cause__)
     assert _no_workers_left()
@@ -109,11 +113,19 @@ def test_a_failing_figure_aborts_the_batch_and_stops_the_workers(tmp_path: Path)
 
 
 def test_an_error_of_the_report_stops_the_workers_before_it_propagates(tmp_path: Path) -> None:
-    with pytest.raises(KeyboardInterrupt), figure_pool(workers=2) as pool, figure_batch():
-        for job in _jobs():
-            draw(job, tmp_path)
-        raise KeyboardInterrupt  # Ctrl-C while the workers draw
-    assert pool is not None and pool.closed
+    pools = []
+
+    def report() -> None:
+        with figure_pool(workers=2) as pool, figure_batch():
+            pools.append(pool)
+            for job in _jobs():
+                draw(job, tmp_path)
+            raise KeyboardInterrupt  # Ctrl-C while the workers draw
+
+    with pytest.raises(KeyboardInterrupt):
+        report()
+    assert pools[0] is not None
+    assert pools[0].closed
     assert _no_workers_left()
     before = _digests(tmp_path)
     # nothing is written after the pool was closed (the staged folder can be removed safely)
@@ -129,7 +141,8 @@ def test_a_failed_run_leaves_nothing_and_no_worker(tmp_path: Path) -> None:
            str(tmp_path / "r"), "--quiet"]  # fmt: skip
     done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False)
     assert done.returncode != 0
-    assert done.stderr.startswith("error: ") and done.stderr.count("\n") == 1
+    assert done.stderr.startswith("error: ")
+    assert done.stderr.count("\n") == 1
     assert not (tmp_path / "r").exists()
     assert _no_workers_left()
 
@@ -186,4 +199,5 @@ def test_worker_count_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> N
 def test_a_pool_inside_a_pool_is_the_same_pool() -> None:
     with figure_pool(workers=1) as outer, figure_pool(workers=3) as inner:
         assert inner is outer
-    assert outer is not None and outer.closed
+    assert outer is not None
+    assert outer.closed

@@ -32,17 +32,20 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.compute as pc
-import pyarrow.parquet as pq
 
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.runfolder import BY_PREFIX, FLAG_PREFIX, PREDICTIONS, REFERENCES
 
+if TYPE_CHECKING:
+    import pyarrow as pa
+
 __all__ = ["Circumstances", "circumstances", "flag_words"]
+
+# (pyarrow is imported where the rows are read: the figure workers import this module for its
+# constants, and a process that has started Arrow's threads is not forked)
 
 #: Largest rolling window of the learning-per-group figure (scored cases of one group).
 WINDOW_MAX = 500
@@ -217,6 +220,8 @@ class _Rolling:
 def _rechunk(batches: Iterable[pa.RecordBatch], size: int) -> Iterator[pa.Table]:
     """The rows of ``batches`` in tables of exactly ``size`` rows (the last one shorter), so that
     two files with different row groups can be read side by side."""
+    import pyarrow as pa
+
     pending: list[pa.RecordBatch] = []
     n = 0
     for rb in batches:
@@ -236,10 +241,15 @@ def _floats(t: pa.Table, name: str) -> np.ndarray:
 
 
 def _bools(t: pa.Table, name: str) -> np.ndarray:
+    import pyarrow.compute as pc
+
     return pc.fill_null(t.column(name), False).to_numpy(zero_copy_only=False)
 
 
 def _texts(t: pa.Table, name: str) -> tuple[list[Any], np.ndarray]:
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
     col = t.column(name).combine_chunks()
     if not pa.types.is_dictionary(col.type):
         col = col.dictionary_encode()
@@ -279,6 +289,8 @@ def circumstances(
     Raises:
         DataError: a file of the folder is unreadable or its rows do not match.
     """
+    import pyarrow.parquet as pq
+
     folder = Path(folder)
     manifest = data.manifest
     table = manifest.get("table")

@@ -45,6 +45,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 import traceback
 import warnings
 from collections.abc import Callable, Iterator, Mapping
@@ -260,13 +261,14 @@ def _worker_main(fds: list[tuple[int, int]]) -> None:  # pragma: no cover (in th
 
 def _serve(jobs_fd: int, answers_fd: int) -> None:  # pragma: no cover (in the workers)
     """A worker's loop: say it is ready, then read a job, draw it, answer
-    ``(id, error, warnings)``; stop at the end of the input."""
+    ``(id, error, warnings, (stem, pid, CPU seconds))``; stop at the end of the input."""
     jobs = os.fdopen(jobs_fd, "rb")
     answers = os.fdopen(answers_fd, "wb")
     _send(answers, pickle.dumps(("ready", os.getpid())))
     while (frame := _receive(jobs)) is not None:
         job_id, job, folder = pickle.loads(frame)
         error = None
+        start = time.process_time()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")  # the parent's filters decide, when raised again
             try:
@@ -274,7 +276,8 @@ def _serve(jobs_fd: int, answers_fd: int) -> None:  # pragma: no cover (in the w
             except BaseException as exc:
                 error = _failure(exc)
         raised = [(str(w.message), w.category, w.filename, w.lineno) for w in caught]
-        _send(answers, pickle.dumps((job_id, error, raised)))
+        cpu = time.process_time() - start
+        _send(answers, pickle.dumps((job_id, error, raised, (job.stem, os.getpid(), cpu))))
 
 
 # ------------------------------------------------------------------------------ the pool
@@ -302,6 +305,8 @@ class FigurePool:
         self._error: tuple[BaseException, str] | None = None
         self._warnings: list[tuple[str, type[Warning], str, int]] = []
         self._registry: dict[Any, Any] = {}
+        #: ``(stem, worker pid, CPU seconds)`` of each figure drawn (``benchmarks/bench_run.py``)
+        self.timings: list[tuple[str, int, float]] = []
         self.closed = False
 
     def start(self) -> None:
@@ -364,7 +369,8 @@ class FigurePool:
                     frame = _receive(answers)
                     if frame is None:
                         raise RuntimeError("a figure worker stopped while drawing")
-                    _, error, raised = pickle.loads(frame)
+                    _, error, raised, timing = pickle.loads(frame)
+                    self.timings.append(timing)
                     if error is None and done is not None:
                         done()
             except BaseException as exc:

@@ -1376,8 +1376,8 @@ def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any
         # after the others. report.html embeds the PNG files: it waits for them.
         with figure_batch():
             figs = _bias_figures(data, folder)
-            league_figs = write_league(league, folder) if league is not None else {}
             figs = {**_figures(data, folder, step), **figs}
+            league_figs = write_league(league, folder) if league is not None else {}
             write_text(folder / "report.md", _markdown(data, tables, league), force=True)
         group = _league_group(data)
         parts = league_html(league, league_figs, data.unit, group) if league is not None else []
