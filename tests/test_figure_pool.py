@@ -201,3 +201,35 @@ def test_a_pool_inside_a_pool_is_the_same_pool() -> None:
         assert inner is outer
     assert outer is not None
     assert outer.closed
+
+
+@pytest.mark.parametrize("workers", ["0", "2"])
+def test_a_failing_figure_leaves_no_report(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, workers: str
+) -> None:
+    from sentencing_cli.data.generator import write_sample
+    from sentencing_cli.engine import config as engine_config
+    from sentencing_cli.pipeline import replay as rp
+    from sentencing_cli.report import render as rep
+
+    write_sample(tmp_path / "cases.csv", 300, seed=2)
+    replay = tmp_path / "replay"
+    rp.replay_to_dir(tmp_path / "cases.csv", replay, engine_config.engine_configs())
+    before = sorted(p.name for p in replay.iterdir())
+    figures_of = rep._figures
+
+    def figures_and_a_bad_one(data: object, folder: Path, step: object = None) -> object:
+        made = figures_of(data, folder, step)  # type: ignore[arg-type]
+        draw(FigureJob("figures.running_criterion_figure", "bad", ({"x": 5},)), folder)
+        return made
+
+    monkeypatch.setattr(rep, "_figures", figures_and_a_bad_one)
+    monkeypatch.setenv(fp.WORKERS_ENV, workers)
+    with pytest.raises(TypeError):
+        rep.write_report(replay, tmp_path / "report")
+    assert not (tmp_path / "report").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cases.csv", "replay"]  # no staging
+    with pytest.raises(TypeError):
+        rep.write_report(replay)  # into the replay folder itself: left as it was
+    assert sorted(p.name for p in replay.iterdir()) == before
+    assert _no_workers_left()
