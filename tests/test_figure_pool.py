@@ -73,14 +73,17 @@ def test_workers_write_the_same_bytes_as_this_process(tmp_path: Path, workers: i
     assert _no_workers_left()
 
 
-def test_sentencing_run_reproduces_the_committed_sample_with_workers(tmp_path: Path) -> None:
-    env = {**os.environ, fp.WORKERS_ENV: "2"}
+def test_run_reproduces_the_committed_sample_with_workers(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    from sentencing_cli.pipeline.run import run
+
     out = tmp_path / "r"
-    cmd = [sys.executable, "-m", "sentencing_cli", "run", "data/sample/cases.csv", "--out",
-           str(out), "--quiet"]  # fmt: skip
-    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False)
-    assert done.returncode == 0, done.stderr
-    assert done.stderr == ""  # no warning, no log line
+    with figure_pool(workers=2) as pool:  # `run` reuses it, as it would start its own
+        assert pool is not None
+        run(ROOT / "data" / "sample" / "cases.csv", out)
+    assert len({pid for _, pid, _ in pool.timings}) == 2  # the forked worker drew too
+    assert capfd.readouterr().err == ""  # no warning, no log line of a worker
     figures = sorted((COMMITTED / "figures").iterdir())
     assert len(figures) == 20
     for ref in figures:
