@@ -236,3 +236,36 @@ def test_a_failing_figure_leaves_no_report(
         rep.write_report(replay)  # into the replay folder itself: left as it was
     assert sorted(p.name for p in replay.iterdir()) == before
     assert _no_workers_left()
+
+
+def test_ctrl_c_while_waiting_stops_the_workers(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    def interrupted(self: fp.FigurePool) -> None:
+        raise KeyboardInterrupt
+
+    pools = []
+
+    def report() -> None:
+        with figure_pool(workers=2) as outer, figure_pool() as inner, figure_batch():
+            pools.append((outer, inner))
+            for job in _jobs():
+                draw(job, tmp_path)
+            monkeypatch.setattr(fp.FigurePool, "wait", interrupted)
+
+    with pytest.raises(KeyboardInterrupt):
+        report()
+    outer, inner = pools[0]
+    assert inner is outer
+    assert outer is not None
+    assert outer.closed
+    assert _no_workers_left()
+
+
+def test_an_error_through_a_reused_pool_stops_its_workers() -> None:
+    with figure_pool(workers=1) as outer:
+        with pytest.raises(RuntimeError), figure_pool():
+            raise RuntimeError("the replay failed")  # (the staged folder is removed next)
+        assert outer is not None
+        assert outer.closed
+    assert _no_workers_left()

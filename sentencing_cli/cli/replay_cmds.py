@@ -178,9 +178,11 @@ def report_cmd(
 
     Example: sentencing report runs/cases --out reports/cases
     """
-    from sentencing_cli.report.render import write_report
+    from sentencing_cli.report.figure_pool import figure_pool
 
-    with command_progress(progress_on(quiet, as_json)):
+    with command_progress(progress_on(quiet, as_json)), figure_pool():  # (as in `run`)
+        from sentencing_cli.report.render import write_report
+
         metrics = write_report(replay_dir, out, force=force)
     target = out or replay_dir
     summary = {"out": str(target), "algorithms": metrics["algorithms"], "counts": metrics["counts"]}
@@ -215,9 +217,13 @@ def run_cmd(
 
     Example: sentencing run            (then open reports/sample/report.html)
     """
-    from sentencing_cli.pipeline.run import run
+    from sentencing_cli.report.figure_pool import figure_pool
 
-    with command_progress(progress_on(quiet, as_json)):
+    # the report's figure workers start first: they import Matplotlib while this process
+    # imports the pipeline (numba) and replays
+    with command_progress(progress_on(quiet, as_json)), figure_pool():
+        from sentencing_cli.pipeline.run import run
+
         result = run(
             cases,
             out,

@@ -451,10 +451,16 @@ _ACTIVE: ContextVar[FigurePool | None] = ContextVar("sentencing_figure_pool", de
 def figure_pool(workers: int | None = None) -> Iterator[FigurePool | None]:
     """Start figure workers for the block (:func:`default_workers` unless ``workers``); inside
     it, :func:`draw` uses them. An enclosing pool is reused; with no workers, or when they
-    cannot be started, figures are drawn in this process. On leaving, the workers are stopped
-    (at once if the block raised)."""
-    if _ACTIVE.get() is not None:
-        yield _ACTIVE.get()
+    cannot be started, figures are drawn in this process. On leaving, the workers are stopped;
+    at once, and before the exception goes on, if the block raised (also for a reused pool: the
+    staged folder around the block is removed next)."""
+    active = _ACTIVE.get()
+    if active is not None:
+        try:
+            yield active
+        except BaseException:  # the enclosing folder is about to be removed: stop the workers
+            active.close(abort=True)
+            raise
         return
     n = default_workers() if workers is None else workers
     pool = FigurePool(n) if n > 0 else None
@@ -485,12 +491,12 @@ def figure_batch() -> Iterator[None]:
     pool = _ACTIVE.get()
     try:
         yield
+        if pool is not None and not pool.closed:
+            pool.wait()  # (Ctrl-C while waiting: stopped below, too)
     except BaseException:
         if pool is not None:
             pool.close(abort=True)
         raise
-    if pool is not None and not pool.closed:
-        pool.wait()
 
 
 def draw(job: FigureJob, folder: str | Path, done: Callable[[], None] | None = None) -> list[Path]:
