@@ -22,8 +22,9 @@ drawn here instead, so that a ten-million-case report never holds its arrays twi
 * Ctrl-C and SIGTERM stop the workers (they ignore SIGINT themselves and leave the clean-up to
   this process); a worker whose parent dies reads the end of its input and exits. No worker
   outlives :func:`figure_pool`.
-* ``SENTENCING_FIGURE_WORKERS=0`` (or a machine with one core) draws every figure in this
-  process, one after another, as before.
+* ``SENTENCING_FIGURE_WORKERS=0`` (or a machine with one core, or outside POSIX) draws every
+  figure in this process, one after another, as before. The further workers are forked only on
+  Linux, where the first one can check that it has a single thread; elsewhere one worker draws.
 
 >>> import tempfile
 >>> job = FigureJob("figures.grouped_bar_figure", "bars", (["a"], {"x": [0.5]}),
@@ -133,8 +134,10 @@ class FigureJob:
 def default_workers() -> int:
     """Workers to start: :data:`WORKERS_ENV` if set, else one per usable core up to
     :data:`MAX_WORKERS`, and none on a single core (a worker would only take turns with this
-    process)."""
+    process), outside POSIX or without a Python executable to start."""
     value = os.environ.get(WORKERS_ENV, "").strip()
+    if os.name != "posix" or not sys.executable:  # (pipes passed to a child: POSIX only)
+        return 0
     if value:
         try:
             return max(0, int(value))
@@ -210,8 +213,9 @@ def _warm_up() -> None:
     figures.plt.close(fig)
 
 
-def _threads() -> int:
-    """Threads of this process, as the kernel counts them (1 where it cannot be read)."""
+def _threads() -> int | None:
+    """Threads of this process as the kernel counts them (Linux), or None where that cannot be
+    read (then the workers are not forked: macOS, for one, advises against forking)."""
     try:
         with open("/proc/self/status", encoding="ascii") as f:
             for line in f:
@@ -219,7 +223,7 @@ def _threads() -> int:
                     return int(line.split()[1])
     except OSError:
         pass
-    return threading.active_count()
+    return None
 
 
 def _worker_main(fds: list[tuple[int, int]]) -> None:  # pragma: no cover (in the workers)
