@@ -189,8 +189,10 @@ def _failure(exc: BaseException) -> tuple[Any, str]:
 
 
 # ------------------------------------------------------------------------------ the worker
+#: The worker's command: the folder holding this package goes last on its path (so that this
+#: very package is found, and an installed one's site-packages shadows no standard module).
 _BOOT = (
-    "import sys; sys.path.insert(0, {root!r}); "
+    "import sys; {root!r} in sys.path or sys.path.append({root!r}); "
     "from sentencing_cli.report.figure_pool import _worker_main; _worker_main({fds!r})"
 )
 
