@@ -28,6 +28,7 @@ Rows without a month term are counted (``n_no_term``), never dropped.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,12 +54,16 @@ from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 from sentencing_cli.data.sniff import scan_bytes
 from sentencing_cli.data.tiers import TIERS, mitigated_floor
+from sentencing_cli.io.background import ahead
 from sentencing_cli.io.progress import phase
 
 TERM_TYPES = ("fixed_term", "detention", "surveillance")
 #: Statutory grounds that allow a term below the tier's floor (Article 63(1); Articles 17, 17-1,
 #: 23, 27 and 67 of the Criminal Law): the flag columns, and the offender's age.
 MITIGATION_GROUNDS = ("surrender", "accessory", "attempted")
+#: Raw batches parsed ahead of the coercion and checks, in a thread of their own (one: a CSV
+#: batch of 65,536 rows is about 10 MB of text columns).
+PARSE_AHEAD = 1
 
 
 def mitigation_ground(table: pa.Table) -> np.ndarray:
@@ -305,9 +310,15 @@ class TableCheck:
     def batches(self, keys: bool = True) -> Any:
         """Yield ``(canonical table, problems of its rows sorted by row)`` for each batch."""
         name = str(self.path)
-        for raw, rows, parse_problems in raw_batches(
-            self.path, self.batch_size, encoding=self.spec.encoding
-        ):
+        # the file is parsed one batch ahead in a thread of its own (Arrow's CSV and Parquet
+        # readers release the GIL), while this thread coerces and checks the batch before; the
+        # same batches in the same order (io/background.py)
+        raw = raw_batches(self.path, self.batch_size, encoding=self.spec.encoding)
+        with contextlib.closing(ahead(raw, PARSE_AHEAD)) as parsed:
+            yield from self._checked(parsed, name, keys)
+
+    def _checked(self, parsed: Any, name: str, keys: bool) -> Any:
+        for raw, rows, parse_problems in parsed:
             table, problems = coerce_batch(raw, rows, self.mapping, name, self.schema)
             row_problems, no_term = check_rows(table, self.spec, self.mapping, name)
             self.n_rows += table.num_rows

@@ -773,12 +773,13 @@ def _fit_first(
         spill = stack.enter_context(BatchSpill(folder))
         source, again = spill.keep(stream), spill
     feat = _featuriser(spec)
-    # read, check, spill and featurise in a thread of their own, the fit's sums in this one (each
-    # batch's phi is its own: the fit may keep rows of it until its next block); the thread is
-    # stopped (`feed` closed) before the spill is closed, whatever happens
+    # three stages, each in a thread of its own: read, check and spill; featurise; the fit's
+    # sums, in this one (each batch's phi is its own: the fit may keep rows of it until its next
+    # block). The threads are stopped (`feed` closed, which closes the stage before it) before
+    # the spill is closed, whatever happens.
     with (
         progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar,
-        contextlib.closing(ahead(feat.transform(table) for table in source)) as feed,
+        contextlib.closing(ahead(_mapped(feat.transform, ahead(source)))) as feed,
     ):
 
         def counted() -> Iterator[Any]:
@@ -788,6 +789,22 @@ def _fit_first(
 
         states = fit_hindsight(counted(), states)
     return states, again
+
+
+def _mapped(fn: Callable[[Any], Any], items: Iterator[Any]) -> Iterator[Any]:
+    """``fn`` of each of ``items``; closing this generator closes ``items`` (a stage of
+    :func:`~sentencing_cli.io.background.ahead` stops its thread then).
+
+    >>> list(_mapped(str, iter([1, 2])))
+    ['1', '2']
+    """
+    try:
+        for item in items:
+            yield fn(item)
+    finally:
+        close = getattr(items, "close", None)
+        if close is not None:
+            close()
 
 
 def _replay_pass(
