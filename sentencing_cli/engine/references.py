@@ -352,6 +352,7 @@ class NormalEquations:
         self._rows: list[np.ndarray] = []
         self._targets: list[np.ndarray] = []
         self._pending = 0
+        self._scratch: np.ndarray | None = None
 
     def _sum(self, final: bool) -> None:
         # Chunk by chunk: a chunk inside one pending batch is a view of it (no copy); only a
@@ -395,19 +396,30 @@ class NormalEquations:
     def add(
         self, phi: np.ndarray, y: np.ndarray, learn: np.ndarray, offset: np.ndarray | float
     ) -> None:
-        """Add the learned cases of one batch."""
+        """Add the learned cases of one batch (``phi`` is not held after the call: the caller
+        may refill it)."""
         learn = np.asarray(learn, np.bool_)
-        x = np.asarray(phi, np.float64)
+        x = src = np.asarray(phi, np.float64)
         off = np.broadcast_to(np.asarray(offset, np.float64), learn.shape)
         t = np.asarray(y, np.float64) - off
-        if not learn.all():  # copy only when some cases are not learned from
-            x, t = x[learn], t[learn]
+        if not learn.all():  # the learned rows, gathered into a buffer kept from batch to batch
+            m = int(learn.sum())
+            if self._scratch is None or self._scratch.shape[0] < m:
+                self._scratch = np.empty((max(m, x.shape[0]), x.shape[1]))
+            x = np.compress(learn, x, axis=0, out=self._scratch[:m])
+            t = t[learn]
         self._rows.append(np.ascontiguousarray(x))
         self._targets.append(np.ascontiguousarray(t))
         self._pending += x.shape[0]
         self.n += x.shape[0]
         if self._pending >= self.CHUNK:
             self._sum(final=False)
+        # the rows left for the next chunk (fewer than CHUNK) are copied: neither the caller's
+        # phi nor the buffer is held after this call, so both may be refilled
+        self._rows = [
+            r.copy() if np.may_share_memory(r, x) or np.may_share_memory(r, src) else r
+            for r in self._rows
+        ]
 
     def solve(self) -> np.ndarray:
         """``theta_hat``: the minimum-norm least-squares solution (0 with no case)."""

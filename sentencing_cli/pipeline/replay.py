@@ -41,7 +41,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import platform
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Generator, Iterable, Iterator
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -593,6 +593,46 @@ def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any
 #: (each batch's ``phi`` is 65,536 x ``dim`` doubles, 37 MB by default: see ``_featurised_ahead``).
 READ_AHEAD = 1
 WRITE_BEHIND = 1
+#: ``phi`` buffers of the hindsight fit's pass: one being filled, one waiting, one being summed,
+#: one spare.
+FIT_RING = 4
+
+
+def _in_ring(feat: Any, tables: Iterable[Any], size: int) -> Iterator[Any]:
+    """Each of ``tables`` featurised, its ``phi`` filled into a ring of ``size`` buffers (the
+    ``i``-th batch's into buffer ``i % size``): the caller must be done with a batch's ``phi``
+    ``size - 1`` batches later. Fresh 37 MB arrays would be paged in by the kernel, batch after
+    batch (a buffer above glibc's 32 MB threshold is mapped anew on every allocation).
+
+    >>> from sentencing_cli.data.features import Featuriser, FeatureSpec
+    >>> import pyarrow as pa
+    >>> from sentencing_cli.data.coerce import coerce_batch
+    >>> raw = pa.table(
+    ...     {
+    ...         "case_id": ["a", "b"],
+    ...         "judgment_date": ["2020-01-01", "2020-01-02"],
+    ...         "sentence_months": ["10", "12"],
+    ...         "victims_minor": ["1", "2"],
+    ...     }
+    ... )
+    >>> t, _ = coerce_batch(raw, np.array([1, 2]), {c: c for c in raw.column_names}, "x.csv")
+    >>> feat = Featuriser(FeatureSpec(numeric=("victims_minor",)))
+    >>> b = list(_in_ring(feat, [t.slice(0, 1), t.slice(1, 1), t.slice(0, 1)], 2))
+    >>> [x.phi.tolist() for x in b]  # (read before the ring refills a buffer: one at a time)
+    [[[1.0, 1.0]], [[1.0, 2.0]], [[1.0, 1.0]]]
+    >>> np.shares_memory(b[0].phi, b[2].phi), np.shares_memory(b[0].phi, b[1].phi)
+    (True, False)
+    """
+    ring: list[np.ndarray] = []
+    try:
+        for i, table in enumerate(tables):
+            batch = feat.transform(table, out=ring[i % size] if len(ring) == size else None)
+            if len(ring) < size:
+                ring.append(batch.phi)
+            yield batch
+    finally:  # a generator given (another stage's thread, io/background.py) stops with this one
+        if isinstance(tables, Generator):
+            tables.close()
 
 
 def _featurised_ahead(
@@ -613,17 +653,7 @@ def _featurised_ahead(
     (a :class:`~sentencing_cli.io.background.Behind` of that depth; the writer may read ``phi``,
     e.g. the flag columns).
     """
-    size = depth + behind + 3
-    ring: list[np.ndarray] = []
-
-    def produce() -> Iterator[Any]:
-        for i, table in enumerate(tables):
-            batch = feat.transform(table, out=ring[i % size] if len(ring) == size else None)
-            if len(ring) < size:
-                ring.append(batch.phi)
-            yield batch
-
-    with contextlib.closing(ahead(produce(), depth)) as feed:
+    with contextlib.closing(ahead(_in_ring(feat, tables, depth + behind + 3), depth)) as feed:
         for batch in feed:
             counts.add(batch)
             yield batch
@@ -773,13 +803,13 @@ def _fit_first(
         spill = stack.enter_context(BatchSpill(folder))
         source, again = spill.keep(stream), spill
     feat = _featuriser(spec)
-    # three stages, each in a thread of its own: read, check and spill; featurise; the fit's
-    # sums, in this one (each batch's phi is its own: the fit may keep rows of it until its next
-    # block). The threads are stopped (`feed` closed, which closes the stage before it) before
-    # the spill is closed, whatever happens.
+    # three stages, each in a thread of its own: read, check and spill; featurise (into a ring
+    # of FIT_RING buffers: the fit holds no row of a batch's phi after its turn); the fit's
+    # sums, in this one. The threads are stopped (`feed` closed, which closes the stage before
+    # it) before the spill is closed, whatever happens.
     with (
         progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar,
-        contextlib.closing(ahead(_mapped(feat.transform, ahead(source)))) as feed,
+        contextlib.closing(ahead(_in_ring(feat, ahead(source), FIT_RING), 1)) as feed,
     ):
 
         def counted() -> Iterator[Any]:
@@ -789,22 +819,6 @@ def _fit_first(
 
         states = fit_hindsight(counted(), states)
     return states, again
-
-
-def _mapped(fn: Callable[[Any], Any], items: Iterator[Any]) -> Iterator[Any]:
-    """``fn`` of each of ``items``; closing this generator closes ``items`` (a stage of
-    :func:`~sentencing_cli.io.background.ahead` stops its thread then).
-
-    >>> list(_mapped(str, iter([1, 2])))
-    ['1', '2']
-    """
-    try:
-        for item in items:
-            yield fn(item)
-    finally:
-        close = getattr(items, "close", None)
-        if close is not None:
-            close()
 
 
 def _replay_pass(
@@ -839,19 +853,27 @@ def _replay_pass(
         ReferenceWriter(folder / REFERENCES, ref_configs, transform) if ref_configs else None
     )
 
-    def write(item: tuple[Any, dict[str, np.ndarray]]) -> None:
-        batch, preds = item
-        writer.write(batch, preds)
-        if ref_writer is not None:
-            ref_writer.write(batch, preds)
+    # each file is written in a thread of its own, at most WRITE_BEHIND batches behind (the depth
+    # _featurised_ahead's ring allows: the predictions' writer reads phi, the flag columns)
+    behind = Behind(lambda item: writer.write(*item), depth=WRITE_BEHIND)
+    ref_behind = (
+        Behind(lambda item: ref_writer.write(*item), depth=WRITE_BEHIND)
+        if ref_writer is not None
+        else None
+    )
 
-    behind = Behind(write, depth=WRITE_BEHIND)  # (the depth _featurised_ahead's ring allows)
+    def put(batch: Any, preds: dict[str, np.ndarray]) -> None:
+        behind.put((batch, preds))
+        if ref_behind is not None:
+            ref_behind.put((batch, preds))
+
     try:
         # reading, checking and featurising run ahead, writing behind, each in a thread of its
         # own; the kernels in this one (see io/background.py)
         with (
             progress(stream.n_rows, show_progress) as bar,
             behind,
+            ref_behind if ref_behind is not None else contextlib.nullcontext(),
             contextlib.closing(_featurised_ahead(tables, feat, counts, bar)) as feed,
         ):
             batches: Iterable[Any] = feed
@@ -859,16 +881,15 @@ def _replay_pass(
                 batches = _with_group(batches, group_column)
             if generic and spec.predict_at is not None:
                 times = stream.table.column(spec.predict_at).to_numpy(zero_copy_only=False)
-                states = replay_delayed(
-                    batches, states, times, sink=lambda b, p: behind.put((b, p))
-                )
+                states = replay_delayed(batches, states, times, sink=put)
             else:
-                states = replay_batches(batches, states, sink=lambda b, p: behind.put((b, p)))
+                states = replay_batches(batches, states, sink=put)
     finally:
-        if not behind.running:  # (else interrupted mid-write: the staging folder goes whole)
+        # (a writer still running was interrupted mid-write: the staging folder goes whole)
+        if not behind.running:
             writer.close()
-            if ref_writer is not None:
-                ref_writer.close()
+        if ref_writer is not None and ref_behind is not None and not ref_behind.running:
+            ref_writer.close()
     if counts.read == 0:
         raise DataError(f"{cases}: the table has no cases")
     states = _with_meta(states, feat, counts, stream.source_sha256)
