@@ -325,3 +325,96 @@ def test_a_slow_writer_still_reads_the_phi_of_its_own_batch(
     assert len(seen) == len(expected) == 25
     for got, want in zip(seen, expected, strict=True):
         assert np.array_equal(got, want)
+
+
+def test_a_slow_fit_still_sums_the_phi_of_its_own_batch(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The hindsight pass featurises into a ring of phi buffers in a thread of its own while the
+    # fit sums in another: the ring must not refill a buffer the fit has yet to read.
+    from sentencing_cli.engine.references import NormalEquations
+
+    cases = sample_dir() / "cases.csv"
+    spec = load_feature_spec(None)
+    feat = Featuriser(spec)
+    expected = [feat.transform(t).phi.copy() for t in read_cases(cases, spec, batch_size=200)]
+    seen: list[np.ndarray] = []
+    original = NormalEquations.add
+
+    def slow(self: NormalEquations, phi: np.ndarray, *args: object) -> None:
+        time.sleep(0.01)  # the featuriser runs as far ahead as it may
+        seen.append(np.array(phi, copy=True))
+        original(self, phi, *args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(NormalEquations, "add", slow)
+    rp.replay_to_dir(cases, tmp_path / "run", engine_configs(), batch_size=200)
+    assert len(seen) == len(expected) == 25
+    for got, want in zip(seen, expected, strict=True):
+        assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("chunk", [3, 7, 64])
+def test_the_fit_holds_no_row_of_the_callers_phi(
+    chunk: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # After add() the caller may refill phi (the hindsight pass reuses its buffers): a fit fed
+    # batches that are overwritten right after each add equals one fed private copies, bit for
+    # bit, and the least-squares solution of the stacked learned rows (numpy's lstsq).
+    from sentencing_cli.engine.references import NormalEquations
+
+    monkeypatch.setattr(NormalEquations, "CHUNK", chunk)
+    rng = np.random.default_rng(3)
+    sizes = [5, 1, 12, 4, 9]
+    batches = [(rng.normal(size=(k, 3)), rng.normal(size=k), rng.random(k) < 0.7) for k in sizes]
+    batches[2][2][:] = True  # a batch learned whole (its rows would be views of phi)
+    reused, private = NormalEquations(3), NormalEquations(3)
+    buffer = np.empty((12, 3))
+    for x, y, learn in batches:
+        phi = buffer[: len(x)]
+        phi[:] = x
+        reused.add(phi, y, learn, 0.5)
+        buffer[:] = np.nan  # refilled by the next batch
+        private.add(x.copy(), y.copy(), learn.copy(), 0.5)
+    theta = reused.solve()
+    assert np.array_equal(theta, private.solve())
+    rows = np.concatenate([x[m] for x, _, m in batches])
+    targets = np.concatenate([y[m] - 0.5 for _, y, m in batches])
+    assert np.allclose(theta, np.linalg.lstsq(rows, targets, rcond=None)[0], rtol=1e-10)
+
+
+def test_a_failing_references_writer_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # references.parquet is written in a thread of its own: its error reaches the replay,
+    # which stops every thread and leaves no output
+    import errno
+
+    calls = {"n": 0}
+    original = rp.ReferenceWriter.write
+
+    def failing(self: rp.ReferenceWriter, batch: object, preds: dict) -> None:
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        original(self, batch, preds)
+
+    monkeypatch.setattr(rp.ReferenceWriter, "write", failing)
+    with pytest.raises(OSError, match="No space left"):
+        rp.replay_to_dir(sample_dir() / "cases.csv", tmp_path / "run", engine_configs(),
+                         batch_size=500)  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
+    assert not [t for t in threading.enumerate() if t.name.startswith("sentencing-")]
+
+
+def test_a_check_left_early_stops_its_parsing_thread() -> None:
+    # TableCheck parses the table one batch ahead in a thread: leaving the batches early (an
+    # error further on, Ctrl-C) stops that thread too
+    from sentencing_cli.data.validate import TableCheck
+
+    check = TableCheck(sample_dir() / "cases.csv", load_feature_spec(None), 500)
+    batches = check.batches()
+    table, _problems = next(batches)
+    assert table.num_rows == 500
+    assert [t for t in threading.enumerate() if t.name == "sentencing-ahead"]
+    batches.close()
+    assert not [t for t in threading.enumerate() if t.name.startswith("sentencing-")]
