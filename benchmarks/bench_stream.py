@@ -9,8 +9,9 @@ is shared alike:
    options and row groups), i.e. what no replay can avoid;
 2. ``sentencing sample --n N`` (Parquet), ``sentencing replay`` (both algorithms, defaults) and
    ``sentencing report``; with ``--csv`` also ``sentencing replay`` of the same table as CSV;
-3. with ``--before DIR`` the same steps (without the CSV replay) with the code checked out in
-   ``DIR`` (``PYTHONPATH``), for a before/after table measured in the same run;
+3. with ``--before DIR`` the same steps (with ``--csv``, the CSV replay too) with the code
+   checked out in ``DIR`` (``PYTHONPATH``), for a before/after table measured in the same run;
+   ``--only-replay`` leaves ``sentencing report`` out on both sides;
 4. with ``--stages``, the replay and the report once more *in process*, timed stage by stage:
    the replay's two passes in CPU seconds (read, key scan, coerce and check, spill, featurise,
    hindsight fit; read the spill, featurise, the algorithms' and the references' kernels, the
@@ -24,6 +25,7 @@ Usage (from the repository root; the 10 M run needs a few GB of disk and several
     python benchmarks/bench_stream.py --quick
     python benchmarks/bench_stream.py --n 10000000 --csv --stages --before ../old-checkout
     python benchmarks/bench_stream.py --quick --only-sample --before ../old-checkout  # sample alone
+    python benchmarks/bench_stream.py --n 10000000 --csv --only-replay --before ../old-checkout
 """
 
 from __future__ import annotations
@@ -125,6 +127,7 @@ def _steps(
     csv: bool,
     root: Path = ROOT,
     only_sample: bool = False,
+    only_replay: bool = False,
 ) -> dict[str, Result]:
     """Run the steps with the code in ``root`` (``python -m`` imports from the working folder)."""
     py = [sys.executable, "-m", "sentencing_cli"]
@@ -149,9 +152,10 @@ def _steps(
         root,
         env,
     )
-    out["sentencing report"] = _run(
-        [*py, "report", str(work / f"run-{tag}"), "--quiet", "--force"], root, env
-    )
+    if not only_replay:
+        out["sentencing report"] = _run(
+            [*py, "report", str(work / f"run-{tag}"), "--quiet", "--force"], root, env
+        )
     if csv:
         table = work / "cases.csv"
         if not table.exists():
@@ -344,6 +348,9 @@ def main() -> None:
     ap.add_argument(
         "--only-sample", action="store_true", help="time only the floor and `sentencing sample`"
     )
+    ap.add_argument(
+        "--only-replay", action="store_true", help="leave out `sentencing report` (both sides)"
+    )
     args = ap.parse_args()
     n = 2_000_000 if args.quick else args.n
     work = args.workdir or Path(tempfile.mkdtemp(prefix="bench-stream-"))
@@ -352,7 +359,10 @@ def main() -> None:
     env_after.pop("PYTHONPATH", None)
     print(f"n = {n:,} cases; load average at start {_load()}; {os.cpu_count()} CPUs")
     try:
-        after = _steps(work, n, "after", env_after, args.csv, only_sample=args.only_sample)
+        after = _steps(
+            work, n, "after", env_after, args.csv, only_sample=args.only_sample,
+            only_replay=args.only_replay,
+        )  # fmt: skip
         floor = _run(
             [sys.executable, "-c", FLOOR, str(work / "cases-after.parquet"), str(work / "f.pq")],
             ROOT,
@@ -362,7 +372,10 @@ def main() -> None:
         if args.before is not None:
             old = args.before.resolve()
             env_before = dict(env_after, PYTHONPATH=str(old))
-            before = _steps(work, n, "before", env_before, False, old, only_sample=args.only_sample)
+            before = _steps(
+                work, n, "before", env_before, args.csv, old, only_sample=args.only_sample,
+                only_replay=args.only_replay,
+            )  # fmt: skip
         size_in = (work / "cases-after.parquet").stat().st_size / 2**20
         print(f"input {size_in:.0f} MB Parquet", end="")
         if not args.only_sample:

@@ -359,7 +359,12 @@ class PredictionWriter:
             "learned": pa.array(np.asarray(batch.learn, np.bool_)),
         }
         if self.flags:  # 0/1 in phi, as the model saw it; one gather of the flag columns
-            set_ = np.ascontiguousarray((batch.phi[:n, list(self.flags.values())] != 0.0).T)
+            at = list(self.flags.values())
+            if at == list(range(at[0], at[0] + len(at))):  # adjacent (the bundled spec's): a
+                block = batch.phi[:n, at[0] : at[-1] + 1]  # view, 2 ms less per batch than a gather
+            else:
+                block = batch.phi[:n, at]
+            set_ = np.ascontiguousarray((block != 0.0).T)
             for f, values in zip(self.flags, set_, strict=True):
                 cols[FLAG_PREFIX + f] = pa.array(values)
         for a in self.algorithms:
