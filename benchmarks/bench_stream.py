@@ -17,6 +17,10 @@ is shared alike:
    hindsight fit; read the spill, featurise, the algorithms' and the references' kernels, the
    two writes), the report's compute and render.
 
+5. with ``--threads``, one more replay (of the Parquet table, and of the CSV with ``--csv``) in
+   a fresh process whose threads' CPU clocks are sampled: each stage's CPU seconds, to tell on
+   a busy machine what an idle one would take (the busiest thread of each pass).
+
 ``--quick`` is the check anyone can run: 2 million cases; ``replay`` should take at most 2x and
 ``sample`` at most 1.5x the floor. Output: Markdown tables on standard output.
 
@@ -86,6 +90,60 @@ for start in range(0, n, 65536):
     w.write_table(pa.Table.from_arrays(cols, schema=schema), row_group_size=k)
 w.close()
 """
+
+
+#: ``--threads``: a replay in a fresh process with every Python thread's CPU clock sampled every
+#: 20 ms (each stage of the data path runs in a thread of its own: io/background.py). On an idle
+#: 2-core machine a pass takes about max(its busiest thread's CPU, its CPU over all threads / 2)
+#: (Arrow's own pool threads are counted in the process total only).
+THREADS = """
+import sys, threading, time
+samples = {}
+stop = threading.Event()
+def monitor():
+    me = threading.get_ident()
+    while not stop.is_set():
+        now = time.perf_counter()
+        for th in threading.enumerate():
+            if th.ident in (me, None):
+                continue
+            try:
+                cpu = time.clock_gettime(time.pthread_getcpuclockid(th.ident))
+            except (OSError, ValueError):
+                continue
+            first = samples.get(th, (now,))[0]
+            samples[th] = (first, now, cpu)
+        time.sleep(0.02)
+threading.Thread(target=monitor, daemon=True).start()
+t0, c0 = time.perf_counter(), time.process_time()
+sys.argv = ["sentencing", "replay", *sys.argv[1:]]
+from sentencing_cli.cli import main
+try:
+    main()
+except SystemExit:
+    pass
+wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+stop.set()
+time.sleep(0.05)
+print(f"| whole process | 0.00 | {wall:.2f} | {cpu:.2f} |")
+for th, (first, last, c) in sorted(samples.items(), key=lambda kv: kv[1][0]):
+    print(f"| {th.name} | {first - t0:.2f} | {last - t0:.2f} | {c:.2f} |")
+"""
+
+
+def _threads(work: Path, table: Path, env: dict[str, str]) -> None:
+    """Print the CPU seconds of each thread of one replay of ``table`` (see :data:`THREADS`)."""
+    res = subprocess.run(
+        [sys.executable, "-c", THREADS, str(table), "--out", str(work / "threads-run"),
+         "--quiet", "--force"],
+        cwd=ROOT, env=env, capture_output=True, text=True,
+    )  # fmt: skip
+    if res.returncode != 0:
+        sys.exit(f"failed: the threads replay\n{res.stderr[-2000:]}")
+    print(f"\nThreads of one replay of {table.name} (load {_load()}):\n")
+    print("| thread | from s | to s | CPU s |")
+    print("|---|---:|---:|---:|")
+    print(res.stdout.strip())
 
 
 Result = tuple[float, float, float]  # wall seconds, peak RSS MB, CPU seconds (user + system)
@@ -348,6 +406,7 @@ def main() -> None:
     ap.add_argument(
         "--only-sample", action="store_true", help="time only the floor and `sentencing sample`"
     )
+    ap.add_argument("--threads", action="store_true", help="CPU seconds of each replay thread")
     ap.add_argument(
         "--only-replay", action="store_true", help="leave out `sentencing report` (both sides)"
     )
@@ -408,6 +467,10 @@ def main() -> None:
             ok_s = after["sentencing sample"][0] <= 1.5 * floor[0]  # wall time, as the issue says
             print(f"\nquick check: replay <= 2x floor: {'met' if ok_r else 'missed'}; "
                   f"sample <= 1.5x floor: {'met' if ok_s else 'missed'}")  # fmt: skip
+        if args.threads and not args.only_sample:
+            _threads(work, work / "cases-after.parquet", env_after)
+            if args.csv:
+                _threads(work, work / "cases.csv", env_after)
         if args.stages and not args.only_sample:
             _stages(work)
     finally:

@@ -415,6 +415,6 @@ def test_a_check_left_early_stops_its_parsing_thread() -> None:
     batches = check.batches()
     table, _problems = next(batches)
     assert table.num_rows == 500
-    assert [t for t in threading.enumerate() if t.name == "sentencing-ahead"]
+    assert [t for t in threading.enumerate() if t.name == "sentencing-parse"]
     batches.close()
     assert not [t for t in threading.enumerate() if t.name.startswith("sentencing-")]

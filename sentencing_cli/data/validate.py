@@ -314,7 +314,7 @@ class TableCheck:
         # readers release the GIL), while this thread coerces and checks the batch before; the
         # same batches in the same order (io/background.py)
         raw = raw_batches(self.path, self.batch_size, encoding=self.spec.encoding)
-        with contextlib.closing(ahead(raw, PARSE_AHEAD)) as parsed:
+        with contextlib.closing(ahead(raw, PARSE_AHEAD, name="sentencing-parse")) as parsed:
             yield from self._checked(parsed, name, keys)
 
     def _checked(self, parsed: Any, name: str, keys: bool) -> Any:

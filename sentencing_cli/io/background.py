@@ -66,8 +66,10 @@ def _put(q: queue.Queue[Any], item: Any, stop: threading.Event) -> bool:
     return False
 
 
-def ahead(items: Iterable[T], depth: int = 2) -> Iterator[T]:
+def ahead(items: Iterable[T], depth: int = 2, name: str = "sentencing-ahead") -> Iterator[T]:
     """Yield ``items`` in order, produced in a background thread up to ``depth`` items ahead.
+
+    ``name``: the thread's name (what a profiler or ``threading.enumerate()`` shows).
 
     The producer's exception is raised here when its turn comes (after the items produced before
     it). Closing this generator early (``break``, an exception in the consumer) stops the
@@ -103,7 +105,7 @@ def ahead(items: Iterable[T], depth: int = 2) -> Iterator[T]:
             if stop.is_set() and close is not None:
                 close()  # a generator producer runs its own clean-up in its thread
 
-    thread = threading.Thread(target=produce, name="sentencing-ahead", daemon=True)
+    thread = threading.Thread(target=produce, name=name, daemon=True)
     thread.start()
     try:
         while True:
@@ -127,14 +129,16 @@ class Behind(Generic[T]):
     known, so the caller does not keep producing for a consumer that failed.
     """
 
-    def __init__(self, consume: Callable[[T], None], depth: int = 2) -> None:
+    def __init__(
+        self, consume: Callable[[T], None], depth: int = 2, name: str = "sentencing-behind"
+    ) -> None:
         if depth < 1:
             raise ValueError(f"depth must be >= 1, got {depth}")
         self._consume = consume
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=depth)
         self._stop = threading.Event()
         self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name="sentencing-behind", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
     def _run(self) -> None:

@@ -598,9 +598,9 @@ def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any
 #: (each batch's ``phi`` is 65,536 x ``dim`` doubles, 37 MB by default: see ``_featurised_ahead``).
 READ_AHEAD = 1
 WRITE_BEHIND = 1
-#: ``phi`` buffers of the hindsight fit's pass: one being filled, one waiting, one being summed,
-#: one spare.
-FIT_RING = 4
+#: ``phi`` buffers of the hindsight fit's pass: one being filled, one waiting, one being summed
+#: (the featuriser fills batch ``i + 3`` only once the fit has taken batch ``i + 1``).
+FIT_RING = 3
 
 
 def _in_ring(feat: Any, tables: Iterable[Any], size: int) -> Iterator[Any]:
@@ -658,7 +658,8 @@ def _featurised_ahead(
     (a :class:`~sentencing_cli.io.background.Behind` of that depth; the writer may read ``phi``,
     e.g. the flag columns).
     """
-    with contextlib.closing(ahead(_in_ring(feat, tables, depth + behind + 3), depth)) as feed:
+    featurised = ahead(_in_ring(feat, tables, depth + behind + 3), depth, "sentencing-read")
+    with contextlib.closing(featurised) as feed:
         for batch in feed:
             counts.add(batch)
             yield batch
@@ -812,9 +813,11 @@ def _fit_first(
     # of FIT_RING buffers: the fit holds no row of a batch's phi after its turn); the fit's
     # sums, in this one. The threads are stopped (`feed` closed, which closes the stage before
     # it) before the spill is closed, whatever happens.
+    checked = ahead(source, 1, "sentencing-check")
+    featurised = ahead(_in_ring(feat, checked, FIT_RING), 1, "sentencing-featurise")
     with (
         progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar,
-        contextlib.closing(ahead(_in_ring(feat, ahead(source), FIT_RING), 1)) as feed,
+        contextlib.closing(featurised) as feed,
     ):
 
         def counted() -> Iterator[Any]:
@@ -860,9 +863,9 @@ def _replay_pass(
 
     # each file is written in a thread of its own, at most WRITE_BEHIND batches behind (the depth
     # _featurised_ahead's ring allows: the predictions' writer reads phi, the flag columns)
-    behind = Behind(lambda item: writer.write(*item), depth=WRITE_BEHIND)
+    behind = Behind(lambda item: writer.write(*item), WRITE_BEHIND, "sentencing-write")
     ref_behind = (
-        Behind(lambda item: ref_writer.write(*item), depth=WRITE_BEHIND)
+        Behind(lambda item: ref_writer.write(*item), WRITE_BEHIND, "sentencing-write-refs")
         if ref_writer is not None
         else None
     )
