@@ -418,3 +418,58 @@ def test_a_check_left_early_stops_its_parsing_thread() -> None:
     assert [t for t in threading.enumerate() if t.name == "sentencing-parse"]
     batches.close()
     assert not [t for t in threading.enumerate() if t.name.startswith("sentencing-")]
+
+
+def test_the_derived_columns_memo_keeps_each_tables_values_apart() -> None:
+    # The checks (one thread) and the featuriser (another) compute the tiers, bounds and targets
+    # of different batches at the same time: each must get its own table's values.
+    import sys
+
+    from sentencing_cli.data.features import case_targets, case_tier_codes
+
+    tables = list(read_cases(sample_dir() / "cases.csv", batch_size=1000))[:2]
+    tables = [tables[0].slice(0, 700), tables[1].slice(0, 900)]  # (two lengths: no mix-up hides)
+    from sentencing_cli.data import features as fe
+
+    want = [(fe._tier_codes(t), fe._targets(t)) for t in tables]
+    bad: list[int] = []
+
+    def hammer(i: int) -> None:
+        t = tables[i]
+        for _ in range(2000):
+            tiers, y = case_tier_codes(t), case_targets(t)
+            if not (np.array_equal(tiers, want[i][0]) and np.array_equal(y, want[i][1], True)):
+                bad.append(i)
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads as often as possible
+    try:
+        threads = [threading.Thread(target=hammer, args=(i,)) for i in (0, 1)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+    finally:
+        sys.setswitchinterval(old)
+    assert bad == []
+
+
+def test_the_memo_keeps_the_values_of_a_table_the_checks_have_passed() -> None:
+    # The checks run a batch or two ahead of the featuriser: the memo must still hold the first
+    # table's values when the featuriser asks for them (computed once per table and key), and a
+    # value computed while another table's is being computed stays with its own table.
+    from sentencing_cli.data import features as fe
+
+    a, b, c = (pa.table({"x": [i]}) for i in range(3))
+    calls: list[str] = []
+
+    def compute(name: str) -> object:
+        calls.append(name)
+        return name
+
+    assert fe._memo(a, "k", lambda: compute("a")) == "a"  # the checks, batch i
+    assert fe._memo(b, "k", lambda: compute("b")) == "b"  # the checks, batch i + 1
+    assert fe._memo(c, "k", lambda: (fe._memo(b, "j", lambda: compute("b-j")), compute("c"))[1])
+    assert fe._memo(a, "k", lambda: compute("again")) == "a"  # the featuriser, batch i
+    assert fe._memo(b, "j", lambda: compute("again")) == "b-j"
+    assert calls == ["a", "b", "b-j", "c"]

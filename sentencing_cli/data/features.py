@@ -41,6 +41,7 @@ array([[1., 1., 1., 0., 0.],
 
 from __future__ import annotations
 
+import threading
 import tomllib
 import weakref
 from dataclasses import dataclass, field
@@ -545,20 +546,35 @@ def _filled(table: pa.Table, name: str, fill: float) -> np.ndarray:
     return pc.cast(col, pa.float64()).to_numpy()
 
 
-#: The derived columns of the last canonical table seen (a weak reference to it, then the
-#: values by key): the stream's checks and the featuriser compute tiers, bounds and targets of
-#: the same batch, one after the other.
-_MEMO: list[Any] = [None, {}]
+#: The derived columns of the last few canonical tables seen (a weak reference to each, then
+#: its values by key): the stream's checks and the featuriser compute tiers, bounds and targets
+#: of the same batch, in threads of their own (the checks run a batch or two ahead of the
+#: featuriser), so the memo keeps :data:`_MEMO_TABLES` tables, behind a lock.
+_MEMO: list[tuple[weakref.ref[pa.Table], dict[Any, Any]]] = []
+_MEMO_TABLES = 4
+_MEMO_LOCK = threading.Lock()
 
 
 def _memo(table: pa.Table, key: Any, compute: Any) -> Any:
-    ref = _MEMO[0]
-    if ref is None or ref() is not table:
-        _MEMO[0], _MEMO[1] = weakref.ref(table), {}
-    values = _MEMO[1]
-    if key not in values:
-        values[key] = compute()
-    return values[key]
+    """``compute()`` once per table and key (the values of a table are its own: a table of
+    another thread never sees them).
+
+    >>> t = pa.table({"x": [1]})
+    >>> calls = []
+    >>> [_memo(t, "k", lambda: calls.append(1) or len(calls)) for _ in range(2)], len(calls)
+    ([1, 1], 1)
+    """
+    with _MEMO_LOCK:
+        values = next((v for ref, v in _MEMO if ref() is table), None)
+        if values is None:
+            values = {}
+            _MEMO[:] = [(r, v) for r, v in _MEMO[-(_MEMO_TABLES - 1) :] if r() is not None]
+            _MEMO.append((weakref.ref(table), values))
+        if key in values:
+            return values[key]
+    value = compute()  # (outside the lock: the same table's value, whichever thread wins)
+    with _MEMO_LOCK:
+        return values.setdefault(key, value)
 
 
 def case_tier_codes(table: pa.Table) -> np.ndarray:
