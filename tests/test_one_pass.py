@@ -57,3 +57,64 @@ def test_the_first_error_is_named_with_the_count_of_the_others(tmp_path: Path) -
         f"{src}:11:victims_minor: must be >= 0, got -1"  # data row 10, line 11
         " (and 1 more errors; run `sentencing validate`)"
     )
+
+
+# ------------------------------------------------------------------------------ keys later
+def test_a_clean_table_is_not_key_scanned_when_the_fit_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The hindsight fit's pass follows the keys as it reads: no separate key scan first
+    from sentencing_cli.data.validate import TableCheck
+
+    def no_scan(self: TableCheck) -> None:
+        raise AssertionError("the key columns were read first")
+
+    monkeypatch.setattr(TableCheck, "scan_keys", no_scan)
+    manifest = replay_to_dir(sample_dir() / "cases.csv", tmp_path / "run", engine_configs())
+    assert manifest["rows"]["read"] == 5000
+    assert "hindsight_ols" in manifest["config"]["references"]
+
+
+def test_an_unsorted_table_is_replayed_in_replay_order_when_the_fit_runs(tmp_path: Path) -> None:
+    # out of order on disk: the fit's pass finds it at its end and the table is read again the
+    # ordinary way (sorted); the outputs are those of the same rows sorted beforehand
+    import pyarrow.parquet as pq
+
+    with (sample_dir() / "cases.csv").open(encoding="utf-8") as fh:
+        records = list(csv.DictReader(fh))[:600]
+
+    def write(path: Path, rows: list[dict[str, str]]) -> Path:
+        with path.open("w", encoding="utf-8", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
+            w.writeheader()
+            w.writerows(rows)
+        return path
+
+    shuffled = records[300:] + records[:300]
+    src = write(tmp_path / "shuffled.csv", shuffled)
+    assert not read_cases(src, batch_size=100).sorted_on_disk
+    ref = write(tmp_path / "sorted.csv", records)
+    replay_to_dir(src, tmp_path / "a", engine_configs(), batch_size=100)
+    replay_to_dir(ref, tmp_path / "b", engine_configs(), batch_size=100)
+    for name in ("references.parquet",):
+        assert pq.read_table(tmp_path / "a" / name).equals(pq.read_table(tmp_path / "b" / name))
+    a = pq.read_table(tmp_path / "a" / "predictions.parquet").drop_columns(["row"])
+    b = pq.read_table(tmp_path / "b" / "predictions.parquet").drop_columns(["row"])
+    assert a.equals(b)  # the same cases in the same order (their source rows differ)
+    assert [p.name for p in (tmp_path / "a").iterdir() if p.name.startswith(".")] == []
+
+
+def test_a_repeated_id_is_reported_as_the_key_scan_reports_it(tmp_path: Path) -> None:
+    src = _csv(tmp_path / "cases.csv")
+    with src.open(encoding="utf-8") as fh:
+        lines = fh.read().splitlines()
+    first_id = lines[1].split(",")[0]
+    lines[20] = ",".join([first_id, *lines[20].split(",")[1:]])
+    src.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with pytest.raises(DataError) as scan:
+        list(read_cases(src, batch_size=4))  # the ordinary stream: the keys scanned first
+    with pytest.raises(DataError) as info:
+        replay_to_dir(src, tmp_path / "run", engine_configs(), batch_size=4)
+    assert "duplicate case_id" in str(scan.value)
+    assert str(info.value) == str(scan.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cases.csv"]

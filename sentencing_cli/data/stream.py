@@ -37,7 +37,14 @@ from sentencing_cli.errors import DataError
 if TYPE_CHECKING:
     from sentencing_cli.data.features import FeatureSpec
 
-__all__ = ["DEFAULT_BATCH_SIZE", "CaseStream", "read_cases"]
+__all__ = ["DEFAULT_BATCH_SIZE", "CaseStream", "KeysFirstError", "read_cases"]
+
+
+class KeysFirstError(Exception):
+    """A stream opened with ``keys_later`` met a table that needs its keys known first: out of
+    replay order, a repeated ``case_id``, no data rows, or any error. Nothing it yielded may be
+    used; the caller opens the table again the ordinary way (which reports the errors as
+    always)."""
 
 
 class CaseStream:
@@ -62,24 +69,31 @@ class CaseStream:
         batch_size: int,
         limit: int = 1000,
         required: tuple[str, ...] | None = None,
+        keys_later: bool = False,
     ) -> None:
         self.path = path
         self.spec = spec
         self.batch_size = batch_size
         self.limit = limit
+        self.keys_later = keys_later
         self.warnings: list[Problem] = []
         try:
             self._check = TableCheck(path, spec, batch_size, required)
             self._raise_first(self._check.header_problems)
-            self._check.scan_keys()
-            self._pending = self._check.finish_keys()
+            self._pending: list[Problem] = []
+            if not keys_later:
+                self._check.scan_keys()
+                self._pending = self._check.finish_keys()
         except ProblemError as exc:
             raise DataError(str(exc.problem)) from None
         self.source_sha256: str = self._check.sha256
-        self.n_rows: int = self._check.keys.n_rows
+        self.n_rows: int | None = self._check.keys.n_rows
         self.sorted_on_disk: bool = self._check.keys.sorted
         self._mapping = self._check.mapping
         self._used = False
+        if keys_later:  # known once the stream has been read (Parquet: from its footer)
+            self.n_rows = self._check.expected_rows
+            return
         if self.n_rows == 0:
             empty = Problem(str(path), 0, None, "the table has no data rows")
             self._fail(self._check.batches(keys=False), [empty, *self._pending])
@@ -140,7 +154,30 @@ class CaseStream:
         if pending:
             self._fail(iter(()), pending)
 
+    def _checked_keys_later(self) -> Iterator[pa.Table]:
+        """Every canonical batch in file order, the keys followed as they pass; raises
+        :class:`KeysFirstError` at the first error, or at the end if the table is out of replay
+        order, repeats a ``case_id`` or has no rows."""
+        if self._used:
+            raise DataError(f"{self.path}: the case stream was already read")
+        self._used = True
+        try:
+            for table, problems in self._check.batches(keys=True):
+                if any(p.severity == "error" for p in problems):
+                    raise KeysFirstError
+                self._keep_warnings(problems)
+                yield table
+            keys = self._check.keys
+            if not self._check.n_rows or not keys.sorted or self._check.finish_keys():
+                raise KeysFirstError
+        except ProblemError:
+            raise KeysFirstError from None
+        self.n_rows, self.sorted_on_disk = self._check.n_rows, True
+
     def __iter__(self) -> Iterator[pa.Table]:
+        if self.keys_later:
+            yield from self._checked_keys_later()
+            return
         if self.sorted_on_disk:
             yield from self._checked()
             return
@@ -169,8 +206,15 @@ def read_cases(
     spec: FeatureSpec | None = None,
     batch_size: int = DEFAULT_BATCH_SIZE,
     required: tuple[str, ...] | None = None,
+    keys_later: bool = False,
 ) -> CaseStream:
     """Open a case table as the stream of its canonical batches in replay order.
+
+    ``keys_later``: do not read the key columns first; follow them while the batches are read
+    and raise :class:`KeysFirstError` (at the first error, or at the end when the table is out of
+    replay order or repeats a ``case_id``) instead of reporting. For a caller whose pass learns
+    nothing irreversible (the hindsight fit's), which then opens the table the ordinary way:
+    a clean table in replay order is read once instead of twice.
 
     ``spec`` None means the default feature spec (its ``[columns]`` mapping applies);
     ``required`` replaces the schema's required columns. Raises
@@ -188,4 +232,4 @@ def read_cases(
     if batch_size < 1:
         raise DataError(f"batch_size must be >= 1, got {batch_size}")
     spec = spec if spec is not None else load_feature_spec(None)
-    return CaseStream(Path(path), spec, batch_size, required=required)
+    return CaseStream(Path(path), spec, batch_size, required=required, keys_later=keys_later)

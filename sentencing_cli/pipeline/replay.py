@@ -546,23 +546,28 @@ def _check_input(cases: str | Path) -> None:
 
 
 def _open(
-    cases: str | Path, features: Any, batch_size: int, encoding: str | None = None
+    cases: str | Path,
+    features: Any,
+    batch_size: int,
+    encoding: str | None = None,
+    keys_later: bool = False,
 ) -> tuple[Any, Any]:
     """The feature spec (a path, None for the default, or a ``FeatureSpec`` already read; with
-    ``encoding`` as its source encoding when given) and the case stream."""
-    from sentencing_cli.data.features import FeatureSpec, load_feature_spec, with_encoding
+    ``encoding`` as its source encoding when given) and the case stream (``keys_later``: see
+    :func:`~sentencing_cli.data.stream.read_cases`)."""
     from sentencing_cli.data.stream import read_cases
 
     path = Path(cases)
     _check_input(cases)
-    spec = features if isinstance(features, FeatureSpec) else load_feature_spec(features)
-    spec = with_encoding(spec, encoding)
+    spec = _spec(features, encoding)
     if getattr(spec, "profile", "article234") == "generic":
         from sentencing_cli.data.generic import read_generic
 
         with phase(f"checking {cases}"):
             return spec, read_generic(path, spec, batch_size=batch_size)
     try:
+        if keys_later:
+            return spec, read_cases(path, spec, batch_size=batch_size, keys_later=True)
         with phase(f"checking {cases}"):  # the key scan reads the whole table once
             return spec, read_cases(path, spec, batch_size=batch_size)
     except DataError as exc:
@@ -759,9 +764,57 @@ def _replay_into(
     encoding: str | None = None,
     references: bool = True,
 ) -> dict[str, Any]:
+    from sentencing_cli.data.stream import KeysFirstError
+
+    spec = _spec(features, encoding)
+    if getattr(spec, "profile", "") != "generic" and _fits(configs, references):
+        # The fit's pass learns nothing: it follows the keys as it reads (no key scan first).
+        # A table it cannot take that way (out of order, a repeated id, any error) is read
+        # again the ordinary way, which reports what it reports.
+        try:
+            return _replay_opened(
+                cases, folder, configs, spec, batch_size, show_progress, started, references,
+                keys_later=True,
+            )  # fmt: skip
+        except KeysFirstError:
+            pass
+    return _replay_opened(
+        cases, folder, configs, spec, batch_size, show_progress, started, references
+    )
+
+
+def _spec(features: Any, encoding: str | None) -> Any:
+    """The feature spec: a path, None for the default, or a ``FeatureSpec`` already read; with
+    ``encoding`` as its source encoding when given."""
+    from sentencing_cli.data.features import FeatureSpec, load_feature_spec, with_encoding
+
+    spec = features if isinstance(features, FeatureSpec) else load_feature_spec(features)
+    return with_encoding(spec, encoding)
+
+
+def _fits(configs: dict[str, EngineConfig], references: bool) -> bool:
+    """Whether a replay of the built-in profile fits ``hindsight_ols`` first."""
     from sentencing_cli.engine.config import reference_configs
 
-    spec, stream = _open(cases, features, batch_size, encoding)
+    refs = reference_configs(configs) if references else {}
+    return any(c.rule == "hindsight_ols" for c in (*configs.values(), *refs.values()))
+
+
+def _replay_opened(
+    cases: str | Path,
+    folder: Path,
+    configs: dict[str, EngineConfig],
+    spec: Any,
+    batch_size: int,
+    show_progress: bool,
+    started: str,
+    references: bool,
+    keys_later: bool = False,
+) -> dict[str, Any]:
+    from sentencing_cli.data.stream import KeysFirstError
+    from sentencing_cli.engine.config import reference_configs
+
+    spec, stream = _open(cases, spec, batch_size, keys_later=keys_later)
     feat = _featuriser(spec)
     generic = getattr(spec, "profile", "") == "generic"
     # The references are replayed beside the algorithms, on the same batches. Not with delayed
@@ -773,6 +826,8 @@ def _replay_into(
     if generic and group_column is None:
         ref_configs.pop("group_median", None)
     states = initial_states({**configs, **ref_configs}, feat.dim, list(feat.names))
+    if keys_later and not any(_unfitted_ols(s) for s in states.values()):
+        raise KeysFirstError  # (only a pass that learns nothing may read before the keys)
     with contextlib.ExitStack() as stack:
         tables: Iterable[Any] = stream
         if any(_unfitted_ols(s) for s in states.values()):
