@@ -784,11 +784,12 @@ def _replay_into(
 
 
 def _spec(features: Any, encoding: str | None) -> Any:
-    """The feature spec: a path, None for the default, or a ``FeatureSpec`` already read; with
-    ``encoding`` as its source encoding when given."""
-    from sentencing_cli.data.features import FeatureSpec, load_feature_spec, with_encoding
+    """The feature spec: a path, None for the default, or a spec already read (a
+    ``FeatureSpec`` or a generic one); with ``encoding`` as its source encoding when given."""
+    from sentencing_cli.data.features import load_feature_spec, with_encoding
 
-    spec = features if isinstance(features, FeatureSpec) else load_feature_spec(features)
+    read = features is not None and not isinstance(features, str | Path)  # (a generic one too)
+    spec = features if read else load_feature_spec(features)
     return with_encoding(spec, encoding)
 
 
