@@ -566,10 +566,10 @@ def _open(
         with phase(f"checking {cases}"):
             return spec, read_generic(path, spec, batch_size=batch_size)
     try:
-        if keys_later:
-            return spec, read_cases(path, spec, batch_size=batch_size, keys_later=True)
-        with phase(f"checking {cases}"):  # the key scan reads the whole table once
-            return spec, read_cases(path, spec, batch_size=batch_size)
+        # sniffing and hashing the file, then (unless keys_later) the key scan, which reads the
+        # whole table once
+        with phase(f"checking {cases}"):
+            return spec, read_cases(path, spec, batch_size=batch_size, keys_later=keys_later)
     except DataError as exc:
         if ": missing required column" not in str(exc):
             raise
