@@ -41,7 +41,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import platform
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Generator, Iterable, Iterator
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -359,7 +359,12 @@ class PredictionWriter:
             "learned": pa.array(np.asarray(batch.learn, np.bool_)),
         }
         if self.flags:  # 0/1 in phi, as the model saw it; one gather of the flag columns
-            set_ = np.ascontiguousarray((batch.phi[:n, list(self.flags.values())] != 0.0).T)
+            at = list(self.flags.values())
+            if at == list(range(at[0], at[0] + len(at))):  # adjacent (the bundled spec's): a
+                block = batch.phi[:n, at[0] : at[-1] + 1]  # view, 2 ms less per batch than a gather
+            else:
+                block = batch.phi[:n, at]
+            set_ = np.ascontiguousarray((block != 0.0).T)
             for f, values in zip(self.flags, set_, strict=True):
                 cols[FLAG_PREFIX + f] = pa.array(values)
         for a in self.algorithms:
@@ -541,25 +546,30 @@ def _check_input(cases: str | Path) -> None:
 
 
 def _open(
-    cases: str | Path, features: Any, batch_size: int, encoding: str | None = None
+    cases: str | Path,
+    features: Any,
+    batch_size: int,
+    encoding: str | None = None,
+    keys_later: bool = False,
 ) -> tuple[Any, Any]:
     """The feature spec (a path, None for the default, or a ``FeatureSpec`` already read; with
-    ``encoding`` as its source encoding when given) and the case stream."""
-    from sentencing_cli.data.features import FeatureSpec, load_feature_spec, with_encoding
+    ``encoding`` as its source encoding when given) and the case stream (``keys_later``: see
+    :func:`~sentencing_cli.data.stream.read_cases`)."""
     from sentencing_cli.data.stream import read_cases
 
     path = Path(cases)
     _check_input(cases)
-    spec = features if isinstance(features, FeatureSpec) else load_feature_spec(features)
-    spec = with_encoding(spec, encoding)
+    spec = _spec(features, encoding)
     if getattr(spec, "profile", "article234") == "generic":
         from sentencing_cli.data.generic import read_generic
 
         with phase(f"checking {cases}"):
             return spec, read_generic(path, spec, batch_size=batch_size)
     try:
-        with phase(f"checking {cases}"):  # the key scan reads the whole table once
-            return spec, read_cases(path, spec, batch_size=batch_size)
+        # sniffing and hashing the file, then (unless keys_later) the key scan, which reads the
+        # whole table once
+        with phase(f"checking {cases}"):
+            return spec, read_cases(path, spec, batch_size=batch_size, keys_later=keys_later)
     except DataError as exc:
         if ": missing required column" not in str(exc):
             raise
@@ -593,6 +603,46 @@ def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any
 #: (each batch's ``phi`` is 65,536 x ``dim`` doubles, 37 MB by default: see ``_featurised_ahead``).
 READ_AHEAD = 1
 WRITE_BEHIND = 1
+#: ``phi`` buffers of the hindsight fit's pass: one being filled, one waiting, one being summed
+#: (the featuriser fills batch ``i + 3`` only once the fit has taken batch ``i + 1``).
+FIT_RING = 3
+
+
+def _in_ring(feat: Any, tables: Iterable[Any], size: int) -> Iterator[Any]:
+    """Each of ``tables`` featurised, its ``phi`` filled into a ring of ``size`` buffers (the
+    ``i``-th batch's into buffer ``i % size``): the caller must be done with a batch's ``phi``
+    ``size - 1`` batches later. Fresh 37 MB arrays would be paged in by the kernel, batch after
+    batch (a buffer above glibc's 32 MB threshold is mapped anew on every allocation).
+
+    >>> from sentencing_cli.data.features import Featuriser, FeatureSpec
+    >>> import pyarrow as pa
+    >>> from sentencing_cli.data.coerce import coerce_batch
+    >>> raw = pa.table(
+    ...     {
+    ...         "case_id": ["a", "b"],
+    ...         "judgment_date": ["2020-01-01", "2020-01-02"],
+    ...         "sentence_months": ["10", "12"],
+    ...         "victims_minor": ["1", "2"],
+    ...     }
+    ... )
+    >>> t, _ = coerce_batch(raw, np.array([1, 2]), {c: c for c in raw.column_names}, "x.csv")
+    >>> feat = Featuriser(FeatureSpec(numeric=("victims_minor",)))
+    >>> b = list(_in_ring(feat, [t.slice(0, 1), t.slice(1, 1), t.slice(0, 1)], 2))
+    >>> [x.phi.tolist() for x in b]  # (read before the ring refills a buffer: one at a time)
+    [[[1.0, 1.0]], [[1.0, 2.0]], [[1.0, 1.0]]]
+    >>> np.shares_memory(b[0].phi, b[2].phi), np.shares_memory(b[0].phi, b[1].phi)
+    (True, False)
+    """
+    ring: list[np.ndarray] = []
+    try:
+        for i, table in enumerate(tables):
+            batch = feat.transform(table, out=ring[i % size] if len(ring) == size else None)
+            if len(ring) < size:
+                ring.append(batch.phi)
+            yield batch
+    finally:  # a generator given (another stage's thread, io/background.py) stops with this one
+        if isinstance(tables, Generator):
+            tables.close()
 
 
 def _featurised_ahead(
@@ -613,17 +663,8 @@ def _featurised_ahead(
     (a :class:`~sentencing_cli.io.background.Behind` of that depth; the writer may read ``phi``,
     e.g. the flag columns).
     """
-    size = depth + behind + 3
-    ring: list[np.ndarray] = []
-
-    def produce() -> Iterator[Any]:
-        for i, table in enumerate(tables):
-            batch = feat.transform(table, out=ring[i % size] if len(ring) == size else None)
-            if len(ring) < size:
-                ring.append(batch.phi)
-            yield batch
-
-    with contextlib.closing(ahead(produce(), depth)) as feed:
+    featurised = ahead(_in_ring(feat, tables, depth + behind + 3), depth, "sentencing-read")
+    with contextlib.closing(featurised) as feed:
         for batch in feed:
             counts.add(batch)
             yield batch
@@ -723,9 +764,58 @@ def _replay_into(
     encoding: str | None = None,
     references: bool = True,
 ) -> dict[str, Any]:
+    from sentencing_cli.data.stream import KeysFirstError
+
+    spec = _spec(features, encoding)
+    if getattr(spec, "profile", "") != "generic" and _fits(configs, references):
+        # The fit's pass learns nothing: it follows the keys as it reads (no key scan first).
+        # A table it cannot take that way (out of order, a repeated id, any error) is read
+        # again the ordinary way, which reports what it reports.
+        try:
+            return _replay_opened(
+                cases, folder, configs, spec, batch_size, show_progress, started, references,
+                keys_later=True,
+            )  # fmt: skip
+        except KeysFirstError:
+            pass
+    return _replay_opened(
+        cases, folder, configs, spec, batch_size, show_progress, started, references
+    )
+
+
+def _spec(features: Any, encoding: str | None) -> Any:
+    """The feature spec: a path, None for the default, or a spec already read (a
+    ``FeatureSpec`` or a generic one); with ``encoding`` as its source encoding when given."""
+    from sentencing_cli.data.features import load_feature_spec, with_encoding
+
+    read = features is not None and not isinstance(features, str | Path)  # (a generic one too)
+    spec = features if read else load_feature_spec(features)
+    return with_encoding(spec, encoding)
+
+
+def _fits(configs: dict[str, EngineConfig], references: bool) -> bool:
+    """Whether a replay of the built-in profile fits ``hindsight_ols`` first."""
     from sentencing_cli.engine.config import reference_configs
 
-    spec, stream = _open(cases, features, batch_size, encoding)
+    refs = reference_configs(configs) if references else {}
+    return any(c.rule == "hindsight_ols" for c in (*configs.values(), *refs.values()))
+
+
+def _replay_opened(
+    cases: str | Path,
+    folder: Path,
+    configs: dict[str, EngineConfig],
+    spec: Any,
+    batch_size: int,
+    show_progress: bool,
+    started: str,
+    references: bool,
+    keys_later: bool = False,
+) -> dict[str, Any]:
+    from sentencing_cli.data.stream import KeysFirstError
+    from sentencing_cli.engine.config import reference_configs
+
+    spec, stream = _open(cases, spec, batch_size, keys_later=keys_later)
     feat = _featuriser(spec)
     generic = getattr(spec, "profile", "") == "generic"
     # The references are replayed beside the algorithms, on the same batches. Not with delayed
@@ -737,6 +827,8 @@ def _replay_into(
     if generic and group_column is None:
         ref_configs.pop("group_median", None)
     states = initial_states({**configs, **ref_configs}, feat.dim, list(feat.names))
+    if keys_later and not any(_unfitted_ols(s) for s in states.values()):
+        raise KeysFirstError  # (only a pass that learns nothing may read before the keys)
     with contextlib.ExitStack() as stack:
         tables: Iterable[Any] = stream
         if any(_unfitted_ols(s) for s in states.values()):
@@ -773,12 +865,15 @@ def _fit_first(
         spill = stack.enter_context(BatchSpill(folder))
         source, again = spill.keep(stream), spill
     feat = _featuriser(spec)
-    # read, check, spill and featurise in a thread of their own, the fit's sums in this one (each
-    # batch's phi is its own: the fit may keep rows of it until its next block); the thread is
-    # stopped (`feed` closed) before the spill is closed, whatever happens
+    # three stages, each in a thread of its own: read, check and spill; featurise (into a ring
+    # of FIT_RING buffers: the fit holds no row of a batch's phi after its turn); the fit's
+    # sums, in this one. The threads are stopped (`feed` closed, which closes the stage before
+    # it) before the spill is closed, whatever happens.
+    checked = ahead(source, 1, "sentencing-check")
+    featurised = ahead(_in_ring(feat, checked, FIT_RING), 1, "sentencing-featurise")
     with (
         progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar,
-        contextlib.closing(ahead(feat.transform(table) for table in source)) as feed,
+        contextlib.closing(featurised) as feed,
     ):
 
         def counted() -> Iterator[Any]:
@@ -822,19 +917,27 @@ def _replay_pass(
         ReferenceWriter(folder / REFERENCES, ref_configs, transform) if ref_configs else None
     )
 
-    def write(item: tuple[Any, dict[str, np.ndarray]]) -> None:
-        batch, preds = item
-        writer.write(batch, preds)
-        if ref_writer is not None:
-            ref_writer.write(batch, preds)
+    # each file is written in a thread of its own, at most WRITE_BEHIND batches behind (the depth
+    # _featurised_ahead's ring allows: the predictions' writer reads phi, the flag columns)
+    behind = Behind(lambda item: writer.write(*item), WRITE_BEHIND, "sentencing-write")
+    ref_behind = (
+        Behind(lambda item: ref_writer.write(*item), WRITE_BEHIND, "sentencing-write-refs")
+        if ref_writer is not None
+        else None
+    )
 
-    behind = Behind(write, depth=WRITE_BEHIND)  # (the depth _featurised_ahead's ring allows)
+    def put(batch: Any, preds: dict[str, np.ndarray]) -> None:
+        behind.put((batch, preds))
+        if ref_behind is not None:
+            ref_behind.put((batch, preds))
+
     try:
         # reading, checking and featurising run ahead, writing behind, each in a thread of its
         # own; the kernels in this one (see io/background.py)
         with (
             progress(stream.n_rows, show_progress) as bar,
             behind,
+            ref_behind if ref_behind is not None else contextlib.nullcontext(),
             contextlib.closing(_featurised_ahead(tables, feat, counts, bar)) as feed,
         ):
             batches: Iterable[Any] = feed
@@ -842,16 +945,15 @@ def _replay_pass(
                 batches = _with_group(batches, group_column)
             if generic and spec.predict_at is not None:
                 times = stream.table.column(spec.predict_at).to_numpy(zero_copy_only=False)
-                states = replay_delayed(
-                    batches, states, times, sink=lambda b, p: behind.put((b, p))
-                )
+                states = replay_delayed(batches, states, times, sink=put)
             else:
-                states = replay_batches(batches, states, sink=lambda b, p: behind.put((b, p)))
+                states = replay_batches(batches, states, sink=put)
     finally:
-        if not behind.running:  # (else interrupted mid-write: the staging folder goes whole)
+        # (a writer still running was interrupted mid-write: the staging folder goes whole)
+        if not behind.running:
             writer.close()
-            if ref_writer is not None:
-                ref_writer.close()
+        if ref_writer is not None and ref_behind is not None and not ref_behind.running:
+            ref_writer.close()
     if counts.read == 0:
         raise DataError(f"{cases}: the table has no cases")
     states = _with_meta(states, feat, counts, stream.source_sha256)
