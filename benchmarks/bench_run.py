@@ -67,10 +67,15 @@ def run_argv(out: Path) -> list[str]:
 def same_as_committed(out: Path) -> list[str]:
     """The committed files of ``reports/sample/`` that ``out`` does not reproduce exactly."""
     ref = ROOT / "reports" / "sample"
+    # the committed files only: a run leaves the untracked ones (manifest.json, report.html,
+    # predictions.parquet, ...; see reports/sample/.gitignore) beside them, with timestamps
+    tracked = subprocess.run(
+        ["git", "ls-files", "-z", "."], cwd=ref, capture_output=True, text=True, check=True
+    ).stdout.split("\0")
     bad = []
-    for path in sorted(ref.rglob("*")):
-        rel = path.relative_to(ref)
-        if path.is_file() and path.name != ".gitignore":
+    for name in sorted(t for t in tracked if t):
+        path, rel = ref / name, Path(name)
+        if path.name != ".gitignore":
             other = out / rel
             if not other.is_file() or not filecmp.cmp(path, other, shallow=False):
                 bad.append(str(rel))
