@@ -25,7 +25,13 @@ from sentencing_cli.engine.algorithms import (
 from sentencing_cli.engine.losses import LOSSES
 from sentencing_cli.engine.presets import PAPER_ALGORITHMS
 from sentencing_cli.engine.reference import reference_replay
-from sentencing_cli.engine.references import MedianState, NormalEquations, running_median
+from sentencing_cli.engine.references import (
+    MedianState,
+    NormalEquations,
+    group_median,
+    reference_losses,
+    running_median,
+)
 
 NEW_LEARNERS = ("nlms", "adagrad", "rls")
 D = 4
@@ -233,6 +239,56 @@ def test_group_median_uses_the_group_and_falls_back_to_the_median() -> None:
     assert res.predictions.tolist() == [0.0, 10.0, 10.0, 12.0, 30.0, 11.0]
     with pytest.raises(ConfigError, match="group label"):
         replay(np.ones((6, 1)), y, config=EngineConfig(rule="group_median"))
+
+
+def test_group_median_puts_none_and_nan_groups_together_under_the_empty_label() -> None:
+    """A case without a group (None or NaN) belongs to one group, labelled "" in the states."""
+    y = np.array([10.0, 2.0, 20.0, 4.0])
+    g = np.array([None, "a", np.nan, None], dtype=object)
+    pred, states, overall = group_median(y, np.ones(4, bool), g, {}, MedianState())
+    # by hand: case 0, nothing learned anywhere yet: 0; case 1, the first of "a": the median of
+    # everything so far, {10}; case 2 (NaN, the group ""): its {10}; case 3 (None, ""): the
+    # median of {10, 20}
+    assert pred.tolist() == [0.0, 10.0, 10.0, 15.0]
+    assert sorted(states) == ["", "a"]
+    assert states[""].values.tolist() == [4.0, 10.0, 20.0]  # after the batch: cases 0, 2, 3
+    assert states["a"].values.tolist() == [2.0]
+    assert overall.values.tolist() == [2.0, 4.0, 10.0, 20.0]
+
+
+def test_the_medians_without_a_learned_case_predict_from_the_states() -> None:
+    """A batch whose cases are all unlearned (unknown outcomes): predictions from the states."""
+    one_three = MedianState(np.array([1.0, 3.0]), np.array([1, 1]))
+    pred, new = running_median(np.array([5.0, 6.0]), np.zeros(2, bool), one_three, empty=7.0)
+    assert pred.tolist() == [2.0, 2.0]  # the median of {1, 3}, twice
+    assert new.values.tolist() == [1.0, 3.0]
+    assert new.counts.tolist() == [1, 1]
+    pred, new = running_median(np.array([5.0]), np.zeros(1, bool), MedianState(), empty=7.0)
+    assert pred.tolist() == [7.0]  # no past at all: `empty`
+    assert new.size == 0
+    states = {"a": MedianState(np.array([5.0]), np.array([1])), "c": MedianState()}
+    g = np.array(["a", "b"], dtype=object)
+    pred, new_states, _ = group_median(
+        np.array([7.0, 9.0]), np.zeros(2, bool), g, states, one_three
+    )
+    assert pred.tolist() == [5.0, 2.0]  # a: its own {5}; b, no past: the overall {1, 3}
+    assert sorted(new_states) == ["a", "c"]  # b learned nothing: no state; c given: kept
+
+
+def test_hindsight_fit_of_a_single_case_is_its_minimum_norm_solution() -> None:
+    ne = NormalEquations(2)
+    ne.add(np.array([[1.0, 2.0]]), np.array([6.0]), np.ones(1, bool), 1.0)
+    # by hand: x theta = y - o = 5 with x = (1, 2); the minimum-norm theta is x 5 / |x|^2 = (1, 2)
+    np.testing.assert_allclose(ne.solve(), [1.0, 2.0], rtol=1e-12)
+
+
+def test_reference_losses_per_case_and_nan_where_not_learned() -> None:
+    y, pred = np.array([3.0, 2.0, 4.0]), np.array([1.0, 5.0, 5.0])
+    out = reference_losses(LOSSES["squared"], y, pred, np.array([True, False, True]), 0.0)
+    assert out[[0, 2]].tolist() == [4.0, 1.0]  # (y - x)^2 by hand
+    assert math.isnan(out[1])
+    out = reference_losses(LOSSES["relative"], y, pred, np.ones(3, bool), 0.0)
+    assert out.tolist() == [2 / 3, 1.5, 0.25]  # |y - x| / y by hand
 
 
 def test_hindsight_ols_is_the_least_squares_fit_of_the_whole_table() -> None:
