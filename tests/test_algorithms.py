@@ -282,6 +282,20 @@ def test_hindsight_fit_of_a_single_case_is_its_minimum_norm_solution() -> None:
     np.testing.assert_allclose(ne.solve(), [1.0, 2.0], rtol=1e-12)
 
 
+def test_hindsight_fit_gathers_a_later_larger_batch_of_learned_rows() -> None:
+    """The learned rows are gathered into a buffer kept from batch to batch: a later batch with
+    more learned rows than the buffer holds (here 4 against 2, with 4 features) must grow it."""
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(8, 4))
+    y = rng.normal(size=8)
+    learn = np.array([True, False, True, True, True, False, True, False])
+    ne = NormalEquations(4)
+    ne.add(x[:2], y[:2], learn[:2], 0.0)
+    ne.add(x[2:], y[2:], learn[2:], 0.0)
+    expected = np.linalg.lstsq(x[learn], y[learn], rcond=None)[0]
+    np.testing.assert_allclose(ne.solve(), expected, rtol=1e-10)
+
+
 def test_reference_losses_per_case_and_nan_where_not_learned() -> None:
     y, pred = np.array([3.0, 2.0, 4.0]), np.array([1.0, 5.0, 5.0])
     out = reference_losses(LOSSES["squared"], y, pred, np.array([True, False, True]), 0.0)
