@@ -525,13 +525,6 @@ def league_outputs() -> list[str]:
     return [*(f"figures/{f}.{ext}" for f in FIGURES for ext in ("png", "svg")), TABLE]
 
 
-def running_curves(league: League) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The running criterion of every row, sampled at about :data:`CURVE_POINTS` values of
-    ``k`` (computed by :func:`league_table`)."""
-    assert league.figures is not None
-    return league.figures.curves
-
-
 def write_league(league: League, folder: Path) -> dict[str, Path]:
     """Write the league's figures and CSV table into ``folder``; return the PNG paths."""
     import csv
