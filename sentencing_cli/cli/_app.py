@@ -53,6 +53,20 @@ class _OneLineErrors(TyperGroup):
     """The root group: a usage error (unknown option or command, bad value) is one line,
     ``error: <message> (see '<command> --help')``, exit code 2, instead of a framed panel."""
 
+    def get_help_option(self, ctx: Any) -> Any:
+        """The root's ``--help``, defaulting to ``False`` rather than ``None``.
+
+        typer coerces every parameter whose value is not a plain ``bool`` through a pydantic
+        ``TypeAdapter``; a ``--help`` left out of ``sentencing validate --help`` is ``None``, so
+        merely asking a command for its help imported pydantic (about 70 ms, a quarter of the
+        0.3 s the help may take). With a ``False`` default the flag is a plain ``bool`` and skips
+        the adapter; what ``--help`` does is unchanged.
+        """
+        option = super().get_help_option(ctx)
+        if option is not None and option.default is None:
+            option.default = False
+        return option
+
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
         if not standalone_mode:
             return super().main(*args, standalone_mode=False, **kwargs)

@@ -29,7 +29,6 @@ from sentencing_cli.cli.options import (
     engine_options,
     progress_on,
 )
-from sentencing_cli.io.progress import command_progress
 
 __all__ = ["fit_cmd", "predict_cmd", "replay_cmd", "report_cmd", "run_cmd"]
 
@@ -86,6 +85,7 @@ def replay_cmd(
 
     Example: sentencing replay cases.parquet --out runs/cases
     """
+    from sentencing_cli.io.progress import command_progress  # (rich.progress: not for --help)
     from sentencing_cli.pipeline.replay import replay_to_dir
 
     with command_progress(progress_on(quiet, as_json)):
@@ -145,6 +145,8 @@ def fit_cmd(
             "--resume continues the model file's own configuration;"
             " drop --model, --algorithms and the hyper-parameter options"
         )
+    from sentencing_cli.io.progress import command_progress  # (rich.progress: not for --help)
+
     with command_progress(progress_on(quiet, as_json)):
         summary = fit(
             cases,
@@ -178,6 +180,7 @@ def report_cmd(
 
     Example: sentencing report runs/cases --out reports/cases
     """
+    from sentencing_cli.io.progress import command_progress  # (rich.progress: not for --help)
     from sentencing_cli.report.figure_pool import figure_pool
 
     with command_progress(progress_on(quiet, as_json)), figure_pool():  # (as in `run`)
@@ -217,10 +220,11 @@ def run_cmd(
 
     Example: sentencing run            (then open reports/sample/report.html)
     """
-    from sentencing_cli.report.figure_pool import figure_pool
-
     # the report's figure workers start first: they import Matplotlib while this process
     # imports the pipeline (numba) and replays
+    from sentencing_cli.io.progress import command_progress  # (rich.progress: not for --help)
+    from sentencing_cli.report.figure_pool import figure_pool
+
     with command_progress(progress_on(quiet, as_json)), figure_pool():
         from sentencing_cli.pipeline.run import run
 
@@ -282,6 +286,7 @@ def predict_cmd(
 
     Example: sentencing predict model.json new-cases.csv --out predictions.parquet --interval 0.8
     """
+    from sentencing_cli.io.progress import command_progress  # (rich.progress: not for --help)
     from sentencing_cli.pipeline.predict import predict_cases
 
     with command_progress(progress_on(quiet, as_json)):
