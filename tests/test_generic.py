@@ -287,6 +287,20 @@ court = 2
     assert b.case_id.tolist() == ["1", "2", "3", "4"]  # no id: the row number
     assert b.learn.tolist() == [True, True, False, True]  # an empty target: predicted only
     assert b.judgment_date is None
+    # bit for bit, the zero signs included (-1.5 x 0 is -0.0), in a C-ordered matrix
+    hand = np.array([
+        [1, -1.5, 1, -1.5, 1, 0, 0],
+        [1, 0.5, 0, 0.0, 0, 1, 0],
+        [1, 2.5, 1, 2.5, 1, 0, 0],
+        [1, -1.5, 0, -0.0, 0, 0, 1],
+    ])  # fmt: skip
+    assert b.phi.flags.c_contiguous
+    assert b.phi.view(np.uint64).tolist() == hand.view(np.uint64).tolist()
+    # into a buffer (the replay's ring): larger than the batch and full of garbage beforehand
+    ring = np.full((6, 7), np.nan)
+    again = GenericFeaturiser(spec).transform(stream.read_all(), out=ring)
+    assert np.shares_memory(again.phi, ring)
+    assert again.phi.view(np.uint64).tolist() == hand.view(np.uint64).tolist()
 
 
 def test_bad_cells_are_file_row_column_errors(tmp_path: Path) -> None:

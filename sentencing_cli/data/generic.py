@@ -457,14 +457,21 @@ class GenericFeaturiser(Featuriser):
     ) -> GenericBatch:
         """Featurise one slice (in replay order), updating the vocabulary and the statistics.
 
-        ``out`` is accepted for the replay loop's signature and not used: ``phi`` is new.
+        As in :meth:`Featuriser.transform`, every feature is computed as a whole column, then
+        written into ``phi`` in one pass (:func:`~sentencing_cli.data.phi.fill_phi`): the
+        intercept, the numeric features, the flags and the interactions as dense rows, then a 1
+        in each categorical column's one-hot slot. ``out``: a C-ordered float64 buffer of at
+        least ``n`` rows and ``dim`` columns to fill instead of a new array (the replay's ring;
+        the caller must not keep the previous batch's ``phi`` then).
         """
+        from sentencing_cli.data.phi import fill_phi  # numba: only when featurising
+
         spec = self.gspec
         n = table.num_rows
-        phi = np.zeros((n, self.dim), dtype=np.float64, order="F")
+        dense = np.empty((len(self._fixed), n), dtype=np.float64)  # intercept .. interactions
         j = 0
         if spec.intercept:
-            phi[:, 0] = 1.0
+            dense[0] = 1.0
             j = 1
         values: dict[str, np.ndarray] = {}
         num = self._numeric(table)
@@ -473,16 +480,16 @@ class GenericFeaturiser(Featuriser):
         for name in spec.flags:
             values[name] = np.nan_to_num(_floats(table, name), nan=0.0)
         for name in (*spec.numeric, *spec.flags):
-            phi[:, j] = values[name]
+            dense[j] = values[name]
             j += 1
         for a, b in spec.interactions:
-            phi[:, j] = values[a] * values[b]  # interaction: product of the two features
+            dense[j] = values[a] * values[b]  # interaction: product of the two features
             j += 1
-        rows = np.arange(n)
-        for c in spec.categorical:
-            slots = self._slots(c, table.column(c))
-            hit = slots >= 0
-            phi[rows[hit], self._offsets[c] + slots[hit]] = 1.0
+        slots = np.empty((len(spec.categorical), n), dtype=np.int64)
+        for i, c in enumerate(spec.categorical):
+            slots[i] = self._slots(c, table.column(c))  # -1: no slot (fill_phi leaves zeros)
+        offsets = np.array([self._offsets[c] for c in spec.categorical], dtype=np.int64)
+        phi = fill_phi(out, dense, slots, offsets, self.dim)
         y_orig = _floats(table, spec.target)
         tf = spec.target_transform
         lower = forward_target(_bound_values(table, spec.lower, -np.inf), tf)
@@ -506,7 +513,7 @@ class GenericFeaturiser(Featuriser):
         return GenericBatch(
             case_id=case_id,
             judgment_date=_dates(table, spec.date),
-            phi=np.ascontiguousarray(phi),
+            phi=phi,
             y=y,
             y_original=y_orig,
             lower=lower,
