@@ -11,3 +11,7 @@ import os
 import tempfile
 
 os.environ.setdefault("NUMBA_CACHE_DIR", tempfile.mkdtemp(prefix="sentencing-numba-"))
+
+# The package pins numba's target CPU when it is imported (engine/codegen.py); a test module that
+# imported numba first would get the host's code instead. Import it before any test module.
+import sentencing_cli  # noqa: F401

@@ -34,6 +34,12 @@ _API: dict[str, str] = {
     "predict": "sentencing_cli.engine.models",
 }
 
+from sentencing_cli.engine.codegen import pin_numba_target  # noqa: E402  (standard library only)
+
+# One machine code for every x86-64-v3 CPU, so that a replay gives the same bits on every machine
+# (engine/codegen.py); set before anything imports numba.
+pin_numba_target()
+
 from sentencing_cli.errors import (  # noqa: E402  (light: no third-party imports)
     ConfigError,
     DataError,

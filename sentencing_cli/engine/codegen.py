@@ -1,0 +1,109 @@
+"""The machine code numba compiles the engine for: one x86-64 level, the same on every machine.
+
+numba compiles each kernel for the CPU it runs on: LLVM's model of the host (``znver4``,
+``icelake-server``, ...) and every feature the host has. The kernels' loops over the features
+(``phi' theta``, ``|phi|^2``) are compiled with ``reassoc`` (``docs/performance.md``), so LLVM
+may split each sum into as many partial sums as its vectors hold, and the vector width it picks
+depends on the CPU model: 256 bits for Intel's AVX-512 server models, Zen 3 and plain
+``x86-64-v3``; 512 bits for AMD Zen 4 (``znver4``). A different split rounds differently: on a
+Zen 4 machine the bundled sample's predictions of both algorithms moved by one or two units in
+the last place from the 30th case on, and the committed ``reports/sample/`` and the 200,000-case
+regression baselines no longer reproduced. A researcher replaying the same table on two machines
+should get the same bytes.
+
+So, before numba is first imported, :func:`pin_numba_target` asks numba for LLVM's
+``x86-64-v3`` CPU (AVX2, FMA, BMI2: Intel Haswell, AMD Zen 1 and every later x86-64 CPU) with no
+extra features, through numba's own settings ``NUMBA_CPU_NAME`` and ``NUMBA_CPU_FEATURES``.
+It does nothing when:
+
+* the user set either variable (their choice is kept);
+* numba is already imported (its settings are read at import; the host's code is used);
+* the machine is not x86-64, or not Linux (its features are read from ``/proc/cpuinfo``), or
+  lacks one of the level's features (``x86-64-v3`` code would not run there).
+
+In those cases the engine compiles for the host as numba does by default, and results may differ
+from this platform's in the last bits. The price, measured on the Zen 4 machine: the compiled
+replay of 400,000 cases with 37 features takes 33.9 ms of CPU instead of 32.3 ms (medians of 7,
+three alternating runs each: 4-5% slower kernels, under 1% of a replay from a file;
+``benchmarks/RESULTS.md``).
+
+Only the standard library is imported here: :mod:`sentencing_cli`'s ``__init__`` calls
+:func:`pin_numba_target`, and ``sentencing --help`` must stay light.
+
+>>> x86_64_v3_flags("flags : fpu sse4_2 avx avx2 bmi1 bmi2 f16c fma abm movbe xsave")
+False
+>>> sorted(V3_FLAGS - set("avx avx2 bmi1 bmi2 f16c fma abm movbe xsave".split()))
+['cx16', 'lahf_lm', 'popcnt', 'sse4_1', 'sse4_2', 'ssse3']
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+from collections.abc import MutableMapping
+from pathlib import Path
+
+__all__ = ["CPU_NAME", "V3_FLAGS", "pin_numba_target", "x86_64_v3_flags"]
+
+#: LLVM's name of the x86-64 microarchitecture level the engine is compiled for.
+CPU_NAME = "x86-64-v3"
+
+#: ``/proc/cpuinfo`` flags of the x86-64-v2 and -v3 levels (``abm``: LZCNT, ``lahf_lm``: LAHF in
+#: 64-bit mode); a CPU with all of them runs ``x86-64-v3`` code.
+V3_FLAGS = frozenset(
+    {"cx16", "lahf_lm", "popcnt", "sse4_1", "sse4_2", "ssse3"}  # x86-64-v2
+    | {"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave"}  # v3
+)
+
+
+def x86_64_v3_flags(cpuinfo: str) -> bool:
+    """Whether every CPU listed in ``cpuinfo`` (the text of ``/proc/cpuinfo``) has
+    :data:`V3_FLAGS` (False if it lists none).
+
+    >>> line = "flags\\t: " + " ".join(sorted(V3_FLAGS)) + " avx512f"
+    >>> x86_64_v3_flags(line + "\\n\\n" + line), x86_64_v3_flags(line.replace(" fma", ""))
+    (True, False)
+    >>> x86_64_v3_flags("processor : 0\\n")
+    False
+    """
+    found = False
+    for line in cpuinfo.splitlines():
+        key, sep, value = line.partition(":")
+        if sep and key.strip() == "flags":
+            if not V3_FLAGS.issubset(value.split()):
+                return False
+            found = True
+    return found
+
+
+def pin_numba_target(
+    environ: MutableMapping[str, str] | None = None, cpuinfo: Path = Path("/proc/cpuinfo")
+) -> str | None:
+    """Set ``NUMBA_CPU_NAME`` to :data:`CPU_NAME` and ``NUMBA_CPU_FEATURES`` to empty in
+    ``environ`` (``os.environ``: numba reads both when it is imported, and the figure and sweep
+    workers inherit them) where that is safe and nobody chose otherwise; return the CPU name
+    set, or None (see the module's docstring for when).
+
+    >>> env = {"NUMBA_CPU_NAME": "generic"}
+    >>> pin_numba_target(env), env
+    (None, {'NUMBA_CPU_NAME': 'generic'})
+    """
+    env = os.environ if environ is None else environ
+    if "NUMBA_CPU_NAME" in env or "NUMBA_CPU_FEATURES" in env:
+        return None
+    if "numba" in sys.modules:  # too late: numba read its settings when it was imported
+        return None
+    if platform.machine().lower() not in ("x86_64", "amd64") or not sys.platform.startswith(
+        "linux"
+    ):
+        return None
+    try:
+        text = cpuinfo.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return None
+    if not x86_64_v3_flags(text):
+        return None
+    env["NUMBA_CPU_NAME"] = CPU_NAME
+    env["NUMBA_CPU_FEATURES"] = ""  # LLVM's features of that CPU, not the host's
+    return CPU_NAME
