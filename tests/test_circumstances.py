@@ -36,6 +36,25 @@ def test_sums_by_hand() -> None:
     assert math.isnan(s.se(s.s1_all - s.s1_with, s.s2_all - s.s2_with, s.n_all - s.n_with)[0, 0])
 
 
+def test_group_error_sums_are_the_bits_of_bincount() -> None:
+    # the compiled per-group sums against np.bincount (the reference): counts, and each
+    # series' sums of the errors and of their squares, bit for bit
+    from sentencing_cli.report._sums import group_error_sums
+
+    rng = np.random.default_rng(7)
+    gid = rng.integers(0, 5, 4001)
+    gid[gid == 3] = 2  # a group with no case
+    err = rng.normal(0, 10, (4001, 3))
+    n, s1, s2 = group_error_sums(gid, err, 6)
+    np.testing.assert_array_equal(n, np.bincount(gid, minlength=6))
+    for j in range(3):
+        np.testing.assert_array_equal(s1[:, j], np.bincount(gid, weights=err[:, j], minlength=6))
+        want = np.bincount(gid, weights=err[:, j] ** 2, minlength=6)
+        np.testing.assert_array_equal(s2[:, j], want)
+    with pytest.raises(ValueError, match="outside"):
+        group_error_sums(gid, err, 4)
+
+
 def test_rolling_window_by_hand_across_batches() -> None:
     # values 1..6, window 2: the means of (1,2), (2,3), ..., (5,6) = 1.5 ... 5.5, ends at 2..6
     r = _Rolling(6, 2, 1)

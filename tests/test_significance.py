@@ -161,6 +161,24 @@ def test_compiled_case_sums_are_the_bits_of_bincount_of_case_terms(
     one = np.zeros((1, len(names), 1))
     case_sums(y, p, special, exempt, oracle, None, one, WITHIN, CAIL_THRESHOLDS)
     np.testing.assert_array_equal(one[0, :, 0], got[0, :, 0])
+    # the targets' logs computed once (for several prediction columns) and handed in, in two
+    # calls that add to the same sums: still np.bincount of all the cases in order
+    from sentencing_cli.report._sums import target_logs
+
+    # the log CAIL2018 takes of y, by hand: C's log1p (math.log1p; numpy's own log1p differs
+    # in the last bit for a few percent of values, so the kernel never mixes the two)
+    yc = np.where(np.isfinite(y), y, 0.0)  # a missing y (with or without an exemption): 0
+    np.testing.assert_array_equal(target_logs(y, exempt), [math.log1p(v) for v in yc])
+    two = np.zeros((3, len(names), 7))
+    for part in (slice(0, 1234), slice(1234, n)):
+
+        def cut(a: np.ndarray | None, part: slice = part) -> np.ndarray | None:
+            return None if a is None else a[part]
+
+        logs = target_logs(y[part], cut(exempt))
+        case_sums(y[part], p[part], cut(special), cut(exempt), cut(oracle), ids[:, part], two,
+                  WITHIN, CAIL_THRESHOLDS, logs)  # fmt: skip
+    np.testing.assert_array_equal(two, got)
 
 
 def test_comparisons_sharing_their_draws_equal_each_alone(monkeypatch: pytest.MonkeyPatch) -> None:

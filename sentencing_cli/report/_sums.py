@@ -20,6 +20,7 @@ __all__ = [
     "compact_finite",
     "criterion_differences",
     "criterion_errors",
+    "group_error_sums",
     "hexbin_counts",
     "hexbin_grid",
     "histogram_counts",
@@ -30,6 +31,7 @@ __all__ = [
     "resample_sums_with_tails",
     "running_points",
     "tail_sums",
+    "target_logs",
 ]
 
 
@@ -53,6 +55,28 @@ def bincounts(ids: np.ndarray, n_groups: int, weights: np.ndarray) -> np.ndarray
 
 
 @numba.njit(cache=True, nogil=True)
+def _target_logs(y: np.ndarray, exempt: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    typed = exempt.size > 0
+    for i in range(y.size):
+        yi = y[i]
+        yc = 0.0 if (typed and exempt[i] and not np.isfinite(yi)) else yi
+        out[i] = np.log1p(yc if np.isfinite(yc) else 0.0)
+
+
+def target_logs(y: np.ndarray, exempt: np.ndarray | None) -> np.ndarray:
+    """``log(y + 1)`` of each case as CAIL2018's distance takes it (an exemption without a month
+    term as 0 months, another missing ``y`` as 0): the value :func:`case_sums` computes for
+    every prediction column, computed once for all of them (the same function, the same bits).
+
+    >>> target_logs(np.array([0.0, np.nan, np.e - 1.0]), None).tolist()
+    [0.0, 0.0, 1.0]
+    """
+    out = np.empty(np.size(y))
+    _target_logs(_c(y), np.zeros(0, np.bool_) if exempt is None else _b(exempt), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def _case_sums(  # pragma: no cover  (compiled; checked against metrics.case_terms)
     y: np.ndarray,
     pred: np.ndarray,
@@ -64,14 +88,20 @@ def _case_sums(  # pragma: no cover  (compiled; checked against metrics.case_ter
     within: np.ndarray,
     cail_t: np.ndarray,
     cail_v: np.ndarray,
+    log_y: np.ndarray,
+    rows: int,
 ) -> None:
+    # out: (groupings, n_groups, rows), each case's terms side by side (one short vector added
+    # to its group's row of every grouping, instead of rows scattered adds)
     n = y.size
     k = ids.shape[0]
     grouped = ids.shape[1] > 0  # no ids: one grouping, every case in group 0
     typed = special.size > 0
     with_oracle = oracle.size > 0
+    with_logs = log_y.size > 0
     n_within = within.size
     n_cail = cail_t.size
+    t = np.zeros(rows)
     for i in range(n):
         yi = y[i]
         pi = pred[i]
@@ -84,43 +114,39 @@ def _case_sums(  # pragma: no cover  (compiled; checked against metrics.case_ter
         yc = 0.0 if (typed and exempt[i] and not month) else yi
         known = np.isfinite(yc)
         pc = pi if (pi != pi or pi >= 0.0) else 0.0  # np.maximum(pred, 0.0)
-        v = abs(np.log1p(yc if known else 0.0) - np.log1p(pc))
+        ly = log_y[i] if with_logs else np.log1p(yc if known else 0.0)
+        v = abs(ly - np.log1p(pc))
         score = 0.0
-        for t in range(n_cail):  # the smallest threshold that v is under
-            if v <= cail_t[t]:
-                score = cail_v[t]
+        for c in range(n_cail):  # the smallest threshold that v is under
+            if v <= cail_t[c]:
+                score = cail_v[c]
                 break
         cail = score if known else np.nan
         if typed and special[i]:
             cail = 0.0
         has_cail = np.isfinite(cail)
-        t_month = 1.0 if month else 0.0
-        t_scored = 1.0 if scored else 0.0
-        t_cail = 1.0 if has_cail else 0.0
-        s_cail = cail if has_cail else 0.0
-        t_abs = abs(err)
-        t_sq = err * err  # err ** 2
-        t_oracle = r_oracle = 0.0
+        t[0] = 1.0
+        t[1] = 1.0 if month else 0.0
+        t[2] = 1.0 if scored else 0.0
+        t[3] = rel
+        t[4] = abs(err)
+        t[5] = err * err  # err ** 2
+        t[6] = 1.0 if has_cail else 0.0
+        t[7] = cail if has_cail else 0.0
+        for w in range(n_within):
+            t[8 + w] = 1.0 if (scored and rel <= within[w]) else 0.0
         if with_oracle:
+            t_oracle = r_oracle = 0.0
             oi = oracle[i]
             if np.isfinite(oi):
                 t_oracle = 1.0
                 r_oracle = (oi - pi) * (oi - pi)
+            t[8 + n_within] = t_oracle
+            t[9 + n_within] = r_oracle
         for g in range(k):
             j = ids[g, i] if grouped else 0
-            out[g, 0, j] += 1.0
-            out[g, 1, j] += t_month
-            out[g, 2, j] += t_scored
-            out[g, 3, j] += rel
-            out[g, 4, j] += t_abs
-            out[g, 5, j] += t_sq
-            out[g, 6, j] += t_cail
-            out[g, 7, j] += s_cail
-            for w in range(n_within):
-                out[g, 8 + w, j] += 1.0 if (scored and rel <= within[w]) else 0.0
-            if with_oracle:
-                out[g, 8 + n_within, j] += t_oracle
-                out[g, 9 + n_within, j] += r_oracle
+            for r in range(rows):
+                out[g, j, r] += t[r]
 
 
 def case_sums(
@@ -133,6 +159,7 @@ def case_sums(
     out: np.ndarray,
     within: tuple[float, ...],
     cail: tuple[tuple[float, float], ...],
+    log_y: np.ndarray | None = None,
 ) -> None:
     """Add the per-case terms of :func:`sentencing_cli.report.metrics.case_terms` (rows in
     ``metrics.SUMS`` order; the two oracle rows only with ``oracle``) of every case, in case
@@ -143,7 +170,9 @@ def case_sums(
     ``ids`` has shape ``(k, n)`` (int64; None: one grouping, every case in group 0), ``out``
     ``(k, rows, n_groups)`` (float64, C-ordered, added to in place);
     ``special`` and ``exempt`` are the sentence types' masks (None: a generic table); ``within``
-    the tolerances and ``cail`` the ``(threshold, score)`` pairs, thresholds ascending.
+    the tolerances and ``cail`` the ``(threshold, score)`` pairs, thresholds ascending;
+    ``log_y``: :func:`target_logs` of ``y`` and ``exempt``, when several prediction columns
+    are summed against the same ``y`` (else computed here, the same values).
 
     >>> out = np.zeros((1, 13, 1))
     >>> case_sums(
@@ -166,8 +195,12 @@ def case_sums(
         raise ValueError("case_sums: out must be C-ordered of shape (groupings, rows, n_groups)")
     if ids is not None and (ids.shape[1] != y.size or (ids.size and ids.max() >= out.shape[2])):
         raise ValueError("case_sums: ids must have one column per case, each below n_groups")
+    if log_y is not None and np.size(log_y) != np.size(y):
+        raise ValueError("case_sums: log_y must have one value per case")
     empty_b = np.zeros(0, dtype=np.bool_)
     f = np.ascontiguousarray
+    # the sums with each group's terms side by side: out's values, added to, then put back
+    work = np.ascontiguousarray(out[:, :rows, :].transpose(0, 2, 1))
     _case_sums(
         f(y, dtype=np.float64),
         f(pred, dtype=np.float64),
@@ -175,11 +208,14 @@ def case_sums(
         empty_b if exempt is None else f(exempt, dtype=np.bool_),
         np.zeros(0) if oracle is None else f(oracle, dtype=np.float64),
         np.zeros((1, 0), np.int64) if ids is None else f(ids, dtype=np.int64),
-        out,
+        work,
         np.array(within, dtype=np.float64),
         np.array([t for t, _ in cail], dtype=np.float64),
         np.array([v for _, v in cail], dtype=np.float64),
+        np.zeros(0) if log_y is None else f(log_y, dtype=np.float64),
+        rows,
     )
+    out[:, :rows, :] = work.transpose(0, 2, 1)
 
 
 #: Cases per partial sum of :func:`lagged_products` (two-level summation: accurate and fixed).
@@ -342,6 +378,44 @@ def centred_lagged_products(d: np.ndarray, mean: float, lags: int) -> np.ndarray
     out = np.zeros(lags + 1)
     _centred_lagged_products(_c(d), float(mean), int(lags), out)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _group_error_sums(
+    gid: np.ndarray, err: np.ndarray, n: np.ndarray, s1: np.ndarray, s2: np.ndarray
+) -> None:  # pragma: no cover  (compiled; checked against np.bincount)
+    ns = err.shape[1]
+    for i in range(gid.size):
+        g = gid[i]
+        n[g] += 1
+        for j in range(ns):
+            e = err[i, j]
+            s1[g, j] += e
+            s2[g, j] += e * e  # err ** 2
+
+
+def group_error_sums(
+    gid: np.ndarray, err: np.ndarray, m: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per group ``g < m``: the number of cases, and for every column ``j`` of ``err`` (shape
+    ``(n, ns)``) the sums of ``err[:, j]`` and of ``err[:, j] ** 2``, each added in case order
+    from 0.0 as ``np.bincount(gid, weights=..., minlength=m)`` adds them (the same bits).
+
+    >>> n, s1, s2 = group_error_sums(np.array([0, 1, 0]), np.array([[1.0], [2.0], [-3.0]]), 3)
+    >>> n.tolist(), s1.tolist(), s2.tolist()
+    ([2, 1, 0], [[-2.0], [2.0], [0.0]], [[10.0], [4.0], [0.0]])
+    """
+    gid = np.ascontiguousarray(gid, np.int64)
+    err = np.ascontiguousarray(err, np.float64)
+    if err.ndim != 2 or err.shape[0] != gid.size:
+        raise ValueError("group_error_sums: err must have one row per case")
+    if gid.size and (gid.min() < 0 or gid.max() >= m):
+        raise ValueError("group_error_sums: a group id is outside [0, m)")
+    n = np.zeros(m, np.int64)
+    s1 = np.zeros((m, err.shape[1]))
+    s2 = np.zeros((m, err.shape[1]))
+    _group_error_sums(gid, err, n, s1, s2)
+    return n, s1, s2
 
 
 # ------------------------------------------------------------------------------ the league's
@@ -636,6 +710,10 @@ def compact_finite(a: np.ndarray) -> np.ndarray:
 
 def _c(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _b(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.bool_)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -297,10 +297,13 @@ def circumstances(
     generic = table is not None
     path = folder / PREDICTIONS
     try:
-        pf = pq.ParquetFile(path)
+        names = pq.read_schema(path).names
+        # the text columns as Arrow dictionaries (each group key decoded once per row group,
+        # not once per case); without pre-buffering, which would keep each row group's pages
+        text = [c for c in names if c in ("tier", "province") or c.startswith(BY_PREFIX)]
+        pf = pq.ParquetFile(path, read_dictionary=text, pre_buffer=False)
     except Exception as exc:  # pyarrow raises ArrowInvalid and friends
         raise DataError(f"{path}: not a readable Parquet file ({exc})") from None
-    names = pf.schema_arrow.names
     series, learn_series = _choose(list(data.algorithms), league)
     references = list(manifest.get("config", {}).get("references", []))
     in_refs = [s for s in series if f"pred_{s}" not in names and s in references]
@@ -356,7 +359,10 @@ def circumstances(
     # the learning windows need each group's count of scored cases first: a pass over two columns
     lg = out.learning_group
     sizes: dict[Any, int] = {}
-    if lg is not None:
+    if lg is not None and not generic and lg in data.by:
+        # the report's own breakdown counted them (the tier is not folded): no pass needed
+        sizes = _scored_sizes(data.by[lg])
+    elif lg is not None:
         for t in _rechunk(pf.iter_batches(batch_size=batch_size, columns=["y", lg]), batch_size):
             y = _floats(t, "y")
             values, idx = _texts(t, lg)
@@ -399,12 +405,16 @@ def circumstances(
             else np.zeros((n, 0), bool)
         )
         sums.add(fl[month].astype(np.float64), err_m)
+        wanted = [*(g for g, _ in out.groupings), *([lg] if rolling else [])]
+        texts = {g: _texts(t, g) for g in dict.fromkeys(wanted)}  # (each column decoded once)
         for g, _ in out.groupings:
-            values, idx = _texts(t, g)
+            values, idx = texts[g]
+            used = np.bincount(idx, minlength=len(values)) > 0  # (a dictionary may hold more)
             keys = [NONE_KEY if v is None else str(v) for v in values]
             if allowed[g] is not None:  # the levels of the report's own breakdown
                 keys = [k if k in allowed[g] else OTHER_KEY for k in keys]
-            lookup = np.array([gkeys[g].setdefault(k, len(gkeys[g])) for k in keys], np.int64)
+            lookup = np.array([gkeys[g].setdefault(k, len(gkeys[g])) if u else 0
+                               for k, u in zip(keys, used, strict=True)], np.int64)  # fmt: skip
             gid = lookup[idx][month]
             m = len(gkeys[g])
             acc = gsum.setdefault(g, {"n": np.zeros(0), "s1": np.zeros((0, ns)),
@@ -414,20 +424,26 @@ def circumstances(
                 if grow > 0:
                     pad = np.zeros(grow) if width is None else np.zeros((grow, width))
                     acc[name] = np.concatenate([acc[name], pad])
-            acc["n"] += np.bincount(gid, minlength=m)
-            for j in range(ns):
-                acc["s1"][:, j] += np.bincount(gid, weights=err_m[:, j], minlength=m)
-                acc["s2"][:, j] += np.bincount(gid, weights=err_m[:, j] ** 2, minlength=m)
+            # per group: the count, and each series' sum of err and err ** 2, each added in case
+            # order from 0.0 (np.bincount's additions), in one compiled pass
+            cnt, s1, s2 = _error_sums(gid, err_m, m)
+            acc["n"] += cnt
+            acc["s1"] += s1
+            acc["s2"] += s2
         if rolling:
-            values, idx = _texts(t, lg)
-            keys = np.array([NONE_KEY if v is None else str(v) for v in values], object)
+            values, idx = texts[lg]
+            panels = {key: r for r, key in enumerate(rolling)}
+            # each dictionary code's panel (-1: a group not drawn)
+            which = np.array(
+                [panels.get(NONE_KEY if v is None else str(v), -1) for v in values], np.int64
+            )
             scored = y > 0
             kidx = np.arange(start + 1, start + n + 1)
             with np.errstate(invalid="ignore", divide="ignore"):
                 rel = np.abs(err[:, [series.index(s) for s in learn_series]]) / y[:, None]
-            for key, roll in rolling.items():
-                codes = np.flatnonzero(keys == key)
-                sel = scored & np.isin(idx, codes)
+            panel = which[idx]
+            for r, roll in enumerate(rolling.values()):
+                sel = scored & (panel == r)
                 roll.add(rel[sel], kidx[sel])
         if worst_rows.size and flags:
             rows = t.column("row").to_numpy(zero_copy_only=False)
@@ -476,6 +492,31 @@ def circumstances(
             " are drawn."
         )
     return out
+
+
+def _scored_sizes(by_key: dict[str, dict[str, dict[str, Any]]]) -> dict[str, int]:
+    """The scored cases of each group with any, from the report's breakdown (``ReportData.by``
+    of the grouping: key -> series -> metrics, ``n_scored`` the same for every series).
+
+    >>> _scored_sizes({"a": {"p": {"n_scored": 3}}, "b": {"p": {"n_scored": 0}}})
+    {'a': 3}
+    """
+    out = {}
+    for key, per_series in by_key.items():
+        n = int(next(iter(per_series.values()))["n_scored"]) if per_series else 0
+        if n:
+            out[str(key)] = n
+    return out
+
+
+def _error_sums(gid: np.ndarray, err: np.ndarray, m: int) -> tuple[np.ndarray, ...]:
+    """``(np.bincount(gid, minlength=m), [np.bincount(gid, weights=err[:, j], minlength=m)],
+    [... weights=err[:, j] ** 2 ...])`` for every column ``j`` of ``err`` (``(m,)``, ``(m, ns)``,
+    ``(m, ns)``): the same additions in the same order, in one compiled pass
+    (:func:`sentencing_cli.report._sums.group_error_sums`)."""
+    from sentencing_cli.report._sums import group_error_sums  # numba, loaded on first use
+
+    return group_error_sums(gid, err, m)
 
 
 def _side_by_side(t: pa.Table, r: pa.Table) -> pa.Table:

@@ -357,6 +357,13 @@ def _case_sums(*args: Any) -> None:
     compiled(*args)
 
 
+def _target_logs(y: np.ndarray, exempt: np.ndarray | None) -> np.ndarray:
+    """:func:`sentencing_cli.report._sums.target_logs` (numba: loaded on first use)."""
+    from sentencing_cli.report._sums import target_logs
+
+    return target_logs(y, exempt)
+
+
 def compute(folder: str | Path) -> ReportData:
     """Read a replay folder and compute every metric, table and curve, batch by batch.
 
@@ -483,6 +490,7 @@ def compute(folder: str | Path) -> ReportData:
         # one compiled pass per series adds each case's terms to all of its sums
         all_ids = np.stack([np.zeros(n, np.int64), *(ids[g] for g in groups)])
         width = max([1, *(keys[g].n for g in groups)])
+        log_y = _target_logs(y, exempt)  # (once for every series)
         for s in series:
             pred = (
                 oracle
@@ -498,7 +506,9 @@ def compute(folder: str | Path) -> ReportData:
             # the sums of metrics.case_terms, per group, in one pass (report/_sums.py)
             term_names = list(SUMS if orc is not None else SUMS[:-2])
             batch = np.zeros((all_ids.shape[0], len(term_names), width))
-            _case_sums(y, pred, special, exempt, orc, all_ids, batch, WITHIN, CAIL_THRESHOLDS)
+            _case_sums(
+                y, pred, special, exempt, orc, all_ids, batch, WITHIN, CAIL_THRESHOLDS, log_y
+            )
             overall[s].add_sums(term_names, batch[0, :, :1])
             for gi, g in enumerate(groups, 1):
                 groups[g][s].add_sums(term_names, batch[gi, :, : keys[g].n])
