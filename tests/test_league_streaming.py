@@ -9,6 +9,7 @@ small random tables with NaN, infinite and negative values, ties and points outs
 from __future__ import annotations
 
 import io
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +17,8 @@ import pytest
 from sentencing_cli.report import _sums
 from sentencing_cli.report.league import _percentiles_of_union, log_ratio_error
 from sentencing_cli.report.metrics import RunningCurve
+
+SAMPLE = Path(__file__).resolve().parent.parent / "data" / "sample" / "cases.csv"
 
 
 def _table(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -294,3 +297,40 @@ def test_the_bootstrap_in_a_scratch_buffer_gives_the_same_means() -> None:
     scratch = np.full(2 * 3000, np.nan)
     assert _bits(sig.block_bootstrap_means_many(ds, 15, 49, 3, scratch)) == _bits(alone)
     assert not np.isnan(scratch[: 2 * (3000 - 15 + 1)]).any()  # it was used
+
+
+def test_metrics_summed_beside_the_column_work_are_each_columns_own(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # each column's metrics are summed in a second thread while the next steps run; a slow
+    # metric pass must still see its own column (not the next one read into the same buffer):
+    # every row's criterion and MAE against plain numpy on the Parquet columns
+    import time
+
+    import pyarrow.parquet as pq
+
+    from sentencing_cli.engine.config import engine_configs
+    from sentencing_cli.io.runfolder import PREDICTIONS, REFERENCES, read_manifest
+    from sentencing_cli.pipeline.replay import replay_to_dir
+    from sentencing_cli.report import league
+
+    rep = tmp_path / "rep"
+    replay_to_dir(SAMPLE, rep, engine_configs())
+    slow = league._metrics
+
+    def late(*args: object) -> dict[str, object]:
+        time.sleep(0.3)  # (the main thread has moved on to the next column by then)
+        return slow(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(league, "_metrics", late)
+    lg = league.league_table(rep, read_manifest(rep))
+    t = pq.read_table(rep / PREDICTIONS).to_pandas()
+    refs = pq.read_table(rep / REFERENCES).to_pandas()
+    y = t["y"].to_numpy(dtype=float)
+    scored, month = y > 0, np.isfinite(y)
+    assert len(lg.rows) >= 6
+    for r in lg.rows:
+        p = (t if f"pred_{r['name']}" in t else refs)[f"pred_{r['name']}"].to_numpy(dtype=float)
+        want = np.mean(np.abs(y[scored] - p[scored]) / y[scored])
+        assert r["criterion"] == pytest.approx(want, rel=1e-12), r["name"]
+        assert r["mae_months"] == pytest.approx(np.mean(np.abs(y - p)[month]), rel=1e-12)

@@ -248,3 +248,37 @@ def test_a_profile_that_does_not_fit_is_warned_about(tmp_path: Path) -> None:
     md = (out / "report.md").read_text()
     assert "**The feature profile may not fit this table.**" in md
     assert "never occur in a case learned from (`victims_slight`" in md
+
+
+def test_beside_runs_both_and_the_error_here_wins() -> None:
+    # the bias pass beside the league's second read (render._beside): both run, the task's
+    # result comes back; an error of the league's side is raised only once the task has ended
+    import threading
+    import time
+
+    ran: list[str] = []
+    both = threading.Barrier(2, timeout=10)  # only passes if the two run at the same time
+
+    def task() -> int:
+        both.wait()
+        ran.append("task")
+        return 7
+
+    assert rep._beside(task, lambda: (both.wait(), ran.append("here"))) == 7
+    assert sorted(ran) == ["here", "task"]
+
+    ended: list[str] = []
+
+    def slow() -> None:
+        time.sleep(0.2)
+        ended.append("task")
+        raise ValueError("the task's error")
+
+    def fails() -> None:
+        raise DataError("the league's error")
+
+    with pytest.raises(DataError, match="league"):
+        rep._beside(slow, fails)
+    assert ended == ["task"]  # waited for
+    with pytest.raises(ValueError, match="task"):
+        rep._beside(slow, lambda: None)

@@ -229,3 +229,25 @@ def test_the_report_imports_no_test_only_reference() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_scratch_given_as_a_function_is_asked_for_when_a_group_is_drawn() -> None:
+    # the league lends its column buffer only once the column's metrics are summed: as a
+    # function, called when the bootstrap needs it; the numbers are those without a scratch
+    import sentencing_cli.report.significance as sig
+
+    rng = np.random.default_rng(5)
+    base = rng.uniform(size=2000)
+    ds = [("a", sig.differential(base + 0.1 + rng.normal(0, 0.1, 2000), base)),
+          ("b", sig.differential(base + rng.normal(0, 0.2, 2000), base))]  # fmt: skip
+    asked: list[int] = []
+    buf = np.full(4000, np.nan)
+
+    def scratch() -> np.ndarray:
+        asked.append(1)
+        return buf
+
+    got = sig.paired_differentials(iter(ds), reps=99, scratch=scratch)
+    assert got == sig.paired_differentials(iter(ds), reps=99)
+    assert asked == [1]  # one group (both on 2,000 cases), drawn once
+    assert np.isfinite(buf[:1999]).all()  # the block sums went into it

@@ -20,7 +20,8 @@ criterion (:func:`sentencing_cli.report.significance.paired_comparison`).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,7 @@ from sentencing_cli.errors import DataError
 from sentencing_cli.report.metrics import CAIL_THRESHOLDS, SPECIAL_TYPES, SUMS, WITHIN, GroupSums
 from sentencing_cli.report.significance import paired_differentials
 
-__all__ = ["League", "bias", "league_markdown", "league_table", "log_ratio_error"]
+__all__ = ["League", "bias", "league_markdown", "league_parts", "league_table", "log_ratio_error"]
 
 #: What the league's table says about rows that are not online predictors.
 NOTES = {
@@ -114,6 +115,16 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     once the ranking and the bins are known. Every number is the one that whole-column numpy
     gives (the same operations on the same values, in the same order).
     """
+    league, figures = league_parts(folder, manifest)
+    figures()
+    return league
+
+
+def league_parts(folder: str | Path, manifest: dict[str, Any]) -> tuple[League, Callable[[], None]]:
+    """:func:`league_table` in two steps: the league ranked, with its paired tests (the first
+    read), and a function that takes the second read and sets ``league.figures`` (the caller
+    may do other work beside it, as the report does the bias pass, which needs the ranking).
+    """
     from sentencing_cli.io.runfolder import PREDICTIONS, REFERENCES
     from sentencing_cli.report import _sums
 
@@ -164,13 +175,31 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     made: dict[str, dict[str, Any]] = {}
     curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     e_prop = None
+    # a column's metrics (the compiled pass, which releases the GIL) are summed in a second
+    # thread while this one takes its errors, curve and differential; settled before the
+    # column's buffer is read into again or lent to the bootstrap
+    pool = ThreadPoolExecutor(1)
+    pending: list[tuple[dict[str, Any], Future[dict[str, Any]]]] = []
+
+    def settle() -> np.ndarray:
+        while pending:
+            row, fut = pending.pop()
+            m = fut.result()
+            for key in _METRIC_KEYS:
+                row[key] = m[key]
+            if "average_regret" in m:
+                row["average_regret"] = m["average_regret"]
+        return column
 
     def first_pass() -> Iterator[tuple[str, np.ndarray]]:
         nonlocal e_prop, n_errors
         for n in sorted(names, key=lambda n: n != "proposed"):  # proposed first, then in order
+            settle()
             p = oracle if n == "oracle" else read(n, column)
             assert p is not None
-            m = _metrics(y, p, special, exempt, oracle if has_oracle and n != "oracle" else None)
+            fut = pool.submit(
+                _metrics, y, p, special, exempt, oracle if has_oracle and n != "oracle" else None
+            )
             e = _sums.month_differences(y, p, buf)  # p[m] - y[m]
             row = {
                 "name": n,
@@ -178,16 +207,17 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
                 "kind": "learner"
                 if n in config.get("algorithms", []) and n in _LEARNERS
                 else ("oracle" if n == "oracle" else "reference"),
-                "criterion": m["criterion"],
-                "mae_months": m["mae_months"],
-                "rmse_months": m["rmse_months"],
+                "criterion": math.nan,  # (the metrics: when settled, in this order)
+                "mae_months": math.nan,
+                "rmse_months": math.nan,
                 "log_ratio_error": math.nan,
                 "bias_months": float(np.mean(e)) if e.size else math.nan,
-                "cail_term_score": m["cail_term_score"],
-                "within_10pct": m["within_10pct"],
-                "within_20pct": m["within_20pct"],
-                "within_30pct": m["within_30pct"],
+                "cail_term_score": math.nan,
+                "within_10pct": math.nan,
+                "within_20pct": math.nan,
+                "within_30pct": math.nan,
             }
+            pending.append((row, fut))
             e = _sums.compact_finite(e)  # e[np.isfinite(e)], in place
             n_errors += e.size
             if lows and lows[0].size == keep and highs[0].size == keep:
@@ -203,8 +233,6 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
                 _keep_extremes(highs, e[e.size - k :], keep, low=False)
             del e
             row["log_ratio_error"] = _log_ratio(p, y, n_month, buf)
-            if "average_regret" in m:
-                row["average_regret"] = m["average_regret"]
             made[n] = row
             curves[n] = _sums.running_points(y, p, stride)
             if n == "proposed":
@@ -215,21 +243,54 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
                 yield n, d  # (buf: copied if kept)
 
     comparisons: dict[str, dict[str, Any]] = {}
-    if "proposed" in names:
-        comparisons = paired_differentials(first_pass(), scratch=column)  # (p is done with)
-    else:
-        for _ in first_pass():
-            pass
+    try:
+        if "proposed" in names:
+            # (p is done with once its metrics are settled)
+            comparisons = paired_differentials(first_pass(), scratch=settle)
+        else:
+            for _ in first_pass():
+                pass
+        settle()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     e_prop = None
     rows = [made[n] for n in names]
     rows.sort(key=lambda r: (_key(r["criterion"]), names.index(r["name"])))
     for rank, r in enumerate(rows, 1):
         r["rank"] = rank
     league = League(rows, comparisons)
-    ranked = [r["name"] for r in rows]
 
-    # second read: the histogram of the errors over the middle 98% of all of them (as
-    # np.percentile of all the finite errors together), the hexagons of the two best
+    # (what the second read needs, let go of once it is done: the columns are 300 MB at 10 M)
+    state = {"args": (league, names, lows, highs, n_errors, read, y, oracle, column, buf,
+                      n_month, curves)}  # fmt: skip
+
+    def figures() -> None:
+        league.figures = _figure_data(*state.pop("args"))
+
+    return league, figures
+
+
+def _figure_data(
+    league: League,
+    names: list[str],
+    lows: list[np.ndarray],
+    highs: list[np.ndarray],
+    n_errors: int,
+    read: Callable[..., np.ndarray],
+    y: np.ndarray,
+    oracle: np.ndarray | None,
+    column: np.ndarray,
+    buf: np.ndarray,
+    n_month: int,
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+) -> LeagueFigureData:
+    """The league's second read (:func:`league_parts`): the histogram of the errors over the
+    middle 98% of all of them (as np.percentile of all the finite errors together, from each
+    row's ``lows`` and ``highs``), the hexagons of the two best, every row's error counts."""
+    from sentencing_cli.report import _sums
+
+    n_rows = y.size
+    ranked = [r["name"] for r in league.rows]
     if not names:
         lo, hi = np.percentile(np.zeros(1), [1, 99])
     elif n_errors:
@@ -264,7 +325,7 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
             p = oracle if n == "oracle" else read(n, column)
             counts[n] = _sums.histogram_counts(y, p, edges)
             del p
-    league.figures = LeagueFigureData(
+    return LeagueFigureData(
         curves={n: curves[n] for n in ranked},
         hexbin_extent=(lo_x, hi_x),
         hexbins=hexbins,
@@ -272,7 +333,12 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
         error_counts={n: counts[n] for n in ranked},
         any_month=bool(n_month),
     )
-    return league
+
+
+#: The metrics of a league row taken from :func:`_metrics` (``average_regret`` too, where the
+#: row has one).
+_METRIC_KEYS = ("criterion", "mae_months", "rmse_months", "cail_term_score", "within_10pct",
+                "within_20pct", "within_30pct")  # fmt: skip
 
 
 def _read_into(src: Any, name: str, out: np.ndarray) -> np.ndarray:

@@ -28,7 +28,7 @@ import html
 import io
 import math
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -1346,7 +1346,7 @@ def write_report(
     at the end; existing outputs are refused unless ``force``.
     """
     from sentencing_cli.report.figure_pool import figure_pool
-    from sentencing_cli.report.league import league_table
+    from sentencing_cli.report.league import league_parts
 
     out = Path(out_dir) if out_dir is not None else Path(replay_dir)
     # the figure workers import Matplotlib while the numbers are computed (an enclosing pool,
@@ -1355,16 +1355,37 @@ def write_report(
         data = compute(replay_dir)
         # the league ranks every algorithm and reference on the table's own scale (a generic
         # table's predictions and references are written back from its target transform)
-        league = league_table(replay_dir, data.manifest)
+        league, league_figures = league_parts(replay_dir, data.manifest)
         from sentencing_cli.report.circumstances import circumstances
 
-        data.circumstances = circumstances(replay_dir, data, league)
+        # the bias pass needs only the ranking: it reads in a second thread while this one
+        # takes the league's second read (its figures' counts); an error of the league's is
+        # the one reported, as when the two ran one after the other
+        data.circumstances = _beside(
+            lambda: circumstances(replay_dir, data, league), league_figures
+        )
         if staged:
             with StagedDir(out, report_outputs(), force=force) as stage:
                 return _render(data, stage.path, league)
         for rel in report_outputs():
             check_absent(out / rel, force)
         return _render(data, out, league)
+
+
+def _beside(task: Callable[[], Any], here: Callable[[], None]) -> Any:
+    """Run ``task`` in a second thread while ``here`` runs in this one; return ``task``'s result.
+    An exception of ``here`` wins (``task`` is waited for, its outcome dropped); then one of
+    ``task``'s is raised. The work of both is compiled or Arrow code that releases the GIL."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1) as pool:
+        fut = pool.submit(task)
+        try:
+            here()
+        except BaseException:
+            fut.exception()  # (waited for: no thread outlives the report)
+            raise
+        return fut.result()
 
 
 def _league_group(data: ReportData) -> str | None:

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -296,14 +296,15 @@ def paired_differentials(
     reps: int = REPS,
     seed: int = SEED,
     level: float = LEVEL,
-    scratch: np.ndarray | None = None,
+    scratch: np.ndarray | Callable[[], np.ndarray] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """:func:`paired_comparisons` from the loss differentials ``d = e_a - e_b`` themselves
     (:func:`differential`), one ``(name, d)`` after another: a caller that computes each ``d``
     when asked (the league, column by column) holds one at a time. ``d`` may be a buffer the
     caller reuses once the next pair is asked for: it is copied where the bootstrap's group
     keeps it until the group is drawn. ``scratch``: a buffer free whenever a pair has been
-    handed over, for the bootstrap's block sums (:func:`block_bootstrap_means_many`).
+    handed over, for the bootstrap's block sums (:func:`block_bootstrap_means_many`), or a
+    function returning it, called when a group is drawn (once the caller's use of it ends).
 
     >>> e = np.arange(1.0, 7.0) ** 2 % 5
     >>> d = differential(e + 0.5, e)
@@ -317,7 +318,8 @@ def paired_differentials(
     def flush(T: int) -> None:
         group = pending.pop(T)
         ds = [d for _, d in group]
-        means = block_bootstrap_means_many(ds, block_length(T), reps, seed, scratch)
+        buf = scratch() if callable(scratch) else scratch
+        means = block_bootstrap_means_many(ds, block_length(T), reps, seed, buf)
         for (name, _), row in zip(group, means, strict=True):
             # percentile interval, as arch's conf_int(size=level, method="percentile")
             lo, hi = np.percentile(row, [100 * alpha, 100 * (1.0 - alpha)])
