@@ -150,7 +150,7 @@ def timer(mod, name, key):
             T[key] = T.get(key, 0.0) + time.perf_counter() - s
     setattr(mod, name, g)
 timer(render, "compute", "report: metrics, one pass (compute)")
-timer(significance, "_compare", "league: paired tests (DM + bootstrap)")
+timer(significance, "_compare_parts", "league: paired tests (DM + bootstrap)")
 timer(significance, "block_bootstrap_means_many", "league: paired tests (DM + bootstrap)")
 timer(league, "league_table", "league: read + metrics + paired tests")
 import matplotlib.figure
@@ -232,21 +232,21 @@ def timed(name):
             P[0] += time.perf_counter() - s
             P[1] += time.process_time() - sc
     setattr(significance, name, g)
-timed("_compare"); timed("block_bootstrap_means_many")  # (what paired_differentials calls)
-t, c = time.perf_counter(), time.process_time(); lg = league.league_table(folder, data.manifest)
-mark("league: read, metrics, curves, counts", t, c)
-L = T["league: read, metrics, curves, counts"]
-L[0] -= P[0]
-L[1] -= P[1]
-T["league: paired tests (DM + bootstrap, within the league)"] = [P[0], P[1], L[2]]
+timed("block_bootstrap_means_many")  # (the DM's HAC sums run beside it, in a second thread)
+t, c = time.perf_counter(), time.process_time()
+lg, league_figures = league.league_parts(folder, data.manifest)
+mark("league: first read, metrics, curves, differentials, paired tests", t, c)
+T["  of which the bootstrap (wall; CPU of all threads meanwhile)"] = [P[0], P[1], T[
+    "league: first read, metrics, curves, differentials, paired tests"][2]]
+from sentencing_cli.report.circumstances import circumstances
+t, c = time.perf_counter(), time.process_time()
+render._beside(lambda: circumstances(folder, data, lg), league_figures)
+mark("bias by circumstance and group, beside the league's second read (figure counts)", t, c)
 out.mkdir(parents=True, exist_ok=True)
 t, c = time.perf_counter(), time.process_time(); render._figures(data, out)
 mark("report figures", t, c)
 t, c = time.perf_counter(), time.process_time(); league.write_league(lg, out)
 mark("league figures + CSV", t, c)
-from sentencing_cli.report.circumstances import circumstances
-t, c = time.perf_counter(), time.process_time(); circumstances(folder, data, lg)
-mark("bias by circumstance and group (circumstances)", t, c)
 print(json.dumps(T))
 """
 
@@ -296,13 +296,15 @@ def bench_report(work: Path, folder: Path, before: Path | None, repeat: int) -> 
     res = subprocess.run([py, "-c", REPORT, str(folder), str(work / "stages")], cwd=ROOT,
                          env=_env(None), check=True, capture_output=True, text=True)  # fmt: skip
     T = json.loads(res.stdout.strip().splitlines()[-1])
-    total = sum(v[0] for v in T.values())
+    stages = {k: v for k, v in T.items() if not k.startswith(" ")}  # (not the "of which")
+    total = sum(v[0] for v in stages.values())
     print(f"\nThe after code by stage, in one process (load {_load()}):\n")
     print("| stage (in process) | wall s | CPU s | share of wall | peak RSS MB so far |")
     print("|---|---:|---:|---:|---:|")
     for k, (w, c, m) in T.items():
         print(f"| {k} | {w:.2f} | {c:.2f} | {w / total:.0%} | {m:.0f} |")
-    print(f"| sum of the stages | {total:.2f} | {sum(v[1] for v in T.values()):.2f} | 100% | |")
+    cpu = sum(v[1] for v in stages.values())
+    print(f"| sum of the stages | {total:.2f} | {cpu:.2f} | 100% | |")
 
 
 def main() -> None:

@@ -149,7 +149,7 @@ block("import the pipeline (engine, numba)", "import sentencing_cli.pipeline.run
 block("import the report (no matplotlib)", "import sentencing_cli.report.render")
 timed("sentencing_cli.pipeline.run", "replay_to_dir", "replay (read, featurise, replay, write)")
 timed("sentencing_cli.report.render", "compute", "report numbers: metrics")
-timed("sentencing_cli.report.league", "league_table", "report numbers: league")
+timed("sentencing_cli.report.league", "league_parts", "report numbers: league (first read)")
 timed("sentencing_cli.report.circumstances", "circumstances", "report numbers: bias, learning")
 timed("sentencing_cli.report.figure_pool", "figure_batch", "figures (drawn here: all)")
 import contextlib

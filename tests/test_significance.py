@@ -4,6 +4,7 @@ references): arch's moving-block bootstrap, statsmodels' HAC variance, scipy's n
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -251,3 +252,42 @@ def test_scratch_given_as_a_function_is_asked_for_when_a_group_is_drawn() -> Non
     assert got == sig.paired_differentials(iter(ds), reps=99)
     assert asked == [1]  # one group (both on 2,000 cases), drawn once
     assert np.isfinite(buf[:1999]).all()  # the block sums went into it
+
+
+def test_dm_beside_the_bootstrap_sees_its_own_differential(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # the DM statistic's HAC sums run in a second thread beside the bootstrap; a caller that
+    # reuses one buffer for every d (the league) must get each pair's own statistic, even when
+    # the HAC sums are slow: the same numbers as each pair alone, and as the formula by hand
+    import time
+
+    import sentencing_cli.report.significance as sig
+
+    rng = np.random.default_rng(11)
+    base = rng.uniform(size=1500)
+    others = [base + 0.05 + rng.normal(0, 0.1, 1500), base + rng.normal(0, 0.3, 1500)]
+    alone = [sig.paired_comparison(o, base, reps=49) for o in others]
+    slow = sig.hac_variance
+
+    def late(d: np.ndarray, lags: int) -> float:
+        time.sleep(0.3)
+        return slow(d, lags)
+
+    monkeypatch.setattr(sig, "hac_variance", late)
+    monkeypatch.setattr(sig, "_GROUP_BYTES", 1)  # each pair drawn at once (the 10 M case)
+    buf = np.empty(1500)
+
+    def pairs() -> Iterator[tuple[str, np.ndarray]]:
+        for i, o in enumerate(others):
+            buf[:] = o - base  # the same buffer each time
+            yield str(i), buf
+
+    got = sig.paired_differentials(pairs(), reps=49)
+    for i, want in enumerate(alone):
+        assert got[str(i)] == want
+        d = others[i] - base
+        lags = newey_west_lags(d.size)
+        u = d - d.mean()
+        s = u @ u + sum(2 * (1 - k / (lags + 1)) * (u[k:] @ u[:-k]) for k in range(1, lags + 1))
+        assert got[str(i)]["dm_statistic"] == pytest.approx(d.mean() / math.sqrt(s) * d.size)

@@ -325,15 +325,23 @@ def paired_differentials(
             lo, hi = np.percentile(row, [100 * alpha, 100 * (1.0 - alpha)])
             results[name].update(ci_low=float(lo), ci_high=float(hi))
 
-    for name, d_all in differentials:
-        out, d = _compare(d_all, reps, level)
-        results[name] = out
-        if d is not None:
-            pending.setdefault(d.size, []).append((name, d))
-            if len(pending[d.size]) >= max(1, _GROUP_BYTES // (24 * d.size)):  # d, 2 sums
-                flush(d.size)
-            else:
-                pending[d.size][-1] = (name, d.copy())
+    # the DM statistic's HAC sums (one compiled pass, without the GIL) are taken in a second
+    # thread while the bootstrap draws from the same d; both are done before the next pair
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1) as pool:
+        for name, d_all in differentials:
+            out, d, dm = _compare_parts(d_all, reps, level)
+            results[name] = out
+            job = pool.submit(dm) if dm is not None else None
+            if d is not None:
+                pending.setdefault(d.size, []).append((name, d))
+                if len(pending[d.size]) >= max(1, _GROUP_BYTES // (24 * d.size)):  # d, 2 sums
+                    flush(d.size)
+                else:
+                    pending[d.size][-1] = (name, d.copy())
+            if job is not None:
+                job.result()  # (d_all may be reused by the caller once the next pair is asked)
     for T in list(pending):
         flush(T)
     return results
@@ -358,6 +366,17 @@ def _compare(d: np.ndarray, reps: int, level: float) -> tuple[dict[str, Any], np
     """Everything of :func:`paired_comparison` but the interval, from the differential ``d``,
     and ``d`` itself when the interval is still to be bootstrapped (None when it is settled
     already)."""
+    out, kept, dm = _compare_parts(d, reps, level)
+    if dm is not None:
+        dm()
+    return out, kept
+
+
+def _compare_parts(
+    d: np.ndarray, reps: int, level: float
+) -> tuple[dict[str, Any], np.ndarray | None, Callable[[], None] | None]:
+    """:func:`_compare` without the DM statistic of a varying ``d``: instead, a function that
+    computes it (the HAC sums over ``d``) and puts it into the result (None when settled)."""
     T = int(d.size)
     lags = newey_west_lags(T) if T else 0
     block = block_length(T) if T else 0
@@ -375,7 +394,7 @@ def _compare(d: np.ndarray, reps: int, level: float) -> tuple[dict[str, Any], np
         "significant": False,
     }
     if T < 3:
-        return out, None
+        return out, None, None
     if np.all(d == d[0]):
         # no variation: identical predictors (d = 0) cannot be told apart; a constant shift is
         # certain, but the HAC statistic is undefined
@@ -387,9 +406,12 @@ def _compare(d: np.ndarray, reps: int, level: float) -> tuple[dict[str, Any], np
             ci_high=float(d[0]),
             significant=not same,
         )
-        return out, None
-    # DM = dbar / sqrt(S / T^2)
-    dm = float(d.mean()) / math.sqrt(hac_variance(d, lags))
-    p = normal_two_sided_p(dm)
-    out.update(dm_statistic=dm, p_value=p, significant=p < 1.0 - level)
-    return out, d
+        return out, None, None
+
+    def dm_statistic() -> None:
+        # DM = dbar / sqrt(S / T^2)
+        dm = float(d.mean()) / math.sqrt(hac_variance(d, lags))
+        p = normal_two_sided_p(dm)
+        out.update(dm_statistic=dm, p_value=p, significant=p < 1.0 - level)
+
+    return out, d, dm_statistic
