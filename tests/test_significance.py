@@ -4,6 +4,7 @@ references): arch's moving-block bootstrap, statsmodels' HAC variance, scipy's n
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -161,6 +162,24 @@ def test_compiled_case_sums_are_the_bits_of_bincount_of_case_terms(
     one = np.zeros((1, len(names), 1))
     case_sums(y, p, special, exempt, oracle, None, one, WITHIN, CAIL_THRESHOLDS)
     np.testing.assert_array_equal(one[0, :, 0], got[0, :, 0])
+    # the targets' logs computed once (for several prediction columns) and handed in, in two
+    # calls that add to the same sums: still np.bincount of all the cases in order
+    from sentencing_cli.report._sums import target_logs
+
+    # the log CAIL2018 takes of y, by hand: C's log1p (math.log1p; numpy's own log1p differs
+    # in the last bit for a few percent of values, so the kernel never mixes the two)
+    yc = np.where(np.isfinite(y), y, 0.0)  # a missing y (with or without an exemption): 0
+    np.testing.assert_array_equal(target_logs(y, exempt), [math.log1p(v) for v in yc])
+    two = np.zeros((3, len(names), 7))
+    for part in (slice(0, 1234), slice(1234, n)):
+
+        def cut(a: np.ndarray | None, part: slice = part) -> np.ndarray | None:
+            return None if a is None else a[part]
+
+        logs = target_logs(y[part], cut(exempt))
+        case_sums(y[part], p[part], cut(special), cut(exempt), cut(oracle), ids[:, part], two,
+                  WITHIN, CAIL_THRESHOLDS, logs)  # fmt: skip
+    np.testing.assert_array_equal(two, got)
 
 
 def test_comparisons_sharing_their_draws_equal_each_alone(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -211,3 +230,64 @@ def test_the_report_imports_no_test_only_reference() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_scratch_given_as_a_function_is_asked_for_when_a_group_is_drawn() -> None:
+    # the league lends its column buffer only once the column's metrics are summed: as a
+    # function, called when the bootstrap needs it; the numbers are those without a scratch
+    import sentencing_cli.report.significance as sig
+
+    rng = np.random.default_rng(5)
+    base = rng.uniform(size=2000)
+    ds = [("a", sig.differential(base + 0.1 + rng.normal(0, 0.1, 2000), base)),
+          ("b", sig.differential(base + rng.normal(0, 0.2, 2000), base))]  # fmt: skip
+    asked: list[int] = []
+    buf = np.full(4000, np.nan)
+
+    def scratch() -> np.ndarray:
+        asked.append(1)
+        return buf
+
+    got = sig.paired_differentials(iter(ds), reps=99, scratch=scratch)
+    assert got == sig.paired_differentials(iter(ds), reps=99)
+    assert asked == [1]  # one group (both on 2,000 cases), drawn once
+    assert np.isfinite(buf[:1999]).all()  # the block sums went into it
+
+
+def test_dm_beside_the_bootstrap_sees_its_own_differential(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # the DM statistic's HAC sums run in a second thread beside the bootstrap; a caller that
+    # reuses one buffer for every d (the league) must get each pair's own statistic, even when
+    # the HAC sums are slow: the same numbers as each pair alone, and as the formula by hand
+    import time
+
+    import sentencing_cli.report.significance as sig
+
+    rng = np.random.default_rng(11)
+    base = rng.uniform(size=1500)
+    others = [base + 0.05 + rng.normal(0, 0.1, 1500), base + rng.normal(0, 0.3, 1500)]
+    alone = [sig.paired_comparison(o, base, reps=49) for o in others]
+    slow = sig.hac_variance
+
+    def late(d: np.ndarray, lags: int) -> float:
+        time.sleep(0.3)
+        return slow(d, lags)
+
+    monkeypatch.setattr(sig, "hac_variance", late)
+    monkeypatch.setattr(sig, "_GROUP_BYTES", 1)  # each pair drawn at once (the 10 M case)
+    buf = np.empty(1500)
+
+    def pairs() -> Iterator[tuple[str, np.ndarray]]:
+        for i, o in enumerate(others):
+            buf[:] = o - base  # the same buffer each time
+            yield str(i), buf
+
+    got = sig.paired_differentials(pairs(), reps=49)
+    for i, want in enumerate(alone):
+        assert got[str(i)] == want
+        d = others[i] - base
+        lags = newey_west_lags(d.size)
+        u = d - d.mean()
+        s = u @ u + sum(2 * (1 - k / (lags + 1)) * (u[k:] @ u[:-k]) for k in range(1, lags + 1))
+        assert got[str(i)]["dm_statistic"] == pytest.approx(d.mean() / math.sqrt(s) * d.size)

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -296,14 +296,15 @@ def paired_differentials(
     reps: int = REPS,
     seed: int = SEED,
     level: float = LEVEL,
-    scratch: np.ndarray | None = None,
+    scratch: np.ndarray | Callable[[], np.ndarray] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """:func:`paired_comparisons` from the loss differentials ``d = e_a - e_b`` themselves
     (:func:`differential`), one ``(name, d)`` after another: a caller that computes each ``d``
     when asked (the league, column by column) holds one at a time. ``d`` may be a buffer the
     caller reuses once the next pair is asked for: it is copied where the bootstrap's group
     keeps it until the group is drawn. ``scratch``: a buffer free whenever a pair has been
-    handed over, for the bootstrap's block sums (:func:`block_bootstrap_means_many`).
+    handed over, for the bootstrap's block sums (:func:`block_bootstrap_means_many`), or a
+    function returning it, called when a group is drawn (once the caller's use of it ends).
 
     >>> e = np.arange(1.0, 7.0) ** 2 % 5
     >>> d = differential(e + 0.5, e)
@@ -317,21 +318,30 @@ def paired_differentials(
     def flush(T: int) -> None:
         group = pending.pop(T)
         ds = [d for _, d in group]
-        means = block_bootstrap_means_many(ds, block_length(T), reps, seed, scratch)
+        buf = scratch() if callable(scratch) else scratch
+        means = block_bootstrap_means_many(ds, block_length(T), reps, seed, buf)
         for (name, _), row in zip(group, means, strict=True):
             # percentile interval, as arch's conf_int(size=level, method="percentile")
             lo, hi = np.percentile(row, [100 * alpha, 100 * (1.0 - alpha)])
             results[name].update(ci_low=float(lo), ci_high=float(hi))
 
-    for name, d_all in differentials:
-        out, d = _compare(d_all, reps, level)
-        results[name] = out
-        if d is not None:
-            pending.setdefault(d.size, []).append((name, d))
-            if len(pending[d.size]) >= max(1, _GROUP_BYTES // (24 * d.size)):  # d, 2 sums
-                flush(d.size)
-            else:
-                pending[d.size][-1] = (name, d.copy())
+    # the DM statistic's HAC sums (one compiled pass, without the GIL) are taken in a second
+    # thread while the bootstrap draws from the same d; both are done before the next pair
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1) as pool:
+        for name, d_all in differentials:
+            out, d, dm = _compare_parts(d_all, reps, level)
+            results[name] = out
+            job = pool.submit(dm) if dm is not None else None
+            if d is not None:
+                pending.setdefault(d.size, []).append((name, d))
+                if len(pending[d.size]) >= max(1, _GROUP_BYTES // (24 * d.size)):  # d, 2 sums
+                    flush(d.size)
+                else:
+                    pending[d.size][-1] = (name, d.copy())
+            if job is not None:
+                job.result()  # (d_all may be reused by the caller once the next pair is asked)
     for T in list(pending):
         flush(T)
     return results
@@ -356,6 +366,17 @@ def _compare(d: np.ndarray, reps: int, level: float) -> tuple[dict[str, Any], np
     """Everything of :func:`paired_comparison` but the interval, from the differential ``d``,
     and ``d`` itself when the interval is still to be bootstrapped (None when it is settled
     already)."""
+    out, kept, dm = _compare_parts(d, reps, level)
+    if dm is not None:
+        dm()
+    return out, kept
+
+
+def _compare_parts(
+    d: np.ndarray, reps: int, level: float
+) -> tuple[dict[str, Any], np.ndarray | None, Callable[[], None] | None]:
+    """:func:`_compare` without the DM statistic of a varying ``d``: instead, a function that
+    computes it (the HAC sums over ``d``) and puts it into the result (None when settled)."""
     T = int(d.size)
     lags = newey_west_lags(T) if T else 0
     block = block_length(T) if T else 0
@@ -373,7 +394,7 @@ def _compare(d: np.ndarray, reps: int, level: float) -> tuple[dict[str, Any], np
         "significant": False,
     }
     if T < 3:
-        return out, None
+        return out, None, None
     if np.all(d == d[0]):
         # no variation: identical predictors (d = 0) cannot be told apart; a constant shift is
         # certain, but the HAC statistic is undefined
@@ -385,9 +406,12 @@ def _compare(d: np.ndarray, reps: int, level: float) -> tuple[dict[str, Any], np
             ci_high=float(d[0]),
             significant=not same,
         )
-        return out, None
-    # DM = dbar / sqrt(S / T^2)
-    dm = float(d.mean()) / math.sqrt(hac_variance(d, lags))
-    p = normal_two_sided_p(dm)
-    out.update(dm_statistic=dm, p_value=p, significant=p < 1.0 - level)
-    return out, d
+        return out, None, None
+
+    def dm_statistic() -> None:
+        # DM = dbar / sqrt(S / T^2)
+        dm = float(d.mean()) / math.sqrt(hac_variance(d, lags))
+        p = normal_two_sided_p(dm)
+        out.update(dm_statistic=dm, p_value=p, significant=p < 1.0 - level)
+
+    return out, d, dm_statistic
