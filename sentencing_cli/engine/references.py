@@ -331,14 +331,97 @@ def group_median(
 
 
 # ------------------------------------------------------------------------------ hindsight OLS
+#: Largest ``|phi|`` entry the exact Gram path takes (:func:`_exact_gram`): products stay below
+#: ``2**32``, a chunk's sums below ``2**45``, far inside ``int64``.
+EXACT_ENTRY = 2.0**16
+#: The exact path holds while every column's running sum of squares stays below this: then every
+#: partial sum of ``phi'phi`` in any order is an integer below ``2**53`` (see ``NormalEquations``).
+EXACT_TOTAL = 2**53
+
+
+@numba.njit(cache=True, nogil=True)
+def _gather_rows(x: np.ndarray, learn: np.ndarray, out: np.ndarray) -> int:
+    # the rows of x where learn is true, in order, into out (a row copy each: np.compress
+    # along axis 0 took 3 to 4 times as long for the same bytes)
+    m = 0
+    d = x.shape[1]
+    for i in range(x.shape[0]):
+        if learn[i]:
+            for j in range(d):
+                out[m, j] = x[i, j]
+            m += 1
+    return m
+
+
+@numba.njit(cache=True, nogil=True)
+def _exact_gram(
+    x: np.ndarray, gram: np.ndarray, squares: np.ndarray, limit: float, total: int
+) -> bool:
+    # If every entry of x is an integer of magnitude <= limit and every column's running sum of
+    # squares (squares + this chunk's) stays below total: add x'x to gram (upper triangle, in
+    # int64, from the nonzero entries of each row) and this chunk's squares to squares; return
+    # True. Otherwise change nothing and return False.
+    n, d = x.shape
+    if n > 2**20:  # (a chunk's sums must stay far inside int64: 2**20 rows of products <= 2**32)
+        return False
+    local = np.zeros((d, d), np.int64)
+    idx = np.empty(d, np.int64)
+    val = np.empty(d, np.int64)
+    for i in range(n):
+        nnz = 0
+        for j in range(d):
+            v = x[i, j]
+            if v != 0.0:
+                if not (abs(v) <= limit) or v != math.floor(v):  # (NaN fails the first test)
+                    return False
+                idx[nnz] = j
+                val[nnz] = np.int64(v)
+                nnz += 1
+        for a in range(nnz):
+            ia = idx[a]
+            va = val[a]
+            for b in range(a, nnz):
+                local[ia, idx[b]] += va * val[b]
+    for j in range(d):
+        if squares[j] + local[j, j] >= total:
+            return False
+    for j in range(d):
+        squares[j] += local[j, j]
+        for k in range(j, d):
+            gram[j, k] += local[j, k]
+    return True
+
+
 class NormalEquations:
     """Accumulates ``phi'phi`` and ``phi'(y - o)`` over learned cases, batch by batch.
+
+    ``phi'(y - o)`` is summed by BLAS over chunks of :attr:`CHUNK` learned rows, always in the same
+    order. ``phi'phi`` too, unless the rows are exact small integers (every feature of the bundled
+    spec is: counts, 0/1 flags, their products, one-hot slots), when it is summed exactly in
+    ``int64`` from the nonzero entries of each row (:func:`_exact_gram`, a few times cheaper than
+    a dense ``syrk`` of rows with 7 nonzeros in 71). The bits are the same:
+
+    *Proof.* Let every entry of the rows summed so far be an integer with ``|x| <= 2**16`` and
+    every column's sum of squares ``S_j`` be below ``2**53``. Each product ``x_i x_j`` is an
+    integer, exact in float64 (``<= 2**32``). Any partial sum BLAS forms, within a chunk or when
+    a chunk is added to the running ``phi'phi`` (starting from ``+0.0``), is a sum of a subset of
+    these products, an integer of magnitude at most ``sum |x_i x_j| <= sqrt(S_i S_j) < 2**53``
+    (Cauchy-Schwarz): representable, so every rounding (FMA or not) is exact and the float64
+    result is the exact integer sum, in whatever order it was added; ``int64`` gives the same
+    integer, and its conversion to float64 is exact. A zero entry is ``+0.0`` in both (a negative
+    zero added to ``+0.0`` is ``+0.0``). The first chunk that breaks a condition (a fraction, a
+    large or non-finite entry, a sum of squares reaching ``2**53``) and every chunk after it are
+    summed by BLAS, onto the exact sums of the chunks before it: what the BLAS path would hold
+    then, bit for bit. ``phi'(y - o)`` is not exact in general (fractional targets): its order is
+    kept.
 
     >>> ne = NormalEquations(2)
     >>> phi = np.array([[1.0, 0.0], [1.0, 1.0], [1.0, 2.0]])
     >>> ne.add(phi, np.array([1.0, 3.0, 5.0]), np.ones(3, bool), 0.0)
     >>> ne.solve().round(12).tolist()  # y = 1 + 2 x exactly
     [1.0, 2.0]
+    >>> ne.exact, ne.xtx.tolist()
+    (True, [[3.0, 3.0], [3.0, 5.0]])
     """
 
     #: Learned rows are summed in chunks of this many, counted from the first learned case, so
@@ -346,17 +429,29 @@ class NormalEquations:
     CHUNK = 8192
 
     def __init__(self, dim: int) -> None:
-        self.xtx = np.zeros((dim, dim))
+        self._xtx = np.zeros((dim, dim))
         self.xty = np.zeros(dim)
         self.n = 0
+        #: Whether ``phi'phi`` is still summed exactly (in :attr:`_gram`, upper triangle).
+        self.exact = True
+        self._gram = np.zeros((dim, dim), np.int64)
+        self._squares = np.zeros(dim, np.int64)
         self._rows: list[np.ndarray] = []
         self._targets: list[np.ndarray] = []
         self._pending = 0
         self._scratch: np.ndarray | None = None
 
+    @property
+    def xtx(self) -> np.ndarray:
+        """``phi'phi`` of the chunks summed so far (float64)."""
+        if self.exact:
+            upper = np.triu(self._gram)
+            return (upper + np.triu(upper, 1).T).astype(np.float64)
+        return self._xtx
+
     def _sum(self, final: bool) -> None:
         # Chunk by chunk: a chunk inside one pending batch is a view of it (no copy); only a
-        # chunk that straddles two batches is assembled. phi'phi by BLAS (numpy calls syrk for
+        # chunk that straddles two batches is assembled. By BLAS (numpy calls syrk for
         # x.T @ x), one chunk at a time, in the same order whatever the batches were.
         if self._pending < self.CHUNK and not (final and self._pending):
             return
@@ -368,6 +463,15 @@ class NormalEquations:
 
         with threadpool_limits(limits=1, user_api="blas"):
             self._sum_chunks(final)
+
+    def _add_gram(self, xc: np.ndarray) -> None:
+        """Add one chunk's ``x'x``: exactly while the rows allow it (see the class), else BLAS."""
+        if self.exact:
+            if _exact_gram(xc, self._gram, self._squares, EXACT_ENTRY, EXACT_TOTAL):
+                return
+            self._xtx = self.xtx  # the exact sums so far, as BLAS would hold them
+            self.exact = False
+        self._xtx += xc.T @ xc
 
     def _sum_chunks(self, final: bool) -> None:
         rows, targets = self._rows, self._targets
@@ -389,7 +493,7 @@ class NormalEquations:
                 xc, tc = np.concatenate(xs), np.concatenate(ts)
             if rows and not rows[0].shape[0]:
                 del rows[0], targets[0]
-            self.xtx += xc.T @ xc
+            self._add_gram(xc)
             self.xty += xc.T @ tc
             self._pending -= size
 
@@ -406,7 +510,8 @@ class NormalEquations:
             m = int(learn.sum())
             if self._scratch is None or self._scratch.shape[0] < m:
                 self._scratch = np.empty((max(m, x.shape[0]), x.shape[1]))
-            x = np.compress(learn, x, axis=0, out=self._scratch[:m])
+            x = self._scratch[:m]
+            _gather_rows(np.ascontiguousarray(src), learn, x)
             t = t[learn]
         self._rows.append(np.ascontiguousarray(x))
         self._targets.append(np.ascontiguousarray(t))
