@@ -509,6 +509,25 @@ class CaseBatch:
         """Provinces (object array; None where empty)."""
         return self._as_numpy("province")
 
+    def codes(self, name: str) -> tuple[np.ndarray, tuple[str | None, ...]] | None:
+        """A text field held as an Arrow dictionary without nulls (the tier): its codes and its
+        dictionary's labels (``labels[codes[i]]`` is case ``i``'s value); None otherwise.
+
+        >>> tier = pa.DictionaryArray.from_arrays(pa.array([1, 0], pa.int8()), ["minor", "grave"])
+        >>> b = CaseBatch(case_id=pa.array(["a", "b"]), judgment_date=None, phi=np.ones((2, 1)),
+        ...               y=np.ones(2), lower=np.ones(2), upper=np.ones(2), learn=np.ones(2, bool),
+        ...               sentence_type=None, tier=tier, province=None, oracle=None,
+        ...               row=np.arange(2))  # fmt: skip
+        >>> codes, labels = b.codes("tier")
+        >>> codes.tolist(), labels, b.codes("case_id")
+        ([1, 0], ('minor', 'grave'), None)
+        """
+        v = self._text[name]
+        if not isinstance(v, pa.DictionaryArray) or v.null_count:
+            return None
+        codes = v.indices.to_numpy(zero_copy_only=False).astype(np.int64)
+        return codes, tuple(v.dictionary.to_pylist())
+
     def arrow(self, name: str) -> pa.Array:
         """A text field as an Arrow string array (nulls where empty)."""
         v = self._text[name]

@@ -41,6 +41,7 @@ import numpy as np
 from sentencing_cli.engine.losses import loss_value
 
 __all__ = [
+    "GroupCodes",
     "MedianState",
     "NormalEquations",
     "group_median",
@@ -274,15 +275,41 @@ def running_median(
     return out, MedianState(values, counts)
 
 
+@dataclass(frozen=True)
+class GroupCodes:
+    """Group labels given as codes: case ``i`` is in group ``labels[codes[i]]`` (a label may be
+    None, the empty group, as in a labels array; labels no case has are allowed).
+
+    What a dictionary-encoded column already holds: :func:`group_median` then needs no hashing
+    of the labels case by case. Sliced as an array (``codes[key]``, the same labels).
+
+    >>> g = GroupCodes(np.array([1, 0, 1]), ("a", "b"))
+    >>> len(g), g[1:].codes.tolist(), g[1:].labels
+    (3, [0, 1], ('a', 'b'))
+    """
+
+    codes: np.ndarray
+    labels: tuple[str | None, ...]
+
+    def __len__(self) -> int:
+        return int(self.codes.shape[0])
+
+    def __getitem__(self, key: Any) -> GroupCodes:
+        return GroupCodes(self.codes[key], self.labels)
+
+
 def group_median(
     y: np.ndarray,
     learn: np.ndarray,
-    groups: np.ndarray,
+    groups: np.ndarray | GroupCodes,
     states: dict[str, MedianState],
     overall: MedianState,
 ) -> tuple[np.ndarray, dict[str, MedianState], MedianState]:
     """Predictions (the median of the past learned targets of the case's group, or the overall
     median for a group's first case) and the new group and overall states.
+
+    ``groups``: a label per case (None and NaN are the empty label ``""``), or
+    :class:`GroupCodes` (the same groups, the same results).
 
     >>> y = np.array([10.0, 2.0, 20.0, 4.0])
     >>> g = np.array(["a", "b", "a", "b"], dtype=object)
@@ -292,10 +319,14 @@ def group_median(
     """
     y = np.asarray(y, np.float64)
     learn = np.asarray(learn, np.bool_)
-    import pandas as pd  # its hash-based factorize: sorting strings would cost more than the rest
+    if isinstance(groups, GroupCodes):
+        codes, uniques = np.asarray(groups.codes, np.int64), list(groups.labels)
+    else:
+        import pandas as pd  # its hash-based factorize: sorting strings would cost more
 
-    codes, uniques = pd.factorize(np.asarray(groups, dtype=object), use_na_sentinel=False)
-    labels = ["" if g is None or g != g else str(g) for g in uniques.tolist()]  # None, NaN -> ""
+        codes, uniques = pd.factorize(np.asarray(groups, dtype=object), use_na_sentinel=False)
+        uniques = uniques.tolist()
+    labels = ["" if g is None or g != g else str(g) for g in uniques]  # None, NaN -> ""
     names = sorted(set(states) | set(labels))
     index = {k: i for i, k in enumerate(names)}
     group = np.array([index[k] for k in labels], np.int64)[codes]

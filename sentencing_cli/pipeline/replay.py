@@ -57,6 +57,7 @@ from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.schema import NO_TERM_TYPES
 from sentencing_cli.engine.config import EngineConfig
 from sentencing_cli.engine.online import replay
+from sentencing_cli.engine.references import GroupCodes
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, DivergenceError
 from sentencing_cli.io.atomic import StagedDir, check_absent, with_filename, write_text
@@ -175,7 +176,9 @@ def _replay_one(batch: BatchLike, state: EngineState, stop: int | None = None) -
     cut = slice(None, stop)
 
     def part(values: Any) -> Any:
-        return values[cut] if isinstance(values, np.ndarray) and values.ndim else values
+        if isinstance(values, GroupCodes) or (isinstance(values, np.ndarray) and values.ndim):
+            return values[cut]
+        return values
 
     return replay(
         batch.phi[cut],
@@ -189,10 +192,15 @@ def _replay_one(batch: BatchLike, state: EngineState, stop: int | None = None) -
     )
 
 
-def batch_groups(batch: Any) -> np.ndarray | None:
-    """The groups of ``group_median``: a batch's declared ``group`` column, else its tier."""
+def batch_groups(batch: Any) -> np.ndarray | GroupCodes | None:
+    """The groups of ``group_median``: a batch's declared ``group`` column, else its tier (as
+    codes when the batch holds it dictionary-encoded, as a ``CaseBatch`` does: no labels
+    hashed case by case)."""
     groups = getattr(batch, "group", None)
-    return getattr(batch, "tier", None) if groups is None else groups
+    if groups is not None:
+        return groups
+    coded = batch.codes("tier") if hasattr(batch, "codes") else None
+    return GroupCodes(*coded) if coded is not None else getattr(batch, "tier", None)
 
 
 def fit_hindsight(
