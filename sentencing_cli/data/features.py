@@ -681,6 +681,7 @@ class Featuriser:
         fixed += [f"{a}:{b}" for a, b in spec.interactions]
         self._fixed = fixed
         self._offsets: dict[str, int] = {}
+        self._dense: np.ndarray | None = None  # the buffer of the dense stack (transform)
         pos = len(fixed)
         for c in spec.categorical:
             self._offsets[c] = pos
@@ -759,11 +760,13 @@ class Featuriser:
         (prediction without learning, see :meth:`_slots`); the unseen levels are collected in
         :attr:`unseen`.
         """
-        from sentencing_cli.data.phi import fill_phi  # numba: only when featurising
+        from sentencing_cli.data.phi import dense_stack, fill_phi  # numba: only when featurising
 
         n = table.num_rows
         tiers = case_tier_codes(table)
-        dense = np.empty((len(self._fixed), n), dtype=np.float64)
+        # (the stack's buffer is kept for the next batch: fill_phi has copied it into phi)
+        dense = dense_stack(len(self._fixed), n, self._dense)
+        self._dense = dense.base
         j = 0
         if self.spec.intercept:
             dense[0] = 1.0

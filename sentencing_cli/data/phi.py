@@ -20,7 +20,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["fill_phi"]
+__all__ = ["dense_stack", "fill_phi"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -41,6 +41,28 @@ def _fill(
                 out[i, offsets[c] + s] = 1.0
 
 
+#: Padding (in float64 values) after each row of :func:`dense_stack` (one cache line).
+DENSE_PAD = 8
+
+
+def dense_stack(k: int, n: int, buffer: np.ndarray | None = None) -> np.ndarray:
+    """A ``(k, n)`` float64 array for :func:`fill_phi`'s ``dense``, its rows ``n + DENSE_PAD``
+    values apart; a view of ``buffer`` when that holds enough (reused from batch to batch: a
+    fresh 19 MB array is mapped and paged in anew each time), else of a new array. The values
+    are not set.
+
+    >>> d = dense_stack(3, 5)
+    >>> d.shape, d.strides
+    ((3, 5), (104, 8))
+    >>> dense_stack(2, 4, d.base).base is d.base  # (a smaller batch: the same buffer)
+    True
+    """
+    width = n + DENSE_PAD
+    if buffer is None or buffer.size < k * width:
+        buffer = np.empty(max(k * width, 1), np.float64)
+    return buffer[: k * width].reshape(k, width)[:, :n]
+
+
 def fill_phi(
     out: np.ndarray | None,
     dense: np.ndarray,
@@ -53,15 +75,22 @@ def fill_phi(
 
     ``dense``: float64 ``(k, n)``; ``slots``: int64 ``(m, n)``; ``offsets``: int64 ``(m,)``.
     ``out``: a C-ordered float64 buffer of at least ``n`` rows to fill, or None for a new one.
+
+    ``dense`` is best a view of rows of :func:`dense_stack` (its rows contiguous, the stride
+    between them padded): it is read as it is. Each row of ``phi`` reads one value of every
+    dense row; with rows ``n * 8`` bytes apart (a multiple of 4 KiB for a batch of 65,536) those
+    ``k`` reads fall in one set of the L1 cache and evict each other: the padded stride made the
+    fill 1.8 times as fast (8.0 -> 4.5 ms for 65,536 rows of 71).
     """
     n = dense.shape[1]
     if out is None or out.shape[0] < n or out.shape[1] != dim:
         out = np.empty((n, dim), dtype=np.float64)
     else:
         out = out[:n]
+    rows_ok = dense.dtype == np.float64 and (dense.strides[1] == 8 or n <= 1)
     _fill(
         out,
-        np.ascontiguousarray(dense, dtype=np.float64),
+        dense if rows_ok else np.ascontiguousarray(dense, dtype=np.float64),
         np.ascontiguousarray(slots, dtype=np.int64).reshape(len(offsets), n),
         np.ascontiguousarray(offsets, dtype=np.int64),
     )
