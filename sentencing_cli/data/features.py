@@ -509,6 +509,25 @@ class CaseBatch:
         """Provinces (object array; None where empty)."""
         return self._as_numpy("province")
 
+    def codes(self, name: str) -> tuple[np.ndarray, tuple[str | None, ...]] | None:
+        """A text field held as an Arrow dictionary without nulls (the tier): its codes and its
+        dictionary's labels (``labels[codes[i]]`` is case ``i``'s value); None otherwise.
+
+        >>> tier = pa.DictionaryArray.from_arrays(pa.array([1, 0], pa.int8()), ["minor", "grave"])
+        >>> b = CaseBatch(case_id=pa.array(["a", "b"]), judgment_date=None, phi=np.ones((2, 1)),
+        ...               y=np.ones(2), lower=np.ones(2), upper=np.ones(2), learn=np.ones(2, bool),
+        ...               sentence_type=None, tier=tier, province=None, oracle=None,
+        ...               row=np.arange(2))  # fmt: skip
+        >>> codes, labels = b.codes("tier")
+        >>> codes.tolist(), labels, b.codes("case_id")
+        ([1, 0], ('minor', 'grave'), None)
+        """
+        v = self._text[name]
+        if not isinstance(v, pa.DictionaryArray) or v.null_count:
+            return None
+        codes = v.indices.to_numpy(zero_copy_only=False).astype(np.int64)
+        return codes, tuple(v.dictionary.to_pylist())
+
     def arrow(self, name: str) -> pa.Array:
         """A text field as an Arrow string array (nulls where empty)."""
         v = self._text[name]
@@ -662,6 +681,7 @@ class Featuriser:
         fixed += [f"{a}:{b}" for a, b in spec.interactions]
         self._fixed = fixed
         self._offsets: dict[str, int] = {}
+        self._dense: np.ndarray | None = None  # the buffer of the dense stack (transform)
         pos = len(fixed)
         for c in spec.categorical:
             self._offsets[c] = pos
@@ -740,11 +760,13 @@ class Featuriser:
         (prediction without learning, see :meth:`_slots`); the unseen levels are collected in
         :attr:`unseen`.
         """
-        from sentencing_cli.data.phi import fill_phi  # numba: only when featurising
+        from sentencing_cli.data.phi import dense_stack, fill_phi  # numba: only when featurising
 
         n = table.num_rows
         tiers = case_tier_codes(table)
-        dense = np.empty((len(self._fixed), n), dtype=np.float64)
+        # (the stack's buffer is kept for the next batch: fill_phi has copied it into phi)
+        dense = dense_stack(len(self._fixed), n, self._dense)
+        self._dense = dense.base
         j = 0
         if self.spec.intercept:
             dense[0] = 1.0
