@@ -464,11 +464,12 @@ class GenericFeaturiser(Featuriser):
         least ``n`` rows and ``dim`` columns to fill instead of a new array (the replay's ring;
         the caller must not keep the previous batch's ``phi`` then).
         """
-        from sentencing_cli.data.phi import fill_phi  # numba: only when featurising
+        from sentencing_cli.data.phi import dense_stack, fill_phi  # numba: only when featurising
 
         spec = self.gspec
         n = table.num_rows
-        dense = np.empty((len(self._fixed), n), dtype=np.float64)  # intercept .. interactions
+        dense = dense_stack(len(self._fixed), n, self._dense)  # intercept .. interactions
+        self._dense = dense.base
         j = 0
         if spec.intercept:
             dense[0] = 1.0
