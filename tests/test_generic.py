@@ -954,3 +954,17 @@ def test_by_columns_whose_names_share_a_slug_get_distinct_files(tmp_path: Path) 
     assert second.splitlines()[0].startswith("a/b,")
     figures = {p.stem for p in (tmp_path / "r" / "figures").iterdir()}
     assert {"criterion_by_法院", "criterion_by_省份", "criterion_by_a_b_2"} <= figures
+
+
+def test_replay_order_copies_only_a_table_out_of_order() -> None:
+    from sentencing_cli.data.generic import _replay_order
+
+    spec = parse_generic_spec(base(id="case", date="day", target="y"))
+    day = pa.array([3, 1, 1, 2], pa.int32()).cast(pa.date32())
+    table = pa.table({"case": ["d", "b", "a", "c"], "day": day, "y": [1.0, 2.0, 3.0, 4.0]})
+    ordered = _replay_order(table, spec)
+    # date ascending, ties by id: a (day 1), b (day 1), c (day 2), d (day 3)
+    assert ordered.column("case").to_pylist() == ["a", "b", "c", "d"]
+    assert ordered.column("y").to_pylist() == [3.0, 2.0, 4.0, 1.0]
+    assert _replay_order(ordered, spec) is ordered  # already in order: no copy
+    assert _replay_order(ordered.slice(0, 0), spec).num_rows == 0

@@ -346,7 +346,10 @@ def _replay_order(table: pa.Table, spec: GenericSpec) -> pa.Table:
     if spec.order == "row":
         return table
     keys = [(spec.date, "ascending"), (spec.id or ROW, "ascending")]
-    return table.take(pc.sort_indices(table, sort_keys=keys))
+    order = pc.sort_indices(table, sort_keys=keys).to_numpy()
+    if order.size and (order[0] == 0) and (np.diff(order) == 1).all():
+        return table  # already in replay order: the same rows without a copy of the table
+    return table.take(order)
 
 
 def validate_generic(
