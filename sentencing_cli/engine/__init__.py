@@ -12,6 +12,7 @@ Nothing here imports from the other subpackages; everything else builds on it.
 * :mod:`~sentencing_cli.engine.config`: :class:`EngineConfig`, its checks, the paper's presets.
 * :mod:`~sentencing_cli.engine.state`: :class:`EngineState`, JSON round trips.
 * :mod:`~sentencing_cli.engine.kernel`: the compiled predict-then-learn loop.
+* :mod:`~sentencing_cli.engine.codegen`: the CPU numba compiles for (x86-64-v3 where it runs).
 * :mod:`~sentencing_cli.engine.online`: :func:`replay` and :func:`oracle_predict` on arrays.
 * :mod:`~sentencing_cli.engine.reference`: the same recursion in plain Python, for tests.
 * :mod:`~sentencing_cli.engine.references`: the running mean, median, group median and the
