@@ -251,3 +251,22 @@ def test_a_report_refuses_a_folder_swapped_while_it_read(
     monkeypatch.setattr(EngineState, "load", staticmethod(swapped_meanwhile))
     with pytest.raises(DataError, match="rewritten by another command while the report read it"):
         render.compute(run)
+
+
+def test_an_unstaged_replay_creates_its_folder(tmp_path: Path) -> None:
+    # staged=False (for a caller that stages itself) into a folder that does not exist yet: the
+    # writers used to fail on the missing folder (FileNotFoundError on references.parquet)
+    from sentencing_cli.engine.config import EngineConfig
+    from sentencing_cli.pipeline.replay import replay_to_dir
+
+    cases = tmp_path / "c.csv"
+    cases.write_text(
+        "case_id,judgment_date,sentence_months,sentence_type\n"
+        "a,2020-01-02,12,fixed_term\nb,2020-01-03,8,fixed_term\n",
+        encoding="utf-8",
+    )
+    out = tmp_path / "deep" / "run"
+    replay_to_dir(cases, out, {"proposed": EngineConfig()}, staged=False)
+    assert {p.name for p in out.iterdir()} == {
+        "manifest.json", "predictions.parquet", "references.parquet", "state_proposed.json",
+    }  # fmt: skip

@@ -748,6 +748,7 @@ def replay_to_dir(
     target = Path(out_dir)
     for rel in outputs:
         check_absent(target / rel, force)
+    target.mkdir(parents=True, exist_ok=True)  # (the staged path creates it too)
     return _replay_into(
         cases,
         target,
