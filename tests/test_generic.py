@@ -968,3 +968,53 @@ def test_replay_order_copies_only_a_table_out_of_order() -> None:
     assert ordered.column("y").to_pylist() == [3.0, 2.0, 4.0, 1.0]
     assert _replay_order(ordered, spec) is ordered  # already in order: no copy
     assert _replay_order(ordered.slice(0, 0), spec).num_rows == 0
+
+
+@pytest.mark.parametrize("step", [1, 2, 3, 1 << 20])
+def test_in_order_checks_ties_across_its_slices(step: int) -> None:
+    from sentencing_cli.data.generic import _in_order
+
+    def days(*v: int) -> pa.ChunkedArray:
+        return pa.chunked_array([pa.array(list(v), pa.int32()).cast(pa.date32())])
+
+    ids = pa.chunked_array([["a", "b", "c", "d"]])
+    assert _in_order(days(1, 1, 1, 2), ids, step)
+    assert not _in_order(days(1, 1, 1, 1), pa.chunked_array([["a", "b", "d", "c"]]), step)
+    assert _in_order(days(1, 1, 1, 2), pa.chunked_array([["a", "b", "d", "a"]]), step)
+    assert not _in_order(days(1, 2, 1, 2), ids, step)  # a date going back
+    assert not _in_order(days(1, 1, 1, 1), pa.chunked_array([["a", "b", "ab", "c"]]), step)
+    assert not _in_order(days(1, 1, 1, 1), pa.chunked_array([["a", None, "c", "d"]]), step)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.one_of(st.none(), st.sampled_from(["a", "b", "c", "dd", "é", ""])), max_size=40))
+def test_duplicate_ids_as_a_plain_dictionary_finds_them(ids: list[str | None]) -> None:
+    from sentencing_cli.data.generic import _duplicate_ids
+
+    rows = np.arange(len(ids)) + 1
+    first: dict[str, int] = {}
+    expected = []
+    for row, v in zip(rows, ids, strict=True):  # the reference: a dict, in table order
+        if v is None:
+            continue
+        if v in first:
+            expected.append((int(row), v, int(first[v])))
+        else:
+            first[v] = int(row)
+    found = _duplicate_ids(pa.chunked_array([pa.array(ids, pa.string())]), rows, "id", "t.csv")
+    assert [(p.row, p.column) for p in found] == [(r, "id") for r, _, _ in expected]
+    assert [p.message for p in found] == [
+        f"duplicate id {v!r} (first at line {f + 1})" for _, v, f in expected
+    ]
+
+
+def test_duplicate_ids_survive_hash_collisions(monkeypatch: pytest.MonkeyPatch) -> None:
+    from sentencing_cli.data import keys
+    from sentencing_cli.data.generic import _duplicate_ids
+
+    # every id hashes alike: all are candidates, and only equal strings are reported
+    monkeypatch.setattr(keys, "hash_strings", lambda arr: np.zeros(len(arr), np.uint64))
+    ids = pa.chunked_array([["x", "y", "z", "y"]])
+    found = _duplicate_ids(ids, np.arange(1, 5), "id", "t.csv")
+    assert [(p.row, p.message) for p in found] == [(4, "duplicate id 'y' (first at line 3)")]
+    assert _duplicate_ids(pa.chunked_array([["x", "y"]]), np.arange(1, 3), "id", "t.csv") == []

@@ -292,12 +292,59 @@ def _bound_values(table: pa.Table, bound: float | str | None, default: float) ->
     return v
 
 
+def _duplicate_ids(ids: pa.ChunkedArray, rows: np.ndarray, column: str, name: str) -> list[Problem]:
+    """An error for each case whose (string) id an earlier case has, naming the first.
+
+    Candidates are found on 64-bit hashes (:func:`~sentencing_cli.data.keys.hash_strings`:
+    8 bytes a case and a sort, where a dictionary encoding of ten million distinct ids held a
+    copy of them all and its hash table, about a gigabyte at the peak) and confirmed on the
+    strings, so a collision of two different ids reports nothing.
+
+    >>> found = _duplicate_ids(
+    ...     pa.chunked_array([["a", "b", None, "a", "b", "a"]]), np.arange(2, 8), "id", "t.csv"
+    ... )
+    >>> [str(p) for p in found]  # doctest: +NORMALIZE_WHITESPACE
+    ["t.csv:6:id: duplicate id 'a' (first at line 3)",
+     "t.csv:7:id: duplicate id 'b' (first at line 4)",
+     "t.csv:8:id: duplicate id 'a' (first at line 3)"]
+    """
+    from sentencing_cli.data.keys import hash_strings
+
+    arr = ids.combine_chunks()
+    where = np.flatnonzero(pc.is_valid(arr).to_numpy(zero_copy_only=False))
+    present = arr if arr.null_count == 0 else arr.take(pa.array(where))
+    step = 1 << 16  # (hash_strings' temporaries grow with the slice: a batch at a time)
+    h = np.concatenate(
+        [hash_strings(present.slice(i, step)) for i in range(0, len(present), step)]
+        or [np.zeros(0, np.uint64)]
+    )
+    order = np.argsort(h, kind="stable")
+    same = h[order[1:]] == h[order[:-1]]
+    if not same.any():
+        return []
+    candidate = np.zeros(len(h), dtype=bool)
+    candidate[order[1:][same]] = True
+    candidate[order[:-1][same]] = True
+    picked = np.flatnonzero(candidate)  # in table order
+    out: list[Problem] = []
+    first: dict[str, int] = {}
+    for i, val in zip(where[picked], present.take(pa.array(picked)).to_pylist(), strict=True):
+        if val in first:
+            msg = f"duplicate id {val!r} (first at {where_in(name, first[val])})"
+            out.append(Problem(name, int(rows[i]), column, msg))
+        else:
+            first[val] = int(rows[i])
+    return out
+
+
 def _across_rows(table: pa.Table, spec: GenericSpec, name: str) -> list[Problem]:
     """Duplicate ids, ``lower >= upper``, ``predict_at`` after the date, and (warnings) targets
     outside their bounds."""
     out: list[Problem] = []
     rows = table.column(ROW).to_numpy()
-    if spec.id is not None:
+    if spec.id is not None and pa.types.is_string(table.column(spec.id).type):
+        out += _duplicate_ids(table.column(spec.id), rows, spec.id, name)
+    elif spec.id is not None:
         ids = table.column(spec.id)
         enc = pc.dictionary_encode(ids).combine_chunks()
         codes = pc.fill_null(enc.indices, -1).to_numpy(zero_copy_only=False)
@@ -346,10 +393,39 @@ def _replay_order(table: pa.Table, spec: GenericSpec) -> pa.Table:
     if spec.order == "row":
         return table
     keys = [(spec.date, "ascending"), (spec.id or ROW, "ascending")]
-    order = pc.sort_indices(table, sort_keys=keys).to_numpy()
-    if order.size and (order[0] == 0) and (np.diff(order) == 1).all():
-        return table  # already in replay order: the same rows without a copy of the table
-    return table.take(order)
+    if _in_order(table.column(spec.date), table.column(spec.id or ROW)):
+        return table  # already in replay order: the same rows, without sorting or copying
+    return table.take(pc.sort_indices(table, sort_keys=keys))
+
+
+def _in_order(dates: pa.ChunkedArray, ids: pa.ChunkedArray, step: int = 1 << 20) -> bool:
+    """Whether the rows are already sorted by date, then id (as ``pc.sort_indices`` sorts:
+    strings byte by byte), checked a slice at a time; False where a date or id is empty or
+    the date is not an Arrow date (the sort decides then).
+
+    >>> d = pa.chunked_array([pa.array([1, 1, 2], pa.int32()).cast(pa.date32())])
+    >>> (
+    ...     _in_order(d, pa.chunked_array([["a", "b", "a"]])),
+    ...     _in_order(d, pa.chunked_array([["b", "a", "c"]])),
+    ... )
+    (True, False)
+    """
+    if dates.null_count or ids.null_count or not pa.types.is_date32(dates.type):
+        return False
+    n = len(dates)
+    for lo in range(0, max(n - 1, 0), step):
+        hi = min(lo + step + 1, n)  # one row of overlap with the next slice
+        day = dates.slice(lo, hi - lo).combine_chunks().cast(pa.int32()).to_numpy()
+        gap = np.diff(day)
+        if (gap < 0).any():
+            return False
+        tie = np.flatnonzero(gap == 0)
+        if tie.size:
+            key = ids.slice(lo, hi - lo).combine_chunks()
+            later = pc.greater(key.take(pa.array(tie)), key.take(pa.array(tie + 1)))
+            if pc.any(later).as_py():
+                return False
+    return True
 
 
 def validate_generic(
