@@ -308,24 +308,18 @@ def _duplicate_ids(ids: pa.ChunkedArray, rows: np.ndarray, column: str, name: st
      "t.csv:7:id: duplicate id 'b' (first at line 4)",
      "t.csv:8:id: duplicate id 'a' (first at line 3)"]
     """
-    from sentencing_cli.data.keys import hash_strings
+    from sentencing_cli.data.keys import hash_strings, repeated
 
     arr = ids.combine_chunks()
     where = np.flatnonzero(pc.is_valid(arr).to_numpy(zero_copy_only=False))
     present = arr if arr.null_count == 0 else arr.take(pa.array(where))
     step = 1 << 16  # (hash_strings' temporaries grow with the slice: a batch at a time)
-    h = np.concatenate(
-        [hash_strings(present.slice(i, step)) for i in range(0, len(present), step)]
-        or [np.zeros(0, np.uint64)]
-    )
-    order = np.argsort(h, kind="stable")
-    same = h[order[1:]] == h[order[:-1]]
-    if not same.any():
+    parts = [hash_strings(present.slice(i, step)) for i in range(0, len(present), step)]
+    twice = repeated([np.sort(p) for p in parts])
+    if not twice.size:
         return []
-    candidate = np.zeros(len(h), dtype=bool)
-    candidate[order[1:][same]] = True
-    candidate[order[:-1][same]] = True
-    picked = np.flatnonzero(candidate)  # in table order
+    h = np.concatenate(parts)
+    picked = np.flatnonzero(np.isin(h, twice))  # in table order
     out: list[Problem] = []
     first: dict[str, int] = {}
     for i, val in zip(where[picked], present.take(pa.array(picked)).to_pylist(), strict=True):
@@ -410,22 +404,14 @@ def _in_order(dates: pa.ChunkedArray, ids: pa.ChunkedArray, step: int = 1 << 20)
     ... )
     (True, False)
     """
-    if dates.null_count or ids.null_count or not pa.types.is_date32(dates.type):
+    from sentencing_cli.data.keys import OrderScan
+
+    if not pa.types.is_date32(dates.type):
         return False
-    n = len(dates)
-    for lo in range(0, max(n - 1, 0), step):
-        hi = min(lo + step + 1, n)  # one row of overlap with the next slice
-        day = dates.slice(lo, hi - lo).combine_chunks().cast(pa.int32()).to_numpy()
-        gap = np.diff(day)
-        if (gap < 0).any():
-            return False
-        tie = np.flatnonzero(gap == 0)
-        if tie.size:
-            key = ids.slice(lo, hi - lo).combine_chunks()
-            later = pc.greater(key.take(pa.array(tie)), key.take(pa.array(tie + 1)))
-            if pc.any(later).as_py():
-                return False
-    return True
+    order = OrderScan()
+    for lo in range(0, len(dates), step):
+        order.add(ids.slice(lo, step).combine_chunks(), dates.slice(lo, step).combine_chunks())
+    return order.sorted
 
 
 def validate_generic(

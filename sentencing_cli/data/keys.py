@@ -11,11 +11,13 @@ Memory: 8 bytes per row (the hash).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-__all__ = ["KeyScan", "hash_strings"]
+__all__ = ["KeyScan", "OrderScan", "hash_strings", "repeated"]
 
 _SEED = 20261213
 _weights = np.random.default_rng(_SEED).integers(0, 2**64, size=64, dtype=np.uint64) | 1
@@ -101,6 +103,64 @@ def _hash_fixed(chars: np.ndarray, width: int) -> np.ndarray:
         return _mix(h)
 
 
+class OrderScan:
+    """Follows whether rows come in replay order (date ascending, ties by key ascending), batch
+    by batch: :class:`KeyScan`'s order, and the generic reader's check that a table needs no
+    sort. Any empty date or key, or a key not above the last one on the same date, ends it.
+
+    >>> import datetime as dt
+    >>> order = OrderScan()
+    >>> order.add(pa.array([1, 2]), pa.array([dt.date(2020, 1, 1)] * 2, pa.date32()))
+    >>> order.add(pa.array([1]), pa.array([dt.date(2020, 1, 1)], pa.date32()))
+    >>> order.sorted
+    False
+    """
+
+    def __init__(self) -> None:
+        self.sorted = True
+        self._last: tuple[int, Any] | None = None
+
+    def add(self, ids: pa.Array, dates: pa.Array) -> None:
+        """One batch's keys (strings or integers) and dates (date32), as arrays."""
+        n = len(ids)
+        if n == 0 or not self.sorted:
+            return
+        if ids.null_count or dates.null_count:
+            self.sorted, self._last = False, None
+            return
+        d = dates.cast(pa.int32()).to_numpy(zero_copy_only=False)
+        if self._last is not None:
+            d_prev = np.concatenate([[self._last[0]], d[:-1]])
+            i_prev = pa.concat_arrays([pa.array([self._last[1]], ids.type), ids.slice(0, n - 1)])
+        else:
+            d_prev, i_prev = d[:-1], ids.slice(0, n - 1)
+        d_next, i_next = (d, ids) if self._last is not None else (d[1:], ids.slice(1))
+        same = d_next == d_prev
+        if not bool(np.all(d_next >= d_prev)):
+            self.sorted = False
+            return
+        if same.any():
+            m = pa.array(same)
+            if not pc.all(pc.less(i_prev.filter(m), i_next.filter(m))).as_py():
+                self.sorted = False
+                return
+        self._last = (int(d[-1]), ids[n - 1].as_py())
+
+
+def repeated(hashes: list[np.ndarray]) -> np.ndarray:
+    """The values found more than once in ``hashes`` (arrays, each best sorted already: the
+    stable sort then merges the runs).
+
+    >>> repeated([np.array([1, 5], np.uint64), np.array([2, 5, 5], np.uint64)]).tolist()
+    [5]
+    """
+    if not hashes:
+        return np.zeros(0, dtype=np.uint64)
+    h = np.concatenate(hashes)
+    h.sort(kind="stable")  # (timsort: merges the sorted runs)
+    return np.unique(h[1:][h[1:] == h[:-1]])
+
+
 class KeyScan:
     """Follows the replay order and the ``case_id`` hashes of a table, batch by batch.
 
@@ -114,9 +174,8 @@ class KeyScan:
     """
 
     def __init__(self) -> None:
-        self.sorted = True
         self.n_rows = 0
-        self._last: tuple[int, str] | None = None
+        self._order = OrderScan()
         self._hashes: list[np.ndarray] = []
 
     def add(self, ids: pa.Array, dates: pa.Array, rows: np.ndarray) -> None:
@@ -138,33 +197,13 @@ class KeyScan:
             self._hashes.append(np.sort(hash_strings(ids.filter(present))))
         else:
             self._hashes.append(np.sort(hash_strings(ids)))
-        if not self.sorted:
-            return
-        if ids.null_count or dates.null_count:
-            self.sorted, self._last = False, None
-            return
-        d = dates.cast(pa.int32()).to_numpy(zero_copy_only=False)
-        if self._last is not None:
-            d_prev = np.concatenate([[self._last[0]], d[:-1]])
-            i_prev = pa.concat_arrays([pa.array([self._last[1]], ids.type), ids.slice(0, n - 1)])
-        else:
-            d_prev, i_prev = d[:-1], ids.slice(0, n - 1)
-        d_next, i_next = (d, ids) if self._last is not None else (d[1:], ids.slice(1))
-        same = d_next == d_prev
-        if not bool(np.all(d_next >= d_prev)):
-            self.sorted = False
-            return
-        if same.any():
-            m = pa.array(same)
-            if not pc.all(pc.less(i_prev.filter(m), i_next.filter(m))).as_py():
-                self.sorted = False
-                return
-        self._last = (int(d[-1]), str(ids[n - 1].as_py()))
+        self._order.add(ids, dates)
+
+    @property
+    def sorted(self) -> bool:
+        """Whether every row so far came in replay order (:class:`OrderScan`)."""
+        return self._order.sorted
 
     def duplicate_hashes(self) -> np.ndarray:
         """The hashes seen more than once (candidates; confirm on the strings)."""
-        if not self._hashes:
-            return np.zeros(0, dtype=np.uint64)
-        h = np.concatenate(self._hashes)
-        h.sort(kind="stable")  # (timsort: merges the sorted runs)
-        return np.unique(h[1:][h[1:] == h[:-1]])
+        return repeated(self._hashes)
