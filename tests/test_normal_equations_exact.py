@@ -166,3 +166,48 @@ def test_random_rows_of_every_kind_agree_with_blas() -> None:
         assert ne.xty.tobytes() == xty.tobytes(), (trial, kind)
         if kind in (0, 3):
             assert ne.exact
+
+
+def test_the_fit_runs_numpys_blas_on_one_thread_with_one_controller(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Inside the fit's sums numpy's BLAS (what ``x.T @ x`` calls) has one thread, and the
+    libraries are looked up once per process, not once per batch."""
+    import json
+    import subprocess
+    import sys
+
+    from threadpoolctl import ThreadpoolController, threadpool_info
+
+    code = (  # the BLAS libraries a fresh interpreter has loaded once numpy is imported
+        "import json, numpy, threadpoolctl; print(json.dumps("
+        "[i['filepath'] for i in threadpoolctl.threadpool_info() if i['user_api'] == 'blas']))"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    numpys = json.loads(run.stdout)
+    made: list[int] = []
+    real_init = ThreadpoolController.__init__
+
+    def counting_init(self: ThreadpoolController) -> None:
+        made.append(1)
+        real_init(self)
+
+    monkeypatch.setattr(ThreadpoolController, "__init__", counting_init)
+    monkeypatch.setattr(references, "_BLAS_CONTROLLER", None)
+    seen: list[dict[str, int]] = []
+    real_sum_chunks = NormalEquations._sum_chunks
+
+    def spying(self: NormalEquations, final: bool) -> None:
+        seen.append({i["filepath"]: i["num_threads"] for i in threadpool_info()})
+        real_sum_chunks(self, final)
+
+    monkeypatch.setattr(NormalEquations, "_sum_chunks", spying)
+    ne = NormalEquations(3)
+    x = np.arange(12.0).reshape(4, 3)
+    for _ in range(3):
+        ne.add(x, np.ones(4), np.ones(4, bool), 0.0)
+    ne.solve()
+    assert numpys
+    assert seen
+    assert all(threads[path] == 1 for threads in seen for path in numpys)
+    assert len(made) - len(seen) == 1  # (each threadpool_info above makes one too)

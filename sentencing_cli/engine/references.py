@@ -423,6 +423,25 @@ def _exact_gram(
     return True
 
 
+_BLAS_CONTROLLER: Any = None
+
+
+def _one_blas_thread() -> Any:
+    """A context in which BLAS runs one thread (threadpoolctl).
+
+    The controller is made once per process: ``threadpool_limits`` looks the loaded libraries up
+    again on every call (``dl_iterate_phdr`` over numba's, LLVM's and Arrow's: about a
+    millisecond each time, once per batch of the fit), where a controller keeps what it found.
+    BLAS is loaded with numpy, before the first fit, so nothing loaded later is missed.
+    """
+    global _BLAS_CONTROLLER
+    if _BLAS_CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS_CONTROLLER = ThreadpoolController()
+    return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
+
+
 class NormalEquations:
     """Accumulates ``phi'phi`` and ``phi'(y - o)`` over learned cases, batch by batch.
 
@@ -490,9 +509,7 @@ class NormalEquations:
         # on a busy machine (measured: two OpenBLAS threads ran it 4 to 20 times slower than
         # one, in CPU and in wall time, at a load average of 4 to 8 on 2 cores;
         # benchmarks/RESULTS.md, "Algorithms"). The sums are the same bits either way.
-        from threadpoolctl import threadpool_limits
-
-        with threadpool_limits(limits=1, user_api="blas"):
+        with _one_blas_thread():
             self._sum_chunks(final)
 
     def _add_gram(self, xc: np.ndarray) -> None:
