@@ -126,6 +126,8 @@ def trimmed_strings(arr: pa.Array) -> pa.Array:
     """
     if not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)):
         arr = pc.cast(arr, pa.string())
+    if _nothing_to_trim(arr):
+        return arr
     s = pc.utf8_trim_whitespace(arr)
     empty = pc.equal(s, "")
     if not pc.any(empty).as_py():
@@ -134,6 +136,38 @@ def trimmed_strings(arr: pa.Array) -> pa.Array:
 
 
 _strings = trimmed_strings  # the name other helpers know
+
+
+def _nothing_to_trim(arr: pa.Array) -> bool:
+    """Whether every present string of ``arr`` (a string array) starts and ends with a printable
+    ASCII character other than a space (``!`` to ``~``) and none is empty: then
+    :func:`trimmed_strings` would return the same values, and the trim (a new copy of every
+    string, the better part of coercing an id column) can be skipped. A string whose first or
+    last byte is anything else (a space, a control character, any byte of a multi-byte
+    character, which might be a Unicode space) is left to Arrow's trim.
+
+    >>> [_nothing_to_trim(pa.array(v)) for v in (["a1", None, "b-2"], ["a ", "b"], ["", "b"])]
+    [True, False, False]
+    >>> _nothing_to_trim(pa.array(["x", "\u3000y"]).slice(1))  # an ideographic space
+    False
+    """
+    n = len(arr)
+    if n == 0:
+        return True
+    width = np.int64 if pa.types.is_large_string(arr.type) else np.int32
+    _validity, offsets_buf, data_buf = arr.buffers()
+    offsets = np.frombuffer(offsets_buf, dtype=width)[arr.offset : arr.offset + n + 1]
+    start, end = offsets[:-1], offsets[1:]
+    if arr.null_count:
+        present = pc.is_valid(arr).to_numpy(zero_copy_only=False)
+        start, end = start[present], end[present]
+        if not start.size:
+            return True
+    if not (end > start).all():  # an empty string: it becomes null
+        return False
+    data = np.frombuffer(data_buf, dtype=np.uint8)
+    ends = np.concatenate([data[start], data[end - 1]])
+    return bool(((ends >= 0x21) & (ends <= 0x7E)).all())
 
 
 def _numbers_native(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors] | None:
@@ -409,29 +443,6 @@ def _limits(out: pa.Array, f: Field) -> Errors:
             errs.append((i, f"must be {word} {bound:g}, got {_fmt(float(vals[i]))}"))
     errs.sort(key=lambda e: e[0])  # stable: a row below its minimum is never above its maximum
     return errs
-
-
-def _coerce_typed(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
-    """The type's coercer; a dictionary column is decoded first, and a column whose Arrow type
-    cannot hold the field's type (a list, a struct, ...) is all errors (:func:`_unreadable`)."""
-    if pa.types.is_nested(arr.type) or pa.types.is_dictionary(arr.type):
-        if pa.types.is_dictionary(arr.type) and not pa.types.is_nested(arr.type.value_type):
-            return _coerce_typed(pc.cast(arr, arr.type.value_type), f)
-        return _unreadable(arr, f)
-    try:
-        return _column_type(f).coerce(arr, f)
-    except (pa.ArrowNotImplementedError, pa.ArrowInvalid, pa.ArrowTypeError):
-        return _unreadable(arr, f)
-
-
-def _unreadable(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
-    """Every non-null cell of a column whose Arrow type cannot hold a ``f.type`` (a list, a
-    struct, ...) is an error; the column is all null."""
-    valid = _np(pc.is_valid(arr))
-    msg = (
-        f"expected {'an' if f.type == 'integer' else 'a'} {f.type}, got a value of type {arr.type}"
-    )
-    return pa.nulls(len(arr), _column_type(f).arrow), [(i, msg) for i in _idx(valid)]
 
 
 def coerce_column(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
