@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 
@@ -48,7 +49,10 @@ def _loaded_by_help(argv: list[str], heavy: tuple[str, ...]) -> list[str]:
         "    main()\n"
         f"print(json.dumps([m for m in {list(heavy)!r} if m in sys.modules]))\n"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    env = {**os.environ, "SENTENCING_ORDINARY_EXIT": "1"}  # (main() returns, to print the list)
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
     return json.loads(done.stdout)
 
 

@@ -213,9 +213,52 @@ def _register_commands() -> None:
 
 
 def main() -> None:
-    """Entry point of the ``sentencing`` console script (SIGTERM is handled like Ctrl-C)."""
+    """Entry point of the ``sentencing`` console script (SIGTERM is handled like Ctrl-C).
+
+    A finished command leaves through :func:`_exit_now`: the interpreter is not torn down.
+    """
     signal.signal(signal.SIGTERM, _on_sigterm)
-    app(prog_name="sentencing")
+    try:
+        app(prog_name="sentencing")
+    except SystemExit as exc:
+        _exit_now(exc.code)
+        raise
+
+
+def _exit_now(code: object) -> None:
+    """End the process with ``code`` (a ``SystemExit`` code) at once, when nothing is left to do.
+
+    Once a command has returned, every output is written, closed and moved into place; what an
+    ordinary exit would still do is tear down the interpreter: free every module's objects,
+    numba's compiled code, Arrow's memory pools. That takes 0.2-0.3 s of CPU after a replay or a
+    run (benchmarks/RESULTS.md) and changes nothing the user can see. So: run the ``atexit``
+    handlers (multiprocessing's, which reap the figure workers; a coverage tool's), flush the
+    standard streams, and ``os._exit``. Returns (and the ordinary exit follows) when another
+    thread is still alive (it would be killed, not joined), when a stream cannot be flushed
+    (Python reports that itself), or under ``SENTENCING_ORDINARY_EXIT=1``.
+    """
+    import os
+    import threading
+
+    if threading.active_count() > 1 or os.environ.get("SENTENCING_ORDINARY_EXIT") == "1":
+        return
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:  # sys.exit("message"): printed on standard error, status 1
+        print(code, file=sys.stderr)
+        status = 1
+    import atexit
+
+    atexit._run_exitfuncs()
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+    except (OSError, ValueError):
+        return
+    os._exit(status & 0xFF)
 
 
 _register_commands()
