@@ -90,3 +90,17 @@ def test_same_stem_tables_do_not_share_a_report_silently(
     assert manifest["input"]["path"] == "c.csv"
     assert invoke("run", "c.parquet", "-q", "--out", "reports/c-parquet").exit_code == 0
     shutil.rmtree(tmp_path / "reports")
+
+
+@pytest.mark.parametrize("where", ["before", "after"])
+def test_init_quiet_writes_the_spec_and_says_nothing(tmp_path: Path, where: str) -> None:
+    table = tmp_path / "t.csv"
+    table.write_text("ref,days,court\na1,10,North\na2,20,South\na3,15,North\n")
+    args = ["init", str(table), "--target", "days", "--out", str(tmp_path / "s.toml")]
+    loud = invoke(*args)
+    assert loud.exit_code == 0, loud.stderr
+    assert "wrote a starter spec" in loud.stdout
+    args[-1] = str(tmp_path / "q.toml")
+    quiet = invoke("--quiet", *args) if where == "before" else invoke(*args, "--quiet")
+    assert (quiet.exit_code, quiet.stdout) == (0, "")
+    assert (tmp_path / "q.toml").read_bytes() == (tmp_path / "s.toml").read_bytes()

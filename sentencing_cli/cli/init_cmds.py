@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.cli.options import Cases, Force
+from sentencing_cli.cli.options import Cases, Force, Quiet
 
 __all__ = ["init_cmd"]
 
@@ -38,6 +38,7 @@ def init_cmd(
         typer.Option("--out", help="Spec file to write (default: print it on standard output)."),
     ] = None,
     force: Force = False,
+    quiet: Quiet = False,
 ) -> None:
     """``sentencing init``: see :data:`INIT_HELP`."""
     from sentencing_cli.data.infer import starter_spec
@@ -48,5 +49,7 @@ def init_cmd(
         typer.echo(text, nl=False)
         return
     write_text(out, text, force=force)
+    if quiet:
+        return
     typer.echo(f"wrote a starter spec for {cases.name} -> {out}; read it, then:")
     typer.echo(f"  sentencing run {cases} --features {out}")
