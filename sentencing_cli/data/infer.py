@@ -1,8 +1,10 @@
 """``sentencing init``: a commented starter spec (generic profile) for any table.
 
-:func:`infer_columns` reads the table column by column (Arrow compute, no per-cell Python) and
-infers each column's type: ``boolean`` (every value in the schema's boolean vocabulary, 0/1
-included), ``integer``, ``number``, ``date`` (ISO ``YYYY-MM-DD``) or ``string``.
+:func:`infer_columns` streams the table in batches (Arrow compute, no per-cell Python), each
+column followed by statistics merged batch by batch (counts, min/max, whether every cell parses as
+a number or an ISO date, distinct values as far as the spec needs them), never the whole table in
+memory, and infers each column's type: ``boolean`` (every value in the schema's boolean
+vocabulary, 0/1 included), ``integer``, ``number``, ``date`` (ISO ``YYYY-MM-DD``) or ``string``.
 :func:`starter_spec` then guesses each column's role:
 
 * the target: the column named by ``--target`` (it must be numeric);
@@ -46,17 +48,26 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from sentencing_cli.data.coerce import trimmed_strings
+from sentencing_cli.data.keys import hash_strings, repeated
+from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.readers import raw_batches, source_columns
 from sentencing_cli.data.sniff import scan_bytes
 from sentencing_cli.data.spec import did_you_mean, parse_generic_spec
 from sentencing_cli.errors import DataError
 
-__all__ = ["MAX_CATEGORIES", "ColumnProfile", "infer_columns", "starter_spec"]
+__all__ = ["FEW", "MAX_CATEGORIES", "ColumnProfile", "infer_columns", "starter_spec"]
 
 #: A string column with more distinct values than this is not made categorical.
 MAX_CATEGORIES = 200
 #: Nor one whose distinct values exceed this share of its non-empty cells (near-unique).
 NEAR_UNIQUE = 0.5
+#: Distinct values counted of a numeric or date column: all the spec asks of one (one value:
+#: constant; two: maybe 0/1).
+FEW = 3
+#: A text column's distinct values are kept as strings up to this many, or this many bytes;
+#: past that they are counted by 64-bit hashes (see :class:`_Text`).
+VOCAB_MAX = 1 << 16
+VOCAB_BYTES = 1 << 24
 _UNITS = (("day", "days"), ("week", "weeks"), ("month", "months"), ("year", "years"))
 
 
@@ -68,9 +79,11 @@ class ColumnProfile:
         name: the header.
         type: ``boolean``, ``integer``, ``number``, ``date``, ``string`` or ``empty``.
         n: non-empty cells.
-        distinct: distinct non-empty values.
+        distinct: distinct non-empty values; exact for a ``string``, ``boolean`` or ``empty``
+            column, counted only up to :data:`FEW` for a numeric or ``date`` one.
         minimum, maximum: of a numeric column (None otherwise).
-        unique: every cell present and distinct.
+        unique: every cell present and distinct (looked for in ``string`` columns and in the
+            integer columns of a Parquet file: the id candidates).
     """
 
     name: str
@@ -89,66 +102,318 @@ def _bool_words() -> set[str]:
     return set(t) | set(f)
 
 
-def _profile(name: str, arr: pa.Array, n_rows: int) -> ColumnProfile:
-    t = arr.type
+def _in_sorted(values: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """Which of ``values`` are in the sorted array ``keys`` (a boolean mask).
+
+    >>> _in_sorted(np.array([3, 1, 4]), np.array([1, 2, 3])).tolist()
+    [True, True, False]
+    """
+    if keys.size == 0:
+        return np.zeros(values.shape, dtype=bool)
+    at = np.minimum(np.searchsorted(keys, values), keys.size - 1)
+    return keys[at] == values
+
+
+class _Numbers:
+    """What the profile of a numeric column needs, merged batch by batch.
+
+    Of the finite values: the count, the minimum and maximum (a merged min or max is the whole
+    column's), whether every value is whole, the distinct values up to :data:`FEW` (all the spec
+    asks: one value is constant, two may be 0/1); and, with ``keys``, whether every value is
+    distinct: each batch's sorted values are kept (8 bytes a cell) and compared at the end with
+    :func:`~sentencing_cli.data.keys.repeated`, given up at the first empty, non-finite or
+    repeated cell of a batch.
+
+    >>> a = _Numbers(keys=True)
+    >>> a.add(np.array([3.0, 1.0]))
+    >>> a.add(np.array([2.0, np.nan]))
+    >>> a.n, a.lo, a.hi, a.whole, a.few.tolist(), a.keys
+    (3, 1.0, 3.0, True, [1.0, 2.0, 3.0], None)
+    """
+
+    def __init__(self, *, keys: bool = False) -> None:
+        self.n = 0
+        self.lo: float | None = None
+        self.hi: float | None = None
+        self.whole = True
+        self.few = np.zeros(0, dtype=np.float64)
+        self.keys: list[np.ndarray] | None = [] if keys else None
+
+    def add(self, values: np.ndarray) -> None:
+        """One batch's values (float64; NaN for an empty cell)."""
+        v = values[np.isfinite(values)]
+        if self.keys is not None and v.size < values.size:
+            self.keys = None  # an empty or non-finite cell: not all present
+        if v.size == 0:
+            return
+        self.n += int(v.size)
+        lo, hi = float(v.min()), float(v.max())
+        self.lo = lo if self.lo is None else min(self.lo, lo)
+        self.hi = hi if self.hi is None else max(self.hi, hi)
+        if self.whole:
+            self.whole = bool(np.all(v == np.floor(v)))
+        u = None
+        if self.keys is not None:
+            u = np.unique(v)
+            if u.size < v.size:
+                self.keys = None
+            else:
+                self.keys.append(u)
+        if self.few.size < FEW:
+            u = np.unique(v) if u is None else u
+            self.few = np.unique(np.concatenate([self.few, u]))[:FEW]
+
+    def profile(self, name: str, *, integer: bool | None, n_rows: int) -> ColumnProfile:
+        """The profile of the values seen: ``boolean`` (only 0 and 1), ``integer`` (``integer``
+        True, or None and every value whole), ``number``, or ``empty`` (no finite value)."""
+        if self.n == 0 or self.lo is None or self.hi is None:
+            return ColumnProfile(name, "empty", 0, 0)
+        whole = self.whole if integer is None else integer
+        distinct = int(self.few.size)
+        if distinct <= 2 and set(self.few.tolist()) <= {0.0, 1.0}:
+            kind = "boolean"
+        else:
+            kind = "integer" if whole else "number"
+        unique = self.keys is not None and self.n == n_rows and repeated(self.keys).size == 0
+        return ColumnProfile(name, kind, self.n, distinct, self.lo, self.hi, unique=unique)
+
+
+class _NativeNumbers:
+    """A Parquet integer or floating column (:class:`_Numbers` of its values as float64)."""
+
+    def __init__(self, integer: bool) -> None:
+        self.integer = integer
+        self.numbers = _Numbers(keys=integer)  # (only an integer column can be the id)
+
+    def add(self, arr: pa.Array) -> None:
+        self.numbers.add(pc.cast(arr, pa.float64()).to_numpy(zero_copy_only=False))
+
+    def settle(self) -> bool:
+        return False
+
+    def again(self, arr: pa.Array) -> None:  # pragma: no cover - settle() asks for no pass
+        raise AssertionError("no second pass")
+
+    def profile(self, name: str, n_rows: int) -> ColumnProfile:
+        return self.numbers.profile(name, integer=self.integer, n_rows=n_rows)
+
+
+class _NativeValues:
+    """A Parquet boolean, date or timestamp column: its filled cells, and its distinct values
+    up to :data:`FEW`."""
+
+    def __init__(self, kind: str) -> None:
+        self.kind = kind
+        self.n = 0
+        self.few: pa.Array | None = None
+
+    def add(self, arr: pa.Array) -> None:
+        valid = pc.drop_null(arr)
+        self.n += len(valid)
+        if self.few is None:
+            self.few = pc.unique(valid)[:FEW]
+        elif len(self.few) < FEW:
+            self.few = pc.unique(pa.concat_arrays([self.few, pc.unique(valid)]))[:FEW]
+
+    def settle(self) -> bool:
+        return False
+
+    def again(self, arr: pa.Array) -> None:  # pragma: no cover - settle() asks for no pass
+        raise AssertionError("no second pass")
+
+    def profile(self, name: str, n_rows: int) -> ColumnProfile:
+        return ColumnProfile(name, self.kind, self.n, 0 if self.few is None else len(self.few))
+
+
+class _Text:
+    """A text column (CSV and JSON Lines cells, Parquet strings and other types read as text),
+    trimmed, empty cells dropped, followed batch by batch as every type it could still be.
+
+    * numeric while every cell parses as a number (:class:`_Numbers` of the values);
+    * a date while every cell is an ISO ``YYYY-MM-DD`` date;
+    * boolean when at most 12 distinct spellings, all of the boolean vocabulary;
+    * else a string, whose exact number of distinct values is printed in the spec.
+
+    The distinct strings are kept as strings (``vocab``, exact) up to :data:`VOCAB_MAX` values
+    or :data:`VOCAB_BYTES` bytes. Past that, a column that can only be a string goes on with the
+    64-bit hash (:func:`~sentencing_cli.data.keys.hash_strings`) of each batch's distinct strings
+    (8 bytes a distinct value of a batch); a column that may still be a number or a date drops
+    them (``lost``: if it turns out a string after all, a second pass over that column counts
+    again). A hash seen once stands for one string; the strings of the hashes seen more than
+    once (:func:`~sentencing_cli.data.keys.repeated`: the same string in two batches, or a
+    collision) are gathered and counted exactly in a second pass, so a collision never
+    miscounts. :meth:`settle` says whether another pass is needed; :meth:`again` is given it.
+    """
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.numbers: _Numbers | None = _Numbers()
+        self.dates = True
+        self.vocab: pa.Array | None = None
+        self.hashes: list[np.ndarray] | None = None
+        self.lost = False
+        self.distinct: int | None = None  # the exact count of a string column, once known
+        self._mode = ""  # the pass under way: "recount" or "confirm"
+        self._repeats = np.zeros(0, dtype=np.uint64)
+        self._singles = 0
+        self._found: list[pa.Array] = []
+        self._found_n = 0
+
+    @staticmethod
+    def _cells(arr: pa.Array) -> pa.Array:
+        return pc.drop_null(trimmed_strings(arr))
+
+    def add(self, arr: pa.Array) -> None:
+        """One batch of the first pass."""
+        s = self._cells(arr)
+        if len(s) == 0:
+            return
+        self.n += len(s)
+        if self.numbers is not None:
+            try:
+                f = pc.cast(s, pa.float64())
+            except pa.ArrowInvalid:
+                self.numbers = None
+            else:
+                v = f.to_numpy(zero_copy_only=False)
+                if np.isnan(v).any():
+                    self.numbers = None
+                else:
+                    self.numbers.add(v)
+        if self.dates:
+            parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
+            iso = pc.match_substring_regex(s, r"^\d{4}-\d{2}-\d{2}$")
+            self.dates = parsed.null_count == 0 and bool(pc.all(iso).as_py())
+        if self.lost:
+            return
+        u = pc.unique(s)
+        if self.hashes is not None:
+            self.hashes.append(np.sort(hash_strings(u)))
+            return
+        vocab = u if self.vocab is None else pc.unique(pa.concat_arrays([self.vocab, u]))
+        if len(vocab) <= VOCAB_MAX and vocab.nbytes <= VOCAB_BYTES:
+            self.vocab = vocab
+            return
+        self.vocab = None
+        if self.numbers is not None or self.dates:
+            self.lost = True  # its distinct strings may never be needed
+        else:
+            self.hashes = [np.sort(hash_strings(vocab))]
+
+    def _words(self) -> bool:
+        if self.vocab is None or len(self.vocab) > 12:
+            return False
+        lowered = set(pc.utf8_lower(self.vocab).to_pylist())
+        return lowered <= _bool_words() and not lowered <= {"0", "1"}
+
+    def kind(self) -> str:
+        """The type decided, in the order of the whole-column rules (``number``: numeric)."""
+        if self.n == 0:
+            return "empty"
+        if self._words():
+            return "boolean"
+        if self.numbers is not None:
+            return "number"
+        return "date" if self.dates else "string"
+
+    def settle(self) -> bool:
+        """After a pass: whether this column needs another (the count of a string column)."""
+        if self.distinct is not None or self.kind() != "string":
+            return False
+        if self.vocab is not None:
+            self.distinct = len(self.vocab)
+            return False
+        if self.lost:  # looked numeric or a date past VOCAB_MAX values: count them again
+            self.lost, self.hashes, self._mode = False, [], "recount"
+            return True
+        if self._mode == "confirm":
+            self.distinct = self._singles + self._found_count()
+            self._found = []
+            return False
+        assert self.hashes is not None
+        self._repeats = repeated(self.hashes)
+        total = sum(h.size for h in self.hashes)
+        self._singles = total - sum(int(_in_sorted(h, self._repeats).sum()) for h in self.hashes)
+        self.hashes = None
+        if self._repeats.size == 0:
+            self.distinct = self._singles
+            return False
+        self._mode = "confirm"
+        return True
+
+    def again(self, arr: pa.Array) -> None:
+        """One batch of a later pass: hashes counted again, or the strings of hashes seen more
+        than once gathered."""
+        s = self._cells(arr)
+        if len(s) == 0:
+            return
+        u = pc.unique(s)
+        h = hash_strings(u)
+        if self._mode == "recount":
+            assert self.hashes is not None
+            self.hashes.append(np.sort(h))
+            return
+        hit = _in_sorted(h, self._repeats)
+        if hit.any():
+            self._found.append(u.filter(pa.array(hit)))
+            self._found_n += int(hit.sum())
+            if self._found_n > 2 * len(self._found[0]) + (1 << 16):
+                self._found = [pc.unique(pa.concat_arrays(self._found))]
+                self._found_n = len(self._found[0])
+
+    def _found_count(self) -> int:
+        if not self._found:
+            return 0
+        return len(pc.unique(pa.concat_arrays(self._found)))
+
+    def profile(self, name: str, n_rows: int) -> ColumnProfile:
+        """The column's :class:`ColumnProfile` (after the passes :meth:`settle` asked for)."""
+        kind = self.kind()
+        if kind == "empty":
+            return ColumnProfile(name, "empty", 0, 0)
+        known = len(self.vocab) if self.vocab is not None else FEW  # (past VOCAB_MAX: >= FEW)
+        if kind == "boolean":
+            return ColumnProfile(name, "boolean", self.n, known)
+        if kind == "number":
+            assert self.numbers is not None
+            prof = self.numbers.profile(name, integer=None, n_rows=n_rows)
+            return ColumnProfile(name, prof.type, self.n, prof.distinct, prof.minimum, prof.maximum)
+        if kind == "date":
+            return ColumnProfile(name, "date", self.n, min(known, FEW))
+        assert self.distinct is not None
+        unique = self.n == n_rows and self.distinct == self.n
+        return ColumnProfile(name, "string", self.n, self.distinct, unique=unique)
+
+
+_Profiler = _NativeNumbers | _NativeValues | _Text
+
+
+def _profiler(t: pa.DataType) -> _Profiler:
+    """The statistics followed for a column of Arrow type ``t``."""
     if pa.types.is_boolean(t):
-        valid = pc.drop_null(arr)
-        return ColumnProfile(name, "boolean", len(valid), len(pc.unique(valid)))
+        return _NativeValues("boolean")
     if pa.types.is_date(t) or pa.types.is_timestamp(t):
-        valid = pc.drop_null(arr)
-        return ColumnProfile(name, "date", len(valid), len(pc.unique(valid)))
+        return _NativeValues("date")
     if pa.types.is_integer(t) or pa.types.is_floating(t):
-        f = pc.cast(arr, pa.float64())
-        return _numeric_profile(name, f, integer=pa.types.is_integer(t), n_rows=n_rows)
-    s = pc.drop_null(trimmed_strings(arr))
-    n = len(s)
-    if n == 0:
-        return ColumnProfile(name, "empty", 0, 0)
-    uniq = pc.unique(s)
-    distinct = len(uniq)
-    lowered = set(pc.utf8_lower(uniq).to_pylist()) if distinct <= 12 else None
-    if lowered is not None and lowered <= _bool_words() and not lowered <= {"0", "1"}:
-        return ColumnProfile(name, "boolean", n, distinct)
-    try:
-        f = pc.cast(s, pa.float64())
-    except pa.ArrowInvalid:
-        f = None
-    if f is not None and not np.isnan(f.to_numpy(zero_copy_only=False)).any():
-        prof = _numeric_profile(name, f, integer=None, n_rows=n_rows)
-        return ColumnProfile(prof.name, prof.type, n, prof.distinct, prof.minimum, prof.maximum)
-    parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
-    iso = pc.match_substring_regex(s, r"^\d{4}-\d{2}-\d{2}$")
-    if parsed.null_count == 0 and pc.all(iso).as_py():
-        return ColumnProfile(name, "date", n, distinct)
-    return ColumnProfile(name, "string", n, distinct, unique=n == n_rows and distinct == n)
+        return _NativeNumbers(integer=pa.types.is_integer(t))
+    return _Text()
 
 
-def _numeric_profile(name: str, f: pa.Array, *, integer: bool | None, n_rows: int) -> ColumnProfile:
-    v = f.to_numpy(zero_copy_only=False)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return ColumnProfile(name, "empty", 0, 0)
-    whole = bool(np.all(v == np.floor(v))) if integer is None else integer
-    distinct = int(np.unique(v).size)
-    if distinct <= 2 and set(np.unique(v).tolist()) <= {0.0, 1.0}:
-        kind = "boolean"
-    else:
-        kind = "integer" if whole else "number"
-    return ColumnProfile(
-        name,
-        kind,
-        int(v.size),
-        distinct,
-        float(v.min()),
-        float(v.max()),
-        unique=v.size == n_rows and distinct == v.size,
-    )
-
-
-def infer_columns(path: str | Path) -> tuple[list[ColumnProfile], int]:
+def infer_columns(
+    path: str | Path, *, batch_size: int = DEFAULT_BATCH_SIZE
+) -> tuple[list[ColumnProfile], int]:
     """Every column's :class:`ColumnProfile` and the number of rows.
 
-    Reads the whole table once (in batches, then column by column).
+    Streams: one pass over the table in batches of ``batch_size`` rows, each column followed by
+    mergeable statistics (memory: a batch, plus 8 bytes per distinct value of a many-valued
+    string column, and per cell of an integer column while it may be unique); a second pass
+    (rarely a third), reading only those columns, for the few string columns whose exact count
+    of distinct values needs one (see :class:`_Text`).
+
+    >>> from sentencing_cli.data.paths import sample_dir
+    >>> cols, n = infer_columns(sample_dir() / "cases.csv", batch_size=1000)
+    >>> n, cols[0].name, cols[0].type, cols[0].unique
+    (5000, 'case_id', 'string', True)
     """
     p = Path(path)
     scan_bytes(p)  # the file is what its extension says, and decodable
@@ -156,12 +421,25 @@ def infer_columns(path: str | Path) -> tuple[list[ColumnProfile], int]:
     dup = sorted({h for h in headers if headers.count(h) > 1})
     if dup:
         raise DataError(f"{p.name}:header:{dup[0]}: duplicate column {dup[0]!r} in the header")
-    parts = [raw for raw, _, _ in raw_batches(p)]
-    if not parts or sum(t.num_rows for t in parts) == 0:
+    cols: dict[str, _Profiler] = {}
+    n = 0
+    for raw, _, _ in raw_batches(p, batch_size):
+        n += raw.num_rows
+        for h in headers:
+            arr = raw.column(h).combine_chunks()
+            col = cols.get(h)
+            if col is None:
+                col = cols[h] = _profiler(arr.type)
+            col.add(arr)
+    if n == 0:
         raise DataError(f"{p.name}: the table has no data rows")
-    table = pa.concat_tables(parts)
-    n = table.num_rows
-    return [_profile(h, table.column(h).combine_chunks(), n) for h in headers], n
+    pending = [h for h in headers if cols[h].settle()]
+    while pending:
+        for raw, _, _ in raw_batches(p, batch_size, columns=pending):
+            for h in pending:
+                cols[h].again(raw.column(h).combine_chunks())
+        pending = [h for h in pending if cols[h].settle()]
+    return [cols[h].profile(h, n) for h in headers], n
 
 
 def _q(text: str) -> str:
@@ -200,13 +478,14 @@ def _fmt(x: float) -> str:
     return str(int(x)) if float(x).is_integer() else repr(float(x))
 
 
-def starter_spec(path: str | Path, target: str) -> str:
-    """The text of a starter generic spec for the table, with a comment on every line.
+def starter_spec(path: str | Path, target: str, *, batch_size: int = DEFAULT_BATCH_SIZE) -> str:
+    """The text of a starter generic spec for the table, with a comment on every line (the same
+    for any ``batch_size`` the table is read in).
 
     Raises :class:`DataError` when the target is missing or not numeric.
     """
     p = Path(path)
-    profiles, n_rows = infer_columns(p)
+    profiles, n_rows = infer_columns(p, batch_size=batch_size)
     by_name = {c.name: c for c in profiles}
     if target not in by_name:
         hint = did_you_mean(target, list(by_name))
