@@ -68,6 +68,9 @@ FEW = 3
 #: past that they are counted by 64-bit hashes (see :class:`_Text`).
 VOCAB_MAX = 1 << 16
 VOCAB_BYTES = 1 << 24
+#: A text column of at most this many distinct spellings, all of the boolean vocabulary, is
+#: boolean (the vocabulary is never dropped below this many, nor :data:`FEW`).
+_SPELLINGS = 12
 _UNITS = (("day", "days"), ("week", "weeks"), ("month", "months"), ("year", "years"))
 
 
@@ -112,6 +115,32 @@ def _in_sorted(values: np.ndarray, keys: np.ndarray) -> np.ndarray:
         return np.zeros(values.shape, dtype=bool)
     at = np.minimum(np.searchsorted(keys, values), keys.size - 1)
     return keys[at] == values
+
+
+def _repeated(arrays: list[np.ndarray], parts: int = 16) -> np.ndarray:
+    """:func:`~sentencing_cli.data.keys.repeated` of sorted arrays, a range of values at a time
+    (split at quantiles of a sample), so that the copy it sorts is a ``1/parts`` share of them
+    and not all of them at once.
+
+    >>> a, b = np.arange(0, 100, 2), np.arange(0, 100, 3)
+    >>> _repeated([a, b], parts=4).tolist() == sorted(set(a.tolist()) & set(b.tolist()))
+    True
+    """
+    arrays = [a for a in arrays if a.size]
+    if not arrays:
+        return repeated([])
+    sample = np.sort(np.concatenate([a[:: max(1, a.size // 64)] for a in arrays]))
+    bounds = np.unique(sample[[sample.size * k // parts for k in range(1, parts)]])
+    cuts = [np.searchsorted(a, bounds) for a in arrays]
+    out = []
+    for k in range(bounds.size + 1):
+        pieces = []
+        for a, c in zip(arrays, cuts, strict=True):
+            lo = 0 if k == 0 else int(c[k - 1])
+            hi = a.size if k == bounds.size else int(c[k])
+            pieces.append(a[lo:hi])
+        out.append(repeated(pieces))
+    return np.concatenate(out)
 
 
 class _Numbers:
@@ -174,7 +203,7 @@ class _Numbers:
             kind = "boolean"
         else:
             kind = "integer" if whole else "number"
-        unique = self.keys is not None and self.n == n_rows and repeated(self.keys).size == 0
+        unique = self.keys is not None and self.n == n_rows and _repeated(self.keys).size == 0
         return ColumnProfile(name, kind, self.n, distinct, self.lo, self.hi, unique=unique)
 
 
@@ -291,7 +320,7 @@ class _Text:
             self.hashes.append(np.sort(hash_strings(u)))
             return
         vocab = u if self.vocab is None else pc.unique(pa.concat_arrays([self.vocab, u]))
-        if len(vocab) <= VOCAB_MAX and vocab.nbytes <= VOCAB_BYTES:
+        if len(vocab) <= max(VOCAB_MAX, _SPELLINGS) and vocab.nbytes <= VOCAB_BYTES:
             self.vocab = vocab
             return
         self.vocab = None
@@ -301,7 +330,7 @@ class _Text:
             self.hashes = [np.sort(hash_strings(vocab))]
 
     def _words(self) -> bool:
-        if self.vocab is None or len(self.vocab) > 12:
+        if self.vocab is None or len(self.vocab) > _SPELLINGS:
             return False
         lowered = set(pc.utf8_lower(self.vocab).to_pylist())
         return lowered <= _bool_words() and not lowered <= {"0", "1"}
@@ -331,7 +360,7 @@ class _Text:
             self._found = []
             return False
         assert self.hashes is not None
-        self._repeats = repeated(self.hashes)
+        self._repeats = _repeated(self.hashes)
         total = sum(h.size for h in self.hashes)
         self._singles = total - sum(int(_in_sorted(h, self._repeats).sum()) for h in self.hashes)
         self.hashes = None
