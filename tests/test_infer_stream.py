@@ -119,7 +119,9 @@ def write_csv(path: Path, cols: dict[str, list[str]]) -> Path:
 
 # ------------------------------------------------------------------------------ the property
 CELLS = {
-    "ints": st.sampled_from(["0", "1", "2", "7", "-3", "12", "40", "-0", "1e2", " 5 "]),
+    "ints": st.one_of(
+        st.integers(-30, 30).map(str), st.sampled_from(["-0", "1e2", " 5 ", "+4", "007"])
+    ),
     "floats": st.sampled_from(["0.5", "1.25", "-2.5", "3", "1e-3", "inf", "-inf", "9.75"]),
     "zero_one": st.sampled_from(["0", "1", "0.0", "1.0", "-0"]),
     "words": st.sampled_from(["yes", "no", "Y", "n", "是", "否", "TRUE", "false", "0", "1"]),
@@ -375,17 +377,18 @@ def test_parquet_integer_ids_unique_over_the_whole_table(tmp_path: Path) -> None
 
 def test_hash_collisions_never_miscount(tmp_path: Path) -> None:
     """With a hash that puts every string of a length (mod 3) together, the counts are still
-    exact: the repeated hashes are confirmed on the strings (9 values of 10 cells: near-unique;
-    the unique column is still the id)."""
-    ids = [f"id{k}" for k in range(10)]
+    exact: the repeated hashes are confirmed on the strings. 30 ids (more than the 12 strings
+    always kept, so they are hashed): ``a`` unique, the id; ``b`` repeats its first id in the
+    last row: 29 values in 30 cells, near-unique."""
+    ids = [f"id{k}" for k in range(30)]
     path = write_csv(
         tmp_path / "t.csv",
-        {"y": [str(k) for k in range(10)], "a": ids, "b": [*ids[:-1], "id0"]},
+        {"y": [str(k) for k in range(30)], "a": ids, "b": [*ids[:-1], "id0"]},
     )
     with mock.patch.object(infer, "hash_strings", colliding_hash):
-        lines = spec_lines(path, "y", batch=3, vocab=1)
+        lines = spec_lines(path, "y", batch=7, vocab=1)
     assert 'id = "a"  # unique strings in every row: the case id' in lines
-    assert '# left out: "b": near-unique (9 values in 10 cells)' in lines
+    assert '# left out: "b": near-unique (29 values in 30 cells)' in lines
 
 
 def test_the_spec_does_not_depend_on_the_batch_size(tmp_path: Path) -> None:
