@@ -208,7 +208,15 @@ class _Numbers:
 
 
 class _NativeNumbers:
-    """A Parquet integer or floating column (:class:`_Numbers` of its values as float64)."""
+    """A Parquet integer or floating column (:class:`_Numbers` of its values as float64).
+
+    >>> col = _NativeNumbers(integer=True)
+    >>> col.add(pa.array([3, 1]))
+    >>> col.add(pa.array([2]))
+    >>> p = col.profile("case_no", n_rows=3)
+    >>> p.type, p.minimum, p.maximum, p.unique
+    ('integer', 1.0, 3.0, True)
+    """
 
     def __init__(self, integer: bool) -> None:
         self.integer = integer
@@ -229,7 +237,15 @@ class _NativeNumbers:
 
 class _NativeValues:
     """A Parquet boolean, date or timestamp column: its filled cells, and its distinct values
-    up to :data:`FEW`."""
+    up to :data:`FEW`.
+
+    >>> col = _NativeValues("boolean")
+    >>> col.add(pa.array([True, None]))
+    >>> col.add(pa.array([False, True]))
+    >>> p = col.profile("b", n_rows=4)
+    >>> p.type, p.n, p.distinct
+    ('boolean', 3, 2)
+    """
 
     def __init__(self, kind: str) -> None:
         self.kind = kind
@@ -272,6 +288,17 @@ class _Text:
     once (:func:`~sentencing_cli.data.keys.repeated`: the same string in two batches, or a
     collision) are gathered and counted exactly in a second pass, so a collision never
     miscounts. :meth:`settle` says whether another pass is needed; :meth:`again` is given it.
+
+    >>> col = _Text()
+    >>> col.add(pa.array(["1", " 2 ", ""]))
+    >>> col.kind(), col.n
+    ('number', 2)
+    >>> col.add(pa.array(["n/a", "1"]))
+    >>> col.kind(), col.settle()
+    ('string', False)
+    >>> p = col.profile("x", n_rows=5)
+    >>> p.type, p.n, p.distinct, p.unique
+    ('string', 4, 3, False)
     """
 
     def __init__(self) -> None:
@@ -418,7 +445,11 @@ _Profiler = _NativeNumbers | _NativeValues | _Text
 
 
 def _profiler(t: pa.DataType) -> _Profiler:
-    """The statistics followed for a column of Arrow type ``t``."""
+    """The statistics followed for a column of Arrow type ``t``.
+
+    >>> [type(_profiler(t)).__name__ for t in (pa.int32(), pa.date32(), pa.string())]
+    ['_NativeNumbers', '_NativeValues', '_Text']
+    """
     if pa.types.is_boolean(t):
         return _NativeValues("boolean")
     if pa.types.is_date(t) or pa.types.is_timestamp(t):
@@ -434,10 +465,10 @@ def infer_columns(
     """Every column's :class:`ColumnProfile` and the number of rows.
 
     Streams: one pass over the table in batches of ``batch_size`` rows, each column followed by
-    mergeable statistics (memory: a batch, plus 8 bytes per distinct value of a many-valued
-    string column, and per cell of an integer column while it may be unique); a second pass
-    (rarely a third), reading only those columns, for the few string columns whose exact count
-    of distinct values needs one (see :class:`_Text`).
+    mergeable statistics (memory: a batch, plus at most 8 bytes a cell of a text column of more
+    than :data:`VOCAB_MAX` distinct values, and of an integer column while it may be unique); a
+    second pass (rarely a third), reading only those columns, for the string columns whose exact
+    count of distinct values needs one (see :class:`_Text`).
 
     >>> from sentencing_cli.data.paths import sample_dir
     >>> cols, n = infer_columns(sample_dir() / "cases.csv", batch_size=1000)
