@@ -375,6 +375,16 @@ def test_parquet_integer_ids_unique_over_the_whole_table(tmp_path: Path) -> None
     assert 'numeric = ["ticket_id"]  # numeric features' in lines
 
 
+def test_the_target_is_never_also_guessed_as_the_id(tmp_path: Path) -> None:
+    """Unique integers named like a case number were guessed as the id even when they are the
+    target, and the spec failed to load ("both the target and the id column")."""
+    path = tmp_path / "t.parquet"
+    pq.write_table(pa.table({"case_no": np.arange(1, 13), "court": ["A", "B"] * 6}), path)
+    lines = starter_spec(path, "case_no").splitlines()
+    assert 'target = "case_no"  # the column predicted (integer)' in lines
+    assert any(line.startswith("# id = ...  # no column of unique") for line in lines)
+
+
 def test_hash_collisions_never_miscount(tmp_path: Path) -> None:
     """With a hash that puts every string of a length (mod 3) together, the counts are still
     exact: the repeated hashes are confirmed on the strings. 30 ids (more than the 12 strings

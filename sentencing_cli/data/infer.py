@@ -560,10 +560,11 @@ def starter_spec(path: str | Path, target: str, *, batch_size: int = DEFAULT_BAT
         tgt = ColumnProfile(tgt.name, "integer", tgt.n, tgt.distinct, tgt.minimum, tgt.maximum)
         by_name[target] = tgt
         profiles = [tgt if c.name == target else c for c in profiles]
-    id_col = next((c.name for c in profiles if c.type == "string" and c.unique), None)
+    ids = [c for c in profiles if c.name != target and c.unique]  # (never the target itself)
+    id_col = next((c.name for c in ids if c.type == "string"), None)
     if id_col is None:  # unique integers named like a case number (``case_no``, ``ref_id``)
         id_col = next(
-            (c.name for c in profiles if c.type == "integer" and c.unique and _id_like(c.name)),
+            (c.name for c in ids if c.type == "integer" and _id_like(c.name)),
             None,
         )
     date_col = next((c.name for c in profiles if c.type == "date" and c.n == n_rows), None)
