@@ -9,6 +9,7 @@ small random tables with NaN, infinite and negative values, ties and points outs
 from __future__ import annotations
 
 import io
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -334,3 +335,74 @@ def test_metrics_summed_beside_the_column_work_are_each_columns_own(
         want = np.mean(np.abs(y[scored] - p[scored]) / y[scored])
         assert r["criterion"] == pytest.approx(want, rel=1e-12), r["name"]
         assert r["mae_months"] == pytest.approx(np.mean(np.abs(y - p)[month]), rel=1e-12)
+
+
+def test_case_sums_total_over_batches_is_one_pass_over_the_whole_column() -> None:
+    # compute hands the league each algorithm's whole-column sums, added batch after batch
+    # into one `total`: they must be the bits of the league's single call on the whole column
+    # and of np.bincount of metrics.case_terms (one group: each term added in case order)
+    from sentencing_cli.report.metrics import (
+        CAIL_THRESHOLDS,
+        SUMS,
+        WITHIN,
+        cail_scores_masked,
+        case_terms,
+    )
+
+    y, p = _table(11, 20_011)
+    bad = ~np.isfinite(p)  # (a replay's predictions are finite; NaN sums have no fixed bits)
+    p[bad] = 3.0
+    rng = np.random.default_rng(12)
+    exempt = np.isnan(y) & (rng.random(y.size) < 0.5)
+    special = np.isnan(y) & ~exempt
+    oracle = y + rng.normal(0.0, 2.0, y.size)
+    oracle[rng.random(y.size) < 0.1] = np.nan
+    whole = np.zeros((1, len(SUMS), 1))
+    _sums.case_sums(y, p, special, exempt, oracle, None, whole, WITHIN, CAIL_THRESHOLDS)
+    total = np.zeros(len(SUMS))
+    cuts = [0, 1, 5000, 5001, 12_345, y.size]
+    for a, b in itertools.pairwise(cuts):
+        ids = np.stack([np.zeros(b - a, np.int64), (np.arange(a, b) % 3).astype(np.int64)])
+        out = np.zeros((2, len(SUMS), 3))
+        sl = slice(a, b)
+        _sums.case_sums(y[sl], p[sl], special[sl], exempt[sl], oracle[sl], ids, out, WITHIN,
+                        CAIL_THRESHOLDS, _sums.target_logs(y[sl], exempt[sl]), total)  # fmt: skip
+    assert _bits(total) == _bits(whole[0, :, 0])
+    terms = case_terms(y, p, cail_scores_masked(y, p, special, exempt), oracle)
+    zero = np.zeros(y.size, np.int64)
+    want = [np.bincount(zero, weights=terms[k].astype(float), minlength=1)[0] for k in SUMS]
+    assert _bits(total) == _bits(want)
+    with pytest.raises(ValueError, match="total must be"):
+        _sums.case_sums(y, p, None, None, None, None, whole, WITHIN, CAIL_THRESHOLDS, None,
+                        np.zeros(3))  # fmt: skip
+
+
+def test_the_reports_column_metrics_are_the_leagues_whole_column_pass(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the league takes the algorithms' metrics from compute's pass (ReportData.columns): read
+    # in many batches, they must still be what the league's own pass gives on the whole column
+    import pyarrow.parquet as pq
+
+    from sentencing_cli.engine.config import engine_configs
+    from sentencing_cli.io.runfolder import PREDICTIONS, read_manifest
+    from sentencing_cli.pipeline.replay import replay_to_dir
+    from sentencing_cli.report import league, render
+
+    rep = tmp_path / "rep"
+    replay_to_dir(SAMPLE, rep, engine_configs())
+    monkeypatch.setattr(render, "READ_BATCH", 317)
+    data = render.compute(rep)
+    t = pq.read_table(rep / PREDICTIONS)
+    y = t["y"].to_numpy(zero_copy_only=False).astype(float)
+    types = t["sentence_type"].to_pylist()
+    special = np.array([s in ("life", "death") for s in types])
+    exempt = np.array([s == "exempt" for s in types])
+    oracle = t["pred_oracle"].to_numpy(zero_copy_only=False).astype(float)
+    assert sorted(data.columns) == sorted(read_manifest(rep)["config"]["algorithms"])
+    for a, got in data.columns.items():
+        p = t[f"pred_{a}"].to_numpy(zero_copy_only=False).astype(float)
+        want = league._metrics(y, p, special, exempt, oracle)
+        assert list(got) == list(want)
+        assert _bits(list(got.values())) == _bits(list(want.values())), a
+        assert got != data.overall[a]  # (summed batch by batch, the last bits differ)

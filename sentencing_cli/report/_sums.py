@@ -90,15 +90,18 @@ def _case_sums(  # pragma: no cover  (compiled; checked against metrics.case_ter
     cail_v: np.ndarray,
     log_y: np.ndarray,
     rows: int,
+    total: np.ndarray,
 ) -> None:
     # out: (groupings, n_groups, rows), each case's terms side by side (one short vector added
-    # to its group's row of every grouping, instead of rows scattered adds)
+    # to its group's row of every grouping, instead of rows scattered adds); total: (rows,) or
+    # empty, every case's terms added to it too, across calls
     n = y.size
     k = ids.shape[0]
     grouped = ids.shape[1] > 0  # no ids: one grouping, every case in group 0
     typed = special.size > 0
     with_oracle = oracle.size > 0
     with_logs = log_y.size > 0
+    with_total = total.size > 0
     n_within = within.size
     n_cail = cail_t.size
     t = np.zeros(rows)
@@ -147,6 +150,9 @@ def _case_sums(  # pragma: no cover  (compiled; checked against metrics.case_ter
             j = ids[g, i] if grouped else 0
             for r in range(rows):
                 out[g, j, r] += t[r]
+        if with_total:
+            for r in range(rows):
+                total[r] += t[r]
 
 
 def case_sums(
@@ -160,6 +166,7 @@ def case_sums(
     within: tuple[float, ...],
     cail: tuple[tuple[float, float], ...],
     log_y: np.ndarray | None = None,
+    total: np.ndarray | None = None,
 ) -> None:
     """Add the per-case terms of :func:`sentencing_cli.report.metrics.case_terms` (rows in
     ``metrics.SUMS`` order; the two oracle rows only with ``oracle``) of every case, in case
@@ -172,7 +179,10 @@ def case_sums(
     ``special`` and ``exempt`` are the sentence types' masks (None: a generic table); ``within``
     the tolerances and ``cail`` the ``(threshold, score)`` pairs, thresholds ascending;
     ``log_y``: :func:`target_logs` of ``y`` and ``exempt``, when several prediction columns
-    are summed against the same ``y`` (else computed here, the same values).
+    are summed against the same ``y`` (else computed here, the same values);
+    ``total``: a float64 array of ``rows`` sums that every case's terms are also added to, in
+    case order (over several calls: one whole column's sums, batch after batch, the bits of a
+    single call on the whole column with ``ids=None``).
 
     >>> out = np.zeros((1, 13, 1))
     >>> case_sums(
@@ -197,6 +207,10 @@ def case_sums(
         raise ValueError("case_sums: ids must have one column per case, each below n_groups")
     if log_y is not None and np.size(log_y) != np.size(y):
         raise ValueError("case_sums: log_y must have one value per case")
+    if total is not None and (
+        total.shape != (rows,) or total.dtype != np.float64 or not total.flags.c_contiguous
+    ):
+        raise ValueError("case_sums: total must be a contiguous float64 array of the rows")
     empty_b = np.zeros(0, dtype=np.bool_)
     f = np.ascontiguousarray
     # the sums with each group's terms side by side: out's values, added to, then put back
@@ -214,6 +228,7 @@ def case_sums(
         np.array([v for _, v in cail], dtype=np.float64),
         np.zeros(0) if log_y is None else f(log_y, dtype=np.float64),
         rows,
+        np.zeros(0) if total is None else total,
     )
     out[:, :rows, :] = work.transpose(0, 2, 1)
 

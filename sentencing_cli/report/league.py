@@ -20,8 +20,8 @@ criterion (:func:`sentencing_cli.report.significance.paired_comparison`).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
+from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,7 +31,13 @@ import pyarrow.parquet as pq
 
 from sentencing_cli.engine.algorithms import ALGORITHMS, NOT_ONLINE
 from sentencing_cli.errors import DataError
-from sentencing_cli.report.metrics import CAIL_THRESHOLDS, SPECIAL_TYPES, SUMS, WITHIN, GroupSums
+from sentencing_cli.report.metrics import (
+    CAIL_THRESHOLDS,
+    SPECIAL_TYPES,
+    SUMS,
+    WITHIN,
+    metrics_of_sums,
+)
 from sentencing_cli.report.significance import paired_differentials
 
 __all__ = ["League", "bias", "league_markdown", "league_parts", "league_table", "log_ratio_error"]
@@ -120,10 +126,19 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
     return league
 
 
-def league_parts(folder: str | Path, manifest: dict[str, Any]) -> tuple[League, Callable[[], None]]:
+def league_parts(
+    folder: str | Path,
+    manifest: dict[str, Any],
+    given: Mapping[str, Callable[[], dict[str, Any]]] | None = None,
+) -> tuple[League, Callable[[], None]]:
     """:func:`league_table` in two steps: the league ranked, with its paired tests (the first
     read), and a function that takes the second read and sets ``league.figures`` (the caller
     may do other work beside it, as the report does the bias pass, which needs the ranking).
+
+    ``given``: for some prediction columns, a function returning the column's metrics (what
+    :func:`_metrics` computes; the report's own pass sums them for the algorithms, see
+    ``ReportData.columns``), called once the rest of the first read is done: their metric
+    passes are skipped.
     """
     from sentencing_cli.io.runfolder import PREDICTIONS, REFERENCES
     from sentencing_cli.report import _sums
@@ -179,12 +194,16 @@ def league_parts(folder: str | Path, manifest: dict[str, Any]) -> tuple[League, 
     # thread while this one takes its errors, curve and differential; settled before the
     # column's buffer is read into again or lent to the bootstrap
     pool = ThreadPoolExecutor(1)
-    pending: list[tuple[dict[str, Any], Future[dict[str, Any]]]] = []
+    given = dict(given or {})
+    pending: list[tuple[dict[str, Any], Callable[[], dict[str, Any]]]] = []
+    later: list[tuple[dict[str, Any], Callable[[], dict[str, Any]]]] = []  # (given)
 
-    def settle() -> np.ndarray:
-        while pending:
-            row, fut = pending.pop()
-            m = fut.result()
+    def settle(
+        rows: list[tuple[dict[str, Any], Callable[[], dict[str, Any]]]] = pending,
+    ) -> np.ndarray:
+        while rows:
+            row, metrics = rows.pop()
+            m = metrics()
             for key in _METRIC_KEYS:
                 row[key] = m[key]
             if "average_regret" in m:
@@ -197,8 +216,17 @@ def league_parts(folder: str | Path, manifest: dict[str, Any]) -> tuple[League, 
             settle()
             p = oracle if n == "oracle" else read(n, column)
             assert p is not None
-            fut = pool.submit(
-                _metrics, y, p, special, exempt, oracle if has_oracle and n != "oracle" else None
+            fut = (
+                None
+                if n in given
+                else pool.submit(
+                    _metrics,
+                    y,
+                    p,
+                    special,
+                    exempt,
+                    oracle if has_oracle and n != "oracle" else None,
+                )
             )
             e = _sums.month_differences(y, p, buf)  # p[m] - y[m]
             row = {
@@ -217,7 +245,10 @@ def league_parts(folder: str | Path, manifest: dict[str, Any]) -> tuple[League, 
                 "within_20pct": math.nan,
                 "within_30pct": math.nan,
             }
-            pending.append((row, fut))
+            if fut is None:
+                later.append((row, given[n]))
+            else:
+                pending.append((row, fut.result))
             e = _sums.compact_finite(e)  # e[np.isfinite(e)], in place
             n_errors += e.size
             if lows and lows[0].size == keep and highs[0].size == keep:
@@ -251,6 +282,7 @@ def league_parts(folder: str | Path, manifest: dict[str, Any]) -> tuple[League, 
             for _ in first_pass():
                 pass
         settle()
+        settle(later)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     e_prop = None
@@ -459,9 +491,7 @@ def _metrics(
     names = list(SUMS if oracle is not None else SUMS[:-2])
     out = np.zeros((1, len(names), 1))
     case_sums(y, p, special, exempt, oracle, None, out, WITHIN, CAIL_THRESHOLDS)
-    sums = GroupSums()
-    sums.add_sums(names, out[0])
-    return sums.result(0)
+    return metrics_of_sums(names, out[0, :, 0])
 
 
 def _type_masks(path: Path, n_rows: int) -> tuple[np.ndarray, np.ndarray]:

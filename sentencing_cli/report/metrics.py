@@ -54,6 +54,7 @@ __all__ = [
     "case_terms",
     "criterion",
     "mae",
+    "metrics_of_sums",
     "relative_errors",
     "rmse",
     "running_criterion",
@@ -327,6 +328,19 @@ class GroupSums:
         if s["n_oracle"][j] > 0:
             row["average_regret"] = ratio("sum_regret", "n_oracle")
         return row
+
+
+def metrics_of_sums(names: Sequence[str], sums: np.ndarray) -> dict[str, float | int | None]:
+    """The metrics (:meth:`GroupSums.result`) of one group whose sums of the terms ``names``
+    are ``sums`` (one each, in that order; the terms not named count as 0).
+
+    >>> m = metrics_of_sums(["n_cases", "n_scored", "sum_rel"], np.array([3.0, 2.0, 0.5]))
+    >>> m["n_cases"], m["criterion"]  # 0.5 / 2
+    (3, 0.25)
+    """
+    out = GroupSums()
+    out.add_sums(list(names), np.asarray(sums, dtype=np.float64).reshape(-1, 1))
+    return out.result(0)
 
 
 def _bincounts(ids: np.ndarray, n_groups: int, weights: np.ndarray) -> np.ndarray:

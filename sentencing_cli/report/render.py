@@ -29,6 +29,7 @@ import io
 import math
 import re
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,6 +54,7 @@ from sentencing_cli.report.metrics import (
     WITHIN,
     GroupSums,
     RunningCurve,
+    metrics_of_sums,
 )
 
 __all__ = [
@@ -129,6 +131,10 @@ class ReportData:
     worst: list[dict[str, Any]] = field(default_factory=list)
     #: The bias and learning sections (report/circumstances.py), set by :func:`write_report`.
     circumstances: Any = None
+    #: Each algorithm's metrics over its whole column, the terms summed case after case from
+    #: the first (not batch by batch, as ``overall``): the league's numbers, which it takes
+    #: from here instead of a pass of its own (:func:`~sentencing_cli.report.league.league_parts`).
+    columns: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def table(self) -> dict[str, Any] | None:
@@ -423,6 +429,8 @@ def compute(folder: str | Path) -> ReportData:
     groups = {g: {s: GroupSums() for s in series} for g in group_names}
     keys = {g: _Keys() for g in groups}
     curves = {s: RunningCurve(stride) for s in series}
+    # each algorithm's sums over its whole column, in case order (the league's, see `columns`)
+    whole = {a: np.zeros(len(SUMS if with_oracle else SUMS[:-2])) for a in algorithms}
     not_scored: dict[str, int] = {}
     n_cases = n_scored = n_learned = 0
     worst = _Worst(algorithms, with_oracle)
@@ -506,9 +514,8 @@ def compute(folder: str | Path) -> ReportData:
             # the sums of metrics.case_terms, per group, in one pass (report/_sums.py)
             term_names = list(SUMS if orc is not None else SUMS[:-2])
             batch = np.zeros((all_ids.shape[0], len(term_names), width))
-            _case_sums(
-                y, pred, special, exempt, orc, all_ids, batch, WITHIN, CAIL_THRESHOLDS, log_y
-            )
+            _case_sums(y, pred, special, exempt, orc, all_ids, batch, WITHIN, CAIL_THRESHOLDS,
+                       log_y, whole.get(s))  # fmt: skip
             overall[s].add_sums(term_names, batch[0, :, :1])
             for gi, g in enumerate(groups, 1):
                 groups[g][s].add_sums(term_names, batch[gi, :, : keys[g].n])
@@ -562,6 +569,7 @@ def compute(folder: str | Path) -> ReportData:
         coefficients=coefficients,
         counts=counts,
         worst=worst.rows(),
+        columns={a: metrics_of_sums(SUMS[: t.size], t) for a, t in whole.items()},
     )
 
 
@@ -1352,10 +1360,27 @@ def write_report(
     # the figure workers import Matplotlib while the numbers are computed (an enclosing pool,
     # as `run`'s, started before its replay, is reused)
     with figure_pool():
-        data = compute(replay_dir)
+        manifest = read_manifest(replay_dir)  # (compute's first check, before any thread)
+        made: Future[ReportData] = Future()
+
+        def numbers() -> None:
+            try:
+                made.set_result(compute(replay_dir))
+            except BaseException as exc:  # (the league, waiting for its columns, fails too)
+                made.set_exception(exc)
+                raise
+
         # the league ranks every algorithm and reference on the table's own scale (a generic
-        # table's predictions and references are written back from its target transform)
-        league, league_figures = league_parts(replay_dir, data.manifest)
+        # table's predictions and references are written back from its target transform); its
+        # first read needs only the manifest, so it runs in a second thread beside compute's
+        # pass (an error of compute's is the one reported, as when compute ran first), which
+        # sums the algorithms' whole columns for it
+        given = {
+            a: (lambda a=a: made.result().columns[a])
+            for a in manifest.get("config", {}).get("algorithms", [])
+        }
+        league, league_figures = _beside(lambda: league_parts(replay_dir, manifest, given), numbers)
+        data = made.result()
         from sentencing_cli.report.circumstances import circumstances
 
         # the bias pass needs only the ranking: it reads in a second thread while this one
