@@ -265,6 +265,28 @@ def test_centred_lagged_products_and_threaded_resamples() -> None:
     np.testing.assert_allclose(one, want, rtol=1e-13)
 
 
+def test_the_resample_sums_of_one_series_add_in_start_order() -> None:
+    # one series (the league at ten million cases) has a kernel of its own: the same additions
+    # in the same order as Python's floats adding one start's block sum after another, and
+    # the bits of the same series summed beside another by the general kernel
+    rng = np.random.default_rng(16)
+    F = rng.normal(size=(500, 2)) * 10.0 ** rng.integers(-8, 9, size=(500, 2))
+    tails = rng.normal(size=(2, 21))
+    s = rng.integers(0, 500, size=(21, 40))
+    want = []
+    for r in range(21):
+        acc = 0.0
+        for i in range(39):
+            acc += float(F[s[r, i], 0])
+        want.append(acc + float(tails[0, r]))
+    alone = np.ascontiguousarray(F[:, :1])
+    for threads in (1, 2):
+        got = _sums.resample_sums_with_tails(alone, tails[:1], s, threads=threads)
+        assert _bits(got[0]) == _bits(want)
+    both = _sums.resample_sums_with_tails(F, tails, s, threads=1)
+    assert _bits(both[0]) == _bits(want)
+
+
 def test_the_threaded_bootstrap_gives_the_same_means(monkeypatch: pytest.MonkeyPatch) -> None:
     from sentencing_cli.report import significance as sig
 

@@ -280,6 +280,22 @@ def _resample_sums(
             out[j, r] = acc[j] + tails[j, r]
 
 
+@numba.njit(cache=True, nogil=True)
+def _resample_sums_one(
+    F: np.ndarray, tails: np.ndarray, s: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover
+    # _resample_sums of one series (F a contiguous column): the same additions in the same
+    # order, the sum kept in a register instead of an array, so that the random reads of F are
+    # not serialised behind a store and a load of each addition (5.6 ns a read instead of 13.7
+    # at ten million cases: the league's comparisons are bootstrapped one at a time there)
+    k, m = s.shape
+    for r in range(k):
+        acc = 0.0
+        for i in range(m - 1):
+            acc += F[s[r, i]]
+        out[0, r] = acc + tails[0, r]
+
+
 def resample_sums(F: np.ndarray, L: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """The sums of moving-block resamples: ``out[j, r] = sum_i F[s_ri, j] + L[s_r,last, j]``
     over the first ``m - 1`` starts of resample ``r`` (whole blocks, ``F``) and its last one
@@ -312,16 +328,23 @@ def resample_sums_with_tails(
     starts = np.ascontiguousarray(starts, np.int64)
     k = starts.shape[0]
     out = np.empty((F.shape[1], k))
+
+    def kernel(t: np.ndarray, s: np.ndarray, o: np.ndarray) -> None:
+        if F.shape[1] == 1:  # (F[:, 0] is contiguous: F is C-ordered)
+            _resample_sums_one(F[:, 0], t, s, o)
+        else:
+            _resample_sums(F, t, s, o)
+
     if threads <= 1 or k < 2:
-        _resample_sums(F, tails, starts, out)
+        kernel(tails, starts, out)
         return out
     from concurrent.futures import ThreadPoolExecutor
 
     cuts = np.linspace(0, k, min(threads, k) + 1).astype(int)
     parts = [np.empty((F.shape[1], b - a)) for a, b in itertools.pairwise(cuts)]
     with ThreadPoolExecutor(len(parts)) as pool:  # (the compiled loop releases the GIL)
-        list(pool.map(lambda i: _resample_sums(F, tails[:, cuts[i] : cuts[i + 1]],
-                                               starts[cuts[i] : cuts[i + 1]], parts[i]),
+        list(pool.map(lambda i: kernel(tails[:, cuts[i] : cuts[i + 1]],
+                                       starts[cuts[i] : cuts[i + 1]], parts[i]),
                       range(len(parts))))  # fmt: skip
     for i, part in enumerate(parts):
         out[:, cuts[i] : cuts[i + 1]] = part
