@@ -421,10 +421,29 @@ def test_the_reports_column_metrics_are_the_leagues_whole_column_pass(
     special = np.array([s in ("life", "death") for s in types])
     exempt = np.array([s == "exempt" for s in types])
     oracle = t["pred_oracle"].to_numpy(zero_copy_only=False).astype(float)
-    assert sorted(data.columns) == sorted(read_manifest(rep)["config"]["algorithms"])
+    algorithms = read_manifest(rep)["config"]["algorithms"]
+    assert sorted(data.columns) == sorted([*algorithms, "oracle"])
     for a, got in data.columns.items():
         p = t[f"pred_{a}"].to_numpy(zero_copy_only=False).astype(float)
-        want = league._metrics(y, p, special, exempt, oracle)
+        want = league._metrics(y, p, special, exempt, None if a == "oracle" else oracle)
         assert list(got) == list(want)
         assert _bits(list(got.values())) == _bits(list(want.values())), a
         assert got != data.overall[a]  # (summed batch by batch, the last bits differ)
+
+    # an infinite oracle prediction, which compute's own oracle series reads as NaN: the league
+    # sums that column itself (the league's row is its whole-column pass on the raw values)
+    import pyarrow as pa
+
+    raw = oracle.copy()
+    raw[3] = np.inf
+    i = t.schema.get_field_index("pred_oracle")
+    pq.write_table(t.set_column(i, "pred_oracle", pa.array(raw)), rep / PREDICTIONS)
+    data = render.compute(rep)
+    assert sorted(data.columns) == sorted(algorithms)
+    given = {a: (lambda a=a: data.columns.get(a)) for a in [*algorithms, "oracle"]}
+    lg, _ = league.league_parts(rep, data.manifest, given)
+    row = next(r for r in lg.rows if r["name"] == "oracle")
+    want = league._metrics(y, raw, special, exempt, None)
+    assert _bits([row[k] for k in league._METRIC_KEYS]) == _bits(
+        [want[k] for k in league._METRIC_KEYS]
+    )

@@ -129,16 +129,16 @@ def league_table(folder: str | Path, manifest: dict[str, Any]) -> League:
 def league_parts(
     folder: str | Path,
     manifest: dict[str, Any],
-    given: Mapping[str, Callable[[], dict[str, Any]]] | None = None,
+    given: Mapping[str, Callable[[], dict[str, Any] | None]] | None = None,
 ) -> tuple[League, Callable[[], None]]:
     """:func:`league_table` in two steps: the league ranked, with its paired tests (the first
     read), and a function that takes the second read and sets ``league.figures`` (the caller
     may do other work beside it, as the report does the bias pass, which needs the ranking).
 
     ``given``: for some prediction columns, a function returning the column's metrics (what
-    :func:`_metrics` computes; the report's own pass sums them for the algorithms, see
-    ``ReportData.columns``), called once the rest of the first read is done: their metric
-    passes are skipped.
+    :func:`_metrics` computes; the report's own pass sums them for the algorithms and the
+    oracle, see ``ReportData.columns``), called once the rest of the first read is done: their
+    metric passes are skipped (None: not given after all, the column is read again for them).
     """
     from sentencing_cli.io.runfolder import PREDICTIONS, REFERENCES
     from sentencing_cli.report import _sums
@@ -198,6 +198,13 @@ def league_parts(
     pending: list[tuple[dict[str, Any], Callable[[], dict[str, Any]]]] = []
     later: list[tuple[dict[str, Any], Callable[[], dict[str, Any]]]] = []  # (given)
 
+    def metrics(n: str, p: np.ndarray) -> dict[str, Any]:
+        return _metrics(y, p, special, exempt, oracle if has_oracle and n != "oracle" else None)
+
+    def given_or_read(n: str) -> dict[str, Any]:
+        m = given[n]()
+        return m if m is not None else metrics(n, oracle if n == "oracle" else read(n, column))
+
     def settle(
         rows: list[tuple[dict[str, Any], Callable[[], dict[str, Any]]]] = pending,
     ) -> np.ndarray:
@@ -216,18 +223,7 @@ def league_parts(
             settle()
             p = oracle if n == "oracle" else read(n, column)
             assert p is not None
-            fut = (
-                None
-                if n in given
-                else pool.submit(
-                    _metrics,
-                    y,
-                    p,
-                    special,
-                    exempt,
-                    oracle if has_oracle and n != "oracle" else None,
-                )
-            )
+            fut = None if n in given else pool.submit(metrics, n, p)
             e = _sums.month_differences(y, p, buf)  # p[m] - y[m]
             row = {
                 "name": n,
@@ -246,7 +242,7 @@ def league_parts(
                 "within_30pct": math.nan,
             }
             if fut is None:
-                later.append((row, given[n]))
+                later.append((row, lambda n=n: given_or_read(n)))
             else:
                 pending.append((row, fut.result))
             e = _sums.compact_finite(e)  # e[np.isfinite(e)], in place

@@ -132,8 +132,9 @@ class ReportData:
     #: The bias and learning sections (report/circumstances.py), set by :func:`write_report`.
     circumstances: Any = None
     #: Each algorithm's metrics over its whole column, the terms summed case after case from
-    #: the first (not batch by batch, as ``overall``): the league's numbers, which it takes
-    #: from here instead of a pass of its own (:func:`~sentencing_cli.report.league.league_parts`).
+    #: the first (not batch by batch, as ``overall``), and the oracle's where it has no infinite
+    #: prediction: the league's numbers, which it takes from here instead of a pass of its own
+    #: (:func:`~sentencing_cli.report.league.league_parts`).
     columns: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
@@ -429,8 +430,11 @@ def compute(folder: str | Path) -> ReportData:
     groups = {g: {s: GroupSums() for s in series} for g in group_names}
     keys = {g: _Keys() for g in groups}
     curves = {s: RunningCurve(stride) for s in series}
-    # each algorithm's sums over its whole column, in case order (the league's, see `columns`)
+    # each algorithm's sums over its whole column, in case order (the league's, see `columns`),
+    # and the oracle's while it has no infinite prediction (which its own series reads as NaN)
     whole = {a: np.zeros(len(SUMS if with_oracle else SUMS[:-2])) for a in algorithms}
+    if with_oracle:
+        whole["oracle"] = np.zeros(len(SUMS[:-2]))
     not_scored: dict[str, int] = {}
     n_cases = n_scored = n_learned = 0
     worst = _Worst(algorithms, with_oracle)
@@ -507,6 +511,8 @@ def compute(folder: str | Path) -> ReportData:
             )
             assert pred is not None
             if s == "oracle":
+                if "oracle" in whole and np.isinf(pred).any():
+                    del whole["oracle"]  # (the league sums the column as it is)
                 pred = np.where(np.isfinite(pred), pred, np.nan)
             else:
                 _refuse_non_finite(path, rb, s, pred, n_cases - n)
@@ -1376,8 +1382,8 @@ def write_report(
         # pass (an error of compute's is the one reported, as when compute ran first), which
         # sums the algorithms' whole columns for it
         given = {
-            a: (lambda a=a: made.result().columns[a])
-            for a in manifest.get("config", {}).get("algorithms", [])
+            a: (lambda a=a: made.result().columns.get(a))
+            for a in [*manifest.get("config", {}).get("algorithms", []), "oracle"]
         }
         league, league_figures = _beside(lambda: league_parts(replay_dir, manifest, given), numbers)
         data = made.result()
