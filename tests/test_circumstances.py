@@ -309,3 +309,42 @@ def test_generic_table_without_flags_or_group_says_so(tmp_path: Path) -> None:
     assert "declares no `[report] group`" in md
     assert not (rep / "figures" / "bias_by_circumstance.png").exists()
     assert not (rep / "figures" / "learning_by_group.png").exists()
+
+
+def test_the_report_and_league_figures_are_drawn_while_the_bias_pass_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # they need nothing of the bias pass: a bias pass that returns only once the league's and
+    # the report's figures are on disk must not hold the report up (drawn after it, they never
+    # would be), and the report is the one written without the wait
+    import time
+
+    from sentencing_cli.engine.config import engine_configs
+    from sentencing_cli.report import circumstances as circ_mod
+
+    sample = Path(__file__).resolve().parent.parent / "data" / "sample" / "cases.csv"
+    rep = tmp_path / "rep"
+    replay_to_dir(sample, rep, engine_configs())
+    plain = tmp_path / "plain"
+    render.write_report(rep, plain)
+    real = circ_mod.circumstances
+    out = tmp_path / "out"
+    seen: list[str] = []
+
+    def waiting(*args: object, **kwargs: object) -> object:
+        want = [
+            out / "figures" / f"{s}.png" for s in ("running_criterion", "league_running_criterion")
+        ]
+        deadline = time.monotonic() + 60
+        while not all(p.exists() for p in want) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        seen.extend(p.name for p in want if p.exists())
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(circ_mod, "circumstances", waiting)
+    out.mkdir()
+    render.write_report(rep, out, staged=False)
+    assert seen == ["running_criterion.png", "league_running_criterion.png"]
+    for p in sorted(plain.rglob("*")):
+        if p.is_file():
+            assert (out / p.relative_to(plain)).read_bytes() == p.read_bytes(), p.name

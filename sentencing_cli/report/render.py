@@ -1387,20 +1387,41 @@ def write_report(
         }
         league, league_figures = _beside(lambda: league_parts(replay_dir, manifest, given), numbers)
         data = made.result()
-        from sentencing_cli.report.circumstances import circumstances
+        if staged:
+            with StagedDir(out, report_outputs(), force=force) as stage:
+                return _finish(replay_dir, stage.path, data, league, league_figures)
+        for rel in report_outputs():
+            check_absent(out / rel, force)
+        return _finish(replay_dir, out, data, league, league_figures)
 
+
+def _finish(
+    replay_dir: str | Path,
+    folder: Path,
+    data: ReportData,
+    league: Any,
+    league_figures: Callable[[], None],
+) -> dict[str, Any]:
+    """The bias pass, the league's second read and the report's files, into ``folder``."""
+    from sentencing_cli.report.circumstances import circumstances
+    from sentencing_cli.report.figure_pool import figure_batch
+    from sentencing_cli.report.league import write_league
+
+    early: dict[str, dict[str, Path]] = {}
+
+    def here() -> None:
+        league_figures()
+        # the report's and the league's figures need nothing of the bias pass: handed to the
+        # figure workers now, they are drawn while it still runs
+        early["figures"] = _figures(data, folder)
+        early["league"] = write_league(league, folder)
+
+    with figure_batch():
         # the bias pass needs only the ranking: it reads in a second thread while this one
         # takes the league's second read (its figures' counts); an error of the league's is
         # the one reported, as when the two ran one after the other
-        data.circumstances = _beside(
-            lambda: circumstances(replay_dir, data, league), league_figures
-        )
-        if staged:
-            with StagedDir(out, report_outputs(), force=force) as stage:
-                return _render(data, stage.path, league)
-        for rel in report_outputs():
-            check_absent(out / rel, force)
-        return _render(data, out, league)
+        data.circumstances = _beside(lambda: circumstances(replay_dir, data, league), here)
+        return _render(data, folder, league, early)
 
 
 def _beside(task: Callable[[], Any], here: Callable[[], None]) -> Any:
@@ -1427,9 +1448,19 @@ def _league_group(data: ReportData) -> str | None:
     return f"`{group}`" if group else None
 
 
-def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any]:
+def _render(
+    data: ReportData,
+    folder: Path,
+    league: Any = None,
+    early: dict[str, dict[str, Path]] | None = None,
+) -> dict[str, Any]:
+    """Write the report's files into ``folder``; ``early``: the paths of the report's
+    (``"figures"``) and the league's (``"league"``) figures, when they are drawn already (or
+    being drawn, in the figure workers of an enclosing :func:`figure_batch`)."""
     from sentencing_cli.report.figure_pool import figure_batch
     from sentencing_cli.report.league import league_html, write_league
+
+    early = early or {}
 
     with phase("writing the report", total=len(FIGURES) + 2) as step:
         metrics = data.metrics_dict()
@@ -1449,8 +1480,10 @@ def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any
         # after the others. report.html embeds the PNG files: it waits for them.
         with figure_batch():
             figs = _bias_figures(data, folder)
-            figs = {**_figures(data, folder, step), **figs}
-            league_figs = write_league(league, folder) if league is not None else {}
+            figs = {**(early.get("figures") or _figures(data, folder, step)), **figs}
+            league_figs = early.get("league") or (
+                write_league(league, folder) if league is not None else {}
+            )
             write_text(folder / "report.md", _markdown(data, tables, league), force=True)
         group = _league_group(data)
         parts = league_html(league, league_figs, data.unit, group) if league is not None else []
