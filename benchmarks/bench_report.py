@@ -219,8 +219,15 @@ t, c = time.perf_counter(), time.process_time()
 from sentencing_cli.report import render, league, figures, significance
 mark("import", t, c)
 folder, out = Path(sys.argv[1]), Path(sys.argv[2])
-t, c = time.perf_counter(), time.process_time(); data = render.compute(folder)
-mark("compute (one pass, metrics)", t, c)
+C = []
+compute = render.compute
+def timed_compute(*a, **k):  # (in the main thread, beside the league's first read)
+    t, c = time.perf_counter(), time.thread_time()
+    try:
+        return compute(*a, **k)
+    finally:
+        C[:] = [time.perf_counter() - t, time.thread_time() - c]
+render.compute = timed_compute
 P = [0.0, 0.0]
 def timed(name):
     f = getattr(significance, name)
@@ -234,10 +241,11 @@ def timed(name):
     setattr(significance, name, g)
 timed("block_bootstrap_means_many")  # (the DM's HAC sums run beside it, in a second thread)
 t, c = time.perf_counter(), time.process_time()
-lg, league_figures = league.league_parts(folder, data.manifest)
-mark("league: first read, metrics, curves, differentials, paired tests", t, c)
-T["  of which the bootstrap (wall; CPU of all threads meanwhile)"] = [P[0], P[1], T[
-    "league: first read, metrics, curves, differentials, paired tests"][2]]
+data, lg, league_figures = render._numbers(folder)
+key = "compute (one pass, metrics) beside the league's first read (metrics, paired tests)"
+mark(key, t, c)
+T["  of which compute, in the main thread (wall; its own CPU)"] = [*C, T[key][2]]
+T["  of which the bootstrap (wall; CPU of all threads meanwhile)"] = [*P, T[key][2]]
 from sentencing_cli.report.circumstances import circumstances
 t, c = time.perf_counter(), time.process_time()
 render._beside(lambda: circumstances(folder, data, lg), league_figures)

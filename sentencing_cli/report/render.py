@@ -1360,39 +1360,45 @@ def write_report(
     at the end; existing outputs are refused unless ``force``.
     """
     from sentencing_cli.report.figure_pool import figure_pool
-    from sentencing_cli.report.league import league_parts
 
     out = Path(out_dir) if out_dir is not None else Path(replay_dir)
     # the figure workers import Matplotlib while the numbers are computed (an enclosing pool,
     # as `run`'s, started before its replay, is reused)
     with figure_pool():
-        manifest = read_manifest(replay_dir)  # (compute's first check, before any thread)
-        made: Future[ReportData] = Future()
-
-        def numbers() -> None:
-            try:
-                made.set_result(compute(replay_dir))
-            except BaseException as exc:  # (the league, waiting for its columns, fails too)
-                made.set_exception(exc)
-                raise
-
-        # the league ranks every algorithm and reference on the table's own scale (a generic
-        # table's predictions and references are written back from its target transform); its
-        # first read needs only the manifest, so it runs in a second thread beside compute's
-        # pass (an error of compute's is the one reported, as when compute ran first), which
-        # sums the algorithms' whole columns for it
-        given = {
-            a: (lambda a=a: made.result().columns.get(a))
-            for a in [*manifest.get("config", {}).get("algorithms", []), "oracle"]
-        }
-        league, league_figures = _beside(lambda: league_parts(replay_dir, manifest, given), numbers)
-        data = made.result()
+        data, league, league_figures = _numbers(replay_dir)
         if staged:
             with StagedDir(out, report_outputs(), force=force) as stage:
                 return _finish(replay_dir, stage.path, data, league, league_figures)
         for rel in report_outputs():
             check_absent(out / rel, force)
         return _finish(replay_dir, out, data, league, league_figures)
+
+
+def _numbers(replay_dir: str | Path) -> tuple[ReportData, Any, Callable[[], None]]:
+    """:func:`compute` and the league's first read (``league_parts``), side by side."""
+    from sentencing_cli.report.league import league_parts
+
+    manifest = read_manifest(replay_dir)  # (compute's first check, before any thread)
+    made: Future[ReportData] = Future()
+
+    def numbers() -> None:
+        try:
+            made.set_result(compute(replay_dir))
+        except BaseException as exc:  # (the league, waiting for its columns, fails too)
+            made.set_exception(exc)
+            raise
+
+    # the league ranks every algorithm and reference on the table's own scale (a generic
+    # table's predictions and references are written back from its target transform); its
+    # first read needs only the manifest, so it runs in a second thread beside compute's pass
+    # (an error of compute's is the one reported, as when compute ran first), which sums the
+    # algorithms' whole columns, and the oracle's, for it
+    given = {
+        a: (lambda a=a: made.result().columns.get(a))
+        for a in [*manifest.get("config", {}).get("algorithms", []), "oracle"]
+    }
+    league, league_figures = _beside(lambda: league_parts(replay_dir, manifest, given), numbers)
+    return made.result(), league, league_figures
 
 
 def _finish(
