@@ -29,6 +29,7 @@ import io
 import math
 import re
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,6 +54,7 @@ from sentencing_cli.report.metrics import (
     WITHIN,
     GroupSums,
     RunningCurve,
+    metrics_of_sums,
 )
 
 __all__ = [
@@ -129,6 +131,11 @@ class ReportData:
     worst: list[dict[str, Any]] = field(default_factory=list)
     #: The bias and learning sections (report/circumstances.py), set by :func:`write_report`.
     circumstances: Any = None
+    #: Each algorithm's metrics over its whole column, the terms summed case after case from
+    #: the first (not batch by batch, as ``overall``), and the oracle's where it has no infinite
+    #: prediction: the league's numbers, which it takes from here instead of a pass of its own
+    #: (:func:`~sentencing_cli.report.league.league_parts`).
+    columns: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def table(self) -> dict[str, Any] | None:
@@ -423,6 +430,11 @@ def compute(folder: str | Path) -> ReportData:
     groups = {g: {s: GroupSums() for s in series} for g in group_names}
     keys = {g: _Keys() for g in groups}
     curves = {s: RunningCurve(stride) for s in series}
+    # each algorithm's sums over its whole column, in case order (the league's, see `columns`),
+    # and the oracle's while it has no infinite prediction (which its own series reads as NaN)
+    whole = {a: np.zeros(len(SUMS if with_oracle else SUMS[:-2])) for a in algorithms}
+    if with_oracle:
+        whole["oracle"] = np.zeros(len(SUMS[:-2]))
     not_scored: dict[str, int] = {}
     n_cases = n_scored = n_learned = 0
     worst = _Worst(algorithms, with_oracle)
@@ -499,6 +511,8 @@ def compute(folder: str | Path) -> ReportData:
             )
             assert pred is not None
             if s == "oracle":
+                if "oracle" in whole and np.isinf(pred).any():
+                    del whole["oracle"]  # (the league sums the column as it is)
                 pred = np.where(np.isfinite(pred), pred, np.nan)
             else:
                 _refuse_non_finite(path, rb, s, pred, n_cases - n)
@@ -506,9 +520,8 @@ def compute(folder: str | Path) -> ReportData:
             # the sums of metrics.case_terms, per group, in one pass (report/_sums.py)
             term_names = list(SUMS if orc is not None else SUMS[:-2])
             batch = np.zeros((all_ids.shape[0], len(term_names), width))
-            _case_sums(
-                y, pred, special, exempt, orc, all_ids, batch, WITHIN, CAIL_THRESHOLDS, log_y
-            )
+            _case_sums(y, pred, special, exempt, orc, all_ids, batch, WITHIN, CAIL_THRESHOLDS,
+                       log_y, whole.get(s))  # fmt: skip
             overall[s].add_sums(term_names, batch[0, :, :1])
             for gi, g in enumerate(groups, 1):
                 groups[g][s].add_sums(term_names, batch[gi, :, : keys[g].n])
@@ -562,6 +575,7 @@ def compute(folder: str | Path) -> ReportData:
         coefficients=coefficients,
         counts=counts,
         worst=worst.rows(),
+        columns={a: metrics_of_sums(SUMS[: t.size], t) for a, t in whole.items()},
     )
 
 
@@ -1346,30 +1360,74 @@ def write_report(
     at the end; existing outputs are refused unless ``force``.
     """
     from sentencing_cli.report.figure_pool import figure_pool
-    from sentencing_cli.report.league import league_parts
 
     out = Path(out_dir) if out_dir is not None else Path(replay_dir)
     # the figure workers import Matplotlib while the numbers are computed (an enclosing pool,
     # as `run`'s, started before its replay, is reused)
     with figure_pool():
-        data = compute(replay_dir)
-        # the league ranks every algorithm and reference on the table's own scale (a generic
-        # table's predictions and references are written back from its target transform)
-        league, league_figures = league_parts(replay_dir, data.manifest)
-        from sentencing_cli.report.circumstances import circumstances
+        data, league, league_figures = _numbers(replay_dir)
+        if staged:
+            with StagedDir(out, report_outputs(), force=force) as stage:
+                return _finish(replay_dir, stage.path, data, league, league_figures)
+        for rel in report_outputs():
+            check_absent(out / rel, force)
+        return _finish(replay_dir, out, data, league, league_figures)
 
+
+def _numbers(replay_dir: str | Path) -> tuple[ReportData, Any, Callable[[], None]]:
+    """:func:`compute` and the league's first read (``league_parts``), side by side."""
+    from sentencing_cli.report.league import league_parts
+
+    manifest = read_manifest(replay_dir)  # (compute's first check, before any thread)
+    made: Future[ReportData] = Future()
+
+    def numbers() -> None:
+        try:
+            made.set_result(compute(replay_dir))
+        except BaseException as exc:  # (the league, waiting for its columns, fails too)
+            made.set_exception(exc)
+            raise
+
+    # the league ranks every algorithm and reference on the table's own scale (a generic
+    # table's predictions and references are written back from its target transform); its
+    # first read needs only the manifest, so it runs in a second thread beside compute's pass
+    # (an error of compute's is the one reported, as when compute ran first), which sums the
+    # algorithms' whole columns, and the oracle's, for it
+    given = {
+        a: (lambda a=a: made.result().columns.get(a))
+        for a in [*manifest.get("config", {}).get("algorithms", []), "oracle"]
+    }
+    league, league_figures = _beside(lambda: league_parts(replay_dir, manifest, given), numbers)
+    return made.result(), league, league_figures
+
+
+def _finish(
+    replay_dir: str | Path,
+    folder: Path,
+    data: ReportData,
+    league: Any,
+    league_figures: Callable[[], None],
+) -> dict[str, Any]:
+    """The bias pass, the league's second read and the report's files, into ``folder``."""
+    from sentencing_cli.report.circumstances import circumstances
+    from sentencing_cli.report.figure_pool import figure_batch
+    from sentencing_cli.report.league import write_league
+
+    early: dict[str, dict[str, Path]] = {}
+
+    def here() -> None:
+        league_figures()
+        # the report's and the league's figures need nothing of the bias pass: handed to the
+        # figure workers now, they are drawn while it still runs
+        early["figures"] = _figures(data, folder)
+        early["league"] = write_league(league, folder)
+
+    with figure_batch():
         # the bias pass needs only the ranking: it reads in a second thread while this one
         # takes the league's second read (its figures' counts); an error of the league's is
         # the one reported, as when the two ran one after the other
-        data.circumstances = _beside(
-            lambda: circumstances(replay_dir, data, league), league_figures
-        )
-        if staged:
-            with StagedDir(out, report_outputs(), force=force) as stage:
-                return _render(data, stage.path, league)
-        for rel in report_outputs():
-            check_absent(out / rel, force)
-        return _render(data, out, league)
+        data.circumstances = _beside(lambda: circumstances(replay_dir, data, league), here)
+        return _render(data, folder, league, early)
 
 
 def _beside(task: Callable[[], Any], here: Callable[[], None]) -> Any:
@@ -1396,9 +1454,19 @@ def _league_group(data: ReportData) -> str | None:
     return f"`{group}`" if group else None
 
 
-def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any]:
+def _render(
+    data: ReportData,
+    folder: Path,
+    league: Any = None,
+    early: dict[str, dict[str, Path]] | None = None,
+) -> dict[str, Any]:
+    """Write the report's files into ``folder``; ``early``: the paths of the report's
+    (``"figures"``) and the league's (``"league"``) figures, when they are drawn already (or
+    being drawn, in the figure workers of an enclosing :func:`figure_batch`)."""
     from sentencing_cli.report.figure_pool import figure_batch
     from sentencing_cli.report.league import league_html, write_league
+
+    early = early or {}
 
     with phase("writing the report", total=len(FIGURES) + 2) as step:
         metrics = data.metrics_dict()
@@ -1418,8 +1486,10 @@ def _render(data: ReportData, folder: Path, league: Any = None) -> dict[str, Any
         # after the others. report.html embeds the PNG files: it waits for them.
         with figure_batch():
             figs = _bias_figures(data, folder)
-            figs = {**_figures(data, folder, step), **figs}
-            league_figs = write_league(league, folder) if league is not None else {}
+            figs = {**(early.get("figures") or _figures(data, folder, step)), **figs}
+            league_figs = early.get("league") or (
+                write_league(league, folder) if league is not None else {}
+            )
             write_text(folder / "report.md", _markdown(data, tables, league), force=True)
         group = _league_group(data)
         parts = league_html(league, league_figs, data.unit, group) if league is not None else []
