@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-__all__ = ["KeyScan", "OrderScan", "hash_strings", "repeated"]
+__all__ = ["KeyScan", "OrderScan", "hash_strings", "id_keys", "repeated"]
 
 _SEED = 20261213
 _weights = np.random.default_rng(_SEED).integers(0, 2**64, size=64, dtype=np.uint64) | 1
@@ -85,6 +85,43 @@ def hash_strings(arr: pa.Array) -> np.ndarray:
             chars = data[starts[which, None] + np.arange(width)]
         out[which] = _hash_fixed(chars, width)
     return out
+
+
+def id_keys(ids: pa.Array) -> np.ndarray:
+    """A 64-bit key of each value of an id column without nulls (uint64): equal values, equal
+    keys, so two rows can hold the same id only if their keys are equal (confirm on the values).
+
+    Strings: :func:`hash_strings`, a slice of 65,536 at a time (its temporaries grow with the
+    slice). Integers, dates and booleans: the value itself; floats: their bits, with ``-0.0``
+    read as ``0.0`` and every NaN as one (values that compare equal get one key). Any other type:
+    the hash of its text.
+
+    >>> id_keys(pa.array([7, -1, 7])).tolist() == [7, 2**64 - 1, 7]
+    True
+    >>> k = id_keys(pa.array([0.0, -0.0, float("nan"), 1.5]))
+    >>> bool(k[0] == k[1]), len(set(k.tolist()))
+    (True, 3)
+    """
+    if isinstance(ids, pa.ChunkedArray):
+        ids = ids.combine_chunks()
+    if ids.null_count:
+        raise ValueError("id_keys: the array has nulls")
+    t = ids.type
+    if pa.types.is_string(t) or pa.types.is_large_string(t):
+        step = 1 << 16
+        if len(ids) <= step:
+            return hash_strings(ids)
+        return np.concatenate([hash_strings(ids.slice(i, step)) for i in range(0, len(ids), step)])
+    if pa.types.is_date(t):
+        days = ids.to_numpy(zero_copy_only=False).astype("datetime64[D]")
+        return days.astype(np.int64).view(np.uint64)
+    if pa.types.is_integer(t) or pa.types.is_boolean(t):
+        return np.asarray(ids.to_numpy(zero_copy_only=False)).astype(np.int64).view(np.uint64)
+    if pa.types.is_floating(t):
+        v = ids.cast(pa.float64()).to_numpy(zero_copy_only=False) + 0.0  # (-0.0 + 0.0 is 0.0)
+        v[np.isnan(v)] = np.nan
+        return v.view(np.uint64)
+    return id_keys(pc.cast(ids, pa.string()))
 
 
 def _hash_fixed(chars: np.ndarray, width: int) -> np.ndarray:
