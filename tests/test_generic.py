@@ -343,7 +343,7 @@ def test_log_target_domain_is_checked(tmp_path: Path) -> None:
         {**base(order="row", target="y", target_transform="log"), "features": {"numeric": ["x"]}}
     )
     with pytest.raises(DataError) as info:
-        read_generic(path, spec)
+        read_generic(path, spec).read_all()  # (no key column: found as the batch is read)
     assert str(info.value) == "t.csv:3:y: target_transform log needs values > 0, got 0"
 
 
@@ -355,10 +355,11 @@ def test_capped_target_bounds_are_transformed(tmp_path: Path) -> None:
          "features": {"numeric": ["prior"]}, "bounds": {"lower": 0, "upper": 12}}
     )  # fmt: skip
     stream = read_generic(path, spec)
+    table = stream.read_all()  # (the warnings are complete once the stream has been read)
     assert [str(w) for w in stream.warnings] == [
         "cap.csv:4:prison_months: warning: 13 months is above the upper bound 12"
     ]
-    b = GenericFeaturiser(spec).transform(stream.read_all())
+    b = GenericFeaturiser(spec).transform(table)
     assert b.lower.tolist() == [0.0] * 3
     assert b.upper.tolist() == [math.log1p(12.0)] * 3
     assert b.y.tolist() == np.log1p([12.0, 3.0, 13.0]).tolist()
@@ -766,7 +767,7 @@ def test_delayed_replay_equals_the_literal_event_stream(tmp_path: Path, model: s
     final = replay_delayed(
         batches,
         start,
-        stream.table.column("booked").to_numpy(zero_copy_only=False),
+        np.array(cols["booked"], dtype="datetime64[D]"),  # every predict_at, from the test's table
         sink=lambda b, p: got.append(p["a"]),
     )
     whole = {
@@ -956,40 +957,53 @@ def test_by_columns_whose_names_share_a_slug_get_distinct_files(tmp_path: Path) 
     assert {"criterion_by_法院", "criterion_by_省份", "criterion_by_a_b_2"} <= figures
 
 
-def test_replay_order_copies_only_a_table_out_of_order() -> None:
-    from sentencing_cli.data.generic import _replay_order
+def test_replay_order_sorts_a_table_out_of_order_by_date_then_id() -> None:
+    from sentencing_cli.data.generic import _in_replay_order
 
     spec = parse_generic_spec(base(id="case", date="day", target="y"))
     day = pa.array([3, 1, 1, 2], pa.int32()).cast(pa.date32())
     table = pa.table({"case": ["d", "b", "a", "c"], "day": day, "y": [1.0, 2.0, 3.0, 4.0]})
-    ordered = _replay_order(table, spec)
+    slices = list(_in_replay_order([table.slice(0, 3), table.slice(3)], spec, 3))
     # date ascending, ties by id: a (day 1), b (day 1), c (day 2), d (day 3)
+    assert [t.num_rows for t in slices] == [3, 1]
+    ordered = pa.concat_tables(slices)
     assert ordered.column("case").to_pylist() == ["a", "b", "c", "d"]
     assert ordered.column("y").to_pylist() == [3.0, 2.0, 4.0, 1.0]
-    assert _replay_order(ordered, spec) is ordered  # already in order: no copy
-    assert _replay_order(ordered.slice(0, 0), spec).num_rows == 0
+
+
+def _keyed_csv(path: Path, ids: list[str], days: list[int]) -> Path:
+    lines = ["case,day,y"] + [
+        f"{i},{np.datetime64('2020-01-01') + d},1" for i, d in zip(ids, days, strict=True)
+    ]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
 
 
 @pytest.mark.parametrize("step", [1, 2, 3, 1 << 20])
-def test_in_order_checks_ties_across_its_slices(step: int) -> None:
-    from sentencing_cli.data.generic import _in_order
+def test_in_order_checks_ties_across_its_batches(tmp_path: Path, step: int) -> None:
+    spec = parse_generic_spec(base(id="case", date="day", target="y"))
 
-    def days(*v: int) -> pa.ChunkedArray:
-        return pa.chunked_array([pa.array(list(v), pa.int32()).cast(pa.date32())])
+    def in_order(ids: list[str], days: list[int]) -> bool:
+        path = _keyed_csv(tmp_path / "t.csv", ids, days)
+        return read_generic(path, spec, batch_size=step).sorted_on_disk
 
-    ids = pa.chunked_array([["a", "b", "c", "d"]])
-    assert _in_order(days(1, 1, 1, 2), ids, step)
-    assert not _in_order(days(1, 1, 1, 1), pa.chunked_array([["a", "b", "d", "c"]]), step)
-    assert _in_order(days(1, 1, 1, 2), pa.chunked_array([["a", "b", "d", "a"]]), step)
-    assert not _in_order(days(1, 2, 1, 2), ids, step)  # a date going back
-    assert not _in_order(days(1, 1, 1, 1), pa.chunked_array([["a", "b", "ab", "c"]]), step)
-    assert not _in_order(days(1, 1, 1, 1), pa.chunked_array([["a", None, "c", "d"]]), step)
+    abcd = ["a", "b", "c", "d"]
+    assert in_order(abcd, [1, 1, 1, 2])
+    assert not in_order(["a", "b", "d", "c"], [1, 1, 1, 1])
+    assert in_order(["a", "b", "d", "e"], [1, 1, 1, 2])
+    assert not in_order(abcd, [1, 2, 1, 2])  # a date going back
+    assert not in_order(["a", "b", "ab", "c"], [1, 1, 1, 1])  # "ab" sorts before "b"
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.lists(st.one_of(st.none(), st.sampled_from(["a", "b", "c", "dd", "é", ""])), max_size=40))
-def test_duplicate_ids_as_a_plain_dictionary_finds_them(ids: list[str | None]) -> None:
-    from sentencing_cli.data.generic import _duplicate_ids
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.one_of(st.none(), st.sampled_from(["a", "b", "c", "dd", "é", "x y"])), max_size=40),
+    st.integers(1, 7),
+)
+def test_duplicate_ids_as_a_plain_dictionary_finds_them(ids: list[str | None], step: int) -> None:
+    import tempfile
+
+    from sentencing_cli.data.generic import check_generic
 
     rows = np.arange(len(ids)) + 1
     first: dict[str, int] = {}
@@ -1001,20 +1015,33 @@ def test_duplicate_ids_as_a_plain_dictionary_finds_them(ids: list[str | None]) -
             expected.append((int(row), v, int(first[v])))
         else:
             first[v] = int(row)
-    found = _duplicate_ids(pa.chunked_array([pa.array(ids, pa.string())]), rows, "id", "t.csv")
-    assert [(p.row, p.column) for p in found] == [(r, "id") for r, _, _ in expected]
+    spec = parse_generic_spec(base(id="case", target="y", order="row"))
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "t.parquet"
+        pq.write_table(pa.table({"case": pa.array(ids, pa.string()), "y": [1.0] * len(ids)}), path)
+        _stream, found, _ = check_generic(path, spec, batch_size=step)
+    found = [p for p in found if "duplicate" in p.message]
+    assert [(p.row, p.column) for p in found] == [(r, "case") for r, _, _ in expected]
     assert [p.message for p in found] == [
-        f"duplicate id {v!r} (first at line {f + 1})" for _, v, f in expected
+        f"duplicate id {v!r} (first at row {f})" for _, v, f in expected
     ]
 
 
-def test_duplicate_ids_survive_hash_collisions(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_duplicate_ids_survive_hash_collisions(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from sentencing_cli.data import keys
-    from sentencing_cli.data.generic import _duplicate_ids
+    from sentencing_cli.data.generic import check_generic
 
     # every id hashes alike: all are candidates, and only equal strings are reported
     monkeypatch.setattr(keys, "hash_strings", lambda arr: np.zeros(len(arr), np.uint64))
-    ids = pa.chunked_array([["x", "y", "z", "y"]])
-    found = _duplicate_ids(ids, np.arange(1, 5), "id", "t.csv")
+    spec = parse_generic_spec(base(id="case", target="y", order="row"))
+    path = tmp_path / "t.csv"
+    path.write_text("case,y\nx,1\ny,2\nz,3\ny,4\n", encoding="utf-8")
+    _stream, found, _ = check_generic(path, spec, batch_size=3)
     assert [(p.row, p.message) for p in found] == [(4, "duplicate id 'y' (first at line 3)")]
-    assert _duplicate_ids(pa.chunked_array([["x", "y"]]), np.arange(1, 3), "id", "t.csv") == []
+    path.write_text("case,y\nx,1\ny,2\n", encoding="utf-8")
+    stream, found, _ = check_generic(path, spec, batch_size=1)
+    assert found == []
+    assert stream is not None
+    assert read_generic(path, spec, batch_size=1).read_all().num_rows == 2

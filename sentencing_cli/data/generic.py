@@ -40,6 +40,8 @@ bounds transformed alike; :func:`inverse_target` brings predictions back to the 
 
 from __future__ import annotations
 
+import contextlib
+import copy
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,9 +53,10 @@ import pyarrow.compute as pc
 
 from sentencing_cli.data.coerce import coerce_column
 from sentencing_cli.data.features import Featuriser
+from sentencing_cli.data.keys import OrderScan, id_keys, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, ProblemError, where_in
-from sentencing_cli.data.readers import raw_batches, source_columns
+from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.scaling import RunningStandardiser
 from sentencing_cli.data.schema import Field, load_schema
 from sentencing_cli.data.sniff import scan_bytes
@@ -156,44 +159,359 @@ def _domain_errors(values: pa.Array, transform: str, what: str) -> list[tuple[in
     return [(int(i), f"{what} {transform} needs values {need}, got {v[i]:g}") for i in bad]
 
 
-@dataclass
+class GenericCheck:
+    """Every check of one table under a generic spec, batch by batch (the generic profile's
+    :class:`~sentencing_cli.data.validate.TableCheck`).
+
+    Construction sniffs and hashes the file and checks its header (``header_problems``);
+    :meth:`batches` reads it, coercing every used column and checking every row of a batch on
+    that batch alone (bad cells, empty required values, ``lower >= upper``, ``predict_at`` after
+    the date, targets outside their bounds), while counting rows and empty targets and, with
+    ``keys``, following the replay order (:class:`~sentencing_cli.data.keys.OrderScan`) and a
+    64-bit key of every id (:func:`~sentencing_cli.data.keys.id_keys`); :meth:`scan_keys` follows
+    the same from the key columns alone. :meth:`duplicates` then confirms the repeated keys on
+    the ids themselves. Nothing holds more than a batch of the table: 8 bytes a row for the ids'
+    keys, and each distinct ``predict_at`` day. Fatal problems raise
+    :class:`~sentencing_cli.data.problems.ProblemError`.
+    """
+
+    def __init__(self, path: Path, spec: GenericSpec, batch_size: int = DEFAULT_BATCH_SIZE):
+        self.path = path
+        self.name = path.name
+        self.spec = spec
+        self.batch_size = batch_size
+        self.sha256 = scan_bytes(path)
+        self.headers = source_columns(path)
+        self.fields = _fields(spec)
+        self.header_problems: list[Problem] = []
+        seen: set[str] = set()
+        for h in self.headers:
+            if h in seen:
+                self.header_problems.append(
+                    Problem(self.name, 0, h, f"duplicate column {h!r} in the header")
+                )
+            seen.add(h)
+        for col in self.fields:
+            if col not in seen:
+                hint = did_you_mean(col, self.headers)
+                msg = f"missing column (used by the spec){hint}"
+                self.header_problems.append(Problem(self.name, 0, col, msg))
+        self.unused = [h for h in self.headers if h not in self.fields]
+        self.n_rows = 0
+        self.n_no_term = 0
+        self.order = OrderScan()
+        self._keys: list[np.ndarray] = []
+        self._times: list[np.ndarray] = []
+
+    def fresh(self) -> GenericCheck:
+        """The same check with nothing read yet (the file is not sniffed or hashed again)."""
+        new = copy.copy(self)
+        new.n_rows, new.n_no_term, new.order = 0, 0, OrderScan()
+        new._keys, new._times = [], []
+        return new
+
+    @property
+    def sorted(self) -> bool:
+        """Whether the rows followed so far are in replay order (always, for ``order = "row"``)."""
+        return self.spec.order == "row" or self.order.sorted
+
+    @property
+    def key_columns(self) -> list[str]:
+        """The columns whose every value must be known before the first batch in replay order:
+        the id (repeats), the date (order) and ``predict_at`` (the days to snapshot at)."""
+        spec = self.spec
+        cols = [spec.id, spec.date if spec.order == "date" else None, spec.predict_at]
+        return list(dict.fromkeys(c for c in cols if c is not None))
+
+    def _follow(self, cols: dict[str, pa.Array], rows: np.ndarray) -> None:
+        spec = self.spec
+        if spec.id is not None:
+            ids = cols[spec.id]
+            present = ids if ids.null_count == 0 else ids.filter(pc.is_valid(ids))
+            self._keys.append(np.sort(id_keys(present)))
+        if spec.order == "date":
+            ties = cols[spec.id] if spec.id is not None else pa.array(rows, pa.int64())
+            self.order.add(ties, cols[spec.date])
+        if spec.predict_at is not None:
+            at = cols[spec.predict_at].to_numpy(zero_copy_only=False).astype("datetime64[D]")
+            self._times.append(np.unique(at[~np.isnat(at)]))
+
+    def batches(
+        self, keys: bool = False
+    ) -> Iterator[tuple[pa.Table, list[Problem], list[Problem]]]:
+        """Yield ``(table, cell problems, row problems)`` for each batch, in file order.
+
+        ``table``: the used columns in their types plus :data:`ROW`; cell problems: records the
+        parser skipped, bad cells and empty required values (in that order, column by column);
+        row problems: the checks across the columns of a row.
+        """
+        from sentencing_cli.io.background import ahead
+
+        raw = raw_batches(self.path, self.batch_size, columns=list(self.fields))
+        # parsed one batch ahead in a thread of its own, as the built-in profile's TableCheck
+        with contextlib.closing(ahead(raw, 1, name="sentencing-parse")) as parsed:
+            for batch, rows, parse_problems in parsed:
+                table, cells = _coerce_batch(batch, rows, self.fields, self.spec, self.name)
+                self.n_rows += table.num_rows
+                self.n_no_term += table.column(self.spec.target).null_count
+                if keys and table.num_rows:
+                    self._follow(
+                        {c: table.column(c).combine_chunks() for c in table.column_names}, rows
+                    )
+                yield table, parse_problems + cells, _row_checks(table, self.spec, self.name)
+
+    def scan_keys(self) -> bool:
+        """Read only :attr:`key_columns` and follow them; False at the first problem of theirs
+        (a skipped record, a bad or empty cell: an error the full check reports) or when the
+        table has no rows. Raises ``ProblemError`` as :meth:`batches` would."""
+        from sentencing_cli.io.background import ahead
+
+        cols = self.key_columns
+        raw = raw_batches(self.path, self.batch_size, columns=cols)
+        with contextlib.closing(ahead(raw, 1, name="sentencing-parse")) as parsed:
+            for batch, rows, parse_problems in parsed:
+                if parse_problems:
+                    return False
+                self.n_rows += batch.num_rows
+                coerced: dict[str, pa.Array] = {}
+                for col in cols:
+                    out, errs = _coerced_column(
+                        batch.column(col).combine_chunks(), col, self.fields[col], self.spec
+                    )
+                    if errs or out.null_count:  # (every key column is required)
+                        return False
+                    coerced[col] = out
+                if batch.num_rows:
+                    self._follow(coerced, rows)
+        return self.n_rows > 0
+
+    def duplicates(self) -> list[Problem]:
+        """An error for each row whose id an earlier row has, naming the first (in file order):
+        ``duplicate id 'a' (first at line 3)``. The ids whose key repeats are read again and
+        confirmed on their values, so a collision of two different ids reports nothing."""
+        twice = repeated(self._keys)
+        if self.spec.id is None or not twice.size:
+            return []
+        col = self.spec.id
+        found_rows: list[np.ndarray] = []
+        found: list[pa.Array] = []
+        for batch, rows, _ in raw_batches(self.path, self.batch_size, columns=[col]):
+            ids, _e = _coerced_column(
+                batch.column(col).combine_chunks(), col, self.fields[col], self.spec
+            )
+            present = pc.is_valid(ids).to_numpy(zero_copy_only=False)
+            k = np.zeros(len(ids), dtype=np.uint64)
+            k[present] = id_keys(ids.filter(pa.array(present)))
+            hit = np.flatnonzero(present & np.isin(k, twice))
+            if hit.size:
+                found_rows.append(rows[hit])
+                found.append(ids.take(pa.array(hit)))
+        if not found:
+            return []  # pragma: no cover - (the keys were of these very rows)
+        return _confirmed(pa.concat_arrays(found), np.concatenate(found_rows), col, self.name)
+
+    def predict_times(self) -> np.ndarray:
+        """Every distinct ``predict_at`` day followed (``datetime64[D]``, ascending)."""
+        if not self._times:
+            return np.zeros(0, dtype="datetime64[D]")
+        return np.unique(np.concatenate(self._times))
+
+
+def _coerced_column(
+    src: pa.Array, col: str, f: Field, spec: GenericSpec
+) -> tuple[pa.Array, list[tuple[int, str]]]:
+    """One source column in its type: the schema's coercion and limits, then the target's and
+    the features' transform domains; every bad cell null, with ``(index, message)``."""
+    out, errs = coerce_column(src, f)  # the schema's coercion and limits
+    if col == spec.target:
+        errs += _domain_errors(out, spec.target_transform, "target_transform")
+    elif col in spec.transform:
+        errs += _domain_errors(out, spec.transform[col], f"transform {col}:")
+    if errs:
+        bad = np.zeros(len(src), dtype=bool)
+        bad[[i for i, _ in errs]] = True
+        out = pc.if_else(pa.array(bad), pa.scalar(None, _ARROW[f.type]), out)
+    return out, errs
+
+
+def _coerce_batch(
+    raw: pa.Table, rows: np.ndarray, fields: dict[str, Field], spec: GenericSpec, name: str
+) -> tuple[pa.Table, list[Problem]]:
+    """A raw batch coerced column by column, plus :data:`ROW`; with its bad cells and empty
+    required values (``file:row:column: message``), column by column."""
+    problems: list[Problem] = []
+    cols: dict[str, pa.Array] = {}
+    for col, f in fields.items():
+        out, errs = _coerced_column(raw.column(col).combine_chunks(), col, f, spec)
+        problems += [Problem(name, int(rows[i]), col, msg) for i, msg in errs]
+        if f.value_required:
+            flagged = {i for i, _ in errs}
+            empty = np.flatnonzero(pc.is_null(out).to_numpy(zero_copy_only=False))
+            problems += [
+                Problem(name, int(rows[i]), col, "empty value; the spec needs it")
+                for i in empty
+                if int(i) not in flagged
+            ]
+        cols[col] = out
+    cols[ROW] = pa.array(rows, pa.int64())
+    return pa.table(cols), problems
+
+
 class GenericStream:
-    """The coerced table of a generic spec, in replay order (see :func:`read_generic`).
+    """The checked batches of a table under a generic spec, in replay order (see
+    :func:`read_generic`): read, coerced and checked a batch at a time as they are yielded.
+
+    A table already in replay order (and any table with ``order = "row"``) is never held whole:
+    memory is bounded by the batch size. A table out of order is read whole on its first
+    iteration (its checked batches), sorted once (the sort's indices from the date and id
+    columns alone) and yielded in slices gathered from it.
 
     Attributes:
         path: the input file.
         spec: the spec.
-        table: the used columns in their types, plus ``row`` (1-based source row), in replay order.
-        batch_size: rows per yielded slice.
+        batch_size: rows per yielded table.
         source_sha256: hex SHA-256 of the file.
-        n_rows: data rows.
-        n_no_term: rows with an empty target (predicted, not learned from).
+        n_rows: data rows (None until known: a CSV file without key columns, before it is read).
+        n_no_term: rows with an empty target (predicted, not learned from): known once the stream
+            has been read.
+        sorted_on_disk: whether the file was already in replay order (always for ``"row"``).
         unused: source columns the spec does not use.
-        warnings: non-fatal problems (target outside its bounds).
+        warnings: non-fatal problems (target outside its bounds), all of them, in row order:
+            complete once the stream has been read.
     """
 
-    path: Path
-    spec: GenericSpec
-    table: pa.Table
-    batch_size: int
-    source_sha256: str
-    n_rows: int
-    n_no_term: int
-    unused: list[str] = field(default_factory=list)
-    warnings: list[Problem] = field(default_factory=list)
+    def __init__(
+        self,
+        check: GenericCheck,
+        *,
+        n_rows: int | None,
+        n_no_term: int = 0,
+        warnings: list[Problem] | None = None,
+        keys_later: bool = False,
+    ) -> None:
+        self._check = check
+        self.keys_later = keys_later
+        self.path = check.path
+        self.spec = check.spec
+        self.batch_size = check.batch_size
+        self.source_sha256 = check.sha256
+        self.sorted_on_disk = check.sorted
+        self.unused = list(check.unused)
+        self.n_rows = n_rows
+        self.n_no_term = n_no_term
+        self.warnings: list[Problem] = list(warnings or [])
+        self._read = warnings is not None  # the warnings and counts are complete
+        self._times = check.predict_times()
 
-    @property
-    def sorted_on_disk(self) -> bool:
-        """Whether the file was already in replay order (always true for ``order = "row"``)."""
-        return bool(np.all(np.diff(self.table.column(ROW).to_numpy()) > 0))
+    def predict_times(self) -> np.ndarray:
+        """Every distinct ``predict_at`` day of the table (``datetime64[D]``, ascending; empty
+        without ``predict_at``): the days a replay with delayed labels snapshots its state at."""
+        return self._times
+
+    def _checked(self) -> Iterator[pa.Table]:
+        """Every batch in file order, checked; at the first error, the whole table is checked
+        (:func:`check_generic`) and its first error raised with the count of the others."""
+        check = self._check.fresh()
+        warnings: list[Problem] = []
+        try:
+            for table, cells, rows in check.batches():
+                if any(q.severity == "error" for q in cells + rows):
+                    _raise_first(self.path, self.spec, self.batch_size)
+                warnings += [q for q in _in_row_order(cells, [], rows) if q.severity == "warning"]
+                yield table
+        except ProblemError:
+            _raise_first(self.path, self.spec, self.batch_size)
+        if check.n_rows == 0:
+            _raise_first(self.path, self.spec, self.batch_size)
+        self._done(check, warnings)
+
+    def _done(self, check: GenericCheck, warnings: list[Problem]) -> None:
+        if not self._read:
+            self.n_rows, self.n_no_term, self.warnings = check.n_rows, check.n_no_term, warnings
+            self._read = True
+
+    def _checked_keys_later(self) -> Iterator[pa.Table]:
+        """Every batch in file order, checked, the keys followed as they pass; raises
+        :class:`~sentencing_cli.data.stream.KeysFirstError` at the first error, or at the end if
+        the table is out of replay order, repeats an id or has no rows (see
+        :func:`read_generic`)."""
+        from sentencing_cli.data.stream import KeysFirstError
+
+        check = self._check.fresh()
+        warnings: list[Problem] = []
+        try:
+            for table, cells, rows in check.batches(keys=True):
+                if any(q.severity == "error" for q in cells + rows):
+                    raise KeysFirstError
+                warnings += [q for q in _in_row_order(cells, [], rows) if q.severity == "warning"]
+                yield table
+            if not check.n_rows or not check.sorted or check.duplicates():
+                raise KeysFirstError
+        except ProblemError:
+            raise KeysFirstError from None
+        self._times = check.predict_times()
+        self._done(check, warnings)
 
     def __iter__(self) -> Iterator[pa.Table]:
-        for start in range(0, self.table.num_rows, self.batch_size):
-            yield self.table.slice(start, self.batch_size)
+        if self.keys_later and not self._read:
+            yield from self._checked_keys_later()
+        elif self.sorted_on_disk:
+            yield from self._checked()
+        else:
+            yield from _in_replay_order(list(self._checked()), self.spec, self.batch_size)
 
     def read_all(self) -> pa.Table:
-        """The whole table in replay order."""
-        return self.table
+        """The whole table in replay order (for small files, tests and the sweep)."""
+        return pa.concat_tables(list(self))
+
+
+def _in_replay_order(
+    parts: list[pa.Table], spec: GenericSpec, batch_size: int
+) -> Iterator[pa.Table]:
+    """The rows of ``parts`` (a table's batches in file order) in replay order, in slices of
+    ``batch_size``: ``order = "date"``, date ascending, ties by id (the row number without an
+    id), a stable Arrow sort of the two key columns alone; each slice is then gathered from the
+    whole (held once: the batches themselves, no sorted copy).
+
+    >>> from sentencing_cli.data.spec import parse_generic_spec
+    >>> table = {"target": "y", "date": "day", "id": "case"}
+    >>> spec = parse_generic_spec({"spec_version": 2, "profile": "generic", "table": table})
+    >>> day = pa.array([3, 1, 1, 2], pa.int32()).cast(pa.date32())
+    >>> t = pa.table({"case": ["d", "b", "a", "c"], "day": day, "y": [1.0, 2.0, 3.0, 4.0]})
+    >>> [
+    ...     s.column("case").to_pylist()
+    ...     for s in _in_replay_order([t.slice(0, 2), t.slice(2)], spec, 3)
+    ... ]
+    [['a', 'b', 'c'], ['d']]
+    """
+    whole = pa.concat_tables(parts)
+    parts.clear()
+    keys = pa.table({"date": whole.column(spec.date), "tie": whole.column(spec.id or ROW)})
+    order = pc.sort_indices(keys, sort_keys=[("date", "ascending"), ("tie", "ascending")])
+    del keys
+    for start in range(0, whole.num_rows, batch_size):
+        yield whole.take(order.slice(start, batch_size))
+
+
+def _raise_first(path: Path, spec: GenericSpec, batch_size: int) -> None:
+    """Check the whole table (:func:`check_generic`) and raise its first error, with the count
+    of the others: ``file:row:column: message (and N more errors; run `sentencing validate`)``."""
+    _stream, problems, _ = check_generic(path, spec, batch_size=batch_size)
+    errors = [q for q in problems if q.severity == "error"]
+    if not errors:  # pragma: no cover - (called only where an error was seen)
+        raise DataError(f"{path}: the file changed while it was being read")
+    more = len(errors) - 1
+    tail = f" (and {more} more errors; run `sentencing validate`)" if more > 0 else ""
+    raise DataError(f"{errors[0]}{tail}")
+
+
+def _in_row_order(cells: list[Problem], dups: list[Problem], rows: list[Problem]) -> list[Problem]:
+    """Problems sorted by row, and within a row: the cells' (and skipped records'), a duplicate
+    id, then the row's checks, each kind in the order found (a stable sort)."""
+    ranked = [(q.row, 0, q) for q in cells] + [(q.row, 1, q) for q in dups]
+    ranked += [(q.row, 2, q) for q in rows]
+    ranked.sort(key=lambda t: (t[0], t[1]))
+    return [q for _, _, q in ranked]
 
 
 def check_generic(
@@ -202,83 +520,38 @@ def check_generic(
     """Read and check a table under a generic spec: ``(stream or None, problems, sha256)``.
 
     Never raises for a bad table; every problem is a :class:`Problem` (the stream is None when
-    there is an error).
+    there is an error), sorted by row. One pass over the table (:meth:`GenericCheck.batches`),
+    a batch at a time, and a second over its id column when an id's key repeats.
     """
     p = Path(path)
-    name = p.name
-    problems: list[Problem] = []
     try:
-        sha = scan_bytes(p)
-        headers = source_columns(p)
+        check = GenericCheck(p, spec, batch_size)
     except ProblemError as exc:
         return None, [exc.problem], ""
-    fields = _fields(spec)
-    seen: set[str] = set()
-    for h in headers:
-        if h in seen:
-            problems.append(Problem(name, 0, h, f"duplicate column {h!r} in the header"))
-        seen.add(h)
-    for col in fields:
-        if col not in seen:
-            hint = did_you_mean(col, headers)
-            problems.append(Problem(name, 0, col, f"missing column (used by the spec){hint}"))
-    if problems:
-        return None, problems, sha
-    used = list(fields)
-    parts: list[pa.Table] = []
+    if check.header_problems:
+        return None, check.header_problems, check.sha256
+    cells: list[Problem] = []
+    rows: list[Problem] = []
     try:
-        for raw, rows, parse_problems in raw_batches(p, batch_size, columns=used):
-            problems += parse_problems
-            cols: dict[str, pa.Array] = {}
-            for col, f in fields.items():
-                src = raw.column(col).combine_chunks()
-                out, errs = coerce_column(src, f)  # the schema's coercion and limits
-                if col == spec.target:
-                    errs += _domain_errors(out, spec.target_transform, "target_transform")
-                elif col in spec.transform:
-                    errs += _domain_errors(out, spec.transform[col], f"transform {col}:")
-                if errs:
-                    bad = np.zeros(raw.num_rows, dtype=bool)
-                    bad[[i for i, _ in errs]] = True
-                    out = pc.if_else(pa.array(bad), pa.scalar(None, _ARROW[f.type]), out)
-                    problems += [Problem(name, int(rows[i]), col, msg) for i, msg in errs]
-                if f.value_required:
-                    flagged = {i for i, _ in errs}
-                    empty = np.flatnonzero(pc.is_null(out).to_numpy(zero_copy_only=False))
-                    problems += [
-                        Problem(name, int(rows[i]), col, "empty value; the spec needs it")
-                        for i in empty
-                        if int(i) not in flagged
-                    ]
-                cols[col] = out
-            cols[ROW] = pa.array(rows, pa.int64())
-            parts.append(pa.table(cols))
-    except ProblemError as exc:
-        problems.append(exc.problem)
-        return None, sorted(problems, key=lambda q: q.row), sha
-    table = pa.concat_tables(parts) if parts else pa.table({})
-    if table.num_rows == 0:
-        problems.append(Problem(name, 0, None, "the table has no data rows"))
-        return None, problems, sha
-    problems += _across_rows(table, spec, name)
-    problems.sort(key=lambda q: q.row)
-    errors = [q for q in problems if q.severity == "error"]
-    if errors:
-        return None, problems, sha
-    table = _replay_order(table, spec)
-    y = table.column(spec.target)
+        for _table, cell_problems, row_problems in check.batches(keys=True):
+            cells += cell_problems
+            rows += row_problems
+    except ProblemError as exc:  # (the checks across rows are not reported then)
+        cells.append(exc.problem)
+        return None, sorted(cells, key=lambda q: q.row), check.sha256
+    if check.n_rows == 0:
+        cells.append(Problem(check.name, 0, None, "the table has no data rows"))
+        return None, cells, check.sha256
+    problems = _in_row_order(cells, check.duplicates(), rows)
+    if any(q.severity == "error" for q in problems):
+        return None, problems, check.sha256
     stream = GenericStream(
-        path=p,
-        spec=spec,
-        table=table,
-        batch_size=batch_size,
-        source_sha256=sha,
-        n_rows=table.num_rows,
-        n_no_term=y.null_count,
-        unused=[h for h in headers if h not in fields],
+        check,
+        n_rows=check.n_rows,
+        n_no_term=check.n_no_term,
         warnings=[q for q in problems if q.severity == "warning"],
     )
-    return stream, problems, sha
+    return stream, problems, check.sha256
 
 
 def _bound_values(table: pa.Table, bound: float | str | None, default: float) -> np.ndarray:
@@ -292,67 +565,52 @@ def _bound_values(table: pa.Table, bound: float | str | None, default: float) ->
     return v
 
 
-def _duplicate_ids(ids: pa.ChunkedArray, rows: np.ndarray, column: str, name: str) -> list[Problem]:
-    """An error for each case whose (string) id an earlier case has, naming the first.
+def _confirmed(ids: pa.Array, rows: np.ndarray, column: str, name: str) -> list[Problem]:
+    """An error for each of ``ids`` (the candidates: every row whose id's key repeats, in file
+    order) whose value an earlier one has, naming the first. Strings are compared as strings,
+    other ids as Arrow's dictionary encoding compares them.
 
-    Candidates are found on 64-bit hashes (:func:`~sentencing_cli.data.keys.hash_strings`:
-    8 bytes a case and a sort, where a dictionary encoding of ten million distinct ids held a
-    copy of them all and its hash table, about a gigabyte at the peak) and confirmed on the
-    strings, so a collision of two different ids reports nothing.
-
-    >>> found = _duplicate_ids(
-    ...     pa.chunked_array([["a", "b", None, "a", "b", "a"]]), np.arange(2, 8), "id", "t.csv"
-    ... )
+    >>> found = _confirmed(pa.array(["a", "b", "a", "b", "a"]), np.arange(3, 8), "id", "t.csv")
     >>> [str(p) for p in found]  # doctest: +NORMALIZE_WHITESPACE
-    ["t.csv:6:id: duplicate id 'a' (first at line 3)",
-     "t.csv:7:id: duplicate id 'b' (first at line 4)",
-     "t.csv:8:id: duplicate id 'a' (first at line 3)"]
+    ["t.csv:6:id: duplicate id 'a' (first at line 4)",
+     "t.csv:7:id: duplicate id 'b' (first at line 5)",
+     "t.csv:8:id: duplicate id 'a' (first at line 4)"]
+    >>> [p.message for p in _confirmed(pa.array([5, 6, 5]), np.arange(1, 4), "n", "t.parquet")]
+    ['duplicate id 5 (first at row 1)']
     """
-    from sentencing_cli.data.keys import hash_strings, repeated
-
-    arr = ids.combine_chunks()
-    where = np.flatnonzero(pc.is_valid(arr).to_numpy(zero_copy_only=False))
-    present = arr if arr.null_count == 0 else arr.take(pa.array(where))
-    step = 1 << 16  # (hash_strings' temporaries grow with the slice: a batch at a time)
-    parts = [hash_strings(present.slice(i, step)) for i in range(0, len(present), step)]
-    twice = repeated([np.sort(p) for p in parts])
-    if not twice.size:
-        return []
-    h = np.concatenate(parts)
-    picked = np.flatnonzero(np.isin(h, twice))  # in table order
     out: list[Problem] = []
-    first: dict[str, int] = {}
-    for i, val in zip(where[picked], present.take(pa.array(picked)).to_pylist(), strict=True):
-        if val in first:
-            msg = f"duplicate id {val!r} (first at {where_in(name, first[val])})"
+    if pa.types.is_string(ids.type):
+        first: dict[str, int] = {}
+        for i, val in enumerate(ids.to_pylist()):
+            if val in first:
+                msg = f"duplicate id {val!r} (first at {where_in(name, first[val])})"
+                out.append(Problem(name, int(rows[i]), column, msg))
+            else:
+                first[val] = int(rows[i])
+        return out
+    enc = pc.dictionary_encode(ids)
+    codes = pc.fill_null(enc.indices, -1).to_numpy(zero_copy_only=False)
+    counts = np.bincount(codes[codes >= 0], minlength=len(enc.dictionary))
+    seen: dict[int, int] = {}
+    for i in np.flatnonzero((codes >= 0) & (counts[np.maximum(codes, 0)] > 1)):
+        c = int(codes[i])
+        if c in seen:
+            val = enc.dictionary[c].as_py()
+            msg = f"duplicate id {val!r} (first at {where_in(name, seen[c])})"
             out.append(Problem(name, int(rows[i]), column, msg))
         else:
-            first[val] = int(rows[i])
+            seen[c] = int(rows[i])
     return out
 
 
-def _across_rows(table: pa.Table, spec: GenericSpec, name: str) -> list[Problem]:
-    """Duplicate ids, ``lower >= upper``, ``predict_at`` after the date, and (warnings) targets
-    outside their bounds."""
+def _row_checks(table: pa.Table, spec: GenericSpec, name: str) -> list[Problem]:
+    """The checks across the columns of each row of a batch: ``lower >= upper``, a missing lower
+    bound under ``offset = "lower"``, ``predict_at`` after the date, and (warnings) targets
+    outside their bounds; each kind in row order."""
     out: list[Problem] = []
+    if table.num_rows == 0:
+        return out
     rows = table.column(ROW).to_numpy()
-    if spec.id is not None and pa.types.is_string(table.column(spec.id).type):
-        out += _duplicate_ids(table.column(spec.id), rows, spec.id, name)
-    elif spec.id is not None:
-        ids = table.column(spec.id)
-        enc = pc.dictionary_encode(ids).combine_chunks()
-        codes = pc.fill_null(enc.indices, -1).to_numpy(zero_copy_only=False)
-        counts = np.bincount(codes[codes >= 0], minlength=len(enc.dictionary))
-        if (counts > 1).any():
-            first: dict[int, int] = {}
-            for i in np.flatnonzero((codes >= 0) & (counts[np.maximum(codes, 0)] > 1)):
-                c = int(codes[i])
-                if c in first:
-                    val = enc.dictionary[c].as_py()
-                    msg = f"duplicate id {val!r} (first at {where_in(name, first[c])})"
-                    out.append(Problem(name, int(rows[i]), spec.id, msg))
-                else:
-                    first[c] = int(rows[i])
     lo = _bound_values(table, spec.lower, -np.inf)
     hi = _bound_values(table, spec.upper, np.inf)
     lo_name = spec.lower if isinstance(spec.lower, str) else "bounds.lower"
@@ -381,39 +639,6 @@ def _across_rows(table: pa.Table, spec: GenericSpec, name: str) -> list[Problem]
     return out
 
 
-def _replay_order(table: pa.Table, spec: GenericSpec) -> pa.Table:
-    """``order = "date"``: date ascending, ties by id (the row number without an id); ``"row"``:
-    file order. The sort is stable."""
-    if spec.order == "row":
-        return table
-    keys = [(spec.date, "ascending"), (spec.id or ROW, "ascending")]
-    if _in_order(table.column(spec.date), table.column(spec.id or ROW)):
-        return table  # already in replay order: the same rows, without sorting or copying
-    return table.take(pc.sort_indices(table, sort_keys=keys))
-
-
-def _in_order(dates: pa.ChunkedArray, ids: pa.ChunkedArray, step: int = 1 << 20) -> bool:
-    """Whether the rows are already sorted by date, then id (as ``pc.sort_indices`` sorts:
-    strings byte by byte), checked a slice at a time; False where a date or id is empty or
-    the date is not an Arrow date (the sort decides then).
-
-    >>> d = pa.chunked_array([pa.array([1, 1, 2], pa.int32()).cast(pa.date32())])
-    >>> (
-    ...     _in_order(d, pa.chunked_array([["a", "b", "a"]])),
-    ...     _in_order(d, pa.chunked_array([["b", "a", "c"]])),
-    ... )
-    (True, False)
-    """
-    from sentencing_cli.data.keys import OrderScan
-
-    if not pa.types.is_date32(dates.type):
-        return False
-    order = OrderScan()
-    for lo in range(0, len(dates), step):
-        order.add(ids.slice(lo, step).combine_chunks(), dates.slice(lo, step).combine_chunks())
-    return order.sorted
-
-
 def validate_generic(
     path: str | Path, spec: GenericSpec, *, limit: int = 1000, batch_size: int = DEFAULT_BATCH_SIZE
 ) -> Any:
@@ -430,7 +655,7 @@ def validate_generic(
     for prob in problems:
         report.add(prob)
     if stream is not None:
-        report.n_rows, report.n_no_term = stream.n_rows, stream.n_no_term
+        report.n_rows, report.n_no_term = stream.n_rows or 0, stream.n_no_term
         report.sorted = stream.sorted_on_disk
     elif sha:
         from sentencing_cli.data.readers import count_rows
@@ -440,19 +665,44 @@ def validate_generic(
 
 
 def read_generic(
-    path: str | Path, spec: GenericSpec, batch_size: int = DEFAULT_BATCH_SIZE
+    path: str | Path,
+    spec: GenericSpec,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    keys_later: bool = False,
 ) -> GenericStream:
     """Check a table under a generic spec and return its stream in replay order; raises
-    :class:`DataError` naming the first problem (``file:row:column: message``) and the count."""
+    :class:`DataError` naming the first problem (``file:row:column: message``) and the count.
+
+    Before the first batch, only what replay order needs is read: the key columns
+    (:attr:`GenericCheck.key_columns`; the order, repeated ids, the ``predict_at`` days); a
+    problem there, or in any batch later, checks the whole table (:func:`check_generic`) and
+    raises its first error exactly as a check of the whole table before the replay would.
+
+    ``keys_later``: as :func:`~sentencing_cli.data.stream.read_cases`'s: the key columns are not
+    read first but followed while the first pass reads the batches, which raises
+    :class:`~sentencing_cli.data.stream.KeysFirstError` (at the first error, or at the end when
+    the table is out of replay order or repeats an id) instead of reporting; for a caller whose
+    first pass learns nothing (the hindsight fit's), which then opens the table again the
+    ordinary way. A clean table in replay order is then read once, not once and its keys.
+    """
     if batch_size < 1:
         raise DataError(f"batch_size must be >= 1, got {batch_size}")
-    stream, problems, _ = check_generic(path, spec, batch_size=batch_size)
-    errors = [q for q in problems if q.severity == "error"]
-    if stream is None:
-        more = len(errors) - 1
-        tail = f" (and {more} more errors; run `sentencing validate`)" if more > 0 else ""
-        raise DataError(f"{errors[0]}{tail}")
-    return stream
+    p = Path(path)
+    try:
+        check = GenericCheck(p, spec, batch_size)
+        if check.header_problems:
+            _raise_first(p, spec, batch_size)
+        if keys_later:
+            return GenericStream(check, n_rows=count_rows(p), keys_later=True)
+        clean = True
+        if check.key_columns:
+            clean = check.scan_keys() and not check.duplicates()
+    except ProblemError:
+        clean = False
+    if not clean:
+        _raise_first(p, spec, batch_size)
+    n_rows = check.n_rows if check.key_columns else count_rows(p)
+    return GenericStream(check, n_rows=n_rows)
 
 
 @dataclass

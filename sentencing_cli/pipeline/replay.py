@@ -572,7 +572,7 @@ def _open(
         from sentencing_cli.data.generic import read_generic
 
         with phase(f"checking {cases}"):
-            return spec, read_generic(path, spec, batch_size=batch_size)
+            return spec, read_generic(path, spec, batch_size=batch_size, keys_later=keys_later)
     try:
         # sniffing and hashing the file, then (unless keys_later) the key scan, which reads the
         # whole table once
@@ -776,7 +776,7 @@ def _replay_into(
     from sentencing_cli.data.stream import KeysFirstError
 
     spec = _spec(features, encoding)
-    if getattr(spec, "profile", "") != "generic" and _fits(configs, references):
+    if _fits(configs, references):
         # The fit's pass learns nothing: it follows the keys as it reads (no key scan first).
         # A table it cannot take that way (out of order, a repeated id, any error) is read
         # again the ordinary way, which reports what it reports.
@@ -859,20 +859,19 @@ def _fit_first(
     """Fit ``hindsight_ols`` in a first pass over the checked batches; return the fitted states
     and the batches again, for the replay.
 
-    The table is read and checked once: a case stream's batches are kept in a
+    The table is read and checked once: the stream's batches (either profile's) are kept in a
     :class:`~sentencing_cli.data.spill.BatchSpill` in ``folder`` as they pass (removed when
-    ``stack`` closes) and read back from it; a stream that holds its table in memory (a generic
-    table's) is simply iterated twice. The fit featurises with a featuriser of its own, so the
-    replay's featuriser starts fresh, as it would without the fit.
+    ``stack`` closes) and read back from it: at 2 M cases of ``benchmarks/bench_generic.py``'s
+    table, writing the spill cost 0.27 s and reading it back 0.06 s, where reading, coercing and
+    checking the Parquet file again cost 0.91 s (``benchmarks/RESULTS.md``). The fit featurises
+    with a featuriser of its own, so the replay's featuriser starts fresh, as it would without
+    the fit.
     """
     from sentencing_cli.data.spill import BatchSpill
 
-    if hasattr(stream, "table"):  # the whole table is in memory already: iterate it again
-        source: Iterable[Any] = stream
-        again: Iterable[Any] = stream
-    else:
-        spill = stack.enter_context(BatchSpill(folder))
-        source, again = spill.keep(stream), spill
+    spill = stack.enter_context(BatchSpill(folder))
+    source: Iterable[Any] = spill.keep(stream)
+    again: Iterable[Any] = spill
     feat = _featuriser(spec)
     # three stages, each in a thread of its own: read, check and spill; featurise (into a ring
     # of FIT_RING buffers: the fit holds no row of a batch's phi after its turn); the fit's
@@ -953,7 +952,7 @@ def _replay_pass(
             if group_column is not None:
                 batches = _with_group(batches, group_column)
             if generic and spec.predict_at is not None:
-                times = stream.table.column(spec.predict_at).to_numpy(zero_copy_only=False)
+                times = stream.predict_times()  # (every distinct day: known before the first)
                 states = replay_delayed(batches, states, times, sink=put)
             else:
                 states = replay_batches(batches, states, sink=put)
