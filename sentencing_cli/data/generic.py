@@ -74,6 +74,8 @@ __all__ = [
 ]
 
 GENERIC_FEATURISER_VERSION = 1
+#: Files above this many bytes are parsed a batch ahead of their checks (``GenericCheck._ahead``).
+AHEAD_BYTES = 1 << 22
 #: The source-row column added to the coerced table; a name no real header has.
 ROW = "\x00row"
 _ARROW = {
@@ -236,6 +238,18 @@ class GenericCheck:
             at = cols[spec.predict_at].to_numpy(zero_copy_only=False).astype("datetime64[D]")
             self._times.append(np.unique(at[~np.isnat(at)]))
 
+    def _ahead(self, raw: Iterator[Any]) -> Iterator[Any]:
+        """``raw`` parsed one batch ahead in a thread of its own (Arrow's readers release the
+        GIL), as the built-in profile's ``TableCheck`` does: for a file of more than
+        :data:`AHEAD_BYTES` only. (A small file gains nothing from the thread, and Arrow's CSV
+        reader run in a thread on a file with a header and no rows sometimes aborts the process
+        at its exit: ``terminate called without an active exception``.)"""
+        if self.path.stat().st_size <= AHEAD_BYTES:
+            return raw
+        from sentencing_cli.io.background import ahead
+
+        return ahead(raw, 1, name="sentencing-parse")
+
     def batches(
         self, keys: bool = False
     ) -> Iterator[tuple[pa.Table, list[Problem], list[Problem]]]:
@@ -245,11 +259,8 @@ class GenericCheck:
         parser skipped, bad cells and empty required values (in that order, column by column);
         row problems: the checks across the columns of a row.
         """
-        from sentencing_cli.io.background import ahead
-
         raw = raw_batches(self.path, self.batch_size, columns=list(self.fields))
-        # parsed one batch ahead in a thread of its own, as the built-in profile's TableCheck
-        with contextlib.closing(ahead(raw, 1, name="sentencing-parse")) as parsed:
+        with contextlib.closing(self._ahead(raw)) as parsed:
             for batch, rows, parse_problems in parsed:
                 table, cells = _coerce_batch(batch, rows, self.fields, self.spec, self.name)
                 self.n_rows += table.num_rows
@@ -264,11 +275,9 @@ class GenericCheck:
         """Read only :attr:`key_columns` and follow them; False at the first problem of theirs
         (a skipped record, a bad or empty cell: an error the full check reports) or when the
         table has no rows. Raises ``ProblemError`` as :meth:`batches` would."""
-        from sentencing_cli.io.background import ahead
-
         cols = self.key_columns
         raw = raw_batches(self.path, self.batch_size, columns=cols)
-        with contextlib.closing(ahead(raw, 1, name="sentencing-parse")) as parsed:
+        with contextlib.closing(self._ahead(raw)) as parsed:
             for batch, rows, parse_problems in parsed:
                 if parse_problems:
                     return False
