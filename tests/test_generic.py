@@ -957,18 +957,30 @@ def test_by_columns_whose_names_share_a_slug_get_distinct_files(tmp_path: Path) 
     assert {"criterion_by_法院", "criterion_by_省份", "criterion_by_a_b_2"} <= figures
 
 
-def test_replay_order_sorts_a_table_out_of_order_by_date_then_id() -> None:
-    from sentencing_cli.data.generic import _in_replay_order
+@pytest.mark.parametrize("spilled", [False, True])
+def test_replay_order_sorts_a_table_out_of_order_by_date_then_id(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, spilled: bool
+) -> None:
+    from sentencing_cli.data import generic
 
+    if spilled:  # every table out of order goes through buckets of 6 rows on disk
+        monkeypatch.setattr(generic, "GATHER_ROWS", 0)
+        monkeypatch.setattr(generic, "BUCKET_ROWS", 6)
+    rng = np.random.default_rng(5)
+    ids = [f"k{int(i)}" for i in rng.permutation(47)]
+    days = rng.integers(0, 6, 47).tolist()  # many ties on a date
+    path = _keyed_csv(tmp_path / "t.csv", ids, days)
     spec = parse_generic_spec(base(id="case", date="day", target="y"))
-    day = pa.array([3, 1, 1, 2], pa.int32()).cast(pa.date32())
-    table = pa.table({"case": ["d", "b", "a", "c"], "day": day, "y": [1.0, 2.0, 3.0, 4.0]})
-    slices = list(_in_replay_order([table.slice(0, 3), table.slice(3)], spec, 3))
-    # date ascending, ties by id: a (day 1), b (day 1), c (day 2), d (day 3)
-    assert [t.num_rows for t in slices] == [3, 1]
-    ordered = pa.concat_tables(slices)
-    assert ordered.column("case").to_pylist() == ["a", "b", "c", "d"]
-    assert ordered.column("y").to_pylist() == [3.0, 2.0, 4.0, 1.0]
+    stream = read_generic(path, spec, batch_size=4)
+    assert not stream.sorted_on_disk
+    tables = list(stream)
+    assert [t.num_rows for t in tables] == [4] * 11 + [3]
+    # the reference: Python's sort of (date, id) pairs (ids compared as strings)
+    expected = [i for _, i in sorted(zip(days, ids, strict=True))]
+    assert pa.concat_tables(tables).column("case").to_pylist() == expected
+    again = pa.concat_tables(list(stream)).column("case").to_pylist()  # read twice: the same
+    assert again == expected
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".spill")]
 
 
 def _keyed_csv(path: Path, ids: list[str], days: list[int]) -> Path:

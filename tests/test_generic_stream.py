@@ -58,7 +58,8 @@ def test_a_table_in_order_is_never_held_whole(
         raise AssertionError("a table in replay order was gathered whole")
 
     monkeypatch.setattr(generic, "raw_batches", counting)
-    monkeypatch.setattr(generic, "_in_replay_order", never)
+    monkeypatch.setattr(generic, "_gathered", never)
+    monkeypatch.setattr(generic, "_bucketed", never)
     stream = read_generic(path, spec, batch_size=4)
     assert stream.sorted_on_disk
     assert not hasattr(stream, "table")

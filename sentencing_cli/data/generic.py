@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,6 +75,10 @@ __all__ = [
 ]
 
 GENERIC_FEATURISER_VERSION = 1
+#: A table out of replay order of at most this many rows is held whole to be sorted; above it,
+#: spilled in buckets of about :data:`BUCKET_ROWS` rows (:class:`GenericStream`).
+GATHER_ROWS = 1 << 20
+BUCKET_ROWS = 1 << 20
 #: Files above this many bytes are parsed a batch ahead of their checks (``GenericCheck._ahead``).
 AHEAD_BYTES = 1 << 22
 #: The source-row column added to the coerced table; a name no real header has.
@@ -204,12 +209,13 @@ class GenericCheck:
         self.order = OrderScan()
         self._keys: list[np.ndarray] = []
         self._times: list[np.ndarray] = []
+        self._held: list[tuple[pa.Array, pa.Array]] = []  # (date, tie) of scan_keys, in order
 
     def fresh(self) -> GenericCheck:
         """The same check with nothing read yet (the file is not sniffed or hashed again)."""
         new = copy.copy(self)
         new.n_rows, new.n_no_term, new.order = 0, 0, OrderScan()
-        new._keys, new._times = [], []
+        new._keys, new._times, new._held = [], [], []
         return new
 
     @property
@@ -292,7 +298,32 @@ class GenericCheck:
                     coerced[col] = out
                 if batch.num_rows:
                     self._follow(coerced, rows)
+                    if self.spec.order == "date" and self.spec.date is not None:
+                        tie = coerced[self.spec.id] if self.spec.id else pa.array(rows, pa.int64())
+                        self._held.append((coerced[self.spec.date], tie))
+        if self.sorted:
+            self._held = []  # (kept for the sort only)
         return self.n_rows > 0
+
+    def replay_positions(self) -> np.ndarray:
+        """After :meth:`scan_keys` of a table out of order: the file position (0-based) of the
+        row at each replay position, by a stable Arrow sort of the key columns alone (date
+        ascending, ties by id, or the row number without one), which are then let go (and read
+        again for another call)."""
+        held, self._held = self._held, []
+        if not held:  # (read already: the key columns are read again)
+            again = self.fresh()
+            again.scan_keys()
+            held = again._held
+        keys = pa.table(
+            {
+                "date": pa.chunked_array([d for d, _ in held]),
+                "tie": pa.chunked_array([t for _, t in held]),
+            }
+        )
+        del held
+        order = pc.sort_indices(keys, sort_keys=[("date", "ascending"), ("tie", "ascending")])
+        return order.to_numpy(zero_copy_only=False).astype(np.int64)
 
     def duplicates(self) -> list[Problem]:
         """An error for each row whose id an earlier row has, naming the first (in file order):
@@ -371,9 +402,14 @@ class GenericStream:
     :func:`read_generic`): read, coerced and checked a batch at a time as they are yielded.
 
     A table already in replay order (and any table with ``order = "row"``) is never held whole:
-    memory is bounded by the batch size. A table out of order is read whole on its first
-    iteration (its checked batches), sorted once (the sort's indices from the date and id
-    columns alone) and yielded in slices gathered from it.
+    memory is bounded by the batch size. For a table out of order, the key columns read before
+    the first batch were kept and sorted (a stable Arrow sort of the date and the id, or the
+    row number, alone): each row's replay position is known. A table of at most
+    :data:`GATHER_ROWS` rows is then held (its checked batches) and yielded in slices gathered
+    from it; a larger one is cut, as its checked batches pass, into buckets of consecutive
+    replay positions, each spilled to an Arrow IPC file (:class:`~.spill.BatchSpill`, in
+    ``spill_folder``), then read back one bucket at a time and yielded in slices gathered from
+    it: memory bounded by a bucket, plus 16 bytes a row for the positions.
 
     Attributes:
         path: the input file.
@@ -387,6 +423,8 @@ class GenericStream:
         unused: source columns the spec does not use.
         warnings: non-fatal problems (target outside its bounds), all of them, in row order:
             complete once the stream has been read.
+        spill_folder: where the buckets of a large table out of order are spilled (None: the
+            system's temporary folder); a replay sets its staging folder.
     """
 
     def __init__(
@@ -396,10 +434,8 @@ class GenericStream:
         n_rows: int | None,
         n_no_term: int = 0,
         warnings: list[Problem] | None = None,
-        keys_later: bool = False,
     ) -> None:
         self._check = check
-        self.keys_later = keys_later
         self.path = check.path
         self.spec = check.spec
         self.batch_size = check.batch_size
@@ -411,6 +447,7 @@ class GenericStream:
         self.warnings: list[Problem] = list(warnings or [])
         self._read = warnings is not None  # the warnings and counts are complete
         self._times = check.predict_times()
+        self.spill_folder: Path | None = None
 
     def predict_times(self) -> np.ndarray:
         """Every distinct ``predict_at`` day of the table (``datetime64[D]``, ascending; empty
@@ -439,67 +476,83 @@ class GenericStream:
             self.n_rows, self.n_no_term, self.warnings = check.n_rows, check.n_no_term, warnings
             self._read = True
 
-    def _checked_keys_later(self) -> Iterator[pa.Table]:
-        """Every batch in file order, checked, the keys followed as they pass; raises
-        :class:`~sentencing_cli.data.stream.KeysFirstError` at the first error, or at the end if
-        the table is out of replay order, repeats an id or has no rows (see
-        :func:`read_generic`)."""
-        from sentencing_cli.data.stream import KeysFirstError
-
-        check = self._check.fresh()
-        warnings: list[Problem] = []
-        try:
-            for table, cells, rows in check.batches(keys=True):
-                if any(q.severity == "error" for q in cells + rows):
-                    raise KeysFirstError
-                warnings += [q for q in _in_row_order(cells, [], rows) if q.severity == "warning"]
-                yield table
-            if not check.n_rows or not check.sorted or check.duplicates():
-                raise KeysFirstError
-        except ProblemError:
-            raise KeysFirstError from None
-        self._times = check.predict_times()
-        self._done(check, warnings)
-
     def __iter__(self) -> Iterator[pa.Table]:
-        if self.keys_later and not self._read:
-            yield from self._checked_keys_later()
-        elif self.sorted_on_disk:
+        if self.sorted_on_disk:
             yield from self._checked()
-        else:
-            yield from _in_replay_order(list(self._checked()), self.spec, self.batch_size)
+            return
+        order = self._check.replay_positions()
+        if len(order) <= GATHER_ROWS:
+            yield from _gathered(pa.concat_tables(list(self._checked())), order, self.batch_size)
+            return
+        with contextlib.ExitStack() as stack:
+            folder = self.spill_folder
+            if folder is None:
+                folder = Path(
+                    stack.enter_context(tempfile.TemporaryDirectory(prefix="sentencing-"))
+                )
+            yield from _bucketed(self._checked(), order, self.batch_size, folder, stack)
 
     def read_all(self) -> pa.Table:
         """The whole table in replay order (for small files, tests and the sweep)."""
         return pa.concat_tables(list(self))
 
 
-def _in_replay_order(
-    parts: list[pa.Table], spec: GenericSpec, batch_size: int
-) -> Iterator[pa.Table]:
-    """The rows of ``parts`` (a table's batches in file order) in replay order, in slices of
-    ``batch_size``: ``order = "date"``, date ascending, ties by id (the row number without an
-    id), a stable Arrow sort of the two key columns alone; each slice is then gathered from the
-    whole (held once: the batches themselves, no sorted copy).
+def _gathered(whole: pa.Table, order: np.ndarray, batch_size: int) -> Iterator[pa.Table]:
+    """The rows ``order`` (positions in ``whole``) of ``whole``, in slices of ``batch_size``.
 
-    >>> from sentencing_cli.data.spec import parse_generic_spec
-    >>> table = {"target": "y", "date": "day", "id": "case"}
-    >>> spec = parse_generic_spec({"spec_version": 2, "profile": "generic", "table": table})
-    >>> day = pa.array([3, 1, 1, 2], pa.int32()).cast(pa.date32())
-    >>> t = pa.table({"case": ["d", "b", "a", "c"], "day": day, "y": [1.0, 2.0, 3.0, 4.0]})
-    >>> [
-    ...     s.column("case").to_pylist()
-    ...     for s in _in_replay_order([t.slice(0, 2), t.slice(2)], spec, 3)
-    ... ]
-    [['a', 'b', 'c'], ['d']]
+    >>> t = pa.table({"x": ["a", "b", "c", "d"]})
+    >>> [s.column("x").to_pylist() for s in _gathered(t, np.array([2, 0, 3, 1]), 3)]
+    [['c', 'a', 'd'], ['b']]
     """
-    whole = pa.concat_tables(parts)
-    parts.clear()
-    keys = pa.table({"date": whole.column(spec.date), "tie": whole.column(spec.id or ROW)})
-    order = pc.sort_indices(keys, sort_keys=[("date", "ascending"), ("tie", "ascending")])
-    del keys
-    for start in range(0, whole.num_rows, batch_size):
-        yield whole.take(order.slice(start, batch_size))
+    for start in range(0, len(order), batch_size):
+        yield whole.take(pa.array(order[start : start + batch_size]))
+
+
+def _bucketed(
+    tables: Iterator[pa.Table],
+    order: np.ndarray,
+    batch_size: int,
+    folder: Path,
+    stack: contextlib.ExitStack,
+    bucket_rows: int = BUCKET_ROWS,
+) -> Iterator[pa.Table]:
+    """:func:`_gathered` of the concatenation of ``tables`` (in file order) without holding it:
+    the rows go, as they pass, to buckets of about ``bucket_rows`` consecutive replay positions
+    (a multiple of ``batch_size``), one :class:`~.spill.BatchSpill` each (closed by ``stack``);
+    then each bucket is read back whole and yielded in slices in replay order.
+
+    >>> import tempfile
+    >>> t = pa.table({"x": list("abcdefg")})
+    >>> order = np.array([6, 0, 5, 1, 4, 2, 3])
+    >>> with tempfile.TemporaryDirectory() as d, contextlib.ExitStack() as stack:
+    ...     parts = (t.slice(i, 3) for i in range(0, 7, 3))
+    ...     got = [s.column("x").to_pylist() for s in _bucketed(parts, order, 2, Path(d), stack, 4)]
+    >>> got
+    [['g', 'a'], ['f', 'b'], ['e', 'c'], ['d']]
+    """
+    from sentencing_cli.data.spill import BatchSpill
+
+    n = len(order)
+    bucket = max(1, bucket_rows // batch_size) * batch_size
+    where = np.empty(n, dtype=np.int64)
+    where[order] = np.arange(n, dtype=np.int64)  # each row's replay position
+    spills = [stack.enter_context(BatchSpill(folder, memory_limit=0)) for _ in range(0, n, bucket)]
+    start = 0
+    for table in tables:
+        to = where[start : start + table.num_rows] // bucket
+        start += table.num_rows
+        for b in np.unique(to).tolist():
+            spills[b].add(table.take(pa.array(np.flatnonzero(to == b))))
+    del where
+    for b, spill in enumerate(spills):
+        spill.seal()
+        lo = b * bucket
+        rows = order[lo : lo + bucket]
+        whole = pa.concat_tables(list(spill))  # the bucket's rows in file order
+        spill.close()
+        local = np.searchsorted(np.sort(rows), rows)  # each position's row within the bucket
+        yield from _gathered(whole, local, batch_size)
+        del whole
 
 
 def _raise_first(path: Path, spec: GenericSpec, batch_size: int) -> None:
@@ -677,7 +730,6 @@ def read_generic(
     path: str | Path,
     spec: GenericSpec,
     batch_size: int = DEFAULT_BATCH_SIZE,
-    keys_later: bool = False,
 ) -> GenericStream:
     """Check a table under a generic spec and return its stream in replay order; raises
     :class:`DataError` naming the first problem (``file:row:column: message``) and the count.
@@ -686,13 +738,6 @@ def read_generic(
     (:attr:`GenericCheck.key_columns`; the order, repeated ids, the ``predict_at`` days); a
     problem there, or in any batch later, checks the whole table (:func:`check_generic`) and
     raises its first error exactly as a check of the whole table before the replay would.
-
-    ``keys_later``: as :func:`~sentencing_cli.data.stream.read_cases`'s: the key columns are not
-    read first but followed while the first pass reads the batches, which raises
-    :class:`~sentencing_cli.data.stream.KeysFirstError` (at the first error, or at the end when
-    the table is out of replay order or repeats an id) instead of reporting; for a caller whose
-    first pass learns nothing (the hindsight fit's), which then opens the table again the
-    ordinary way. A clean table in replay order is then read once, not once and its keys.
     """
     if batch_size < 1:
         raise DataError(f"batch_size must be >= 1, got {batch_size}")
@@ -701,8 +746,6 @@ def read_generic(
         check = GenericCheck(p, spec, batch_size)
         if check.header_problems:
             _raise_first(p, spec, batch_size)
-        if keys_later:
-            return GenericStream(check, n_rows=count_rows(p), keys_later=True)
         clean = True
         if check.key_columns:
             clean = check.scan_keys() and not check.duplicates()

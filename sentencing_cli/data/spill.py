@@ -120,18 +120,26 @@ class BatchSpill:
         except OSError as exc:
             raise with_filename(exc, self.folder) from None
 
+    def add(self, table: pa.Table) -> None:
+        """Append one table (for a caller that does not hand the tables on: :meth:`keep`)."""
+        self._named(self._add, table)
+        self.n_rows += table.num_rows
+
+    def seal(self) -> None:
+        """The last table was added: close the file; the spill may be read from now on."""
+        self._named(self._close_file)
+        self._complete = True
+
     def keep(self, tables: Iterable[pa.Table]) -> Iterator[pa.Table]:
         """Yield each of ``tables`` unchanged, after appending it to the spill."""
         try:
             for table in tables:  # (an error reading the input passes through as it is)
-                self._named(self._add, table)
-                self.n_rows += table.num_rows
+                self.add(table)
                 yield table
-            self._named(self._close_file)
+            self.seal()
         finally:
             with contextlib.suppress(OSError):  # (after a failure: the first error is reported)
                 self._close_file()
-        self._complete = True
 
     def __iter__(self) -> Iterator[pa.Table]:
         if not self._complete:

@@ -572,7 +572,7 @@ def _open(
         from sentencing_cli.data.generic import read_generic
 
         with phase(f"checking {cases}"):
-            return spec, read_generic(path, spec, batch_size=batch_size, keys_later=keys_later)
+            return spec, read_generic(path, spec, batch_size=batch_size)
     try:
         # sniffing and hashing the file, then (unless keys_later) the key scan, which reads the
         # whole table once
@@ -776,7 +776,11 @@ def _replay_into(
     from sentencing_cli.data.stream import KeysFirstError
 
     spec = _spec(features, encoding)
-    if _fits(configs, references):
+    # (not a generic table: it is often out of replay order, and a fit's pass that finds so at
+    # the end has read it in vain; at 10 M cases of benchmarks/bench_generic.py's table, out of
+    # order on one date, the replay took 105 s that way against 53 s before; its key columns
+    # alone take about 5 s to read first)
+    if getattr(spec, "profile", "") != "generic" and _fits(configs, references):
         # The fit's pass learns nothing: it follows the keys as it reads (no key scan first).
         # A table it cannot take that way (out of order, a repeated id, any error) is read
         # again the ordinary way, which reports what it reports.
@@ -825,6 +829,8 @@ def _replay_opened(
     from sentencing_cli.engine.config import reference_configs
 
     spec, stream = _open(cases, spec, batch_size, keys_later=keys_later)
+    if hasattr(stream, "spill_folder"):  # a generic table out of order spills its buckets here
+        stream.spill_folder = folder
     feat = _featuriser(spec)
     generic = getattr(spec, "profile", "") == "generic"
     # The references are replayed beside the algorithms, on the same batches. Not with delayed
