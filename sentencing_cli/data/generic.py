@@ -78,7 +78,7 @@ GENERIC_FEATURISER_VERSION = 1
 #: A table out of replay order of at most this many rows is held whole to be sorted; above it,
 #: spilled in buckets of about :data:`BUCKET_ROWS` rows (:class:`GenericStream`).
 GATHER_ROWS = 1 << 20
-BUCKET_ROWS = 1 << 20
+BUCKET_ROWS = 1 << 18
 #: Files above this many bytes are parsed a batch ahead of their checks (``GenericCheck._ahead``).
 AHEAD_BYTES = 1 << 22
 #: The source-row column added to the coerced table; a name no real header has.
@@ -323,7 +323,9 @@ class GenericCheck:
         )
         del held
         order = pc.sort_indices(keys, sort_keys=[("date", "ascending"), ("tie", "ascending")])
-        return order.to_numpy(zero_copy_only=False).astype(np.int64)
+        del keys
+        small = np.int32 if len(order) < 2**31 else np.int64  # (4 bytes a row where they do)
+        return order.to_numpy(zero_copy_only=False).astype(small)
 
     def duplicates(self) -> list[Problem]:
         """An error for each row whose id an earlier row has, naming the first (in file order):
@@ -349,6 +351,10 @@ class GenericCheck:
         if not found:
             return []  # pragma: no cover - (the keys were of these very rows)
         return _confirmed(pa.concat_arrays(found), np.concatenate(found_rows), col, self.name)
+
+    def forget_keys(self) -> None:
+        """Let the ids' keys go (8 bytes a row), once :meth:`duplicates` has used them."""
+        self._keys = []
 
     def predict_times(self) -> np.ndarray:
         """Every distinct ``predict_at`` day followed (``datetime64[D]``, ascending)."""
@@ -409,7 +415,7 @@ class GenericStream:
     from it; a larger one is cut, as its checked batches pass, into buckets of consecutive
     replay positions, each spilled to an Arrow IPC file (:class:`~.spill.BatchSpill`, in
     ``spill_folder``), then read back one bucket at a time and yielded in slices gathered from
-    it: memory bounded by a bucket, plus 16 bytes a row for the positions.
+    it: memory bounded by a bucket, plus 8 bytes a row for the positions.
 
     Attributes:
         path: the input file.
@@ -534,8 +540,8 @@ def _bucketed(
 
     n = len(order)
     bucket = max(1, bucket_rows // batch_size) * batch_size
-    where = np.empty(n, dtype=np.int64)
-    where[order] = np.arange(n, dtype=np.int64)  # each row's replay position
+    where = np.empty(n, dtype=order.dtype)
+    where[order] = np.arange(n, dtype=order.dtype)  # each row's replay position
     spills = [stack.enter_context(BatchSpill(folder, memory_limit=0)) for _ in range(0, n, bucket)]
     start = 0
     for table in tables:
@@ -749,6 +755,7 @@ def read_generic(
         clean = True
         if check.key_columns:
             clean = check.scan_keys() and not check.duplicates()
+            check.forget_keys()
     except ProblemError:
         clean = False
     if not clean:
