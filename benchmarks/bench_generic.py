@@ -12,10 +12,12 @@ each as a fresh process under ``/usr/bin/time -v`` (wall, user + system CPU, pea
    standardised numeric features, so ``phi`` is not made of small integers);
 2. the **floor**: read the table with ``pyarrow.parquet.read_table`` and write a Parquet file
    with the schema and writer options of the replay's ``predictions.parquet``;
-3. ``sentencing replay TABLE --features SPEC`` and ``sentencing report``;
+3. ``sentencing validate TABLE --features SPEC --json``, ``sentencing replay TABLE --features
+   SPEC`` and ``sentencing report``;
 4. with ``--before DIR``, steps 3 with the code checked out in ``DIR`` (``PYTHONPATH``),
    interleaved run by run, and the sha256 of ``predictions.parquet``, ``references.parquet``,
-   the states and every report file compared between the two.
+   the states, every report file and the output of ``validate`` (text and ``--json``)
+   compared between the two.
 
 Usage (from the repository root)::
 
@@ -30,6 +32,7 @@ import hashlib
 import os
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -180,6 +183,11 @@ def main() -> None:
             )
             for side, code in sides:
                 out, rep = work / f"run_{side}_{i}", work / f"rep_{side}_{i}"
+                rows.setdefault(f"validate {side}", []).append(
+                    _run(
+                        code, _cli("validate", str(table), "--features", str(spec), "--json"), work
+                    )
+                )
                 rows.setdefault(f"replay {side}", []).append(
                     _run(
                         code,
@@ -212,6 +220,18 @@ def main() -> None:
                 f"{cpu / floor_cpu:.2f} |"
             )
         if args.before:
+            said = {}
+            for side, code in sides:
+                env = {**os.environ, "PYTHONPATH": str(code)}
+                said[side] = [
+                    subprocess.run(
+                        _cli("validate", str(table), "--features", str(spec), *extra),
+                        cwd=work, env=env, capture_output=True, check=False,
+                    ).stdout
+                    for extra in ((), ("--json",))
+                ]  # fmt: skip
+            same = said["after"] == said["before"]
+            print(f"\nvalidate output (text, --json) byte-identical: {'yes' if same else 'NO'}")
             for kind in ("run", "rep"):
                 a, b = _digests(work / f"{kind}_after_0"), _digests(work / f"{kind}_before_0")
                 same = a == b
