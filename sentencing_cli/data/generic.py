@@ -3,9 +3,10 @@
 :func:`read_generic` checks the file (format, bytes, header), coerces every column the spec uses to
 its declared or inferred type column by column with the schema's coercions (numbers, the schema's
 boolean vocabulary plus declared spellings, ISO dates, strings), reports every bad cell as
-``file:row:column: message``, and returns a :class:`GenericStream`: the canonical table in replay
-order (``order = "date"``: date ascending, ties by id; ``order = "row"``: file order), yielded in
-slices. A :class:`GenericFeaturiser` turns each slice into a :class:`GenericBatch`.
+``file:row:column: message``, and returns a :class:`GenericStream`: the canonical batches in
+replay order (``order = "date"``: date ascending, ties by id; ``order = "row"``: file order),
+each checked as it is read (:class:`GenericCheck`; a table in order is never held whole). A
+:class:`GenericFeaturiser` turns each batch into a :class:`GenericBatch`.
 
 The model learns on the target's scale after ``target_transform`` (``log`` or ``log1p``), with the
 bounds transformed alike; :func:`inverse_target` brings predictions back to the original scale.
