@@ -80,3 +80,22 @@ def test_criterion_best_constant_is_below_the_median() -> None:
     # half the total, so the weighted median (the slope sum sign(c - y) / y changes sign) is 2
     assert best == pytest.approx(2.0, abs=1e-3)
     assert best < np.median(y)
+
+
+def test_log_ratio_of_targets_at_or_below_minus_one_is_nan_without_a_warning() -> None:
+    """A generic table's target may be -1 or less (a net change, a balance): log(y + 1) is
+    undefined there, the error is NaN, and no RuntimeWarning reaches the terminal."""
+    import warnings
+
+    from sentencing_cli.report.league import _log_ratio
+
+    y = np.array([3.0, -2.0, np.nan, -1.0, 0.5])
+    pred = np.array([1.0, 2.0, 5.0, 0.0, 0.5])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        whole = log_ratio_error(y, pred)
+        sliced = _log_ratio(pred, y, int(np.isfinite(y).sum()), np.empty(y.size))
+    assert math.isnan(whole)
+    assert math.isnan(sliced)
+    # one valid case alone: |log(2 / 4)| = log 2, by hand
+    assert log_ratio_error(np.array([3.0]), np.array([1.0])) == pytest.approx(math.log(2.0))

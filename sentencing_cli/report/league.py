@@ -54,7 +54,8 @@ def log_ratio_error(y: np.ndarray, pred: np.ndarray) -> float:
     m = np.isfinite(y)
     if not m.any():
         return math.nan
-    return float(np.mean(np.abs(np.log1p(np.maximum(pred[m], 0.0)) - np.log1p(y[m]))))
+    with np.errstate(invalid="ignore", divide="ignore"):  # y <= -1: undefined, NaN (no warning)
+        return float(np.mean(np.abs(np.log1p(np.maximum(pred[m], 0.0)) - np.log1p(y[m]))))
 
 
 def bias(y: np.ndarray, pred: np.ndarray) -> float:
@@ -412,7 +413,8 @@ def _log_ratio(p: np.ndarray, y: np.ndarray, n_month: int, buf: np.ndarray) -> f
     at = 0
     for i in range(0, y.size, _SLICE):
         ly = y[i : i + _SLICE]
-        ly = np.log1p(ly[np.isfinite(ly)])
+        with np.errstate(invalid="ignore", divide="ignore"):  # y <= -1 (a generic target): NaN
+            ly = np.log1p(ly[np.isfinite(ly)])
         t[at : at + ly.size] -= ly
         at += ly.size
     np.abs(t, out=t)
