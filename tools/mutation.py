@@ -59,7 +59,11 @@ MODULES: dict[str, list[str]] = {
     "engine/state.py": ["tests/test_state.py"],
     "engine/reference.py": ["tests/test_kernel.py"],
     "engine/algorithms.py": ["tests/test_algorithms.py"],
-    "engine/references.py": ["tests/test_algorithms.py"],
+    "engine/references.py": [
+        "tests/test_algorithms.py",
+        "tests/test_normal_equations_exact.py",
+        "tests/test_group_codes.py",
+    ],
     "engine/estimator.py": ["tests/test_estimator.py"],
     "report/metrics.py": ["tests/test_metrics.py"],
     "simulate/diagnostics.py": ["tests/test_diagnostics.py"],
