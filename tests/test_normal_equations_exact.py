@@ -65,7 +65,7 @@ def small_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_integer_rows_are_summed_exactly_with_the_bits_of_blas(cuts: list[int]) -> None:
     rng = np.random.default_rng(3)
     x = integer_rows(rng, 60)
-    x[4, 1] = 6.0e4  # large, but within the exact path's limit of 2**16
+    x[4, 1] = 2.0**16  # large, but within the exact path's limit (at most 2**16)
     y = rng.normal(10.0, 4.0, size=60)  # fractional targets: phi'(y - o) keeps BLAS's order
     off = rng.integers(0, 5, 60).astype(float)
     learn = rng.uniform(size=60) > 0.2
@@ -108,10 +108,15 @@ def test_a_row_the_exact_path_cannot_take_hands_over_to_blas(
     assert ne.xty.tobytes() == xty.tobytes()
 
 
-def test_sums_of_squares_at_the_limit_hand_over_to_blas(monkeypatch: pytest.MonkeyPatch) -> None:
-    # with the limit lowered to 40, the third chunk's squares reach it: BLAS from that chunk on,
-    # onto the exact sums of the first two (here all sums are small, so both are exact anyway)
-    monkeypatch.setattr(references, "EXACT_TOTAL", 40)
+@pytest.mark.parametrize(("limit", "exact_chunks"), [(40, 1), (56, 1), (57, 2), (60, 2), (113, 4)])
+def test_sums_of_squares_at_the_limit_hand_over_to_blas(
+    monkeypatch: pytest.MonkeyPatch, limit: int, exact_chunks: int
+) -> None:
+    # with the limit lowered, the first chunk whose running sum of squares (column 1: 28 per
+    # chunk of 7 rows, summed over the chunks so far) reaches it goes to BLAS, and every chunk
+    # after it, onto the exact sums before it (here all sums are small, so both are exact
+    # anyway); 56 = 2 x 28 reaches the limit of 56, and 3 x 28 = 84 the limit of 60
+    monkeypatch.setattr(references, "EXACT_TOTAL", limit)
     x = np.ones((30, 2))
     x[:, 1] = 2.0
     y = np.arange(30.0)
@@ -122,8 +127,7 @@ def test_sums_of_squares_at_the_limit_hand_over_to_blas(monkeypatch: pytest.Monk
         ne.add(x[part], y[part], np.ones(len(y[part]), bool), 0.0)
         seen.append(ne.exact)
     ne.solve()
-    # column 1's squares: 4 per row, 28 per chunk: the second chunk would reach 56 >= 40
-    assert seen[:2] == [True, False]
+    assert seen == [k < exact_chunks for k in range(4)] + [exact_chunks >= 4]  # (5th: pending)
     xtx, _ = blas_sums(x, y, np.ones(30, bool), np.zeros(30))
     assert ne.xtx.tobytes() == xtx.tobytes()
     assert ne.xtx.tolist() == [[30.0, 60.0], [60.0, 120.0]]  # by hand
@@ -211,3 +215,20 @@ def test_the_fit_runs_numpys_blas_on_one_thread_with_one_controller(
     assert seen
     assert all(threads[path] == 1 for threads in seen for path in numpys)
     assert len(made) - len(seen) == 1  # (each threadpool_info above makes one too)
+
+
+def test_a_chunk_of_the_real_length_is_summed_exactly(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the fit's own chunk length (8,192 learned rows), integer rows stay on the exact
+    path: chunks of thousands of rows are what it is for, and its bits are BLAS's."""
+    monkeypatch.setattr(NormalEquations, "CHUNK", 8192)
+    rng = np.random.default_rng(8)
+    x = integer_rows(rng, 9000)
+    y = rng.normal(size=9000)
+    ne = NormalEquations(x.shape[1])
+    ne.add(x, y, np.ones(9000, bool), 0.0)
+    assert ne.exact  # the first chunk, 8,192 rows, summed exactly
+    ne.solve()
+    assert ne.exact
+    assert ne.xtx[0, 0] == 9000.0  # the intercept's count, by hand
+    full = x.T @ x  # integer sums: exact in any order
+    assert np.array_equal(ne.xtx, full)
