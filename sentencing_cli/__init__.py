@@ -34,11 +34,15 @@ _API: dict[str, str] = {
     "predict": "sentencing_cli.engine.models",
 }
 
-from sentencing_cli.engine.codegen import pin_numba_target  # noqa: E402  (standard library only)
+from sentencing_cli.engine.codegen import (  # noqa: E402  (standard library only)
+    pin_blas_core,
+    pin_numba_target,
+)
 
 # One machine code for every x86-64-v3 CPU, so that a replay gives the same bits on every machine
-# (engine/codegen.py); set before anything imports numba.
+# (engine/codegen.py); set before anything imports numba, and BLAS's kernels before numpy loads it.
 pin_numba_target()
+pin_blas_core()
 
 from sentencing_cli.errors import (  # noqa: E402  (light: no third-party imports)
     ConfigError,

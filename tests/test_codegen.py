@@ -1,5 +1,5 @@
-"""One machine code for every x86-64-v3 CPU (engine/codegen.py): when numba's target is pinned,
-and when it is left alone.
+"""One machine code for every x86-64-v3 CPU (engine/codegen.py): when numba's target and
+OpenBLAS's kernels are pinned, and when they are left alone.
 
 The bytes themselves are checked by ``tests/test_regression_200k.py`` and by CI's
 ``reports/sample/`` comparison, which failed on an AMD Zen 4 machine before the pin.
@@ -16,7 +16,14 @@ from pathlib import Path
 import pytest
 
 from sentencing_cli.engine import codegen
-from sentencing_cli.engine.codegen import CPU_NAME, V3_FLAGS, pin_numba_target, x86_64_v3_flags
+from sentencing_cli.engine.codegen import (
+    BLAS_CORE,
+    CPU_NAME,
+    V3_FLAGS,
+    pin_blas_core,
+    pin_numba_target,
+    x86_64_v3_flags,
+)
 
 # A Zen 4 /proc/cpuinfo's flags (abridged by hand from the machine the last bits moved on)
 ZEN4 = (
@@ -49,6 +56,7 @@ def linux_x86(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(codegen.platform, "machine", lambda: "x86_64")
     monkeypatch.setattr(codegen.sys, "platform", "linux")
     monkeypatch.delitem(sys.modules, "numba", raising=False)
+    monkeypatch.delitem(sys.modules, "numpy", raising=False)
 
 
 def test_the_level_is_x86_64_v3() -> None:
@@ -125,3 +133,74 @@ def test_a_fresh_interpreter_compiles_for_the_pinned_cpu() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
     )
     assert json.loads(done.stdout) == ["x86-64-v3", ""]
+
+
+@pytest.mark.usefixtures("linux_x86")
+def test_blas_pinned_on_a_v3_machine(tmp_path: Path) -> None:
+    env: dict[str, str] = {"PATH": "/bin"}
+    assert pin_blas_core(env, cpuinfo(tmp_path, ZEN4)) == BLAS_CORE == "Haswell"
+    assert env == {"PATH": "/bin", "OPENBLAS_CORETYPE": "Haswell"}
+
+
+@pytest.mark.usefixtures("linux_x86")
+def test_blas_left_alone_for_the_user_and_where_haswell_would_not_run(tmp_path: Path) -> None:
+    env = {"OPENBLAS_CORETYPE": "SkylakeX"}
+    assert pin_blas_core(env, cpuinfo(tmp_path, ZEN4)) is None
+    assert env == {"OPENBLAS_CORETYPE": "SkylakeX"}
+    env = {}
+    assert pin_blas_core(env, cpuinfo(tmp_path, SANDY_BRIDGE)) is None
+    assert pin_blas_core(env, tmp_path / "missing") is None
+    assert env == {}
+
+
+def test_blas_left_alone_off_linux_x86_and_after_numpy(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = cpuinfo(tmp_path, ZEN4)
+    monkeypatch.setattr(codegen.sys, "platform", "linux")
+    monkeypatch.setattr(codegen.platform, "machine", lambda: "aarch64")
+    monkeypatch.delitem(sys.modules, "numpy", raising=False)
+    env: dict[str, str] = {}
+    assert pin_blas_core(env, path) is None
+    monkeypatch.setattr(codegen.platform, "machine", lambda: "x86_64")
+    monkeypatch.setitem(sys.modules, "numpy", object())  # type: ignore[arg-type]
+    assert pin_blas_core(env, path) is None  # numpy's OpenBLAS already chose
+    assert env == {}
+
+
+def test_a_fresh_interpreters_openblas_runs_the_pinned_kernels() -> None:
+    here = Path("/proc/cpuinfo")
+    if not (sys.platform.startswith("linux") and here.exists()):
+        pytest.skip("reads /proc/cpuinfo")
+    if not x86_64_v3_flags(here.read_text(errors="replace")):
+        pytest.skip("this machine cannot run x86-64-v3 code")
+    # numpy's and scipy's OpenBLAS both (scipy's is the one numba's np.dot calls), each as
+    # OpenBLAS itself reports it (openblas_get_corename, through threadpoolctl)
+    code = (
+        "import json, os, sentencing_cli, numpy, scipy.linalg\n"
+        "from threadpoolctl import threadpool_info\n"
+        "libs = [i for i in threadpool_info() if i['internal_api'] == 'openblas']\n"
+        "arch = sorted({i['prefix']: i['architecture'].lower() for i in libs}.items())\n"
+        "print(json.dumps([os.environ.get('OPENBLAS_CORETYPE'), arch]))\n"
+    )
+
+    def run(**extra: str) -> list:
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+        done = subprocess.run(
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            check=True,
+            env={**env, **extra},
+        )
+        return json.loads(done.stdout)
+
+    setting, arch = run()
+    if not arch:
+        pytest.skip("numpy is not built on OpenBLAS here")
+    assert setting == "Haswell"
+    assert {a for _, a in arch} == {"haswell"}
+    # OpenBLAS does follow the variable here (a user's own choice is kept, and obeyed)
+    setting, arch = run(OPENBLAS_CORETYPE="Sandybridge")
+    assert setting == "Sandybridge"
+    assert {a for _, a in arch} == {"sandybridge"}

@@ -1,4 +1,4 @@
-"""The machine code numba compiles the engine for: one x86-64 level, the same on every machine.
+"""The machine code the engine runs: one x86-64 level for numba and for BLAS, on every machine.
 
 numba compiles each kernel for the CPU it runs on: LLVM's model of the host (``znver4``,
 ``icelake-server``, ...) and every feature the host has. The kernels' loops over the features
@@ -27,8 +27,18 @@ replay of 400,000 cases with 37 features takes 33.9 ms of CPU instead of 32.3 ms
 three alternating runs each: 4-5% slower kernels, under 1% of a replay from a file;
 ``benchmarks/RESULTS.md``).
 
+The same holds for BLAS. The hindsight fit's ``phi'(y - o)`` and its least-squares solve, and
+some of the report's statistics, run in numpy's OpenBLAS, which picks its kernels for the CPU
+when it loads: AVX-512 kernels (``SkylakeX``, ``Cooperlake``) on Intel's server models and on
+Zen 4, 256-bit ones (``Haswell``, ``Zen``) on Zen 1-3 and AVX2 machines. They round
+differently: on an AVX2 AMD EPYC the bundled sample's ``pred_hindsight_ols`` differed from the
+AVX-512 machines' in 4,910 of 5,000 cases (by up to ``2e-12``), and two digits of
+``reports/sample/metrics.json`` with it. So :func:`pin_blas_core` sets ``OPENBLAS_CORETYPE`` to
+``Haswell`` under the same conditions, with numpy in place of numba. A numpy built on another
+BLAS (MKL, Accelerate) ignores it.
+
 Only the standard library is imported here: :mod:`sentencing_cli`'s ``__init__`` calls
-:func:`pin_numba_target`, and ``sentencing --help`` must stay light.
+:func:`pin_numba_target` and :func:`pin_blas_core`, and ``sentencing --help`` must stay light.
 
 >>> x86_64_v3_flags("flags : fpu sse4_2 avx avx2 bmi1 bmi2 f16c fma abm movbe xsave")
 False
@@ -44,10 +54,20 @@ import sys
 from collections.abc import MutableMapping
 from pathlib import Path
 
-__all__ = ["CPU_NAME", "V3_FLAGS", "pin_numba_target", "x86_64_v3_flags"]
+__all__ = [
+    "BLAS_CORE",
+    "CPU_NAME",
+    "V3_FLAGS",
+    "pin_blas_core",
+    "pin_numba_target",
+    "x86_64_v3_flags",
+]
 
 #: LLVM's name of the x86-64 microarchitecture level the engine is compiled for.
 CPU_NAME = "x86-64-v3"
+
+#: OpenBLAS's name of the kernels it runs on every such CPU (AVX2 and FMA, 256 bits).
+BLAS_CORE = "Haswell"
 
 #: ``/proc/cpuinfo`` flags of the x86-64-v2 and -v3 levels (``abm``: LZCNT, ``lahf_lm``: LAHF in
 #: 64-bit mode); a CPU with all of them runs ``x86-64-v3`` code.
@@ -77,6 +97,19 @@ def x86_64_v3_flags(cpuinfo: str) -> bool:
     return found
 
 
+def _runs_v3(cpuinfo: Path) -> bool:
+    # Linux x86-64, and every CPU in cpuinfo has every x86-64-v3 feature
+    if platform.machine().lower() not in ("x86_64", "amd64") or not sys.platform.startswith(
+        "linux"
+    ):
+        return False
+    try:
+        text = cpuinfo.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return False
+    return x86_64_v3_flags(text)
+
+
 def pin_numba_target(
     environ: MutableMapping[str, str] | None = None, cpuinfo: Path = Path("/proc/cpuinfo")
 ) -> str | None:
@@ -94,16 +127,35 @@ def pin_numba_target(
         return None
     if "numba" in sys.modules:  # too late: numba read its settings when it was imported
         return None
-    if platform.machine().lower() not in ("x86_64", "amd64") or not sys.platform.startswith(
-        "linux"
-    ):
-        return None
-    try:
-        text = cpuinfo.read_text(encoding="utf-8", errors="replace")
-    except OSError:
-        return None
-    if not x86_64_v3_flags(text):
+    if not _runs_v3(cpuinfo):
         return None
     env["NUMBA_CPU_NAME"] = CPU_NAME
     env["NUMBA_CPU_FEATURES"] = ""  # LLVM's features of that CPU, not the host's
     return CPU_NAME
+
+
+def pin_blas_core(
+    environ: MutableMapping[str, str] | None = None, cpuinfo: Path = Path("/proc/cpuinfo")
+) -> str | None:
+    """Set ``OPENBLAS_CORETYPE`` to :data:`BLAS_CORE` in ``environ`` (``os.environ``: OpenBLAS
+    reads it when numpy or scipy loads it, and the figure and sweep workers inherit it) where
+    that is safe and nobody chose otherwise; return the core set, or None.
+
+    The same conditions as :func:`pin_numba_target`, with numpy in place of numba: nothing is
+    set if the user set ``OPENBLAS_CORETYPE``, if numpy is already imported (its OpenBLAS has
+    picked its kernels), or if the machine cannot run ``x86-64-v3`` code (Haswell's kernels
+    need AVX2 and FMA).
+
+    >>> env = {"OPENBLAS_CORETYPE": "SkylakeX"}
+    >>> pin_blas_core(env), env
+    (None, {'OPENBLAS_CORETYPE': 'SkylakeX'})
+    """
+    env = os.environ if environ is None else environ
+    if "OPENBLAS_CORETYPE" in env:
+        return None
+    if "numpy" in sys.modules:  # too late: numpy's OpenBLAS chose its kernels when it loaded
+        return None
+    if not _runs_v3(cpuinfo):
+        return None
+    env["OPENBLAS_CORETYPE"] = BLAS_CORE
+    return BLAS_CORE
