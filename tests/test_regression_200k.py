@@ -28,6 +28,14 @@ before: ``ca5913e9...``), and ``report.md``/``report.html`` gain the new section
 circumstances column of the worst predictions. The states, tables and figures pinned here keep
 their hashes.
 
+``metrics.json`` was re-pinned once more when OpenBLAS's kernels were pinned to ``Haswell``
+(``engine/codegen.py``): the baseline had been made with AVX-512 kernels, which round the
+hindsight fit differently from the 256-bit ones every x86-64-v3 machine now runs. Only the
+hindsight fit's numbers can move with the kernels: run under ``OPENBLAS_CORETYPE=Sandybridge``
+against ``Haswell``, the file differs in three values, all of ``hindsight_ols`` (its bias, its
+mean difference from ``proposed`` in the 12th digit, and that difference's p-value), and every
+other output is byte-identical.
+
 Commands (the same as the test runs)::
 
     sentencing sample --n 200000 --seed 0 --out c200k.parquet
@@ -62,7 +70,7 @@ OUTPUTS = {
         "4325e35e8465a459303b7612720ac7351943485351eb157b2bf2d092fece40c6"
     ),
     "rep200k_report/metrics.json": (
-        "35437da842163d9d1abcea144bb09a87019456dcc8ca79b655e93505b4b70563"
+        "e4a8890efd4abe1528c44de9eecafab9b96aa49a80c6f8a31479ab107fc6debe"
     ),
     "rep200k_report/report.md": (
         "55c39d2442a2950dcda26437adaa9044f39e92e67e47503efc3a64ca84fb81d6"
