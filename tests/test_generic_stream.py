@@ -6,6 +6,7 @@ Every expected message and order here is written out by hand from the table the 
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import Any
@@ -230,3 +231,31 @@ def test_predict_times_are_every_distinct_day(tmp_path: Path) -> None:
         np.datetime64("2020-01-01", "D").astype(object),
         np.datetime64("2020-01-03", "D").astype(object),
     ]
+
+
+@pytest.mark.parametrize(
+    ("bucket_rows", "max_buckets", "files"), [(6, 100, 8), (6, 3, 3), (1, 2, 2)]
+)
+def test_buckets_grow_instead_of_opening_more_files(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, bucket_rows: int, max_buckets: int, files: int
+) -> None:
+    # 47 rows out of order in batches of 3: buckets of 6 rows need 8 files; at most 3 (or 2)
+    # files, the buckets hold 18 (or 24) rows, and the slices are the same
+    from sentencing_cli.data import spill
+
+    made: list[int] = []
+
+    class Counted(spill.BatchSpill):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            made.append(1)
+
+    monkeypatch.setattr(spill, "BatchSpill", Counted)
+    order = np.random.default_rng(11).permutation(47)
+    t = pa.table({"x": np.arange(47)})
+    with contextlib.ExitStack() as stack:
+        parts = (t.slice(i, 5) for i in range(0, 47, 5))
+        slices = generic._bucketed(parts, order, 3, tmp_path, stack, bucket_rows, max_buckets)
+        got = [s.column("x").to_pylist() for s in slices]
+    assert got == [order[i : i + 3].tolist() for i in range(0, 47, 3)]
+    assert len(made) == files

@@ -80,6 +80,10 @@ GENERIC_FEATURISER_VERSION = 1
 #: spilled in buckets of about :data:`BUCKET_ROWS` rows (:class:`GenericStream`).
 GATHER_ROWS = 1 << 20
 BUCKET_ROWS = 1 << 18
+#: At most this many bucket files are open at once: a table of more than ``MAX_BUCKETS *
+#: BUCKET_ROWS`` rows (67 M) gets larger buckets instead of more files (a process may open
+#: only 1,024 files on many systems).
+MAX_BUCKETS = 256
 #: Files above this many bytes are parsed a batch ahead of their checks (``GenericCheck._ahead``).
 AHEAD_BYTES = 1 << 22
 #: The source-row column added to the coerced table; a name no real header has.
@@ -515,18 +519,26 @@ def _gathered(whole: pa.Table, order: np.ndarray, batch_size: int) -> Iterator[p
         yield whole.take(pa.array(order[start : start + batch_size]))
 
 
+def _ceil_div(a: int, b: int) -> int:
+    return -(-a // b)
+
+
 def _bucketed(
     tables: Iterator[pa.Table],
     order: np.ndarray,
     batch_size: int,
     folder: Path,
     stack: contextlib.ExitStack,
-    bucket_rows: int = BUCKET_ROWS,
+    bucket_rows: int | None = None,
+    max_buckets: int | None = None,
 ) -> Iterator[pa.Table]:
     """:func:`_gathered` of the concatenation of ``tables`` (in file order) without holding it:
     the rows go, as they pass, to buckets of about ``bucket_rows`` consecutive replay positions
-    (a multiple of ``batch_size``), one :class:`~.spill.BatchSpill` each (closed by ``stack``);
-    then each bucket is read back whole and yielded in slices in replay order.
+    (a multiple of ``batch_size``; :data:`BUCKET_ROWS` if None), one
+    :class:`~.spill.BatchSpill` each (closed by ``stack``); then each bucket is read back whole
+    and yielded in slices in replay order. Buckets grow beyond ``bucket_rows`` where more than
+    ``max_buckets`` (:data:`MAX_BUCKETS` if None) files would be needed. The slices are the
+    same whatever the buckets: the rows of replay positions ``i * batch_size`` on.
 
     >>> import tempfile
     >>> t = pa.table({"x": list("abcdefg")})
@@ -540,7 +552,11 @@ def _bucketed(
     from sentencing_cli.data.spill import BatchSpill
 
     n = len(order)
-    bucket = max(1, bucket_rows // batch_size) * batch_size
+    rows_each = BUCKET_ROWS if bucket_rows is None else bucket_rows
+    most = MAX_BUCKETS if max_buckets is None else max_buckets
+    bucket = max(1, rows_each // batch_size) * batch_size  # a whole number of batches
+    if _ceil_div(n, bucket) > most:  # too many files: ceil(n / most) rows each, whole batches
+        bucket = _ceil_div(_ceil_div(n, most), batch_size) * batch_size
     where = np.empty(n, dtype=order.dtype)
     where[order] = np.arange(n, dtype=order.dtype)  # each row's replay position
     spills = [stack.enter_context(BatchSpill(folder, memory_limit=0)) for _ in range(0, n, bucket)]
