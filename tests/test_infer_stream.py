@@ -320,7 +320,7 @@ def test_dates_with_one_bad_cell_in_the_last_batch_are_text(tmp_path: Path, fmt:
         rows = [{k: v[i] for k, v in cols.items()} for i in range(12)]
         path.write_text("".join(json.dumps(r) + "\n" for r in rows), encoding="utf-8")
     lines = spec_lines(path, "y", batch=5)
-    assert 'date = "lodged"  # ISO dates in every row: the replay order' in lines
+    assert 'date = "lodged"  # dates in every row: the replay order' in lines
     assert '# left out: "decided": near-unique (7 values in 12 cells)' in lines
     assert '# left out: "heard": a second date column (could be table.predict_at)' in lines
 
@@ -421,3 +421,66 @@ def test_the_spec_does_not_depend_on_the_batch_size(tmp_path: Path) -> None:
     for batch in (1, 7, 64, 299):
         for vocab in (None, 1, 20):
             assert "\n".join(spec_lines(path, "months", batch=batch, vocab=vocab)) + "\n" == whole
+
+
+# ------------------------------------------------------------ dates as the reader spells them
+DATE_SPELLINGS = st.sampled_from(
+    [
+        "2021-03-05",
+        "2021/3/5",
+        "2021.03.05",
+        "2021年3月5日",
+        "2021-3-5",
+        "2019-01-09T08:30:00+08:00",
+        "2019-01-09 23:59Z",
+        "2021-02-30",  # impossible: declared a date, and the reader names the row
+        "2021-13-01",  # month 13: text (the reader would call it impossible too)
+        "05.03.2021",  # day first: ambiguous, refused by the reader
+        "March 5, 2021",
+        "20210305",
+    ]
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(DATE_SPELLINGS, min_size=1, max_size=8))
+def test_init_calls_a_column_dates_as_the_reader_reads_them(cells: list[str]) -> None:
+    """The reference is the reader's own parser (``coerce._date_cells``), a separate code path:
+    every cell it reads as a date makes a date column; a cell it cannot parse at all makes text;
+    cells it calls impossible may go either way (see ``_all_dates``)."""
+    from sentencing_cli.data.coerce import _date_cells
+
+    _, errors = _date_cells(pa.array(cells))
+    guessed = infer._all_dates(pa.array(cells))
+    if not errors:
+        assert guessed
+    if any("unparseable" in message for _, message in errors):
+        assert not guessed
+
+
+def test_a_table_dated_with_slashes_is_replayed_by_date(tmp_path: Path) -> None:
+    """Its only date column is spelled 2021/3/5 (and one date-time): the starter spec orders by
+    it, the replay accepts the spec, and the cases go in date order, not file order."""
+    from typer.testing import CliRunner
+
+    from sentencing_cli.cli import app
+
+    days = [5, 3, 9, 1, 7, 2, 8, 4, 6, 10] * 3
+    cols = {
+        "case": [f"c{k}" for k in range(30)],
+        "filed": [f"2021/3/{d}" for d in days[:-1]] + ["2021-03-10T09:00+08:00"],
+        "y": [str(10 + k % 7) for k in range(30)],
+        "x": [str(k % 3) for k in range(30)],
+    }
+    path = write_csv(tmp_path / "t.csv", cols)
+    lines = spec_lines(path, "y", batch=7)
+    assert 'date = "filed"  # dates in every row: the replay order' in lines
+    (tmp_path / "spec.toml").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    done = CliRunner().invoke(
+        app, ["replay", str(path), "--features", str(tmp_path / "spec.toml"), "--out",
+              str(tmp_path / "r"), "--quiet"],
+    )  # fmt: skip
+    assert done.exit_code == 0, done.output
+    got = pq.read_table(tmp_path / "r" / "predictions.parquet").column("case_id").to_pylist()
+    expected = [c for _, c in sorted(zip(days, cols["case"], strict=True))]
+    assert got == expected

@@ -31,12 +31,15 @@ from sentencing_cli.data.schema import Field, Schema, load_schema
 
 __all__ = [
     "COLUMN_TYPES",
+    "DATE_FORMATS_HELP",
+    "ISO_DATETIME",
     "ROW_COLUMN",
     "ColumnType",
     "Errors",
     "canonical_arrow_schema",
     "coerce_batch",
     "coerce_column",
+    "normalise_dates",
     "register_type",
     "trimmed_strings",
 ]
@@ -65,7 +68,7 @@ def normalise_dates(s: pa.Array) -> pa.Array:
 
 #: An ISO 8601 date-time (``2019-01-09T00:00+08:00``, ``2019-01-09 08:30:00Z``, ...): its date is
 #: the calendar date as written, in the zone it is written in, never converted to UTC.
-_ISO_DATETIME = (
+ISO_DATETIME = (
     r"^\d{4}-\d{2}-\d{2}[T ](?:[01]\d|2[0-3]):[0-5]\d(?::(?:[0-5]\d|60)(?:\.\d{1,9})?)?"
     r"(?:Z|[+-](?:[01]\d|2[0-3])(?::?[0-5]\d)?)?$"
 )
@@ -311,7 +314,7 @@ def _date_cells(arr: pa.Array) -> tuple[pa.Array, Errors]:
     s = trimmed_strings(arr)
     out, bad, iso = _iso_dates(s)
     if _np(bad).any():  # date-times: their calendar date as written (looked for only then)
-        with_time = pc.and_(bad, pc.fill_null(pc.match_substring_regex(s, _ISO_DATETIME), False))
+        with_time = pc.and_(bad, pc.fill_null(pc.match_substring_regex(s, ISO_DATETIME), False))
         if _np(with_time).any():
             out, bad, iso = _iso_dates(pc.if_else(with_time, pc.utf8_slice_codeunits(s, 0, 10), s))
     if _np(bad).any():  # other year-month-day spellings: 2021/3/5, 2021年3月5日 (only then)

@@ -4,7 +4,8 @@
 column followed by statistics merged batch by batch (counts, min/max, whether every cell parses as
 a number or an ISO date, distinct values as far as the spec needs them), never the whole table in
 memory, and infers each column's type: ``boolean`` (every value in the schema's boolean
-vocabulary, 0/1 included), ``integer``, ``number``, ``date`` (ISO ``YYYY-MM-DD``) or ``string``.
+vocabulary, 0/1 included), ``integer``, ``number``, ``date`` (any spelling the reader takes) or
+``string``.
 :func:`starter_spec` then guesses each column's role:
 
 * the target: the column named by ``--target`` (it must be numeric);
@@ -47,7 +48,11 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from sentencing_cli.data.coerce import trimmed_strings
+from sentencing_cli.data.coerce import (
+    ISO_DATETIME,
+    normalise_dates,
+    trimmed_strings,
+)
 from sentencing_cli.data.keys import hash_strings, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.readers import raw_batches, source_columns
@@ -270,12 +275,31 @@ class _NativeValues:
         return ColumnProfile(name, self.kind, self.n, 0 if self.few is None else len(self.few))
 
 
+def _all_dates(s: pa.Array) -> bool:
+    """Whether every cell of ``s`` (trimmed, none empty) is spelled as a date the reader takes
+    (``data/coerce.py``): ISO ``YYYY-MM-DD``, an ISO date-time (its date as written), or another
+    year-month-day spelling (``2021/3/5``, ``2021.03.05``, ``2021年3月5日``). A calendar-impossible
+    date such as ``2021-02-30`` counts as one: the column is then declared a date, and the
+    reader names that cell's row.
+
+    >>> _all_dates(pa.array(["2021-03-05", "2021/3/5", "2021年3月5日", "2019-01-09T08:30+08:00"]))
+    True
+    >>> _all_dates(pa.array(["2021-02-30"])), _all_dates(pa.array(["05.03.2021"]))
+    (True, False)
+    """
+    timed = pc.fill_null(pc.match_substring_regex(s, ISO_DATETIME), False)
+    s = normalise_dates(pc.if_else(timed, pc.utf8_slice_codeunits(s, 0, 10), s))
+    parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
+    iso = pc.match_substring_regex(s, r"^\d{4}-\d{2}-\d{2}$")
+    return parsed.null_count == 0 and bool(pc.all(iso).as_py())
+
+
 class _Text:
     """A text column (CSV and JSON Lines cells, Parquet strings and other types read as text),
     trimmed, empty cells dropped, followed batch by batch as every type it could still be.
 
     * numeric while every cell parses as a number (:class:`_Numbers` of the values);
-    * a date while every cell is an ISO ``YYYY-MM-DD`` date;
+    * a date while every cell is a date the reader takes (:func:`_all_dates`);
     * boolean when at most 12 distinct spellings, all of the boolean vocabulary;
     * else a string, whose exact number of distinct values is printed in the spec.
 
@@ -337,9 +361,7 @@ class _Text:
                 else:
                     self.numbers.add(v)
         if self.dates:
-            parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
-            iso = pc.match_substring_regex(s, r"^\d{4}-\d{2}-\d{2}$")
-            self.dates = parsed.null_count == 0 and bool(pc.all(iso).as_py())
+            self.dates = _all_dates(s)
         if self.lost:
             return
         u = pc.unique(s)
@@ -609,7 +631,7 @@ def starter_spec(path: str | Path, target: str, *, batch_size: int = DEFAULT_BAT
     else:
         lines.append("# id = ...  # no column of unique strings: the 1-based row number is the id")
     if date_col:
-        lines.append(f"date = {_q(date_col)}  # ISO dates in every row: the replay order")
+        lines.append(f"date = {_q(date_col)}  # dates in every row: the replay order")
         lines.append('order = "date"  # date ascending, ties by id')
     else:
         lines.append("# date = ...  # no complete date column found")
