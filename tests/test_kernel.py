@@ -498,3 +498,39 @@ def test_an_offset_is_a_fixed_coefficient_on_a_known_regressor() -> None:
     assert np.all(res.grad_sq[:10] > 1e-3)
     without = replay(phi, y, config=cfg, lower=floor, upper=floor + 60)
     assert np.all(without.grad_sq[floor > 1.0][:10] < 1e-12)  # without it, upper tiers stall
+
+
+def _one_coefficient_diverges(rule: str) -> tuple[np.ndarray, np.ndarray, EngineConfig]:
+    # Only theta_0 can move (phi_1 = 0 in every case). SG: regressors of 1e5 and mu = 1e20, far
+    # outside Theorem 1. RLS: P_0 = 1e300 I and regressors of 1e-150, so that P phi stays finite,
+    # then a target of 1e200 from the 11th case on: theta_0 overflows in the update while the
+    # prediction before it, the gain and theta_1 (0 + c * 0) stay finite.
+    rng = np.random.default_rng(3)
+    phi = np.zeros((400, 2))
+    if rule == "classical":
+        phi[:, 0] = 1e5 * (1 + 0.1 * rng.standard_normal(400))
+        y = 1e5 * rng.standard_normal(400)
+        return phi, y, EngineConfig(model="linear", rule="classical", mu=1e20)
+    phi[:, 0] = 1e-150 * (1 + 0.1 * rng.standard_normal(400))
+    y = rng.standard_normal(400)
+    y[10:] = 1e200
+    return phi, y, EngineConfig(model="linear", rule="rls", rls_delta=1e300)
+
+
+@pytest.mark.parametrize("rule", ["classical", "rls"])
+def test_divergence_of_one_coefficient_while_the_last_stays_finite(rule: str) -> None:
+    # The update must see theta_0 overflow at the case it happens, not a case later when the
+    # next prediction overflows: the finiteness check covers every coefficient, not just the
+    # last one written. The last finite state is the state before the failing case, and
+    # replaying the cases before it gives it exactly.
+    phi, y, cfg = _one_coefficient_diverges(rule)
+    with pytest.raises(DivergenceError) as info:
+        replay(phi, y, config=cfg)
+    stop = info.value.case_index
+    last = info.value.last_state
+    assert 0 < stop < 400
+    assert last.n_seen == stop
+    assert np.all(np.isfinite(last.theta))
+    assert last.theta[1] == 0.0
+    again = replay(phi[:stop], y[:stop], config=cfg)
+    np.testing.assert_array_equal(again.state.theta, last.theta)

@@ -74,7 +74,12 @@ MODULES: dict[str, list[str]] = {
 #: by the whole of tests/test_kernel.py, about 20 s per mutant without the JIT (hours per module on
 #: a shared 2-core machine).
 OPTIONAL: dict[str, list[str]] = {
-    "engine/kernel.py": ["tests/test_kernel.py", "tests/test_stepsize.py"],
+    # test_algorithms.py: the AdaGrad and RLS steps (_adagrad_step, _rls_step) live here too
+    "engine/kernel.py": [
+        "tests/test_kernel.py",
+        "tests/test_stepsize.py",
+        "tests/test_algorithms.py",
+    ],
     "engine/online.py": ["tests/test_kernel.py", "tests/test_stepsize.py"],
 }
 
