@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import itertools
+import math
 from pathlib import Path
 
 import numpy as np
@@ -202,12 +203,45 @@ def test_percentiles_of_the_union_are_numpys(seed: int) -> None:
 
 
 def test_log_ratio_in_place_is_the_whole_column_formula() -> None:
-    from sentencing_cli.report.league import _log_ratio
+    from sentencing_cli.report.league import _log_ratio, _month_logs
 
     y, p = _table(13, 150_000)  # several slices
     n_month = int(np.isfinite(y).sum())
     got = _log_ratio(p, y, n_month, np.empty(n_month))
     assert np.float64(got).tobytes() == np.float64(log_ratio_error(y, p)).tobytes()
+    # log(y + 1) of the month terms computed once for every column: the same values, and
+    # the same error (of a column without NaN or infinities, so that it is a number)
+    log_y = _month_logs(y, n_month)
+    assert _bits(log_y) == _bits(np.log1p(y[np.isfinite(y)]))
+    p = np.where(np.isfinite(p), p, 3.0)
+    want = log_ratio_error(y, p)
+    assert math.isfinite(want)
+    for given in (None, log_y):
+        got = _log_ratio(p, y, n_month, np.empty(n_month), given)
+        assert np.float64(got).tobytes() == np.float64(want).tobytes()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_extremes_kept_slice_by_slice_are_those_of_the_whole(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the league keeps the k smallest and largest errors of all rows; past the first row, a
+    # row's errors are merged a slice at a time (the bound tightening as it goes): the same
+    # values as merging the row whole, here with ties and a row mostly beyond the bound
+    from sentencing_cli.report import league
+
+    monkeypatch.setattr(league, "_EXTREME_SLICE", 97)
+    rng = np.random.default_rng(seed)
+    first = np.round(rng.normal(size=3000), 2)
+    k = 250
+    for low in (True, False):
+        kept = [np.sort(first)[:k] if low else np.sort(first)[-k:]]
+        e = np.round(rng.normal(0.5 if low else -0.5, 2.0, size=5000), 2)
+        e[:1000] = kept[0].max() if low else kept[0].min()  # ties with the bound
+        whole = np.sort(np.concatenate([kept[0], e]))
+        want = whole[:k] if low else whole[-k:]
+        league._keep_beyond(kept, e, k, low)
+        assert _bits(np.sort(kept[0])) == _bits(want)
 
 
 def test_block_sums_are_the_numpy_prefix_sums() -> None:
@@ -263,6 +297,20 @@ def test_centred_lagged_products_and_threaded_resamples() -> None:
     assert _bits(one) == _bits(two)
     want = F[s[:, :-1]].sum(axis=1).T + tails
     np.testing.assert_allclose(one, want, rtol=1e-13)
+
+
+@pytest.mark.parametrize(("n", "lags"), [(0, 3), (1, 0), (5, 7), (4096, 51), (9001, 51),
+                                         (10_000, 4100), (12_300, 9)])  # fmt: skip
+def test_centred_lagged_products_are_the_products_of_u_itself(n: int, lags: int) -> None:
+    # the windowed kernel (u of a block kept reversed, every lag of a case read from one
+    # window) against the plain double loop over u = d - mean: the same bits, over several
+    # blocks of 4,096 cases, the table's first cases (fewer lags before them), lags longer
+    # than a block, and values of very different sizes
+    rng = np.random.default_rng(n + lags)
+    d = rng.normal(size=n) * 10.0 ** rng.integers(-6, 7, size=n) + 0.3
+    mean = float(d.mean()) if n else 0.0
+    got = _sums.centred_lagged_products(d, mean, lags)
+    assert _bits(got) == _bits(_sums.lagged_products(d - mean, lags))
 
 
 def test_the_resample_sums_of_one_series_add_in_start_order() -> None:

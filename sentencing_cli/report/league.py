@@ -181,6 +181,7 @@ def league_parts(
     has_oracle = oracle is not None and bool(np.isfinite(oracle).any())
     n_month = int(np.count_nonzero(np.isfinite(y)))
     buf = np.empty(n_month)  # one column's values of the cases with a month term, reused
+    log_y = _month_logs(y, n_month)  # (the first read's, for the log-ratio error of every row)
     stride = max(1, y.size // CURVE_POINTS)
     # the error quantiles (1% and 99% of every row's errors together) from each row's k
     # smallest and k largest errors: enough for any rank within 1% of either end
@@ -251,8 +252,8 @@ def league_parts(
             if lows and lows[0].size == keep and highs[0].size == keep:
                 # only values at or beyond the kept ones can be among the keep smallest or
                 # largest of all: one pass picks them out (no partition of the column)
-                _keep_extremes(lows, e[e <= lows[0].max()], keep, low=True)
-                _keep_extremes(highs, e[e >= highs[0].min()], keep, low=False)
+                _keep_beyond(lows, e, keep, low=True)
+                _keep_beyond(highs, e, keep, low=False)
             else:
                 k = min(keep, e.size)
                 if k < e.size:
@@ -260,7 +261,7 @@ def league_parts(
                 _keep_extremes(lows, e[:k], keep, low=True)
                 _keep_extremes(highs, e[e.size - k :], keep, low=False)
             del e
-            row["log_ratio_error"] = _log_ratio(p, y, n_month, buf)
+            row["log_ratio_error"] = _log_ratio(p, y, n_month, buf, log_y)
             made[n] = row
             curves[n] = _sums.running_points(y, p, stride)
             if n == "proposed":
@@ -282,7 +283,7 @@ def league_parts(
         settle(later)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-    e_prop = None
+    e_prop = log_y = None  # (not needed by the second read)
     rows = [made[n] for n in names]
     rows.sort(key=lambda r: (_key(r["criterion"]), names.index(r["name"])))
     for rank, r in enumerate(rows, 1):
@@ -393,6 +394,23 @@ def _keep_extremes(kept: list[np.ndarray], part: np.ndarray, k: int, low: bool) 
     kept[:] = [both.copy()]
 
 
+def _keep_beyond(kept: list[np.ndarray], e: np.ndarray, k: int, low: bool) -> None:
+    """:func:`_keep_extremes` of the values of ``e`` at or beyond the ``k`` kept ones (``kept[0]``
+    full), a slice of ``e`` at a time: the bound tightens as the slices are merged, so no
+    temporary is much larger than ``k`` values (one copy of most of a column of a poor
+    predictor's errors, 100 MB at ten million cases, was the first read's peak), and the
+    values kept are the same: the ``k`` smallest (largest) of the kept and ``e``."""
+    for i in range(0, e.size, _EXTREME_SLICE):
+        part = e[i : i + _EXTREME_SLICE]
+        part = part[part <= kept[0].max()] if low else part[part >= kept[0].min()]
+        if part.size:
+            _keep_extremes(kept, part, k, low)
+
+
+#: Errors per slice of :func:`_keep_beyond`.
+_EXTREME_SLICE = 1 << 20
+
+
 def _extremes(v: np.ndarray) -> tuple[float, float]:
     """``(percentile 0.5, percentile 99.5)`` of ``v`` as floats, in one selection (each is the
     number ``np.percentile(v, q)`` gives alone; ``v`` is reordered)."""
@@ -400,9 +418,12 @@ def _extremes(v: np.ndarray) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def _log_ratio(p: np.ndarray, y: np.ndarray, n_month: int, buf: np.ndarray) -> float:
+def _log_ratio(
+    p: np.ndarray, y: np.ndarray, n_month: int, buf: np.ndarray, log_y: np.ndarray | None = None
+) -> float:
     """:func:`log_ratio_error` of ``p``, with ``n_month`` the finite ``y``: the same operations
-    on the same values, in ``buf`` (``np.log1p(y[m])`` taken a slice of cases at a time)."""
+    on the same values, in ``buf``; ``log_y``: ``np.log1p(y[m])`` (:func:`_month_logs`), when
+    several columns are compared with the same ``y`` (else taken a slice of cases at a time)."""
     from sentencing_cli.report._sums import month_values
 
     if not n_month:
@@ -410,15 +431,36 @@ def _log_ratio(p: np.ndarray, y: np.ndarray, n_month: int, buf: np.ndarray) -> f
     t = month_values(y, p, buf)  # p[m]
     np.maximum(t, 0.0, out=t)
     np.log1p(t, out=t)
-    at = 0
+    if log_y is not None:
+        t -= log_y
+    else:
+        at = 0
+        for ly in _month_log_slices(y):
+            t[at : at + ly.size] -= ly
+            at += ly.size
+    np.abs(t, out=t)
+    return float(np.mean(t))
+
+
+def _month_log_slices(y: np.ndarray) -> Iterator[np.ndarray]:
+    """``np.log1p(y[np.isfinite(y)])``, a slice of cases at a time (an element's value does not
+    depend on the slice it is in: numpy's ``log1p`` is taken element by element)."""
     for i in range(0, y.size, _SLICE):
         ly = y[i : i + _SLICE]
         with np.errstate(invalid="ignore", divide="ignore"):  # y <= -1 (a generic target): NaN
-            ly = np.log1p(ly[np.isfinite(ly)])
-        t[at : at + ly.size] -= ly
+            yield np.log1p(ly[np.isfinite(ly)])
+
+
+def _month_logs(y: np.ndarray, n_month: int) -> np.ndarray:
+    """``np.log1p(y[m])`` with ``m = np.isfinite(y)`` (``n_month`` of them), without a temporary
+    of the column's size: the values :func:`_log_ratio` subtracts, computed once for every
+    column of the league instead of once per column (0.14 of its 0.31 s at ten million cases)."""
+    out = np.empty(n_month)
+    at = 0
+    for ly in _month_log_slices(y):
+        out[at : at + ly.size] = ly
         at += ly.size
-    np.abs(t, out=t)
-    return float(np.mean(t))
+    return out
 
 
 #: Cases per slice where a whole-column temporary is avoided.
