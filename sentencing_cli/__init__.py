@@ -37,12 +37,14 @@ _API: dict[str, str] = {
 from sentencing_cli.engine.codegen import (  # noqa: E402  (standard library only)
     pin_blas_core,
     pin_numba_target,
+    quiet_blas_threads,
 )
 
 # One machine code for every x86-64-v3 CPU, so that a replay gives the same bits on every machine
 # (engine/codegen.py); set before anything imports numba, and BLAS's kernels before numpy loads it.
 pin_numba_target()
 pin_blas_core()
+quiet_blas_threads()  # (OpenBLAS's idle threads sleep instead of spinning: the same bits)
 
 from sentencing_cli.errors import (  # noqa: E402  (light: no third-party imports)
     ConfigError,

@@ -18,10 +18,12 @@ import pytest
 from sentencing_cli.engine import codegen
 from sentencing_cli.engine.codegen import (
     BLAS_CORE,
+    BLAS_THREAD_TIMEOUT,
     CPU_NAME,
     V3_FLAGS,
     pin_blas_core,
     pin_numba_target,
+    quiet_blas_threads,
     x86_64_v3_flags,
 )
 
@@ -204,3 +206,34 @@ def test_a_fresh_interpreters_openblas_runs_the_pinned_kernels() -> None:
     setting, arch = run(OPENBLAS_CORETYPE="Sandybridge")
     assert setting == "Sandybridge"
     assert {a for _, a in arch} == {"sandybridge"}
+
+
+def test_blas_threads_quieted_unless_the_user_chose_or_numpy_is_loaded(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delitem(sys.modules, "numpy", raising=False)
+    env: dict[str, str] = {"PATH": "/bin"}
+    assert quiet_blas_threads(env) == BLAS_THREAD_TIMEOUT == "4"
+    assert env == {"PATH": "/bin", "OPENBLAS_THREAD_TIMEOUT": "4"}
+    env = {"OPENBLAS_THREAD_TIMEOUT": "28"}
+    assert quiet_blas_threads(env) is None
+    assert env == {"OPENBLAS_THREAD_TIMEOUT": "28"}
+    monkeypatch.setitem(sys.modules, "numpy", object())  # type: ignore[arg-type]
+    env = {}
+    assert quiet_blas_threads(env) is None  # its OpenBLAS read the setting when it loaded
+    assert env == {}
+
+
+def test_a_fresh_interpreter_quiets_blas_threads_before_numpy_loads() -> None:
+    code = (
+        "import json, os, sys, sentencing_cli\n"
+        "print(json.dumps([os.environ.get('OPENBLAS_THREAD_TIMEOUT'), 'numpy' in sys.modules]))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_THREAD_TIMEOUT"}
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
+    assert json.loads(done.stdout) == ["4", False]
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, env={**env, "OPENBLAS_THREAD_TIMEOUT": "12"})  # fmt: skip
+    assert json.loads(done.stdout) == ["12", False]

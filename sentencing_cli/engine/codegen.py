@@ -37,8 +37,19 @@ AVX-512 machines' in 4,910 of 5,000 cases (by up to ``2e-12``), and two digits o
 ``Haswell`` under the same conditions, with numpy in place of numba. A numpy built on another
 BLAS (MKL, Accelerate) ignores it.
 
+OpenBLAS's worker threads spin for about ``2**28`` cycles (a tenth of a second) after every call
+before they sleep, which costs a core's time, not bits: the report's bias pass makes two small
+matrix products per batch of 65,536 cases, and at ten million cases the second thread's spin
+cost 5-8 CPU seconds beside the league's second read and the figure workers, which it slowed.
+So :func:`quiet_blas_threads` sets ``OPENBLAS_THREAD_TIMEOUT`` to its least, ``4`` (``2**4``
+cycles: a worker sleeps as soon as it is idle, and is woken for the next call), unless the
+user set it or numpy is already imported. The number of threads, and so every product's bits,
+stay as they were (a product's rounding depends on how many threads share it, not on whether
+they slept).
+
 Only the standard library is imported here: :mod:`sentencing_cli`'s ``__init__`` calls
-:func:`pin_numba_target` and :func:`pin_blas_core`, and ``sentencing --help`` must stay light.
+:func:`pin_numba_target`, :func:`pin_blas_core` and :func:`quiet_blas_threads`, and
+``sentencing --help`` must stay light.
 
 >>> x86_64_v3_flags("flags : fpu sse4_2 avx avx2 bmi1 bmi2 f16c fma abm movbe xsave")
 False
@@ -56,10 +67,12 @@ from pathlib import Path
 
 __all__ = [
     "BLAS_CORE",
+    "BLAS_THREAD_TIMEOUT",
     "CPU_NAME",
     "V3_FLAGS",
     "pin_blas_core",
     "pin_numba_target",
+    "quiet_blas_threads",
     "x86_64_v3_flags",
 ]
 
@@ -68,6 +81,9 @@ CPU_NAME = "x86-64-v3"
 
 #: OpenBLAS's name of the kernels it runs on every such CPU (AVX2 and FMA, 256 bits).
 BLAS_CORE = "Haswell"
+
+#: ``OPENBLAS_THREAD_TIMEOUT`` of :func:`quiet_blas_threads`: idle workers spin ``2**4`` cycles.
+BLAS_THREAD_TIMEOUT = "4"
 
 #: ``/proc/cpuinfo`` flags of the x86-64-v2 and -v3 levels (``abm``: LZCNT, ``lahf_lm``: LAHF in
 #: 64-bit mode); a CPU with all of them runs ``x86-64-v3`` code.
@@ -159,3 +175,22 @@ def pin_blas_core(
         return None
     env["OPENBLAS_CORETYPE"] = BLAS_CORE
     return BLAS_CORE
+
+
+def quiet_blas_threads(environ: MutableMapping[str, str] | None = None) -> str | None:
+    """Set ``OPENBLAS_THREAD_TIMEOUT`` to :data:`BLAS_THREAD_TIMEOUT` in ``environ``
+    (``os.environ``: OpenBLAS reads it when numpy or scipy loads it; the figure and sweep workers
+    inherit it), so that OpenBLAS's idle worker threads sleep instead of spinning (see the module
+    docstring); return the value set, or None: nothing is set if the user set it or numpy is
+    already imported (its OpenBLAS has started its threads). On every platform: a numpy built on
+    another BLAS ignores it.
+
+    >>> env = {"OPENBLAS_THREAD_TIMEOUT": "20"}
+    >>> quiet_blas_threads(env), env
+    (None, {'OPENBLAS_THREAD_TIMEOUT': '20'})
+    """
+    env = os.environ if environ is None else environ
+    if "OPENBLAS_THREAD_TIMEOUT" in env or "numpy" in sys.modules:
+        return None
+    env["OPENBLAS_THREAD_TIMEOUT"] = BLAS_THREAD_TIMEOUT
+    return BLAS_THREAD_TIMEOUT
