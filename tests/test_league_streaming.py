@@ -68,6 +68,31 @@ def test_the_column_helpers_give_numpys_bits(seed: int, n: int) -> None:
         assert _bits(v2) == _bits(v)
 
 
+@pytest.mark.parametrize(
+    ("seed", "n", "batch"),
+    [(0, 0, 5), (1, 1, 1), (2, 1000, 7), (3, 20_011, 4096), (4, 20_011, 65_536)],
+)
+def test_the_reports_compiled_running_curve_is_running_curves_bits(
+    seed: int, n: int, batch: int
+) -> None:
+    # compute's curves (render._Curve): each batch added by the compiled pass, the points and
+    # the carried sum those of RunningCurve.add (the sum so far plus the batch's cumsum)
+    from sentencing_cli.report.render import _Curve
+
+    y, p = _table(seed, n)
+    y[: n // 3] = np.where(np.isfinite(p[: n // 3]), y[: n // 3], 0.0)  # a stretch without inf
+    for stride in (1, 3, 1000):
+        want, got = RunningCurve(stride), _Curve(stride)
+        for i in range(0, max(n, 1), batch):
+            want.add(y[i : i + batch], p[i : i + batch])
+            got.add(y[i : i + batch], p[i : i + batch])
+            assert (got._n, _bits(got._sum)) == (want._n, _bits(want._sum))
+        k, v = want.points()
+        k2, v2 = got.points()
+        assert k2.tolist() == k.tolist()
+        assert _bits(v2) == _bits(v)
+
+
 @pytest.mark.parametrize(("seed", "n"), [(5, 3), (6, 999), (7, 30_000)])
 def test_histogram_counts_are_numpys(seed: int, n: int) -> None:
     y, p = _table(seed, n)

@@ -29,6 +29,7 @@ __all__ = [
     "month_values",
     "resample_sums",
     "resample_sums_with_tails",
+    "running_batch",
     "running_points",
     "tail_sums",
     "target_logs",
@@ -522,6 +523,53 @@ def running_points(y: np.ndarray, p: np.ndarray, stride: int) -> tuple[np.ndarra
         k.append(n)
         v.append(total / n)
     return np.array(k, dtype=np.int64), np.array(v)
+
+
+@numba.njit(cache=True, nogil=True)
+def _running_batch(
+    y: np.ndarray,
+    p: np.ndarray,
+    stride: int,
+    n0: int,
+    s0: float,
+    k_out: np.ndarray,
+    v_out: np.ndarray,
+) -> tuple[int, int, float]:  # pragma: no cover  (compiled; checked against RunningCurve)
+    c = 0.0
+    n = n0
+    j = 0
+    for i in range(y.size):
+        yi = y[i]
+        if yi > 0.0:  # NaN > 0 is False
+            c += abs(yi - p[i]) / yi  # np.cumsum of the batch: one addition after another
+            n += 1
+            if n % stride == 0:
+                k_out[j] = n
+                v_out[j] = (s0 + c) / n  # (the sum before the batch + the batch's cumsum)
+                j += 1
+    return j, n, (s0 + c) if n > n0 else s0
+
+
+def running_batch(
+    y: np.ndarray, p: np.ndarray, stride: int, n0: int, s0: float
+) -> tuple[list[int], list[float], int, float]:
+    """One batch of :meth:`sentencing_cli.report.metrics.RunningCurve.add` after ``n0`` scored
+    cases summing to ``s0``: ``(k, values, n, s)``, the points recorded (``k % stride == 0``) and
+    the new count and sum. The same operations in the same order: each point is ``s0`` plus the
+    batch's ``np.cumsum`` of ``|y - y_hat| / y`` so far, over ``k``; without the arrays of
+    errors, sums and indices.
+
+    >>> running_batch(np.array([10.0, 20.0, 10.0]), np.array([11.0, 20.0, 13.0]), 2, 1, 0.5)
+    ([2, 4], [0.3, 0.225], 4, 0.9)
+    """
+    y = _c(y)
+    p = _c(p)
+    stride = max(1, int(stride))
+    cap = y.size // stride + 1
+    k_out = np.empty(cap, np.int64)
+    v_out = np.empty(cap)
+    j, n, s = _running_batch(y, p, stride, int(n0), float(s0), k_out, v_out)
+    return k_out[:j].tolist(), v_out[:j].tolist(), int(n), float(s)
 
 
 @numba.njit(cache=True, nogil=True)
