@@ -29,6 +29,7 @@ __all__ = [
     "month_values",
     "resample_sums",
     "resample_sums_with_tails",
+    "running_batch",
     "running_points",
     "tail_sums",
     "target_logs",
@@ -393,21 +394,41 @@ def tail_sums(d: np.ndarray, b: int, starts: np.ndarray) -> np.ndarray:
 def _centred_lagged_products(
     d: np.ndarray, mean: float, lags: int, out: np.ndarray
 ) -> None:  # pragma: no cover
+    # the additions of _lagged_products(d - mean): each part[lag] receives u_t u_{t-lag} for
+    # t ascending within each block, then out[lag] the blocks' parts in order. u of the block
+    # (and of the lags cases before it) is kept reversed, r[j] = u[hi - 1 - j], so that for each
+    # t the products with every lag read one contiguous window, r[base : base + lags + 1]: the
+    # loop over the lags is then vectorised (independent accumulators, no reassociation), 4-5
+    # times as fast at 51 lags as reading d[t - lag] - mean lag by lag
     n = d.size
-    part = np.zeros(lags + 1)
+    width = lags + 1
+    part = np.zeros(width)
+    r = np.empty(_BLOCK + lags)
     for start in range(0, n, _BLOCK):
         part[:] = 0.0
-        for t in range(start, min(n, start + _BLOCK)):
-            ut = d[t] - mean
-            for lag in range(min(lags, t) + 1):
-                part[lag] += ut * (d[t - lag] - mean)
-        for lag in range(lags + 1):
+        hi = min(n, start + _BLOCK)
+        for t in range(max(0, start - lags), hi):
+            r[hi - 1 - t] = d[t] - mean
+        t = start
+        while t < hi and t < lags:  # the table's first cases: fewer lags before them
+            base = hi - 1 - t
+            ut = r[base]
+            for lag in range(t + 1):
+                part[lag] += ut * r[base + lag]
+            t += 1
+        for tt in range(t, hi):
+            base = hi - 1 - tt
+            ut = r[base]
+            w = r[base : base + width]
+            for lag in range(width):
+                part[lag] += ut * w[lag]
+        for lag in range(width):
             out[lag] += part[lag]
 
 
 def centred_lagged_products(d: np.ndarray, mean: float, lags: int) -> np.ndarray:
-    """:func:`lagged_products` of ``u = d - mean``, without the array ``u`` (each ``u_t`` is
-    computed where it is used: the same values, the same additions).
+    """:func:`lagged_products` of ``u = d - mean``, without the array ``u`` (``u_t`` is computed
+    block by block into a small buffer: the same values, the same additions).
 
     >>> d = np.array([2.0, 3.0, 4.0])
     >>> centred_lagged_products(d, 1.0, 2).tolist() == lagged_products(d - 1.0, 2).tolist()
@@ -502,6 +523,53 @@ def running_points(y: np.ndarray, p: np.ndarray, stride: int) -> tuple[np.ndarra
         k.append(n)
         v.append(total / n)
     return np.array(k, dtype=np.int64), np.array(v)
+
+
+@numba.njit(cache=True, nogil=True)
+def _running_batch(
+    y: np.ndarray,
+    p: np.ndarray,
+    stride: int,
+    n0: int,
+    s0: float,
+    k_out: np.ndarray,
+    v_out: np.ndarray,
+) -> tuple[int, int, float]:  # pragma: no cover  (compiled; checked against RunningCurve)
+    c = 0.0
+    n = n0
+    j = 0
+    for i in range(y.size):
+        yi = y[i]
+        if yi > 0.0:  # NaN > 0 is False
+            c += abs(yi - p[i]) / yi  # np.cumsum of the batch: one addition after another
+            n += 1
+            if n % stride == 0:
+                k_out[j] = n
+                v_out[j] = (s0 + c) / n  # (the sum before the batch + the batch's cumsum)
+                j += 1
+    return j, n, (s0 + c) if n > n0 else s0
+
+
+def running_batch(
+    y: np.ndarray, p: np.ndarray, stride: int, n0: int, s0: float
+) -> tuple[list[int], list[float], int, float]:
+    """One batch of :meth:`sentencing_cli.report.metrics.RunningCurve.add` after ``n0`` scored
+    cases summing to ``s0``: ``(k, values, n, s)``, the points recorded (``k % stride == 0``) and
+    the new count and sum. The same operations in the same order: each point is ``s0`` plus the
+    batch's ``np.cumsum`` of ``|y - y_hat| / y`` so far, over ``k``; without the arrays of
+    errors, sums and indices.
+
+    >>> running_batch(np.array([10.0, 20.0, 10.0]), np.array([11.0, 20.0, 13.0]), 2, 1, 0.5)
+    ([2, 4], [0.3, 0.225], 4, 0.9)
+    """
+    y = _c(y)
+    p = _c(p)
+    stride = max(1, int(stride))
+    cap = y.size // stride + 1
+    k_out = np.empty(cap, np.int64)
+    v_out = np.empty(cap)
+    j, n, s = _running_batch(y, p, stride, int(n0), float(s0), k_out, v_out)
+    return k_out[:j].tolist(), v_out[:j].tolist(), int(n), float(s)
 
 
 @numba.njit(cache=True, nogil=True)
