@@ -461,6 +461,7 @@ class CaseBatch:
         oracle: np.ndarray | None,
         row: np.ndarray,
         offset: np.ndarray | None = None,
+        slots: np.ndarray | None = None,
     ) -> None:
         self.judgment_date = judgment_date
         self.phi = phi
@@ -471,6 +472,7 @@ class CaseBatch:
         self.oracle = oracle
         self.row = row
         self.offset = offset
+        self.slots = slots  # one-hot slot of each categorical column (a featuriser's; or None)
         self._text: dict[str, Any] = {
             "case_id": case_id,
             "sentence_type": sentence_type,
@@ -661,6 +663,206 @@ def _targets(table: pa.Table) -> np.ndarray:
     return y
 
 
+class Known:
+    """What a :class:`Featuriser` derived from one batch besides ``phi``, to featurise the same
+    batch again without deriving it again (:meth:`Featuriser.transform`'s ``known``): the tier
+    codes, targets, bounds and one-hot slots as a small Arrow table (:meth:`table`, what the
+    replay spills beside the batch), and the categorical levels first met in the batch.
+
+    >>> from sentencing_cli.data.coerce import coerce_batch
+    >>> raw = pa.table(
+    ...     {
+    ...         "case_id": ["a", "b"],
+    ...         "judgment_date": ["2020-01-01", "2020-01-02"],
+    ...         "sentence_months": ["10", ""],
+    ...         "province": ["Henan", "Hebei"],
+    ...     }
+    ... )
+    >>> t, _ = coerce_batch(raw, np.array([1, 2]), {c: c for c in raw.column_names}, "x.csv")
+    >>> spec = FeatureSpec(categorical=("province",))
+    >>> first, again = Featuriser(spec), Featuriser(spec)
+    >>> before = {c: len(v) for c, v in first.vocabulary.items()}
+    >>> b = first.transform(t)
+    >>> known = Known.of(b, first, before)
+    >>> known.levels
+    {'province': ['Henan', 'Hebei']}
+    >>> b2 = again.transform(t, known=Known(known.table(), known.levels))
+    >>> b2.phi.tobytes() == b.phi.tobytes(), again.names == first.names
+    (True, True)
+    """
+
+    def __init__(self, table: pa.Table, levels: dict[str, list[str]]) -> None:
+        self._table = table
+        self.levels = levels
+
+    @classmethod
+    def of(cls, batch: CaseBatch, feat: Featuriser, before: dict[str, int]) -> Known:
+        """What ``feat`` derived from ``batch``, its last batch (``before``: the size of each
+        vocabulary before it; updated to the sizes after)."""
+        levels: dict[str, list[str]] = {}
+        for c, vocab in feat.vocabulary.items():
+            if len(vocab) > before[c]:
+                levels[c] = list(vocab)[before[c] :]
+                before[c] = len(vocab)
+        assert batch.slots is not None
+        cols: dict[str, pa.Array] = {
+            "tier": pa.array(np.asarray(batch._text["tier"].indices), pa.int8()),
+            "y": pa.array(batch.y, pa.float64()),
+            "lower": pa.array(batch.lower, pa.float64()),
+            "upper": pa.array(batch.upper, pa.float64()),
+        }
+        for i, s in enumerate(batch.slots):  # (at most 10,001 slots: int16)
+            cols[f"slot{i}"] = pa.array(s.astype(np.int16), pa.int16())
+        return cls(pa.Table.from_pydict(cols), levels)
+
+    def table(self) -> pa.Table:
+        """The arrays as one Arrow table (no nulls: NaN targets stay NaN)."""
+        return self._table
+
+    def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(tiers, y, lower, upper, slots)`` as the featuriser computes them (fresh arrays)."""
+        t = self._table
+        if t.num_rows != n:
+            raise ValueError(f"known arrays of {t.num_rows} cases for a batch of {n}")
+
+        def col(name: str, dtype: Any) -> np.ndarray:
+            return np.array(t.column(name).to_numpy(), dtype=dtype)  # (a copy: writable)
+
+        slot_names = [c for c in t.column_names if c.startswith("slot")]
+        slots = np.empty((len(slot_names), n), dtype=np.int64)
+        for i, c in enumerate(slot_names):
+            slots[i] = t.column(c).to_numpy()
+        return (
+            col("tier", np.int8),
+            col("y", np.float64),
+            col("lower", np.float64),
+            col("upper", np.float64),
+            slots,
+        )
+
+
+class _Plan:
+    """What :func:`~sentencing_cli.data.phi.fill_phi_columns` computes a featuriser's dense
+    features from: the rows of its stack (the dense features in ``phi``'s order, then any value
+    only an interaction names), each a base value or a product of two rows, and the source
+    columns the base values read, with their types.
+
+    A derived value is computed as :meth:`Featuriser._value` computes it: the tier flags from
+    the tier codes, ``11 - disability_grade`` (0 where empty), ``defendant_age`` compared with
+    18 (empty: 99) and 75 (empty: 0); any other feature is its column's value, 0 where empty.
+    """
+
+    def __init__(self) -> None:
+        self.columns: list[tuple[str, int]] = []  # (name, type) of each source column
+        #: (kind, column or None, fill, parameter, stack row) of each base value
+        self.values: list[tuple[int, str | None, float, float, int]] = []
+        self.products: list[tuple[int, int, int]] = []
+        self.k = 0
+        self.rows = 0
+        self.params = np.zeros((0, 2))
+
+    @classmethod
+    def build(cls, feat: Featuriser, schema: pa.Schema) -> _Plan | None:
+        from sentencing_cli.data import phi as kinds
+
+        plan = cls()
+        types = dict(zip(schema.names, schema.types, strict=True))
+        derived = {
+            "tier_serious": (kinds.TIER, None, 0.0, float(TIERS.index("serious"))),
+            "tier_grave": (kinds.TIER, None, 0.0, float(TIERS.index("grave"))),
+            "disability_severity": (kinds.ELEVEN_MINUS, "disability_grade", 0.0, 0.0),
+            "minor_offender": (kinds.LESS, "defendant_age", 99.0, 18.0),
+            "elderly_offender": (kinds.AT_LEAST, "defendant_age", 0.0, 75.0),
+        }
+        row_of: dict[str, int] = {}
+        spec = feat.spec
+        plain = [*spec.numeric, *spec.flags]
+        plan.k = len(feat._fixed)
+        extra = [x for pair in spec.interactions for x in pair if x not in plain]
+        plan.rows = plan.k + len(dict.fromkeys(extra))
+
+        def value(name: str, row: int) -> bool:
+            kind, column, fill, param = derived.get(name, (kinds.VALUE, name, 0.0, 0.0))
+            if column is not None:
+                t = types.get(column)
+                stype = (
+                    -1 if t is None
+                    else kinds.INT if pa.types.is_int64(t)
+                    else kinds.FLOAT if pa.types.is_float64(t)
+                    else kinds.BOOL if pa.types.is_boolean(t) and kind == kinds.VALUE
+                    else -1
+                )  # fmt: skip
+                if stype < 0:
+                    return False
+                if (column, stype) not in plan.columns:
+                    plan.columns.append((column, stype))
+            plan.values.append((kind, column, fill, param, row))
+            row_of[name] = row
+            return True
+
+        row = 0
+        if spec.intercept:
+            plan.values.append((kinds.CONST, None, 0.0, 1.0, 0))
+            row = 1
+        for name in plain:
+            if not value(name, row):
+                return None
+            row += 1
+        free = plan.k
+        for name in dict.fromkeys(extra):
+            if not value(name, free):
+                return None
+            free += 1
+        for a, b in spec.interactions:
+            plan.products.append((row, row_of[a], row_of[b]))
+            row += 1
+        plan.params = np.array([v[2:4] for v in plan.values], np.float64).reshape(-1, 2)
+        return plan
+
+    def sources(
+        self, table: pa.Table
+    ) -> tuple[tuple[tuple[np.ndarray, ...], ...], np.ndarray, np.ndarray]:
+        """The source columns of one table as read-only views of its buffers (int64 values,
+        float64 values, bitmaps of the boolean values and of the validity of columns with
+        empty cells), the bitmaps' bit offsets, and the base values' rows for
+        :func:`~sentencing_cli.data.phi.fill_phi_columns`."""
+        from sentencing_cli.data import phi as kinds
+
+        ints: list[np.ndarray] = []
+        floats: list[np.ndarray] = []
+        bits: list[np.ndarray] = []
+        bit_offsets: list[int] = []
+        at: dict[str, tuple[int, int, int]] = {}
+        n = table.num_rows
+        for name, stype in self.columns:
+            col = table.column(name)
+            arr = col.chunk(0) if col.num_chunks == 1 else col.combine_chunks()
+            buffers = arr.buffers()
+            valid = -1
+            if arr.null_count:
+                valid = len(bits)
+                bits.append(np.frombuffer(buffers[0], np.uint8))
+                bit_offsets.append(arr.offset)
+            if stype == kinds.BOOL:
+                src = len(bits)
+                bits.append(np.frombuffer(buffers[1], np.uint8))
+                bit_offsets.append(arr.offset)
+            else:
+                dtype, into = (np.int64, ints) if stype == kinds.INT else (np.float64, floats)
+                src = len(into)
+                into.append(np.frombuffer(buffers[1], dtype, count=arr.offset + n)[arr.offset :])
+            at[name] = (stype, src, valid)
+        base = np.array(
+            [
+                (kind, *(at[column] if column is not None else (-1, -1, -1)), row)
+                for kind, column, _, _, row in self.values
+            ],
+            np.int64,
+        ).reshape(-1, 5)
+        offsets = np.array(bit_offsets, np.int64)
+        return (tuple(ints), tuple(floats), tuple(bits)), offsets, base
+
+
 class Featuriser:
     """Causal featuriser of a :class:`FeatureSpec`; keeps the online categorical vocabulary.
 
@@ -682,6 +884,8 @@ class Featuriser:
         self._fixed = fixed
         self._offsets: dict[str, int] = {}
         self._dense: np.ndarray | None = None  # the buffer of the dense stack (transform)
+        self._stack: np.ndarray | None = None  # the buffer of _phi_from_columns's base values
+        self._plans: dict[str, Any] = {}
         pos = len(fixed)
         for c in spec.categorical:
             self._offsets[c] = pos
@@ -749,48 +953,47 @@ class Featuriser:
         return out
 
     def transform(
-        self, table: pa.Table, out: np.ndarray | None = None, *, grow: bool = True
+        self,
+        table: pa.Table,
+        out: np.ndarray | None = None,
+        *,
+        grow: bool = True,
+        known: Known | None = None,
     ) -> CaseBatch:
         """Featurise one canonical batch (in replay order), updating the vocabulary.
 
         Every feature is computed as a whole column, then written into ``phi`` in one pass
-        (:func:`~sentencing_cli.data.phi.fill_phi`). ``out``: a C-ordered float64 buffer of at
-        least ``n`` rows and ``dim`` columns to fill instead of a new array (the caller must not
-        keep the previous batch's ``phi`` then). ``grow=False`` leaves the vocabulary as it is
+        (:meth:`_phi_from_columns`). ``out``: a C-ordered float64 buffer of at least ``n`` rows
+        and ``dim`` columns to fill instead of a new array (the caller must not keep the
+        previous batch's ``phi`` then). ``grow=False`` leaves the vocabulary as it is
         (prediction without learning, see :meth:`_slots`); the unseen levels are collected in
         :attr:`unseen`.
+
+        ``known``: what another featuriser of the same spec derived from this very batch, at
+        this point of the same sequence of batches (:meth:`Known.of`; the replay's second pass
+        over a table keeps it from the first): the tiers, targets, bounds and one-hot slots
+        are taken from it instead of being computed again, and the levels it first met are
+        added to the vocabulary in the same order. The batch is the same bit for bit.
         """
-        from sentencing_cli.data.phi import dense_stack, fill_phi  # numba: only when featurising
-
         n = table.num_rows
-        tiers = case_tier_codes(table)
-        # (the stack's buffer is kept for the next batch: fill_phi has copied it into phi)
-        dense = dense_stack(len(self._fixed), n, self._dense)
-        self._dense = dense.base
-        j = 0
-        if self.spec.intercept:
-            dense[0] = 1.0
-            j = 1
-        cache: dict[str, np.ndarray] = {}
-
-        def value(name: str) -> np.ndarray:
-            if name not in cache:
-                cache[name] = self._value(table, name, tiers)
-            return cache[name]
-
-        for name in (*self.spec.numeric, *self.spec.flags):
-            dense[j] = value(name)
-            j += 1
-        for a, b in self.spec.interactions:
-            dense[j] = value(a) * value(b)  # interaction: product of the two features
-            j += 1
-        slots = np.empty((len(self.spec.categorical), n), dtype=np.int64)
-        for i, c in enumerate(self.spec.categorical):
-            slots[i] = self._slots(c, table.column(c), grow)
+        if known is not None:
+            tiers, y, lower, upper, slots = known.arrays(n)
+            for c, levels in known.levels.items():
+                vocab = self.vocabulary[c]
+                for level in levels:
+                    vocab[level] = len(vocab)
+        else:
+            tiers = case_tier_codes(table)
+            slots = np.empty((len(self.spec.categorical), n), dtype=np.int64)
+            for i, c in enumerate(self.spec.categorical):
+                slots[i] = self._slots(c, table.column(c), grow)
         offsets = np.array([self._offsets[c] for c in self.spec.categorical], dtype=np.int64)
-        phi = fill_phi(out, dense, slots, offsets, self.dim)
-        y = case_targets(table)
-        lower, upper = case_bounds(table, self.spec)
+        phi = self._phi_from_columns(table, tiers, slots, offsets, out)
+        if phi is None:
+            phi = self._phi_by_column(table, tiers, slots, offsets, out)
+        if known is None:
+            y = case_targets(table)
+            lower, upper = case_bounds(table, self.spec)
         oracle: np.ndarray | None = None
         if ORACLE_COLUMN in table.column_names and table.column(ORACLE_COLUMN).null_count < n:
             oracle = _floats(table, ORACLE_COLUMN)
@@ -811,7 +1014,78 @@ class Featuriser:
             oracle=oracle,
             row=table.column("row").to_numpy().astype(np.int64),
             offset=case_offset(table, self.spec, lower),
+            slots=slots,
         )
+
+    def _phi_by_column(
+        self,
+        table: pa.Table,
+        tiers: np.ndarray,
+        slots: np.ndarray,
+        offsets: np.ndarray,
+        out: np.ndarray | None,
+    ) -> np.ndarray:
+        """``phi`` from a dense stack computed feature by feature in numpy and Arrow (the
+        definition :meth:`_phi_from_columns` computes in one compiled call)."""
+        from sentencing_cli.data.phi import dense_stack, fill_phi  # numba: only when featurising
+
+        # (the stack's buffer is kept for the next batch: fill_phi has copied it into phi)
+        dense = dense_stack(len(self._fixed), table.num_rows, self._dense)
+        self._dense = dense.base
+        j = 0
+        if self.spec.intercept:
+            dense[0] = 1.0
+            j = 1
+        cache: dict[str, np.ndarray] = {}
+
+        def value(name: str) -> np.ndarray:
+            if name not in cache:
+                cache[name] = self._value(table, name, tiers)
+            return cache[name]
+
+        for name in (*self.spec.numeric, *self.spec.flags):
+            dense[j] = value(name)
+            j += 1
+        for a, b in self.spec.interactions:
+            dense[j] = value(a) * value(b)  # interaction: product of the two features
+            j += 1
+        return fill_phi(out, dense, slots, offsets, self.dim)
+
+    def _plan(self, table: pa.Table) -> _Plan | None:
+        """How :meth:`_phi_from_columns` computes each feature from the columns of tables with
+        ``table``'s schema (None when a column has a type it does not read)."""
+        key = tuple(table.schema.types)
+        if self._plans.get("key") != key:
+            self._plans = {"key": key, "plan": _Plan.build(self, table.schema)}
+        return self._plans["plan"]  # type: ignore[no-any-return]
+
+    def _phi_from_columns(
+        self,
+        table: pa.Table,
+        tiers: np.ndarray,
+        slots: np.ndarray,
+        offsets: np.ndarray,
+        out: np.ndarray | None,
+    ) -> np.ndarray | None:
+        """``phi`` computed from the table's column buffers in one compiled pass
+        (:func:`~sentencing_cli.data.phi.fill_phi_columns`): every value the float64 that
+        :meth:`_phi_by_column` computes, so the same matrix bit for bit, without the dense stack
+        and its dozens of numpy and Arrow passes (about 11 ms less per batch of 65,536 cases).
+        None when the table is not one it takes (then :meth:`_phi_by_column` does the work,
+        raising what it raises)."""
+        from sentencing_cli.data.phi import fill_phi_columns  # numba: only when featurising
+
+        plan = self._plan(table)
+        n = table.num_rows
+        if plan is None or n == 0:
+            return None
+        sources, bit_offsets, base = plan.sources(table)
+        phi, self._stack = fill_phi_columns(
+            out, n, self.dim, plan.k, sources, bit_offsets, tiers, base, plan.params,
+            np.array(plan.products, np.int64).reshape(-1, 3), slots, offsets, plan.rows,
+            self._stack,
+        )  # fmt: skip
+        return phi
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable state: the layout, the vocabulary (levels in slot order) and the

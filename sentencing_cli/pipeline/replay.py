@@ -619,7 +619,9 @@ FIT_RING = 3
 def _in_ring(feat: Any, tables: Iterable[Any], size: int) -> Iterator[Any]:
     """Each of ``tables`` featurised, its ``phi`` filled into a ring of ``size`` buffers (the
     ``i``-th batch's into buffer ``i % size``): the caller must be done with a batch's ``phi``
-    ``size - 1`` batches later. Fresh 37 MB arrays would be paged in by the kernel, batch after
+    ``size - 1`` batches later. An item may be a pair ``(table, known)``: the table and what
+    a featuriser derived from it before (``Featuriser.transform``'s ``known``).
+    Fresh 37 MB arrays would be paged in by the kernel, batch after
     batch (a buffer above glibc's 32 MB threshold is mapped anew on every allocation).
 
     >>> from sentencing_cli.data.features import Featuriser, FeatureSpec
@@ -643,8 +645,12 @@ def _in_ring(feat: Any, tables: Iterable[Any], size: int) -> Iterator[Any]:
     """
     ring: list[np.ndarray] = []
     try:
-        for i, table in enumerate(tables):
-            batch = feat.transform(table, out=ring[i % size] if len(ring) == size else None)
+        for i, item in enumerate(tables):
+            buffer = ring[i % size] if len(ring) == size else None
+            if isinstance(item, tuple):  # (a table and what a featuriser derived from it)
+                batch = feat.transform(item[0], out=buffer, known=item[1])
+            else:
+                batch = feat.transform(item, out=buffer)
             if len(ring) < size:
                 ring.append(batch.phi)
             yield batch
@@ -873,6 +879,7 @@ def _fit_first(
     with a featuriser of its own, so the replay's featuriser starts fresh, as it would without
     the fit.
     """
+    from sentencing_cli.data.features import Featuriser
     from sentencing_cli.data.spill import BatchSpill
 
     spill = stack.enter_context(BatchSpill(folder))
@@ -880,11 +887,18 @@ def _fit_first(
     again: Iterable[Any] = spill
     feat = _featuriser(spec)
     # three stages, each in a thread of its own: read, check and spill; featurise (into a ring
-    # of FIT_RING buffers: the fit holds no row of a batch's phi after its turn); the fit's
-    # sums, in this one. The threads are stopped (`feed` closed, which closes the stage before
-    # it) before the spill is closed, whatever happens.
+    # of FIT_RING buffers: the fit holds no row of a batch's phi after its turn) and, for the
+    # built-in profile, spill what the featuriser derived (see _kept_known); the fit's sums, in
+    # this one. The threads are stopped (`feed` closed, which closes the stage before it)
+    # before the spills are closed, whatever happens.
     checked = ahead(source, 1, "sentencing-check")
-    featurised = ahead(_in_ring(feat, checked, FIT_RING), 1, "sentencing-featurise")
+    batches: Iterator[Any] = _in_ring(feat, checked, FIT_RING)
+    if type(feat) is Featuriser:  # (not a generic table's: GenericFeaturiser derives other things)
+        derived = stack.enter_context(BatchSpill(folder))
+        levels: list[dict[str, list[str]]] = []
+        batches = _kept_known(batches, feat, derived, levels)
+        again = _with_known(spill, derived, levels)
+    featurised = ahead(batches, 1, "sentencing-featurise")
     with (
         progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar,
         contextlib.closing(featurised) as feed,
@@ -897,6 +911,39 @@ def _fit_first(
 
         states = fit_hindsight(counted(), states)
     return states, again
+
+
+def _kept_known(
+    batches: Iterator[Any], feat: Any, spill: Any, levels: list[dict[str, list[str]]]
+) -> Iterator[Any]:
+    """``batches`` (``feat``'s, in order), each one's tiers, targets, bounds and one-hot slots
+    added to ``spill`` and the levels it first met to ``levels`` as it passes
+    (:class:`~sentencing_cli.data.features.Known`): the replay's featuriser takes them from
+    there instead of deriving them again (about 6 ms less per batch of 65,536 cases, for 1.7 MB
+    of spill). The spill is sealed after the last batch."""
+    from sentencing_cli.data.features import Known
+
+    before = {c: len(v) for c, v in feat.vocabulary.items()}
+    try:
+        for batch in batches:
+            known = Known.of(batch, feat, before)
+            spill.add(known.table())
+            levels.append(known.levels)
+            yield batch
+        spill.seal()
+    finally:  # (stopped early: the stage before it stops too, as _in_ring's does)
+        if isinstance(batches, Generator):
+            batches.close()
+
+
+def _with_known(
+    tables: Iterable[Any], derived: Iterable[Any], levels: list[dict[str, list[str]]]
+) -> Iterator[Any]:
+    """The spilled tables again, each with what the fit's featuriser derived from it."""
+    from sentencing_cli.data.features import Known
+
+    for table, known, new in zip(tables, derived, levels, strict=True):
+        yield table, Known(known, new)
 
 
 def _replay_pass(
