@@ -169,3 +169,28 @@ def test_a_featuriser_given_what_another_derived_makes_the_same_batches() -> Non
     assert again.to_dict() == first.to_dict()
     with pytest.raises(ValueError, match="known arrays of 43 cases for a batch of 7"):
         again.transform(t.slice(0, 7), known=known)
+
+
+@pytest.mark.parametrize("start", [0, 5])
+def test_the_flag_columns_are_the_flags_in_phi(start: int) -> None:
+    rng = np.random.default_rng(6)
+    t = table(rng, 120).slice(start)
+    feat = Featuriser(SPEC)
+    batch = feat.transform(t)
+    assert set(batch.flag_columns) == set(SPEC.flags)  # (the compiled path: all of them)
+    for name in SPEC.flags:
+        in_phi = batch.phi[:, feat.names.index(name)] != 0.0
+        given = batch.flag_columns[name]
+        assert given.null_count == 0
+        assert np.array_equal(given.to_numpy(zero_copy_only=False), in_phi), name
+    # a column of a type the compiled path does not read (int32): phi by column, the derived
+    # flags left to phi
+    col = t.column("victims_slight").cast(pa.int32())
+    other = t.set_column(t.column_names.index("victims_slight"), "victims_slight", col)
+    batch = feat.transform(other)
+    assert feat._plan(other) is None
+    k = feat._offsets["province"]  # (the dense features: the slots depend on the vocabulary)
+    assert batch.phi[:, :k].tobytes() == by_column(Featuriser(SPEC), other)[:, :k].tobytes()
+    assert set(batch.flag_columns) == {"surrender", "confession", "cruel_means"}
+    batch = feat.transform(t)  # (and back)
+    assert set(batch.flag_columns) == set(SPEC.flags)

@@ -473,6 +473,9 @@ class CaseBatch:
         self.row = row
         self.offset = offset
         self.slots = slots  # one-hot slot of each categorical column (a featuriser's; or None)
+        #: Flags of ``phi`` that are a boolean column as it is (empty cells False), by name: what
+        #: ``phi != 0`` says in that column, without reading ``phi`` (a featuriser's; or empty).
+        self.flag_columns: dict[str, pa.Array] = {}
         self._text: dict[str, Any] = {
             "case_id": case_id,
             "sentence_type": sentence_type,
@@ -886,6 +889,7 @@ class Featuriser:
         self._dense: np.ndarray | None = None  # the buffer of the dense stack (transform)
         self._stack: np.ndarray | None = None  # the buffer of _phi_from_columns's base values
         self._plans: dict[str, Any] = {}
+        self._compiled = False  # whether _phi_from_columns made the last batch's phi
         pos = len(fixed)
         for c in spec.categorical:
             self._offsets[c] = pos
@@ -1000,7 +1004,7 @@ class Featuriser:
         tier_arr = pa.DictionaryArray.from_arrays(
             pa.array(tiers, pa.int8()), pa.array(TIERS, pa.string())
         )
-        return CaseBatch(
+        batch = CaseBatch(
             case_id=table.column("case_id").combine_chunks(),
             judgment_date=table.column("judgment_date").to_numpy().astype("datetime64[D]"),
             phi=phi,
@@ -1016,6 +1020,31 @@ class Featuriser:
             offset=case_offset(table, self.spec, lower),
             slots=slots,
         )
+        batch.flag_columns = self._flag_columns(table, self._compiled)
+        return batch
+
+    def _flag_columns(self, table: pa.Table, stacked: bool) -> dict[str, pa.Array]:
+        """Each flag of the spec as a boolean array, when it is cheap (:attr:`CaseBatch.flag_
+        columns`): a boolean column as it is, empty cells False (what ``_filled`` makes of it);
+        a derived flag from its row of the stack of :meth:`_phi_from_columns` (``stacked``:
+        that path made the batch's ``phi``; the stack is the next batch's once this returns)."""
+        from sentencing_cli.data.phi import DENSE_PAD
+
+        out: dict[str, pa.Array] = {}
+        plan = self._plans.get("plan") if stacked else None
+        start = 1 if self.spec.intercept else 0
+        width = table.num_rows + DENSE_PAD  # (the stack's rows: fill_phi_columns)
+        for i, name in enumerate(self.spec.flags):
+            at = table.schema.get_field_index(name)
+            if name not in DERIVED_FLAGS and at >= 0 and pa.types.is_boolean(table.schema[at].type):
+                col = table.column(name)
+                arr = col.chunk(0) if col.num_chunks == 1 else col.combine_chunks()
+                out[name] = pc.fill_null(arr, False) if arr.null_count else arr
+            elif plan is not None and self._stack is not None:
+                row = start + len(self.spec.numeric) + i  # (the dense features' order)
+                values = self._stack[row * width : row * width + table.num_rows]
+                out[name] = pa.array(values != 0.0)
+        return out
 
     def _phi_by_column(
         self,
@@ -1075,6 +1104,8 @@ class Featuriser:
         raising what it raises)."""
         from sentencing_cli.data.phi import fill_phi_columns  # numba: only when featurising
 
+        self._compiled = False
+
         plan = self._plan(table)
         n = table.num_rows
         if plan is None or n == 0:
@@ -1085,6 +1116,7 @@ class Featuriser:
             np.array(plan.products, np.int64).reshape(-1, 3), slots, offsets, plan.rows,
             self._stack,
         )  # fmt: skip
+        self._compiled = phi is not None
         return phi
 
     def to_dict(self) -> dict[str, Any]:

@@ -366,15 +366,21 @@ class PredictionWriter:
             "province": text("province"),
             "learned": pa.array(np.asarray(batch.learn, np.bool_)),
         }
-        if self.flags:  # 0/1 in phi, as the model saw it; one gather of the flag columns
-            at = list(self.flags.values())
+        # 0/1 in phi, as the model saw it: a flag that is a boolean column as it is (empty cells
+        # False) is that column (``CaseBatch.flag_columns``: about 4 ms less per batch than
+        # reading phi's flag columns and packing them); the others in one gather from phi
+        given: dict[str, pa.Array] = getattr(batch, "flag_columns", None) or {}
+        rest = {f: j for f, j in self.flags.items() if f not in given}
+        if rest:
+            at = list(rest.values())
             if at == list(range(at[0], at[0] + len(at))):  # adjacent (the bundled spec's): a
                 block = batch.phi[:n, at[0] : at[-1] + 1]  # view, 2 ms less per batch than a gather
             else:
                 block = batch.phi[:n, at]
             set_ = np.ascontiguousarray((block != 0.0).T)
-            for f, values in zip(self.flags, set_, strict=True):
-                cols[FLAG_PREFIX + f] = pa.array(values)
+            given = {**given, **{f: pa.array(v) for f, v in zip(rest, set_, strict=True)}}
+        for f in self.flags:
+            cols[FLAG_PREFIX + f] = given[f]
         for a in self.algorithms:
             cols[f"pred_{a}"] = pa.array(np.asarray(preds[a], np.float64))
         if "pred_oracle" in self._schema.names:
