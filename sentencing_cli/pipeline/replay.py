@@ -889,16 +889,16 @@ def _fit_first(
     from sentencing_cli.data.spill import BatchSpill
 
     spill = stack.enter_context(BatchSpill(folder))
-    source: Iterable[Any] = spill.keep(stream)
     again: Iterable[Any] = spill
     feat = _featuriser(spec)
-    # three stages, each in a thread of its own: read, check and spill; featurise (into a ring
-    # of FIT_RING buffers: the fit holds no row of a batch's phi after its turn) and, for the
-    # built-in profile, spill what the featuriser derived (see _kept_known); the fit's sums, in
-    # this one. The threads are stopped (`feed` closed, which closes the stage before it)
-    # before the spills are closed, whatever happens.
-    checked = ahead(source, 1, "sentencing-check")
-    batches: Iterator[Any] = _in_ring(feat, checked, FIT_RING)
+    # three stages, each in a thread of its own: read and check; spill and featurise (into a
+    # ring of FIT_RING buffers: the fit holds no row of a batch's phi after its turn) and, for
+    # the built-in profile, spill what the featuriser derived (see _kept_known); the fit's sums,
+    # in this one. (The spill is written beside the featuriser, not in the checking thread, the
+    # busiest of the pass.) The threads are stopped (`feed` closed, which closes the stage
+    # before it) before the spills are closed, whatever happens.
+    checked = ahead(stream, 1, "sentencing-check")
+    batches: Iterator[Any] = _in_ring(feat, _spilled(checked, spill), FIT_RING)
     if type(feat) is Featuriser:  # (not a generic table's: GenericFeaturiser derives other things)
         derived = stack.enter_context(BatchSpill(folder))
         levels: list[dict[str, list[str]]] = []
@@ -917,6 +917,15 @@ def _fit_first(
 
         states = fit_hindsight(counted(), states)
     return states, again
+
+
+def _spilled(tables: Iterator[Any], spill: Any) -> Iterator[Any]:
+    """``spill.keep(tables)``, closing ``tables`` (another stage's thread) when stopped."""
+    try:
+        yield from spill.keep(tables)
+    finally:
+        if isinstance(tables, Generator):
+            tables.close()
 
 
 def _kept_known(
