@@ -194,3 +194,40 @@ def test_the_flag_columns_are_the_flags_in_phi(start: int) -> None:
     assert set(batch.flag_columns) == {"surrender", "confession", "cruel_means"}
     batch = feat.transform(t)  # (and back)
     assert set(batch.flag_columns) == set(SPEC.flags)
+
+
+@pytest.mark.parametrize("offset", [None, "lower"])
+def test_the_learned_rows_only_and_the_fit_on_them(offset: str | None) -> None:
+    from dataclasses import replace
+
+    from sentencing_cli.engine.references import NormalEquations
+    from sentencing_cli.pipeline.replay import fit_hindsight, initial_states
+
+    rng = np.random.default_rng(8)
+    tables = [table(rng, n, start=1000 * i) for i, n in enumerate((90, 1, 60, 75))]
+    spec = replace(SPEC, offset=offset)
+    full, packed = Featuriser(spec), Featuriser(spec)
+    ne = NormalEquations(full.dim)
+    ne.CHUNK = 16  # (chunks across batches: the order of the rows matters)
+    batches = []
+    for t in tables:
+        b = full.transform(t)
+        p = packed.transform(t, learned_only=True)
+        assert p.phi_learned_only
+        assert not b.phi_learned_only
+        assert p.phi.shape[0] == int(b.learn.sum()) < t.num_rows or t.num_rows == 1
+        assert p.phi.tobytes() == b.phi[b.learn].tobytes()
+        assert p.y.tobytes() == b.y.tobytes()
+        assert p.learn.tobytes() == b.learn.tobytes()
+        ne.add(b.phi, b.y, b.learn, b.offset if b.offset is not None else 0.0)
+        batches.append(p)
+    from sentencing_cli.engine.config import engine_configs, reference_configs
+
+    refs = {"hindsight_ols": reference_configs(engine_configs())["hindsight_ols"]}
+    states = initial_states(refs, full.dim)
+    NormalEquations.CHUNK, chunk = 16, NormalEquations.CHUNK
+    try:
+        fitted = fit_hindsight(iter(batches), states)
+    finally:
+        NormalEquations.CHUNK = chunk
+    assert fitted["hindsight_ols"].theta.tobytes() == ne.solve().tobytes()

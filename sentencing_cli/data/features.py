@@ -476,6 +476,9 @@ class CaseBatch:
         #: Flags of ``phi`` that are a boolean column as it is (empty cells False), by name: what
         #: ``phi != 0`` says in that column, without reading ``phi`` (a featuriser's; or empty).
         self.flag_columns: dict[str, pa.Array] = {}
+        #: Whether ``phi`` holds the rows of the learned cases only (``transform``'s
+        #: ``learned_only``); then it has ``learn.sum()`` rows.
+        self.phi_learned_only = False
         self._text: dict[str, Any] = {
             "case_id": case_id,
             "sentence_type": sentence_type,
@@ -963,6 +966,7 @@ class Featuriser:
         *,
         grow: bool = True,
         known: Known | None = None,
+        learned_only: bool = False,
     ) -> CaseBatch:
         """Featurise one canonical batch (in replay order), updating the vocabulary.
 
@@ -978,6 +982,11 @@ class Featuriser:
         over a table keeps it from the first): the tiers, targets, bounds and one-hot slots
         are taken from it instead of being computed again, and the levels it first met are
         added to the vocabulary in the same order. The batch is the same bit for bit.
+
+        ``learned_only``: ``phi`` may hold the rows of the learned cases only, one after the
+        other (what the hindsight fit sums; it then need not gather them): the batch's
+        :attr:`~CaseBatch.phi_learned_only` says whether it does (not when ``phi`` is made
+        feature by feature). Every other field has all ``n`` cases.
         """
         n = table.num_rows
         if known is not None:
@@ -992,11 +1001,14 @@ class Featuriser:
             for i, c in enumerate(self.spec.categorical):
                 slots[i] = self._slots(c, table.column(c), grow)
         offsets = np.array([self._offsets[c] for c in self.spec.categorical], dtype=np.int64)
-        phi = self._phi_from_columns(table, tiers, slots, offsets, out)
+        if known is None:
+            y = case_targets(table)
+        keep = np.isfinite(y) if learned_only else None
+        phi = self._phi_from_columns(table, tiers, slots, offsets, out, keep)
+        packed = phi is not None and keep is not None
         if phi is None:
             phi = self._phi_by_column(table, tiers, slots, offsets, out)
         if known is None:
-            y = case_targets(table)
             lower, upper = case_bounds(table, self.spec)
         oracle: np.ndarray | None = None
         if ORACLE_COLUMN in table.column_names and table.column(ORACLE_COLUMN).null_count < n:
@@ -1020,7 +1032,9 @@ class Featuriser:
             offset=case_offset(table, self.spec, lower),
             slots=slots,
         )
-        batch.flag_columns = self._flag_columns(table, self._compiled)
+        batch.phi_learned_only = packed
+        if not learned_only:  # (the fit reads no flag)
+            batch.flag_columns = self._flag_columns(table, self._compiled)
         return batch
 
     def _flag_columns(self, table: pa.Table, stacked: bool) -> dict[str, pa.Array]:
@@ -1095,13 +1109,15 @@ class Featuriser:
         slots: np.ndarray,
         offsets: np.ndarray,
         out: np.ndarray | None,
+        keep: np.ndarray | None = None,
     ) -> np.ndarray | None:
         """``phi`` computed from the table's column buffers in one compiled pass
         (:func:`~sentencing_cli.data.phi.fill_phi_columns`): every value the float64 that
         :meth:`_phi_by_column` computes, so the same matrix bit for bit, without the dense stack
         and its dozens of numpy and Arrow passes (about 11 ms less per batch of 65,536 cases).
         None when the table is not one it takes (then :meth:`_phi_by_column` does the work,
-        raising what it raises)."""
+        raising what it raises). ``keep``: only these rows, packed (``transform``'s
+        ``learned_only``)."""
         from sentencing_cli.data.phi import fill_phi_columns  # numba: only when featurising
 
         self._compiled = False
@@ -1114,7 +1130,7 @@ class Featuriser:
         phi, self._stack = fill_phi_columns(
             out, n, self.dim, plan.k, sources, bit_offsets, tiers, base, plan.params,
             np.array(plan.products, np.int64).reshape(-1, 3), slots, offsets, plan.rows,
-            self._stack,
+            self._stack, keep,
         )  # fmt: skip
         self._compiled = phi is not None
         return phi

@@ -43,6 +43,30 @@ def _fill(
                 out[i, offsets[c] + s] = 1.0
 
 
+@numba.njit(cache=True, nogil=True)
+def _fill_kept(
+    out: np.ndarray, dense: np.ndarray, slots: np.ndarray, offsets: np.ndarray, keep: np.ndarray
+) -> int:  # pragma: no cover - compiled
+    # _fill's rows where keep is set, one after the other (the rows of the learned cases only)
+    k, n = dense.shape
+    m = slots.shape[0]
+    d = out.shape[1]
+    r = 0
+    for i in range(n):
+        if not keep[i]:
+            continue
+        for j in range(k):
+            out[r, j] = dense[j, i]
+        for j in range(k, d):
+            out[r, j] = 0.0
+        for c in range(m):
+            s = slots[c, i]
+            if s >= 0:
+                out[r, offsets[c] + s] = 1.0
+        r += 1
+    return r
+
+
 #: Padding (in float64 values) after each row of :func:`dense_stack` (one cache line).
 DENSE_PAD = 8
 
@@ -229,6 +253,7 @@ def _fill_columns(
     k: int,
     slots: np.ndarray,
     offsets: np.ndarray,
+    keep: np.ndarray,
 ) -> bool:  # pragma: no cover - compiled
     if not _base_values(stack, n, ints, floats, bits, bit_offsets, tiers, base, params):
         return False
@@ -237,7 +262,10 @@ def _fill_columns(
         ra, rb, rd = stack[a], stack[b], stack[dest]
         for i in range(n):
             rd[i] = ra[i] * rb[i]
-    _fill(out, stack[:k, :n], slots, offsets)
+    if keep.shape[0]:
+        _fill_kept(out, stack[:k, :n], slots, offsets, keep)
+    else:
+        _fill(out, stack[:k, :n], slots, offsets)
     return True
 
 
@@ -256,6 +284,7 @@ def fill_phi_columns(
     offsets: np.ndarray,
     rows: int,
     buffer: np.ndarray | None = None,
+    keep: np.ndarray | None = None,
 ) -> tuple[np.ndarray | None, np.ndarray]:
     """``phi`` of shape ``(n, dim)`` computed from a batch's column buffers in one compiled
     call: what :func:`fill_phi` writes from a dense stack the featuriser computed feature by
@@ -271,6 +300,8 @@ def fill_phi_columns(
     product of (taken exactly as numpy takes ``a * b``). The first ``k`` rows of the stack (of
     ``rows``) are the dense features, filled into ``phi`` as :func:`fill_phi` does with
     ``slots`` and ``offsets``. ``buffer``: the stack's buffer to reuse (:func:`dense_stack`).
+    ``keep``: only the rows where it is true, one after the other (``phi`` then has
+    ``keep.sum()`` rows: the hindsight fit's, which sums the learned rows only).
 
     Every value is the float64 the featuriser's feature-by-feature path computes (an exact cast
     of each integer, 0/1, ``11 - g``, the comparisons, the products), so ``phi`` is the same bit
@@ -289,10 +320,11 @@ def fill_phi_columns(
     array([[1., 3., 1., 3., 0.],
            [1., 5., 0., 0., 0.]])
     """
-    if out is None or out.shape[0] < n or out.shape[1] != dim:
-        out = np.empty((n, dim), dtype=np.float64)
+    size = n if keep is None else int(np.count_nonzero(keep))
+    if out is None or out.shape[0] < size or out.shape[1] != dim:
+        out = np.empty((size, dim), dtype=np.float64)
     else:
-        out = out[:n]
+        out = out[:size]
     width = n + DENSE_PAD  # (padded rows, as dense_stack's: see fill_phi)
     if buffer is None or buffer.size < rows * width:
         buffer = np.empty(max(rows * width, 1), np.float64)
@@ -308,6 +340,7 @@ def fill_phi_columns(
         np.ascontiguousarray(products, dtype=np.int64).reshape(-1, 3), k,
         np.ascontiguousarray(slots, dtype=np.int64).reshape(len(offsets), n),
         np.ascontiguousarray(offsets, dtype=np.int64),
+        np.zeros(0, np.bool_) if keep is None else np.ascontiguousarray(keep, dtype=np.bool_),
     )  # fmt: skip
     return (out if ok else None), buffer
 

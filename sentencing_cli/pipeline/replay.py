@@ -221,7 +221,13 @@ def fit_hindsight(
     # (NormalEquations sums phi'phi on one BLAS thread itself: engine/references.py)
     for batch in batches:
         off = getattr(batch, "offset", None)
-        ne.add(batch.phi, batch.y, batch.learn, 0.0 if off is None else off)
+        if getattr(batch, "phi_learned_only", False):  # (phi: the learned rows, already packed)
+            learn = np.asarray(batch.learn, np.bool_)
+            y = np.asarray(batch.y, np.float64)[learn]
+            o = 0.0 if off is None else np.broadcast_to(np.asarray(off, np.float64), learn.shape)
+            ne.add(batch.phi, y, np.ones(y.shape[0], np.bool_), o if off is None else o[learn])
+        else:
+            ne.add(batch.phi, batch.y, batch.learn, 0.0 if off is None else off)
     theta = ne.solve()
     return {a: fitted_ols_state(s, theta) if a in todo else s for a, s in states.items()}
 
@@ -617,16 +623,23 @@ def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any
 #: (each batch's ``phi`` is 65,536 x ``dim`` doubles, 37 MB by default: see ``_featurised_ahead``).
 READ_AHEAD = 1
 WRITE_BEHIND = 1
+#: Bytes of what the fit's featuriser derived (27 bytes a case, ``_kept_known``) kept in memory
+#: before its spill moves to a file: little, so that the peak memory stays what it was.
+KNOWN_IN_MEMORY = 4 * 2**20
 #: ``phi`` buffers of the hindsight fit's pass: one being filled, one waiting, one being summed
 #: (the featuriser fills batch ``i + 3`` only once the fit has taken batch ``i + 1``).
 FIT_RING = 3
 
 
-def _in_ring(feat: Any, tables: Iterable[Any], size: int) -> Iterator[Any]:
+def _in_ring(
+    feat: Any, tables: Iterable[Any], size: int, learned_only: bool = False
+) -> Iterator[Any]:
     """Each of ``tables`` featurised, its ``phi`` filled into a ring of ``size`` buffers (the
     ``i``-th batch's into buffer ``i % size``): the caller must be done with a batch's ``phi``
     ``size - 1`` batches later. An item may be a pair ``(table, known)``: the table and what
-    a featuriser derived from it before (``Featuriser.transform``'s ``known``).
+    a featuriser derived from it before (``Featuriser.transform``'s ``known``). With
+    ``learned_only`` (the built-in featuriser's ``transform``), ``phi`` may hold the learned
+    rows only (for the hindsight fit).
     Fresh 37 MB arrays would be paged in by the kernel, batch after
     batch (a buffer above glibc's 32 MB threshold is mapped anew on every allocation).
 
@@ -655,6 +668,8 @@ def _in_ring(feat: Any, tables: Iterable[Any], size: int) -> Iterator[Any]:
             buffer = ring[i % size] if len(ring) == size else None
             if isinstance(item, tuple):  # (a table and what a featuriser derived from it)
                 batch = feat.transform(item[0], out=buffer, known=item[1])
+            elif learned_only:
+                batch = feat.transform(item, out=buffer, learned_only=True)
             else:
                 batch = feat.transform(item, out=buffer)
             if len(ring) < size:
@@ -898,9 +913,10 @@ def _fit_first(
     # busiest of the pass.) The threads are stopped (`feed` closed, which closes the stage
     # before it) before the spills are closed, whatever happens.
     checked = ahead(stream, 1, "sentencing-check")
-    batches: Iterator[Any] = _in_ring(feat, _spilled(checked, spill), FIT_RING)
-    if type(feat) is Featuriser:  # (not a generic table's: GenericFeaturiser derives other things)
-        derived = stack.enter_context(BatchSpill(folder))
+    builtin = type(feat) is Featuriser  # (not a generic table's: GenericFeaturiser's differ)
+    batches: Iterator[Any] = _in_ring(feat, _spilled(checked, spill), FIT_RING, builtin)
+    if builtin:
+        derived = stack.enter_context(BatchSpill(folder, memory_limit=KNOWN_IN_MEMORY))
         levels: list[dict[str, list[str]]] = []
         batches = _kept_known(batches, feat, derived, levels)
         again = _with_known(spill, derived, levels)
