@@ -231,3 +231,30 @@ def test_the_learned_rows_only_and_the_fit_on_them(offset: str | None) -> None:
     finally:
         NormalEquations.CHUNK = chunk
     assert fitted["hindsight_ols"].theta.tobytes() == ne.solve().tobytes()
+
+
+@pytest.mark.parametrize("offset", [None, "lower", "statutory_max_months"])
+def test_the_replay_spills_only_the_columns_its_featuriser_reads(offset: str | None) -> None:
+    from dataclasses import replace
+
+    from sentencing_cli.pipeline.replay import _replay_columns
+
+    spec = replace(SPEC, offset=offset)
+    rng = np.random.default_rng(9)
+    t = table(rng, 64).append_column("true_mean_months", pa.array(rng.random(64)))
+    t = t.append_column("defendant_sex", pa.array(["m"] * 64))
+    first, again = Featuriser(spec), Featuriser(spec)
+    before = {c: len(v) for c, v in first.vocabulary.items()}
+    b1 = first.transform(t)
+    known = Known.of(b1, first, before)
+    kept = t.select(_replay_columns(spec)(t))
+    assert "sentence_months" not in kept.column_names
+    assert "defendant_sex" not in kept.column_names
+    assert ("statutory_max_months" in kept.column_names) == (offset == "statutory_max_months")
+    b2 = again.transform(kept, known=known)
+    for name in ("phi", "y", "lower", "upper", "learn", "offset", "oracle", "row"):
+        x, y = getattr(b1, name), getattr(b2, name)
+        assert (x is None and y is None) or np.asarray(x).tobytes() == np.asarray(y).tobytes()
+    for name in ("case_id", "sentence_type", "province", "tier"):
+        assert b1.arrow(name).equals(b2.arrow(name))
+    assert list(b1.flag_columns) == list(b2.flag_columns)

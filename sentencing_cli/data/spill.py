@@ -130,11 +130,15 @@ class BatchSpill:
         self._named(self._close_file)
         self._complete = True
 
-    def keep(self, tables: Iterable[pa.Table]) -> Iterator[pa.Table]:
-        """Yield each of ``tables`` unchanged, after appending it to the spill."""
+    def keep(
+        self, tables: Iterable[pa.Table], columns: Callable[[pa.Table], list[str]] | None = None
+    ) -> Iterator[pa.Table]:
+        """Yield each of ``tables`` unchanged, after appending it to the spill (only the
+        columns ``columns(table)`` names, in that order, when given: what a second pass reads).
+        """
         try:
             for table in tables:  # (an error reading the input passes through as it is)
-                self.add(table)
+                self.add(table if columns is None else table.select(columns(table)))
                 yield table
             self.seal()
         finally:

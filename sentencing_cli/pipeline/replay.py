@@ -914,7 +914,8 @@ def _fit_first(
     # before it) before the spills are closed, whatever happens.
     checked = ahead(stream, 1, "sentencing-check")
     builtin = type(feat) is Featuriser  # (not a generic table's: GenericFeaturiser's differ)
-    batches: Iterator[Any] = _in_ring(feat, _spilled(checked, spill), FIT_RING, builtin)
+    kept = _spilled(checked, spill, _replay_columns(spec) if builtin else None)
+    batches: Iterator[Any] = _in_ring(feat, kept, FIT_RING, builtin)
     if builtin:
         derived = stack.enter_context(BatchSpill(folder, memory_limit=KNOWN_IN_MEMORY))
         levels: list[dict[str, list[str]]] = []
@@ -935,13 +936,31 @@ def _fit_first(
     return states, again
 
 
-def _spilled(tables: Iterator[Any], spill: Any) -> Iterator[Any]:
-    """``spill.keep(tables)``, closing ``tables`` (another stage's thread) when stopped."""
+def _spilled(
+    tables: Iterator[Any], spill: Any, columns: Callable[[Any], list[str]] | None = None
+) -> Iterator[Any]:
+    """``spill.keep(tables, columns)``, closing ``tables`` (another stage's thread) when
+    stopped."""
     try:
-        yield from spill.keep(tables)
+        yield from spill.keep(tables, columns)
     finally:
         if isinstance(tables, Generator):
             tables.close()
+
+
+def _replay_columns(spec: Any) -> Callable[[Any], list[str]]:
+    """The columns of a canonical batch (built-in profile) that the replay's featuriser reads
+    when it is given what the fit's featuriser derived (``transform(known=...)``): the keys and
+    text columns the outputs carry, the features' columns, the oracle and an offset column. The
+    targets, bounds and the columns no feature reads are not spilled (a quarter of the bytes
+    of the bundled spec's batches)."""
+    from sentencing_cli.data.features import ORACLE_COLUMN, feature_columns
+
+    needed = {"case_id", "judgment_date", "sentence_type", "province", "row", ORACLE_COLUMN}
+    needed |= set(feature_columns(spec))
+    if spec.offset not in (None, "lower"):
+        needed.add(spec.offset)
+    return lambda table: [c for c in table.column_names if c in needed]
 
 
 def _kept_known(
