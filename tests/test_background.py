@@ -331,13 +331,15 @@ def test_a_slow_fit_still_sums_the_phi_of_its_own_batch(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # The hindsight pass featurises into a ring of phi buffers in a thread of its own while the
-    # fit sums in another: the ring must not refill a buffer the fit has yet to read.
+    # fit sums in another: the ring must not refill a buffer the fit has yet to read. (The fit's
+    # featuriser writes the learned rows only: transform(learned_only=True).)
     from sentencing_cli.engine.references import NormalEquations
 
     cases = sample_dir() / "cases.csv"
     spec = load_feature_spec(None)
     feat = Featuriser(spec)
-    expected = [feat.transform(t).phi.copy() for t in read_cases(cases, spec, batch_size=200)]
+    batches = [feat.transform(t) for t in read_cases(cases, spec, batch_size=200)]
+    expected = [b.phi[b.learn] for b in batches]
     seen: list[np.ndarray] = []
     original = NormalEquations.add
 
