@@ -221,7 +221,13 @@ def fit_hindsight(
     # (NormalEquations sums phi'phi on one BLAS thread itself: engine/references.py)
     for batch in batches:
         off = getattr(batch, "offset", None)
-        ne.add(batch.phi, batch.y, batch.learn, 0.0 if off is None else off)
+        if getattr(batch, "phi_learned_only", False):  # (phi: the learned rows, already packed)
+            learn = np.asarray(batch.learn, np.bool_)
+            y = np.asarray(batch.y, np.float64)[learn]
+            o = 0.0 if off is None else np.broadcast_to(np.asarray(off, np.float64), learn.shape)
+            ne.add(batch.phi, y, np.ones(y.shape[0], np.bool_), o if off is None else o[learn])
+        else:
+            ne.add(batch.phi, batch.y, batch.learn, 0.0 if off is None else off)
     theta = ne.solve()
     return {a: fitted_ols_state(s, theta) if a in todo else s for a, s in states.items()}
 
@@ -366,15 +372,21 @@ class PredictionWriter:
             "province": text("province"),
             "learned": pa.array(np.asarray(batch.learn, np.bool_)),
         }
-        if self.flags:  # 0/1 in phi, as the model saw it; one gather of the flag columns
-            at = list(self.flags.values())
+        # 0/1 in phi, as the model saw it: a flag that is a boolean column as it is (empty cells
+        # False) is that column (``CaseBatch.flag_columns``: about 4 ms less per batch than
+        # reading phi's flag columns and packing them); the others in one gather from phi
+        given: dict[str, pa.Array] = getattr(batch, "flag_columns", None) or {}
+        rest = {f: j for f, j in self.flags.items() if f not in given}
+        if rest:
+            at = list(rest.values())
             if at == list(range(at[0], at[0] + len(at))):  # adjacent (the bundled spec's): a
                 block = batch.phi[:n, at[0] : at[-1] + 1]  # view, 2 ms less per batch than a gather
             else:
                 block = batch.phi[:n, at]
             set_ = np.ascontiguousarray((block != 0.0).T)
-            for f, values in zip(self.flags, set_, strict=True):
-                cols[FLAG_PREFIX + f] = pa.array(values)
+            given = {**given, **{f: pa.array(v) for f, v in zip(rest, set_, strict=True)}}
+        for f in self.flags:
+            cols[FLAG_PREFIX + f] = given[f]
         for a in self.algorithms:
             cols[f"pred_{a}"] = pa.array(np.asarray(preds[a], np.float64))
         if "pred_oracle" in self._schema.names:
@@ -611,15 +623,24 @@ def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any
 #: (each batch's ``phi`` is 65,536 x ``dim`` doubles, 37 MB by default: see ``_featurised_ahead``).
 READ_AHEAD = 1
 WRITE_BEHIND = 1
+#: Bytes of what the fit's featuriser derived (27 bytes a case, ``_kept_known``) kept in memory
+#: before its spill moves to a file: little, so that the peak memory stays what it was.
+KNOWN_IN_MEMORY = 4 * 2**20
 #: ``phi`` buffers of the hindsight fit's pass: one being filled, one waiting, one being summed
 #: (the featuriser fills batch ``i + 3`` only once the fit has taken batch ``i + 1``).
 FIT_RING = 3
 
 
-def _in_ring(feat: Any, tables: Iterable[Any], size: int) -> Iterator[Any]:
+def _in_ring(
+    feat: Any, tables: Iterable[Any], size: int, learned_only: bool = False
+) -> Iterator[Any]:
     """Each of ``tables`` featurised, its ``phi`` filled into a ring of ``size`` buffers (the
     ``i``-th batch's into buffer ``i % size``): the caller must be done with a batch's ``phi``
-    ``size - 1`` batches later. Fresh 37 MB arrays would be paged in by the kernel, batch after
+    ``size - 1`` batches later. An item may be a pair ``(table, known)``: the table and what
+    a featuriser derived from it before (``Featuriser.transform``'s ``known``). With
+    ``learned_only`` (the built-in featuriser's ``transform``), ``phi`` may hold the learned
+    rows only (for the hindsight fit).
+    Fresh 37 MB arrays would be paged in by the kernel, batch after
     batch (a buffer above glibc's 32 MB threshold is mapped anew on every allocation).
 
     >>> from sentencing_cli.data.features import Featuriser, FeatureSpec
@@ -643,8 +664,14 @@ def _in_ring(feat: Any, tables: Iterable[Any], size: int) -> Iterator[Any]:
     """
     ring: list[np.ndarray] = []
     try:
-        for i, table in enumerate(tables):
-            batch = feat.transform(table, out=ring[i % size] if len(ring) == size else None)
+        for i, item in enumerate(tables):
+            buffer = ring[i % size] if len(ring) == size else None
+            if isinstance(item, tuple):  # (a table and what a featuriser derived from it)
+                batch = feat.transform(item[0], out=buffer, known=item[1])
+            elif learned_only:
+                batch = feat.transform(item, out=buffer, learned_only=True)
+            else:
+                batch = feat.transform(item, out=buffer)
             if len(ring) < size:
                 ring.append(batch.phi)
             yield batch
@@ -873,18 +900,28 @@ def _fit_first(
     with a featuriser of its own, so the replay's featuriser starts fresh, as it would without
     the fit.
     """
+    from sentencing_cli.data.features import Featuriser
     from sentencing_cli.data.spill import BatchSpill
 
     spill = stack.enter_context(BatchSpill(folder))
-    source: Iterable[Any] = spill.keep(stream)
     again: Iterable[Any] = spill
     feat = _featuriser(spec)
-    # three stages, each in a thread of its own: read, check and spill; featurise (into a ring
-    # of FIT_RING buffers: the fit holds no row of a batch's phi after its turn); the fit's
-    # sums, in this one. The threads are stopped (`feed` closed, which closes the stage before
-    # it) before the spill is closed, whatever happens.
-    checked = ahead(source, 1, "sentencing-check")
-    featurised = ahead(_in_ring(feat, checked, FIT_RING), 1, "sentencing-featurise")
+    # three stages, each in a thread of its own: read and check; spill and featurise (into a
+    # ring of FIT_RING buffers: the fit holds no row of a batch's phi after its turn) and, for
+    # the built-in profile, spill what the featuriser derived (see _kept_known); the fit's sums,
+    # in this one. (The spill is written beside the featuriser, not in the checking thread, the
+    # busiest of the pass.) The threads are stopped (`feed` closed, which closes the stage
+    # before it) before the spills are closed, whatever happens.
+    checked = ahead(stream, 1, "sentencing-check")
+    builtin = type(feat) is Featuriser  # (not a generic table's: GenericFeaturiser's differ)
+    kept = _spilled(checked, spill, _replay_columns(spec) if builtin else None)
+    batches: Iterator[Any] = _in_ring(feat, kept, FIT_RING, builtin)
+    if builtin:
+        derived = stack.enter_context(BatchSpill(folder, memory_limit=KNOWN_IN_MEMORY))
+        levels: list[dict[str, list[str]]] = []
+        batches = _kept_known(batches, feat, derived, levels)
+        again = _with_known(spill, derived, levels)
+    featurised = ahead(batches, 1, "sentencing-featurise")
     with (
         progress(stream.n_rows, show_progress, "fitting hindsight_ols") as bar,
         contextlib.closing(featurised) as feed,
@@ -897,6 +934,66 @@ def _fit_first(
 
         states = fit_hindsight(counted(), states)
     return states, again
+
+
+def _spilled(
+    tables: Iterator[Any], spill: Any, columns: Callable[[Any], list[str]] | None = None
+) -> Iterator[Any]:
+    """``spill.keep(tables, columns)``, closing ``tables`` (another stage's thread) when
+    stopped."""
+    try:
+        yield from spill.keep(tables, columns)
+    finally:
+        if isinstance(tables, Generator):
+            tables.close()
+
+
+def _replay_columns(spec: Any) -> Callable[[Any], list[str]]:
+    """The columns of a canonical batch (built-in profile) that the replay's featuriser reads
+    when it is given what the fit's featuriser derived (``transform(known=...)``): the keys and
+    text columns the outputs carry, the features' columns, the oracle and an offset column. The
+    targets, bounds and the columns no feature reads are not spilled (a quarter of the bytes
+    of the bundled spec's batches)."""
+    from sentencing_cli.data.features import ORACLE_COLUMN, feature_columns
+
+    needed = {"case_id", "judgment_date", "sentence_type", "province", "row", ORACLE_COLUMN}
+    needed |= set(feature_columns(spec))
+    if spec.offset not in (None, "lower"):
+        needed.add(spec.offset)
+    return lambda table: [c for c in table.column_names if c in needed]
+
+
+def _kept_known(
+    batches: Iterator[Any], feat: Any, spill: Any, levels: list[dict[str, list[str]]]
+) -> Iterator[Any]:
+    """``batches`` (``feat``'s, in order), each one's tiers, targets, bounds and one-hot slots
+    added to ``spill`` and the levels it first met to ``levels`` as it passes
+    (:class:`~sentencing_cli.data.features.Known`): the replay's featuriser takes them from
+    there instead of deriving them again (about 6 ms less per batch of 65,536 cases, for 1.7 MB
+    of spill). The spill is sealed after the last batch."""
+    from sentencing_cli.data.features import Known
+
+    before = {c: len(v) for c, v in feat.vocabulary.items()}
+    try:
+        for batch in batches:
+            known = Known.of(batch, feat, before)
+            spill.add(known.table())
+            levels.append(known.levels)
+            yield batch
+        spill.seal()
+    finally:  # (stopped early: the stage before it stops too, as _in_ring's does)
+        if isinstance(batches, Generator):
+            batches.close()
+
+
+def _with_known(
+    tables: Iterable[Any], derived: Iterable[Any], levels: list[dict[str, list[str]]]
+) -> Iterator[Any]:
+    """The spilled tables again, each with what the fit's featuriser derived from it."""
+    from sentencing_cli.data.features import Known
+
+    for table, known, new in zip(tables, derived, levels, strict=True):
+        yield table, Known(known, new)
 
 
 def _replay_pass(
