@@ -80,7 +80,13 @@ OPTIONAL: dict[str, list[str]] = {
         "tests/test_stepsize.py",
         "tests/test_algorithms.py",
     ],
-    "engine/online.py": ["tests/test_kernel.py", "tests/test_stepsize.py"],
+    # test_algorithms.py: replay()'s references path (_replay_reference) and the learners'
+    # states; without it 100 of 187 mutants survived (docs/development.md)
+    "engine/online.py": [
+        "tests/test_kernel.py",
+        "tests/test_stepsize.py",
+        "tests/test_algorithms.py",
+    ],
 }
 
 #: Tests that hold for compiled code only; deselected when the JIT is disabled.
