@@ -118,12 +118,17 @@ def test_left_alone_off_linux_x86_and_after_numba(
     assert env == {}
 
 
-def test_a_fresh_interpreter_compiles_for_the_pinned_cpu() -> None:
+def _skip_unless_v3() -> None:
+    """Skip a test of this machine's own pins where there are none to check."""
     here = Path("/proc/cpuinfo")
     if not (sys.platform.startswith("linux") and here.exists()):
         pytest.skip("reads /proc/cpuinfo")
     if not x86_64_v3_flags(here.read_text(errors="replace")):
         pytest.skip("this machine cannot run x86-64-v3 code")
+
+
+def test_a_fresh_interpreter_compiles_for_the_pinned_cpu() -> None:
+    _skip_unless_v3()
     code = (
         "import json, os, sentencing_cli\n"
         "from sentencing_cli.engine.kernel import replay_kernel\n"
@@ -171,11 +176,7 @@ def test_blas_left_alone_off_linux_x86_and_after_numpy(
 
 
 def test_a_fresh_interpreters_openblas_runs_the_pinned_kernels() -> None:
-    here = Path("/proc/cpuinfo")
-    if not (sys.platform.startswith("linux") and here.exists()):
-        pytest.skip("reads /proc/cpuinfo")
-    if not x86_64_v3_flags(here.read_text(errors="replace")):
-        pytest.skip("this machine cannot run x86-64-v3 code")
+    _skip_unless_v3()
     # numpy's and scipy's OpenBLAS both (scipy's is the one numba's np.dot calls), each as
     # OpenBLAS itself reports it (openblas_get_corename, through threadpoolctl)
     code = (

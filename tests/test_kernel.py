@@ -373,22 +373,30 @@ def test_divergence_names_the_case_and_keeps_the_last_finite_state() -> None:
     assert np.array_equal(again.state.theta, last.theta)
 
 
+def _diverges_keeping_the_last_finite_state(
+    phi: np.ndarray, y: np.ndarray, cfg: EngineConfig
+) -> EngineState:
+    """The replay diverges inside the stream; its last state is finite, counts the cases before
+    the failing one, and is what replaying those cases alone gives (returned)."""
+    with pytest.raises(DivergenceError) as info:
+        replay(phi, y, config=cfg)
+    stop = info.value.case_index
+    last = info.value.last_state
+    assert 0 < stop < len(y)
+    assert last.n_seen == stop
+    assert np.all(np.isfinite(last.theta))
+    again = replay(phi[:stop], y[:stop], config=cfg)
+    np.testing.assert_array_equal(again.state.theta, last.theta)
+    return last
+
+
 def test_update_divergence_on_huge_regressors_is_detected() -> None:
     # The classical rule with a huge mu on huge regressors blows theta up within a few cases.
     cfg = EngineConfig(rule="classical", mu=1e6, r0=1e-300)
     rng = np.random.default_rng(3)
     phi = 1e50 * rng.standard_normal((400, 5))
     y = 1e50 * rng.standard_normal(400)
-    with pytest.raises(DivergenceError) as info:
-        replay(phi, y, config=cfg)
-    stop = info.value.case_index
-    last = info.value.last_state
-    assert 0 < stop < 400
-    assert last.n_seen == stop
-    assert np.all(np.isfinite(last.theta))
-    # The cases before the failing one replay without error and give that state.
-    again = replay(phi[:stop], y[:stop], config=cfg)
-    np.testing.assert_array_equal(again.state.theta, last.theta)
+    _diverges_keeping_the_last_finite_state(phi, y, cfg)
 
 
 def test_divergence_in_a_later_chunk_reports_the_stream_index() -> None:
@@ -524,13 +532,5 @@ def test_divergence_of_one_coefficient_while_the_last_stays_finite(rule: str) ->
     # last one written. The last finite state is the state before the failing case, and
     # replaying the cases before it gives it exactly.
     phi, y, cfg = _one_coefficient_diverges(rule)
-    with pytest.raises(DivergenceError) as info:
-        replay(phi, y, config=cfg)
-    stop = info.value.case_index
-    last = info.value.last_state
-    assert 0 < stop < 400
-    assert last.n_seen == stop
-    assert np.all(np.isfinite(last.theta))
+    last = _diverges_keeping_the_last_finite_state(phi, y, cfg)
     assert last.theta[1] == 0.0
-    again = replay(phi[:stop], y[:stop], config=cfg)
-    np.testing.assert_array_equal(again.state.theta, last.theta)
