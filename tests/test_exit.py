@@ -31,9 +31,10 @@ class TornDown:  # says so when the interpreter frees the module's objects
 
 keep = TornDown()
 sys.stdout.write("written before the command\\n")  # buffered: a pipe
-if sys.argv[2] == "thread":  # a thread still running when the command is done
-    def late():
-        time.sleep(0.5)
+if sys.argv[2] == "thread":  # a thread still running when the command is done, however
+    def late():  # slow the machine: it ends only once the interpreter is shutting down
+        while threading.main_thread().is_alive():
+            time.sleep(0.01)
         Path(str(marker) + ".thread").write_text("joined")
 
     threading.Thread(target=late).start()
