@@ -82,9 +82,17 @@ def _ref_profile(name: str, arr: pa.Array, n_rows: int) -> ColumnProfile:
     if f is not None and not np.isnan(f).any():
         p = _ref_numeric(name, f, integer=None, n_rows=n_rows, keys=False)
         return ColumnProfile(name, p.type, n, p.distinct, p.minimum, p.maximum)
-    parsed = pc.strptime(s, format="%Y-%m-%d", unit="s", error_is_null=True)
-    iso = all(re.fullmatch(r"[0-9]{4}-[0-9]{2}-[0-9]{2}", c) for c in cells)
-    if parsed.null_count == 0 and iso:
+    # a date as the reader spells one: year-month-day with - / . or 年月日, one- or two-digit
+    # month and day, rewritten as ISO; then Arrow's own parse of YYYY-MM-DD (which lets a
+    # 2021-02-30 through, as the profile does: the reader names that cell's row)
+    ymd = r"([0-9]{4})\s*[-/.年]\s*([0-9]{1,2})\s*[-/.月]\s*([0-9]{1,2})\s*日?"
+    spelled = [re.fullmatch(ymd, c) for c in cells]
+    iso_cells = [
+        f"{m[1]}-{int(m[2]):02d}-{int(m[3]):02d}" if m else c
+        for m, c in zip(spelled, cells, strict=True)
+    ]
+    parsed = pc.strptime(pa.array(iso_cells), format="%Y-%m-%d", unit="s", error_is_null=True)
+    if parsed.null_count == 0 and all(spelled):
         return ColumnProfile(name, "date", n, min(len(values), FEW))
     unique = n == n_rows and len(values) == n
     return ColumnProfile(name, "string", n, len(values), unique=unique)
@@ -125,7 +133,9 @@ CELLS = {
     "floats": st.sampled_from(["0.5", "1.25", "-2.5", "3", "1e-3", "inf", "-inf", "9.75"]),
     "zero_one": st.sampled_from(["0", "1", "0.0", "1.0", "-0"]),
     "words": st.sampled_from(["yes", "no", "Y", "n", "是", "否", "TRUE", "false", "0", "1"]),
-    "dates": st.sampled_from(["2020-01-01", "2021-12-31", "2019-02-28", "2024-02-29"]),
+    "dates": st.sampled_from(
+        ["2020-01-01", "2021-12-31", "2019-02-28", "2024-02-29", "2021/3/5", "2021年3月15日"]
+    ),
     "bad_dates": st.sampled_from(["2021-02-30", "2021-1-5", "20210105", "2021-13-01"]),
     "text": st.text(alphabet="abcxyz ", min_size=1, max_size=3),
     "codes": st.integers(0, 40).map(lambda k: f"C{k}"),
