@@ -179,6 +179,57 @@ def test_the_spill_keeps_chunked_and_empty_tables(tmp_path: Path) -> None:
     assert back[0].column("x").num_chunks == 2
 
 
+@pytest.mark.parametrize("memory_limit", [0, 10**9])  # on disk, in memory
+def test_a_spill_read_once_is_removed_after_its_last_batch_before_close(
+    memory_limit: int, tmp_path: Path
+) -> None:
+    tables = [pa.table({"x": list(range(i, i + 3))}) for i in range(0, 30, 3)]
+    with BatchSpill(tmp_path, memory_limit, read_once=True) as spill:
+        list(spill.keep(tables))
+        reader = iter(spill)
+        got = [next(reader) for _ in tables]
+        # every batch read, the generator not yet finished: the file is still there
+        assert (spill.path is not None and spill.path.exists()) == (memory_limit == 0)
+        assert next(reader, None) is None  # the end: removal starts (in the background)
+        remover = spill._remover
+        assert (remover is not None) == (memory_limit == 0)
+        if remover is not None:
+            remover.join(timeout=30)
+            assert not remover.is_alive()
+            assert list(tmp_path.iterdir()) == []  # gone before close
+        with pytest.raises(DataError, match="read once is read again"):
+            list(spill)
+    assert [t.equals(u) for t, u in zip(got, tables, strict=True)] == [True] * len(tables)
+    assert list(tmp_path.iterdir()) == []
+    assert spill._remover is None  # close waited for it
+
+
+def test_a_spill_read_once_closed_at_once_leaves_nothing(tmp_path: Path) -> None:
+    # close() right after the last batch: it waits for the background removal
+    for _ in range(20):
+        with BatchSpill(tmp_path, memory_limit=0, read_once=True) as spill:
+            list(spill.keep([pa.table({"x": list(range(10_000))})] * 5))
+            assert sum(t.num_rows for t in spill) == 50_000
+        assert list(tmp_path.iterdir()) == []
+
+
+def test_a_spill_read_once_that_cannot_be_removed_says_so_at_close(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def refuse(self: Path, missing_ok: bool = False) -> None:
+        raise PermissionError(13, "Permission denied", str(self))
+
+    spill = BatchSpill(tmp_path, memory_limit=0, read_once=True)
+    list(spill.keep([pa.table({"x": [1, 2]})]))
+    monkeypatch.setattr(Path, "unlink", refuse)
+    assert [t.num_rows for t in spill] == [2]
+    with pytest.raises(PermissionError, match="Permission denied"):
+        spill.close()  # (not silently: a leftover spill would be committed with the outputs)
+    monkeypatch.undo()
+    spill.close()
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_the_spill_refuses_to_be_read_before_it_is_whole(tmp_path: Path) -> None:
     with BatchSpill(tmp_path, memory_limit=0) as spill:
         kept = spill.keep([pa.table({"x": [1]}), pa.table({"x": [2]})])

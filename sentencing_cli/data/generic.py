@@ -559,7 +559,10 @@ def _bucketed(
         bucket = _ceil_div(_ceil_div(n, most), batch_size) * batch_size
     where = np.empty(n, dtype=order.dtype)
     where[order] = np.arange(n, dtype=order.dtype)  # each row's replay position
-    spills = [stack.enter_context(BatchSpill(folder, memory_limit=0)) for _ in range(0, n, bucket)]
+    spills = [
+        stack.enter_context(BatchSpill(folder, memory_limit=0, read_once=True))
+        for _ in range(0, n, bucket)
+    ]
     start = 0
     for table in tables:
         to = where[start : start + table.num_rows] // bucket
@@ -571,8 +574,8 @@ def _bucketed(
         spill.seal()
         lo = b * bucket
         rows = order[lo : lo + bucket]
-        whole = pa.concat_tables(list(spill))  # the bucket's rows in file order
-        spill.close()
+        whole = pa.concat_tables(list(spill))  # the bucket's rows in file order (the file is
+        # removed meanwhile, in the background: read once)
         local = np.searchsorted(np.sort(rows), rows)  # each position's row within the bucket
         yield from _gathered(whole, local, batch_size)
         del whole

@@ -14,6 +14,12 @@ leaves nothing behind, on the disk the outputs go to), removed when the spill is
 batches are read back one at a time into ordinary buffers (not memory-mapped), so the memory
 used does not grow with the table.
 
+A spill read only once (``read_once``) starts removing its file as soon as its last batch has
+been read, in a thread of its own, and :meth:`BatchSpill.close` waits for that: removing a large
+file is not free (on ext4 mounted with ``discard``, 0.5 s for the 1.1 GB spill of a 10 M-case
+replay, in the ``unlink`` call), and this way it overlaps the work that follows the last batch
+(the last kernels, the writers' last row groups, the state files) instead of following it.
+
 >>> import tempfile
 >>> import pyarrow as pa
 >>> tables = [pa.table({"x": [1, 2]}), pa.table({"x": [3]})]
@@ -30,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from types import TracebackType
@@ -55,16 +62,37 @@ class BatchSpill:
         folder: where the spill file is created (a hidden ``.spill-*.arrows`` file), once the
             tables kept exceed ``memory_limit`` bytes; until then they are kept in memory.
         memory_limit: see above (0: always a file).
+        read_once: the tables are read back once: the file is removed (in a background thread)
+            as soon as the last one has been read, and iterating again raises
+            :class:`DataError`.
 
     The tables kept must share one schema (the canonical batches of a stream do). Iterating
     before :meth:`keep` has run to its end raises :class:`DataError`; iterating again is
-    allowed. :meth:`close` (or leaving the ``with`` block) removes the file. A write that fails
+    allowed unless ``read_once``. :meth:`close` (or leaving the ``with`` block) removes the
+    file, or waits until its removal has finished: once it has returned, the file is gone (a
+    failure to remove it is raised there, as an :class:`OSError`). A write that fails
     (a full disk, a file-size limit) raises an :class:`OSError` naming ``folder``.
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     with BatchSpill(folder, memory_limit=0, read_once=True) as spill:
+    ...         spill.add(pa.table({"x": [1, 2]}))
+    ...         spill.seal()
+    ...         again = [t.num_rows for t in spill]
+    ...     gone = not spill.path.exists()
+    >>> again, gone
+    ([2], True)
     """
 
-    def __init__(self, folder: str | Path, memory_limit: int = MEMORY_LIMIT) -> None:
+    def __init__(
+        self, folder: str | Path, memory_limit: int = MEMORY_LIMIT, read_once: bool = False
+    ) -> None:
         self.folder = Path(folder)
         self.memory_limit = memory_limit
+        self.read_once = read_once
+        self._read = False
+        self._remover: threading.Thread | None = None
+        self._remove_error: OSError | None = None
         self.path: Path | None = None  # the file, once there is one
         self._memory: list[pa.Table] = []
         self._bytes = 0
@@ -148,6 +176,10 @@ class BatchSpill:
     def __iter__(self) -> Iterator[pa.Table]:
         if not self._complete:
             raise DataError(f"{self.folder}: the spill is read before it was written whole")
+        if self.read_once:
+            if self._read:
+                raise DataError(f"{self.folder}: a spill read once is read again")
+            self._read = True
         if self.path is None:
             yield from self._memory
             return
@@ -156,12 +188,30 @@ class BatchSpill:
             for n in self._chunks:
                 batches = [reader.read_next_batch() for _ in range(n)]
                 yield pa.Table.from_batches(batches, schema=self._schema)
+        if self.read_once:  # (after the file is closed: its space is freed by the unlink)
+            self._remover = threading.Thread(
+                target=self._remove, name="sentencing-spill-remove", daemon=True
+            )
+            self._remover.start()
+
+    def _remove(self) -> None:
+        try:
+            if self.path is not None:
+                self.path.unlink(missing_ok=True)
+        except OSError as exc:  # (raised by close, in the thread that closes the spill)
+            self._remove_error = exc
 
     def close(self) -> None:
         """Forget the tables and remove the spill file (if there is one)."""
         with contextlib.suppress(OSError):  # (only after a failed write, already reported)
             self._close_file()
         self._memory = []
+        if self._remover is not None:
+            self._remover.join()
+            self._remover = None
+        error, self._remove_error = self._remove_error, None
+        if error is not None:
+            raise error
         if self.path is not None:
             self.path.unlink(missing_ok=True)
 

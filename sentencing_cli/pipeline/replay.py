@@ -893,9 +893,10 @@ def _fit_first(
     and the batches again, for the replay.
 
     The table is read and checked once: the stream's batches (either profile's) are kept in a
-    :class:`~sentencing_cli.data.spill.BatchSpill` in ``folder`` as they pass (removed when
-    ``stack`` closes) and read back from it: at 2 M cases of ``benchmarks/bench_generic.py``'s
-    table, writing the spill cost 0.27 s and reading it back 0.06 s, where reading, coercing and
+    :class:`~sentencing_cli.data.spill.BatchSpill` in ``folder`` as they pass and read back
+    from it, once (its file is removed as soon as the replay has read its last batch, and is
+    gone when ``stack`` closes): at 2 M cases of ``benchmarks/bench_generic.py``'s table,
+    writing the spill cost 0.27 s and reading it back 0.06 s, where reading, coercing and
     checking the Parquet file again cost 0.91 s (``benchmarks/RESULTS.md``). The fit featurises
     with a featuriser of its own, so the replay's featuriser starts fresh, as it would without
     the fit.
@@ -903,7 +904,7 @@ def _fit_first(
     from sentencing_cli.data.features import Featuriser
     from sentencing_cli.data.spill import BatchSpill
 
-    spill = stack.enter_context(BatchSpill(folder))
+    spill = stack.enter_context(BatchSpill(folder, read_once=True))
     again: Iterable[Any] = spill
     feat = _featuriser(spec)
     # three stages, each in a thread of its own: read and check; spill and featurise (into a
@@ -917,7 +918,9 @@ def _fit_first(
     kept = _spilled(checked, spill, _replay_columns(spec) if builtin else None)
     batches: Iterator[Any] = _in_ring(feat, kept, FIT_RING, builtin)
     if builtin:
-        derived = stack.enter_context(BatchSpill(folder, memory_limit=KNOWN_IN_MEMORY))
+        derived = stack.enter_context(
+            BatchSpill(folder, memory_limit=KNOWN_IN_MEMORY, read_once=True)
+        )
         levels: list[dict[str, list[str]]] = []
         batches = _kept_known(batches, feat, derived, levels)
         again = _with_known(spill, derived, levels)
