@@ -179,24 +179,59 @@ def test_the_spill_keeps_chunked_and_empty_tables(tmp_path: Path) -> None:
     assert back[0].column("x").num_chunks == 2
 
 
+def test_a_spill_in_many_files_gives_back_the_batches_exactly_and_again(tmp_path: Path) -> None:
+    src = sample_dir() / "cases.csv"
+    first = list(read_cases(src, batch_size=700))
+    with BatchSpill(tmp_path, memory_limit=0, segment_bytes=3 * first[0].nbytes) as spill:
+        list(spill.keep(read_cases(src, batch_size=700)))
+        sizes = [t.nbytes for t in first]
+        files, held = 0, None  # (a new file once the current one holds 3 tables' worth)
+        for n in sizes:
+            if held is None or held >= 3 * sizes[0]:
+                files, held = files + 1, 0
+            held += n
+        assert len(spill.paths) == files > 1
+        assert sorted(tmp_path.iterdir()) == sorted(spill.paths)
+        again, twice = list(spill), list(spill)
+    assert list(tmp_path.iterdir()) == []
+    for a, c, d in zip(first, again, twice, strict=True):
+        assert a.equals(c)
+        assert a.equals(d)
+        assert [col.num_chunks for col in a.columns] == [col.num_chunks for col in c.columns]
+
+
+def _gone(path: Path, seconds: float = 30.0) -> bool:
+    """Whether ``path`` disappears within ``seconds`` (removed by another thread)."""
+    end = time.monotonic() + seconds
+    while path.exists():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 @pytest.mark.parametrize("memory_limit", [0, 10**9])  # on disk, in memory
-def test_a_spill_read_once_is_removed_after_its_last_batch_before_close(
+def test_a_spill_read_once_removes_each_file_after_its_last_table_before_close(
     memory_limit: int, tmp_path: Path
 ) -> None:
     tables = [pa.table({"x": list(range(i, i + 3))}) for i in range(0, 30, 3)]
-    with BatchSpill(tmp_path, memory_limit, read_once=True) as spill:
+    size = tables[0].nbytes
+    with BatchSpill(tmp_path, memory_limit, read_once=True, segment_bytes=4 * size) as spill:
         list(spill.keep(tables))
+        paths = list(spill.paths)
+        assert len(paths) == (3 if memory_limit == 0 else 0)  # 4 + 4 + 2 tables
         reader = iter(spill)
-        got = [next(reader) for _ in tables]
-        # every batch read, the generator not yet finished: the file is still there
-        assert (spill.path is not None and spill.path.exists()) == (memory_limit == 0)
-        assert next(reader, None) is None  # the end: removal starts (in the background)
-        remover = spill._remover
-        assert (remover is not None) == (memory_limit == 0)
-        if remover is not None:
-            remover.join(timeout=30)
-            assert not remover.is_alive()
-            assert list(tmp_path.iterdir()) == []  # gone before close
+        got = [next(reader) for _ in range(4)]  # the first file's tables
+        if paths:
+            assert paths[0].exists()  # its last table read, the file not yet closed
+            got.append(next(reader))  # the first table of the second file: the first goes
+            assert _gone(paths[0])
+            assert paths[1].exists()
+            assert paths[2].exists()
+        got += list(reader)
+        if paths:
+            assert _gone(paths[1])
+            assert _gone(paths[2])
         with pytest.raises(DataError, match="read once is read again"):
             list(spill)
     assert [t.equals(u) for t, u in zip(got, tables, strict=True)] == [True] * len(tables)
