@@ -270,3 +270,64 @@ def test_an_unstaged_replay_creates_its_folder(tmp_path: Path) -> None:
     assert {p.name for p in out.iterdir()} == {
         "manifest.json", "predictions.parquet", "references.parquet", "state_proposed.json",
     }  # fmt: skip
+
+
+def _fsync_recorder(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """Record the path of every file ``os.fsync`` flushes (then flush it)."""
+    seen: list[str] = []
+    real = os.fsync
+
+    def record(fd: int) -> None:
+        seen.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", record)
+    return seen
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc/self/fd")
+def test_a_staged_file_is_flushed_once_by_the_commit_and_a_plain_one_at_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    seen = _fsync_recorder(monkeypatch)
+    final = tmp_path / "out"
+    with StagedDir(final, ["m.json", "tables/a.csv"]) as stage:
+        (stage.path / "tables").mkdir()
+        write_text(stage.path / "m.json", "{}\n")
+        write_text(stage.path / "tables" / "a.csv", "x\n")
+        assert seen == []  # not while it is staged: the commit flushes the folder
+        staging = Path(os.path.realpath(stage.path))
+    flushed = sorted(Path(p).relative_to(staging).as_posix() for p in seen)
+    assert flushed == ["m.json", "tables/a.csv"]  # each once, before the swap
+    assert _tree(final) == {"m.json": "{}\n", "tables/a.csv": "x\n"}
+    seen.clear()
+    write_text(tmp_path / "plain.txt", "y\n")  # outside any staging folder: flushed at once
+    assert len(seen) == 1
+    assert Path(seen[0]).name.startswith(".plain.txt.")  # (the temporary file, before rename)
+    assert not atomic._STAGING  # the block has ended
+
+
+def test_a_full_disk_found_by_the_commit_names_the_final_file_and_changes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    final = tmp_path / "out"
+    _make(final, OLD)
+
+    def full(fd: int) -> None:
+        raise OSError(28, "No space left on device")
+
+    def write_new() -> None:
+        with StagedDir(final, list(NEW), force=True) as stage:
+            for rel, text in NEW.items():
+                (stage.path / rel).parent.mkdir(parents=True, exist_ok=True)
+                write_text(stage.path / rel, text)
+            monkeypatch.setattr(os, "fsync", full)  # (a delayed write failing at the flush)
+
+    with pytest.raises(OSError, match="No space left") as info:
+        write_new()
+    assert info.value.filename is not None
+    assert Path(info.value.filename).parent in (final, final / "tables")
+    assert Path(info.value.filename).relative_to(final).as_posix() in NEW
+    monkeypatch.undo()
+    assert _tree(final) == OLD  # the old folder, untouched
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".out.staging")] == []

@@ -128,11 +128,27 @@ def with_filename(exc: OSError, path: Path) -> OSError:
     return OSError(exc.errno, os.strerror(exc.errno), str(path))
 
 
+#: The staging folders of the :class:`StagedDir` blocks open in this process (real paths).
+_STAGING: set[str] = set()
+
+
+def _in_staging(folder: Path) -> bool:
+    """Whether ``folder`` is, or is inside, the staging folder of an open :class:`StagedDir`."""
+    if not _STAGING:
+        return False
+    real = os.path.realpath(folder)
+    return any(real == s or real.startswith(s + os.sep) for s in _STAGING)
+
+
 def write_bytes(path: str | Path, data: bytes, *, force: bool = False) -> None:
     """Write ``data`` to ``path`` atomically (temporary file in the same folder + rename).
 
-    A write that fails (a full disk, a file-size limit) raises an :class:`OSError` naming
-    ``path`` and leaves no temporary file behind.
+    The file is flushed to disk (``fsync``) before the rename, unless it is written into the
+    staging folder of an open :class:`StagedDir`: its commit flushes every file of the folder
+    before the folder is swapped in, so a file flushed here would be flushed twice (on ext4, each
+    ``fsync`` of a small file waited 0.1-0.2 s for the journal while a 10 M-case replay's
+    predictions were being written back). A write that fails (a full disk, a file-size limit)
+    raises an :class:`OSError` naming ``path`` and leaves no temporary file behind.
     """
     p = Path(path)
     check_absent(p, force)
@@ -141,7 +157,8 @@ def write_bytes(path: str | Path, data: bytes, *, force: bool = False) -> None:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
-            os.fsync(fh.fileno())
+            if not _in_staging(p.parent):
+                os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, p)
     except OSError as exc:
@@ -483,16 +500,20 @@ def _carry(src: Path, dst: Path) -> None:
 
 
 def _fsync_tree(root: Path) -> None:
+    """Flush every file under ``root`` to disk (a failure names the file)."""
     for dirpath, _, files in os.walk(root):
         for f in files:
             p = os.path.join(dirpath, f)
             if os.path.islink(p):
                 continue
-            fd = os.open(p, os.O_RDONLY)
             try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+                fd = os.open(p, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+            except OSError as exc:  # (a full disk can show first here, for a delayed write)
+                raise with_filename(exc, Path(p)) from None
 
 
 class StagedDir:
@@ -564,6 +585,8 @@ class StagedDir:
             stack.close()
             raise
         self._lock = stack
+        self._staging = os.path.realpath(self.path)
+        _STAGING.add(self._staging)  # (its files are flushed by the commit: write_bytes)
         return self
 
     def _owned(self, name: str) -> bool:
@@ -593,10 +616,15 @@ class StagedDir:
     ) -> None:
         try:
             if exc_type is None:
-                self.commit()
+                try:
+                    self.commit()
+                except OSError as failed:  # (named by its place in the final folder)
+                    self._rename_filename(failed)
+                    raise
             elif isinstance(exc, OSError):
                 self._rename_filename(exc)
         finally:
+            _STAGING.discard(getattr(self, "_staging", ""))
             try:
                 shutil.rmtree(self.path, ignore_errors=True)
             finally:
