@@ -81,11 +81,13 @@ OPTIONAL: dict[str, list[str]] = {
         "tests/test_algorithms.py",
     ],
     # test_algorithms.py: replay()'s references path (_replay_reference) and the learners'
-    # states; without it 100 of 187 mutants survived (docs/development.md)
+    # states; without it 100 of 187 mutants survived (docs/development.md); test_online_inputs.py:
+    # the checks and messages before the kernel, its dispatch, the state after a divergence
     "engine/online.py": [
         "tests/test_kernel.py",
         "tests/test_stepsize.py",
         "tests/test_algorithms.py",
+        "tests/test_online_inputs.py",
     ],
 }
 
