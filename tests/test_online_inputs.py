@@ -97,6 +97,9 @@ def test_bounds_out_of_order_name_the_case_only_when_they_are_per_case() -> None
     # one bound per case against a shared one: the first case out of order is named
     _refused("case 1: saturation bounds need lower < upper, got 0.0 >= -1.0", phi, y,
              config=SATURATED, lower=0.0, upper=np.array([1.0, -1.0, -2.0]))  # fmt: skip
+    two = np.ones((2, 2))
+    _refused("case 0: saturation bounds need lower < upper, got 1.0 >= 1.0", two, np.ones(2),
+             config=SATURATED, lower=np.array([1.0, 0.0]), upper=np.ones(2))  # fmt: skip
     # a single case: there is no other case to tell it from
     _refused("saturation bounds need lower < upper, got 3.0 >= 1.0", np.ones((1, 2)), np.ones(1),
              config=SATURATED, lower=np.array([3.0]), upper=np.array([1.0]))  # fmt: skip
