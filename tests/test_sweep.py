@@ -436,8 +436,11 @@ def test_a_local_cluster_maps_the_files_and_runs_quietly(
     assert a.read_bytes() == b.read_bytes()
 
 
-def test_an_existing_scheduler_by_address(cases: Path, tmp_path: Path) -> None:
-    """``--scheduler tcp://HOST:PORT``: a cluster started outside the sweep (on loopback)."""
+def test_an_existing_scheduler_by_address(
+    cases: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--scheduler tcp://HOST:PORT``: a cluster started outside the sweep (on loopback); its
+    workers inherited this process's pins, so no note about their machine code."""
     distributed = _dask()
     args: dict[str, Any] = {"grid": ["mu=0.1,0.3"], "orders": 1}
     sweep_cases(cases, tmp_path / "a", workers=0, **args)
@@ -453,6 +456,60 @@ def test_an_existing_scheduler_by_address(cases: Path, tmp_path: Path) -> None:
         sweep_cases(cases, tmp_path / "b", scheduler=address, **args)
     a, b = (tmp_path / "a" / "cells.parquet"), (tmp_path / "b" / "cells.parquet")
     assert a.read_bytes() == b.read_bytes()
+    assert "machine code" not in capsys.readouterr().err
+
+
+def test_workers_on_other_machine_code_are_named_once(
+    cases: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A worker whose OpenBLAS runs other kernels than this process's (started with another
+    ``OPENBLAS_CORETYPE``): the sweep says so in one note, before its first cells, and runs."""
+    distributed = _dask()
+    from sentencing_cli.engine.codegen import machine_code
+
+    here = machine_code()
+    if here["blas"] in ("-", "sandybridge"):
+        pytest.skip(f"numpy's BLAS here is {here['blas']!r}: no other OpenBLAS kernels to ask for")
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Sandybridge")  # (the workers inherit it)
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+            silence_logs=50,
+        ) as cluster,
+        executors.DaskCluster(cluster.scheduler_address) as dask,
+    ):  # fmt: skip
+        sweep_cases(cases, tmp_path / "b", executor=dask, grid=["mu=0.1"], orders=1)
+        assert dask.check_machine_code() is None  # (once per cluster)
+    err = capsys.readouterr().err
+    notes = [line for line in err.splitlines() if "machine code" in line]
+    assert len(notes) == 1, err
+    assert notes[0].startswith("note: 1 of 1 Dask workers run other machine code than this")
+    assert "OpenBLAS sandybridge" in notes[0]
+    assert f"here: numba {here['numba']}, OpenBLAS {here['blas']}" in notes[0]
+    sweep_cases(cases, tmp_path / "a", workers=0, grid=["mu=0.1"], orders=1)
+    assert len(cells(tmp_path / "b")) == len(cells(tmp_path / "a")) > 0  # (and it ran)
+
+
+def test_the_machine_code_note_counts_and_names_the_first_other_worker() -> None:
+    from sentencing_cli.engine.codegen import machine_code_note
+
+    here = {"numba": "x86-64-v3", "blas": "haswell"}
+    workers = {
+        "tcp://c:1": {"numba": "host znver4", "blas": "skylakex"},
+        "tcp://a:1": here,
+        "tcp://b:1": {"numba": "host icelake-server", "blas": "haswell"},
+    }
+    note = machine_code_note(here, workers)
+    assert note is not None
+    assert note.startswith(
+        "2 of 3 Dask workers run other machine code than this process (tcp://b:1: numba host"
+        " icelake-server, OpenBLAS haswell and 1 more; here: numba x86-64-v3, OpenBLAS haswell)"
+    )
+    assert note.endswith(
+        "start the workers with NUMBA_CPU_NAME=x86-64-v3 NUMBA_CPU_FEATURES="
+        " OPENBLAS_CORETYPE=Haswell (docs/sweep.md)"
+    )
+    assert machine_code_note(here, {}) is None
 
 
 def test_without_dask_the_error_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -70,6 +70,8 @@ __all__ = [
     "BLAS_THREAD_TIMEOUT",
     "CPU_NAME",
     "V3_FLAGS",
+    "machine_code",
+    "machine_code_note",
     "pin_blas_core",
     "pin_numba_target",
     "quiet_blas_threads",
@@ -194,3 +196,63 @@ def quiet_blas_threads(environ: MutableMapping[str, str] | None = None) -> str |
         return None
     env["OPENBLAS_THREAD_TIMEOUT"] = BLAS_THREAD_TIMEOUT
     return BLAS_THREAD_TIMEOUT
+
+
+def machine_code() -> dict[str, str]:
+    """The machine code this process's engine runs, as numba and numpy's OpenBLAS report it:
+    ``numba``, the CPU numba compiles for (``x86-64-v3`` when pinned, else the host's model, e.g.
+    ``host znver4``), and ``blas``, the kernels numpy's OpenBLAS runs (``haswell``, ``skylakex``,
+    ...; ``-`` for another BLAS). Imports numba, numpy and threadpoolctl: for a sweep's workers
+    (``pipeline/executors.py``), whose results are the same bits as this process's only when
+    these are the same.
+    """
+    import numpy as np
+    from numba.core import config
+
+    cpu = config.CPU_NAME or ""
+    features = config.CPU_FEATURES
+    if not cpu:
+        import llvmlite.binding as llvm
+
+        cpu = f"host {llvm.get_host_cpu_name()}"
+    elif features is not None and features != "":
+        cpu = f"{cpu} {features}"
+    from threadpoolctl import threadpool_info
+
+    np.ones(1) @ np.ones(1)  # (numpy's BLAS is loaded with numpy; touched, to be sure)
+    found = [i for i in threadpool_info() if i.get("internal_api") == "openblas"]
+    # numpy's own (a wheel's numpy.libs/...openblas...), else the one it links to
+    mine = [i for i in found if "numpy" in str(i.get("filepath", ""))] or found
+    blas = str(mine[0].get("architecture", "-")).lower() if mine else "-"
+    return {"numba": cpu, "blas": blas}
+
+
+def machine_code_note(here: dict[str, str], workers: dict[str, dict[str, str]]) -> str | None:
+    """A note for the workers (address -> :func:`machine_code`) that run other machine code than
+    ``here`` (this process): their cells may differ from a local sweep in the last bits. None
+    when every worker runs this process's.
+
+    >>> here = {"numba": "x86-64-v3", "blas": "haswell"}
+    >>> machine_code_note(here, {"tcp://a": here, "tcp://b": here}) is None
+    True
+    >>> print(machine_code_note(here, {"tcp://a": here, "tcp://b": {**here, "blas": "skylakex"}}))
+    1 of 2 Dask workers run other machine code than this process (tcp://b: numba x86-64-v3, \
+OpenBLAS skylakex; here: numba x86-64-v3, OpenBLAS haswell): their cells may differ from a local \
+sweep in the last digits; start the workers with NUMBA_CPU_NAME=x86-64-v3 NUMBA_CPU_FEATURES= \
+OPENBLAS_CORETYPE=Haswell (docs/sweep.md)
+    """
+    other = {a: m for a, m in sorted(workers.items()) if m != here}
+    if not other:
+        return None
+
+    def say(m: dict[str, str]) -> str:
+        return f"numba {m.get('numba', '?')}, OpenBLAS {m.get('blas', '?')}"
+
+    first, code = next(iter(other.items()))
+    more = f" and {len(other) - 1} more" if len(other) > 1 else ""
+    return (
+        f"{len(other)} of {len(workers)} Dask workers run other machine code than this process"
+        f" ({first}: {say(code)}{more}; here: {say(here)}): their cells may differ from a local"
+        f" sweep in the last digits; start the workers with NUMBA_CPU_NAME={CPU_NAME}"
+        f" NUMBA_CPU_FEATURES= OPENBLAS_CORETYPE={BLAS_CORE} (docs/sweep.md)"
+    )

@@ -356,6 +356,7 @@ class DaskCluster(Executor):
                 f"--scheduler needs Dask distributed, which is not installed: {DASK_EXTRA_HINT}"
             ) from None
         self._cluster = None
+        self._checked = False  # (check_machine_code)
         if scheduler == "dask-local":
             self.workers = workers or os.cpu_count() or 1
             with _local_cluster_settings(tune):
@@ -384,6 +385,23 @@ class DaskCluster(Executor):
     def start(self) -> None:
         self._client.run(_warm, 0)
 
+    def check_machine_code(self) -> str | None:
+        """Say so (a ``note:`` line, returned too) when some worker runs other machine code than
+        this process (numba's target CPU, numpy's OpenBLAS kernels: ``engine/codegen.py``): a
+        worker started elsewhere may have imported numba or numpy before the package could pin
+        them, and its cells may then differ from a local sweep's in the last bits. Once per
+        cluster, before its first cells."""
+        from sentencing_cli.engine.codegen import machine_code, machine_code_note
+        from sentencing_cli.io.atomic import notify
+
+        if self._checked:
+            return None
+        self._checked = True
+        note = machine_code_note(machine_code(), self._client.run(machine_code))
+        if note is not None:
+            notify(note)
+        return note
+
     def run(self, tasks: list[Task], datasets: Mapping[str, Path]) -> Iterator[tuple[int, Any]]:
         """Submit the cells in chunks of up to :data:`DASK_CELLS_PER_TASK` cells of one data
         set (at least four chunks per worker when there are enough cells): Dask costs a few
@@ -391,6 +409,7 @@ class DaskCluster(Executor):
         among its cells. Results are yielded per cell as each chunk finishes."""
         from distributed import as_completed
 
+        self.check_machine_code()
         client = self._client
         chunks = _chunks(tasks, self.workers)
         remaining: dict[str, int] = {}
