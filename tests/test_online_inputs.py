@@ -227,3 +227,72 @@ def test_a_divergence_at_an_early_case_keeps_the_state_before_it(at: int) -> Non
     assert last.n_seen == at
     before = state if at == 0 else replay(phi[:at], y[:at], state, lower=0.0, upper=1.0).state
     assert last.to_json() == before.to_json()
+
+
+# ------------------------------------------------------------------------ the references' path
+def test_group_median_without_a_label_per_case_is_refused_in_these_words() -> None:
+    cfg = EngineConfig(rule="group_median")
+    message = "group_median needs a group label for every case"
+    _refused(message, np.ones((3, 2)), np.ones(3), config=cfg)
+    _refused(message, np.ones((3, 2)), np.ones(3), config=cfg, groups=np.array(["a", "b"]))
+
+
+def test_hindsight_ols_fits_once_and_a_later_chunk_predicts_with_that_fit() -> None:
+    """One call fits the arrays it is given (y = 1 + 2 x exactly here) and marks its state
+    fitted; a second chunk from that state predicts with the same theta, not a fit of its own."""
+    cfg = EngineConfig(model="linear", rule="hindsight_ols")
+    phi = np.array([[1.0, 0.0], [1.0, 1.0], [1.0, 2.0]])
+    first = replay(phi, np.array([1.0, 3.0, 5.0]), config=cfg)
+    np.testing.assert_allclose(first.state.theta, [1.0, 2.0], atol=1e-12)
+    np.testing.assert_allclose(first.predictions, [1.0, 3.0, 5.0], atol=1e-12)
+    assert first.state.aux == {"fitted": True}
+    # a later chunk whose own fit would be y = 10 - x: predicted with 1 + 2 x, and not refitted
+    later_phi = np.array([[1.0, 3.0], [1.0, 4.0]])
+    later = replay(later_phi, np.array([7.0, 6.0]), first.state)
+    np.testing.assert_allclose(later.predictions, [7.0, 9.0], atol=1e-12)
+    np.testing.assert_array_equal(later.state.theta, first.state.theta)
+    assert later.state.aux == {"fitted": True}
+    assert (later.state.n_seen, later.state.k) == (5, 5)
+
+
+def test_hindsight_ols_adds_a_shared_or_a_per_case_offset() -> None:
+    cfg = EngineConfig(model="linear", rule="hindsight_ols")
+    state = online.fitted_ols_state(EngineState.initial(cfg, 2), np.array([1.0, 2.0]))
+    phi = np.array([[1.0, 0.0], [1.0, 1.0], [1.0, 2.0]])
+    shared = replay(phi, np.zeros(3), state, offset=10.0)
+    np.testing.assert_allclose(shared.predictions, [11.0, 13.0, 15.0], atol=1e-12)
+    each = replay(phi, np.zeros(3), state, offset=np.array([0.0, 10.0, 20.0]))
+    np.testing.assert_allclose(each.predictions, [1.0, 13.0, 25.0], atol=1e-12)
+
+
+def test_fitted_ols_state_sets_the_fit_on_a_copy() -> None:
+    cfg = EngineConfig(model="linear", rule="hindsight_ols")
+    state = EngineState.initial(cfg, 2)
+    theta = np.array([3.0, -1.0])
+    fitted = online.fitted_ols_state(state, theta)
+    theta[0] = 99.0  # (the caller's array is not the state's)
+    assert fitted.theta.tolist() == [3.0, -1.0]
+    assert fitted.aux == {"fitted": True}
+    assert state.aux == {"fitted": False}
+    assert state.theta.tolist() == [0.0, 0.0]
+    assert fitted.config == cfg
+    res = replay(np.array([[1.0, 2.0]]), np.array([0.0]), fitted)  # predicts, does not refit
+    assert res.predictions.tolist() == [1.0]
+
+
+@pytest.mark.parametrize(("loss", "expected"), [("squared", [9.0, 4.0]), ("absolute", [3.0, 2.0])])
+def test_a_references_losses_are_its_configs_loss_of_each_prediction(
+    loss: str, expected: list[float]
+) -> None:
+    """The running mean of the cases learned so far predicts 0 (none yet), 0 (case 0 is not
+    learned from), 3, then (3 + 1) / 2 = 2; the losses of the learned cases 1 and 2 are the
+    config's loss of (3 - 0) and (1 - 3); NaN where a case is not learned from."""
+    cfg = EngineConfig(rule="mean", loss=loss)
+    y = np.array([1.0, 3.0, 1.0, 2.0])
+    learn = np.array([False, True, True, False])
+    res = replay(np.ones((4, 1)), y, config=cfg, learn=learn)
+    assert res.predictions.tolist() == [0.0, 0.0, 3.0, 2.0]
+    got = res.losses.tolist()
+    assert np.isnan(got[0])
+    assert np.isnan(got[3])
+    assert got[1:3] == expected
