@@ -206,7 +206,7 @@ def machine_code() -> dict[str, str]:
     (``pipeline/executors.py``), whose results are the same bits as this process's only when
     these are the same.
     """
-    import numpy as np
+    import numpy  # noqa: F401  (its OpenBLAS is loaded with it)
     from numba.core import config
 
     cpu = config.CPU_NAME or ""
@@ -219,7 +219,6 @@ def machine_code() -> dict[str, str]:
         cpu = f"{cpu} {features}"
     from threadpoolctl import threadpool_info
 
-    np.ones(1) @ np.ones(1)  # (numpy's BLAS is loaded with numpy; touched, to be sure)
     found = [i for i in threadpool_info() if i.get("internal_api") == "openblas"]
     # numpy's own (a wheel's numpy.libs/...openblas...), else the one it links to
     mine = [i for i in found if "numpy" in str(i.get("filepath", ""))] or found

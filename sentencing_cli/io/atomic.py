@@ -552,6 +552,7 @@ class StagedDir:
         self.volatile = set(volatile)
         self.owns = {rel.split("/")[0] for rel in self.outputs} | set(owns)
         self.path = Path()  # set by __enter__
+        self._staging = ""  # its real path, registered in _STAGING while the block runs
         self._lock: contextlib.ExitStack | None = None
 
     # -- entry
@@ -624,7 +625,7 @@ class StagedDir:
             elif isinstance(exc, OSError):
                 self._rename_filename(exc)
         finally:
-            _STAGING.discard(getattr(self, "_staging", ""))
+            _STAGING.discard(self._staging)
             try:
                 shutil.rmtree(self.path, ignore_errors=True)
             finally:
