@@ -36,7 +36,6 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-import threading
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from types import TracebackType
@@ -46,6 +45,7 @@ import pyarrow as pa
 
 from sentencing_cli.errors import DataError
 from sentencing_cli.io.atomic import with_filename
+from sentencing_cli.io.background import Behind
 
 __all__ = ["BatchSpill"]
 
@@ -112,9 +112,7 @@ class BatchSpill:
         self._writer: pa.ipc.RecordBatchStreamWriter | None = None
         self._complete = False
         self._read = False
-        self._removing: list[Path | None] = []  # files read once, for the remover (None: end)
-        self._remover: threading.Thread | None = None
-        self._wake = threading.Condition()
+        self._remover: Behind[Path] | None = None  # removes the files read once, in order
         self._remove_error: OSError | None = None
         self.n_rows = 0
 
@@ -220,29 +218,17 @@ class BatchSpill:
 
     def _remove_later(self, path: Path) -> None:
         """Hand ``path`` to the remover thread (started on the first file)."""
-        with self._wake:
-            self._removing.append(path)
-            self._wake.notify()
-        if self._remover is None:
-            self._remover = threading.Thread(
-                target=self._remove, name="sentencing-spill-remove", daemon=True
-            )
-            self._remover.start()
+        if self._remover is None:  # (never waits: room for every file)
+            self._remover = Behind(self._remove, len(self.paths), "sentencing-spill-remove")
+        self._remover.put(path)
 
-    def _remove(self) -> None:
-        """The remover thread: unlink the files handed to it, in order, until ``None``."""
-        while True:
-            with self._wake:
-                while not self._removing:
-                    self._wake.wait()
-                path = self._removing.pop(0)
-            if path is None:
-                return
-            try:
-                path.unlink(missing_ok=True)
-            except OSError as exc:  # (raised by close, in the thread that closes the spill)
-                if self._remove_error is None:
-                    self._remove_error = exc
+    def _remove(self, path: Path) -> None:
+        """In the remover thread: unlink ``path``; a failure is kept for :meth:`close`."""
+        try:
+            path.unlink(missing_ok=True)
+        except OSError as exc:
+            if self._remove_error is None:
+                self._remove_error = exc
 
     def close(self) -> None:
         """Forget the tables and remove the spill files (waiting for the remover thread)."""
@@ -250,10 +236,7 @@ class BatchSpill:
             self._close_file()
         self._memory = []
         if self._remover is not None:
-            with self._wake:
-                self._removing.append(None)
-                self._wake.notify()
-            self._remover.join()
+            self._remover.close()  # (every file handed to it removed, or its failure kept)
             self._remover = None
         error, self._remove_error = self._remove_error, None
         if error is not None:

@@ -215,7 +215,7 @@ def machine_code() -> dict[str, str]:
         import llvmlite.binding as llvm
 
         cpu = f"host {llvm.get_host_cpu_name()}"
-    elif features is not None and features != "":
+    elif features:
         cpu = f"{cpu} {features}"
     from threadpoolctl import threadpool_info
 
