@@ -198,8 +198,11 @@ def stages() -> None:
                            '"figures (drawn here: all)")\n', "")  # fmt: skip
     print(f"load average: {load()}; {os.environ.get('SENTENCING_FIGURE_WORKERS', 'default')}"
           " figure workers")  # fmt: skip
-    subprocess.run([sys.executable, "-c", code, str(tmp / "warm")], cwd=ROOT, check=True)
-    subprocess.run([sys.executable, "-c", code, str(tmp / "r")], cwd=ROOT, check=True)
+    # (an ordinary exit: the command's own quick exit would skip the table printed after it)
+    env = {**os.environ, "SENTENCING_ORDINARY_EXIT": "1"}
+    warm = [sys.executable, "-c", code, str(tmp / "warm")]
+    subprocess.run(warm, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([sys.executable, "-c", code, str(tmp / "r")], cwd=ROOT, env=env, check=True)
     shutil.rmtree(tmp, ignore_errors=True)
 
 
