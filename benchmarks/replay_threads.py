@@ -9,6 +9,13 @@ spills' removal, the commit) and every thread's CPU time read as it ends
 ``pipeline/replay.py``). Wall-clock marks count from the start of this script; the CPU seconds
 of a phase of the main thread are the main thread's only (the others run beside it).
 
+Per thread it also prints the wall seconds the thread was alive, and those it spent blocked
+putting into or getting from the queues between the stages (``queue.Queue``, what
+``io/background.py`` uses): what is left of a thread's life after its CPU and its waits on the
+queues is time it was runnable and not running (waiting for the GIL or for a core). The CPU of
+threads Python does not know (Arrow's pool decoding the input, OpenBLAS's) is the process's
+CPU less every Python thread's.
+
 Usage (from the repository root; the output folder must not exist)::
 
     sentencing sample --n 10000000 --out s10m.parquet
@@ -18,6 +25,7 @@ Usage (from the repository root; the output folder must not exist)::
 from __future__ import annotations
 
 import os
+import queue
 import sys
 import threading
 import time
@@ -41,6 +49,9 @@ def main() -> None:
     marks: list[tuple[float, str]] = []
     phases: dict[str, list[float]] = {}  # name -> [calls, main-thread CPU s, wall s]
     thread_cpu: dict[str, float] = {}
+    thread_wall: dict[str, float] = {}
+    blocked: dict[tuple[str, str], float] = {}  # (thread, "put" or "get") -> wall s
+    lock = threading.Lock()
 
     def timed(owner: Any, name: str) -> None:
         inner: Callable[..., Any] = getattr(owner, name)
@@ -69,12 +80,31 @@ def main() -> None:
     run = threading.Thread.run
 
     def counted_run(self: threading.Thread) -> None:
+        w = time.perf_counter()
         try:
             run(self)
         finally:
             thread_cpu[self.name] = thread_cpu.get(self.name, 0.0) + time.thread_time()
+            thread_wall[self.name] = thread_wall.get(self.name, 0.0) + time.perf_counter() - w
 
     threading.Thread.run = counted_run  # type: ignore[method-assign]
+
+    def waits(kind: str) -> None:
+        inner: Callable[..., Any] = getattr(queue.Queue, kind)
+
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            w = time.perf_counter()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                key = (threading.current_thread().name, kind)
+                with lock:
+                    blocked[key] = blocked.get(key, 0.0) + time.perf_counter() - w
+
+        setattr(queue.Queue, kind, wrapper)
+
+    waits("put")
+    waits("get")
     sys.argv = ["sentencing", "replay", cases, "--out", out, "--quiet", *extra]
     w0, c0 = time.perf_counter(), time.process_time()
     try:
@@ -89,9 +119,20 @@ def main() -> None:
     print("\n| phase (main thread) | calls | CPU s | wall s |\n|---|---:|---:|---:|")
     for name, (n, c, w) in phases.items():
         print(f"| {name} | {n} | {c:.2f} | {w:.2f} |")
-    print("\n| thread | CPU s |\n|---|---:|")
-    for name, c in sorted(thread_cpu.items(), key=lambda kv: -kv[1]):
-        print(f"| {name} | {c:.2f} |")
+    print(
+        "\n| thread | alive s | CPU s | blocked putting s | blocked getting s | the rest s |"
+        "\n|---|---:|---:|---:|---:|---:|"
+    )
+    rows = [(n, thread_wall[n], c) for n, c in thread_cpu.items()]
+    rows.sort(key=lambda row: -row[2])
+    rows.append((threading.main_thread().name, wall, time.thread_time()))
+    for name, alive, c in rows:
+        put, got = blocked.get((name, "put"), 0.0), blocked.get((name, "get"), 0.0)
+        # (threads of one name are summed; a thread's timed gets may overlap another's)
+        rest = alive - c - put - got
+        print(f"| {name} | {alive:.2f} | {c:.2f} | {put:.2f} | {got:.2f} | {rest:.2f} |")
+    others = cpu - sum(thread_cpu.values()) - time.thread_time()
+    print(f"| threads Python does not know (Arrow's, OpenBLAS's) | | {others:.2f} | | | |")
     print("\ntimeline (s from the start of this script):")
     for t, what in marks:
         print(f"  {t:7.2f} {what}")
