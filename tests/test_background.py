@@ -494,6 +494,42 @@ def test_a_failing_references_writer_leaves_nothing(
     assert not [t for t in threading.enumerate() if t.name.startswith("sentencing-")]
 
 
+@pytest.mark.parametrize("writer", ["PredictionWriter", "ReferenceWriter"])
+def test_a_full_disk_is_reported_not_the_failed_close_after_it(
+    writer: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # What a full disk does to Arrow's writer: the row group that does not fit fails with
+    # ENOSPC, and the file is closed under it, so finishing it at the end fails again with an
+    # ArrowInvalid ("Operation on closed file"). The replay must report the first error, named
+    # by its place in the final folder, not the second (it was a traceback: not an OSError).
+    import errno
+
+    klass = getattr(rp, writer)
+    original = rp.PredictionWriter._flush  # (ReferenceWriter's too: it inherits it)
+    closed: set[int] = set()
+
+    def flush(self: rp.PredictionWriter, final: bool) -> None:
+        if type(self) is not klass:  # (the other writer's disk has room)
+            return original(self, final)
+        if id(self) in closed:
+            raise pa.ArrowInvalid("Operation on closed file")
+        if self._n_pending >= rp.PREDICTION_ROW_GROUP or final:
+            closed.add(id(self))
+            raise OSError(errno.ENOSPC, "No space left on device", str(self.path))
+        original(self, final)
+
+    monkeypatch.setattr(rp.PredictionWriter, "_flush", flush)
+    monkeypatch.setattr(rp, "PREDICTION_ROW_GROUP", 1000)  # (row groups fill in the writer)
+    out = tmp_path / "run"
+    with pytest.raises(OSError, match="No space left") as info:
+        rp.replay_to_dir(sample_dir() / "cases.csv", out, engine_configs(), batch_size=500)
+    assert info.value.errno == errno.ENOSPC
+    name = "predictions.parquet" if writer == "PredictionWriter" else "references.parquet"
+    assert info.value.filename == str(out / name)  # the final folder's, not the staging one
+    assert list(tmp_path.iterdir()) == []
+    assert not [t for t in threading.enumerate() if t.name.startswith("sentencing-")]
+
+
 def test_a_check_left_early_stops_its_parsing_thread() -> None:
     # TableCheck parses the table one batch ahead in a thread: leaving the batches early (an
     # error further on, Ctrl-C) stops that thread too

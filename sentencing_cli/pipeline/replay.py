@@ -1045,6 +1045,7 @@ def _replay_pass(
         if ref_behind is not None:
             ref_behind.put((batch, preds))
 
+    done = False
     try:
         # reading, checking and featurising run ahead, writing behind, each in a thread of its
         # own; the kernels in this one (see io/background.py)
@@ -1062,12 +1063,9 @@ def _replay_pass(
                 states = replay_delayed(batches, states, times, sink=put)
             else:
                 states = replay_batches(batches, states, sink=put)
+        done = True
     finally:
-        # (a writer still running was interrupted mid-write: the staging folder goes whole)
-        if not behind.running:
-            writer.close()
-        if ref_writer is not None and ref_behind is not None and not ref_behind.running:
-            ref_writer.close()
+        _close_writers([(writer, behind), (ref_writer, ref_behind)], done)
     if counts.read == 0:
         raise DataError(f"{cases}: the table has no cases")
     states = _with_meta(states, feat, counts, stream.source_sha256)
@@ -1104,6 +1102,26 @@ def _replay_pass(
     }
     write_json(folder / MANIFEST, manifest, sort_keys=True)
     return manifest
+
+
+def _close_writers(writers: list[tuple[Any, Behind[Any] | None]], done: bool) -> None:
+    """Close each writer whose thread has stopped (one still running was interrupted mid-write:
+    it is left to the staging folder, which goes whole).
+
+    After a replay that ``done``, each file is finished (its last row group, its footer) and a
+    failure is raised. After a failure the staging folder goes whole, so each writer is closed
+    quietly: flushing into a file whose disk filled up fails again (Arrow: "Operation on closed
+    file"), and that second error must not replace the first, which names the file and the
+    cause.
+    """
+    for writer, behind in writers:
+        if writer is None or behind is None or behind.running:
+            continue
+        if done:
+            writer.close()
+        else:
+            with contextlib.suppress(Exception):
+                writer.close()
 
 
 #: Share of cases outside their bounds above which ``run``/``replay`` warn (built-in profile:
