@@ -99,9 +99,10 @@ def test_a_fault_at_any_step_leaves_the_old_folder_or_the_new_one(
         _write_new(final, force=True)  # committed: the failed clean-up is only reported
         assert "the previous version could not be removed" in capsys.readouterr().err
         assert _tree(final) == {**NEW, "notes.txt": "the user's own notes\n"}
-    elif step in AFTER_SWAP:  # Ctrl-C after the swap: committed, then interrupted
-        with pytest.raises(KeyboardInterrupt):
-            _write_new(final, force=True)
+    elif step in AFTER_SWAP:  # Ctrl-C after the swap: committed, so not a failure
+        _write_new(final, force=True)
+        err = capsys.readouterr().err
+        assert "is complete; interrupted while the previous version was being removed" in err
         assert _tree(final) == {**NEW, "notes.txt": "the user's own notes\n"}
     else:
         with pytest.raises(type(fault)):

@@ -703,6 +703,10 @@ class StagedDir:
         mode = (self._real.stat().st_mode & 0o7777) if self._real.is_dir() else 0o777 & ~_umask()
         os.chmod(self.path, mode)
         old = _swap_in(self.path, self._real)
+        # From here the command has done its work: ``final`` is the new folder. A failure or an
+        # interrupt (Ctrl-C, SIGTERM) while the old copy is removed is reported, not raised, so
+        # that the command ends as the success it is (a script's `replay ... || restore` must
+        # not put an old folder back over the new one).
         try:
             _checkpoint("remove-old")
             if old is not None:
@@ -711,6 +715,11 @@ class StagedDir:
             notify(
                 f"{self.final} is complete; the previous version could not be removed"
                 f" ({exc.strerror or exc}): it is removed by the next command writing here"
+            )
+        except KeyboardInterrupt:  # (SIGTERM too: the command line raises it as one)
+            notify(
+                f"{self.final} is complete; interrupted while the previous version was being"
+                " removed: it is removed by the next command writing here"
             )
         return final_paths
 
