@@ -42,12 +42,14 @@ def _ref_numeric(
     if v.size == 0:
         return ColumnProfile(name, "empty", 0, 0)
     values = np.unique(v)
-    whole = bool(np.all(v == np.floor(v))) if integer is None else integer
+    all_whole = bool(np.all(v == np.floor(v)))
+    whole = all_whole if integer is None else integer
     if values.size <= 2 and set(values.tolist()) <= {0.0, 1.0}:
         kind = "boolean"
     else:
         kind = "integer" if whole else "number"
-    unique = keys and v.size == n_rows and values.size == v.size
+    # (only whole numbers can be the id: the keys of fractional ones are not kept)
+    unique = keys and all_whole and v.size == n_rows and values.size == v.size
     return ColumnProfile(
         name, kind, int(v.size), min(int(values.size), FEW), float(v.min()), float(v.max()), unique
     )
@@ -55,16 +57,22 @@ def _ref_numeric(
 
 def _ref_profile(name: str, arr: pa.Array, n_rows: int) -> ColumnProfile:
     t = arr.type
+    if pa.types.is_nested(t):
+        return ColumnProfile(name, "unusable", 0, 0, note=f"nested column ({t}): not usable")
     if pa.types.is_boolean(t):
         valid = [x for x in arr.to_pylist() if x is not None]
         return ColumnProfile(name, "boolean", len(valid), len(set(valid)))
     if pa.types.is_date(t) or pa.types.is_timestamp(t):
         valid = pc.drop_null(arr)
         return ColumnProfile(name, "date", len(valid), min(len(pc.unique(valid)), FEW))
-    if pa.types.is_integer(t) or pa.types.is_floating(t):
+    past_2_53 = pa.types.is_integer(t) and any(
+        abs(x) > 2**53 for x in pc.drop_null(arr).to_pylist()
+    )
+    if (pa.types.is_integer(t) or pa.types.is_floating(t)) and not past_2_53:
         v = pc.cast(arr, pa.float64()).to_numpy(zero_copy_only=False)
         integer = pa.types.is_integer(t)
         return _ref_numeric(name, v, integer=integer, n_rows=n_rows, keys=integer)
+    # text, and integers past 2**53 (float64 would round them: the reader reads them as text)
     trimmed = pc.utf8_trim_whitespace(pc.cast(arr, pa.string()))
     cells = [c for c in trimmed.to_pylist() if c]  # (empty and blank cells dropped)
     n = len(cells)
@@ -79,9 +87,14 @@ def _ref_profile(name: str, arr: pa.Array, n_rows: int) -> ColumnProfile:
         f = pc.cast(s, pa.float64()).to_numpy(zero_copy_only=False)
     except pa.ArrowInvalid:
         f = None
-    if f is not None and not np.isnan(f).any():
-        p = _ref_numeric(name, f, integer=None, n_rows=n_rows, keys=False)
-        return ColumnProfile(name, p.type, n, p.distinct, p.minimum, p.maximum)
+    finite = np.zeros(0) if f is None else f[np.isfinite(f)]
+    huge = finite.size > 0 and np.all(finite == np.floor(finite)) and np.abs(finite).max() >= 2**53
+    if f is not None and not np.isnan(f).any() and not huge:
+        p = _ref_numeric(name, f, integer=None, n_rows=n_rows, keys=True)
+        kind = p.type
+        if kind == "boolean" and not (len(values) <= 12 and lowered <= BOOL_WORDS):
+            kind = "integer"  # 0/1 spelled 0.0, -0...: not in the reader's boolean vocabulary
+        return ColumnProfile(name, kind, n, p.distinct, p.minimum, p.maximum, p.unique)
     # a date as the reader spells one: year-month-day with - / . or 年月日, one- or two-digit
     # month and day, rewritten as ISO; then Arrow's own parse of YYYY-MM-DD (which lets a
     # 2021-02-30 through, as the profile does: the reader names that cell's row)
@@ -139,6 +152,9 @@ CELLS = {
     "bad_dates": st.sampled_from(["2021-02-30", "2021-1-5", "20210105", "2021-13-01"]),
     "text": st.text(alphabet="abcxyz ", min_size=1, max_size=3),
     "codes": st.integers(0, 40).map(lambda k: f"C{k}"),
+    "huge": st.sampled_from(
+        ["9007199254740993", "320102199001010000", "-9007199254740992", "1e20", "12"]
+    ),
     "nan": st.sampled_from(["nan", "NaN"]),
     "blank": st.sampled_from(["", " ", "  "]),
 }
@@ -221,6 +237,9 @@ def test_streamed_native_parquet_profile_equals_the_whole_table_reference(
             "day": pa.array(rng.integers(0, 3, n).astype(np.int32), pa.date32(), mask=mask),
             "cat": pa.array(rng.choice(["a", "b", " c", ""], n), mask=mask).dictionary_encode(),
             "none": pa.nulls(n),
+            # past 2**53 in some batches only (profiled again as text), or never
+            "big": pa.array(ints + int(rng.choice([0, 2**53 - 2])), pa.int64(), mask=mask),
+            "tags": pa.array([[str(k)] * int(k % 3) for k in ints], pa.list_(pa.string())),
         }
     )
     path = tmp_path_factory.mktemp("p") / "t.parquet"

@@ -3,18 +3,20 @@
 :func:`infer_columns` streams the table in batches (Arrow compute, no per-cell Python), each
 column followed by statistics merged batch by batch (counts, min/max, whether every cell parses as
 a number or an ISO date, distinct values as far as the spec needs them), never the whole table in
-memory, and infers each column's type: ``boolean`` (every value in the schema's boolean
-vocabulary, 0/1 included), ``integer``, ``number``, ``date`` (any spelling the reader takes) or
-``string``.
+memory, and infers each column's type as the reader would read it: ``boolean`` (every value in
+the schema's boolean vocabulary, 0/1 included), ``integer``, ``number``, ``date`` (any spelling
+the reader takes) or ``string`` (integers past 2**53 too: no float64 holds them); or
+``unusable`` (lists, structs, maps, bytes that are not text).
 :func:`starter_spec` then guesses each column's role:
 
 * the target: the column named by ``--target`` (it must be numeric);
-* the id: the first string column whose values are all present and unique;
+* the id: the first string column whose values are all present and unique, else the first such
+  integer column named like a case number (``case_no``, ``ref_id``);
 * the date: the first date column (replay order ``date``; without one, ``row``);
 * flags: boolean columns; numeric features: the other numeric columns;
 * categorical: string columns with at most :data:`MAX_CATEGORIES` distinct values that are not
   near-unique; other string columns (free text, near-unique codes) are left out, with a comment
-  saying why; so are empty and constant columns.
+  saying why; so are empty, constant and unusable columns.
 
 The spec has a comment on every line, ``scale = "standardize"`` on, and bounds from the target's
 observed range left commented out. It is parsed back before it is returned, so it always loads.
@@ -49,12 +51,14 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from sentencing_cli.data.coerce import (
+    _MAX_EXACT_INT,  # the reader's limit: past it, an integer is not read as a number
     ISO_DATETIME,
     normalise_dates,
     trimmed_strings,
 )
 from sentencing_cli.data.keys import hash_strings, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
+from sentencing_cli.data.problems import one_line
 from sentencing_cli.data.readers import raw_batches, source_columns
 from sentencing_cli.data.sniff import scan_bytes
 from sentencing_cli.data.spec import did_you_mean, parse_generic_spec
@@ -85,13 +89,15 @@ class ColumnProfile:
 
     Attributes:
         name: the header.
-        type: ``boolean``, ``integer``, ``number``, ``date``, ``string`` or ``empty``.
+        type: ``boolean``, ``integer``, ``number``, ``date``, ``string``, ``empty``, or
+            ``unusable`` (a column the reader cannot read as any of these: ``note`` says why).
         n: non-empty cells.
         distinct: distinct non-empty values; exact for a ``string``, ``boolean`` or ``empty``
             column, counted only up to :data:`FEW` for a numeric or ``date`` one.
         minimum, maximum: of a numeric column (None otherwise).
-        unique: every cell present and distinct (looked for in ``string`` columns and in the
-            integer columns of a Parquet file: the id candidates).
+        unique: every cell present and distinct (looked for in ``string`` and ``integer``
+            columns: the id candidates).
+        note: why an ``unusable`` column cannot be used.
     """
 
     name: str
@@ -101,6 +107,7 @@ class ColumnProfile:
     minimum: float | None = None
     maximum: float | None = None
     unique: bool = False
+    note: str = ""
 
 
 def _bool_words() -> set[str]:
@@ -153,16 +160,18 @@ class _Numbers:
 
     Of the finite values: the count, the minimum and maximum (a merged min or max is the whole
     column's), whether every value is whole, the distinct values up to :data:`FEW` (all the spec
-    asks: one value is constant, two may be 0/1); and, with ``keys``, whether every value is
-    distinct: each batch's sorted values are kept (8 bytes a cell) and compared at the end with
-    :func:`~sentencing_cli.data.keys.repeated`, given up at the first empty, non-finite or
-    repeated cell of a batch.
+    asks: one value is constant, two may be 0/1), whether a whole value reaches 2**53 in
+    magnitude (``huge``: where float64 stops telling integers apart); and, with ``keys``,
+    whether every value is distinct: each batch's sorted values are kept (8 bytes a cell) and
+    compared at the end with :func:`~sentencing_cli.data.keys.repeated`, given up at the first
+    empty, non-finite, fractional (only an integer column can be the id) or repeated cell of a
+    batch.
 
     >>> a = _Numbers(keys=True)
     >>> a.add(np.array([3.0, 1.0]))
     >>> a.add(np.array([2.0, np.nan]))
-    >>> a.n, a.lo, a.hi, a.whole, a.few.tolist(), a.keys
-    (3, 1.0, 3.0, True, [1.0, 2.0, 3.0], None)
+    >>> a.n, a.lo, a.hi, a.whole, a.few.tolist(), a.keys, a.huge
+    (3, 1.0, 3.0, True, [1.0, 2.0, 3.0], None, False)
     """
 
     def __init__(self, *, keys: bool = False) -> None:
@@ -186,6 +195,8 @@ class _Numbers:
         self.hi = hi if self.hi is None else max(self.hi, hi)
         if self.whole:
             self.whole = bool(np.all(v == np.floor(v)))
+            if not self.whole:
+                self.keys = None
         u = None
         if self.keys is not None:
             u = np.unique(v)
@@ -196,6 +207,14 @@ class _Numbers:
         if self.few.size < FEW:
             u = np.unique(v) if u is None else u
             self.few = np.unique(np.concatenate([self.few, u]))[:FEW]
+
+    @property
+    def huge(self) -> bool:
+        """Whole values only, one of them at least 2**53 in magnitude (``>=``: a float of 2**53
+        may be a rounded 2**53 + 1 written in a text cell)."""
+        if not self.whole or self.lo is None or self.hi is None:
+            return False
+        return max(-self.lo, self.hi) >= _MAX_EXACT_INT
 
     def profile(self, name: str, *, integer: bool | None, n_rows: int) -> ColumnProfile:
         """The profile of the values seen: ``boolean`` (only 0 and 1), ``integer`` (``integer``
@@ -215,28 +234,61 @@ class _Numbers:
 class _NativeNumbers:
     """A Parquet integer or floating column (:class:`_Numbers` of its values as float64).
 
+    An integer column with a value past 2**53 in magnitude cannot be read as a number (the
+    reader refuses what float64 would round), so it is profiled again as text (a
+    :class:`_Text` given the whole column in a second pass, and any pass that one asks for):
+    a string column, as the reader reads it, and the id if unique.
+
     >>> col = _NativeNumbers(integer=True)
     >>> col.add(pa.array([3, 1]))
     >>> col.add(pa.array([2]))
     >>> p = col.profile("case_no", n_rows=3)
     >>> p.type, p.minimum, p.maximum, p.unique
     ('integer', 1.0, 3.0, True)
+    >>> col.add(pa.array([2**53 + 1]))
+    >>> col.settle(), col.again(pa.array([3, 1, 2, 2**53 + 1])), col.settle()
+    (True, None, False)
+    >>> p = col.profile("case_no", n_rows=4)
+    >>> p.type, p.distinct, p.unique
+    ('string', 4, True)
     """
 
     def __init__(self, integer: bool) -> None:
         self.integer = integer
         self.numbers = _Numbers(keys=integer)  # (only an integer column can be the id)
+        self.text: _Text | None = None  # past 2**53: the column profiled as text
+        self._text_pass = ""  # the pass under way for ``text``: "first" or "later"
 
     def add(self, arr: pa.Array) -> None:
+        if self.text is not None:
+            return  # (profiled as text in the next pass)
+        if self.integer:
+            ends = pc.min_max(arr)
+            lo, hi = ends["min"].as_py(), ends["max"].as_py()
+            if hi is not None and max(-lo, hi) > _MAX_EXACT_INT:
+                self.text = _Text()
+                return
         self.numbers.add(pc.cast(arr, pa.float64()).to_numpy(zero_copy_only=False))
 
     def settle(self) -> bool:
-        return False
+        if self.text is None:
+            return False
+        if not self._text_pass:
+            self._text_pass = "first"
+            return True
+        self._text_pass = "later"
+        return self.text.settle()
 
-    def again(self, arr: pa.Array) -> None:  # pragma: no cover - settle() asks for no pass
-        raise AssertionError("no second pass")
+    def again(self, arr: pa.Array) -> None:
+        assert self.text is not None  # (settle() asks for no pass otherwise)
+        if self._text_pass == "first":
+            self.text.add(arr)
+        else:
+            self.text.again(arr)
 
     def profile(self, name: str, n_rows: int) -> ColumnProfile:
+        if self.text is not None:
+            return self.text.profile(name, n_rows)
         return self.numbers.profile(name, integer=self.integer, n_rows=n_rows)
 
 
@@ -298,10 +350,16 @@ class _Text:
     """A text column (CSV and JSON Lines cells, Parquet strings and other types read as text),
     trimmed, empty cells dropped, followed batch by batch as every type it could still be.
 
-    * numeric while every cell parses as a number (:class:`_Numbers` of the values);
+    * numeric while every cell parses as a number (:class:`_Numbers` of the values, with
+      their keys: numbers can be the id), unless they are integers past 2**53 (the reader
+      cannot read those as numbers: a case number of 18 digits is a string); a numeric column
+      of only 0 and 1 is boolean only when spelled in the boolean vocabulary (``0.0`` and
+      ``1.0``, as pandas writes a 0/1 column with an empty cell, are integers to the reader);
     * a date while every cell is a date the reader takes (:func:`_all_dates`);
     * boolean when at most 12 distinct spellings, all of the boolean vocabulary;
-    * else a string, whose exact number of distinct values is printed in the spec.
+    * else a string, whose exact number of distinct values is printed in the spec;
+    * ``unusable`` when the cells are not text at all (a Parquet binary column that is not
+      UTF-8), which the reader could not read as any type.
 
     The distinct strings are kept as strings (``vocab``, exact) up to :data:`VOCAB_MAX` values
     or :data:`VOCAB_BYTES` bytes. Past that, a column that can only be a string goes on with the
@@ -327,7 +385,8 @@ class _Text:
 
     def __init__(self) -> None:
         self.n = 0
-        self.numbers: _Numbers | None = _Numbers()
+        self.numbers: _Numbers | None = _Numbers(keys=True)
+        self.unusable = ""  # why the cells cannot be read as text, once one batch could not
         self.dates = True
         self.vocab: pa.Array | None = None
         self.hashes: list[np.ndarray] | None = None
@@ -345,7 +404,14 @@ class _Text:
 
     def add(self, arr: pa.Array) -> None:
         """One batch of the first pass."""
-        s = self._cells(arr)
+        if self.unusable:
+            return
+        try:
+            s = self._cells(arr)
+        except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
+            # (the reader's string coercer casts the same way, and fails on every cell)
+            self.unusable = f"{arr.type} cells that are not text ({one_line(exc)}): not usable"
+            return
         if len(s) == 0:
             return
         self.n += len(s)
@@ -378,19 +444,26 @@ class _Text:
         else:
             self.hashes = [np.sort(hash_strings(vocab))]
 
-    def _words(self) -> bool:
+    def _spellings(self) -> set[str] | None:
+        """The distinct spellings, lower-cased, when few enough to be booleans (else None)."""
         if self.vocab is None or len(self.vocab) > _SPELLINGS:
-            return False
-        lowered = set(pc.utf8_lower(self.vocab).to_pylist())
-        return lowered <= _bool_words() and not lowered <= {"0", "1"}
+            return None
+        return set(pc.utf8_lower(self.vocab).to_pylist())
+
+    def _words(self) -> bool:
+        """Boolean words (0 and 1 alone are left to the numbers, which also know the range)."""
+        lowered = self._spellings()
+        return lowered is not None and lowered <= _bool_words() and not lowered <= {"0", "1"}
 
     def kind(self) -> str:
         """The type decided, in the order of the whole-column rules (``number``: numeric)."""
+        if self.unusable:
+            return "unusable"
         if self.n == 0:
             return "empty"
         if self._words():
             return "boolean"
-        if self.numbers is not None:
+        if self.numbers is not None and not self.numbers.huge:
             return "number"
         return "date" if self.dates else "string"
 
@@ -447,6 +520,8 @@ class _Text:
     def profile(self, name: str, n_rows: int) -> ColumnProfile:
         """The column's :class:`ColumnProfile` (after the passes :meth:`settle` asked for)."""
         kind = self.kind()
+        if kind == "unusable":
+            return ColumnProfile(name, "unusable", self.n, 0, note=self.unusable)
         if kind == "empty":
             return ColumnProfile(name, "empty", 0, 0)
         known = len(self.vocab) if self.vocab is not None else FEW  # (past VOCAB_MAX: >= FEW)
@@ -455,7 +530,12 @@ class _Text:
         if kind == "number":
             assert self.numbers is not None
             prof = self.numbers.profile(name, integer=None, n_rows=n_rows)
-            return ColumnProfile(name, prof.type, self.n, prof.distinct, prof.minimum, prof.maximum)
+            kind, spelled = prof.type, self._spellings()
+            if kind == "boolean" and (spelled is None or not spelled <= _bool_words()):
+                kind = "integer"  # 0/1 written otherwise (0.0, 01, -0): the reader wants a number
+            return ColumnProfile(
+                name, kind, self.n, prof.distinct, prof.minimum, prof.maximum, unique=prof.unique
+            )
         if kind == "date":
             return ColumnProfile(name, "date", self.n, min(known, FEW))
         assert self.distinct is not None
@@ -463,15 +543,43 @@ class _Text:
         return ColumnProfile(name, "string", self.n, self.distinct, unique=unique)
 
 
-_Profiler = _NativeNumbers | _NativeValues | _Text
+class _Unusable:
+    """A Parquet column of lists, structs or maps: nothing is followed, the reader reads no type
+    from it (each cell is a whole list or record), so the spec leaves it out.
+
+    >>> _Unusable(pa.list_(pa.string())).profile("tags", n_rows=3).note
+    'nested column (list<item: string>): not usable'
+    """
+
+    def __init__(self, t: pa.DataType) -> None:
+        self.note = f"nested column ({t}): not usable"
+
+    def add(self, arr: pa.Array) -> None:
+        pass
+
+    def settle(self) -> bool:
+        return False
+
+    def again(self, arr: pa.Array) -> None:  # pragma: no cover - settle() asks for no pass
+        raise AssertionError("no second pass")
+
+    def profile(self, name: str, n_rows: int) -> ColumnProfile:
+        return ColumnProfile(name, "unusable", 0, 0, note=self.note)
+
+
+_Profiler = _NativeNumbers | _NativeValues | _Text | _Unusable
 
 
 def _profiler(t: pa.DataType) -> _Profiler:
     """The statistics followed for a column of Arrow type ``t``.
 
-    >>> [type(_profiler(t)).__name__ for t in (pa.int32(), pa.date32(), pa.string())]
-    ['_NativeNumbers', '_NativeValues', '_Text']
+    >>> kinds = (pa.int32(), pa.date32(), pa.string(), pa.binary(), pa.struct([("a", pa.int8())]))
+    >>> [type(_profiler(t)).__name__ for t in kinds]
+    ['_NativeNumbers', '_NativeValues', '_Text', '_Text', '_Unusable']
     """
+    value = t.value_type if pa.types.is_dictionary(t) else t
+    if pa.types.is_nested(value):
+        return _Unusable(t)
     if pa.types.is_boolean(t):
         return _NativeValues("boolean")
     if pa.types.is_date(t) or pa.types.is_timestamp(t):
@@ -575,9 +683,8 @@ def starter_spec(path: str | Path, target: str, *, batch_size: int = DEFAULT_BAT
     tgt = by_name[target]
     numeric_01 = tgt.type == "boolean" and tgt.minimum is not None  # a 0/1 numeric column
     if tgt.type not in ("integer", "number") and not numeric_01:
-        raise DataError(
-            f"{p.name}: the target {target!r} must be numeric; its values look like {tgt.type}"
-        )
+        looks = tgt.note if tgt.type == "unusable" else f"its values look like {tgt.type}"
+        raise DataError(f"{p.name}: the target {target!r} must be numeric; {looks}")
     if numeric_01:
         tgt = ColumnProfile(tgt.name, "integer", tgt.n, tgt.distinct, tgt.minimum, tgt.maximum)
         by_name[target] = tgt
@@ -597,7 +704,9 @@ def starter_spec(path: str | Path, target: str, *, batch_size: int = DEFAULT_BAT
     for c in profiles:
         if c.name in (target, id_col, date_col):
             continue
-        if c.type == "empty":
+        if c.type == "unusable":
+            left_out.append((c.name, c.note))
+        elif c.type == "empty":
             left_out.append((c.name, "every cell is empty"))
         elif c.distinct <= 1:
             left_out.append((c.name, "constant: the same value in every filled cell"))
