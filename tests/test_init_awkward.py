@@ -2,9 +2,10 @@
 
 Each table is one a tester found init wrong on: Parquet list, struct and map columns and
 integers past 2**53 (tracebacks), integer case numbers in a CSV (never the id, a feature the
-reader refused past 2**53), a 0.0/1.0 column (a flag the reader refuses). The expected spec
-lines and messages are written out by hand; every spec init writes is then checked with
-``sentencing validate`` (0 errors), every refusal is one line.
+reader refused past 2**53), a 0.0/1.0 column (a flag the reader refuses), a column without a
+name (a spec that did not load), semicolon-separated files and rows of the wrong width
+(misleading errors). The expected spec lines and messages are written out by hand; every spec
+init writes is then checked with ``sentencing validate`` (0 errors), every refusal is one line.
 """
 
 from __future__ import annotations
@@ -194,3 +195,60 @@ def test_a_zero_one_column_written_by_pandas_is_numeric(tmp_path: Path) -> None:
         'type = "integer"  # inferred from 19 filled cells',
         "minimum = 0  # every value seen is >= 0",
     ]
+
+
+# ------------------------------------------------------------------ 14: columns without a name
+def test_a_column_without_a_name_is_left_out(tmp_path: Path) -> None:
+    """The spec did not load (``features.numeric must be a list of column names``)."""
+    path = tmp_path / "noname.csv"
+    path.write_text("id,when,months,\nA,2021-01-01,3,1\nB,2021-01-02,4,2\n", encoding="utf-8")
+    lines = init_spec(path)
+    assert "# left out: column 4: no name in the header (a spec names its columns)" in lines
+    assert "numeric = []  # numeric features" in lines
+
+
+def test_two_columns_without_a_name_are_named_in_the_error(tmp_path: Path) -> None:
+    """(Was ``duplicate column '' in the header``.) The reader refuses the table too."""
+    path = tmp_path / "t.csv"
+    path.write_text("id,when,months,,\nA,2021-01-01,3,,\nB,2021-01-02,4,,\n", encoding="utf-8")
+    assert (
+        init_error(path)
+        == "error: t.csv:header:-: columns 4, 5 have no name in the header: name them"
+    )
+
+
+# ------------------------------------------------------------------ 15: other separators, bad rows
+@pytest.mark.parametrize(
+    ("text", "word"),
+    [
+        ("id;when;months;x\nA;2021-01-01;3,5;1\nB;2021-01-02;4,0;2\n", "semicolon"),
+        ("id;when;months;x\nA;2021-01-01;3;1\nB;2021-01-02;4;2\n", "semicolon"),
+        ("id\twhen\tmonths\tx\nA\t2021-01-01\t3\t1\nB\t2021-01-02\t4\t2\n", "tab"),
+    ],
+)
+def test_a_semicolon_or_tab_separated_file_is_named_so(
+    tmp_path: Path, text: str, word: str
+) -> None:
+    """With decimal commas every row has two fields and init said ``the table has no data
+    rows``; without, ``no column 'months' for --target``."""
+    path = tmp_path / "t.csv"
+    path.write_text(text, encoding="utf-8")
+    header = text.splitlines()[0]
+    assert init_error(path) == (
+        f"error: t.csv:header:-: looks like a {word}-separated file; only commas are read:"
+        f" save it as comma-separated CSV (the header is one column, {header!r})"
+    )
+
+
+def test_rows_of_the_wrong_width_are_not_dropped_silently(tmp_path: Path) -> None:
+    """The reader skips them; init profiled the rest as if they were not there. Line 3 (data
+    row 2) has 5 fields, line 5 has 3."""
+    path = tmp_path / "t.csv"
+    path.write_text(
+        "id,when,months,x\nA,2021-01-01,3,1\nB,2021-01-02,4,2,9\nC,2021-01-03,5,1\nD,2021-01-04,6\n",
+        encoding="utf-8",
+    )
+    assert init_error(path) == (
+        "error: t.csv:3:-: expected 4 fields, got 5"
+        " (2 rows in all have the wrong number of fields: fix them first)"
+    )

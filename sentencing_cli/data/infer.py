@@ -16,7 +16,7 @@ the reader takes) or ``string`` (integers past 2**53 too: no float64 holds them)
 * flags: boolean columns; numeric features: the other numeric columns;
 * categorical: string columns with at most :data:`MAX_CATEGORIES` distinct values that are not
   near-unique; other string columns (free text, near-unique codes) are left out, with a comment
-  saying why; so are empty, constant and unusable columns.
+  saying why; so are empty, constant and unusable columns, and columns without a name.
 
 The spec has a comment on every line, ``scale = "standardize"`` on, and bounds from the target's
 observed range left commented out. It is parsed back before it is returned, so it always loads.
@@ -58,9 +58,9 @@ from sentencing_cli.data.coerce import (
 )
 from sentencing_cli.data.keys import hash_strings, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
-from sentencing_cli.data.problems import one_line
+from sentencing_cli.data.problems import Problem, one_line
 from sentencing_cli.data.readers import raw_batches, source_columns
-from sentencing_cli.data.sniff import scan_bytes
+from sentencing_cli.data.sniff import detect_format, scan_bytes
 from sentencing_cli.data.spec import did_you_mean, parse_generic_spec
 from sentencing_cli.errors import DataError
 
@@ -600,6 +600,10 @@ def infer_columns(
     second pass (rarely a third), reading only those columns, for the string columns whose exact
     count of distinct values needs one (see :class:`_Text`).
 
+    Raises :class:`DataError` for a CSV file whose header is one column that looks like a
+    semicolon- or tab-separated header, and for rows with the wrong number of fields (the reader
+    skips them, and a profile without them would be a guess; the count and the first are named).
+
     >>> from sentencing_cli.data.paths import sample_dir
     >>> cols, n = infer_columns(sample_dir() / "cases.csv", batch_size=1000)
     >>> n, cols[0].name, cols[0].type, cols[0].unique
@@ -608,12 +612,22 @@ def infer_columns(
     p = Path(path)
     scan_bytes(p)  # the file is what its extension says, and decodable
     headers = source_columns(p)
+    if detect_format(p) == "csv":
+        _one_column_header(p, headers)
     dup = sorted({h for h in headers if headers.count(h) > 1})
+    if dup[:1] == [""]:  # (sorted: the empty name first) a clearer word than duplicate ''
+        at = ", ".join(str(i + 1) for i, h in enumerate(headers) if not h)
+        raise DataError(f"{p.name}:header:-: columns {at} have no name in the header: name them")
     if dup:
         raise DataError(f"{p.name}:header:{dup[0]}: duplicate column {dup[0]!r} in the header")
     cols: dict[str, _Profiler] = {}
     n = 0
-    for raw, _, _ in raw_batches(p, batch_size):
+    first_skipped: Problem | None = None  # of the records the reader skips (wrong field count)
+    n_skipped = 0
+    for raw, _, problems in raw_batches(p, batch_size):
+        if problems and first_skipped is None:
+            first_skipped = problems[0]
+        n_skipped += len(problems)
         n += raw.num_rows
         for h in headers:
             arr = raw.column(h).combine_chunks()
@@ -621,6 +635,10 @@ def infer_columns(
             if col is None:
                 col = cols[h] = _profiler(arr.type)
             col.add(arr)
+    if first_skipped is not None:
+        why = first_skipped.message.removesuffix("; row skipped")
+        why += f" ({n_skipped} rows in all have the wrong number of fields: fix them first)"
+        raise DataError(str(Problem(p.name, first_skipped.row, None, why)))
     if n == 0:
         raise DataError(f"{p.name}: the table has no data rows")
     pending = [h for h in headers if cols[h].settle()]
@@ -630,6 +648,26 @@ def infer_columns(
                 cols[h].again(raw.column(h).combine_chunks())
         pending = [h for h in pending if cols[h].settle()]
     return [cols[h].profile(h, n) for h in headers], n
+
+
+def _one_column_header(p: Path, headers: list[str]) -> None:
+    """Refuse a CSV header that is one column holding semicolons or tabs: another separator
+    (Excel's in many locales), which would otherwise be one column, or no rows at all (every
+    row with a decimal comma has two fields, and is skipped).
+
+    >>> _one_column_header(Path("t.csv"), ["id;when;months"])
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.DataError: t.csv:header:-: looks like a semicolon-separated file; ...
+    """
+    if len(headers) != 1:
+        return
+    for sep, word in ((";", "semicolon"), ("\t", "tab")):
+        if sep in headers[0]:
+            raise DataError(
+                f"{p.name}:header:-: looks like a {word}-separated file; only commas are read:"
+                f" save it as comma-separated CSV (the header is one column, {headers[0]!r})"
+            )
 
 
 def _q(text: str) -> str:
@@ -676,6 +714,9 @@ def starter_spec(path: str | Path, target: str, *, batch_size: int = DEFAULT_BAT
     """
     p = Path(path)
     profiles, n_rows = infer_columns(p, batch_size=batch_size)
+    # a column without a name (an empty header cell) cannot be named in a spec: left out
+    unnamed = [i + 1 for i, c in enumerate(profiles) if not c.name]
+    profiles = [c for c in profiles if c.name]
     by_name = {c.name: c for c in profiles}
     if target not in by_name:
         hint = did_you_mean(target, list(by_name))
@@ -776,6 +817,8 @@ def starter_spec(path: str | Path, target: str, *, batch_size: int = DEFAULT_BAT
             lines.append(f"{_q(name)} = {room}  # {k} levels seen, room for {room - k} more")
     for name, why in left_out:
         lines.append(f"# left out: {_q(name)}: {why}")
+    for at in unnamed:
+        lines.append(f"# left out: column {at}: no name in the header (a spec names its columns)")
     lines += ["", "[bounds]  # saturation bounds of the saturated model; absent = unbounded"]
     if tgt.minimum is not None and tgt.maximum is not None:
         lines.append(f"# lower = {_fmt(tgt.minimum)}  # the smallest target seen")
