@@ -61,7 +61,7 @@ from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.scaling import RunningStandardiser
 from sentencing_cli.data.schema import Field, load_schema
-from sentencing_cli.data.sniff import scan_bytes
+from sentencing_cli.data.sniff import scan_table
 from sentencing_cli.data.spec import GenericSpec, did_you_mean
 from sentencing_cli.errors import DataError
 
@@ -192,7 +192,7 @@ class GenericCheck:
         self.name = path.name
         self.spec = spec
         self.batch_size = batch_size
-        self.sha256 = scan_bytes(path)
+        self.sha256, self.quotes = scan_table(path)
         self.headers = source_columns(path)
         self.fields = _fields(spec)
         self.header_problems: list[Problem] = []
@@ -270,7 +270,7 @@ class GenericCheck:
         parser skipped, bad cells and empty required values (in that order, column by column);
         row problems: the checks across the columns of a row.
         """
-        raw = raw_batches(self.path, self.batch_size, columns=list(self.fields))
+        raw = raw_batches(self.path, self.batch_size, list(self.fields), quotes=self.quotes)
         with contextlib.closing(self._ahead(raw)) as parsed:
             for batch, rows, parse_problems in parsed:
                 table, cells = _coerce_batch(batch, rows, self.fields, self.spec, self.name)
@@ -287,7 +287,7 @@ class GenericCheck:
         (a skipped record, a bad or empty cell: an error the full check reports) or when the
         table has no rows. Raises ``ProblemError`` as :meth:`batches` would."""
         cols = self.key_columns
-        raw = raw_batches(self.path, self.batch_size, columns=cols)
+        raw = raw_batches(self.path, self.batch_size, cols, quotes=self.quotes)
         with contextlib.closing(self._ahead(raw)) as parsed:
             for batch, rows, parse_problems in parsed:
                 if parse_problems:
@@ -342,7 +342,7 @@ class GenericCheck:
         col = self.spec.id
         found_rows: list[np.ndarray] = []
         found: list[pa.Array] = []
-        for batch, rows, _ in raw_batches(self.path, self.batch_size, columns=[col]):
+        for batch, rows, _ in raw_batches(self.path, self.batch_size, [col], quotes=self.quotes):
             ids, _e = _coerced_column(
                 batch.column(col).combine_chunks(), col, self.fields[col], self.spec
             )

@@ -56,7 +56,7 @@ from sentencing_cli.data.coerce import (
 from sentencing_cli.data.keys import hash_strings, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.readers import raw_batches, source_columns
-from sentencing_cli.data.sniff import scan_bytes
+from sentencing_cli.data.sniff import scan_table
 from sentencing_cli.data.spec import did_you_mean, parse_generic_spec
 from sentencing_cli.errors import DataError
 
@@ -498,14 +498,14 @@ def infer_columns(
     (5000, 'case_id', 'string', True)
     """
     p = Path(path)
-    scan_bytes(p)  # the file is what its extension says, and decodable
+    _sha, quotes = scan_table(p)  # the file is what its extension says, and decodable
     headers = source_columns(p)
     dup = sorted({h for h in headers if headers.count(h) > 1})
     if dup:
         raise DataError(f"{p.name}:header:{dup[0]}: duplicate column {dup[0]!r} in the header")
     cols: dict[str, _Profiler] = {}
     n = 0
-    for raw, _, _ in raw_batches(p, batch_size):
+    for raw, _, _ in raw_batches(p, batch_size, quotes=quotes):
         n += raw.num_rows
         for h in headers:
             arr = raw.column(h).combine_chunks()
@@ -517,7 +517,7 @@ def infer_columns(
         raise DataError(f"{p.name}: the table has no data rows")
     pending = [h for h in headers if cols[h].settle()]
     while pending:
-        for raw, _, _ in raw_batches(p, batch_size, columns=pending):
+        for raw, _, _ in raw_batches(p, batch_size, pending, quotes=quotes):
             for h in pending:
                 cols[h].again(raw.column(h).combine_chunks())
         pending = [h for h in pending if cols[h].settle()]

@@ -12,6 +12,7 @@ Each format has its own batch reader (:func:`_csv_batches`, :func:`_parquet_batc
 from __future__ import annotations
 
 import csv
+import io
 import json
 import sys
 from collections.abc import Iterator
@@ -24,8 +25,8 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
-from sentencing_cli.data.problems import Problem, fatal, one_line
-from sentencing_cli.data.sniff import detect_format
+from sentencing_cli.data.problems import Problem, ProblemError, fatal, one_line
+from sentencing_cli.data.sniff import CsvQuotes, csv_quotes, detect_format
 
 __all__ = ["DEFAULT_BATCH_SIZE", "RawBatch", "count_rows", "raw_batches", "source_columns"]
 
@@ -37,9 +38,6 @@ _CSV_BLOCK_MAX = 1 << 28
 #: ``(table, rows, problems)``: source columns, 1-based data-row numbers (int64), records that
 #: could not be parsed at all (skipped).
 RawBatch = tuple[pa.Table, np.ndarray, list[Problem]]
-#: Bytes of CSV read at a time; grown (x4) up to ``_CSV_BLOCK_MAX`` for a file with huge rows.
-_CSV_BLOCK = 1 << 22
-_CSV_BLOCK_MAX = 1 << 28
 
 
 def _text_encoding(encoding: str) -> str:
@@ -162,14 +160,16 @@ def raw_batches(
     batch_size: int = DEFAULT_BATCH_SIZE,
     columns: list[str] | None = None,
     encoding: str = "utf-8",
+    quotes: CsvQuotes | None = None,
 ) -> Iterator[RawBatch]:
     """The source table in batches of at most ``batch_size`` rows, with source column names.
 
     Yields ``(table, rows, problems)``: ``rows`` the 1-based data-row numbers (int64) of the
     records, ``problems`` records that could not be parsed at all (a CSV row with the wrong number
     of fields, skipped). ``columns`` restricts the source columns read; ``encoding`` is that of a
-    CSV or JSON Lines file (transcoded to UTF-8 on the way). Raises
-    :class:`~sentencing_cli.errors.DataError` when the file cannot be parsed.
+    CSV or JSON Lines file (transcoded to UTF-8 on the way); ``quotes`` what
+    :func:`~sentencing_cli.data.sniff.scan_table` found in a CSV file (scanned here when not
+    given). Raises :class:`~sentencing_cli.errors.DataError` when the file cannot be parsed.
 
     >>> from sentencing_cli.data.paths import sample_dir
     >>> [(t.num_rows, int(r[0])) for t, r, _ in raw_batches(sample_dir() / "cases.csv", 3000)]
@@ -179,7 +179,7 @@ def raw_batches(
     fmt = detect_format(p)
     try:
         if fmt == "csv":
-            yield from _csv_batches(p, batch_size, columns, encoding)
+            yield from _csv_batches(p, batch_size, columns, encoding, quotes or csv_quotes(p))
         elif fmt == "parquet":
             yield from _parquet_batches(p, batch_size, columns)
         else:
@@ -189,8 +189,15 @@ def raw_batches(
 
 
 def _csv_batches(
-    path: Path, batch_size: int, columns: list[str] | None, encoding: str = "utf-8"
+    path: Path,
+    batch_size: int,
+    columns: list[str] | None,
+    encoding: str = "utf-8",
+    quotes: CsvQuotes | None = None,
 ) -> Iterator[RawBatch]:
+    quotes = quotes or CsvQuotes()
+    if quotes.open_quote is not None:
+        raise _unterminated(path, quotes, encoding)
     header, header_lines = _csv_header_lines(path, encoding)
     seen: set[str] = set()
     for h in header:
@@ -208,8 +215,26 @@ def _csv_batches(
             bad.append(Problem(str(path), max(line - header_lines, 0), None, msg))
         return "skip"
 
-    tables = _csv_tables(path, header, on_invalid, columns, header_lines, encoding)
+    tables = _csv_tables(path, header, on_invalid, columns, header_lines, encoding, quotes.newlines)
     yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
+
+
+def _unterminated(path: Path, quotes: CsvQuotes, encoding: str = "utf-8") -> ProblemError:
+    """The error for a quote never closed: Arrow would read the rest of the file into that one
+    cell, and the records after it would be lost without a word. It names the line of the quote
+    and, in a data row, the column of its cell."""
+    assert quotes.open_quote is not None
+    with path.open("rb") as fh:
+        fh.seek(quotes.open_record)
+        before = fh.read(quotes.open_quote - quotes.open_record)
+    msg = "unterminated quoted field: the quote that opens it is never closed"
+    if not quotes.open_record:  # in the header
+        return fatal(path, msg)
+    header = _csv_header(path, encoding)
+    text = before.decode(_text_encoding(encoding), errors="replace")
+    index = len(next(csv.reader(io.StringIO(text, newline="")), [""])) - 1
+    column = header[index] if index < len(header) else None
+    return fatal(path, msg, quotes.open_line - 1, column)
 
 
 def _csv_tables(
@@ -219,15 +244,19 @@ def _csv_tables(
     columns: list[str] | None,
     header_lines: int = 1,
     encoding: str = "utf-8",
+    newlines: bool = False,
 ) -> Iterator[pa.Table]:
     """The CSV records as tables. Arrow reads blocks of ``_CSV_BLOCK`` bytes and cannot parse a
     row much larger than one block ("straddling object"): the file is then read again with a
-    block four times larger, skipping the records already yielded, up to ``_CSV_BLOCK_MAX``."""
+    block four times larger, skipping the records already yielded, up to ``_CSV_BLOCK_MAX``.
+    ``newlines``: whether a quoted field holds a line break (:class:`CsvQuotes`)."""
     block, done = _CSV_BLOCK, 0
     while True:
         skip = done
         try:
-            for b in _open_csv(path, header, on_invalid, columns, block, header_lines, encoding):
+            for b in _open_csv(
+                path, header, on_invalid, columns, block, header_lines, encoding, newlines
+            ):
                 t = pa.Table.from_batches([b])
                 if skip:
                     cut = min(skip, t.num_rows)
@@ -257,6 +286,7 @@ def _open_csv(
     block: int,
     header_lines: int = 1,
     encoding: str = "utf-8",
+    newlines: bool = False,
 ) -> pacsv.CSVStreamingReader:
     return pacsv.open_csv(
         path,
@@ -267,7 +297,12 @@ def _open_csv(
             column_names=header,
             encoding=_arrow_encoding(encoding),
         ),
-        parse_options=pacsv.ParseOptions(invalid_row_handler=on_invalid),
+        # a line break in a quoted field: Arrow must then cut its blocks at record ends, not at
+        # any line break (a record cut in two at a block's end is refused); only then, so that
+        # every other file is read exactly as before
+        parse_options=pacsv.ParseOptions(
+            invalid_row_handler=on_invalid, newlines_in_values=newlines
+        ),
         convert_options=pacsv.ConvertOptions(
             column_types={h: pa.string() for h in header},
             strings_can_be_null=False,

@@ -4,18 +4,31 @@ file is hashed.
 :func:`detect_format` maps the extension to ``csv``, ``parquet`` or ``jsonl``; :func:`scan_bytes`
 reads the file once in 1 MB chunks, computing its SHA-256 (recorded in every replay manifest and
 model file) and checking on the way that the content matches the extension (Parquet magic bytes,
-no NUL bytes in a text file, UTF-8 that decodes).
+no NUL bytes in a text file, UTF-8 that decodes). :func:`scan_table` does the same and, for a
+CSV file, follows its quoted fields on the way (:class:`CsvQuotes`: a quote left open at the end
+of the file, newlines inside quotes); :func:`csv_quotes` follows them alone.
 """
 
 from __future__ import annotations
 
 import codecs
 import hashlib
+from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from sentencing_cli.data.problems import fatal
 
-__all__ = ["FORMATS", "detect_format", "row_of_line", "scan_bytes"]
+__all__ = [
+    "FORMATS",
+    "CsvQuotes",
+    "csv_quotes",
+    "detect_format",
+    "row_of_line",
+    "scan_bytes",
+    "scan_table",
+]
 
 FORMATS: dict[str, str] = {
     ".csv": "csv",
@@ -25,6 +38,15 @@ FORMATS: dict[str, str] = {
     ".ndjson": "jsonl",
 }
 _CHUNK = 1 << 20
+_QUOTE, _COMMA, _LF, _CR = 0x22, 0x2C, 0x0A, 0x0D
+#: Bytes after which a quote opens a quoted field (Arrow's and Python's CSV rule: only at the
+#: start of a field; elsewhere it is an ordinary character).
+_FIELD_START = (_COMMA, _LF, _CR)
+#: By byte value: whether a quote after it may open a field under the parity rule (after a quote:
+#: the second of a pair).
+_OPENS_AFTER = np.zeros(256, dtype=bool)
+_OPENS_AFTER[[*_FIELD_START, _QUOTE]] = True
+_BOM = b"\xef\xbb\xbf"
 
 
 def detect_format(path: str | Path) -> str:
@@ -62,8 +84,176 @@ def _guess(chunk: bytes) -> str:
     )
 
 
+@dataclass(frozen=True)
+class CsvQuotes:
+    """What a byte scan of a CSV file found about its quoted fields.
+
+    Attributes:
+        open_quote: byte offset of a quote opened and never closed (the file ends inside the
+            quoted field), or None.
+        open_line: the physical line (1-based) of that quote; 0 when there is none.
+        open_record: byte offset of the start of the record holding that quote.
+        newlines: whether a quoted field holds a line break (``\\n`` or ``\\r``): Arrow must
+            then find record boundaries quote by quote (``newlines_in_values``).
+    """
+
+    open_quote: int | None = None
+    open_line: int = 0
+    open_record: int = 0
+    newlines: bool = False
+
+
+class _QuoteScan:
+    """Follows, chunk by chunk, whether each byte of a CSV file is inside a quoted field.
+
+    A quote opens a quoted field only at the start of a field; inside, a quote closes it (two in
+    a row stand for one quote, which reads as a close and a reopen); anywhere else it is an
+    ordinary character (Arrow's rule, and Python's). A quoted field is usually RFC 4180's: every
+    quote outside one opens one, so the state after a quote is the parity of the quotes so far,
+    computed on the whole chunk at once. A chunk where that does not hold (a stray quote in an
+    unquoted field, ``12" pipe``) is followed quote by quote, still never byte by byte.
+    """
+
+    def __init__(self) -> None:
+        self.offset = 0  # of the next chunk
+        self.lines = 0  # newlines before the next chunk
+        self.inside = False  # whether the next chunk starts inside a quoted field
+        self.prev = _LF  # the byte before the next chunk (the file start reads as a field start)
+        self.last_close = -2  # offset of the last quote that closed a field
+        self.record = 0  # offset of the start of the record the next chunk starts in
+        self.open_quote = 0  # offset of the last quote that opened a field, and its line
+        self.open_line = 0
+        self.open_record = 0  # offset of the start of its record
+        self.newlines = False
+
+    def feed(self, chunk: bytes) -> None:
+        """Follow the next ``chunk`` of the file."""
+        if not chunk:
+            return
+        if self.offset == 0 and chunk.startswith(_BOM):  # the byte after it starts a field
+            self.offset = len(_BOM)
+            chunk = chunk[len(_BOM) :]
+            if not chunk:
+                return
+        if self.inside or b'"' in chunk:
+            self._quoted(chunk)
+        else:  # no quote, nothing inside one: every line break ends a record
+            last = chunk.rfind(b"\n")
+            if last >= 0:
+                self.record = self.offset + last + 1
+        self.lines += chunk.count(b"\n")
+        self.offset += len(chunk)
+        self.prev = chunk[-1]
+
+    def _quoted(self, chunk: bytes) -> None:
+        arr = np.frombuffer(chunk, dtype=np.uint8)
+        toggles = self._toggles(arr, np.flatnonzero(arr == _QUOTE))
+        lf = np.flatnonzero(arr == _LF)
+        # a line break is inside a quoted field when an odd number of toggles precede it
+        lf_in = (np.searchsorted(toggles, lf) + self.inside) % 2 == 1
+        lf_out = lf[~lf_in]
+        record = self.record  # (the record the chunk starts in)
+        if lf_out.size:
+            self.record = self.offset + int(lf_out[-1]) + 1
+        if not self.newlines:
+            self.newlines = bool(lf_in.any())
+            if not self.newlines and b"\r" in chunk:
+                cr = np.flatnonzero(arr == _CR)
+                self.newlines = bool(((np.searchsorted(toggles, cr) + self.inside) % 2).any())
+        if not toggles.size:
+            return
+        inside = (toggles.size + self.inside) % 2 == 1
+        if inside or toggles[-1] == arr.size - 1:  # (a quote there may be the first of a pair)
+            self._opened(toggles, lf, lf_out, record)
+        closes = toggles[int(not self.inside) :: 2]  # toggles alternate: (close,) open, close...
+        if closes.size:
+            self.last_close = self.offset + int(closes[-1])
+        self.inside = inside
+
+    def _opened(self, toggles: np.ndarray, lf: np.ndarray, lf_out: np.ndarray, record: int) -> None:
+        """Note the last quote of the chunk that opened a field: the last open that is not the
+        second quote of a pair (an open right after a close). None: the one noted before."""
+        first = int(self.inside)
+        opens = toggles[first::2]
+        for i in range(opens.size - 1, -1, -1):
+            k = first + 2 * i - 1  # the toggle before
+            before = int(toggles[k]) if k >= 0 else self.last_close - self.offset
+            opened = int(opens[i])
+            if opened - 1 != before:
+                self.open_quote = self.offset + opened
+                self.open_line = self.lines + int(np.searchsorted(lf, opened)) + 1
+                j = int(np.searchsorted(lf_out, opened))
+                self.open_record = self.offset + int(lf_out[j - 1]) + 1 if j else record
+                return
+
+    def _toggles(self, arr: np.ndarray, quotes: np.ndarray) -> np.ndarray:
+        """The quotes of a chunk that open or close a quoted field, in order."""
+        opens = quotes[int(self.inside) :: 2]  # under the parity rule
+        if not opens.size:
+            return quotes
+        if opens[0] == 0:  # the byte before is the previous chunk's last
+            ok = bool(_OPENS_AFTER[self._prev_byte()]) and _OPENS_AFTER[arr[opens[1:] - 1]].all()
+        else:
+            ok = _OPENS_AFTER[arr[opens - 1]].all()
+        if ok:
+            return quotes
+        before = arr[np.maximum(quotes - 1, 0)]  # (a copy)
+        if quotes[0] == 0:
+            before[0] = self._prev_byte()
+        return self._toggles_one_by_one(quotes, before)
+
+    def _prev_byte(self) -> int:
+        """The byte before the chunk; a quote only if it closed a field (else an ordinary one)."""
+        closed = self.last_close == self.offset - 1
+        return self.prev if self.prev != _QUOTE or closed else 0
+
+    def _toggles_one_by_one(self, quotes: np.ndarray, before: np.ndarray) -> np.ndarray:
+        inside, last_close, out = self.inside, self.last_close - self.offset, []
+        field_start = set(_FIELD_START)
+        for q, b in zip(quotes.tolist(), before.tolist(), strict=True):
+            if inside:
+                inside, last_close = False, q
+                out.append(q)
+            elif b in field_start or q - 1 == last_close:
+                inside = True
+                out.append(q)
+        return np.asarray(out, dtype=np.int64)
+
+    def result(self) -> CsvQuotes:
+        """What the scan found, once the whole file has been fed."""
+        if not self.inside:
+            return CsvQuotes(newlines=self.newlines)
+        return CsvQuotes(self.open_quote, self.open_line, self.open_record, self.newlines)
+
+
+def csv_quotes(path: str | Path) -> CsvQuotes:
+    """The quoted fields of a CSV file (:class:`CsvQuotes`), from a scan of its bytes alone.
+
+    >>> from sentencing_cli.data.paths import sample_dir
+    >>> csv_quotes(sample_dir() / "cases.csv")
+    CsvQuotes(open_quote=None, open_line=0, open_record=0, newlines=False)
+    """
+    scan = _QuoteScan()
+    with Path(path).open("rb") as fh:
+        while chunk := fh.read(_CHUNK):
+            scan.feed(chunk)
+    return scan.result()
+
+
 def scan_bytes(path: str | Path, encoding: str = "utf-8") -> str:
-    """SHA-256 of the file, checking on the way that its content matches its extension.
+    """SHA-256 of the file, checking on the way that its content matches its extension
+    (:func:`scan_table`).
+
+    >>> from sentencing_cli.data.paths import sample_dir
+    >>> len(scan_bytes(sample_dir() / "cases.csv"))
+    64
+    """
+    return scan_table(path, encoding)[0]
+
+
+def scan_table(path: str | Path, encoding: str = "utf-8") -> tuple[str, CsvQuotes | None]:
+    """SHA-256 of the file, checking on the way that its content matches its extension, and
+    the quoted fields of a CSV file (:class:`CsvQuotes`; None for another format).
 
     Raises :class:`~sentencing_cli.errors.DataError` for a missing file, a ``.parquet`` without
     the ``PAR1`` magic bytes, a text file holding binary data (NUL bytes, or a Parquet file) or
@@ -71,11 +261,12 @@ def scan_bytes(path: str | Path, encoding: str = "utf-8") -> str:
     ``--encoding``).
 
     >>> from sentencing_cli.data.paths import sample_dir
-    >>> len(scan_bytes(sample_dir() / "cases.csv"))
-    64
+    >>> scan_table(sample_dir() / "cases.csv")[1].newlines
+    False
     """
     p = Path(path)
     fmt = detect_format(p)
+    quotes = _QuoteScan() if fmt == "csv" else None
     if not p.is_file():
         raise fatal(p, "no such file")
     digest = hashlib.sha256()
@@ -110,6 +301,8 @@ def scan_bytes(path: str | Path, encoding: str = "utf-8") -> str:
                 where = f"undecodable bytes: not {name} at byte offset {offset + exc.start}"
                 hint = f"; {_guess(chunk)}" if name == "UTF-8" else ""
                 raise fatal(p, where + hint, row) from None
+            if quotes is not None:
+                quotes.feed(chunk)
             lines += chunk.count(b"\n")
             offset += len(chunk)
         if fmt != "parquet":
@@ -119,4 +312,4 @@ def scan_bytes(path: str | Path, encoding: str = "utf-8") -> str:
                 raise fatal(
                     p, f"undecodable bytes: truncated {name} at the end of the file"
                 ) from None
-    return digest.hexdigest()
+    return digest.hexdigest(), quotes.result() if quotes is not None else None

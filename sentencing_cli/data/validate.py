@@ -52,7 +52,7 @@ from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
-from sentencing_cli.data.sniff import scan_bytes
+from sentencing_cli.data.sniff import CsvQuotes, scan_table
 from sentencing_cli.data.tiers import TIERS, mitigated_floor
 from sentencing_cli.io.background import ahead
 from sentencing_cli.io.progress import phase
@@ -297,7 +297,7 @@ class TableCheck:
         self.spec = spec
         self.batch_size = batch_size
         self.schema = load_schema()
-        self.sha256 = scan_bytes(path, spec.encoding)
+        self.sha256, self.quotes = scan_table(path, spec.encoding)
         self.mapping, self.header_problems = resolve_columns(
             source_columns(path, spec.encoding), spec, str(path), required=required
         )
@@ -313,7 +313,9 @@ class TableCheck:
         # the file is parsed one batch ahead in a thread of its own (Arrow's CSV and Parquet
         # readers release the GIL), while this thread coerces and checks the batch before; the
         # same batches in the same order (io/background.py)
-        raw = raw_batches(self.path, self.batch_size, encoding=self.spec.encoding)
+        raw = raw_batches(
+            self.path, self.batch_size, encoding=self.spec.encoding, quotes=self.quotes
+        )
         with contextlib.closing(ahead(raw, PARSE_AHEAD, name="sentencing-parse")) as parsed:
             yield from self._checked(parsed, name, keys)
 
@@ -337,7 +339,11 @@ class TableCheck:
         id_field, date_field = self.schema.field("case_id"), self.schema.field("judgment_date")
         cols = list(dict.fromkeys([id_src, date_src]))
         for raw, rows, _ in raw_batches(
-            self.path, self.batch_size, columns=cols, encoding=self.spec.encoding
+            self.path,
+            self.batch_size,
+            columns=cols,
+            encoding=self.spec.encoding,
+            quotes=self.quotes,
         ):
             ids, _e = coerce_column(raw.column(id_src).combine_chunks(), id_field)
             dates, _e = coerce_column(raw.column(date_src).combine_chunks(), date_field)
@@ -349,7 +355,12 @@ class TableCheck:
         if not dup.size:
             return []
         return _duplicates(
-            self.path, dup, self.mapping["case_id"], self.batch_size, self.spec.encoding
+            self.path,
+            dup,
+            self.mapping["case_id"],
+            self.batch_size,
+            self.spec.encoding,
+            self.quotes,
         )
 
     def finish(self) -> list[Problem]:
@@ -402,13 +413,18 @@ def validate_cases(
 
 
 def _duplicates(
-    p: Path, dup: np.ndarray, source: str, batch_size: int, encoding: str = "utf-8"
+    p: Path,
+    dup: np.ndarray,
+    source: str,
+    batch_size: int,
+    encoding: str = "utf-8",
+    quotes: CsvQuotes | None = None,
 ) -> list[Problem]:
     """Every repeated ``case_id`` among the rows whose hash is in ``dup``, confirmed on the
     strings, in file order: ``duplicate case_id 'x' (first at line r)``."""
     out: list[Problem] = []
     first: dict[str, int] = {}
-    for raw, rows, _ in raw_batches(p, batch_size, columns=[source], encoding=encoding):
+    for raw, rows, _ in raw_batches(p, batch_size, [source], encoding, quotes):
         ids = trimmed_strings(raw.column(source).combine_chunks())
         present = _np(ids.is_valid())
         h = np.zeros(len(ids), dtype=np.uint64)
