@@ -186,6 +186,8 @@ def raw_batches(
             yield from _jsonl_batches(p, batch_size, columns, encoding)
     except pa.ArrowException as exc:
         raise fatal(p, f"cannot parse the {fmt} file: {one_line(exc)}") from None
+    except OSError as exc:  # Arrow's errors of a corrupt Parquet page (bit width, snappy) too
+        raise fatal(p, f"cannot read the {fmt} file: {one_line(exc)}") from None
 
 
 def _csv_batches(
