@@ -126,10 +126,12 @@ class _QuoteScan:
         self.open_record = 0  # offset of the start of its record
         self.newlines = False
 
-    def feed(self, chunk: bytes) -> None:
-        """Follow the next ``chunk`` of the file."""
+    def feed(self, chunk: bytes, lines: int | None = None) -> None:
+        """Follow the next ``chunk`` of the file (``lines``: its count of ``\\n`` if known)."""
         if not chunk:
             return
+        if lines is None:
+            lines = chunk.count(b"\n")
         if self.offset == 0 and chunk.startswith(_BOM):  # the byte after it starts a field
             self.offset = len(_BOM)
             chunk = chunk[len(_BOM) :]
@@ -141,7 +143,7 @@ class _QuoteScan:
             last = chunk.rfind(b"\n")
             if last >= 0:
                 self.record = self.offset + last + 1
-        self.lines += chunk.count(b"\n")
+        self.lines += lines
         self.offset += len(chunk)
         self.prev = chunk[-1]
 
@@ -301,9 +303,10 @@ def scan_table(path: str | Path, encoding: str = "utf-8") -> tuple[str, CsvQuote
                 where = f"undecodable bytes: not {name} at byte offset {offset + exc.start}"
                 hint = f"; {_guess(chunk)}" if name == "UTF-8" else ""
                 raise fatal(p, where + hint, row) from None
+            n_lf = chunk.count(b"\n")
             if quotes is not None:
-                quotes.feed(chunk)
-            lines += chunk.count(b"\n")
+                quotes.feed(chunk, n_lf)
+            lines += n_lf
             offset += len(chunk)
         if fmt != "parquet":
             try:
