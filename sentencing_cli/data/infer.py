@@ -60,7 +60,7 @@ from sentencing_cli.data.keys import hash_strings, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, one_line
 from sentencing_cli.data.readers import raw_batches, source_columns
-from sentencing_cli.data.sniff import detect_format, scan_bytes
+from sentencing_cli.data.sniff import detect_format, scan_table
 from sentencing_cli.data.spec import did_you_mean, parse_generic_spec
 from sentencing_cli.errors import DataError
 
@@ -610,7 +610,7 @@ def infer_columns(
     (5000, 'case_id', 'string', True)
     """
     p = Path(path)
-    scan_bytes(p)  # the file is what its extension says, and decodable
+    _sha, quotes = scan_table(p)  # the file is what its extension says, and decodable
     headers = source_columns(p)
     if detect_format(p) == "csv":
         _one_column_header(p, headers)
@@ -624,7 +624,7 @@ def infer_columns(
     n = 0
     first_skipped: Problem | None = None  # of the records the reader skips (wrong field count)
     n_skipped = 0
-    for raw, _, problems in raw_batches(p, batch_size):
+    for raw, _, problems in raw_batches(p, batch_size, quotes=quotes):
         if problems and first_skipped is None:
             first_skipped = problems[0]
         n_skipped += len(problems)
@@ -643,7 +643,7 @@ def infer_columns(
         raise DataError(f"{p.name}: the table has no data rows")
     pending = [h for h in headers if cols[h].settle()]
     while pending:
-        for raw, _, _ in raw_batches(p, batch_size, columns=pending):
+        for raw, _, _ in raw_batches(p, batch_size, pending, quotes=quotes):
             for h in pending:
                 cols[h].again(raw.column(h).combine_chunks())
         pending = [h for h in pending if cols[h].settle()]
