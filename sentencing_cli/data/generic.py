@@ -61,7 +61,7 @@ from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.scaling import RunningStandardiser
 from sentencing_cli.data.schema import Field, load_schema
-from sentencing_cli.data.sniff import scan_table
+from sentencing_cli.data.sniff import FileStamp, scan_table
 from sentencing_cli.data.spec import GenericSpec, did_you_mean
 from sentencing_cli.errors import DataError
 
@@ -192,6 +192,7 @@ class GenericCheck:
         self.name = path.name
         self.spec = spec
         self.batch_size = batch_size
+        self.stamp = FileStamp.of(path)  # (before the hash: checked after the last read)
         self.sha256, self.quotes = scan_table(path)
         self.headers = source_columns(path)
         self.fields = _fields(spec)
@@ -281,6 +282,7 @@ class GenericCheck:
                         {c: table.column(c).combine_chunks() for c in table.column_names}, rows
                     )
                 yield table, parse_problems + cells, _row_checks(table, self.spec, self.name)
+        self.stamp.check(self.path)  # (the rows read are those the hash was taken of)
 
     def scan_keys(self) -> bool:
         """Read only :attr:`key_columns` and follow them; False at the first problem of theirs

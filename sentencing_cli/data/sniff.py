@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import codecs
 import hashlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -316,3 +317,49 @@ def scan_table(path: str | Path, encoding: str = "utf-8") -> tuple[str, CsvQuote
                     p, f"undecodable bytes: truncated {name} at the end of the file"
                 ) from None
     return digest.hexdigest(), quotes.result() if quotes is not None else None
+
+
+@dataclass(frozen=True)
+class FileStamp:
+    """What the file system says of a file: which file it is, its size and its last change.
+
+    A command hashes a table (:func:`scan_bytes`) before it reads it, and may read it more than
+    once (the key scan, the check, the replay): a file still being written, or replaced, would
+    be replayed other than what the manifest's hash says. The stamp is taken before the hash
+    and compared after the last read (:meth:`check`).
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     f = Path(d) / "cases.csv"
+    ...     _ = f.write_text("a\\n1\\n")
+    ...     stamp = FileStamp.of(f)
+    ...     stamp.check(f)  # unchanged: nothing happens
+    ...     _ = f.open("a").write("2\\n")
+    ...     stamp.check(f)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.data.problems.ProblemError: .../cases.csv:header:-: changed while it was read ...
+    """
+
+    device: int
+    inode: int
+    size: int
+    mtime_ns: int
+
+    @classmethod
+    def of(cls, path: str | Path) -> FileStamp:
+        st = os.stat(path)
+        return cls(st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+    def check(self, path: str | Path) -> None:
+        """Raise a one-line error if ``path`` is no longer the file this stamp was taken of."""
+        try:
+            now = FileStamp.of(path)
+        except OSError:
+            now = None
+        if now != self:
+            raise fatal(
+                Path(path),
+                "changed while it was read (its size, time of last change or identity moved):"
+                " run the command again once the file is complete",
+            )

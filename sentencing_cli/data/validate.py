@@ -52,7 +52,7 @@ from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
-from sentencing_cli.data.sniff import CsvQuotes, scan_table
+from sentencing_cli.data.sniff import CsvQuotes, FileStamp, scan_table
 from sentencing_cli.data.tiers import TIERS, mitigated_floor
 from sentencing_cli.io.background import ahead
 from sentencing_cli.io.progress import phase
@@ -297,6 +297,7 @@ class TableCheck:
         self.spec = spec
         self.batch_size = batch_size
         self.schema = load_schema()
+        self.stamp = FileStamp.of(path)  # (before the hash: checked after the last read)
         self.sha256, self.quotes = scan_table(path, spec.encoding)
         self.mapping, self.header_problems = resolve_columns(
             source_columns(path, spec.encoding), spec, str(path), required=required
@@ -318,6 +319,7 @@ class TableCheck:
         )
         with contextlib.closing(ahead(raw, PARSE_AHEAD, name="sentencing-parse")) as parsed:
             yield from self._checked(parsed, name, keys)
+        self.stamp.check(self.path)  # (the rows read are those the hash was taken of)
 
     def _checked(self, parsed: Any, name: str, keys: bool) -> Any:
         for raw, rows, parse_problems in parsed:
