@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 
 from sentencing_cli.cli._app import app, handle_errors
-from sentencing_cli.cli.options import Cases, Force, Quiet
+from sentencing_cli.cli.options import Cases, Encoding, Force, Quiet
 
 __all__ = ["init_cmd"]
 
@@ -37,6 +37,7 @@ def init_cmd(
         Path | None,
         typer.Option("--out", help="Spec file to write (default: print it on standard output)."),
     ] = None,
+    encoding: Encoding = None,
     force: Force = False,
     quiet: Quiet = False,
 ) -> None:
@@ -44,7 +45,7 @@ def init_cmd(
     from sentencing_cli.data.infer import starter_spec
     from sentencing_cli.io.atomic import write_text
 
-    text = starter_spec(cases, target)
+    text = starter_spec(cases, target, encoding=encoding)
     if out is None:
         typer.echo(text, nl=False)
         return

@@ -54,6 +54,7 @@ import pyarrow.compute as pc
 
 from sentencing_cli.data.paths import schema_dir
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
+from sentencing_cli.data.spec import check_encoding
 from sentencing_cli.data.tiers import TIER_NAMES, TIERS, tier_bounds, tier_codes
 from sentencing_cli.errors import DataError
 
@@ -177,35 +178,13 @@ def _check_spec(spec: FeatureSpec) -> None:
 _TOP_KEYS = {"spec_version", "columns", "features", "bounds", "source"}
 
 
-def check_encoding(name: str, where: str = "--encoding") -> str:
-    """``name`` if Python knows the text encoding, else a one-line :class:`DataError`.
-
-    >>> check_encoding("GB18030")
-    'GB18030'
-    >>> check_encoding("gb2312x")
-    Traceback (most recent call last):
-    ...
-    sentencing_cli.errors.DataError: --encoding: unknown text encoding 'gb2312x' (for example ...)
-    """
-    import codecs
-
-    try:
-        codecs.lookup(name)
-    except (LookupError, TypeError):
-        raise DataError(
-            f"{where}: unknown text encoding {name!r} (for example utf-8, gb18030, gbk, big5)"
-        ) from None
-    return name
-
-
-def with_encoding(spec: FeatureSpec, encoding: str | None) -> FeatureSpec:
-    """The spec with another source encoding (``--encoding``); the same spec for None."""
+def with_encoding(spec: Any, encoding: str | None) -> Any:
+    """The spec (either profile's) with another source encoding (``--encoding``); the same spec
+    for None."""
     from dataclasses import replace
 
     if encoding is None:
         return spec
-    if not hasattr(spec, "encoding"):
-        raise DataError("--encoding applies to sentencing tables (article234 specs) only, for now")
     return replace(spec, encoding=check_encoding(encoding))
 
 

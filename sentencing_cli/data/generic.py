@@ -193,8 +193,8 @@ class GenericCheck:
         self.spec = spec
         self.batch_size = batch_size
         self.stamp = FileStamp.of(path)  # (before the hash: checked after the last read)
-        self.sha256, self.quotes = scan_table(path)
-        self.headers = source_columns(path)
+        self.sha256, self.quotes = scan_table(path, spec.encoding)
+        self.headers = source_columns(path, spec.encoding)
         self.fields = _fields(spec)
         self.header_problems: list[Problem] = []
         seen: set[str] = set()
@@ -271,7 +271,9 @@ class GenericCheck:
         parser skipped, bad cells and empty required values (in that order, column by column);
         row problems: the checks across the columns of a row.
         """
-        raw = raw_batches(self.path, self.batch_size, list(self.fields), quotes=self.quotes)
+        raw = raw_batches(
+            self.path, self.batch_size, list(self.fields), self.spec.encoding, quotes=self.quotes
+        )
         with contextlib.closing(self._ahead(raw)) as parsed:
             for batch, rows, parse_problems in parsed:
                 table, cells = _coerce_batch(batch, rows, self.fields, self.spec, self.name)
@@ -289,7 +291,7 @@ class GenericCheck:
         (a skipped record, a bad or empty cell: an error the full check reports) or when the
         table has no rows. Raises ``ProblemError`` as :meth:`batches` would."""
         cols = self.key_columns
-        raw = raw_batches(self.path, self.batch_size, cols, quotes=self.quotes)
+        raw = raw_batches(self.path, self.batch_size, cols, self.spec.encoding, quotes=self.quotes)
         with contextlib.closing(self._ahead(raw)) as parsed:
             for batch, rows, parse_problems in parsed:
                 if parse_problems:
@@ -344,7 +346,9 @@ class GenericCheck:
         col = self.spec.id
         found_rows: list[np.ndarray] = []
         found: list[pa.Array] = []
-        for batch, rows, _ in raw_batches(self.path, self.batch_size, [col], quotes=self.quotes):
+        for batch, rows, _ in raw_batches(
+            self.path, self.batch_size, [col], self.spec.encoding, quotes=self.quotes
+        ):
             ids, _e = _coerced_column(
                 batch.column(col).combine_chunks(), col, self.fields[col], self.spec
             )

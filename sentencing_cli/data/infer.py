@@ -41,6 +41,7 @@ categorical = ["court"]  # one-hot, vocabulary grown online
 
 from __future__ import annotations
 
+import codecs
 import json
 import tomllib
 from dataclasses import dataclass
@@ -61,7 +62,7 @@ from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, one_line
 from sentencing_cli.data.readers import raw_batches, source_columns
 from sentencing_cli.data.sniff import detect_format, scan_table
-from sentencing_cli.data.spec import did_you_mean, parse_generic_spec
+from sentencing_cli.data.spec import check_encoding, did_you_mean, parse_generic_spec
 from sentencing_cli.errors import DataError
 
 __all__ = ["FEW", "MAX_CATEGORIES", "ColumnProfile", "infer_columns", "starter_spec"]
@@ -590,7 +591,7 @@ def _profiler(t: pa.DataType) -> _Profiler:
 
 
 def infer_columns(
-    path: str | Path, *, batch_size: int = DEFAULT_BATCH_SIZE
+    path: str | Path, *, batch_size: int = DEFAULT_BATCH_SIZE, encoding: str = "utf-8"
 ) -> tuple[list[ColumnProfile], int]:
     """Every column's :class:`ColumnProfile` and the number of rows.
 
@@ -610,8 +611,8 @@ def infer_columns(
     (5000, 'case_id', 'string', True)
     """
     p = Path(path)
-    _sha, quotes = scan_table(p)  # the file is what its extension says, and decodable
-    headers = source_columns(p)
+    _sha, quotes = scan_table(p, encoding)  # the file is what its extension says, decodable
+    headers = source_columns(p, encoding)
     if detect_format(p) == "csv":
         _one_column_header(p, headers)
     dup = sorted({h for h in headers if headers.count(h) > 1})
@@ -624,7 +625,7 @@ def infer_columns(
     n = 0
     first_skipped: Problem | None = None  # of the records the reader skips (wrong field count)
     n_skipped = 0
-    for raw, _, problems in raw_batches(p, batch_size, quotes=quotes):
+    for raw, _, problems in raw_batches(p, batch_size, encoding=encoding, quotes=quotes):
         if problems and first_skipped is None:
             first_skipped = problems[0]
         n_skipped += len(problems)
@@ -643,7 +644,7 @@ def infer_columns(
         raise DataError(f"{p.name}: the table has no data rows")
     pending = [h for h in headers if cols[h].settle()]
     while pending:
-        for raw, _, _ in raw_batches(p, batch_size, pending, quotes=quotes):
+        for raw, _, _ in raw_batches(p, batch_size, pending, encoding, quotes=quotes):
             for h in pending:
                 cols[h].again(raw.column(h).combine_chunks())
         pending = [h for h in pending if cols[h].settle()]
@@ -706,14 +707,23 @@ def _fmt(x: float) -> str:
     return str(int(x)) if float(x).is_integer() else repr(float(x))
 
 
-def starter_spec(path: str | Path, target: str, *, batch_size: int = DEFAULT_BATCH_SIZE) -> str:
+def starter_spec(
+    path: str | Path,
+    target: str,
+    *,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    encoding: str | None = None,
+) -> str:
     """The text of a starter generic spec for the table, with a comment on every line (the same
-    for any ``batch_size`` the table is read in).
+    for any ``batch_size`` the table is read in). ``encoding``: a CSV or JSON Lines table's text
+    encoding (UTF-8 when None), written into the spec's ``[source]`` unless UTF-8.
 
     Raises :class:`DataError` when the target is missing or not numeric.
     """
     p = Path(path)
-    profiles, n_rows = infer_columns(p, batch_size=batch_size)
+    if encoding is not None:
+        check_encoding(encoding)
+    profiles, n_rows = infer_columns(p, batch_size=batch_size, encoding=encoding or "utf-8")
     # a column without a name (an empty header cell) cannot be named in a spec: left out
     unnamed = [i + 1 for i, c in enumerate(profiles) if not c.name]
     profiles = [c for c in profiles if c.name]
@@ -830,6 +840,8 @@ def starter_spec(path: str | Path, target: str, *, batch_size: int = DEFAULT_BAT
         "[report]  # breakdowns of the report (by year comes with a date)",
         f"by = {_list(by)}  # categorical columns with few levels",
     ]
+    if encoding is not None and codecs.lookup(encoding).name != "utf-8":
+        lines += ["", "[source]  # how the file is read", f"encoding = {_q(encoding)}  # its text"]
     text = "\n".join(lines) + "\n"
     parse_generic_spec(tomllib.loads(text))  # the starter spec must load as written
     return text

@@ -64,7 +64,7 @@ SCALES: tuple[str, ...] = ("none", "standardize")
 DEFAULT_MAX_LEVELS = 32
 DEFAULT_UNIT = "months"
 
-_TOP = ("spec_version", "profile", "table", "columns", "features", "bounds", "report")
+_TOP = ("spec_version", "profile", "table", "columns", "features", "bounds", "report", "source")
 _TABLE = ("id", "date", "order", "predict_at", "target", "target_unit", "target_transform")
 _COLUMN = ("type", "minimum", "maximum", "required", "true_values", "false_values")
 _FEATURES = (
@@ -158,6 +158,8 @@ class GenericSpec:
         report_group: the column that groups cases for group-wise baselines (None: none).
         notes: warnings about what the spec leaves to defaults (printed by the commands).
         path: where the spec was read from.
+        encoding: the text encoding of a CSV or JSON Lines table (``[source] encoding``, as in
+            a sentencing spec; ``--encoding`` overrides it).
     """
 
     target: str
@@ -183,6 +185,7 @@ class GenericSpec:
     report_group: str | None = None
     notes: tuple[str, ...] = ()
     path: Path | None = None
+    encoding: str = "utf-8"
 
     profile = "generic"
 
@@ -424,6 +427,11 @@ def parse_generic_spec(raw: dict[str, Any], path: Path | None = None) -> Generic
     report = _check_keys(raw.get("report", {}), _REPORT, "report.", where)
     report_by = _names(report.get("by", []), "report.by", where)
     group = _opt_str(report.get("group"), "report.group", where)
+    source = _check_keys(raw.get("source", {}), ("encoding",), "source.", where)
+    encoding = source.get("encoding", "utf-8")
+    if not isinstance(encoding, str):
+        raise DataError(f'{where}: source.encoding must be a string (e.g. "gb18030")')
+    check_encoding(encoding, f"{where}: source.encoding")
 
     spec = GenericSpec(
         target=target,
@@ -449,6 +457,7 @@ def parse_generic_spec(raw: dict[str, Any], path: Path | None = None) -> Generic
         report_group=group,
         notes=tuple(notes),
         path=path,
+        encoding=encoding,
     )
     _check_roles(spec, where)
     return spec
@@ -500,3 +509,24 @@ def _check_roles(spec: GenericSpec, where: str) -> None:
                 f"{where}: bounds.lower {spec.lower:g} is outside the domain of"
                 f" target_transform = {spec.target_transform!r}"
             )
+
+
+def check_encoding(name: str, where: str = "--encoding") -> str:
+    """``name`` if Python knows the text encoding, else a one-line :class:`DataError`.
+
+    >>> check_encoding("GB18030")
+    'GB18030'
+    >>> check_encoding("gb2312x")
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.DataError: --encoding: unknown text encoding 'gb2312x' (for example ...)
+    """
+    import codecs
+
+    try:
+        codecs.lookup(name)
+    except (LookupError, TypeError):
+        raise DataError(
+            f"{where}: unknown text encoding {name!r} (for example utf-8, gb18030, gbk, big5)"
+        ) from None
+    return name

@@ -604,7 +604,7 @@ def _read_table(
 
         derived = ("year",) if spec.date else ()
         if subsets is not None and subsets not in derived and subsets not in spec.kinds():
-            headers = source_columns(path)
+            headers = source_columns(path, spec.encoding)
             if subsets not in headers:
                 known = ", ".join([*derived, *headers])
                 raise DataError(
