@@ -60,7 +60,7 @@ from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.references import GroupCodes
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, DivergenceError
-from sentencing_cli.io.atomic import StagedDir, check_absent, with_filename, write_text
+from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.io.background import Behind, ahead
 from sentencing_cli.io.jsonio import write_json
 from sentencing_cli.io.progress import phase, progress
@@ -76,6 +76,7 @@ from sentencing_cli.io.runfolder import (
     replay_outputs,
     state_file,
 )
+from sentencing_cli.pipeline.rowgroups import RowGroupWriter
 
 __all__ = [
     "BatchLike",
@@ -95,10 +96,6 @@ __all__ = [
 #: would only turn every metric into noise. It never triggers on the bundled sample with any of
 #: the five models in the paper's configuration.
 ABSURD_PREDICTION_FACTOR = 1e6
-#: Rows per row group of ``predictions.parquet``, whatever ``--batch-size``: the file's bytes do
-#: not depend on how the input was batched (equal to the default batch size, so a default replay
-#: lays the file out as before).
-PREDICTION_ROW_GROUP = DEFAULT_BATCH_SIZE
 
 
 class BatchLike(Protocol):
@@ -286,9 +283,10 @@ def carried_flags(spec: Any, names: list[str]) -> dict[str, int]:
     return {f: names.index(f) for f in spec.flags if generic or f not in _TIER_FLAGS}
 
 
-class PredictionWriter:
+class PredictionWriter(RowGroupWriter):
     """Appends batches to ``predictions.parquet`` (created on the first batch), in row groups of
-    :data:`PREDICTION_ROW_GROUP` rows (the last one shorter) whatever the batch size.
+    :data:`~sentencing_cli.pipeline.rowgroups.PREDICTION_ROW_GROUP` rows (the last one shorter)
+    whatever the batch size.
 
     Columns, in replay order: ``case_id``, ``judgment_date``, ``year``, ``row`` (1-based source
     row), ``y`` (months; null without a month term), ``sentence_type``, ``tier``, ``province``,
@@ -303,14 +301,10 @@ class PredictionWriter:
     def __init__(
         self, path: str | Path, algorithms: Iterable[str], flags: dict[str, int] | None = None
     ) -> None:
-        self.path = Path(path)
+        super().__init__(path)
         self.algorithms = tuple(algorithms)
         self.flags = dict(flags or {})
-        self._writer: pq.ParquetWriter | None = None
         self._schema: pa.Schema | None = None
-        self._pending: list[pa.Table] = []
-        self._n_pending = 0
-        self.n_rows = 0
 
     def _make_schema(self, with_oracle: bool) -> pa.Schema:
         fields = [
@@ -393,44 +387,6 @@ class PredictionWriter:
             values = np.full(n, np.nan) if oracle is None else np.asarray(oracle, np.float64)
             cols["pred_oracle"] = pa.array(values, pa.float64(), from_pandas=True)
         self._append(pa.Table.from_pydict(cols, schema=self._schema))
-
-    def _append(self, table: pa.Table) -> None:
-        """Buffer one batch's rows; write every row group they complete."""
-        n = table.num_rows
-        if n:
-            self._pending.append(table)
-            self._n_pending += n
-        self.n_rows += n
-        if self._n_pending >= PREDICTION_ROW_GROUP:
-            self._flush(final=False)
-
-    def _flush(self, final: bool) -> None:
-        """Write every complete row group buffered (and the remainder when ``final``)."""
-        if not self._pending or self._writer is None:
-            return
-        whole = pa.concat_tables(self._pending).combine_chunks()
-        start, size = 0, PREDICTION_ROW_GROUP
-        try:
-            while whole.num_rows - start >= size or (final and start < whole.num_rows):
-                part = whole.slice(start, size)
-                self._writer.write_table(part, row_group_size=part.num_rows)
-                start += part.num_rows
-        except OSError as exc:
-            raise with_filename(exc, self.path) from None
-        rest = whole.slice(start)
-        self._pending = [rest] if rest.num_rows else []
-        self._n_pending = rest.num_rows
-
-    def close(self) -> None:
-        """Write the last row group and finish the file (the footer)."""
-        if self._writer is not None:
-            try:
-                self._flush(final=True)
-                self._writer.close()
-            except OSError as exc:
-                raise with_filename(exc, self.path) from None
-            finally:
-                self._writer = None
 
 
 class ReferenceWriter(PredictionWriter):

@@ -38,6 +38,7 @@ from sentencing_cli.engine.models import predict
 from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.io.runfolder import BY_PREFIX, FLAG_PREFIX
+from sentencing_cli.pipeline.rowgroups import RowGroupWriter
 
 __all__ = ["GenericPredictionWriter", "event_order", "replay_delayed"]
 
@@ -142,8 +143,9 @@ def replay_delayed(
     return states
 
 
-class GenericPredictionWriter:
-    """``predictions.parquet`` of a generic table, one row group per batch.
+class GenericPredictionWriter(RowGroupWriter):
+    """``predictions.parquet`` of a generic table, in row groups of
+    :data:`~sentencing_cli.pipeline.rowgroups.PREDICTION_ROW_GROUP` rows whatever the batch size.
 
     Columns in replay order: ``case_id``, ``judgment_date`` and ``year`` (null without dates),
     ``predict_at`` (with delayed labels), ``row``, ``y`` (the target on its original scale),
@@ -161,7 +163,7 @@ class GenericPredictionWriter:
         dated: bool,
         flags: dict[str, int] | None = None,
     ) -> None:
-        self.path = Path(path)
+        super().__init__(path)
         self.algorithms = tuple(algorithms)
         self.spec = spec
         self.by = list(spec.report_columns)
@@ -182,9 +184,7 @@ class GenericPredictionWriter:
             *(pa.field(f"pred_{a}", pa.float64(), nullable=False) for a in self.algorithms),
         ]
         self.schema = pa.schema(fields, metadata={"sentencing_cli": "predictions v1 generic"})
-        self._writer: pq.ParquetWriter | None = None
         self.dated = dated
-        self.n_rows = 0
 
     def write(self, batch: Any, preds: dict[str, np.ndarray]) -> None:
         """Append one :class:`~sentencing_cli.data.generic.GenericBatch` and its predictions."""
@@ -225,12 +225,4 @@ class GenericPredictionWriter:
         tf = self.spec.target_transform
         for a in self.algorithms:
             cols[f"pred_{a}"] = pa.array(inverse_target(preds[a], tf), pa.float64())
-        table = pa.Table.from_pydict(cols, schema=self.schema)
-        self._writer.write_table(table, row_group_size=max(n, 1))
-        self.n_rows += n
-
-    def close(self) -> None:
-        """Finish the file."""
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        self._append(pa.Table.from_pydict(cols, schema=self.schema))
