@@ -23,7 +23,7 @@ from typer.testing import CliRunner
 from sentencing_cli.cli import app
 from sentencing_cli.data.features import load_feature_spec
 from sentencing_cli.data.generic import GenericFeaturiser, read_generic, validate_generic
-from sentencing_cli.data.scaling import RunningStandardiser
+from sentencing_cli.data.scaling import RunningStandardiser, StatisticsOverflowError
 from sentencing_cli.data.schema import load_schema
 from sentencing_cli.data.spec import parse_generic_spec
 from sentencing_cli.engine.config import EngineConfig
@@ -713,6 +713,48 @@ def test_welford_in_two_calls_equals_one_bit_for_bit(cut: int) -> None:
     z2 = np.vstack([first, resumed.transform(x[cut:])])
     assert z1.tobytes() == z2.tobytes()
     assert one.to_dict() == resumed.to_dict()
+
+
+def test_welford_stops_at_the_first_value_whose_statistics_overflow() -> None:
+    # M after 1, 2: 0.5; then d = 1e200 - 1.5 and d * (1e200 - mean) ~ 6.7e399 = inf
+    sc = RunningStandardiser(["a", "b"])
+    x = np.array([[1.0, 0.0], [2.0, 0.0], [1e200, 0.0], [3.0, 0.0]])
+    with pytest.raises(StatisticsOverflowError) as info:
+        sc.transform(x)
+    assert (info.value.column, info.value.index, info.value.value) == ("a", 2, 1e200)
+
+
+@pytest.mark.parametrize(
+    "command",
+    [("replay",), ("replay", "--no-references"), ("run",), ("fit",)],
+)
+def test_overflowing_standardisation_is_a_file_row_column_error(
+    tmp_path: Path, command: tuple[str, ...]
+) -> None:
+    # out of date order: the replay meets 1e200 third (after 1 and 2), in the file's line 2;
+    # the sum of squares overflowed to inf and EngineState.to_json died on it (a traceback)
+    (tmp_path / "t.csv").write_text(
+        "id,when,months,x\nA,2021-01-03,3,1e200\nB,2021-01-01,4,1\nC,2021-01-02,5,2\n"
+        "D,2021-01-04,6,3\n",
+        encoding="utf-8",
+    )
+    spec = write_spec(
+        tmp_path / "s.toml",
+        '[table]\nid = "id"\ndate = "when"\ntarget = "months"\n'
+        '[features]\nnumeric = ["x"]\nscale = "standardize"\n',
+    )
+    out = tmp_path / ("m.json" if command[0] == "fit" else "o")
+    res = cli(command[0], tmp_path / "t.csv", "--features", spec, "--out", out, *command[1:])
+    assert res.exit_code == 1, res.output
+    assert "Traceback" not in res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith(f"error: {tmp_path / 't.csv'}:2:x: standardising 'x': ")
+    assert lines[0].endswith(
+        "at the value 1e+200 (too large to square); take its log first ([features.transform],"
+        ' positive values only) or do not standardise (scale = "none")'
+    )
+    assert not out.exists()
 
 
 @pytest.mark.filterwarnings("error")  # no Python warning (a missing CJK glyph) may escape

@@ -59,7 +59,7 @@ from sentencing_cli.data.keys import OrderScan, id_keys, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
-from sentencing_cli.data.scaling import RunningStandardiser
+from sentencing_cli.data.scaling import RunningStandardiser, StatisticsOverflowError
 from sentencing_cli.data.schema import Field, load_schema
 from sentencing_cli.data.sniff import scan_bytes
 from sentencing_cli.data.spec import GenericSpec, did_you_mean
@@ -828,12 +828,16 @@ class GenericFeaturiser(Featuriser):
     :class:`~sentencing_cli.data.features.Featuriser`, and numeric features are transformed
     (``[features.transform]``) and, with ``scale = "standardize"``, standardised with running
     statistics (:class:`~sentencing_cli.data.scaling.RunningStandardiser`), both part of the state.
+
+    ``source``: the table's file name as given, which names the file in an error about a value
+    (the featuriser sees only batches); set by whoever opened the table.
     """
 
     def __init__(self, spec: GenericSpec) -> None:  # type: ignore[override]
         super().__init__(spec)  # type: ignore[arg-type]
         self.gspec = spec
         self.scaler = RunningStandardiser(spec.numeric) if spec.scale == "standardize" else None
+        self.source = "table"
 
     def _numeric(self, table: pa.Table) -> np.ndarray:
         cols = []
@@ -843,7 +847,11 @@ class GenericFeaturiser(Featuriser):
             )
         x = np.column_stack(cols) if cols else np.zeros((table.num_rows, 0))
         if self.scaler is not None:
-            return self.scaler.transform(x)
+            try:
+                return self.scaler.transform(x)
+            except StatisticsOverflowError as exc:  # the batch's row i: its file row and column
+                row = int(table.column(ROW)[exc.index].as_py())
+                raise ProblemError(Problem(self.source, row, exc.column, str(exc))) from None
         return np.nan_to_num(x, nan=0.0)
 
     def transform(  # type: ignore[override]

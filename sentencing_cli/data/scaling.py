@@ -17,6 +17,10 @@ The statistics are part of the saved state (:meth:`RunningStandardiser.to_dict`,
 shortest round-trip form), and the recurrence runs case by case in a compiled loop, so that
 replaying a table in chunks, or fitting it in two resumed parts, gives the same bits as one pass.
 
+Values around ``1e154`` and beyond overflow ``M_k`` (a sum of squares) to infinity: the recurrence
+stops at the first value whose statistics are no longer finite and :meth:`transform` raises
+:class:`StatisticsOverflowError` naming it (the state could not be saved, nor the feature be used).
+
 >>> import numpy as np
 >>> sc = RunningStandardiser(["x"])
 >>> sc.transform(np.array([[2.0], [4.0], [np.nan], [6.0]])).ravel().tolist()
@@ -35,7 +39,26 @@ import numpy as np
 
 from sentencing_cli.errors import DataError
 
-__all__ = ["RunningStandardiser"]
+__all__ = ["RunningStandardiser", "StatisticsOverflowError"]
+
+
+class StatisticsOverflowError(DataError):
+    """The running statistics of a standardised column stopped being finite at one value.
+
+    Attributes:
+        column: the column's name; index: the row of the matrix passed to
+            :meth:`RunningStandardiser.transform` (0-based); value: its value.
+    """
+
+    def __init__(self, column: str, index: int, value: float) -> None:
+        super().__init__(
+            f"standardising {column!r}: its running mean and variance are no longer finite at"
+            f" the value {value:g} (too large to square); take its log first"
+            ' ([features.transform], positive values only) or do not standardise (scale = "none")'
+        )
+        self.column = column
+        self.index = index
+        self.value = value
 
 
 @numba.njit(cache=True)
@@ -47,7 +70,9 @@ def _welford(
     first: np.ndarray,
     distinct: np.ndarray,
     out: np.ndarray,
-) -> None:  # pragma: no cover - compiled (the doctests and tests run it)
+) -> tuple[int, int]:  # pragma: no cover - compiled (the doctests and tests run it)
+    """Run the recurrence over ``x`` (column by column); ``(row, column)`` of the first value
+    whose statistics are not finite, where it stopped, or ``(-1, -1)``."""
     rows, cols = x.shape
     for j in range(cols):
         for i in range(rows):
@@ -63,10 +88,13 @@ def _welford(
             d = v - mean[j]  # d = x_k - m_{k-1}
             mean[j] += d / n[j]  # m_k = m_{k-1} + d / n_k
             m2[j] += d * (v - mean[j])  # M_k = M_{k-1} + d (x_k - m_k)
+            if not (math.isfinite(mean[j]) and math.isfinite(m2[j])):
+                return i, j  # (an inf or NaN stays one: every later value would be NaN)
             s = 1.0
             if distinct[j] and m2[j] > 0.0:
                 s = math.sqrt(m2[j] / (n[j] - 1.0))  # s_k = sqrt(M_k / (n_k - 1))
             out[i, j] = (v - mean[j]) / s
+    return -1, -1
 
 
 class RunningStandardiser:
@@ -90,12 +118,18 @@ class RunningStandardiser:
 
     def transform(self, x: np.ndarray) -> np.ndarray:
         """Standardise the rows of ``x`` (shape ``(n, len(names))``, NaN = empty) in order,
-        updating the statistics; returns a new array of the same shape."""
+        updating the statistics; returns a new array of the same shape.
+
+        Raises:
+            StatisticsOverflowError: a value made the statistics non-finite (unusable then).
+        """
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 2 or x.shape[1] != len(self.names):
             raise DataError(f"standardiser: expected {len(self.names)} columns, got {x.shape}")
         out = np.empty_like(x)
-        _welford(x, self.n, self.mean, self.m2, self.first, self.distinct, out)
+        i, j = _welford(x, self.n, self.mean, self.m2, self.first, self.distinct, out)
+        if i >= 0:
+            raise StatisticsOverflowError(self.names[j], i, float(x[i, j]))
         return out
 
     def sd(self) -> np.ndarray:

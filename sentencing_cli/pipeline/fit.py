@@ -94,7 +94,7 @@ def fit_unlocked(
                 " drop the engine options when resuming"
             )
         try:
-            feat = _featuriser(spec, previous.featuriser)
+            feat = _featuriser(spec, previous.featuriser, stream.path)
         except (KeyError, TypeError, ValueError) as exc:
             raise StateError(f"{resume}: featuriser state does not fit this spec ({exc})") from None
         states = previous.states
@@ -104,7 +104,7 @@ def fit_unlocked(
                 f" but this feature spec gives {feat.dim}"
             )
     else:
-        feat = _featuriser(spec)
+        feat = _featuriser(spec, source=stream.path)
         states = initial_states(configs or engine_configs(), feat.dim, list(feat.names))
 
     def ordered(batches: Iterable[Any]) -> Iterable[Any]:

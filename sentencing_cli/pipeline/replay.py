@@ -248,7 +248,7 @@ def hindsight_pass(
     if not any(_unfitted_ols(s) for s in states.values()):
         return states
     spec, stream = _open(cases, features, batch_size)
-    feat = _featuriser(spec)
+    feat = _featuriser(spec, source=stream.path)
     return fit_hindsight((feat.transform(t) for t in stream), states)
 
 
@@ -556,13 +556,20 @@ def _open(
         raise DataError(f"{exc}{hint}") from None
 
 
-def _featuriser(spec: Any, saved: dict[str, Any] | None = None) -> Any:
-    """The featuriser of a spec's profile, fresh or restored from its saved state."""
+def _featuriser(
+    spec: Any, saved: dict[str, Any] | None = None, source: str | Path | None = None
+) -> Any:
+    """The featuriser of a spec's profile, fresh or restored from its saved state; ``source``,
+    the table it will featurise, is the file a generic featuriser's errors name."""
     from sentencing_cli.data.features import Featuriser
     from sentencing_cli.data.generic import GenericFeaturiser
 
-    klass = GenericFeaturiser if getattr(spec, "profile", "") == "generic" else Featuriser
-    return klass(spec) if saved is None else klass.from_dict(saved, spec)
+    if getattr(spec, "profile", "") != "generic":
+        return Featuriser(spec) if saved is None else Featuriser.from_dict(saved, spec)
+    feat = GenericFeaturiser(spec) if saved is None else GenericFeaturiser.from_dict(saved, spec)
+    if source is not None:
+        feat.source = str(source)
+    return feat
 
 
 def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:
@@ -814,7 +821,7 @@ def _replay_opened(
     spec, stream = _open(cases, spec, batch_size, keys_later=keys_later)
     if hasattr(stream, "spill_folder"):  # a generic table out of order spills its buckets here
         stream.spill_folder = folder
-    feat = _featuriser(spec)
+    feat = _featuriser(spec, source=stream.path)
     generic = getattr(spec, "profile", "") == "generic"
     # The references are replayed beside the algorithms, on the same batches. Not with delayed
     # labels (their predictions would need the event stream's snapshots too); on a generic table
@@ -862,7 +869,7 @@ def _fit_first(
 
     spill = stack.enter_context(BatchSpill(folder, read_once=True))
     again: Iterable[Any] = spill
-    feat = _featuriser(spec)
+    feat = _featuriser(spec, source=stream.path)
     # three stages, each in a thread of its own: read and check; spill and featurise (into a
     # ring of FIT_RING buffers: the fit holds no row of a batch's phi after its turn) and, for
     # the built-in profile, spill what the featuriser derived (see _kept_known); the fit's sums,

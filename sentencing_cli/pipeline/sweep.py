@@ -260,19 +260,20 @@ def order_permutation(dates: np.ndarray, order: int, seed: int, scheme: str) -> 
     return np.lexsort((keys, np.asarray(dates)))
 
 
-def write_dataset(table: pa.Table, spec: Any, folder: Path, batch_size: int) -> int:
+def write_dataset(
+    table: pa.Table, spec: Any, folder: Path, batch_size: int, source: str | Path | None = None
+) -> int:
     """Featurise a canonical table (rows in the order to replay) into ``.npy`` files in ``folder``.
 
     A fresh causal :class:`~sentencing_cli.data.features.Featuriser` reads the rows in order, so
     the online vocabulary follows this order. The files are written into a temporary folder
     beside ``folder`` and renamed into place, so ``folder`` is complete or absent. Returns the
-    feature dimension.
+    feature dimension. ``source``: the table's file, named by the featuriser's errors.
     """
-    from sentencing_cli.data.features import Featuriser
-    from sentencing_cli.data.generic import GenericFeaturiser
+    from sentencing_cli.pipeline.replay import _featuriser
 
     generic = getattr(spec, "profile", "") == "generic"
-    feat = GenericFeaturiser(spec) if generic else Featuriser(spec)
+    feat = _featuriser(spec, source=source)
     n = table.num_rows
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
@@ -836,7 +837,7 @@ def plan_cases(
         if todo:
             notify(f"featurising {len(todo)} order(s) of {table.num_rows:,} cases or fewer")
         for folder, rows in todo:
-            write_dataset(table.take(pa.array(rows)), spec, folder, batch_size)
+            write_dataset(table.take(pa.array(rows)), spec, folder, batch_size, cases)
 
     return plan, featurise
 
