@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -282,3 +285,34 @@ def test_beside_runs_both_and_the_error_here_wins() -> None:
     assert ended == ["task"]  # waited for
     with pytest.raises(ValueError, match="task"):
         rep._beside(slow, lambda: None)
+
+
+@pytest.mark.parametrize("workers", ["0", "2"])
+def test_labels_in_a_script_no_font_has_raise_no_warning(tmp_path: Path, workers: str) -> None:
+    # Thai court names: no bundled font has the glyphs; the bias-by-group figure measures its
+    # tick labels (to fit its margin) outside save()'s filter, and Matplotlib warned there, on
+    # the terminal, once per glyph. In a child process, so that stderr is what a user sees.
+    courts = ["กรุงเทพ", "เชียงใหม่"]
+    rows = [
+        f"G{i},2021-{1 + i // 28:02d}-{1 + i % 28:02d},{1 + i % 7},{courts[i % 2]},"
+        + ("yes" if i % 3 else "no")
+        for i in range(40)
+    ]
+    (tmp_path / "thai.csv").write_text(
+        "id,when,months,court,fl\n" + "\n".join(rows) + "\n", encoding="utf-8"
+    )
+    (tmp_path / "thai.toml").write_text(
+        'spec_version = 2\nprofile = "generic"\n[table]\nid = "id"\ndate = "when"\n'
+        'target = "months"\n[features]\ncategorical = ["court"]\nflags = ["fl"]\n'
+        '[report]\nby = ["court"]\n',
+        encoding="utf-8",
+    )
+    env = {**os.environ, "SENTENCING_FIGURE_WORKERS": workers}
+    cmd = [sys.executable, "-m", "sentencing_cli", "run", str(tmp_path / "thai.csv"),
+           "--features", str(tmp_path / "thai.toml"), "--out", str(tmp_path / "r"),
+           "--quiet"]  # fmt: skip
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    assert (tmp_path / "r" / "figures" / "bias_by_group.png").is_file()

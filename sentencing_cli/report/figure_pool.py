@@ -109,9 +109,10 @@ class FigureJob:
         """Build the figure and save it (in this process); return the two paths."""
         module, _, name = self.builder.partition(".")
         builder = getattr(importlib.import_module(f"sentencing_cli.report.{module}"), name)
-        from sentencing_cli.report.figures import save
+        from sentencing_cli.report.figures import save, without_glyph_warnings
 
-        return save(builder(*self.args, **dict(self.kwargs)), folder, self.stem)
+        with without_glyph_warnings():  # (a builder lays out text too: see its docstring)
+            return save(builder(*self.args, **dict(self.kwargs)), folder, self.stem)
 
     def nbytes(self) -> int:
         """Bytes of the numpy arrays among the arguments (nested in mappings and sequences).

@@ -22,8 +22,9 @@ software version, so the same numbers give the same bytes.
 
 from __future__ import annotations
 
+import contextlib
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,7 @@ __all__ = [
     "predicted_actual_figure",
     "running_criterion_figure",
     "save",
+    "without_glyph_warnings",
 ]
 
 _STYLE = {
@@ -232,16 +234,30 @@ def coefficients_figure(
     return fig
 
 
+@contextlib.contextmanager
+def without_glyph_warnings() -> Iterator[None]:
+    """Silence Matplotlib's "Glyph N missing from font" warnings inside the block.
+
+    A label in a script no bundled font has (Thai, say; Chinese has the CJK font) is drawn as
+    boxes; the report's tables carry the names, so no Python warning reaches the terminal for
+    it. Matplotlib warns wherever text is laid out, measuring included (a builder sizing its
+    margins to its labels), not only when the file is written: wrap the whole of a figure's
+    drawing, from its builder to :func:`save` (as :meth:`FigureJob.draw
+    <sentencing_cli.report.figure_pool.FigureJob.draw>` does). Only warnings change, never a
+    pixel.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"Glyph \d+ .* missing from font")
+        yield
+
+
 def save(fig: Figure, folder: str | Path, stem: str) -> list[Path]:
     """Write ``<stem>.png`` and ``<stem>.svg`` into ``folder`` (without dates or versions) and
     close the figure; return the two paths."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     png, svg = folder / f"{stem}.png", folder / f"{stem}.svg"
-    with plt.rc_context({"svg.hashsalt": "sentencing-cli"}), warnings.catch_warnings():
-        # a label in a script the font lacks (a Chinese column name) is drawn as boxes; the
-        # report's tables carry the names, so no Python warning reaches the terminal for it
-        warnings.filterwarnings("ignore", message=r"Glyph \d+ .* missing from font")
+    with plt.rc_context({"svg.hashsalt": "sentencing-cli"}), without_glyph_warnings():
         fig.savefig(png, format="png", metadata={"Software": None})
         fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
     plt.close(fig)

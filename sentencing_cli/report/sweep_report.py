@@ -357,7 +357,7 @@ def _html(blocks: Sequence[Block], folder: Path) -> str:
 
 def render_sweep(summary: dict[str, Any], folder: str | Path) -> list[Path]:
     """Write the heatmaps, ``report.md`` and ``report.html`` of a sweep summary into ``folder``."""
-    from sentencing_cli.report.figures import save
+    from sentencing_cli.report.figures import save, without_glyph_warnings
 
     folder = Path(folder)
     metric = summary["study"]["metrics"]["primary"]
@@ -365,8 +365,9 @@ def render_sweep(summary: dict[str, Any], folder: str | Path) -> list[Path]:
     written: list[Path] = []
     for i, (label, s) in enumerate(summary["subsets"].items(), start=1):
         if s["heatmap"]:
-            fig = heatmap_figure(s["heatmap"], metric, str(label))
-            written += save(fig, folder / "figures", f"heatmap_{i}")
+            with without_glyph_warnings():  # (a subset's label in any script)
+                fig = heatmap_figure(s["heatmap"], metric, str(label))
+                written += save(fig, folder / "figures", f"heatmap_{i}")
             figures[f"heatmap_{i}"] = f"figures/heatmap_{i}.png"
     blocks = _blocks(summary, figures)
     write_text(folder / "report.md", _markdown(blocks), force=True)
