@@ -8,6 +8,7 @@ standard deviation, a quadrature of the saturated link), never from the code und
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -997,6 +998,50 @@ def test_by_columns_whose_names_share_a_slug_get_distinct_files(tmp_path: Path) 
     assert second.splitlines()[0].startswith("a/b,")
     figures = {p.stem for p in (tmp_path / "r" / "figures").iterdir()}
     assert {"criterion_by_法院", "criterion_by_省份", "criterion_by_a_b_2"} <= figures
+
+
+def test_long_by_column_names_get_short_distinct_files_the_report_links(tmp_path: Path) -> None:
+    # a 260-character name made `by_ccc....csv` longer than a file name may be (255 bytes):
+    # the run failed, replay and all. Cut to 71 bytes + "_" + 8 hex digits of the name's hash.
+    n = 40
+    long_a, long_b, wide = "c" * 260, "c" * 259 + "d", "法" * 100  # (wide: 300 UTF-8 bytes)
+    cols = {
+        "id": [f"K{i}" for i in range(n)],
+        "months": [float(6 + i % 11) for i in range(n)],
+        "court": [["x", "y"][i % 2] for i in range(n)],
+        long_a: [["p", "q"][i % 2] for i in range(n)],
+        long_b: [["r", "s", "t"][i % 3] for i in range(n)],
+        wide: [["u", "v"][i % 2] for i in range(n)],
+    }
+    path = write_table(cols, tmp_path / "t.parquet")
+    by = ", ".join(json.dumps(c, ensure_ascii=False) for c in ("court", long_a, long_b, wide))
+    spec = write_spec(
+        tmp_path / "s.toml",
+        '[table]\nid = "id"\ntarget = "months"\norder = "row"\n[features]\n'
+        f'categorical = ["court"]\n[report]\nby = [{by}]\n',
+    )
+    res = cli("run", path, "--features", spec, "--out", tmp_path / "r", "--quiet")
+    assert res.exit_code == 0, res.output
+
+    def hashed(head: str, name: str) -> str:
+        return f"{head}_{hashlib.sha256(name.encode()).hexdigest()[:8]}"
+
+    slugs = {
+        long_a: hashed("c" * 71, long_a),
+        long_b: hashed("c" * 71, long_b),
+        wide: hashed("法" * 23, wide),  # 69 bytes: a 24th character would cut at 72 > 71
+    }
+    assert len(set(slugs.values())) == 3
+    tables = {p.name for p in (tmp_path / "r" / "tables").iterdir()}
+    assert {"by_court.csv", *(f"by_{s}.csv" for s in slugs.values())} <= tables
+    for name, slug in slugs.items():
+        text = (tmp_path / "r" / "tables" / f"by_{slug}.csv").read_text(encoding="utf-8")
+        assert text.splitlines()[0].startswith(f"{name},")
+        assert (tmp_path / "r" / "figures" / f"criterion_by_{slug}.png").is_file()
+    report = (tmp_path / "r" / "report.md").read_text(encoding="utf-8")
+    for slug in slugs.values():
+        assert f"(figures/criterion_by_{slug}.png)" in report
+    assert "(figures/criterion_by_court.png)" in report
 
 
 @pytest.mark.parametrize("spilled", [False, True])

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import base64
 import csv
+import hashlib
 import html
 import io
 import math
@@ -696,13 +697,29 @@ def _worst_rows(data: ReportData) -> tuple[list[str], list[list[Any]]]:
     return header, rows
 
 
+#: Most UTF-8 bytes of a slug: a file name holds 255 bytes, and a slug's goes into
+#: ``criterion_by_<slug>_<n>.png`` and its temporary ``.<name>.<random>.tmp`` (34 bytes more).
+SLUG_BYTES = 80
+#: Hex digits of the hash that ends a shortened slug (two long names alike at first differ).
+SLUG_HASH = 8
+
+
 def _slug(name: str) -> str:
-    """A file-name-safe form of a column name (``by_<slug>.csv``): letters of any script kept.
+    """A file-name-safe form of a column name (``by_<slug>.csv``): letters of any script kept;
+    one longer than :data:`SLUG_BYTES` is cut, and ended by a short hash of the whole name.
 
     >>> _slug("法院 名称"), _slug("court/level"), _slug("..")
     ('法院_名称', 'court_level', 'column')
+    >>> _slug("c" * 300) == "c" * 71 + "_b9defaed"  # (71 + 1 + 8 = SLUG_BYTES)
+    True
     """
-    return re.sub(r"[^\w.-]+", "_", name).strip("._") or "column"
+    slug = re.sub(r"[^\w.-]+", "_", name).strip("._") or "column"
+    if len(slug.encode("utf-8")) <= SLUG_BYTES:
+        return slug
+    room = SLUG_BYTES - SLUG_HASH - 1
+    head = slug.encode("utf-8")[:room].decode("utf-8", errors="ignore").rstrip("._")
+    digest = hashlib.sha256(name.encode("utf-8", errors="surrogatepass")).hexdigest()
+    return f"{head}_{digest[:SLUG_HASH]}"
 
 
 def _slugs(names: list[str], taken: set[str] | None = None) -> dict[str, str]:
