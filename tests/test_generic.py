@@ -326,6 +326,23 @@ def test_bad_cells_are_file_row_column_errors(tmp_path: Path) -> None:
         read_generic(path, spec)
 
 
+@pytest.mark.parametrize("suffix", [".csv", ".jsonl", ".parquet"])
+def test_validate_counts_the_rows_of_a_table_with_errors(tmp_path: Path, suffix: str) -> None:
+    # a CSV or JSON Lines table with any error said "0 rows": the count came from the Parquet
+    # metadata only; the check reads every row anyway. Four rows: one bad target, one empty.
+    cols = {"id": ["A", "B", "C", "D"], "when": ["2021-01-01", "2021-01-02", "2021-01-03",
+            "2021-01-04"], "months": ["3", "x", "", "5"], "x": ["1", "2", "3", "4"]}  # fmt: skip
+    path = write_table(cols, tmp_path / f"t{suffix}")
+    spec = write_spec(
+        tmp_path / "s.toml",
+        '[table]\nid = "id"\ndate = "when"\ntarget = "months"\n[features]\nnumeric = ["x"]\n',
+    )
+    res = cli("validate", path, "--features", spec)
+    assert res.exit_code != 0
+    line = f"{tmp_path / 't'}{suffix}: 4 rows, 2 without a month term; 1 error, 0 warnings"
+    assert res.stdout.strip().splitlines()[-1] == line, res.output
+
+
 def test_missing_column_suggests_the_closest(tmp_path: Path) -> None:
     path = write_table(custody_table(5), tmp_path / "t.csv")
     spec = parse_generic_spec(

@@ -611,13 +611,21 @@ def check_generic(
     there is an error), sorted by row. One pass over the table (:meth:`GenericCheck.batches`),
     a batch at a time, and a second over its id column when an id's key repeats.
     """
-    p = Path(path)
+    stream, problems, check = _check_table(Path(path), spec, batch_size)
+    return stream, problems, check.sha256 if check is not None else ""
+
+
+def _check_table(
+    p: Path, spec: GenericSpec, batch_size: int
+) -> tuple[GenericStream | None, list[Problem], GenericCheck | None]:
+    """:func:`check_generic` with the check itself (None: the file could not be opened), whose
+    counts are those of the rows read, with or without errors."""
     try:
         check = GenericCheck(p, spec, batch_size)
     except ProblemError as exc:
-        return None, [exc.problem], ""
+        return None, [exc.problem], None
     if check.header_problems:
-        return None, check.header_problems, check.sha256
+        return None, check.header_problems, check
     cells: list[Problem] = []
     rows: list[Problem] = []
     try:
@@ -626,20 +634,20 @@ def check_generic(
             rows += row_problems
     except ProblemError as exc:  # (the checks across rows are not reported then)
         cells.append(exc.problem)
-        return None, sorted(cells, key=lambda q: q.row), check.sha256
+        return None, sorted(cells, key=lambda q: q.row), check
     if check.n_rows == 0:
         cells.append(Problem(check.name, 0, None, "the table has no data rows"))
-        return None, cells, check.sha256
+        return None, cells, check
     problems = _in_row_order(cells, check.duplicates(), rows)
     if any(q.severity == "error" for q in problems):
-        return None, problems, check.sha256
+        return None, problems, check
     stream = GenericStream(
         check,
         n_rows=check.n_rows,
         n_no_term=check.n_no_term,
         warnings=[q for q in problems if q.severity == "warning"],
     )
-    return stream, problems, check.sha256
+    return stream, problems, check
 
 
 def _bound_values(table: pa.Table, bound: float | str | None, default: float) -> np.ndarray:
@@ -738,17 +746,17 @@ def validate_generic(
 
     p = Path(path)
     report = ValidationReport(p, schema_version=load_schema().version, limit=limit)
-    stream, problems, sha = check_generic(p, spec, batch_size=batch_size)
-    report.sha256 = sha
+    stream, problems, check = _check_table(p, spec, batch_size)
     for prob in problems:
         report.add(prob)
+    if check is not None:
+        report.sha256 = check.sha256
+        # the rows the check read (every row, bad cells or not, unless a fatal problem stopped
+        # it); none read (a header problem): what a Parquet file says, as the check never began
+        report.n_rows = check.n_rows or count_rows(p) or 0
+        report.n_no_term = check.n_no_term
     if stream is not None:
-        report.n_rows, report.n_no_term = stream.n_rows or 0, stream.n_no_term
         report.sorted = stream.sorted_on_disk
-    elif sha:
-        from sentencing_cli.data.readers import count_rows
-
-        report.n_rows = count_rows(p) or 0
     return report
 
 
