@@ -8,6 +8,7 @@ standard deviation, a quadrature of the saturated link), never from the code und
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -23,7 +24,7 @@ from typer.testing import CliRunner
 from sentencing_cli.cli import app
 from sentencing_cli.data.features import load_feature_spec
 from sentencing_cli.data.generic import GenericFeaturiser, read_generic, validate_generic
-from sentencing_cli.data.scaling import RunningStandardiser
+from sentencing_cli.data.scaling import RunningStandardiser, StatisticsOverflowError
 from sentencing_cli.data.schema import load_schema
 from sentencing_cli.data.spec import parse_generic_spec
 from sentencing_cli.engine.config import EngineConfig
@@ -323,6 +324,23 @@ def test_bad_cells_are_file_row_column_errors(tmp_path: Path) -> None:
     ]
     with pytest.raises(DataError, match=r"bad.csv:4:priors_count: .* \(and 4 more errors"):
         read_generic(path, spec)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".jsonl", ".parquet"])
+def test_validate_counts_the_rows_of_a_table_with_errors(tmp_path: Path, suffix: str) -> None:
+    # a CSV or JSON Lines table with any error said "0 rows": the count came from the Parquet
+    # metadata only; the check reads every row anyway. Four rows: one bad target, one empty.
+    cols = {"id": ["A", "B", "C", "D"], "when": ["2021-01-01", "2021-01-02", "2021-01-03",
+            "2021-01-04"], "months": ["3", "x", "", "5"], "x": ["1", "2", "3", "4"]}  # fmt: skip
+    path = write_table(cols, tmp_path / f"t{suffix}")
+    spec = write_spec(
+        tmp_path / "s.toml",
+        '[table]\nid = "id"\ndate = "when"\ntarget = "months"\n[features]\nnumeric = ["x"]\n',
+    )
+    res = cli("validate", path, "--features", spec)
+    assert res.exit_code != 0
+    line = f"{tmp_path / 't'}{suffix}: 4 rows, 2 without a month term; 1 error, 0 warnings"
+    assert res.stdout.strip().splitlines()[-1] == line, res.output
 
 
 def test_missing_column_suggests_the_closest(tmp_path: Path) -> None:
@@ -715,6 +733,48 @@ def test_welford_in_two_calls_equals_one_bit_for_bit(cut: int) -> None:
     assert one.to_dict() == resumed.to_dict()
 
 
+def test_welford_stops_at_the_first_value_whose_statistics_overflow() -> None:
+    # M after 1, 2: 0.5; then d = 1e200 - 1.5 and d * (1e200 - mean) ~ 6.7e399 = inf
+    sc = RunningStandardiser(["a", "b"])
+    x = np.array([[1.0, 0.0], [2.0, 0.0], [1e200, 0.0], [3.0, 0.0]])
+    with pytest.raises(StatisticsOverflowError) as info:
+        sc.transform(x)
+    assert (info.value.column, info.value.index, info.value.value) == ("a", 2, 1e200)
+
+
+@pytest.mark.parametrize(
+    "command",
+    [("replay",), ("replay", "--no-references"), ("run",), ("fit",)],
+)
+def test_overflowing_standardisation_is_a_file_row_column_error(
+    tmp_path: Path, command: tuple[str, ...]
+) -> None:
+    # out of date order: the replay meets 1e200 third (after 1 and 2), in the file's line 2;
+    # the sum of squares overflowed to inf and EngineState.to_json died on it (a traceback)
+    (tmp_path / "t.csv").write_text(
+        "id,when,months,x\nA,2021-01-03,3,1e200\nB,2021-01-01,4,1\nC,2021-01-02,5,2\n"
+        "D,2021-01-04,6,3\n",
+        encoding="utf-8",
+    )
+    spec = write_spec(
+        tmp_path / "s.toml",
+        '[table]\nid = "id"\ndate = "when"\ntarget = "months"\n'
+        '[features]\nnumeric = ["x"]\nscale = "standardize"\n',
+    )
+    out = tmp_path / ("m.json" if command[0] == "fit" else "o")
+    res = cli(command[0], tmp_path / "t.csv", "--features", spec, "--out", out, *command[1:])
+    assert res.exit_code == 1, res.output
+    assert "Traceback" not in res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith(f"error: {tmp_path / 't.csv'}:2:x: standardising 'x': ")
+    assert lines[0].endswith(
+        "at the value 1e+200 (too large to square); take its log first ([features.transform],"
+        ' positive values only) or do not standardise (scale = "none")'
+    )
+    assert not out.exists()
+
+
 @pytest.mark.filterwarnings("error")  # no Python warning (a missing CJK glyph) may escape
 def test_init_and_run_with_awkward_headers(tmp_path: Path) -> None:
     path = tmp_path / "odd.csv"
@@ -955,6 +1015,50 @@ def test_by_columns_whose_names_share_a_slug_get_distinct_files(tmp_path: Path) 
     assert second.splitlines()[0].startswith("a/b,")
     figures = {p.stem for p in (tmp_path / "r" / "figures").iterdir()}
     assert {"criterion_by_法院", "criterion_by_省份", "criterion_by_a_b_2"} <= figures
+
+
+def test_long_by_column_names_get_short_distinct_files_the_report_links(tmp_path: Path) -> None:
+    # a 260-character name made `by_ccc....csv` longer than a file name may be (255 bytes):
+    # the run failed, replay and all. Cut to 71 bytes + "_" + 8 hex digits of the name's hash.
+    n = 40
+    long_a, long_b, wide = "c" * 260, "c" * 259 + "d", "法" * 100  # (wide: 300 UTF-8 bytes)
+    cols = {
+        "id": [f"K{i}" for i in range(n)],
+        "months": [float(6 + i % 11) for i in range(n)],
+        "court": [["x", "y"][i % 2] for i in range(n)],
+        long_a: [["p", "q"][i % 2] for i in range(n)],
+        long_b: [["r", "s", "t"][i % 3] for i in range(n)],
+        wide: [["u", "v"][i % 2] for i in range(n)],
+    }
+    path = write_table(cols, tmp_path / "t.parquet")
+    by = ", ".join(json.dumps(c, ensure_ascii=False) for c in ("court", long_a, long_b, wide))
+    spec = write_spec(
+        tmp_path / "s.toml",
+        '[table]\nid = "id"\ntarget = "months"\norder = "row"\n[features]\n'
+        f'categorical = ["court"]\n[report]\nby = [{by}]\n',
+    )
+    res = cli("run", path, "--features", spec, "--out", tmp_path / "r", "--quiet")
+    assert res.exit_code == 0, res.output
+
+    def hashed(head: str, name: str) -> str:
+        return f"{head}_{hashlib.sha256(name.encode()).hexdigest()[:8]}"
+
+    slugs = {
+        long_a: hashed("c" * 71, long_a),
+        long_b: hashed("c" * 71, long_b),
+        wide: hashed("法" * 23, wide),  # 69 bytes: a 24th character would cut at 72 > 71
+    }
+    assert len(set(slugs.values())) == 3
+    tables = {p.name for p in (tmp_path / "r" / "tables").iterdir()}
+    assert {"by_court.csv", *(f"by_{s}.csv" for s in slugs.values())} <= tables
+    for name, slug in slugs.items():
+        text = (tmp_path / "r" / "tables" / f"by_{slug}.csv").read_text(encoding="utf-8")
+        assert text.splitlines()[0].startswith(f"{name},")
+        assert (tmp_path / "r" / "figures" / f"criterion_by_{slug}.png").is_file()
+    report = (tmp_path / "r" / "report.md").read_text(encoding="utf-8")
+    for slug in slugs.values():
+        assert f"(figures/criterion_by_{slug}.png)" in report
+    assert "(figures/criterion_by_court.png)" in report
 
 
 @pytest.mark.parametrize("spilled", [False, True])

@@ -59,7 +59,7 @@ from sentencing_cli.data.keys import OrderScan, id_keys, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
-from sentencing_cli.data.scaling import RunningStandardiser
+from sentencing_cli.data.scaling import RunningStandardiser, StatisticsOverflowError
 from sentencing_cli.data.schema import Field, load_schema
 from sentencing_cli.data.sniff import FileStamp, scan_table
 from sentencing_cli.data.spec import GenericSpec, did_you_mean
@@ -617,13 +617,21 @@ def check_generic(
     there is an error), sorted by row. One pass over the table (:meth:`GenericCheck.batches`),
     a batch at a time, and a second over its id column when an id's key repeats.
     """
-    p = Path(path)
+    stream, problems, check = _check_table(Path(path), spec, batch_size)
+    return stream, problems, check.sha256 if check is not None else ""
+
+
+def _check_table(
+    p: Path, spec: GenericSpec, batch_size: int
+) -> tuple[GenericStream | None, list[Problem], GenericCheck | None]:
+    """:func:`check_generic` with the check itself (None: the file could not be opened), whose
+    counts are those of the rows read, with or without errors."""
     try:
         check = GenericCheck(p, spec, batch_size)
     except ProblemError as exc:
-        return None, [exc.problem], ""
+        return None, [exc.problem], None
     if check.header_problems:
-        return None, check.header_problems, check.sha256
+        return None, check.header_problems, check
     cells: list[Problem] = []
     rows: list[Problem] = []
     try:
@@ -632,20 +640,20 @@ def check_generic(
             rows += row_problems
     except ProblemError as exc:  # (the checks across rows are not reported then)
         cells.append(exc.problem)
-        return None, sorted(cells, key=lambda q: q.row), check.sha256
+        return None, sorted(cells, key=lambda q: q.row), check
     if check.n_rows == 0:
         cells.append(Problem(check.name, 0, None, "the table has no data rows"))
-        return None, cells, check.sha256
+        return None, cells, check
     problems = _in_row_order(cells, check.duplicates(), rows)
     if any(q.severity == "error" for q in problems):
-        return None, problems, check.sha256
+        return None, problems, check
     stream = GenericStream(
         check,
         n_rows=check.n_rows,
         n_no_term=check.n_no_term,
         warnings=[q for q in problems if q.severity == "warning"],
     )
-    return stream, problems, check.sha256
+    return stream, problems, check
 
 
 def _bound_values(table: pa.Table, bound: float | str | None, default: float) -> np.ndarray:
@@ -744,17 +752,17 @@ def validate_generic(
 
     p = Path(path)
     report = ValidationReport(p, schema_version=load_schema().version, limit=limit)
-    stream, problems, sha = check_generic(p, spec, batch_size=batch_size)
-    report.sha256 = sha
+    stream, problems, check = _check_table(p, spec, batch_size)
     for prob in problems:
         report.add(prob)
+    if check is not None:
+        report.sha256 = check.sha256
+        # the rows the check read (every row, bad cells or not, unless a fatal problem stopped
+        # it); none read (a header problem): what a Parquet file says, as the check never began
+        report.n_rows = check.n_rows or count_rows(p) or 0
+        report.n_no_term = check.n_no_term
     if stream is not None:
-        report.n_rows, report.n_no_term = stream.n_rows or 0, stream.n_no_term
         report.sorted = stream.sorted_on_disk
-    elif sha:
-        from sentencing_cli.data.readers import count_rows
-
-        report.n_rows = count_rows(p) or 0
     return report
 
 
@@ -834,12 +842,16 @@ class GenericFeaturiser(Featuriser):
     :class:`~sentencing_cli.data.features.Featuriser`, and numeric features are transformed
     (``[features.transform]``) and, with ``scale = "standardize"``, standardised with running
     statistics (:class:`~sentencing_cli.data.scaling.RunningStandardiser`), both part of the state.
+
+    ``source``: the table's file name as given, which names the file in an error about a value
+    (the featuriser sees only batches); set by whoever opened the table.
     """
 
     def __init__(self, spec: GenericSpec) -> None:  # type: ignore[override]
         super().__init__(spec)  # type: ignore[arg-type]
         self.gspec = spec
         self.scaler = RunningStandardiser(spec.numeric) if spec.scale == "standardize" else None
+        self.source = "table"
 
     def _numeric(self, table: pa.Table) -> np.ndarray:
         cols = []
@@ -849,7 +861,11 @@ class GenericFeaturiser(Featuriser):
             )
         x = np.column_stack(cols) if cols else np.zeros((table.num_rows, 0))
         if self.scaler is not None:
-            return self.scaler.transform(x)
+            try:
+                return self.scaler.transform(x)
+            except StatisticsOverflowError as exc:  # the batch's row i: its file row and column
+                row = int(table.column(ROW)[exc.index].as_py())
+                raise ProblemError(Problem(self.source, row, exc.column, str(exc))) from None
         return np.nan_to_num(x, nan=0.0)
 
     def transform(  # type: ignore[override]

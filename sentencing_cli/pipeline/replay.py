@@ -60,7 +60,7 @@ from sentencing_cli.engine.online import replay
 from sentencing_cli.engine.references import GroupCodes
 from sentencing_cli.engine.state import EngineState
 from sentencing_cli.errors import DataError, DivergenceError
-from sentencing_cli.io.atomic import StagedDir, check_absent, with_filename, write_text
+from sentencing_cli.io.atomic import StagedDir, check_absent, write_text
 from sentencing_cli.io.background import Behind, ahead
 from sentencing_cli.io.jsonio import write_json
 from sentencing_cli.io.progress import phase, progress
@@ -76,6 +76,7 @@ from sentencing_cli.io.runfolder import (
     replay_outputs,
     state_file,
 )
+from sentencing_cli.pipeline.rowgroups import RowGroupWriter
 
 __all__ = [
     "BatchLike",
@@ -95,10 +96,6 @@ __all__ = [
 #: would only turn every metric into noise. It never triggers on the bundled sample with any of
 #: the five models in the paper's configuration.
 ABSURD_PREDICTION_FACTOR = 1e6
-#: Rows per row group of ``predictions.parquet``, whatever ``--batch-size``: the file's bytes do
-#: not depend on how the input was batched (equal to the default batch size, so a default replay
-#: lays the file out as before).
-PREDICTION_ROW_GROUP = DEFAULT_BATCH_SIZE
 
 
 class BatchLike(Protocol):
@@ -251,7 +248,7 @@ def hindsight_pass(
     if not any(_unfitted_ols(s) for s in states.values()):
         return states
     spec, stream = _open(cases, features, batch_size)
-    feat = _featuriser(spec)
+    feat = _featuriser(spec, source=stream.path)
     return fit_hindsight((feat.transform(t) for t in stream), states)
 
 
@@ -286,9 +283,10 @@ def carried_flags(spec: Any, names: list[str]) -> dict[str, int]:
     return {f: names.index(f) for f in spec.flags if generic or f not in _TIER_FLAGS}
 
 
-class PredictionWriter:
+class PredictionWriter(RowGroupWriter):
     """Appends batches to ``predictions.parquet`` (created on the first batch), in row groups of
-    :data:`PREDICTION_ROW_GROUP` rows (the last one shorter) whatever the batch size.
+    :data:`~sentencing_cli.pipeline.rowgroups.PREDICTION_ROW_GROUP` rows (the last one shorter)
+    whatever the batch size.
 
     Columns, in replay order: ``case_id``, ``judgment_date``, ``year``, ``row`` (1-based source
     row), ``y`` (months; null without a month term), ``sentence_type``, ``tier``, ``province``,
@@ -303,14 +301,10 @@ class PredictionWriter:
     def __init__(
         self, path: str | Path, algorithms: Iterable[str], flags: dict[str, int] | None = None
     ) -> None:
-        self.path = Path(path)
+        super().__init__(path)
         self.algorithms = tuple(algorithms)
         self.flags = dict(flags or {})
-        self._writer: pq.ParquetWriter | None = None
         self._schema: pa.Schema | None = None
-        self._pending: list[pa.Table] = []
-        self._n_pending = 0
-        self.n_rows = 0
 
     def _make_schema(self, with_oracle: bool) -> pa.Schema:
         fields = [
@@ -393,44 +387,6 @@ class PredictionWriter:
             values = np.full(n, np.nan) if oracle is None else np.asarray(oracle, np.float64)
             cols["pred_oracle"] = pa.array(values, pa.float64(), from_pandas=True)
         self._append(pa.Table.from_pydict(cols, schema=self._schema))
-
-    def _append(self, table: pa.Table) -> None:
-        """Buffer one batch's rows; write every row group they complete."""
-        n = table.num_rows
-        if n:
-            self._pending.append(table)
-            self._n_pending += n
-        self.n_rows += n
-        if self._n_pending >= PREDICTION_ROW_GROUP:
-            self._flush(final=False)
-
-    def _flush(self, final: bool) -> None:
-        """Write every complete row group buffered (and the remainder when ``final``)."""
-        if not self._pending or self._writer is None:
-            return
-        whole = pa.concat_tables(self._pending).combine_chunks()
-        start, size = 0, PREDICTION_ROW_GROUP
-        try:
-            while whole.num_rows - start >= size or (final and start < whole.num_rows):
-                part = whole.slice(start, size)
-                self._writer.write_table(part, row_group_size=part.num_rows)
-                start += part.num_rows
-        except OSError as exc:
-            raise with_filename(exc, self.path) from None
-        rest = whole.slice(start)
-        self._pending = [rest] if rest.num_rows else []
-        self._n_pending = rest.num_rows
-
-    def close(self) -> None:
-        """Write the last row group and finish the file (the footer)."""
-        if self._writer is not None:
-            try:
-                self._flush(final=True)
-                self._writer.close()
-            except OSError as exc:
-                raise with_filename(exc, self.path) from None
-            finally:
-                self._writer = None
 
 
 class ReferenceWriter(PredictionWriter):
@@ -600,13 +556,20 @@ def _open(
         raise DataError(f"{exc}{hint}") from None
 
 
-def _featuriser(spec: Any, saved: dict[str, Any] | None = None) -> Any:
-    """The featuriser of a spec's profile, fresh or restored from its saved state."""
+def _featuriser(
+    spec: Any, saved: dict[str, Any] | None = None, source: str | Path | None = None
+) -> Any:
+    """The featuriser of a spec's profile, fresh or restored from its saved state; ``source``,
+    the table it will featurise, is the file a generic featuriser's errors name."""
     from sentencing_cli.data.features import Featuriser
     from sentencing_cli.data.generic import GenericFeaturiser
 
-    klass = GenericFeaturiser if getattr(spec, "profile", "") == "generic" else Featuriser
-    return klass(spec) if saved is None else klass.from_dict(saved, spec)
+    if getattr(spec, "profile", "") != "generic":
+        return Featuriser(spec) if saved is None else Featuriser.from_dict(saved, spec)
+    feat = GenericFeaturiser(spec) if saved is None else GenericFeaturiser.from_dict(saved, spec)
+    if source is not None:
+        feat.source = str(source)
+    return feat
 
 
 def _featurised(stream: Iterable[Any], feat: Any, counts: ReplayCounts, bar: Any) -> Iterable[Any]:
@@ -858,7 +821,7 @@ def _replay_opened(
     spec, stream = _open(cases, spec, batch_size, keys_later=keys_later)
     if hasattr(stream, "spill_folder"):  # a generic table out of order spills its buckets here
         stream.spill_folder = folder
-    feat = _featuriser(spec)
+    feat = _featuriser(spec, source=stream.path)
     generic = getattr(spec, "profile", "") == "generic"
     # The references are replayed beside the algorithms, on the same batches. Not with delayed
     # labels (their predictions would need the event stream's snapshots too); on a generic table
@@ -906,7 +869,7 @@ def _fit_first(
 
     spill = stack.enter_context(BatchSpill(folder, read_once=True))
     again: Iterable[Any] = spill
-    feat = _featuriser(spec)
+    feat = _featuriser(spec, source=stream.path)
     # three stages, each in a thread of its own: read and check; spill and featurise (into a
     # ring of FIT_RING buffers: the fit holds no row of a batch's phi after its turn) and, for
     # the built-in profile, spill what the featuriser derived (see _kept_known); the fit's sums,
