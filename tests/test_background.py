@@ -504,22 +504,24 @@ def test_a_full_disk_is_reported_not_the_failed_close_after_it(
     # by its place in the final folder, not the second (it was a traceback: not an OSError).
     import errno
 
+    from sentencing_cli.pipeline import rowgroups
+
     klass = getattr(rp, writer)
-    original = rp.PredictionWriter._flush  # (ReferenceWriter's too: it inherits it)
+    original = rowgroups.RowGroupWriter._flush  # (every per-case writer's: they inherit it)
     closed: set[int] = set()
 
-    def flush(self: rp.PredictionWriter, final: bool) -> None:
+    def flush(self: rowgroups.RowGroupWriter, final: bool) -> None:
         if type(self) is not klass:  # (the other writer's disk has room)
             return original(self, final)
         if id(self) in closed:
             raise pa.ArrowInvalid("Operation on closed file")
-        if self._n_pending >= rp.PREDICTION_ROW_GROUP or final:
+        if self._n_pending >= rowgroups.PREDICTION_ROW_GROUP or final:
             closed.add(id(self))
             raise OSError(errno.ENOSPC, "No space left on device", str(self.path))
         original(self, final)
 
-    monkeypatch.setattr(rp.PredictionWriter, "_flush", flush)
-    monkeypatch.setattr(rp, "PREDICTION_ROW_GROUP", 1000)  # (row groups fill in the writer)
+    monkeypatch.setattr(rowgroups.RowGroupWriter, "_flush", flush)
+    monkeypatch.setattr(rowgroups, "PREDICTION_ROW_GROUP", 1000)  # (groups fill in the writer)
     out = tmp_path / "run"
     with pytest.raises(OSError, match="No space left") as info:
         rp.replay_to_dir(sample_dir() / "cases.csv", out, engine_configs(), batch_size=500)
