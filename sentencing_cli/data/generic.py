@@ -272,7 +272,11 @@ class GenericCheck:
         row problems: the checks across the columns of a row.
         """
         raw = raw_batches(
-            self.path, self.batch_size, list(self.fields), self.spec.encoding, quotes=self.quotes
+            self.path,
+            self.batch_size,
+            list(self.fields),
+            encoding=self.spec.encoding,
+            quotes=self.quotes,
         )
         with contextlib.closing(self._ahead(raw)) as parsed:
             for batch, rows, parse_problems in parsed:
@@ -291,7 +295,9 @@ class GenericCheck:
         (a skipped record, a bad or empty cell: an error the full check reports) or when the
         table has no rows. Raises ``ProblemError`` as :meth:`batches` would."""
         cols = self.key_columns
-        raw = raw_batches(self.path, self.batch_size, cols, self.spec.encoding, quotes=self.quotes)
+        raw = raw_batches(
+            self.path, self.batch_size, cols, encoding=self.spec.encoding, quotes=self.quotes
+        )
         with contextlib.closing(self._ahead(raw)) as parsed:
             for batch, rows, parse_problems in parsed:
                 if parse_problems:
@@ -347,7 +353,7 @@ class GenericCheck:
         found_rows: list[np.ndarray] = []
         found: list[pa.Array] = []
         for batch, rows, _ in raw_batches(
-            self.path, self.batch_size, [col], self.spec.encoding, quotes=self.quotes
+            self.path, self.batch_size, [col], encoding=self.spec.encoding, quotes=self.quotes
         ):
             ids, _e = _coerced_column(
                 batch.column(col).combine_chunks(), col, self.fields[col], self.spec

@@ -644,7 +644,7 @@ def infer_columns(
         raise DataError(f"{p.name}: the table has no data rows")
     pending = [h for h in headers if cols[h].settle()]
     while pending:
-        for raw, _, _ in raw_batches(p, batch_size, pending, encoding, quotes=quotes):
+        for raw, _, _ in raw_batches(p, batch_size, pending, encoding=encoding, quotes=quotes):
             for h in pending:
                 cols[h].again(raw.column(h).combine_chunks())
         pending = [h for h in pending if cols[h].settle()]

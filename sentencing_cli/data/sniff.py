@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sentencing_cli.data.problems import fatal
+from sentencing_cli.data.problems import ProblemError, fatal
 
 __all__ = [
     "FORMATS",
@@ -348,14 +348,19 @@ class FileStamp:
 
     @classmethod
     def of(cls, path: str | Path) -> FileStamp:
-        st = os.stat(path)
+        """The stamp of ``path`` now (a missing file: the one-line error :func:`scan_bytes`
+        gives)."""
+        try:
+            st = os.stat(path)
+        except FileNotFoundError:
+            raise fatal(Path(path), "no such file") from None
         return cls(st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
 
     def check(self, path: str | Path) -> None:
         """Raise a one-line error if ``path`` is no longer the file this stamp was taken of."""
         try:
-            now = FileStamp.of(path)
-        except OSError:
+            now: FileStamp | None = FileStamp.of(path)
+        except (OSError, ProblemError):
             now = None
         if now != self:
             raise fatal(
