@@ -12,14 +12,17 @@ of the file, newlines inside quotes); :func:`csv_quotes` follows them alone.
 from __future__ import annotations
 
 import codecs
+import contextlib
 import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from sentencing_cli.data.problems import ProblemError, fatal
+from sentencing_cli.io.background import Behind
 
 __all__ = [
     "FORMATS",
@@ -39,6 +42,8 @@ FORMATS: dict[str, str] = {
     ".ndjson": "jsonl",
 }
 _CHUNK = 1 << 20
+#: Chunks the quote scan may lag behind the hash (:func:`scan_table`).
+QUOTE_BEHIND = 4
 _QUOTE, _COMMA, _LF, _CR = 0x22, 0x2C, 0x0A, 0x0D
 #: Bytes after which a quote opens a quoted field (Arrow's and Python's CSV rule: only at the
 #: start of a field; elsewhere it is an ordinary character).
@@ -277,7 +282,14 @@ def scan_table(path: str | Path, encoding: str = "utf-8") -> tuple[str, CsvQuote
     name = "UTF-8" if codecs.lookup(encoding).name == "utf-8" else encoding
     lines = 0
     offset = 0
-    with p.open("rb") as fh:
+    # The quote scan follows the chunks in a thread of its own, at most QUOTE_BEHIND chunks
+    # behind the hash and the decoding check (both cost about as much; numpy and hashlib
+    # release the GIL): at 10 M cases of a CSV with quoted text, 3.3 s alone, 5.4 s with the
+    # scan in this thread.
+    follow: Any = contextlib.nullcontext()
+    if quotes is not None:
+        follow = Behind(lambda item: quotes.feed(*item), QUOTE_BEHIND, "sentencing-quotes")
+    with p.open("rb") as fh, follow:
         head = fh.read(4)
         fh.seek(0)
         if fmt == "parquet":
@@ -306,7 +318,7 @@ def scan_table(path: str | Path, encoding: str = "utf-8") -> tuple[str, CsvQuote
                 raise fatal(p, where + hint, row) from None
             n_lf = chunk.count(b"\n")
             if quotes is not None:
-                quotes.feed(chunk, n_lf)
+                follow.put((chunk, n_lf))
             lines += n_lf
             offset += len(chunk)
         if fmt != "parquet":
