@@ -6,16 +6,20 @@ reads the file once in 1 MB chunks, computing its SHA-256 (recorded in every rep
 model file) and checking on the way that the content matches the extension (Parquet magic bytes,
 no NUL bytes in a text file, UTF-8 that decodes). :func:`scan_table` does the same and, for a
 CSV file, follows its quoted fields on the way (:class:`CsvQuotes`: a quote left open at the end
-of the file, newlines inside quotes); :func:`csv_quotes` follows them alone.
+of the file, newlines inside quotes); :func:`csv_quotes` follows them alone. Where a quoted field
+holds a line break, records and lines differ: :class:`CsvLines` then finds, by the same quote scan
+and only when a problem's line is asked for, the line each record starts on.
 """
 
 from __future__ import annotations
 
+import bisect
 import codecs
 import contextlib
 import hashlib
 import os
-from dataclasses import dataclass
+import threading
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +30,9 @@ from sentencing_cli.io.background import Behind
 
 __all__ = [
     "FORMATS",
+    "CsvLines",
     "CsvQuotes",
+    "csv_lines",
     "csv_quotes",
     "detect_format",
     "row_of_line",
@@ -101,12 +107,16 @@ class CsvQuotes:
         open_record: byte offset of the start of the record holding that quote.
         newlines: whether a quoted field holds a line break (``\\n`` or ``\\r``): Arrow must
             then find record boundaries quote by quote (``newlines_in_values``).
+        lines: then, the line each data row starts on (:class:`CsvLines`, which reads nothing
+            until asked); None when there is no such line break (data row ``r`` is line
+            ``r + 1``). Not part of the value (equality, ``repr``).
     """
 
     open_quote: int | None = None
     open_line: int = 0
     open_record: int = 0
     newlines: bool = False
+    lines: CsvLines | None = field(default=None, compare=False, repr=False)
 
 
 class _QuoteScan:
@@ -234,8 +244,9 @@ class _QuoteScan:
         return CsvQuotes(self.open_quote, self.open_line, self.open_record, self.newlines)
 
 
-def csv_quotes(path: str | Path) -> CsvQuotes:
-    """The quoted fields of a CSV file (:class:`CsvQuotes`), from a scan of its bytes alone.
+def csv_quotes(path: str | Path, encoding: str = "utf-8") -> CsvQuotes:
+    """The quoted fields of a CSV file (:class:`CsvQuotes`), from a scan of its bytes alone
+    (``encoding``: the file's, for :attr:`CsvQuotes.lines`).
 
     >>> from sentencing_cli.data.paths import sample_dir
     >>> csv_quotes(sample_dir() / "cases.csv")
@@ -245,7 +256,190 @@ def csv_quotes(path: str | Path) -> CsvQuotes:
     with Path(path).open("rb") as fh:
         while chunk := fh.read(_CHUNK):
             scan.feed(chunk)
-    return scan.result()
+    return _with_lines(scan.result(), Path(path), encoding)
+
+
+def _with_lines(quotes: CsvQuotes, path: Path, encoding: str) -> CsvQuotes:
+    """``quotes`` with the file's :class:`CsvLines` where a quoted field holds a line break."""
+    return replace(quotes, lines=CsvLines(path, encoding)) if quotes.newlines else quotes
+
+
+class _RecordScan(_QuoteScan):
+    """A :class:`_QuoteScan` that also notes the line each data record starts on.
+
+    A line ends at ``\\n``, ``\\r\\n`` or a lone ``\\r`` (as editors, Python's csv module and
+    Arrow count them), a record at a line end outside quotes. The first record is the header; an
+    empty one (a blank line) is no record: Arrow skips it, and numbers the rows without it. A chunk
+    fed may end with ``\\r`` only at the end of the file (whether that ends a line of its own
+    depends on the byte after it); :meth:`finish` counts a last record without a line end.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.breaks = 0  # line ends before the next chunk
+        self.last_end = -1  # offset of the last byte of the last record's line end
+        self.start_line = 1  # the line the record after it starts on
+        self.header = True  # whether the next record is the header
+        self.starts: list[np.ndarray] = []  # the lines the data records found start on
+        self.n = 0  # data records found
+        self._chunk_toggles: np.ndarray | None = None
+
+    def _toggles(self, arr: np.ndarray, quotes: np.ndarray) -> np.ndarray:
+        self._chunk_toggles = super()._toggles(arr, quotes)
+        return self._chunk_toggles
+
+    def feed(self, chunk: bytes, lines: int | None = None) -> None:
+        body, offset, inside = chunk, self.offset, self.inside
+        if offset == 0 and chunk.startswith(_BOM):  # (as the quote scan: before the first field)
+            body, offset = chunk[len(_BOM) :], len(_BOM)
+            self.last_end = offset - 1
+        self._chunk_toggles = None
+        super().feed(chunk, lines)
+        if body:
+            toggles = self._chunk_toggles
+            self._records(np.frombuffer(body, dtype=np.uint8), offset, inside, toggles)
+
+    def _records(
+        self, arr: np.ndarray, offset: int, inside: bool, toggles: np.ndarray | None
+    ) -> None:
+        ends = np.flatnonzero(arr == _LF)
+        cr = np.flatnonzero(arr == _CR)
+        if cr.size:  # a lone \r ends a line; one before \n is part of that line end
+            ends = np.union1d(ends, cr[arr[np.minimum(cr + 1, arr.size - 1)] != _LF])
+        if not ends.size:
+            return
+        if toggles is None or not toggles.size:
+            out = np.full(ends.size, not inside)
+        else:  # outside quotes: an even number of toggles before (as the quote scan's)
+            out = (np.searchsorted(toggles, ends) + inside) % 2 == 0
+        line = self.breaks + np.flatnonzero(out) + 1  # the line each record's line end ends
+        self.breaks += int(ends.size)
+        ends = ends[out]
+        if not ends.size:
+            return
+        crlf = (arr[ends] == _LF) & (arr[np.maximum(ends - 1, 0)] == _CR) & (ends > 0)
+        first = offset + ends - crlf  # each line end's first byte
+        before = np.concatenate(([self.last_end], offset + ends[:-1]))  # the line end before
+        starts = np.concatenate(([self.start_line], line[:-1] + 1))
+        record = first > before + 1  # at least one byte (else a blank line)
+        if self.header:
+            record[0] = False
+            self.header = False
+        if record.any():
+            self.starts.append(starts[record])
+            self.n += int(np.count_nonzero(record))
+        self.last_end = offset + int(ends[-1])
+        self.start_line = int(line[-1]) + 1
+
+    def finish(self) -> None:
+        """At the end of the file: the last record, when no line end follows it."""
+        if self.offset > self.last_end + 1:
+            if self.header:
+                self.header = False
+            else:
+                self.starts.append(np.array([self.start_line], dtype=np.int64))
+                self.n += 1
+        self.last_end = self.offset - 1
+
+
+class CsvLines:
+    """The line an editor shows for each data row of a CSV file whose quoted fields hold line
+    breaks (a :class:`~sentencing_cli.data.problems.LineMap`): the line its record starts on.
+
+    Nothing is read until a line is asked for (:meth:`line`; reading a table counts nothing):
+    then the file is scanned from where the last question left it, up to that row only, by the
+    quote scan (:class:`_QuoteScan`) of its text as UTF-8 (another ``encoding`` is transcoded on
+    the way, as Arrow reads it), keeping 8 bytes a row scanned. ``newlines``: whether the file
+    has such line breaks; None for a caller that does not know (looked up at the first question:
+    without them, data row ``r`` is line ``r + 1``). A file that can no longer be read gives
+    ``r + 1``: a problem is still printed.
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     f = Path(d) / "c.csv"
+    ...     _ = f.write_bytes(b'id,"note\\non two lines"\\r\\na,"x\\ny\\nz"\\r\\n\\r\\nb,w\\r\\n')
+    ...     [CsvLines(f).line(r) for r in (1, 2)]
+    [3, 7]
+    """
+
+    def __init__(
+        self, path: str | Path, encoding: str = "utf-8", newlines: bool | None = True
+    ) -> None:
+        self.path = Path(path)
+        self.encoding = encoding
+        self._newlines = newlines
+        self._lock = threading.Lock()
+        self._scan: _RecordScan | None = None
+        self._decoder: codecs.IncrementalDecoder | None = None
+        self._read = 0  # bytes of the file scanned
+        self._done = False
+        self._broken = False
+        self._parts: list[np.ndarray] = []  # the start lines of the data rows, in parts
+        self._counts: list[int] = []  # the rows up to the end of each part
+
+    def line(self, row: int) -> int:
+        """The line data row ``row`` (1-based) starts on; ``row`` itself for the header (0)."""
+        if row <= 0:
+            return row
+        with self._lock:
+            if not self._broken:
+                try:
+                    if self._newlines is None:
+                        self._newlines = csv_quotes(self.path).newlines
+                    if self._newlines:
+                        self._scan_to(row)
+                except (OSError, ValueError):  # (moved, removed, or not what it was)
+                    self._broken = True
+            if self._newlines and not self._broken and self._counts and row <= self._counts[-1]:
+                k = bisect.bisect_left(self._counts, row)
+                return int(self._parts[k][row - 1 - (self._counts[k - 1] if k else 0)])
+        return row + 1
+
+    def _scan_to(self, row: int) -> None:
+        scan = self._scan
+        if scan is None:
+            scan = self._scan = _RecordScan()
+            if codecs.lookup(self.encoding).name != "utf-8":
+                self._decoder = codecs.getincrementaldecoder(self.encoding)(errors="replace")
+        if self._done or scan.n >= row:
+            return
+        with self.path.open("rb") as fh:
+            fh.seek(self._read)
+            while scan.n < row:
+                raw = fh.read(_CHUNK)
+                data = self._utf8(raw, final=not raw)
+                while data.endswith(b"\r") and raw:  # a line end of its own? the next byte says
+                    more = fh.read(1)
+                    raw += more
+                    data += self._utf8(more, final=not more)
+                    if not more:
+                        break
+                self._read += len(raw)
+                scan.feed(data)
+                if not raw:
+                    scan.finish()
+                    self._done = True
+                if scan.starts:
+                    for part in scan.starts:
+                        self._parts.append(part)
+                        self._counts.append((self._counts[-1] if self._counts else 0) + part.size)
+                    scan.starts = []
+                if self._done:
+                    return
+
+    def _utf8(self, raw: bytes, final: bool) -> bytes:
+        """``raw`` as UTF-8 (a UTF-8 file as it is)."""
+        if self._decoder is None:
+            return raw
+        return self._decoder.decode(raw, final).encode("utf-8", errors="replace")
+
+
+def csv_lines(path: str | Path, encoding: str = "utf-8") -> CsvLines | None:
+    """For a caller that has not scanned the file: its :class:`CsvLines` if it is a CSV file
+    (which looks, at its first question, whether its quoted fields hold line breaks), else
+    None."""
+    p = Path(path)
+    return CsvLines(p, encoding, newlines=None) if FORMATS.get(p.suffix.lower()) == "csv" else None
 
 
 def scan_bytes(path: str | Path, encoding: str = "utf-8") -> str:
@@ -328,7 +522,9 @@ def scan_table(path: str | Path, encoding: str = "utf-8") -> tuple[str, CsvQuote
                 raise fatal(
                     p, f"undecodable bytes: truncated {name} at the end of the file"
                 ) from None
-    return digest.hexdigest(), quotes.result() if quotes is not None else None
+    if quotes is None:
+        return digest.hexdigest(), None
+    return digest.hexdigest(), _with_lines(quotes.result(), p, encoding)
 
 
 @dataclass(frozen=True)
