@@ -57,7 +57,7 @@ from sentencing_cli.data.coerce import coerce_column
 from sentencing_cli.data.features import Featuriser
 from sentencing_cli.data.keys import OrderScan, id_keys, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
-from sentencing_cli.data.problems import Problem, ProblemError, where_in
+from sentencing_cli.data.problems import LineMap, Problem, ProblemError, located, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.scaling import RunningStandardiser, StatisticsOverflowError
 from sentencing_cli.data.schema import Field, load_schema
@@ -194,6 +194,9 @@ class GenericCheck:
         self.batch_size = batch_size
         self.stamp = FileStamp.of(path)  # (before the hash: checked after the last read)
         self.sha256, self.quotes = scan_table(path, spec.encoding)
+        # where a quoted field holds a line break: the line each row starts on, found only when
+        # a problem's line is asked for (None: row r is line r + 1)
+        self.lines = self.quotes.lines if self.quotes is not None else None
         self.headers = source_columns(path, spec.encoding)
         self.fields = _fields(spec)
         self.header_problems: list[Problem] = []
@@ -287,7 +290,8 @@ class GenericCheck:
                     self._follow(
                         {c: table.column(c).combine_chunks() for c in table.column_names}, rows
                     )
-                yield table, parse_problems + cells, _row_checks(table, self.spec, self.name)
+                found = _row_checks(table, self.spec, self.name)
+                yield table, located(parse_problems + cells, self.lines), located(found, self.lines)
         self.stamp.check(self.path)  # (the rows read are those the hash was taken of)
 
     def scan_keys(self) -> bool:
@@ -367,7 +371,8 @@ class GenericCheck:
                 found.append(ids.take(pa.array(hit)))
         if not found:
             return []  # pragma: no cover - (the keys were of these very rows)
-        return _confirmed(pa.concat_arrays(found), np.concatenate(found_rows), col, self.name)
+        ids, rows = pa.concat_arrays(found), np.concatenate(found_rows)
+        return _confirmed(ids, rows, col, self.name, self.lines)
 
     def forget_keys(self) -> None:
         """Let the ids' keys go (8 bytes a row), once :meth:`duplicates` has used them."""
@@ -673,10 +678,13 @@ def _bound_values(table: pa.Table, bound: float | str | None, default: float) ->
     return v
 
 
-def _confirmed(ids: pa.Array, rows: np.ndarray, column: str, name: str) -> list[Problem]:
+def _confirmed(
+    ids: pa.Array, rows: np.ndarray, column: str, name: str, lines: LineMap | None = None
+) -> list[Problem]:
     """An error for each of ``ids`` (the candidates: every row whose id's key repeats, in file
     order) whose value an earlier one has, naming the first. Strings are compared as strings,
-    other ids as Arrow's dictionary encoding compares them.
+    other ids as Arrow's dictionary encoding compares them. ``lines``: the file's line map
+    (:attr:`GenericCheck.lines`), for the lines named.
 
     >>> found = _confirmed(pa.array(["a", "b", "a", "b", "a"]), np.arange(3, 8), "id", "t.csv")
     >>> [str(p) for p in found]  # doctest: +NORMALIZE_WHITESPACE
@@ -691,8 +699,8 @@ def _confirmed(ids: pa.Array, rows: np.ndarray, column: str, name: str) -> list[
         first: dict[str, int] = {}
         for i, val in enumerate(ids.to_pylist()):
             if val in first:
-                msg = f"duplicate id {val!r} (first at {where_in(name, first[val])})"
-                out.append(Problem(name, int(rows[i]), column, msg))
+                msg = f"duplicate id {val!r} (first at {where_in(name, first[val], lines)})"
+                out.append(Problem(name, int(rows[i]), column, msg, lines=lines))
             else:
                 first[val] = int(rows[i])
         return out
@@ -704,8 +712,8 @@ def _confirmed(ids: pa.Array, rows: np.ndarray, column: str, name: str) -> list[
         c = int(codes[i])
         if c in seen:
             val = enc.dictionary[c].as_py()
-            msg = f"duplicate id {val!r} (first at {where_in(name, seen[c])})"
-            out.append(Problem(name, int(rows[i]), column, msg))
+            msg = f"duplicate id {val!r} (first at {where_in(name, seen[c], lines)})"
+            out.append(Problem(name, int(rows[i]), column, msg, lines=lines))
         else:
             seen[c] = int(rows[i])
     return out
@@ -850,7 +858,9 @@ class GenericFeaturiser(Featuriser):
     statistics (:class:`~sentencing_cli.data.scaling.RunningStandardiser`), both part of the state.
 
     ``source``: the table's file name as given, which names the file in an error about a value
-    (the featuriser sees only batches); set by whoever opened the table.
+    (the featuriser sees only batches), and ``lines`` its line map
+    (:func:`~sentencing_cli.data.sniff.csv_lines`), for the line named; set by whoever opened
+    the table.
     """
 
     def __init__(self, spec: GenericSpec) -> None:  # type: ignore[override]
@@ -858,6 +868,7 @@ class GenericFeaturiser(Featuriser):
         self.gspec = spec
         self.scaler = RunningStandardiser(spec.numeric) if spec.scale == "standardize" else None
         self.source = "table"
+        self.lines: LineMap | None = None
 
     def _numeric(self, table: pa.Table) -> np.ndarray:
         cols = []
@@ -871,7 +882,8 @@ class GenericFeaturiser(Featuriser):
                 return self.scaler.transform(x)
             except StatisticsOverflowError as exc:  # the batch's row i: its file row and column
                 row = int(table.column(ROW)[exc.index].as_py())
-                raise ProblemError(Problem(self.source, row, exc.column, str(exc))) from None
+                found = Problem(self.source, row, exc.column, str(exc), lines=self.lines)
+                raise ProblemError(found) from None
         return np.nan_to_num(x, nan=0.0)
 
     def transform(  # type: ignore[override]

@@ -639,7 +639,8 @@ def infer_columns(
     if first_skipped is not None:
         why = first_skipped.message.removesuffix("; row skipped")
         why += f" ({n_skipped} rows in all have the wrong number of fields: fix them first)"
-        raise DataError(str(Problem(p.name, first_skipped.row, None, why)))
+        at = Problem(p.name, first_skipped.row, None, why, lines=first_skipped.lines)
+        raise DataError(str(at))
     if n == 0:
         raise DataError(f"{p.name}: the table has no data rows")
     pending = [h for h in headers if cols[h].settle()]

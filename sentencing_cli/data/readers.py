@@ -179,7 +179,9 @@ def raw_batches(
     fmt = detect_format(p)
     try:
         if fmt == "csv":
-            yield from _csv_batches(p, batch_size, columns, encoding, quotes or csv_quotes(p))
+            yield from _csv_batches(
+                p, batch_size, columns, encoding, quotes or csv_quotes(p, encoding)
+            )
         elif fmt == "parquet":
             yield from _parquet_batches(p, batch_size, columns)
         else:
@@ -214,10 +216,11 @@ def _csv_batches(
         if line not in reported:  # (a re-read after growing the block sees it again)
             reported.add(line)
             msg = f"expected {row.expected_columns} fields, got {row.actual_columns}; row skipped"
-            bad.append(Problem(str(path), max(line - header_lines, 0), None, msg))
+            row_no = max(line - header_lines, 0)  # (Arrow numbers records, not lines)
+            bad.append(Problem(str(path), row_no, None, msg, lines=quotes.lines))
         return "skip"
 
-    tables = _csv_tables(path, header, on_invalid, columns, header_lines, encoding, quotes.newlines)
+    tables = _csv_tables(path, header, on_invalid, columns, header_lines, encoding, quotes)
     yield from _rebatch(tables, batch_size, bad, columns if columns is not None else header)
 
 
@@ -246,12 +249,15 @@ def _csv_tables(
     columns: list[str] | None,
     header_lines: int = 1,
     encoding: str = "utf-8",
-    newlines: bool = False,
+    quotes: CsvQuotes | None = None,
 ) -> Iterator[pa.Table]:
     """The CSV records as tables. Arrow reads blocks of ``_CSV_BLOCK`` bytes and cannot parse a
     row much larger than one block ("straddling object"): the file is then read again with a
     block four times larger, skipping the records already yielded, up to ``_CSV_BLOCK_MAX``.
-    ``newlines``: whether a quoted field holds a line break (:class:`CsvQuotes`)."""
+    ``quotes``: what the quote scan found (:class:`CsvQuotes`: whether a quoted field holds a
+    line break)."""
+    quotes = quotes or CsvQuotes()
+    newlines = quotes.newlines
     block, done = _CSV_BLOCK, 0
     while True:
         skip = done
@@ -274,9 +280,8 @@ def _csv_tables(
             if block >= _CSV_BLOCK_MAX:
                 row = _first_long_row(path, _CSV_BLOCK_MAX, encoding)
                 mib = _CSV_BLOCK_MAX >> 20
-                raise fatal(
-                    path, f"a row larger than {mib} MiB, the largest CSV row accepted", row
-                ) from None
+                msg = f"a row larger than {mib} MiB, the largest CSV row accepted"
+                raise fatal(path, msg, row, lines=quotes.lines) from None
             block *= 4
 
 
@@ -315,13 +320,18 @@ def _open_csv(
 
 
 def _first_long_row(path: Path, limit: int, encoding: str = "utf-8") -> int:
-    """1-based data row of the first CSV record longer than ``limit`` characters (0: unknown)."""
+    """1-based data row of the first CSV record longer than ``limit`` characters (0: unknown),
+    numbered as Arrow numbers them (a blank line is no record)."""
     old = csv.field_size_limit(sys.maxsize)
+    row = 0
     try:
         with path.open(encoding=_text_encoding(encoding), newline="") as fh:
             for i, rec in enumerate(csv.reader(fh)):
+                if i and not rec:
+                    continue
                 if sum(len(c) + 1 for c in rec) > limit:
-                    return i  # (the header is record 0)
+                    return row  # (the header is row 0)
+                row += 1
     finally:
         csv.field_size_limit(old)
     return 0

@@ -49,7 +49,7 @@ from sentencing_cli.data.features import (
 )
 from sentencing_cli.data.keys import KeyScan, hash_strings
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
-from sentencing_cli.data.problems import Problem, ProblemError, where_in
+from sentencing_cli.data.problems import Problem, ProblemError, located, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 from sentencing_cli.data.sniff import CsvQuotes, FileStamp, scan_table
@@ -299,6 +299,9 @@ class TableCheck:
         self.schema = load_schema()
         self.stamp = FileStamp.of(path)  # (before the hash: checked after the last read)
         self.sha256, self.quotes = scan_table(path, spec.encoding)
+        # where a quoted field holds a line break: the line each row starts on, found only when
+        # a problem's line is asked for (None: row r is line r + 1)
+        self.lines = self.quotes.lines if self.quotes is not None else None
         self.mapping, self.header_problems = resolve_columns(
             source_columns(path, spec.encoding), spec, str(path), required=required
         )
@@ -331,7 +334,7 @@ class TableCheck:
                 self.keys.add(table.column("case_id"), table.column("judgment_date"), rows)
             found = parse_problems + problems + row_problems
             found.sort(key=lambda prob: prob.row)  # stable: file order within a row
-            yield table, found
+            yield table, located(found, self.lines)
 
     def scan_keys(self) -> None:
         """Read only the two key columns and follow their order and hashes (:class:`KeyScan`)."""
@@ -423,7 +426,9 @@ def _duplicates(
     quotes: CsvQuotes | None = None,
 ) -> list[Problem]:
     """Every repeated ``case_id`` among the rows whose hash is in ``dup``, confirmed on the
-    strings, in file order: ``duplicate case_id 'x' (first at line r)``."""
+    strings, in file order: ``duplicate case_id 'x' (first at line r)``, the line an editor
+    shows (:attr:`CsvQuotes.lines <sentencing_cli.data.sniff.CsvQuotes.lines>`)."""
+    lines = quotes.lines if quotes is not None else None
     out: list[Problem] = []
     first: dict[str, int] = {}
     for raw, rows, _ in raw_batches(p, batch_size, [source], encoding, quotes):
@@ -437,8 +442,9 @@ def _duplicates(
         values = ids.take(pa.array(hit)).to_pylist()
         for i, cid in zip(hit.tolist(), values, strict=True):
             if cid in first:
-                msg = f"duplicate case_id {cid!r} (first at {where_in(str(p), first[cid])})"
-                out.append(Problem(str(p), int(rows[i]), "case_id", msg))
+                at = where_in(str(p), first[cid], lines)
+                msg = f"duplicate case_id {cid!r} (first at {at})"
+                out.append(Problem(str(p), int(rows[i]), "case_id", msg, lines=lines))
             else:
                 first[cid] = int(rows[i])
     return out

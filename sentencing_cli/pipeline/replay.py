@@ -563,12 +563,14 @@ def _featuriser(
     the table it will featurise, is the file a generic featuriser's errors name."""
     from sentencing_cli.data.features import Featuriser
     from sentencing_cli.data.generic import GenericFeaturiser
+    from sentencing_cli.data.sniff import csv_lines
 
     if getattr(spec, "profile", "") != "generic":
         return Featuriser(spec) if saved is None else Featuriser.from_dict(saved, spec)
     feat = GenericFeaturiser(spec) if saved is None else GenericFeaturiser.from_dict(saved, spec)
     if source is not None:
         feat.source = str(source)
+        feat.lines = csv_lines(source, spec.encoding)  # (reads nothing unless asked for a line)
     return feat
 
 
