@@ -276,3 +276,30 @@ def test_an_error_through_a_reused_pool_stops_its_workers() -> None:
         assert outer is not None
         assert outer.closed
     assert _no_workers_left()
+
+
+_POOL_SCRIPT = """
+import sys
+from sentencing_cli.report.figure_pool import FigureJob, draw, figure_batch, figure_pool
+with figure_pool(workers=3) as pool, figure_batch():
+    assert pool is not None
+    for i in range(6):
+        kwargs = {"xlabel": "g", "title": "t"}
+        job = FigureJob("figures.grouped_bar_figure", f"bars{i}", (["a"], {"x": [0.5]}), kwargs)
+        draw(job, sys.argv[1])
+"""
+
+
+def test_the_pool_under_default_warnings_prints_nothing(tmp_path: Path) -> None:
+    # `-W default` shows ResourceWarnings: every worker (the first one and its two forks)
+    # closes its pipes, and each fork closes only the pipes still open in it (a fork that
+    # closed one twice died with a traceback on stderr, leaving its figures to the others).
+    # `run` and `report` use this same pool; a script is used instead of `sentencing run`
+    # so that no numba compilation (a cold cache in the test session) is waited for
+    env = {**os.environ, "PYTHONWARNINGS": "default"}
+    cmd = [sys.executable, "-c", _POOL_SCRIPT, str(tmp_path)]
+    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    assert len(list(tmp_path.glob("bars*.png"))) == 6
+    assert _no_workers_left()

@@ -249,14 +249,15 @@ def _worker_main(fds: list[tuple[int, int]]) -> None:  # pragma: no cover (in th
     for i, pair in enumerate(fds[1:], start=1):
         pid = os.fork() if hasattr(os, "fork") and _threads() == 1 else -1
         if pid == 0:
-            for j, other in enumerate(fds):
-                if j != i:
+            try:
+                # the pairs still open here: the first and those after this one (this
+                # process closed each earlier pair once it had forked its copy)
+                for other in (fds[0], *fds[i + 1 :]):
                     for fd in other:
                         os.close(fd)
-            try:
                 _serve(*pair)
             finally:
-                os._exit(0)
+                os._exit(0)  # (a copy never goes on into the first worker's code)
         for fd in pair:
             os.close(fd)
         if pid > 0:
@@ -269,8 +270,13 @@ def _worker_main(fds: list[tuple[int, int]]) -> None:  # pragma: no cover (in th
 def _serve(jobs_fd: int, answers_fd: int) -> None:  # pragma: no cover (in the workers)
     """A worker's loop: say it is ready, then read a job, draw it, answer
     ``(id, error, warnings, (stem, pid, CPU seconds))``; stop at the end of the input."""
-    jobs = os.fdopen(jobs_fd, "rb")
-    answers = os.fdopen(answers_fd, "wb")
+    # (closed on the way out: an unclosed pipe is a ResourceWarning under `-W default`)
+    with os.fdopen(jobs_fd, "rb") as jobs, os.fdopen(answers_fd, "wb") as answers:
+        _serve_loop(jobs, answers)
+
+
+def _serve_loop(jobs: IO[bytes], answers: IO[bytes]) -> None:  # pragma: no cover (workers)
+    """:func:`_serve`'s loop, on its two open pipes."""
     _send(answers, pickle.dumps(("ready", os.getpid())))
     while (frame := _receive(jobs)) is not None:
         job_id, job, folder = pickle.loads(frame)
@@ -332,6 +338,10 @@ class FigurePool:
                 argv, stdin=subprocess.DEVNULL, env=env, start_new_session=True,
                 pass_fds=[fd for pair in theirs for fd in pair],
             )  # fmt: skip
+        except BaseException:  # (no worker: this process's ends are closed too)
+            for fd in (fd for pair in mine for fd in pair):
+                os.close(fd)
+            raise
         finally:
             for fd in (fd for pair in theirs for fd in pair):
                 os.close(fd)
