@@ -104,3 +104,18 @@ def test_init_quiet_writes_the_spec_and_says_nothing(tmp_path: Path, where: str)
     quiet = invoke("--quiet", *args) if where == "before" else invoke(*args, "--quiet")
     assert (quiet.exit_code, quiet.stdout) == (0, "")
     assert (tmp_path / "q.toml").read_bytes() == (tmp_path / "s.toml").read_bytes()
+
+
+def test_init_into_a_missing_folder_creates_it_as_fit_does(tmp_path: Path) -> None:
+    table = tmp_path / "t.csv"
+    table.write_text("ref,days,court\na1,10,North\na2,20,South\na3,15,North\n")
+    out = tmp_path / "missing" / "folder" / "spec.toml"
+    result = invoke("init", table, "--target", "days", "--out", out, "--quiet")
+    assert (result.exit_code, result.stdout, result.stderr) == (0, "", "")
+    assert out.read_text().startswith("#")
+    assert sorted(p.name for p in out.parent.iterdir()) == ["spec.toml"]  # no lock, no temp
+    (tmp_path / "afile").write_text("mine\n")
+    result = invoke("init", table, "--target", "days", "--out", tmp_path / "afile" / "s.toml")
+    assert result.exit_code == 1
+    assert result.stderr == f"error: {tmp_path / 'afile'}: not a folder, cannot write under it\n"
+    assert (tmp_path / "afile").read_text() == "mine\n"

@@ -213,6 +213,18 @@ def test_write_text_names_the_file_on_a_write_error(
     assert list(tmp_path.iterdir()) == []  # no temporary file left
 
 
+def test_a_file_into_a_missing_folder_names_the_file_not_a_temporary_one(tmp_path: Path) -> None:
+    target = tmp_path / "missing" / "spec.toml"
+    with pytest.raises(FileNotFoundError) as info:
+        write_text(target, "x\n")
+    assert info.value.filename == str(target)
+    assert info.value.strerror == f"the folder {tmp_path / 'missing'} does not exist"
+    with pytest.raises(FileNotFoundError) as info, atomic.staged_file(target):
+        pass
+    assert info.value.filename == str(target)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_the_run_folder_families_match_what_the_commands_write() -> None:
     from fnmatch import fnmatchcase
 

@@ -35,7 +35,11 @@ def init_cmd(
     target: Annotated[str, typer.Option("--target", help="The numeric column to predict.")],
     out: Annotated[
         Path | None,
-        typer.Option("--out", help="Spec file to write (default: print it on standard output)."),
+        typer.Option(
+            "--out",
+            help="Spec file to write, its folder created if missing (default: print it on"
+            " standard output).",
+        ),
     ] = None,
     encoding: Encoding = None,
     force: Force = False,
@@ -43,13 +47,14 @@ def init_cmd(
 ) -> None:
     """``sentencing init``: see :data:`INIT_HELP`."""
     from sentencing_cli.data.infer import starter_spec
-    from sentencing_cli.io.atomic import write_text
+    from sentencing_cli.io.atomic import output_lock, write_text
 
     text = starter_spec(cases, target, encoding=encoding)
     if out is None:
         typer.echo(text, nl=False)
         return
-    write_text(out, text, force=force)
+    with output_lock(out):  # (creates a missing folder, as `fit --out` and `sample --out` do)
+        write_text(out, text, force=force)
     if quiet:
         return
     typer.echo(f"wrote a starter spec for {cases.name} -> {out}; read it, then:")

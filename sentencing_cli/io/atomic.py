@@ -140,6 +140,31 @@ def _in_staging(folder: Path) -> bool:
     return any(real == s or real.startswith(s + os.sep) for s in _STAGING)
 
 
+def _temp_beside(p: Path) -> tuple[int, str]:
+    """A new temporary file beside ``p`` (``.<name>.XXXXXXXX.tmp``): its descriptor and path.
+    A failure names ``p``, never the random temporary name (a folder that does not exist: so)."""
+    try:
+        return tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    except FileNotFoundError:
+        raise FileNotFoundError(
+            errno.ENOENT, f"the folder {p.parent} does not exist", str(p)
+        ) from None
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(p)) from None
+
+
+def _make_parents(folder: Path) -> None:
+    """Create ``folder`` and its missing parents; a file in the way is named, in one line."""
+    ancestor = folder
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise NotADirectoryError(
+            errno.ENOTDIR, "not a folder, cannot write under it", str(ancestor)
+        )
+    folder.mkdir(parents=True, exist_ok=True)
+
+
 def write_bytes(path: str | Path, data: bytes, *, force: bool = False) -> None:
     """Write ``data`` to ``path`` atomically (temporary file in the same folder + rename).
 
@@ -152,7 +177,7 @@ def write_bytes(path: str | Path, data: bytes, *, force: bool = False) -> None:
     """
     p = Path(path)
     check_absent(p, force)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    fd, tmp = _temp_beside(p)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -326,7 +351,7 @@ def output_lock(target: str | Path) -> Iterator[Path]:
     (('.model.json.lock', True), [])
     """
     target = Path(os.path.realpath(target))
-    target.parent.mkdir(parents=True, exist_ok=True)
+    _make_parents(target.parent)
     lock = _Lock(target)
     lock.acquire()
     try:
@@ -750,7 +775,7 @@ def staged_file(path: str | Path, *, force: bool = False) -> Iterator[Path]:
     """
     p = Path(path)
     check_absent(p, force)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    fd, tmp = _temp_beside(p)
     os.close(fd)
     try:
         yield Path(tmp)
