@@ -184,6 +184,16 @@ def test_hand_computed_mean_and_interval(tmp_path: Path) -> None:
         assert got == pytest.approx(float(np.sum(np.clip(z + 5 * zs, lo, hi) * w)), abs=1e-6)
 
 
+def test_predictions_into_a_missing_folder_create_it(tmp_path: Path) -> None:
+    cases = tmp_path / "c.csv"
+    cases.write_text(HAND_CASES)
+    out = tmp_path / "new" / "folder" / "p.csv"
+    result = invoke("predict", _hand_model(tmp_path), cases, "--out", out, "-q")
+    assert (result.exit_code, result.stderr) == (0, ""), result.stderr
+    assert read(out).num_rows == 2
+    assert sorted(p.name for p in out.parent.iterdir()) == ["p.csv"]  # no lock, no temp left
+
+
 def test_unseen_levels_are_counted_and_take_a_fresh_slot(tmp_path: Path) -> None:
     spec = FeatureSpec(categorical=("province",), max_levels={"province": 2})
     feat = Featuriser(spec)

@@ -37,7 +37,7 @@ import pyarrow.parquet as pq
 
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.errors import ConfigError, DataError, StateError
-from sentencing_cli.io.atomic import check_absent, staged_file
+from sentencing_cli.io.atomic import check_absent, output_lock, staged_file
 from sentencing_cli.io.progress import progress
 
 __all__ = ["OUTPUT_FORMATS", "central_interval", "predict_cases"]
@@ -195,6 +195,7 @@ def predict_cases(
     not_after = 0
     means = dict.fromkeys(algorithms, 0.0)
     with (
+        output_lock(out_path),  # (one writer; a missing folder is created, as for `fit --out`)
         staged_file(out_path, force=force) as tmp,
         progress(stream.n_rows, show_progress, "predicting") as bar,
     ):
