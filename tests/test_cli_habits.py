@@ -4,6 +4,7 @@ problems before output problems, no silent collision of two tables' default repo
 from __future__ import annotations
 
 import json
+import shlex
 import shutil
 from pathlib import Path
 
@@ -119,3 +120,19 @@ def test_init_into_a_missing_folder_creates_it_as_fit_does(tmp_path: Path) -> No
     assert result.exit_code == 1
     assert result.stderr == f"error: {tmp_path / 'afile'}: not a folder, cannot write under it\n"
     assert (tmp_path / "afile").read_text() == "mine\n"
+
+
+def test_the_commands_init_prints_paste_back_as_the_same_paths(tmp_path: Path) -> None:
+    folder = tmp_path / "it's $HOME"
+    folder.mkdir()
+    table = folder / "my cases `x`.csv"
+    table.write_text("ref,days,court\na1,10,North\na2,20,South\na3,15,North\n")
+    out = folder / "spec; rm -rf x.toml"
+    result = invoke("init", table, "--target", "days", "--out", out)
+    assert result.exit_code == 0, result.stderr
+    printed = result.stdout.splitlines()[-1]
+    assert shlex.split(printed) == ["sentencing", "run", str(table), "--features", str(out)]
+    comment = [line for line in out.read_text().splitlines() if "sentencing run" in line]
+    assert shlex.split(comment[0].removeprefix("#")) == [
+        "sentencing", "run", "my cases `x`.csv", "--features", "<this", "file>"
+    ]  # fmt: skip

@@ -11,6 +11,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -716,6 +717,14 @@ def test_a_foreign_table_without_the_required_columns_points_to_init(tmp_path: P
     assert res.exit_code != 0
     assert "custody.csv:header:case_id: missing required column" in res.output
     assert "`sentencing init custody.csv --target COLUMN`" in res.output
+
+
+def test_the_init_command_a_foreign_table_is_pointed_to_is_quoted(tmp_path: Path) -> None:
+    path = write_table(custody_table(5), tmp_path / "it's $x.csv")
+    res = cli("run", path, "--out", tmp_path / "r")
+    assert res.exit_code != 0
+    command = res.output.split("`")[1]
+    assert shlex.split(command) == ["sentencing", "init", "it's $x.csv", "--target", "COLUMN"]
 
 
 @pytest.mark.parametrize("cut", [0, 1, 2, 37, 99, 100])

@@ -7,6 +7,7 @@ The command parses its options and calls one library function,
 
 from __future__ import annotations
 
+import shlex
 from pathlib import Path
 from typing import Annotated
 
@@ -58,4 +59,4 @@ def init_cmd(
     if quiet:
         return
     typer.echo(f"wrote a starter spec for {cases.name} -> {out}; read it, then:")
-    typer.echo(f"  sentencing run {cases} --features {out}")
+    typer.echo(f"  sentencing run {shlex.quote(str(cases))} --features {shlex.quote(str(out))}")

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import codecs
 import json
+import shlex
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -779,7 +780,7 @@ def starter_spec(
     lines = [
         f"# Starter feature spec for {p.name} ({n_rows} rows), written by `sentencing init`.",
         "# Every setting is a guess from the data: read each line, then run",
-        f"#   sentencing run {p.name} --features <this file>",
+        f"#   sentencing run {shlex.quote(p.name)} --features <this file>",
         "# Reference: docs/tables.md.",
         "spec_version = 2  # the spec format with profiles",
         'profile = "generic"  # any table (not the built-in Article 234 schema)',

@@ -41,6 +41,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import platform
+import shlex
 from collections.abc import Callable, Generator, Iterable, Iterator
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -551,7 +552,7 @@ def _open(
             raise
         hint = (
             f"; for a table of another kind write a generic spec:"
-            f" `sentencing init {path.name} --target COLUMN` (docs/tables.md)"
+            f" `sentencing init {shlex.quote(path.name)} --target COLUMN` (docs/tables.md)"
         )
         raise DataError(f"{exc}{hint}") from None
 
@@ -1102,6 +1103,7 @@ def default_warnings(cases: str | Path, spec: Any, counts: ReplayCounts) -> list
     """
     out = list(getattr(spec, "notes", ()))
     name = Path(cases).name
+    command = f"`sentencing init {shlex.quote(name)} --target COLUMN`"  # (to paste)
     if getattr(spec, "profile", "") != "generic":
         from sentencing_cli.data.readers import source_columns
         from sentencing_cli.data.schema import load_schema
@@ -1113,13 +1115,13 @@ def default_warnings(cases: str | Path, spec: Any, counts: ReplayCounts) -> list
             out.append(
                 f"{len(unknown)} of the {len(headers)} columns of {name} are not in the built-in"
                 f" schema and are ignored (e.g. {unknown[0]!r}); for a table of another kind,"
-                f" write a spec with `sentencing init {name} --target COLUMN`"
+                f" write a spec with {command}"
             )
     if counts.read and counts.outside_bounds > OUTSIDE_BOUNDS_WARN * counts.read:
         share = counts.outside_bounds / counts.read
         where = "their tier bounds" if getattr(spec, "profile", "") != "generic" else "[bounds]"
         hint = (
-            f"; this table may not follow Article 234: see `sentencing init {name} --target COLUMN`"
+            f"; this table may not follow Article 234: see {command}"
             if getattr(spec, "profile", "") != "generic"
             else ""
         )
