@@ -719,6 +719,28 @@ def test_a_foreign_table_without_the_required_columns_points_to_init(tmp_path: P
     assert "`sentencing init custody.csv --target COLUMN`" in res.output
 
 
+@pytest.mark.parametrize(("sep", "word"), [(";", "semicolon"), ("\t", "tab")])
+def test_a_semicolon_or_tab_separated_table_under_a_generic_spec_is_named_so(
+    tmp_path: Path, sep: str, word: str
+) -> None:
+    # it listed every column of the spec as missing from the table's one column
+    spec = write_spec(tmp_path / "s.toml", CUSTODY_SPEC)
+    path = write_table(custody_table(5), tmp_path / "custody.csv")
+    path.write_text(path.read_text(encoding="utf-8").replace(",", sep), encoding="utf-8")
+    header = sep.join(custody_table(1))
+    expected = (
+        f"custody.csv:header:-: looks like a {word}-separated file; only commas are read:"
+        f" save it as comma-separated CSV (the header is one column, {header!r})"
+    )
+    res = cli("validate", path, "--features", spec)
+    assert res.exit_code == 1
+    assert res.output.splitlines()[0] == expected
+    assert "missing column" not in res.output
+    res = cli("run", path, "--features", spec, "--out", tmp_path / "r")
+    assert res.exit_code == 1
+    assert res.stderr == f"error: {expected}\n"
+
+
 def test_the_init_command_a_foreign_table_is_pointed_to_is_quoted(tmp_path: Path) -> None:
     path = write_table(custody_table(5), tmp_path / "it's $x.csv")
     res = cli("run", path, "--out", tmp_path / "r")

@@ -194,6 +194,21 @@ def test_predictions_into_a_missing_folder_create_it(tmp_path: Path) -> None:
     assert sorted(p.name for p in out.parent.iterdir()) == ["p.csv"]  # no lock, no temp left
 
 
+def test_a_semicolon_separated_table_is_named_so(fitted: Path, tmp_path: Path) -> None:
+    # it said which of the model's feature columns the table's one column lacked
+    cases = tmp_path / "c.csv"
+    cases.write_text("case_id;judgment_date;surrender\nA;2021-01-01;true\n")
+    out = tmp_path / "p.csv"
+    result = invoke("predict", fitted, cases, "--out", out)
+    assert result.exit_code == 1
+    assert result.stderr == (
+        f"error: {cases}:header:-: looks like a semicolon-separated file; only commas are read:"
+        " save it as comma-separated CSV (the header is one column,"
+        " 'case_id;judgment_date;surrender')\n"
+    )
+    assert not out.exists()
+
+
 def test_unseen_levels_are_counted_and_take_a_fresh_slot(tmp_path: Path) -> None:
     spec = FeatureSpec(categorical=("province",), max_levels={"province": 2})
     feat = Featuriser(spec)

@@ -114,6 +114,56 @@ def test_missing_required_column(tmp_path: Path) -> None:
     assert first_line(out) == "c.csv:header:judgment_date: missing required column"
 
 
+def _resaved(tmp_path: Path, sep: str, rows: int = 5) -> tuple[Path, str]:
+    """The bundled sample's header and first rows, separated by ``sep`` (Excel's export in
+    many locales); also a decimal comma in a row, which the reader sees as two fields."""
+    sample = Path(__file__).resolve().parent.parent / "data" / "sample" / "cases.csv"
+    lines = sample.read_text(encoding="utf-8").splitlines()[: rows + 1]
+    lines = [line.replace(",", sep) for line in lines]
+    lines[-1] = lines[-1].replace(".", ",", 1)
+    path = tmp_path / "resaved.csv"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path, lines[0]
+
+
+@pytest.mark.parametrize(("sep", "word"), [(";", "semicolon"), ("\t", "tab")])
+def test_a_semicolon_or_tab_separated_file_is_named_so(tmp_path: Path, sep: str, word: str) -> None:
+    # it said which required columns the one column lacked (and counted its rows as cases
+    # without a month term); now, as `init` does, what the file is
+    path, header = _resaved(tmp_path, sep)
+    assert header.startswith(f"case_id{sep}judgment_date{sep}sentence_months{sep}")
+    code, out = run(str(path))
+    assert code == 1
+    assert out.splitlines() == [
+        f"resaved.csv:header:-: looks like a {word}-separated file; only commas are read:"
+        f" save it as comma-separated CSV (the header is one column, {header!r})",
+        "resaved.csv: 0 rows, 0 without a month term; 1 error, 0 warnings",
+    ]
+    for command in ("replay", "run"):  # (the same reader)
+        result = runner.invoke(app, [command, "resaved.csv", "--out", "r"])
+        assert result.exit_code == 1
+        assert result.stderr == f"error: {out.splitlines()[0]}\n"
+        assert not (tmp_path / "r").exists()
+
+
+def test_only_a_one_column_header_is_taken_for_another_separator(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "c.csv"
+    path.write_text("case_id;note\nA1;x\n", encoding="utf-8")
+    code, out = run(str(path), "--json")
+    assert code == 1
+    assert [p["message"] for p in json.loads(out)["problems"]] == [
+        "looks like a semicolon-separated file; only commas are read: save it as"
+        " comma-separated CSV (the header is one column, 'case_id;note')"
+    ]
+    two = tmp_path / "d.csv"  # two columns (one holding a semicolon): the columns it lacks
+    two.write_text("case_id;note,other\nA1;x,y\n", encoding="utf-8")
+    code, out = run(str(two))
+    assert code == 1
+    assert "d.csv:header:case_id: missing required column" in out.splitlines()
+
+
 def test_unknown_column_is_a_warning(tmp_path: Path) -> None:
     header = "case_id,judgment_date,sentence_months,victim_minor"
     path = write_csv(tmp_path / "c.csv", ["A1,2020-01-01,12,x"], header)

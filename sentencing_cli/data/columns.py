@@ -15,7 +15,12 @@ from sentencing_cli.data.schema import Schema, load_schema
 if TYPE_CHECKING:
     from sentencing_cli.data.features import FeatureSpec
 
-__all__ = ["resolve_columns"]
+__all__ = ["resolve_columns", "separator_problem"]
+
+#: The message of a required column the header does not have.
+MISSING_COLUMN = "missing required column"
+#: What a CSV export may be separated by instead of commas (Excel's in many locales), by name.
+OTHER_SEPARATORS = ((";", "semicolon"), ("\t", "tab"))
 
 
 def resolve_columns(
@@ -56,5 +61,33 @@ def resolve_columns(
         mapping[canon] = h
     for name in schema.required_columns if required is None else required:
         if name not in mapping:
-            problems.append(Problem(file, 0, name, "missing required column"))
+            problems.append(Problem(file, 0, name, MISSING_COLUMN))
     return mapping, problems
+
+
+def separator_problem(file: str, headers: list[str]) -> Problem | None:
+    """The problem of a CSV header that is one column holding semicolons or tabs: a file
+    separated by another character, which the reader sees as one column (and each row with a
+    decimal comma as two fields). None for any other header.
+
+    Asked only once columns are found missing (``init``, ``validate``, ``replay``/``run``,
+    ``predict``), so that it is the one message instead of a list of missing columns.
+
+    >>> print(separator_problem("t.csv", ["id;when;months"]))  # doctest: +NORMALIZE_WHITESPACE
+    t.csv:header:-: looks like a semicolon-separated file; only commas are read: save it as
+    comma-separated CSV (the header is one column, 'id;when;months')
+    >>> separator_problem("t.csv", ["id", "when;months"]) is None
+    True
+    """
+    if len(headers) != 1:
+        return None
+    for sep, word in OTHER_SEPARATORS:
+        if sep in headers[0]:
+            return Problem(
+                file,
+                0,
+                None,
+                f"looks like a {word}-separated file; only commas are read: save it as"
+                f" comma-separated CSV (the header is one column, {headers[0]!r})",
+            )
+    return None

@@ -54,6 +54,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from sentencing_cli.data.coerce import coerce_column
+from sentencing_cli.data.columns import separator_problem
 from sentencing_cli.data.features import Featuriser
 from sentencing_cli.data.keys import OrderScan, id_keys, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
@@ -61,7 +62,7 @@ from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.scaling import RunningStandardiser, StatisticsOverflowError
 from sentencing_cli.data.schema import Field, load_schema
-from sentencing_cli.data.sniff import FileStamp, scan_table
+from sentencing_cli.data.sniff import FileStamp, detect_format, scan_table
 from sentencing_cli.data.spec import GenericSpec, did_you_mean
 from sentencing_cli.errors import DataError
 
@@ -209,6 +210,11 @@ class GenericCheck:
                 hint = did_you_mean(col, self.headers)
                 msg = f"missing column (used by the spec){hint}"
                 self.header_problems.append(Problem(self.name, 0, col, msg))
+        if not seen.issuperset(self.fields) and detect_format(path) == "csv":
+            # (only then) a table separated by semicolons or tabs: say that instead
+            wrong = separator_problem(self.name, self.headers)
+            if wrong is not None:
+                self.header_problems = [wrong]
         self.unused = [h for h in self.headers if h not in self.fields]
         self.n_rows = 0
         self.n_no_term = 0

@@ -662,14 +662,11 @@ def _one_column_header(p: Path, headers: list[str]) -> None:
     ...
     sentencing_cli.errors.DataError: t.csv:header:-: looks like a semicolon-separated file; ...
     """
-    if len(headers) != 1:
-        return
-    for sep, word in ((";", "semicolon"), ("\t", "tab")):
-        if sep in headers[0]:
-            raise DataError(
-                f"{p.name}:header:-: looks like a {word}-separated file; only commas are read:"
-                f" save it as comma-separated CSV (the header is one column, {headers[0]!r})"
-            )
+    from sentencing_cli.data.columns import separator_problem  # (validate says the same)
+
+    problem = separator_problem(p.name, headers)
+    if problem is not None:
+        raise DataError(str(problem))
 
 
 def _q(text: str) -> str:

@@ -38,7 +38,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from sentencing_cli.data.coerce import coerce_batch, coerce_column, trimmed_strings
-from sentencing_cli.data.columns import resolve_columns
+from sentencing_cli.data.columns import MISSING_COLUMN, resolve_columns, separator_problem
 from sentencing_cli.data.features import (
     FeatureSpec,
     _floats,
@@ -52,7 +52,7 @@ from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
 from sentencing_cli.data.problems import Problem, ProblemError, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
-from sentencing_cli.data.sniff import CsvQuotes, FileStamp, scan_table
+from sentencing_cli.data.sniff import CsvQuotes, FileStamp, detect_format, scan_table
 from sentencing_cli.data.tiers import TIERS, mitigated_floor
 from sentencing_cli.io.background import ahead
 from sentencing_cli.io.progress import phase
@@ -299,9 +299,16 @@ class TableCheck:
         self.schema = load_schema()
         self.stamp = FileStamp.of(path)  # (before the hash: checked after the last read)
         self.sha256, self.quotes = scan_table(path, spec.encoding)
+        headers = source_columns(path, spec.encoding)
         self.mapping, self.header_problems = resolve_columns(
-            source_columns(path, spec.encoding), spec, str(path), required=required
+            headers, spec, str(path), required=required
         )
+        if any(p.message == MISSING_COLUMN for p in self.header_problems):
+            # (only then) a table separated by semicolons or tabs: say that, not which columns
+            # its one column lacks
+            wrong = separator_problem(str(path), headers) if detect_format(path) == "csv" else None
+            if wrong is not None:
+                raise ProblemError(wrong)
         self.has_keys = "case_id" in self.mapping and "judgment_date" in self.mapping
         self.keys = KeyScan()
         self.n_rows = 0

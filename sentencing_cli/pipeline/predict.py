@@ -133,9 +133,10 @@ def predict_cases(
     Returns:
         A summary dict (cases, algorithms, levels never seen by the fit, the interval level).
     """
-    from sentencing_cli.data.columns import resolve_columns
+    from sentencing_cli.data.columns import resolve_columns, separator_problem
     from sentencing_cli.data.features import Featuriser, with_encoding
     from sentencing_cli.data.readers import source_columns
+    from sentencing_cli.data.sniff import detect_format
     from sentencing_cli.data.stream import read_cases
     from sentencing_cli.engine.models import predict as model_predict
     from sentencing_cli.pipeline.fitted import load_model
@@ -181,6 +182,10 @@ def predict_cases(
     )
     saturated = any(c.model == "saturated" for c in model.configs.values())
     missing = missing_columns(spec, mapping, saturated or spec.offset == "lower")
+    if missing and detect_format(cases_path) == "csv":
+        wrong = separator_problem(str(cases), source_columns(cases_path, spec.encoding))
+        if wrong is not None:  # (a table separated by semicolons or tabs: say that instead)
+            raise DataError(str(wrong))
     if missing:
         raise DataError(
             f"{cases}: the model's features need column{'s' if len(missing) > 1 else ''}"
