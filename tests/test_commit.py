@@ -225,6 +225,19 @@ def test_a_file_into_a_missing_folder_names_the_file_not_a_temporary_one(tmp_pat
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_file_onto_a_folder_names_the_file_not_a_temporary_one(tmp_path: Path) -> None:
+    target = tmp_path / "spec.toml"
+    target.mkdir()
+    with pytest.raises(IsADirectoryError) as info:
+        write_text(target, "x\n", force=True)
+    assert info.value.filename == str(target)
+    with pytest.raises(IsADirectoryError) as info, atomic.staged_file(target, force=True):
+        pass
+    assert info.value.filename == str(target)
+    assert [p.name for p in tmp_path.iterdir()] == ["spec.toml"]  # no temporary file left
+    assert list(target.iterdir()) == []
+
+
 def test_the_run_folder_families_match_what_the_commands_write() -> None:
     from fnmatch import fnmatchcase
 

@@ -153,6 +153,14 @@ def _temp_beside(p: Path) -> tuple[int, str]:
         raise OSError(exc.errno, exc.strerror, str(p)) from None
 
 
+def _replace(tmp: str, p: Path) -> None:
+    """:func:`os.replace` ``tmp`` onto ``p``; a failure (``p`` is a folder, say) names ``p``."""
+    try:
+        os.replace(tmp, p)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(p)) from None
+
+
 def _make_parents(folder: Path) -> None:
     """Create ``folder`` and its missing parents; a file in the way is named, in one line."""
     ancestor = folder
@@ -185,7 +193,7 @@ def write_bytes(path: str | Path, data: bytes, *, force: bool = False) -> None:
             if not _in_staging(p.parent):
                 os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, p)
+        _replace(tmp, p)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
         raise with_filename(exc, p) from None
@@ -781,6 +789,6 @@ def staged_file(path: str | Path, *, force: bool = False) -> Iterator[Path]:
         yield Path(tmp)
         check_absent(p, force)  # created meanwhile by someone else: do not clobber it
         os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, p)
+        _replace(tmp, p)
     finally:
         Path(tmp).unlink(missing_ok=True)
