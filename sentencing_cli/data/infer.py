@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import codecs
 import json
+import shlex
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -662,14 +663,11 @@ def _one_column_header(p: Path, headers: list[str]) -> None:
     ...
     sentencing_cli.errors.DataError: t.csv:header:-: looks like a semicolon-separated file; ...
     """
-    if len(headers) != 1:
-        return
-    for sep, word in ((";", "semicolon"), ("\t", "tab")):
-        if sep in headers[0]:
-            raise DataError(
-                f"{p.name}:header:-: looks like a {word}-separated file; only commas are read:"
-                f" save it as comma-separated CSV (the header is one column, {headers[0]!r})"
-            )
+    from sentencing_cli.data.columns import separator_problem  # (validate says the same)
+
+    problem = separator_problem(p.name, headers)
+    if problem is not None:
+        raise DataError(str(problem))
 
 
 def _q(text: str) -> str:
@@ -780,7 +778,7 @@ def starter_spec(
     lines = [
         f"# Starter feature spec for {p.name} ({n_rows} rows), written by `sentencing init`.",
         "# Every setting is a guess from the data: read each line, then run",
-        f"#   sentencing run {p.name} --features <this file>",
+        f"#   sentencing run {shlex.quote(p.name)} --features <this file>",
         "# Reference: docs/tables.md.",
         "spec_version = 2  # the spec format with profiles",
         'profile = "generic"  # any table (not the built-in Article 234 schema)',

@@ -140,6 +140,39 @@ def _in_staging(folder: Path) -> bool:
     return any(real == s or real.startswith(s + os.sep) for s in _STAGING)
 
 
+def _temp_beside(p: Path) -> tuple[int, str]:
+    """A new temporary file beside ``p`` (``.<name>.XXXXXXXX.tmp``): its descriptor and path.
+    A failure names ``p``, never the random temporary name (a folder that does not exist: so)."""
+    try:
+        return tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    except FileNotFoundError:
+        raise FileNotFoundError(
+            errno.ENOENT, f"the folder {p.parent} does not exist", str(p)
+        ) from None
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(p)) from None
+
+
+def _replace(tmp: str, p: Path) -> None:
+    """:func:`os.replace` ``tmp`` onto ``p``; a failure (``p`` is a folder, say) names ``p``."""
+    try:
+        os.replace(tmp, p)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(p)) from None
+
+
+def _make_parents(folder: Path) -> None:
+    """Create ``folder`` and its missing parents; a file in the way is named, in one line."""
+    ancestor = folder
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise NotADirectoryError(
+            errno.ENOTDIR, "not a folder, cannot write under it", str(ancestor)
+        )
+    folder.mkdir(parents=True, exist_ok=True)
+
+
 def write_bytes(path: str | Path, data: bytes, *, force: bool = False) -> None:
     """Write ``data`` to ``path`` atomically (temporary file in the same folder + rename).
 
@@ -152,7 +185,7 @@ def write_bytes(path: str | Path, data: bytes, *, force: bool = False) -> None:
     """
     p = Path(path)
     check_absent(p, force)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    fd, tmp = _temp_beside(p)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -160,7 +193,7 @@ def write_bytes(path: str | Path, data: bytes, *, force: bool = False) -> None:
             if not _in_staging(p.parent):
                 os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, p)
+        _replace(tmp, p)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
         raise with_filename(exc, p) from None
@@ -326,7 +359,7 @@ def output_lock(target: str | Path) -> Iterator[Path]:
     (('.model.json.lock', True), [])
     """
     target = Path(os.path.realpath(target))
-    target.parent.mkdir(parents=True, exist_ok=True)
+    _make_parents(target.parent)
     lock = _Lock(target)
     lock.acquire()
     try:
@@ -750,12 +783,12 @@ def staged_file(path: str | Path, *, force: bool = False) -> Iterator[Path]:
     """
     p = Path(path)
     check_absent(p, force)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    fd, tmp = _temp_beside(p)
     os.close(fd)
     try:
         yield Path(tmp)
         check_absent(p, force)  # created meanwhile by someone else: do not clobber it
         os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, p)
+        _replace(tmp, p)
     finally:
         Path(tmp).unlink(missing_ok=True)
