@@ -55,3 +55,19 @@ def test_nothing_is_drawn_without_a_terminal_or_outside_a_command() -> None:
     with progress(5, enabled=False) as bar:
         bar.advance(5)
     assert bar.done == 5
+
+
+def test_a_long_path_does_not_squeeze_out_the_counts(tmp_path: Path) -> None:
+    """The description gives way (cut in the middle, the file's name kept), not the counts."""
+    deep = tmp_path / ("d" * 90) / "cases_2024.csv"
+    console, buf = _terminal()
+    with command_progress(True, console=console):
+        with phase(f"checking {deep}", total=300) as step:
+            step.advance(300)
+        with progress(1234567, description="replaying") as bar:
+            bar.advance(1234567)
+    shown = buf.getvalue()
+    assert "300/300" in shown
+    assert "1234567/1234567" in shown
+    assert "cases_2024.csv" in shown
+    assert "…" in shown

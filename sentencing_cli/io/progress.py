@@ -72,6 +72,29 @@ class _CountColumn(MofNCompleteColumn):
         return super().render(task)
 
 
+#: Room the columns beside the description take on a terminal ("done", the bar, ``done/total``
+#: of ten million cases, the rate, the times), so that a long path in a description cannot
+#: squeeze them out (rich would cut the counts to "30…" first).
+_OTHER_COLUMNS = 88
+
+
+def _fit(description: str, width: int) -> str:
+    """``description`` cut in the middle to at most ``width`` characters (at least 24), so that
+    both the step and the end of a path (the file's name) stay visible.
+
+    >>> _fit("checking /data/exports/2024/cases.csv", 24)
+    'checking /d…24/cases.csv'
+    >>> _fit("replaying", 24)
+    'replaying'
+    """
+    width = max(width, 24)
+    if len(description) <= width:
+        return description
+    head = (width - 1) // 2
+    tail = width - 1 - head
+    return f"{description[:head]}…{description[-tail:]}"
+
+
 def _new_display(console: Console) -> Progress:
     return Progress(
         SpinnerColumn(finished_text="[green]done"),
@@ -131,7 +154,11 @@ class CaseProgress:
         self._task: TaskID | None = None
         if self._bar is not None:
             self._task = self._bar.add_task(
-                description, total=total, cases=cases, counted=total is not None, unit=unit
+                _fit(description, self._bar.console.width - _OTHER_COLUMNS),
+                total=total,
+                cases=cases,
+                counted=total is not None,
+                unit=unit,
             )
 
     def __enter__(self) -> CaseProgress:
