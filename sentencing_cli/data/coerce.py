@@ -36,10 +36,12 @@ __all__ = [
     "ROW_COLUMN",
     "ColumnType",
     "Errors",
+    "bad_cell_hint",
     "canonical_arrow_schema",
     "coerce_batch",
     "coerce_column",
     "normalise_dates",
+    "number_cells",
     "register_type",
     "trimmed_strings",
 ]
@@ -73,6 +75,14 @@ ISO_DATETIME = (
     r"(?:Z|[+-](?:[01]\d|2[0-3])(?::?[0-5]\d)?)?$"
 )
 _MAX_EXACT_INT = 2**53
+#: A superset of the text Arrow's cast to float64 accepts as a finite or infinite number
+#: (``tests/test_number_syntax.py`` checks that it is one): the shape of the cells
+#: :func:`number_cells` gives to Arrow when a batch's cast fails. (NaN, in any of Arrow's
+#: spellings, is not a number to the reader, so it need not match.)
+_NUMBER_SHAPE = (
+    r"^[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?$"  # digits, point, exponent
+    r"|^[+-]?(?i:inf|infinity)$"  # the infinities
+)
 #: Bad cells of one column: ``(index in the batch, message)``.
 Errors = list[tuple[int, str]]
 Coercer = Callable[[pa.Array, Field], tuple[pa.Array, Errors]]
@@ -173,6 +183,84 @@ def _nothing_to_trim(arr: pa.Array) -> bool:
     return bool(((ends >= 0x21) & (ends <= 0x7E)).all())
 
 
+def number_cells(s: pa.Array) -> np.ndarray:
+    """The numbers of trimmed text cells (:func:`trimmed_strings`), NaN where a cell is empty
+    or not a number: the one rule of what a number is, for the reader and ``sentencing init``.
+
+    A cell is a number when Arrow's cast to float64 accepts it and it is not NaN: ASCII
+    digits, a sign, a decimal point, an exponent, ``inf`` (which the reader then refuses as not
+    finite). Not ``1_000``, ``1,000``, ``１２`` or ``١٢``, which Python's ``float`` would take.
+    When the batch's cast fails, the cells shaped like a number (:data:`_NUMBER_SHAPE`) are
+    cast again without the others, and only if Arrow still refuses some is that subset cut in
+    halves until each refused cell is found (:func:`_cast_halves`): a few casts for a batch
+    of any size.
+
+    >>> number_cells(pa.array(["1", "2.5e1", None, "1_000", "１２", "nan", "-inf"])).tolist()
+    [1.0, 25.0, nan, nan, nan, nan, -inf]
+    """
+    try:
+        return _np(pc.cast(s, pa.float64())).copy()
+    except pa.ArrowInvalid:
+        pass
+    shaped = pc.fill_null(pc.match_substring_regex(s, _NUMBER_SHAPE), False)
+    at = np.flatnonzero(_np(shaped))
+    vals = np.full(len(s), np.nan)
+    if at.size:
+        vals[at] = _cast_halves(s.filter(shaped))
+    return vals
+
+
+def _cast_halves(s: pa.Array) -> np.ndarray:
+    """Arrow's float64 cast of each cell, NaN where Arrow refuses one: the whole array cast at
+    once, else each half, and so on down to the refused cells (casts: about ``2 * bad *
+    log2(n / bad)``).
+
+    >>> _cast_halves(pa.array(["1", "x", "3", "4"])).tolist()
+    [1.0, nan, 3.0, 4.0]
+    """
+    out = np.full(len(s), np.nan)
+    todo = [(0, len(s))]
+    while todo:
+        lo, hi = todo.pop()
+        try:
+            out[lo:hi] = _np(pc.cast(s.slice(lo, hi - lo), pa.float64()))
+        except pa.ArrowInvalid:
+            if hi - lo > 1:
+                mid = (lo + hi) // 2
+                todo += [(lo, mid), (mid, hi)]
+    return out
+
+
+def _other_digits(value: str) -> str | None:
+    """``value`` with its decimal digits of other scripts (Arabic-Indic, Persian, Devanagari,
+    fullwidth...) written as 0-9; None when it has none.
+
+    >>> _other_digits("١٢٫٥"), _other_digits("１２"), _other_digits("12")
+    ('12٫5', '12', None)
+    """
+    if value.isascii():
+        return None
+    import unicodedata
+
+    out = "".join(
+        str(unicodedata.decimal(c)) if c.isdecimal() and not c.isascii() else c for c in value
+    )
+    return out if out != value else None
+
+
+def bad_cell_hint(value: str) -> str:
+    """What to do about a cell that is not what its column's type wants, when it has digits
+    of another script (the reader reads 0-9 only); else ``""``.
+
+    >>> bad_cell_hint("١٢")
+    " (digits other than 0-9: convert them first; in 0-9 it reads '12')"
+    """
+    ascii_ = _other_digits(value)
+    if ascii_ is None:
+        return ""
+    return f" (digits other than 0-9: convert them first; in 0-9 it reads {ascii_!r})"
+
+
 def _numbers_native(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors] | None:
     """The fast path for numeric Arrow input: checks with Arrow kernels, values untouched.
 
@@ -236,23 +324,9 @@ def _numbers(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors]:
     else:
         s = trimmed_strings(arr)
         raw = _np(s)
-        try:
-            vals = _np(pc.cast(s, pa.float64())).copy()
-            parsed_nan = np.isnan(vals) & _np(pc.is_valid(s))
-        except pa.ArrowInvalid:
-            vals = np.full(len(s), np.nan)
-            parsed_nan = np.zeros(len(s), dtype=bool)
-            for i, v in enumerate(raw):
-                if v is None:
-                    continue
-                try:
-                    vals[i] = float(v)
-                except ValueError:
-                    errs.append((i, f"expected {what}, got {v!r}"))
-                    continue
-                parsed_nan[i] = np.isnan(vals[i])
-        for i in _idx(parsed_nan):
-            errs.append((i, f"expected {what}, got {raw[i]!r}"))
+        vals = number_cells(s)
+        for i in _idx(np.isnan(vals) & _np(pc.is_valid(s))):
+            errs.append((i, f"expected {what}, got {raw[i]!r}{bad_cell_hint(raw[i])}"))
     bad_inf = np.isinf(vals)
     for i in _idx(bad_inf):
         errs.append((i, f"expected a finite number, got {_fmt(float(vals[i]))}"))
@@ -333,7 +407,8 @@ def _date_cells(arr: pa.Array) -> tuple[pa.Array, Errors]:
             if iso_np[i]:
                 errs.append((i, f"impossible date {raw[i]!r}"))
             else:
-                errs.append((i, f"unparseable date {raw[i]!r}; expected {DATE_FORMATS_HELP}"))
+                hint = bad_cell_hint(raw[i])
+                errs.append((i, f"unparseable date {raw[i]!r}; expected {DATE_FORMATS_HELP}{hint}"))
     return out, errs
 
 
@@ -398,7 +473,10 @@ def _booleans(arr: pa.Array, f: Field) -> tuple[pa.Array, Errors]:
         raw = _np(s)
         pairs = zip(f.true_values[:3], f.false_values[:3], strict=False)
         spell = "/".join(f"{t}|{fv}" for t, fv in pairs)
-        errs = [(i, f"expected a boolean ({spell}), got {raw[i]!r}") for i in _idx(bad)]
+        errs = [
+            (i, f"expected a boolean ({spell}), got {raw[i]!r}{bad_cell_hint(raw[i])}")
+            for i in _idx(bad)
+        ]
     return vals, errs
 
 

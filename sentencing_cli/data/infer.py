@@ -55,6 +55,7 @@ from sentencing_cli.data.coerce import (
     _MAX_EXACT_INT,  # the reader's limit: past it, an integer is not read as a number
     ISO_DATETIME,
     normalise_dates,
+    number_cells,
     trimmed_strings,
 )
 from sentencing_cli.data.keys import hash_strings, repeated
@@ -417,16 +418,11 @@ class _Text:
             return
         self.n += len(s)
         if self.numbers is not None:
-            try:
-                f = pc.cast(s, pa.float64())
-            except pa.ArrowInvalid:
+            v = number_cells(s)  # (the reader's rule of what a number is)
+            if np.isnan(v).any():
                 self.numbers = None
             else:
-                v = f.to_numpy(zero_copy_only=False)
-                if np.isnan(v).any():
-                    self.numbers = None
-                else:
-                    self.numbers.add(v)
+                self.numbers.add(v)
         if self.dates:
             self.dates = _all_dates(s)
         if self.lost:
