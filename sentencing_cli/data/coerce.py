@@ -33,10 +33,12 @@ __all__ = [
     "COLUMN_TYPES",
     "DATE_FORMATS_HELP",
     "ISO_DATETIME",
+    "MISSING_MARKERS",
     "ROW_COLUMN",
     "ColumnType",
     "Errors",
     "bad_cell_hint",
+    "blank_markers",
     "canonical_arrow_schema",
     "coerce_batch",
     "coerce_column",
@@ -75,6 +77,15 @@ ISO_DATETIME = (
     r"(?:Z|[+-](?:[01]\d|2[0-3])(?::?[0-5]\d)?)?$"
 )
 _MAX_EXACT_INT = 2**53
+#: The spellings of a missing value that other programs write in a numeric column: R's
+#: ``write.csv`` (``NA``), Excel (``#N/A``), SQL exports (``NULL``), Stata and SAS (``.``),
+#: MATLAB and numpy (``NaN``), Python's ``str(None)``, and the dash of a hand-made table.
+#: ``sentencing init`` looks for them (a column that is numeric but for them); the reader
+#: reads a cell as missing only when a spec's ``[source] missing`` names its spelling
+#: (:func:`blank_markers`), and otherwise says what the option is for.
+MISSING_MARKERS: tuple[str, ...] = (
+    "NA", "N/A", "n/a", "#N/A", "NULL", "null", "NaN", "nan", "None", ".", "-"
+)  # fmt: skip
 #: A superset of the text Arrow's cast to float64 accepts as a finite or infinite number
 #: (``tests/test_number_syntax.py`` checks that it is one): the shape of the cells
 #: :func:`number_cells` gives to Arrow when a batch's cast fails. (NaN, in any of Arrow's
@@ -261,6 +272,26 @@ def bad_cell_hint(value: str) -> str:
     return f" (digits other than 0-9: convert them first; in 0-9 it reads {ascii_!r})"
 
 
+def blank_markers(arr: pa.Array, markers: tuple[str, ...]) -> pa.Array:
+    """``arr`` with its text cells that are one of ``markers`` (after trimming, case as
+    written) made empty (null); any other array, or no markers, unchanged.
+
+    >>> blank_markers(pa.array(["3", " NA", "NA!", None]), ("NA",)).to_pylist()
+    ['3', None, 'NA!', None]
+    """
+    if not markers:
+        return arr
+    if pa.types.is_dictionary(arr.type):
+        arr = pc.cast(arr, arr.type.value_type)
+    if not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)):
+        return arr
+    s = arr if _nothing_to_trim(arr) else pc.utf8_trim_whitespace(arr)
+    hit = pc.is_in(s, value_set=pa.array(markers, arr.type))
+    if not pc.any(hit).as_py():
+        return arr
+    return pc.if_else(hit, pa.scalar(None, arr.type), arr)
+
+
 def _numbers_native(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors] | None:
     """The fast path for numeric Arrow input: checks with Arrow kernels, values untouched.
 
@@ -317,16 +348,16 @@ def _numbers(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors]:
     if pa.types.is_integer(arr.type) or pa.types.is_floating(arr.type):
         # null -> NaN; a NaN stored in a float column is empty too
         vals = _np(pc.cast(arr, pa.float64())).copy()
-        raw: np.ndarray | None = None
+        raw: pa.Array | None = None
     elif pa.types.is_boolean(arr.type):
         vals = _np(pc.cast(arr, pa.float64())).copy()
         raw = None
     else:
-        s = trimmed_strings(arr)
-        raw = _np(s)
-        vals = number_cells(s)
-        for i in _idx(np.isnan(vals) & _np(pc.is_valid(s))):
-            errs.append((i, f"expected {what}, got {raw[i]!r}{bad_cell_hint(raw[i])}"))
+        raw = trimmed_strings(arr)  # (its cells taken one by one for the messages only)
+        vals = number_cells(raw)
+        for i in _idx(np.isnan(vals) & _np(pc.is_valid(raw))):
+            cell = raw[i].as_py()
+            errs.append((i, f"expected {what}, got {cell!r}{bad_cell_hint(cell)}"))
     bad_inf = np.isinf(vals)
     for i in _idx(bad_inf):
         errs.append((i, f"expected a finite number, got {_fmt(float(vals[i]))}"))
@@ -334,12 +365,12 @@ def _numbers(arr: pa.Array, integer: bool) -> tuple[pa.Array, Errors]:
     if integer:
         frac = np.isfinite(vals) & (vals != np.floor(vals))
         for i in _idx(frac):
-            got = repr(raw[i]) if raw is not None else _fmt(float(vals[i]))
+            got = repr(raw[i].as_py()) if raw is not None else _fmt(float(vals[i]))
             errs.append((i, f"expected an integer, got {got}"))
         vals[frac] = np.nan
         huge = np.abs(np.nan_to_num(vals)) > float(_MAX_EXACT_INT)
         for i in _idx(huge):
-            got = repr(raw[i]) if raw is not None else _fmt(float(vals[i]))
+            got = repr(raw[i].as_py()) if raw is not None else _fmt(float(vals[i]))
             errs.append((i, f"integer out of range, got {got}"))
         vals[huge] = np.nan
         mask = np.isnan(vals)

@@ -53,7 +53,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from sentencing_cli.data.coerce import coerce_column
+from sentencing_cli.data.coerce import (
+    MISSING_MARKERS,
+    blank_markers,
+    coerce_column,
+    trimmed_strings,
+)
 from sentencing_cli.data.features import Featuriser
 from sentencing_cli.data.keys import OrderScan, id_keys, repeated
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
@@ -383,9 +388,14 @@ class GenericCheck:
 def _coerced_column(
     src: pa.Array, col: str, f: Field, spec: GenericSpec
 ) -> tuple[pa.Array, list[tuple[int, str]]]:
-    """One source column in its type: the schema's coercion and limits, then the target's and
-    the features' transform domains; every bad cell null, with ``(index, message)``."""
+    """One source column in its type: the spec's missing-value markers made empty cells, the
+    schema's coercion and limits, then the target's and the features' transform domains; every
+    bad cell null, with ``(index, message)``."""
+    if spec.missing:
+        src = blank_markers(src, spec.missing)
     out, errs = coerce_column(src, f)  # the schema's coercion and limits
+    if errs and f.type != "string":
+        errs = _marker_hints(src, errs)
     if col == spec.target:
         errs += _domain_errors(out, spec.target_transform, "target_transform")
     elif col in spec.transform:
@@ -395,6 +405,31 @@ def _coerced_column(
         bad[[i for i, _ in errs]] = True
         out = pc.if_else(pa.array(bad), pa.scalar(None, _ARROW[f.type]), out)
     return out, errs
+
+
+def _marker_hints(src: pa.Array, errs: list[tuple[int, str]]) -> list[tuple[int, str]]:
+    """The bad cells' messages, with a hint for a cell that is a common missing-value marker
+    (:data:`~sentencing_cli.data.coerce.MISSING_MARKERS`) the spec does not name: the option
+    that reads it as an empty cell."""
+    if not (pa.types.is_string(src.type) or pa.types.is_large_string(src.type)):
+        return errs
+    cells = trimmed_strings(src.take(pa.array([i for i, _ in errs], pa.int64()))).to_pylist()
+    out = []
+    for (i, msg), cell in zip(errs, cells, strict=True):
+        if cell in MISSING_MARKERS:
+            msg += (
+                f"; if {cell!r} means missing, add missing = [{_q(cell)}] to the spec's [source]"
+                " (it applies to every column)"
+            )
+        out.append((i, msg))
+    return out
+
+
+def _q(text: str) -> str:
+    """A TOML string (JSON's escapes are TOML's)."""
+    import json
+
+    return json.dumps(text, ensure_ascii=False)
 
 
 def _coerce_batch(

@@ -160,6 +160,8 @@ class GenericSpec:
         path: where the spec was read from.
         encoding: the text encoding of a CSV or JSON Lines table (``[source] encoding``, as in
             a sentencing spec; ``--encoding`` overrides it).
+        missing: spellings of a missing value (``[source] missing``, e.g. ``("NA",)``): a text
+            cell that is one of them, after trimming, is an empty cell, in every column.
     """
 
     target: str
@@ -186,6 +188,7 @@ class GenericSpec:
     notes: tuple[str, ...] = ()
     path: Path | None = None
     encoding: str = "utf-8"
+    missing: tuple[str, ...] = ()
 
     profile = "generic"
 
@@ -427,11 +430,12 @@ def parse_generic_spec(raw: dict[str, Any], path: Path | None = None) -> Generic
     report = _check_keys(raw.get("report", {}), _REPORT, "report.", where)
     report_by = _names(report.get("by", []), "report.by", where)
     group = _opt_str(report.get("group"), "report.group", where)
-    source = _check_keys(raw.get("source", {}), ("encoding",), "source.", where)
+    source = _check_keys(raw.get("source", {}), ("encoding", "missing"), "source.", where)
     encoding = source.get("encoding", "utf-8")
     if not isinstance(encoding, str):
         raise DataError(f'{where}: source.encoding must be a string (e.g. "gb18030")')
     check_encoding(encoding, f"{where}: source.encoding")
+    missing = _markers(source.get("missing", []), where)
 
     spec = GenericSpec(
         target=target,
@@ -458,9 +462,40 @@ def parse_generic_spec(raw: dict[str, Any], path: Path | None = None) -> Generic
         notes=tuple(notes),
         path=path,
         encoding=encoding,
+        missing=missing,
     )
     _check_roles(spec, where)
     return spec
+
+
+def _markers(value: Any, where: str) -> tuple[str, ...]:
+    """``[source] missing``: a list of non-empty strings without surrounding spaces (cells are
+    compared after trimming, so such a marker would never match).
+
+    >>> _markers(["NA", "."], "s.toml")
+    ('NA', '.')
+    >>> _markers("NA", "s.toml")
+    Traceback (most recent call last):
+    ...
+    sentencing_cli.errors.DataError: s.toml: source.missing must be a list of strings, ...'NA'
+    """
+    example = 'e.g. ["NA", "."]'
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise DataError(
+            f"{where}: source.missing must be a list of strings, {example}, got {value!r}"
+        )
+    for v in value:
+        if not v.strip():
+            raise DataError(
+                f"{where}: source.missing: an empty marker ({v!r}); an empty cell is missing"
+                " already"
+            )
+        if v != v.strip():
+            raise DataError(
+                f"{where}: source.missing: {v!r} has surrounding spaces; cells are compared"
+                f" trimmed: write {v.strip()!r}"
+            )
+    return tuple(dict.fromkeys(value))
 
 
 def _check_roles(spec: GenericSpec, where: str) -> None:
