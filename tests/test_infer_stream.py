@@ -308,7 +308,7 @@ def test_a_string_id_with_one_duplicate_in_the_very_last_row(
 def test_a_column_that_looks_numeric_until_its_last_batch(
     tmp_path: Path, vocab: int | None
 ) -> None:
-    """``amount``: the numbers 0..19 for 29 rows, then ``n/a``: a string column of 21 values in
+    """``amount``: the numbers 0..19 for 29 rows, then ``about 5``: a string column of 21 values in
     30 cells (> 15: near-unique). With a vocabulary of 5 its strings are dropped after batch
     one (it still looked numeric) and counted again in a second pass, then confirmed in a
     third (the values repeat across batches). ``late_flag``: 0/1 for 20 rows, then 2:
@@ -318,7 +318,7 @@ def test_a_column_that_looks_numeric_until_its_last_batch(
         tmp_path / "t.csv",
         {
             "y": [str(k % 9) for k in range(n)],
-            "amount": [str(k % 20) for k in range(n - 1)] + ["n/a"],
+            "amount": [str(k % 20) for k in range(n - 1)] + ["about 5"],  # (n/a: missing)
             "late_flag": [str(k % 2) for k in range(20)] + ["2"] * 10,
             "verdict": ["yes" if k % 2 else "no" for k in range(25)] + ["maybe"] * 5,
         },

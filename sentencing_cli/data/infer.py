@@ -44,7 +44,7 @@ from __future__ import annotations
 import codecs
 import json
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +54,7 @@ import pyarrow.compute as pc
 from sentencing_cli.data.coerce import (
     _MAX_EXACT_INT,  # the reader's limit: past it, an integer is not read as a number
     ISO_DATETIME,
+    MISSING_MARKERS,
     normalise_dates,
     number_cells,
     trimmed_strings,
@@ -100,6 +101,9 @@ class ColumnProfile:
         unique: every cell present and distinct (looked for in ``string`` and ``integer``
             columns: the id candidates).
         note: why an ``unusable`` column cannot be used.
+        missing: the missing-value markers read as empty cells in this column (those of
+            :func:`infer_columns`' ``markers`` that some column is numeric, a date or boolean
+            but for), each with its number of cells; they are not counted in ``n``.
     """
 
     name: str
@@ -110,6 +114,7 @@ class ColumnProfile:
     maximum: float | None = None
     unique: bool = False
     note: str = ""
+    missing: tuple[tuple[str, int], ...] = ()
 
 
 def _bool_words() -> set[str]:
@@ -383,9 +388,26 @@ class _Text:
     >>> p = col.profile("x", n_rows=5)
     >>> p.type, p.n, p.distinct, p.unique
     ('string', 4, 3, False)
+
+    With ``markers`` (spellings of a missing value, :data:`MISSING_MARKERS`), the cells that
+    are one of them are counted apart and every type is followed without them: ``kind()`` is
+    what the column is when they are read as missing, until :attr:`missing` (the markers read
+    as missing in the whole table, set after the first pass) leaves some out, which are then
+    values, and the column text:
+
+    >>> col = _Text(("NA", "."))
+    >>> col.add(pa.array(["4", "NA", "7", "NA"]))
+    >>> col.kind(), col.n, col.seen
+    ('number', 2, {'NA': 2})
+    >>> col.missing = frozenset({"."})
+    >>> col.kind(), col.settle(), col.profile("x", n_rows=4).distinct
+    ('string', False, 3)
     """
 
-    def __init__(self) -> None:
+    def __init__(self, markers: tuple[str, ...] = ()) -> None:
+        self.markers = pa.array(markers, pa.string())
+        self.seen: dict[str, int] = {}  # marker -> its cells
+        self.missing = frozenset(markers)  # (the markers read as missing: see infer_columns)
         self.n = 0
         self.numbers: _Numbers | None = _Numbers(keys=True)
         self.unusable = ""  # why the cells cannot be read as text, once one batch could not
@@ -400,16 +422,30 @@ class _Text:
         self._found: list[pa.Array] = []
         self._found_n = 0
 
-    @staticmethod
-    def _cells(arr: pa.Array) -> pa.Array:
-        return pc.drop_null(trimmed_strings(arr))
+    def _cells(self, arr: pa.Array, count: bool = False) -> pa.Array:
+        """The trimmed filled cells, without the markers (counted in :attr:`seen` when
+        ``count``)."""
+        s = pc.drop_null(trimmed_strings(arr))
+        if not len(self.markers) or not len(s):
+            return s
+        hit = pc.is_in(s, value_set=self.markers)
+        if not pc.any(hit).as_py():
+            return s
+        if count:
+            for row in pc.value_counts(s.filter(hit)).to_pylist():
+                self.seen[row["values"]] = self.seen.get(row["values"], 0) + row["counts"]
+        return s.filter(pc.invert(hit))
+
+    def _kept(self) -> list[str]:
+        """The markers seen that are values (not read as missing): text, not a number."""
+        return sorted(m for m in self.seen if m not in self.missing)
 
     def add(self, arr: pa.Array) -> None:
         """One batch of the first pass."""
         if self.unusable:
             return
         try:
-            s = self._cells(arr)
+            s = self._cells(arr, count=True)
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
             # (the reader's string coercer casts the same way, and fails on every cell)
             self.unusable = f"{arr.type} cells that are not text ({one_line(exc)}): not usable"
@@ -456,6 +492,8 @@ class _Text:
         """The type decided, in the order of the whole-column rules (``number``: numeric)."""
         if self.unusable:
             return "unusable"
+        if self._kept():
+            return "string"
         if self.n == 0:
             return "empty"
         if self._words():
@@ -467,6 +505,9 @@ class _Text:
     def settle(self) -> bool:
         """After a pass: whether this column needs another (the count of a string column)."""
         if self.distinct is not None or self.kind() != "string":
+            return False
+        if self.n == 0:  # markers only, and they are values
+            self.distinct = 0
             return False
         if self.vocab is not None:
             self.distinct = len(self.vocab)
@@ -516,6 +557,11 @@ class _Text:
 
     def profile(self, name: str, n_rows: int) -> ColumnProfile:
         """The column's :class:`ColumnProfile` (after the passes :meth:`settle` asked for)."""
+        prof = self._profile(name, n_rows)
+        gone = tuple((m, self.seen[m]) for m in sorted(self.seen) if m in self.missing)
+        return replace(prof, missing=gone) if gone else prof
+
+    def _profile(self, name: str, n_rows: int) -> ColumnProfile:
         kind = self.kind()
         if kind == "unusable":
             return ColumnProfile(name, "unusable", self.n, 0, note=self.unusable)
@@ -536,8 +582,11 @@ class _Text:
         if kind == "date":
             return ColumnProfile(name, "date", self.n, min(known, FEW))
         assert self.distinct is not None
-        unique = self.n == n_rows and self.distinct == self.n
-        return ColumnProfile(name, "string", self.n, self.distinct, unique=unique)
+        kept = self._kept()  # (markers that are values: each a distinct string)
+        n = self.n + sum(self.seen[m] for m in kept)
+        distinct = self.distinct + len(kept)
+        unique = n == n_rows and distinct == n
+        return ColumnProfile(name, "string", n, distinct, unique=unique)
 
 
 class _Unusable:
@@ -567,8 +616,9 @@ class _Unusable:
 _Profiler = _NativeNumbers | _NativeValues | _Text | _Unusable
 
 
-def _profiler(t: pa.DataType) -> _Profiler:
-    """The statistics followed for a column of Arrow type ``t``.
+def _profiler(t: pa.DataType, markers: tuple[str, ...] = ()) -> _Profiler:
+    """The statistics followed for a column of Arrow type ``t`` (``markers``: of a text column,
+    see :class:`_Text`).
 
     >>> kinds = (pa.int32(), pa.date32(), pa.string(), pa.binary(), pa.struct([("a", pa.int8())]))
     >>> [type(_profiler(t)).__name__ for t in kinds]
@@ -583,13 +633,23 @@ def _profiler(t: pa.DataType) -> _Profiler:
         return _NativeValues("date")
     if pa.types.is_integer(t) or pa.types.is_floating(t):
         return _NativeNumbers(integer=pa.types.is_integer(t))
-    return _Text()
+    return _Text(markers)
 
 
 def infer_columns(
-    path: str | Path, *, batch_size: int = DEFAULT_BATCH_SIZE, encoding: str = "utf-8"
+    path: str | Path,
+    *,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    encoding: str = "utf-8",
+    markers: tuple[str, ...] = (),
 ) -> tuple[list[ColumnProfile], int]:
     """Every column's :class:`ColumnProfile` and the number of rows.
+
+    ``markers``: spellings of a missing value to look for (``starter_spec`` gives
+    :data:`~sentencing_cli.data.coerce.MISSING_MARKERS`). Those that a text column is a number,
+    a date or boolean but for are read as missing in every column, as the reader reads them
+    under ``[source] missing`` (each profile's ``missing`` says which it had); any other is a
+    value, and its column text.
 
     Streams: one pass over the table in batches of ``batch_size`` rows, each column followed by
     mergeable statistics (memory: a batch, plus at most 8 bytes a cell of a text column of more
@@ -630,7 +690,7 @@ def infer_columns(
             arr = raw.column(h).combine_chunks()
             col = cols.get(h)
             if col is None:
-                col = cols[h] = _profiler(arr.type)
+                col = cols[h] = _profiler(arr.type, markers)
             col.add(arr)
     if first_skipped is not None:
         why = first_skipped.message.removesuffix("; row skipped")
@@ -638,6 +698,11 @@ def infer_columns(
         raise DataError(str(Problem(p.name, first_skipped.row, None, why)))
     if n == 0:
         raise DataError(f"{p.name}: the table has no data rows")
+    if markers:
+        missing = _missing_markers([c for c in cols.values() if isinstance(c, _Text)])
+        for col in cols.values():
+            if isinstance(col, _Text):
+                col.missing = missing
     pending = [h for h in headers if cols[h].settle()]
     while pending:
         for raw, _, _ in raw_batches(p, batch_size, pending, encoding=encoding, quotes=quotes):
@@ -645,6 +710,17 @@ def infer_columns(
                 cols[h].again(raw.column(h).combine_chunks())
         pending = [h for h in pending if cols[h].settle()]
     return [cols[h].profile(h, n) for h in headers], n
+
+
+def _missing_markers(texts: list[_Text]) -> frozenset[str]:
+    """The markers read as missing: those seen in a text column that is, without them, a
+    number, a date or boolean (a column of text keeps its markers as they are unless another
+    column needs them read as missing)."""
+    out: set[str] = set()
+    for col in texts:
+        if col.seen and col.kind() in ("number", "date", "boolean"):
+            out |= set(col.seen)
+    return frozenset(out)
 
 
 def _one_column_header(p: Path, headers: list[str]) -> None:
@@ -699,6 +775,35 @@ def _id_like(name: str) -> bool:
     return bool(words & {"id", "no", "nr", "num", "number", "ref"}) or low.endswith("id")
 
 
+def _gone(c: ColumnProfile) -> str:
+    """`` (2 "NA" read as empty)``: the markers of a column read as missing, for its comment."""
+    if not c.missing:
+        return ""
+    return " (" + ", ".join(f"{k} {_q(m)}" for m, k in c.missing) + " read as empty)"
+
+
+#: Columns named in the comment of each marker of ``[source] missing``, at most.
+_MARKER_COLUMNS = 8
+
+
+def _missing_lines(profiles: list[ColumnProfile]) -> list[str]:
+    """``[source] missing`` with the markers found (:func:`infer_columns`), and a comment line
+    for each naming the columns it was found in and its cells there; none without markers."""
+    where: dict[str, list[str]] = {}
+    for c in profiles:
+        for m, k in c.missing:
+            where.setdefault(m, []).append(f"{_q(c.name)} ({k} cell{'s' if k > 1 else ''})")
+    if not where:
+        return []
+    found = [m for m in MISSING_MARKERS if m in where] + sorted(set(where) - set(MISSING_MARKERS))
+    lines = [f"missing = {_list(found)}  # cells read as empty, in every column (docs/tables.md)"]
+    for m in found:
+        cols = where[m]
+        more = f" and {len(cols) - _MARKER_COLUMNS} more" if len(cols) > _MARKER_COLUMNS else ""
+        lines.append(f"# {_q(m)} found in {', '.join(cols[:_MARKER_COLUMNS])}{more}")
+    return lines
+
+
 def _fmt(x: float) -> str:
     return str(int(x)) if float(x).is_integer() else repr(float(x))
 
@@ -719,7 +824,9 @@ def starter_spec(
     p = Path(path)
     if encoding is not None:
         check_encoding(encoding)
-    profiles, n_rows = infer_columns(p, batch_size=batch_size, encoding=encoding or "utf-8")
+    profiles, n_rows = infer_columns(
+        p, batch_size=batch_size, encoding=encoding or "utf-8", markers=MISSING_MARKERS
+    )
     # a column without a name (an empty header cell) cannot be named in a spec: left out
     unnamed = [i + 1 for i, c in enumerate(profiles) if not c.name]
     profiles = [c for c in profiles if c.name]
@@ -803,7 +910,7 @@ def starter_spec(
             kind = "string" if c.name == id_col else c.type
             lines.append("")
             lines.append(f"[columns.{_q(c.name)}]  # declared so that a bad cell is an error")
-            lines.append(f"type = {_q(kind)}  # inferred from {c.n} filled cells")
+            lines.append(f"type = {_q(kind)}  # inferred from {c.n} filled cells{_gone(c)}")
             if kind in ("integer", "number") and c.minimum is not None and c.minimum >= 0:
                 lines.append("minimum = 0  # every value seen is >= 0")
     lines += [
@@ -836,8 +943,12 @@ def starter_spec(
         "[report]  # breakdowns of the report (by year comes with a date)",
         f"by = {_list(by)}  # categorical columns with few levels",
     ]
+    source: list[str] = []
     if encoding is not None and codecs.lookup(encoding).name != "utf-8":
-        lines += ["", "[source]  # how the file is read", f"encoding = {_q(encoding)}  # its text"]
+        source.append(f"encoding = {_q(encoding)}  # its text")
+    source += _missing_lines(profiles)
+    if source:
+        lines += ["", "[source]  # how the file is read", *source]
     text = "\n".join(lines) + "\n"
     parse_generic_spec(tomllib.loads(text))  # the starter spec must load as written
     return text
