@@ -305,3 +305,35 @@ def test_a_bad_missing_option_is_one_line_naming_the_spec(
     assert "Traceback" not in res.output
     (line,) = res.output.strip().splitlines()
     assert "bad.toml: " + message in line
+
+
+def test_parquet_text_cells_are_compared_and_its_numbers_are_not(tmp_path: Path) -> None:
+    import pyarrow as pa
+
+    from sentencing_cli.data.features import load_feature_spec
+    from sentencing_cli.data.generic import read_generic
+
+    table = tmp_path / "t.parquet"
+    pq.write_table(
+        pa.table(
+            {
+                "ref": ["a", "b", "c", "d"],
+                "y": [3.0, 4.0, 5.0, 6.0],
+                "score": ["1.5", "NA", "-99", "2"],  # text: both markers are read as missing
+                "code": pa.array([-99, 7, -99, 8], pa.int64()),  # numbers: -99 stays
+                "court": pa.array(["N", "NA", "S", "N"]).dictionary_encode(),
+            }
+        ),
+        table,
+    )
+    spec = _write(
+        tmp_path,
+        "s.toml",
+        'spec_version = 2\nprofile = "generic"\n[table]\nid = "ref"\ntarget = "y"\n'
+        'order = "row"\n[features]\nnumeric = ["score", "code"]\ncategorical = ["court"]\n'
+        '[source]\nmissing = ["NA", "-99"]\n',
+    )
+    got = read_generic(table, load_feature_spec(spec)).read_all()
+    assert got.column("score").to_pylist() == [1.5, None, None, 2.0]
+    assert got.column("code").to_pylist() == [-99.0, 7.0, -99.0, 8.0]
+    assert got.column("court").to_pylist() == ["N", None, "S", "N"]
