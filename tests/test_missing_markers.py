@@ -98,6 +98,26 @@ def test_init_reads_r_na_as_missing_and_says_where(tmp_path: Path) -> None:
     assert "12 rows, 2 without a month term; 0 errors, 0 warnings" in check.output
 
 
+def test_init_says_so_on_the_terminal(tmp_path: Path) -> None:
+    table = _write(tmp_path, "parole.csv", R_PAROLE)
+    res = cli("init", table, "--target", "months_inside", "--out", tmp_path / "p.toml")
+    assert res.exit_code == 0, res.output
+    assert res.output.splitlines()[-1] == (
+        "  cells written 'NA' are read as empty, in every column ([source] missing)"
+    )
+
+
+def test_a_target_that_is_not_numeric_names_a_cell(tmp_path: Path) -> None:
+    """A marker no list has (``n.a.``) leaves the column text; the refusal names the cell."""
+    table = _write(tmp_path, "t.csv", "ref,y,x\nr1,3,1\nr2,n.a.,2\nr3,NA,3\nr4,5,4\n")
+    res = cli("init", table, "--target", "y")
+    assert res.exit_code == 1
+    assert res.output.strip() == (
+        "error: t.csv: the target 'y' must be numeric; its values look like string;"
+        " 'n.a.' is not a number"
+    )
+
+
 def test_na_cells_run_exactly_as_empty_cells(tmp_path: Path) -> None:
     """The R table with ``missing = ["NA"]`` and the same table with empty cells (as pandas
     writes it), no option: the same predictions, the same cases not learned from."""

@@ -317,3 +317,14 @@ def test_init_calls_a_column_numeric_exactly_when_the_reader_reads_its_numbers(
         assert only_infinite, errs
     else:
         assert numeric == only_infinite, (prof, errs)
+
+
+def test_a_target_in_other_digits_is_refused_with_the_hint(tmp_path: Path) -> None:
+    table = tmp_path / "t.csv"
+    table.write_text("ref,days\nr1,30\nr2,٤٥\nr3,15\n", encoding="utf-8")
+    res = runner.invoke(app, ["init", str(table), "--target", "days"])
+    assert res.exit_code == 1
+    assert res.output.strip() == (
+        "error: t.csv: the target 'days' must be numeric; its values look like string; '٤٥' is"
+        " not a number (digits other than 0-9: convert them first; in 0-9 it reads '45')"
+    )

@@ -54,3 +54,9 @@ def init_cmd(
         return
     typer.echo(f"wrote a starter spec for {cases.name} -> {out}; read it, then:")
     typer.echo(f"  sentencing run {cases} --features {out}")
+    import tomllib
+
+    missing = tomllib.loads(text).get("source", {}).get("missing", [])
+    if missing:
+        cells = " or ".join(repr(m) for m in missing)
+        typer.echo(f"  cells written {cells} are read as empty, in every column ([source] missing)")

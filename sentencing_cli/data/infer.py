@@ -44,7 +44,7 @@ from __future__ import annotations
 import codecs
 import json
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +55,7 @@ from sentencing_cli.data.coerce import (
     _MAX_EXACT_INT,  # the reader's limit: past it, an integer is not read as a number
     ISO_DATETIME,
     MISSING_MARKERS,
+    bad_cell_hint,
     normalise_dates,
     number_cells,
     trimmed_strings,
@@ -104,6 +105,8 @@ class ColumnProfile:
         missing: the missing-value markers read as empty cells in this column (those of
             :func:`infer_columns`' ``markers`` that some column is numeric, a date or boolean
             but for), each with its number of cells; they are not counted in ``n``.
+        not_a_number: of a ``string`` column read as text, its first cell that is not a
+            number (for a message; not compared).
     """
 
     name: str
@@ -115,6 +118,7 @@ class ColumnProfile:
     unique: bool = False
     note: str = ""
     missing: tuple[tuple[str, int], ...] = ()
+    not_a_number: str | None = field(default=None, compare=False)
 
 
 def _bool_words() -> set[str]:
@@ -408,6 +412,7 @@ class _Text:
         self.markers = pa.array(markers, pa.string())
         self.seen: dict[str, int] = {}  # marker -> its cells
         self.missing = frozenset(markers)  # (the markers read as missing: see infer_columns)
+        self.not_a_number: str | None = None  # the first cell seen that is not a number
         self.n = 0
         self.numbers: _Numbers | None = _Numbers(keys=True)
         self.unusable = ""  # why the cells cannot be read as text, once one batch could not
@@ -455,8 +460,10 @@ class _Text:
         self.n += len(s)
         if self.numbers is not None:
             v = number_cells(s)  # (the reader's rule of what a number is)
-            if np.isnan(v).any():
+            bad = np.isnan(v)
+            if bad.any():
                 self.numbers = None
+                self.not_a_number = s[int(np.argmax(bad))].as_py()
             else:
                 self.numbers.add(v)
         if self.dates:
@@ -586,7 +593,8 @@ class _Text:
         n = self.n + sum(self.seen[m] for m in kept)
         distinct = self.distinct + len(kept)
         unique = n == n_rows and distinct == n
-        return ColumnProfile(name, "string", n, distinct, unique=unique)
+        first = kept[0] if kept and self.not_a_number is None else self.not_a_number
+        return ColumnProfile(name, "string", n, distinct, unique=unique, not_a_number=first)
 
 
 class _Unusable:
@@ -838,6 +846,8 @@ def starter_spec(
     numeric_01 = tgt.type == "boolean" and tgt.minimum is not None  # a 0/1 numeric column
     if tgt.type not in ("integer", "number") and not numeric_01:
         looks = tgt.note if tgt.type == "unusable" else f"its values look like {tgt.type}"
+        if tgt.not_a_number is not None:
+            looks += f"; {tgt.not_a_number!r} is not a number{bad_cell_hint(tgt.not_a_number)}"
         raise DataError(f"{p.name}: the target {target!r} must be numeric; {looks}")
     if numeric_01:
         tgt = ColumnProfile(tgt.name, "integer", tgt.n, tgt.distinct, tgt.minimum, tgt.maximum)
