@@ -7,10 +7,18 @@ compiles into a fresh cache folder of its own; the CLI keeps using the normal ca
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 
-os.environ.setdefault("NUMBA_CACHE_DIR", tempfile.mkdtemp(prefix="sentencing-numba-"))
+if "NUMBA_CACHE_DIR" not in os.environ:
+    # made by the process that starts the session; its pytest-xdist workers (and the commands
+    # the tests start) inherit it, so that each kernel is compiled once per session; removed
+    # when the session ends, so that no cache is left behind in the temporary folder
+    _cache = tempfile.mkdtemp(prefix="sentencing-numba-")
+    os.environ["NUMBA_CACHE_DIR"] = _cache
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 
 # The package pins numba's target CPU when it is imported (engine/codegen.py); a test module that
 # imported numba first would get the host's code instead. Import it before any test module.

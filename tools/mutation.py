@@ -189,7 +189,9 @@ def runner_command(module: str) -> str:
     source = f"sentencing_cli/{module}"
     tests = [*{**MODULES, **OPTIONAL}[module], source]
     deselect = [f"--deselect={t}" for t in NO_JIT_DESELECT if t.split("::")[0] in tests]
-    parts = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
+    # -n 0: each mutant's tests in one process (the suite's `-n auto` would start a worker per
+    # core for every mutant)
+    parts = [sys.executable, "-m", "pytest", "-x", "-q", "-n", "0", "-p", "no:cacheprovider"]
     return " ".join([*parts, "-p", "mutmut_exit_status", *tests, *deselect])
 
 
