@@ -271,7 +271,7 @@ def test_generic_validate_names_the_lines(tmp_path: Path) -> None:
         "g.csv:12:id: duplicate id 'C1' (first at line 3)",
         f"{path}:15:-: expected 5 fields, got 6; row skipped",
         "g.csv:16:months: warning: 500 months is above the upper bound 100",
-        f"{path}: 7 rows, 1 without a month term; 4 errors, 1 warning",
+        f"{path}: 7 rows, 1 without a target (months); 4 errors, 1 warning",
     ]
     result = _run("validate", path, "--features", spec, "--json")
     found = [(p["row"], p["line"], p["severity"]) for p in json.loads(result.output)["problems"]]

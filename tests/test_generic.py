@@ -340,7 +340,7 @@ def test_validate_counts_the_rows_of_a_table_with_errors(tmp_path: Path, suffix:
     )
     res = cli("validate", path, "--features", spec)
     assert res.exit_code != 0
-    line = f"{tmp_path / 't'}{suffix}: 4 rows, 2 without a month term; 1 error, 0 warnings"
+    line = f"{tmp_path / 't'}{suffix}: 4 rows, 2 without a target (months); 1 error, 0 warnings"
     assert res.stdout.strip().splitlines()[-1] == line, res.output
 
 
@@ -642,7 +642,10 @@ def test_the_worked_example_of_docs_tables_md_runs(tmp_path: Path) -> None:
         assert claim in res.output, claim
     res = cli("validate", tmp_path / "parole.csv", "--features", tmp_path / "parole.toml")
     assert res.exit_code == 0, res.output
-    assert "parole.csv: 12 rows, 1 without a month term; 0 errors, 0 warnings" in res.output
+    assert (
+        "parole.csv: 12 rows, 1 without a target (months_inside); 0 errors, 0 warnings"
+        in res.output
+    )
     out = tmp_path / "rep"
     res = cli("run", tmp_path / "parole.csv", "--features", tmp_path / "parole.toml", "--out", out)
     assert res.exit_code == 0, res.output

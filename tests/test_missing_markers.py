@@ -95,7 +95,7 @@ def test_init_reads_r_na_as_missing_and_says_where(tmp_path: Path) -> None:
 
     check = cli("validate", table, "--features", spec)
     assert check.exit_code == 0, check.output
-    assert "12 rows, 2 without a month term; 0 errors, 0 warnings" in check.output
+    assert "12 rows, 2 without a target (months_inside); 0 errors, 0 warnings" in check.output
 
 
 def test_init_says_so_on_the_terminal(tmp_path: Path) -> None:
@@ -182,7 +182,7 @@ def test_init_reads_a_stata_dot_as_missing(tmp_path: Path) -> None:
     assert raw["features"]["flags"] == ["female"]
     check = cli("validate", table, "--features", spec)
     assert check.exit_code == 0, check.output
-    assert "8 rows, 2 without a month term; 0 errors" in check.output
+    assert "8 rows, 2 without a target (sentence_mo); 0 errors" in check.output
 
 
 @pytest.mark.parametrize("column", ["caseid", "when"])
@@ -291,7 +291,7 @@ def test_json_lines_strings_are_read_as_markers(tmp_path: Path) -> None:
     assert tomllib.loads(text)["source"] == {"missing": ["NA"]}
     check = cli("validate", table, "--features", spec)
     assert check.exit_code == 0, check.output
-    assert "4 rows, 1 without a month term; 0 errors" in check.output
+    assert "4 rows, 1 without a target (months); 0 errors" in check.output
 
 
 @pytest.mark.parametrize(

@@ -108,7 +108,10 @@ def test_quoted_newlines_are_read_across_arrows_blocks(tmp_path: Path, monkeypat
             f.write(f'M{i:06d},2021-01-01,{i % 9 + 1},{i % 4},"line one\nline two"\n')
     result = runner.invoke(app, ["validate", str(path), "--features", str(_spec(tmp_path))])
     assert result.exit_code == 0, result.output
-    assert f"{path.name}: 2000 rows, 0 without a month term; 0 errors, 0 warnings" in result.output
+    assert (
+        f"{path.name}: 2000 rows, 0 without a target (months); 0 errors, 0 warnings"
+        in result.output
+    )
     notes = [t.column("note") for t, _, _ in raw_batches(path, 500)]
     assert sum(len(n) for n in notes) == 2000
     assert {v.as_py() for n in notes for v in n} == {"line one\nline two"}

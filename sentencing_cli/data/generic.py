@@ -806,7 +806,9 @@ def validate_generic(
     from sentencing_cli.data.validate import ValidationReport
 
     p = Path(path)
-    report = ValidationReport(p, schema_version=load_schema().version, limit=limit)
+    report = ValidationReport(
+        p, schema_version=load_schema().version, limit=limit, no_term=f"a target ({spec.target})"
+    )
     stream, problems, check = _check_table(p, spec, batch_size)
     for prob in problems:
         report.add(prob)

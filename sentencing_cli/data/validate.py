@@ -97,6 +97,9 @@ class ValidationReport:
     problems: list[Problem] = field(default_factory=list)
     mapping: dict[str, str] = field(default_factory=dict)
     limit: int = 1000
+    #: what the rows counted in ``n_no_term`` lack, in the summary line (a generic table's
+    #: target is not a month term)
+    no_term: str = "a month term"
 
     @property
     def ok(self) -> bool:
@@ -144,7 +147,7 @@ class ValidationReport:
             lines.append(f"... and {rest} more problem{'s' if rest != 1 else ''}")
         e, w = self.n_errors, self.n_warnings
         lines.append(
-            f"{self.path}: {self.n_rows} rows, {self.n_no_term} without a month term; "
+            f"{self.path}: {self.n_rows} rows, {self.n_no_term} without {self.no_term}; "
             f"{e} error{'s' if e != 1 else ''}, {w} warning{'s' if w != 1 else ''}"
         )
         return "\n".join(lines)
