@@ -10,6 +10,7 @@ Usage (from the repository root)::
 
     sentencing sample --n 10000000 --out s10m.parquet
     python benchmarks/bench_alternate.py s10m.parquet --repeat 3 --before ../old-checkout
+    python benchmarks/bench_alternate.py s10m.parquet --repeat 3 --also=--no-references
 
 Export ``NUMBA_CPU_NAME=x86-64-v3 NUMBA_CPU_FEATURES=`` when ``--before`` predates the package's
 own pin (``engine/codegen.py``), so that both sides compile the same machine code.
@@ -48,6 +49,14 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--before", type=Path, default=None, help="checkout of the code before")
     ap.add_argument("--workdir", type=Path, default=None)
+    ap.add_argument(
+        "--also",
+        action="append",
+        default=[],
+        metavar="OPTION",
+        help="one more side: this checkout's replay with OPTION added (repeatable, one side each; "
+        "e.g. --also=--no-references, the two algorithms without the four references)",
+    )
     args = ap.parse_args()
     src = str(args.cases.resolve())
     work = Path(tempfile.mkdtemp(prefix="bench_alternate_", dir=args.workdir))
@@ -57,6 +66,8 @@ def main() -> None:
     if args.before is not None:
         sides["before"] = ([*replay, str(work / "before")], str(args.before.resolve()))
     sides["after"] = ([*replay, str(work / "after")], str(ROOT))
+    for i, option in enumerate(args.also):
+        sides[f"after {option}"] = ([*replay, str(work / f"also{i}"), option], str(ROOT))
     runs: dict[str, list[tuple[float, float, float]]] = {k: [] for k in sides}
     print(f"{args.cases.name}: {args.repeat} rounds; load at start {os.getloadavg()}")
     for i in range(args.repeat):
