@@ -598,7 +598,7 @@ def test_builtin_profile_warns_on_a_foreign_table(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "warning: 4 of the 7 columns of foreign.csv are not in the built-in schema" in res.output
     assert "warning: 40 of 40 cases (100%) fall outside their tier bounds" in res.output
-    assert "sentencing init" in res.output
+    assert f"`sentencing init {shlex.quote(str(path))} --target COLUMN`" in res.output
     md = (out / "report.md").read_text(encoding="utf-8")
     assert md.splitlines()[2].startswith("> **warning:** 4 of the 7 columns")
 
@@ -711,12 +711,18 @@ by = ["repeat"]
     assert "MAE (euros)" in (out / "report.md").read_text(encoding="utf-8")
 
 
-def test_a_foreign_table_without_the_required_columns_points_to_init(tmp_path: Path) -> None:
-    path = write_table(custody_table(5), tmp_path / "custody.csv")
-    res = cli("run", path, "--out", tmp_path / "r")
+def test_a_foreign_table_without_the_required_columns_points_to_init(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the command names the table as the user typed it (it named the bare file name, which
+    # fails pasted from the folder the user is in when the table is elsewhere)
+    (tmp_path / "in").mkdir()
+    write_table(custody_table(5), tmp_path / "in" / "custody.csv")
+    monkeypatch.chdir(tmp_path)
+    res = cli("run", "in/custody.csv", "--out", "r")
     assert res.exit_code != 0
     assert "custody.csv:header:case_id: missing required column" in res.output
-    assert "`sentencing init custody.csv --target COLUMN`" in res.output
+    assert "`sentencing init in/custody.csv --target COLUMN`" in res.output
 
 
 @pytest.mark.parametrize(("sep", "word"), [(";", "semicolon"), ("\t", "tab")])
@@ -746,7 +752,8 @@ def test_the_init_command_a_foreign_table_is_pointed_to_is_quoted(tmp_path: Path
     res = cli("run", path, "--out", tmp_path / "r")
     assert res.exit_code != 0
     command = res.output.split("`")[1]
-    assert shlex.split(command) == ["sentencing", "init", "it's $x.csv", "--target", "COLUMN"]
+    assert shlex.split(command) == ["sentencing", "init", str(path), "--target", "COLUMN"]
+    assert str(path).endswith("it's $x.csv")
 
 
 @pytest.mark.parametrize("cut", [0, 1, 2, 37, 99, 100])

@@ -552,7 +552,7 @@ def _open(
             raise
         hint = (
             f"; for a table of another kind write a generic spec:"
-            f" `sentencing init {shlex.quote(path.name)} --target COLUMN` (docs/tables.md)"
+            f" `sentencing init {shlex.quote(str(cases))} --target COLUMN` (docs/tables.md)"
         )
         raise DataError(f"{exc}{hint}") from None
 
@@ -1105,7 +1105,8 @@ def default_warnings(cases: str | Path, spec: Any, counts: ReplayCounts) -> list
     """
     out = list(getattr(spec, "notes", ()))
     name = Path(cases).name
-    command = f"`sentencing init {shlex.quote(name)} --target COLUMN`"  # (to paste)
+    # the path as the user gave it, so that the command works pasted where they typed theirs
+    command = f"`sentencing init {shlex.quote(str(cases))} --target COLUMN`"  # (to paste)
     if getattr(spec, "profile", "") != "generic":
         from sentencing_cli.data.readers import source_columns
         from sentencing_cli.data.schema import load_schema
