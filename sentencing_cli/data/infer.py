@@ -759,6 +759,44 @@ def _q(text: str) -> str:
     return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
 
 
+def _comment(text: str) -> str:
+    r"""``text`` safe in a TOML comment, on one line: its characters that are not printable
+    (control characters such as a newline in a file name, which TOML forbids in a comment, and
+    a file name's bytes that are not UTF-8) escaped as Python's ``repr`` does.
+
+    >>> print(_comment("a\nb\x7f\u2028c.csv"))
+    a\nb\x7f\u2028c.csv
+    """
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)
+
+
+def _shell_word(text: str) -> str:
+    r"""``text`` as one shell word to paste: ``shlex.quote``, or bash's ``$'...'`` with escapes
+    when it holds characters that are not printable (one line, which ``shlex.quote`` is not).
+
+    >>> print(_shell_word("it's.csv"), _shell_word("a\nb's.csv"), _shell_word("\udcff.csv"))
+    'it'"'"'s.csv' $'a\x0ab\'s.csv' $'\xff.csv'
+    """
+    if text.isprintable():
+        return shlex.quote(text)
+    out = []
+    for c in text:
+        o = ord(c)
+        if c in "\\'":
+            out.append("\\" + c)
+        elif c.isprintable():
+            out.append(c)
+        elif 0xDC80 <= o <= 0xDCFF:  # a byte of a file name that is not UTF-8 (surrogateescape)
+            out.append(f"\\x{o - 0xDC00:02x}")
+        elif o < 0x80:
+            out.append(f"\\x{o:02x}")
+        elif o < 0x10000:
+            out.append(f"\\u{o:04x}")
+        else:
+            out.append(f"\\U{o:08x}")
+    return "$'" + "".join(out) + "'"
+
+
 def _list(names: list[str]) -> str:
     return "[" + ", ".join(_q(n) for n in names) + "]"
 
@@ -889,9 +927,10 @@ def starter_spec(
             categorical.append((c.name, c.distinct))
     unit, why_unit = _unit(target)
     lines = [
-        f"# Starter feature spec for {p.name} ({n_rows} rows), written by `sentencing init`.",
+        f"# Starter feature spec for {_comment(p.name)} ({n_rows} rows), written by"
+        " `sentencing init`.",
         "# Every setting is a guess from the data: read each line, then run",
-        f"#   sentencing run {shlex.quote(p.name)} --features <this file>",
+        f"#   sentencing run {_shell_word(p.name)} --features <this file>",
         "# Reference: docs/tables.md.",
         "spec_version = 2  # the spec format with profiles",
         'profile = "generic"  # any table (not the built-in Article 234 schema)',
@@ -909,7 +948,7 @@ def starter_spec(
         lines.append("# date = ...  # no complete date column found")
         lines.append('order = "row"  # no dates: the cases are replayed in file order')
     lines.append(f"target = {_q(target)}  # the column predicted ({tgt.type})")
-    lines.append(f"target_unit = {_q(unit)}  # {why_unit}")
+    lines.append(f"target_unit = {_q(unit)}  # {_comment(why_unit)}")
     hint = ""
     if tgt.minimum is not None and tgt.minimum >= 0:
         hint = '; "log1p" suits right-skewed durations (see docs/tables.md)'
@@ -938,7 +977,7 @@ def starter_spec(
             room = min(k + max(2, k // 2), 10_000)  # headroom for levels not seen yet
             lines.append(f"{_q(name)} = {room}  # {k} levels seen, room for {room - k} more")
     for name, why in left_out:
-        lines.append(f"# left out: {_q(name)}: {why}")
+        lines.append(f"# left out: {_q(name)}: {_comment(why)}")
     for at in unnamed:
         lines.append(f"# left out: column {at}: no name in the header (a spec names its columns)")
     lines += ["", "[bounds]  # saturation bounds of the saturated model; absent = unbounded"]
