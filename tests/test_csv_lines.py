@@ -296,7 +296,7 @@ def test_generic_replay_and_init_name_the_lines(tmp_path: Path) -> None:
     assert result.exit_code == 1, result.output
     assert (
         "error: g.csv:15:-: expected 5 fields, got 6"
-        " (1 rows in all have the wrong number of fields: fix them first)"
+        " (1 row in all has the wrong number of fields: fix it first)"
     ) in result.output
 
 

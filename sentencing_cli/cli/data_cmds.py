@@ -96,6 +96,7 @@ def sample_cmd(
         typer.echo(json.dumps(summary, indent=2, sort_keys=True))
     elif not quiet:
         typer.echo(
-            f"wrote {result.n_rows} cases to {result.path} in {result.seconds:.2f} s"
+            f"wrote {result.n_rows} case{'s' if result.n_rows != 1 else ''} to {result.path}"
+            f" in {result.seconds:.2f} s"
             f" (sha256 {result.sha256})"
         )

@@ -37,7 +37,8 @@ def _rows_line(rows: dict[str, Any]) -> str:
     not_learned = rows.get("not_learned_from", {})
     reasons = ", ".join(f"{k} {v:,}" for k, v in not_learned.items())
     tail = f" (not learned from: {reasons})" if reasons else ""
-    return f"replayed {rows['replayed']:,} cases, learned from {rows['learned_from']:,}{tail}"
+    n, learned = rows["replayed"], rows["learned_from"]
+    return f"replayed {n:,} case{'s' if n != 1 else ''}, learned from {learned:,}{tail}"
 
 
 def _criterion_line(metrics: dict[str, Any]) -> str:
@@ -301,14 +302,23 @@ def predict_cmd(
             show_progress=progress_on(quiet, as_json),
             encoding=encoding,
         )
-    lines = [f"predicted {summary['predicted']:,} cases with {', '.join(summary['algorithms'])}"]
+    _emit(as_json, quiet, summary, _predict_lines(summary, out))
+
+
+def _predict_lines(summary: dict[str, Any], out: Path) -> list[str]:
+    """What ``predict`` prints of its summary (singular for one case, level)."""
+    n = summary["predicted"]
+    with_algs = ", ".join(summary["algorithms"])
+    lines = [f"predicted {n:,} case{'s' if n != 1 else ''} with {with_algs}"]
     for column, levels in summary["unseen_levels"].items():
         shown = ", ".join(levels[:5]) + (", ..." if len(levels) > 5 else "")
-        lines.append(f"note: {len(levels)} {column} level(s) the fit never met: {shown}")
-    if summary["not_after_model"]:
+        level = "level" if len(levels) == 1 else "levels"
+        lines.append(f"note: {len(levels)} {column} {level} the fit never met: {shown}")
+    if old := summary["not_after_model"]:
+        are, them = ("case is", "it") if old == 1 else ("cases are", "them")
         lines.append(
-            f"note: {summary['not_after_model']:,} cases are dated on or before the model's last"
-            f" case ({summary['model_last_judgment_date']}): the fit may have learned from them"
+            f"note: {old:,} {are} dated on or before the model's last"
+            f" case ({summary['model_last_judgment_date']}): the fit may have learned from {them}"
         )
     lines.append(f"-> {out}")
-    _emit(as_json, quiet, summary, lines)
+    return lines

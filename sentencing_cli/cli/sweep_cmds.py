@@ -146,8 +146,10 @@ class SweepRun:
                     f"{prefix}best {alg}: {params}; median {metric} {q['median']:.4g}"
                     f" (5-95% {q['p5']:.4g} - {q['p95']:.4g})"
                 )
+        n = summary["n_rows"]
         typer.echo(
-            f"{summary['n_rows']:,} cells -> {out / 'report.html'} (best figures are optimistic)"
+            f"{n:,} cell{'s' if n != 1 else ''} -> {out / 'report.html'}"
+            " (best figures are optimistic)"
         )
 
 

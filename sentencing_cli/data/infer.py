@@ -703,7 +703,11 @@ def infer_columns(
             col.add(arr)
     if first_skipped is not None:
         why = first_skipped.message.removesuffix("; row skipped")
-        why += f" ({n_skipped} rows in all have the wrong number of fields: fix them first)"
+        why += (
+            " (1 row in all has the wrong number of fields: fix it first)"
+            if n_skipped == 1
+            else f" ({n_skipped} rows in all have the wrong number of fields: fix them first)"
+        )
         at = Problem(p.name, first_skipped.row, None, why, lines=first_skipped.lines)
         raise DataError(str(at))
     if n == 0:
@@ -926,9 +930,9 @@ def starter_spec(
         else:
             categorical.append((c.name, c.distinct))
     unit, why_unit = _unit(target)
+    rows = f"{n_rows} row{'s' if n_rows != 1 else ''}"
     lines = [
-        f"# Starter feature spec for {_comment(p.name)} ({n_rows} rows), written by"
-        " `sentencing init`.",
+        f"# Starter feature spec for {_comment(p.name)} ({rows}), written by `sentencing init`.",
         "# Every setting is a guess from the data: read each line, then run",
         f"#   sentencing run {_shell_word(p.name)} --features <this file>",
         "# Reference: docs/tables.md.",
@@ -958,7 +962,8 @@ def starter_spec(
             kind = "string" if c.name == id_col else c.type
             lines.append("")
             lines.append(f"[columns.{_q(c.name)}]  # declared so that a bad cell is an error")
-            lines.append(f"type = {_q(kind)}  # inferred from {c.n} filled cells{_gone(c)}")
+            cells = f"{c.n} filled cell{'s' if c.n != 1 else ''}"
+            lines.append(f"type = {_q(kind)}  # inferred from {cells}{_gone(c)}")
             if kind in ("integer", "number") and c.minimum is not None and c.minimum >= 0:
                 lines.append("minimum = 0  # every value seen is >= 0")
     lines += [
