@@ -397,6 +397,54 @@ def test_json_report(tmp_path: Path, good_rows: list[str]) -> None:
     assert report["n_problems_not_shown"] == 1
 
 
+#: SHA-256 of the files below (``printf ... | sha256sum``).
+SEMICOLONS = b"case_id;note\nA1;x\n"
+SEMICOLONS_SHA = "9f19275c5423e16466cc77740bb412d8f83eb0a6715739af0388ff47f6913274"
+NUL = b"case_id\n\x00\x01\x02"
+NUL_SHA = "c79e42a5323ea1f3926e88eeaf5b864d3d028c106b64c61a2f5d2b5c1b455f76"
+EMPTY_SHA = "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855"
+NOT_OBJECTS = b"[1, 2]\n"
+NOT_OBJECTS_SHA = "1fb3ffcf3df89e31f56932d4a64a23eede8a2f6707898bf14d1fc42a78286868"
+GENERIC = 'spec_version = 2\nprofile = "generic"\n[table]\norder = "row"\ntarget = "days"\n'
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "sha"),
+    [
+        ("c.csv", SEMICOLONS, SEMICOLONS_SHA),  # found once the file was hashed
+        ("c.csv", NUL, NUL_SHA),  # found while it was hashed
+        ("c.csv", b"", EMPTY_SHA),
+        ("c.jsonl", NOT_OBJECTS, NOT_OBJECTS_SHA),
+    ],
+)
+@pytest.mark.parametrize("generic", [False, True])
+def test_json_report_of_a_fatal_problem_gives_the_files_hash(
+    tmp_path: Path, name: str, content: bytes, sha: str, generic: bool
+) -> None:
+    # it gave "sha256": "" although the file was hashed before the problem was found
+    (tmp_path / name).write_bytes(content)
+    spec = ["--features", str(tmp_path / "g.toml")] if generic else []
+    (tmp_path / "g.toml").write_text(GENERIC, encoding="utf-8")
+    result = runner.invoke(app, ["validate", name, "--json", *spec])
+    assert result.exit_code == 1
+    report = json.loads(result.stdout)
+    assert (report["valid"], report["n_errors"], report["sha256"]) == (False, 1, sha)
+
+
+@pytest.mark.parametrize("generic", [False, True])
+def test_json_report_of_a_file_that_cannot_be_read_has_no_hash(
+    tmp_path: Path, generic: bool
+) -> None:
+    (tmp_path / "g.toml").write_text(GENERIC, encoding="utf-8")
+    (tmp_path / "folder.csv").mkdir()
+    spec = ["--features", "g.toml"] if generic else []
+    for name in ("nope.csv", "folder.csv"):
+        result = runner.invoke(app, ["validate", name, "--json", *spec])
+        assert result.exit_code == 1
+        report = json.loads(result.stdout)
+        assert (report["problems"][0]["message"], report["sha256"]) == ("no such file", "")
+
+
 def test_bom_csv_validates(tmp_path: Path, good_rows: list[str]) -> None:
     code, _ = run(str(write_csv(tmp_path / "c.csv", good_rows, bom=True)))
     assert code == 0

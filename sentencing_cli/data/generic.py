@@ -803,7 +803,7 @@ def validate_generic(
     :class:`~sentencing_cli.data.validate.ValidationReport` of every problem (never raises for a
     bad table)."""
     from sentencing_cli.data.schema import load_schema
-    from sentencing_cli.data.validate import ValidationReport
+    from sentencing_cli.data.validate import ValidationReport, file_sha256
 
     p = Path(path)
     report = ValidationReport(p, schema_version=load_schema().version, limit=limit)
@@ -816,6 +816,8 @@ def validate_generic(
         # it); none read (a header problem): what a Parquet file says, as the check never began
         report.n_rows = check.n_rows or count_rows(p) or 0
         report.n_no_term = check.n_no_term
+    else:  # a fatal problem before the check began: the file's hash all the same, if it was read
+        report.sha256 = file_sha256(p)
     if stream is not None:
         report.sorted = stream.sorted_on_disk
     return report

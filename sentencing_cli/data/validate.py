@@ -29,6 +29,7 @@ Rows without a month term are counted (``n_no_term``), never dropped.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -76,6 +77,28 @@ def mitigation_ground(table: pa.Table) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         out |= (age < 18) | (age >= 75)
     return out
+
+
+class HashedProblemError(ProblemError):
+    """A :class:`ProblemError` found after the whole file was hashed, with its hash."""
+
+    def __init__(self, problem: Problem, sha256: str) -> None:
+        super().__init__(problem)
+        self.sha256 = sha256
+
+
+def file_sha256(path: Path) -> str:
+    """The hex SHA-256 of a file's bytes (the ``sha256`` of a report that a problem stopped
+    before its hash was taken); "" when the file cannot be read at all (missing, a folder, not
+    readable)."""
+    digest = hashlib.sha256()
+    try:
+        with path.open("rb") as fh:
+            while chunk := fh.read(1 << 20):
+                digest.update(chunk)
+    except OSError:
+        return ""
+    return digest.hexdigest()
 
 
 @dataclass
@@ -302,16 +325,21 @@ class TableCheck:
         # where a quoted field holds a line break: the line each row starts on, found only when
         # a problem's line is asked for (None: row r is line r + 1)
         self.lines = self.quotes.lines if self.quotes is not None else None
-        headers = source_columns(path, spec.encoding)
-        self.mapping, self.header_problems = resolve_columns(
-            headers, spec, str(path), required=required
-        )
-        if any(p.message == MISSING_COLUMN for p in self.header_problems):
-            # (only then) a table separated by semicolons or tabs: say that, not which columns
-            # its one column lacks
-            wrong = separator_problem(str(path), headers) if detect_format(path) == "csv" else None
-            if wrong is not None:
-                raise ProblemError(wrong)
+        try:
+            headers = source_columns(path, spec.encoding)
+            self.mapping, self.header_problems = resolve_columns(
+                headers, spec, str(path), required=required
+            )
+            if any(p.message == MISSING_COLUMN for p in self.header_problems):
+                # (only then) a table separated by semicolons or tabs: say that, not which
+                # columns its one column lacks
+                wrong = (
+                    separator_problem(str(path), headers) if detect_format(path) == "csv" else None
+                )
+                if wrong is not None:
+                    raise ProblemError(wrong)
+        except ProblemError as exc:  # the file is hashed: the report gives its hash
+            raise HashedProblemError(exc.problem, self.sha256) from None
         self.has_keys = "case_id" in self.mapping and "judgment_date" in self.mapping
         self.keys = KeyScan()
         self.n_rows = 0
@@ -420,6 +448,8 @@ def validate_cases(
         report.sorted = check.keys.sorted
     except ProblemError as exc:
         report.add(exc.problem)
+        if not report.sha256:  # a fatal problem: the file's hash all the same, if it was read
+            report.sha256 = exc.sha256 if isinstance(exc, HashedProblemError) else file_sha256(p)
     report.problems.sort(key=lambda prob: prob.row)  # stable: file order within a row
     return report
 
