@@ -52,3 +52,21 @@ def test_the_readme_python_example_runs() -> None:
         exec(compile(code, "README.md", "exec"), namespace)
     assert namespace["criterion"] < 0.5
     assert namespace["more"].state.n_seen == 5010
+
+
+def test_the_schema_limits_say_what_a_later_json_lines_key_does(tmp_path: Path) -> None:
+    # they said later keys "are ignored"; the reader refuses them (a column lost otherwise)
+    from typer.testing import CliRunner
+
+    from sentencing_cli.cli import app
+
+    path = tmp_path / "c.jsonl"
+    path.write_text('{"case_id": "A"}\n{"case_id": "B", "y": 1}\n', encoding="utf-8")
+    res = CliRunner().invoke(app, ["validate", str(path)])
+    assert res.exit_code == 1
+    assert f"{path}:2:y: key 'y' is not in the first record, " in res.output
+    limits = (ROOT / "data" / "schema" / "README.md").read_text(encoding="utf-8")
+    limits = limits.split("## 8. Limits", 1)[1].split("\n## ", 1)[0]
+    (item,) = [i for i in limits.split("\n* ") if i.startswith("JSON Lines")]
+    assert "`key 'y' is not in the first record, ...`" in item
+    assert "ignored" not in item
