@@ -703,7 +703,11 @@ def infer_columns(
             col.add(arr)
     if first_skipped is not None:
         why = first_skipped.message.removesuffix("; row skipped")
-        why += f" ({n_skipped} rows in all have the wrong number of fields: fix them first)"
+        why += (
+            " (1 row in all has the wrong number of fields: fix it first)"
+            if n_skipped == 1
+            else f" ({n_skipped} rows in all have the wrong number of fields: fix them first)"
+        )
         at = Problem(p.name, first_skipped.row, None, why, lines=first_skipped.lines)
         raise DataError(str(at))
     if n == 0:
@@ -757,6 +761,44 @@ def _q(text: str) -> str:
     "say \"hi\" \u007f"
     """
     return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
+def _comment(text: str) -> str:
+    r"""``text`` safe in a TOML comment, on one line: its characters that are not printable
+    (control characters such as a newline in a file name, which TOML forbids in a comment, and
+    a file name's bytes that are not UTF-8) escaped as Python's ``repr`` does.
+
+    >>> print(_comment("a\nb\x7f\u2028c.csv"))
+    a\nb\x7f\u2028c.csv
+    """
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)
+
+
+def _shell_word(text: str) -> str:
+    r"""``text`` as one shell word to paste: ``shlex.quote``, or bash's ``$'...'`` with escapes
+    when it holds characters that are not printable (one line, which ``shlex.quote`` is not).
+
+    >>> print(_shell_word("it's.csv"), _shell_word("a\nb's.csv"), _shell_word("\udcff.csv"))
+    'it'"'"'s.csv' $'a\x0ab\'s.csv' $'\xff.csv'
+    """
+    if text.isprintable():
+        return shlex.quote(text)
+    out = []
+    for c in text:
+        o = ord(c)
+        if c in "\\'":
+            out.append("\\" + c)
+        elif c.isprintable():
+            out.append(c)
+        elif 0xDC80 <= o <= 0xDCFF:  # a byte of a file name that is not UTF-8 (surrogateescape)
+            out.append(f"\\x{o - 0xDC00:02x}")
+        elif o < 0x80:
+            out.append(f"\\x{o:02x}")
+        elif o < 0x10000:
+            out.append(f"\\u{o:04x}")
+        else:
+            out.append(f"\\U{o:08x}")
+    return "$'" + "".join(out) + "'"
 
 
 def _list(names: list[str]) -> str:
@@ -888,10 +930,11 @@ def starter_spec(
         else:
             categorical.append((c.name, c.distinct))
     unit, why_unit = _unit(target)
+    rows = f"{n_rows} row{'s' if n_rows != 1 else ''}"
     lines = [
-        f"# Starter feature spec for {p.name} ({n_rows} rows), written by `sentencing init`.",
+        f"# Starter feature spec for {_comment(p.name)} ({rows}), written by `sentencing init`.",
         "# Every setting is a guess from the data: read each line, then run",
-        f"#   sentencing run {shlex.quote(p.name)} --features <this file>",
+        f"#   sentencing run {_shell_word(p.name)} --features <this file>",
         "# Reference: docs/tables.md.",
         "spec_version = 2  # the spec format with profiles",
         'profile = "generic"  # any table (not the built-in Article 234 schema)',
@@ -909,7 +952,7 @@ def starter_spec(
         lines.append("# date = ...  # no complete date column found")
         lines.append('order = "row"  # no dates: the cases are replayed in file order')
     lines.append(f"target = {_q(target)}  # the column predicted ({tgt.type})")
-    lines.append(f"target_unit = {_q(unit)}  # {why_unit}")
+    lines.append(f"target_unit = {_q(unit)}  # {_comment(why_unit)}")
     hint = ""
     if tgt.minimum is not None and tgt.minimum >= 0:
         hint = '; "log1p" suits right-skewed durations (see docs/tables.md)'
@@ -919,7 +962,8 @@ def starter_spec(
             kind = "string" if c.name == id_col else c.type
             lines.append("")
             lines.append(f"[columns.{_q(c.name)}]  # declared so that a bad cell is an error")
-            lines.append(f"type = {_q(kind)}  # inferred from {c.n} filled cells{_gone(c)}")
+            cells = f"{c.n} filled cell{'s' if c.n != 1 else ''}"
+            lines.append(f"type = {_q(kind)}  # inferred from {cells}{_gone(c)}")
             if kind in ("integer", "number") and c.minimum is not None and c.minimum >= 0:
                 lines.append("minimum = 0  # every value seen is >= 0")
     lines += [
@@ -938,7 +982,7 @@ def starter_spec(
             room = min(k + max(2, k // 2), 10_000)  # headroom for levels not seen yet
             lines.append(f"{_q(name)} = {room}  # {k} levels seen, room for {room - k} more")
     for name, why in left_out:
-        lines.append(f"# left out: {_q(name)}: {why}")
+        lines.append(f"# left out: {_q(name)}: {_comment(why)}")
     for at in unnamed:
         lines.append(f"# left out: column {at}: no name in the header (a spec names its columns)")
     lines += ["", "[bounds]  # saturation bounds of the saturated model; absent = unbounded"]
