@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import inspect
+import os
 import signal
 import sys
 from collections.abc import Callable
 from functools import wraps
+from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
@@ -155,6 +157,27 @@ def fail(message: str, code: int = 1) -> typer.Exit:
     return typer.Exit(code=code)
 
 
+def _not_utf8(value: Any) -> str | None:
+    """The first path in ``value`` (a path or a list of paths) whose name is not valid UTF-8.
+
+    Python keeps such a name's bytes as lone surrogates (``e\\udcffq.csv``); Arrow, which reads
+    and writes every table, cannot open it and raised a ``UnicodeEncodeError`` traceback.
+
+    Returned as it is on disk, each byte that is not UTF-8 written ``\\xNN``.
+
+    >>> from pathlib import Path
+    >>> _not_utf8(Path("cases.csv")), _not_utf8([Path("a"), Path("b\\udcff")])
+    (None, 'b\\\\xff')
+    """
+    for path in value if isinstance(value, list | tuple) else [value]:
+        if isinstance(path, Path):
+            try:
+                str(path).encode("utf-8")
+            except UnicodeEncodeError:
+                return os.fsencode(path).decode("utf-8", "backslashreplace")
+    return None
+
+
 def handle_errors(func: F) -> F:
     """Decorator for commands: a library error becomes one line and its exit code.
 
@@ -175,6 +198,12 @@ def handle_errors(func: F) -> F:
         for name in ("quiet", "as_json"):
             if name in own and _ROOT[name]:
                 kwargs[name] = True
+        for value in kwargs.values():
+            bad = _not_utf8(value)
+            if bad is not None:
+                raise fail(
+                    f"{bad}: the name is not valid UTF-8 (bytes of another encoding): rename it", 2
+                )
         try:
             return func(*args, **kwargs)
         except SentencingError as exc:
