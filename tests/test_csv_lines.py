@@ -265,12 +265,12 @@ def test_generic_validate_names_the_lines(tmp_path: Path) -> None:
     path = _write(tmp_path / "g.csv", GENERIC_BAD)
     result = _run("validate", path, "--features", spec)
     assert result.exit_code == 1, result.output
-    assert result.output.splitlines() == [
-        "g.csv:9:when: impossible date '2021-02-30'",
-        "g.csv:10:x: expected an integer, got 'zz'",
-        "g.csv:12:id: duplicate id 'C1' (first at line 3)",
+    assert result.output.splitlines() == [  # (every problem names the file as given)
+        f"{path}:9:when: impossible date '2021-02-30'",
+        f"{path}:10:x: expected an integer, got 'zz'",
+        f"{path}:12:id: duplicate id 'C1' (first at line 3)",
         f"{path}:15:-: expected 5 fields, got 6; row skipped",
-        "g.csv:16:months: warning: 500 months is above the upper bound 100",
+        f"{path}:16:months: warning: 500 months is above the upper bound 100",
         f"{path}: 7 rows, 1 without a month term; 4 errors, 1 warning",
     ]
     result = _run("validate", path, "--features", spec, "--json")
@@ -285,13 +285,13 @@ def test_generic_replay_and_init_name_the_lines(tmp_path: Path) -> None:
     result = _run("replay", path, "--features", spec, "--out", tmp_path / "out", "--quiet")
     assert result.exit_code == 1, result.output
     assert (
-        "error: g.csv:9:when: impossible date '2021-02-30'"
+        f"error: {path}:9:when: impossible date '2021-02-30'"
         " (and 3 more errors; run `sentencing validate`)"
     ) in result.output
     dup = _write(tmp_path / "dup.csv", [*GENERIC_CLEAN[:8], "C1,2021-01-03,5,1,dup"], "\r\n")
     result = _run("replay", dup, "--features", spec, "--out", tmp_path / "out", "--quiet")
     assert result.exit_code == 1, result.output
-    assert "error: dup.csv:9:id: duplicate id 'C1' (first at line 3)" in result.output
+    assert f"error: {dup}:9:id: duplicate id 'C1' (first at line 3)" in result.output
     result = _run("init", path, "--target", "months", "--out", tmp_path / "new.toml")
     assert result.exit_code == 1, result.output
     assert (
@@ -319,7 +319,7 @@ def test_generic_non_utf8_spec_encoding(tmp_path: Path) -> None:
     path = _write(tmp_path / "gb.csv", lines, "\n", "gb18030")
     result = _run("validate", path, "--features", spec)
     assert result.exit_code == 1, result.output
-    assert "gb.csv:6:刑期: expected a number, got '十二'" in result.output.splitlines()
+    assert f"{path}:6:刑期: expected a number, got '十二'" in result.output.splitlines()
 
 
 def test_a_featurisers_error_names_the_line(tmp_path: Path) -> None:

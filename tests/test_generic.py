@@ -316,12 +316,12 @@ def test_bad_cells_are_file_row_column_errors(tmp_path: Path) -> None:
     spec = load_feature_spec(write_spec(tmp_path / "s.toml", CUSTODY_SPEC))
     report = validate_generic(path, spec)
     got = [str(p) for p in report.problems]
-    assert got == [
-        "bad.csv:4:priors_count: must be >= 0, got -1",
-        "bad.csv:5:days_held: expected a number, got 'lots'",
-        "bad.csv:6:felony: expected a boolean (true|false/1|0/yes|no), got 'maybe'",
-        "bad.csv:8:jail_in: impossible date '2021-02-30'",
-        "bad.csv:10:booking: duplicate id 'B00001' (first at line 3)",
+    assert got == [  # (the file named as given)
+        f"{path}:4:priors_count: must be >= 0, got -1",
+        f"{path}:5:days_held: expected a number, got 'lots'",
+        f"{path}:6:felony: expected a boolean (true|false/1|0/yes|no), got 'maybe'",
+        f"{path}:8:jail_in: impossible date '2021-02-30'",
+        f"{path}:10:booking: duplicate id 'B00001' (first at line 3)",
     ]
     with pytest.raises(DataError, match=r"bad.csv:4:priors_count: .* \(and 4 more errors"):
         read_generic(path, spec)
@@ -363,7 +363,7 @@ def test_log_target_domain_is_checked(tmp_path: Path) -> None:
     )
     with pytest.raises(DataError) as info:
         read_generic(path, spec).read_all()  # (no key column: found as the batch is read)
-    assert str(info.value) == "t.csv:3:y: target_transform log needs values > 0, got 0"
+    assert str(info.value) == f"{path}:3:y: target_transform log needs values > 0, got 0"
 
 
 def test_capped_target_bounds_are_transformed(tmp_path: Path) -> None:
@@ -376,7 +376,7 @@ def test_capped_target_bounds_are_transformed(tmp_path: Path) -> None:
     stream = read_generic(path, spec)
     table = stream.read_all()  # (the warnings are complete once the stream has been read)
     assert [str(w) for w in stream.warnings] == [
-        "cap.csv:4:prison_months: warning: 13 months is above the upper bound 12"
+        f"{path}:4:prison_months: warning: 13 months is above the upper bound 12"
     ]
     b = GenericFeaturiser(spec).transform(table)
     assert b.lower.tolist() == [0.0] * 3
@@ -729,7 +729,7 @@ def test_a_semicolon_or_tab_separated_table_under_a_generic_spec_is_named_so(
     path.write_text(path.read_text(encoding="utf-8").replace(",", sep), encoding="utf-8")
     header = sep.join(custody_table(1))
     expected = (
-        f"custody.csv:header:-: looks like a {word}-separated file; only commas are read:"
+        f"{path}:header:-: looks like a {word}-separated file; only commas are read:"
         f" save it as comma-separated CSV (the header is one column, {header!r})"
     )
     res = cli("validate", path, "--features", spec)

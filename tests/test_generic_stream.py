@@ -80,9 +80,9 @@ def test_duplicate_string_ids_across_batches_name_the_first(tmp_path: Path) -> N
     path = write_csv(tmp_path / "t.csv", "id,day,y", rows)
     spec = spec_of(id="id", date="day", target="y")
     expected = [
-        "t.csv:5:id: duplicate id 'a' (first at line 2)",
-        "t.csv:7:id: duplicate id 'b' (first at line 3)",
-        "t.csv:8:id: duplicate id 'a' (first at line 2)",
+        f"{path}:5:id: duplicate id 'a' (first at line 2)",
+        f"{path}:7:id: duplicate id 'b' (first at line 3)",
+        f"{path}:8:id: duplicate id 'a' (first at line 2)",
     ]
     for size in (1, 2, 3, 100):
         assert [str(p) for p in validate_generic(path, spec, batch_size=size).problems] == expected
@@ -99,9 +99,10 @@ def test_duplicate_integer_ids_across_batches(tmp_path: Path) -> None:
     spec = spec_of(id="n", date="day", target="y", extra={"columns": {"n": {"type": "integer"}}})
     for size in (1, 2, 4):
         _s, found, _ = check_generic(path, spec, batch_size=size)
-        assert [str(p) for p in found] == ["t.parquet:5:n: duplicate id 5 (first at row 2)"]
-        with pytest.raises(DataError, match=r"^t.parquet:5:n: duplicate id 5 \(first at row 2\)$"):
+        assert [str(p) for p in found] == [f"{path}:5:n: duplicate id 5 (first at row 2)"]
+        with pytest.raises(DataError) as info:
             read_generic(path, spec, batch_size=size)
+        assert str(info.value) == f"{path}:5:n: duplicate id 5 (first at row 2)"
     ok = pa.array([4, 5, 6, 7, 9, 8])
     pq.write_table(pa.table({"n": ok, "day": days, "y": [1.0] * 6}), path)
     assert (
@@ -160,13 +161,13 @@ def test_problems_keep_their_order_within_a_row_and_across_batches(tmp_path: Pat
         extra={"features": {"numeric": ["x"]}, "bounds": {"lower": "lo", "upper": "hi"}},
     )
     expected = [
-        "t.csv:4:x: expected a number, got 'x'",
-        "t.csv:4:id: duplicate id 'a' (first at line 2)",
-        "t.csv:4:lo: lower bound 9 is not below the upper bound 2",
-        "t.csv:4:y: warning: 3 months is below the lower bound 9",
-        "t.csv:6:at: predict_at 2020-01-06 is after the case's date 2020-01-05"
+        f"{path}:4:x: expected a number, got 'x'",
+        f"{path}:4:id: duplicate id 'a' (first at line 2)",
+        f"{path}:4:lo: lower bound 9 is not below the upper bound 2",
+        f"{path}:4:y: warning: 3 months is below the lower bound 9",
+        f"{path}:6:at: predict_at 2020-01-06 is after the case's date 2020-01-05"
         " (its label would be known)",
-        "t.csv:7:y: warning: 12 months is above the upper bound 9",
+        f"{path}:7:y: warning: 12 months is above the upper bound 9",
     ]
     for size in (1, 2, 4, 10):
         report = validate_generic(path, spec, batch_size=size)
@@ -194,8 +195,8 @@ def test_a_fatal_problem_leaves_out_the_checks_across_rows(tmp_path: Path) -> No
     )
     for size in (1, 3):
         found = [str(p) for p in check_generic(path, spec, batch_size=size)[1]]
-        assert found[0] == "t.jsonl:5:y: expected a number, got 'bad'"
-        assert f"{path}:8:new: key 'new' is not in the first record" in found[1]  # (full path)
+        assert found[0] == f"{path}:5:y: expected a number, got 'bad'"  # (both: the path given)
+        assert f"{path}:8:new: key 'new' is not in the first record" in found[1]
         assert len(found) == 2
     # one batch of 100: the record fails before any batch is coerced
     found = [str(p) for p in check_generic(path, spec, batch_size=100)[1]]

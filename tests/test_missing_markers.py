@@ -148,10 +148,11 @@ def test_without_the_option_each_na_is_an_error_that_names_the_option(tmp_path: 
     assert res.exit_code == 1
     hint = "; if 'NA' means missing, add missing = [\"NA\"] to the spec's [source] (it applies"
     hint += " to every column)"
-    assert [ln for ln in res.output.splitlines() if ln.startswith("parole.csv:")] == [
-        "parole.csv:4:age: expected a number, got 'NA'" + hint,
-        "parole.csv:6:months_inside: expected a number, got 'NA'" + hint,
-        "parole.csv:13:months_inside: expected a number, got 'NA'" + hint,
+    problems = [ln for ln in res.output.splitlines() if ln.startswith(f"{table}:")][:-1]
+    assert problems == [  # (the last: the summary)
+        f"{table}:4:age: expected a number, got 'NA'" + hint,
+        f"{table}:6:months_inside: expected a number, got 'NA'" + hint,
+        f"{table}:13:months_inside: expected a number, got 'NA'" + hint,
     ]
 
 

@@ -275,12 +275,12 @@ def test_init_and_validate_agree_on_a_table_with_other_digits(tmp_path: Path) ->
     )
     res = runner.invoke(app, ["validate", str(table), "--features", str(spec)])
     assert res.exit_code == 1, res.output
-    lines = [ln for ln in res.output.splitlines() if ln.startswith("claims.csv:")]
+    lines = [ln for ln in res.output.splitlines() if ln.startswith(f"{table}:")][:-1]  # (summary)
     assert lines == [
-        "claims.csv:3:amount_owed: expected a number, got '٣٤٠٠' (digits other than 0-9:"
+        f"{table}:3:amount_owed: expected a number, got '٣٤٠٠' (digits other than 0-9:"
         " convert them first; in 0-9 it reads '3400')",
-        "claims.csv:4:fine: expected a number, got '1_000'",
-        "claims.csv:5:amount_owed: expected a number, got '٢٢٥٠' (digits other than 0-9:"
+        f"{table}:4:fine: expected a number, got '1_000'",
+        f"{table}:5:amount_owed: expected a number, got '٢٢٥٠' (digits other than 0-9:"
         " convert them first; in 0-9 it reads '2250')",
     ]
 

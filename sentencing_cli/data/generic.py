@@ -195,7 +195,7 @@ class GenericCheck:
 
     def __init__(self, path: Path, spec: GenericSpec, batch_size: int = DEFAULT_BATCH_SIZE):
         self.path = path
-        self.name = path.name
+        self.name = str(path)  # (every problem names the file as given, as the built-in does)
         self.spec = spec
         self.batch_size = batch_size
         self.stamp = FileStamp.of(path)  # (before the hash: checked after the last read)
