@@ -6,9 +6,10 @@ reads the file once in 1 MB chunks, computing its SHA-256 (recorded in every rep
 model file) and checking on the way that the content matches the extension (Parquet magic bytes,
 no NUL bytes in a text file, UTF-8 that decodes). :func:`scan_table` does the same and, for a
 CSV file, follows its quoted fields on the way (:class:`CsvQuotes`: a quote left open at the end
-of the file, newlines inside quotes); :func:`csv_quotes` follows them alone. Where a quoted field
-holds a line break, records and lines differ: :class:`CsvLines` then finds, by the same quote scan
-and only when a problem's line is asked for, the line each record starts on.
+of the file, newlines inside quotes, empty lines); :func:`csv_quotes` follows them alone. Where a
+quoted field holds a line break, or an empty line (which Arrow skips) comes before a record,
+records and lines differ: :class:`CsvLines` then finds, by the same quote scan and only when a
+problem's line is asked for, the line each record starts on.
 """
 
 from __future__ import annotations
@@ -107,16 +108,28 @@ class CsvQuotes:
         open_record: byte offset of the start of the record holding that quote.
         newlines: whether a quoted field holds a line break (``\\n`` or ``\\r``): Arrow must
             then find record boundaries quote by quote (``newlines_in_values``).
-        lines: then, the line each data row starts on (:class:`CsvLines`, which reads nothing
-            until asked); None when there is no such line break (data row ``r`` is line
-            ``r + 1``). Not part of the value (equality, ``repr``).
+        blank_lines: whether the file has an empty line before a record (a line end right
+            after a line end: ``\\n\\n``, ``\\r\\n\\r\\n``, ``\\r\\r``), which Arrow skips and
+            numbers no row for; empty lines at the end of the file only are not counted
+            (nothing after them is numbered). Found by the bytes alone: it may also be set by
+            an empty line inside a quoted field (then ``newlines`` is set too).
+        lines: where either is set (:attr:`differ`), the line each data row starts on
+            (:class:`CsvLines`, which reads nothing until asked); None otherwise (data row
+            ``r`` is line ``r + 1``). Not part of the value (equality, ``repr``).
     """
 
     open_quote: int | None = None
     open_line: int = 0
     open_record: int = 0
     newlines: bool = False
+    blank_lines: bool = False
     lines: CsvLines | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def differ(self) -> bool:
+        """Whether the file's records and lines differ: data row ``r`` is not always line
+        ``r + 1`` (a quoted line break, or an empty line Arrow skips)."""
+        return self.newlines or self.blank_lines
 
 
 class _QuoteScan:
@@ -128,7 +141,14 @@ class _QuoteScan:
     quote outside one opens one, so the state after a quote is the parity of the quotes so far,
     computed on the whole chunk at once. A chunk where that does not hold (a stray quote in an
     unquoted field, ``12" pipe``) is followed quote by quote, still never byte by byte.
+
+    On the way it looks for an empty line (:attr:`CsvQuotes.blank_lines`), until it finds one:
+    a few vectorised comparisons a chunk (:meth:`_blank`), on this thread, not the hash's.
     """
+
+    #: Whether :meth:`feed` looks for empty lines (not for the record scan of :class:`CsvLines`,
+    #: which counts them itself).
+    finds_blanks = True
 
     def __init__(self) -> None:
         self.offset = 0  # of the next chunk
@@ -141,6 +161,9 @@ class _QuoteScan:
         self.open_line = 0
         self.open_record = 0  # offset of the start of its record
         self.newlines = False
+        self.blank = False  # an empty line found, with a record after it
+        self.blank_tail = False  # an empty line found in the line ends the chunks so far end in
+        self._masks: np.ndarray | None = None  # (the comparisons of _blank)
 
     def feed(self, chunk: bytes, lines: int | None = None) -> None:
         """Follow the next ``chunk`` of the file (``lines``: its count of ``\\n`` if known)."""
@@ -153,17 +176,66 @@ class _QuoteScan:
             chunk = chunk[len(_BOM) :]
             if not chunk:
                 return
+        lf: np.ndarray | None = None
         if self.inside or b'"' in chunk:
-            self._quoted(chunk)
+            lf = self._quoted(chunk)
         else:  # no quote, nothing inside one: every line break ends a record
             last = chunk.rfind(b"\n")
             if last >= 0:
                 self.record = self.offset + last + 1
+        if self.finds_blanks and not self.blank:
+            self._blank(chunk, lf)
         self.lines += lines
         self.offset += len(chunk)
         self.prev = chunk[-1]
 
-    def _quoted(self, chunk: bytes) -> None:
+    def _blank(self, chunk: bytes, lf: np.ndarray | None) -> None:
+        """Look for an empty line in ``chunk`` and at its start (after the chunk before): a line
+        end (``\\n``, ``\\r\\n`` or a lone ``\\r``) right after one, which shows as ``\\n\\n``,
+        ``\\n\\r`` or ``\\r\\r`` (``\\r\\n`` is one line end). ``lf``: the chunk's ``\\n``
+        offsets, if known. Only where one is found is it placed: with a byte that is no line end
+        after it (in this chunk or a later one), it is before a record.
+
+        The comparisons write into masks kept from chunk to chunk: a new megabyte array each
+        time would cost more in page faults than the comparisons themselves."""
+        arr = np.frombuffer(chunk, dtype=np.uint8)
+        ends = (_LF, _CR)
+        if self.blank_tail:  # (the chunks so far end in line ends holding an empty line)
+            self.blank = bool(chunk.strip(b"\r\n"))
+            return
+        found = self.prev in ends and arr[0] in ends and not (self.prev == _CR and arr[0] == _LF)
+        n = arr.size
+        if not found and n > 1:
+            if self._masks is None or self._masks.shape[1] < n:
+                self._masks = np.empty((3, max(n, _CHUNK)), dtype=bool)
+            is_lf, is_cr, pair = self._masks[0, :n], self._masks[1, :n], self._masks[2, : n - 1]
+            if lf is None:
+                np.equal(arr, _LF, out=is_lf)
+                found = bool(np.logical_and(is_lf[:-1], is_lf[1:], out=pair).any())
+            else:  # (a few thousand offsets)
+                found = bool((np.diff(lf) == 1).any())
+            if not found and b"\r" in chunk:
+                np.equal(arr, _CR, out=is_cr)
+                found = bool(np.logical_and(is_cr[:-1], is_cr[1:], out=pair).any())
+                if not found and lf is None:
+                    found = bool(np.logical_and(is_lf[:-1], is_cr[1:], out=pair).any())
+                elif not found:
+                    inner = lf[:-1] if lf.size and lf[-1] == n - 1 else lf
+                    found = bool(is_cr[inner + 1].any())
+        if not found:
+            return
+        # where: the first (a later one is no earlier than it), then whether a record follows
+        first = 0
+        if not (self.prev in ends and arr[0] in ends):
+            first = min(i for p in (b"\n\n", b"\n\r", b"\r\r") if (i := chunk.find(p)) >= 0)
+        if len(chunk.rstrip(b"\r\n")) > first:
+            self.blank = True
+        else:
+            self.blank_tail = True
+
+    def _quoted(self, chunk: bytes) -> np.ndarray:
+        """Follow a chunk holding a quote (or starting inside a quoted field); its ``\\n``
+        offsets."""
         arr = np.frombuffer(chunk, dtype=np.uint8)
         toggles = self._toggles(arr, np.flatnonzero(arr == _QUOTE))
         lf = np.flatnonzero(arr == _LF)
@@ -179,7 +251,7 @@ class _QuoteScan:
                 cr = np.flatnonzero(arr == _CR)
                 self.newlines = bool(((np.searchsorted(toggles, cr) + self.inside) % 2).any())
         if not toggles.size:
-            return
+            return lf
         inside = (toggles.size + self.inside) % 2 == 1
         if inside or toggles[-1] == arr.size - 1:  # (a quote there may be the first of a pair)
             self._opened(toggles, lf, lf_out, record)
@@ -187,6 +259,7 @@ class _QuoteScan:
         if closes.size:
             self.last_close = self.offset + int(closes[-1])
         self.inside = inside
+        return lf
 
     def _opened(self, toggles: np.ndarray, lf: np.ndarray, lf_out: np.ndarray, record: int) -> None:
         """Note the last quote of the chunk that opened a field: the last open that is not the
@@ -239,9 +312,10 @@ class _QuoteScan:
 
     def result(self) -> CsvQuotes:
         """What the scan found, once the whole file has been fed."""
+        blank = self.blank
         if not self.inside:
-            return CsvQuotes(newlines=self.newlines)
-        return CsvQuotes(self.open_quote, self.open_line, self.open_record, self.newlines)
+            return CsvQuotes(newlines=self.newlines, blank_lines=blank)
+        return CsvQuotes(self.open_quote, self.open_line, self.open_record, self.newlines, blank)
 
 
 def csv_quotes(path: str | Path, encoding: str = "utf-8") -> CsvQuotes:
@@ -250,7 +324,7 @@ def csv_quotes(path: str | Path, encoding: str = "utf-8") -> CsvQuotes:
 
     >>> from sentencing_cli.data.paths import sample_dir
     >>> csv_quotes(sample_dir() / "cases.csv")
-    CsvQuotes(open_quote=None, open_line=0, open_record=0, newlines=False)
+    CsvQuotes(open_quote=None, open_line=0, open_record=0, newlines=False, blank_lines=False)
     """
     scan = _QuoteScan()
     with Path(path).open("rb") as fh:
@@ -260,8 +334,9 @@ def csv_quotes(path: str | Path, encoding: str = "utf-8") -> CsvQuotes:
 
 
 def _with_lines(quotes: CsvQuotes, path: Path, encoding: str) -> CsvQuotes:
-    """``quotes`` with the file's :class:`CsvLines` where a quoted field holds a line break."""
-    return replace(quotes, lines=CsvLines(path, encoding)) if quotes.newlines else quotes
+    """``quotes`` with the file's :class:`CsvLines` where its records and lines differ (a
+    quoted line break, an empty line: :attr:`CsvQuotes.differ`)."""
+    return replace(quotes, lines=CsvLines(path, encoding)) if quotes.differ else quotes
 
 
 class _RecordScan(_QuoteScan):
@@ -273,6 +348,8 @@ class _RecordScan(_QuoteScan):
     fed may end with ``\\r`` only at the end of the file (whether that ends a line of its own
     depends on the byte after it); :meth:`finish` counts a last record without a line end.
     """
+
+    finds_blanks = False  # (it counts them itself)
 
     def __init__(self) -> None:
         super().__init__()
@@ -344,14 +421,16 @@ class _RecordScan(_QuoteScan):
 
 class CsvLines:
     """The line an editor shows for each data row of a CSV file whose quoted fields hold line
-    breaks (a :class:`~sentencing_cli.data.problems.LineMap`): the line its record starts on.
+    breaks, or with empty lines (a :class:`~sentencing_cli.data.problems.LineMap`): the line its
+    record starts on.
 
     Nothing is read until a line is asked for (:meth:`line`; reading a table counts nothing):
     then the file is scanned from where the last question left it, up to that row only, by the
     quote scan (:class:`_QuoteScan`) of its text as UTF-8 (another ``encoding`` is transcoded on
     the way, as Arrow reads it), keeping 8 bytes a row scanned. ``newlines``: whether the file
-    has such line breaks; None for a caller that does not know (looked up at the first question:
-    without them, data row ``r`` is line ``r + 1``). A file that can no longer be read gives
+    has such line breaks or empty lines (:attr:`CsvQuotes.differ`); None for a caller that does
+    not know (looked up at the first question: without them, data row ``r`` is line ``r + 1``).
+    A file that can no longer be read gives
     ``r + 1``: a problem is still printed.
 
     >>> import tempfile
@@ -385,7 +464,7 @@ class CsvLines:
             if not self._broken:
                 try:
                     if self._newlines is None:
-                        self._newlines = csv_quotes(self.path).newlines
+                        self._newlines = csv_quotes(self.path).differ
                     if self._newlines:
                         self._scan_to(row)
                 except (OSError, ValueError):  # (moved, removed, or not what it was)
@@ -436,8 +515,8 @@ class CsvLines:
 
 def csv_lines(path: str | Path, encoding: str = "utf-8") -> CsvLines | None:
     """For a caller that has not scanned the file: its :class:`CsvLines` if it is a CSV file
-    (which looks, at its first question, whether its quoted fields hold line breaks), else
-    None."""
+    (which looks, at its first question, whether its quoted fields hold line breaks or it has
+    empty lines), else None."""
     p = Path(path)
     return CsvLines(p, encoding, newlines=None) if FORMATS.get(p.suffix.lower()) == "csv" else None
 
