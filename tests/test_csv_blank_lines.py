@@ -335,3 +335,96 @@ def test_a_featurisers_error_names_the_line_after_empty_ones(tmp_path: Path) -> 
     result = _run("replay", path, "--features", spec, "--out", tmp_path / "out", "--quiet")
     assert result.exit_code == 1, result.output
     assert f"error: {path}:6:x: standardising 'x': " in result.output
+
+
+# ------------------------------------------------------------------------------ byte problems
+
+#: A multi-line cell and an empty line come before the bad bytes put in the last record: row 2,
+#: line 5 (``row + 1`` would say line 3, and the physical line minus 1 would say row 4).
+BYTES = [
+    "case_id,judgment_date,sentence_months,sentence_type,note",  # 1 header
+    'A1,2020-01-01,12,fixed_term,"two',  # 2 row 1
+    'lines"',  # 3
+    "",  # 4 empty
+    "A2,2020-01-02,3,fixed_term,{bad}",  # 5 row 2: the bad bytes
+    "A3,2020-01-03,4,fixed_term,x",  # 6 row 3
+]
+
+
+def _bytes_table(tmp_path: Path, bad: bytes, newline: str = "\n") -> Path:
+    path = tmp_path / "b.csv"
+    text = newline.join(BYTES) + newline
+    path.write_bytes(text.encode("utf-8").replace(b"{bad}", bad))
+    return path
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n", "\r"])
+@pytest.mark.parametrize(
+    ("bad", "column", "message"),
+    [
+        (b"x\xff", None, "undecodable bytes: not UTF-8 at byte offset"),
+        (b"x\x00", None, "binary data (NUL byte at offset"),
+        (b'"open', "note", "unterminated quoted field: the quote that opens it is never closed"),
+    ],
+)
+def test_a_problem_in_the_bytes_gives_its_data_row_and_line(
+    tmp_path: Path, newline: str, bad: bytes, column: str | None, message: str
+) -> None:
+    path = _bytes_table(tmp_path, bad, newline)
+    if newline == "\r":  # (the quote scan finds a record's start by \n only: not the column)
+        column = None
+    result = _run("validate", path, "--json")
+    assert result.exit_code == 1, result.output
+    [found] = [p for p in json.loads(result.output)["problems"] if p["severity"] == "error"]
+    assert (found["row"], found["line"], found["column"]) == (2, 5, column)
+    assert found["message"].startswith(message)
+    result = _run("validate", path)
+    assert f"{path}:5:{column or '-'}: {message}" in result.output
+
+
+def test_a_problem_in_the_bytes_of_a_generic_table(tmp_path: Path) -> None:
+    path = _bytes_table(tmp_path, b'"open')
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        'spec_version = 2\nprofile = "generic"\n[table]\nid = "case_id"\n'
+        'date = "judgment_date"\ntarget = "sentence_months"\n',
+        encoding="utf-8",
+    )
+    result = _run("validate", path, "--features", spec, "--json")
+    assert result.exit_code == 1, result.output
+    [found] = json.loads(result.stdout)["problems"]  # (a warning on stderr: no [features])
+    assert (found["row"], found["line"], found["column"]) == (2, 5, "note")
+    result = _run("replay", path, "--features", spec, "--out", tmp_path / "out", "--quiet")
+    assert result.exit_code == 1, result.output
+    assert f"error: {path}:5:note: unterminated quoted field" in result.output
+
+
+def test_a_problem_in_the_bytes_of_the_header(tmp_path: Path) -> None:
+    path = tmp_path / "h.csv"
+    lines = [
+        'case_id,judgment_date,sentence_months,"sentence',  # 1 header
+        'type\x00"',  # 2 header: a NUL byte
+        "A1,2020-01-01,12,fixed_term",  # 3 row 1
+    ]
+    _write(path, lines)
+    result = _run("validate", path, "--json")
+    assert result.exit_code == 1, result.output
+    [found] = json.loads(result.output)["problems"]
+    assert (found["row"], found["line"]) == (0, 0)  # (the header: printed "header")
+    assert _run("validate", path).output.startswith(f"{path}:header:-: binary data (NUL byte")
+
+
+def test_a_problem_in_the_bytes_of_a_non_utf8_table(tmp_path: Path) -> None:
+    path = tmp_path / "gb.csv"
+    lines = [
+        "case_id,judgment_date,sentence_months,province",  # 1 header
+        'A1,2020-01-01,12,"河',  # 2 row 1
+        '南"',  # 3
+        "",  # 4 empty
+        "A2,2020-01-02,3,河北\x00",  # 5 row 2: a NUL byte
+    ]
+    _write(path, lines, "\r\n", "gb18030")
+    result = _run("validate", path, "--encoding", "gb18030", "--json")
+    assert result.exit_code == 1, result.output
+    [found] = json.loads(result.output)["problems"]
+    assert (found["row"], found["line"]) == (2, 5)

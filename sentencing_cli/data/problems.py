@@ -8,11 +8,19 @@ and its rows are counted from 1. Row 0 means the header or the file as a whole (
 ``header``).
 
 A CSV file whose quoted fields hold line breaks (a multi-line text cell, a header name on two
-lines) has more lines than records: there a problem carries the file's :class:`LineMap`
+lines), or with empty lines before a record (which Arrow skips: they are no rows), has more lines
+than records: there a problem carries the file's :class:`LineMap`
 (:class:`~sentencing_cli.data.sniff.CsvLines`, which the quote scan of the file attaches to its
 :class:`~sentencing_cli.data.sniff.CsvQuotes`) and names the line its record starts on, which a
 second scan of the file finds when the problem is first printed: nothing is counted while a table
 is read (:func:`located`, :func:`line_of`).
+
+In JSON (:meth:`Problem.to_dict`) ``row`` is always the data row (1 = the first record, as the
+``row`` column of the predictions counts them; 0 the header or the file) and ``line`` the line
+printed. A problem found in the bytes of the file before its records are read (undecodable bytes,
+a NUL byte, a quote never closed) has the same ``row``, that of the record holding the byte, and
+as ``line`` the line of that byte itself (:class:`AtLine`), which in a record spanning several
+lines may come after the line the record starts on.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ from typing import Any, Protocol
 from sentencing_cli.errors import DataError
 
 __all__ = [
+    "AtLine",
     "LineMap",
     "Problem",
     "ProblemError",
@@ -41,6 +50,24 @@ class LineMap(Protocol):
     def line(self, row: int) -> int:
         """The physical line (1-based) data row ``row`` (1-based) starts on."""
         ...  # pragma: no cover
+
+
+@dataclass(frozen=True)
+class AtLine:
+    """The :class:`LineMap` of one problem found at a byte of the file (undecodable bytes, a NUL
+    byte, a quote never closed) rather than in a record read: the line of that byte, whatever
+    the row (in a record spanning several lines, it may come after the line the record starts
+    on).
+
+    >>> str(Problem("c.csv", 2, None, "NUL byte", lines=AtLine(7)))
+    'c.csv:7:-: NUL byte'
+    """
+
+    at: int
+
+    def line(self, row: int) -> int:
+        """The line of the byte (``row``: the data row holding it)."""
+        return self.at
 
 
 def line_of(file: str, row: int, lines: LineMap | None = None) -> int:
@@ -118,7 +145,8 @@ class Problem:
 
 def located(problems: list[Problem], lines: LineMap | None) -> list[Problem]:
     """``problems`` naming their lines by ``lines`` (their file's :class:`LineMap`; nothing is
-    read here, only when a line is asked for): copies; the same list when ``lines`` is None.
+    read here, only when a line is asked for): copies; the same list when ``lines`` is None. A
+    problem that has a map of its own (:class:`AtLine`) keeps it.
 
     >>> class Twice:
     ...     def line(self, row: int) -> int:
@@ -131,7 +159,7 @@ def located(problems: list[Problem], lines: LineMap | None) -> list[Problem]:
         return problems
     return [
         p
-        if p.row <= 0 or p.lines is lines
+        if p.row <= 0 or p.lines is not None
         else Problem(p.file, p.row, p.column, p.message, p.severity, lines)
         for p in problems
     ]

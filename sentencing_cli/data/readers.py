@@ -25,8 +25,8 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
-from sentencing_cli.data.problems import Problem, ProblemError, fatal, one_line
-from sentencing_cli.data.sniff import CsvQuotes, csv_quotes, detect_format
+from sentencing_cli.data.problems import AtLine, Problem, ProblemError, fatal, one_line
+from sentencing_cli.data.sniff import CsvQuotes, byte_place, csv_quotes, detect_format
 
 __all__ = ["DEFAULT_BATCH_SIZE", "RawBatch", "count_rows", "raw_batches", "source_columns"]
 
@@ -227,19 +227,23 @@ def _csv_batches(
 def _unterminated(path: Path, quotes: CsvQuotes, encoding: str = "utf-8") -> ProblemError:
     """The error for a quote never closed: Arrow would read the rest of the file into that one
     cell, and the records after it would be lost without a word. It names the line of the quote
-    and, in a data row, the column of its cell."""
+    and, in a data row, the column of its cell; its row is the data row of the record holding
+    the quote (:func:`~sentencing_cli.data.sniff.byte_place`)."""
     assert quotes.open_quote is not None
-    with path.open("rb") as fh:
-        fh.seek(quotes.open_record)
-        before = fh.read(quotes.open_quote - quotes.open_record)
     msg = "unterminated quoted field: the quote that opens it is never closed"
-    if not quotes.open_record:  # in the header
+    row, line = byte_place(path, quotes.open_quote, encoding)
+    if not row:  # in the header
         return fatal(path, msg)
-    header = _csv_header(path, encoding)
-    text = before.decode(_text_encoding(encoding), errors="replace")
-    index = len(next(csv.reader(io.StringIO(text, newline="")), [""])) - 1
-    column = header[index] if index < len(header) else None
-    return fatal(path, msg, quotes.open_line - 1, column)
+    column = None
+    if quotes.open_record:  # (0 in a file of lone \r line ends: the scan follows \n only)
+        with path.open("rb") as fh:
+            fh.seek(quotes.open_record)
+            before = fh.read(quotes.open_quote - quotes.open_record)
+        header = _csv_header(path, encoding)
+        text = before.decode(_text_encoding(encoding), errors="replace")
+        index = len(next(csv.reader(io.StringIO(text, newline="")), [""])) - 1
+        column = header[index] if index < len(header) else None
+    return fatal(path, msg, row, column, lines=AtLine(line))
 
 
 def _csv_tables(

@@ -26,13 +26,14 @@ from typing import Any
 
 import numpy as np
 
-from sentencing_cli.data.problems import ProblemError, fatal
+from sentencing_cli.data.problems import AtLine, ProblemError, fatal
 from sentencing_cli.io.background import Behind
 
 __all__ = [
     "FORMATS",
     "CsvLines",
     "CsvQuotes",
+    "byte_place",
     "csv_lines",
     "csv_quotes",
     "detect_format",
@@ -513,6 +514,50 @@ class CsvLines:
         return self._decoder.decode(raw, final).encode("utf-8", errors="replace")
 
 
+def byte_place(path: str | Path, offset: int, encoding: str = "utf-8") -> tuple[int, int]:
+    """The data row (1-based; 0 in the header) of the CSV record holding the byte at ``offset``
+    of the file, numbered as Arrow numbers its records (an empty line is none), and the line of
+    that byte (1-based, as an editor counts them: after ``\\n``, ``\\r\\n`` or a lone ``\\r``).
+
+    For a problem found in the bytes of the file, before any record is read (undecodable
+    bytes, a NUL byte, a quote never closed): the record scan of :class:`CsvLines` over the
+    bytes before ``offset`` (another ``encoding`` transcoded as there), only then.
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     f = Path(d) / "c.csv"
+    ...     _ = f.write_bytes(b'id,note\\r\\na,"x\\ny"\\r\\n\\r\\nb,\\x00\\r\\n')
+    ...     byte_place(f, 22), byte_place(f, 3)
+    ((2, 5), (0, 1))
+    """
+    scan = _RecordScan()
+    decoder = None
+    if codecs.lookup(encoding).name != "utf-8":
+        decoder = codecs.getincrementaldecoder(encoding)(errors="replace")
+
+    def utf8(raw: bytes, final: bool) -> bytes:
+        if decoder is None:
+            return raw
+        return decoder.decode(raw, final).encode("utf-8", errors="replace")
+
+    with Path(path).open("rb") as fh:
+        left = offset
+        while left > 0:
+            raw = fh.read(min(_CHUNK, left))
+            if not raw:
+                break
+            left -= len(raw)
+            data = utf8(raw, left <= 0)
+            while data.endswith(b"\r") and left > 0:  # (a \r\n is fed in one chunk)
+                more = fh.read(1)
+                if not more:
+                    break
+                left -= 1
+                data += utf8(more, left <= 0)
+            scan.feed(data)
+    return (0 if scan.header else scan.n + 1), scan.breaks + 1
+
+
 def csv_lines(path: str | Path, encoding: str = "utf-8") -> CsvLines | None:
     """For a caller that has not scanned the file: its :class:`CsvLines` if it is a CSV file
     (which looks, at its first question, whether its quoted fields hold line breaks or it has
@@ -580,15 +625,16 @@ def scan_table(path: str | Path, encoding: str = "utf-8") -> tuple[str, CsvQuote
                 continue
             nul = chunk.find(b"\0")
             if nul >= 0:
-                row = row_of_line(fmt, lines + chunk.count(b"\n", 0, nul) + 1)
-                raise fatal(p, f"binary data (NUL byte at offset {offset + nul}), not {fmt}", row)
+                msg = f"binary data (NUL byte at offset {offset + nul}), not {fmt}"
+                before = lines + chunk.count(b"\n", 0, nul)
+                raise _at_byte(p, fmt, msg, offset + nul, before, encoding)
             try:
                 decoder.decode(chunk)
             except UnicodeDecodeError as exc:
-                row = row_of_line(fmt, lines + chunk.count(b"\n", 0, exc.start) + 1)
                 where = f"undecodable bytes: not {name} at byte offset {offset + exc.start}"
                 hint = f"; {_guess(chunk)}" if name == "UTF-8" else ""
-                raise fatal(p, where + hint, row) from None
+                before = lines + chunk.count(b"\n", 0, exc.start)
+                raise _at_byte(p, fmt, where + hint, offset + exc.start, before, encoding) from None
             n_lf = chunk.count(b"\n")
             if quotes is not None:
                 follow.put((chunk, n_lf))
@@ -604,6 +650,21 @@ def scan_table(path: str | Path, encoding: str = "utf-8") -> tuple[str, CsvQuote
     if quotes is None:
         return digest.hexdigest(), None
     return digest.hexdigest(), _with_lines(quotes.result(), p, encoding)
+
+
+def _at_byte(
+    path: Path, fmt: str, message: str, offset: int, lines: int, encoding: str
+) -> ProblemError:
+    """The error for a problem at byte ``offset`` of a text file, after ``lines`` ``\\n``: in a
+    CSV file, in the data row of the record holding it, on the line of that byte
+    (:func:`byte_place`); in a JSON Lines file, on line (and row) ``lines + 1``."""
+    if fmt != "csv":
+        return fatal(path, message, row_of_line(fmt, lines + 1))
+    try:
+        row, line = byte_place(path, offset, encoding)
+    except OSError:  # (moved, removed): the line counted, its row as if one line a record
+        row, line = row_of_line(fmt, lines + 1), lines + 1
+    return fatal(path, message, row, lines=AtLine(line))
 
 
 @dataclass(frozen=True)
