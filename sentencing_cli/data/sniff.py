@@ -555,6 +555,7 @@ def byte_place(path: str | Path, offset: int, encoding: str = "utf-8") -> tuple[
                 left -= 1
                 data += utf8(more, left <= 0)
             scan.feed(data)
+            scan.starts.clear()  # (the lines the records start on: not needed here)
     return (0 if scan.header else scan.n + 1), scan.breaks + 1
 
 
