@@ -100,6 +100,15 @@ def test_the_quote_scan_finds_empty_lines(tmp_path: Path, data: bytes, blank: bo
         assert scan.result() == quotes, size
 
 
+def test_a_crlf_cut_by_a_chunk_is_one_line_end() -> None:
+    scan = _QuoteScan()
+    for chunk in (b"a,b\r", b"\n1,2\r\n\r\n"):  # the empty line: at the end only
+        scan.feed(chunk)
+    assert not scan.result().blank_lines
+    scan.feed(b"3,4\r\n")  # now before a record
+    assert scan.result().blank_lines
+
+
 def test_the_quote_scan_finds_an_empty_line_across_big_chunks(tmp_path: Path) -> None:
     # 1 MB chunks: an empty line in the second, at its start (cut between the two line ends),
     # or after trailing line ends at the end of a chunk

@@ -204,7 +204,8 @@ class _QuoteScan:
         if self.blank_tail:  # (the chunks so far end in line ends holding an empty line)
             self.blank = bool(chunk.strip(b"\r\n"))
             return
-        found = self.prev in ends and arr[0] in ends and not (self.prev == _CR and arr[0] == _LF)
+        at_start = self.prev in ends and arr[0] in ends and not (self.prev == _CR and arr[0] == _LF)
+        found = at_start
         n = arr.size
         if not found and n > 1:
             if self._masks is None or self._masks.shape[1] < n:
@@ -227,7 +228,7 @@ class _QuoteScan:
             return
         # where: the first (a later one is no earlier than it), then whether a record follows
         first = 0
-        if not (self.prev in ends and arr[0] in ends):
+        if not at_start:
             first = min(i for p in (b"\n\n", b"\n\r", b"\r\r") if (i := chunk.find(p)) >= 0)
         if len(chunk.rstrip(b"\r\n")) > first:
             self.blank = True
