@@ -89,6 +89,21 @@ def test_html_escapes_every_data_string(run_dir: Path) -> None:
     assert "&lt;script&gt;" in md
 
 
+def test_html_breaks_long_names_only_where_names_are(run_dir: Path) -> None:
+    """A 120-character column name (seen in a court's export) pushed a table's numbers out of
+    the page (checked in a browser): headings, paragraphs and a table's first column, the
+    names, may break anywhere; the number columns keep their words and digits whole."""
+    import re
+
+    page = (run_dir / "report.html").read_text()
+    style = re.search(r"<style>(.*?)</style>", page, re.S)
+    assert style is not None
+    rules = dict(re.findall(r"([^{}]+)\{([^{}]*)\}", style.group(1)))
+    wrap = next(sel for sel, body in rules.items() if "overflow-wrap:anywhere" in body)
+    assert set(wrap.split(",")) == {"h1", "h2", "h3", "p", "li", "td:first-child", "th:first-child"}
+    assert not any("anywhere" in body for sel, body in rules.items() if sel != wrap)
+
+
 def test_csv_tables_guard_against_formula_injection(run_dir: Path) -> None:
     text = (run_dir / "tables" / "by_province.csv").read_text()
     cells = [line.split(",")[0] for line in text.splitlines()]

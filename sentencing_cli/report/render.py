@@ -1027,6 +1027,10 @@ _CSS = (
     " #ccc;padding:0.2rem 0.5rem}td.n{text-align:right;font-variant-numeric:tabular-nums}"
     "th{background:#f4f4f4}img{max-width:100%}code{background:#f4f4f4}"
     ".warn{background:#fff4e5;border-left:4px solid #d55e00;padding:0.5rem 0.8rem}"
+    # a long column name (a court's export may have 120-character names) breaks where it must,
+    # in a heading, a paragraph or a table's first column (the names), instead of pushing the
+    # numbers beside it out of the page; the other columns' words and numbers never break
+    "h1,h2,h3,p,li,td:first-child,th:first-child{overflow-wrap:anywhere}"
 )
 
 
