@@ -295,7 +295,7 @@ def test_generic_replay_and_init_name_the_lines(tmp_path: Path) -> None:
     result = _run("init", path, "--target", "months", "--out", tmp_path / "new.toml")
     assert result.exit_code == 1, result.output
     assert (
-        "error: g.csv:15:-: expected 5 fields, got 6"
+        f"error: {path}:15:-: expected 5 fields, got 6"
         " (1 row in all has the wrong number of fields: fix it first)"
     ) in result.output
 

@@ -98,7 +98,7 @@ def test_a_nested_target_is_refused_in_one_line(tmp_path: Path) -> None:
     path = tmp_path / "t.parquet"
     pq.write_table(pa.table({**BASE, "tags": pa.array([[1.0], [2.0], []])}), path)
     assert init_error(path, "tags") == (
-        "error: t.parquet: the target 'tags' must be numeric;"
+        f"error: {path}: the target 'tags' must be numeric;"
         " nested column (list<element: double>): not usable"
     )
 
@@ -213,7 +213,7 @@ def test_two_columns_without_a_name_are_named_in_the_error(tmp_path: Path) -> No
     path.write_text("id,when,months,,\nA,2021-01-01,3,,\nB,2021-01-02,4,,\n", encoding="utf-8")
     assert (
         init_error(path)
-        == "error: t.csv:header:-: columns 4, 5 have no name in the header: name them"
+        == f"error: {path}:header:-: columns 4, 5 have no name in the header: name them"
     )
 
 
@@ -235,7 +235,7 @@ def test_a_semicolon_or_tab_separated_file_is_named_so(
     path.write_text(text, encoding="utf-8")
     header = text.splitlines()[0]
     assert init_error(path) == (
-        f"error: t.csv:header:-: looks like a {word}-separated file; only commas are read:"
+        f"error: {path}:header:-: looks like a {word}-separated file; only commas are read:"
         f" save it as comma-separated CSV (the header is one column, {header!r})"
     )
 
@@ -249,6 +249,6 @@ def test_rows_of_the_wrong_width_are_not_dropped_silently(tmp_path: Path) -> Non
         encoding="utf-8",
     )
     assert init_error(path) == (
-        "error: t.csv:3:-: expected 4 fields, got 5"
+        f"error: {path}:3:-: expected 4 fields, got 5"
         " (2 rows in all have the wrong number of fields: fix them first)"
     )

@@ -113,7 +113,7 @@ def test_a_target_that_is_not_numeric_names_a_cell(tmp_path: Path) -> None:
     res = cli("init", table, "--target", "y")
     assert res.exit_code == 1
     assert res.output.strip() == (
-        "error: t.csv: the target 'y' must be numeric; its values look like string;"
+        f"error: {table}: the target 'y' must be numeric; its values look like string;"
         " 'n.a.' is not a number"
     )
 

@@ -325,6 +325,6 @@ def test_a_target_in_other_digits_is_refused_with_the_hint(tmp_path: Path) -> No
     res = runner.invoke(app, ["init", str(table), "--target", "days"])
     assert res.exit_code == 1
     assert res.output.strip() == (
-        "error: t.csv: the target 'days' must be numeric; its values look like string; '٤٥' is"
+        f"error: {table}: the target 'days' must be numeric; its values look like string; '٤٥' is"
         " not a number (digits other than 0-9: convert them first; in 0-9 it reads '45')"
     )

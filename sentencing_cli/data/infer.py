@@ -683,9 +683,9 @@ def infer_columns(
     dup = sorted({h for h in headers if headers.count(h) > 1})
     if dup[:1] == [""]:  # (sorted: the empty name first) a clearer word than duplicate ''
         at = ", ".join(str(i + 1) for i, h in enumerate(headers) if not h)
-        raise DataError(f"{p.name}:header:-: columns {at} have no name in the header: name them")
+        raise DataError(f"{p}:header:-: columns {at} have no name in the header: name them")
     if dup:
-        raise DataError(f"{p.name}:header:{dup[0]}: duplicate column {dup[0]!r} in the header")
+        raise DataError(f"{p}:header:{dup[0]}: duplicate column {dup[0]!r} in the header")
     cols: dict[str, _Profiler] = {}
     n = 0
     first_skipped: Problem | None = None  # of the records the reader skips (wrong field count)
@@ -708,10 +708,10 @@ def infer_columns(
             if n_skipped == 1
             else f" ({n_skipped} rows in all have the wrong number of fields: fix them first)"
         )
-        at = Problem(p.name, first_skipped.row, None, why, lines=first_skipped.lines)
+        at = Problem(str(p), first_skipped.row, None, why, lines=first_skipped.lines)
         raise DataError(str(at))
     if n == 0:
-        raise DataError(f"{p.name}: the table has no data rows")
+        raise DataError(f"{p}: the table has no data rows")
     if markers:
         missing = _missing_markers([c for c in cols.values() if isinstance(c, _Text)])
         for col in cols.values():
@@ -749,7 +749,7 @@ def _one_column_header(p: Path, headers: list[str]) -> None:
     """
     from sentencing_cli.data.columns import separator_problem  # (validate says the same)
 
-    problem = separator_problem(p.name, headers)
+    problem = separator_problem(str(p), headers)
     if problem is not None:
         raise DataError(str(problem))
 
@@ -882,14 +882,14 @@ def starter_spec(
     by_name = {c.name: c for c in profiles}
     if target not in by_name:
         hint = did_you_mean(target, list(by_name))
-        raise DataError(f"{p.name}: no column {target!r} for --target{hint}")
+        raise DataError(f"{p}: no column {target!r} for --target{hint}")
     tgt = by_name[target]
     numeric_01 = tgt.type == "boolean" and tgt.minimum is not None  # a 0/1 numeric column
     if tgt.type not in ("integer", "number") and not numeric_01:
         looks = tgt.note if tgt.type == "unusable" else f"its values look like {tgt.type}"
         if tgt.not_a_number is not None:
             looks += f"; {tgt.not_a_number!r} is not a number{bad_cell_hint(tgt.not_a_number)}"
-        raise DataError(f"{p.name}: the target {target!r} must be numeric; {looks}")
+        raise DataError(f"{p}: the target {target!r} must be numeric; {looks}")
     if numeric_01:
         tgt = ColumnProfile(tgt.name, "integer", tgt.n, tgt.distinct, tgt.minimum, tgt.maximum)
         by_name[target] = tgt
