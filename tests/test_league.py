@@ -99,3 +99,31 @@ def test_log_ratio_of_targets_at_or_below_minus_one_is_nan_without_a_warning() -
     assert math.isnan(sliced)
     # one valid case alone: |log(2 / 4)| = log 2, by hand
     assert log_ratio_error(np.array([3.0]), np.array([1.0])) == pytest.approx(math.log(2.0))
+
+
+def _row(name: str, rank: int) -> dict[str, object]:
+    keys = ("criterion", "mae_months", "rmse_months", "log_ratio_error", "bias_months",
+            "cail_term_score", "within_10pct", "within_20pct", "within_30pct")  # fmt: skip
+    return {"name": name, "rank": rank, "online": True, **dict.fromkeys(keys, 0.5)}
+
+
+def test_the_league_names_only_the_references_it_holds() -> None:
+    """A replay with --no-references said "References: mean and median of the past targets,
+    ..." above a table holding none of them."""
+    from sentencing_cli.report.league import League, league_markdown
+
+    default = ["proposed", "classical", "mean", "median", "group_median", "hindsight_ols"]
+    text = league_markdown(League([_row(n, i + 1) for i, n in enumerate(default)], {}))[2]
+    assert text.endswith(
+        " References: mean and median of the past targets, group_median (past cases of the same"
+        " tier), hindsight_ols (one least-squares fit on the whole table: not an online"
+        " predictor, the ceiling a linear model could reach)."
+    )
+    none = league_markdown(League([_row("proposed", 1), _row("classical", 2)], {}))[2]
+    assert "References:" not in none
+    assert none.endswith(
+        " No references in this run (replayed with --no-references): nothing here says whether"
+        " the adaptive rules beat the running mean or median of past targets."
+    )
+    some = league_markdown(League([_row("proposed", 1), _row("median", 2)], {}), group=None)[2]
+    assert some.endswith(" References: median of the past targets.")

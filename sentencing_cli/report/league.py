@@ -579,7 +579,25 @@ def league_markdown(league: League, unit: str = "months", group: str | None = "t
     target's unit and ``group`` what ``group_median`` groups by (a generic table's declared
     column; None: no group_median)."""
     has_regret = any("average_regret" in r for r in league.rows)
-    grouped = f" group_median (past cases of the same {group})," if group else ""
+    present = {r["name"] for r in league.rows}
+    said = []  # the references in this league, in a default run's words
+    past = [name for name in ("mean", "median") if name in present]
+    if past:
+        said.append(f" {' and '.join(past)} of the past targets,")
+    if "group_median" in present:
+        said.append(f" group_median (past cases of the same {group}),")
+    if "hindsight_ols" in present:
+        said.append(
+            " hindsight_ols (one least-squares fit on the whole table: not an online predictor,"
+            " the ceiling a linear model could reach),"
+        )
+    if said:
+        references = " References:" + "".join(said)[:-1] + "."
+    else:
+        references = (
+            " No references in this run (replayed with --no-references): nothing here says"
+            " whether the adaptive rules beat the running mean or median of past targets."
+        )
     header = ["rank", "algorithm", "criterion", "MAE", "RMSE", "log-ratio", f"bias ({unit})",
               "CAIL2018", "within 10%", "within 20%", "within 30%"]  # fmt: skip
     if has_regret:
@@ -590,9 +608,7 @@ def league_markdown(league: League, unit: str = "months", group: str | None = "t
         "Every algorithm and reference on the same cases, ranked by the paper's criterion"
         " (1/T) sum |y - y_hat| / y (lower is better). The criterion rewards under-prediction"
         " (predicting 0 scores exactly 1), so read it with the bias and the log-ratio error"
-        " mean |log((y_hat + 1) / (y + 1))|. References: mean and median of the past targets,"
-        f"{grouped} hindsight_ols (one least-squares fit on"
-        " the whole table: not an online predictor, the ceiling a linear model could reach).",
+        f" mean |log((y_hat + 1) / (y + 1))|.{references}",
         "",
         "| " + " | ".join(header) + " |",
         "|" + "|".join(["---:", "---", *["---:"] * (len(header) - 2)]) + "|",
