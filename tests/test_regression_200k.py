@@ -36,6 +36,12 @@ against ``Haswell``, the file differs in three values, all of ``hindsight_ols`` 
 mean difference from ``proposed`` in the 12th digit, and that difference's p-value), and every
 other output is byte-identical.
 
+``report.html`` was re-pinned when long column names were made to break (the ninth session of
+round two): its one ``<style>`` line gains the rule
+``h1,h2,h3,p,li,td:first-child,th:first-child{overflow-wrap:anywhere}``; with that rule removed,
+the file is byte for byte the one pinned before (``f8656fb8...``), and every other output keeps
+its hash.
+
 Commands (the same as the test runs)::
 
     sentencing sample --n 200000 --seed 0 --out c200k.parquet
@@ -76,7 +82,7 @@ OUTPUTS = {
         "55c39d2442a2950dcda26437adaa9044f39e92e67e47503efc3a64ca84fb81d6"
     ),
     "rep200k_report/report.html": (
-        "f8656fb8abe5a874cd557d5f97bbb25d965f6d2ac975ec49ad282ed4bcee9a1f"
+        "4b69c7c14ac941993cf30fa6a82db2563ac92f9a06d3ed71ad98df8f12ff413a"
     ),
     "rep200k_report/tables/by_province.csv": (
         "2555852b9a4201457e593f7017c7204e3b9b2088f66fe7c806f3ea24d24697d6"
