@@ -38,7 +38,7 @@ def test_init_on_one_row_of_the_wrong_width(tmp_path: Path) -> None:
     res = runner.invoke(app, ["init", str(path), "--target", "months"])
     assert res.exit_code == 1
     assert res.stderr == (
-        "error: t.csv:3:-: expected 2 fields, got 3"
+        f"error: {path}:3:-: expected 2 fields, got 3"
         " (1 row in all has the wrong number of fields: fix it first)\n"
     )
 
