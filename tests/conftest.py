@@ -29,6 +29,13 @@ def write_csv(path: Path, rows: list[str], header: str = HEADER, bom: bool = Fal
     return path
 
 
+def write_lines(path: Path, lines: list[str], newline: str = "\n", encoding: str = "utf-8") -> Path:
+    """A text file of ``lines`` (physical lines, as an editor numbers them) joined by
+    ``newline``, also inside quoted cells, with one after the last."""
+    path.write_bytes((newline.join(lines) + newline).encode(encoding))
+    return path
+
+
 @pytest.fixture
 def good_rows() -> list[str]:
     return [

@@ -24,6 +24,7 @@ from sentencing_cli.cli import app
 from sentencing_cli.data import sniff
 from sentencing_cli.data.sniff import CsvLines, _QuoteScan, csv_quotes, scan_table
 from sentencing_cli.data.validate import validate_cases
+from tests.conftest import write_lines
 
 runner = CliRunner()
 
@@ -46,12 +47,6 @@ BUILT_IN = [
     "",  # 13 empty (at the end: changes nothing)
 ]
 NO_TERM = "no month term for a fixed_term sentence: predicted, not learned from"
-
-
-def _write(path: Path, lines: list[str], newline: str = "\n", encoding: str = "utf-8") -> Path:
-    """``lines`` joined by ``newline``, one after the last."""
-    path.write_bytes((newline.join(lines) + newline).encode(encoding))
-    return path
 
 
 def _run(*args: object) -> object:
@@ -157,7 +152,7 @@ def test_the_empty_lines_found_are_those_a_record_follows(tmp_path: Path, monkey
 
 
 def test_the_line_map_skips_empty_lines(tmp_path: Path) -> None:
-    path = _write(tmp_path / "c.csv", BUILT_IN, "\r\n")
+    path = write_lines(tmp_path / "c.csv", BUILT_IN, "\r\n")
     lines = scan_table(path)[1].lines
     assert isinstance(lines, CsvLines)
     assert [lines.line(r) for r in range(1, 8)] == [3, 4, 7, 8, 10, 11, 12]
@@ -165,7 +160,7 @@ def test_the_line_map_skips_empty_lines(tmp_path: Path) -> None:
 
 def test_a_clean_table_with_empty_lines_scans_no_lines(tmp_path: Path, monkeypatch) -> None:
     """The line map is made only where a problem's line is asked for (here: it would raise)."""
-    path = _write(tmp_path / "ok.csv", [*BUILT_IN[:4], "", "A3,2020-01-03,4,fixed_term"])
+    path = write_lines(tmp_path / "ok.csv", [*BUILT_IN[:4], "", "A3,2020-01-03,4,fixed_term"])
 
     def refuse(self: CsvLines, row: int) -> None:
         raise AssertionError(f"scanned for row {row}")
@@ -181,7 +176,7 @@ def test_a_clean_table_with_empty_lines_scans_no_lines(tmp_path: Path, monkeypat
 
 @pytest.mark.parametrize("newline", ["\n", "\r\n", "\r"])
 def test_validate_names_the_lines_after_empty_ones(tmp_path: Path, newline: str) -> None:
-    path = _write(tmp_path / "c.csv", BUILT_IN, newline)
+    path = write_lines(tmp_path / "c.csv", BUILT_IN, newline)
     result = _run("validate", path)
     assert result.exit_code == 1, result.output
     assert result.output.splitlines() == [
@@ -212,7 +207,7 @@ def test_a_line_of_spaces_is_a_record(tmp_path: Path) -> None:
         "   ",  # 3 row 2: spaces, one field (skipped)
         "A3,2020-02-30,4,fixed_term",  # 4 row 3: impossible date
     ]
-    path = _write(tmp_path / "s.csv", lines)
+    path = write_lines(tmp_path / "s.csv", lines)
     assert scan_table(path)[1].lines is None  # (no empty line: row r is line r + 1)
     result = _run("validate", path)
     assert result.exit_code == 1, result.output
@@ -230,7 +225,7 @@ def test_empty_lines_at_the_end_change_nothing(tmp_path: Path) -> None:
         "",  # 4 empty
         "",  # 5 empty
     ]
-    path = _write(tmp_path / "t.csv", lines, "\r\n")
+    path = write_lines(tmp_path / "t.csv", lines, "\r\n")
     assert scan_table(path)[1].lines is None
     result = _run("validate", path)
     assert result.exit_code == 1, result.output
@@ -238,7 +233,7 @@ def test_empty_lines_at_the_end_change_nothing(tmp_path: Path) -> None:
 
 
 def test_replay_names_the_line_of_the_first_error(tmp_path: Path) -> None:
-    path = _write(tmp_path / "c.csv", BUILT_IN, "\r\n")
+    path = write_lines(tmp_path / "c.csv", BUILT_IN, "\r\n")
     out = tmp_path / "out"
     result = _run("replay", path, "--out", out, "--quiet")
     assert result.exit_code == 1, result.output
@@ -252,7 +247,7 @@ def test_replay_names_the_line_of_the_first_error(tmp_path: Path) -> None:
 def test_replay_names_the_lines_of_a_repeated_case_id(tmp_path: Path) -> None:
     # found by the key scan, before the first batch: both lines are named
     lines = [*BUILT_IN[:4], "", "A1,2020-01-05,5,fixed_term"]  # 6 row 3: A1 again
-    path = _write(tmp_path / "d.csv", lines)
+    path = write_lines(tmp_path / "d.csv", lines)
     result = _run("replay", path, "--out", tmp_path / "out", "--quiet")
     assert result.exit_code == 1, result.output
     assert f"error: {path}:6:case_id: duplicate case_id 'A1' (first at line 3)" in result.output
@@ -294,7 +289,7 @@ def _spec(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize("newline", ["\n", "\r\n"])
 def test_generic_validate_names_the_lines_after_empty_ones(tmp_path: Path, newline: str) -> None:
-    path = _write(tmp_path / "g.csv", GENERIC, newline)
+    path = write_lines(tmp_path / "g.csv", GENERIC, newline)
     result = _run("validate", path, "--features", _spec(tmp_path))
     assert result.exit_code == 1, result.output
     assert result.output.splitlines() == [  # (the file named as given, as the built-in does)
@@ -315,14 +310,14 @@ def test_generic_validate_names_the_lines_after_empty_ones(tmp_path: Path, newli
 
 def test_generic_replay_names_the_lines_after_empty_ones(tmp_path: Path) -> None:
     spec = _spec(tmp_path)
-    path = _write(tmp_path / "g.csv", GENERIC, "\r\n")
+    path = write_lines(tmp_path / "g.csv", GENERIC, "\r\n")
     result = _run("replay", path, "--features", spec, "--out", tmp_path / "out", "--quiet")
     assert result.exit_code == 1, result.output
     assert (
         f"error: {path}:5:when: impossible date '2021-02-30'"
         " (and 3 more errors; run `sentencing validate`)"
     ) in result.output
-    dup = _write(tmp_path / "dup.csv", [*GENERIC[:4], "C1,2021-01-03,5,1"], "\r\n")  # 5 row 2
+    dup = write_lines(tmp_path / "dup.csv", [*GENERIC[:4], "C1,2021-01-03,5,1"], "\r\n")  # 5 row 2
     result = _run("replay", dup, "--features", spec, "--out", tmp_path / "out", "--quiet")
     assert result.exit_code == 1, result.output
     assert f"error: {dup}:5:id: duplicate id 'C1' (first at line 3)" in result.output
@@ -338,7 +333,7 @@ def test_a_featurisers_error_names_the_line_after_empty_ones(tmp_path: Path) -> 
         "",  # 5 empty
         "C,2021-01-03,5,1e200",  # 6 row 3
     ]
-    path = _write(tmp_path / "t.csv", lines)
+    path = write_lines(tmp_path / "t.csv", lines)
     spec = tmp_path / "s.toml"
     spec.write_text(GENERIC_SPEC.replace('[columns.x]\ntype = "integer"\n', ""), encoding="utf-8")
     result = _run("replay", path, "--features", spec, "--out", tmp_path / "out", "--quiet")
@@ -415,7 +410,7 @@ def test_a_problem_in_the_bytes_of_the_header(tmp_path: Path) -> None:
         'type\x00"',  # 2 header: a NUL byte
         "A1,2020-01-01,12,fixed_term",  # 3 row 1
     ]
-    _write(path, lines)
+    write_lines(path, lines)
     result = _run("validate", path, "--json")
     assert result.exit_code == 1, result.output
     [found] = json.loads(result.output)["problems"]
@@ -432,7 +427,7 @@ def test_a_problem_in_the_bytes_of_a_non_utf8_table(tmp_path: Path) -> None:
         "",  # 4 empty
         "A2,2020-01-02,3,河北\x00",  # 5 row 2: a NUL byte
     ]
-    _write(path, lines, "\r\n", "gb18030")
+    write_lines(path, lines, "\r\n", "gb18030")
     result = _run("validate", path, "--encoding", "gb18030", "--json")
     assert result.exit_code == 1, result.output
     [found] = json.loads(result.output)["problems"]

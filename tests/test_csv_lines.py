@@ -23,6 +23,7 @@ from sentencing_cli.data import sniff
 from sentencing_cli.data.problems import Problem
 from sentencing_cli.data.sniff import CsvLines, csv_quotes, scan_table
 from sentencing_cli.data.validate import validate_cases
+from tests.conftest import write_lines
 
 runner = CliRunner()
 
@@ -45,12 +46,6 @@ BUILT_IN = [
     'term"',  # 13
 ]
 NO_TERM = "no month term for a fixed_term sentence: predicted, not learned from"
-
-
-def _write(path: Path, lines: list[str], newline: str = "\n", encoding: str = "utf-8") -> Path:
-    """``lines`` joined by ``newline`` (also inside the quoted cells), one after the last."""
-    path.write_bytes((newline.join(lines) + newline).encode(encoding))
-    return path
 
 
 def _run(*args: object) -> object:
@@ -81,7 +76,7 @@ def test_the_line_map_counts_every_kind_of_line_break(tmp_path: Path) -> None:
 
 def test_the_line_map_is_found_in_small_pieces_as_well(tmp_path: Path, monkeypatch) -> None:
     # chunks of a few bytes: a record, a quoted field, a \r\n cut anywhere
-    path = _write(tmp_path / "c.csv", BUILT_IN, "\r\n")
+    path = write_lines(tmp_path / "c.csv", BUILT_IN, "\r\n")
     for size in (1, 2, 3, 7):
         monkeypatch.setattr(sniff, "_CHUNK", size)
         lines = CsvLines(path)
@@ -120,7 +115,7 @@ def test_no_line_map_without_a_quoted_line_break(tmp_path: Path) -> None:
 def test_reading_a_clean_table_scans_no_lines(tmp_path: Path, monkeypatch) -> None:
     """The line map is made only where a problem's line is asked for: a table with quoted line
     breaks and no errors is checked and replayed without it (here: it would raise)."""
-    path = _write(tmp_path / "ok.csv", [*BUILT_IN[:7], 'A3,2020-01-03,,fixed_term,"p', 'q"'])
+    path = write_lines(tmp_path / "ok.csv", [*BUILT_IN[:7], 'A3,2020-01-03,,fixed_term,"p', 'q"'])
 
     def refuse(self: CsvLines, row: int) -> None:
         raise AssertionError(f"scanned for row {row}")
@@ -140,7 +135,7 @@ def test_reading_a_clean_table_scans_no_lines(tmp_path: Path, monkeypatch) -> No
 
 @pytest.mark.parametrize("newline", ["\n", "\r\n"])
 def test_validate_names_the_line_a_record_starts_on(tmp_path: Path, newline: str) -> None:
-    path = _write(tmp_path / "c.csv", BUILT_IN, newline)
+    path = write_lines(tmp_path / "c.csv", BUILT_IN, newline)
     result = _run("validate", path)
     assert result.exit_code == 1, result.output
     name = "case\\r\\nnote" if newline == "\r\n" else "case\\nnote"  # (printed escaped)
@@ -157,7 +152,7 @@ def test_validate_names_the_line_a_record_starts_on(tmp_path: Path, newline: str
 
 @pytest.mark.parametrize("newline", ["\n", "\r\n"])
 def test_validate_json_gives_the_rows_and_their_lines(tmp_path: Path, newline: str) -> None:
-    path = _write(tmp_path / "c.csv", BUILT_IN, newline)
+    path = write_lines(tmp_path / "c.csv", BUILT_IN, newline)
     result = _run("validate", path, "--json")
     assert result.exit_code == 1, result.output
     report = json.loads(result.output)
@@ -174,7 +169,7 @@ def test_validate_json_gives_the_rows_and_their_lines(tmp_path: Path, newline: s
 
 
 def test_replay_names_the_line_of_the_first_error(tmp_path: Path) -> None:
-    path = _write(tmp_path / "c.csv", BUILT_IN)
+    path = write_lines(tmp_path / "c.csv", BUILT_IN)
     out = tmp_path / "out"
     result = _run("replay", path, "--out", out, "--quiet")
     assert result.exit_code == 1, result.output
@@ -188,7 +183,7 @@ def test_replay_names_the_line_of_the_first_error(tmp_path: Path) -> None:
 def test_replay_names_the_lines_of_a_repeated_case_id(tmp_path: Path) -> None:
     # found by the key scan, before the first batch: both lines are named
     lines = [*BUILT_IN[:7], "A1,2020-01-05,5,fixed_term,dup"]  # 8 row 3: A1 again
-    path = _write(tmp_path / "d.csv", lines, "\r\n")
+    path = write_lines(tmp_path / "d.csv", lines, "\r\n")
     result = _run("replay", path, "--out", tmp_path / "out", "--quiet")
     assert result.exit_code == 1, result.output
     assert f"error: {path}:8:case_id: duplicate case_id 'A1' (first at line 3)" in result.output
@@ -196,7 +191,7 @@ def test_replay_names_the_lines_of_a_repeated_case_id(tmp_path: Path) -> None:
 
 def test_a_skipped_record_names_its_line(tmp_path: Path) -> None:
     lines = [*BUILT_IN[:7], "A3,2020-01-03,4,fixed_term,plain,extra"]  # 8 row 3: a field more
-    path = _write(tmp_path / "s.csv", lines)
+    path = write_lines(tmp_path / "s.csv", lines)
     result = _run("validate", path)
     assert result.exit_code == 1, result.output
     assert f"{path}:8:-: expected 5 fields, got 6; row skipped" in result.output
@@ -211,7 +206,7 @@ def test_a_non_utf8_file_maps_its_lines(tmp_path: Path) -> None:
         '当庭认罪"',  # 5
         "A2,2020-01-02,十二,河北,无",  # 6 row 2: not a number
     ]
-    path = _write(tmp_path / "gb.csv", lines, "\r\n", "gb18030")
+    path = write_lines(tmp_path / "gb.csv", lines, "\r\n", "gb18030")
     result = _run("validate", path, "--encoding", "gb18030", "--json")
     assert result.exit_code == 1, result.output
     problems = json.loads(result.output)["problems"]
@@ -250,7 +245,7 @@ GENERIC_BAD = [
 def _generic_spec(tmp_path: Path, newline: str = "\n") -> Path:
     """The spec ``sentencing init`` writes for the clean table, with an upper bound of 100
     (``newline``: the table's, also in the name of its column ``free text``)."""
-    clean = _write(tmp_path / "clean.csv", GENERIC_CLEAN, newline)
+    clean = write_lines(tmp_path / "clean.csv", GENERIC_CLEAN, newline)
     spec = tmp_path / "g.toml"
     result = _run("init", clean, "--target", "months", "--out", spec)
     assert result.exit_code == 0, result.output
@@ -262,7 +257,7 @@ def _generic_spec(tmp_path: Path, newline: str = "\n") -> Path:
 
 def test_generic_validate_names_the_lines(tmp_path: Path) -> None:
     spec = _generic_spec(tmp_path)
-    path = _write(tmp_path / "g.csv", GENERIC_BAD)
+    path = write_lines(tmp_path / "g.csv", GENERIC_BAD)
     result = _run("validate", path, "--features", spec)
     assert result.exit_code == 1, result.output
     assert result.output.splitlines() == [  # (every problem names the file as given)
@@ -281,14 +276,14 @@ def test_generic_validate_names_the_lines(tmp_path: Path) -> None:
 
 def test_generic_replay_and_init_name_the_lines(tmp_path: Path) -> None:
     spec = _generic_spec(tmp_path, "\r\n")
-    path = _write(tmp_path / "g.csv", GENERIC_BAD, "\r\n")
+    path = write_lines(tmp_path / "g.csv", GENERIC_BAD, "\r\n")
     result = _run("replay", path, "--features", spec, "--out", tmp_path / "out", "--quiet")
     assert result.exit_code == 1, result.output
     assert (
         f"error: {path}:9:when: impossible date '2021-02-30'"
         " (and 3 more errors; run `sentencing validate`)"
     ) in result.output
-    dup = _write(tmp_path / "dup.csv", [*GENERIC_CLEAN[:8], "C1,2021-01-03,5,1,dup"], "\r\n")
+    dup = write_lines(tmp_path / "dup.csv", [*GENERIC_CLEAN[:8], "C1,2021-01-03,5,1,dup"], "\r\n")
     result = _run("replay", dup, "--features", spec, "--out", tmp_path / "out", "--quiet")
     assert result.exit_code == 1, result.output
     assert f"error: {dup}:9:id: duplicate id 'C1' (first at line 3)" in result.output
@@ -316,7 +311,7 @@ def test_generic_non_utf8_spec_encoding(tmp_path: Path) -> None:
         '第三行"',  # 5
         "甲2,十二,无",  # 6 row 2: not a number
     ]
-    path = _write(tmp_path / "gb.csv", lines, "\n", "gb18030")
+    path = write_lines(tmp_path / "gb.csv", lines, "\n", "gb18030")
     result = _run("validate", path, "--features", spec)
     assert result.exit_code == 1, result.output
     assert f"{path}:6:刑期: expected a number, got '十二'" in result.output.splitlines()
@@ -332,7 +327,7 @@ def test_a_featurisers_error_names_the_line(tmp_path: Path) -> None:
         'd"',  # 5
         "C,2021-01-03,5,1e200,e",  # 6 row 3
     ]
-    path = _write(tmp_path / "t.csv", lines)
+    path = write_lines(tmp_path / "t.csv", lines)
     spec = tmp_path / "s.toml"
     spec.write_text(
         'spec_version = 2\nprofile = "generic"\n[table]\nid = "id"\ndate = "when"\n'
