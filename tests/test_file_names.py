@@ -57,3 +57,13 @@ def test_an_output_folder_that_is_not_utf8_is_refused_before_anything_is_written
     assert res.returncode == 2
     assert res.stderr.strip().startswith("error: runs-\\xff: the name is not valid UTF-8")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_validate_keeps_a_name_with_a_newline_on_one_line_per_message(tmp_path: Path) -> None:
+    """Each problem was escaped, the summary line was not: it printed on two lines."""
+    res = _sentencing(tmp_path, "validate", "no\nsuch.csv")
+    assert res.returncode == 1
+    assert res.stdout.splitlines() == [
+        "no\\nsuch.csv:header:-: no such file",
+        "no\\nsuch.csv: 0 rows, 0 without a month term; 1 error, 0 warnings",
+    ]

@@ -40,6 +40,7 @@ __all__ = [
     "line_of",
     "located",
     "one_line",
+    "printable",
     "where_in",
 ]
 
@@ -130,7 +131,7 @@ class Problem:
         row = "header" if self.row == 0 else str(self.line)
         tag = "warning: " if self.severity == "warning" else ""
         text = f"{self.file}:{row}:{self.column or '-'}: {tag}{self.message}"
-        return text if text.isprintable() else _printable(text)
+        return text if text.isprintable() else printable(text)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (``row`` 0 for header or file; ``line`` as an editor shows it)."""
@@ -198,10 +199,10 @@ def one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
-def _printable(text: str) -> str:
+def printable(text: str) -> str:
     """``text`` on one line: control characters (a newline in a column name...) escaped.
 
-    >>> _printable("a\\nb\\tc")
+    >>> printable("a\\nb\\tc")
     'a\\\\nb\\\\tc'
     """
     return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)

@@ -50,7 +50,7 @@ from sentencing_cli.data.features import (
 )
 from sentencing_cli.data.keys import KeyScan, hash_strings
 from sentencing_cli.data.limits import DEFAULT_BATCH_SIZE
-from sentencing_cli.data.problems import Problem, ProblemError, located, where_in
+from sentencing_cli.data.problems import Problem, ProblemError, located, printable, where_in
 from sentencing_cli.data.readers import count_rows, raw_batches, source_columns
 from sentencing_cli.data.schema import NO_TERM_TYPES, load_schema
 from sentencing_cli.data.sniff import CsvQuotes, FileStamp, detect_format, scan_table
@@ -169,10 +169,11 @@ class ValidationReport:
         if rest > 0:
             lines.append(f"... and {rest} more problem{'s' if rest != 1 else ''}")
         e, w = self.n_errors, self.n_warnings
-        lines.append(
+        summary = (
             f"{self.path}: {self.n_rows} rows, {self.n_no_term} without {self.no_term}; "
             f"{e} error{'s' if e != 1 else ''}, {w} warning{'s' if w != 1 else ''}"
-        )
+        )  # (on one line, as each problem is, whatever the file's name holds)
+        lines.append(summary if summary.isprintable() else printable(summary))
         return "\n".join(lines)
 
 
